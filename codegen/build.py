@@ -1,0 +1,32 @@
+"""Compile generated/ into the shared library build/lib/libbirthsim_<hash>.so."""
+from __future__ import annotations
+
+import os
+import subprocess
+import tempfile
+from pathlib import Path
+
+from birthsim import provenance
+
+# Strict warnings as errors; relaxed only where CasADi's generated code needs it
+# (its functions take arguments they do not always read).
+CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic",
+          "-Wno-unused-parameter"]
+
+
+def compile_library(gen_dir: Path, manifest: dict, cc: str | None = None) -> Path:
+    cc = cc or os.environ.get("CC", "gcc")
+    out = provenance.library_path(manifest["content_hash"])
+    out.parent.mkdir(parents=True, exist_ok=True)
+    sources = [str(gen_dir / s) for s in manifest["sources"]]
+    # Build to a temporary name, then rename: a reader never sees a half-written library.
+    fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=".so.tmp")
+    os.close(fd)
+    cmd = [cc, *CFLAGS, "-shared", "-I", str(gen_dir), "-o", tmp, *sources, "-lm"]
+    try:
+        subprocess.run(cmd, check=True)
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return out

@@ -1,0 +1,87 @@
+/*
+ * birthsim closed-loop simulation driver (hand-written; copied into generated/ by codegen).
+ *
+ * One call runs a whole fixed-step closed-loop simulation inside C: per control period
+ * the controller (backstepping or impedance, generated) is evaluated once on the
+ * measurements, its two integrator states are advanced by forward Euler, and the
+ * plant (generated RK4 step) is advanced n_sub sub-steps with the voltages and the
+ * external force held (zero-order hold).  All buffers are on the stack, sized at
+ * generation time (birthsim_sizes.h); nothing is allocated.
+ *
+ * The run stops early, with status BIRTHSIM_DIVERGED, as soon as the plant state is not
+ * finite or leaves its physical range (pressure or temperature non-positive, or a
+ * piston beyond BIRTHSIM_STROKE_FACTOR times its stroke); *n_done then counts the
+ * periods that were logged.
+ */
+#include <math.h>
+#include <string.h>
+
+#include "birthsim_gen.h"
+#include "birthsim_sizes.h"
+#include "birthsim_sim.h"
+
+typedef int (*bsm_fn)(const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w, int mem);
+
+const char *birthsim_hash(void) { return BIRTHSIM_HASH; }
+int birthsim_log_width(void) { return BIRTHSIM_LOG_WIDTH; }
+
+static int plant_ok(const double *x, const double *p_plant) {
+    int i;
+    for (i = 0; i < BIRTHSIM_NX; ++i)
+        if (!isfinite(x[i])) return 0;
+    for (i = 4; i < BIRTHSIM_NX; ++i)
+        if (x[i] <= 0.0) return 0;
+    if (fabs(x[0]) > BIRTHSIM_STROKE_FACTOR * p_plant[BIRTHSIM_P_L1]) return 0;
+    if (fabs(x[1]) > BIRTHSIM_STROKE_FACTOR * p_plant[BIRTHSIM_P_L2]) return 0;
+    return 1;
+}
+
+int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
+                      const double *p_plant, const double *p_ctl,
+                      double *x, double *xi,
+                      const double *ref, const double *sched, const double *fext,
+                      double *log, long *n_done)
+{
+    casadi_int iw[BIRTHSIM_SZ_IW];
+    casadi_real w[BIRTHSIM_SZ_W];
+    const casadi_real *arg[BIRTHSIM_SZ_ARG];
+    casadi_real *res[BIRTHSIM_SZ_RES];
+    double meas[8], U[4], xi_dot[2], z[8], u_AT[4], q_req[4], q_sat[4], gains[6], x_next[BIRTHSIM_NX];
+    double tc = h * (double)n_sub;
+    bsm_fn ctl = controller == 0 ? birthsim_backstepping : birthsim_impedance;
+    long k, s;
+    int i;
+
+    *n_done = 0;
+    if (n_periods < 0 || n_sub < 1 || !(h > 0.0)) return BIRTHSIM_BAD_ARGS;
+    if (controller != 0 && controller != 1) return BIRTHSIM_BAD_ARGS;
+    for (k = 0; k < n_periods; ++k) {
+        double *row = log + k * BIRTHSIM_LOG_WIDTH;
+        const double *ref_k = ref + k * 12, *sched_k = sched + k * 4, *f_k = fext + k * 2;
+        /* what a rig measures: positions, velocities, four pressures */
+        for (i = 0; i < 8; ++i) meas[i] = x[i];
+        arg[0] = meas; arg[1] = ref_k; arg[2] = sched_k; arg[3] = xi; arg[4] = p_ctl;
+        res[0] = U; res[1] = xi_dot; res[2] = z; res[3] = u_AT; res[4] = q_req; res[5] = q_sat; res[6] = gains;
+        if (ctl(arg, res, iw, w, 0)) return BIRTHSIM_EVAL_FAILED;
+        /* log the period: state at its start, the controller's outputs, its integrators */
+        memcpy(row, x, sizeof(double) * BIRTHSIM_NX);
+        memcpy(row + 12, U, sizeof U);
+        memcpy(row + 16, xi, sizeof(double) * 2);
+        memcpy(row + 18, z, sizeof z);
+        memcpy(row + 26, u_AT, sizeof u_AT);
+        memcpy(row + 30, q_req, sizeof q_req);
+        memcpy(row + 34, q_sat, sizeof q_sat);
+        memcpy(row + 38, gains, sizeof gains);
+        xi[0] += tc * xi_dot[0];
+        xi[1] += tc * xi_dot[1];
+        for (s = 0; s < n_sub; ++s) {
+            arg[0] = x; arg[1] = U; arg[2] = f_k; arg[3] = &h; arg[4] = p_plant;
+            res[0] = x_next;
+            if (birthsim_plant_step(arg, res, iw, w, 0)) return BIRTHSIM_EVAL_FAILED;
+            memcpy(x, x_next, sizeof x_next);
+        }
+        *n_done = k + 1;
+        if (!plant_ok(x, p_plant)) return BIRTHSIM_DIVERGED;
+    }
+    return BIRTHSIM_OK;
+}

@@ -1,0 +1,264 @@
+"""Every generated function, declared once: name, equations, inputs and outputs.
+
+Each entry builds a CasADi ``Function`` whose last input is the parameter vector ``p``
+(see :mod:`birthsim_models.params`).  The same list serves the C generator and the
+CasADi evaluation path of the runtime (``birthsim.load(generated=False)``), so the two
+can never disagree about what a function is.
+
+Vector conventions: q = (y1, y2); pos = (x_c, y_c); P = (P_p1, P_n1, P_p2, P_n2);
+x = the 12 plant states of :data:`birthsim_models.plant.STATE_NAMES`; U = the four
+voltages (U_p1, U_n1, U_p2, U_n2); X, u = the control model's state and inputs (eqs.
+19, 20); ref, sched, xi as in :mod:`birthsim_models.controllers`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import casadi as ca
+
+from birthsim_models import backstepping as bs
+from birthsim_models import control_model as cm
+from birthsim_models import controllers as ctl
+from birthsim_models import dynamics, kinematics as kin, plant, reference, tuning
+from birthsim_models import valve as valve_model
+from birthsim_models._sym import ParamView, p_sym
+
+
+@dataclass(frozen=True)
+class Spec:
+    name: str
+    equations: str
+    doc: str
+    build: Callable[["Context"], ca.Function]
+
+
+class Context:
+    """What the builders share: the symbolic parameter vector and the valve table."""
+
+    def __init__(self, table: valve_model.ValveTable):
+        self.table = table
+        self.p = p_sym()
+        self.P = ParamView(self.p)
+
+    def fn(self, name, inputs: dict, outputs: dict) -> ca.Function:
+        ins = list(inputs.values()) + [self.p]
+        names = list(inputs.keys()) + ["p"]
+        return ca.Function(name, ins, [ca.densify(ca.SX(o)) for o in outputs.values()], names, list(outputs.keys()))
+
+
+def _sym(name, n, m=1):
+    return ca.SX.sym(name, n, m)
+
+
+def _fkm(c):
+    q = _sym("q", 2)
+    return c.fn("fkm", {"q": q}, {"pos": kin.fkm(q, c.P)})
+
+
+def _ikm(c):
+    pos = _sym("pos", 2)
+    return c.fn("ikm", {"pos": pos}, {"q": kin.ikm(pos, c.P)})
+
+
+def _jacobian(c):
+    q = _sym("q", 2)
+    return c.fn("jacobian", {"q": q}, {"J": kin.jacobian(q, c.P)})
+
+
+def _passive(c):
+    q = _sym("q", 2)
+    return c.fn("passive_joints", {"q": q}, {"theta": ca.vertcat(*kin.passive_joints(q, c.P))})
+
+
+def _workspace(c):
+    q = _sym("q", 2)
+    return c.fn("workspace_margins", {"q": q}, {"margins": kin.workspace_margins(q, c.P)})
+
+
+def _mass(c):
+    q = _sym("q", 2)
+    return c.fn("mass_matrix", {"q": q}, {"M": dynamics.mass_matrix(q, c.P)})
+
+
+def _coriolis(c):
+    q, qd = _sym("q", 2), _sym("qdot", 2)
+    return c.fn("coriolis", {"q": q, "qdot": qd}, {"C": dynamics.coriolis(q, qd, c.P)})
+
+
+def _gravity(c):
+    q = _sym("q", 2)
+    return c.fn("gravity", {"q": q}, {"G": dynamics.gravity(q, c.P)})
+
+
+def _friction(c):
+    qd = _sym("qdot", 2)
+    return c.fn("friction", {"qdot": qd}, {"D": dynamics.friction(qd, c.P)})
+
+
+def _f_pneu(c):
+    Pc = _sym("P", 4)
+    F, Fext = dynamics.pneumatic_forces(Pc, c.P)
+    return c.fn("f_pneu", {"P": Pc}, {"F_pneu": F, "F_pext": Fext})
+
+
+def _k_pneu(c):
+    q, Pc = _sym("q", 2), _sym("P", 4)
+    K1 = cm.k_pneu(q[0], Pc[0], Pc[1], c.P.S_p1, c.P.S_n1, c.P.l1, c.P.ctl_k)
+    K2 = cm.k_pneu(q[1], Pc[2], Pc[3], c.P.S_p2, c.P.S_n2, c.P.l2, c.P.ctl_k)
+    return c.fn("k_pneu", {"q": q, "P": Pc}, {"K": ca.vertcat(K1, K2)})
+
+
+def _at(c):
+    q, qm = _sym("q", 2), _sym("q_m", 4)
+    A1, T1 = cm.at_transform(q[0], qm[0], qm[1], c.P.l1)
+    A2, T2 = cm.at_transform(q[1], qm[2], qm[3], c.P.l2)
+    return c.fn("at_transform", {"q": q, "q_m": qm}, {"q_AT": ca.vertcat(A2, T2, A1, T1)})
+
+
+def _at_inv(c):
+    q, u = _sym("q", 2), _sym("q_AT", 4)
+    p1, n1 = cm.at_inverse(q[0], u[2], u[3], c.P.l1)
+    p2, n2 = cm.at_inverse(q[1], u[0], u[1], c.P.l2)
+    return c.fn("at_inverse", {"q": q, "q_AT": u}, {"q_m": ca.vertcat(p1, n1, p2, n2)})
+
+
+def _valve_flow(c):
+    U, Pc = _sym("U", 4), _sym("P", 4)
+    return c.fn("valve_flow", {"U": U, "P": Pc}, {"q_m": plant.valve_flows(c.table, U, Pc)})
+
+
+def _valve_voltage(c):
+    qm, Pc = _sym("q_m", 4), _sym("P", 4)
+    out = [valve_model.map_voltage(c.table, qm[i], Pc[i]) for i in range(4)]
+    return c.fn("valve_voltage", {"q_m": qm, "P": Pc},
+                {"U": ca.vertcat(*[o[0] for o in out]), "q_sat": ca.vertcat(*[o[1] for o in out])})
+
+
+def _plant_rhs(c):
+    x, U, F = _sym("x", plant.N_STATE), _sym("U", 4), _sym("F_cart", 2)
+    return c.fn("plant_rhs", {"x": x, "U": U, "F_cart": F}, {"xdot": plant.rhs(c.table, x, U, F, c.P)})
+
+
+def _plant_rhs_flows(c):
+    x, qm, F = _sym("x", plant.N_STATE), _sym("q_m", 4), _sym("F_cart", 2)
+    return c.fn("plant_rhs_flows", {"x": x, "q_m": qm, "F_cart": F},
+                {"xdot": plant.rhs_flows(x, qm, F, c.P)})
+
+
+def _rk4_mx(name, rhs_fn: ca.Function, input_names):
+    """One RK4 step as an MX graph calling the SX right-hand side four times.
+
+    The C then holds the right-hand side once (a function called four times) instead of
+    four inlined copies.
+    """
+    x = ca.MX.sym("x", plant.N_STATE)
+    w = ca.MX.sym(input_names[0], 4)
+    F = ca.MX.sym("F_cart", 2)
+    h = ca.MX.sym("h")
+    p = ca.MX.sym("p", rhs_fn.size1_in(3))
+    f = lambda xx: rhs_fn(xx, w, F, p)
+    return ca.Function(name, [x, w, F, h, p], [plant.rk4_step(f, x, h)],
+                       ["x", input_names[0], "F_cart", "h", "p"], ["x_next"])
+
+
+def _plant_step(c):
+    return _rk4_mx("plant_step", _plant_rhs(c), ["U"])
+
+
+def _plant_step_flows(c):
+    return _rk4_mx("plant_step_flows", _plant_rhs_flows(c), ["q_m"])
+
+
+def _plant_energy(c):
+    x = _sym("x", plant.N_STATE)
+    return c.fn("plant_energy", {"x": x}, {"E": plant.energy(x, c.P)})
+
+
+def _cm_rhs(c):
+    X, u = _sym("X", 8), _sym("u", 4)
+    return c.fn("control_model_rhs", {"X": X, "u": u}, {"Xdot": cm.rhs(X, u, c.P)})
+
+
+def _virtual(c):
+    X, ref, C, xi = _sym("X", 8), _sym("ref", bs.N_REF), _sym("C", 4), _sym("xi", 2)
+    U = _sym("U", 4)
+    d = bs.derive(X, U, ref, C, xi, c.P)
+    return c.fn("virtual_controls", {"X": X, "ref": ref, "C": C},
+                {"F2s": d["F2s"], "dF2s": d["dF2s"], "F1s": d["F1s"], "dF1s": d["dF1s"]})
+
+
+def _laws(c):
+    X, ref, C, xi = _sym("X", 8), _sym("ref", bs.N_REF), _sym("C", 4), _sym("xi", 2)
+    U = _sym("U", 4)
+    d = bs.derive(X, U, ref, C, xi, c.P)
+    return c.fn("backstepping_laws", {"X": X, "ref": ref, "C": C, "xi": xi},
+                {"z": d["z"], "u": d["u"], "V": bs.lyapunov(d["z"], xi, c.P)})
+
+
+def _gain_tuning(c):
+    q, K, B = _sym("q", 2), _sym("K_cart", 2), _sym("B_cl", 2)
+    C, Kcl, margins = tuning.gains(q, K, B, c.P)
+    return c.fn("gain_tuning", {"q": q, "K_cart": K, "B_cl": B},
+                {"C1": C[0], "C2": C[1], "C5": C[2], "C6": C[3], "K_cl1": Kcl[0], "K_cl2": Kcl[1],
+                 "margins": margins})
+
+
+def _cl_from_gains(c):
+    q, C = _sym("q", 2), _sym("C", 4)
+    K, B = tuning.closed_loop_from_gains(q, C, c.P)
+    return c.fn("closed_loop_from_gains", {"q": q, "C": C}, {"K_cl": K, "B_cl": B})
+
+
+def _joint_reference(c):
+    jet = _sym("pos_jet", 2, 4)
+    q0, q1, q2, q3 = reference.joint_jet(jet, c.P)
+    return c.fn("joint_reference", {"pos_jet": jet}, {"q_d": q0, "v_d": q1, "a_d": q2, "j_d": q3})
+
+
+def _controller(kind):
+    def build(c):
+        meas, ref, sched, xi = _sym("meas", 8), _sym("ref", bs.N_REF), _sym("sched", 4), _sym("xi", 2)
+        law = ctl.backstepping if kind == "backstepping" else ctl.impedance
+        d = law(c.table, meas, ref, sched, xi, c.P, c.p)
+        return c.fn(kind, {"meas": meas, "ref": ref, "sched": sched, "xi": xi},
+                    {"U": d["U"], "xi_dot": d["xi_dot"], "z": d["z"], "u_AT": d["u_AT"],
+                     "q_req": d["q_req"], "q_sat": d["q_sat"], "gains": d["gains"]})
+    return build
+
+
+SPECS: tuple[Spec, ...] = (
+    Spec("fkm", "3, 10", "forward kinematics q -> pos", _fkm),
+    Spec("ikm", "4, 10", "inverse kinematics pos -> q", _ikm),
+    Spec("jacobian", "65", "J[i, j] = d pos_i / d q_j", _jacobian),
+    Spec("passive_joints", "2", "theta1, theta3, theta5", _passive),
+    Spec("workspace_margins", "2, 10", "strokes and arcsin domains, > 0 inside", _workspace),
+    Spec("mass_matrix", "5 (derived), cf. 6", "M(q) from the point-mass Lagrangian", _mass),
+    Spec("coriolis", "5 (derived), cf. 6", "C(q, qdot) from the Lagrangian", _coriolis),
+    Spec("gravity", "5 (derived), cf. 9", "G(q) = dV/dq", _gravity),
+    Spec("friction", "9", "Coulomb (smoothed sgn) + viscous", _friction),
+    Spec("f_pneu", "8", "F_pneu_i and F_pext_i", _f_pneu),
+    Spec("k_pneu", "15", "pneumatic stiffness of both cylinders", _k_pneu),
+    Spec("at_transform", "14", "chamber flows -> (q_mA2, q_mT2, q_mA1, q_mT1)", _at),
+    Spec("at_inverse", "14", "(q_mA2, q_mT2, q_mA1, q_mT1) -> chamber flows", _at_inv),
+    Spec("valve_flow", "3.4, Fig. 5", "valve map: voltages, pressures -> chamber flows", _valve_flow),
+    Spec("valve_voltage", "3.4 (inverse)", "inverse map, saturated", _valve_voltage),
+    Spec("plant_rhs", "5, 8-11", "plant state derivative with the valve map", _plant_rhs),
+    Spec("plant_rhs_flows", "5, 8-11", "plant state derivative for given chamber flows", _plant_rhs_flows),
+    Spec("plant_step", "5, 8-11", "one RK4 step of the plant", _plant_step),
+    Spec("plant_step_flows", "5, 8-11", "one RK4 step for given chamber flows", _plant_step_flows),
+    Spec("plant_energy", "-", "mechanical + pneumatic energy", _plant_energy),
+    Spec("control_model_rhs", "13-21", "the strict-feedback control model", _cm_rhs),
+    Spec("virtual_controls", "28, 44, App. A (derived)", "F*_pneu2, F*_pneu1 and their time derivatives", _virtual),
+    Spec("backstepping_laws", "23-56 (derived)", "errors, real controls and Lyapunov function", _laws),
+    Spec("gain_tuning", "63, 64, 67", "C1, C2, C5, C6 from K_cart, B_cl", _gain_tuning),
+    Spec("closed_loop_from_gains", "60, 62", "K_cl, B_cl from the gains", _cl_from_gains),
+    Spec("joint_reference", "4, 22", "joint references and 3 derivatives from a Cartesian jet", _joint_reference),
+    Spec("backstepping", "section 5, Fig. 6", "the backstepping controller", _controller("backstepping")),
+    Spec("impedance", "section 7, Fig. 7", "the linear impedance controller", _controller("impedance")),
+)
+
+
+def build_all(table: valve_model.ValveTable) -> list[tuple[Spec, ca.Function]]:
+    c = Context(table)
+    return [(s, s.build(c)) for s in SPECS]

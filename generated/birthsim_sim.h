@@ -1,0 +1,28 @@
+/* birthsim closed-loop simulation driver: see birthsim_sim.c. */
+#ifndef BIRTHSIM_SIM_H
+#define BIRTHSIM_SIM_H
+
+#define BIRTHSIM_OK 0
+#define BIRTHSIM_DIVERGED 1
+#define BIRTHSIM_EVAL_FAILED 2
+#define BIRTHSIM_BAD_ARGS 3
+
+/* Content hash of the sources this library was generated from (hex). */
+const char *birthsim_hash(void);
+/* Number of doubles in one log row of birthsim_simulate. */
+int birthsim_log_width(void);
+
+/*
+ * Closed-loop run of n_periods control periods of n_sub plant steps of h seconds.
+ * controller: 0 backstepping, 1 impedance.  x (12) and xi (2) are the initial plant
+ * and controller states and hold the final ones on return.  ref (n_periods x 12),
+ * sched (n_periods x 4), fext (n_periods x 2) are row-major, one row per period;
+ * log (n_periods x birthsim_log_width()) receives one row per period.
+ */
+int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
+                      const double *p_plant, const double *p_ctl,
+                      double *x, double *xi,
+                      const double *ref, const double *sched, const double *fext,
+                      double *log, long *n_done);
+
+#endif

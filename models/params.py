@@ -1,0 +1,212 @@
+"""The parameter table: every physical number the models use, in one place.
+
+Each entry has a unit, a default, bounds, a one-line doc and a source:
+
+- ``paper T1`` / ``paper T3``: Herzig et al. (2018), Table 1 / Table 3;
+- ``paper s7``: the gains quoted in section 7 of the paper;
+- ``NOTES n``: ``shared/design/NOTES.md`` section n (what the paper leaves out);
+- ``derived``: computed here from other published data (the derivation is in the doc).
+
+The packing order of the vector ``p`` that every generated function takes is the
+order of :data:`PARAMS` below; it is recorded in ``generated/manifest.json`` and any
+change regenerates the code.  Parameters prefixed ``ctl_`` are only read by the
+controllers, so that a plant/controller model mismatch can be studied by passing two
+different vectors.
+
+This module is pure Python (no CasADi), so the runtime can validate parameters
+without the symbolic toolchain.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Mapping
+
+import numpy as np
+
+
+class ParameterError(ValueError):
+    """A parameter name or value that the table refuses."""
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    unit: str
+    default: float
+    lo: float
+    hi: float
+    doc: str
+    source: str
+
+    def check(self, value: float) -> float:
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ParameterError(f"parameter {self.name!r}: {value!r} is not a number") from None
+        if not math.isfinite(v):
+            raise ParameterError(f"parameter {self.name!r}: {v} is not finite")
+        if not (self.lo <= v <= self.hi):
+            raise ParameterError(
+                f"parameter {self.name!r} = {v:g} {self.unit} is outside its bounds "
+                f"[{self.lo:g}, {self.hi:g}] {self.unit}")
+        return v
+
+
+_ROD_PERIM_1 = math.pi * 10e-3   # circular rod, diameter 10 mm (paper T1)
+_ROD_PERIM_2 = 4 * 9e-3          # square rod 9 mm x 9 mm (paper T1)
+
+PARAMS: tuple[Param, ...] = (
+    # --- mechanics (paper Table 3) -------------------------------------------------
+    Param("M", "kg", 2.0, 0.05, 50.0, "end-effector point mass at O2 (section 3.2)", "paper T3"),
+    Param("g", "m/s^2", 9.81, 0.0, 20.0, "gravity, acting along -y of R0", "paper T3"),
+    Param("F_c1", "N", 15.0, 0.0, 500.0, "Coulomb friction, cylinder 1 (vertical)", "paper T3"),
+    Param("F_c2", "N", 15.0, 0.0, 500.0, "Coulomb friction, cylinder 2 (horizontal)", "paper T3"),
+    Param("F_v1", "N s/m", 50.0, 0.0, 5000.0, "viscous friction, cylinder 1", "paper T3"),
+    Param("F_v2", "N s/m", 50.0, 0.0, 5000.0, "viscous friction, cylinder 2", "paper T3"),
+    Param("S_p1", "m^2", 4.91e-4, 1e-5, 1e-2, "piston area, chamber P of cylinder 1", "paper T3"),
+    Param("S_n1", "m^2", 4.12e-4, 1e-5, 1e-2, "annular area, chamber N of cylinder 1", "paper T3"),
+    Param("S_p2", "m^2", 4.91e-4, 1e-5, 1e-2, "piston area, chamber P of cylinder 2", "paper T3"),
+    Param("S_n2", "m^2", 4.10e-4, 1e-5, 1e-2, "annular area, chamber N of cylinder 2", "paper T3"),
+    Param("d3", "m", 0.644, 0.1, 2.0, "link length d3 of Table 2", "paper T3"),
+    Param("d6", "m", 0.4775, 0.1, 2.0, "link length d6 of Table 2", "paper T3"),
+    Param("k1", "m", 0.457, 0.0, 2.0, "offset r4 = y1 + k1 (eq. 10)", "paper T3"),
+    Param("k2", "m", 0.250, 0.0, 2.0, "offset r2 = y2 + k2 (eq. 10)", "paper T3"),
+    Param("l1", "m", 0.2, 0.01, 2.0, "stroke of cylinder 1 (Table 3 prints m^2: a slip)", "paper T1/T3, NOTES 1"),
+    Param("l2", "m", 0.4, 0.01, 2.0, "stroke of cylinder 2 (Table 3 prints m^2: a slip)", "paper T1/T3, NOTES 1"),
+    Param("gamma3", "rad", 0.7401, -math.pi, math.pi,
+          "constant angle gamma_3 of eqs. (2), (4) (Table 3 calls it gamma_5: a slip)", "paper T3, NOTES 1"),
+    # --- thermodynamics (paper Table 3, NOTES 1) -----------------------------------
+    Param("r", "J/(kg K)", 287.0, 200.0, 400.0, "specific gas constant of air", "paper T3"),
+    Param("gamma", "-", 1.4, 1.0, 1.7, "heat capacity ratio of air", "paper T3"),
+    Param("T_env", "K", 298.0, 200.0, 400.0, "environment temperature", "paper T3"),
+    Param("T_s", "K", 298.0, 200.0, 400.0, "supply air temperature (taken = T_env)", "paper T3, NOTES 1"),
+    Param("P_atm", "Pa", 1.0e5, 5e4, 1.2e5, "atmospheric pressure", "paper T3"),
+    Param("P_s", "Pa", 7.0e5, 1.5e5, 1.2e6, "supply pressure, absolute (6 bar gauge)", "NOTES 1 (paper T1: forces at 6 bar)"),
+    Param("V0_p1", "m^3", 5e-6, 1e-7, 1e-4, "dead volume of chamber P1", "NOTES 1 [est]"),
+    Param("V0_n1", "m^3", 5e-6, 1e-7, 1e-4, "dead volume of chamber N1", "NOTES 1 [est]"),
+    Param("V0_p2", "m^3", 5e-6, 1e-7, 1e-4, "dead volume of chamber P2", "NOTES 1 [est]"),
+    Param("V0_n2", "m^3", 5e-6, 1e-7, 1e-4, "dead volume of chamber N2", "NOTES 1 [est]"),
+    Param("h", "W/(m^2 K)", 30.0, 0.0, 500.0, "convective heat transfer coefficient of eq. (11)", "NOTES 1 [est]"),
+    Param("D_bore", "m", 25e-3, 5e-3, 0.2, "piston (bore) diameter, both cylinders", "paper T1"),
+    Param("rod_perim1", "m", _ROD_PERIM_1, 0.0, 0.5, "rod perimeter, cylinder 1 (round, 10 mm)", "paper T1, derived"),
+    Param("rod_perim2", "m", _ROD_PERIM_2, 0.0, 0.5, "rod perimeter, cylinder 2 (square, 9 mm)", "paper T1, derived"),
+    # --- numerical treatment of the plant ------------------------------------------
+    Param("v_sgn", "m/s", 2e-3, 1e-6, 1.0,
+          "plant friction: sgn(v) is replaced by tanh(v / v_sgn) (finite at v = 0)", "own choice"),
+    Param("k_stop", "N/m", 1e6, 0.0, 1e9, "stroke end stop: penalty stiffness beyond +/- l/2", "own choice"),
+    Param("b_stop", "N s/m", 500.0, 0.0, 1e6, "stroke end stop: penalty damping while in contact", "own choice"),
+    Param("tau_valve", "s", 1.4e-3, 0.0, 0.1, "servovalve spool lag (first order), rig model", "NOTES 1 [pub]"),
+    # --- control model and controller (section 4, section 7) ------------------------
+    Param("ctl_k", "-", 1.2, 1.0, 1.7, "polytropic coefficient k of the control model (13)", "NOTES 1, 4"),
+    Param("ctl_T", "K", 298.0, 200.0, 400.0, "constant air temperature T of the control model (13)", "paper s4 (= T_env)"),
+    Param("ctl_v_sgn", "m/s", 0.02, 1e-6, 1.0,
+          "controller friction compensation: sgn(v) -> tanh(v / ctl_v_sgn)", "own choice"),
+    Param("C3", "1/s", 150.0, 1e-3, 1e5, "backstepping gain, F_pneu2 error (31)", "paper s7"),
+    Param("C4", "1/s", 200.0, 1e-3, 1e5, "backstepping gain, K_pneu2 error (36)", "paper s7"),
+    Param("Ki3", "1/s^2", 1500.0, 0.0, 1e7, "integral gain on z3 (31)", "paper s7"),
+    Param("C7", "1/s", 150.0, 1e-3, 1e5, "backstepping gain, F_pneu1 error (47)", "paper s7"),
+    Param("C8", "1/s", 200.0, 1e-3, 1e5, "backstepping gain, K_pneu1 error (52)", "paper s7"),
+    Param("Ki7", "1/s^2", 1500.0, 0.0, 1e7, "integral gain on z7 (47) (the paper's 'K_i8' in s7 is K_i7)", "paper s7"),
+)
+
+NAMES: tuple[str, ...] = tuple(q.name for q in PARAMS)
+INDEX: dict[str, int] = {n: i for i, n in enumerate(NAMES)}
+BY_NAME: dict[str, Param] = {q.name: q for q in PARAMS}
+N_PARAMS = len(PARAMS)
+
+
+def defaults() -> np.ndarray:
+    """The default parameter vector, in packing order."""
+    return np.array([q.default for q in PARAMS], dtype=float)
+
+
+def lookup(name: str) -> Param:
+    try:
+        return BY_NAME[name]
+    except KeyError:
+        raise ParameterError(f"unknown parameter {name!r}; known: {', '.join(NAMES)}") from None
+
+
+def pack(overrides: Mapping[str, float] | None = None, base: np.ndarray | None = None) -> np.ndarray:
+    """A validated parameter vector: ``base`` (defaults if None) with ``overrides`` applied."""
+    p = defaults() if base is None else validate(base)
+    for name, value in (overrides or {}).items():
+        p[INDEX[lookup(name).name]] = lookup(name).check(value)
+    check_consistency(p)
+    return p
+
+
+def validate(p: Iterable[float]) -> np.ndarray:
+    """Check a full vector: its length and every entry against its bounds."""
+    arr = np.asarray(p, dtype=float).reshape(-1)
+    if arr.size != N_PARAMS:
+        raise ParameterError(f"parameter vector has {arr.size} entries, expected {N_PARAMS}")
+    for q, v in zip(PARAMS, arr):
+        q.check(v)
+    check_consistency(arr)
+    return arr.copy()
+
+
+def check_consistency(p: np.ndarray) -> None:
+    """Relations between parameters that single bounds cannot express."""
+    v = dict(zip(NAMES, p))
+    for i in ("1", "2"):
+        if not v["S_n" + i] < v["S_p" + i]:
+            raise ParameterError(
+                f"S_n{i} = {v['S_n' + i]:g} m^2 must be smaller than S_p{i} = {v['S_p' + i]:g} m^2 (rod side)")
+    if not v["P_s"] > v["P_atm"]:
+        raise ParameterError(f"P_s = {v['P_s']:g} Pa must exceed P_atm = {v['P_atm']:g} Pa")
+
+
+def as_dict(p: np.ndarray) -> dict[str, float]:
+    return {n: float(x) for n, x in zip(NAMES, np.asarray(p).reshape(-1))}
+
+
+def load_toml(path: str | Path, base: np.ndarray | None = None) -> np.ndarray:
+    """Parameters from a TOML file: a table ``[params]`` (or top-level keys) of name = value."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ParameterError(f"{path}: cannot read parameter file: {exc}") from None
+    table = data.get("params", data)
+    if not isinstance(table, dict):
+        raise ParameterError(f"{path}: [params] must be a table of name = value")
+    for key, val in table.items():
+        if isinstance(val, dict):
+            raise ParameterError(f"{path}: parameter {key!r} must be a number, got a table")
+        if key not in BY_NAME:
+            raise ParameterError(f"{path}: unknown parameter {key!r}")
+    return pack(table, base)
+
+
+def table_markdown() -> str:
+    """The table as Markdown (for docs and reports)."""
+    rows = ["| name | unit | default | bounds | doc | source |", "|---|---|---|---|---|---|"]
+    for q in PARAMS:
+        rows.append(f"| `{q.name}` | {q.unit} | {q.default:g} | [{q.lo:g}, {q.hi:g}] | {q.doc} | {q.source} |")
+    return "\n".join(rows)
+
+
+# --- servovalve map synthesis (NOTES 2) -------------------------------------------
+# These numbers are read only by the map synthesis (``make valve-map``), which writes
+# the characterization map file; the simulation and the controllers use that file.
+VALVE_SYNTH: tuple[Param, ...] = (
+    Param("C_max", "m^3/(s Pa)", 4.5e-9, 1e-11, 1e-6,
+          "ISO 6358 sonic conductance at full opening (1/4 size data scaled to 100 l/min)", "NOTES 2 [est]"),
+    Param("b_crit", "-", 0.23, 0.0, 0.99, "ISO 6358 critical pressure ratio", "NOTES 2 [pub]"),
+    Param("rho0", "kg/m^3", 1.185, 0.5, 2.0, "ISO 6358 reference density", "NOTES 2 [pub]"),
+    Param("T0", "K", 293.15, 250.0, 350.0, "ISO 6358 reference temperature", "NOTES 2 [pub]"),
+    Param("C_leak", "m^3/(s Pa)", 1.2e-10, 0.0, 1e-8,
+          "leak conductance per metering edge (7 l/min maximum leakage)", "NOTES 2 [est]"),
+    Param("lam_ratio", "-", 0.995, 0.9, 0.9999,
+          "pressure ratio above which the flow function is continued linearly (laminar patch)", "NOTES 2"),
+    Param("slope_min", "kg/(s V)", 1e-8, 0.0, 1e-5,
+          "small slope added in voltage so that each row is strictly increasing (NOTES 2: dead band)", "NOTES 2"),
+    Param("P_s", "Pa", 7.0e5, 1.5e5, 1.2e6, "supply pressure the map is synthesized for", "NOTES 1"),
+    Param("P_atm", "Pa", 1.0e5, 5e4, 1.2e5, "exhaust (atmospheric) pressure", "paper T3"),
+    Param("T_s", "K", 298.0, 200.0, 400.0, "upstream temperature for both edges (the map is 2-D)", "paper T3"),
+)

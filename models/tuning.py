@@ -1,0 +1,62 @@
+"""Closed-loop stiffness and damping tuning, section 6: eqs. (60), (62)-(64), (67).
+
+Cartesian stiffnesses (K_clx, K_cly) become joint stiffnesses through the diagonal of
+J^T diag(K_clx, K_cly) J (eq. 67); with the joint dampings (B_cl1, B_cl2) eq. (63) gives
+the gains C1, C2 (cylinder 2) and C5, C6 (cylinder 1).  Eq. (64) is the condition for
+real, positive gains; :func:`gains` returns its four margins (>= 0 when feasible) and
+evaluates the square roots on max(Delta, 0) so an infeasible request yields finite
+numbers that the runtime refuses by the margins, never NaN.
+
+``m1 = M r2^2 / (d6^2 cos theta5)`` is the control model's inertia of cylinder 1 (18).
+"""
+from __future__ import annotations
+
+import casadi as ca
+
+from . import kinematics as kin
+from ._sym import ParamView
+
+MARGIN_NAMES = ("K_cl1 > M r2^2/(d6^2 cos th5)  (eq. 64, first)",
+                "K_cl2 > M  (eq. 64, second)",
+                "B_cl1 >= 2 sqrt(m1 (K_cl1 - m1))  (eq. 64, third)",
+                "B_cl2 >= 2 sqrt(M (K_cl2 - M))  (eq. 64, fourth)")
+
+
+def inertia_cyl1(q, P: ParamView):
+    """m1 = M (y2 + k2)^2 / (d6^2 cos theta5), the factor of eqs. (60), (62)-(64)."""
+    _, c5 = kin.cos_terms(q, P)
+    return P.M * (q[1] + P.k2) ** 2 / (P.d6**2 * c5)
+
+
+def joint_stiffness(q, K_cart, P: ParamView):
+    """K_cl1, K_cl2 from K_clx, K_cly, eq. (67): the diagonal of J^T diag(K) J."""
+    J = kin.jacobian(q, P)
+    Kj = J.T @ ca.diag(K_cart) @ J
+    return Kj[0, 0], Kj[1, 1]
+
+
+def _pair(m, K, B):
+    """The two roots of eq. (63) for inertia m, stiffness K, damping B, and the Delta."""
+    delta = B**2 - 4 * m * (K - m)
+    sq = ca.sqrt(ca.fmax(delta, 0))
+    return (B + sq) / (2 * m), (B - sq) / (2 * m), delta
+
+
+def gains(q, K_cart, B_cl, P: ParamView):
+    """C1, C2, C5, C6, K_cl1, K_cl2 and the eq. (64) margins, at joint position q."""
+    K1, K2 = joint_stiffness(q, K_cart, P)
+    m1 = inertia_cyl1(q, P)
+    C1, C2, d2 = _pair(P.M, K2, B_cl[1])
+    C5, C6, d1 = _pair(m1, K1, B_cl[0])
+    margins = ca.vertcat(K1 - m1, K2 - P.M,
+                         B_cl[0] - 2 * ca.sqrt(ca.fmax(m1 * (K1 - m1), 0)),
+                         B_cl[1] - 2 * ca.sqrt(ca.fmax(P.M * (K2 - P.M), 0)))
+    return ca.vertcat(C1, C2, C5, C6), ca.vertcat(K1, K2), margins
+
+
+def closed_loop_from_gains(q, C, P: ParamView):
+    """K_cl1, K_cl2 (eq. 60) and B_cl1, B_cl2 (eq. 62) that gains C = (C1, C2, C5, C6) give."""
+    m1 = inertia_cyl1(q, P)
+    C1, C2, C5, C6 = C[0], C[1], C[2], C[3]
+    return (ca.vertcat(m1 * (C5 * C6 + 1), P.M * (C1 * C2 + 1)),
+            ca.vertcat(m1 * (C5 + C6), P.M * (C1 + C2)))

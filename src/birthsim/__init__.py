@@ -1,0 +1,7 @@
+"""birthsim: the BirthSIM 2-DOF pneumatic robot (Herzig et al., Control Engineering Practice 2018).
+
+``birthsim.load()`` gives the generated functions (see :mod:`birthsim.loader`).
+"""
+from .loader import EvaluationError, Library, Outputs, StaleLibraryError, load
+
+__all__ = ["load", "Library", "Outputs", "StaleLibraryError", "EvaluationError"]

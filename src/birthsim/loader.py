@@ -1,0 +1,241 @@
+"""Load the generated functions: the compiled library through ctypes, or CasADi.
+
+``birthsim.load()`` returns a :class:`Library` whose attributes are the functions listed
+in ``generated/manifest.json``.  Each takes numpy arrays as keyword arguments named as
+in the manifest (``p``, the parameter vector, may be left out: defaults) and returns a
+dense numpy array, or a :class:`Outputs` (attribute and key access) when it has several
+outputs.  Shapes follow the manifest: an n x 1 entry is a 1-D array of length n, a
+scalar a 0-D array, a matrix 2-D (column-major on the C side, handled here).
+
+``load(generated=False)`` evaluates the same functions from the symbolic models through
+CasADi (needs CasADi and the sources); ``load()`` needs neither.
+
+The compiled path refuses a library whose content hash does not match the manifest, and
+a manifest that does not match the current sources: it names what to run.
+"""
+from __future__ import annotations
+
+import ctypes
+import json
+from pathlib import Path
+
+import numpy as np
+
+from birthsim_models import params as _params
+
+from . import provenance
+
+
+class StaleLibraryError(RuntimeError):
+    """The generated code or the compiled library does not match the sources."""
+
+
+class EvaluationError(RuntimeError):
+    """A generated function returned a nonzero status."""
+
+
+class Outputs(dict):
+    """Several outputs by name: ``out.C1`` or ``out["C1"]``."""
+
+    def __getattr__(self, name):
+        try:
+            return self[name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+
+def read_manifest(path: Path = provenance.MANIFEST) -> dict:
+    try:
+        return json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise StaleLibraryError(f"{path} does not exist: run `make codegen`") from None
+
+
+def _shape_out(shape):
+    r, c = shape
+    if c == 1:
+        return () if r == 1 else (r,)
+    return (r, c)
+
+
+class _Function:
+    """One function: argument checking and conversion shared by both back ends."""
+
+    def __init__(self, entry: dict, defaults: np.ndarray):
+        self.name = entry["name"]
+        self.doc = entry.get("doc", "")
+        self.inputs = [(i["name"], tuple(i["shape"])) for i in entry["inputs"]]
+        self.outputs = [(o["name"], tuple(o["shape"])) for o in entry["outputs"]]
+        self._defaults = defaults
+        self.__doc__ = f"{self.name}({', '.join(n for n, _ in self.inputs)}) -> " \
+                       f"{', '.join(n for n, _ in self.outputs)}: {self.doc} (eqs. {entry.get('equations', '-')})"
+
+    def _args(self, kwargs) -> list[np.ndarray]:
+        unknown = set(kwargs) - {n for n, _ in self.inputs}
+        if unknown:
+            raise TypeError(f"{self.name}() got unknown input(s) {sorted(unknown)}; "
+                            f"inputs are {[n for n, _ in self.inputs]}")
+        out = []
+        for name, (r, c) in self.inputs:
+            if name not in kwargs:
+                if name == "p":
+                    out.append(self._defaults)
+                    continue
+                raise TypeError(f"{self.name}() missing input {name!r} (shape {r}x{c})")
+            a = np.asarray(kwargs[name], dtype=float)
+            if a.size != r * c:
+                raise ValueError(f"{self.name}(): input {name!r} has {a.size} entries, expected {r}x{c}")
+            if a.ndim == 2 and a.shape != (r, c):
+                raise ValueError(f"{self.name}(): input {name!r} has shape {a.shape}, expected {(r, c)}")
+            out.append(np.ascontiguousarray(a.reshape(-1, order="F") if a.ndim == 2 else a.reshape(-1)))
+        return out
+
+    def _pack(self, flat: list[np.ndarray]):
+        res = [f.reshape(shape[::-1]).T.copy() if len(shape) == 2 else f.reshape(shape)
+               for f, shape in ((f, _shape_out(s)) for f, (_, s) in zip(flat, self.outputs))]
+        if len(res) == 1:
+            return res[0]
+        return Outputs({n: r for (n, _), r in zip(self.outputs, res)})
+
+    def __call__(self, **kwargs):
+        return self._pack(self._eval(self._args(kwargs)))
+
+    def __repr__(self):
+        return f"<birthsim function {self.__doc__}>"
+
+
+_REAL_PP = ctypes.POINTER(ctypes.POINTER(ctypes.c_double))
+_INT = ctypes.c_longlong
+
+
+class _CFunction(_Function):
+    """A generated function called through ctypes; signature bound once at load time."""
+
+    def __init__(self, entry, defaults, lib: ctypes.CDLL):
+        super().__init__(entry, defaults)
+        sym = entry["symbol"]
+        self._f = getattr(lib, sym)
+        self._f.argtypes = [_REAL_PP, _REAL_PP, ctypes.POINTER(_INT), ctypes.POINTER(ctypes.c_double), ctypes.c_int]
+        self._f.restype = ctypes.c_int
+        for suffix, res in (("_n_in", _INT), ("_n_out", _INT)):
+            getattr(lib, sym + suffix).restype = res
+        if lib[sym + "_n_in"]() != len(self.inputs) or lib[sym + "_n_out"]() != len(self.outputs):
+            raise StaleLibraryError(f"{sym}: the library's input/output counts differ from the manifest; "
+                                    f"run `make codegen`")
+        sp = getattr(lib, sym + "_sparsity_in")
+        sp.restype, sp.argtypes = ctypes.POINTER(_INT), [_INT]
+        spo = getattr(lib, sym + "_sparsity_out")
+        spo.restype, spo.argtypes = ctypes.POINTER(_INT), [_INT]
+        for i, (name, (r, c)) in enumerate(self.inputs):
+            s = sp(i)
+            if (s[0], s[1]) != (r, c):
+                raise StaleLibraryError(f"{sym}: input {name} is {s[0]}x{s[1]} in the library, {r}x{c} in the manifest")
+        for i, (name, (r, c)) in enumerate(self.outputs):
+            s = spo(i)
+            if (s[0], s[1]) != (r, c):
+                raise StaleLibraryError(f"{sym}: output {name} is {s[0]}x{s[1]} in the library, {r}x{c} in the manifest")
+        work = getattr(lib, sym + "_work")
+        work.argtypes = [ctypes.POINTER(_INT)] * 4
+        sz = [_INT() for _ in range(4)]
+        work(*[ctypes.byref(s) for s in sz])
+        n_arg, n_res, n_iw, n_w = (max(int(s.value), 1) for s in sz)
+        # Buffers allocated once per function; a call copies inputs in and outputs out.
+        self._in = [np.zeros(r * c) for _, (r, c) in self.inputs]
+        self._out = [np.zeros(r * c) for _, (r, c) in self.outputs]
+        self._arg = (ctypes.POINTER(ctypes.c_double) * n_arg)()
+        self._res = (ctypes.POINTER(ctypes.c_double) * n_res)()
+        for i, a in enumerate(self._in):
+            self._arg[i] = a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+        for i, a in enumerate(self._out):
+            self._res[i] = a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+        self._iw = (_INT * n_iw)()
+        self._w = (ctypes.c_double * n_w)()
+
+    def _eval(self, args):
+        for buf, a in zip(self._in, args):
+            buf[:] = a
+        if self._f(self._arg, self._res, self._iw, self._w, 0):
+            raise EvaluationError(f"{self.name}: generated code returned an error")
+        return [o.copy() for o in self._out]
+
+
+class _CasadiFunction(_Function):
+    """The same function evaluated from the symbolic model through CasADi."""
+
+    def __init__(self, entry, defaults, f):
+        super().__init__(entry, defaults)
+        self._f = f
+
+    def _eval(self, args):
+        res = self._f.call([np.reshape(a, (r, c), order="F") for a, (_, (r, c)) in zip(args, self.inputs)])
+        return [np.asarray(o, dtype=float).reshape(-1, order="F") for o in res]
+
+
+class Library:
+    """The manifest's functions as attributes; ``functions`` lists their names."""
+
+    def __init__(self, manifest: dict, functions: dict, generated: bool, cdll=None, path=None):
+        self.manifest = manifest
+        self.generated = generated
+        self.path = path
+        self.cdll = cdll
+        self._fns = functions
+        for name, f in functions.items():
+            setattr(self, name, f)
+
+    @property
+    def functions(self) -> list[str]:
+        return list(self._fns)
+
+    def __repr__(self):
+        kind = f"compiled {self.path}" if self.generated else "CasADi (symbolic)"
+        return f"<birthsim library, {kind}, {len(self._fns)} functions, hash {self.manifest['content_hash'][:16]}>"
+
+
+def _check_params(manifest):
+    names = [q["name"] for q in manifest["params"]]
+    if names != list(_params.NAMES):
+        raise StaleLibraryError("the parameter table changed since generation: run `make codegen`")
+
+
+def _valve_map_path(manifest) -> Path:
+    p = Path(manifest["valve_map"]["file"])
+    return p if p.is_absolute() else provenance.REPO / p
+
+
+def check_fresh(manifest: dict) -> None:
+    """Raise StaleLibraryError if generated/ no longer matches the sources."""
+    _check_params(manifest)
+    try:
+        import casadi
+        version = casadi.__version__
+    except ImportError:       # the runtime needs no CasADi: compare with the recorded version
+        version = manifest["tools"]["casadi"]
+    map_path = _valve_map_path(manifest)
+    if not map_path.exists():
+        raise StaleLibraryError(f"valve map {map_path} used for generation is missing: run `make codegen`")
+    if provenance.source_files() and provenance.content_hash(map_path, version) != manifest["content_hash"]:
+        raise StaleLibraryError("generated/ does not match the sources (models/, codegen/, valve map, "
+                                "CasADi version): run `make codegen`")
+
+
+def load(generated: bool = True, manifest_path: Path = provenance.MANIFEST, check: bool = True) -> Library:
+    """The generated functions: compiled (default) or through CasADi (``generated=False``)."""
+    manifest = read_manifest(manifest_path)
+    if check:
+        check_fresh(manifest)
+    defaults = _params.defaults()
+    if generated:
+        path = provenance.library_path(manifest["content_hash"])
+        if not path.exists():
+            raise StaleLibraryError(f"compiled library {path} not found: run `make codegen`")
+        lib = ctypes.CDLL(str(path))
+        lib.birthsim_hash.restype = ctypes.c_char_p
+        if lib.birthsim_hash().decode() != manifest["content_hash"]:
+            raise StaleLibraryError(f"{path} was built from other sources than generated/: run `make codegen`")
+        fns = {e["name"]: _CFunction(e, defaults, lib) for e in manifest["functions"]}
+        return Library(manifest, fns, True, cdll=lib, path=path)
+    from . import symbolic
+    built = symbolic.functions(manifest)
+    fns = {e["name"]: _CasadiFunction(e, defaults, built[e["name"]]) for e in manifest["functions"]}
+    return Library(manifest, fns, False)
