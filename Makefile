@@ -1,0 +1,47 @@
+# birthsim: every target sets itself up (virtual environment, install, codegen); all are idempotent.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+VALVE_MAP ?= data/valve/mpye5_m5_010b_synthetic.csv
+
+.PHONY: setup codegen codegen-check valve-map test run verify bench clean help
+
+help:
+	@echo "make run       set up, generate, compile, simulate the paper's scenarios (tables, figures in runs/)"
+	@echo "make test      set up, generate, compile, run the test suite"
+	@echo "make codegen   emit C into generated/ and compile build/lib/libbirthsim_<hash>.so"
+	@echo "make verify    audit the paper's printed equations (runs/verify/report.md)"
+	@echo "make bench     benchmarks (bench/)"
+	@echo "make valve-map re-synthesize the servovalve map file"
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet -e ".[test]"
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+codegen: $(STAMP)
+	$(PY) -m birthsim_codegen --valve-map $(VALVE_MAP)
+
+codegen-check: $(STAMP)
+	$(PY) -m birthsim_codegen --check --valve-map $(VALVE_MAP)
+
+valve-map: $(STAMP)
+	$(PY) -m birthsim_codegen.valve_map
+
+test: codegen
+	$(PY) -m pytest -q
+
+run: codegen
+	$(PY) -m birthsim.run --generated
+
+verify: codegen
+	$(PY) -m birthsim.verify --out runs/verify
+
+bench: codegen
+	$(PY) -m birthsim.bench
+
+clean:
+	rm -rf build runs $(VENV)
