@@ -36,6 +36,25 @@ static int plant_ok(const double *x, const double *p_plant) {
     return 1;
 }
 
+int birthsim_plant_advance(long n_sub, double h, const double *p_plant,
+                           double *x, const double *U, const double *fext)
+{
+    casadi_int iw[BIRTHSIM_SZ_IW];
+    casadi_real w[BIRTHSIM_SZ_W];
+    const casadi_real *arg[BIRTHSIM_SZ_ARG];
+    casadi_real *res[BIRTHSIM_SZ_RES];
+    double x_next[BIRTHSIM_NX];
+    long s;
+    if (n_sub < 1 || !(h > 0.0)) return BIRTHSIM_BAD_ARGS;
+    for (s = 0; s < n_sub; ++s) {
+        arg[0] = x; arg[1] = U; arg[2] = fext; arg[3] = &h; arg[4] = p_plant;
+        res[0] = x_next;
+        if (birthsim_plant_step(arg, res, iw, w, 0)) return BIRTHSIM_EVAL_FAILED;
+        memcpy(x, x_next, sizeof x_next);
+    }
+    return plant_ok(x, p_plant) ? BIRTHSIM_OK : BIRTHSIM_DIVERGED;
+}
+
 int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
                       const double *p_plant, const double *p_ctl,
                       double *x, double *xi,

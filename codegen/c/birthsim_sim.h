@@ -13,6 +13,13 @@ const char *birthsim_hash(void);
 int birthsim_log_width(void);
 
 /*
+ * Advance the plant alone by n_sub RK4 steps of h seconds with voltages U (4) and the
+ * end-effector force fext (2) held; x (12) in/out.  For real-time rig models.
+ */
+int birthsim_plant_advance(long n_sub, double h, const double *p_plant,
+                           double *x, const double *U, const double *fext);
+
+/*
  * Closed-loop run of n_periods control periods of n_sub plant steps of h seconds.
  * controller: 0 backstepping, 1 impedance.  x (12) and xi (2) are the initial plant
  * and controller states and hold the final ones on return.  ref (n_periods x 12),
