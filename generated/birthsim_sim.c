@@ -20,7 +20,7 @@
 #include "birthsim_sizes.h"
 #include "birthsim_sim.h"
 
-typedef int (*bsm_fn)(const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w, int mem);
+typedef birthsim_fn bsm_fn;
 
 const char *birthsim_hash(void) { return BIRTHSIM_HASH; }
 int birthsim_log_width(void) { return BIRTHSIM_LOG_WIDTH; }
@@ -34,6 +34,24 @@ static int plant_ok(const double *x, const double *p_plant) {
     if (fabs(x[0]) > BIRTHSIM_STROKE_FACTOR * p_plant[BIRTHSIM_P_L1]) return 0;
     if (fabs(x[1]) > BIRTHSIM_STROKE_FACTOR * p_plant[BIRTHSIM_P_L2]) return 0;
     return 1;
+}
+
+int birthsim_map(bsm_fn f, long n, int n_in, const long *in_stride, const double *const *in,
+                 int n_out, const long *out_stride, double *const *out)
+{
+    casadi_int iw[BIRTHSIM_SZ_IW];
+    casadi_real w[BIRTHSIM_SZ_W];
+    const casadi_real *arg[BIRTHSIM_SZ_ARG];
+    casadi_real *res[BIRTHSIM_SZ_RES];
+    long k;
+    int i;
+    if (n < 0 || n_in > BIRTHSIM_SZ_ARG || n_out > BIRTHSIM_SZ_RES) return BIRTHSIM_BAD_ARGS;
+    for (k = 0; k < n; ++k) {
+        for (i = 0; i < n_in; ++i) arg[i] = in[i] + k * in_stride[i];
+        for (i = 0; i < n_out; ++i) res[i] = out[i] + k * out_stride[i];
+        if (f(arg, res, iw, w, 0)) return BIRTHSIM_EVAL_FAILED;
+    }
+    return BIRTHSIM_OK;
 }
 
 int birthsim_plant_advance(long n_sub, double h, const double *p_plant,

@@ -2,6 +2,8 @@
 #ifndef BIRTHSIM_SIM_H
 #define BIRTHSIM_SIM_H
 
+#include "birthsim_gen.h"
+
 #define BIRTHSIM_OK 0
 #define BIRTHSIM_DIVERGED 1
 #define BIRTHSIM_EVAL_FAILED 2
@@ -11,6 +13,17 @@
 const char *birthsim_hash(void);
 /* Number of doubles in one log row of birthsim_simulate. */
 int birthsim_log_width(void);
+
+/* The signature of every generated function. */
+typedef int (*birthsim_fn)(const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w, int mem);
+
+/*
+ * Evaluate generated function f n times: call k reads input i at in[i] + k * in_stride[i]
+ * (stride 0: the same input for every call, e.g. the parameters) and writes output j at
+ * out[j] + k * out_stride[j].  One foreign call for a whole batch.
+ */
+int birthsim_map(birthsim_fn f, long n, int n_in, const long *in_stride, const double *const *in,
+                 int n_out, const long *out_stride, double *const *out);
 
 /*
  * Advance the plant alone by n_sub RK4 steps of h seconds with voltages U (4) and the

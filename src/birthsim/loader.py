@@ -100,6 +100,55 @@ class _Function:
     def __call__(self, **kwargs):
         return self._pack(self._eval(self._args(kwargs)))
 
+    def batch(self, **kwargs):
+        """Evaluate n times in one call: an input given with a leading axis of length n
+        varies per call, one given with its plain shape is shared (e.g. ``p``).
+
+        Returns arrays (or Outputs) with a leading axis n.  One foreign call in all.
+        """
+        n = None
+        per_call = {}
+        for name, (r, c) in self.inputs:
+            if name not in kwargs:
+                continue
+            a = np.asarray(kwargs[name], dtype=float)
+            if a.size != r * c:
+                if a.shape[0] * r * c != a.size:
+                    raise ValueError(f"{self.name}.batch(): input {name!r} of shape {a.shape} is neither "
+                                     f"{r}x{c} nor n x {r}x{c}")
+                if n is not None and a.shape[0] != n:
+                    raise ValueError(f"{self.name}.batch(): input {name!r} has {a.shape[0]} rows, others {n}")
+                n = a.shape[0]
+                per_call[name] = True
+        if n is None:
+            raise ValueError(f"{self.name}.batch(): no input has a leading batch axis")
+        shared = {k: v for k, v in kwargs.items() if k not in per_call}
+        flat = []
+        for name, (r, c) in self.inputs:
+            if name in per_call:
+                a = np.asarray(kwargs[name], dtype=float).reshape(n, -1) if c == 1 else \
+                    np.asarray(kwargs[name], dtype=float).reshape(n, r, c).transpose(0, 2, 1).reshape(n, -1)
+                flat.append((np.ascontiguousarray(a), r * c))
+            else:
+                flat.append((self._shared_arg(name, shared), 0))
+        outs = self._eval_batch(n, flat)
+        res = []
+        for o, (name, shape) in zip(outs, self.outputs):
+            s = _shape_out(shape)
+            res.append(o.reshape(n, shape[1], shape[0]).transpose(0, 2, 1) if len(s) == 2 else o.reshape((n,) + s))
+        if len(res) == 1:
+            return res[0]
+        return Outputs({n_: r for (n_, _), r in zip(self.outputs, res)})
+
+    def _shared_arg(self, name, shared):
+        r, c = dict(self.inputs)[name]
+        if name not in shared:
+            if name == "p":
+                return self._defaults
+            raise TypeError(f"{self.name}.batch() missing input {name!r}")
+        a = np.asarray(shared[name], dtype=float)
+        return np.ascontiguousarray(a.reshape(-1, order="F") if a.ndim == 2 else a.reshape(-1))
+
     def __repr__(self):
         return f"<birthsim function {self.__doc__}>"
 
@@ -150,6 +199,7 @@ class _CFunction(_Function):
             self._res[i] = a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
         self._iw = (_INT * n_iw)()
         self._w = (ctypes.c_double * n_w)()
+        self._map = lib.birthsim_map
 
     def _eval(self, args):
         for buf, a in zip(self._in, args):
@@ -157,6 +207,18 @@ class _CFunction(_Function):
         if self._f(self._arg, self._res, self._iw, self._w, 0):
             raise EvaluationError(f"{self.name}: generated code returned an error")
         return [o.copy() for o in self._out]
+
+    def _eval_batch(self, n, flat):
+        n_in, n_out = len(self.inputs), len(self.outputs)
+        ins = [np.ascontiguousarray(a, dtype=float).reshape(-1) for a, _ in flat]
+        outs = [np.zeros(n * r * c) for _, (r, c) in self.outputs]
+        in_p = (ctypes.POINTER(ctypes.c_double) * n_in)(*[a.ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for a in ins])
+        out_p = (ctypes.POINTER(ctypes.c_double) * n_out)(*[a.ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for a in outs])
+        in_s = (ctypes.c_long * n_in)(*[s for _, s in flat])
+        out_s = (ctypes.c_long * n_out)(*[r * c for _, (r, c) in self.outputs])
+        if self._map(self._f, n, n_in, in_s, in_p, n_out, out_s, out_p):
+            raise EvaluationError(f"{self.name}: generated code returned an error in a batch")
+        return outs
 
 
 class _CasadiFunction(_Function):
@@ -169,6 +231,19 @@ class _CasadiFunction(_Function):
     def _eval(self, args):
         res = self._f.call([np.reshape(a, (r, c), order="F") for a, (_, (r, c)) in zip(args, self.inputs)])
         return [np.asarray(o, dtype=float).reshape(-1, order="F") for o in res]
+
+    def _eval_batch(self, n, flat):
+        fm = self._f.map(n)
+        args = []
+        for (a, stride), (_, (r, c)) in zip(flat, self.inputs):
+            a = np.asarray(a, float).reshape(n, r * c) if stride else np.tile(np.asarray(a, float).reshape(r * c, 1), n).T
+            args.append(a.reshape(n, c, r).transpose(2, 0, 1).reshape(r, n * c) if c > 1 else a.T)
+        res = fm.call(args)
+        outs = []
+        for o, (_, (r, c)) in zip(res, self.outputs):
+            o = np.asarray(o, float)                       # r x (c n), column blocks per call
+            outs.append(o.reshape(r, n, c).transpose(1, 2, 0).reshape(-1) if c > 1 else o.T.reshape(-1))
+        return outs
 
 
 class Library:
