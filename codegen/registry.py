@@ -176,23 +176,23 @@ def _plant_energy(c):
 
 
 def _cm_rhs(c):
-    X, u = _sym("X", 8), _sym("u", 4)
-    return c.fn("control_model_rhs", {"X": X, "u": u}, {"Xdot": cm.rhs(X, u, c.P)})
+    X, u, sgn = _sym("X", 8), _sym("u", 4), _sym("sgn", 2)
+    return c.fn("control_model_rhs", {"X": X, "u": u, "sgn": sgn}, {"Xdot": cm.rhs(X, u, c.P, sgn)})
 
 
 def _virtual(c):
-    X, ref, C, xi = _sym("X", 8), _sym("ref", bs.N_REF), _sym("C", 4), _sym("xi", 2)
+    X, ref, C, xi, sgn = _sym("X", 8), _sym("ref", bs.N_REF), _sym("C", 4), _sym("xi", 2), _sym("sgn", 2)
     U = _sym("U", 4)
-    d = bs.derive(X, U, ref, C, xi, c.P)
-    return c.fn("virtual_controls", {"X": X, "ref": ref, "C": C},
+    d = bs.derive(X, U, ref, C, xi, sgn, c.P)
+    return c.fn("virtual_controls", {"X": X, "ref": ref, "C": C, "sgn": sgn},
                 {"F2s": d["F2s"], "dF2s": d["dF2s"], "F1s": d["F1s"], "dF1s": d["dF1s"]})
 
 
 def _laws(c):
-    X, ref, C, xi = _sym("X", 8), _sym("ref", bs.N_REF), _sym("C", 4), _sym("xi", 2)
+    X, ref, C, xi, sgn = _sym("X", 8), _sym("ref", bs.N_REF), _sym("C", 4), _sym("xi", 2), _sym("sgn", 2)
     U = _sym("U", 4)
-    d = bs.derive(X, U, ref, C, xi, c.P)
-    return c.fn("backstepping_laws", {"X": X, "ref": ref, "C": C, "xi": xi},
+    d = bs.derive(X, U, ref, C, xi, sgn, c.P)
+    return c.fn("backstepping_laws", {"X": X, "ref": ref, "C": C, "xi": xi, "sgn": sgn},
                 {"z": d["z"], "u": d["u"], "V": bs.lyapunov(d["z"], xi, c.P)})
 
 

@@ -20,6 +20,14 @@ Step by step (cylinder 2, then cylinder 1; X, U as in :mod:`control_model`):
    dz7/dt = -C7 z7 - K_i7 z7i - g6 z6     (g6 = d(dv1/dt)/dF_pneu1)           (45)-(49)
 8. z8 = K_pneu1 - K_pneud1;  q_mT1 solves  dz8/dt = -C8 z8          (50)-(54)
 
+Coulomb friction.  The friction compensation contains F_ci sgn(v_i); its time derivative
+is a Dirac pulse at v_i = 0 (or, smoothed, a gain F_ci / v_sgn that amplifies every
+acceleration).  As the paper does (b_2 = F_v2 in eq. 31, NOTES 1), the sign is held
+constant when differentiating: it enters the derivation as a separate input ``sgn`` =
+(sgn v1, sgn v2), evaluated (smoothed by tanh(v / ctl_v_sgn)) from the measured
+velocities.  Differentiating the smoothed sign instead destabilises cylinder 1 under the
+disturbance scenario (measured: |z5| grows to the end stop within 2 s).
+
 The Lyapunov weights are all 1 (as V1 of eq. 32); with them the sum V of eq. (55) has
 dV/dt = -sum C_i z_i^2 (eq. 56).  The gains C1, C2, C5, C6 come from the tuning of
 section 6 and are inputs here, held constant in the derivatives (as in Appendix A).
@@ -62,10 +70,11 @@ def _dt(expr, X, Xdot, ref, refdot):
     return ca.jtimes(expr, X, Xdot) + ca.jtimes(expr, ref, refdot)
 
 
-def derive(X, U, ref, C, xi, P: ParamView) -> dict:
-    """The laws of section 5 as expressions in symbols X (8), U (4), ref (12), C (4), xi (2).
+def derive(X, U, ref, C, xi, sgn, P: ParamView) -> dict:
+    """The laws of section 5 as expressions in symbols X (8), U (4), ref (12), C (4), xi (2), sgn (2).
 
-    ``C = (C1, C2, C5, C6)``; ``xi = (z3i, z7i)``.  X, U, ref must be pure symbols.
+    ``C = (C1, C2, C5, C6)``; ``xi = (z3i, z7i)``; ``sgn`` = (sgn v1, sgn v2) of the
+    Coulomb friction, held constant in the derivatives.  X, U, ref must be pure symbols.
     Returns a dict with z1..z8, the virtual controls and their derivatives, and the real
     controls u = (q_mA2, q_mT2, q_mA1, q_mT1) as functions of (X, ref, C, xi).
     """
@@ -73,7 +82,7 @@ def derive(X, U, ref, C, xi, P: ParamView) -> dict:
     y2, v2, F2, K2, y1, v1, F1, K1 = (X[i] for i in range(8))
     yd1, vd1, ad1, yd2, vd2, ad2 = ref[0], ref[1], ref[2], ref[4], ref[5], ref[6]
     Kd1, dKd1, Kd2, dKd2 = ref[8], ref[9], ref[10], ref[11]
-    Xdot = cm.rhs(X, U, P)
+    Xdot = cm.rhs(X, U, P, sgn)
     refdot = ref_rate(ref)
     not_differentiated = ca.vertcat(ref[3], ref[7], ref[9], ref[11])
 

@@ -107,13 +107,22 @@ def pneumatic_FK_rates(y, v, F, K, q_A, q_T, S_p, S_n, l, k, rT):
     return _pneumatic_rates_exact()(y, v, F, K, q_A, q_T, S_p, S_n, l, k, rT)
 
 
-def reduced_mechanics(X, P: ParamView):
+def coulomb_direction(X, P: ParamView):
+    """(sgn v1, sgn v2) of the friction model, smoothed: tanh(v_i / ctl_v_sgn)."""
+    return ca.vertcat(smooth_sign(X[5], P.ctl_v_sgn), smooth_sign(X[1], P.ctl_v_sgn))
+
+
+def reduced_mechanics(X, P: ParamView, sgn=None):
     """dv2/dt and dv1/dt of the control model: eq. (5) with the M, C, G of eq. (18), F_e = 0.
 
     Eq. (18): M11 = M r2^2 / (d6^2 cos th5), M22 = M, C1 = 2 M r2 r2dot r4dot / (d6^2 cos th5),
     C2 = 0, G1 = -M g r2 sin th1 / (d6 cos th5), G2 = 0; theta1 and cos(theta5) from
-    eqs. (2), (7) (exact in y1).  Friction as in eq. (9) with sgn -> tanh(v / ctl_v_sgn).
+    eqs. (2), (7) (exact in y1).  Friction as in eq. (9); ``sgn`` = (sgn v1, sgn v2), by
+    default :func:`coulomb_direction`.  The controllers pass it as a separate signal so
+    that its time derivative is taken as zero (see :mod:`backstepping`).
     """
+    if sgn is None:
+        sgn = coulomb_direction(X, P)
     y2, v2, F2, y1, v1, F1 = X[0], X[1], X[2], X[4], X[5], X[6]
     q = ca.vertcat(y1, y2)
     r2 = y2 + P.k2
@@ -121,8 +130,8 @@ def reduced_mechanics(X, P: ParamView):
     _, c5 = kin.cos_terms(q, P)
     Fext1 = P.P_atm * (P.S_p1 - P.S_n1)
     Fext2 = P.P_atm * (P.S_p2 - P.S_n2)
-    Ff1 = P.F_c1 * smooth_sign(v1, P.ctl_v_sgn) + P.F_v1 * v1
-    Ff2 = P.F_c2 * smooth_sign(v2, P.ctl_v_sgn) + P.F_v2 * v2
+    Ff1 = P.F_c1 * sgn[0] + P.F_v1 * v1
+    Ff2 = P.F_c2 * sgn[1] + P.F_v2 * v2
     M11 = P.M * r2**2 / (P.d6**2 * c5)
     C1 = 2 * P.M * r2 * v2 * v1 / (P.d6**2 * c5)
     G1 = -P.M * P.g * r2 * ca.sin(theta1) / (P.d6 * c5)
@@ -131,9 +140,9 @@ def reduced_mechanics(X, P: ParamView):
     return dv2, dv1
 
 
-def rhs(X, U, P: ParamView):
+def rhs(X, U, P: ParamView, sgn=None):
     """dX/dt of the strict-feedback form (21)."""
-    dv2, dv1 = reduced_mechanics(X, P)
+    dv2, dv1 = reduced_mechanics(X, P, sgn)
     rT = P.r * P.ctl_T
     dF2, dK2 = pneumatic_FK_rates(X[0], X[1], X[2], X[3], U[0], U[1], P.S_p2, P.S_n2, P.l2, P.ctl_k, rT)
     dF1, dK1 = pneumatic_FK_rates(X[4], X[5], X[6], X[7], U[2], U[3], P.S_p1, P.S_n1, P.l1, P.ctl_k, rT)

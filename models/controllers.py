@@ -53,15 +53,16 @@ class _Symbols:
         self.ref = ca.SX.sym("ref", bs.N_REF)
         self.C = ca.SX.sym("C", 4)
         self.xi = ca.SX.sym("xi", 2)
+        self.sgn = ca.SX.sym("sgn", 2)
 
 
 def backstepping_laws(P: ParamView, p):
-    """A CasADi function (X, ref, C, xi, p) -> (z, u, F2s, dF2s, F1s, dF1s) of section 5."""
+    """A CasADi function (X, ref, C, xi, sgn, p) -> (z, u, F2s, dF2s, F1s, dF1s) of section 5."""
     s = _Symbols()
-    d = bs.derive(s.X, s.U, s.ref, s.C, s.xi, P)
-    return ca.Function("backstepping_laws", [s.X, s.ref, s.C, s.xi, p],
+    d = bs.derive(s.X, s.U, s.ref, s.C, s.xi, s.sgn, P)
+    return ca.Function("backstepping_laws", [s.X, s.ref, s.C, s.xi, s.sgn, p],
                        [d["z"], d["u"], d["F2s"], d["dF2s"], d["F1s"], d["dF1s"]],
-                       ["X", "ref", "C", "xi", "p"], ["z", "u", "F2s", "dF2s", "F1s", "dF1s"])
+                       ["X", "ref", "C", "xi", "sgn", "p"], ["z", "u", "F2s", "dF2s", "F1s", "dF1s"])
 
 
 def backstepping(table: valve.ValveTable, meas, ref, sched, xi, P: ParamView, p):
@@ -69,7 +70,7 @@ def backstepping(table: valve.ValveTable, meas, ref, sched, xi, P: ParamView, p)
     laws = backstepping_laws(P, p)
     C, K_cl, _ = scheduled_gains(ref, sched, P)
     X = cm.state_from_measurements(meas, P)
-    z, u_AT, *_ = laws(X, ref, C, xi, p)
+    z, u_AT, *_ = laws(X, ref, C, xi, cm.coulomb_direction(X, P), p)
     q_req, U, q_sat = output_stage(table, meas, u_AT, P)
     xi_dot = ca.vertcat(z[2], z[6])
     return dict(U=U, xi_dot=xi_dot, z=z, u_AT=u_AT, q_req=q_req, q_sat=q_sat,
