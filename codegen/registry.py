@@ -44,7 +44,8 @@ class Context:
     def fn(self, name, inputs: dict, outputs: dict) -> ca.Function:
         ins = list(inputs.values()) + [self.p]
         names = list(inputs.keys()) + ["p"]
-        return ca.Function(name, ins, [ca.densify(ca.SX(o)) for o in outputs.values()], names, list(outputs.keys()))
+        return ca.Function(name, ins, [ca.densify(ca.SX(o)) for o in outputs.values()], names, list(outputs.keys()),
+                           {"cse": True})
 
 
 def _sym(name, n, m=1):
@@ -163,7 +164,19 @@ def _rk4_mx(name, rhs_fn: ca.Function, input_names):
 
 
 def _plant_step(c):
-    return _rk4_mx("plant_step", _plant_rhs(c), ["U"])
+    """One RK4 step with the valve flows read from the map once, at the start of the step.
+
+    The map lookups cost twice the rest of the right-hand side; holding the four chamber
+    flows over one 0.1 ms sub-step (while the pressures, the temperatures and the
+    mechanics are integrated by RK4) changes the flows by far less than the map's own
+    resolution (dP over a step is a few hundred Pa) and halves the simulation time.
+    """
+    flows = _valve_flow(c)
+    step = _rk4_mx("plant_step_flows", _plant_rhs_flows(c), ["q_m"])
+    x = ca.MX.sym("x", plant.N_STATE)
+    U, F, h, p = ca.MX.sym("U", 4), ca.MX.sym("F_cart", 2), ca.MX.sym("h"), ca.MX.sym("p", c.p.numel())
+    q = flows(U, x[4:8], p)
+    return ca.Function("plant_step", [x, U, F, h, p], [step(x, q, F, h, p)], ["x", "U", "F_cart", "h", "p"], ["x_next"])
 
 
 def _plant_step_flows(c):
@@ -245,7 +258,7 @@ SPECS: tuple[Spec, ...] = (
     Spec("valve_voltage", "3.4 (inverse)", "inverse map, saturated", _valve_voltage),
     Spec("plant_rhs", "5, 8-11", "plant state derivative with the valve map", _plant_rhs),
     Spec("plant_rhs_flows", "5, 8-11", "plant state derivative for given chamber flows", _plant_rhs_flows),
-    Spec("plant_step", "5, 8-11", "one RK4 step of the plant", _plant_step),
+    Spec("plant_step", "5, 8-11", "one RK4 step of the plant, valve flows held over the step", _plant_step),
     Spec("plant_step_flows", "5, 8-11", "one RK4 step for given chamber flows", _plant_step_flows),
     Spec("plant_energy", "-", "mechanical + pneumatic energy", _plant_energy),
     Spec("control_model_rhs", "13-21", "the strict-feedback control model", _cm_rhs),

@@ -82,11 +82,16 @@ def impedance(table: valve.ValveTable, meas, ref, sched, xi, P: ParamView, p):
 
     The paper's Fig. 7 is not in the text; this is the design used here, stated fully:
 
-    - outer loop, per cylinder i, a spring-damper about the reference plus the static
-      forces (atmosphere on the rod, eq. 8, and gravity G(q) of eq. 9), no force sensor::
+    - outer loop, per cylinder i, a spring-damper about the reference plus the model
+      forces (atmosphere on the rod, eq. 8, gravity G(q) of eq. 9, and the friction D of
+      eq. 9 scaled by ``ctl_imp_friction``), no force sensor::
 
-          F_di = F_pext_i + G_i(q) - K_cl_i (y_i - y_di) - B_cl_i (v_i - v_di)
+          F_di = F_pext_i + G_i(q) + c_f D_i(v) - K_cl_i (y_i - y_di) - B_cl_i (v_i - v_di)
 
+      Friction compensation is not stated in the paper; without it (c_f = 0) Coulomb
+      friction holds the pistons short of F/K_cl during the slow end of each disturbance
+      plateau and the measured stiffness of Table 4 comes out 10-70 % high, where the
+      paper finds the two controllers alike (section 7.2);
       with K_cl_i from eq. (67) at the reference position and B_cl_i from the schedule;
     - inner pneumatic force loop through the A-T transform: PI on the force error with the
       compression term of (16) compensated, no feedforward of dF_di/dt (that is what makes
@@ -107,9 +112,12 @@ def impedance(table: valve.ValveTable, meas, ref, sched, xi, P: ParamView, p):
     G = dynamics.gravity(q, P)
     Fext1 = P.P_atm * (P.S_p1 - P.S_n1)
     Fext2 = P.P_atm * (P.S_p2 - P.S_n2)
-    F1d = Fext1 + G[0] - K_cl[0] * (meas[0] - ref[0]) - B_of(sched, 0) * (meas[2] - ref[1])
-    F2d = Fext2 + G[1] - K_cl[1] * (meas[1] - ref[4]) - B_of(sched, 1) * (meas[3] - ref[5])
     y2, v2, F2, K2, y1, v1, F1, K1 = (X[i] for i in range(8))
+    sgn = cm.coulomb_direction(X, P)
+    Ff1 = P.ctl_imp_friction * (P.F_c1 * sgn[0] + P.F_v1 * v1)
+    Ff2 = P.ctl_imp_friction * (P.F_c2 * sgn[1] + P.F_v2 * v2)
+    F1d = Fext1 + G[0] + Ff1 - K_cl[0] * (meas[0] - ref[0]) - B_of(sched, 0) * (meas[2] - ref[1])
+    F2d = Fext2 + G[1] + Ff2 - K_cl[1] * (meas[1] - ref[4]) - B_of(sched, 1) * (meas[3] - ref[5])
     e = ca.vertcat(y2 - ref[4], v2 - ref[5], F2 - F2d, K2 - ref[10],
                    y1 - ref[0], v1 - ref[1], F1 - F1d, K1 - ref[8])
     rT = P.r * P.ctl_T

@@ -8,7 +8,9 @@ Inputs: ``u`` = the four valve voltages (U_p1, U_n1, U_p2, U_n2) in V (one valve
 chamber, 5 V closed), ``F_cart`` = (F_ex, F_ey) applied at the end effector (N).
 
 The integrator is a classical fixed-step RK4 written out symbolically (the CasADi
-``integrator`` cannot be code-generated); the voltages and forces are held over a step.
+``integrator`` cannot be code-generated); the voltages and forces are held over a step,
+and the simulator's step (``plant_step`` in the registry) also holds the four valve
+flows, read from the map at the start of each 0.1 ms step.
 """
 from __future__ import annotations
 

@@ -127,18 +127,27 @@ class ValveTable:
         # CasADi's linear interpolant takes values with the first grid dimension fastest.
         if getattr(self, "_fwd", None) is None:
             self._fwd = ca.interpolant("valve_map", "linear", [self.U.tolist(), self.P.tolist()],
-                                       self.Q.reshape(-1).tolist())
+                                       self.Q.reshape(-1).tolist(), _lookup(self.U, self.P))
         return self._fwd
 
     def inverse_interpolants(self):
         if getattr(self, "_inv", None) is not None:
             return self._inv
         inv = ca.interpolant("valve_map_inv", "linear", [self.s.tolist(), self.inv_P.tolist()],
-                             self.inv_U.reshape(-1).tolist())
-        qmax = ca.interpolant("valve_qmax", "linear", [self.inv_P.tolist()], self.q_max.tolist())
-        qmin = ca.interpolant("valve_qmin", "linear", [self.inv_P.tolist()], self.q_min.tolist())
+                             self.inv_U.reshape(-1).tolist(), _lookup(self.s, self.inv_P))
+        qmax = ca.interpolant("valve_qmax", "linear", [self.inv_P.tolist()], self.q_max.tolist(), _lookup(self.inv_P))
+        qmin = ca.interpolant("valve_qmin", "linear", [self.inv_P.tolist()], self.q_min.tolist(), _lookup(self.inv_P))
         self._inv = (inv, qmax, qmin)
         return self._inv
+
+
+def _lookup(*grids) -> dict:
+    """Interpolant options: O(1) index lookup on uniform grids, binary search otherwise."""
+    modes = []
+    for g in grids:
+        d = np.diff(np.asarray(g, float))
+        modes.append("exact" if np.allclose(d, d[0], rtol=1e-9, atol=0) else "binary")
+    return {"lookup_mode": modes}
 
 
 def map_flow(table: ValveTable, u, p_ch):

@@ -46,7 +46,7 @@ _TYPED = {
     "kpneu": {
         "constant": {"K1": _NUM, "K2": _NUM},
         "random_steps": {"K1_0": _NUM, "K2_0": _NUM, "K1_range": list, "K2_range": list,
-                         "hold": _NUM, "tau": _NUM},
+                         "t_first": _NUM, "hold": _NUM, "tau": _NUM},
     },
     "schedule": {
         "constant": {"K_clx": _NUM, "K_cly": _NUM, "B_cl1": _NUM, "B_cl2": _NUM},

@@ -67,7 +67,7 @@ def kpneu_reference(sc: Scenario, t: np.ndarray):
     rng = np.random.default_rng(sc.seed)
     if not (k["hold"] > 0 and k["tau"] > 0):
         raise ScenarioError(f"{sc.source}: kpneu.hold and kpneu.tau must be positive")
-    times = np.arange(k["hold"], sc.duration, k["hold"])
+    times = np.arange(k["t_first"], sc.duration, k["hold"])
     for j, (K0, rng_ab) in enumerate(((k["K1_0"], k["K1_range"]), (k["K2_0"], k["K2_range"]))):
         if len(rng_ab) != 2 or not rng_ab[0] < rng_ab[1]:
             raise ScenarioError(f"{sc.source}: kpneu.K{j + 1}_range = {rng_ab} must be [low, high]")

@@ -1,0 +1,73 @@
+"""What a run shows: tracking errors (Fig. 8) and measured closed-loop stiffness (Table 4, eq. B.1)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .sim import Result
+
+
+def tracking(lib, res: Result) -> dict:
+    """Cartesian errors after the settling window (mm) and pneumatic stiffness errors (N/m)."""
+    sc = res.scenario
+    keep = res.t >= sc.settle
+    e = res.pos[keep] - res.inputs.jet[: res.n, :, 0][keep]
+    q = res.log[keep][:, 0:2]
+    P = res.log[keep][:, 4:8]
+    K = lib.k_pneu.batch(q=q, P=P, p=sc.p_ctl())
+    Kd = res.inputs.ref[: res.n][keep][:, [8, 10]]
+    eK = K - Kd
+    rms = lambda a: float(np.sqrt(np.mean(a**2)))
+    return {"rms_x_mm": 1e3 * rms(e[:, 0]), "rms_y_mm": 1e3 * rms(e[:, 1]),
+            "max_x_mm": 1e3 * float(np.abs(e[:, 0]).max()), "max_y_mm": 1e3 * float(np.abs(e[:, 1]).max()),
+            "rms_kpneu1": rms(eK[:, 0]), "rms_kpneu2": rms(eK[:, 1])}
+
+
+def stiffness(res: Result) -> list[dict]:
+    """One entry per disturbance plateau: eq. (B.1) on the plateau's measurement window.
+
+    K_meas = mean(F) / mean(displacement from the reference), per loaded axis; the error
+    is (K_meas - K_set) / K_set in percent.  Axes not loaded are null.
+    """
+    out = []
+    t = res.t
+    for pl in res.inputs.plateaus:
+        w = (t >= pl.t_start) & (t < pl.t_end)
+        if not w.any():
+            continue
+        d = res.pos[w] - res.inputs.jet[: res.n, :, 0][w]
+        F = res.inputs.fext[: res.n][w]
+        entry = {"index": pl.index, "direction": pl.direction, "t_start": pl.t_start, "t_end": pl.t_end,
+                 "K_set_x": pl.K_set_x, "K_set_y": pl.K_set_y, "B_cl1": pl.B_cl1, "B_cl2": pl.B_cl2,
+                 "F_x": float(F[:, 0].mean()), "F_y": float(F[:, 1].mean()),
+                 "dx_mm": 1e3 * float(d[:, 0].mean()), "dy_mm": 1e3 * float(d[:, 1].mean())}
+        for ax, i in (("x", 0), ("y", 1)):
+            if ax in pl.direction:
+                K = float(F[:, i].mean() / d[:, i].mean())
+                Kset = pl.K_set_x if ax == "x" else pl.K_set_y
+                entry[f"K_meas_{ax}"] = K
+                entry[f"err_{ax}_pct"] = 100.0 * (K - Kset) / Kset
+            else:
+                entry[f"K_meas_{ax}"] = None
+                entry[f"err_{ax}_pct"] = None
+        out.append(entry)
+    return out
+
+
+def expected_positions(lib, res: Result):
+    """Eq. (68): joint and Cartesian positions expected from the set stiffnesses.
+
+    y_iexp = y_di + F_ei / K_cli with F_e = J^T (F_ex, F_ey) (eq. 66) at the reference,
+    x_cexp = x_cd + F_ex / K_clx, y_cexp = y_cd + F_ey / K_cly.
+    """
+    p = res.scenario.p_ctl()
+    n = res.n
+    ref = res.inputs.ref[:n]
+    q_d = ref[:, [0, 4]]
+    J = lib.jacobian.batch(q=q_d, p=p)
+    F = res.inputs.fext[:n]
+    Fe = np.einsum("nij,ni->nj", J, F)                      # J^T F
+    K_cl = res.log[:, [res.columns.index("K_cl1"), res.columns.index("K_cl2")]]
+    y_exp = q_d + Fe / K_cl
+    sched = res.inputs.sched[:n]
+    c_exp = res.inputs.jet[:n, :, 0] + F / sched[:, :2]
+    return y_exp, c_exp

@@ -1,0 +1,167 @@
+"""Tables as the paper lays them out, and the figures a reader compares with Figs. 8 and 9."""
+from __future__ import annotations
+
+import numpy as np
+
+from birthsim_models import params as _params
+
+# Table 4 of the paper (simulation, section 7.2): per controller and disturbance
+# direction, for K_set = 1500, 2250, 3000 N/m: displacement (mm), measured stiffness
+# (N/m) and error (%).  "xy" is the diagonal disturbance.  Typed from the paper's text.
+PAPER_TABLE4 = {
+    "backstepping": {
+        ("y", "y"): {"d_mm": [33.08, 22.29, 16.58], "K": [1511, 2243, 3001], "err": [0.77, -0.30, 0.04]},
+        ("x", "x"): {"d_mm": [-33, -22, -16.6], "K": [1515, 2273, 3012], "err": [1.01, 1.01, 0.40]},
+        ("xy", "y"): {"d_mm": [36.75, 23.64, 17.5], "K": [1361, 2115, 2857], "err": [-9.30, -6.00, -4.76]},
+        ("xy", "x"): {"d_mm": [-32.8, -22.1, -16.4], "K": [1524, 2262, 3049], "err": [1.63, 0.55, 1.63]},
+    },
+    "impedance": {
+        ("y", "y"): {"d_mm": [33.7, 22.29, 16.66], "K": [1483, 2243, 3001], "err": [-1.09, -0.30, 0.04]},
+        ("x", "x"): {"d_mm": [-33, -22, -16.6], "K": [1515, 2273, 3012], "err": [1.01, 1.01, 0.40]},
+        ("xy", "y"): {"d_mm": [37.06, 23.85, 17.5], "K": [1349, 2096, 2857], "err": [-10.06, -6.83, -4.76]},
+        ("xy", "x"): {"d_mm": [-32.8, -22, -16.4], "K": [1524, 2273, 3049], "err": [1.63, 1.01, 1.63]},
+    },
+}
+_ROWS = ((("y", "y"), "F_y only (up)"), (("x", "x"), "F_x only (left)"),
+         (("xy", "y"), "both, y axis"), (("xy", "x"), "both, x axis"))
+
+
+def table4(summary: dict) -> str:
+    """Table 4 layout: ours next to the paper's, one block per controller and damping set."""
+    lines = []
+    for ctl in ("backstepping", "impedance"):
+        st = (summary.get(ctl) or {}).get("stiffness")
+        if not st:
+            continue
+        dampings = sorted({(e["B_cl1"], e["B_cl2"]) for e in st})
+        for B in dampings:
+            rows = [e for e in st if (e["B_cl1"], e["B_cl2"]) == B]
+            lines.append(f"\nTable 4 ({ctl}, B_cl1 = {B[0]:g}, B_cl2 = {B[1]:g} N s/m)"
+                         + ("   [paper values in brackets]" if B == dampings[0] else ""))
+            lines.append(f"{'disturbance':18s} {'axis':4s} {'K_set':>7s} {'disp mm':>16s} {'K_meas N/m':>18s} {'err %':>16s}")
+            for key, label in _ROWS:
+                direction, axis = key
+                sel = sorted((e for e in rows if e["direction"] == direction), key=lambda e: e[f"K_set_{axis}"])
+                paper = PAPER_TABLE4[ctl][key] if B == dampings[0] else None
+                for j, e in enumerate(sel):
+                    K, err, d = e[f"K_meas_{axis}"], e[f"err_{axis}_pct"], e[f"d{axis}_mm"]
+                    pv = (lambda k: f" [{paper[k][j]:>7g}]") if paper and j < 3 else (lambda k: "")
+                    lines.append(f"{label:18s} {axis:4s} {e[f'K_set_{axis}']:7.0f} {d:8.2f}{pv('d_mm'):>8s} "
+                                 f"{K:8.0f}{pv('K'):>10s} {err:7.2f}{pv('err'):>9s}")
+    return "\n".join(lines)
+
+
+def tracking_table(summary: dict) -> str:
+    lines = ["\nTracking (section 7.1, after the settling window)",
+             f"{'controller':14s} {'rms x mm':>9s} {'rms y mm':>9s} {'max x mm':>9s} {'max y mm':>9s} "
+             f"{'rms eK1 N/m':>12s} {'rms eK2 N/m':>12s}"]
+    for ctl in ("backstepping", "impedance"):
+        tr = (summary.get(ctl) or {}).get("tracking")
+        if tr:
+            lines.append(f"{ctl:14s} {tr['rms_x_mm']:9.3f} {tr['rms_y_mm']:9.3f} {tr['max_x_mm']:9.3f} "
+                         f"{tr['max_y_mm']:9.3f} {tr['rms_kpneu1']:12.1f} {tr['rms_kpneu2']:12.1f}")
+    return "\n".join(lines)
+
+
+def workspace_outline(lib, p, n=200):
+    """The image of the joint-space rectangle (strokes) under the FKM, as a closed polygon."""
+    l1, l2 = p[_params.INDEX["l1"]], p[_params.INDEX["l2"]]
+    s = np.linspace(-1, 1, n)
+    edges = [np.c_[s * l1 / 2, -np.full(n, l2 / 2)], np.c_[np.full(n, l1 / 2), s * l2 / 2],
+             np.c_[-s * l1 / 2, np.full(n, l2 / 2)], np.c_[-np.full(n, l1 / 2), -s * l2 / 2]]
+    q = np.vstack(edges)
+    return lib.fkm.batch(q=q, p=p)
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def figure8(lib, results: dict, path) -> None:
+    """Fig. 8: positions and references, pneumatic stiffness tracking, errors, x-y path over the workspace."""
+    plt = _plt()
+    fig, ax = plt.subplots(2, 2, figsize=(12, 8))
+    styles = {"backstepping": ("tab:blue", "bs"), "impedance": ("tab:red", "cimp")}
+    any_res = next(iter(results.values()))
+    t = any_res.t
+    ref = any_res.inputs.jet[: any_res.n, :, 0]
+    ax[0, 0].plot(t, 1e3 * ref[:, 0], "k--", lw=1, label="x_cd")
+    ax[0, 0].plot(t, 1e3 * ref[:, 1], "k:", lw=1, label="y_cd")
+    for ctl, r in results.items():
+        c, tag = styles[ctl]
+        ax[0, 0].plot(r.t, 1e3 * r.pos[:, 0], color=c, lw=1, label=f"x_c {tag}")
+        ax[0, 0].plot(r.t, 1e3 * r.pos[:, 1], color=c, lw=1, ls="-.", label=f"y_c {tag}")
+        K = lib.k_pneu.batch(q=r.log[:, 0:2], P=r.log[:, 4:8], p=r.scenario.p_ctl())
+        ax[0, 1].plot(r.t, K[:, 0], color=c, lw=1, label=f"K_pneu1 {tag}")
+        ax[0, 1].plot(r.t, K[:, 1], color=c, lw=1, ls="-.", label=f"K_pneu2 {tag}")
+        e = r.pos - r.inputs.jet[: r.n, :, 0]
+        ax[1, 0].plot(r.t, 1e3 * e[:, 0], color=c, lw=1, label=f"e_x {tag}")
+        ax[1, 0].plot(r.t, 1e3 * e[:, 1], color=c, lw=1, ls="-.", label=f"e_y {tag}")
+        ax[1, 1].plot(1e3 * r.pos[:, 0], 1e3 * r.pos[:, 1], color=c, lw=1, label=tag)
+    Kd = any_res.inputs.ref[: any_res.n][:, [8, 10]]
+    ax[0, 1].plot(t, Kd[:, 0], "k--", lw=1, label="K_pneud1")
+    ax[0, 1].plot(t, Kd[:, 1], "k:", lw=1, label="K_pneud2")
+    ws = workspace_outline(lib, any_res.scenario.p_plant())
+    ax[1, 1].plot(1e3 * ws[:, 0], 1e3 * ws[:, 1], color="0.6", lw=1, label="workspace")
+    ax[1, 1].plot(1e3 * ref[:, 0], 1e3 * ref[:, 1], "k--", lw=1, label="reference")
+    ax[1, 1].set_aspect("equal", adjustable="datalim")
+    titles = ["(a) Cartesian positions [mm]", "(b) pneumatic stiffness [N/m]", "(c) Cartesian errors [mm]",
+              "(d) path in the x-y plane [mm]"]
+    for a, ttl in zip(ax.flat, titles):
+        a.set_title(ttl, fontsize=10)
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7, ncol=2)
+    for a in ax.flat[:3]:
+        a.set_xlabel("t [s]")
+    ax[1, 1].set_xlabel("x_c [mm]")
+    ax[1, 1].set_ylabel("y_c [mm]")
+    fig.suptitle(f"Position and pneumatic stiffness tracking ({any_res.scenario.name}, paper Fig. 8)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def figure9(lib, results: dict, path) -> None:
+    """Fig. 9: forces and K/B schedule, Cartesian positions, x-y plane, joint positions with eq. (68)."""
+    from .metrics import expected_positions
+    plt = _plt()
+    fig, ax = plt.subplots(2, 2, figsize=(12, 8))
+    styles = {"backstepping": ("tab:blue", "bs"), "impedance": ("tab:red", "cimp")}
+    any_res = next(iter(results.values()))
+    t = any_res.t
+    F = any_res.inputs.fext[: any_res.n]
+    S = any_res.inputs.sched[: any_res.n]
+    ax[0, 0].plot(t, F[:, 0], "k", lw=1, label="F_ex [N]")
+    ax[0, 0].plot(t, F[:, 1], "k--", lw=1, label="F_ey [N]")
+    a2 = ax[0, 0].twinx()
+    a2.plot(t, S[:, 0], "tab:green", lw=1, label="K_clx = K_cly [N/m]")
+    a2.plot(t, 10 * S[:, 2], "tab:purple", lw=1, label="10 B_cl1 [N s/m]")
+    a2.plot(t, 10 * S[:, 3], "tab:orange", lw=1, label="10 B_cl2 [N s/m]")
+    a2.legend(fontsize=7, loc="lower right")
+    for ctl, r in results.items():
+        c, tag = styles[ctl]
+        keep = r.t >= r.scenario.settle
+        ax[0, 1].plot(r.t, 1e3 * r.pos[:, 0], color=c, lw=1, label=f"x_c {tag}")
+        ax[0, 1].plot(r.t, 1e3 * r.pos[:, 1], color=c, lw=1, ls="-.", label=f"y_c {tag}")
+        ax[1, 0].plot(1e3 * r.pos[keep, 0], 1e3 * r.pos[keep, 1], color=c, lw=1, label=tag)
+        ax[1, 1].plot(r.t, 1e3 * r.log[:, 0], color=c, lw=1, label=f"y1 {tag}")
+        ax[1, 1].plot(r.t, 1e3 * r.log[:, 1], color=c, lw=1, ls="-.", label=f"y2 {tag}")
+    y_exp, c_exp = expected_positions(lib, any_res)
+    ax[0, 1].plot(t, 1e3 * c_exp[:, 0], "k--", lw=1, label="x_cexp (68)")
+    ax[0, 1].plot(t, 1e3 * c_exp[:, 1], "k:", lw=1, label="y_cexp (68)")
+    ax[1, 1].plot(t, 1e3 * y_exp[:, 0], "k--", lw=1, label="y1exp (68)")
+    ax[1, 1].plot(t, 1e3 * y_exp[:, 1], "k:", lw=1, label="y2exp (68)")
+    ax[1, 0].set_aspect("equal", adjustable="datalim")
+    titles = ["(a) disturbance forces and closed-loop stiffness/damping", "(b) Cartesian positions [mm]",
+              "(c) end effector in the x-y plane [mm] (first second removed)", "(d) joint positions [mm]"]
+    for a, ttl in zip(ax.flat, titles):
+        a.set_title(ttl, fontsize=10)
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7, ncol=2, loc="upper left")
+    fig.suptitle(f"Disturbance rejection ({any_res.scenario.name}, paper Fig. 9)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

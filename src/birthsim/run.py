@@ -1,0 +1,133 @@
+"""``python -m birthsim.run``: simulate the paper's scenarios, write tables, figures and logs.
+
+With no ``--scenario``, runs ``tracking`` (section 7.1) and ``disturbance`` (section 7.2)
+for both controllers and prints the tracking table and Table 4 next to the paper's values.
+
+Outputs in ``--out`` (default ``runs/paper`` or ``runs/<scenario>``):
+
+- ``summary.json``: per controller ``tracking`` (rms/max Cartesian errors in mm after the
+  settling window, rms pneumatic stiffness errors in N/m), ``stiffness`` (one entry per
+  disturbance plateau, eq. B.1), ``sim_time_s`` and ``wall_time_s``;
+- ``tables.txt``: the printed tables;
+- ``fig8_<scenario>.png`` (tracking-like scenarios) and ``fig9_<scenario>.png``
+  (scenarios with forces);
+- ``<scenario>_<controller>.npz``: the full log (see :func:`birthsim.logio.save`);
+  ``.mat`` as well with ``--mat``.
+
+Exit status: 0 ok, 2 bad input (scenario, parameters, infeasible schedule, workspace),
+3 a run diverged (its log up to the divergence is still written).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from . import logio, metrics, report, scenario as scenario_mod, sim
+from .errors import DivergenceError, InfeasibleGainsError, ParameterError, ScenarioError, WorkspaceError
+from .loader import StaleLibraryError, load
+from .provenance import REPO
+
+DEFAULT_SCENARIOS = ("tracking", "disturbance")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m birthsim.run", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--generated", action="store_true",
+                    help="run through the compiled library (fast); without it, through CasADi")
+    ap.add_argument("--scenario", action="append", metavar="NAME|PATH",
+                    help="scenario name in scenarios/ or a TOML path (repeatable; default: tracking and disturbance)")
+    ap.add_argument("--controller", choices=("backstepping", "impedance", "both"), default="both")
+    ap.add_argument("--out", type=Path, help="output folder (default: runs/paper or runs/<scenario>)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scenario entry, e.g. --set duration=20 --set force.F_x=-40 "
+                         "--set params.M=2.5 (plant) --set ctl_params.C3=200 (controller)")
+    ap.add_argument("--mat", action="store_true", help="also write the logs as MATLAB .mat files")
+    ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar, no tables on stdout")
+    return ap
+
+
+def summarize(lib, results_by_scenario: dict) -> dict:
+    """summary.json content: per controller, tracking from the first scenario without forces,
+    stiffness from the first scenario with disturbance plateaus."""
+    summary = {c: None for c in sim.CONTROLLERS}
+    details = {}
+    for name, results in results_by_scenario.items():
+        details[name] = {}
+        for ctl, r in results.items():
+            entry = {"tracking": metrics.tracking(lib, r), "stiffness": metrics.stiffness(r),
+                     "sim_time_s": r.n * r.scenario.dt_control, "wall_time_s": r.wall_time_s,
+                     "status": r.status}
+            details[name][ctl] = entry
+            s = summary[ctl] or {"tracking": None, "stiffness": None, "sim_time_s": 0.0, "wall_time_s": 0.0}
+            if s["tracking"] is None and not r.inputs.plateaus:
+                s["tracking"] = entry["tracking"]
+            if s["stiffness"] is None and r.inputs.plateaus:
+                s["stiffness"] = entry["stiffness"]
+            s["sim_time_s"] += entry["sim_time_s"]
+            s["wall_time_s"] += entry["wall_time_s"]
+            summary[ctl] = s
+    summary["scenarios"] = details
+    return summary
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    names = args.scenario or list(DEFAULT_SCENARIOS)
+    controllers = list(sim.CONTROLLERS) if args.controller == "both" else [args.controller]
+    out = args.out or (REPO / "runs" / ("paper" if not args.scenario else Path(names[0]).stem))
+    try:
+        lib = load(generated=args.generated)
+        scenarios = [scenario_mod.load(n, args.set) for n in names]
+        prepared = {}
+        for sc in scenarios:                      # refuse bad input before simulating anything
+            prepared[sc.name] = sim.prepare(lib, sc, sc.p_ctl())
+            sim.initial_state(lib, sc, sc.p_plant())
+    except (ScenarioError, ParameterError, InfeasibleGainsError, WorkspaceError, StaleLibraryError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    results: dict = {}
+    status = 0
+    for sc in scenarios:
+        results[sc.name] = {}
+        for ctl in controllers:
+            try:
+                r = sim.simulate(lib, sc, ctl, progress=not args.quiet, inputs=prepared[sc.name])
+            except DivergenceError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                r = exc.log
+                status = 3
+                logio.save(out / f"{sc.name}_{ctl}.npz", lib, r, mat=args.mat)
+                continue
+            results[sc.name][ctl] = r
+            logio.save(out / f"{sc.name}_{ctl}.npz", lib, r, mat=args.mat)
+    summary = summarize(lib, {k: v for k, v in results.items() if v})
+    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    text = report.tracking_table(summary) + "\n" + report.table4(summary) + "\n"
+    (out / "tables.txt").write_text(text)
+    if not args.no_figures:
+        for name, res in results.items():
+            if not res:
+                continue
+            first = next(iter(res.values()))
+            (report.figure9 if first.inputs.plateaus else report.figure8)(
+                lib, res, out / f"fig{'9' if first.inputs.plateaus else '8'}_{name}.png")
+    if not args.quiet:
+        print(text)
+        for name, res in summary["scenarios"].items():
+            for ctl, e in res.items():
+                print(f"{name:12s} {ctl:12s} simulated {e['sim_time_s']:.1f} s in {e['wall_time_s']:.2f} s "
+                      f"({e['sim_time_s'] / max(e['wall_time_s'], 1e-9):.0f}x real time, "
+                      f"{'compiled' if lib.generated else 'CasADi'})")
+        print(f"\nwrote {out}")
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())
