@@ -88,7 +88,10 @@ class ValveTable:
     The inverse is built row by row (fixed pressure): the flow is strictly increasing in
     the voltage, so it is inverted by linear interpolation, on a grid of the signed
     normalised flow ``s = q / q_max(P)`` (s >= 0) or ``q / |q_min(P)|`` (s < 0), s in
-    [-1, 1].  Rows where the valve cannot both fill and exhaust (chamber pressure at or
+    [-1, 1].  The grid is uniform in ``sigma = sgn(s) sqrt(|s|)``: it is dense where the
+    flows are small (slow motion, holding a position), where the voltage changes fastest
+    with the flow (the dead band about 5 V); a uniform grid in s put the first cell at
+    0.5 % of full flow and left position errors proportional to the velocity.  Rows where the valve cannot both fill and exhaust (chamber pressure at or
     below P_atm, at or above P_s) are left out: the inverse clamps the pressure to the
     rows it has.
     """
@@ -115,10 +118,11 @@ class ValveTable:
         self.inv_P = self.P[first:last + 1]
         self.q_max = self.Q[first:last + 1, -1]
         self.q_min = self.Q[first:last + 1, 0]
-        self.s = np.linspace(-1.0, 1.0, n_s)
+        self.sigma = np.linspace(-1.0, 1.0, n_s)
+        s_grid = np.sign(self.sigma) * self.sigma**2
         inv = np.empty((self.inv_P.size, n_s))
         for k, row in enumerate(self.Q[first:last + 1]):
-            q = np.where(self.s >= 0, self.s * row[-1], -self.s * row[0])
+            q = np.where(s_grid >= 0, s_grid * row[-1], -s_grid * row[0])
             inv[k] = np.interp(q, row, self.U)
         self.inv_U = inv
 
@@ -133,8 +137,8 @@ class ValveTable:
     def inverse_interpolants(self):
         if getattr(self, "_inv", None) is not None:
             return self._inv
-        inv = ca.interpolant("valve_map_inv", "linear", [self.s.tolist(), self.inv_P.tolist()],
-                             self.inv_U.reshape(-1).tolist(), _lookup(self.s, self.inv_P))
+        inv = ca.interpolant("valve_map_inv", "linear", [self.sigma.tolist(), self.inv_P.tolist()],
+                             self.inv_U.reshape(-1).tolist(), _lookup(self.sigma, self.inv_P))
         qmax = ca.interpolant("valve_qmax", "linear", [self.inv_P.tolist()], self.q_max.tolist(), _lookup(self.inv_P))
         qmin = ca.interpolant("valve_qmin", "linear", [self.inv_P.tolist()], self.q_min.tolist(), _lookup(self.inv_P))
         self._inv = (inv, qmax, qmin)
@@ -170,4 +174,5 @@ def map_voltage(table: ValveTable, qm, p_ch):
     s = ca.if_else(qm >= 0, qm / qmax, qm / (-qmin))
     s = ca.fmin(ca.fmax(s, -1), 1)
     q_sat = ca.if_else(s >= 0, s * qmax, -s * qmin)
-    return inv(ca.vertcat(s, pc)), q_sat
+    sigma = ca.sign(s) * ca.sqrt(ca.fabs(s))
+    return inv(ca.vertcat(sigma, pc)), q_sat
