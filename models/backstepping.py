@@ -70,62 +70,64 @@ def _dt(expr, X, Xdot, ref, refdot):
     return ca.jtimes(expr, X, Xdot) + ca.jtimes(expr, ref, refdot)
 
 
+# Where each cylinder's quantities sit in X (eq. 20), U and ref, and its gains.
+_CYL2 = dict(X=(0, 1, 2, 3), U=(0, 1), ref=(4, 5, 6, 10, 11), gains=("C3", "Ki3", "C4"), steps="1-4")
+_CYL1 = dict(X=(4, 5, 6, 7), U=(2, 3), ref=(0, 1, 2, 8, 9), gains=("C7", "Ki7", "C8"), steps="5-8")
+
+
+def _cylinder(cyl, X, U, Xdot, ref, refdot, C_pos, C_vel, xi_i, P: ParamView) -> dict:
+    """Four backstepping steps for one cylinder (steps 1-4 for cylinder 2, 5-8 for cylinder 1).
+
+    C_pos, C_vel are (C1, C2) or (C5, C6); the F and K gains are (C3, K_i3, C4) or
+    (C7, K_i7, C8).
+    """
+    iy, iv, iF, iK = cyl["X"]
+    iA, iT = cyl["U"]
+    ry, rv, ra, rK, rdK = cyl["ref"]
+    C_F, K_iF, C_K = (getattr(P, n) for n in cyl["gains"])
+    y, v, F, K = X[iy], X[iv], X[iF], X[iK]
+    # position and velocity errors, virtual control v* (23)-(26), (39)-(41)
+    z_pos = y - ref[ry]
+    z_vel = v - (ref[rv] - C_pos * z_pos)
+    # F*_pneu solves dz_vel/dt = -z_pos - C_vel z_vel (28), (44)
+    f, g = affine(Xdot[iv], F)
+    F_star = (ref[ra] - C_pos * (v - ref[rv]) - z_pos - C_vel * z_vel - f) / g
+    dF_star = _dt(F_star, X, Xdot, ref, refdot)
+    # q_mA solves dz_F/dt = -C_F z_F - K_iF int z_F - g z_vel (31), (47)
+    z_F = F - F_star
+    a, b = affine(Xdot[iF], U[iA])
+    q_A = (dF_star - C_F * z_F - K_iF * xi_i - g * z_vel - a) / b
+    # q_mT solves dz_K/dt = -C_K z_K (36), (52)
+    z_K = K - ref[rK]
+    a, b = affine(ca.substitute(Xdot[iK], U[iA], q_A), U[iT])
+    q_T = (ref[rdK] - C_K * z_K - a) / b
+    for name, e in ((f"dF* (steps {cyl['steps']})", dF_star),):
+        if ca.depends_on(e, U):
+            raise AssertionError(f"{name} depends on the controls: the model is not in strict-feedback form")
+    return dict(z=(z_pos, z_vel, z_F, z_K), F_star=F_star, dF_star=dF_star, q_A=q_A, q_T=q_T, g=g)
+
+
 def derive(X, U, ref, C, xi, sgn, P: ParamView) -> dict:
     """The laws of section 5 as expressions in symbols X (8), U (4), ref (12), C (4), xi (2), sgn (2).
 
     ``C = (C1, C2, C5, C6)``; ``xi = (z3i, z7i)``; ``sgn`` = (sgn v1, sgn v2) of the
     Coulomb friction, held constant in the derivatives.  X, U, ref must be pure symbols.
     Returns a dict with z1..z8, the virtual controls and their derivatives, and the real
-    controls u = (q_mA2, q_mT2, q_mA1, q_mT1) as functions of (X, ref, C, xi).
+    controls u = (q_mA2, q_mT2, q_mA1, q_mT1) as functions of (X, ref, C, xi, sgn).
     """
-    C1, C2, C5, C6 = C[0], C[1], C[2], C[3]
-    y2, v2, F2, K2, y1, v1, F1, K1 = (X[i] for i in range(8))
-    yd1, vd1, ad1, yd2, vd2, ad2 = ref[0], ref[1], ref[2], ref[4], ref[5], ref[6]
-    Kd1, dKd1, Kd2, dKd2 = ref[8], ref[9], ref[10], ref[11]
     Xdot = cm.rhs(X, U, P, sgn)
     refdot = ref_rate(ref)
+    c2 = _cylinder(_CYL2, X, U, Xdot, ref, refdot, C[0], C[1], xi[0], P)
+    c1 = _cylinder(_CYL1, X, U, Xdot, ref, refdot, C[2], C[3], xi[1], P)
     not_differentiated = ca.vertcat(ref[3], ref[7], ref[9], ref[11])
-
-    # --- cylinder 2, position (steps 1-3) ---
-    z1 = y2 - yd2
-    z2 = v2 - (vd2 - C1 * z1)
-    f2, g2 = affine(Xdot[1], F2)
-    dz1 = v2 - vd2
-    F2s = (ad2 - C1 * dz1 - z1 - C2 * z2 - f2) / g2
-    dF2s = _dt(F2s, X, Xdot, ref, refdot)
-    z3 = F2 - F2s
-    a, b = affine(Xdot[2], U[0])
-    qA2 = (dF2s - P.C3 * z3 - P.Ki3 * xi[0] - g2 * z2 - a) / b
-    # --- cylinder 2, stiffness (step 4) ---
-    z4 = K2 - Kd2
-    a, b = affine(ca.substitute(Xdot[3], U[0], qA2), U[1])
-    qT2 = (dKd2 - P.C4 * z4 - a) / b
-    # --- cylinder 1, position (steps 5-7) ---
-    z5 = y1 - yd1
-    z6 = v1 - (vd1 - C5 * z5)
-    f6, g6 = affine(Xdot[5], F1)
-    dz5 = v1 - vd1
-    F1s = (ad1 - C5 * dz5 - z5 - C6 * z6 - f6) / g6
-    dF1s = _dt(F1s, X, Xdot, ref, refdot)
-    z7 = F1 - F1s
-    a, b = affine(Xdot[6], U[2])
-    qA1 = (dF1s - P.C7 * z7 - P.Ki7 * xi[1] - g6 * z6 - a) / b
-    # --- cylinder 1, stiffness (step 8) ---
-    z8 = K1 - Kd1
-    a, b = affine(ca.substitute(Xdot[7], U[2], qA1), U[3])
-    qT1 = (dKd1 - P.C8 * z8 - a) / b
-
-    for name, e in (("dF*_pneu2", dF2s), ("dF*_pneu1", dF1s)):
-        if ca.depends_on(e, U):
-            raise AssertionError(f"{name} depends on the controls: the model is not in strict-feedback form")
-    for name, e in (("F*_pneu2", F2s), ("F*_pneu1", F1s)):
+    for name, e in (("F*_pneu2", c2["F_star"]), ("F*_pneu1", c1["F_star"])):
         if ca.depends_on(e, not_differentiated):
             raise AssertionError(f"{name} depends on a reference whose rate is not supplied")
-    u = ca.vertcat(qA2, qT2, qA1, qT1)
+    u = ca.vertcat(c2["q_A"], c2["q_T"], c1["q_A"], c1["q_T"])
     if ca.depends_on(u, U):
         raise AssertionError("a real control depends on a control not yet designed")
-    return dict(z=ca.vertcat(z1, z2, z3, z4, z5, z6, z7, z8), F2s=F2s, dF2s=dF2s, F1s=F1s, dF1s=dF1s,
-                u=u, g2=g2, g6=g6, Xdot=Xdot)
+    return dict(z=ca.vertcat(*c2["z"], *c1["z"]), F2s=c2["F_star"], dF2s=c2["dF_star"],
+                F1s=c1["F_star"], dF1s=c1["dF_star"], u=u, g2=c2["g"], g6=c1["g"], Xdot=Xdot)
 
 
 def lyapunov(z, xi, P: ParamView):
