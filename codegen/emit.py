@@ -13,7 +13,7 @@ from pathlib import Path
 import casadi as ca
 
 from birthsim import provenance
-from birthsim_models import params
+from birthsim_models import labels, params
 from birthsim_models import plant as plant_model
 from birthsim_models import backstepping as bs
 from birthsim_models import valve as valve_model
@@ -24,7 +24,7 @@ PREFIX = "birthsim_"
 C_NAME = "birthsim_gen"
 CG_OPTIONS = {"with_header": True, "casadi_int": "long long int", "casadi_real": "double",
               "cpp": False, "with_export": True, "verbose": False, "mex": False}
-STROKE_FACTOR = 2.0  # divergence guard of the C driver: |y_i| beyond twice the stroke
+STROKE_FACTOR = labels.STROKE_FACTOR  # divergence guard of the C driver
 
 # Columns of one row of the simulation log written by birthsim_simulate (see c/birthsim_sim.c).
 LOG_COLUMNS = (list(plant_model.STATE_NAMES)

@@ -40,10 +40,10 @@ from __future__ import annotations
 import casadi as ca
 
 from . import control_model as cm
+from . import labels
 from ._sym import ParamView
 
-REF_NAMES = ("y_d1", "v_d1", "a_d1", "j_d1", "y_d2", "v_d2", "a_d2", "j_d2",
-             "K_pneud1", "dK_pneud1", "K_pneud2", "dK_pneud2")
+REF_NAMES = labels.REF_NAMES
 N_REF = len(REF_NAMES)
 Z_NAMES = tuple(f"z{i}" for i in range(1, 9))
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from . import labels
 from ._sym import ParamView
 
 
@@ -89,6 +90,4 @@ def workspace_margins(q, P: ParamView):
                       1 - ca.fabs(s1), 1 - ca.fabs(s3), 1 - ca.fabs(s5))
 
 
-WORKSPACE_MARGIN_NAMES = ("stroke y1 (|y1| <= l1/2)", "stroke y2 (|y2| <= l2/2)",
-                          "arcsin domain of theta1 (eq. 2)", "arcsin domain of theta3 (eq. 2)",
-                          "arcsin domain of theta5 (eq. 2)")
+WORKSPACE_MARGIN_NAMES = labels.WORKSPACE_MARGIN_NAMES

@@ -17,9 +17,10 @@ from __future__ import annotations
 import casadi as ca
 
 from . import dynamics, thermo, valve
+from . import labels
 from ._sym import ParamView
 
-STATE_NAMES = ("y1", "y2", "v1", "v2", "P_p1", "P_n1", "P_p2", "P_n2", "T_p1", "T_n1", "T_p2", "T_n2")
+STATE_NAMES = labels.STATE_NAMES
 N_STATE = len(STATE_NAMES)
 
 

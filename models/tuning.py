@@ -14,12 +14,10 @@ from __future__ import annotations
 import casadi as ca
 
 from . import kinematics as kin
+from . import labels
 from ._sym import ParamView
 
-MARGIN_NAMES = ("K_cl1 > M r2^2/(d6^2 cos th5)  (eq. 64, first)",
-                "K_cl2 > M  (eq. 64, second)",
-                "B_cl1 >= 2 sqrt(m1 (K_cl1 - m1))  (eq. 64, third)",
-                "B_cl2 >= 2 sqrt(M (K_cl2 - M))  (eq. 64, fourth)")
+MARGIN_NAMES = labels.TUNING_MARGIN_NAMES
 
 
 def inertia_cyl1(q, P: ParamView):

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from birthsim_models.backstepping import REF_NAMES
+from birthsim_models.labels import REF_NAMES
 
 
 def columns_of(lib, res) -> dict:

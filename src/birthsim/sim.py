@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from birthsim_models.kinematics import WORKSPACE_MARGIN_NAMES
-from birthsim_models.tuning import MARGIN_NAMES
+from birthsim_models import params as _params
+from birthsim_models.labels import STROKE_FACTOR, TUNING_MARGIN_NAMES as MARGIN_NAMES, WORKSPACE_MARGIN_NAMES
 
 from . import signals
 from .errors import DivergenceError, InfeasibleGainsError, ScenarioError
@@ -173,15 +173,12 @@ def _run_compiled(lib, ctl_id, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, pro
 
 
 def _plant_ok(x, p_plant, l_idx) -> bool:
-    from birthsim_codegen.emit import STROKE_FACTOR   # the same guard as the C driver
     return bool(np.all(np.isfinite(x)) and np.all(x[4:] > 0)
                 and abs(x[0]) <= STROKE_FACTOR * p_plant[l_idx[0]] and abs(x[1]) <= STROKE_FACTOR * p_plant[l_idx[1]])
 
 
 def _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress):
     import casadi as ca
-    from birthsim_models import params
-
     from . import symbolic
 
     fns = symbolic.functions(lib.manifest)
@@ -192,7 +189,7 @@ def _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, p
     for _ in range(n_sub):
         xx = step(xx, Us, Fs, h, ps)
     period = ca.Function("plant_period", [xs, Us, Fs, ps], [xx])
-    l_idx = (params.INDEX["l1"], params.INDEX["l2"])
+    l_idx = (_params.INDEX["l1"], _params.INDEX["l2"])
     n = inp.t.size
     tc = h * n_sub
     for k in range(n):
