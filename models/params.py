@@ -42,6 +42,8 @@ class Param:
     source: str
 
     def check(self, value: float) -> float:
+        if isinstance(value, (bool, np.bool_, str, bytes)):
+            raise ParameterError(f"parameter {self.name!r}: {value!r} is not a number")
         try:
             v = float(value)
         except (TypeError, ValueError):
@@ -176,7 +178,13 @@ def load_toml(path: str | Path, base: np.ndarray | None = None) -> np.ndarray:
         data = tomllib.loads(path.read_text())
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise ParameterError(f"{path}: cannot read parameter file: {exc}") from None
-    table = data.get("params", data)
+    if "params" in data:
+        outside = [k for k in data if k != "params"]
+        if outside:
+            raise ParameterError(f"{path}: key(s) {', '.join(map(repr, outside))} outside [params]")
+        table = data["params"]
+    else:
+        table = data
     if not isinstance(table, dict):
         raise ParameterError(f"{path}: [params] must be a table of name = value")
     for key, val in table.items():

@@ -13,7 +13,8 @@ Helpers
 :class:`Sampler` draws inputs of the generated functions by input name (the names of
 ``generated/manifest.json``), consistently: joint positions inside the workspace, a
 control-model state built from pressures through ``f_pneu``/``k_pneu``, gains from
-``gain_tuning`` at a feasible request, ...
+``gain_tuning`` at a feasible request, a Coulomb direction ``sgn`` in [-1, 1] (held
+constant by the control laws), ...
 
 :func:`assert_close` compares with an explicit relative tolerance and an absolute
 floor scaled by a stated magnitude; :func:`central_difference` and :func:`rk4` are the
@@ -209,6 +210,7 @@ class Sampler:
             "ref": self.ref,
             "C": lambda: self.gains(q_ref()),
             "xi": lambda: self.u(-0.5, 0.5, 2),
+            "sgn": lambda: self.u(-1.0, 1.0, 2),
             "sched": lambda: self.sched(q_ref()),
             "meas": self.meas,
             "K_cart": self.K_cart,
@@ -270,3 +272,42 @@ def rk4(f, x, dt):
     k3 = f(x + dt / 2 * k2)
     k4 = f(x + dt * k3)
     return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def advance_reference(ref, t):
+    """The reference vector (backstepping.REF_NAMES) at time t, consistently with its rates.
+
+    Eq. (22): the joint references are C^3 with a constant jerk over [0, t]
+    (y_d(t) = y_d + v_d t + a_d t^2/2 + j_d t^3/6, ...), the stiffness references C^1 with a
+    constant rate (K_pneud(t) = K_pneud + dK_pneud t).
+    """
+    r = np.array(ref, dtype=float)
+    for i in (0, 4):
+        y, v, a, j = ref[i:i + 4]
+        r[i:i + 3] = (y + v * t + a * t**2 / 2 + j * t**3 / 6, v + a * t + j * t**2 / 2, a + j * t)
+    r[8] = ref[8] + ref[9] * t
+    r[10] = ref[10] + ref[11] * t
+    return r
+
+
+def paper_geometry(q, P=None):
+    """The paper's closed forms in numpy, at joint position q = (y1, y2):
+
+    r4 = y1 + k1, r2 = y2 + k2 (eq. 10); theta1, theta3, theta5 (eq. 2);
+    cos(theta1 - gamma3) and cos(theta5) as square roots (eq. 7).
+    """
+    P = params.as_dict(params.defaults()) if P is None else P
+    d3, d6 = P["d3"], P["d6"]
+    r4, r2 = q[0] + P["k1"], q[1] + P["k2"]
+    th1 = P["gamma3"] - np.arcsin((r4**2 - d3**2 - d6**2) / (2 * d3 * d6))
+    th3 = -np.arcsin((r4**2 + d3**2 - d6**2) / (2 * r4 * d3))
+    th5 = np.arcsin((r4**2 + d6**2 - d3**2) / (2 * r4 * d6))
+    c13 = np.sqrt(1 - ((r4**2 - d3**2 - d6**2) / (2 * d3 * d6)) ** 2)
+    c5 = np.sqrt(1 - ((r4**2 - d3**2 + d6**2) / (2 * r4 * d6)) ** 2)
+    return r4, r2, th1, th3, th5, c13, c5
+
+
+def gain_vector(C, p=None):
+    """(C1, ..., C8) of eq. (56): C1, C2, C5, C6 from the tuning input C, the rest from p."""
+    P = params.as_dict(params.defaults() if p is None else p)
+    return np.array([C[0], C[1], P["C3"], P["C4"], C[2], C[3], P["C7"], P["C8"]])

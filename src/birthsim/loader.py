@@ -101,19 +101,24 @@ class _Function:
         return self._pack(self._eval(self._args(kwargs)))
 
     def batch(self, **kwargs):
-        """Evaluate n times in one call: an input given with a leading axis of length n
-        varies per call, one given with its plain shape is shared (e.g. ``p``).
+        """Evaluate n times in one call: an input given with one more (leading) axis than
+        its plain shape -- (n,) for a scalar, (n, r) for an r-vector, (n, r, c) for a
+        matrix -- varies per call; one given with its plain shape is shared (e.g. ``p``).
 
         Returns arrays (or Outputs) with a leading axis n.  One foreign call in all.
         """
+        unknown = set(kwargs) - {n_ for n_, _ in self.inputs}
+        if unknown:
+            raise TypeError(f"{self.name}.batch() got unknown input(s) {sorted(unknown)}")
         n = None
         per_call = {}
         for name, (r, c) in self.inputs:
             if name not in kwargs:
                 continue
             a = np.asarray(kwargs[name], dtype=float)
-            if a.size != r * c:
-                if a.shape[0] * r * c != a.size:
+            plain_ndim = 0 if r * c == 1 else (1 if c == 1 else 2)
+            if a.ndim == plain_ndim + 1:
+                if a.size != a.shape[0] * r * c:
                     raise ValueError(f"{self.name}.batch(): input {name!r} of shape {a.shape} is neither "
                                      f"{r}x{c} nor n x {r}x{c}")
                 if n is not None and a.shape[0] != n:
