@@ -112,7 +112,7 @@ def test_non_integer_step_ratio_is_refused():
 
 def test_infeasible_schedule_names_time_and_bound(lib):
     sc = scenario.load("disturbance", ["schedule.B_cl1=[250.0, 250.0, 30.0, 500.0, 500.0, 500.0]"])
-    with pytest.raises(errors.InfeasibleGainsError, match=r"t = 20\.000 s.*eq\. \(64\).*B_cl1"):
+    with pytest.raises(errors.InfeasibleGainsError, match=r"period 3 of the schedule, schedule at t = 20\.000 s.*eq\. \(64\).*B_cl1"):
         sim.prepare(lib, sc, sc.p_ctl())
 
 

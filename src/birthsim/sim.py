@@ -102,8 +102,10 @@ def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray) -> Inputs:
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
         i = int(np.flatnonzero(~(g.margins[k] >= 0))[0])
+        s = sc.data["schedule"]
+        where = f"period {int(t[k] // s['period']) + 1} of the schedule, " if s["type"] == "periods" else ""
         raise InfeasibleGainsError(
-            f"{sc.source}: schedule at t = {t[k]:.3f} s (K_clx = {sched[k, 0]:g}, K_cly = {sched[k, 1]:g} N/m, "
+            f"{sc.source}: {where}schedule at t = {t[k]:.3f} s (K_clx = {sched[k, 0]:g}, K_cly = {sched[k, 1]:g} N/m, "
             f"B_cl1 = {sched[k, 2]:g}, B_cl2 = {sched[k, 3]:g} N s/m) violates eq. (64): {MARGIN_NAMES[i]} "
             f"by {-g.margins[k, i]:.4g}")
     F, plateaus = signals.force(sc, t)
