@@ -1,0 +1,573 @@
+"""``python -m birthsim.loop``: the fixed-rate hardware control loop.
+
+One tick (1 kHz by default; absolute deadlines, overruns counted, no catch-up bursts,
+see :mod:`birthsim.rt.timing`):
+
+1. **read** the rig (:mod:`birthsim.rt.rig_io`): the newest valid sensor datagram,
+   rejected datagrams with their cause;
+2. **commands** from the command channel (:mod:`birthsim.rt.command`), applied now;
+3. **watchdog** (:mod:`birthsim.rt.safety`): staleness, NaN, ranges, limits, the rig's
+   own fault flags; any fault sends the safe state in this tick;
+4. **estimate** (:mod:`birthsim.rt.estimator`): pistons from the tracker pose through
+   the IKM, velocities by an alpha-beta tracker, F_pneu and K_pneu from the pressures;
+5. **control**: the reference move at this tick (:mod:`birthsim.rt.reference`) through
+   ``lib.joint_reference``, then one call of the generated controller
+   (``lib.backstepping`` or ``lib.impedance``) through ctypes; voltages clamped to
+   [u_min, u_max]; the integrators advanced ``xi += T xi_dot``;
+6. **write** the four set-points (or the safe state), then **log** the tick.
+
+At exit (duration, ``stop`` command, SIGINT, SIGTERM) the loop sends the safe state,
+flushes its log and writes a timing report (``BASE.report.json``, also logged).
+
+Two commands, by hand (two shells)::
+
+    python -m birthsim.rig  --port 47000 --forces plateaus:F=50,period=4,n=2,start=2 --log runs/rt/rig
+    python -m birthsim.loop --rig 127.0.0.1:47000 --command-port 47010 --duration 12 --log runs/rt/loop
+
+and, while it runs, ``python -m birthsim.rt.command 47010 set K_clx=2250``.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import logging
+import math
+import os
+import signal
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from .. import rtlog
+from ..errors import InfeasibleGainsError, WorkspaceError
+from ..tuning import gains as check_gains
+from ..workspace import check_cartesian
+from . import protocol
+from .command import CommandChannel
+from .config import ConfigError, LoopConfig, check_loop, override, parse_params
+from .estimator import Estimator
+from .reference import Reference
+from .rig_io import BACKENDS, RigInterface
+from .rigsim import ForceError
+from .safety import BIT, KINDS, RUN, STATE_NAMES, STOP, Supervisor
+from .timing import GcPause, MonotonicClock, Stat, Ticker, VirtualClock, setup_realtime
+
+log = logging.getLogger("birthsim.loop")
+
+K_PNEUD_MAX = 3.0e4      # N/m, largest pneumatic stiffness reference accepted   [own] 5x the paper's 6000 N/m
+SCHED_KEYS = ("K_clx", "K_cly", "B_cl1", "B_cl2")
+REF_KEYS = ("x", "y", "K_pneud1", "K_pneud2", "duration")
+
+
+def loop_columns():
+    c = [("t", "s"), ("k", "-"), ("lateness", "s"), ("period", "s"), ("compute", "s"), ("busy", "s"),
+         ("state", "-"), ("faults", "bits"), ("n_faults", "-"), ("n_pkt_err", "-"),
+         ("rx_seq", "-"), ("t_rig", "s"), ("rx_age", "s"), ("age_bound", "s"), ("tracker_seq", "-"),
+         ("tracker_age", "s"), ("rig_flags", "bits"), ("mono", "s")]
+    c += [(f"V_{n}", "V") for n in ("p1", "n1", "p2", "n2")]
+    c += [(f"P_{n}", "Pa") for n in ("p1", "n1", "p2", "n2")]
+    c += [("x_m", "m"), ("y_m", "m"), ("y1_m", "m"), ("y2_m", "m")]
+    c += [("y1", "m"), ("y2", "m"), ("v1", "m/s"), ("v2", "m/s"),
+          ("F_pneu1", "N"), ("F_pneu2", "N"), ("K_pneu1", "N/m"), ("K_pneu2", "N/m")]
+    c += [("x_cd", "m"), ("y_cd", "m"), ("y_d1", "m"), ("y_d2", "m"), ("v_d1", "m/s"), ("v_d2", "m/s"),
+          ("K_pneud1", "N/m"), ("K_pneud2", "N/m")]
+    c += [("K_clx", "N/m"), ("K_cly", "N/m"), ("B_cl1", "N s/m"), ("B_cl2", "N s/m")]
+    c += [(f"U_{n}", "V") for n in ("p1", "n1", "p2", "n2")]
+    c += [("xi1", "-"), ("xi2", "-")]
+    c += [(f"z{i}", "-") for i in range(1, 9)]
+    c += [("C1", "1/s"), ("C2", "1/s"), ("C5", "1/s"), ("C6", "1/s"), ("K_cl1", "N/m"), ("K_cl2", "N/m")]
+    return c
+
+
+COLUMNS = loop_columns()
+COL = {n: i for i, (n, _) in enumerate(COLUMNS)}
+
+
+class ControlLoop:
+    """The loop; :meth:`run` until the duration, a ``stop`` command or a signal."""
+
+    def __init__(self, lib, cfg: LoopConfig, rig: RigInterface, clock=None, log_base=None, duration: float = 0.0,
+                 command_port: int | None = None, p=None, port_file=None, meta=None):
+        from birthsim_models import params as _params
+        check_loop(cfg)
+        self.lib, self.cfg, self.rig = lib, cfg, rig
+        self.clock = clock or MonotonicClock(cfg.spin)
+        self.p = np.ascontiguousarray(_params.defaults() if p is None else _params.validate(p))
+        self.P_atm = float(self.p[_params.INDEX["P_atm"]])
+        self.l = (float(self.p[_params.INDEX["l1"]]), float(self.p[_params.INDEX["l2"]]))
+        self.controller = getattr(lib, cfg.controller)
+        self.T = cfg.period
+        self.duration = float(duration)
+        self.log_base = log_base
+        self.port_file = port_file
+        self.meta = meta or {}
+        self.est = Estimator(lib, self.p, cfg.est_bandwidth_hz, cfg.est_v_max)
+        self.sup = Supervisor(self.T, cfg.arm_after, cfg.auto_recover, log_event=self._event)
+        self.sched = np.array([cfg.K_clx, cfg.K_cly, cfg.B_cl1, cfg.B_cl2], float)
+        target = np.array([cfg.x_cd, cfg.y_cd])
+        self.target_K = np.array([cfg.K_pneud1, cfg.K_pneud2], float)
+        # the starting request must be feasible: refuse to start otherwise (raises)
+        q = check_cartesian(lib, target, self.p, what="reference")
+        check_gains(lib, q, self.sched[0:2], self.sched[2:4], self.p, what="schedule")
+        self._check_K(self.target_K)
+        self.ref = Reference(target, self.target_K)
+        self.cmd = CommandChannel(command_port) if command_port is not None else None
+        self.xi = np.zeros(2)
+        self.U = rig.safe_U.copy()
+        self.last = None                   # newest valid SensorSample
+        self.sample_faults = []            # faults of the newest sample, asserted until a new one arrives
+        self.P = np.full(4, np.nan)
+        self.k_prev_run = None
+        self._ref_cache = None
+        self._stop = None
+        self.pkt_errors = {}
+        self._pkt_until = -math.inf
+        self._pkt_cause = ""
+        self.commands = {"accepted": 0, "refused": 0}
+        self.state_ticks = {n: 0 for n in STATE_NAMES.values()}
+        self.stats = {n: Stat() for n in ("lateness", "jitter", "compute", "busy", "flush")}
+        self.writer = None
+        self._warned_nodata = 0.0
+        self.out = None
+
+    # ---------------------------------------------------------------- helpers
+    def _event(self, **fields):
+        level = logging.WARNING if fields.get("event") == "fault" else logging.INFO
+        log.log(level, "%s", " ".join(f"{k}={v}" for k, v in fields.items()))
+        if self.writer is not None:
+            self.writer.event(**fields)
+
+    @staticmethod
+    def _check_K(K):
+        for i, v in enumerate(K):
+            if not (math.isfinite(v) and 0 < v <= K_PNEUD_MAX):
+                raise ValueError(f"K_pneud{i + 1} = {v!r} N/m outside (0, {K_PNEUD_MAX:g}] N/m")
+
+    def _check_path(self, points, sched, what):
+        """Workspace and eq. (64) at sampled points of a reference path; raises with the reason."""
+        for pt in points:
+            q = check_cartesian(self.lib, pt, self.p, what=what)
+            check_gains(self.lib, q, sched[0:2], sched[2:4], self.p, what=what)
+
+    def _signal(self, signum, frame):
+        self._stop = signal.Signals(signum).name
+
+    # ---------------------------------------------------------------- commands
+    def _handle(self, req: dict, t: float, k: int) -> dict:
+        cmd = req.get("cmd")
+        fields = {kk: v for kk, v in req.items() if kk not in ("cmd", "id")}
+        if cmd == "status":
+            pos, K = self.ref.target
+            return {"ok": True, "state": STATE_NAMES[self.sup.state], "t": t, "k": k,
+                    "sched": dict(zip(SCHED_KEYS, self.sched.tolist())),
+                    "target": {"x": pos[0], "y": pos[1], "K_pneud1": K[0], "K_pneud2": K[1]},
+                    "moving": self.ref.moving(t), "faults": self.sup.counts, "latched": self.sup.latched,
+                    "overruns": self.ticker.overruns, "packet_errors": self.pkt_errors}
+        if cmd == "set":
+            bad = set(fields) - set(SCHED_KEYS)
+            if bad or not fields:
+                return {"ok": False, "error": f"set takes {', '.join(SCHED_KEYS)}; got {sorted(fields) or 'nothing'}"}
+            new = self.sched.copy()
+            for kk, v in fields.items():
+                try:
+                    new[SCHED_KEYS.index(kk)] = float(v)
+                except (TypeError, ValueError):
+                    return {"ok": False, "error": f"{kk} = {v!r} is not a number"}
+            try:
+                self._check_path(self.ref.path(t), new, "set")
+            except (InfeasibleGainsError, WorkspaceError) as exc:
+                return {"ok": False, "error": str(exc)}
+            self.sched = new
+            return {"ok": True, "applied": dict(zip(SCHED_KEYS, new.tolist())), "k": k}
+        if cmd == "ref":
+            bad = set(fields) - set(REF_KEYS)
+            if bad or not fields:
+                return {"ok": False, "error": f"ref takes {', '.join(REF_KEYS)}; got {sorted(fields) or 'nothing'}"}
+            if self.ref.moving(t):
+                return {"ok": False, "error": "a reference move is in progress; wait for its end"}
+            pos, K = self.ref.target
+            try:
+                for kk, v in fields.items():
+                    if kk != "duration":
+                        v = float(v)
+                        if not math.isfinite(v):
+                            raise ValueError(f"{kk} = {v!r} is not finite")
+                    if kk == "x":
+                        pos[0] = v
+                    elif kk == "y":
+                        pos[1] = v
+                    elif kk == "K_pneud1":
+                        K[0] = v
+                    elif kk == "K_pneud2":
+                        K[1] = v
+                self._check_K(K)
+                dur = float(fields.get("duration", 0.0))
+                if not math.isfinite(dur) or dur < 0:
+                    raise ValueError(f"duration = {dur!r} must be a non-negative number of seconds")
+                start, _ = self.ref.target
+                dur = max(dur, self.cfg.ref_min_time, float(np.linalg.norm(pos - start)) / self.cfg.ref_speed)
+                path = [start + (pos - start) * s for s in np.linspace(0.0, 1.0, 11)]
+                self._check_path(path, self.sched, "ref")
+            except (InfeasibleGainsError, WorkspaceError, ValueError, TypeError) as exc:
+                return {"ok": False, "error": str(exc)}
+            jet, K_now, _ = self.ref.at(t)
+            self.ref.move(jet[:, 0], K_now, pos, K, t, dur)
+            self._ref_cache = None
+            return {"ok": True, "applied": {"x": pos[0], "y": pos[1], "K_pneud1": K[0], "K_pneud2": K[1]},
+                    "duration": dur, "k": k, "note": "" if self.sup.state == RUN else
+                    f"the loop is {STATE_NAMES[self.sup.state]}: the move runs meanwhile"}
+        if cmd == "reset":
+            ok, why = self.sup.reset(t, k)
+            return {"ok": ok, **({"note": why} if ok else {"error": why})}
+        if cmd == "safe":
+            self.sup.fault("operator", "safe state requested on the command channel")
+            return {"ok": True, "note": "safe state latched; send reset to re-arm"}
+        if cmd == "stop":
+            self._stop = "stop command"
+            return {"ok": True, "note": "stopping"}
+        return {"ok": False, "error": f"unknown cmd {cmd!r}: set, ref, status, reset, safe or stop"}
+
+    def _commands(self, t, k):
+        if self.cmd is None:
+            return
+        for addr, req, err in self.cmd.poll():
+            if err is None:
+                try:
+                    rep = self._handle(req, t, k)
+                except Exception as exc:         # a bad request must never stop the loop
+                    rep = {"ok": False, "error": f"{exc.__class__.__name__}: {exc}"}
+            else:
+                rep = {"ok": False, "error": err}
+            if req and "id" in req:
+                rep["id"] = req["id"]
+            self.commands["accepted" if rep.get("ok") else "refused"] += 1
+            self._event(t=t, k=k, event="command", request=req, reply=rep)
+            self.cmd.reply(addr, rep)
+
+    # ---------------------------------------------------------------- the watchdog
+    def _judge(self, s, now):
+        """Faults of a new sample (kept until the next one arrives)."""
+        c, out = self.cfg, []
+        if not (np.all(np.isfinite(s.volts)) and np.all(np.isfinite(s.pose)) and math.isfinite(s.tracker_age)):
+            out.append(("nan", f"non-finite sensor values: volts {s.volts.tolist()}, pose {s.pose.tolist()}, "
+                               f"tracker age {s.tracker_age}"))
+            return out
+        ps = c.pressure
+        bad = np.flatnonzero((s.volts < ps.v_valid_lo) | (s.volts > ps.v_valid_hi))
+        if bad.size:
+            i = int(bad[0])
+            out.append(("sensor_range", f"pressure sensor {('P_p1', 'P_n1', 'P_p2', 'P_n2')[i]} output "
+                                        f"{s.volts[i]:.3f} V outside [{ps.v_valid_lo}, {ps.v_valid_hi}] V"))
+        bad = np.flatnonzero((s.P < c.p_min) | (s.P > c.p_max))
+        if bad.size:
+            i = int(bad[0])
+            out.append(("pressure", f"{('P_p1', 'P_n1', 'P_p2', 'P_n2')[i]} = {s.P[i]:.0f} Pa outside "
+                                    f"[{c.p_min:g}, {c.p_max:g}] Pa"))
+        if math.isfinite(s.age_bound) and s.age_bound > c.packet_age_max:
+            out.append(("delayed", f"sensor datagram up to {s.age_bound * 1e3:.1f} ms old "
+                                   f"(bound {c.packet_age_max * 1e3:g} ms, from the echoed command)"))
+        if s.rig_flags & protocol.RIG_FAULT_MASK:
+            names = [n for b, n in ((protocol.RIG_CMD_TIMEOUT, "command timeout"), (protocol.RIG_INTERLOCK, "interlock"),
+                                    (protocol.RIG_DIVERGED, "plant diverged"), (protocol.RIG_EXIT, "shutting down"))
+                     if s.rig_flags & b]
+            out.append(("rig", f"the rig reports: {', '.join(names)}"))
+        return out
+
+    def _watch(self, now):
+        c, sup = self.cfg, self.sup
+        if self.last is None:
+            return
+        gap = now - self.last.t_rx
+        if gap > c.sensor_timeout:
+            sup.fault("timeout", f"no valid sensor datagram for {gap * 1e3:.1f} ms (bound {c.sensor_timeout * 1e3:g} ms)")
+        for kind, cause in self.sample_faults:
+            sup.fault(kind, cause)
+        t_age = self.last.tracker_age + (now - self.last.t_rx)
+        if math.isfinite(t_age) and t_age > c.tracker_timeout:
+            sup.fault("tracker_stale", f"tracker sample {t_age * 1e3:.1f} ms old (bound {c.tracker_timeout * 1e3:g} ms)")
+
+    # ---------------------------------------------------------------- one tick
+    def _reference(self, t):
+        moving = self.ref.moving(t)
+        if self._ref_cache is not None and not moving and self._ref_cache[0] == "static":
+            return self._ref_cache[1]
+        jet, K, dK = self.ref.at(t)
+        j = self.lib.joint_reference(pos_jet=jet, p=self.p)
+        qd, vd, ad, jd = j.q_d, j.v_d, j.a_d, j.j_d
+        ref = np.array([qd[0], vd[0], ad[0], jd[0], qd[1], vd[1], ad[1], jd[1], K[0], dK[0], K[1], dK[1]])
+        self._ref_cache = ("moving" if moving else "static", ref, jet[:, 0].copy())
+        return ref
+
+    def _arm(self, t, meas):
+        """Entering RUN: integrators to zero, the reference moves from where the robot is."""
+        self.xi[:] = 0.0
+        pos_now = np.asarray(self.lib.fkm(q=meas[0:2], p=self.p), float)
+        target, K_target = self.ref.target
+        K_now = np.where(np.isfinite(self.est.K_pneu), self.est.K_pneu, K_target)
+        K_now = np.clip(K_now, 1.0, K_PNEUD_MAX)
+        dur = max(self.cfg.ref_min_time, float(np.linalg.norm(target - pos_now)) / self.cfg.ref_speed)
+        path = [pos_now + (target - pos_now) * s for s in np.linspace(0.0, 1.0, 11)]
+        self._check_path(path, self.sched, "arming move")
+        self.ref.move(pos_now, K_now, target, K_target, t, dur)
+        self._ref_cache = None
+        self._event(t=t, k=self.k, event="arm", pos=pos_now, target=target, K_from=K_now, K_to=K_target, duration=dur)
+
+    def _tick(self, k, d, late, row):
+        c, sup, now = self.cfg, self.sup, self.clock.now()
+        t = k * self.T
+        self.k = k
+        sup.begin_tick()
+        rr = self.rig.read(now)
+        t_read = time.perf_counter()          # compute time is CPU time spent, on any clock
+        for kind, msg in rr.errors:
+            self.pkt_errors[kind] = self.pkt_errors.get(kind, 0) + 1
+            if now >= self._pkt_until:
+                self._pkt_cause = f"{kind}: {msg}"
+            self._pkt_until = now + c.packet_fault_hold
+        if now < self._pkt_until:           # every datagram counts; a burst is one fault episode
+            sup.fault("packet", self._pkt_cause)
+        s = rr.sample
+        if s is not None:
+            self.last = s
+            self.sample_faults = self._judge(s, now)
+            if not any(kk == "nan" for kk, _ in self.sample_faults):
+                self.P = s.P.copy()
+                q = self.est.tracker_sample(s.pose, s.t_rx - s.tracker_age, s.tracker_seq)
+                if not np.all(np.isfinite(q)):
+                    self.sample_faults.append(("workspace", f"tracker pose {s.pose.tolist()} has no inverse kinematics"))
+        elif self.last is None and t - self._warned_nodata >= 1.0:
+            self._warned_nodata = t
+            log.warning("no sensor data from the rig yet (t = %.1f s)", t)
+        self._commands(t, k)
+        self._watch(now)
+        meas = self.est.estimate(now, self.P)
+        finite = bool(np.all(np.isfinite(meas)))
+        if finite:
+            for i in range(2):
+                lim = self.l[i] / 2 - c.stroke_margin
+                if abs(meas[i]) > lim:
+                    sup.fault("stroke", f"y{i + 1} = {meas[i] * 1e3:.1f} mm beyond +/-{lim * 1e3:.1f} mm")
+        elif self.last is not None:
+            sup.fault("nan", "no valid position/velocity estimate")
+        U = self.rig.safe_U
+        out = None
+        ran = False
+        if sup.state == RUN and not sup.active:
+            ref = self._reference(t)
+            out = self.controller(meas=meas, ref=ref, sched=self.sched, xi=self.xi, p=self.p)
+            if not np.all(np.isfinite(out.U)) or not np.all(np.isfinite(out.xi_dot)):
+                sup.fault("controller", f"non-finite controller output U = {out.U.tolist()}")
+            else:
+                U = np.clip(out.U, c.u_min, c.u_max)
+                ran = True
+        state_before = sup.state
+        state = sup.end_tick(t, k)
+        if state == RUN and state_before != RUN and finite:
+            try:
+                self._arm(t, meas)
+            except (InfeasibleGainsError, WorkspaceError) as exc:
+                sup.begin_tick()
+                sup.fault("workspace", f"cannot arm: {exc}")
+                state = sup.end_tick(t, k)
+        if state == RUN and ran:
+            steps = k - self.k_prev_run if self.k_prev_run is not None else 1
+            self.xi += self.T * max(steps, 1) * out.xi_dot
+            self.k_prev_run = k
+        else:
+            U = self.rig.safe_U
+            self.k_prev_run = None
+        self.U = U
+        t_ctl = time.perf_counter()
+        self.rig.write(U, state != RUN, now, self.last.seq if self.last is not None else 0, state)
+        self.state_ticks[STATE_NAMES[state]] += 1
+        self.out = out
+        # --- the log record, by column name (COLUMNS)
+        if row is not None:
+            L = self.last
+            put = self._put
+            put(row, "t", (t, k, late, now - self._prev_start if self._prev_start is not None else self.T,
+                           t_ctl - t_read, math.nan, state, sup.active, sum(sup.counts.values()),
+                           sum(self.pkt_errors.values())))
+            if L is not None:
+                put(row, "rx_seq", (L.seq, L.t_rig, now - L.t_rx, L.age_bound, L.tracker_seq, L.tracker_age,
+                                    L.rig_flags))
+                put(row, "V_p1", L.volts)
+                put(row, "P_p1", L.P)
+                put(row, "x_m", L.pose)
+            row[COL["mono"]] = now
+            put(row, "y1_m", self.est.y_meas)
+            put(row, "y1", meas[0:4])
+            put(row, "F_pneu1", self.est.F_pneu)
+            put(row, "K_pneu1", self.est.K_pneu)
+            if self._ref_cache is not None:
+                ref, pos = self._ref_cache[1], self._ref_cache[2]
+                put(row, "x_cd", pos)
+                put(row, "y_d1", (ref[0], ref[4], ref[1], ref[5], ref[8], ref[10]))
+            put(row, "K_clx", self.sched)
+            put(row, "U_p1", U)
+            put(row, "xi1", self.xi)
+            if out is not None:
+                put(row, "z1", out.z)
+                put(row, "C1", out.gains)
+        return now, t_read, t_ctl
+
+    @staticmethod
+    def _put(row, first: str, values) -> None:
+        """Write consecutive columns starting at column ``first``."""
+        i = COL[first]
+        row[i:i + len(values)] = values
+
+    # ---------------------------------------------------------------- run
+    def run(self) -> dict:
+        c = self.cfg
+        meta = {"kind": "loop", "config": asdict(c), "rig": self.rig.describe(), "duration": self.duration,
+                "protocol_version": protocol.PROTOCOL_VERSION, "library_hash": self.lib.manifest["content_hash"],
+                "params": self.p.tolist(), "fault_kinds": list(KINDS), "fault_bits": BIT,
+                "states": STATE_NAMES, **self.meta}
+        if self.log_base:
+            self.writer = rtlog.Writer(self.log_base, COLUMNS, meta, c.flush_interval, c.fsync_interval,
+                                       clock=time.monotonic)
+        installed = {}
+        try:
+            for sg in (signal.SIGINT, signal.SIGTERM):
+                installed[sg] = signal.signal(sg, self._signal)
+        except ValueError:              # not the main thread: the caller stops us by stop()
+            pass
+        notes = setup_realtime(c.rt_priority) if not self.clock.virtual else ["virtual clock"]
+        if self.port_file:
+            tmp = Path(str(self.port_file) + ".tmp")
+            tmp.write_text(json.dumps({"command_port": self.cmd.port if self.cmd else None,
+                                       "local_port": getattr(self.rig, "local_port", None), "pid": os.getpid()}))
+            os.replace(tmp, self.port_file)
+        self._event(t=0.0, k=0, event="start", controller=c.controller, rate_hz=c.rate_hz, realtime=notes,
+                    command_port=self.cmd.port if self.cmd else None, rig=self.rig.describe())
+        self.ticker = Ticker(self.T, self.clock)
+        self._prev_start = None
+        self.k = 0
+        with GcPause() as gcp:
+            self.ticker.start()
+            while True:
+                k, d, late = self.ticker.next()
+                if self._stop is not None or (self.duration and k * self.T >= self.duration - 1e-12):
+                    break
+                row = self.writer.next_row() if self.writer is not None else None
+                try:
+                    now, t_read, t_ctl = self._tick(k, d, late, row)
+                except Exception as exc:          # never crash with the valves open
+                    log.exception("tick %d", k)
+                    self.sup.begin_tick()
+                    self.sup.fault("internal", f"{exc.__class__.__name__}: {exc}")
+                    self.sup.end_tick(k * self.T, k)
+                    self.rig.safe(self.clock.now())
+                    now = self.clock.now()
+                    t_read = t_ctl = time.perf_counter()
+                if self._prev_start is not None:
+                    self.stats["jitter"].add(abs(now - self._prev_start - self.T))
+                self._prev_start = now
+                self.stats["lateness"].add(late)
+                self.stats["compute"].add(t_ctl - t_read)
+                busy = self.clock.now() - d
+                if row is not None:
+                    row[COL["busy"]] = busy        # before the flush below writes the record out
+                self.stats["busy"].add(busy)
+                if self.writer is not None:
+                    t_f = time.perf_counter()
+                    if self.writer.tick():
+                        self.stats["flush"].add(time.perf_counter() - t_f)
+                gcp.idle(now)
+        reason = self._stop or "duration"
+        self.sup.stop(self.ticker.k * self.T, self.ticker.k, reason)
+        for _ in range(3):                        # UDP: say it more than once
+            self.rig.safe(self.clock.now(), self.last.seq if self.last is not None else 0, STOP)
+        report = self.report(notes, reason)
+        self._event(t=self.ticker.k * self.T, k=self.ticker.k, event="exit", reason=reason)
+        if self.writer is not None:
+            self.writer.close()
+            base = rtlog._base(self.log_base)
+            base.with_name(base.name + ".report.json").write_text(json.dumps(report, indent=1, default=str))
+        for sg, h in installed.items():
+            signal.signal(sg, h)
+        if self.cmd is not None:
+            self.cmd.close()
+        self.rig.close()
+        log.info("timing report: %s", json.dumps(report["timing"]))
+        log.info("faults: %s; packet errors: %s; commands: %s", report["faults"], report["packet_errors"],
+                 report["commands"])
+        return report
+
+    def stop(self, reason="stop()"):
+        self._stop = reason
+
+    def report(self, notes, reason) -> dict:
+        tk = self.ticker
+        return {"kind": "loop", "stop_reason": reason, "ticks": tk.k, "duration_s": tk.k * self.T,
+                "timing": {"period_us": self.T * 1e6, "overruns": tk.overruns, "missed_deadlines": tk.missed,
+                           "lateness_us": self.stats["lateness"].summary(),
+                           "period_jitter_us": self.stats["jitter"].summary(),
+                           "compute_us": self.stats["compute"].summary(),
+                           "busy_us": self.stats["busy"].summary(),
+                           "log_flush_us": self.stats["flush"].summary()},
+                "faults": {k: v for k, v in self.sup.counts.items() if v},
+                "first_fault_t": self.sup.first_fault_t,
+                "packet_errors": self.pkt_errors, "commands": self.commands, "state_ticks": self.state_ticks,
+                "final_state": STATE_NAMES[self.sup.state], "realtime": notes,
+                "rx_tx": {"tx": getattr(self.rig, "n_tx", None)}}
+
+
+# -------------------------------------------------------------------- the CLI
+def build_parser(backends=None):
+    ap = argparse.ArgumentParser(prog="python -m birthsim.loop", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__,
+                                 allow_abbrev=False)
+    ap.add_argument("--backend-module", action="append", default=[], metavar="MODULE",
+                    help="import MODULE first (it registers more backends, e.g. a vendor board)")
+    ap.add_argument("--backend", choices=sorted(backends or BACKENDS), default="udp", help="rig backend (default udp)")
+    ap.add_argument("--command-port", type=int, default=47010, help="command channel port on 127.0.0.1 (0: ephemeral, -1: none)")
+    ap.add_argument("--port-file", help="write {command_port, local_port, pid} as JSON to this file")
+    ap.add_argument("--duration", type=float, default=0.0, help="seconds to run (0: until stop / SIGINT / SIGTERM)")
+    ap.add_argument("--log", help="log base name (BASE.bin, .json, .events.jsonl, .report.json)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="LoopConfig override, e.g. K_clx=2000")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="controller parameter override")
+    ap.add_argument("--virtual-clock", action="store_true", help="sim backend: simulated time (faster than real time)")
+    ap.add_argument("-v", "--verbose", action="store_true")
+    for name, cls in sorted((backends or BACKENDS).items()):
+        cls.add_arguments(ap.add_argument_group(f"backend {name}"))
+    return ap
+
+
+def main(argv=None):
+    pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)   # "--backend" is not "--backend-module"
+    pre.add_argument("--backend-module", action="append", default=[])
+    for mod in pre.parse_known_args(argv)[0].backend_module:
+        importlib.import_module(mod)           # registers its backends
+    a = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO, stream=sys.stderr,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    import birthsim
+    from birthsim_models import params
+
+    if a.virtual_clock and a.backend != "sim":
+        log.error("--virtual-clock needs --backend sim")
+        return 2
+    lib = birthsim.load()
+    try:
+        cfg = override(LoopConfig(), a.set)
+        check_loop(cfg)
+        p = params.pack(parse_params(a.param)) if a.param else params.defaults()
+        rig = BACKENDS[a.backend].from_args(a, cfg, lib, p)
+        loop = ControlLoop(lib, cfg, rig, VirtualClock() if a.virtual_clock else MonotonicClock(cfg.spin),
+                           a.log, a.duration, None if a.command_port < 0 else a.command_port, p, a.port_file,
+                           meta={"argv": sys.argv if argv is None else argv})
+    except (ConfigError, ForceError, InfeasibleGainsError, WorkspaceError, ValueError, OSError) as exc:
+        log.error("%s", exc)
+        return 2
+    loop.run()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,395 @@
+"""``python -m birthsim.rig``: the simulated rig as a real-time UDP I/O target on loopback.
+
+Each rig tick (1 kHz by default, absolute deadlines):
+
+1. drain the command socket (decode, reject malformed datagrams, keep the newest valid
+   command; the loop's address is learnt from it);
+2. decide the set-points (:class:`~birthsim.rt.safety.RigGuard`: clamp to 0-10 V, the
+   safe state at 5 V when commands stop for ``command_timeout`` or the loop asks,
+   interlocks);
+3. advance the plant through the spool lag by one ``birthsim_plant_advance`` call; after
+   a stall it advances by all the ticks that passed (plant time stays locked to wall
+   time; one call, no burst);
+4. read the sensor models and send one SENSOR datagram to the loop (with any fault
+   injection active at that time);
+5. append a record to the rig's own log (true state, forces, set-points).
+
+On SIGINT or SIGTERM (or at ``--duration``) the rig applies the safe state, sends a last
+SENSOR datagram flagged ``RIG_EXIT``, flushes its log and writes its report.
+
+The plant's clock starts on the first valid command (an I/O target waiting for its host);
+until then the robot rests at its initial state.  Bound to 127.0.0.1 only.
+
+Fault injection for tests (``--inject KIND@T0+DUR[:ARG]``, rig time, repeatable):
+``silence`` (send nothing), ``nan`` (NaN pressure output P_p1 and pose x), ``garbage``
+(random bytes), ``truncate`` (datagrams cut short), ``version`` (wrong protocol
+version), ``crc`` (one flipped payload byte), ``delay`` (datagrams held ARG seconds,
+default 0.05), ``freeze`` (the tracker stops updating), ``range`` (pressure output P_n2
+at 4.9 V, above the sensor's band), ``deaf`` (ignore all commands).
+
+Example::
+
+    python -m birthsim.rig --port 47000 --forces plateaus:F=50,period=4,n=2,start=1 --log runs/rig/r1
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import signal
+import socket
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import rtlog
+from . import protocol
+from .config import ConfigError, RigConfig, check_rig, override, parse_params
+from .rigsim import ForceError, ForceSchedule, SimulatedRig
+from .safety import RigGuard
+from .timing import GcPause, MonotonicClock, Stat, Ticker, setup_realtime
+
+log = logging.getLogger("birthsim.rig")
+
+INJECT_KINDS = ("silence", "nan", "garbage", "truncate", "version", "crc", "delay", "freeze", "range", "deaf")
+
+
+@dataclass(frozen=True)
+class Injection:
+    kind: str
+    t0: float
+    duration: float
+    arg: float = math.nan
+
+    def active(self, t: float) -> bool:
+        return self.t0 <= t < self.t0 + self.duration
+
+    @classmethod
+    def parse(cls, spec: str) -> "Injection":
+        try:
+            kind, _, rest = spec.partition("@")
+            when, _, arg = rest.partition(":")
+            t0, _, dur = when.partition("+")
+            inj = cls(kind.strip(), float(t0), float(dur), float(arg) if arg else math.nan)
+        except ValueError:
+            raise ValueError(f"--inject {spec!r}: expected KIND@T0+DURATION[:ARG]") from None
+        if inj.kind not in INJECT_KINDS:
+            raise ValueError(f"--inject {spec!r}: kind must be one of {', '.join(INJECT_KINDS)}")
+        return inj
+
+
+def rig_columns():
+    cols = [("t", "s"), ("k", "-"), ("lateness", "s"), ("busy", "s"), ("n_adv", "ticks"), ("flags", "-"),
+            ("cmd_seq", "-"), ("cmd_age", "s"), ("rx_errors", "-"), ("inject", "-"), ("mono", "s")]
+    cols += [(f"U_cmd_{n}", "V") for n in ("p1", "n1", "p2", "n2")]
+    cols += [(f"U_app_{n}", "V") for n in ("p1", "n1", "p2", "n2")]
+    cols += [(f"spool_{n}", "V") for n in ("p1", "n1", "p2", "n2")]
+    cols += [("F_ex", "N"), ("F_ey", "N")]
+    cols += [("y1", "m"), ("y2", "m"), ("v1", "m/s"), ("v2", "m/s")]
+    cols += [(f"P_{n}", "Pa") for n in ("p1", "n1", "p2", "n2")]
+    cols += [(f"T_{n}", "K") for n in ("p1", "n1", "p2", "n2")]
+    cols += [("x_c", "m"), ("y_c", "m")]
+    cols += [(f"V_{n}", "V") for n in ("p1", "n1", "p2", "n2")]
+    cols += [("x_m", "m"), ("y_m", "m"), ("tracker_age", "s"), ("tracker_seq", "-")]
+    return cols
+
+
+RIG_COL = {n: i for i, (n, _) in enumerate(rig_columns())}
+
+
+def put(row, first: str, values) -> None:
+    """Write consecutive columns of a rig record starting at column ``first``."""
+    i = RIG_COL[first]
+    row[i:i + len(values)] = values
+
+
+class RigServer:
+    def __init__(self, lib, cfg: RigConfig, forces: ForceSchedule, port: int = 0, injections=(),
+                 log_base=None, duration: float = 0.0, peer=None, p=None, rt_priority: int = 0,
+                 port_file=None, clock=None):
+        check_rig(cfg)
+        self.cfg = cfg
+        self.lib = lib
+        self.sim = SimulatedRig(lib, cfg, forces, p)
+        self.guard = RigGuard(cfg, self.sim.l)
+        self.injections = list(injections)
+        self.duration = float(duration)
+        self.clock = clock or MonotonicClock()
+        self.rt_priority = rt_priority
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", int(port)))      # loopback only
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+        self.peer = peer
+        self.port_file = port_file
+        self.log_base = log_base
+        self.rng = np.random.default_rng(cfg.seed + 1)   # fault-injection draws, apart from the sensors'
+        self._stop = None
+        self.seq = 0
+        self.cmd = None
+        self.cmd_seq = 0
+        self.cmd_t = -math.inf
+        self.cmd_safe = True
+        self.rx_errors = {k: 0 for k in protocol.ERROR_KINDS}
+        self.n_rx = self.n_tx = 0
+        self.delayed: list = []
+        self.stats = {"lateness": Stat(), "busy": Stat()}
+        self._frozen = None
+        self._volts = self.sim.pressure_volts()
+        self.writer = None
+
+    def _signal(self, signum, frame):
+        self._stop = signal.Signals(signum).name
+
+    def _drain(self, now, t_rig, deaf):
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(2048)
+            except BlockingIOError:
+                return
+            except OSError:
+                return
+            self.n_rx += 1
+            if deaf:
+                continue
+            try:
+                m = protocol.decode(data, expect=protocol.TYPE_COMMAND)
+            except protocol.ProtocolError as exc:
+                self.rx_errors[exc.kind] += 1
+                if self.writer:
+                    self.writer.event(t=t_rig, event="rx_error", kind=exc.kind, cause=str(exc))
+                continue
+            # a new peer (a restarted loop) or a restarted counter starts a new sequence
+            ok, restarted = protocol.seq_accept(m.seq, self.cmd_seq if self.cmd is not None and addr == self.peer
+                                                else None)
+            if not ok:
+                continue
+            if self.peer != addr:
+                self.peer = addr
+                if self.writer:
+                    self.writer.event(t=t_rig, event="peer", addr=f"{addr[0]}:{addr[1]}")
+            self.cmd = m.U
+            self.cmd_seq = m.seq
+            self.cmd_t = now
+            self.cmd_safe = bool(m.flags & protocol.CMD_SAFE)
+
+    def _send(self, data: bytes, now: float, t_rig: float):
+        if self.peer is None:
+            return
+        delay = next((i.arg if math.isfinite(i.arg) else 0.05 for i in self.injections
+                      if i.kind == "delay" and i.active(t_rig)), None)
+        if delay is not None:
+            self.delayed.append((now + delay, data))
+        elif not self.delayed:
+            self._sendto(data)
+        else:
+            self.delayed.append((now, data))        # keep the order behind delayed datagrams
+        while self.delayed and self.delayed[0][0] <= now:
+            self._sendto(self.delayed.pop(0)[1])
+
+    def _sendto(self, data):
+        try:
+            self.sock.sendto(data, self.peer)
+            self.n_tx += 1
+        except OSError:
+            pass
+
+    def _packet(self, now, t_rig, flags, volts, pose, age, tseq, active):
+        self.seq = (self.seq + 1) % protocol.MAX_SEQ or 1
+        if "nan" in active:
+            volts = volts.copy()
+            volts[0] = math.nan
+            pose = pose.copy()
+            pose[0] = math.nan
+        if "range" in active:
+            volts = volts.copy()
+            volts[3] = 4.9
+        data = protocol.encode_sensor(self.seq, now, flags, volts, pose, age, tseq, self.cmd_seq)
+        if "garbage" in active:
+            data = self.rng.bytes(int(self.rng.integers(1, 120)))
+        elif "truncate" in active:
+            data = data[: int(self.rng.integers(1, len(data)))]
+        elif "version" in active:
+            data = data[:2] + bytes([protocol.PROTOCOL_VERSION + 1]) + data[3:]
+        elif "crc" in active:
+            b = bytearray(data)
+            b[protocol.HEADER.size + 3] ^= 0x40
+            data = bytes(b)
+        return data
+
+    def run(self) -> dict:
+        cfg = self.cfg
+        self.writer = None
+        if self.log_base:
+            meta = {"kind": "rig", "config": asdict(cfg), "forces": self.sim.forces.spec, "port": self.port,
+                    "injections": [asdict(i) for i in self.injections], "protocol_version": protocol.PROTOCOL_VERSION,
+                    "library_hash": self.lib.manifest["content_hash"], "params": self.sim.p.tolist()}
+            self.writer = rtlog.Writer(self.log_base, rig_columns(), meta)
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, self._signal)
+        notes = setup_realtime(self.rt_priority)
+        if self.port_file:
+            tmp = Path(str(self.port_file) + ".tmp")
+            tmp.write_text(str(self.port))
+            os.replace(tmp, self.port_file)
+        log.info("rig listening on 127.0.0.1:%d (rate %g Hz, %d plant steps of %g s per tick, forces %s)",
+                 self.port, cfg.rate_hz, cfg.n_sub, cfg.plant_step, self.sim.forces.spec)
+        ticker = Ticker(cfg.period, self.clock)
+        started = None            # tick index at which the plant's clock started
+        k_adv = 0                 # ticks of plant time advanced
+        n_rows = 0
+        with GcPause() as gcp:
+            ticker.start()
+            while self._stop is None:
+                k, d, late = ticker.next()
+                now = self.clock.now()
+                t_rig = (k - started) * cfg.period if started is not None else 0.0
+                active = {i.kind for i in self.injections if started is not None and i.active(t_rig)}
+                self._drain(now, t_rig, "deaf" in active)
+                if started is None:
+                    if self.cmd is None:
+                        continue
+                    started = k
+                    t_rig = 0.0
+                    if self.writer:
+                        self.writer.event(t=0.0, event="start", why="first valid command")
+                    log.info("first command from %s: plant clock started", self.peer)
+                self.stats["lateness"].add(late)
+                # ticks of plant time owed: lock plant time to wall time after a stall, in one call
+                n = (k - started + 1) - k_adv
+                cap = max(1, int(cfg.max_catch_up / cfg.period))
+                if n > cap:                     # a stall this long is not integrated: the plant pauses
+                    if self.writer:
+                        self.writer.event(t=t_rig, event="stall", seconds=n * cfg.period, integrated=cap * cfg.period)
+                    log.warning("rig stalled %.3f s; %.3f s integrated", n * cfg.period, cap * cfg.period)
+                    k_adv += n - cap
+                    n = cap
+                n = max(n, 1)
+                # the interlock sees what the target measures: the outputs it sent last
+                P_meas = cfg.pressure.pascal(self._volts, self.sim.P_atm)
+                U, flags, cause = self.guard.decide(t_rig, self.cmd, self.cmd_safe, now - self.cmd_t,
+                                                    P_meas, self.sim.x[0:2], self.sim.diverged)
+                if cause and self.writer:
+                    self.writer.event(t=t_rig, event="rig_fault", cause=cause)
+                if cause:
+                    log.warning("rig: %s at t = %.3f s", cause, t_rig)
+                self.sim.advance(U, n)
+                k_adv += n
+                if self.sim.diverged:
+                    flags |= protocol.RIG_DIVERGED | protocol.RIG_SAFE
+                volts, pose, age, tseq = self.sim.sense()
+                self._volts = volts
+                if "freeze" in active:          # the tracker's output stops changing, its age grows
+                    if self._frozen is None:
+                        self._frozen = (pose, tseq, self.sim.t - age)
+                    pose, tseq, t_meas = self._frozen
+                    age = self.sim.t - t_meas
+                else:
+                    self._frozen = None
+                if "silence" not in active:
+                    self._send(self._packet(now, t_rig, flags, volts, pose, age, tseq, active), now, t_rig)
+                if self.writer:
+                    r = self.writer.next_row()
+                    put(r, "t", (self.sim.t, k - started, late, self.clock.now() - d, n, flags, self.cmd_seq,
+                                 now - self.cmd_t if self.cmd is not None else math.nan,
+                                 sum(self.rx_errors.values()), sum(1 << INJECT_KINDS.index(a) for a in active), now))
+                    put(r, "U_cmd_p1", self.cmd if self.cmd is not None else np.full(4, math.nan))
+                    put(r, "U_app_p1", U)
+                    put(r, "spool_p1", self.sim.spool)
+                    put(r, "F_ex", self.sim.F)
+                    put(r, "y1", self.sim.x)
+                    put(r, "x_c", self.sim.true_cartesian())
+                    put(r, "V_p1", volts)
+                    put(r, "x_m", pose)
+                    put(r, "tracker_age", (age, tseq))
+                    self.writer.tick(now)
+                    n_rows += 1
+                self.stats["busy"].add(self.clock.now() - d)
+                gcp.idle(now)
+                if self.duration and self.sim.t >= self.duration - 1e-9:
+                    self._stop = "duration"
+        if started is not None:
+            # the safe state on the way out, and a last datagram saying so
+            self.sim.advance(self.guard.safe_U, 1)
+            volts, pose, age, tseq = self.sim.sense()
+            for _ in range(3):
+                self._sendto(self._packet(self.clock.now(), self.sim.t, protocol.RIG_SAFE | protocol.RIG_EXIT,
+                                          volts, pose, age, tseq, set()))
+        report = self.report(ticker, notes, started)
+        if self.writer:
+            self.writer.event(t=self.sim.t, event="exit", reason=self._stop)
+            self.writer.close()
+            rtlog_report(self.log_base, report)
+        self.sock.close()
+        log.info("rig stopped (%s): %s", self._stop, json.dumps(report["timing"]))
+        return report
+
+    def report(self, ticker, notes, started) -> dict:
+        return {"kind": "rig", "stop_reason": self._stop, "ticks": ticker.k + 1,
+                "plant_time": self.sim.t, "started": started is not None,
+                "timing": {"period_us": ticker.T * 1e6, "overruns": ticker.overruns, "missed_deadlines": ticker.missed,
+                           "lateness_us": self.stats["lateness"].summary(), "busy_us": self.stats["busy"].summary()},
+                "rx": self.n_rx, "tx": self.n_tx, "rx_errors": self.rx_errors, "guard": self.guard.counts,
+                "diverged": self.sim.diverged, "realtime": notes}
+
+
+def rtlog_report(base, report):
+    base = rtlog._base(base)
+    p = base.with_name(base.name + ".report.json")
+    p.write_text(json.dumps(report, indent=1, default=str))
+
+
+def build_parser():
+    ap = argparse.ArgumentParser(prog="python -m birthsim.rig", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    ap.add_argument("--port", type=int, default=47000, help="UDP port on 127.0.0.1 (0: ephemeral; see --port-file)")
+    ap.add_argument("--port-file", help="write the bound port number to this file")
+    ap.add_argument("--peer", help="host:port to send sensor datagrams to before the first command (normally learnt)")
+    ap.add_argument("--forces", default="none", help="external force schedule (see rigsim.ForceSchedule)")
+    ap.add_argument("--inject", action="append", default=[], help="fault injection KIND@T0+DUR[:ARG] (repeatable)")
+    ap.add_argument("--duration", type=float, default=0.0, help="plant seconds to run after the first command (0: until a signal)")
+    ap.add_argument("--log", help="log base name (BASE.bin, BASE.json, BASE.events.jsonl, BASE.report.json)")
+    ap.add_argument("--seed", type=int, help="RNG seed (overrides the config)")
+    ap.add_argument("--rt-priority", type=int, default=10, help="SCHED_FIFO priority if allowed (0: do not ask)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="RigConfig override, e.g. tracker.noise_rms=2e-4 or pressure.noise_v_rms=0")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                    help="plant parameter override (birthsim_models.params), e.g. tau_valve=0")
+    ap.add_argument("-v", "--verbose", action="store_true")
+    return ap
+
+
+def main(argv=None):
+    a = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO, stream=sys.stderr,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    import birthsim
+    from birthsim_models import params
+
+    try:
+        cfg = override(RigConfig(), a.set)
+        if a.seed is not None:
+            cfg = override(cfg, [f"seed={a.seed}"])
+        check_rig(cfg)
+        forces = ForceSchedule.parse(a.forces)
+        injections = [Injection.parse(s) for s in a.inject]
+        p = params.pack(parse_params(a.param)) if a.param else None
+    except (ConfigError, ForceError, ValueError) as exc:
+        log.error("%s", exc)
+        return 2
+    peer = None
+    if a.peer:
+        host, _, port = a.peer.rpartition(":")
+        peer = (host or "127.0.0.1", int(port))
+    lib = birthsim.load()
+    srv = RigServer(lib, cfg, forces, a.port, injections, a.log, a.duration, peer, p, a.rt_priority, a.port_file)
+    srv.run()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,273 @@
+"""The rig interface the loop talks to, and its backends.
+
+A backend reads the sensors (four chamber pressures, the end-effector pose, timestamps)
+and writes the four valve set-points; :meth:`RigInterface.safe` writes the safe state
+(all valves at the closed mid position, 5 V).  Backends:
+
+- ``udp`` (:class:`UdpRig`): an I/O target on the network speaking
+  :mod:`birthsim.rt.protocol` (the simulated rig of ``python -m birthsim.rig``, or a real
+  board's firmware);
+- ``sim`` (:class:`SimRig`): the simulated rig in the loop's own process, advanced
+  between the loop's ticks (with the virtual clock a run is faster than real time and
+  reproducible bit for bit).
+
+Choosing a backend is the loop's ``--backend`` flag; adding one (a vendor board) is a
+subclass registered with :func:`register`, in any module the loop imports
+(``--backend-module mypkg.myboard``)::
+
+    @register("myboard")
+    class MyBoard(RigInterface):
+        @classmethod
+        def add_arguments(cls, parser): parser.add_argument("--myboard-device", default="/dev/xyz0")
+        @classmethod
+        def from_args(cls, args, cfg, lib, p): return cls(cfg, args.myboard_device)
+        def read(self, now) -> ReadResult: ...
+        def write(self, U, safe, now, echo_seq, loop_state): ...
+
+Pressures are converted from the sensor outputs (V) with the loop's calibration
+(:class:`~birthsim.rt.config.PressureSensor`), so a backend passes raw volts on.
+"""
+from __future__ import annotations
+
+import abc
+import errno
+import logging
+import math
+import socket
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import protocol
+from .config import LoopConfig, RigConfig
+from .rigsim import ForceSchedule, SimulatedRig
+from .safety import RigGuard
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class SensorSample:
+    """One sensor reading as the loop sees it (loop clock for ``t_rx``)."""
+
+    t_rx: float                 # s, loop clock at receipt
+    seq: int                    # the target's datagram counter
+    t_rig: float                # s, the target's clock at sending
+    volts: np.ndarray           # (4,) V, pressure sensor outputs
+    P: np.ndarray               # (4,) Pa abs (loop calibration)
+    pose: np.ndarray            # (2,) m, (x_c, y_c) of the latest tracker sample
+    tracker_age: float          # s, age of the pose sample at t_rig
+    tracker_seq: int            # tracker sample counter
+    age_bound: float            # s, upper bound of the datagram's age at t_rx (nan: unknown)
+    rig_flags: int              # protocol.RIG_* bits
+
+
+@dataclass
+class ReadResult:
+    sample: SensorSample | None                           # the newest valid reading since the last read
+    errors: list = field(default_factory=list)            # [(kind, message)] of rejected datagrams
+    n_rx: int = 0                                         # datagrams received
+
+
+BACKENDS: dict[str, type] = {}
+
+
+def register(name):
+    def deco(cls):
+        BACKENDS[name] = cls
+        cls.name = name
+        return cls
+    return deco
+
+
+class RigInterface(abc.ABC):
+    """Read sensors, write valve set-points, fall back to the safe state."""
+
+    name = "abstract"
+
+    def __init__(self, cfg: LoopConfig):
+        self.cfg = cfg
+        self.safe_U = np.full(4, cfg.u_safe)
+
+    @classmethod
+    def add_arguments(cls, parser) -> None:
+        """Command-line options of this backend (prefix them with the backend's name)."""
+
+    @classmethod
+    def from_args(cls, args, cfg: LoopConfig, lib, p) -> "RigInterface":
+        """Build the backend from the parsed command line."""
+        raise NotImplementedError(f"backend {cls.name!r} cannot be built from the command line")
+
+    @abc.abstractmethod
+    def read(self, now: float) -> ReadResult:
+        """Everything that arrived since the last call; the newest valid sample."""
+
+    @abc.abstractmethod
+    def write(self, U, safe: bool, now: float, echo_seq: int, loop_state: int) -> None:
+        """Send four set-points (V); ``safe`` asks the target for its safe state too."""
+
+    def safe(self, now: float, echo_seq: int = 0, loop_state: int = 0) -> None:
+        self.write(self.safe_U, True, now, echo_seq, loop_state)
+
+    def close(self) -> None:
+        pass
+
+    def describe(self) -> dict:
+        return {"backend": self.name}
+
+
+@register("udp")
+class UdpRig(RigInterface):
+    """An I/O target over UDP (:mod:`birthsim.rt.protocol`)."""
+
+    HISTORY = 4096        # commands whose send times are kept for the echo age bound
+
+    def __init__(self, cfg: LoopConfig, host: str, port: int, P_atm: float, local_port: int = 0,
+                 bind_host: str = "127.0.0.1"):
+        super().__init__(cfg)
+        self._p_atm = float(P_atm)
+        self.addr = (host, int(port))
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((bind_host, int(local_port)))
+        self.sock.setblocking(False)
+        self.seq = 0
+        self._sent_seq = np.full(self.HISTORY, -1, dtype=np.int64)
+        self._sent_t = np.zeros(self.HISTORY)
+        self._last_seq = None
+        self.n_tx = 0
+        self.tx_errors = 0
+
+    @classmethod
+    def add_arguments(cls, parser) -> None:
+        parser.add_argument("--rig", default="127.0.0.1:47000", help="udp: the I/O target's HOST:PORT")
+        parser.add_argument("--local-port", type=int, default=0, help="udp: local port (0: ephemeral)")
+
+    @classmethod
+    def from_args(cls, args, cfg, lib, p):
+        from birthsim_models import params as _params
+        host, _, port = args.rig.rpartition(":")
+        return cls(cfg, host or "127.0.0.1", int(port), float(p[_params.INDEX["P_atm"]]), args.local_port)
+
+    @property
+    def local_port(self) -> int:
+        return self.sock.getsockname()[1]
+
+    def read(self, now: float) -> ReadResult:
+        res = ReadResult(None)
+        newest = None
+        while True:
+            try:
+                data, _ = self.sock.recvfrom(2048)
+            except BlockingIOError:
+                break
+            except OSError as exc:
+                if exc.errno == errno.ECONNREFUSED:   # ICMP port unreachable after an earlier send: not data
+                    continue
+                res.errors.append(("socket", str(exc)))
+                break
+            res.n_rx += 1
+            try:
+                msg = protocol.decode(data, expect=protocol.TYPE_SENSOR)
+            except protocol.ProtocolError as exc:
+                res.errors.append((exc.kind, str(exc)))
+                continue
+            ok, restarted = protocol.seq_accept(msg.seq, self._last_seq)
+            if not ok:
+                continue                       # duplicate or reordered: older than what we have
+            if restarted:
+                log.warning("the I/O target restarted its sequence (%d after %d)", msg.seq, self._last_seq)
+                self._last_seq = None
+            self._last_seq = msg.seq
+            newest = msg
+        if newest is not None:
+            res.sample = self._sample(newest, now)
+        return res
+
+    def _sample(self, m: protocol.Sensor, now: float) -> SensorSample:
+        age = math.nan
+        if m.echo_seq:
+            i = m.echo_seq % self.HISTORY
+            if self._sent_seq[i] == m.echo_seq:
+                age = now - self._sent_t[i]
+        P = self.cfg.pressure.pascal(m.volts, self._p_atm)
+        return SensorSample(now, m.seq, m.t_send, m.volts, P, m.pose, m.tracker_age, m.tracker_seq, age, m.flags)
+
+    def write(self, U, safe, now, echo_seq, loop_state) -> None:
+        self.seq = (self.seq + 1) % protocol.MAX_SEQ or 1
+        data = protocol.encode_command(self.seq, now, protocol.CMD_SAFE if safe else 0, U, echo_seq, loop_state)
+        i = self.seq % self.HISTORY
+        self._sent_seq[i] = self.seq
+        self._sent_t[i] = now
+        try:
+            self.sock.sendto(data, self.addr)
+            self.n_tx += 1
+        except OSError:
+            self.tx_errors += 1      # the target is not there (yet): the watchdog sees the silence
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def describe(self) -> dict:
+        return {"backend": self.name, "target": f"{self.addr[0]}:{self.addr[1]}", "local_port": self.local_port,
+                "protocol_version": protocol.PROTOCOL_VERSION}
+
+
+@register("sim")
+class SimRig(RigInterface):
+    """The simulated rig inside the loop's process: advanced to ``now`` at each read.
+
+    Set-points written at tick k act until the next read; with a plant period of
+    ``rig.period`` the plant is advanced by the whole rig ticks between the two.  The
+    rig-side guard (clamp, interlocks) applies as on the UDP target; the command timeout
+    cannot occur in-process.
+    """
+
+    def __init__(self, cfg: LoopConfig, lib, rig_cfg: RigConfig, forces: ForceSchedule, p=None):
+        super().__init__(cfg)
+        self.sim = SimulatedRig(lib, rig_cfg, forces, p)
+        self.guard = RigGuard(rig_cfg, self.sim.l, cfg.u_min, cfg.u_max, cfg.u_safe)
+        self.U_cmd = self.safe_U.copy()
+        self.cmd_safe = True
+        self.t0 = None
+        self.seq = 0
+        self.flags = protocol.RIG_SAFE
+        self.U_applied = self.safe_U.copy()
+
+    @classmethod
+    def add_arguments(cls, parser) -> None:
+        parser.add_argument("--forces", default="none", help="sim: external force schedule (rigsim.ForceSchedule)")
+        parser.add_argument("--rig-set", action="append", default=[], metavar="KEY=VALUE",
+                            help="sim: RigConfig override, e.g. tracker.rate_hz=250")
+
+    @classmethod
+    def from_args(cls, args, cfg, lib, p):
+        from .config import override
+        return cls(cfg, lib, override(RigConfig(), args.rig_set), ForceSchedule.parse(args.forces), p)
+
+    def read(self, now: float) -> ReadResult:
+        if self.t0 is None:
+            self.t0 = now
+        target = int(math.floor((now - self.t0) / self.sim.cfg.period + 1e-9))
+        n = target - self.sim.ticks
+        if n > 0:
+            P_meas = self.cfg.pressure.pascal(self.sim.pressure_volts(), self.sim.P_atm)
+            U, self.flags, cause = self.guard.decide(self.sim.t, self.U_cmd, self.cmd_safe, 0.0, P_meas,
+                                                     self.sim.x[0:2], self.sim.diverged)
+            if cause:
+                log.warning("simulated rig: %s", cause)
+            self.U_applied = U
+            self.sim.advance(U, n)
+        volts, pose, age, tseq = self.sim.sense()
+        self.seq += 1
+        P = self.cfg.pressure.pascal(volts, self.sim.P_atm)
+        s = SensorSample(now, self.seq, self.sim.t, volts, P, pose, age, tseq, 0.0, self.flags)
+        return ReadResult(s, [], 1)
+
+    def write(self, U, safe, now, echo_seq, loop_state) -> None:
+        self.U_cmd = np.array(U, float)
+        self.cmd_safe = bool(safe)
+
+    def describe(self) -> dict:
+        c = self.sim.cfg
+        return {"backend": self.name, "rig_rate_hz": c.rate_hz, "plant_step": c.plant_step, "seed": c.seed,
+                "forces": self.sim.forces.spec}

@@ -1,0 +1,247 @@
+"""The simulated rig: the generated plant, the valve spool lag, the sensors, external forces.
+
+One :class:`SimulatedRig` is what the hardware is to the loop: it takes four valve
+set-points, is advanced by whole rig ticks (one ``birthsim_plant_advance`` call per
+advance, ``n_sub`` RK4 steps per tick), and is read through sensor models (NOTES 3):
+
+- **valve spool lag** (NOTES 1, ``tau_valve`` of the parameter table): first order per
+  valve, solved exactly over each advance; the plant receives the *mean* of the spool
+  response over the interval (voltages are held within one plant_advance call), and the
+  spool state carries the end value to the next advance;
+- **pressure chain** (:class:`~birthsim.rt.config.PressureSensor`): gauge line, a static
+  offset per sensor drawn once within +/- ``accuracy`` of the span, white noise,
+  clipping at the output's saturation levels, ADC quantization;
+- **tracker** (:class:`~birthsim.rt.config.Tracker`): the end-effector pose sampled at
+  ``rate_hz`` (on the first rig tick at or after each sampling instant), plus white
+  noise of ``noise_rms`` per axis, made available ``latency`` seconds later; each sample
+  carries its age;
+- **external force** (:class:`ForceSchedule`) at the end effector, held over an advance
+  at its mid-interval value.
+
+Every random draw comes from one ``numpy.random.Generator`` seeded by ``RigConfig.seed``.
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from birthsim_models import params as _params
+from birthsim_models.plant import N_STATE
+
+from .config import RigConfig, check_rig
+
+_D = ctypes.POINTER(ctypes.c_double)
+
+
+def bind_plant_advance(lib):
+    """``birthsim_plant_advance`` from the compiled library, argtypes bound once."""
+    if lib.cdll is None:
+        raise RuntimeError("the rig needs the compiled library (birthsim.load()), not the CasADi path")
+    f = lib.cdll.birthsim_plant_advance
+    if getattr(f, "_birthsim_bound", False):
+        return f
+    f.argtypes = [ctypes.c_long, ctypes.c_double, _D, _D, _D, _D]
+    f.restype = ctypes.c_int
+    f._birthsim_bound = True
+    return f
+
+
+class ForceError(ValueError):
+    pass
+
+
+def _smoothstep(s):
+    """C2 ramp 0 -> 1 on s in [0, 1] (quintic)."""
+    s = min(max(s, 0.0), 1.0)
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+@dataclass
+class ForceSchedule:
+    """(F_ex, F_ey)(t) at the end effector (N): sums of smoothed steps.
+
+    ``steps_x``, ``steps_y``: lists of (t_i, dF_i), each a change of ``dF_i`` newtons
+    ramped over ``ramp`` seconds from ``t_i``.  Build from a spec (:meth:`parse`):
+
+    - ``none``
+    - ``const:FX,FY``                      constant from t = 0 (ramped)
+    - ``steps:T=FX,FY;T=FX,FY;...``        piecewise constant levels from each T
+    - ``plateaus:F=50,period=4,n=6,start=1[,Fx=..,Fy=..]``  the disturbance scenario 7.2
+      (NOTES 5): per period P, F_ey = +Fy on [0, P/2), F_ex = -Fx on [P/4, 3P/4), so
+      each period holds a y-only, a both and an x-only plateau, then rest
+    - any spec may end with ``,ramp=S`` (default 0.05 s)
+    """
+
+    steps_x: list
+    steps_y: list
+    ramp: float = 0.05
+    spec: str = "none"
+
+    def __call__(self, t: float) -> tuple[float, float]:
+        fx = sum(dF * _smoothstep((t - ti) / self.ramp) for ti, dF in self.steps_x)
+        fy = sum(dF * _smoothstep((t - ti) / self.ramp) for ti, dF in self.steps_y)
+        return fx, fy
+
+    @classmethod
+    def parse(cls, spec: str) -> "ForceSchedule":
+        spec = (spec or "none").strip()
+        kind, _, rest = spec.partition(":")
+        ramp = 0.05
+        try:
+            if kind == "none":
+                return cls([], [], ramp, spec)
+            if kind == "const":
+                parts, ramp = _pop_ramp(rest.split(","), ramp)
+                fx, fy = (float(v) for v in parts)
+                return cls([(0.0, fx)], [(0.0, fy)], ramp, spec)
+            if kind == "steps":
+                items, ramp = _pop_ramp(rest.split(";"), ramp)
+                levels = []
+                for it in items:
+                    t, _, f = it.partition("=")
+                    fx, fy = (float(v) for v in f.split(","))
+                    levels.append((float(t), fx, fy))
+                levels.sort()
+                sx, sy, px, py = [], [], 0.0, 0.0
+                for t, fx, fy in levels:
+                    sx.append((t, fx - px))
+                    sy.append((t, fy - py))
+                    px, py = fx, fy
+                return cls(sx, sy, ramp, spec)
+            if kind == "plateaus":
+                kv = dict(item.split("=", 1) for item in rest.split(",") if item)
+                known = {"F", "Fx", "Fy", "period", "n", "start", "ramp"}
+                if set(kv) - known:
+                    raise ForceError(f"unknown keys {sorted(set(kv) - known)} (known: {sorted(known)})")
+                F = float(kv.get("F", 50.0))
+                Fx, Fy = float(kv.get("Fx", F)), float(kv.get("Fy", F))
+                P, n, t0 = float(kv.get("period", 4.0)), int(kv.get("n", 6)), float(kv.get("start", 1.0))
+                ramp = float(kv.get("ramp", ramp))
+                sx, sy = [], []
+                for i in range(n):
+                    a = t0 + i * P
+                    sy += [(a, +Fy), (a + P / 2, -Fy)]
+                    sx += [(a + P / 4, -Fx), (a + 3 * P / 4, +Fx)]
+                return cls(sx, sy, ramp, spec)
+        except (ValueError, TypeError) as exc:
+            raise ForceError(f"force schedule {spec!r}: {exc}") from None
+        raise ForceError(f"force schedule {spec!r}: kind must be none, const, steps or plateaus")
+
+
+def _pop_ramp(parts, ramp):
+    out = []
+    for p in parts:
+        p = p.strip()
+        if p.startswith("ramp="):
+            ramp = float(p[5:])
+        elif p:
+            out.append(p)
+    if ramp <= 0:
+        raise ValueError("ramp must be positive")
+    return out, ramp
+
+
+class SimulatedRig:
+    """Plant + spool lag + sensors + forces, advanced by whole rig ticks.
+
+    ``p`` is the plant's parameter vector (:mod:`birthsim_models.params`).
+    """
+
+    def __init__(self, lib, cfg: RigConfig, forces: ForceSchedule | None = None, p=None):
+        check_rig(cfg)
+        self.lib = lib
+        self.cfg = cfg
+        self.p = np.ascontiguousarray(_params.defaults() if p is None else _params.validate(p))
+        self.P_atm = float(self.p[_params.INDEX["P_atm"]])
+        self.tau = float(self.p[_params.INDEX["tau_valve"]])
+        self.l = (float(self.p[_params.INDEX["l1"]]), float(self.p[_params.INDEX["l2"]]))
+        self.forces = forces or ForceSchedule.parse("none")
+        self.rng = np.random.default_rng(cfg.seed)
+        self._advance = bind_plant_advance(lib)
+        q0 = np.asarray(lib.ikm(pos=[cfg.x0, cfg.y0], p=self.p), float)
+        # buffers handed to C, allocated once
+        self.x = np.zeros(N_STATE)
+        self.x[0:2] = q0
+        self.x[4:8] = cfg.p0
+        self.x[8:12] = cfg.T0
+        self._U = np.full(4, 5.0)
+        self._f = np.zeros(2)
+        self._x_ptr = self.x.ctypes.data_as(_D)
+        self._U_ptr = self._U.ctypes.data_as(_D)
+        self._f_ptr = self._f.ctypes.data_as(_D)
+        self._p_ptr = self.p.ctypes.data_as(_D)
+        self.spool = np.full(4, 5.0)          # valve spool state, as a set-point (V)
+        self.t = 0.0
+        self.ticks = 0
+        self.diverged = False
+        self.F = np.zeros(2)
+        ps = cfg.pressure
+        self._p_offset = self.rng.uniform(-1.0, 1.0, 4) * ps.accuracy * ps.v_span
+        tr = cfg.tracker
+        self._tr_period = 1.0 / tr.rate_hz
+        self._tr_next = 0.0
+        self._tr_fifo: deque = deque()
+        self.tr_seq = 0
+        self.tr_pose = self._measure_pose()
+        self.tr_t = -tr.latency              # the tracker was running before t = 0
+        self.true_pose = np.asarray(lib.fkm(q=self.x[0:2], p=self.p), float)
+
+    def _measure_pose(self):
+        pose = np.asarray(self.lib.fkm(q=self.x[0:2], p=self.p), float)
+        return pose + self.rng.normal(0.0, self.cfg.tracker.noise_rms, 2)
+
+    def advance(self, U, n_ticks: int = 1) -> bool:
+        """Apply set-points ``U`` (4, V) for ``n_ticks`` rig ticks; False if the plant diverged."""
+        dt = n_ticks * self.cfg.period
+        U = np.asarray(U, float)
+        if self.tau > 0:
+            a = math.exp(-dt / self.tau)
+            mean = U + (self.spool - U) * (self.tau / dt) * (1.0 - a)
+            self.spool = U + (self.spool - U) * a
+        else:
+            mean = U
+            self.spool = U.copy()
+        self._U[:] = mean
+        self._f[:] = self.forces(self.t + 0.5 * dt)
+        self.F[:] = self._f
+        x_before = self.x.copy()
+        rc = self._advance(n_ticks * self.cfg.n_sub, self.cfg.plant_step, self._p_ptr, self._x_ptr, self._U_ptr, self._f_ptr)
+        self.t += dt
+        self.ticks += n_ticks
+        if rc != 0:
+            # keep the last physical state: the rig reports the divergence and goes safe
+            self.x[:] = x_before
+            self.diverged = True
+            return False
+        self._sample_tracker()
+        return True
+
+    def _sample_tracker(self):
+        tr = self.cfg.tracker
+        eps = 1e-9
+        if self.t + eps >= self._tr_next:
+            self._tr_fifo.append((self.t, self._measure_pose()))
+            self._tr_next += self._tr_period
+            if self._tr_next <= self.t:                 # after a stall: resynchronise, no burst
+                self._tr_next = self.t + self._tr_period
+        while self._tr_fifo and self._tr_fifo[0][0] + tr.latency <= self.t + eps:
+            self.tr_t, self.tr_pose = self._tr_fifo.popleft()
+            self.tr_seq += 1
+
+    def pressure_volts(self) -> np.ndarray:
+        ps = self.cfg.pressure
+        v = ps.volts(self.x[4:8], self.P_atm) + self._p_offset + self.rng.normal(0.0, ps.noise_v_rms, 4)
+        v = np.clip(v, ps.v_sat_lo, ps.v_sat_hi)
+        return np.round(v / ps.lsb_v) * ps.lsb_v
+
+    def sense(self):
+        """(pressure volts (4), pose (2), tracker sample age (s), tracker sample counter)."""
+        return self.pressure_volts(), self.tr_pose.copy(), self.t - self.tr_t, self.tr_seq
+
+    def true_cartesian(self) -> np.ndarray:
+        self.true_pose = np.asarray(self.lib.fkm(q=self.x[0:2], p=self.p), float)
+        return self.true_pose

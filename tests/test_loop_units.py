@@ -1,0 +1,331 @@
+"""Pieces of the real-time layer on their own: timing, estimator, references, forces, log, safety."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from birthsim import rtlog
+from birthsim.rt import protocol
+from birthsim.rt.config import ConfigError, LoopConfig, PressureSensor, RigConfig, check_rig, override
+from birthsim.rt.estimator import AlphaBeta
+from birthsim.rt.reference import Reference, septic
+from birthsim.rt.rigsim import ForceError, ForceSchedule
+from birthsim.rt.safety import RUN, SAFE, WAIT, RigGuard, Supervisor
+from birthsim.rt.timing import Stat, Ticker, VirtualClock
+
+
+# --------------------------------------------------------------------------- timing
+def test_ticker_keeps_absolute_deadlines_without_drift():
+    clk = VirtualClock(100.0)
+    tk = Ticker(1e-3, clk)
+    tk.start()
+    for _ in range(10_000):
+        k, d, late = tk.next()
+        clk.advance(0.3e-3)                       # work shorter than a period
+    assert k == 9_999 and d == pytest.approx(100.0 + 9_999e-3, abs=1e-9)   # no drift
+    assert tk.overruns == 0 and tk.missed == 0
+
+
+def test_ticker_counts_overruns_and_never_bursts():
+    clk = VirtualClock()
+    tk = Ticker(1e-3, clk)
+    tk.start()
+    starts = []
+    for i in range(20):
+        k, d, late = tk.next()
+        starts.append((k, clk.now()))
+        clk.advance(5.2e-3 if i == 5 else 0.1e-3)   # one stall of 5.2 periods
+    ks = [k for k, _ in starts]
+    assert tk.overruns == 1 and tk.missed == 5      # deadlines 6..10 skipped
+    assert ks[6] == 11                              # the next tick is the next future deadline
+    gaps = np.diff([t for _, t in starts])
+    assert np.all(gaps >= 1e-3 - 1e-12)             # never two ticks closer than a period: no burst
+
+
+def test_ticker_starts_at_once_when_only_slightly_late():
+    clk = VirtualClock()
+    tk = Ticker(1e-3, clk)
+    tk.start()
+    tk.next()
+    clk.advance(1.2e-3)                           # 0.2 periods past the next deadline
+    k, d, late = tk.next()
+    assert k == 1 and late == pytest.approx(0.2e-3) and tk.overruns == 1 and tk.missed == 0
+
+
+def test_stat_percentiles_within_one_bin():
+    s = Stat()
+    x = np.random.default_rng(1).uniform(0, 1e-3, 20_000)
+    for v in x:
+        s.add(float(v))
+    for q in (50, 90, 99):
+        assert s.percentile(q) == pytest.approx(np.percentile(x, q), abs=2 * Stat.BIN)
+    assert s.max == x.max()
+
+
+# --------------------------------------------------------------------------- estimator
+def test_alpha_beta_gains_place_a_double_pole():
+    ab = AlphaBeta(1, 12.0, 10.0)
+    dt = 1 / 80
+    a, b = ab.gains(dt)
+    r = math.exp(-2 * math.pi * 12 * dt)
+    # characteristic polynomial z^2 - (2 - a - b) z + (1 - a) = (z - r)^2
+    assert 2 - a - b == pytest.approx(2 * r) and 1 - a == pytest.approx(r * r)
+
+
+def test_alpha_beta_tracks_a_ramp_through_latency():
+    # a 0.1 m/s ramp sampled at 80 Hz, each sample 5 ms old on arrival; no noise:
+    # after settling, position at the current time and velocity are exact (type-2 tracker)
+    ab = AlphaBeta(1, 12.0, 10.0)
+    v, lat = 0.1, 5e-3
+    for j in range(200):
+        t_m = j / 80
+        ab.update([v * t_m], t_m)
+        now = t_m + lat
+        y, vv = ab.at(now)
+    assert vv[0] == pytest.approx(v, rel=1e-6)
+    assert y[0] == pytest.approx(v * now, abs=1e-9)
+
+
+def test_alpha_beta_velocity_noise_falls_with_bandwidth():
+    rng = np.random.default_rng(0)
+    out = {}
+    for bw in (6.0, 24.0):
+        ab = AlphaBeta(1, bw, 10.0)
+        vs = []
+        for j in range(4000):
+            ab.update([rng.normal(0, 1.4e-3)], j / 80)
+            if j > 200:
+                vs.append(ab.v[0])
+        out[bw] = np.std(vs)
+    assert out[6.0] < out[24.0] / 2
+
+
+# --------------------------------------------------------------------------- references
+def test_septic_derivatives_by_central_differences():
+    h = np.finfo(float).eps ** (1 / 3)           # step ~ eps^(1/3) (STYLE 9)
+    for u in (0.1, 0.37, 0.5, 0.81):
+        f = [septic(u + k * h) for k in (-1, 1)]
+        s = septic(u)
+        for i in range(3):
+            assert (f[1][i] - f[0][i]) / (2 * h) == pytest.approx(s[i + 1], rel=1e-6, abs=1e-6)
+    assert septic(0.0) == (0, 0, 0, 0) and septic(1.0) == (1, 0, 0, 0)
+
+
+def test_reference_move_is_c3_and_ends_at_the_target():
+    r = Reference([0.35, -0.005], [6000, 3000])
+    r.move([0.35, -0.005], [6000, 3000], [0.36, 0.0], [5000, 3500], t0=1.0, T=0.5)
+    jet, K, dK = r.at(1.0)
+    np.testing.assert_allclose(jet[:, 0], [0.35, -0.005])
+    np.testing.assert_allclose(jet[:, 1:], 0, atol=1e-15)
+    jet, K, dK = r.at(1.5)
+    np.testing.assert_allclose(jet[:, 0], [0.36, 0.0])
+    np.testing.assert_allclose(K, [5000, 3500])
+    mid = r.at(1.25)[0]
+    h = 1e-6
+    dpos = (r.at(1.25 + h)[0][:, 0] - r.at(1.25 - h)[0][:, 0]) / (2 * h)
+    np.testing.assert_allclose(dpos, mid[:, 1], rtol=1e-6)
+    assert not r.moving(1.6) and r.moving(1.2)
+
+
+# --------------------------------------------------------------------------- forces
+def test_plateaus_give_y_only_both_x_only_then_rest():
+    f = ForceSchedule.parse("plateaus:F=50,period=4,n=2,start=1,ramp=0.05")
+    # NOTES 5: F_ex < 0, F_ey > 0; per period: y-only, both, x-only, rest
+    assert f(1.5) == pytest.approx((0.0, 50.0))
+    assert f(2.5) == pytest.approx((-50.0, 50.0))
+    assert f(3.5) == pytest.approx((-50.0, 0.0))
+    assert f(4.5) == pytest.approx((0.0, 0.0))
+    assert f(7.5) == pytest.approx((-50.0, 0.0))          # second period
+    assert f(9.5) == pytest.approx((0.0, 0.0))            # after the last one
+
+
+def test_force_specs():
+    assert ForceSchedule.parse("const:-10,5")(1.0) == pytest.approx((-10, 5))
+    s = ForceSchedule.parse("steps:1=-50,0;2=0,30;ramp=0.1")
+    assert s(0.5) == (0, 0) and s(1.5) == pytest.approx((-50, 0)) and s(2.5) == pytest.approx((0, 30))
+    assert 0 > s(1.05)[0] > -50                            # ramped, not a step
+    for bad in ("wave:1", "const:1", "plateaus:G=3", "steps:x=1,2"):
+        with pytest.raises(ForceError):
+            ForceSchedule.parse(bad)
+
+
+# --------------------------------------------------------------------------- config
+def test_config_overrides_refuse_unknown_keys_and_bad_values():
+    c = override(LoopConfig(), ["K_clx=2000", "pressure.noise_v_rms=0", "controller=impedance"])
+    assert c.K_clx == 2000.0 and c.pressure.noise_v_rms == 0.0 and c.controller == "impedance"
+    for bad in (["K_clz=1"], ["K_clx=abc"], ["pressure=1"], ["pressure.nope=1"], ["K_clx"], ["K_clx=nan"]):
+        with pytest.raises(ConfigError):
+            override(LoopConfig(), bad)
+    with pytest.raises(ConfigError):
+        check_rig(override(RigConfig(), ["plant_step=0.00015"]))        # 1 ms is not a whole number of steps
+    with pytest.raises(ConfigError):
+        check_rig(override(RigConfig(), ["tracker.rate_hz=400"]))       # above the tracker's 250 Hz
+
+
+def test_pressure_line_inverts():
+    ps = PressureSensor()
+    P = np.array([1e5, 3.5e5, 7e5])
+    np.testing.assert_allclose(ps.pascal(ps.volts(P, 1e5), 1e5), P)
+    assert ps.volts(1e5, 1e5) == 0.5 and ps.volts(1e5 + ps.span_pa, 1e5) == pytest.approx(4.5)
+
+
+# --------------------------------------------------------------------------- log
+def test_rtlog_round_trip_partial_record_and_npz(tmp_path):
+    base = tmp_path / "run"
+    cols = [("t", "s"), ("a", "V"), ("b", "-")]
+    with rtlog.Writer(base, cols, {"seed": 3}, flush_interval=0.0, fsync_interval=0) as w:
+        for i in range(1000):
+            w.row([i * 1e-3, math.sin(i), i])
+            w.tick()
+        w.event(event="fault", kind="nan", cause="test")
+    d = rtlog.read(base)
+    assert list(d) == ["t", "a", "b"] and len(d["t"]) == 1000
+    assert d["a"][10] == math.sin(10)
+    assert rtlog.read_meta(str(base) + ".bin")["meta"]["seed"] == 3
+    assert rtlog.read_events(base)[0]["cause"] == "test"
+    with open(str(base) + ".bin", "ab") as f:    # a crash mid-record: 12 stray bytes
+        f.write(b"\1" * 12)
+    assert len(rtlog.read(base)["t"]) == 1000
+    out = rtlog.to_npz(base)
+    z = np.load(out)
+    np.testing.assert_array_equal(z["b"], d["b"])
+    assert json.loads(str(z["__events__"]))[0]["kind"] == "nan"
+
+
+def test_rtlog_flushes_while_running(tmp_path):
+    """A crash loses at most the unflushed part: records are on disk before close()."""
+    base = tmp_path / "live"
+    clock = VirtualClock()
+    w = rtlog.Writer(base, [("t", "s")], flush_interval=0.1, fsync_interval=0, clock=clock.now)
+    for i in range(250):
+        w.row([i * 1e-3])
+        clock.advance(1e-3)
+        w.tick()
+    n_on_disk = len(rtlog.read(base)["t"])
+    assert 200 <= n_on_disk <= 250 and 250 - n_on_disk <= 100       # at most 0.1 s behind at 1 kHz
+    w.close()
+
+
+# --------------------------------------------------------------------------- safety
+def test_supervisor_latches_until_reset_and_counts_episodes():
+    ev = []
+    s = Supervisor(1e-3, arm_after=0.002, auto_recover=0.0, log_event=lambda **kw: ev.append(kw))
+    t = 0.0
+
+    def tick(*faults):
+        nonlocal t
+        s.begin_tick()
+        for f in faults:
+            s.fault(f, "because")
+        st = s.end_tick(t, int(round(t * 1e3)))
+        t += 1e-3
+        return st
+
+    assert tick() == WAIT and tick() == WAIT and tick() == RUN
+    assert tick("nan") == SAFE and tick("nan") == SAFE and tick() == SAFE    # latched
+    assert s.counts["nan"] == 1                                             # one episode
+    ok, why = s.reset(t, 0)
+    assert ok and s.state == WAIT
+    assert [tick() for _ in range(3)][-1] == RUN
+    assert [e["kind"] for e in ev if e["event"] == "fault"] == ["nan"]
+
+
+def test_supervisor_auto_recover_but_not_after_operator_safe():
+    s = Supervisor(1e-3, arm_after=0.0, auto_recover=0.005)
+    t = [0.0]
+
+    def tick(*faults):
+        s.begin_tick()
+        for f in faults:
+            s.fault(f, "x")
+        st = s.end_tick(t[0], 0)
+        t[0] += 1e-3
+        return st
+
+    tick()
+    assert s.state == RUN
+    tick("timeout")
+    states = [tick() for _ in range(8)]
+    assert states[0] == SAFE and states[-1] == RUN
+    tick("operator")
+    assert all(tick() == SAFE for _ in range(20))
+    # an operator's safe request latches even before the first arming
+    s2 = Supervisor(1e-3, arm_after=0.002, auto_recover=0.0)
+    s2.begin_tick()
+    s2.fault("operator", "x")
+    assert s2.end_tick(0.0, 0) == SAFE
+    for i in range(10):
+        s2.begin_tick()
+        assert s2.end_tick((i + 1) * 1e-3, i + 1) == SAFE
+
+
+def test_rig_guard_clamps_times_out_and_refuses_nan():
+    g = RigGuard(RigConfig(), (0.2, 0.4))
+    P = np.full(4, 3e5)
+    y = np.zeros(2)
+    U, f, _ = g.decide(0.0, None, False, math.inf, P, y, False)          # no command yet
+    assert np.all(U == 5.0) and f & protocol.RIG_SAFE and not f & protocol.RIG_CMD_TIMEOUT
+    U, f, _ = g.decide(0.0, np.array([12.0, -1.0, 5.0, 7.0]), False, 0.0, P, y, False)
+    np.testing.assert_array_equal(U, [10.0, 0.0, 5.0, 7.0]) and f == 0
+    U, f, cause = g.decide(0.1, np.array([7.0] * 4), False, 0.051, P, y, False)
+    assert np.all(U == 5.0) and f & protocol.RIG_CMD_TIMEOUT and "no valid command" in cause
+    U, f, _ = g.decide(0.2, np.array([math.nan, 5, 5, 5]), False, 0.0, P, y, False)
+    assert np.all(U == 5.0) and f & protocol.RIG_SAFE
+    U, f, cause = g.decide(0.3, np.array([7.0] * 4), False, 0.0, np.array([3e5, 3e5, 8e5, 3e5]), y, False)
+    assert np.all(U == 5.0) and f & protocol.RIG_INTERLOCK and "over-pressure" in cause
+
+
+# --------------------------------------------------------------------------- real-time setup, backends
+def test_refused_realtime_scheduling_falls_back_with_a_note(monkeypatch):
+    import os
+
+    from birthsim.rt import timing
+
+    def refuse(*a):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    monkeypatch.setattr(timing, "_MCL_CURRENT", 0)            # keep mlockall a no-op in the test process
+    monkeypatch.setattr(timing, "_MCL_FUTURE", 0)
+    notes = timing.setup_realtime(10)
+    assert any("SCHED_FIFO refused" in n for n in notes)
+
+
+def test_a_new_backend_is_one_registered_class():
+    from birthsim.rt import rig_io
+    from birthsim.rt.loop import build_parser
+
+    @rig_io.register("fakeboard")
+    class FakeBoard(rig_io.RigInterface):
+        @classmethod
+        def add_arguments(cls, parser):
+            parser.add_argument("--fakeboard-device", default="/dev/null")
+
+        @classmethod
+        def from_args(cls, args, cfg, lib, p):
+            b = cls(cfg)
+            b.device = args.fakeboard_device
+            return b
+
+        def read(self, now):
+            return rig_io.ReadResult(None)
+
+        def write(self, U, safe, now, echo_seq, loop_state):
+            self.last = (list(U), safe)
+
+    try:
+        a = build_parser().parse_args(["--backend", "fakeboard", "--fakeboard-device", "/dev/x"])
+        b = rig_io.BACKENDS[a.backend].from_args(a, LoopConfig(), None, None)
+        b.safe(0.0)
+        assert b.device == "/dev/x" and b.last == ([5.0] * 4, True)
+    finally:
+        del rig_io.BACKENDS["fakeboard"]
+
+
+def test_cli_backend_flag_is_not_taken_for_backend_module(tmp_path):
+    from birthsim.rt.loop import main
+
+    rc = main(["--backend", "sim", "--virtual-clock", "--duration", "0.2", "--command-port", "-1",
+               "--log", str(tmp_path / "cli")])
+    assert rc == 0 and len(rtlog.read(tmp_path / "cli")["t"]) == 200
