@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 VALVE_MAP ?= data/valve/mpye5_m5_010b_synthetic.csv
 
-.PHONY: setup codegen codegen-check valve-map test run verify bench clean help
+.PHONY: setup codegen codegen-check valve-map test run verify bench sweep clean help
 
 help:
 	@echo "make run       set up, generate, compile, simulate the paper's scenarios (tables, figures in runs/)"
@@ -13,6 +13,7 @@ help:
 	@echo "make codegen   emit C into generated/ and compile build/lib/libbirthsim_<hash>.so"
 	@echo "make verify    audit the paper's printed equations (runs/verify/report.md)"
 	@echo "make bench     benchmarks (bench/)"
+	@echo "make sweep     200-run Monte Carlo of the disturbance scenario (runs/sweeps/monte_carlo/)"
 	@echo "make valve-map re-synthesize the servovalve map file"
 
 $(STAMP): pyproject.toml
@@ -42,6 +43,9 @@ verify: codegen
 
 bench: codegen
 	$(PY) -m birthsim.bench
+
+sweep: codegen
+	$(PY) -m birthsim.sweep sweeps/monte_carlo.toml
 
 clean:
 	rm -rf build runs $(VENV)

@@ -1,0 +1,152 @@
+"""``python -m birthsim.sweep``: batch runs of a scenario over plant-parameter variations and controller grids.
+
+A sweep file (TOML, format in :mod:`birthsim.sweeps.spec`; examples in ``sweeps/``) names
+the scenario, the plant parameters to vary (grids, or distributions with a seed: they go
+into the plant only, the controller keeps its nominal model) and the controller settings
+to grid (schedule entries K_cl, B_cl1, B_cl2, ...).  Every run is simulated with the
+compiled library and summarised by the closed-loop stiffness errors of Table 4 (eq. B.1,
+per plateau and axis) and the tracking errors.
+
+Outputs in ``--out`` (default ``runs/sweeps/<sweep name>``):
+
+- ``results.jsonl``: the record, one JSON line per finished run (its task: scenario
+  tables, controller, plant values, seed; its status and metrics; the library hash),
+  appended and fsynced as each run finishes;
+- ``results.csv``: one row per run, in sweep order: run, id, seed, sample, controller,
+  the varied values, status, the summary (max/mean |error| over single-axis and two-axis
+  plateaus), ``tracking_*``, ``pNN_<direction>_err_<axis>_pct`` per plateau, message;
+- ``stiffness_errors.png``, ``summary_hist.png``, ``sensitivity.png`` (``tracking_hist.png``
+  for a scenario without disturbance plateaus); ``summary.txt``;
+  ``sweep.toml`` (the sweep file as run).
+
+Resuming: run the same command again; recorded runs (by id, a hash of the run's
+settings) are skipped.  Ctrl-C (or SIGTERM) stops after the runs in flight; a second
+Ctrl-C aborts (the record stays valid).  ``--rerun ID`` simulates one recorded row again
+and checks that its metrics are reproduced bit for bit.
+
+Exit status: 0 done (or ``--limit`` reached), 1 a rerun differs or the engine failed,
+2 bad input (sweep file, scenario, parameters, infeasible grid point), 130 stopped by a
+signal before the end (run again to resume).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from . import logio
+from .errors import InfeasibleGainsError, ParameterError, ScenarioError, WorkspaceError
+from .loader import StaleLibraryError
+from .sweeps import engines, runner, spec as spec_mod, store
+from .sweeps.spec import SweepError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m birthsim.sweep", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("sweep", metavar="SWEEP", help="sweep file (TOML) or a name in sweeps/")
+    ap.add_argument("--out", type=Path, help="output folder (default: runs/sweeps/<sweep name>)")
+    ap.add_argument("--engine", choices=engines.ENGINES, default="process",
+                    help="serial: this process; process (default): the local cores; dask: a Dask cluster")
+    ap.add_argument("--jobs", type=int, metavar="N",
+                    help=f"worker processes (process engine, dask LocalCluster; default: the usable cores, "
+                         f"{engines.default_jobs()} here)")
+    ap.add_argument("--scheduler", metavar="ADDRESS",
+                    help="dask scheduler address, e.g. tcp://10.0.0.5:8786 (default: a LocalCluster)")
+    ap.add_argument("--limit", type=int, metavar="N", help="run at most N of the pending runs, then stop")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="scenario override added to sweep.set (changes the run ids)")
+    ap.add_argument("--progress", action="store_true", help="progress on stderr even when it is not a terminal")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar, no summary on stdout")
+    ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    ap.add_argument("--casadi", action="store_true", help="evaluate through CasADi instead of the compiled library (slow)")
+    ap.add_argument("--list", action="store_true", help="list the runs (id, controller, values, recorded?) and exit")
+    ap.add_argument("--rerun", metavar="ID", help="simulate one run again (id or unique prefix) and compare with its row")
+    ap.add_argument("--save-log", type=Path, metavar="PATH.npz", help="with --rerun: write the run's full log")
+    return ap
+
+
+def _list(sp, out: Path) -> int:
+    tasks = spec_mod.expand(sp)
+    done = store.read(out / store.RESULTS)
+    cols = sp.columns
+    print("\t".join(["run", "id", "seed", "controller"] + cols + ["recorded"]))
+    for i, t in enumerate(tasks):
+        vals = {**t["plant"], **t["levels"]}
+        print("\t".join(str(x) for x in [i, t["id"], t["seed"], t["controller"]] + [vals[c] for c in cols]
+                        + [done[t["id"]]["status"] if t["id"] in done else "-"]))
+    print(f"{len(tasks)} runs, {sum(t['id'] in done for t in tasks)} recorded in {out}", file=sys.stderr)
+    return 0
+
+
+def _rerun(sp, out: Path, args) -> int:
+    row = runner.find_row(out, args.rerun, sp)
+    new, diffs = runner.rerun(row, generated=not args.casadi)
+    t = row["task"]
+    vals = ", ".join(f"{k} = {v!r}" for k, v in {**t["plant"], **t["levels"]}.items())
+    print(f"run {t['id']}: {t['controller']}, seed {t['seed']}, {vals or 'nominal'}: status {new['status']}")
+    if new.get("summary"):
+        print("  " + ", ".join(f"{k} = {v:.4f}" for k, v in new["summary"].items() if v is not None))
+    if new.get("result") is not None and args.save_log:
+        from .loader import load
+        logio.save(args.save_log, load(generated=not args.casadi), new["result"])
+        print(f"  log written to {args.save_log}")
+    if row.get("status") is None:
+        print("  (not recorded yet: nothing to compare)")
+        return 0
+    if row.get("library") != new["library"]:
+        print(f"  note: recorded with library {row.get('library')}, now {new['library']}")
+    if diffs:
+        print("  DIFFERS from its row:\n    " + "\n    ".join(diffs))
+        return 1
+    print("  reproduced: every metric is identical to the recorded row")
+    return 0
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    if args.save_log and not args.rerun:
+        print("error: --save-log goes with --rerun", file=sys.stderr)
+        return 2
+    if args.scheduler and args.engine != "dask":
+        print("error: --scheduler goes with --engine dask", file=sys.stderr)
+        return 2
+    if args.jobs is not None and args.jobs < 1:
+        print(f"error: --jobs {args.jobs}: expected at least 1", file=sys.stderr)
+        return 2
+    try:
+        sp = spec_mod.load(args.sweep, args.set)
+        out = args.out or runner.default_out(sp)
+        if args.list:
+            return _list(sp, out)
+        if args.rerun:
+            return _rerun(sp, out, args)
+        rep = runner.run_sweep(sp, out, engine=args.engine, jobs=args.jobs, scheduler=args.scheduler,
+                               generated=not args.casadi, limit=args.limit,
+                               progress=(args.progress or sys.stderr.isatty()) and not args.quiet,
+                               figures=not args.no_figures)
+    except (SweepError, ScenarioError, ParameterError, InfeasibleGainsError, WorkspaceError,
+            StaleLibraryError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except store.StoreBusyError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("aborted: the recorded runs are kept; run again to resume (and to rebuild the table)",
+              file=sys.stderr)
+        return 130
+    if not args.quiet:
+        print(rep.summary)
+        left = rep.total - rep.done
+        print(f"\n{rep.ran} run(s) in {rep.wall_s:.1f} s ({args.engine}); {rep.done} of {rep.total} recorded"
+              + (f", {left} left: run again to continue" if left else "") + f"\nwrote {rep.out}")
+    if rep.stopped and not rep.complete:
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

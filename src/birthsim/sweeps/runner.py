@@ -1,0 +1,216 @@
+"""A whole sweep: expand the file into runs, skip those already recorded, execute the rest,
+record each as it finishes, rebuild the table and the figures.  Also: reproduce one row.
+"""
+from __future__ import annotations
+
+import logging
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import scenario as scenario_mod, sim
+from ..errors import InfeasibleGainsError, ParameterError, ScenarioError, WorkspaceError
+from ..provenance import REPO
+from . import engines, plots, store, worker
+from .progress import Progress
+from .spec import Spec, SweepError, expand, load, run_id, variant_key
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Report:
+    """What a call of :func:`run_sweep` did."""
+    out: Path
+    total: int                  # runs in the sweep
+    before: int                 # already recorded when it started
+    ran: int = 0                # recorded by this call
+    done: int = 0               # recorded now, of the sweep's runs
+    status: dict = field(default_factory=dict)      # ok / diverged / error -> count (all recorded runs)
+    stopped: bool = False       # a stop was requested (signal)
+    wall_s: float = 0.0
+    csv: Path | None = None
+    figures: list = field(default_factory=list)
+    summary: str = ""
+
+    @property
+    def complete(self) -> bool:
+        return self.done == self.total
+
+
+def default_out(spec: Spec) -> Path:
+    return REPO / "runs" / "sweeps" / spec.name
+
+
+def check_variants(lib, tasks: list[dict]) -> None:
+    """Refuse a sweep whose scenario variants are infeasible (workspace, eq. 64), naming them all."""
+    bad, seen = [], set()
+    for t in tasks:
+        k = variant_key(t)
+        if k in seen:
+            continue
+        seen.add(k)
+        sc = scenario_mod.validate(t["scenario"], t["source"])
+        try:
+            sim.prepare(lib, sc, sc.p_ctl())
+        except (ScenarioError, InfeasibleGainsError, WorkspaceError, ParameterError) as exc:
+            lv = ", ".join(f"{a} = {v!r}" for a, v in t["levels"].items()) or "the scenario"
+            bad.append(f"  {lv}: {exc}")
+    if bad:
+        raise SweepError(f"{len(bad)} scenario variant(s) of the sweep cannot run:\n" + "\n".join(bad))
+
+
+def summary_text(spec: Spec, tasks: list[dict], rows: dict) -> str:
+    """Per controller: counts by status and quantiles of the run summaries."""
+    lines = [f"sweep {spec.name}: {sum(t['id'] in rows for t in tasks)} of {len(tasks)} runs recorded"]
+    keys = ("max_abs_err_single_axis", "max_abs_err_xy", "tracking_rms_x_mm", "tracking_rms_y_mm")
+    lines.append(f"{'controller':14s} {'ok':>5s} {'div':>5s} {'err':>5s}   "
+                 + "  ".join(f"{k + ' (median/p95/max)':>38s}" for k in keys))
+    for c in spec.controllers:
+        rs = [rows[t["id"]] for t in tasks if t["controller"] == c and t["id"] in rows]
+        n = {s: sum(r["status"] == s for r in rs) for s in ("ok", "diverged", "error")}
+        cells = []
+        for k in keys:
+            src = "tracking" if k.startswith("tracking_") else "summary"
+            v = [r[src][k] for r in rs if r["status"] == "ok" and r[src].get(k) is not None]
+            cells.append(f"{np.median(v):12.3f} {np.percentile(v, 95):12.3f} {max(v):12.3f}" if v else f"{'-':>38s}")
+        lines.append(f"{c:14s} {n['ok']:5d} {n['diverged']:5d} {n['error']:5d}   " + "  ".join(cells))
+    lines.append("(stiffness errors in %, eq. B.1; tracking rms in mm after the settling window)")
+    return "\n".join(lines)
+
+
+class _StopFlag:
+    """SIGINT/SIGTERM ask the sweep to stop after the runs in flight; a second one aborts."""
+
+    def __init__(self):
+        self.requested = False
+        self._old = {}
+
+    def __call__(self) -> bool:
+        return self.requested
+
+    def _handle(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        sys.stderr.write(f"\n{signal.Signals(signum).name}: finishing the runs in flight, then stopping "
+                         f"(again to abort)\n")
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                self._old[s] = signal.signal(s, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        for s, h in self._old.items():
+            signal.signal(s, h)
+        return False
+
+
+def run_sweep(sweep, out: Path | None = None, *, engine: str = "process", jobs: int | None = None,
+              scheduler=None, generated: bool = True, limit: int | None = None, progress: bool = False,
+              figures: bool = True, sets: list[str] | None = None) -> Report:
+    """Run a sweep (a :class:`Spec` or a sweep file) into ``out`` (default ``runs/sweeps/<name>``).
+
+    Runs already in ``out/results.jsonl`` are skipped; ``limit`` caps the number of runs
+    this call executes (the rest are left for the next call).  Returns a :class:`Report`.
+    """
+    spec = sweep if isinstance(sweep, Spec) else load(sweep, sets)
+    tasks = expand(spec)
+    out = Path(out) if out else default_out(spec)
+    t0 = time.perf_counter()
+    from ..loader import load as load_lib
+    lib = load_lib(generated=generated)
+    check_variants(lib, tasks)
+    lib_hash = lib.manifest["content_hash"][:16]
+    with store.Store(out) as st:
+        done = st.done()
+        other = sum(1 for t in tasks if t["id"] in done and done[t["id"]].get("library") != lib_hash)
+        if other:
+            log.warning("%s: %d recorded run(s) were computed with another library build than %s "
+                        "(kept; delete results.jsonl to recompute)", out, other, lib_hash)
+        pending = [t for t in tasks if t["id"] not in done]
+        if limit is not None:
+            pending = pending[:max(0, limit)]
+        rep = Report(out, len(tasks), len(tasks) - len([t for t in tasks if t["id"] not in done]))
+        if spec.text:
+            (out / "sweep.toml").write_text(spec.text)
+        bar = Progress(f"sweep {spec.name}", len(pending), rep.before, enabled=progress)
+
+        def on_row(row):
+            row.pop("result", None)
+            st.append(row)
+            rep.ran += 1
+            bar.update(row)
+
+        with _StopFlag() as stop:
+            try:
+                engines.execute(pending, on_row, engine, jobs=jobs, scheduler=scheduler, generated=generated,
+                                stop=stop)
+            finally:
+                bar.close()
+                rep.stopped = stop.requested
+        rows = st.done()
+    ids = {t["id"] for t in tasks}
+    rep.done = sum(1 for i in rows if i in ids)
+    for t in tasks:
+        if t["id"] in rows:
+            s = rows[t["id"]]["status"]
+            rep.status[s] = rep.status.get(s, 0) + 1
+    rep.csv = out / store.TABLE
+    store.write_csv(rep.csv, tasks, rows, spec.columns)
+    mine = [rows[t["id"]] for t in tasks if t["id"] in rows]
+    if figures:
+        varied = [n for n in spec.plant_names if n not in spec.fixed]
+        rep.figures = plots.write_all(mine, varied, out, spec.name)
+    rep.summary = summary_text(spec, tasks, rows)
+    (out / "summary.txt").write_text(rep.summary + "\n")
+    rep.wall_s = time.perf_counter() - t0
+    return rep
+
+
+# --------------------------------------------------------------------------- one row again
+
+def find_row(out: Path, run: str, spec: Spec | None = None) -> dict:
+    """The recorded row of a run id (a unique prefix will do), or, if not recorded yet, its
+    task from the sweep (as a row without results)."""
+    rows = store.read(Path(out) / store.RESULTS)
+    hits = [i for i in rows if i.startswith(run)]
+    if len(hits) == 1:
+        return rows[hits[0]]
+    if len(hits) > 1:
+        raise SweepError(f"run id {run!r} is ambiguous: {', '.join(sorted(hits)[:5])} ...")
+    if spec is not None:
+        tasks = [t for t in expand(spec) if t["id"].startswith(run)]
+        if len(tasks) == 1:
+            return {"id": tasks[0]["id"], "task": tasks[0], "status": None}
+    raise SweepError(f"run id {run!r} is not in {Path(out) / store.RESULTS}" + (" nor in the sweep" if spec else ""))
+
+
+COMPARED = ("status", "summary", "tracking", "errors", "stiffness")
+
+
+def rerun(row: dict, generated: bool = True) -> tuple[dict, list[str]]:
+    """Simulate a recorded row's task again; return (new row with its ``result``, differences).
+
+    The task holds the resolved scenario tables, the controller, the plant values and the
+    seed, so the row alone reproduces the run; ``differences`` is empty when every metric
+    is bit-identical to the record.
+    """
+    task = row["task"]
+    rid = run_id(task["scenario"], task["controller"], task["plant"], task["seed"])
+    if rid != task["id"]:
+        raise SweepError(f"run {task['id']}: its task hashes to {rid}: the record was edited")
+    new = worker.run_task(task, generated, keep_result=True)
+    diffs = []
+    if row.get("status") is not None:
+        for k in COMPARED:
+            if row.get(k) != worker._clean(new.get(k)):
+                diffs.append(f"{k}: recorded {row.get(k)!r}, now {new.get(k)!r}")
+    return new, diffs

@@ -1,0 +1,170 @@
+"""A sweep's results on disk: one JSON line per finished run, appended durably; the CSV rebuilt from it.
+
+``results.jsonl`` is the record: each finished run is one line (``json.dumps`` of its
+row, task included), written, flushed and fsynced before the next is taken, so an
+interruption at any moment loses at most the runs that were executing.  A line cut short
+by a crash is dropped when the file is next opened; the run is then simply run again.
+Only one process writes a folder at a time (an advisory lock on ``.lock``).
+
+``results.csv`` is derived: rebuilt from the record after every sweep, one row per run of
+the current sweep file, in the sweep's order (so it does not depend on which worker
+finished first).
+"""
+from __future__ import annotations
+
+import csv
+import fcntl
+import json
+import logging
+import os
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+RESULTS = "results.jsonl"
+TABLE = "results.csv"
+LOCK = ".lock"
+
+
+class StoreBusyError(RuntimeError):
+    """Another sweep is writing the same folder."""
+
+
+def _fsync_dir(folder: Path) -> None:
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def repair(path: Path) -> int:
+    """Drop a last line cut short by a crash; return the number of bytes dropped."""
+    if not path.exists():
+        return 0
+    with open(path, "rb+") as f:
+        data = f.read()
+        if not data or data.endswith(b"\n"):
+            return 0
+        keep = data.rfind(b"\n") + 1
+        f.truncate(keep)
+        f.flush()
+        os.fsync(f.fileno())
+    log.warning("%s: dropped an unfinished last line (%d bytes); that run will run again", path, len(data) - keep)
+    return len(data) - keep
+
+
+def read(path: Path) -> dict:
+    """The finished runs of a results file, by id (the first row of an id wins)."""
+    rows = {}
+    path = Path(path)
+    if not path.exists():
+        return rows
+    with open(path, encoding="utf-8") as f:
+        lines = f.read().split("\n")
+    for i, line in enumerate(lines):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            if i == len(lines) - 1:          # an unfinished last line: ignored
+                continue
+            raise ValueError(f"{path}:{i + 1}: not a JSON line; the file is damaged") from None
+        rows.setdefault(row["id"], row)
+    return rows
+
+
+class Store:
+    """The results folder of one sweep, opened for appending (a context manager)."""
+
+    def __init__(self, folder: Path):
+        self.folder = Path(folder)
+        self.path = self.folder / RESULTS
+        self._f = None
+        self._lock = None
+
+    def __enter__(self):
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self._lock = open(self.folder / LOCK, "w")
+        try:
+            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._lock.close()
+            raise StoreBusyError(f"{self.folder}: another sweep is writing this folder") from None
+        new = not self.path.exists()
+        repair(self.path)
+        self._f = open(self.path, "a", encoding="utf-8")
+        if new:
+            _fsync_dir(self.folder)
+        return self
+
+    def done(self) -> dict:
+        return read(self.path)
+
+    def append(self, row: dict) -> None:
+        line = json.dumps(row, sort_keys=True, allow_nan=False, separators=(",", ":"))
+        self._f.write(line + "\n")
+        self._f.flush()
+        os.fsync(self._f.fileno())
+
+    def __exit__(self, *exc):
+        if self._f:
+            self._f.close()
+        if self._lock:
+            fcntl.flock(self._lock, fcntl.LOCK_UN)
+            self._lock.close()
+        return False
+
+
+# --------------------------------------------------------------------------- the table
+
+def _cell(v):
+    if v is None:
+        return ""
+    if isinstance(v, (list, dict)):
+        return json.dumps(v)
+    if isinstance(v, float):
+        return repr(v)
+    return v
+
+
+def table(tasks: list[dict], rows: dict, varied: list[str]) -> tuple[list[str], list[list]]:
+    """(header, rows) of the CSV: the tasks that have a row, in sweep order."""
+    head = ["run", "id", "seed", "sample", "controller"] + list(varied) + ["status"]
+    summary, tracking, errors = [], [], []
+    body = []
+    for i, t in enumerate(tasks):
+        r = rows.get(t["id"])
+        if r is None:
+            continue
+        for src, cols in ((r.get("summary", {}), summary), (r.get("tracking", {}), tracking),
+                          (r.get("errors", {}), errors)):
+            for k in src:
+                if k not in cols:
+                    cols.append(k)
+        body.append((i, t, r))
+    head += summary + tracking + errors + ["message"]
+    out = []
+    for i, t, r in body:
+        vals = {**t["plant"], **t["levels"]}
+        flat = {**r.get("summary", {}), **r.get("tracking", {}), **r.get("errors", {})}
+        line = [i, t["id"], t["seed"], t["sample"], t["controller"]] + [vals.get(c) for c in varied] + [r["status"]]
+        line += [flat.get(c) for c in summary + tracking + errors] + [r.get("message", "")]
+        out.append([_cell(v) for v in line])
+    return head, out
+
+
+def write_csv(path: Path, tasks: list[dict], rows: dict, varied: list[str]) -> int:
+    """Write the table atomically (temporary file, then rename); return the number of rows."""
+    head, body = table(tasks, rows, varied)
+    path = Path(path)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with open(tmp, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(head)
+        w.writerows(body)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    return len(body)

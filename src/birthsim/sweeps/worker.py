@@ -1,0 +1,127 @@
+"""One run of a sweep, where it executes: a task (a plain dict from :func:`.spec.expand`) in, a row out.
+
+The library is loaded once per worker (per thread, since a loaded library's single-call
+buffers are not shared between threads), and the prepared signals of a scenario variant
+(``sim.prepare``: references, schedule, forces; they depend on the controller's model
+only) are kept for the next runs of the same variant.
+
+The plant variation goes into ``p_plant`` only: ``p_plant`` = the scenario's ``[params]``
+with the run's plant values on top, ``p_ctl`` = the scenario's ``ctl_params`` (nominal).
+"""
+from __future__ import annotations
+
+import math
+import os
+import platform
+import threading
+import time
+from collections import OrderedDict
+
+import numpy as np
+
+from birthsim_models import params as _params
+
+from .. import metrics, scenario as scenario_mod, sim
+from ..errors import DivergenceError, InfeasibleGainsError, ParameterError, ScenarioError, WorkspaceError
+from ..loader import EvaluationError
+from .spec import variant_key
+
+_local = threading.local()
+_CACHE_VARIANTS = 8
+
+
+def init(generated: bool = True) -> None:
+    """Load the library in this worker (a ProcessPoolExecutor initializer; lazy elsewhere)."""
+    import signal
+    if threading.current_thread() is threading.main_thread():
+        try:                       # Ctrl-C goes to the parent, which stops the sweep cleanly
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        except ValueError:
+            pass
+    _state(generated)
+
+
+def _state(generated: bool):
+    st = getattr(_local, "state", None)
+    if st is None or st["generated"] != generated:
+        from ..loader import load
+        st = {"generated": generated, "lib": load(generated=generated), "inputs": OrderedDict()}
+        _local.state = st
+    return st
+
+
+def _clean(v):
+    """Plain JSON: numpy scalars to float, non-finite to None."""
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    if isinstance(v, (bool, str)) or v is None:
+        return v
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    f = float(v)
+    return f if math.isfinite(f) else None
+
+
+def flatten(stiffness: list[dict], tracking: dict) -> tuple[dict, dict, dict]:
+    """(per-plateau errors, summary, tracking) columns of a row.
+
+    Per plateau ``pNN_<direction>_err_<axis>_pct`` for the loaded axes; the summary has
+    the largest and mean absolute errors of the single-axis plateaus (Table 4's x-only
+    and y-only rows) and of the two-axis plateaus.
+    """
+    errs, single, both = {}, [], []
+    for e in stiffness:
+        tag = f"p{e['index']:02d}_{e['direction']}"
+        for ax in ("x", "y"):
+            if ax in e["direction"]:
+                v = e[f"err_{ax}_pct"]
+                v = None if v is None or not math.isfinite(float(v)) else float(v)
+                errs[f"{tag}_err_{ax}_pct"] = v
+                if v is not None:
+                    (single if len(e["direction"]) == 1 else both).append(abs(v))
+    stat = lambda f, a: float(f(a)) if a else None
+    summary = {"max_abs_err_single_axis": stat(max, single), "mean_abs_err_single_axis": stat(np.mean, single),
+               "max_abs_err_xy": stat(max, both), "mean_abs_err_xy": stat(np.mean, both)}
+    return errs, summary, {f"tracking_{k}": _clean(v) for k, v in tracking.items()}
+
+
+def run_task(task: dict, generated: bool = True, keep_result: bool = False) -> dict:
+    """Simulate one task; return its row (``status`` ok, diverged or error: never raises for
+    a run that the models refuse).  ``keep_result`` adds the :class:`sim.Result` (not JSON)."""
+    st = _state(generated)
+    lib = st["lib"]
+    t0 = time.perf_counter()
+    row = {k: task[k] for k in ("id", "seed", "sample", "controller", "plant", "levels")}
+    row.update(status="ok", message="", library=lib.manifest["content_hash"][:16],
+               backend="compiled" if lib.generated else "casadi", host=platform.node(), pid=os.getpid(),
+               task=task)
+    res = None
+    try:
+        sc = scenario_mod.validate(task["scenario"], task.get("source", "<sweep>"))
+        p_plant = _params.pack({**sc.data.get("params", {}), **task["plant"]})
+        p_ctl = sc.p_ctl()
+        key = variant_key(task)
+        cache = st["inputs"]
+        if key in cache:
+            cache.move_to_end(key)
+        else:
+            cache[key] = sim.prepare(lib, sc, p_ctl)
+            while len(cache) > _CACHE_VARIANTS:
+                cache.popitem(last=False)
+        res = sim.simulate(lib, sc, task["controller"], progress=False, inputs=cache[key],
+                           p_plant=p_plant, p_ctl=p_ctl)
+        stiff = metrics.stiffness(res)
+        errs, summary, tracking = flatten(stiff, metrics.tracking(lib, res))
+        row.update(summary=summary, tracking=tracking, errors=errs, stiffness=_clean(stiff),
+                   sim_time_s=res.n * sc.dt_control)
+    except DivergenceError as exc:
+        res = exc.log
+        row.update(status="diverged", message=str(exc), sim_time_s=exc.t)
+    except (ScenarioError, ParameterError, InfeasibleGainsError, WorkspaceError, EvaluationError) as exc:
+        row.update(status="error", message=f"{type(exc).__name__}: {exc}")
+    row["wall_time_s"] = time.perf_counter() - t0
+    if keep_result:
+        row["result"] = res
+    return row

@@ -1,0 +1,311 @@
+"""Batch runs (issue 6): one table whatever the engine, resumable, reproducible rows, checked sweep files."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from birthsim import scenario, sim, sweep as sweep_cli
+from birthsim.sweeps import engines, runner, spec as spec_mod, store, worker
+from birthsim.sweeps.spec import SweepError
+from birthsim_models import params
+
+REPO = Path(__file__).resolve().parents[1]
+
+# A 1.5 s disturbance-like scenario: one y-only, one both and one x-only plateau.
+SHORT = ["duration=1.5", "settle=0.1", "force.y_on=0.2", "force.x_on=0.6", "force.y_off=1.0",
+         "force.x_off=1.4", "force.ramp=0.05", "force.measure=0.2"]
+
+
+def sweep_text(samples=3, extra="", controllers='["backstepping", "impedance"]', name="small"):
+    return f"""
+[sweep]
+name = "{name}"
+scenario = "disturbance"
+set = {json.dumps(SHORT)}
+controllers = {controllers}
+samples = {samples}
+seed = 7
+
+[plant]
+M = {{ dist = "uniform", low = 1.8, high = 2.2 }}
+F_c1 = {{ dist = "normal", mean = 15.0, std = 2.0, low = 10.0, high = 20.0 }}
+h = {{ dist = "lognormal", median = 30.0, sigma = 0.3 }}
+
+[grid.K_cl]
+set = ["schedule.K_cl"]
+values = [1500.0, 2250.0]
+{extra}"""
+
+
+@pytest.fixture(scope="module")
+def sweep_file(tmp_path_factory):
+    p = tmp_path_factory.mktemp("spec") / "small.toml"
+    p.write_text(sweep_text())
+    return p
+
+
+@pytest.fixture(scope="module")
+def serial(sweep_file, tmp_path_factory):
+    """The reference: the small sweep (3 plants x 2 K_cl x 2 controllers) run serially, with figures."""
+    out = tmp_path_factory.mktemp("serial")
+    rep = runner.run_sweep(sweep_file, out, engine="serial")
+    return rep
+
+
+def _ids(path: Path) -> list[str]:
+    return [json.loads(line)["id"] for line in path.read_text().splitlines() if line.strip()]
+
+
+def _csv(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_small_sweep_table(serial, sweep_file):
+    assert serial.complete and serial.total == 12 and serial.status == {"ok": 12}
+    rows = _csv(serial.csv)
+    assert len(rows) == 12
+    head = list(rows[0])
+    for col in ("run", "id", "seed", "controller", "M", "F_c1", "h", "K_cl", "status",
+                "max_abs_err_single_axis", "max_abs_err_xy", "tracking_rms_x_mm", "tracking_rms_y_mm",
+                "p00_y_err_y_pct", "p01_xy_err_x_pct", "p01_xy_err_y_pct", "p02_x_err_x_pct"):
+        assert col in head, col
+    assert "p00_y_err_x_pct" not in head                 # the unloaded axis of a y-only plateau
+    for r in rows:
+        single = max(abs(float(r["p00_y_err_y_pct"])), abs(float(r["p02_x_err_x_pct"])))
+        assert float(r["max_abs_err_single_axis"]) == pytest.approx(single, rel=0, abs=0)
+        assert 1.8 <= float(r["M"]) <= 2.2 and 10.0 <= float(r["F_c1"]) <= 20.0
+    # the same plants for both controllers and every K_cl (common random numbers)
+    assert len({(r["M"], r["F_c1"], r["h"]) for r in rows}) == 3
+    assert {r["K_cl"] for r in rows} == {"1500.0", "2250.0"}
+    for f in ("stiffness_errors.png", "summary_hist.png", "sensitivity.png", "summary.txt", "sweep.toml"):
+        assert (serial.out / f).stat().st_size > 0, f
+
+
+def test_same_table_serial_parallel_and_dask(serial, sweep_file, tmp_path):
+    from distributed import LocalCluster
+    par = runner.run_sweep(sweep_file, tmp_path / "process", engine="process", jobs=2, figures=False)
+    assert par.csv.read_bytes() == serial.csv.read_bytes()
+    t0 = time.perf_counter()
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+        dk = runner.run_sweep(sweep_file, tmp_path / "dask", engine="dask", scheduler=cluster.scheduler_address,
+                              figures=False)
+    assert time.perf_counter() - t0 < 60
+    assert dk.csv.read_bytes() == serial.csv.read_bytes()
+    rows = store.read(dk.out / store.RESULTS)
+    assert {r["pid"] for r in rows.values()} == {os.getpid()}        # in-process workers (threads)
+
+
+def test_cli_dask_local_cluster(serial, sweep_file, tmp_path):
+    """--engine dask without --scheduler: a LocalCluster of worker processes."""
+    out = tmp_path / "cli_dask"
+    rc = sweep_cli.main([str(sweep_file), "--out", str(out), "--engine", "dask", "--jobs", "2",
+                         "--no-figures", "--quiet"])
+    assert rc == 0
+    assert (out / store.TABLE).read_bytes() == serial.csv.read_bytes()
+    pids = {r["pid"] for r in store.read(out / store.RESULTS).values()}
+    assert os.getpid() not in pids
+
+
+def test_resume_after_limit(serial, sweep_file, tmp_path):
+    out = tmp_path / "limited"
+    a = runner.run_sweep(sweep_file, out, engine="serial", limit=5, figures=False)
+    assert (a.ran, a.done, a.complete) == (5, 5, False)
+    assert len(_csv(a.csv)) == 5
+    b = runner.run_sweep(sweep_file, out, engine="process", jobs=2, figures=False)
+    assert (b.before, b.ran, b.done, b.complete) == (5, 7, 12, True)
+    ids = _ids(out / store.RESULTS)
+    assert len(ids) == len(set(ids)) == 12
+    assert set(ids) == {t["id"] for t in spec_mod.expand(spec_mod.load(sweep_file))}
+    assert b.csv.read_bytes() == serial.csv.read_bytes()
+    c = runner.run_sweep(sweep_file, out, engine="serial", figures=False)          # nothing left to do
+    assert c.ran == 0 and len(_ids(out / store.RESULTS)) == 12
+
+
+def _spawn(args):
+    return subprocess.Popen([sys.executable, "-m", "birthsim.sweep", *args], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, start_new_session=True, cwd=REPO)
+
+
+def _wait_lines(path: Path, n: int, proc, timeout=60.0) -> None:
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < timeout:
+        if path.exists() and path.read_bytes().count(b"\n") >= n:
+            return
+        if proc.poll() is not None:
+            pytest.fail(f"the sweep ended early: {proc.stderr.read().decode()}")
+        time.sleep(0.005)
+    pytest.fail(f"{path}: fewer than {n} lines after {timeout} s")
+
+
+def test_resume_after_kill(serial, tmp_path):
+    """SIGKILL mid-sweep, then a torn last line: the restart runs each missing run once."""
+    f = tmp_path / "kill.toml"
+    f.write_text(sweep_text(samples=8, name="kill"))
+    out = tmp_path / "killed"
+    proc = _spawn([str(f), "--out", str(out), "--engine", "serial", "--no-figures", "--quiet"])
+    res = out / store.RESULTS
+    try:
+        _wait_lines(res, 3, proc)
+        os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+        proc.stderr.close()
+    before = _ids(res)
+    assert 3 <= len(before) < 32
+    with open(res, "a") as fh:                       # a crash in the middle of a write
+        fh.write('{"id": "cut sh')
+    rep = runner.run_sweep(f, out, engine="process", jobs=2, figures=False)
+    ids = _ids(res)
+    assert rep.complete and rep.before == len(before) and rep.ran == 32 - len(before)
+    assert len(ids) == len(set(ids)) == 32 and ids[:len(before)] == before
+    assert set(ids) == {t["id"] for t in spec_mod.expand(spec_mod.load(f))}
+
+
+def test_sigint_finishes_runs_in_flight(tmp_path):
+    """Ctrl-C: no new run starts, the runs executing are recorded, the table is written, exit 130."""
+    f = tmp_path / "int.toml"
+    f.write_text(sweep_text(samples=10, name="int"))
+    out = tmp_path / "interrupted"
+    proc = _spawn([str(f), "--out", str(out), "--jobs", "2", "--no-figures", "--quiet"])
+    try:
+        _wait_lines(out / store.RESULTS, 2, proc)
+        os.killpg(proc.pid, signal.SIGINT)               # as a terminal does: the whole group
+        rc = proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        proc.stderr.close()
+    ids = _ids(out / store.RESULTS)
+    assert rc == 130 and 2 <= len(ids) < 40
+    assert len(_csv(out / store.TABLE)) == len(ids)       # every recorded run is in the table
+    rep = runner.run_sweep(f, out, engine="serial", figures=False)
+    ids = _ids(out / store.RESULTS)
+    assert rep.complete and len(ids) == len(set(ids)) == 40
+
+
+def test_rerun_reproduces_a_row(serial, capsys):
+    rows = store.read(serial.out / store.RESULTS)
+    rid = sorted(rows)[3]
+    row = runner.find_row(serial.out, rid[:8])
+    new, diffs = runner.rerun(row)
+    assert diffs == [] and new["summary"] == row["summary"] and new["errors"] == row["errors"]
+    assert sweep_cli.main([str(serial.out / "sweep.toml"), "--out", str(serial.out), "--rerun", rid]) == 0
+    assert "reproduced" in capsys.readouterr().out
+
+
+def test_plant_variation_reaches_the_plant_only():
+    """A run's plant values go into p_plant; the controller keeps its nominal model (p_ctl)."""
+    lib = worker._state(True)["lib"]
+    sp = spec_mod.parse({"sweep": {"name": "m", "scenario": "disturbance", "set": SHORT,
+                                   "controllers": ["backstepping"]},
+                         "plant": {"M": [2.0, 2.6]}})
+    nominal, heavy = spec_mod.expand(sp)
+    assert heavy["plant"] == {"M": 2.6}
+    row = worker.run_task(heavy)
+    sc = scenario.load("disturbance", SHORT)
+    ref = sim.simulate(lib, sc, "backstepping", progress=False, p_plant=params.pack({"M": 2.6}),
+                       p_ctl=params.defaults())
+    mism = sim.simulate(lib, sc, "backstepping", progress=False, p_plant=params.pack({"M": 2.6}),
+                        p_ctl=params.pack({"M": 2.6}))
+    from birthsim import metrics
+    errs = worker.flatten(metrics.stiffness(ref), metrics.tracking(lib, ref))[0]
+    assert row["errors"] == errs
+    assert row["errors"] != worker.flatten(metrics.stiffness(mism), metrics.tracking(lib, mism))[0]
+    assert row["errors"] != worker.run_task(nominal)["errors"]
+
+
+def test_ids_and_draws_are_stable(sweep_file, tmp_path):
+    sp = spec_mod.load(sweep_file)
+    tasks = spec_mod.expand(sp)
+    assert [t["id"] for t in tasks] == [t["id"] for t in spec_mod.expand(spec_mod.load(sweep_file))]
+    for t in tasks:                                  # a row's plant values follow from its seed
+        assert t["plant"] == sp.draw(t["seed"])
+    more = tmp_path / "more.toml"
+    more.write_text(sweep_text(samples=4))
+    ids4 = {t["id"] for t in spec_mod.expand(spec_mod.load(more))}
+    assert {t["id"] for t in tasks} < ids4 and len(ids4) == 16       # a larger sweep extends the record
+    other = {t["id"] for t in spec_mod.expand(spec_mod.load(sweep_file, ["force.F_x=-40"]))}
+    assert not other & {t["id"] for t in tasks}                        # another scenario, other runs
+
+
+BAD = [
+    ("[sweeps]\nname = 'x'\n", "unknown table [sweeps]"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\nsampels=3\n", "'sampels'"),
+    ("[sweep]\nscenario='disturbance'\n", "missing key 'name'"),
+    ("[sweep]\nname='x'\nscenario='nowhere'\n", "'nowhere' not found"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\ncontrollers=['pid']\n", "'pid'"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\n[plant]\nMass=2.0\n", "'Mass'"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\n[plant]\nctl_k=[1.2, 1.3]\n", "'ctl_k' is read by the controller only"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\nsamples=2\nseed=1\n[plant]\nM={dist='gaussian', mean=2.0, std=0.1}\n",
+     "plant.M.dist = 'gaussian'"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\nsamples=2\nseed=1\n[plant]\nM={dist='normal', mean=2.0}\n",
+     "missing key 'std'"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\nsamples=2\nseed=1\n[plant]\nM={dist='uniform', low=1.0, high=3.0, mean=2.0}\n",
+     "unknown key 'mean'"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\nsamples=2\nseed=1\n[plant]\nM={dist='uniform', low=2.5, high=1.5}\n",
+     "plant.M: bad bounds"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\nsamples=2\nseed=1\n[plant]\nM={dist='uniform', low=1.0, high=80.0}\n",
+     "plant.M.high = 80"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\nsamples=2\nseed=1\n[plant]\nh={dist='lognormal', median=30.0, sigma=0.5, low=40.0}\n",
+     "plant.h.median"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\n[plant]\nM=[1.5, 90.0]\n", "'M' = 90"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\n[plant]\nM={linspace=[1.5, 2.5]}\n", "plant.M.linspace"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\n[plant]\nM={dist='uniform', low=1.5, high=2.5}\n",
+     "missing key 'samples'"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\nsamples=3\n", "sweep.samples = 3"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\n[grid.K]\nset=['schedule.K_cll']\nvalues=[1.0]\n",
+     "'schedule.K_cll'"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\n[grid.K]\nset=['schedule.K_cl']\nvaluez=[1.0]\n", "'valuez'"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\n[grid.C]\nset=['ctl_params.C33']\nvalues=[1.0]\n", "'C33'"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\n[grid.B]\nset=['schedule.B_cl1', 'schedule.B_cl2']\n"
+     "values=[[1.0, 2.0, 3.0]]\n", "grid.B.values"),
+    ("[sweep]\nname='x'\nscenario='disturbance'\n[grid.F]\nset=['force.F_x']\nvalues=[-50.0, 'strong']\n",
+     "grid point (F = 'strong')"),
+]
+
+
+@pytest.mark.parametrize("text, expected", BAD, ids=[e for _, e in BAD])
+def test_malformed_sweep_file_names_the_key(tmp_path, text, expected):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    with pytest.raises(SweepError) as exc:
+        spec_mod.expand(spec_mod.load(f))
+    assert expected in str(exc.value)
+
+
+def test_infeasible_grid_point_refused_before_running(tmp_path, capsys):
+    f = tmp_path / "infeasible.toml"
+    f.write_text(f"""[sweep]
+name = "infeasible"
+scenario = "disturbance"
+set = {json.dumps(SHORT)}
+[grid.K_cl]
+set = ["schedule.K_cl"]
+values = [1500.0, 60000.0]
+""")
+    out = tmp_path / "never"
+    assert sweep_cli.main([str(f), "--out", str(out), "--engine", "serial"]) == 2
+    err = capsys.readouterr().err
+    assert "K_cl = 60000.0" in err and "eq. (64)" in err and "K_cl = 1500.0" not in err
+    assert not (out / store.RESULTS).exists()
+
+
+def test_second_writer_refused(serial):
+    with store.Store(serial.out):
+        with pytest.raises(store.StoreBusyError):
+            with store.Store(serial.out):
+                pass
+
+
+def test_default_jobs_is_the_usable_cores():
+    assert engines.default_jobs() == len(os.sched_getaffinity(0))
