@@ -126,7 +126,7 @@ def _at_inv(c):
 
 def _valve_flow(c):
     U, Pc = _sym("U", 4), _sym("P", 4)
-    return c.fn("valve_flow", {"U": U, "P": Pc}, {"q_m": plant.valve_flows(c.table, U, Pc)})
+    return c.fn("valve_flow", {"U": U, "P": Pc}, {"q_m": plant.valve_flows(c.table, U, Pc, c.P)})
 
 
 def _valve_voltage(c):

@@ -100,6 +100,9 @@ PARAMS: tuple[Param, ...] = (
           "plant friction: sgn(v) is replaced by tanh(v / v_sgn) (finite at v = 0)", "own choice"),
     Param("k_stop", "N/m", 1e6, 0.0, 1e9, "stroke end stop: penalty stiffness beyond +/- l/2", "own choice"),
     Param("b_stop", "N s/m", 500.0, 0.0, 1e6, "stroke end stop: penalty damping while in contact", "own choice"),
+    Param("valve_gain", "-", 1.0, 0.1, 10.0,
+          "plant only: scale of every servovalve mass flow of the map (a valve stronger or weaker than the controllers' map)",
+          "own choice (model-error studies)"),
     Param("tau_valve", "s", 1.4e-3, 0.0, 0.1, "servovalve spool lag (first order), rig model", "NOTES 1 [pub]"),
     # --- control model and controller (section 4, section 7) ------------------------
     Param("ctl_k", "-", 1.2, 1.0, 1.7, "polytropic coefficient k of the control model (13)", "NOTES 1, 4"),

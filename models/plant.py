@@ -37,14 +37,14 @@ def rhs_flows(x, qm, F_cart, P: ParamView):
     return ca.vertcat(qdot, qddot, *dP, *dT)
 
 
-def valve_flows(table: valve.ValveTable, u, Pch):
-    """The four chamber mass flows from the map (kg/s)."""
-    return ca.vertcat(*[valve.map_flow(table, u[i], Pch[i]) for i in range(4)])
+def valve_flows(table: valve.ValveTable, u, Pch, P: ParamView):
+    """The four chamber mass flows of the plant's valves (kg/s): the map times valve_gain."""
+    return P.valve_gain * ca.vertcat(*[valve.map_flow(table, u[i], Pch[i]) for i in range(4)])
 
 
 def rhs(table: valve.ValveTable, x, u, F_cart, P: ParamView):
     """dx/dt with the chamber flows from the valve map."""
-    return rhs_flows(x, valve_flows(table, u, x[4:8]), F_cart, P)
+    return rhs_flows(x, valve_flows(table, u, x[4:8], P), F_cart, P)
 
 
 def rk4_step(f, x, h):
