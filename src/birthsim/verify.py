@@ -1,0 +1,61 @@
+"""``python -m birthsim.verify [--out DIR]``: audit the paper's printed equations (``make verify``).
+
+Writes ``report.md`` (a table: equation, status, method, largest difference, note) and
+``report.json`` (``{"equations": [{"id", "status", "method", "max_rel_err", "note"}, ...], ...}``)
+into DIR.  The paper disagreeing with its own models is a finding, not a failure: the exit
+status is non-zero only if a check could not run.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from . import audit
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m birthsim.verify", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", type=Path, default=Path("runs/verify"), help="output folder (default: runs/verify)")
+    ap.add_argument("--points", type=int, default=audit.DEFAULT_POINTS,
+                    help=f"random points per numerical comparison (default {audit.DEFAULT_POINTS})")
+    ap.add_argument("--seed", type=int, default=audit.DEFAULT_SEED, help="seed of the random points")
+    ap.add_argument("--only", nargs="+", metavar="ID", help="run only these checks (e.g. eq52 appA)")
+    ap.add_argument("--no-product", action="store_true", help="skip the cross-check of the product's functions")
+    ap.add_argument("--method", choices=("symbolic", "numeric"),
+                    help="use this method for every check (default: each check's own; numeric compares with the "
+                         "product's functions where the derivation has a twin there)")
+    args = ap.parse_args(argv)
+    if args.points < 10:
+        ap.error("--points must be at least 10")
+    t0 = time.perf_counter()
+    try:
+        from .audit import catalogue, report
+        unknown = sorted(set(args.only or ()) - set(catalogue.ORDER))
+        if unknown:
+            ap.error(f"unknown check id(s) {unknown}; known: {' '.join(catalogue.ORDER)}")
+        res = audit.run(ids=args.only, n_points=args.points, seed=args.seed, product=not args.no_product,
+                        method=args.method)
+        rep = report.write(args.out, res.results, res.product_results, res.remarks, res.settings)
+    except Exception as exc:            # the verifier itself failed
+        print(f"verify: the audit failed to run: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 2
+    counts = {s: sum(1 for e in rep["equations"] if e["status"] == s) for s in report.STATUSES}
+    print(f"{len(rep['equations'])} equations: {counts['agree']} agree, {counts['disagree']} disagree, "
+          f"{counts['inconclusive']} inconclusive; {len(rep['product_checks'])} product cross-checks "
+          f"({sum(1 for e in rep['product_checks'] if e['status'] != 'agree')} not agreeing); "
+          f"{args.out / 'report.md'} in {time.perf_counter() - t0:.1f} s")
+    for e in rep["equations"]:
+        if e["status"] == "disagree":
+            print(f"  {e['id']:6s} disagree")
+    if res.failed:
+        for r in res.failed:
+            print(f"verify: check {r.id} failed to run: {r.error}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
