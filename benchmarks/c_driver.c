@@ -1,0 +1,220 @@
+/*
+ * birthsim benchmark path 4: the pure C cost of a closed-loop run (no Python in the loop).
+ *
+ * Built by `python -m birthsim.bench` (make bench) with the library's own compiler flags
+ * against the generated C (generated/birthsim_gen.c, birthsim_sim.c) into build/bench/c_driver;
+ * timed here with clock_gettime.
+ *
+ *     c_driver INPUT.bin
+ *
+ * INPUT.bin, written by the bench (native byte order):
+ *     int64  magic 0x314e454248534242 ("BBSHBEN1"), n_periods, n_sub, n_params,
+ *            controller (0 backstepping, 1 impedance), repeats, n_calls, call_repeats
+ *     double h, p_plant[n_params], p_ctl[n_params], x0[12],
+ *            ref[n_periods * 12], sched[n_periods * 4], fext[n_periods * 2]
+ *
+ * Does, and reports as one JSON object on stdout:
+ *  - `repeats` timed runs of birthsim_simulate over all n_periods in one call (after one
+ *    untimed warm-up run), each from x0 with a freshly allocated, zeroed log, as the
+ *    Python simulator does (wall and process CPU time); final state, status and periods
+ *    done of the last run;
+ *  - the same work split in two (`call_repeats` times each): the controller alone replayed
+ *    on the logged measurements and integrators of every period, and the plant alone
+ *    replayed (n_sub birthsim_plant_step calls) from the logged state and voltages of every
+ *    period: what each half costs inside the loop;
+ *  - `call_repeats` blocks of n_calls calls of the controller alone and of one plant step
+ *    alone on one fixed input (the run's final state): ns per call, everything in cache;
+ *  - peak memory of this process: getrusage ru_maxrss and /proc/self/status VmHWM (kB).
+ *    On Linux ru_maxrss of an exec'd child also counts the pre-exec peak of the process
+ *    that spawned it (here the Python bench); VmHWM is this program's own.
+ */
+#define _POSIX_C_SOURCE 200112L
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <sys/resource.h>
+
+#include "birthsim_gen.h"
+#include "birthsim_sizes.h"
+#include "birthsim_sim.h"
+
+#define MAGIC 0x314e454248534242LL
+#define MAX_REPEATS 1000
+
+static double now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static double cpu_now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static long vm_hwm_kb(void)
+{
+    char line[256];
+    long kb = -1;
+    FILE *f = fopen("/proc/self/status", "r");
+    if (!f) return -1;
+    while (fgets(line, sizeof line, f))
+        if (strncmp(line, "VmHWM:", 6) == 0) { kb = strtol(line + 6, NULL, 10); break; }
+    fclose(f);
+    return kb;
+}
+
+static int read_doubles(FILE *f, double *dst, long n)
+{
+    return fread(dst, sizeof(double), (size_t)n, f) == (size_t)n;
+}
+
+static void print_array(const char *name, const double *a, long n, int last)
+{
+    long i;
+    printf("\"%s\": [", name);
+    for (i = 0; i < n; ++i) printf("%s%.17g", i ? ", " : "", a[i]);
+    printf("]%s\n", last ? "" : ",");
+}
+
+int main(int argc, char **argv)
+{
+    int64_t hdr[8];
+    long n, n_sub, n_par, repeats, n_calls, call_repeats, r;
+    int ctl_id, status = 0;
+    double h, *p_plant, *p_ctl, x0[BIRTHSIM_NX], *ref, *sched, *fext;
+    double x[BIRTHSIM_NX], xi[2], runs[MAX_REPEATS], cpu[MAX_REPEATS], ctl_ns[MAX_REPEATS], step_ns[MAX_REPEATS];
+    double ctl_replay[MAX_REPEATS], plant_replay[MAX_REPEATS], *logbuf = NULL;
+    long n_done = 0;
+    FILE *f;
+    struct rusage ru;
+
+    if (argc != 2) {
+        fprintf(stderr, "usage: %s INPUT.bin\n", argv[0]);
+        return 2;
+    }
+    f = fopen(argv[1], "rb");
+    if (!f || fread(hdr, sizeof hdr, 1, f) != 1 || hdr[0] != MAGIC) {
+        fprintf(stderr, "%s: cannot read a bench input file\n", argv[1]);
+        return 2;
+    }
+    n = (long)hdr[1]; n_sub = (long)hdr[2]; n_par = (long)hdr[3]; ctl_id = (int)hdr[4];
+    repeats = (long)hdr[5]; n_calls = (long)hdr[6]; call_repeats = (long)hdr[7];
+    if (n < 1 || n_sub < 1 || n_par < 1 || repeats < 1 || repeats > MAX_REPEATS || n_calls < 1
+        || call_repeats < 1 || call_repeats > MAX_REPEATS) {
+        fprintf(stderr, "%s: bad header\n", argv[1]);
+        return 2;
+    }
+    p_plant = malloc(sizeof(double) * (size_t)n_par);
+    p_ctl = malloc(sizeof(double) * (size_t)n_par);
+    ref = malloc(sizeof(double) * (size_t)(n * 12));
+    sched = malloc(sizeof(double) * (size_t)(n * 4));
+    fext = malloc(sizeof(double) * (size_t)(n * 2));
+    if (!p_plant || !p_ctl || !ref || !sched || !fext || fread(&h, sizeof h, 1, f) != 1
+        || !read_doubles(f, p_plant, n_par) || !read_doubles(f, p_ctl, n_par) || !read_doubles(f, x0, BIRTHSIM_NX)
+        || !read_doubles(f, ref, n * 12) || !read_doubles(f, sched, n * 4) || !read_doubles(f, fext, n * 2)) {
+        fprintf(stderr, "%s: truncated input\n", argv[1]);
+        return 2;
+    }
+    fclose(f);
+
+    /* closed-loop runs: one warm-up, then `repeats` timed */
+    for (r = -1; r < repeats; ++r) {
+        double t0, c0;
+        free(logbuf);
+        logbuf = calloc((size_t)(n * BIRTHSIM_LOG_WIDTH), sizeof(double));
+        if (!logbuf) { fprintf(stderr, "out of memory\n"); return 2; }
+        memcpy(x, x0, sizeof x);
+        xi[0] = xi[1] = 0.0;
+        t0 = now();
+        c0 = cpu_now();
+        status = birthsim_simulate(ctl_id, n, n_sub, h, p_plant, p_ctl, x, xi, ref, sched, fext, logbuf, &n_done);
+        if (r >= 0) {
+            runs[r] = now() - t0;
+            cpu[r] = cpu_now() - c0;
+        }
+    }
+
+    /* per-call costs of the controller and of one plant step, on the final state */
+    {
+        casadi_int iw[BIRTHSIM_SZ_IW];
+        casadi_real w[BIRTHSIM_SZ_W];
+        const casadi_real *arg[BIRTHSIM_SZ_ARG];
+        casadi_real *res[BIRTHSIM_SZ_RES];
+        double meas[8], U[4], xi_dot[2], z[8], u_AT[4], q_req[4], q_sat[4], gains[6], xs[BIRTHSIM_NX], x_next[BIRTHSIM_NX];
+        double xi0[2] = {0.0, 0.0}, sink = 0.0;
+        const double *ref_k = ref + (n - 1) * 12, *sched_k = sched + (n - 1) * 4, *f_k = fext + (n - 1) * 2;
+        birthsim_fn ctl = ctl_id == 0 ? birthsim_backstepping : birthsim_impedance;
+        long c;
+        /* the run replayed in two halves: controller alone, plant alone, on the logged inputs */
+        for (r = 0; r < call_repeats; ++r) {
+            double t0 = now();
+            long k;
+            for (k = 0; k < n_done; ++k) {
+                const double *row = logbuf + k * BIRTHSIM_LOG_WIDTH;
+                arg[0] = row; arg[1] = ref + k * 12; arg[2] = sched + k * 4; arg[3] = row + 16; arg[4] = p_ctl;
+                res[0] = U; res[1] = xi_dot; res[2] = z; res[3] = u_AT; res[4] = q_req; res[5] = q_sat; res[6] = gains;
+                if (ctl(arg, res, iw, w, 0)) return 3;
+                sink += U[0];
+            }
+            ctl_replay[r] = now() - t0;
+        }
+        for (r = 0; r < call_repeats; ++r) {
+            double t0 = now();
+            long k, s;
+            for (k = 0; k < n_done; ++k) {
+                const double *row = logbuf + k * BIRTHSIM_LOG_WIDTH;
+                memcpy(xs, row, sizeof xs);
+                for (s = 0; s < n_sub; ++s) {
+                    arg[0] = xs; arg[1] = row + 12; arg[2] = fext + k * 2; arg[3] = &h; arg[4] = p_plant;
+                    res[0] = x_next;
+                    if (birthsim_plant_step(arg, res, iw, w, 0)) return 3;
+                    memcpy(xs, x_next, sizeof xs);
+                }
+                sink += xs[0];
+            }
+            plant_replay[r] = now() - t0;
+        }
+        memcpy(meas, x, sizeof meas);
+        memcpy(xs, x, sizeof xs);
+        for (r = 0; r < call_repeats; ++r) {
+            double t0 = now();
+            for (c = 0; c < n_calls; ++c) {
+                arg[0] = meas; arg[1] = ref_k; arg[2] = sched_k; arg[3] = xi0; arg[4] = p_ctl;
+                res[0] = U; res[1] = xi_dot; res[2] = z; res[3] = u_AT; res[4] = q_req; res[5] = q_sat; res[6] = gains;
+                if (ctl(arg, res, iw, w, 0)) return 3;
+                sink += U[0];
+            }
+            ctl_ns[r] = 1e9 * (now() - t0) / (double)n_calls;
+        }
+        for (r = 0; r < call_repeats; ++r) {
+            double t0 = now();
+            for (c = 0; c < n_calls; ++c) {
+                arg[0] = xs; arg[1] = U; arg[2] = f_k; arg[3] = &h; arg[4] = p_plant;
+                res[0] = x_next;
+                if (birthsim_plant_step(arg, res, iw, w, 0)) return 3;
+                sink += x_next[0];
+            }
+            step_ns[r] = 1e9 * (now() - t0) / (double)n_calls;
+        }
+        getrusage(RUSAGE_SELF, &ru);
+        printf("{\n\"status\": %d,\n\"n_done\": %ld,\n\"n_periods\": %ld,\n\"n_sub\": %ld,\n", status, n_done, n, n_sub);
+        print_array("runs_s", runs, repeats, 0);
+        print_array("cpu_s", cpu, repeats, 0);
+        print_array("controller_replay_s", ctl_replay, call_repeats, 0);
+        print_array("plant_replay_s", plant_replay, call_repeats, 0);
+        print_array("controller_call_ns", ctl_ns, call_repeats, 0);
+        print_array("plant_step_ns", step_ns, call_repeats, 0);
+        print_array("x_final", x, BIRTHSIM_NX, 0);
+        print_array("xi_final", xi, 2, 0);
+        printf("\"n_calls\": %ld,\n\"sink\": %.17g,\n\"maxrss_kb\": %ld,\n\"vm_hwm_kb\": %ld\n}\n",
+               n_calls, sink, (long)ru.ru_maxrss, vm_hwm_kb());
+    }
+    free(logbuf); free(p_plant); free(p_ctl); free(ref); free(sched); free(fext);
+    return 0;
+}
