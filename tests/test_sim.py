@@ -14,18 +14,6 @@ SHORT = ["duration=1.5", "settle=0.1", "force.y_on=0.2", "force.x_on=0.6", "forc
 
 
 @pytest.fixture(scope="module")
-def lib():
-    import birthsim
-    return birthsim.load()
-
-
-@pytest.fixture(scope="module")
-def sym():
-    import birthsim
-    return birthsim.load(generated=False)
-
-
-@pytest.fixture(scope="module")
 def disturbance_period(lib):
     """The first 10 s period of the disturbance scenario (section 7.2), both controllers."""
     sc = scenario.load("disturbance", ["duration=10"])
