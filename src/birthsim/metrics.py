@@ -27,7 +27,13 @@ def stiffness(res: Result) -> list[dict]:
 
     K_meas = mean(F) / mean(displacement from the reference), per loaded axis; the error
     is (K_meas - K_set) / K_set in percent.  Axes not loaded are null.
+
+    ``tau_s`` is the slower joint's closed-loop time constant B_cl_i / K_cl_i (the
+    quasi-static response of eqs. 60-62) and ``settled`` says whether the window starts
+    at least 3 tau after the force is fully applied; an unsettled entry measures the
+    response's settling as much as its stiffness.
     """
+    iK1, iK2 = res.columns.index("K_cl1"), res.columns.index("K_cl2")
     out = []
     t = res.t
     for pl in res.inputs.plateaus:
@@ -36,7 +42,10 @@ def stiffness(res: Result) -> list[dict]:
             continue
         d = res.pos[w] - res.inputs.jet[: res.n, :, 0][w]
         F = res.inputs.fext[: res.n][w]
+        K_cl = res.log[w][0, [iK1, iK2]]
+        tau = float(max(pl.B_cl1 / K_cl[0], pl.B_cl2 / K_cl[1]))
         entry = {"index": pl.index, "direction": pl.direction, "t_start": pl.t_start, "t_end": pl.t_end,
+                 "tau_s": tau, "settled": bool(pl.t_start - pl.t_on >= 3 * tau),
                  "K_set_x": pl.K_set_x, "K_set_y": pl.K_set_y, "B_cl1": pl.B_cl1, "B_cl2": pl.B_cl2,
                  "F_x": float(F[:, 0].mean()), "F_y": float(F[:, 1].mean()),
                  "dx_mm": 1e3 * float(d[:, 0].mean()), "dy_mm": 1e3 * float(d[:, 1].mean())}

@@ -37,7 +37,7 @@ def table4(summary: dict) -> str:
         for B in dampings:
             rows = [e for e in st if (e["B_cl1"], e["B_cl2"]) == B]
             lines.append(f"\nTable 4 ({ctl}, B_cl1 = {B[0]:g}, B_cl2 = {B[1]:g} N s/m)"
-                         + ("   [paper values in brackets]" if B == dampings[0] else ""))
+                         + ("   [paper's Table 4 in brackets]" if B == dampings[0] else ""))
             lines.append(f"{'disturbance':18s} {'axis':4s} {'K_set':>7s} {'disp mm':>16s} {'K_meas N/m':>18s} {'err %':>16s}")
             for key, label in _ROWS:
                 direction, axis = key
@@ -46,13 +46,21 @@ def table4(summary: dict) -> str:
                 for j, e in enumerate(sel):
                     K, err, d = e[f"K_meas_{axis}"], e[f"err_{axis}_pct"], e[f"d{axis}_mm"]
                     pv = (lambda k: f" [{paper[k][j]:>7g}]") if paper and j < 3 else (lambda k: "")
+                    mark = "" if e.get("settled", True) else "  (*)"
                     lines.append(f"{label:18s} {axis:4s} {e[f'K_set_{axis}']:7.0f} {d:8.2f}{pv('d_mm'):>8s} "
-                                 f"{K:8.0f}{pv('K'):>10s} {err:7.2f}{pv('err'):>9s}")
+                                 f"{K:8.0f}{pv('K'):>10s} {err:7.2f}{pv('err'):>9s}{mark}")
+    if any(not e.get("settled", True) for c in ("backstepping", "impedance")
+           for e in ((summary.get(c) or {}).get("stiffness") or [])):
+        lines.append("(*) not settled: the window starts less than 3 B_cl/K_cl after the force is applied, "
+                     "so the error measures the settling as much as the stiffness")
+    if lines:
+        lines.append("Brackets: the paper's Table 4, taken to be the periods with B_cl1 = 250, B_cl2 = 500 N s/m.")
     return "\n".join(lines)
 
 
-def tracking_table(summary: dict) -> str:
-    lines = ["\nTracking (section 7.1, after the settling window)",
+def tracking_table(summary: dict, name: str, settle: float) -> str:
+    """Tracking errors of one scenario (``summary``: controller -> entry with ``tracking``)."""
+    lines = [f"\nTracking errors, scenario {name!r}, after t = {settle:g} s",
              f"{'controller':14s} {'rms x mm':>9s} {'rms y mm':>9s} {'max x mm':>9s} {'max y mm':>9s} "
              f"{'rms eK1 N/m':>12s} {'rms eK2 N/m':>12s}"]
     for ctl in ("backstepping", "impedance"):
@@ -80,88 +88,103 @@ def _plt():
     return plt
 
 
-def figure8(lib, results: dict, path) -> None:
-    """Fig. 8: positions and references, pneumatic stiffness tracking, errors, x-y path over the workspace."""
+STYLES = {"backstepping": ("tab:blue", "bs"), "impedance": ("tab:red", "cimp")}   # the paper's subscripts
+
+
+def _finish(fig, ax, titles, xlabels, ylabels, suptitle, path):
     plt = _plt()
-    fig, ax = plt.subplots(2, 2, figsize=(12, 8))
-    styles = {"backstepping": ("tab:blue", "bs"), "impedance": ("tab:red", "cimp")}
-    any_res = next(iter(results.values()))
-    t = any_res.t
-    ref = any_res.inputs.jet[: any_res.n, :, 0]
-    ax[0, 0].plot(t, 1e3 * ref[:, 0], "k--", lw=1, label="x_cd")
-    ax[0, 0].plot(t, 1e3 * ref[:, 1], "k:", lw=1, label="y_cd")
-    for ctl, r in results.items():
-        c, tag = styles[ctl]
-        ax[0, 0].plot(r.t, 1e3 * r.pos[:, 0], color=c, lw=1, label=f"x_c {tag}")
-        ax[0, 0].plot(r.t, 1e3 * r.pos[:, 1], color=c, lw=1, ls="-.", label=f"y_c {tag}")
-        K = lib.k_pneu.batch(q=r.log[:, 0:2], P=r.log[:, 4:8], p=r.scenario.p_ctl())
-        ax[0, 1].plot(r.t, K[:, 0], color=c, lw=1, label=f"K_pneu1 {tag}")
-        ax[0, 1].plot(r.t, K[:, 1], color=c, lw=1, ls="-.", label=f"K_pneu2 {tag}")
-        e = r.pos - r.inputs.jet[: r.n, :, 0]
-        ax[1, 0].plot(r.t, 1e3 * e[:, 0], color=c, lw=1, label=f"e_x {tag}")
-        ax[1, 0].plot(r.t, 1e3 * e[:, 1], color=c, lw=1, ls="-.", label=f"e_y {tag}")
-        ax[1, 1].plot(1e3 * r.pos[:, 0], 1e3 * r.pos[:, 1], color=c, lw=1, label=tag)
-    Kd = any_res.inputs.ref[: any_res.n][:, [8, 10]]
-    ax[0, 1].plot(t, Kd[:, 0], "k--", lw=1, label="K_pneud1")
-    ax[0, 1].plot(t, Kd[:, 1], "k:", lw=1, label="K_pneud2")
-    ws = workspace_outline(lib, any_res.scenario.p_plant())
-    ax[1, 1].plot(1e3 * ws[:, 0], 1e3 * ws[:, 1], color="0.6", lw=1, label="workspace")
-    ax[1, 1].plot(1e3 * ref[:, 0], 1e3 * ref[:, 1], "k--", lw=1, label="reference")
-    ax[1, 1].set_aspect("equal", adjustable="datalim")
-    titles = ["(a) Cartesian positions [mm]", "(b) pneumatic stiffness [N/m]", "(c) Cartesian errors [mm]",
-              "(d) path in the x-y plane [mm]"]
-    for a, ttl in zip(ax.flat, titles):
+    for a, ttl, xl, yl in zip(ax.flat, titles, xlabels, ylabels):
         a.set_title(ttl, fontsize=10)
+        a.set_xlabel(xl)
+        a.set_ylabel(yl)
         a.grid(alpha=0.3)
-        a.legend(fontsize=7, ncol=2)
-    for a in ax.flat[:3]:
-        a.set_xlabel("t [s]")
-    ax[1, 1].set_xlabel("x_c [mm]")
-    ax[1, 1].set_ylabel("y_c [mm]")
-    fig.suptitle(f"Position and pneumatic stiffness tracking ({any_res.scenario.name}, paper Fig. 8)")
+        if a.get_legend_handles_labels()[0]:
+            a.legend(fontsize=7, ncol=2, loc="best")
+    fig.suptitle(suptitle)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def figure8(lib, results: dict, path) -> None:
+    """Fig. 8: positions and references, pneumatic stiffnesses, errors, x-y path over the workspace.
+
+    The errors are drawn after the settling window (the initial transient from the
+    paper's initial pose to the reference would set their scale).
+    """
+    plt = _plt()
+    fig, ax = plt.subplots(2, 3, figsize=(15, 8))
+    first = next(iter(results.values()))
+    t, ref = first.t, first.inputs.jet[: first.n, :, 0]
+    ax[0, 0].plot(t, 1e3 * ref[:, 0], "k--", lw=1, label="x_cd")
+    ax[0, 1].plot(t, 1e3 * ref[:, 1], "k--", lw=1, label="y_cd")
+    for ctl, r in results.items():
+        c, tag = STYLES[ctl]
+        ax[0, 0].plot(r.t, 1e3 * r.pos[:, 0], color=c, lw=1, label=f"x_c {tag}")
+        ax[0, 1].plot(r.t, 1e3 * r.pos[:, 1], color=c, lw=1, label=f"y_c {tag}")
+        K = lib.k_pneu.batch(q=r.log[:, 0:2], P=r.log[:, 4:8], p=r.scenario.p_ctl())
+        ax[0, 2].plot(r.t, K[:, 0], color=c, lw=1, label=f"K_pneu1 {tag}")
+        ax[0, 2].plot(r.t, K[:, 1], color=c, lw=1, ls="-.", label=f"K_pneu2 {tag}")
+        keep = r.t >= r.scenario.settle
+        e = r.pos - r.inputs.jet[: r.n, :, 0]
+        ax[1, 0].plot(r.t[keep], 1e3 * e[keep, 0], color=c, lw=1, label=f"x_c - x_cd {tag}")
+        ax[1, 1].plot(r.t[keep], 1e3 * e[keep, 1], color=c, lw=1, label=f"y_c - y_cd {tag}")
+        ax[1, 2].plot(1e3 * r.pos[:, 0], 1e3 * r.pos[:, 1], color=c, lw=1, label=tag)
+    Kd = first.inputs.ref[: first.n][:, [8, 10]]
+    ax[0, 2].plot(t, Kd[:, 0], "k--", lw=1, label="K_pneud1")
+    ax[0, 2].plot(t, Kd[:, 1], "k:", lw=1, label="K_pneud2")
+    ws = workspace_outline(lib, first.scenario.p_plant())
+    ax[1, 2].plot(1e3 * ws[:, 0], 1e3 * ws[:, 1], color="0.6", lw=1, label="workspace (strokes)")
+    ax[1, 2].plot(1e3 * ref[:, 0], 1e3 * ref[:, 1], "k--", lw=1, label="reference")
+    ax[1, 2].set_aspect("equal", adjustable="datalim")
+    titles = ["(a) x position", "(b) y position", "(c) pneumatic stiffnesses",
+              f"(d) x error after t = {first.scenario.settle:g} s", f"(e) y error after t = {first.scenario.settle:g} s",
+              "(f) path in the x-y plane"]
+    xl = ["t [s]"] * 5 + ["x_c [mm]"]
+    yl = ["x_c [mm]", "y_c [mm]", "K_pneu [N/m]", "e_x [mm]", "e_y [mm]", "y_c [mm]"]
+    _finish(fig, ax, titles, xl, yl, f"Position and pneumatic stiffness tracking ({first.scenario.name}; "
+            f"cf. the paper's Fig. 8)", path)
 
 
 def figure9(lib, results: dict, path) -> None:
-    """Fig. 9: forces and K/B schedule, Cartesian positions, x-y plane, joint positions with eq. (68)."""
+    """Fig. 9: forces, stiffness/damping schedule, x-y plane, displacements with eq. (68).
+
+    Displacements from the reference are drawn instead of positions (a 33 mm response
+    on a 350 mm position is unreadable), each with the displacement eq. (68) expects.
+    """
     from .metrics import expected_positions
     plt = _plt()
-    fig, ax = plt.subplots(2, 2, figsize=(12, 8))
-    styles = {"backstepping": ("tab:blue", "bs"), "impedance": ("tab:red", "cimp")}
-    any_res = next(iter(results.values()))
-    t = any_res.t
-    F = any_res.inputs.fext[: any_res.n]
-    S = any_res.inputs.sched[: any_res.n]
-    ax[0, 0].plot(t, F[:, 0], "k", lw=1, label="F_ex [N]")
-    ax[0, 0].plot(t, F[:, 1], "k--", lw=1, label="F_ey [N]")
-    a2 = ax[0, 0].twinx()
-    a2.plot(t, S[:, 0], "tab:green", lw=1, label="K_clx = K_cly [N/m]")
-    a2.plot(t, 10 * S[:, 2], "tab:purple", lw=1, label="10 B_cl1 [N s/m]")
-    a2.plot(t, 10 * S[:, 3], "tab:orange", lw=1, label="10 B_cl2 [N s/m]")
-    a2.legend(fontsize=7, loc="lower right")
+    fig, ax = plt.subplots(2, 3, figsize=(15, 8))
+    first = next(iter(results.values()))
+    t = first.t
+    F, S = first.inputs.fext[: first.n], first.inputs.sched[: first.n]
+    ax[0, 0].plot(t, F[:, 0], "k", lw=1, label="F_ex")
+    ax[0, 0].plot(t, F[:, 1], "k--", lw=1, label="F_ey")
+    ax[0, 1].plot(t, S[:, 0], "tab:green", lw=1, label="K_clx = K_cly [N/m]")
+    ax[0, 1].plot(t, S[:, 2], "tab:purple", lw=1, label="B_cl1 [N s/m]")
+    ax[0, 1].plot(t, S[:, 3], "tab:orange", lw=1, label="B_cl2 [N s/m]")
+    y_exp, c_exp = expected_positions(lib, first)
+    ref_c = first.inputs.jet[: first.n, :, 0]
+    ref_q = first.inputs.ref[: first.n][:, [0, 4]]
+    ax[1, 0].plot(t, 1e3 * (c_exp[:, 0] - ref_c[:, 0]), "k--", lw=1, label="F_ex / K_clx (68)")
+    ax[1, 1].plot(t, 1e3 * (c_exp[:, 1] - ref_c[:, 1]), "k--", lw=1, label="F_ey / K_cly (68)")
+    ax[1, 2].plot(t, 1e3 * (y_exp[:, 0] - ref_q[:, 0]), "k--", lw=1, label="F_e1 / K_cl1 (68)")
+    ax[1, 2].plot(t, 1e3 * (y_exp[:, 1] - ref_q[:, 1]), "k:", lw=1, label="F_e2 / K_cl2 (68)")
     for ctl, r in results.items():
-        c, tag = styles[ctl]
+        c, tag = STYLES[ctl]
         keep = r.t >= r.scenario.settle
-        ax[0, 1].plot(r.t, 1e3 * r.pos[:, 0], color=c, lw=1, label=f"x_c {tag}")
-        ax[0, 1].plot(r.t, 1e3 * r.pos[:, 1], color=c, lw=1, ls="-.", label=f"y_c {tag}")
-        ax[1, 0].plot(1e3 * r.pos[keep, 0], 1e3 * r.pos[keep, 1], color=c, lw=1, label=tag)
-        ax[1, 1].plot(r.t, 1e3 * r.log[:, 0], color=c, lw=1, label=f"y1 {tag}")
-        ax[1, 1].plot(r.t, 1e3 * r.log[:, 1], color=c, lw=1, ls="-.", label=f"y2 {tag}")
-    y_exp, c_exp = expected_positions(lib, any_res)
-    ax[0, 1].plot(t, 1e3 * c_exp[:, 0], "k--", lw=1, label="x_cexp (68)")
-    ax[0, 1].plot(t, 1e3 * c_exp[:, 1], "k:", lw=1, label="y_cexp (68)")
-    ax[1, 1].plot(t, 1e3 * y_exp[:, 0], "k--", lw=1, label="y1exp (68)")
-    ax[1, 1].plot(t, 1e3 * y_exp[:, 1], "k:", lw=1, label="y2exp (68)")
-    ax[1, 0].set_aspect("equal", adjustable="datalim")
-    titles = ["(a) disturbance forces and closed-loop stiffness/damping", "(b) Cartesian positions [mm]",
-              "(c) end effector in the x-y plane [mm] (first second removed)", "(d) joint positions [mm]"]
-    for a, ttl in zip(ax.flat, titles):
-        a.set_title(ttl, fontsize=10)
-        a.grid(alpha=0.3)
-        a.legend(fontsize=7, ncol=2, loc="upper left")
-    fig.suptitle(f"Disturbance rejection ({any_res.scenario.name}, paper Fig. 9)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+        d = r.pos - r.inputs.jet[: r.n, :, 0]
+        ax[0, 2].plot(1e3 * r.pos[keep, 0], 1e3 * r.pos[keep, 1], color=c, lw=1, label=tag)
+        ax[1, 0].plot(r.t, 1e3 * d[:, 0], color=c, lw=1, label=f"x_c - x_cd {tag}")
+        ax[1, 1].plot(r.t, 1e3 * d[:, 1], color=c, lw=1, label=f"y_c - y_cd {tag}")
+        dq = r.log[:, 0:2] - r.inputs.ref[: r.n][:, [0, 4]]
+        ax[1, 2].plot(r.t, 1e3 * dq[:, 0], color=c, lw=1, label=f"y1 - y_d1 {tag}")
+        ax[1, 2].plot(r.t, 1e3 * dq[:, 1], color=c, lw=1, ls="-.", label=f"y2 - y_d2 {tag}")
+    ax[0, 2].set_aspect("equal", adjustable="datalim")
+    titles = ["(a) disturbance forces", "(b) closed-loop stiffness and damping",
+              f"(c) end effector in the x-y plane (after t = {first.scenario.settle:g} s)",
+              "(d) x displacement and eq. (68)", "(e) y displacement and eq. (68)",
+              "(f) joint displacements and eq. (68)"]
+    xl = ["t [s]", "t [s]", "x_c [mm]", "t [s]", "t [s]", "t [s]"]
+    yl = ["F [N]", "K_cl [N/m], B_cl [N s/m]", "y_c [mm]", "dx_c [mm]", "dy_c [mm]", "dy_i [mm]"]
+    _finish(fig, ax, titles, xl, yl, f"Disturbance rejection ({first.scenario.name}; cf. the paper's Fig. 9)", path)

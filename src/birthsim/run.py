@@ -3,12 +3,14 @@
 With no ``--scenario``, runs ``tracking`` (section 7.1) and ``disturbance`` (section 7.2)
 for both controllers and prints the tracking table and Table 4 next to the paper's values.
 
-Outputs in ``--out`` (default ``runs/paper`` or ``runs/<scenario>``):
+Outputs in ``--out`` (default ``runs/paper`` for the default job, else
+``runs/<scenario>[+<scenario>...][_<controller>]``):
 
 - ``summary.json``: per controller ``tracking`` (rms/max Cartesian errors in mm after the
   settling window, rms pneumatic stiffness errors in N/m), ``stiffness`` (one entry per
   disturbance plateau, eq. B.1), ``sim_time_s`` and ``wall_time_s``;
-- ``tables.txt``: the printed tables;
+- ``tables.txt``: the printed tables (tracking errors per scenario without forces; Table 4
+  per controller and damping set, entries marked when their plateau had not settled);
 - ``fig8_<scenario>.png`` (tracking-like scenarios) and ``fig9_<scenario>.png``
   (scenarios with forces);
 - ``<scenario>_<controller>.npz``: the full log (see :func:`birthsim.logio.save`);
@@ -51,6 +53,15 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def default_out(names, args) -> Path:
+    """runs/paper for the default job; otherwise a folder named by the scenarios and the
+    controller, so that a partial run never overwrites the default job's outputs."""
+    if not args.scenario and args.controller == "both":
+        return REPO / "runs" / "paper"
+    stem = "+".join(Path(n).stem for n in names)
+    return REPO / "runs" / (stem if args.controller == "both" else f"{stem}_{args.controller}")
+
+
 def summarize(lib, results_by_scenario: dict) -> dict:
     """summary.json content: per controller, tracking from the first scenario without forces,
     stiffness from the first scenario with disturbance plateaus."""
@@ -80,7 +91,7 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     names = args.scenario or list(DEFAULT_SCENARIOS)
     controllers = list(sim.CONTROLLERS) if args.controller == "both" else [args.controller]
-    out = args.out or (REPO / "runs" / ("paper" if not args.scenario else Path(names[0]).stem))
+    out = args.out or default_out(names, args)
     try:
         lib = load(generated=args.generated)
         scenarios = [scenario_mod.load(n, args.set) for n in names]
@@ -109,7 +120,10 @@ def main(argv=None) -> int:
             logio.save(out / f"{sc.name}_{ctl}.npz", lib, r, mat=args.mat)
     summary = summarize(lib, {k: v for k, v in results.items() if v})
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-    text = report.tracking_table(summary) + "\n" + report.table4(summary) + "\n"
+    text = "".join(report.tracking_table(summary["scenarios"][name], name, sc.settle) + "\n"
+                   for name, sc in ((sc.name, sc) for sc in scenarios)
+                   if name in summary["scenarios"] and not prepared[name].plateaus)
+    text += report.table4(summary) + "\n"
     (out / "tables.txt").write_text(text)
     if not args.no_figures:
         for name, res in results.items():

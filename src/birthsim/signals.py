@@ -18,6 +18,7 @@ class Plateau:
     """One disturbance plateau: the window measured with eq. (B.1) and its settings."""
     index: int
     direction: str          # "x", "y" or "xy"
+    t_on: float             # the plateau's force is fully applied from here (s)
     t_start: float          # measurement window (s)
     t_end: float
     F_x: float
@@ -131,13 +132,14 @@ def force(sc: Scenario, t: np.ndarray):
     k = 0
     for j in range(f["n_periods"]):
         t0 = j * P
-        for direction, end in (("y", f["x_on"]), ("xy", f["y_off"]), ("x", f["x_off"])):
+        for direction, on, end in (("y", f["y_on"], f["x_on"]), ("xy", f["x_on"], f["y_off"]),
+                                   ("x", f["y_off"], f["x_off"])):
             t_end = t0 + end
             t_start = t_end - f["measure"]
             if t_end > sc.duration + 1e-12:
                 break
             i = min(int(np.searchsorted(t, t_start)), t.size - 1)
-            plateaus.append(Plateau(k, direction, t_start, t_end,
+            plateaus.append(Plateau(k, direction, t0 + on + f["ramp"], t_start, t_end,
                                     f["F_x"] if "x" in direction else 0.0, f["F_y"] if "y" in direction else 0.0,
                                     *sched[i]))
             k += 1

@@ -131,7 +131,7 @@ def main(argv=None) -> int:
             StaleLibraryError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except store.StoreBusyError as exc:
+    except (store.StoreBusyError, engines.WorkerDied) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -19,7 +19,10 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+import signal
+import threading
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import Callable, Iterable
 
 from . import worker
@@ -58,11 +61,22 @@ def execute(tasks: Iterable[dict], on_row: Callable[[dict], None], engine: str =
         _dask(iter(tasks), on_row, jobs, scheduler, generated, stop)
 
 
+class WorkerDied(RuntimeError):
+    """A worker process of the pool ended abnormally (killed, out of memory)."""
+
+
 def _process(it, on_row, jobs, generated, stop):
     ctx = multiprocessing.get_context("spawn")      # no fork of a process that may hold threads
-    with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=worker.init, initargs=(generated,)) as ex:
-        running = set()
-        stopping = False
+    running = set()
+    stopping = False
+    # The workers are spawned at the first submit, all at once (spawn context).  They are
+    # started with SIGINT ignored -- an ignored signal stays ignored across exec, and
+    # Python keeps it so -- so a Ctrl-C sent to the whole process group during their
+    # start-up cannot interrupt them before worker.init runs: only this process handles it.
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        ex = ProcessPoolExecutor(jobs, mp_context=ctx, initializer=worker.init, initargs=(generated,))
 
         def fill():
             while not stopping and len(running) < 2 * jobs:
@@ -72,12 +86,21 @@ def _process(it, on_row, jobs, generated, stop):
                 running.add(ex.submit(worker.run_task, t, generated))
 
         fill()
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, previous)
+    with ex:
         while running:
             done, _ = wait(running, return_when=FIRST_COMPLETED)
             for f in done:
                 running.discard(f)
                 if not f.cancelled():
-                    on_row(f.result())
+                    try:
+                        row = f.result()
+                    except BrokenProcessPool as exc:
+                        raise WorkerDied(f"a sweep worker process died ({exc}); finished runs are recorded, "
+                                         f"run the sweep again to resume") from None
+                    on_row(row)
             if not stopping and stop():
                 stopping = True
                 for f in list(running):
