@@ -12,7 +12,7 @@ help:
 	@echo "make test      set up, generate, compile, run the test suite"
 	@echo "make codegen   emit C into generated/ and compile build/lib/libbirthsim_<hash>.so"
 	@echo "make verify    audit the paper's printed equations (runs/verify/report.md)"
-	@echo "make bench     benchmarks (bench/)"
+	@echo "make bench     benchmarks (results in bench/results.json and bench/results.txt)"
 	@echo "make sweep     200-run Monte Carlo of the disturbance scenario (runs/sweeps/monte_carlo/)"
 	@echo "make valve-map re-synthesize the servovalve map file"
 

@@ -4,7 +4,7 @@ Each entry has a unit, a default, bounds, a one-line doc and a source:
 
 - ``paper T1`` / ``paper T3``: Herzig et al. (2018), Table 1 / Table 3;
 - ``paper s7``: the gains quoted in section 7 of the paper;
-- ``NOTES n``: ``shared/design/NOTES.md`` section n (what the paper leaves out);
+- ``NOTES n``: ``docs/NOTES.md`` section n (what the paper leaves out);
 - ``derived``: computed here from other published data (the derivation is in the doc).
 
 The packing order of the vector ``p`` that every generated function takes is the

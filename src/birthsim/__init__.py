@@ -2,6 +2,7 @@
 
 ``birthsim.load()`` gives the generated functions (see :mod:`birthsim.loader`).
 """
+from . import errors, tuning, workspace
 from .loader import EvaluationError, Library, Outputs, StaleLibraryError, load
 
-__all__ = ["load", "Library", "Outputs", "StaleLibraryError", "EvaluationError"]
+__all__ = ["errors", "tuning", "workspace", "load", "Library", "Outputs", "StaleLibraryError", "EvaluationError"]

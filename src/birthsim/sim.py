@@ -90,7 +90,9 @@ def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray) -> Inputs:
         i = int(np.flatnonzero(~(m[k] >= 0))[0])
         raise ScenarioError(f"{sc.source}: the reference leaves the workspace at t = {t[k]:.3f} s, "
                             f"(x_cd, y_cd) = ({jet[k, 0, 0]:.4f}, {jet[k, 1, 0]:.4f}) m: "
-                            f"{WORKSPACE_MARGIN_NAMES[i]} violated by {-m[k, i]:.4g}")
+                            f"{WORKSPACE_MARGIN_NAMES[i]} violated by {-m[k, i]:.4g}"
+                            + (" m" if i < 2 else "") + " (scenarios/circle.toml is a feasible circle)"
+                            * (sc.data["reference"]["type"] == "circle"))
     jr = lib.joint_reference.batch(pos_jet=jet, p=p_ctl)
     K, dK = signals.kpneu_reference(sc, t)
     ref = np.column_stack([jr.q_d[:, 0], jr.v_d[:, 0], jr.a_d[:, 0], jr.j_d[:, 0],

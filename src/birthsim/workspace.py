@@ -19,7 +19,7 @@ def check_joint(lib, q, p=None, what="position") -> None:
     if bad.size:
         i = bad[0]
         raise WorkspaceError(f"{what}: q = (y1, y2) = ({q[0]:.4f}, {q[1]:.4f}) m violates "
-                             f"{WORKSPACE_MARGIN_NAMES[i]} by {-m[i]:.4g}")
+                             f"{WORKSPACE_MARGIN_NAMES[i]} by {-m[i]:.4g}" + (" m" if i < 2 else ""))
 
 
 def check_cartesian(lib, pos, p=None, what="position") -> np.ndarray:

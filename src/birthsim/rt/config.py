@@ -1,6 +1,6 @@
 """Every number of the real-time layer, named, with its unit and its source.
 
-Tags as in ``shared/design/NOTES.md``: **[pub]** published (source given), **[paper]** the
+Tags as in ``docs/NOTES.md``: **[pub]** published (source given), **[paper]** the
 paper, **[est]** an engineering estimate (a parameter, never a hidden constant), **[own]** a
 design choice of this layer (a safety bound or a software setting), with the reason.
 
