@@ -33,8 +33,14 @@ DEFAULT_MAP = Path(__file__).resolve().parent.parent / "data" / "valve" / "mpye5
 # Fig. 5.  Below P_atm the exhausting edge would fill the chamber and the flow would
 # decrease with the voltage (no inverse), so the map starts at P_atm; the plant holds the
 # flow of the nearest row outside the grid.
-U_GRID = np.round(np.linspace(0.0, 10.0, 201), 10)
-P_GRID = np.round(np.linspace(1.0e5, 7.0e5, 121), 6)
+U_STEP, P_STEP = 0.05, 0.05e5      # V, Pa
+
+
+def synthesis_grid(V: dict):
+    """(U_grid, P_grid): 0-10 V and P_atm-P_s of the synthesis parameters ``V``."""
+    U = np.round(np.arange(0.0, 10.0 + U_STEP / 2, U_STEP), 10)
+    n_p = int(round((V["P_s"] - V["P_atm"]) / P_STEP)) + 1
+    return U, np.round(np.linspace(V["P_atm"], V["P_s"], n_p), 6)
 
 
 class ValveMapError(ValueError):
@@ -102,6 +108,7 @@ def synthesize(out: Path = DEFAULT_MAP) -> Path:
     from birthsim_models import params, valve
 
     V = {q.name: q.default for q in params.VALVE_SYNTH}
+    U_GRID, P_GRID = synthesis_grid(V)
     Q = valve.synthesize_table(U_GRID, P_GRID, V)
     comments = [
         "Festo MPYE-5-M5-010-B, synthetic: ISO 6358 edges (NOTES 2) with Festo's opening curve,",

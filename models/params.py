@@ -86,7 +86,6 @@ PARAMS: tuple[Param, ...] = (
     Param("T_env", "K", 298.0, 200.0, 400.0, "environment temperature", "paper T3"),
     Param("T_s", "K", 298.0, 200.0, 400.0, "supply air temperature (taken = T_env)", "paper T3, NOTES 1"),
     Param("P_atm", "Pa", 1.0e5, 5e4, 1.2e5, "atmospheric pressure", "paper T3"),
-    Param("P_s", "Pa", 7.0e5, 1.5e5, 1.2e6, "supply pressure, absolute (6 bar gauge)", "NOTES 1 (paper T1: forces at 6 bar)"),
     Param("V0_p1", "m^3", 5e-6, 1e-7, 1e-4, "dead volume of chamber P1", "NOTES 1 [est]"),
     Param("V0_n1", "m^3", 5e-6, 1e-7, 1e-4, "dead volume of chamber N1", "NOTES 1 [est]"),
     Param("V0_p2", "m^3", 5e-6, 1e-7, 1e-4, "dead volume of chamber P2", "NOTES 1 [est]"),
@@ -166,8 +165,6 @@ def check_consistency(p: np.ndarray) -> None:
         if not v["S_n" + i] < v["S_p" + i]:
             raise ParameterError(
                 f"S_n{i} = {v['S_n' + i]:g} m^2 must be smaller than S_p{i} = {v['S_p' + i]:g} m^2 (rod side)")
-    if not v["P_s"] > v["P_atm"]:
-        raise ParameterError(f"P_s = {v['P_s']:g} Pa must exceed P_atm = {v['P_atm']:g} Pa")
 
 
 def as_dict(p: np.ndarray) -> dict[str, float]:
@@ -209,6 +206,9 @@ def table_markdown() -> str:
 # --- servovalve map synthesis (NOTES 2) -------------------------------------------
 # These numbers are read only by the map synthesis (``make valve-map``), which writes
 # the characterization map file; the simulation and the controllers use that file.
+# The supply pressure is one of them: the map is the valve at its supply (NOTES 1:
+# 7 bar absolute, the paper's "6 bar" of Table 1), so a rig at another supply pressure
+# needs its own map (measured, or synthesized with another P_s).
 VALVE_SYNTH: tuple[Param, ...] = (
     Param("C_max", "m^3/(s Pa)", 4.5e-9, 1e-11, 1e-6,
           "ISO 6358 sonic conductance at full opening (1/4 size data scaled to 100 l/min)", "NOTES 2 [est]"),

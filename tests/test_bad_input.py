@@ -35,13 +35,13 @@ P0 = params.as_dict(params.defaults())
     ({"M": 1e3}, "M"),                           # above its bound (50 kg)
     ({"M": -1.0}, "M"),                          # below its bound
     ({"h": math.nan}, "h"),                      # NaN
-    ({"P_s": math.inf}, "P_s"),                  # not finite
+    ({"P_atm": math.inf}, "P_atm"),              # not finite
     ({"d3": "long"}, "d3"),                      # not a number
     ({"C3": None}, "C3"),
     ({"M": True}, "M"),                          # a boolean is not a number either
     ({"S_n1": 5e-4}, "S_n1"),                    # in bounds, but not smaller than S_p1 (rod side)
-    ({"P_s": 0.9e5}, "P_s"),                     # in bounds, but below P_atm
-], ids=["unknown", "above", "below", "nan", "inf", "text", "none", "boolean", "S_n_not_below_S_p", "P_s_below_P_atm"])
+    ({"S_n2": 4.91e-4}, "S_n2"),                 # equal to S_p2: no rod
+], ids=["unknown", "above", "below", "nan", "inf", "text", "none", "boolean", "S_n_not_below_S_p", "S_n_equal_S_p"])
 def test_pack_refuses_a_bad_parameter_naming_it(overrides, named):
     with pytest.raises(ParameterError, match=rf"\b{re.escape(named)}\b"):
         params.pack(overrides)

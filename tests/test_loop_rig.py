@@ -95,7 +95,8 @@ def test_holds_reference_and_yields_with_requested_stiffness(tmp_path, procs):
     assert abs(r["x_c"][before].mean() - 0.350) < 3e-3 and abs(r["y_c"][before].mean() + 0.005) < 3e-3
     K = {s["axis"]: s["K"] for s in stiffness(r)}
     assert set(K) == {"x", "y"}
-    # eq. B.1, tolerance 30 % (the brief); the offline runs of this configuration give about +15 %
+    # eq. B.1 over the rig's plateaus; tolerance 30 %: the tracker noise and latency (NOTES 3)
+    # and the short plateaus of this schedule; the in-process runs of this configuration give about +15 %
     assert K["x"] == pytest.approx(1500, rel=0.3), K
     assert K["y"] == pytest.approx(1500, rel=0.3), K
     rep = rtlog.read_report(tmp_path / "loop")

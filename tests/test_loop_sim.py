@@ -62,11 +62,10 @@ def test_holds_the_reference_and_yields_with_the_requested_stiffness(lib, tmp_pa
     assert abs(m(0.8, 1.5, 0) - 0.350) < 3e-3 and abs(m(0.8, 1.5, 1) + 0.005) < 3e-3
     Kx = -50.0 / (m(2.2, 3.0, 0) - m(0.8, 1.5, 0))
     Ky = 50.0 / (m(4.2, 5.0, 1) - m(3.0, 3.5, 1))
-    # requested K_clx = K_cly = 1500 N/m (paper s7.2); tolerance 30 % (the brief; friction and noise)
-    if controller == "backstepping":
-        assert Kx == pytest.approx(1500, rel=0.3) and Ky == pytest.approx(1500, rel=0.3), (Kx, Ky)
-    else:   # the linear impedance controller has no stiffness guarantee (paper s7.2): it must yield, stably
-        assert 300 < Kx < 6000 and 300 < Ky < 6000, (Kx, Ky)
+    # requested K_clx = K_cly = 1500 N/m (paper s7.2).  Tolerance 30 %: the tracker noise
+    # (1.4 mm RMS, NOTES 3) through the estimator and the friction the plateau's short
+    # window leaves unsettled; offline (exact sensors) both controllers are within 2 %.
+    assert Kx == pytest.approx(1500, rel=0.3) and Ky == pytest.approx(1500, rel=0.3), (controller, Kx, Ky)
 
 
 def test_infeasible_start_is_refused(lib):

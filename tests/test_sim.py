@@ -1,4 +1,4 @@
-"""The closed-loop simulator and the paper's scenarios (issue: simulator, Table 4, Fig. 8)."""
+"""The closed-loop simulator and the paper's scenarios (Table 4, Fig. 8, bad input, determinism)."""
 from __future__ import annotations
 
 import json

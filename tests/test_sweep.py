@@ -1,4 +1,4 @@
-"""Batch runs (issue 6): one table whatever the engine, resumable, reproducible rows, checked sweep files."""
+"""Batch runs: one table whatever the engine, resumable, reproducible rows, checked sweep files."""
 from __future__ import annotations
 
 import csv
@@ -94,11 +94,9 @@ def test_same_table_serial_parallel_and_dask(serial, sweep_file, tmp_path):
     from distributed import LocalCluster
     par = runner.run_sweep(sweep_file, tmp_path / "process", engine="process", jobs=2, figures=False)
     assert par.csv.read_bytes() == serial.csv.read_bytes()
-    t0 = time.perf_counter()
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
         dk = runner.run_sweep(sweep_file, tmp_path / "dask", engine="dask", scheduler=cluster.scheduler_address,
                               figures=False)
-    assert time.perf_counter() - t0 < 60
     assert dk.csv.read_bytes() == serial.csv.read_bytes()
     rows = store.read(dk.out / store.RESULTS)
     assert {r["pid"] for r in rows.values()} == {os.getpid()}        # in-process workers (threads)

@@ -1,4 +1,4 @@
-"""The audit of the paper's printed equations (issue 4): ``python -m birthsim.verify``.
+"""The audit of the paper's printed equations: ``python -m birthsim.verify``.
 
 What is tested:
 

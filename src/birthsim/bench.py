@@ -60,7 +60,7 @@ BENCH_SRC = REPO / "benchmarks"
 BENCH_BUILD = REPO / "build" / "bench"
 DRIVER_MAGIC = 0x314E454248534242          # "BBSHBEN1": header word 0 of the C driver's input file
 
-TARGETS = {   # issue 6; ratios as measured in this run
+TARGETS = {   # the speed targets of the toolchain; ratios as measured in this run
     "generated_real_time_factor": (">=", 100.0, "generated path, x real time"),
     "casadi_over_generated": (">=", 20.0, "CasADi path time / generated path time"),
     "numpy_over_generated": (">=", 100.0, "NumPy/SciPy (RK45) time / generated path time"),

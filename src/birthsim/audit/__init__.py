@@ -1,4 +1,4 @@
-"""Audit of the paper's printed equations (issue 4): where they agree with what the paper's
+"""Audit of the paper's printed equations: where they agree with what the paper's
 own stated models imply, and where they do not.
 
 Modules, one job each:

@@ -142,7 +142,7 @@ class LoopConfig:
     # real-time settings
     rt_priority: int = 10              # SCHED_FIFO priority where allowed; 0: do not ask     [own] sleeps, never spins: cannot starve the machine
     spin: float = 0.0                  # s of busy-wait before each deadline                 [own] 0: sleep only (shared cores)
-    flush_interval: float = 0.1        # s between log flushes (what a crash may lose)       [own] brief: a fraction of a second
+    flush_interval: float = 0.1        # s between log flushes (what a crash may lose)       [own] a crash loses at most a fraction of a second
     fsync_interval: float = 1.0        # s between fsyncs by a helper thread; 0: none        [own]
     pressure: PressureSensor = field(default_factory=PressureSensor)
 

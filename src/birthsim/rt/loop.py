@@ -342,7 +342,6 @@ class ControlLoop:
         elif self.last is None and t - self._warned_nodata >= 1.0:
             self._warned_nodata = t
             log.warning("no sensor data from the rig yet (t = %.1f s)", t)
-        self._commands(t, k)
         self._watch(now)
         meas = self.est.estimate(now, self.P)
         finite = bool(np.all(np.isfinite(meas)))
@@ -353,6 +352,9 @@ class ControlLoop:
                     sup.fault("stroke", f"y{i + 1} = {meas[i] * 1e3:.1f} mm beyond +/-{lim * 1e3:.1f} mm")
         elif self.last is not None:
             sup.fault("nan", "no valid position/velocity estimate")
+        # operator commands after every fault check of this tick, so that a reset is
+        # judged against all the faults active now, not only the packet faults
+        self._commands(t, k)
         U = self.rig.safe_U
         out = None
         ran = False

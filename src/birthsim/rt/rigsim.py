@@ -73,7 +73,8 @@ class ForceSchedule:
     - ``plateaus:F=50,period=4,n=6,start=1[,Fx=..,Fy=..]``  the disturbance scenario 7.2
       (NOTES 5): per period P, F_ey = +Fy on [0, P/2), F_ex = -Fx on [P/4, 3P/4), so
       each period holds a y-only, a both and an x-only plateau, then rest
-    - any spec may end with ``,ramp=S`` (default 0.05 s)
+    - ``const`` and ``plateaus`` take ``,ramp=S`` and ``steps`` takes ``;ramp=S``
+      (default 0.05 s)
     """
 
     steps_x: list
@@ -121,6 +122,12 @@ class ForceSchedule:
                 Fx, Fy = float(kv.get("Fx", F)), float(kv.get("Fy", F))
                 P, n, t0 = float(kv.get("period", 4.0)), int(kv.get("n", 6)), float(kv.get("start", 1.0))
                 ramp = float(kv.get("ramp", ramp))
+                if not (ramp > 0 and math.isfinite(ramp)):
+                    raise ForceError(f"ramp = {ramp!r} s must be positive")
+                if not (P > 0 and math.isfinite(P)) or n < 1:
+                    raise ForceError(f"period = {P!r} s must be positive and n = {n!r} at least 1")
+                if not all(math.isfinite(v) for v in (Fx, Fy, t0)):
+                    raise ForceError(f"F, Fx, Fy, start must be finite (got {Fx!r}, {Fy!r}, {t0!r})")
                 sx, sy = [], []
                 for i in range(n):
                     a = t0 + i * P
@@ -140,8 +147,8 @@ def _pop_ramp(parts, ramp):
             ramp = float(p[5:])
         elif p:
             out.append(p)
-    if ramp <= 0:
-        raise ValueError("ramp must be positive")
+    if not (ramp > 0 and math.isfinite(ramp)):
+        raise ValueError(f"ramp = {ramp!r} s must be positive")
     return out, ramp
 
 
