@@ -160,6 +160,26 @@ class _Function:
 
 _REAL_PP = ctypes.POINTER(ctypes.POINTER(ctypes.c_double))
 _INT = ctypes.c_longlong
+_D = ctypes.POINTER(ctypes.c_double)
+_L = ctypes.c_long
+
+# The hand-written driver of generated/birthsim_sim.h: name -> (argtypes, restype),
+# bound once at load time.
+DRIVER = {
+    "birthsim_hash": ([], ctypes.c_char_p),
+    "birthsim_log_width": ([], ctypes.c_int),
+    "birthsim_map": ([ctypes.c_void_p, _L, ctypes.c_int, ctypes.POINTER(_L), ctypes.POINTER(_D),
+                      ctypes.c_int, ctypes.POINTER(_L), ctypes.POINTER(_D)], ctypes.c_int),
+    "birthsim_plant_advance": ([_L, ctypes.c_double, _D, _D, _D, _D], ctypes.c_int),
+    "birthsim_simulate": ([ctypes.c_int, _L, _L, ctypes.c_double, _D, _D, _D, _D, _D, _D, _D, _D,
+                           ctypes.POINTER(_L)], ctypes.c_int),
+}
+
+
+def _bind_driver(lib: ctypes.CDLL) -> None:
+    for name, (argtypes, restype) in DRIVER.items():
+        f = getattr(lib, name)
+        f.argtypes, f.restype = argtypes, restype
 
 
 class _CFunction(_Function):
@@ -221,7 +241,7 @@ class _CFunction(_Function):
         out_p = (ctypes.POINTER(ctypes.c_double) * n_out)(*[a.ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for a in outs])
         in_s = (ctypes.c_long * n_in)(*[s for _, s in flat])
         out_s = (ctypes.c_long * n_out)(*[r * c for _, (r, c) in self.outputs])
-        if self._map(self._f, n, n_in, in_s, in_p, n_out, out_s, out_p):
+        if self._map(ctypes.cast(self._f, ctypes.c_void_p), n, n_in, in_s, in_p, n_out, out_s, out_p):
             raise EvaluationError(f"{self.name}: generated code returned an error in a batch")
         return outs
 
@@ -310,7 +330,7 @@ def load(generated: bool = True, manifest_path: Path = provenance.MANIFEST, chec
         if not path.exists():
             raise StaleLibraryError(f"compiled library {path} not found: run `make codegen`")
         lib = ctypes.CDLL(str(path))
-        lib.birthsim_hash.restype = ctypes.c_char_p
+        _bind_driver(lib)
         if lib.birthsim_hash().decode() != manifest["content_hash"]:
             raise StaleLibraryError(f"{path} was built from other sources than generated/: run `make codegen`")
         fns = {e["name"]: _CFunction(e, defaults, lib) for e in manifest["functions"]}

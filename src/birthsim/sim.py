@@ -146,15 +146,8 @@ class _Progress:
 
 
 def _bind_simulate(lib: Library):
-    f = lib.cdll.birthsim_simulate
-    if getattr(f, "_bound", False):
-        return f
-    D = ctypes.POINTER(ctypes.c_double)
-    f.argtypes = [ctypes.c_int, ctypes.c_long, ctypes.c_long, ctypes.c_double, D, D, D, D, D, D, D, D,
-                  ctypes.POINTER(ctypes.c_long)]
-    f.restype = ctypes.c_int
-    f._bound = True
-    return f
+    """``birthsim_simulate``, bound by the loader (``loader.DRIVER``)."""
+    return lib.cdll.birthsim_simulate
 
 
 def _run_compiled(lib, ctl_id, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress):

@@ -219,20 +219,39 @@ def check_rig(cfg: RigConfig) -> None:
         raise ConfigError(f"tracker.rate_hz = {cfg.tracker.rate_hz:g} Hz outside (0, {cfg.tracker.rate_max_hz:g}] Hz")
     for name in ("command_timeout", "interlock_hold"):
         if getattr(cfg, name) <= 0:
-            raise ConfigError(f"{name} must be positive")
+            raise ConfigError(f"{name} = {getattr(cfg, name)!r} s must be positive")
     if cfg.tracker.noise_rms < 0 or cfg.tracker.latency < 0 or cfg.pressure.noise_v_rms < 0:
         raise ConfigError("noise levels and latency must be non-negative")
 
 
+# Bounds of the loop settings that a bad value would turn into a crash or a weaker
+# safety net: name -> (low, high, unit).  Voltages within the valve's 0-10 V set-point
+# range (NOTES 2); pressures within 0-20 bar absolute; margins within half the shorter
+# stroke (0.1 m, Table 1).
+LOOP_BOUNDS = {
+    "rate_hz": (1.0, 20000.0, "Hz"), "ref_speed": (1e-4, 1.0, "m/s"), "ref_min_time": (0.0, 60.0, "s"),
+    "est_v_max": (1e-3, 20.0, "m/s"), "est_bandwidth_hz": (0.1, 200.0, "Hz"),
+    "u_min": (0.0, 10.0, "V"), "u_max": (0.0, 10.0, "V"), "u_safe": (0.0, 10.0, "V"),
+    "p_min": (0.0, 2e6, "Pa"), "p_max": (0.0, 2e6, "Pa"), "stroke_margin": (0.0, 0.05, "m"),
+    "auto_recover": (0.0, 3600.0, "s"), "arm_after": (0.0, 60.0, "s"),
+}
+
+
 def check_loop(cfg: LoopConfig) -> None:
-    if cfg.rate_hz <= 0:
-        raise ConfigError("rate_hz must be positive")
+    for name, (lo, hi, unit) in LOOP_BOUNDS.items():
+        v = getattr(cfg, name)
+        if not (lo <= v <= hi):
+            raise ConfigError(f"{name} = {v!r} {unit} is outside [{lo:g}, {hi:g}] {unit}")
+    if not cfg.p_min < cfg.p_max:
+        raise ConfigError(f"p_min = {cfg.p_min:g} Pa must be below p_max = {cfg.p_max:g} Pa")
+    if not cfg.u_min < cfg.u_max:
+        raise ConfigError(f"u_min = {cfg.u_min:g} V must be below u_max = {cfg.u_max:g} V")
     if cfg.controller not in ("backstepping", "impedance"):
         raise ConfigError(f"controller {cfg.controller!r}: backstepping or impedance")
     if not (cfg.u_min <= cfg.u_safe <= cfg.u_max):
         raise ConfigError("u_safe must lie in [u_min, u_max]")
     for name in ("sensor_timeout", "packet_age_max", "tracker_timeout", "flush_interval", "est_bandwidth_hz"):
         if getattr(cfg, name) <= 0:
-            raise ConfigError(f"{name} must be positive")
+            raise ConfigError(f"{name} = {getattr(cfg, name)!r} must be positive")
     if cfg.sensor_timeout < cfg.period:
         raise ConfigError("sensor_timeout shorter than one control period")

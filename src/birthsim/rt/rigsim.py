@@ -38,16 +38,10 @@ _D = ctypes.POINTER(ctypes.c_double)
 
 
 def bind_plant_advance(lib):
-    """``birthsim_plant_advance`` from the compiled library, argtypes bound once."""
+    """``birthsim_plant_advance`` from the compiled library."""
     if lib.cdll is None:
         raise RuntimeError("the rig needs the compiled library (birthsim.load()), not the CasADi path")
-    f = lib.cdll.birthsim_plant_advance
-    if getattr(f, "_birthsim_bound", False):
-        return f
-    f.argtypes = [ctypes.c_long, ctypes.c_double, _D, _D, _D, _D]
-    f.restype = ctypes.c_int
-    f._birthsim_bound = True
-    return f
+    return lib.cdll.birthsim_plant_advance          # argtypes bound by the loader (loader.DRIVER)
 
 
 class ForceError(ValueError):
