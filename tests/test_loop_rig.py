@@ -93,7 +93,7 @@ def test_holds_reference_and_yields_with_requested_stiffness(tmp_path, procs):
     before = (t > 0.8) & (t < 1.5)
     # holds the reference (x_cd, y_cd) = (0.350, -0.005) m: within 3 mm (friction 15 N / 1500 N/m bounds it at 10 mm)
     assert abs(r["x_c"][before].mean() - 0.350) < 3e-3 and abs(r["y_c"][before].mean() + 0.005) < 3e-3
-    K = {s["axis"]: s["K"] for s in stiffness(r)}
+    K = {s["axis"]: s["K"] for s in stiffness(r) if s["direction"] == s["axis"]}
     assert set(K) == {"x", "y"}
     # eq. B.1 over the rig's plateaus; tolerance 30 %: the tracker noise and latency (NOTES 3)
     # and the short plateaus of this schedule; the in-process runs of this configuration give about +15 %
