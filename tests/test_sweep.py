@@ -307,3 +307,14 @@ def test_second_writer_refused(serial):
 
 def test_default_jobs_is_the_usable_cores():
     assert engines.default_jobs() == len(os.sched_getaffinity(0))
+
+
+def test_resume_with_another_library_build_is_refused(sweep_file, tmp_path):
+    out = tmp_path / "mixed"
+    runner.run_sweep(sweep_file, out, engine="serial", limit=2, figures=False)
+    path = out / store.RESULTS
+    lines = [json.loads(x) for x in path.read_text().splitlines()]
+    lines[0]["library"] = "0123456789abcdef"                 # as if computed by another build
+    path.write_text("".join(json.dumps(x) + "\n" for x in lines))
+    with pytest.raises(SweepError, match="library build.*0123456789abcdef"):
+        runner.run_sweep(sweep_file, out, engine="serial", figures=False)

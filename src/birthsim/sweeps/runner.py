@@ -131,10 +131,13 @@ def run_sweep(sweep, out: Path | None = None, *, engine: str = "process", jobs: 
     lib_hash = lib.manifest["content_hash"][:16]
     with store.Store(out) as st:
         done = st.done()
-        other = sum(1 for t in tasks if t["id"] in done and done[t["id"]].get("library") != lib_hash)
+        other = sorted({done[t["id"]].get("library") for t in tasks
+                        if t["id"] in done and done[t["id"]].get("library") != lib_hash}, key=str)
         if other:
-            log.warning("%s: %d recorded run(s) were computed with another library build than %s "
-                        "(kept; delete results.jsonl to recompute)", out, other, lib_hash)
+            # one table, one build: a resumed sweep never mixes rows of two libraries
+            raise SweepError(f"{out}: recorded runs were computed with library build(s) {', '.join(map(str, other))}, "
+                             f"this one is {lib_hash}; write to another --out folder, or delete "
+                             f"{out / store.RESULTS} to recompute")
         pending = [t for t in tasks if t["id"] not in done]
         if limit is not None:
             pending = pending[:max(0, limit)]
