@@ -59,6 +59,8 @@ _TYPED = {
     },
 }
 _PARAM_TABLES = ("params", "ctl_params")
+INITIAL_P = (0.0, 2e6)      # Pa, absolute: the initial chamber pressure (above the 7 bar supply is allowed)
+INITIAL_T = (200.0, 400.0)  # K: the bounds of T_env and T_s in the parameter table
 
 
 @dataclass
@@ -148,8 +150,10 @@ def validate(data: dict, source: str = "<dict>") -> Scenario:
     if not 0 <= s["settle"] < s["duration"]:
         raise ScenarioError(f"{source}: scenario.settle = {s['settle']} must be in [0, duration)")
     ini = data["initial"]
-    if not 0 < ini["P"] <= 2e6 or not 100 < ini["T"] < 1000:
-        raise ScenarioError(f"{source}: initial P = {ini['P']} Pa or T = {ini['T']} K out of range")
+    if not INITIAL_P[0] < ini["P"] <= INITIAL_P[1]:
+        raise ScenarioError(f"{source}: initial.P = {ini['P']} Pa outside ({INITIAL_P[0]:g}, {INITIAL_P[1]:g}] Pa")
+    if not INITIAL_T[0] < ini["T"] < INITIAL_T[1]:
+        raise ScenarioError(f"{source}: initial.T = {ini['T']} K outside ({INITIAL_T[0]:g}, {INITIAL_T[1]:g}) K")
     return Scenario(copy.deepcopy(data), source)
 
 

@@ -24,6 +24,12 @@ from dataclasses import dataclass, field
 
 PSI = 6894.757293168  # Pa per psi (exact by definition of the pound-force and inch)
 
+# The MPYE set-point range and its closed mid position (NOTES 2 [pub]: 0-10 V, 5 V = flow
+# blocked); the safe state of both sides of the link.
+U_MIN, U_MAX, U_SAFE = 0.0, 10.0, 5.0   # V
+INJECT_DELAY = 0.05    # s, default extra latency of the rig's "delay" fault injection  [own]
+INJECT_RANGE_V = 4.9   # V, sensor output of the "range" fault injection: above v_valid_hi  [own]
+
 
 @dataclass(frozen=True)
 class PressureSensor:
@@ -130,9 +136,9 @@ class LoopConfig:
     arm_after: float = 0.05            # s of healthy data before the first arming           [own] estimator settles
     auto_recover: float = 0.0          # s of healthy data after a fault to re-arm; 0: latch [own] a real rig waits for `reset`
     # limits
-    u_min: float = 0.0                 # V                                                   [pub] MPYE 0-10 V set-point (NOTES 2)
-    u_max: float = 10.0                # V                                                   [pub] NOTES 2
-    u_safe: float = 5.0                # V, closed mid position                              [pub] NOTES 2
+    u_min: float = U_MIN               # V                                                   [pub] MPYE 0-10 V set-point (NOTES 2)
+    u_max: float = U_MAX               # V                                                   [pub] NOTES 2
+    u_safe: float = U_SAFE             # V, closed mid position                              [pub] NOTES 2
     stroke_margin: float = 5.0e-3      # m kept from each stroke end by the estimate         [own]
     p_min: float = 0.5e5               # Pa abs, below: sensor or model fault                [own] half an atmosphere
     p_max: float = 7.5e5               # Pa abs, above: over-pressure                        [own] supply 7 bar + 0.5 bar

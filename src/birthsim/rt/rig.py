@@ -48,7 +48,7 @@ import numpy as np
 
 from .. import rtlog
 from . import protocol
-from .config import ConfigError, RigConfig, check_rig, override, parse_params
+from .config import INJECT_DELAY, INJECT_RANGE_V, ConfigError, RigConfig, check_rig, override, parse_params
 from .rigsim import ForceError, ForceSchedule, SimulatedRig
 from .safety import RigGuard
 from .timing import GcPause, MonotonicClock, Stat, Ticker, setup_realtime
@@ -180,7 +180,7 @@ class RigServer:
     def _send(self, data: bytes, now: float, t_rig: float):
         if self.peer is None:
             return
-        delay = next((i.arg if math.isfinite(i.arg) else 0.05 for i in self.injections
+        delay = next((i.arg if math.isfinite(i.arg) else INJECT_DELAY for i in self.injections
                       if i.kind == "delay" and i.active(t_rig)), None)
         if delay is not None:
             self.delayed.append((now + delay, data))
@@ -207,7 +207,7 @@ class RigServer:
             pose[0] = math.nan
         if "range" in active:
             volts = volts.copy()
-            volts[3] = 4.9
+            volts[3] = INJECT_RANGE_V
         data = protocol.encode_sensor(self.seq, now, flags, volts, pose, age, tseq, self.cmd_seq)
         if "garbage" in active:
             data = self.rng.bytes(int(self.rng.integers(1, 120)))

@@ -32,7 +32,7 @@ import numpy as np
 from birthsim_models import params as _params
 from birthsim_models.plant import N_STATE
 
-from .config import RigConfig, check_rig
+from .config import U_SAFE, RigConfig, check_rig
 
 _D = ctypes.POINTER(ctypes.c_double)
 
@@ -169,13 +169,13 @@ class SimulatedRig:
         self.x[0:2] = q0
         self.x[4:8] = cfg.p0
         self.x[8:12] = cfg.T0
-        self._U = np.full(4, 5.0)
+        self._U = np.full(4, U_SAFE)
         self._f = np.zeros(2)
         self._x_ptr = self.x.ctypes.data_as(_D)
         self._U_ptr = self._U.ctypes.data_as(_D)
         self._f_ptr = self._f.ctypes.data_as(_D)
         self._p_ptr = self.p.ctypes.data_as(_D)
-        self.spool = np.full(4, 5.0)          # valve spool state, as a set-point (V)
+        self.spool = np.full(4, U_SAFE)       # valve spool state, as a set-point (V)
         self.t = 0.0
         self.ticks = 0
         self.diverged = False

@@ -46,6 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import protocol
+from .config import U_MAX, U_MIN, U_SAFE
 
 KINDS = ("timeout", "packet", "delayed", "tracker_stale", "nan", "sensor_range", "pressure", "stroke",
          "workspace", "rig", "controller", "internal", "operator")
@@ -146,7 +147,7 @@ class Supervisor:
 class RigGuard:
     """The I/O target's own protections (rig side); see the module docstring."""
 
-    def __init__(self, cfg, l_strokes, u_min=0.0, u_max=10.0, u_safe=5.0):
+    def __init__(self, cfg, l_strokes, u_min=U_MIN, u_max=U_MAX, u_safe=U_SAFE):
         self.cfg = cfg
         self.l = l_strokes
         self.u_min, self.u_max, self.u_safe = u_min, u_max, u_safe
