@@ -36,6 +36,11 @@ LOG_COLUMNS = (list(plant_model.STATE_NAMES)
                + ["C1", "C2", "C5", "C6", "K_cl1", "K_cl2"])
 
 
+# The blocks of a log row, in the order the C driver writes them: (macro suffix, first column).
+LOG_BLOCKS = (("X", "y1"), ("U", "U_p1"), ("XI", "xi1"), ("Z", "z1"), ("UAT", "q_mA2"),
+              ("QREQ", "qreq_p1"), ("QSAT", "qsat_p1"), ("GAINS", "C1"))
+
+
 def _io(f: ca.Function, kind: str):
     n = f.n_in() if kind == "in" else f.n_out()
     out = []
@@ -95,6 +100,8 @@ def generate(out_dir: Path, map_path: Path) -> dict:
         f"#define BIRTHSIM_SZ_W {max(sz['w'], 1)}",
         f"#define BIRTHSIM_NX {plant_model.N_STATE}",
         f"#define BIRTHSIM_LOG_WIDTH {len(LOG_COLUMNS)}",
+        "/* where each block of a log row starts (manifest log_columns) */",
+        *[f"#define BIRTHSIM_LOG_{tag} {LOG_COLUMNS.index(first)}" for tag, first in LOG_BLOCKS],
         f"#define BIRTHSIM_P_L1 {params.INDEX['l1']}",
         f"#define BIRTHSIM_P_L2 {params.INDEX['l2']}",
         f"#define BIRTHSIM_STROKE_FACTOR {STROKE_FACTOR!r}",

@@ -54,6 +54,21 @@ int birthsim_map(bsm_fn f, long n, int n_in, const long *in_stride, const double
     return BIRTHSIM_OK;
 }
 
+/* n_sub RK4 steps of the plant with U and fext held; x in/out.  Shared by both entry points. */
+static int advance(long n_sub, double h, const double *p_plant, double *x, const double *U, const double *fext,
+                   const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w)
+{
+    double x_next[BIRTHSIM_NX];
+    long s;
+    for (s = 0; s < n_sub; ++s) {
+        arg[0] = x; arg[1] = U; arg[2] = fext; arg[3] = &h; arg[4] = p_plant;
+        res[0] = x_next;
+        if (birthsim_plant_step(arg, res, iw, w, 0)) return BIRTHSIM_EVAL_FAILED;
+        memcpy(x, x_next, sizeof x_next);
+    }
+    return BIRTHSIM_OK;
+}
+
 int birthsim_plant_advance(long n_sub, double h, const double *p_plant,
                            double *x, const double *U, const double *fext)
 {
@@ -61,15 +76,10 @@ int birthsim_plant_advance(long n_sub, double h, const double *p_plant,
     casadi_real w[BIRTHSIM_SZ_W];
     const casadi_real *arg[BIRTHSIM_SZ_ARG];
     casadi_real *res[BIRTHSIM_SZ_RES];
-    double x_next[BIRTHSIM_NX];
-    long s;
+    int status;
     if (n_sub < 1 || !(h > 0.0)) return BIRTHSIM_BAD_ARGS;
-    for (s = 0; s < n_sub; ++s) {
-        arg[0] = x; arg[1] = U; arg[2] = fext; arg[3] = &h; arg[4] = p_plant;
-        res[0] = x_next;
-        if (birthsim_plant_step(arg, res, iw, w, 0)) return BIRTHSIM_EVAL_FAILED;
-        memcpy(x, x_next, sizeof x_next);
-    }
+    status = advance(n_sub, h, p_plant, x, U, fext, arg, res, iw, w);
+    if (status) return status;
     return plant_ok(x, p_plant) ? BIRTHSIM_OK : BIRTHSIM_DIVERGED;
 }
 
@@ -83,10 +93,10 @@ int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
     casadi_real w[BIRTHSIM_SZ_W];
     const casadi_real *arg[BIRTHSIM_SZ_ARG];
     casadi_real *res[BIRTHSIM_SZ_RES];
-    double meas[8], U[4], xi_dot[2], z[8], u_AT[4], q_req[4], q_sat[4], gains[6], x_next[BIRTHSIM_NX];
+    double meas[8], U[4], xi_dot[2], z[8], u_AT[4], q_req[4], q_sat[4], gains[6];
     double tc = h * (double)n_sub;
     bsm_fn ctl = controller == 0 ? birthsim_backstepping : birthsim_impedance;
-    long k, s;
+    long k;
     int i;
 
     *n_done = 0;
@@ -101,22 +111,17 @@ int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
         res[0] = U; res[1] = xi_dot; res[2] = z; res[3] = u_AT; res[4] = q_req; res[5] = q_sat; res[6] = gains;
         if (ctl(arg, res, iw, w, 0)) return BIRTHSIM_EVAL_FAILED;
         /* log the period: state at its start, the controller's outputs, its integrators */
-        memcpy(row, x, sizeof(double) * BIRTHSIM_NX);
-        memcpy(row + 12, U, sizeof U);
-        memcpy(row + 16, xi, sizeof(double) * 2);
-        memcpy(row + 18, z, sizeof z);
-        memcpy(row + 26, u_AT, sizeof u_AT);
-        memcpy(row + 30, q_req, sizeof q_req);
-        memcpy(row + 34, q_sat, sizeof q_sat);
-        memcpy(row + 38, gains, sizeof gains);
+        memcpy(row + BIRTHSIM_LOG_X, x, sizeof(double) * BIRTHSIM_NX);
+        memcpy(row + BIRTHSIM_LOG_U, U, sizeof U);
+        memcpy(row + BIRTHSIM_LOG_XI, xi, sizeof(double) * 2);
+        memcpy(row + BIRTHSIM_LOG_Z, z, sizeof z);
+        memcpy(row + BIRTHSIM_LOG_UAT, u_AT, sizeof u_AT);
+        memcpy(row + BIRTHSIM_LOG_QREQ, q_req, sizeof q_req);
+        memcpy(row + BIRTHSIM_LOG_QSAT, q_sat, sizeof q_sat);
+        memcpy(row + BIRTHSIM_LOG_GAINS, gains, sizeof gains);
         xi[0] += tc * xi_dot[0];
         xi[1] += tc * xi_dot[1];
-        for (s = 0; s < n_sub; ++s) {
-            arg[0] = x; arg[1] = U; arg[2] = f_k; arg[3] = &h; arg[4] = p_plant;
-            res[0] = x_next;
-            if (birthsim_plant_step(arg, res, iw, w, 0)) return BIRTHSIM_EVAL_FAILED;
-            memcpy(x, x_next, sizeof x_next);
-        }
+        if (advance(n_sub, h, p_plant, x, U, f_k, arg, res, iw, w)) return BIRTHSIM_EVAL_FAILED;
         *n_done = k + 1;
         if (!plant_ok(x, p_plant)) return BIRTHSIM_DIVERGED;
     }

@@ -7,7 +7,13 @@ from .sim import Result
 
 
 def tracking(lib, res: Result) -> dict:
-    """Cartesian errors after the settling window (mm) and pneumatic stiffness errors (N/m)."""
+    """Cartesian errors after the settling window (mm) and pneumatic stiffness errors (N/m).
+
+    K_pneu is eq. (15) of the measured pressures and positions with the controller's
+    parameters: the state the controller tracks (the control model has no dead volume),
+    not a property of the plant, so a sweep over the plant's dead volumes leaves it as
+    the controller sees it.
+    """
     sc = res.scenario
     keep = res.t >= sc.settle
     e = res.pos[keep] - res.inputs.jet[: res.n, :, 0][keep]

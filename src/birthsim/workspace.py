@@ -31,8 +31,5 @@ def check_cartesian(lib, pos, p=None, what="position") -> np.ndarray:
     q = lib.ikm(pos=pos, **kw)
     if not np.all(np.isfinite(q)):
         raise WorkspaceError(f"{what}: (x_c, y_c) = ({pos[0]:.4f}, {pos[1]:.4f}) m has no inverse kinematics (eq. 4)")
-    try:
-        check_joint(lib, q, p, what=f"{what} (x_c, y_c) = ({pos[0]:.4f}, {pos[1]:.4f}) m")
-    except WorkspaceError:
-        raise
+    check_joint(lib, q, p, what=f"{what} (x_c, y_c) = ({pos[0]:.4f}, {pos[1]:.4f}) m")
     return q

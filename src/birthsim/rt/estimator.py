@@ -103,10 +103,6 @@ class Estimator:
             self.ab.update(q, t_meas)
         return q
 
-    def invalidate(self) -> None:
-        """After a gap in the data: the next sample re-initialises the tracker."""
-        self.ab.t = None
-
     def estimate(self, t, P) -> np.ndarray:
         """``meas`` at time ``t`` (8,), F_pneu and K_pneu updated; NaN until initialised."""
         if not self.ab.initialised:

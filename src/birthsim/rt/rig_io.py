@@ -176,7 +176,6 @@ class UdpRig(RigInterface):
                 continue                       # duplicate or reordered: older than what we have
             if restarted:
                 log.warning("the I/O target restarted its sequence (%d after %d)", msg.seq, self._last_seq)
-                self._last_seq = None
             self._last_seq = msg.seq
             newest = msg
         if newest is not None:

@@ -73,6 +73,7 @@ class Supervisor:
     healthy_since: float | None = None
     last_cause: str = ""
     _prev: int = 0
+    _causes: dict = field(default_factory=dict)   # kind -> cause, of the current tick
 
     def begin_tick(self) -> None:
         self._prev = self.active
