@@ -463,8 +463,8 @@ class ControlLoop:
                     log.exception("tick %d", k)
                     self.sup.begin_tick()
                     self.sup.fault("internal", f"{exc.__class__.__name__}: {exc}")
-                    self.sup.end_tick(k * self.T, k)
-                    self.rig.safe(self.clock.now())
+                    state = self.sup.end_tick(k * self.T, k)
+                    self.rig.safe(self.clock.now(), self.last.seq if self.last is not None else 0, state)
                     now = self.clock.now()
                     t_read = t_ctl = time.perf_counter()
                 if self._prev_start is not None:

@@ -249,7 +249,8 @@ class SimRig(RigInterface):
         target = int(math.floor((now - self.t0) / self.sim.cfg.period + 1e-9))
         n = target - self.sim.ticks
         if n > 0:
-            P_meas = self.cfg.pressure.pascal(self.sim.pressure_volts(), self.sim.P_atm)
+            # the rig's own interlock reads the rig's own pressure chain, as RigServer does
+            P_meas = self.sim.cfg.pressure.pascal(self.sim.pressure_volts(), self.sim.P_atm)
             U, self.flags, cause = self.guard.decide(self.sim.t, self.U_cmd, self.cmd_safe, 0.0, P_meas,
                                                      self.sim.x[0:2], self.sim.diverged)
             if cause:
