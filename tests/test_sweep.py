@@ -75,10 +75,11 @@ def test_small_sweep_table(serial, sweep_file):
     assert len(rows) == 12
     head = list(rows[0])
     for col in ("run", "id", "seed", "controller", "M", "F_c1", "h", "K_cl", "status",
-                "max_abs_err_single_axis", "max_abs_err_xy", "tracking_rms_x_mm", "tracking_rms_y_mm",
+                "max_abs_err_single_axis", "max_abs_err_xy",
                 "p00_y_err_y_pct", "p01_xy_err_x_pct", "p01_xy_err_y_pct", "p02_x_err_x_pct"):
         assert col in head, col
     assert "p00_y_err_x_pct" not in head                 # the unloaded axis of a y-only plateau
+    assert "tracking_rms_x_mm" not in head               # a disturbance scenario has no tracking error
     for r in rows:
         single = max(abs(float(r["p00_y_err_y_pct"])), abs(float(r["p02_x_err_x_pct"])))
         assert float(r["max_abs_err_single_axis"]) == pytest.approx(single, rel=0, abs=0)

@@ -113,7 +113,10 @@ def run_task(task: dict, generated: bool = True, keep_result: bool = False) -> d
         res = sim.simulate(lib, sc, task["controller"], progress=False, inputs=cache[key],
                            p_plant=p_plant, p_ctl=p_ctl)
         stiff = metrics.stiffness(res)
-        errs, summary, tracking = flatten(stiff, metrics.tracking(lib, res))
+        # tracking errors only where the scenario tracks: under disturbance plateaus the
+        # deviation from the reference is the commanded compliance, not an error
+        tr = {} if res.inputs.plateaus else metrics.tracking(lib, res)
+        errs, summary, tracking = flatten(stiff, tr)
         row.update(summary=summary, tracking=tracking, errors=errs, stiffness=_clean(stiff),
                    sim_time_s=res.n * sc.dt_control)
     except DivergenceError as exc:
