@@ -5,6 +5,8 @@ import numpy as np
 
 from .sim import Result
 
+SETTLED_TAUS = 3.0   # a plateau is settled this many closed-loop time constants after its force (5 % left)
+
 
 def tracking(lib, res: Result) -> dict:
     """Cartesian errors after the settling window (mm) and pneumatic stiffness errors (N/m).
@@ -36,7 +38,7 @@ def stiffness(res: Result) -> list[dict]:
 
     ``tau_s`` is the slower joint's closed-loop time constant B_cl_i / K_cl_i (the
     quasi-static response of eqs. 60-62) and ``settled`` says whether the window starts
-    at least 3 tau after the force is fully applied; an unsettled entry measures the
+    at least SETTLED_TAUS tau after the force is fully applied; an unsettled entry measures the
     response's settling as much as its stiffness.
     """
     iK1, iK2 = res.columns.index("K_cl1"), res.columns.index("K_cl2")
@@ -51,7 +53,7 @@ def stiffness(res: Result) -> list[dict]:
         K_cl = res.log[w][0, [iK1, iK2]]
         tau = float(max(pl.B_cl1 / K_cl[0], pl.B_cl2 / K_cl[1]))
         entry = {"index": pl.index, "direction": pl.direction, "t_start": pl.t_start, "t_end": pl.t_end,
-                 "tau_s": tau, "settled": bool(pl.t_start - pl.t_on >= 3 * tau),
+                 "tau_s": tau, "settled": bool(pl.t_start - pl.t_on >= SETTLED_TAUS * tau),
                  "K_set_x": pl.K_set_x, "K_set_y": pl.K_set_y, "B_cl1": pl.B_cl1, "B_cl2": pl.B_cl2,
                  "F_x": float(F[:, 0].mean()), "F_y": float(F[:, 1].mean()),
                  "dx_mm": 1e3 * float(d[:, 0].mean()), "dy_mm": 1e3 * float(d[:, 1].mean())}

@@ -38,6 +38,7 @@ log = logging.getLogger(__name__)
 
 CONTROLLERS = ("backstepping", "impedance")
 CHUNK_SECONDS = 1.0          # simulated seconds per foreign call (progress and divergence granularity)
+PROGRESS_AFTER_S = 2.0       # wall seconds before a progress bar appears (runs longer than a few seconds)
 _STATUS = {0: "ok", 1: "diverged", 2: "evaluation failed", 3: "bad arguments"}
 
 
@@ -133,7 +134,7 @@ class _Progress:
         self.t0 = time.perf_counter()
 
     def update(self, done: int):
-        if not self.enabled or time.perf_counter() - self.t0 < 2.0:
+        if not self.enabled or time.perf_counter() - self.t0 < PROGRESS_AFTER_S:
             return
         frac = done / max(self.total, 1)
         bar = "#" * int(30 * frac)
@@ -141,7 +142,7 @@ class _Progress:
         sys.stderr.flush()
 
     def close(self):
-        if self.enabled and time.perf_counter() - self.t0 >= 2.0:
+        if self.enabled and time.perf_counter() - self.t0 >= PROGRESS_AFTER_S:
             sys.stderr.write("\n")
 
 
