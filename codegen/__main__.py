@@ -1,21 +1,28 @@
 """``python -m birthsim_codegen`` (``make codegen``): generate C into generated/ and build it.
 
 Options: ``--valve-map FILE`` (default: the synthetic MPYE map in data/valve/),
-``--no-build`` (emit only), ``--check`` (emit to a temporary folder and fail if it differs
-from generated/: the determinism check).
+``--no-build`` (emit only), ``--check`` (render in memory and fail if it differs from
+generated/: the determinism check).
 """
 from __future__ import annotations
 
 import argparse
-import filecmp
 import sys
-import tempfile
 import time
 from pathlib import Path
 
-from birthsim import provenance
+from . import build, emit, provenance, valve_map
 
-from . import build, emit, valve_map
+
+def _check(out: Path, map_path: Path) -> int:
+    files = emit.render(map_path)
+    differ = sorted(n for n, text in files.items()
+                    if not (out / n).is_file() or (out / n).read_text() != text)
+    if differ:
+        print(f"generated/ differs from a fresh generation: {differ}; run make codegen", file=sys.stderr)
+        return 1
+    print(f"generated/ is up to date ({len(files)} files)")
+    return 0
 
 
 def main(argv=None) -> int:
@@ -25,20 +32,16 @@ def main(argv=None) -> int:
                     help="valve characterization map file (format: see birthsim_codegen.valve_map)")
     ap.add_argument("--out", type=Path, default=provenance.GENERATED, help="output folder (default: generated/)")
     ap.add_argument("--no-build", action="store_true", help="emit C only, do not compile")
-    ap.add_argument("--check", action="store_true", help="regenerate to a temporary folder and compare")
+    ap.add_argument("--check", action="store_true", help="regenerate in memory and compare with --out")
     args = ap.parse_args(argv)
-    t0 = time.perf_counter()
+    try:
+        valve_map.read(args.valve_map)
+    except valve_map.ValveMapError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if args.check:
-        with tempfile.TemporaryDirectory() as tmp:
-            emit.generate(Path(tmp), args.valve_map)
-            names = sorted(p.name for p in Path(tmp).iterdir())
-            _, mismatch, errors = filecmp.cmpfiles(tmp, args.out, names, shallow=False)
-        if mismatch or errors:
-            print(f"generated/ differs from a fresh generation: {mismatch + errors}; run make codegen",
-                  file=sys.stderr)
-            return 1
-        print(f"generated/ is up to date ({len(names)} files)")
-        return 0
+        return _check(args.out, args.valve_map)
+    t0 = time.perf_counter()
     manifest = emit.generate(args.out, args.valve_map)
     t1 = time.perf_counter()
     size = sum((args.out / s).stat().st_size for s in manifest["sources"])

@@ -6,7 +6,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from birthsim import provenance
+from . import provenance
 
 # Strict warnings as errors; relaxed only where CasADi's generated code needs it
 # (its functions take arguments they do not always read).
@@ -14,9 +14,14 @@ CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic"
           "-Wno-unused-parameter"]
 
 
-def compile_library(gen_dir: Path, manifest: dict, cc: str | None = None) -> Path:
+def compile_library(gen_dir: Path, manifest: dict, out: Path | None = None, cc: str | None = None) -> Path:
+    """Compile the sources of ``gen_dir`` into the shared library ``out``.
+
+    ``out`` defaults to ``build/lib/libbirthsim_<hash>.so`` (:func:`provenance.library_path`);
+    ``cc`` to ``$CC`` or gcc.  Returns the library's path.
+    """
     cc = cc or os.environ.get("CC", "gcc")
-    out = provenance.library_path(manifest["content_hash"])
+    out = Path(out) if out is not None else provenance.library_path(manifest["content_hash"])
     out.parent.mkdir(parents=True, exist_ok=True)
     sources = [str(gen_dir / s) for s in manifest["sources"]]
     # Build to a temporary name, then rename: a reader never sees a half-written library.

@@ -52,9 +52,11 @@ from unittest import mock
 
 import numpy as np
 
-from . import provenance, scenario, sim
+from birthsim_codegen import provenance
+
+from . import scenario, sim
 from .loader import load
-from .provenance import REPO
+from birthsim_codegen.provenance import REPO
 
 BENCH_SRC = REPO / "benchmarks"
 BENCH_BUILD = REPO / "build" / "bench"

@@ -27,10 +27,12 @@ import logging
 import sys
 from pathlib import Path
 
+from birthsim_models import controller_table
+
 from . import logio, metrics, report, scenario as scenario_mod, sim
 from .errors import DivergenceError, InfeasibleGainsError, ParameterError, ScenarioError, WorkspaceError
 from .loader import StaleLibraryError, load
-from .provenance import REPO
+from birthsim_codegen.provenance import REPO
 
 DEFAULT_SCENARIOS = ("tracking", "disturbance")
 
@@ -42,7 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run through the compiled library (fast); without it, through CasADi")
     ap.add_argument("--scenario", action="append", metavar="NAME|PATH",
                     help="scenario name in scenarios/ or a TOML path (repeatable; default: tracking and disturbance)")
-    ap.add_argument("--controller", choices=("backstepping", "impedance", "both"), default="both")
+    ap.add_argument("--controller", choices=(*controller_table.NAMES, "all"), default="all",
+                    help="one controller of the table, or all of them side by side (default)")
     ap.add_argument("--out", type=Path, help="output folder (default: runs/paper or runs/<scenario>)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a scenario entry, e.g. --set duration=20 --set force.F_x=-40 "
@@ -56,10 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
 def default_out(names, args) -> Path:
     """runs/paper for the default job; otherwise a folder named by the scenarios and the
     controller, so that a partial run never overwrites the default job's outputs."""
-    if not args.scenario and args.controller == "both":
+    if not args.scenario and args.controller == "all":
         return REPO / "runs" / "paper"
     stem = "+".join(Path(n).stem for n in names)
-    return REPO / "runs" / (stem if args.controller == "both" else f"{stem}_{args.controller}")
+    return REPO / "runs" / (stem if args.controller == "all" else f"{stem}_{args.controller}")
 
 
 def summarize(lib, results_by_scenario: dict) -> dict:
@@ -90,7 +93,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     names = args.scenario or list(DEFAULT_SCENARIOS)
-    controllers = list(sim.CONTROLLERS) if args.controller == "both" else [args.controller]
+    controllers = controller_table.select(args.controller)
     out = args.out or default_out(names, args)
     try:
         lib = load(generated=args.generated)

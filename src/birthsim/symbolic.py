@@ -7,7 +7,7 @@ from __future__ import annotations
 import functools
 from pathlib import Path
 
-from . import provenance
+from birthsim_codegen import provenance
 
 
 @functools.lru_cache(maxsize=4)

@@ -15,7 +15,7 @@ import numpy as np
 
 from .. import scenario as scenario_mod, sim
 from ..errors import InfeasibleGainsError, ParameterError, ScenarioError, WorkspaceError
-from ..provenance import REPO
+from birthsim_codegen.provenance import REPO
 from . import engines, plots, store, worker
 from .progress import Progress
 from .spec import Spec, SweepError, expand, load, run_id, variant_key
