@@ -40,12 +40,19 @@ from __future__ import annotations
 import casadi as ca
 
 from . import control_model as cm
-from . import labels
+from . import layout
 from ._sym import ParamView
 
-REF_NAMES = labels.REF_NAMES
-N_REF = len(REF_NAMES)
-Z_NAMES = tuple(f"z{i}" for i in range(1, 9))
+REF_NAMES = layout.REF.names
+N_REF = layout.REF.size
+Z_NAMES = layout.Z.names
+
+
+# d/dt of each reference entry, where ref itself carries it (eq. 22); the others are not
+# supplied (the jerk's and the stiffness rates' own rates).
+_RATE_OF = {"y_d1": "v_d1", "v_d1": "a_d1", "a_d1": "j_d1", "y_d2": "v_d2", "v_d2": "a_d2", "a_d2": "j_d2",
+            "K_pneud1": "dK_pneud1", "K_pneud2": "dK_pneud2"}
+NOT_DIFFERENTIATED = tuple(n for n in layout.REF.names if n not in _RATE_OF)
 
 
 def ref_rate(ref):
@@ -54,7 +61,7 @@ def ref_rate(ref):
     The derivation checks that nothing it differentiates depends on those entries.
     """
     z = ca.SX(1, 1)
-    return ca.vertcat(ref[1], ref[2], ref[3], z, ref[5], ref[6], ref[7], z, ref[9], z, ref[11], z)
+    return ca.vertcat(*(ref[layout.REF[_RATE_OF[n]]] if n in _RATE_OF else z for n in layout.REF.names))
 
 
 def affine(expr, var):
@@ -71,8 +78,11 @@ def _dt(expr, X, Xdot, ref, refdot):
 
 
 # Where each cylinder's quantities sit in X (eq. 20), U and ref, and its gains.
-_CYL2 = dict(X=(0, 1, 2, 3), U=(0, 1), ref=(4, 5, 6, 10, 11), gains=("C3", "Ki3", "C4"), steps="1-4")
-_CYL1 = dict(X=(4, 5, 6, 7), U=(2, 3), ref=(0, 1, 2, 8, 9), gains=("C7", "Ki7", "C8"), steps="5-8")
+_X, _U, _R = layout.CM_STATE, layout.CM_INPUT, layout.REF
+_CYL2 = dict(X=_X["y2", "v2", "F_pneu2", "K_pneu2"], U=_U["q_mA2", "q_mT2"],
+             ref=_R["y_d2", "v_d2", "a_d2", "K_pneud2", "dK_pneud2"], gains=("C3", "Ki3", "C4"), steps="1-4")
+_CYL1 = dict(X=_X["y1", "v1", "F_pneu1", "K_pneu1"], U=_U["q_mA1", "q_mT1"],
+             ref=_R["y_d1", "v_d1", "a_d1", "K_pneud1", "dK_pneud1"], gains=("C7", "Ki7", "C8"), steps="5-8")
 
 
 def _cylinder(cyl, X, U, Xdot, ref, refdot, C_pos, C_vel, xi_i, P: ParamView) -> dict:
@@ -119,7 +129,7 @@ def derive(X, U, ref, C, xi, sgn, P: ParamView) -> dict:
     refdot = ref_rate(ref)
     c2 = _cylinder(_CYL2, X, U, Xdot, ref, refdot, C[0], C[1], xi[0], P)
     c1 = _cylinder(_CYL1, X, U, Xdot, ref, refdot, C[2], C[3], xi[1], P)
-    not_differentiated = ca.vertcat(ref[3], ref[7], ref[9], ref[11])
+    not_differentiated = ca.vertcat(*(ref[_R[n]] for n in NOT_DIFFERENTIATED))
     for name, e in (("F*_pneu2", c2["F_star"]), ("F*_pneu1", c1["F_star"])):
         if ca.depends_on(e, not_differentiated):
             raise AssertionError(f"{name} depends on a reference whose rate is not supplied")

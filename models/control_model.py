@@ -20,20 +20,20 @@ import functools
 import casadi as ca
 import sympy as sp
 
+from . import dynamics
 from . import kinematics as kin
+from . import layout
 from ._sym import ParamView, smooth_sign
 
-X_NAMES = ("y2", "v2", "F_pneu2", "K_pneu2", "y1", "v1", "F_pneu1", "K_pneu1")
-U_NAMES = ("q_mA2", "q_mT2", "q_mA1", "q_mT1")
+X_NAMES = layout.CM_STATE.names
+U_NAMES = layout.CM_INPUT.names
+_X = layout.CM_STATE
+_M = layout.MEAS
 
 
 def chamber_lengths(y, l):
     """L_pi(y_i) = l_i/2 + y_i and L_ni(y_i) = l_i/2 - y_i (below eq. 13)."""
     return l / 2 + y, l / 2 - y
-
-
-def _cyl(P: ParamView, i: int):
-    return (getattr(P, f"S_p{i}"), getattr(P, f"S_n{i}"), getattr(P, f"l{i}"))
 
 
 def at_transform(y, q_p, q_n, l):
@@ -109,7 +109,16 @@ def pneumatic_FK_rates(y, v, F, K, q_A, q_T, S_p, S_n, l, k, rT):
 
 def coulomb_direction(X, P: ParamView):
     """(sgn v1, sgn v2) of the friction model, smoothed: tanh(v_i / ctl_v_sgn)."""
-    return ca.vertcat(smooth_sign(X[5], P.ctl_v_sgn), smooth_sign(X[1], P.ctl_v_sgn))
+    return ca.vertcat(smooth_sign(X[_X["v1"]], P.ctl_v_sgn), smooth_sign(X[_X["v2"]], P.ctl_v_sgn))
+
+
+def inertia_cyl1(q, P: ParamView):
+    """m1 = M (y2 + k2)^2 / (d6^2 cos theta5): the cylinder-1 inertia M11 of eq. (18).
+
+    Also the factor of the tuning equations (60), (62)-(64).
+    """
+    _, c5 = kin.cos_terms(q, P)
+    return P.M * (q[1] + P.k2) ** 2 / (P.d6**2 * c5)
 
 
 def reduced_mechanics(X, P: ParamView, sgn=None):
@@ -123,16 +132,14 @@ def reduced_mechanics(X, P: ParamView, sgn=None):
     """
     if sgn is None:
         sgn = coulomb_direction(X, P)
-    y2, v2, F2, y1, v1, F1 = X[0], X[1], X[2], X[4], X[5], X[6]
+    y2, v2, F2, y1, v1, F1 = (X[_X[n]] for n in ("y2", "v2", "F_pneu2", "y1", "v1", "F_pneu1"))
     q = ca.vertcat(y1, y2)
     r2 = y2 + P.k2
     theta1, _, _ = kin.passive_joints(q, P)
     _, c5 = kin.cos_terms(q, P)
-    Fext1 = P.P_atm * (P.S_p1 - P.S_n1)
-    Fext2 = P.P_atm * (P.S_p2 - P.S_n2)
-    Ff1 = P.F_c1 * sgn[0] + P.F_v1 * v1
-    Ff2 = P.F_c2 * sgn[1] + P.F_v2 * v2
-    M11 = P.M * r2**2 / (P.d6**2 * c5)
+    Fext1, Fext2 = dynamics.rod_atmosphere_forces(P)
+    Ff1, Ff2 = dynamics.friction_forces((v1, v2), sgn, P)
+    M11 = inertia_cyl1(q, P)
     C1 = 2 * P.M * r2 * v2 * v1 / (P.d6**2 * c5)
     G1 = -P.M * P.g * r2 * ca.sin(theta1) / (P.d6 * c5)
     dv1 = (F1 - Fext1 - Ff1 - C1 - G1) / M11
@@ -144,16 +151,22 @@ def rhs(X, U, P: ParamView, sgn=None):
     """dX/dt of the strict-feedback form (21)."""
     dv2, dv1 = reduced_mechanics(X, P, sgn)
     rT = P.r * P.ctl_T
-    dF2, dK2 = pneumatic_FK_rates(X[0], X[1], X[2], X[3], U[0], U[1], P.S_p2, P.S_n2, P.l2, P.ctl_k, rT)
-    dF1, dK1 = pneumatic_FK_rates(X[4], X[5], X[6], X[7], U[2], U[3], P.S_p1, P.S_n1, P.l1, P.ctl_k, rT)
-    return ca.vertcat(X[1], dv2, dF2, dK2, X[5], dv1, dF1, dK1)
+    u = layout.CM_INPUT
+    dF2, dK2 = pneumatic_FK_rates(*(X[_X[n]] for n in ("y2", "v2", "F_pneu2", "K_pneu2")),
+                                  U[u["q_mA2"]], U[u["q_mT2"]], P.S_p2, P.S_n2, P.l2, P.ctl_k, rT)
+    dF1, dK1 = pneumatic_FK_rates(*(X[_X[n]] for n in ("y1", "v1", "F_pneu1", "K_pneu1")),
+                                  U[u["q_mA1"]], U[u["q_mT1"]], P.S_p1, P.S_n1, P.l1, P.ctl_k, rT)
+    rates = {"y2": X[_X["v2"]], "v2": dv2, "F_pneu2": dF2, "K_pneu2": dK2,
+             "y1": X[_X["v1"]], "v1": dv1, "F_pneu1": dF1, "K_pneu1": dK1}
+    return ca.vertcat(*(rates[n] for n in _X.names))
 
 
 def state_from_measurements(meas, P: ParamView):
-    """X of eq. (20) from what a rig measures: (y1, y2, v1, v2, P_p1, P_n1, P_p2, P_n2)."""
-    y1, y2, v1, v2 = meas[0], meas[1], meas[2], meas[3]
-    F1 = f_pneu(meas[4], meas[5], P.S_p1, P.S_n1)
-    F2 = f_pneu(meas[6], meas[7], P.S_p2, P.S_n2)
-    K1 = k_pneu(y1, meas[4], meas[5], P.S_p1, P.S_n1, P.l1, P.ctl_k)
-    K2 = k_pneu(y2, meas[6], meas[7], P.S_p2, P.S_n2, P.l2, P.ctl_k)
-    return ca.vertcat(y2, v2, F2, K2, y1, v1, F1, K1)
+    """X of eq. (20) from what a rig measures (layout ``meas``)."""
+    y1, y2, v1, v2, Pp1, Pn1, Pp2, Pn2 = (meas[_M[n]] for n in _M.names)
+    F1 = f_pneu(Pp1, Pn1, P.S_p1, P.S_n1)
+    F2 = f_pneu(Pp2, Pn2, P.S_p2, P.S_n2)
+    K1 = k_pneu(y1, Pp1, Pn1, P.S_p1, P.S_n1, P.l1, P.ctl_k)
+    K2 = k_pneu(y2, Pp2, Pn2, P.S_p2, P.S_n2, P.l2, P.ctl_k)
+    X = {"y2": y2, "v2": v2, "F_pneu2": F2, "K_pneu2": K2, "y1": y1, "v1": v1, "F_pneu1": F1, "K_pneu1": K1}
+    return ca.vertcat(*(X[n] for n in _X.names))

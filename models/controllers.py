@@ -20,21 +20,22 @@ import casadi as ca
 
 from . import backstepping as bs
 from . import control_model as cm
-from . import dynamics, tuning, valve
+from . import dynamics, layout, tuning, valve
 from ._sym import ParamView
 
-IMPEDANCE_ERROR_NAMES = ("e_y2", "e_v2", "e_F2", "e_K2", "e_y1", "e_v1", "e_F1", "e_K1")
+_M, _R, _S, _X, _U = layout.MEAS, layout.REF, layout.SCHED, layout.CM_STATE, layout.U_AT
 
 
 def output_stage(table: valve.ValveTable, meas, u_AT, P: ParamView):
     """(q_mA2, q_mT2, q_mA1, q_mT1) -> requested chamber flows, voltages, delivered flows."""
-    y1, y2 = meas[0], meas[1]
-    q_p1, q_n1 = cm.at_inverse(y1, u_AT[2], u_AT[3], P.l1)
-    q_p2, q_n2 = cm.at_inverse(y2, u_AT[0], u_AT[1], P.l2)
-    q_req = ca.vertcat(q_p1, q_n1, q_p2, q_n2)
+    y1, y2 = meas[_M["y1"]], meas[_M["y2"]]
+    q_p1, q_n1 = cm.at_inverse(y1, u_AT[_U["q_mA1"]], u_AT[_U["q_mT1"]], P.l1)
+    q_p2, q_n2 = cm.at_inverse(y2, u_AT[_U["q_mA2"]], u_AT[_U["q_mT2"]], P.l2)
+    q_req = ca.vertcat(q_p1, q_n1, q_p2, q_n2)          # chamber order P1, N1, P2, N2 (layout q_req)
+    P_ch = meas[_M["P"]]                                 # the same chamber order (layout meas)
     U, q_sat = [], []
     for i in range(4):
-        ui, qi = valve.map_voltage(table, q_req[i], meas[4 + i])
+        ui, qi = valve.map_voltage(table, q_req[i], P_ch[i])
         U.append(ui)
         q_sat.append(qi)
     return q_req, ca.vertcat(*U), ca.vertcat(*q_sat)
@@ -42,15 +43,15 @@ def output_stage(table: valve.ValveTable, meas, u_AT, P: ParamView):
 
 def scheduled_gains(ref, sched, P: ParamView):
     """Gains (C1, C2, C5, C6), (K_cl1, K_cl2) and eq. (64) margins at the reference position."""
-    q_d = ca.vertcat(ref[0], ref[4])
-    return tuning.gains(q_d, sched[0:2], sched[2:4], P)
+    q_d = ca.vertcat(ref[_R["y_d1"]], ref[_R["y_d2"]])
+    return tuning.gains(q_d, sched[_S["K_cart"]], sched[_S["B_cl"]], P)
 
 
 class _Symbols:
     def __init__(self):
-        self.X = ca.SX.sym("X", 8)
-        self.U = ca.SX.sym("U", 4)
-        self.ref = ca.SX.sym("ref", bs.N_REF)
+        self.X = ca.SX.sym("X", _X.size)
+        self.U = ca.SX.sym("U", layout.CM_INPUT.size)
+        self.ref = ca.SX.sym("ref", _R.size)
         self.C = ca.SX.sym("C", 4)
         self.xi = ca.SX.sym("xi", 2)
         self.sgn = ca.SX.sym("sgn", 2)
@@ -72,7 +73,7 @@ def backstepping(table: valve.ValveTable, meas, ref, sched, xi, P: ParamView, p)
     X = cm.state_from_measurements(meas, P)
     z, u_AT, *_ = laws(X, ref, C, xi, cm.coulomb_direction(X, P), p)
     q_req, U, q_sat = output_stage(table, meas, u_AT, P)
-    xi_dot = ca.vertcat(z[2], z[6])
+    xi_dot = ca.vertcat(z[layout.Z["z3"]], z[layout.Z["z7"]])
     return dict(U=U, xi_dot=xi_dot, z=z, u_AT=u_AT, q_req=q_req, q_sat=q_sat,
                 gains=ca.vertcat(C, K_cl))
 
@@ -108,35 +109,35 @@ def impedance(table: valve.ValveTable, meas, ref, sched, xi, P: ParamView, p):
     Xdot = cm.rhs(s.X, s.U, P)
     X = cm.state_from_measurements(meas, P)
     _, K_cl, _ = scheduled_gains(ref, sched, P)
-    q = ca.vertcat(meas[0], meas[1])
+    q = meas[_M["q"]]
     G = dynamics.gravity(q, P)
-    Fext1 = P.P_atm * (P.S_p1 - P.S_n1)
-    Fext2 = P.P_atm * (P.S_p2 - P.S_n2)
-    y2, v2, F2, K2, y1, v1, F1, K1 = (X[i] for i in range(8))
+    Fext1, Fext2 = dynamics.rod_atmosphere_forces(P)
+    y2, v2, F2, K2, y1, v1, F1, K1 = (X[_X[n]] for n in ("y2", "v2", "F_pneu2", "K_pneu2", "y1", "v1", "F_pneu1", "K_pneu1"))
     sgn = cm.coulomb_direction(X, P)
-    Ff1 = P.ctl_imp_friction * (P.F_c1 * sgn[0] + P.F_v1 * v1)
-    Ff2 = P.ctl_imp_friction * (P.F_c2 * sgn[1] + P.F_v2 * v2)
-    F1d = Fext1 + G[0] + Ff1 - K_cl[0] * (meas[0] - ref[0]) - B_of(sched, 0) * (meas[2] - ref[1])
-    F2d = Fext2 + G[1] + Ff2 - K_cl[1] * (meas[1] - ref[4]) - B_of(sched, 1) * (meas[3] - ref[5])
-    e = ca.vertcat(y2 - ref[4], v2 - ref[5], F2 - F2d, K2 - ref[10],
-                   y1 - ref[0], v1 - ref[1], F1 - F1d, K1 - ref[8])
+    Ff1, Ff2 = (P.ctl_imp_friction * f for f in dynamics.friction_forces((v1, v2), sgn, P))
+    r = {n: ref[_R[n]] for n in _R.names}
+    F1d = (Fext1 + G[0] + Ff1 - K_cl[0] * (meas[_M["y1"]] - r["y_d1"])
+           - sched[_S["B_cl1"]] * (meas[_M["v1"]] - r["v_d1"]))
+    F2d = (Fext2 + G[1] + Ff2 - K_cl[1] * (meas[_M["y2"]] - r["y_d2"])
+           - sched[_S["B_cl2"]] * (meas[_M["v2"]] - r["v_d2"]))
+    err = {"z1": y2 - r["y_d2"], "z2": v2 - r["v_d2"], "z3": F2 - F2d, "z4": K2 - r["K_pneud2"],
+           "z5": y1 - r["y_d1"], "z6": v1 - r["v_d1"], "z7": F1 - F1d, "z8": K1 - r["K_pneud1"]}
+    e = ca.vertcat(*(err[n] for n in layout.Z.names))
     rT = P.r * P.ctl_T
-    qA2 = P.l2 / (2 * P.ctl_k * rT) * (K2 * v2 - P.C3 * e[2] - P.Ki3 * xi[0])
-    qA1 = P.l1 / (2 * P.ctl_k * rT) * (K1 * v1 - P.C7 * e[6] - P.Ki7 * xi[1])
+    xi_F2, xi_F1 = xi[layout.XI["xi1"]], xi[layout.XI["xi2"]]
+    qA2 = P.l2 / (2 * P.ctl_k * rT) * (K2 * v2 - P.C3 * err["z3"] - P.Ki3 * xi_F2)
+    qA1 = P.l1 / (2 * P.ctl_k * rT) * (K1 * v1 - P.C7 * err["z7"] - P.Ki7 * xi_F1)
     # stiffness loops: solve the control model's dK/dt for q_mT (affine), as in steps 4, 8
-    dK = ca.substitute(ca.vertcat(Xdot[3], Xdot[7]), s.X, X)
-    dK = ca.substitute(dK, ca.vertcat(s.U[0], s.U[2]), ca.vertcat(qA2, qA1))
-    a2, b2 = bs.affine(dK[0], s.U[1])
-    a1, b1 = bs.affine(dK[1], s.U[3])
-    qT2 = (ref[11] - P.C4 * e[3] - a2) / b2
-    qT1 = (ref[9] - P.C8 * e[7] - a1) / b1
-    u_AT = ca.vertcat(qA2, qT2, qA1, qT1)
+    uA2, uT2, uA1, uT1 = (s.U[_U[n]] for n in ("q_mA2", "q_mT2", "q_mA1", "q_mT1"))
+    dK = ca.substitute(ca.vertcat(Xdot[_X["K_pneu2"]], Xdot[_X["K_pneu1"]]), s.X, X)
+    dK = ca.substitute(dK, ca.vertcat(uA2, uA1), ca.vertcat(qA2, qA1))
+    a2, b2 = bs.affine(dK[0], uT2)
+    a1, b1 = bs.affine(dK[1], uT1)
+    qT2 = (r["dK_pneud2"] - P.C4 * err["z4"] - a2) / b2
+    qT1 = (r["dK_pneud1"] - P.C8 * err["z8"] - a1) / b1
+    flows = {"q_mA2": qA2, "q_mT2": qT2, "q_mA1": qA1, "q_mT1": qT1}
+    u_AT = ca.vertcat(*(flows[n] for n in _U.names))
     q_req, U, q_sat = output_stage(table, meas, u_AT, P)
     C, _, _ = scheduled_gains(ref, sched, P)
-    return dict(U=U, xi_dot=ca.vertcat(e[2], e[6]), z=e, u_AT=u_AT, q_req=q_req, q_sat=q_sat,
+    return dict(U=U, xi_dot=ca.vertcat(err["z3"], err["z7"]), z=e, u_AT=u_AT, q_req=q_req, q_sat=q_sat,
                 gains=ca.vertcat(C, K_cl))
-
-
-def B_of(sched, i):
-    """B_cl1 (i = 0) or B_cl2 (i = 1) of the schedule (K_clx, K_cly, B_cl1, B_cl2)."""
-    return sched[2 + i]

@@ -46,6 +46,17 @@ def gravity(q, P: ParamView):
     return ca.gradient(potential(q, P), q)
 
 
+def friction_forces(qdot, sgn, P: ParamView):
+    """F_f1, F_f2 of eq. (9) for a given Coulomb direction ``sgn`` = (sgn v1, sgn v2) (N).
+
+    The one friction law of the project: the plant (:func:`friction`), the control model
+    and the controllers call it, each with the sign it uses (the controllers hold theirs
+    constant when they differentiate, see :mod:`backstepping`).
+    """
+    return (P.F_c1 * sgn[0] + P.F_v1 * qdot[0],
+            P.F_c2 * sgn[1] + P.F_v2 * qdot[1])
+
+
 def friction(qdot, P: ParamView):
     """D(qdot) of eq. (9): Coulomb + viscous friction of the pistons (N).
 
@@ -53,17 +64,20 @@ def friction(qdot, P: ParamView):
     fixed-step integrator does not chatter; for |v| >> v_sgn it is the paper's model.
     Stiction is not modelled (the paper's model has none either).
     """
-    return ca.vertcat(P.F_c1 * smooth_sign(qdot[0], P.v_sgn) + P.F_v1 * qdot[0],
-                      P.F_c2 * smooth_sign(qdot[1], P.v_sgn) + P.F_v2 * qdot[1])
+    sgn = (smooth_sign(qdot[0], P.v_sgn), smooth_sign(qdot[1], P.v_sgn))
+    return ca.vertcat(*friction_forces(qdot, sgn, P))
+
+
+def rod_atmosphere_forces(P: ParamView):
+    """F_pext1, F_pext2 of eq. (8): the atmosphere on the rod side areas (N)."""
+    return P.P_atm * (P.S_p1 - P.S_n1), P.P_atm * (P.S_p2 - P.S_n2)
 
 
 def pneumatic_forces(Pch, P: ParamView):
     """F_pneu_i and F_pext_i of eq. (8), Pch = (P_p1, P_n1, P_p2, P_n2) absolute (Pa)."""
     F1 = Pch[0] * P.S_p1 - Pch[1] * P.S_n1
     F2 = Pch[2] * P.S_p2 - Pch[3] * P.S_n2
-    Fext1 = P.P_atm * (P.S_p1 - P.S_n1)
-    Fext2 = P.P_atm * (P.S_p2 - P.S_n2)
-    return ca.vertcat(F1, F2), ca.vertcat(Fext1, Fext2)
+    return ca.vertcat(F1, F2), ca.vertcat(*rod_atmosphere_forces(P))
 
 
 def f_pneu(Pch, P: ParamView):

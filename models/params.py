@@ -195,14 +195,6 @@ def load_toml(path: str | Path, base: np.ndarray | None = None) -> np.ndarray:
     return pack(table, base)
 
 
-def table_markdown() -> str:
-    """The table as Markdown (for docs and reports)."""
-    rows = ["| name | unit | default | bounds | doc | source |", "|---|---|---|---|---|---|"]
-    for q in PARAMS:
-        rows.append(f"| `{q.name}` | {q.unit} | {q.default:g} | [{q.lo:g}, {q.hi:g}] | {q.doc} | {q.source} |")
-    return "\n".join(rows)
-
-
 # --- servovalve map synthesis (NOTES 2) -------------------------------------------
 # These numbers are read only by the map synthesis (``make valve-map``), which writes
 # the characterization map file; the simulation and the controllers use that file.

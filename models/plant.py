@@ -17,16 +17,16 @@ from __future__ import annotations
 import casadi as ca
 
 from . import dynamics, thermo, valve
-from . import labels
+from . import layout
 from ._sym import ParamView
 
-STATE_NAMES = labels.STATE_NAMES
-N_STATE = len(STATE_NAMES)
+STATE_NAMES = layout.STATE.names
+N_STATE = layout.STATE.size
 
 
 def rhs_flows(x, qm, F_cart, P: ParamView):
     """dx/dt for given chamber mass flows ``qm`` (kg/s, order P1, N1, P2, N2)."""
-    q, qdot, Pch, Tch = x[0:2], x[2:4], x[4:8], x[8:12]
+    q, qdot, Pch, Tch = (x[layout.STATE[g]] for g in ("q", "qdot", "P", "T"))
     qddot = dynamics.acceleration(q, qdot, Pch, F_cart, P)
     V, dV, S = thermo.chamber_geometry(q, qdot, P)
     dP, dT = [], []
@@ -44,7 +44,7 @@ def valve_flows(table: valve.ValveTable, u, Pch, P: ParamView):
 
 def rhs(table: valve.ValveTable, x, u, F_cart, P: ParamView):
     """dx/dt with the chamber flows from the valve map."""
-    return rhs_flows(x, valve_flows(table, u, x[4:8], P), F_cart, P)
+    return rhs_flows(x, valve_flows(table, u, x[layout.STATE["P"]], P), F_cart, P)
 
 
 def rk4_step(f, x, h):
@@ -62,7 +62,7 @@ def energy(x, P: ParamView):
     Conserved without friction, heat exchange and mass flow: the gas does work
     -P dV/dt, the atmosphere does -P_atm (S_p - S_n) v_i on each rod (eq. 8).
     """
-    q, qdot, Pch = x[0:2], x[2:4], x[4:8]
+    q, qdot, Pch = (x[layout.STATE[g]] for g in ("q", "qdot", "P"))
     kinetic = 0.5 * qdot.T @ dynamics.mass_matrix(q, P) @ qdot
     V, _, _ = thermo.chamber_geometry(q, qdot, P)
     gas = sum(thermo.gas_internal_energy(Pch[i], V[i], P) for i in range(4))

@@ -13,17 +13,12 @@ from __future__ import annotations
 
 import casadi as ca
 
+from . import control_model as cm
 from . import kinematics as kin
-from . import labels
+from . import layout
 from ._sym import ParamView
 
-MARGIN_NAMES = labels.TUNING_MARGIN_NAMES
-
-
-def inertia_cyl1(q, P: ParamView):
-    """m1 = M (y2 + k2)^2 / (d6^2 cos theta5), the factor of eqs. (60), (62)-(64)."""
-    _, c5 = kin.cos_terms(q, P)
-    return P.M * (q[1] + P.k2) ** 2 / (P.d6**2 * c5)
+MARGIN_NAMES = layout.TUNING_MARGIN_NAMES
 
 
 def joint_stiffness(q, K_cart, P: ParamView):
@@ -43,7 +38,7 @@ def _pair(m, K, B):
 def gains(q, K_cart, B_cl, P: ParamView):
     """C1, C2, C5, C6, K_cl1, K_cl2 and the eq. (64) margins, at joint position q."""
     K1, K2 = joint_stiffness(q, K_cart, P)
-    m1 = inertia_cyl1(q, P)
+    m1 = cm.inertia_cyl1(q, P)
     C1, C2, d2 = _pair(P.M, K2, B_cl[1])
     C5, C6, d1 = _pair(m1, K1, B_cl[0])
     margins = ca.vertcat(K1 - m1, K2 - P.M,
@@ -54,7 +49,7 @@ def gains(q, K_cart, B_cl, P: ParamView):
 
 def closed_loop_from_gains(q, C, P: ParamView):
     """K_cl1, K_cl2 (eq. 60) and B_cl1, B_cl2 (eq. 62) that gains C = (C1, C2, C5, C6) give."""
-    m1 = inertia_cyl1(q, P)
+    m1 = cm.inertia_cyl1(q, P)
     C1, C2, C5, C6 = C[0], C[1], C[2], C[3]
     return (ca.vertcat(m1 * (C5 * C6 + 1), P.M * (C1 * C2 + 1)),
             ca.vertcat(m1 * (C5 + C6), P.M * (C1 + C2)))

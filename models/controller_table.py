@@ -1,0 +1,77 @@
+"""The controllers, declared once: every consumer (generator, C driver, simulator, loop,
+sweeps, tables, figures) iterates over this table.
+
+Adding a controller is one entry here plus its law in :mod:`birthsim_models.controllers`
+(a function ``law(table, meas, ref, sched, xi, P, p) -> dict`` with the outputs of the
+shared interface).  The C id of a controller is its position in :data:`CONTROLLERS`: the
+generator emits the C driver's dispatch table in that order.
+
+Pure Python (no CasADi): the runtime reads the names, ids and styles without the
+symbolic tools; only the generator resolves ``law``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Controller:
+    """One controller of the table.
+
+    Attributes
+    ----------
+    name : str
+        The name on the command line, in files and in logs.
+    law : str
+        The function of :mod:`birthsim_models.controllers` that builds its law.
+    display : str
+        Its name in tables and legends.
+    tag : str
+        The subscript of its curves (the paper's ``bs`` and ``cimp``).
+    color, linestyle : str
+        Matplotlib colour and line style of its curves.
+    source : str
+        Where the design comes from.
+    """
+
+    name: str
+    law: str
+    display: str
+    tag: str
+    color: str
+    linestyle: str
+    source: str
+
+
+CONTROLLERS: tuple[Controller, ...] = (
+    Controller("backstepping", "backstepping", "backstepping (section 5)", "bs", "tab:blue", "-",
+               "paper section 5, Fig. 6"),
+    Controller("impedance", "impedance", "linear impedance (section 7)", "cimp", "tab:red", "--",
+               "paper section 7, Fig. 7 (not in the text: the design is stated in models/controllers.py)"),
+)
+
+NAMES: tuple[str, ...] = tuple(c.name for c in CONTROLLERS)
+
+
+class UnknownControllerError(ValueError):
+    """A controller name that the table does not have."""
+
+
+def lookup(name: str) -> Controller:
+    """The entry of ``name``; an unknown name is refused with the known ones."""
+    for c in CONTROLLERS:
+        if c.name == name:
+            return c
+    raise UnknownControllerError(f"unknown controller {name!r}; known: {', '.join(NAMES)}")
+
+
+def c_id(name: str) -> int:
+    """The controller's index in the C driver's dispatch table."""
+    return NAMES.index(lookup(name).name)
+
+
+def select(choice: str) -> list[str]:
+    """Controller names for a command-line choice: one name, or ``all`` for every entry."""
+    if choice == "all":
+        return list(NAMES)
+    return [lookup(choice).name]

@@ -1,0 +1,244 @@
+"""Named vector layouts: the one table that knows where each element of a boundary vector sits.
+
+Every vector that crosses a boundary (symbolic model <-> generated C <-> Python runtime
+<-> logs) is declared here once, as a :class:`Layout` of named elements with units.  The
+generator writes their sizes and offsets into ``generated/birthsim_sizes.h`` and their
+names into ``generated/manifest.json``; the runtime packs and reads them by name
+(``STATE["P"]`` is the slice of the four chamber pressures, ``STATE.take(x, "y1")`` the
+first piston position).  A positional slice of one of these vectors anywhere else is a
+bug waiting for the next element.
+
+Pure Python (no CasADi, no NumPy): the runtime imports it without the symbolic tools.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Element:
+    """One entry of a vector: its name, unit and a one-line meaning."""
+
+    name: str
+    unit: str
+    doc: str = ""
+
+
+class Layout:
+    """An ordered set of named elements, optionally grouped into contiguous runs.
+
+    Parameters
+    ----------
+    name : str
+        The vector's name (``state``, ``meas``, ...); the C macros are ``BIRTHSIM_<NAME>_*``.
+    elements : sequence of Element
+    groups : dict, optional
+        ``group name -> element names``; each group must be a contiguous run in order.
+    doc : str
+        What the vector is, with the paper's equations.
+    """
+
+    def __init__(self, name: str, elements, groups: dict | None = None, doc: str = ""):
+        self.name = name
+        self.elements = tuple(elements)
+        self.doc = doc
+        self.names = tuple(e.name for e in self.elements)
+        if len(set(self.names)) != len(self.names):
+            raise ValueError(f"layout {name!r}: duplicate element names")
+        self._index = {n: i for i, n in enumerate(self.names)}
+        self.groups: dict[str, slice] = {}
+        for g, members in (groups or {}).items():
+            idx = [self.index(m) for m in members]
+            if idx != list(range(idx[0], idx[0] + len(idx))):
+                raise ValueError(f"layout {name!r}: group {g!r} is not a contiguous run")
+            if g in self._index:
+                raise ValueError(f"layout {name!r}: group {g!r} shadows an element")
+            self.groups[g] = slice(idx[0], idx[0] + len(idx))
+
+    @property
+    def size(self) -> int:
+        return len(self.elements)
+
+    def __len__(self) -> int:
+        return len(self.elements)
+
+    @property
+    def units(self) -> tuple[str, ...]:
+        return tuple(e.unit for e in self.elements)
+
+    def index(self, name: str) -> int:
+        """Position of element ``name``; an unknown name raises KeyError naming the known ones."""
+        try:
+            return self._index[name]
+        except KeyError:
+            raise KeyError(f"layout {self.name!r} has no element {name!r}; elements: {', '.join(self.names)}") \
+                from None
+
+    def __getitem__(self, key):
+        """An element's position (int), a group's slice, or a list of positions for a tuple of names."""
+        if isinstance(key, tuple):
+            return [self.index(k) for k in key]
+        if key in self.groups:
+            return self.groups[key]
+        return self.index(key)
+
+    def take(self, arr, key):
+        """``arr[..., self[key]]``: read elements by name along the last axis."""
+        return arr[..., self[key]]
+
+    def unit(self, name: str) -> str:
+        return self.elements[self.index(name)].unit
+
+    def group_names(self, group: str) -> tuple[str, ...]:
+        return self.names[self.groups[group]]
+
+    def pack(self, values: dict):
+        """A NumPy array ``(..., size)`` from ``{element name: value or array}``; every element once.
+
+        Values broadcast against each other (scalars, or arrays of one common shape).
+        """
+        import numpy as np
+
+        missing = [n for n in self.names if n not in values]
+        unknown = [n for n in values if n not in self._index]
+        if missing or unknown:
+            raise KeyError(f"layout {self.name!r}: missing {missing}, unknown {unknown}")
+        cols = np.broadcast_arrays(*(np.asarray(values[n], dtype=float) for n in self.names))
+        return np.ascontiguousarray(np.stack(cols, axis=-1))
+
+    def manifest(self) -> dict:
+        """The layout as the manifest records it."""
+        return {"doc": self.doc, "elements": [{"name": e.name, "unit": e.unit, "doc": e.doc} for e in self.elements],
+                "groups": {g: [s.start, s.stop] for g, s in self.groups.items()}}
+
+    def c_macros(self) -> list[str]:
+        """``#define`` lines: the size, every element's offset and every group's offset and length."""
+        tag = self.name.upper()
+        out = [f"/* {self.name}: {self.doc} */" if self.doc else f"/* {self.name} */",
+               f"#define BIRTHSIM_{tag}_N {self.size}"]
+        out += [f"#define BIRTHSIM_{tag}_{_c_name(n)} {i}" for i, n in enumerate(self.names)]
+        for g, s in self.groups.items():
+            out += [f"#define BIRTHSIM_{tag}_G_{_c_name(g)} {s.start}",
+                    f"#define BIRTHSIM_{tag}_G_{_c_name(g)}_N {s.stop - s.start}"]
+        return out
+
+
+def _c_name(name: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in name).upper()
+
+
+def concat(name: str, blocks: dict, doc: str = "") -> Layout:
+    """A layout made of whole layouts one after the other; each block is a group."""
+    elements, groups = [], {}
+    for g, lay in blocks.items():
+        elements += lay.elements
+        groups[g] = lay.names
+    return Layout(name, elements, groups, doc)
+
+
+def _E(spec: str) -> list[Element]:
+    """Elements from ``"name unit; name unit; ..."`` (units without spaces)."""
+    out = []
+    for item in spec.split(";"):
+        name, unit = item.split()
+        out.append(Element(name, unit))
+    return out
+
+
+# --- the plant (models/plant.py) ----------------------------------------------------
+STATE = Layout(
+    "state",
+    [Element("y1", "m", "piston position, cylinder 1 (eq. 10)"), Element("y2", "m", "piston position, cylinder 2"),
+     Element("v1", "m/s", "piston velocity, cylinder 1"), Element("v2", "m/s", "piston velocity, cylinder 2"),
+     *[Element(f"P_{c}", "Pa", f"absolute pressure, chamber {c.upper()} (eq. 11)") for c in ("p1", "n1", "p2", "n2")],
+     *[Element(f"T_{c}", "K", f"air temperature, chamber {c.upper()} (eq. 11)") for c in ("p1", "n1", "p2", "n2")]],
+    {"q": ("y1", "y2"), "qdot": ("v1", "v2"), "P": ("P_p1", "P_n1", "P_p2", "P_n2"),
+     "T": ("T_p1", "T_n1", "T_p2", "T_n2")},
+    "plant state (section 3), SI, pressures absolute")
+
+VOLTAGES = Layout("voltages", _E("U_p1 V; U_n1 V; U_p2 V; U_n2 V"),
+                  doc="servovalve set-points, one valve per chamber, 5 V closed (section 3.4)")
+FORCE = Layout("force", [Element("F_ex", "N", "external force along x at O2"),
+                         Element("F_ey", "N", "external force along y at O2")],
+               doc="end-effector force (eq. 66)")
+FLOWS = Layout("flows", _E("q_p1 kg/s; q_n1 kg/s; q_p2 kg/s; q_n2 kg/s"),
+               doc="chamber mass flows, positive entering (eq. 11)")
+
+# --- what the controllers see and are given (models/controllers.py) -----------------
+MEAS = Layout(
+    "meas", STATE.elements[:8], {"q": ("y1", "y2"), "qdot": ("v1", "v2"), "P": ("P_p1", "P_n1", "P_p2", "P_n2")},
+    "what a rig measures or estimates: positions, velocities, four pressures")
+REF = Layout(
+    "ref",
+    _E("y_d1 m; v_d1 m/s; a_d1 m/s^2; j_d1 m/s^3; y_d2 m; v_d2 m/s; a_d2 m/s^2; j_d2 m/s^3; "
+       "K_pneud1 N/m; dK_pneud1 N/(m*s); K_pneud2 N/m; dK_pneud2 N/(m*s)"),
+    {"cyl1": ("y_d1", "v_d1", "a_d1", "j_d1"), "cyl2": ("y_d2", "v_d2", "a_d2", "j_d2"),
+     "kpneu1": ("K_pneud1", "dK_pneud1"), "kpneu2": ("K_pneud2", "dK_pneud2")},
+    "joint references with their derivatives (eq. 22) and pneumatic stiffness references (section 5)")
+SCHED = Layout("sched", _E("K_clx N/m; K_cly N/m; B_cl1 N*s/m; B_cl2 N*s/m"),
+               {"K_cart": ("K_clx", "K_cly"), "B_cl": ("B_cl1", "B_cl2")},
+               "closed-loop stiffness (Cartesian, eq. 67) and joint damping (eq. 62) schedule")
+XI = Layout("xi", _E("xi1 N*s; xi2 N*s"), doc="controller integrator states: int z3 dt (31), int z7 dt (47)")
+Z = Layout("z", _E("z1 m; z2 m/s; z3 N; z4 N/m; z5 m; z6 m/s; z7 N; z8 N/m"),
+           doc="tracking errors: backstepping eqs. 23-50; impedance the same kinds (position, velocity, force, "
+               "stiffness errors)")
+U_AT = Layout("u_AT", _E("q_mA2 kg/s; q_mT2 kg/s; q_mA1 kg/s; q_mT1 kg/s"),
+              doc="virtual flows of the A-T transform (eqs. 14, 20)")
+QREQ = Layout("q_req", _E("qreq_p1 kg/s; qreq_n1 kg/s; qreq_p2 kg/s; qreq_n2 kg/s"),
+              doc="chamber flows requested by the controller (inverse of eq. 14)")
+QSAT = Layout("q_sat", _E("qsat_p1 kg/s; qsat_n1 kg/s; qsat_p2 kg/s; qsat_n2 kg/s"),
+              doc="chamber flows the valves can deliver (inverse map, saturated)")
+GAINS = Layout("gains", _E("C1 1/s; C2 1/s; C5 1/s; C6 1/s; K_cl1 N/m; K_cl2 N/m"),
+               {"C": ("C1", "C2", "C5", "C6"), "K_cl": ("K_cl1", "K_cl2")},
+               "gains of eq. (63) and joint stiffnesses of eq. (67) in use")
+
+
+
+def ref_from_jets(q_d, v_d, a_d, j_d, K_pneud, dK_pneud):
+    """The ``ref`` vector(s) from joint jets and stiffness references.
+
+    Each argument is ``(..., 2)`` in joint order (cylinder 1, cylinder 2): the outputs of
+    the generated ``joint_reference`` (eqs. 4, 22) and the K_pneud references with their
+    rates.  Returns ``(..., REF.size)``.
+    """
+    jets = {"y_d": q_d, "v_d": v_d, "a_d": a_d, "j_d": j_d, "K_pneud": K_pneud, "dK_pneud": dK_pneud}
+    return REF.pack({f"{k}{i + 1}": v[..., i] for k, v in jets.items() for i in range(2)})
+
+
+# --- the control model (models/control_model.py, eqs. 19, 20) ------------------------
+CM_STATE = Layout("cm_state", _E("y2 m; v2 m/s; F_pneu2 N; K_pneu2 N/m; y1 m; v1 m/s; F_pneu1 N; K_pneu1 N/m"),
+                  {"cyl2": ("y2", "v2", "F_pneu2", "K_pneu2"), "cyl1": ("y1", "v1", "F_pneu1", "K_pneu1")},
+                  "state X of the strict-feedback control model (eq. 20)")
+CM_INPUT = Layout("cm_input", U_AT.elements, doc="input U of the control model (eq. 20)")
+
+# --- the simulation log of the C driver (one row per control period) ----------------
+# Its blocks are named as the controller outputs they hold (codegen/registry.py CONTROLLER_OUTPUTS).
+LOG = concat("log", {"x": STATE, "U": VOLTAGES, "xi": XI, "z": Z, "u_AT": U_AT, "q_req": QREQ, "q_sat": QSAT,
+                     "gains": GAINS},
+             "one row per control period: plant state at its start, the controller's outputs, its integrators")
+
+# --- margins (positive inside the feasible set) -------------------------------------
+WORKSPACE_MARGINS = Layout(
+    "workspace_margins",
+    [Element("stroke_y1", "m", "stroke y1 (|y1| <= l1/2)"), Element("stroke_y2", "m", "stroke y2 (|y2| <= l2/2)"),
+     Element("asin_theta1", "-", "arcsin domain of theta1 (eq. 2)"),
+     Element("asin_theta3", "-", "arcsin domain of theta3 (eq. 2)"),
+     Element("asin_theta5", "-", "arcsin domain of theta5 (eq. 2)")],
+    doc="workspace margins of kinematics.workspace_margins")
+TUNING_MARGINS = Layout(
+    "tuning_margins",
+    [Element("K_cl1", "N/m", "K_cl1 > M r2^2/(d6^2 cos th5)  (eq. 64, first)"),
+     Element("K_cl2", "N/m", "K_cl2 > M  (eq. 64, second)"),
+     Element("B_cl1", "N*s/m", "B_cl1 >= 2 sqrt(m1 (K_cl1 - m1))  (eq. 64, third)"),
+     Element("B_cl2", "N*s/m", "B_cl2 >= 2 sqrt(M (K_cl2 - M))  (eq. 64, fourth)")],
+    doc="eq. (64) margins of tuning.gains, >= 0 when feasible")
+
+WORKSPACE_MARGIN_NAMES = tuple(e.doc for e in WORKSPACE_MARGINS.elements)
+TUNING_MARGIN_NAMES = tuple(e.doc for e in TUNING_MARGINS.elements)
+
+# Every layout that crosses the C boundary, for the manifest and the header.
+ALL: tuple[Layout, ...] = (STATE, VOLTAGES, FORCE, FLOWS, MEAS, REF, SCHED, XI, Z, U_AT, QREQ, QSAT, GAINS,
+                           CM_STATE, CM_INPUT, LOG, WORKSPACE_MARGINS, TUNING_MARGINS)
+
+# Divergence guard of the simulators: |y_i| beyond this many strokes stops a run.
+STROKE_FACTOR = 2.0
