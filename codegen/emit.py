@@ -1,44 +1,43 @@
-"""Emit the registry's functions as C into generated/, with a header and a manifest.
+"""Emit the registry's functions as C, with headers and a manifest: :func:`render`, then :func:`write`.
 
-The only writer of ``generated/``.  Output is deterministic: the same sources, valve map
-and CasADi version give byte-identical files (no dates, no absolute paths).
+:func:`render` returns ``{file name: text}`` and touches no disk but a scratch folder of
+CasADi's; :func:`write` puts the texts into a folder; :func:`generate` does both.  This
+module, through :func:`write`, is the only writer of ``generated/``.  Output is
+deterministic: the same sources, valve map and CasADi version give byte-identical files
+(no dates, no absolute paths).
+
+Besides CasADi's ``birthsim_gen.c/.h`` the output holds
+
+- ``birthsim_sizes.h``: the work-buffer sizes and, from :mod:`birthsim_models.layout`,
+  the size and every element's offset of each named vector (``BIRTHSIM_STATE_N``,
+  ``BIRTHSIM_REF_K_PNEUD1``, ``BIRTHSIM_LOG_G_Z``, ...), so the C reads vectors by name;
+- ``birthsim_controllers.h``: the C driver's dispatch table of the controllers, in the
+  order of :mod:`birthsim_models.controller_table` (a controller's C id is its position);
+- the hand-written driver ``birthsim_sim.c/.h`` (copied from ``codegen/c/``);
+- ``manifest.json``: content hash, tools, valve map, parameters, layouts, controllers,
+  every function's inputs and outputs, and the SHA-256 of every other generated file.
 """
 from __future__ import annotations
 
 import json
-import shutil
 import tempfile
 from pathlib import Path
 
 import casadi as ca
 
-from birthsim import provenance
-from birthsim_models import labels, params
-from birthsim_models import plant as plant_model
-from birthsim_models import backstepping as bs
+from birthsim_models import controller_table, layout, params
 from birthsim_models import valve as valve_model
 
-from . import registry, valve_map
+from . import provenance, registry, valve_map
 
 PREFIX = "birthsim_"
 C_NAME = "birthsim_gen"
 CG_OPTIONS = {"with_header": True, "casadi_int": "long long int", "casadi_real": "double",
               "cpp": False, "with_export": True, "verbose": False, "mex": False}
-STROKE_FACTOR = labels.STROKE_FACTOR  # divergence guard of the C driver
+HAND_WRITTEN = Path(__file__).parent / "c"
 
 # Columns of one row of the simulation log written by birthsim_simulate (see c/birthsim_sim.c).
-LOG_COLUMNS = (list(plant_model.STATE_NAMES)
-               + ["U_p1", "U_n1", "U_p2", "U_n2", "xi1", "xi2"]
-               + [f"z{i}" for i in range(1, 9)]
-               + ["q_mA2", "q_mT2", "q_mA1", "q_mT1"]
-               + ["qreq_p1", "qreq_n1", "qreq_p2", "qreq_n2"]
-               + ["qsat_p1", "qsat_n1", "qsat_p2", "qsat_n2"]
-               + ["C1", "C2", "C5", "C6", "K_cl1", "K_cl2"])
-
-
-# The blocks of a log row, in the order the C driver writes them: (macro suffix, first column).
-LOG_BLOCKS = (("X", "y1"), ("U", "U_p1"), ("XI", "xi1"), ("Z", "z1"), ("UAT", "q_mA2"),
-              ("QREQ", "qreq_p1"), ("QSAT", "qsat_p1"), ("GAINS", "C1"))
+LOG_COLUMNS = list(layout.LOG.names)
 
 
 def _io(f: ca.Function, kind: str):
@@ -53,81 +52,109 @@ def _io(f: ca.Function, kind: str):
 
 def _rename(f: ca.Function, name: str) -> ca.Function:
     """The same function under its exported C symbol name."""
-    if f.is_a("SXFunction"):
-        ins = f.sx_in()
-        return ca.Function(name, ins, f.call(ins), f.name_in(), f.name_out())
-    ins = f.mx_in()
+    ins = f.sx_in() if f.is_a("SXFunction") else f.mx_in()
     return ca.Function(name, ins, f.call(ins), f.name_in(), f.name_out())
 
 
-def _repo_relative(path: Path) -> str:
-    path = path.resolve()
-    try:
-        return str(path.relative_to(provenance.REPO))
-    except ValueError:
-        return str(path)
-
-
-def generate(out_dir: Path, map_path: Path) -> dict:
-    """Write the C, header, driver and manifest into out_dir; return the manifest."""
-    U, P, Q = valve_map.read(map_path)
-    table = valve_model.ValveTable(U, P, Q)
-    built = registry.build_all(table)
-    digest = provenance.content_hash(map_path, ca.__version__)
-
-    out_dir.mkdir(parents=True, exist_ok=True)
+def _casadi_c(built, banner: str) -> tuple[dict[str, str], dict[str, int]]:
+    """CasADi's C and header for every function, and the largest work-buffer sizes."""
+    cg = ca.CodeGenerator(C_NAME + ".c", CG_OPTIONS)
+    sz = {"arg": 0, "res": 0, "iw": 0, "w": 0}
+    for spec, f in built:
+        g = _rename(f, PREFIX + spec.name)
+        cg.add(g)
+        for k in sz:
+            sz[k] = max(sz[k], int(getattr(g, f"sz_{k}")()))
     with tempfile.TemporaryDirectory() as tmp:
-        cg = ca.CodeGenerator(C_NAME + ".c", CG_OPTIONS)
-        sz = {"arg": 0, "res": 0, "iw": 0, "w": 0}
-        for spec, f in built:
-            g = _rename(f, PREFIX + spec.name)
-            cg.add(g)
-            for k in sz:
-                sz[k] = max(sz[k], int(getattr(g, f"sz_{k}")()))
         cg.generate(tmp + "/")
-        banner = (f"/* Generated by birthsim codegen from models/ and {map_path.name}.\n"
-                  f" * content hash {digest}\n * CasADi {ca.__version__}. Do not edit: run make codegen. */\n")
-        for suffix in (".c", ".h"):
-            text = Path(tmp, C_NAME + suffix).read_text()
-            (out_dir / (C_NAME + suffix)).write_text(banner + text)
-    sizes = [
-        "/* Generated by birthsim codegen. Do not edit. */",
+        texts = {C_NAME + s: banner + Path(tmp, C_NAME + s).read_text() for s in (".c", ".h")}
+    return texts, sz
+
+
+def _sizes_header(digest: str, sz: dict) -> str:
+    lines = [
+        "/* Generated by birthsim codegen from models/layout.py. Do not edit. */",
         "#ifndef BIRTHSIM_SIZES_H", "#define BIRTHSIM_SIZES_H",
         f'#define BIRTHSIM_HASH "{digest}"',
-        f"#define BIRTHSIM_SZ_ARG {max(sz['arg'], 1)}",
-        f"#define BIRTHSIM_SZ_RES {max(sz['res'], 1)}",
-        f"#define BIRTHSIM_SZ_IW {max(sz['iw'], 1)}",
-        f"#define BIRTHSIM_SZ_W {max(sz['w'], 1)}",
-        f"#define BIRTHSIM_NX {plant_model.N_STATE}",
-        f"#define BIRTHSIM_LOG_WIDTH {len(LOG_COLUMNS)}",
-        "/* where each block of a log row starts (manifest log_columns) */",
-        *[f"#define BIRTHSIM_LOG_{tag} {LOG_COLUMNS.index(first)}" for tag, first in LOG_BLOCKS],
+        *[f"#define BIRTHSIM_SZ_{k.upper()} {max(v, 1)}" for k, v in sz.items()],
+        "/* parameter vector entries the driver reads (models/params.py) */",
+        f"#define BIRTHSIM_P_N {params.N_PARAMS}",
         f"#define BIRTHSIM_P_L1 {params.INDEX['l1']}",
         f"#define BIRTHSIM_P_L2 {params.INDEX['l2']}",
-        f"#define BIRTHSIM_STROKE_FACTOR {STROKE_FACTOR!r}",
-        "#endif", "",
+        "/* divergence guard: |y_i| beyond this many strokes stops a run */",
+        f"#define BIRTHSIM_STROKE_FACTOR {layout.STROKE_FACTOR!r}",
     ]
-    (out_dir / "birthsim_sizes.h").write_text("\n".join(sizes))
-    for src in sorted((Path(__file__).parent / "c").glob("*")):
-        shutil.copyfile(src, out_dir / src.name)
+    for lay in layout.ALL:
+        lines += lay.c_macros()
+    src = ", ".join(str(layout.STATE.index(n)) for n in layout.MEAS.names)
+    lines += ["/* for each element of meas, its position in state (same names) */",
+              f"#define BIRTHSIM_MEAS_FROM_STATE {{{src}}}", "#endif", ""]
+    return "\n".join(lines)
 
-    manifest = {
-        "format": 1,
+
+def _controllers_header() -> str:
+    entries = controller_table.CONTROLLERS
+    lines = ["/* Generated by birthsim codegen from models/controller_table.py. Do not edit. */",
+             "#ifndef BIRTHSIM_CONTROLLERS_H", "#define BIRTHSIM_CONTROLLERS_H", '#include "birthsim_gen.h"',
+             f"#define BIRTHSIM_N_CONTROLLERS {len(entries)}",
+             "/* controller C id -> generated law; the id is the position in the table */",
+             *[f"#define BIRTHSIM_CONTROLLER_{e.name.upper()} {i}" for i, e in enumerate(entries)],
+             "#define BIRTHSIM_CONTROLLER_FUNCTIONS { " + ", ".join(PREFIX + e.name for e in entries) + " }",
+             "#endif", ""]
+    return "\n".join(lines)
+
+
+def _manifest(digest, map_path, U, P, built, files: dict[str, str]) -> dict:
+    return {
+        "format": 2,
         "content_hash": digest,
         "library": provenance.library_path(digest).name,
         "tools": {"casadi": ca.__version__},
-        "valve_map": {"file": _repo_relative(map_path), "pressures": int(P.size), "voltages": int(U.size)},
+        "valve_map": {"file": provenance.repo_relative(map_path), "pressures": int(P.size), "voltages": int(U.size)},
         "casadi_int": "long long",
         "params": [{"name": q.name, "unit": q.unit, "default": q.default} for q in params.PARAMS],
-        "ref": list(bs.REF_NAMES),
-        "state": list(plant_model.STATE_NAMES),
+        "layouts": {lay.name: lay.manifest() for lay in layout.ALL},
+        "ref": list(layout.REF.names),
+        "state": list(layout.STATE.names),
         "log_columns": LOG_COLUMNS,
-        "sources": sorted([f.name for f in out_dir.glob("*.c")]),
+        "controllers": [{"name": e.name, "c_id": i, "display": e.display, "source": e.source}
+                        for i, e in enumerate(controller_table.CONTROLLERS)],
+        "sources": sorted(n for n in files if n.endswith(".c")),
+        "files": {n: provenance.text_digest(t) for n, t in sorted(files.items())},
         "functions": [
             {"name": spec.name, "symbol": PREFIX + spec.name, "equations": spec.equations, "doc": spec.doc,
              "inputs": _io(f, "in"), "outputs": _io(f, "out")}
             for spec, f in built
         ],
     }
-    (out_dir / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
-    return manifest
+
+
+def render(map_path: Path) -> dict[str, str]:
+    """Every file of ``generated/`` as text, ``{name: text}``, the manifest included."""
+    U, P, Q = valve_map.read(map_path)
+    built = registry.build_all(valve_model.ValveTable(U, P, Q))
+    digest = provenance.content_hash(map_path, ca.__version__)
+    banner = (f"/* Generated by birthsim codegen from models/ and {Path(map_path).name}.\n"
+              f" * content hash {digest}\n * CasADi {ca.__version__}. Do not edit: run make codegen. */\n")
+    files, sz = _casadi_c(built, banner)
+    files["birthsim_sizes.h"] = _sizes_header(digest, sz)
+    files["birthsim_controllers.h"] = _controllers_header()
+    for src in sorted(HAND_WRITTEN.glob("*")):
+        files[src.name] = src.read_text()
+    files[provenance.MANIFEST_NAME] = json.dumps(_manifest(digest, map_path, U, P, built, files), indent=1) + "\n"
+    return files
+
+
+def write(files: dict[str, str], out_dir: Path) -> None:
+    """Write rendered files into ``out_dir`` (created if missing)."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for name, text in files.items():
+        (out_dir / name).write_text(text)
+
+
+def generate(out_dir: Path, map_path: Path) -> dict:
+    """Render and write ``generated/``; return the manifest."""
+    files = render(map_path)
+    write(files, out_dir)
+    return json.loads(files[provenance.MANIFEST_NAME])

@@ -6,9 +6,8 @@ CasADi evaluation path of the runtime (``birthsim.load(generated=False)``), so t
 can never disagree about what a function is.
 
 Vector conventions: q = (y1, y2); pos = (x_c, y_c); P = (P_p1, P_n1, P_p2, P_n2);
-x = the 12 plant states of :data:`birthsim_models.plant.STATE_NAMES`; U = the four
-voltages (U_p1, U_n1, U_p2, U_n2); X, u = the control model's state and inputs (eqs.
-19, 20); ref, sched, xi as in :mod:`birthsim_models.controllers`.
+x, U, meas, ref, sched, xi, X, u and the controller outputs: the layouts of
+:mod:`birthsim_models.layout` (sizes from there, element names in the manifest).
 """
 from __future__ import annotations
 
@@ -19,8 +18,9 @@ import casadi as ca
 
 from birthsim_models import backstepping as bs
 from birthsim_models import control_model as cm
+from birthsim_models import controller_table
 from birthsim_models import controllers as ctl
-from birthsim_models import dynamics, kinematics as kin, plant, reference, tuning
+from birthsim_models import dynamics, kinematics as kin, layout, plant, reference, tuning
 from birthsim_models import valve as valve_model
 from birthsim_models._sym import ParamView, p_sym
 
@@ -137,12 +137,12 @@ def _valve_voltage(c):
 
 
 def _plant_rhs(c):
-    x, U, F = _sym("x", plant.N_STATE), _sym("U", 4), _sym("F_cart", 2)
+    x, U, F = _sym("x", layout.STATE.size), _sym("U", layout.VOLTAGES.size), _sym("F_cart", layout.FORCE.size)
     return c.fn("plant_rhs", {"x": x, "U": U, "F_cart": F}, {"xdot": plant.rhs(c.table, x, U, F, c.P)})
 
 
 def _plant_rhs_flows(c):
-    x, qm, F = _sym("x", plant.N_STATE), _sym("q_m", 4), _sym("F_cart", 2)
+    x, qm, F = _sym("x", layout.STATE.size), _sym("q_m", layout.FLOWS.size), _sym("F_cart", layout.FORCE.size)
     return c.fn("plant_rhs_flows", {"x": x, "q_m": qm, "F_cart": F},
                 {"xdot": plant.rhs_flows(x, qm, F, c.P)})
 
@@ -153,7 +153,7 @@ def _rk4_mx(name, rhs_fn: ca.Function, input_names):
     The C then holds the right-hand side once (a function called four times) instead of
     four inlined copies.
     """
-    x = ca.MX.sym("x", plant.N_STATE)
+    x = ca.MX.sym("x", layout.STATE.size)
     w = ca.MX.sym(input_names[0], 4)
     F = ca.MX.sym("F_cart", 2)
     h = ca.MX.sym("h")
@@ -173,9 +173,9 @@ def _plant_step(c):
     """
     flows = _valve_flow(c)
     step = _rk4_mx("plant_step_flows", _plant_rhs_flows(c), ["q_m"])
-    x = ca.MX.sym("x", plant.N_STATE)
+    x = ca.MX.sym("x", layout.STATE.size)
     U, F, h, p = ca.MX.sym("U", 4), ca.MX.sym("F_cart", 2), ca.MX.sym("h"), ca.MX.sym("p", c.p.numel())
-    q = flows(U, x[4:8], p)
+    q = flows(U, x[layout.STATE["P"]], p)
     return ca.Function("plant_step", [x, U, F, h, p], [step(x, q, F, h, p)], ["x", "U", "F_cart", "h", "p"], ["x_next"])
 
 
@@ -184,26 +184,28 @@ def _plant_step_flows(c):
 
 
 def _plant_energy(c):
-    x = _sym("x", plant.N_STATE)
+    x = _sym("x", layout.STATE.size)
     return c.fn("plant_energy", {"x": x}, {"E": plant.energy(x, c.P)})
 
 
 def _cm_rhs(c):
-    X, u, sgn = _sym("X", 8), _sym("u", 4), _sym("sgn", 2)
+    X, u, sgn = _sym("X", layout.CM_STATE.size), _sym("u", layout.CM_INPUT.size), _sym("sgn", 2)
     return c.fn("control_model_rhs", {"X": X, "u": u, "sgn": sgn}, {"Xdot": cm.rhs(X, u, c.P, sgn)})
 
 
 def _virtual(c):
-    X, ref, C, xi, sgn = _sym("X", 8), _sym("ref", bs.N_REF), _sym("C", 4), _sym("xi", 2), _sym("sgn", 2)
-    U = _sym("U", 4)
+    X, ref, xi = _sym("X", layout.CM_STATE.size), _sym("ref", layout.REF.size), _sym("xi", layout.XI.size)
+    C, sgn = _sym("C", 4), _sym("sgn", 2)
+    U = _sym("U", layout.CM_INPUT.size)
     d = bs.derive(X, U, ref, C, xi, sgn, c.P)
     return c.fn("virtual_controls", {"X": X, "ref": ref, "C": C, "sgn": sgn},
                 {"F2s": d["F2s"], "dF2s": d["dF2s"], "F1s": d["F1s"], "dF1s": d["dF1s"]})
 
 
 def _laws(c):
-    X, ref, C, xi, sgn = _sym("X", 8), _sym("ref", bs.N_REF), _sym("C", 4), _sym("xi", 2), _sym("sgn", 2)
-    U = _sym("U", 4)
+    X, ref, xi = _sym("X", layout.CM_STATE.size), _sym("ref", layout.REF.size), _sym("xi", layout.XI.size)
+    C, sgn = _sym("C", 4), _sym("sgn", 2)
+    U = _sym("U", layout.CM_INPUT.size)
     d = bs.derive(X, U, ref, C, xi, sgn, c.P)
     return c.fn("backstepping_laws", {"X": X, "ref": ref, "C": C, "xi": xi, "sgn": sgn},
                 {"z": d["z"], "u": d["u"], "V": bs.lyapunov(d["z"], xi, c.P)})
@@ -229,15 +231,22 @@ def _joint_reference(c):
     return c.fn("joint_reference", {"pos_jet": jet}, {"q_d": q0, "v_d": q1, "a_d": q2, "j_d": q3})
 
 
-def _controller(kind):
+def _controller(entry: controller_table.Controller):
+    """The registry entry of one controller of the table: measurements + references -> voltages."""
+    law = getattr(ctl, entry.law)
+
     def build(c):
-        meas, ref, sched, xi = _sym("meas", 8), _sym("ref", bs.N_REF), _sym("sched", 4), _sym("xi", 2)
-        law = ctl.backstepping if kind == "backstepping" else ctl.impedance
+        meas, ref = _sym("meas", layout.MEAS.size), _sym("ref", layout.REF.size)
+        sched, xi = _sym("sched", layout.SCHED.size), _sym("xi", layout.XI.size)
         d = law(c.table, meas, ref, sched, xi, c.P, c.p)
-        return c.fn(kind, {"meas": meas, "ref": ref, "sched": sched, "xi": xi},
-                    {"U": d["U"], "xi_dot": d["xi_dot"], "z": d["z"], "u_AT": d["u_AT"],
-                     "q_req": d["q_req"], "q_sat": d["q_sat"], "gains": d["gains"]})
+        return c.fn(entry.name, {"meas": meas, "ref": ref, "sched": sched, "xi": xi},
+                    {name: d[name] for name in CONTROLLER_OUTPUTS})
     return build
+
+
+# The outputs every controller law returns, in order, with their layouts (the C driver logs them).
+CONTROLLER_OUTPUTS = {"U": layout.VOLTAGES, "xi_dot": layout.XI, "z": layout.Z, "u_AT": layout.U_AT,
+                      "q_req": layout.QREQ, "q_sat": layout.QSAT, "gains": layout.GAINS}
 
 
 SPECS: tuple[Spec, ...] = (
@@ -267,9 +276,7 @@ SPECS: tuple[Spec, ...] = (
     Spec("gain_tuning", "63, 64, 67", "C1, C2, C5, C6 from K_cart, B_cl", _gain_tuning),
     Spec("closed_loop_from_gains", "60, 62", "K_cl, B_cl from the gains", _cl_from_gains),
     Spec("joint_reference", "4, 22", "joint references and 3 derivatives from a Cartesian jet", _joint_reference),
-    Spec("backstepping", "section 5, Fig. 6", "the backstepping controller", _controller("backstepping")),
-    Spec("impedance", "section 7, Fig. 7", "the linear impedance controller", _controller("impedance")),
-)
+) + tuple(Spec(e.name, e.source, f"the {e.display} controller", _controller(e)) for e in controller_table.CONTROLLERS)
 
 
 def build_all(table: valve_model.ValveTable) -> list[tuple[Spec, ca.Function]]:

@@ -18,21 +18,28 @@
 
 #include "birthsim_gen.h"
 #include "birthsim_sizes.h"
+#include "birthsim_controllers.h"
 #include "birthsim_sim.h"
 
 typedef birthsim_fn bsm_fn;
 
+/* the controllers by C id (models/controller_table.py), and where meas reads the state */
+static const bsm_fn CONTROLLERS[BIRTHSIM_N_CONTROLLERS] = BIRTHSIM_CONTROLLER_FUNCTIONS;
+static const int MEAS_FROM_STATE[BIRTHSIM_MEAS_N] = BIRTHSIM_MEAS_FROM_STATE;
+
 const char *birthsim_hash(void) { return BIRTHSIM_HASH; }
-int birthsim_log_width(void) { return BIRTHSIM_LOG_WIDTH; }
+int birthsim_log_width(void) { return BIRTHSIM_LOG_N; }
 
 static int plant_ok(const double *x, const double *p_plant) {
     int i;
-    for (i = 0; i < BIRTHSIM_NX; ++i)
+    for (i = 0; i < BIRTHSIM_STATE_N; ++i)
         if (!isfinite(x[i])) return 0;
-    for (i = 4; i < BIRTHSIM_NX; ++i)
-        if (x[i] <= 0.0) return 0;
-    if (fabs(x[0]) > BIRTHSIM_STROKE_FACTOR * p_plant[BIRTHSIM_P_L1]) return 0;
-    if (fabs(x[1]) > BIRTHSIM_STROKE_FACTOR * p_plant[BIRTHSIM_P_L2]) return 0;
+    for (i = 0; i < BIRTHSIM_STATE_G_P_N; ++i)
+        if (x[BIRTHSIM_STATE_G_P + i] <= 0.0) return 0;
+    for (i = 0; i < BIRTHSIM_STATE_G_T_N; ++i)
+        if (x[BIRTHSIM_STATE_G_T + i] <= 0.0) return 0;
+    if (fabs(x[BIRTHSIM_STATE_Y1]) > BIRTHSIM_STROKE_FACTOR * p_plant[BIRTHSIM_P_L1]) return 0;
+    if (fabs(x[BIRTHSIM_STATE_Y2]) > BIRTHSIM_STROKE_FACTOR * p_plant[BIRTHSIM_P_L2]) return 0;
     return 1;
 }
 
@@ -58,7 +65,7 @@ int birthsim_map(bsm_fn f, long n, int n_in, const long *in_stride, const double
 static int advance(long n_sub, double h, const double *p_plant, double *x, const double *U, const double *fext,
                    const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w)
 {
-    double x_next[BIRTHSIM_NX];
+    double x_next[BIRTHSIM_STATE_N];
     long s;
     for (s = 0; s < n_sub; ++s) {
         arg[0] = x; arg[1] = U; arg[2] = fext; arg[3] = &h; arg[4] = p_plant;
@@ -93,35 +100,33 @@ int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
     casadi_real w[BIRTHSIM_SZ_W];
     const casadi_real *arg[BIRTHSIM_SZ_ARG];
     casadi_real *res[BIRTHSIM_SZ_RES];
-    double meas[8], U[4], xi_dot[2], z[8], u_AT[4], q_req[4], q_sat[4], gains[6];
+    double meas[BIRTHSIM_MEAS_N], xi_dot[BIRTHSIM_XI_N];
     double tc = h * (double)n_sub;
-    bsm_fn ctl = controller == 0 ? birthsim_backstepping : birthsim_impedance;
+    bsm_fn ctl;
     long k;
     int i;
 
     *n_done = 0;
     if (n_periods < 0 || n_sub < 1 || !(h > 0.0)) return BIRTHSIM_BAD_ARGS;
-    if (controller != 0 && controller != 1) return BIRTHSIM_BAD_ARGS;
+    if (controller < 0 || controller >= BIRTHSIM_N_CONTROLLERS) return BIRTHSIM_BAD_ARGS;
+    ctl = CONTROLLERS[controller];
     for (k = 0; k < n_periods; ++k) {
-        double *row = log + k * BIRTHSIM_LOG_WIDTH;
-        const double *ref_k = ref + k * 12, *sched_k = sched + k * 4, *f_k = fext + k * 2;
+        double *row = log + k * BIRTHSIM_LOG_N;
+        const double *ref_k = ref + k * BIRTHSIM_REF_N, *sched_k = sched + k * BIRTHSIM_SCHED_N;
+        const double *f_k = fext + k * BIRTHSIM_FORCE_N;
         /* what a rig measures: positions, velocities, four pressures */
-        for (i = 0; i < 8; ++i) meas[i] = x[i];
+        for (i = 0; i < BIRTHSIM_MEAS_N; ++i) meas[i] = x[MEAS_FROM_STATE[i]];
+        /* the controller writes its outputs straight into the log row (layout log) */
         arg[0] = meas; arg[1] = ref_k; arg[2] = sched_k; arg[3] = xi; arg[4] = p_ctl;
-        res[0] = U; res[1] = xi_dot; res[2] = z; res[3] = u_AT; res[4] = q_req; res[5] = q_sat; res[6] = gains;
+        res[0] = row + BIRTHSIM_LOG_G_U; res[1] = xi_dot; res[2] = row + BIRTHSIM_LOG_G_Z;
+        res[3] = row + BIRTHSIM_LOG_G_U_AT; res[4] = row + BIRTHSIM_LOG_G_Q_REQ; res[5] = row + BIRTHSIM_LOG_G_Q_SAT;
+        res[6] = row + BIRTHSIM_LOG_G_GAINS;
         if (ctl(arg, res, iw, w, 0)) return BIRTHSIM_EVAL_FAILED;
-        /* log the period: state at its start, the controller's outputs, its integrators */
-        memcpy(row + BIRTHSIM_LOG_X, x, sizeof(double) * BIRTHSIM_NX);
-        memcpy(row + BIRTHSIM_LOG_U, U, sizeof U);
-        memcpy(row + BIRTHSIM_LOG_XI, xi, sizeof(double) * 2);
-        memcpy(row + BIRTHSIM_LOG_Z, z, sizeof z);
-        memcpy(row + BIRTHSIM_LOG_UAT, u_AT, sizeof u_AT);
-        memcpy(row + BIRTHSIM_LOG_QREQ, q_req, sizeof q_req);
-        memcpy(row + BIRTHSIM_LOG_QSAT, q_sat, sizeof q_sat);
-        memcpy(row + BIRTHSIM_LOG_GAINS, gains, sizeof gains);
-        xi[0] += tc * xi_dot[0];
-        xi[1] += tc * xi_dot[1];
-        if (advance(n_sub, h, p_plant, x, U, f_k, arg, res, iw, w)) return BIRTHSIM_EVAL_FAILED;
+        /* log the period: state at its start and the integrators the controller used */
+        memcpy(row + BIRTHSIM_LOG_G_X, x, sizeof(double) * BIRTHSIM_STATE_N);
+        memcpy(row + BIRTHSIM_LOG_G_XI, xi, sizeof(double) * BIRTHSIM_XI_N);
+        for (i = 0; i < BIRTHSIM_XI_N; ++i) xi[i] += tc * xi_dot[i];
+        if (advance(n_sub, h, p_plant, x, row + BIRTHSIM_LOG_G_U, f_k, arg, res, iw, w)) return BIRTHSIM_EVAL_FAILED;
         *n_done = k + 1;
         if (!plant_ok(x, p_plant)) return BIRTHSIM_DIVERGED;
     }

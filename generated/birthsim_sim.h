@@ -27,17 +27,18 @@ int birthsim_map(birthsim_fn f, long n, int n_in, const long *in_stride, const d
 
 /*
  * Advance the plant alone by n_sub RK4 steps of h seconds with voltages U (4) and the
- * end-effector force fext (2) held; x (12) in/out.  For real-time rig models.
+ * end-effector force fext (layout force) held; x (layout state) in/out.  For real-time rig models.
  */
 int birthsim_plant_advance(long n_sub, double h, const double *p_plant,
                            double *x, const double *U, const double *fext);
 
 /*
  * Closed-loop run of n_periods control periods of n_sub plant steps of h seconds.
- * controller: 0 backstepping, 1 impedance.  x (12) and xi (2) are the initial plant
- * and controller states and hold the final ones on return.  ref (n_periods x 12),
- * sched (n_periods x 4), fext (n_periods x 2) are row-major, one row per period;
- * log (n_periods x birthsim_log_width()) receives one row per period.
+ * controller: a C id of birthsim_controllers.h (BIRTHSIM_CONTROLLER_*).  x (layout
+ * state) and xi (layout xi) are the initial plant and controller states and hold the
+ * final ones on return.  ref (n_periods x BIRTHSIM_REF_N), sched (n_periods x
+ * BIRTHSIM_SCHED_N), fext (n_periods x BIRTHSIM_FORCE_N) are row-major, one row per
+ * period; log (n_periods x BIRTHSIM_LOG_N, layout log) receives one row per period.
  */
 int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
                       const double *p_plant, const double *p_ctl,

@@ -175,10 +175,17 @@ def test_joint_position_outside_the_workspace(lib, q, named):
 
 # ----------------------------------------------------------------------------- stale code
 
+def _generated_copy(tmp_path):
+    """A copy of generated/ (the manifest and the files whose hashes it records)."""
+    dst = tmp_path / "generated"
+    shutil.copytree(MANIFEST.parent, dst)
+    return dst
+
+
 def _mutated_manifest(tmp_path, mutate):
     m = json.loads(MANIFEST.read_text())
     mutate(m)
-    path = tmp_path / "manifest.json"
+    path = _generated_copy(tmp_path) / "manifest.json"
     path.write_text(json.dumps(m))
     return path
 
@@ -211,9 +218,38 @@ def test_missing_manifest_is_refused(tmp_path):
         birthsim.loader.load(manifest_path=tmp_path / "manifest.json")
 
 
-def test_unmodified_copy_of_the_manifest_loads(tmp_path):
-    shutil.copyfile(MANIFEST, tmp_path / "manifest.json")
-    assert birthsim.loader.load(manifest_path=tmp_path / "manifest.json").functions
+def test_unmodified_copy_of_generated_loads(tmp_path):
+    folder = _generated_copy(tmp_path)
+    assert birthsim.loader.load(manifest_path=folder / "manifest.json").functions
+
+
+@pytest.mark.parametrize("name", ["birthsim_gen.c", "birthsim_sizes.h", "birthsim_sim.c"])
+@pytest.mark.parametrize("generated", [True, False], ids=["compiled", "casadi"])
+def test_edited_generated_file_is_refused(tmp_path, name, generated):
+    """An edit of any generated file is refused like a stale library, naming the file."""
+    folder = _generated_copy(tmp_path)
+    with open(folder / name, "a") as f:
+        f.write("/* edited by hand */\n")
+    with pytest.raises(StaleLibraryError, match=f"{name} was edited.*make codegen"):
+        birthsim.loader.load(generated=generated, manifest_path=folder / "manifest.json")
+
+
+def test_missing_generated_file_is_refused(tmp_path):
+    folder = _generated_copy(tmp_path)
+    (folder / "birthsim_controllers.h").unlink()
+    with pytest.raises(StaleLibraryError, match="birthsim_controllers.h is missing.*make codegen"):
+        birthsim.loader.load(manifest_path=folder / "manifest.json")
+
+
+def test_without_sources_the_manifest_hashes_are_the_reference(tmp_path, monkeypatch):
+    """Where the model sources are absent (an installed package), the check still refuses edits."""
+    from birthsim_codegen import provenance
+    monkeypatch.setattr(provenance, "sources_present", lambda: False)
+    folder = _generated_copy(tmp_path)
+    assert birthsim.loader.load(manifest_path=folder / "manifest.json").functions
+    (folder / "birthsim_gen.h").write_text("/* replaced */\n")
+    with pytest.raises(StaleLibraryError, match="birthsim_gen.h was edited"):
+        birthsim.loader.load(manifest_path=folder / "manifest.json")
 
 
 # ----------------------------------------------------------------------------- calls

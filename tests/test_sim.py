@@ -124,7 +124,7 @@ def test_divergence_stops_with_time_state_and_log(lib):
 
 
 def test_run_cli_writes_summary_and_logs(tmp_path):
-    status = run.main(["--generated", "--scenario", "disturbance", "--controller", "both", "--quiet",
+    status = run.main(["--generated", "--scenario", "disturbance", "--controller", "all", "--quiet",
                        "--no-figures", "--out", str(tmp_path), *sum((["--set", s] for s in SHORT), [])])
     assert status == 0
     summary = json.loads((tmp_path / "summary.json").read_text())

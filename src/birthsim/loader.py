@@ -10,20 +10,35 @@ scalar a 0-D array, a matrix 2-D (column-major on the C side, handled here).
 ``load(generated=False)`` evaluates the same functions from the symbolic models through
 CasADi (needs CasADi and the sources); ``load()`` needs neither.
 
-The compiled path refuses a library whose content hash does not match the manifest, and
-a manifest that does not match the current sources: it names what to run.
+The compiled path refuses a library whose content hash does not match the manifest, a
+``generated/`` whose files do not match the hashes the manifest records (an edited
+``birthsim_gen.c``), and a manifest that does not match the current sources: it names
+what to run.
+
+``lib.driver`` (compiled path only) is the closed-loop C driver of
+``generated/birthsim_sim.h`` -- :meth:`Driver.simulate` and :meth:`Driver.plant_advance`
+-- with every buffer checked against the manifest's layouts.  Nothing else in the
+runtime calls the library's symbols directly.
+
+Thread safety: each compiled function owns its input/output buffers and work space
+(allocated once, at load time), so one call at a time per function; a lock serialises
+concurrent calls from several threads.  Separate processes (sweep workers) each load
+their own library and share nothing.
 """
 from __future__ import annotations
 
 import ctypes
 import json
+import logging
+import threading
 from pathlib import Path
 
 import numpy as np
 
+from birthsim_codegen import provenance
 from birthsim_models import params as _params
 
-from . import provenance
+log = logging.getLogger(__name__)
 
 
 class StaleLibraryError(RuntimeError):
@@ -225,13 +240,27 @@ class _CFunction(_Function):
         self._iw = (_INT * n_iw)()
         self._w = (ctypes.c_double * n_w)()
         self._map = lib.birthsim_map
+        self._lock = threading.Lock()
 
     def _eval(self, args):
-        for buf, a in zip(self._in, args):
+        with self._lock:
+            for buf, a in zip(self._in, args):
+                buf[:] = a
+            if self._f(self._arg, self._res, self._iw, self._w, 0):
+                raise EvaluationError(f"{self.name}: generated code returned an error")
+            return [o.copy() for o in self._out]
+
+    def bare(self, **kwargs):
+        """A zero-argument callable that calls the C function on ``kwargs``, with no copies.
+
+        For benchmarks of the foreign-call cost: the inputs are copied into the function's
+        buffers once, here; each call of the result is one ctypes call and returns its
+        status.  Not thread safe; the next ordinary call overwrites the buffers.
+        """
+        for buf, a in zip(self._in, self._args(kwargs)):
             buf[:] = a
-        if self._f(self._arg, self._res, self._iw, self._w, 0):
-            raise EvaluationError(f"{self.name}: generated code returned an error")
-        return [o.copy() for o in self._out]
+        f, arg, res, iw, w = self._f, self._arg, self._res, self._iw, self._w
+        return lambda: f(arg, res, iw, w, 0)
 
     def _eval_batch(self, n, flat):
         n_in, n_out = len(self.inputs), len(self.outputs)
@@ -271,14 +300,93 @@ class _CasadiFunction(_Function):
         return outs
 
 
+class DriverError(ValueError):
+    """A buffer handed to the C driver that does not match the manifest's layouts."""
+
+
+class Driver:
+    """The closed-loop entry points of ``generated/birthsim_sim.h``, typed and checked.
+
+    Every array is checked against the manifest before the call: float64, C-contiguous,
+    the layout's length (or rows of it), writeable where C writes.  Return codes are
+    those of the header (:data:`STATUS`).
+    """
+
+    STATUS = {0: "ok", 1: "diverged", 2: "evaluation failed", 3: "bad arguments"}
+
+    def __init__(self, cdll: ctypes.CDLL, manifest: dict):
+        self._simulate = cdll.birthsim_simulate
+        self._advance = cdll.birthsim_plant_advance
+        lay = manifest["layouts"]
+        self.size = {name: len(v["elements"]) for name, v in lay.items()}
+        self.n_params = len(manifest["params"])
+        self.controllers = [c["name"] for c in manifest["controllers"]]
+
+    def _check(self, what: str, a, shape, writeable=False):
+        if not isinstance(a, np.ndarray) or a.dtype != np.float64:
+            raise DriverError(f"{what}: expected a float64 numpy array, got {type(a).__name__} "
+                              f"{getattr(a, 'dtype', '')}")
+        if not a.flags.c_contiguous:
+            raise DriverError(f"{what}: the array must be C-contiguous")
+        if writeable and not a.flags.writeable:
+            raise DriverError(f"{what}: the array must be writeable (the driver writes it)")
+        if a.shape != shape:
+            raise DriverError(f"{what}: shape {a.shape}, expected {shape}")
+        return a.ctypes.data_as(_D)
+
+    def controller_id(self, name: str) -> int:
+        """The C id of a controller (its position in the manifest's controller table)."""
+        if name not in self.controllers:
+            raise DriverError(f"unknown controller {name!r}; the library has {', '.join(self.controllers)}")
+        return self.controllers.index(name)
+
+    def simulate(self, controller: str, n_sub: int, h: float, p_plant, p_ctl, x, xi, ref, sched, fext, log):
+        """Run ``len(ref)`` control periods in C; returns (status, periods done).
+
+        ``x`` (state) and ``xi`` (xi) hold the final states on return; ``log`` (at least
+        ``len(ref)`` rows of the log layout) receives one row per period.
+        """
+        n = ref.shape[0] if isinstance(ref, np.ndarray) and ref.ndim == 2 else -1
+        s = self.size
+        args = [self._check("p_plant", p_plant, (self.n_params,)), self._check("p_ctl", p_ctl, (self.n_params,)),
+                self._check("x", x, (s["state"],), True), self._check("xi", xi, (s["xi"],), True),
+                self._check("ref", ref, (n, s["ref"])), self._check("sched", sched, (n, s["sched"])),
+                self._check("fext", fext, (n, s["force"]))]
+        if not (isinstance(log, np.ndarray) and log.ndim == 2 and log.shape[0] >= n):
+            raise DriverError(f"log: expected at least {n} rows of {s['log']} columns")
+        args.append(self._check("log", log[:n] if log.shape[0] > n else log, (n, s["log"]), True))
+        done = ctypes.c_long(0)
+        status = self._simulate(self.controller_id(controller), n, int(n_sub), float(h), *args, ctypes.byref(done))
+        return int(status), int(done.value)
+
+    def plant_advance(self, n_sub: int, h: float, p_plant, x, U, fext) -> int:
+        """Advance the plant ``n_sub`` RK4 steps with U (voltages) and fext (force) held; x in/out."""
+        return self.bind_plant_advance(p_plant, x, U, fext)(n_sub, h)
+
+    def bind_plant_advance(self, p_plant, x, U, fext):
+        """Check the four buffers once; return ``advance(n_sub, h) -> status`` that uses them.
+
+        For a real-time tick: the checks and pointer conversions are paid once, each call
+        is one foreign call.  The buffers must stay alive (and in place) while it is used.
+        """
+        s = self.size
+        ptrs = (self._check("p_plant", p_plant, (self.n_params,)), self._check("x", x, (s["state"],), True),
+                self._check("U", U, (s["voltages"],)), self._check("fext", fext, (s["force"],)))
+        f = self._advance
+        return lambda n_sub, h: int(f(int(n_sub), float(h), *ptrs))
+
+
 class Library:
-    """The manifest's functions as attributes; ``functions`` lists their names."""
+    """The manifest's functions as attributes; ``functions`` lists their names.
+
+    ``driver`` is the checked closed-loop C driver (:class:`Driver`), None on the CasADi path.
+    """
 
     def __init__(self, manifest: dict, functions: dict, generated: bool, cdll=None, path=None):
         self.manifest = manifest
         self.generated = generated
         self.path = path
-        self.cdll = cdll
+        self.driver = Driver(cdll, manifest) if cdll is not None else None
         self._fns = functions
         for name, f in functions.items():
             setattr(self, name, f)
@@ -303,9 +411,34 @@ def _valve_map_path(manifest) -> Path:
     return p if p.is_absolute() else provenance.REPO / p
 
 
-def check_fresh(manifest: dict) -> None:
-    """Raise StaleLibraryError if generated/ no longer matches the sources."""
+def check_generated_files(manifest: dict, folder: Path) -> None:
+    """Raise StaleLibraryError if a file of ``folder`` differs from the hash the manifest records."""
+    files = manifest.get("files")
+    if not files:
+        raise StaleLibraryError(f"{folder / provenance.MANIFEST_NAME} records no file hashes "
+                                f"(an older generator): run `make codegen`")
+    for name, digest in files.items():
+        path = Path(folder) / name
+        if not path.is_file():
+            raise StaleLibraryError(f"generated file {path} is missing: run `make codegen`")
+        if provenance.text_digest(path.read_text()) != digest:
+            raise StaleLibraryError(f"{path} was edited after generation (its hash differs from the "
+                                    f"manifest's): run `make codegen`")
+
+
+def check_fresh(manifest: dict, folder: Path = provenance.GENERATED) -> None:
+    """Raise StaleLibraryError if generated/ no longer matches the sources or was edited.
+
+    Two references: the manifest's hash of every generated file (always checked), and,
+    where the sources are at hand (a checkout), the content hash of the sources, the
+    valve map and the CasADi version.  Without the sources (an installed package) the
+    shipped files are checked against the manifest alone, and a debug message says so.
+    """
     _check_params(manifest)
+    check_generated_files(manifest, folder)
+    if not provenance.sources_present():
+        log.debug("model sources absent: generated/ checked against its manifest only")
+        return
     try:
         import casadi
         version = casadi.__version__
@@ -314,7 +447,7 @@ def check_fresh(manifest: dict) -> None:
     map_path = _valve_map_path(manifest)
     if not map_path.exists():
         raise StaleLibraryError(f"valve map {map_path} used for generation is missing: run `make codegen`")
-    if provenance.source_files() and provenance.content_hash(map_path, version) != manifest["content_hash"]:
+    if provenance.content_hash(map_path, version) != manifest["content_hash"]:
         raise StaleLibraryError("generated/ does not match the sources (models/, codegen/, valve map, "
                                 "CasADi version): run `make codegen`")
 
@@ -323,7 +456,7 @@ def load(generated: bool = True, manifest_path: Path = provenance.MANIFEST, chec
     """The generated functions: compiled (default) or through CasADi (``generated=False``)."""
     manifest = read_manifest(manifest_path)
     if check:
-        check_fresh(manifest)
+        check_fresh(manifest, Path(manifest_path).parent)
     defaults = _params.defaults()
     if generated:
         path = provenance.library_path(manifest["content_hash"])

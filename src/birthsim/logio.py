@@ -7,7 +7,7 @@ period, at the period's start), plus ``columns`` (the signal names in order) and
 
 Signals: ``t`` (s); the plant state y1, y2 (m), v1, v2 (m/s), P_p1..P_n2 (Pa),
 T_p1..T_n2 (K); ``x_c``, ``y_c`` (m) and the references ``x_cd``, ``y_cd``; the joint
-references of :data:`birthsim_models.backstepping.REF_NAMES`; the schedule K_clx, K_cly
+references of the ``ref`` layout (:mod:`birthsim_models.layout`); the schedule K_clx, K_cly
 (N/m), B_cl1, B_cl2 (N s/m); the forces F_ex, F_ey (N); the voltages U_* (V); the
 controller's integrators xi1, xi2; its errors z1..z8 (backstepping: eqs. 23-50;
 impedance: position, velocity, force and stiffness errors); the virtual flows q_mA2,
@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from birthsim_models.labels import REF_NAMES
+from birthsim_models import layout as L
 
 
 def columns_of(lib, res) -> dict:
@@ -31,11 +31,9 @@ def columns_of(lib, res) -> dict:
         out[c] = res.log[:, i]
     out["x_c"], out["y_c"] = res.pos[:, 0], res.pos[:, 1]
     out["x_cd"], out["y_cd"] = res.inputs.jet[:n, 0, 0], res.inputs.jet[:n, 1, 0]
-    for i, c in enumerate(REF_NAMES):
-        out[c] = res.inputs.ref[:n, i]
-    for i, c in enumerate(("K_clx", "K_cly", "B_cl1", "B_cl2")):
-        out[c] = res.inputs.sched[:n, i]
-    out["F_ex"], out["F_ey"] = res.inputs.fext[:n, 0], res.inputs.fext[:n, 1]
+    for lay, arr in ((L.REF, res.inputs.ref), (L.SCHED, res.inputs.sched), (L.FORCE, res.inputs.fext)):
+        for c in lay.names:
+            out[c] = lay.take(arr[:n], c)
     return out
 
 

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from birthsim_models import layout as L
+
 from .sim import Result
 
 SETTLED_TAUS = 3.0   # a plateau is settled this many closed-loop time constants after its force (5 % left)
@@ -19,10 +21,10 @@ def tracking(lib, res: Result) -> dict:
     sc = res.scenario
     keep = res.t >= sc.settle
     e = res.pos[keep] - res.inputs.jet[: res.n, :, 0][keep]
-    q = res.log[keep][:, 0:2]
-    P = res.log[keep][:, 4:8]
+    q = res.state("q")[keep]
+    P = res.state("P")[keep]
     K = lib.k_pneu.batch(q=q, P=P, p=sc.p_ctl())
-    Kd = res.inputs.ref[: res.n][keep][:, [8, 10]]
+    Kd = L.REF.take(res.inputs.ref[: res.n][keep], ("K_pneud1", "K_pneud2"))
     eK = K - Kd
     rms = lambda a: float(np.sqrt(np.mean(a**2)))
     return {"rms_x_mm": 1e3 * rms(e[:, 0]), "rms_y_mm": 1e3 * rms(e[:, 1]),
@@ -41,7 +43,6 @@ def stiffness(res: Result) -> list[dict]:
     at least SETTLED_TAUS tau after the force is fully applied; an unsettled entry measures the
     response's settling as much as its stiffness.
     """
-    iK1, iK2 = res.columns.index("K_cl1"), res.columns.index("K_cl2")
     out = []
     t = res.t
     for pl in res.inputs.plateaus:
@@ -50,7 +51,7 @@ def stiffness(res: Result) -> list[dict]:
             continue
         d = res.pos[w] - res.inputs.jet[: res.n, :, 0][w]
         F = res.inputs.fext[: res.n][w]
-        K_cl = res.log[w][0, [iK1, iK2]]
+        K_cl = L.GAINS.take(res.cols("gains")[w][0], "K_cl")
         tau = float(max(pl.B_cl1 / K_cl[0], pl.B_cl2 / K_cl[1]))
         entry = {"index": pl.index, "direction": pl.direction, "t_start": pl.t_start, "t_end": pl.t_end,
                  "tau_s": tau, "settled": bool(pl.t_start - pl.t_on >= SETTLED_TAUS * tau),
@@ -79,12 +80,12 @@ def expected_positions(lib, res: Result):
     p = res.scenario.p_ctl()
     n = res.n
     ref = res.inputs.ref[:n]
-    q_d = ref[:, [0, 4]]
+    q_d = L.REF.take(ref, ("y_d1", "y_d2"))
     J = lib.jacobian.batch(q=q_d, p=p)
     F = res.inputs.fext[:n]
     Fe = np.einsum("nij,ni->nj", J, F)                      # J^T F
-    K_cl = res.log[:, [res.columns.index("K_cl1"), res.columns.index("K_cl2")]]
+    K_cl = L.GAINS.take(res.cols("gains"), "K_cl")
     y_exp = q_d + Fe / K_cl
     sched = res.inputs.sched[:n]
-    c_exp = res.inputs.jet[:n, :, 0] + F / sched[:, :2]
+    c_exp = res.inputs.jet[:n, :, 0] + F / L.SCHED.take(sched, "K_cart")
     return y_exp, c_exp

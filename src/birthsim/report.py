@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from birthsim_models import controller_table
+from birthsim_models import layout as L
 from birthsim_models import params as _params
 
 # Table 4 of the paper (simulation, section 7.2): per controller and disturbance
@@ -29,7 +31,7 @@ _ROWS = ((("y", "y"), "F_y only (up)"), (("x", "x"), "F_x only (left)"),
 def table4(summary: dict) -> str:
     """Table 4 layout: ours next to the paper's, one block per controller and damping set."""
     lines = []
-    for ctl in ("backstepping", "impedance"):
+    for ctl in controller_table.NAMES:
         st = (summary.get(ctl) or {}).get("stiffness")
         if not st:
             continue
@@ -37,19 +39,19 @@ def table4(summary: dict) -> str:
         for B in dampings:
             rows = [e for e in st if (e["B_cl1"], e["B_cl2"]) == B]
             lines.append(f"\nTable 4 ({ctl}, B_cl1 = {B[0]:g}, B_cl2 = {B[1]:g} N s/m)"
-                         + ("   [paper's Table 4 in brackets]" if B == dampings[0] else ""))
+                         + ("   [paper's Table 4 in brackets]" if B == dampings[0] and ctl in PAPER_TABLE4 else ""))
             lines.append(f"{'disturbance':18s} {'axis':4s} {'K_set':>7s} {'disp mm':>16s} {'K_meas N/m':>18s} {'err %':>16s}")
             for key, label in _ROWS:
                 direction, axis = key
                 sel = sorted((e for e in rows if e["direction"] == direction), key=lambda e: e[f"K_set_{axis}"])
-                paper = PAPER_TABLE4[ctl][key] if B == dampings[0] else None
+                paper = PAPER_TABLE4[ctl][key] if B == dampings[0] and ctl in PAPER_TABLE4 else None
                 for j, e in enumerate(sel):
                     K, err, d = e[f"K_meas_{axis}"], e[f"err_{axis}_pct"], e[f"d{axis}_mm"]
                     pv = (lambda k: f" [{paper[k][j]:>7g}]") if paper and j < 3 else (lambda k: "")
                     mark = "" if e.get("settled", True) else "  (*)"
                     lines.append(f"{label:18s} {axis:4s} {e[f'K_set_{axis}']:7.0f} {d:8.2f}{pv('d_mm'):>8s} "
                                  f"{K:8.0f}{pv('K'):>10s} {err:7.2f}{pv('err'):>9s}{mark}")
-    if any(not e.get("settled", True) for c in ("backstepping", "impedance")
+    if any(not e.get("settled", True) for c in controller_table.NAMES
            for e in ((summary.get(c) or {}).get("stiffness") or [])):
         lines.append("(*) not settled: the window starts less than 3 B_cl/K_cl after the force is applied, "
                      "so the error measures the settling as much as the stiffness")
@@ -63,7 +65,7 @@ def tracking_table(summary: dict, name: str, settle: float) -> str:
     lines = [f"\nTracking errors, scenario {name!r}, after t = {settle:g} s",
              f"{'controller':14s} {'rms x mm':>9s} {'rms y mm':>9s} {'max x mm':>9s} {'max y mm':>9s} "
              f"{'rms eK1 N/m':>12s} {'rms eK2 N/m':>12s}"]
-    for ctl in ("backstepping", "impedance"):
+    for ctl in controller_table.NAMES:
         tr = (summary.get(ctl) or {}).get("tracking")
         if tr:
             lines.append(f"{ctl:14s} {tr['rms_x_mm']:9.3f} {tr['rms_y_mm']:9.3f} {tr['max_x_mm']:9.3f} "
@@ -88,7 +90,10 @@ def _plt():
     return plt
 
 
-STYLES = {"backstepping": ("tab:blue", "bs"), "impedance": ("tab:red", "cimp")}   # the paper's subscripts
+def _style(name: str) -> tuple[str, str]:
+    """(colour, tag) of a controller's curves, from the controller table (tags: the paper's subscripts)."""
+    c = controller_table.lookup(name)
+    return c.color, c.tag
 
 
 def _finish(fig, ax, titles, xlabels, ylabels, suptitle, path):
@@ -119,10 +124,10 @@ def figure8(lib, results: dict, path) -> None:
     ax[0, 0].plot(t, 1e3 * ref[:, 0], "k--", lw=1, label="x_cd")
     ax[0, 1].plot(t, 1e3 * ref[:, 1], "k--", lw=1, label="y_cd")
     for ctl, r in results.items():
-        c, tag = STYLES[ctl]
+        c, tag = _style(ctl)
         ax[0, 0].plot(r.t, 1e3 * r.pos[:, 0], color=c, lw=1, label=f"x_c {tag}")
         ax[0, 1].plot(r.t, 1e3 * r.pos[:, 1], color=c, lw=1, label=f"y_c {tag}")
-        K = lib.k_pneu.batch(q=r.log[:, 0:2], P=r.log[:, 4:8], p=r.scenario.p_ctl())
+        K = lib.k_pneu.batch(q=r.state("q"), P=r.state("P"), p=r.scenario.p_ctl())
         ax[0, 2].plot(r.t, K[:, 0], color=c, lw=1, label=f"K_pneu1 {tag}")
         ax[0, 2].plot(r.t, K[:, 1], color=c, lw=1, ls="-.", label=f"K_pneu2 {tag}")
         keep = r.t >= r.scenario.settle
@@ -130,7 +135,7 @@ def figure8(lib, results: dict, path) -> None:
         ax[1, 0].plot(r.t[keep], 1e3 * e[keep, 0], color=c, lw=1, label=f"x_c - x_cd {tag}")
         ax[1, 1].plot(r.t[keep], 1e3 * e[keep, 1], color=c, lw=1, label=f"y_c - y_cd {tag}")
         ax[1, 2].plot(1e3 * r.pos[:, 0], 1e3 * r.pos[:, 1], color=c, lw=1, label=tag)
-    Kd = first.inputs.ref[: first.n][:, [8, 10]]
+    Kd = L.REF.take(first.inputs.ref[: first.n], ("K_pneud1", "K_pneud2"))
     ax[0, 2].plot(t, Kd[:, 0], "k--", lw=1, label="K_pneud1")
     ax[0, 2].plot(t, Kd[:, 1], "k:", lw=1, label="K_pneud2")
     ws = workspace_outline(lib, first.scenario.p_plant())
@@ -158,26 +163,26 @@ def figure9(lib, results: dict, path) -> None:
     first = next(iter(results.values()))
     t = first.t
     F, S = first.inputs.fext[: first.n], first.inputs.sched[: first.n]
-    ax[0, 0].plot(t, F[:, 0], "k", lw=1, label="F_ex")
-    ax[0, 0].plot(t, F[:, 1], "k--", lw=1, label="F_ey")
-    ax[0, 1].plot(t, S[:, 0], "tab:green", lw=1, label="K_clx = K_cly [N/m]")
-    ax[0, 1].plot(t, S[:, 2], "tab:purple", lw=1, label="B_cl1 [N s/m]")
-    ax[0, 1].plot(t, S[:, 3], "tab:orange", lw=1, label="B_cl2 [N s/m]")
+    ax[0, 0].plot(t, L.FORCE.take(F, "F_ex"), "k", lw=1, label="F_ex")
+    ax[0, 0].plot(t, L.FORCE.take(F, "F_ey"), "k--", lw=1, label="F_ey")
+    ax[0, 1].plot(t, L.SCHED.take(S, "K_clx"), "tab:green", lw=1, label="K_clx = K_cly [N/m]")
+    ax[0, 1].plot(t, L.SCHED.take(S, "B_cl1"), "tab:purple", lw=1, label="B_cl1 [N s/m]")
+    ax[0, 1].plot(t, L.SCHED.take(S, "B_cl2"), "tab:orange", lw=1, label="B_cl2 [N s/m]")
     y_exp, c_exp = expected_positions(lib, first)
     ref_c = first.inputs.jet[: first.n, :, 0]
-    ref_q = first.inputs.ref[: first.n][:, [0, 4]]
+    ref_q = L.REF.take(first.inputs.ref[: first.n], ("y_d1", "y_d2"))
     ax[1, 0].plot(t, 1e3 * (c_exp[:, 0] - ref_c[:, 0]), "k--", lw=1, label="F_ex / K_clx (68)")
     ax[1, 1].plot(t, 1e3 * (c_exp[:, 1] - ref_c[:, 1]), "k--", lw=1, label="F_ey / K_cly (68)")
     ax[1, 2].plot(t, 1e3 * (y_exp[:, 0] - ref_q[:, 0]), "k--", lw=1, label="F_e1 / K_cl1 (68)")
     ax[1, 2].plot(t, 1e3 * (y_exp[:, 1] - ref_q[:, 1]), "k:", lw=1, label="F_e2 / K_cl2 (68)")
     for ctl, r in results.items():
-        c, tag = STYLES[ctl]
+        c, tag = _style(ctl)
         keep = r.t >= r.scenario.settle
         d = r.pos - r.inputs.jet[: r.n, :, 0]
         ax[0, 2].plot(1e3 * r.pos[keep, 0], 1e3 * r.pos[keep, 1], color=c, lw=1, label=tag)
         ax[1, 0].plot(r.t, 1e3 * d[:, 0], color=c, lw=1, label=f"x_c - x_cd {tag}")
         ax[1, 1].plot(r.t, 1e3 * d[:, 1], color=c, lw=1, label=f"y_c - y_cd {tag}")
-        dq = r.log[:, 0:2] - r.inputs.ref[: r.n][:, [0, 4]]
+        dq = r.state("q") - L.REF.take(r.inputs.ref[: r.n], ("y_d1", "y_d2"))
         ax[1, 2].plot(r.t, 1e3 * dq[:, 0], color=c, lw=1, label=f"y1 - y_d1 {tag}")
         ax[1, 2].plot(r.t, 1e3 * dq[:, 1], color=c, lw=1, ls="-.", label=f"y2 - y_d2 {tag}")
     ax[0, 2].set_aspect("equal", adjustable="datalim")

@@ -18,7 +18,6 @@ request violating eq. (64), is refused before anything is simulated.
 """
 from __future__ import annotations
 
-import ctypes
 import logging
 import sys
 import time
@@ -26,8 +25,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from birthsim_models import controller_table
+from birthsim_models import layout as L
 from birthsim_models import params as _params
-from birthsim_models.labels import STROKE_FACTOR, TUNING_MARGIN_NAMES as MARGIN_NAMES, WORKSPACE_MARGIN_NAMES
+from birthsim_models.layout import STROKE_FACTOR, TUNING_MARGIN_NAMES as MARGIN_NAMES, WORKSPACE_MARGIN_NAMES
 
 from . import signals
 from .errors import DivergenceError, InfeasibleGainsError, ScenarioError
@@ -36,10 +37,9 @@ from .scenario import Scenario
 
 log = logging.getLogger(__name__)
 
-CONTROLLERS = ("backstepping", "impedance")
+CONTROLLERS = controller_table.NAMES
 CHUNK_SECONDS = 1.0          # simulated seconds per foreign call (progress and divergence granularity)
 PROGRESS_AFTER_S = 2.0       # wall seconds before a progress bar appears (runs longer than a few seconds)
-_STATUS = {0: "ok", 1: "diverged", 2: "evaluation failed", 3: "bad arguments"}
 
 
 @dataclass
@@ -47,9 +47,9 @@ class Inputs:
     """Everything a run needs, one row per control period."""
     t: np.ndarray            # (n,) s
     jet: np.ndarray          # (n, 2, 4) Cartesian reference and derivatives
-    ref: np.ndarray          # (n, 12) joint references (birthsim_models.backstepping.REF_NAMES)
-    sched: np.ndarray        # (n, 4) K_clx, K_cly, B_cl1, B_cl2
-    fext: np.ndarray         # (n, 2) F_ex, F_ey (N)
+    ref: np.ndarray          # (n, layout ref) joint references
+    sched: np.ndarray        # (n, layout sched) K_clx, K_cly, B_cl1, B_cl2
+    fext: np.ndarray         # (n, layout force) F_ex, F_ey (N)
     plateaus: list = field(default_factory=list)
 
 
@@ -67,7 +67,16 @@ class Result:
     status: str = "ok"
 
     def col(self, name: str) -> np.ndarray:
+        """One log column by name (layout log)."""
         return self.log[:, self.columns.index(name)]
+
+    def cols(self, key) -> np.ndarray:
+        """Log columns by layout name: an element, a block (``"x"``, ``"U"``, ``"gains"``, ...) or a tuple of names."""
+        return L.LOG.take(self.log, key)
+
+    def state(self, key) -> np.ndarray:
+        """Plant state columns by name (``"q"``, ``"P"``, ``"y1"``, ...), one row per period."""
+        return L.STATE.take(self.cols("x"), key)
 
     @property
     def n(self) -> int:
@@ -95,12 +104,9 @@ def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray) -> Inputs:
                             + (" m" if i < 2 else "") + " (scenarios/circle.toml is a feasible circle)"
                             * (sc.data["reference"]["type"] == "circle"))
     jr = lib.joint_reference.batch(pos_jet=jet, p=p_ctl)
-    K, dK = signals.kpneu_reference(sc, t)
-    ref = np.column_stack([jr.q_d[:, 0], jr.v_d[:, 0], jr.a_d[:, 0], jr.j_d[:, 0],
-                           jr.q_d[:, 1], jr.v_d[:, 1], jr.a_d[:, 1], jr.j_d[:, 1],
-                           K[:, 0], dK[:, 0], K[:, 1], dK[:, 1]])
+    ref = L.ref_from_jets(jr.q_d, jr.v_d, jr.a_d, jr.j_d, *signals.kpneu_reference(sc, t))
     sched = signals.schedule(sc, t)
-    g = lib.gain_tuning.batch(q=q_d, K_cart=sched[:, :2], B_cl=sched[:, 2:], p=p_ctl)
+    g = lib.gain_tuning.batch(q=q_d, K_cart=L.SCHED.take(sched, "K_cart"), B_cl=L.SCHED.take(sched, "B_cl"), p=p_ctl)
     bad = ~(g.margins >= 0).all(axis=1)
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
@@ -108,8 +114,9 @@ def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray) -> Inputs:
         s = sc.data["schedule"]
         where = f"period {int(t[k] // s['period']) + 1} of the schedule, " if s["type"] == "periods" else ""
         raise InfeasibleGainsError(
-            f"{sc.source}: {where}schedule at t = {t[k]:.3f} s (K_clx = {sched[k, 0]:g}, K_cly = {sched[k, 1]:g} N/m, "
-            f"B_cl1 = {sched[k, 2]:g}, B_cl2 = {sched[k, 3]:g} N s/m) violates eq. (64): {MARGIN_NAMES[i]} "
+            f"{sc.source}: {where}schedule at t = {t[k]:.3f} s ("
+            + ", ".join(f"{nm} = {v:g} {L.SCHED.unit(nm)}" for nm, v in zip(L.SCHED.names, sched[k]))
+            + f") violates eq. (64): {MARGIN_NAMES[i]} "
             f"by {-g.margins[k, i]:.4g}")
     F, plateaus = signals.force(sc, t)
     return Inputs(t, jet, ref, sched, F, plateaus)
@@ -123,7 +130,9 @@ def initial_state(lib: Library, sc: Scenario, p_plant: np.ndarray) -> np.ndarray
         i = int(np.flatnonzero(~(m >= 0))[0])
         raise ScenarioError(f"{sc.source}: initial position ({ini['x_c']}, {ini['y_c']}) m is outside the "
                             f"workspace: {WORKSPACE_MARGIN_NAMES[i]}")
-    return np.r_[q0, 0.0, 0.0, [ini["P"]] * 4, [ini["T"]] * 4]
+    x = np.zeros(L.STATE.size)
+    x[L.STATE["q"]], x[L.STATE["P"]], x[L.STATE["T"]] = q0, ini["P"], ini["T"]
+    return x
 
 
 class _Progress:
@@ -146,33 +155,29 @@ class _Progress:
             sys.stderr.write("\n")
 
 
-def _bind_simulate(lib: Library):
-    """``birthsim_simulate``, bound by the loader (``loader.DRIVER``)."""
-    return lib.cdll.birthsim_simulate
-
-
-def _run_compiled(lib, ctl_id, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress):
-    f = _bind_simulate(lib)
-    D = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+def _run_compiled(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress):
+    """The run inside the C driver, one foreign call per chunk of CHUNK_SECONDS."""
+    drv = lib.driver
     n = inp.t.size
     chunk = max(1, int(round(CHUNK_SECONDS / (h * n_sub))))
     ref, sched, fext = (np.ascontiguousarray(a) for a in (inp.ref, inp.sched, inp.fext))
-    done = ctypes.c_long(0)
     k = 0
     while k < n:
         m = min(chunk, n - k)
-        status = f(ctl_id, m, n_sub, h, D(p_plant), D(p_ctl), D(x), D(xi),
-                   D(ref[k:]), D(sched[k:]), D(fext[k:]), D(logbuf[k:]), ctypes.byref(done))
-        k += done.value
+        status, done = drv.simulate(controller, n_sub, h, p_plant, p_ctl, x, xi,
+                                    ref[k:k + m], sched[k:k + m], fext[k:k + m], logbuf[k:k + m])
+        k += done
         progress.update(k)
         if status:
-            return k, _STATUS.get(status, f"status {status}")
+            return k, drv.STATUS.get(status, f"status {status}")
     return k, "ok"
 
 
-def _plant_ok(x, p_plant, l_idx) -> bool:
-    return bool(np.all(np.isfinite(x)) and np.all(x[4:] > 0)
-                and abs(x[0]) <= STROKE_FACTOR * p_plant[l_idx[0]] and abs(x[1]) <= STROKE_FACTOR * p_plant[l_idx[1]])
+def _plant_ok(x, p_plant) -> bool:
+    """The C driver's divergence test (birthsim_sim.c plant_ok), for the CasADi path."""
+    q, PT = L.STATE.take(x, "q"), np.r_[L.STATE.take(x, "P"), L.STATE.take(x, "T")]
+    strokes = p_plant[[_params.INDEX["l1"], _params.INDEX["l2"]]]
+    return bool(np.all(np.isfinite(x)) and np.all(PT > 0) and np.all(np.abs(q) <= STROKE_FACTOR * strokes))
 
 
 def _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress):
@@ -182,23 +187,25 @@ def _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, p
     fns = symbolic.functions(lib.manifest)
     ctl = fns[controller]
     step = fns["plant_step"]
-    xs, Us, Fs, ps = ca.MX.sym("x", x.size), ca.MX.sym("U", 4), ca.MX.sym("F", 2), ca.MX.sym("p", p_plant.size)
+    xs, ps = ca.MX.sym("x", x.size), ca.MX.sym("p", p_plant.size)
+    Us, Fs = ca.MX.sym("U", L.VOLTAGES.size), ca.MX.sym("F", L.FORCE.size)
     xx = xs
     for _ in range(n_sub):
         xx = step(xx, Us, Fs, h, ps)
     period = ca.Function("plant_period", [xs, Us, Fs, ps], [xx])
-    l_idx = (_params.INDEX["l1"], _params.INDEX["l2"])
     n = inp.t.size
     tc = h * n_sub
     for k in range(n):
-        res = ctl(x[:8], inp.ref[k], inp.sched[k], xi, p_ctl)
-        U, xi_dot, z, u_AT, q_req, q_sat, gains = (np.asarray(r, float).ravel() for r in res)
-        logbuf[k] = np.concatenate([x, U, xi, z, u_AT, q_req, q_sat, gains])
-        xi = xi + tc * xi_dot
-        x = np.asarray(period(x, U, inp.fext[k], p_plant), float).ravel()
+        meas = x[L.STATE[L.MEAS.names]]
+        res = ctl(meas, inp.ref[k], inp.sched[k], xi, p_ctl)
+        out = {ctl.name_out(i): np.asarray(r, float).ravel() for i, r in enumerate(res)}
+        for block, value in (("x", x), ("xi", xi), *((b, out[b]) for b in L.LOG.groups if b in out)):
+            logbuf[k, L.LOG[block]] = value
+        xi = xi + tc * out["xi_dot"]
+        x = np.asarray(period(x, out["U"], inp.fext[k], p_plant), float).ravel()
         if k % 1000 == 0:
             progress.update(k)
-        if not _plant_ok(x, p_plant, l_idx):
+        if not _plant_ok(x, p_plant):
             return k + 1, "diverged", x
     return n, "ok", x
 
@@ -206,27 +213,26 @@ def _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, p
 def simulate(lib: Library, sc: Scenario, controller: str = "backstepping", *, progress: bool = True,
              inputs: Inputs | None = None, p_plant=None, p_ctl=None) -> Result:
     """Run one scenario with one controller; raise DivergenceError (with the log so far) on divergence."""
-    if controller not in CONTROLLERS:
-        raise ValueError(f"controller {controller!r}; expected one of {CONTROLLERS}")
+    controller = controller_table.lookup(controller).name
     p_plant = np.ascontiguousarray(sc.p_plant() if p_plant is None else p_plant, dtype=float)
     p_ctl = np.ascontiguousarray(sc.p_ctl() if p_ctl is None else p_ctl, dtype=float)
     inp = inputs if inputs is not None else prepare(lib, sc, p_ctl)
     x = np.ascontiguousarray(initial_state(lib, sc, p_plant))
-    xi = np.zeros(2)
+    xi = np.zeros(L.XI.size)
     n_sub, h = sc.n_sub, float(sc.dt_plant)
     columns = list(lib.manifest["log_columns"])
     logbuf = np.zeros((inp.t.size, len(columns)))
     bar = _Progress(f"{sc.name} / {controller}", inp.t.size, progress)
     t0 = time.perf_counter()
     if lib.generated:
-        n_done, status = _run_compiled(lib, CONTROLLERS.index(controller), inp, x, xi, n_sub, h,
+        n_done, status = _run_compiled(lib, controller, inp, x, xi, n_sub, h,
                                        p_plant, p_ctl, logbuf, bar)
     else:
         n_done, status, x = _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, bar)
     wall = time.perf_counter() - t0
     bar.close()
     logbuf = logbuf[:n_done]
-    pos = lib.fkm.batch(q=logbuf[:, 0:2], p=p_plant) if n_done else np.zeros((0, 2))
+    pos = lib.fkm.batch(q=L.STATE.take(L.LOG.take(logbuf, "x"), "q"), p=p_plant) if n_done else np.zeros((0, 2))
     res = Result(controller, sc, inp, logbuf, columns, pos, x.copy(), wall, status)
     if status != "ok":
         t_stop = n_done * sc.dt_control

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from birthsim_models.labels import WORKSPACE_MARGIN_NAMES
+from birthsim_models.layout import WORKSPACE_MARGIN_NAMES
 
 from .errors import WorkspaceError
 

@@ -42,6 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
+from birthsim_models import layout as L
+
 from .. import rtlog
 from ..errors import InfeasibleGainsError, WorkspaceError
 from ..tuning import gains as check_gains
@@ -297,8 +299,7 @@ class ControlLoop:
             return self._ref_cache[1]
         jet, K, dK = self.ref.at(t)
         j = self.lib.joint_reference(pos_jet=jet, p=self.p)
-        qd, vd, ad, jd = j.q_d, j.v_d, j.a_d, j.j_d
-        ref = np.array([qd[0], vd[0], ad[0], jd[0], qd[1], vd[1], ad[1], jd[1], K[0], dK[0], K[1], dK[1]])
+        ref = L.ref_from_jets(j.q_d, j.v_d, j.a_d, j.j_d, np.asarray(K, float), np.asarray(dK, float))
         self._ref_cache = ("moving" if moving else "static", ref, jet[:, 0].copy())
         return ref
 

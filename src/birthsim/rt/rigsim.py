@@ -22,7 +22,6 @@ Every random draw comes from one ``numpy.random.Generator`` seeded by ``RigConfi
 """
 from __future__ import annotations
 
-import ctypes
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -30,18 +29,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from birthsim_models import params as _params
-from birthsim_models.plant import N_STATE
+from birthsim_models import layout as L
 
 from .config import U_SAFE, RigConfig, check_rig
 
-_D = ctypes.POINTER(ctypes.c_double)
-
-
-def bind_plant_advance(lib):
-    """``birthsim_plant_advance`` from the compiled library."""
-    if lib.cdll is None:
-        raise RuntimeError("the rig needs the compiled library (birthsim.load()), not the CasADi path")
-    return lib.cdll.birthsim_plant_advance          # argtypes bound by the loader (loader.DRIVER)
 
 
 class ForceError(ValueError):
@@ -162,19 +153,17 @@ class SimulatedRig:
         self.l = (float(self.p[_params.INDEX["l1"]]), float(self.p[_params.INDEX["l2"]]))
         self.forces = forces or ForceSchedule.parse("none")
         self.rng = np.random.default_rng(cfg.seed)
-        self._advance = bind_plant_advance(lib)
+        if lib.driver is None:
+            raise RuntimeError("the rig needs the compiled library (birthsim.load()), not the CasADi path")
         q0 = np.asarray(lib.ikm(pos=[cfg.x0, cfg.y0], p=self.p), float)
-        # buffers handed to C, allocated once
-        self.x = np.zeros(N_STATE)
-        self.x[0:2] = q0
-        self.x[4:8] = cfg.p0
-        self.x[8:12] = cfg.T0
-        self._U = np.full(4, U_SAFE)
-        self._f = np.zeros(2)
-        self._x_ptr = self.x.ctypes.data_as(_D)
-        self._U_ptr = self._U.ctypes.data_as(_D)
-        self._f_ptr = self._f.ctypes.data_as(_D)
-        self._p_ptr = self.p.ctypes.data_as(_D)
+        # buffers handed to C, allocated once and checked once by the driver
+        self.x = np.zeros(L.STATE.size)
+        self.x[L.STATE["q"]] = q0
+        self.x[L.STATE["P"]] = cfg.p0
+        self.x[L.STATE["T"]] = cfg.T0
+        self._U = np.full(L.VOLTAGES.size, U_SAFE)
+        self._f = np.zeros(L.FORCE.size)
+        self._advance = lib.driver.bind_plant_advance(self.p, self.x, self._U, self._f)
         self.spool = np.full(4, U_SAFE)       # valve spool state, as a set-point (V)
         self.t = 0.0
         self.ticks = 0
@@ -189,10 +178,10 @@ class SimulatedRig:
         self.tr_seq = 0
         self.tr_pose = self._measure_pose()
         self.tr_t = -tr.latency              # the tracker was running before t = 0
-        self.true_pose = np.asarray(lib.fkm(q=self.x[0:2], p=self.p), float)
+        self.true_pose = np.asarray(lib.fkm(q=self.x[L.STATE["q"]], p=self.p), float)
 
     def _measure_pose(self):
-        pose = np.asarray(self.lib.fkm(q=self.x[0:2], p=self.p), float)
+        pose = np.asarray(self.lib.fkm(q=self.x[L.STATE["q"]], p=self.p), float)
         return pose + self.rng.normal(0.0, self.cfg.tracker.noise_rms, 2)
 
     def advance(self, U, n_ticks: int = 1) -> bool:
@@ -210,7 +199,7 @@ class SimulatedRig:
         self._f[:] = self.forces(self.t + 0.5 * dt)
         self.F[:] = self._f
         x_before = self.x.copy()
-        rc = self._advance(n_ticks * self.cfg.n_sub, self.cfg.plant_step, self._p_ptr, self._x_ptr, self._U_ptr, self._f_ptr)
+        rc = self._advance(n_ticks * self.cfg.n_sub, self.cfg.plant_step)
         self.t += dt
         self.ticks += n_ticks
         if rc != 0:
@@ -235,7 +224,7 @@ class SimulatedRig:
 
     def pressure_volts(self) -> np.ndarray:
         ps = self.cfg.pressure
-        v = ps.volts(self.x[4:8], self.P_atm) + self._p_offset + self.rng.normal(0.0, ps.noise_v_rms, 4)
+        v = ps.volts(self.x[L.STATE["P"]], self.P_atm) + self._p_offset + self.rng.normal(0.0, ps.noise_v_rms, 4)
         v = np.clip(v, ps.v_sat_lo, ps.v_sat_hi)
         return np.round(v / ps.lsb_v) * ps.lsb_v
 
@@ -244,5 +233,5 @@ class SimulatedRig:
         return self.pressure_volts(), self.tr_pose.copy(), self.t - self.tr_t, self.tr_seq
 
     def true_cartesian(self) -> np.ndarray:
-        self.true_pose = np.asarray(self.lib.fkm(q=self.x[0:2], p=self.p), float)
+        self.true_pose = np.asarray(self.lib.fkm(q=self.x[L.STATE["q"]], p=self.p), float)
         return self.true_pose

@@ -16,7 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-COLORS = {"backstepping": "tab:blue", "impedance": "tab:red"}
+from birthsim_models import controller_table
+
+COLORS = {c.name: c.color for c in controller_table.CONTROLLERS}   # the controller table's colours
 BOX_MIN = 5          # fewer runs per setting and controller than this: points instead of a box
 PANELS = (("x", "x", "x-only plateaus: error on x"), ("y", "y", "y-only plateaus: error on y"),
           ("xy", "x", "two-axis plateaus: error on x"), ("xy", "y", "two-axis plateaus: error on y"))
