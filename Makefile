@@ -5,11 +5,12 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 VALVE_MAP ?= data/valve/mpye5_m5_010b_synthetic.csv
 
-.PHONY: setup codegen codegen-check valve-map test run verify bench sweep clean help
+.PHONY: setup codegen codegen-check valve-map test lint run verify bench sweep clean help
 
 help:
 	@echo "make run       set up, generate, compile, simulate the paper's scenarios (tables, figures in runs/)"
-	@echo "make test      set up, generate, compile, run the test suite"
+	@echo "make test      set up, generate, compile, lint (ruff), run the test suite"
+	@echo "make lint      ruff over the whole tree (zero findings required)"
 	@echo "make codegen   emit C into generated/ and compile build/lib/libbirthsim_<hash>.so"
 	@echo "make verify    audit the paper's printed equations (runs/verify/report.md)"
 	@echo "make bench     benchmarks (results in bench/results.json and bench/results.txt)"
@@ -18,7 +19,7 @@ help:
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet -e ".[test]"
+	$(PY) -m pip install --quiet -e ".[symbolic,distributed,test]"
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -32,8 +33,11 @@ codegen-check: $(STAMP)
 valve-map: $(STAMP)
 	$(PY) -m birthsim_codegen.valve_map
 
-test: codegen
+test: codegen lint
 	$(PY) -m pytest -q
+
+lint: $(STAMP)
+	$(PY) -m ruff check .
 
 run: codegen
 	$(PY) -m birthsim.run --generated

@@ -249,7 +249,8 @@ CONTROLLER_OUTPUTS = {"U": layout.VOLTAGES, "xi_dot": layout.XI, "z": layout.Z, 
                       "q_req": layout.QREQ, "q_sat": layout.QSAT, "gains": layout.GAINS}
 
 
-SPECS: tuple[Spec, ...] = (
+# The functions of the models; the controllers follow, one per entry of the controller table.
+MODEL_SPECS: tuple[Spec, ...] = (
     Spec("fkm", "3, 10", "forward kinematics q -> pos", _fkm),
     Spec("ikm", "4, 10", "inverse kinematics pos -> q", _ikm),
     Spec("jacobian", "65", "J[i, j] = d pos_i / d q_j", _jacobian),
@@ -276,9 +277,15 @@ SPECS: tuple[Spec, ...] = (
     Spec("gain_tuning", "63, 64, 67", "C1, C2, C5, C6 from K_cart, B_cl", _gain_tuning),
     Spec("closed_loop_from_gains", "60, 62", "K_cl, B_cl from the gains", _cl_from_gains),
     Spec("joint_reference", "4, 22", "joint references and 3 derivatives from a Cartesian jet", _joint_reference),
-) + tuple(Spec(e.name, e.source, f"the {e.display} controller", _controller(e)) for e in controller_table.CONTROLLERS)
+)
+
+
+def specs() -> tuple[Spec, ...]:
+    """Every generated function: the models' and one per controller of the table (read now)."""
+    return MODEL_SPECS + tuple(Spec(e.name, e.source, f"the {e.display} controller", _controller(e))
+                               for e in controller_table.CONTROLLERS)
 
 
 def build_all(table: valve_model.ValveTable) -> list[tuple[Spec, ca.Function]]:
     c = Context(table)
-    return [(s, s.build(c)) for s in SPECS]
+    return [(s, s.build(c)) for s in specs()]

@@ -452,14 +452,19 @@ def check_fresh(manifest: dict, folder: Path = provenance.GENERATED) -> None:
                                 "CasADi version): run `make codegen`")
 
 
-def load(generated: bool = True, manifest_path: Path = provenance.MANIFEST, check: bool = True) -> Library:
-    """The generated functions: compiled (default) or through CasADi (``generated=False``)."""
+def load(generated: bool = True, manifest_path: Path = provenance.MANIFEST, check: bool = True,
+         library: Path | None = None) -> Library:
+    """The generated functions: compiled (default) or through CasADi (``generated=False``).
+
+    ``manifest_path`` names the generated folder (its ``manifest.json``); ``library`` the
+    compiled library (default: ``build/lib/libbirthsim_<hash>.so`` of the manifest's hash).
+    """
     manifest = read_manifest(manifest_path)
     if check:
         check_fresh(manifest, Path(manifest_path).parent)
     defaults = _params.defaults()
     if generated:
-        path = provenance.library_path(manifest["content_hash"])
+        path = Path(library) if library is not None else provenance.library_path(manifest["content_hash"])
         if not path.exists():
             raise StaleLibraryError(f"compiled library {path} not found: run `make codegen`")
         lib = ctypes.CDLL(str(path))

@@ -43,7 +43,7 @@ _INPUTS = {
 def function(name: str) -> ca.Function:
     """The registry's function ``name`` (built without a valve table: none of those used needs one)."""
     from birthsim_codegen import registry
-    specs = {s.name: s for s in registry.SPECS}
+    specs = {s.name: s for s in registry.specs()}
     if name not in specs:
         raise KeyError(f"the product's registry has no function {name!r}")
     return specs[name].build(registry.Context(None))
