@@ -92,7 +92,16 @@ def impedance(table: valve.ValveTable, meas, ref, sched, xi, P: ParamView, p):
       friction holds the pistons short of F/K_cl during the slow end of each disturbance
       plateau and the measured stiffness of Table 4 comes out 10-70 % high, where the
       paper finds the two controllers alike (section 7.2);
-      with K_cl_i from eq. (67) at the reference position and B_cl_i from the schedule;
+      with K_cl_i from eq. (67) evaluated at the measured position (y1, y2) and B_cl_i
+      from the schedule.  The paper writes the joint stiffnesses as K_cl(y1, y2) through
+      J(y1, y2) (eqs. 65, 67); evaluated at the reference instead, the controller is a
+      joint spring of fixed stiffness and under the diagonal load of Table 4 (the arm
+      r2 = y2 + k2 shortened by about 30 mm at 50 N) the tangential Cartesian stiffness
+      grows as 1/r2^2, which turns the paper's diagonal E_y of -10.06 % into about +9.5 %.
+      Evaluated at the measured position, K_cl1(q) ~ K_cly r2^2 (dtheta1/dy1)^2 follows the
+      arm and the diagonal plateau comes out as the paper prints it (docs/findings.md).
+      The logged ``gains`` are C1, C2, C5, C6 at the reference (used by no law here; kept
+      for the log) and the K_cl1, K_cl2 actually applied;
     - inner pneumatic force loop through the A-T transform: PI on the force error with the
       compression term of (16) compensated, no feedforward of dF_di/dt (that is what makes
       it linear)::
@@ -107,8 +116,8 @@ def impedance(table: valve.ValveTable, meas, ref, sched, xi, P: ParamView, p):
     s = _Symbols()
     Xdot = cm.rhs(s.X, s.U, P)
     X = cm.state_from_measurements(meas, P)
-    _, K_cl, _ = scheduled_gains(ref, sched, P)
     q = ca.vertcat(meas[0], meas[1])
+    K_cl = ca.vertcat(*tuning.joint_stiffness(q, sched[0:2], P))      # eq. (67) at the measured (y1, y2)
     G = dynamics.gravity(q, P)
     Fext1 = P.P_atm * (P.S_p1 - P.S_n1)
     Fext2 = P.P_atm * (P.S_p2 - P.S_n2)
