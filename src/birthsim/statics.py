@@ -1,0 +1,211 @@
+"""Static equilibrium of each controller under a constant end-effector force (Table 4).
+
+Once a disturbance plateau has settled, velocities are zero, the force loops' integrators
+have driven F_pneu_i to the force each controller asks for, and the plant's friction
+(tanh(v / v_sgn), eq. 9) is zero.  Eq. (5) then reduces to the joint force balance
+
+    f_pneu(q) + J(q)^T F - G(q) = 0,        F = (F_ex, F_ey)           (5), (9), (66)
+
+with the controller's static force law f_pneu_i(q) = F_pneu_i - F_pext_i:
+
+- **impedance** (models/controllers.py): f_pneu = G(q) - K_cl(q) (q - q_d), where
+  K_cl(q) is eq. (67) at the measured position; gravity and friction are compensated,
+  so the springs alone carry J(q)^T F.
+- **backstepping** (section 5): at rest F*_pneu2 = F_pext2 - M (1 + C1 C2) z1 and
+  F*_pneu1 = F_pext1 + G1_m(q) - m1(q) (1 + C5 C6) z5: the control model's inertia
+  m1(q) = 1/M11 of eq. (18) is taken at the measured position while C5, C6 come from
+  m1(q_d) (eq. 63 at the reference), so the joint-1 spring is K_cl1 m1(q) / m1(q_d)
+  (eq. 60 evaluated at q with the reference's gains); the control model's gravity G_m
+  of eq. (18) has G2 = 0, so the weight M g cos(theta1) on cylinder 2 is carried by
+  the joint-2 spring (a rest offset).
+
+Two variants that no simulated controller implements, kept to explain Table 4
+(docs/findings.md):
+
+- **impedance_at_reference**: the impedance controller with eq. (67) evaluated at the
+  reference position (a joint spring of fixed stiffness), the design used before the
+  paper's K_cl(y1, y2) was followed; it explains the earlier diagonal plateaus' sign.
+- **impedance_model_gravity**: the impedance controller compensating the control model's
+  gravity (18) (G2 = 0) instead of G(q) of eq. (9); Fig. 7 is not in the text, and this
+  is one reading under which the paper's impedance x rows equal its backstepping rows.
+
+Every term is evaluated with the compiled library's functions (jacobian, gravity,
+gain_tuning, closed_loop_from_gains, control_model_rhs, fkm, ikm); no CasADi.  The
+displacement is measured as :func:`birthsim.metrics.stiffness` measures it: from the
+reference position (x_cd, y_cd), not from the rest position, and the error is eq. (B.1),
+E = (F / d - K_set) / K_set per loaded axis.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import optimize
+
+from birthsim_models import params as _params
+
+from . import tuning
+from .loader import Library
+
+# controller -> (joint springs, gravity in the force reference):
+#   springs "eq67_q": eq. (67) at the measured q; "eq67_qd": eq. (67) at the reference q_d;
+#           "eq60_q": eq. (60) at q with the gains (63) of q_d (the backstepping's F*_pneu);
+#   gravity "G": G(q) of eq. (9) compensated; "G18": the control model's G of eq. (18).
+MODELS = {"backstepping": ("eq60_q", "G18"), "impedance": ("eq67_q", "G"),
+          "impedance_at_reference": ("eq67_qd", "G"), "impedance_model_gravity": ("eq67_q", "G18")}
+CONTROLLERS = tuple(MODELS)
+# Equilibrium residual accepted from the root finder (N): 1e-9 N on springs of 1e3 N/m
+# is 1e-12 m, far below the 1e-6 m (0.003 % of a 33 mm plateau) that matters here.
+RESIDUAL_TOL_N = 1e-9
+
+
+@dataclass
+class Equilibrium:
+    """One static equilibrium (SI units; joint order (y1, y2), Cartesian (x, y))."""
+    controller: str
+    F: np.ndarray                # (F_ex, F_ey) N
+    K_set: np.ndarray            # (K_clx, K_cly) N/m
+    q_d: np.ndarray              # reference joint position
+    q: np.ndarray                # loaded equilibrium
+    q_rest: np.ndarray           # equilibrium without force
+    pos_ref: np.ndarray          # reference end-effector position
+    pos: np.ndarray              # loaded end-effector position (fkm of the plant)
+    pos_rest: np.ndarray
+    K_joint: np.ndarray          # the controller's joint springs at the loaded q (N/m)
+    G_uncomp: np.ndarray         # gravity the controller leaves to its springs at q (N)
+
+    @property
+    def d(self) -> np.ndarray:
+        """Displacement from the reference (m): what eq. (B.1) divides by in the simulation."""
+        return self.pos - self.pos_ref
+
+    @property
+    def d_from_rest(self) -> np.ndarray:
+        return self.pos - self.pos_rest
+
+    def K_meas(self, axis: int) -> float | None:
+        """Eq. (B.1): F / d on a loaded axis (0 = x, 1 = y); None if the axis is not loaded."""
+        return None if self.F[axis] == 0 else float(self.F[axis] / self.d[axis])
+
+    def err_pct(self, axis: int) -> float | None:
+        """Eq. (B.1): (K_meas - K_set) / K_set in percent; None if the axis is not loaded."""
+        K = self.K_meas(axis)
+        return None if K is None else 100.0 * (K - self.K_set[axis]) / self.K_set[axis]
+
+
+class StaticLaw:
+    """The static force law of one controller: joint springs about q_d plus the gravity it compensates."""
+
+    def __init__(self, lib: Library, controller: str, q_d, K_cart, B_cl, p_ctl, p_plant):
+        if controller not in CONTROLLERS:
+            raise ValueError(f"controller {controller!r}; expected one of {CONTROLLERS}")
+        self.lib, self.controller, self.q_d = lib, controller, q_d
+        self.spring_kind, self.gravity_kind = MODELS[controller]
+        self.K_cart, self.B_cl, self.p_ctl, self.p_plant = K_cart, B_cl, p_ctl, p_plant
+        # eq. (63) at the reference (refused if eq. (64) is violated); only C1 C2 and
+        # C5 C6 enter the statics, and they do not depend on B_cl where (64) holds
+        self.g_ref = tuning.gains(lib, q_d, K_cart, B_cl, p=p_ctl, what=f"statics of {controller}")
+        self.C_ref = np.array([self.g_ref.C1, self.g_ref.C2, self.g_ref.C5, self.g_ref.C6], float)
+
+    def springs(self, q) -> np.ndarray:
+        """(K_1(q), K_2(q)): the joint stiffness the controller applies at position q (N/m)."""
+        if self.spring_kind == "eq67_q":                        # eq. (67) at the measured q
+            g = self.lib.gain_tuning(q=q, K_cart=self.K_cart, B_cl=self.B_cl, p=self.p_ctl)
+            return np.array([g.K_cl1, g.K_cl2], float)
+        if self.spring_kind == "eq67_qd":                       # eq. (67) at q_d
+            return np.array([self.g_ref.K_cl1, self.g_ref.K_cl2], float)
+        # backstepping: eq. (60) at q with the gains of q_d (m1(q) (1 + C5 C6), M (1 + C1 C2))
+        return np.asarray(self.lib.closed_loop_from_gains(q=q, C=self.C_ref, p=self.p_ctl).K_cl, float)
+
+    def model_gravity(self, q) -> np.ndarray:
+        """The gravity the controller puts into its force reference at q (N)."""
+        if self.gravity_kind == "G":
+            return np.asarray(self.lib.gravity(q=q, p=self.p_ctl), float)          # G(q) of eq. (9)
+        # the control model's gravity (18): dv/dt of the control model at rest with
+        # F_pneu = F_pext is -G_m / M_ii; its slope in F_pneu is 1 / M_ii
+        # F_pext_i = P_atm (S_pi - S_ni) of eq. (8): the chambers at P_atm give F_pneu = F_pext
+        P_atm = self.p_ctl[_params.INDEX["P_atm"]]
+        Fext = np.asarray(self.lib.f_pneu(P=np.full(4, P_atm), p=self.p_ctl).F_pext, float)
+        X = np.array([q[1], 0.0, Fext[1], 0.0, q[0], 0.0, Fext[0], 0.0])
+        zero_u, zero_sgn = np.zeros(4), np.zeros(2)
+        a = self.lib.control_model_rhs(X=X, u=zero_u, sgn=zero_sgn, p=self.p_ctl)
+        X1 = X.copy()
+        X1[[2, 6]] += 1.0                                      # +1 N on both F_pneu
+        b = self.lib.control_model_rhs(X=X1, u=zero_u, sgn=zero_sgn, p=self.p_ctl)
+        inv_m = np.array([b[5] - a[5], b[1] - a[1]])          # 1/M11, 1/M22 of (18)
+        return -np.array([a[5], a[1]]) / inv_m
+
+    def f_pneu(self, q) -> np.ndarray:
+        """F_pneu_i - F_pext_i that the controller asks for at rest at q (N)."""
+        q = np.asarray(q, float)
+        return self.model_gravity(q) - self.springs(q) * (q - self.q_d)
+
+    def residual(self, q, F) -> np.ndarray:
+        """f_pneu(q) + J(q)^T F - G(q) (N): zero at a static equilibrium of eq. (5)."""
+        J = np.asarray(self.lib.jacobian(q=q, p=self.p_plant), float)
+        G = np.asarray(self.lib.gravity(q=q, p=self.p_plant), float)
+        return self.f_pneu(q) + J.T @ F - G
+
+    def solve(self, F, q0) -> np.ndarray:
+        """The q where :meth:`residual` vanishes under F, from the first guess q0 (scipy's hybrid Powell)."""
+        sol = optimize.root(lambda q: self.residual(q, F), q0, method="hybr", tol=1e-14)
+        r = self.residual(sol.x, F)
+        if np.max(np.abs(r)) > RESIDUAL_TOL_N:
+            raise RuntimeError(f"statics of {self.controller}: no equilibrium found for F = {F} N "
+                               f"({sol.message}; residual {r} N above {RESIDUAL_TOL_N} N)")
+        return sol.x
+
+
+def equilibrium(lib: Library, controller: str, pos_ref, F, K_cart, B_cl=(250.0, 500.0),
+                p_ctl=None, p_plant=None) -> Equilibrium:
+    """The static equilibrium of ``controller`` at reference ``pos_ref`` = (x_cd, y_cd) (m)
+    under the Cartesian force ``F`` = (F_ex, F_ey) (N) with the schedule ``K_cart`` =
+    (K_clx, K_cly) (N/m).
+
+    ``B_cl`` = (B_cl1, B_cl2) only has to satisfy eq. (64) (the gains are refused
+    otherwise); the equilibrium does not depend on it.  ``p_ctl`` is the controller's
+    parameter vector (springs, compensated gravity, reference joints q_d = ikm(pos_ref)),
+    ``p_plant`` the plant's (Jacobian, gravity, measured position); both default to the
+    library's defaults.
+    """
+    p_ctl = _params.defaults() if p_ctl is None else np.asarray(p_ctl, float)
+    p_plant = p_ctl if p_plant is None else np.asarray(p_plant, float)
+    pos_ref = np.asarray(pos_ref, float).reshape(2)
+    F = np.asarray(F, float).reshape(2)
+    K_cart = np.asarray(K_cart, float).reshape(2)
+    B_cl = np.asarray(B_cl, float).reshape(2)
+    q_d = np.asarray(lib.ikm(pos=pos_ref, p=p_ctl), float)
+    m = StaticLaw(lib, controller, q_d, K_cart, B_cl, p_ctl, p_plant)
+    q_rest = m.solve(np.zeros(2), q_d)
+    # first guess: the joint springs at the reference under J(q_d)^T F (eq. 68)
+    J_d = np.asarray(lib.jacobian(q=q_d, p=p_plant), float)
+    q = m.solve(F, q_rest + (J_d.T @ F) / m.springs(q_d))
+    fk = lambda qq: np.asarray(lib.fkm(q=qq, p=p_plant), float)
+    G_uncomp = np.asarray(lib.gravity(q=q, p=p_plant), float) - m.model_gravity(q)
+    return Equilibrium(controller, F, K_cart, q_d, q, q_rest, pos_ref, fk(q), fk(q_rest),
+                       m.springs(q), G_uncomp)
+
+
+def scenario_plateaus(lib: Library, sc, controller: str) -> list[dict]:
+    """The static prediction of every disturbance plateau of scenario ``sc``, in the order
+    and with the keys of :func:`birthsim.metrics.stiffness` (direction, K_set_x, K_set_y,
+    F_x, F_y, dx_mm, dy_mm, K_meas_x, K_meas_y, err_x_pct, err_y_pct).
+
+    The reference must be constant (``reference.type = "constant"``), as in section 7.2.
+    """
+    from . import signals
+
+    ref = sc.data["reference"]
+    if ref["type"] != "constant":
+        raise ValueError(f"{sc.source}: statics need a constant reference, not {ref['type']!r}")
+    t = np.arange(sc.n_periods) * sc.dt_control
+    _, plateaus = signals.force(sc, t)
+    out = []
+    for pl in plateaus:
+        eq = equilibrium(lib, controller, (ref["x"], ref["y"]), (pl.F_x, pl.F_y), (pl.K_set_x, pl.K_set_y),
+                         (pl.B_cl1, pl.B_cl2), p_ctl=sc.p_ctl(), p_plant=sc.p_plant())
+        out.append({"index": pl.index, "direction": pl.direction, "K_set_x": pl.K_set_x, "K_set_y": pl.K_set_y,
+                    "F_x": pl.F_x, "F_y": pl.F_y, "dx_mm": 1e3 * eq.d[0], "dy_mm": 1e3 * eq.d[1],
+                    "K_meas_x": eq.K_meas(0), "K_meas_y": eq.K_meas(1),
+                    "err_x_pct": eq.err_pct(0), "err_y_pct": eq.err_pct(1), "equilibrium": eq})
+    return out
