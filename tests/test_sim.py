@@ -14,10 +14,18 @@ SHORT = ["duration=1.5", "settle=0.1", "force.y_on=0.2", "force.x_on=0.6", "forc
 
 
 @pytest.fixture(scope="module")
-def disturbance_period(lib):
-    """The first 10 s period of the disturbance scenario (section 7.2), both controllers."""
-    sc = scenario.load("disturbance", ["duration=10"])
+def disturbance_periods(lib):
+    """Periods 1-3 of the disturbance scenario (section 7.2: K_cl 1500, 2250, 3000 N/m with
+    B_cl1 = 250, B_cl2 = 500 N s/m, the periods of the paper's Table 4), both controllers."""
+    sc = scenario.load("disturbance", ["duration=30"])
     return {c: sim.simulate(lib, sc, c, progress=False) for c in sim.CONTROLLERS}
+
+
+@pytest.fixture(scope="module")
+def tracking_runs(lib):
+    """The tracking scenario of section 7.1 as docs/findings.md runs it (30 s, errors after 2 s)."""
+    sc = scenario.load("tracking")
+    return {c: metrics.tracking(lib, sim.simulate(lib, sc, c, progress=False)) for c in sim.CONTROLLERS}
 
 
 @pytest.mark.parametrize("controller", sim.CONTROLLERS)
@@ -51,38 +59,85 @@ def test_controller_sees_only_measurements(lib):
     assert not np.array_equal(r1.log[-1, :12], r2.log[-1, :12])      # ... while the plant differs
 
 
+# Table 4's single-axis plateaus, periods 1-3, largest |E| over K_cl = 1500, 2250, 3000 N/m
+# as measured by `python -m birthsim.run --generated --scenario disturbance --quiet
+# --no-figures --out /tmp/d` (tables.txt): backstepping y 0.46/0.17/0.09, x 0.62/0.60/0.59 %;
+# impedance y 0.82/0.31/0.17, x 0.02/0.00/0.00 %.  The paper: |E| <= 1.09 %.
+SINGLE_AXIS_MEASURED_PCT = {("backstepping", "y"): 0.46, ("backstepping", "x"): 0.62,
+                            ("impedance", "y"): 0.82, ("impedance", "x"): 0.02}
+# Margin: the 0.3 point by which a settled simulated plateau may differ from its static
+# equilibrium (tests/test_statics.py); a drift beyond it is a change of the controller.
+TABLE4_MARGIN_PCT = 0.3
+
+
 @pytest.mark.parametrize("controller", sim.CONTROLLERS)
-def test_single_axis_stiffness_close_to_setpoint(disturbance_period, controller):
-    """Table 4: single-axis plateaus within a few percent of K_set (paper: |E| <= 1.1 %)."""
-    st = metrics.stiffness(disturbance_period[controller])
-    assert [e["direction"] for e in st] == ["y", "xy", "x"]
-    y, xy, x = st
-    assert y["K_set_y"] == 1500 and x["K_set_x"] == 1500
-    assert abs(y["err_y_pct"]) < 3.0
-    assert abs(x["err_x_pct"]) < 3.0
-    assert y["err_x_pct"] is None and x["err_y_pct"] is None          # axis not loaded
-    # displacement about F/K: 50 N / 1500 N/m = 33 mm (Table 4: 33.08 mm, -33 mm)
-    assert y["dy_mm"] == pytest.approx(33.3, abs=1.5)
-    assert x["dx_mm"] == pytest.approx(-33.3, abs=1.5)
+def test_single_axis_stiffness_close_to_setpoint(disturbance_periods, controller):
+    """Table 4: single-axis plateaus within the measured errors plus TABLE4_MARGIN_PCT."""
+    st = metrics.stiffness(disturbance_periods[controller])
+    assert [e["direction"] for e in st] == ["y", "xy", "x"] * 3
+    for y, x, K in zip(st[0::3], st[2::3], (1500.0, 2250.0, 3000.0)):
+        assert y["K_set_y"] == K and x["K_set_x"] == K
+        assert y["settled"] and x["settled"]
+        assert abs(y["err_y_pct"]) <= SINGLE_AXIS_MEASURED_PCT[controller, "y"] + TABLE4_MARGIN_PCT, y
+        assert abs(x["err_x_pct"]) <= SINGLE_AXIS_MEASURED_PCT[controller, "x"] + TABLE4_MARGIN_PCT, x
+        assert y["err_x_pct"] is None and x["err_y_pct"] is None          # axis not loaded
+        # the errors above fix the size; this checks sign and unit (mm): d = F / K (F_y > 0, F_x < 0)
+        assert y["F_y"] > 0 > x["F_x"]
+        assert y["dy_mm"] == pytest.approx(1e3 * y["F_y"] / K, rel=0.02)
+        assert x["dx_mm"] == pytest.approx(1e3 * x["F_x"] / K, rel=0.02)
 
 
-def test_diagonal_plateau_shows_larger_error(disturbance_period):
-    """Section 7.2: the non-diagonal joint stiffness (eq. 67) makes the diagonal plateau worse.
+# The paper's diagonal E_y (Table 4, K_cl = 1500, 2250, 3000 N/m).
+PAPER_DIAGONAL_EY_PCT = {"backstepping": (-9.30, -6.00, -4.76), "impedance": (-10.06, -6.83, -4.76)}
+# Measured (the command above): backstepping -9.70/-6.44/-4.80, impedance -9.07/-6.27/-4.75 %,
+# 0.04-0.99 point from the paper (largest: impedance at 1500 N/m); the bound is the largest
+# difference plus TABLE4_MARGIN_PCT.
+DIAGONAL_VS_PAPER_PCT = 0.99 + TABLE4_MARGIN_PCT
 
-    Table 4 (backstepping, K = 1500 N/m): E_y = -9.30 % on the diagonal versus 0.77 % alone.
+
+@pytest.mark.parametrize("controller", sim.CONTROLLERS)
+def test_diagonal_plateau_shows_larger_error(disturbance_periods, controller):
+    """Section 7.2: the diagonal plateau's E_y is negative and larger than the single-axis one.
+
+    The paper names the non-diagonal joint stiffness of eq. (67); for K_clx = K_cly those
+    terms vanish (tests/test_statics.py).  The mechanism is static and geometric: at the
+    loaded pose the arm has turned into F_ex, whose tangential part adds to F_ey
+    (birthsim.statics predicts every plateau, docs/findings.md explains it).
     """
-    y, xy, x = metrics.stiffness(disturbance_period["backstepping"])
-    assert abs(xy["err_y_pct"]) > 3 * abs(y["err_y_pct"])
-    assert xy["err_y_pct"] == pytest.approx(-9.3, abs=2.0)
+    st = metrics.stiffness(disturbance_periods[controller])
+    for y, xy, paper in zip(st[0::3], st[1::3], PAPER_DIAGONAL_EY_PCT[controller]):
+        assert xy["err_y_pct"] < 0
+        assert abs(xy["err_y_pct"]) > 3 * abs(y["err_y_pct"])
+        assert xy["err_y_pct"] == pytest.approx(paper, abs=DIAGONAL_VS_PAPER_PCT)
 
 
-def test_pneumatic_stiffness_follows_reference(lib):
-    sc = scenario.load("tracking", ["duration=8", "settle=2"])
-    for c in sim.CONTROLLERS:
-        tr = metrics.tracking(lib, sim.simulate(lib, sc, c, progress=False))
-        # K_pneud is 2000-6000 N/m (cylinder 1) and 1000-3000 N/m (cylinder 2)
-        assert tr["rms_kpneu1"] < 50.0 and tr["rms_kpneu2"] < 50.0
-        assert tr["rms_x_mm"] < 3.0 and tr["rms_y_mm"] < 3.0
+# Tracking errors of `python -m birthsim.run --generated --scenario tracking --quiet
+# --no-figures --out /tmp/t` (summary.json, 30 s, after 2 s): position rms (mm) and
+# pneumatic stiffness rms (N/m).  The run is deterministic (bit-identical on one build);
+# +/- 10 % admits other compilers and small model refinements, while the earlier bound
+# (3 mm, 3 times the backstepping's x error) let a 3x regression pass.
+TRACKING_MEASURED = {
+    "backstepping": {"rms_x_mm": 0.955, "rms_y_mm": 0.156, "rms_kpneu1": 2.75, "rms_kpneu2": 12.43},
+    "impedance": {"rms_x_mm": 0.0453, "rms_y_mm": 0.107, "rms_kpneu1": 2.79, "rms_kpneu2": 5.58},
+}
+TRACKING_REL_TOL = 0.10
+
+
+@pytest.mark.parametrize("controller", sim.CONTROLLERS)
+def test_tracking_errors_near_measured(tracking_runs, controller):
+    """Fig. 8: position and K_pneu tracking errors within 10 % of the values measured."""
+    tr = tracking_runs[controller]
+    for key, value in TRACKING_MEASURED[controller].items():
+        assert tr[key] == pytest.approx(value, rel=TRACKING_REL_TOL), (key, tr[key])
+
+
+def test_backstepping_tracking_loss_is_mainly_on_x(tracking_runs):
+    """docs/findings.md: the backstepping's rms error is 21 times the impedance's on x and
+    1.5 times on y (measured above); the claim checked is the ordering, x's ratio more than
+    5 times y's (measured: 14 times)."""
+    bs, imp = tracking_runs["backstepping"], tracking_runs["impedance"]
+    ratio_x, ratio_y = bs["rms_x_mm"] / imp["rms_x_mm"], bs["rms_y_mm"] / imp["rms_y_mm"]
+    assert ratio_x > 5 * ratio_y, (ratio_x, ratio_y)
 
 
 def test_unknown_scenario_key_is_named():

@@ -4,15 +4,25 @@
   exists row by row, NOTES 2);
 - at 5 V (mid position, flow blocked: Festo, NOTES 2) the net flow is leakage only;
 - valve_voltage inverts valve_flow within what the valve can deliver at that pressure
-  and saturates a request outside it (q_sat).
+  and saturates a request outside it (q_sat);
+- at Festo's nominal condition the map delivers the catalogue's standard nominal flow.
 """
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from birthsim_models import params
 from conftest import assert_close
 
+# Festo MPYE-5-M5-010-B (NOTES 2): standard nominal flow 100 l/min +/- 10 %, measured at
+# p1 = 6 bar gauge (7 bar abs) with a 1 bar pressure drop, given at DIN 1343 normal
+# conditions: 0 degC, 1.01325 bar, where dry air has rho_n = 1.293 kg/m^3.
+FESTO_QN_L_MIN = 100.0
+FESTO_QN_TOL = 0.10
+FESTO_P1_PA, FESTO_DP_PA = 7.0e5, 1.0e5           # absolute supply, pressure drop
+DIN1343_P_PA, DIN1343_T_K, DIN1343_RHO = 101325.0, 273.15, 1.293
+U_FULL = 10.0                                     # V, full opening towards the working port
 U_FINE = np.linspace(0.0, 10.0, 4001)          # 2.5 mV, 20 points per cell of the 0.05 V map grid
 P_ROWS = [1.0e5, 1.013e5, 1.5e5, 2.0e5, 3.33e5, 4.0e5, 5.0e5, 6.0e5, 6.9e5, 7.0e5]
 
@@ -84,3 +94,25 @@ def test_voltage_saturates_outside_the_deliverable_range(lib, rng, factor, U_exp
     inv = lib.valve_voltage.batch(q_m=q, P=Pc)
     assert_close(inv.q_sat, bound, rtol=1e-9, scale=q_max - q_min, what=f"q_sat = {side}")
     assert np.all(np.abs(inv.U - U_expected) <= 1e-9), f"saturated voltage {inv.U[np.abs(inv.U - U_expected) > 1e-9]}"
+
+
+def test_nominal_flow_at_festo_condition(lib):
+    """10 V, supply 7 bar abs into a chamber at 6 bar abs: Festo's 100 l/min (DIN 1343) +/- 10 %.
+
+    100 l/min at rho_n = 1.293 kg/m^3 is 2.155 g/s.  The map's net chamber flow there is
+    2.121 g/s = 98.4 l/min (-1.6 %): the open filling edge gives +2.3 % (C_max of NOTES 2,
+    scaled from the 1/4 size data) and the closed exhausting edge leaks -3.9 % (C_leak,
+    NOTES 2).  Festo's own +/- 10 % covers both, so the bound is the catalogue's.  (In
+    ISO 6358 reference units, rho_0 = 1.185 kg/m^3 at 20 degC, the same flow reads
+    107 l/min: the catalogue figure is DIN 1343, not ISO 6358's reference.)
+    """
+    # the map's supply is Festo's test supply (the default map's synthesis parameter)
+    synth = {q.name: q.default for q in params.VALVE_SYNTH}
+    assert synth["P_s"] == FESTO_P1_PA
+    # DIN 1343's density is that of air (r of Table 3) at its normal state, to 0.1 %
+    r = params.BY_NAME["r"].default
+    assert DIN1343_RHO == pytest.approx(DIN1343_P_PA / (r * DIN1343_T_K), rel=1e-3)
+    q_nominal = FESTO_QN_L_MIN * 1e-3 / 60.0 * DIN1343_RHO          # kg/s
+    q_map = flow_at(lib, [U_FULL], FESTO_P1_PA - FESTO_DP_PA)[0]
+    assert abs(q_map / q_nominal - 1) <= FESTO_QN_TOL, \
+        f"map {q_map * 1e3:.4f} g/s = {q_map / DIN1343_RHO * 60e3:.1f} l/min (DIN 1343), Festo {q_nominal * 1e3:.4f} g/s"
