@@ -37,6 +37,7 @@ E = (F / d - K_set) / K_set per loaded axis.
 """
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -209,3 +210,85 @@ def scenario_plateaus(lib: Library, sc, controller: str) -> list[dict]:
                     "K_meas_x": eq.K_meas(0), "K_meas_y": eq.K_meas(1),
                     "err_x_pct": eq.err_pct(0), "err_y_pct": eq.err_pct(1), "equilibrium": eq})
     return out
+
+
+def describe(lib: Library, eq: Equilibrium, p=None) -> dict:
+    """The quantities that explain an equilibrium, at the reference and at the loaded pose.
+
+    Arm r2 = y2 + k2 (mm), theta1 (deg, eq. 2); the force's radial and tangential parts
+    F_r = F . J[:, 1] (J's second column is the unit radial vector) and
+    F_t = F . J[:, 0] / |J[:, 0]|; the joint forces J^T F (eq. 66); the joint springs;
+    eq. (67) at the loaded pose; the gravity left to the springs.
+    """
+    p = _params.defaults() if p is None else np.asarray(p, float)
+    k2 = p[_params.INDEX["k2"]]
+    out = {}
+    for name, q in (("ref", eq.q_d), ("loaded", eq.q)):
+        J = np.asarray(lib.jacobian(q=q, p=p), float)
+        out[name] = {"r2_mm": 1e3 * (q[1] + k2), "theta1_deg": float(np.degrees(lib.passive_joints(q=q, p=p)[0])),
+                     "F_r": float(eq.F @ J[:, 1]), "F_t": float(eq.F @ J[:, 0] / np.linalg.norm(J[:, 0])),
+                     "JtF": J.T @ eq.F}
+    g = lib.gain_tuning(q=eq.q, K_cart=eq.K_set, B_cl=np.zeros(2), p=p)    # K_cl1, K_cl2 (67) need no B_cl
+    out["K_joint"] = eq.K_joint
+    out["eq67_at_loaded"] = np.array([g.K_cl1, g.K_cl2], float)
+    out["G_uncomp"] = eq.G_uncomp
+    return out
+
+
+def main(argv=None) -> int:
+    """``python -m birthsim.statics``: the static model's Table 4, optionally next to the simulation."""
+    import argparse
+
+    from . import load, metrics, scenario, sim
+    from .errors import ScenarioError
+
+    ap = argparse.ArgumentParser(prog="python -m birthsim.statics", description=main.__doc__)
+    ap.add_argument("--scenario", default="disturbance", help="a scenario with a constant reference (default: %(default)s)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override, as in birthsim.run")
+    ap.add_argument("--controller", action="append", choices=CONTROLLERS,
+                    help="repeatable (default: backstepping and impedance)")
+    ap.add_argument("--simulate", action="store_true",
+                    help="also simulate (compiled library) and print the simulated error and the difference")
+    ap.add_argument("--detail", action="store_true", help="print the mechanism quantities of each diagonal plateau")
+    args = ap.parse_args(argv)
+    try:
+        sc = scenario.load(args.scenario, args.set)
+    except ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    lib = load()
+    worst = 0.0
+    for ctl in args.controller or list(sim.CONTROLLERS):
+        pred = scenario_plateaus(lib, sc, ctl)
+        meas = metrics.stiffness(sim.simulate(lib, sc, ctl, progress=False)) if args.simulate and ctl in sim.CONTROLLERS \
+            else [None] * len(pred)
+        print(f"\n{ctl}: eq. (B.1) errors, %" + ("  (model | simulation | difference)" if meas[0] else "  (model)"))
+        for p_, m_ in zip(pred, meas):
+            for ax in "xy":
+                e = p_[f"err_{ax}_pct"]
+                if e is None:
+                    continue
+                line = (f"  plateau {p_['index']:2d} {p_['direction']:>2s} {ax}  K_set {p_[f'K_set_{ax}']:6.0f}  "
+                        f"F = ({p_['F_x']:g}, {p_['F_y']:g}) N  d {p_[f'd{ax}_mm']:8.3f} mm  E {e:7.3f}")
+                if m_ is not None:
+                    d = m_[f"err_{ax}_pct"] - e
+                    line += f" | {m_[f'err_{ax}_pct']:7.3f} | {d:+.3f}" + ("" if m_["settled"] else "  (not settled)")
+                    if m_["settled"]:
+                        worst = max(worst, abs(d))
+                print(line)
+            if args.detail and p_["direction"] == "xy":
+                dd = describe(lib, p_["equilibrium"], sc.p_ctl())
+                r, L = dd["ref"], dd["loaded"]
+                print(f"      r2 {r['r2_mm']:.2f} -> {L['r2_mm']:.2f} mm, theta1 {r['theta1_deg']:.2f} -> "
+                      f"{L['theta1_deg']:.2f} deg, F_r {r['F_r']:.2f} -> {L['F_r']:.2f} N, "
+                      f"F_t {r['F_t']:.2f} -> {L['F_t']:.2f} N")
+                print(f"      J^T F {np.round(r['JtF'], 2)} -> {np.round(L['JtF'], 2)} N, joint springs "
+                      f"{np.round(dd['K_joint'], 1)} N/m (eq. 67 at the loaded pose {np.round(dd['eq67_at_loaded'], 1)}), "
+                      f"gravity left to the springs {np.round(dd['G_uncomp'], 3)} N")
+    if args.simulate:
+        print(f"\nlargest |simulation - model| over settled plateaus: {worst:.3f} point")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
