@@ -90,18 +90,19 @@ def impedance(table: valve.ValveTable, meas, ref, sched, xi, P: ParamView, p):
 
       Friction compensation is not stated in the paper; without it (c_f = 0) Coulomb
       friction holds the pistons short of F/K_cl during the slow end of each disturbance
-      plateau and the measured stiffness of Table 4 comes out 10-70 % high, where the
-      paper finds the two controllers alike (section 7.2);
+      plateau and the measured single-axis stiffness of Table 4 comes out 6-68 % high
+      (docs/findings.md), where the paper finds the two controllers alike (section 7.2);
       with K_cl_i from eq. (67) evaluated at the measured position (y1, y2) and B_cl_i
       from the schedule.  The paper writes the joint stiffnesses as K_cl(y1, y2) through
-      J(y1, y2) (eqs. 65, 67); evaluated at the reference instead, the controller is a
-      joint spring of fixed stiffness and under the diagonal load of Table 4 (the arm
-      r2 = y2 + k2 shortened by about 30 mm at 50 N) the tangential Cartesian stiffness
-      grows as 1/r2^2, which turns the paper's diagonal E_y of -10.06 % into about +9.5 %.
-      Evaluated at the measured position, K_cl1(q) ~ K_cly r2^2 (dtheta1/dy1)^2 follows the
-      arm and the diagonal plateau comes out as the paper prints it (docs/findings.md).
-      The logged ``gains`` are C1, C2, C5, C6 at the reference (used by no law here; kept
-      for the log) and the K_cl1, K_cl2 actually applied;
+      J(y1, y2) (eqs. 65, 67).  Evaluated at the reference instead, the controller is a
+      joint spring of fixed stiffness: under the diagonal load of Table 4 the arm
+      r2 = y2 + k2 shortens by about 30 mm at 50 N, the tangential Cartesian stiffness
+      grows as 1/r2^2 and the diagonal E_y comes out near +9.5 % where the paper prints
+      -10.06 %.  At the measured position K_cl1(q) ~ K_cly r2^2 (dtheta1/dy1)^2 follows
+      the arm and the diagonal E_y has the paper's sign and size (-9.07 % at 1500 N/m;
+      docs/findings.md, :mod:`birthsim.statics`).  The logged ``gains`` are C1, C2, C5, C6
+      at the reference (used by no law here; kept for the log) and the K_cl1, K_cl2
+      actually applied;
     - inner pneumatic force loop through the A-T transform: PI on the force error with the
       compression term of (16) compensated, no feedforward of dF_di/dt (that is what makes
       it linear)::
