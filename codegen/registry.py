@@ -17,7 +17,9 @@ from typing import Callable
 import casadi as ca
 
 from birthsim_models import backstepping as bs
+from birthsim_models import backstepping_full as bsf
 from birthsim_models import control_model as cm
+from birthsim_models import control_model_full as cmf
 from birthsim_models import controller_table
 from birthsim_models import controllers as ctl
 from birthsim_models import dynamics, kinematics as kin, layout, plant, reference, tuning
@@ -108,6 +110,12 @@ def _k_pneu(c):
     K1 = cm.k_pneu(q[0], Pc[0], Pc[1], c.P.S_p1, c.P.S_n1, c.P.l1, c.P.ctl_k)
     K2 = cm.k_pneu(q[1], Pc[2], Pc[3], c.P.S_p2, c.P.S_n2, c.P.l2, c.P.ctl_k)
     return c.fn("k_pneu", {"q": q, "P": Pc}, {"K": ca.vertcat(K1, K2)})
+
+
+def _k_pneu_full(c):
+    q, Pc = _sym("q", 2), _sym("P", 4)
+    K = [cmf.k_pneu(q[i - 1], Pc[2 * i - 2], Pc[2 * i - 1], *cmf.cylinder_params(c.P, i), c.P.ctl_k) for i in (1, 2)]
+    return c.fn("k_pneu_full", {"q": q, "P": Pc}, {"K": ca.vertcat(*K)})
 
 
 def _at(c):
@@ -219,6 +227,38 @@ def _gain_tuning(c):
                  "margins": margins})
 
 
+def _cartesian_tuning(c):
+    q, K, B = _sym("q", 2), _sym("K_cart", 2), _sym("B_cl", 2)
+    Kcl, margins = tuning.cartesian_feasibility(q, K, B, c.P)
+    return c.fn("cartesian_tuning", {"q": q, "K_cart": K, "B_cl": B},
+                {"K_cl1": Kcl[0], "K_cl2": Kcl[1], "margins": margins})
+
+
+def _full_symbols():
+    return (_sym("X", layout.CMF_STATE.size), _sym("U", layout.CM_INPUT.size), _sym("ref", layout.REF.size),
+            _sym("sched", layout.SCHED.size), _sym("xi", layout.XI.size), _sym("sgn", 2))
+
+
+def _cmf_rhs(c):
+    X, u, _, _, _, sgn = _full_symbols()
+    return c.fn("full_control_model_rhs", {"X": X, "u": u, "sgn": sgn}, {"Xdot": cmf.rhs(X, u, c.P, sgn)})
+
+
+def _full_virtual(c):
+    X, U, ref, sched, xi, sgn = _full_symbols()
+    d = bsf.derive(X, U, ref, sched, xi, sgn, c.P)
+    return c.fn("full_virtual_controls", {"X": X, "ref": ref, "sched": sched, "sgn": sgn},
+                {"F_star": d["F_star"], "dF_star": d["dF_star"], "e": d["e"], "de": d["de"]})
+
+
+def _full_laws(c):
+    X, U, ref, sched, xi, sgn = _full_symbols()
+    d = bsf.derive(X, U, ref, sched, xi, sgn, c.P)
+    return c.fn("full_laws", {"X": X, "ref": ref, "sched": sched, "xi": xi, "sgn": sgn},
+                {"u": d["u"], "z_F": d["z_F"], "z_K": d["z_K"], "V": bsf.lyapunov(d, c.P),
+                 "V_dot": bsf.lyapunov_rate(d, X, ref, xi, U, c.P), "V_dot_claimed": bsf.lyapunov_rate_claimed(d)})
+
+
 def _cl_from_gains(c):
     q, C = _sym("q", 2), _sym("C", 4)
     K, B = tuning.closed_loop_from_gains(q, C, c.P)
@@ -262,6 +302,7 @@ MODEL_SPECS: tuple[Spec, ...] = (
     Spec("friction", "9", "Coulomb (smoothed sgn) + viscous", _friction),
     Spec("f_pneu", "8", "F_pneu_i and F_pext_i", _f_pneu),
     Spec("k_pneu", "15", "pneumatic stiffness of both cylinders", _k_pneu),
+    Spec("k_pneu_full", "15 with dead volumes", "pneumatic stiffness on the effective chamber lengths", _k_pneu_full),
     Spec("at_transform", "14", "chamber flows -> (q_mA2, q_mT2, q_mA1, q_mT1)", _at),
     Spec("at_inverse", "14", "(q_mA2, q_mT2, q_mA1, q_mT1) -> chamber flows", _at_inv),
     Spec("valve_flow", "3.4, Fig. 5", "valve map: voltages, pressures -> chamber flows", _valve_flow),
@@ -276,6 +317,12 @@ MODEL_SPECS: tuple[Spec, ...] = (
     Spec("backstepping_laws", "23-56 (derived)", "errors, real controls and Lyapunov function", _laws),
     Spec("gain_tuning", "63, 64, 67", "C1, C2, C5, C6 from K_cart, B_cl", _gain_tuning),
     Spec("closed_loop_from_gains", "60, 62", "K_cl, B_cl from the gains", _cl_from_gains),
+    Spec("cartesian_tuning", "67 (full-model controller)", "K_cl from K_cart, feasibility of the full-model tuning",
+         _cartesian_tuning),
+    Spec("full_control_model_rhs", "5, 13-16 with dead volumes", "the full control model", _cmf_rhs),
+    Spec("full_virtual_controls", "full-model design, step 2", "F*, dF*/dt and the Cartesian errors", _full_virtual),
+    Spec("full_laws", "full-model design, steps 1-4", "real controls, errors, Lyapunov function and its rate",
+         _full_laws),
     Spec("joint_reference", "4, 22", "joint references and 3 derivatives from a Cartesian jet", _joint_reference),
 )
 

@@ -2,9 +2,10 @@
 #ifndef BIRTHSIM_CONTROLLERS_H
 #define BIRTHSIM_CONTROLLERS_H
 #include "birthsim_gen.h"
-#define BIRTHSIM_N_CONTROLLERS 2
+#define BIRTHSIM_N_CONTROLLERS 3
 /* controller C id -> generated law; the id is the position in the table */
 #define BIRTHSIM_CONTROLLER_BACKSTEPPING 0
 #define BIRTHSIM_CONTROLLER_IMPEDANCE 1
-#define BIRTHSIM_CONTROLLER_FUNCTIONS { birthsim_backstepping, birthsim_impedance }
+#define BIRTHSIM_CONTROLLER_BACKSTEPPING_FULL 2
+#define BIRTHSIM_CONTROLLER_FUNCTIONS { birthsim_backstepping, birthsim_impedance, birthsim_backstepping_full }
 #endif

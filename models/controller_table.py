@@ -32,6 +32,14 @@ class Controller:
         Matplotlib colour and line style of its curves.
     source : str
         Where the design comes from.
+    tuning : str
+        The generated function that checks a stiffness/damping request for this law
+        (inputs q, K_cart, B_cl; outputs K_cl1, K_cl2 and ``margins``, >= 0 when feasible).
+    margins : str
+        The layout of :mod:`birthsim_models.layout` that names those margins.
+    k_pneu : str
+        The generated function (inputs q, P) giving the pneumatic stiffness this law tracks
+        (eq. 15, or eq. 15 on the effective lengths with dead volumes).
     """
 
     name: str
@@ -41,6 +49,9 @@ class Controller:
     color: str
     linestyle: str
     source: str
+    tuning: str = "gain_tuning"
+    margins: str = "tuning_margins"
+    k_pneu: str = "k_pneu"
 
 
 CONTROLLERS: tuple[Controller, ...] = (
@@ -48,6 +59,9 @@ CONTROLLERS: tuple[Controller, ...] = (
                "paper section 5, Fig. 6"),
     Controller("impedance", "impedance", "linear impedance (section 7)", "cimp", "tab:red", "--",
                "paper section 7, Fig. 7 (not in the text: the design is stated in models/controllers.py)"),
+    Controller("backstepping_full", "backstepping_full", "full-model backstepping (Cartesian stiffness)", "bsf",
+               "tab:green", "-.", "derived here on the full model (models/backstepping_full.py)",
+               tuning="cartesian_tuning", margins="full_tuning_margins", k_pneu="k_pneu_full"),
 )
 
 NAMES: tuple[str, ...] = tuple(c.name for c in CONTROLLERS)

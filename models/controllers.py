@@ -19,7 +19,9 @@ from __future__ import annotations
 import casadi as ca
 
 from . import backstepping as bs
+from . import backstepping_full as bsf
 from . import control_model as cm
+from . import control_model_full as cmf
 from . import dynamics, layout, tuning, valve
 from ._sym import ParamView
 
@@ -32,6 +34,11 @@ def output_stage(table: valve.ValveTable, meas, u_AT, P: ParamView):
     q_p1, q_n1 = cm.at_inverse(y1, u_AT[_U["q_mA1"]], u_AT[_U["q_mT1"]], P.l1)
     q_p2, q_n2 = cm.at_inverse(y2, u_AT[_U["q_mA2"]], u_AT[_U["q_mT2"]], P.l2)
     q_req = ca.vertcat(q_p1, q_n1, q_p2, q_n2)          # chamber order P1, N1, P2, N2 (layout q_req)
+    return valve_stage(table, meas, q_req)
+
+
+def valve_stage(table: valve.ValveTable, meas, q_req):
+    """Requested chamber flows (layout q_req) -> (q_req, voltages, delivered flows): the inverse map."""
     P_ch = meas[_M["P"]]                                 # the same chamber order (layout meas)
     U, q_sat = [], []
     for i in range(4):
@@ -151,3 +158,35 @@ def impedance(table: valve.ValveTable, meas, ref, sched, xi, P: ParamView, p):
     C, _, _ = scheduled_gains(ref, sched, P)
     return dict(U=U, xi_dot=ca.vertcat(err["z3"], err["z7"]), z=e, u_AT=u_AT, q_req=q_req, q_sat=q_sat,
                 gains=ca.vertcat(C, K_cl))
+
+
+def backstepping_full(table: valve.ValveTable, meas, ref, sched, xi, P: ParamView, p):
+    """The full-model backstepping controller (:mod:`backstepping_full`): stiffness in Cartesian space.
+
+    Not in the paper.  Same measurements and the same pneumatic inner loop as the paper's
+    controller (F_pneu and K_pneu tracking, A-T transform, inverse valve map); its control
+    model (:mod:`control_model_full`) keeps the full M, C, G, friction, the rod forces and
+    the dead volumes, and its A-T transform works on the effective chamber lengths.  The
+    logged ``gains`` are C1, C2, C5, C6 = 0 (this law has none) and the joint stiffnesses
+    diag(J^T K_cart J) at the reference (eq. 67), which eq. (68) and the settling
+    criterion read.
+    """
+    X_s, U_s = ca.SX.sym("X", layout.CMF_STATE.size), ca.SX.sym("U", layout.CM_INPUT.size)
+    ref_s, sched_s, xi_s, sgn_s = (ca.SX.sym(n, m) for n, m in (("ref", _R.size), ("sched", _S.size),
+                                                               ("xi", layout.XI.size), ("sgn", 2)))
+    d = bsf.derive(X_s, U_s, ref_s, sched_s, xi_s, sgn_s, P)
+    z_of = {"z1": X_s[layout.CMF_STATE["y2"]] - ref_s[_R["y_d2"]], "z2": X_s[layout.CMF_STATE["v2"]] - ref_s[_R["v_d2"]],
+            "z3": d["z_F"][1], "z4": d["z_K"][1],
+            "z5": X_s[layout.CMF_STATE["y1"]] - ref_s[_R["y_d1"]], "z6": X_s[layout.CMF_STATE["v1"]] - ref_s[_R["v_d1"]],
+            "z7": d["z_F"][0], "z8": d["z_K"][0]}
+    laws = ca.Function("backstepping_full_laws", [X_s, ref_s, sched_s, xi_s, sgn_s, p],
+                       [ca.vertcat(*(z_of[n] for n in layout.Z.names)), d["u"]],
+                       ["X", "ref", "sched", "xi", "sgn", "p"], ["z", "u"])
+    X = cmf.state_from_measurements(meas, P)
+    z, u_AT = laws(X, ref, sched, xi, cmf.coulomb_direction(X, P), p)
+    q_req, U, q_sat = valve_stage(table, meas, cmf.chamber_flows(meas, u_AT, P))
+    q_d = ca.vertcat(ref[_R["y_d1"]], ref[_R["y_d2"]])
+    K_cl = ca.vertcat(*tuning.joint_stiffness(q_d, sched[_S["K_cart"]], P))
+    xi_dot = ca.vertcat(z[layout.Z["z3"]], z[layout.Z["z7"]])
+    return dict(U=U, xi_dot=xi_dot, z=z, u_AT=u_AT, q_req=q_req, q_sat=q_sat,
+                gains=ca.vertcat(ca.SX.zeros(4), K_cl))

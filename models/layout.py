@@ -210,6 +210,10 @@ CM_STATE = Layout("cm_state", _E("y2 m; v2 m/s; F_pneu2 N; K_pneu2 N/m; y1 m; v1
                   {"cyl2": ("y2", "v2", "F_pneu2", "K_pneu2"), "cyl1": ("y1", "v1", "F_pneu1", "K_pneu1")},
                   "state X of the strict-feedback control model (eq. 20)")
 CM_INPUT = Layout("cm_input", U_AT.elements, doc="input U of the control model (eq. 20)")
+CMF_STATE = Layout("cmf_state", _E("y1 m; y2 m; v1 m/s; v2 m/s; F_pneu1 N; F_pneu2 N; K_pneu1 N/m; K_pneu2 N/m"),
+                   {"q": ("y1", "y2"), "qdot": ("v1", "v2"), "F": ("F_pneu1", "F_pneu2"),
+                    "K": ("K_pneu1", "K_pneu2")},
+                   "state of the full control model (models/control_model_full.py), joint order")
 
 # --- the simulation log of the C driver (one row per control period) ----------------
 # Its blocks are named as the controller outputs they hold (codegen/registry.py CONTROLLER_OUTPUTS).
@@ -233,12 +237,23 @@ TUNING_MARGINS = Layout(
      Element("B_cl2", "N*s/m", "B_cl2 >= 2 sqrt(M (K_cl2 - M))  (eq. 64, fourth)")],
     doc="eq. (64) margins of tuning.gains, >= 0 when feasible")
 
+FULL_TUNING_MARGINS = Layout(
+    "full_tuning_margins",
+    [Element("K_clx", "N/m", "K_clx > 0  (K_cart positive definite)"),
+     Element("det_K", "N^2/m^2", "K_clx K_cly - K_clxy^2 > 0  (K_cart positive definite)"),
+     Element("B_cl1", "N*s/m", "B_cl1 > 0  (Cartesian damping positive definite)"),
+     Element("B_cl2", "N*s/m", "B_cl2 > 0  (Cartesian damping positive definite)"),
+     Element("bandwidth", "1/s",
+             "sqrt(lambda_max(K_cart)/M) <= min(C3, C7) / ctl_full_bw_ratio  (force loop faster than the mechanics)")],
+    doc="feasibility margins of the full-model controller's tuning (tuning.cartesian_gains), > 0 when feasible")
+
 WORKSPACE_MARGIN_NAMES = tuple(e.doc for e in WORKSPACE_MARGINS.elements)
 TUNING_MARGIN_NAMES = tuple(e.doc for e in TUNING_MARGINS.elements)
 
 # Every layout that crosses the C boundary, for the manifest and the header.
 ALL: tuple[Layout, ...] = (STATE, VOLTAGES, FORCE, FLOWS, MEAS, REF, SCHED, XI, Z, U_AT, QREQ, QSAT, GAINS,
-                           CM_STATE, CM_INPUT, LOG, WORKSPACE_MARGINS, TUNING_MARGINS)
+                           CM_STATE, CM_INPUT, CMF_STATE, LOG, WORKSPACE_MARGINS, TUNING_MARGINS,
+                           FULL_TUNING_MARGINS)
 
 # Divergence guard of the simulators: |y_i| beyond this many strokes stops a run.
 STROKE_FACTOR = 2.0

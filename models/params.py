@@ -112,6 +112,13 @@ PARAMS: tuple[Param, ...] = (
     Param("ctl_imp_friction", "-", 1.0, 0.0, 1.0,
           "impedance controller: fraction of the friction model (9) compensated in its force reference (1 = all, 0 = none)",
           "own choice (Fig. 7 not in the text)"),
+    Param("ctl_full_bw_ratio", "-", 2.0, 1.0, 100.0,
+          "full-model controller: required ratio of the force-loop rate min(C3, C7) to the mechanical natural "
+          "frequency sqrt(K/M) (time-scale separation; tuning.cartesian_feasibility)", "own choice"),
+    Param("ctl_full_Ki", "1/s^2", 3000.0, 0.0, 1e7,
+          "full-model controller: integral gain of both force loops (the paper's K_i3, K_i7 = 1500 for its designs); "
+          "its exact feedforward dF*/dt leaves the integrator only the chamber-model mismatch to reject",
+          "own choice, tuned on the tracking scenario (docs/findings.md)"),
     Param("C3", "1/s", 150.0, 1e-3, 1e5, "backstepping gain, F_pneu2 error (31)", "paper s7"),
     Param("C4", "1/s", 200.0, 1e-3, 1e5, "backstepping gain, K_pneu2 error (36)", "paper s7"),
     Param("Ki3", "1/s^2", 1500.0, 0.0, 1e7, "integral gain on z3 (31)", "paper s7"),

@@ -53,3 +53,21 @@ def closed_loop_from_gains(q, C, P: ParamView):
     C1, C2, C5, C6 = C[0], C[1], C[2], C[3]
     return (ca.vertcat(m1 * (C5 * C6 + 1), P.M * (C1 * C2 + 1)),
             ca.vertcat(m1 * (C5 + C6), P.M * (C1 + C2)))
+
+
+def cartesian_feasibility(q, K_cart, B_cl, P: ParamView):
+    """The full-model controller's tuning: joint stiffnesses diag(J^T K J) at q (eq. 67) and its margins.
+
+    The full-model controller (:mod:`backstepping_full`) renders K_cart and
+    B_cart = J^-T diag(B_cl) J^-1 directly, so its feasibility is not eq. (64) but
+    (layout ``full_tuning_margins``, each > 0 when feasible): K_cart and B_cart positive
+    definite, and the mechanical natural frequency sqrt(lambda_max(K_cart)/M) at most
+    min(C3, C7) / ctl_full_bw_ratio, so that the force loop (whose error decays at C3,
+    C7) stays faster than the closed-loop mechanics it serves.
+    """
+    K1, K2 = joint_stiffness(q, K_cart, P)
+    k_max = ca.fmax(K_cart[0], K_cart[1])                 # lambda_max of diag(K_clx, K_cly)
+    omega = ca.sqrt(ca.fmax(k_max, 0) / P.M)
+    margins = ca.vertcat(K_cart[0], K_cart[0] * K_cart[1], B_cl[0], B_cl[1],
+                         ca.fmin(P.C3, P.C7) / P.ctl_full_bw_ratio - omega)
+    return ca.vertcat(K1, K2), margins

@@ -151,6 +151,16 @@ class Sampler:
         K = self.lib.k_pneu(q=q, P=P, p=self.p)
         return np.array([q[1], qdot[1], F[1], K[1], q[0], qdot[0], F[0], K[0]])
 
+    def X_full(self, q=None, qdot=None, P=None) -> np.ndarray:
+        """Full control-model state (layout cmf_state: y1, y2, v1, v2, F_pneu1, F_pneu2,
+        K_pneu1, K_pneu2), K_pneu on the effective lengths (k_pneu_full)."""
+        q = self.q() if q is None else np.asarray(q, float)
+        qdot = self.qdot() if qdot is None else np.asarray(qdot, float)
+        P = self.pressures() if P is None else np.asarray(P, float)
+        F = self.lib.f_pneu(P=P, p=self.p).F_pneu
+        K = self.lib.k_pneu_full(q=q, P=P, p=self.p)
+        return np.concatenate([q, qdot, F, K])
+
     def meas(self) -> np.ndarray:
         """(y1, y2, v1, v2, P_p1, P_n1, P_p2, P_n2)."""
         return np.concatenate([self.q(), self.qdot(), self.pressures()])
@@ -205,7 +215,7 @@ class Sampler:
             "q_AT": self.virtual_flows,
             "F_cart": lambda: self.u(-50.0, 50.0, 2),
             "h": lambda: np.array(1e-4),
-            "X": self.X,
+            "X": self.X_full if ctx.get("_function", "").startswith("full_") else self.X,
             "u": self.virtual_flows,
             "ref": self.ref,
             "C": lambda: self.gains(q_ref()),
@@ -224,9 +234,10 @@ class Sampler:
 
     def inputs_for(self, fn) -> dict:
         """All inputs of a library function (``fn.inputs`` = [(name, shape)]), p included."""
-        ctx: dict = {}
+        ctx: dict = {"_function": fn.name}
         for name, _ in fn.inputs:
             ctx[name] = self.input(name, ctx)
+        del ctx["_function"]
         return ctx
 
 

@@ -62,9 +62,11 @@ def test_controller_sees_only_measurements(lib):
 # Table 4's single-axis plateaus, periods 1-3, largest |E| over K_cl = 1500, 2250, 3000 N/m
 # as measured by `python -m birthsim.run --generated --scenario disturbance --quiet
 # --no-figures --out /tmp/d` (tables.txt): backstepping y 0.46/0.17/0.09, x 0.62/0.60/0.59 %;
-# impedance y 0.82/0.31/0.17, x 0.02/0.00/0.00 %.  The paper: |E| <= 1.09 %.
+# impedance y 0.82/0.31/0.17, x 0.02/0.00/0.00 %; backstepping_full y 0.06/0.00/0.01,
+# x 0.00/0.00/0.00 %.  The paper: |E| <= 1.09 %.
 SINGLE_AXIS_MEASURED_PCT = {("backstepping", "y"): 0.46, ("backstepping", "x"): 0.62,
-                            ("impedance", "y"): 0.82, ("impedance", "x"): 0.02}
+                            ("impedance", "y"): 0.82, ("impedance", "x"): 0.02,
+                            ("backstepping_full", "y"): 0.06, ("backstepping_full", "x"): 0.00}
 # Margin: the 0.3 point by which a settled simulated plateau may differ from its static
 # equilibrium (tests/test_statics.py); a drift beyond it is a change of the controller.
 TABLE4_MARGIN_PCT = 0.3
@@ -95,7 +97,7 @@ PAPER_DIAGONAL_EY_PCT = {"backstepping": (-9.30, -6.00, -4.76), "impedance": (-1
 DIAGONAL_VS_PAPER_PCT = 0.99 + TABLE4_MARGIN_PCT
 
 
-@pytest.mark.parametrize("controller", sim.CONTROLLERS)
+@pytest.mark.parametrize("controller", sorted(PAPER_DIAGONAL_EY_PCT))
 def test_diagonal_plateau_shows_larger_error(disturbance_periods, controller):
     """Section 7.2: the diagonal plateau's E_y is negative and larger than the single-axis one.
 
@@ -119,6 +121,7 @@ def test_diagonal_plateau_shows_larger_error(disturbance_periods, controller):
 TRACKING_MEASURED = {
     "backstepping": {"rms_x_mm": 0.955, "rms_y_mm": 0.156, "rms_kpneu1": 2.75, "rms_kpneu2": 12.43},
     "impedance": {"rms_x_mm": 0.0453, "rms_y_mm": 0.107, "rms_kpneu1": 2.79, "rms_kpneu2": 5.58},
+    "backstepping_full": {"rms_x_mm": 0.0156, "rms_y_mm": 0.0444, "rms_kpneu1": 1.46, "rms_kpneu2": 0.433},
 }
 TRACKING_REL_TOL = 0.10
 
@@ -155,7 +158,8 @@ def test_non_integer_step_ratio_is_refused():
 
 def test_infeasible_schedule_names_time_and_bound(lib):
     sc = scenario.load("disturbance", ["schedule.B_cl1=[250.0, 250.0, 30.0, 500.0, 500.0, 500.0]"])
-    with pytest.raises(errors.InfeasibleGainsError, match=r"period 3 of the schedule, schedule at t = 20\.000 s.*eq\. \(64\).*B_cl1"):
+    with pytest.raises(errors.InfeasibleGainsError,
+                       match=r"period 3 of the schedule, schedule at t = 20\.000 s.*eq\. \(64\).*B_cl1"):
         sim.prepare(lib, sc, sc.p_ctl())
 
 

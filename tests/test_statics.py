@@ -30,7 +30,9 @@ def _rest_ref(q_d):
 def test_static_law_is_the_compiled_controller_at_rest(lib, rng, controller):
     """StaticLaw.f_pneu(q) equals what the compiled controller asks of F_pneu - F_pext at rest.
 
-    Backstepping: F*_pneu2, F*_pneu1 of ``virtual_controls`` with v = 0, constant
+    Full-model backstepping: F* of ``full_virtual_controls`` at rest, the Cartesian spring
+    J^T K_cart (p - p_d) with G(q) compensated.  Backstepping: F*_pneu2, F*_pneu1 of
+    ``virtual_controls`` with v = 0, constant
     reference, sgn = 0 (tanh(0)) and the gains of eq. (63) at the reference; this pins
     the joint-1 spring K_cl1 m1(q) / m1(q_d) and the dropped G2 of eq. (18).  Impedance:
     the force reference F_d = F_pneu - e_F of ``impedance`` (z[2], z[6]); this pins
@@ -52,6 +54,10 @@ def test_static_law_is_the_compiled_controller_at_rest(lib, rng, controller):
             X = np.array([q[1], 0.0, F.F_pneu[1], K[1], q[0], 0.0, F.F_pneu[0], K[0]])
             vc = lib.virtual_controls(X=X, ref=ref, C=C, sgn=np.zeros(2))
             asked = np.array([vc.F1s, vc.F2s]) - F.F_pext
+        elif controller == "backstepping_full":
+            Kf = lib.k_pneu_full(q=q, P=P)
+            X = np.r_[q, 0.0, 0.0, F.F_pneu, Kf]                     # layout cmf_state
+            asked = lib.full_virtual_controls(X=X, ref=ref, sched=SCHED, sgn=np.zeros(2)).F_star - F.F_pext
         else:
             z = lib.impedance(meas=np.r_[q, 0.0, 0.0, P], ref=ref, sched=SCHED, xi=np.zeros(2)).z
             asked = F.F_pneu - np.array([z[6], z[2]]) - F.F_pext

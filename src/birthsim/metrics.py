@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from birthsim_models import controller_table
 from birthsim_models import layout as L
 
 from .sim import Result
@@ -13,8 +14,9 @@ SETTLED_TAUS = 3.0   # a plateau is settled this many closed-loop time constants
 def tracking(lib, res: Result) -> dict:
     """Cartesian errors after the settling window (mm) and pneumatic stiffness errors (N/m).
 
-    K_pneu is eq. (15) of the measured pressures and positions with the controller's
-    parameters: the state the controller tracks (the control model has no dead volume),
+    K_pneu is the stiffness the controller tracks (its table entry's ``k_pneu``: eq. (15),
+    or eq. (15) with the dead volumes for the full-model controller) of the measured
+    pressures and positions with the controller's parameters,
     not a property of the plant, so a sweep over the plant's dead volumes leaves it as
     the controller sees it.
     """
@@ -23,7 +25,7 @@ def tracking(lib, res: Result) -> dict:
     e = res.pos[keep] - res.inputs.jet[: res.n, :, 0][keep]
     q = res.state("q")[keep]
     P = res.state("P")[keep]
-    K = lib.k_pneu.batch(q=q, P=P, p=sc.p_ctl())
+    K = getattr(lib, controller_table.lookup(res.controller).k_pneu).batch(q=q, P=P, p=sc.p_ctl())
     Kd = L.REF.take(res.inputs.ref[: res.n][keep], ("K_pneud1", "K_pneud2"))
     eK = K - Kd
     rms = lambda a: float(np.sqrt(np.mean(a**2)))

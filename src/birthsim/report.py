@@ -127,7 +127,8 @@ def figure8(lib, results: dict, path) -> None:
         c, tag = _style(ctl)
         ax[0, 0].plot(r.t, 1e3 * r.pos[:, 0], color=c, lw=1, label=f"x_c {tag}")
         ax[0, 1].plot(r.t, 1e3 * r.pos[:, 1], color=c, lw=1, label=f"y_c {tag}")
-        K = lib.k_pneu.batch(q=r.state("q"), P=r.state("P"), p=r.scenario.p_ctl())
+        K = getattr(lib, controller_table.lookup(ctl).k_pneu).batch(q=r.state("q"), P=r.state("P"),
+                                                                   p=r.scenario.p_ctl())
         ax[0, 2].plot(r.t, K[:, 0], color=c, lw=1, label=f"K_pneu1 {tag}")
         ax[0, 2].plot(r.t, K[:, 1], color=c, lw=1, ls="-.", label=f"K_pneu2 {tag}")
         keep = r.t >= r.scenario.settle

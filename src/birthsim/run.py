@@ -100,7 +100,7 @@ def main(argv=None) -> int:
         scenarios = [scenario_mod.load(n, args.set) for n in names]
         prepared = {}
         for sc in scenarios:                      # refuse bad input before simulating anything
-            prepared[sc.name] = sim.prepare(lib, sc, sc.p_ctl())
+            prepared[sc.name] = sim.prepare(lib, sc, sc.p_ctl(), controllers)
             sim.initial_state(lib, sc, sc.p_plant())
     except (ScenarioError, ParameterError, InfeasibleGainsError, WorkspaceError, StaleLibraryError) as exc:
         print(f"error: {exc}", file=sys.stderr)

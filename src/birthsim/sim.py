@@ -28,7 +28,7 @@ import numpy as np
 from birthsim_models import controller_table
 from birthsim_models import layout as L
 from birthsim_models import params as _params
-from birthsim_models.layout import STROKE_FACTOR, TUNING_MARGIN_NAMES as MARGIN_NAMES, WORKSPACE_MARGIN_NAMES
+from birthsim_models.layout import STROKE_FACTOR, WORKSPACE_MARGIN_NAMES
 
 from . import signals
 from .errors import DivergenceError, InfeasibleGainsError, ScenarioError
@@ -87,8 +87,33 @@ class Result:
         return self.inputs.t[: self.n]
 
 
-def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray) -> Inputs:
-    """Sample the scenario's signals and refuse infeasible ones (workspace, eq. 64)."""
+def check_schedule(lib: Library, sc: Scenario, t, q_d, sched, controller: str, p_ctl) -> None:
+    """Refuse a stiffness/damping schedule that ``controller``'s tuning cannot realise.
+
+    Each controller of the table names its tuning function and its margins (eq. 64 for
+    the paper's designs); the error names the period, the request and the violated bound.
+    """
+    entry = controller_table.lookup(controller)
+    lay = getattr(L, entry.margins.upper())
+    names = [e.doc for e in lay.elements]
+    g = getattr(lib, entry.tuning).batch(q=q_d, K_cart=L.SCHED.take(sched, "K_cart"),
+                                         B_cl=L.SCHED.take(sched, "B_cl"), p=p_ctl)
+    bad = ~(g.margins >= 0).all(axis=1)
+    if not bad.any():
+        return
+    k = int(np.flatnonzero(bad)[0])
+    i = int(np.flatnonzero(~(g.margins[k] >= 0))[0])
+    s = sc.data["schedule"]
+    where = f"period {int(t[k] // s['period']) + 1} of the schedule, " if s["type"] == "periods" else ""
+    raise InfeasibleGainsError(
+        f"{sc.source}: {where}schedule at t = {t[k]:.3f} s ("
+        + ", ".join(f"{nm} = {v:g} {L.SCHED.unit(nm)}" for nm, v in zip(L.SCHED.names, sched[k]))
+        + f") is refused by the {controller} controller's {lay.doc.split(' of ')[0]}: {names[i]} "
+        f"violated by {-g.margins[k, i]:.4g}")
+
+
+def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray, controllers=CONTROLLERS) -> Inputs:
+    """Sample the scenario's signals and refuse infeasible ones (workspace; each controller's tuning)."""
     n = sc.n_periods
     t = np.arange(n) * sc.dt_control
     jet = signals.cartesian_jet(sc, t)
@@ -106,18 +131,8 @@ def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray) -> Inputs:
     jr = lib.joint_reference.batch(pos_jet=jet, p=p_ctl)
     ref = L.ref_from_jets(jr.q_d, jr.v_d, jr.a_d, jr.j_d, *signals.kpneu_reference(sc, t))
     sched = signals.schedule(sc, t)
-    g = lib.gain_tuning.batch(q=q_d, K_cart=L.SCHED.take(sched, "K_cart"), B_cl=L.SCHED.take(sched, "B_cl"), p=p_ctl)
-    bad = ~(g.margins >= 0).all(axis=1)
-    if bad.any():
-        k = int(np.flatnonzero(bad)[0])
-        i = int(np.flatnonzero(~(g.margins[k] >= 0))[0])
-        s = sc.data["schedule"]
-        where = f"period {int(t[k] // s['period']) + 1} of the schedule, " if s["type"] == "periods" else ""
-        raise InfeasibleGainsError(
-            f"{sc.source}: {where}schedule at t = {t[k]:.3f} s ("
-            + ", ".join(f"{nm} = {v:g} {L.SCHED.unit(nm)}" for nm, v in zip(L.SCHED.names, sched[k]))
-            + f") violates eq. (64): {MARGIN_NAMES[i]} "
-            f"by {-g.margins[k, i]:.4g}")
+    for c in controllers:
+        check_schedule(lib, sc, t, q_d, sched, c, p_ctl)
     F, plateaus = signals.force(sc, t)
     return Inputs(t, jet, ref, sched, F, plateaus)
 
@@ -216,7 +231,7 @@ def simulate(lib: Library, sc: Scenario, controller: str = "backstepping", *, pr
     controller = controller_table.lookup(controller).name
     p_plant = np.ascontiguousarray(sc.p_plant() if p_plant is None else p_plant, dtype=float)
     p_ctl = np.ascontiguousarray(sc.p_ctl() if p_ctl is None else p_ctl, dtype=float)
-    inp = inputs if inputs is not None else prepare(lib, sc, p_ctl)
+    inp = inputs if inputs is not None else prepare(lib, sc, p_ctl, [controller])
     x = np.ascontiguousarray(initial_state(lib, sc, p_plant))
     xi = np.zeros(L.XI.size)
     n_sub, h = sc.n_sub, float(sc.dt_plant)

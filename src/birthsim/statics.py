@@ -19,6 +19,11 @@ with the controller's static force law f_pneu_i(q) = F_pneu_i - F_pext_i:
   of eq. (18) has G2 = 0, so the weight M g cos(theta1) on cylinder 2 is carried by
   the joint-2 spring (a rest offset).
 
+- **backstepping_full** (models/backstepping_full.py): at rest F* = F_pext + G(q) -
+  J(q)^T K_cart (fkm(q) - p_d), a Cartesian spring at the end effector with gravity
+  compensated: the equilibrium is J^T (F - K_cart (p - p_d)) = 0, so the deflection
+  is K_cart^-1 F exactly (the deflection law), at any pose.
+
 Two variants that no simulated controller implements, kept to explain Table 4
 (docs/findings.md):
 
@@ -51,8 +56,9 @@ from .loader import Library
 # controller -> (joint springs, gravity in the force reference):
 #   springs "eq67_q": eq. (67) at the measured q; "eq67_qd": eq. (67) at the reference q_d;
 #           "eq60_q": eq. (60) at q with the gains (63) of q_d (the backstepping's F*_pneu);
+#           "cartesian": J(q)^T K_cart (fkm(q) - p_d), a Cartesian spring (backstepping_full);
 #   gravity "G": G(q) of eq. (9) compensated; "G18": the control model's G of eq. (18).
-MODELS = {"backstepping": ("eq60_q", "G18"), "impedance": ("eq67_q", "G"),
+MODELS = {"backstepping": ("eq60_q", "G18"), "impedance": ("eq67_q", "G"), "backstepping_full": ("cartesian", "G"),
           "impedance_at_reference": ("eq67_qd", "G"), "impedance_model_gravity": ("eq67_q", "G18")}
 CONTROLLERS = tuple(MODELS)
 # Equilibrium residual accepted from the root finder (N): 1e-9 N on springs of 1e3 N/m
@@ -105,12 +111,15 @@ class StaticLaw:
         self.K_cart, self.B_cl, self.p_ctl, self.p_plant = K_cart, B_cl, p_ctl, p_plant
         # eq. (63) at the reference (refused if eq. (64) is violated); only C1 C2 and
         # C5 C6 enter the statics, and they do not depend on B_cl where (64) holds
+        if self.spring_kind == "cartesian":
+            self.pos_d = np.asarray(lib.fkm(q=q_d, p=p_ctl), float)
+            return
         self.g_ref = tuning.gains(lib, q_d, K_cart, B_cl, p=p_ctl, what=f"statics of {controller}")
         self.C_ref = np.array([self.g_ref.C1, self.g_ref.C2, self.g_ref.C5, self.g_ref.C6], float)
 
     def springs(self, q) -> np.ndarray:
         """(K_1(q), K_2(q)): the joint stiffness the controller applies at position q (N/m)."""
-        if self.spring_kind == "eq67_q":                        # eq. (67) at the measured q
+        if self.spring_kind in ("eq67_q", "cartesian"):         # eq. (67) at the measured q
             g = self.lib.gain_tuning(q=q, K_cart=self.K_cart, B_cl=self.B_cl, p=self.p_ctl)
             return np.array([g.K_cl1, g.K_cl2], float)
         if self.spring_kind == "eq67_qd":                       # eq. (67) at q_d
@@ -139,6 +148,10 @@ class StaticLaw:
     def f_pneu(self, q) -> np.ndarray:
         """F_pneu_i - F_pext_i that the controller asks for at rest at q (N)."""
         q = np.asarray(q, float)
+        if self.spring_kind == "cartesian":
+            J = np.asarray(self.lib.jacobian(q=q, p=self.p_ctl), float)
+            e = np.asarray(self.lib.fkm(q=q, p=self.p_ctl), float) - self.pos_d
+            return self.model_gravity(q) - J.T @ (np.diag(self.K_cart) @ e)
         return self.model_gravity(q) - self.springs(q) * (q - self.q_d)
 
     def residual(self, q, F) -> np.ndarray:

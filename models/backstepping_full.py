@@ -1,0 +1,167 @@
+"""A backstepping position and stiffness controller derived on the full model, stiffness in Cartesian space.
+
+Not in the paper: the paper's design (section 5, :mod:`backstepping`) is derived on the
+simplified control model (17), (18) and renders its stiffness in joint coordinates
+through eq. (67), which holds only at the unloaded reference pose.  This design keeps
+the structure of section 5 -- position errors, a virtual pneumatic force, a force loop
+with an integrator, a pneumatic stiffness loop, each step solving the model for the
+control that gives a chosen closed loop -- on the full control model of
+:mod:`control_model_full`, over the vector of both cylinders at once (M(q) and
+C(q, qdot) couple them), with the errors defined through the FKM:
+
+1. ``e = fkm(q) - p_d`` and ``de = J(q) qdot - pdot_d`` (Cartesian position and velocity
+   errors; ``p_d = fkm(q_d)`` and its derivatives from the joint reference jet, eq. 22).
+2. **Virtual force** F* (joint pneumatic forces, N) solves the model's Cartesian
+   acceleration for the wanted closed loop
+
+       M (pddot - pddot_d) = -K_cart e - B_cart de                          (a)
+
+   where ``pddot = d/dt (J qdot)`` along the full mechanics, affine in F_pneu (checked).
+   Equivalently F* = F_pext + D + G + J^T (M pddot_d - K_cart e - B_cart de) - (M J^T Jdot
+   qdot - C): the plant's own rigid-body dynamics (5) with the controller's spring and
+   damper acting at the end effector.  At rest under an external Cartesian force F_c
+   the plant satisfies (5) with f_e = J^T F_c; with F_pneu = F*, (a) gives
+   ``K_cart e = F_c``: the deflection is ``K_cart^-1 F_c`` for the full nonlinear kinematics,
+   at any pose, with no linearisation at the reference (the deflection law).
+3. **Force loop**: ``z_F = F_pneu - F*``, ``xi = int z_F dt``; q_mA solves
+   ``dz_F/dt = -C_F z_F - K_iF xi - (M G_F)^T de`` with ``G_F = d pddot / dF_pneu`` (the term
+   that cancels the coupling of z_F into (a)); C_F = diag(C7, C3), the paper's gains of
+   the same loops (section 7), and K_iF = ctl_full_Ki I (3000 1/s^2 by default, twice the
+   paper's K_i3 = K_i7: with the exact feedforward dF*/dt the integrator has only the
+   chamber-model mismatch to reject, and a faster one halves the tracking error;
+   docs/findings.md gives both).  dF*/dt is the chain rule along the
+   full control model and the reference rates, with the Coulomb direction held constant
+   (as the paper's b_2 = F_v2).
+4. **Pneumatic stiffness loop**: q_mT solves ``dz_K/dt = -C_K z_K`` with ``z_K = K_pneu - K_pneud``,
+   C_K = diag(C8, C4) (as steps 4 and 8 of the paper).
+
+Lyapunov function (:func:`lyapunov`)::
+
+    V = 1/2 M de^T de + 1/2 e^T K_cart e + 1/2 z_F^T z_F + 1/2 xi^T K_iF xi + 1/2 z_K^T z_K
+
+and along the closed loop of the control model (K_cart constant, sgn held)
+
+    dV/dt = -de^T B_cart de - z_F^T C_F z_F - z_K^T C_K z_K <= 0            (b)
+
+negative semi-definite (the position error enters only through de); with K_cart and
+B_cart positive definite, LaSalle's invariance principle gives asymptotic convergence
+(de = 0, z_F = 0 and (a) give e = 0).  (b) is checked symbolically-numerically by the
+verifier and along closed-loop trajectories by the tests.
+
+**Damping in Cartesian coordinates.**  ``B_cart = J(q_d)^-T diag(B_cl1, B_cl2) J(q_d)^-1``:
+the schedule's joint dampings (the paper's B_cl1, B_cl2 of eq. 62) carried to the end
+effector by the congruence at the reference, so that one schedule means the same physical
+damping for every controller near the reference pose, while the damping force is a
+Cartesian viscous force (passive, and (b) holds for any positive definite B_cart).  The
+stiffness is Cartesian by construction: ``K_cart = diag(K_clx, K_cly)``; the law takes the
+matrix, so a symmetric positive definite K_cart with off-diagonal terms is a change of
+the schedule layout only.
+"""
+from __future__ import annotations
+
+import casadi as ca
+
+from . import backstepping as bs
+from . import control_model_full as cmf
+from . import kinematics as kin
+from . import layout
+from ._sym import ParamView
+
+_X, _U, _R, _S = layout.CMF_STATE, layout.CM_INPUT, layout.REF, layout.SCHED
+
+
+def cartesian_reference(ref, P: ParamView):
+    """(p_d, pdot_d) of the joint reference (eqs. 3, 65): fkm(q_d) and J(q_d) v_d."""
+    q_d = ref[_R[("y_d1", "y_d2")]]
+    v_d = ref[_R[("v_d1", "v_d2")]]
+    return kin.fkm(q_d, P), kin.jacobian(q_d, P) @ v_d
+
+
+def stiffness_matrix(sched):
+    """K_cart (2x2, N/m) of the schedule: diag(K_clx, K_cly)."""
+    return ca.diag(sched[_S["K_cart"]])
+
+
+def damping_matrix(ref, sched, P: ParamView):
+    """B_cart = J(q_d)^-T diag(B_cl1, B_cl2) J(q_d)^-1 (N s/m): the joint dampings at the end effector."""
+    J = kin.jacobian(ref[_R[("y_d1", "y_d2")]], P)
+    Jinv = ca.inv(J)
+    return Jinv.T @ ca.diag(sched[_S["B_cl"]]) @ Jinv
+
+
+def derive(X, U, ref, sched, xi, sgn, P: ParamView) -> dict:
+    """The laws as expressions in the symbols X (cmf_state), U (cm_input), ref, sched, xi, sgn.
+
+    ``xi`` is the integrator layout (xi1 = int z_F2, xi2 = int z_F1, as the paper's z3i,
+    z7i); ``sgn`` = (sgn v1, sgn v2) of the Coulomb friction, held constant in the
+    derivatives.  Returns e, de, F* (joint order), dF*/dt, z_F, z_K, the real controls
+    ``u`` (layout cm_input) as functions of (X, ref, sched, xi, sgn), the model's Xdot
+    and the pieces of the Lyapunov function.
+    """
+    Xdot = cmf.rhs(X, U, P, sgn)
+    refdot = bs.ref_rate(ref)
+    dt = lambda expr: ca.jtimes(expr, X, Xdot) + ca.jtimes(expr, ref, refdot)   # noqa: E731
+    q, qdot, F, K = (X[_X[g]] for g in ("q", "qdot", "F", "K"))
+    p_d, pdot_d = cartesian_reference(ref, P)
+    pddot_d = ca.jtimes(pdot_d, ref, refdot)
+    if ca.depends_on(pddot_d, ref[_R[bs.NOT_DIFFERENTIATED]]) and ca.depends_on(
+            ca.jtimes(pddot_d, ref, refdot), ref[_R[("dK_pneud1", "dK_pneud2")]]):
+        raise AssertionError("the reference acceleration needs a rate that ref does not supply")
+    pos, J = kin.fkm(q, P), kin.jacobian(q, P)
+    e, de = pos - p_d, J @ qdot - pdot_d
+    Kc, Bc = stiffness_matrix(sched), damping_matrix(ref, sched, P)
+    # step 2: the model's Cartesian acceleration is affine in F_pneu: solve (a) for F*
+    pddot = dt(J @ qdot)
+    G_F = ca.jacobian(pddot, F)
+    if ca.depends_on(G_F, F):
+        raise AssertionError("pddot is not affine in F_pneu")
+    a0 = ca.substitute(pddot, F, ca.SX.zeros(2))
+    target = pddot_d - (Kc @ e + Bc @ de) / P.M
+    F_star = ca.solve(G_F, target - a0)
+    dF_star = dt(F_star)
+    if ca.depends_on(dF_star, U):
+        raise AssertionError("dF*/dt depends on the controls: the model is not in strict-feedback form")
+    # step 3: force loop, one q_mA per cylinder (each dF_pneu_i/dt is affine in its q_mA_i)
+    z_F = F - F_star
+    xi_F = ca.vertcat(xi[layout.XI["xi2"]], xi[layout.XI["xi1"]])          # (int z_F1, int z_F2)
+    C_F, Ki_F, C_K = ca.vertcat(P.C7, P.C3), ca.vertcat(P.ctl_full_Ki, P.ctl_full_Ki), ca.vertcat(P.C8, P.C4)
+    cross = (P.M * G_F).T @ de
+    dzF_want = -C_F * z_F - Ki_F * xi_F - cross
+    flows = {}
+    for i, (A, T) in enumerate((("q_mA1", "q_mT1"), ("q_mA2", "q_mT2"))):
+        a, b = bs.affine(Xdot[_X["F"]][i], U[_U[A]])
+        flows[A] = (dF_star[i] + dzF_want[i] - a) / b
+    # step 4: stiffness loop, q_mT after q_mA is known
+    K_d = ref[_R[("K_pneud1", "K_pneud2")]]
+    dK_d = ref[_R[("dK_pneud1", "dK_pneud2")]]
+    z_K = K - K_d
+    for i, (A, T) in enumerate((("q_mA1", "q_mT1"), ("q_mA2", "q_mT2"))):
+        a, b = bs.affine(ca.substitute(Xdot[_X["K"]][i], U[_U[A]], flows[A]), U[_U[T]])
+        flows[T] = (dK_d[i] - C_K[i] * z_K[i] - a) / b
+    u = ca.vertcat(*(flows[n] for n in _U.names))
+    if ca.depends_on(u, U):
+        raise AssertionError("a real control depends on a control not yet designed")
+    return dict(e=e, de=de, F_star=F_star, dF_star=dF_star, z_F=z_F, z_K=z_K, xi_F=xi_F, u=u, Xdot=Xdot,
+                K_cart=Kc, B_cart=Bc, C_F=C_F, Ki_F=Ki_F, C_K=C_K, G_F=G_F)
+
+
+def lyapunov(d: dict, P: ParamView):
+    """V of the module docstring, from the dict of :func:`derive`."""
+    e, de, z_F, z_K, xi_F = d["e"], d["de"], d["z_F"], d["z_K"], d["xi_F"]
+    return (0.5 * P.M * ca.dot(de, de) + 0.5 * ca.dot(e, d["K_cart"] @ e) + 0.5 * ca.dot(z_F, z_F)
+            + 0.5 * ca.dot(xi_F, d["Ki_F"] * xi_F) + 0.5 * ca.dot(z_K, z_K))
+
+
+def lyapunov_rate_claimed(d: dict):
+    """dV/dt as claimed in (b): -de^T B_cart de - z_F^T C_F z_F - z_K^T C_K z_K."""
+    de, z_F, z_K = d["de"], d["z_F"], d["z_K"]
+    return -ca.dot(de, d["B_cart"] @ de) - ca.dot(z_F, d["C_F"] * z_F) - ca.dot(z_K, d["C_K"] * z_K)
+
+
+def lyapunov_rate(d: dict, X, ref, xi, U, P: ParamView):
+    """dV/dt along the closed loop: the chain rule of V with U = u (the laws) and dxi/dt = z_F."""
+    V = lyapunov(d, P)
+    refdot = bs.ref_rate(ref)
+    Xdot_cl = ca.substitute(d["Xdot"], U, d["u"])
+    xidot = ca.vertcat(d["z_F"][1], d["z_F"][0])                 # layout xi: (int z_F2, int z_F1)
+    return ca.jtimes(V, X, Xdot_cl) + ca.jtimes(V, ref, refdot) + ca.jtimes(V, xi, xidot)

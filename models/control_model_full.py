@@ -1,0 +1,152 @@
+"""A control model without the simplifications of eqs. (17), (18): the full-model controller's.
+
+The paper's control model (section 4, :mod:`control_model`) linearises theta1 (17),
+drops the weight and the Coriolis coupling of cylinder 2 and keeps only part of the
+inertia of cylinder 1 (18), and has no dead volume in its chambers (13).  This one keeps
+what the simulation model of section 3 has, as far as a controller can know it:
+
+- **mechanics**: eq. (5) with the full M(q), C(q, qdot) and G(q) of the point-mass
+  Lagrangian (:mod:`dynamics`: M11 varies with y1 and y2, C couples the cylinders, G acts
+  on both), the friction law (9) with the Coulomb direction ``sgn`` given (held constant
+  when differentiated, as the paper's b_2 = F_v2 of eq. 31), the atmospheric rod forces
+  (8); no external force (not measured);
+- **chambers**: the polytropic law (13) of constant temperature T, with the dead volume
+  V0 of each chamber (NOTES 1): the effective lengths are ``L_p = l/2 + y + V0_p/S_p`` and
+  ``L_n = l/2 - y + V0_n/S_n``;
+- **A-T transform** (14) on the effective lengths, so that, exactly as in eq. (16),
+  ``dF_pneu/dt = 2 k r T q_mA / l - K_pneu v`` with ``K_pneu = k (P_p S_p / L_p + P_n S_n / L_n)``
+  (eq. 15 on the effective lengths); dK_pneu/dt is derived with SymPy.
+
+State ``X`` (layout ``cmf_state``): (y1, y2, v1, v2, F_pneu1, F_pneu2, K_pneu1, K_pneu2);
+input ``u`` (layout ``cm_input``): (q_mA2, q_mT2, q_mA1, q_mT1).  Strict-feedback form:
+the mechanics depends on F_pneu, not on the flows; dF_pneu/dt on q_mA only; dK_pneu/dt on
+(q_mA, q_mT) affinely.  :func:`rhs` checks it.
+"""
+from __future__ import annotations
+
+import functools
+
+import casadi as ca
+import sympy as sp
+
+from . import control_model as cm
+from . import dynamics, layout
+from ._sym import ParamView
+
+_X = layout.CMF_STATE
+_U = layout.CM_INPUT
+_M = layout.MEAS
+
+
+def effective_lengths(y, l, V0_p, V0_n, S_p, S_n):
+    """L_p = l/2 + y + V0_p/S_p and L_n = l/2 - y + V0_n/S_n: eq. (13)'s lengths with the dead volumes."""
+    return l / 2 + y + V0_p / S_p, l / 2 - y + V0_n / S_n
+
+
+def cylinder_params(P: ParamView, i: int):
+    """(S_p, S_n, l, V0_p, V0_n) of cylinder i."""
+    return tuple(getattr(P, f"{n}{i}") for n in ("S_p", "S_n", "l", "V0_p", "V0_n"))
+
+
+def k_pneu(y, P_p, P_n, S_p, S_n, l, V0_p, V0_n, k):
+    """K_pneu = k (P_p S_p / L_p + P_n S_n / L_n): eq. (15) on the effective lengths."""
+    Lp, Ln = effective_lengths(y, l, V0_p, V0_n, S_p, S_n)
+    return k * (P_p * S_p / Lp + P_n * S_n / Ln)
+
+
+def at_transform(y, q_p, q_n, l, Lp, Ln):
+    """A-T transform (14) on the effective lengths: chamber flows -> (q_mA, q_mT)."""
+    return l / 2 * (q_p / Lp - q_n / Ln), l / 2 * (q_p / Lp + q_n / Ln)
+
+
+def at_inverse(q_A, q_T, l, Lp, Ln):
+    """Inverse of :func:`at_transform`: (q_mA, q_mT) -> chamber flows (q_mp, q_mn)."""
+    return Lp * (q_A + q_T) / l, Ln * (q_T - q_A) / l
+
+
+@functools.lru_cache(maxsize=1)
+def _pneumatic_rates_exact():
+    """dF/dt, dK/dt derived with SymPy from (8), (13) with dead volumes, (15), and the inverse A-T.
+
+    As :func:`control_model._pneumatic_rates_exact`, with the dead lengths a_p = V0_p/S_p,
+    a_n = V0_n/S_n in the chamber lengths.  Returns a function of
+    (y, v, F, K, q_A, q_T, S_p, S_n, l, a_p, a_n, k, rT).
+    """
+    y, v, F, K, qA, qT, Sp, Sn, l, ap, an, k, rT = sp.symbols("y v F K q_A q_T S_p S_n l a_p a_n k rT", real=True)
+    Lp, Ln = l / 2 + y + ap, l / 2 - y + an
+    # F = S_p P_p - S_n P_n ;  K / k = S_p P_p / Lp + S_n P_n / Ln, solved for the pressures
+    Pp_, Pn_ = sp.symbols("Pp Pn", real=True)
+    sol = sp.solve([Sp * Pp_ - Sn * Pn_ - F, Sp * Pp_ / Lp + Sn * Pn_ / Ln - K / k], [Pp_, Pn_], dict=True)[0]
+    Pp, Pn = sol[Pp_], sol[Pn_]
+    q_p, q_n = Lp * (qA + qT) / l, Ln * (qT - qA) / l
+    # eq. (13): dP_p/dt = k/(S_p L_p) (rT q_p - P_p S_p v), dP_n/dt = k/(S_n L_n) (rT q_n + P_n S_n v)
+    dPp = k / (Sp * Lp) * (rT * q_p - Pp * Sp * v)
+    dPn = k / (Sn * Ln) * (rT * q_n + Pn * Sn * v)
+    yy, pp, nn = sp.symbols("yy pp nn", real=True)
+    Kfun = k * (pp * Sp / (l / 2 + yy + ap) + nn * Sn / (l / 2 - yy + an))
+    at = {yy: y, pp: Pp, nn: Pn}
+    dF = sp.simplify(Sp * dPp - Sn * dPn)
+    dK = sp.simplify((sp.diff(Kfun, yy) * v + sp.diff(Kfun, pp) * dPp + sp.diff(Kfun, nn) * dPn).subs(at))
+    return sp.lambdify((y, v, F, K, qA, qT, Sp, Sn, l, ap, an, k, rT), (dF, dK), modules=[{}])
+
+
+def pneumatic_FK_rates(y, v, F, K, q_A, q_T, S_p, S_n, l, V0_p, V0_n, k, rT):
+    """dF_pneu/dt and dK_pneu/dt of one cylinder with dead volumes (derived; cf. eq. 16)."""
+    return _pneumatic_rates_exact()(y, v, F, K, q_A, q_T, S_p, S_n, l, V0_p / S_p, V0_n / S_n, k, rT)
+
+
+def mechanics(X, P: ParamView, sgn):
+    """qddot = M(q)^-1 (F_pneu - F_pext - C(q, qdot) - D(qdot) - G(q)): eq. (5), full, F_e = 0."""
+    q = X[_X["q"]]
+    qdot = X[_X["qdot"]]
+    F = X[_X["F"]]
+    Fext = ca.vertcat(*dynamics.rod_atmosphere_forces(P))
+    D = ca.vertcat(*dynamics.friction_forces(qdot, sgn, P))
+    rhs = F - Fext - dynamics.coriolis(q, qdot, P) - D - dynamics.gravity(q, P)
+    return ca.solve(dynamics.mass_matrix(q, P), rhs)
+
+
+def rhs(X, U, P: ParamView, sgn):
+    """dX/dt of the full control model (layout ``cmf_state``)."""
+    qddot = mechanics(X, P, sgn)
+    rT = P.r * P.ctl_T
+    rates = {"y1": X[_X["v1"]], "y2": X[_X["v2"]], "v1": qddot[0], "v2": qddot[1]}
+    for i, (A, T) in ((1, ("q_mA1", "q_mT1")), (2, ("q_mA2", "q_mT2"))):
+        S_p, S_n, l, V0_p, V0_n = cylinder_params(P, i)
+        dF, dK = pneumatic_FK_rates(X[_X[f"y{i}"]], X[_X[f"v{i}"]], X[_X[f"F_pneu{i}"]], X[_X[f"K_pneu{i}"]],
+                                    U[_U[A]], U[_U[T]], S_p, S_n, l, V0_p, V0_n, P.ctl_k, rT)
+        rates[f"F_pneu{i}"], rates[f"K_pneu{i}"] = dF, dK
+    Xdot = ca.vertcat(*(rates[n] for n in _X.names))
+    if ca.depends_on(Xdot[_X["qdot"]], U) or ca.depends_on(Xdot[_X["F"]], U[_U[("q_mT1", "q_mT2")]]):
+        raise AssertionError("the full control model is not in strict-feedback form")
+    return Xdot
+
+
+def coulomb_direction(X, P: ParamView):
+    """(sgn v1, sgn v2), smoothed: tanh(v_i / ctl_v_sgn), as the paper's controller."""
+    return cm.coulomb_direction(cm_state_view(X), P)
+
+
+def cm_state_view(X):
+    """X in the paper's control-model order (layout ``cm_state``), for what both models share."""
+    return ca.vertcat(*(X[_X[n]] for n in layout.CM_STATE.names))
+
+
+def state_from_measurements(meas, P: ParamView):
+    """X from what a rig measures (layout ``meas``): F_pneu from eq. (8), K_pneu on the effective lengths."""
+    X = {"y1": meas[_M["y1"]], "y2": meas[_M["y2"]], "v1": meas[_M["v1"]], "v2": meas[_M["v2"]]}
+    for i, (Pp, Pn) in ((1, ("P_p1", "P_n1")), (2, ("P_p2", "P_n2"))):
+        S_p, S_n, l, V0_p, V0_n = cylinder_params(P, i)
+        X[f"F_pneu{i}"] = cm.f_pneu(meas[_M[Pp]], meas[_M[Pn]], S_p, S_n)
+        X[f"K_pneu{i}"] = k_pneu(X[f"y{i}"], meas[_M[Pp]], meas[_M[Pn]], S_p, S_n, l, V0_p, V0_n, P.ctl_k)
+    return ca.vertcat(*(X[n] for n in _X.names))
+
+
+def chamber_flows(meas, u_AT, P: ParamView):
+    """Chamber flows (layout ``q_req``: P1, N1, P2, N2) from (q_mA2, q_mT2, q_mA1, q_mT1)."""
+    out = []
+    for i, (A, T) in ((1, ("q_mA1", "q_mT1")), (2, ("q_mA2", "q_mT2"))):
+        S_p, S_n, l, V0_p, V0_n = cylinder_params(P, i)
+        Lp, Ln = effective_lengths(meas[_M[f"y{i}"]], l, V0_p, V0_n, S_p, S_n)
+        out += list(at_inverse(u_AT[_U[A]], u_AT[_U[T]], l, Lp, Ln))
+    return ca.vertcat(*out)
