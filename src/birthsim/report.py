@@ -63,12 +63,12 @@ def table4(summary: dict) -> str:
 def tracking_table(summary: dict, name: str, settle: float) -> str:
     """Tracking errors of one scenario (``summary``: controller -> entry with ``tracking``)."""
     lines = [f"\nTracking errors, scenario {name!r}, after t = {settle:g} s",
-             f"{'controller':14s} {'rms x mm':>9s} {'rms y mm':>9s} {'max x mm':>9s} {'max y mm':>9s} "
+             f"{'controller':18s} {'rms x mm':>9s} {'rms y mm':>9s} {'max x mm':>9s} {'max y mm':>9s} "
              f"{'rms eK1 N/m':>12s} {'rms eK2 N/m':>12s}"]
     for ctl in controller_table.NAMES:
         tr = (summary.get(ctl) or {}).get("tracking")
         if tr:
-            lines.append(f"{ctl:14s} {tr['rms_x_mm']:9.3f} {tr['rms_y_mm']:9.3f} {tr['max_x_mm']:9.3f} "
+            lines.append(f"{ctl:18s} {tr['rms_x_mm']:9.3f} {tr['rms_y_mm']:9.3f} {tr['max_x_mm']:9.3f} "
                          f"{tr['max_y_mm']:9.3f} {tr['rms_kpneu1']:12.1f} {tr['rms_kpneu2']:12.1f}")
     return "\n".join(lines)
 
