@@ -334,7 +334,7 @@ def simulate(x0, ref, sched, fext, p_plant, p_ctl, dt_control=1e-3, dt_plant=1e-
         xi = xi + dt_control * xi_dot
         F = fext[k]
         if method == "RK45":
-            sol = solve_ivp(lambda t, s: plant_rhs(s, plant_flows(valves, U, s[4:8], P), F, P),
+            sol = solve_ivp(lambda t, s, U=U, F=F: plant_rhs(s, plant_flows(valves, U, s[4:8], P), F, P),
                             (0.0, dt_control), x, method="RK45", rtol=rtol, atol=atol)
             if not sol.success:
                 raise RuntimeError(f"solve_ivp failed at period {k}: {sol.message}")
@@ -344,7 +344,7 @@ def simulate(x0, ref, sched, fext, p_plant, p_ctl, dt_control=1e-3, dt_plant=1e-
             h = dt_plant
             for _ in range(n_sub):
                 q = plant_flows(valves, U, x[4:8], P)
-                f = lambda s: plant_rhs(s, q, F, P)
+                f = lambda s, q=q, F=F: plant_rhs(s, q, F, P)  # noqa: E731
                 k1 = f(x)
                 k2 = f(x + h / 2 * k1)
                 k3 = f(x + h / 2 * k2)

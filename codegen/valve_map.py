@@ -99,7 +99,7 @@ def write(path: str | Path, U, P, Q, comments: list[str]) -> None:
     """Write a map file (deterministic text: fixed number formats)."""
     out = [MAGIC] + [f"# {c}" for c in comments]
     out.append(",".join([HEADER0] + [f"{u:.4f}" for u in U]))
-    for p, row in zip(P, Q):
+    for p, row in zip(P, Q, strict=True):
         out.append(",".join([f"{p:.1f}"] + [f"{q:.9e}" for q in row]))
     Path(path).write_text("\n".join(out) + "\n")
 

@@ -128,7 +128,7 @@ def derive(X, U, ref, sched, xi, sgn, P: ParamView) -> dict:
     cross = (P.M * G_F).T @ de
     dzF_want = -C_F * z_F - Ki_F * xi_F - cross
     flows = {}
-    for i, (A, T) in enumerate((("q_mA1", "q_mT1"), ("q_mA2", "q_mT2"))):
+    for i, A in enumerate(("q_mA1", "q_mA2")):
         a, b = bs.affine(Xdot[_X["F"]][i], U[_U[A]])
         flows[A] = (dF_star[i] + dzF_want[i] - a) / b
     # step 4: stiffness loop, q_mT after q_mA is known

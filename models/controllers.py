@@ -129,7 +129,8 @@ def impedance(table: valve.ValveTable, meas, ref, sched, xi, P: ParamView, p):
     K_cl = ca.vertcat(*tuning.joint_stiffness(q, sched[_S["K_cart"]], P))      # eq. (67) at the measured (y1, y2)
     G = dynamics.gravity(q, P)
     Fext1, Fext2 = dynamics.rod_atmosphere_forces(P)
-    y2, v2, F2, K2, y1, v1, F1, K1 = (X[_X[n]] for n in ("y2", "v2", "F_pneu2", "K_pneu2", "y1", "v1", "F_pneu1", "K_pneu1"))
+    y2, v2, F2, K2, y1, v1, F1, K1 = (X[_X[n]] for n in
+                                      ("y2", "v2", "F_pneu2", "K_pneu2", "y1", "v1", "F_pneu1", "K_pneu1"))
     sgn = cm.coulomb_direction(X, P)
     Ff1, Ff2 = (P.ctl_imp_friction * f for f in dynamics.friction_forces((v1, v2), sgn, P))
     r = {n: ref[_R[n]] for n in _R.names}
@@ -175,10 +176,9 @@ def backstepping_full(table: valve.ValveTable, meas, ref, sched, xi, P: ParamVie
     ref_s, sched_s, xi_s, sgn_s = (ca.SX.sym(n, m) for n, m in (("ref", _R.size), ("sched", _S.size),
                                                                ("xi", layout.XI.size), ("sgn", 2)))
     d = bsf.derive(X_s, U_s, ref_s, sched_s, xi_s, sgn_s, P)
-    z_of = {"z1": X_s[layout.CMF_STATE["y2"]] - ref_s[_R["y_d2"]], "z2": X_s[layout.CMF_STATE["v2"]] - ref_s[_R["v_d2"]],
-            "z3": d["z_F"][1], "z4": d["z_K"][1],
-            "z5": X_s[layout.CMF_STATE["y1"]] - ref_s[_R["y_d1"]], "z6": X_s[layout.CMF_STATE["v1"]] - ref_s[_R["v_d1"]],
-            "z7": d["z_F"][0], "z8": d["z_K"][0]}
+    err = lambda x, r: X_s[layout.CMF_STATE[x]] - ref_s[_R[r]]          # noqa: E731
+    z_of = {"z1": err("y2", "y_d2"), "z2": err("v2", "v_d2"), "z3": d["z_F"][1], "z4": d["z_K"][1],
+            "z5": err("y1", "y_d1"), "z6": err("v1", "v_d1"), "z7": d["z_F"][0], "z8": d["z_K"][0]}
     laws = ca.Function("backstepping_full_laws", [X_s, ref_s, sched_s, xi_s, sgn_s, p],
                        [ca.vertcat(*(z_of[n] for n in layout.Z.names)), d["u"]],
                        ["X", "ref", "sched", "xi", "sgn", "p"], ["z", "u"])

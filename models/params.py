@@ -100,17 +100,21 @@ PARAMS: tuple[Param, ...] = (
     Param("k_stop", "N/m", 1e6, 0.0, 1e9, "stroke end stop: penalty stiffness beyond +/- l/2", "own choice"),
     Param("b_stop", "N s/m", 500.0, 0.0, 1e6, "stroke end stop: penalty damping while in contact", "own choice"),
     Param("valve_gain", "-", 1.0, 0.1, 10.0,
-          "plant only: scale of every servovalve mass flow of the map (a valve stronger or weaker than the controllers' map)",
+          "plant only: scale of every servovalve mass flow of the map (a valve stronger or weaker than "
+          "the controllers' map)",
           "own choice (model-error studies)"),
     Param("tau_valve", "s", 1.4e-3, 0.0, 0.1, "servovalve spool lag (first order), rig model", "NOTES 1 [pub]"),
     # --- control model and controller (section 4, section 7) ------------------------
     Param("ctl_k", "-", 1.2, 1.0, 1.7, "polytropic coefficient k of the control model (13)", "NOTES 1, 4"),
-    Param("ctl_T", "K", 298.0, 200.0, 400.0, "constant air temperature T of the control model (13)", "paper s4 (= T_env)"),
+    Param("ctl_T", "K", 298.0, 200.0, 400.0, "constant air temperature T of the control model (13)",
+          "paper s4 (= T_env)"),
     Param("ctl_v_sgn", "m/s", 2e-3, 1e-6, 1.0,
-          "controller friction compensation: sgn(v) -> tanh(v / ctl_v_sgn) (= the plant's v_sgn: one friction model, as in the paper's simulations)",
+          "controller friction compensation: sgn(v) -> tanh(v / ctl_v_sgn) (= the plant's v_sgn: one friction "
+          "model, as in the paper's simulations)",
           "own choice"),
     Param("ctl_imp_friction", "-", 1.0, 0.0, 1.0,
-          "impedance controller: fraction of the friction model (9) compensated in its force reference (1 = all, 0 = none)",
+          "impedance controller: fraction of the friction model (9) compensated in its force reference "
+          "(1 = all, 0 = none)",
           "own choice (Fig. 7 not in the text)"),
     Param("ctl_full_bw_ratio", "-", 2.0, 1.0, 100.0,
           "full-model controller: required ratio of the force-loop rate min(C3, C7) to the mechanical natural "
@@ -159,7 +163,7 @@ def validate(p: Iterable[float]) -> np.ndarray:
     arr = np.asarray(p, dtype=float).reshape(-1)
     if arr.size != N_PARAMS:
         raise ParameterError(f"parameter vector has {arr.size} entries, expected {N_PARAMS}")
-    for q, v in zip(PARAMS, arr):
+    for q, v in zip(PARAMS, arr, strict=True):
         q.check(v)
     check_consistency(arr)
     return arr.copy()
@@ -167,7 +171,7 @@ def validate(p: Iterable[float]) -> np.ndarray:
 
 def check_consistency(p: np.ndarray) -> None:
     """Relations between parameters that single bounds cannot express."""
-    v = dict(zip(NAMES, p))
+    v = dict(zip(NAMES, p, strict=True))
     for i in ("1", "2"):
         if not v["S_n" + i] < v["S_p" + i]:
             raise ParameterError(
@@ -175,7 +179,7 @@ def check_consistency(p: np.ndarray) -> None:
 
 
 def as_dict(p: np.ndarray) -> dict[str, float]:
-    return {n: float(x) for n, x in zip(NAMES, np.asarray(p).reshape(-1))}
+    return {n: float(x) for n, x in zip(NAMES, np.asarray(p).reshape(-1), strict=True)}
 
 
 def load_toml(path: str | Path, base: np.ndarray | None = None) -> np.ndarray:

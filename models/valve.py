@@ -91,8 +91,9 @@ class ValveTable:
     [-1, 1].  The grid is uniform in ``sigma = sgn(s) sqrt(|s|)``: it is dense where the
     flows are small (slow motion, holding a position), where the voltage changes fastest
     with the flow (the dead band about 5 V); a uniform grid in s put the first cell at
-    0.5 % of full flow and left position errors proportional to the velocity.  Rows where the valve cannot both fill and exhaust (chamber pressure at or
-    below P_atm, at or above P_s) are left out: the inverse clamps the pressure to the
+    0.5 % of full flow and left position errors proportional to the velocity.  Rows where
+    the valve cannot both fill and exhaust (chamber pressure at or below P_atm, at or above
+    P_s) are left out: the inverse clamps the pressure to the
     rows it has.
     """
 

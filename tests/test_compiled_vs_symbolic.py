@@ -103,7 +103,7 @@ def test_batch_equals_single_calls(name, backend, request, rng):
 @pytest.mark.parametrize("backend", ["lib", "sym"])
 def test_batch_of_one_point(backend, request):
     """A batch axis of length 1 is a batch too: shape (1, 2) in, (1, 2) out."""
-    f = getattr(request.getfixturevalue(backend), "fkm")
+    f = request.getfixturevalue(backend).fkm
     q = np.array([[0.01, -0.02]])
     out = f.batch(q=q)
     assert np.shape(out) == (1, 2), np.shape(out)

@@ -33,7 +33,8 @@ def test_file_is_byte_identical(regenerated, name):
     out, _ = regenerated
     new, old = (out / name).read_bytes(), (GENERATED / name).read_bytes()
     if new != old:
-        diff = difflib.unified_diff(old.decode(errors="replace").splitlines(), new.decode(errors="replace").splitlines(),
+        diff = difflib.unified_diff(old.decode(errors="replace").splitlines(),
+                                    new.decode(errors="replace").splitlines(),
                                     "generated/" + name, "regenerated/" + name, n=1, lineterm="")
         pytest.fail(f"{name} differs from a fresh generation (run `make codegen`):\n"
                     + "\n".join(list(diff)[:40]))

@@ -20,7 +20,7 @@ import pytest
 from birthsim import metrics, scenario, sim
 from birthsim_models import layout as L
 
-from conftest import FD_STEP, advance_reference, assert_close, rk4
+from conftest import FD_STEP, advance_reference, assert_close
 
 N_TRAJ = 30
 T_SCALE = 1e-2        # s: the fastest loop is 1/C4 = 5 ms (paper s7); central-difference time step x FD_STEP

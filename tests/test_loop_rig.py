@@ -139,7 +139,7 @@ def test_faults_go_safe_within_their_bound_are_counted_and_never_crash(tmp_path,
     loop_of_mono = lambda m: np.interp(m, L["mono"], L["t"])
     U = np.c_[L["U_p1"], L["U_n1"], L["U_p2"], L["U_n2"]]
     found = []
-    for kind, t0, dur, arg, fault, cause, bound in INJECTIONS:
+    for kind, t0, _dur, _arg, fault, cause, bound in INJECTIONS:
         tl = float(loop_of_mono(mono_of_rig(t0)))
         hits = [e for e in ev if e["kind"] == fault and tl - 2 * T <= e["t"] <= tl + bound + SLACK
                 and cause in e["cause"]]

@@ -77,7 +77,7 @@ def test_single_axis_stiffness_close_to_setpoint(disturbance_periods, controller
     """Table 4: single-axis plateaus within the measured errors plus TABLE4_MARGIN_PCT."""
     st = metrics.stiffness(disturbance_periods[controller])
     assert [e["direction"] for e in st] == ["y", "xy", "x"] * 3
-    for y, x, K in zip(st[0::3], st[2::3], (1500.0, 2250.0, 3000.0)):
+    for y, x, K in zip(st[0::3], st[2::3], (1500.0, 2250.0, 3000.0), strict=True):
         assert y["K_set_y"] == K and x["K_set_x"] == K
         assert y["settled"] and x["settled"]
         assert abs(y["err_y_pct"]) <= SINGLE_AXIS_MEASURED_PCT[controller, "y"] + TABLE4_MARGIN_PCT, y
@@ -107,7 +107,7 @@ def test_diagonal_plateau_shows_larger_error(disturbance_periods, controller):
     (birthsim.statics predicts every plateau, docs/findings.md explains it).
     """
     st = metrics.stiffness(disturbance_periods[controller])
-    for y, xy, paper in zip(st[0::3], st[1::3], PAPER_DIAGONAL_EY_PCT[controller]):
+    for y, xy, paper in zip(st[0::3], st[1::3], PAPER_DIAGONAL_EY_PCT[controller], strict=True):
         assert xy["err_y_pct"] < 0
         assert abs(xy["err_y_pct"]) > 3 * abs(y["err_y_pct"])
         assert xy["err_y_pct"] == pytest.approx(paper, abs=DIAGONAL_VS_PAPER_PCT)

@@ -105,7 +105,7 @@ def test_static_model_predicts_every_plateau(lib, three_periods, controller, for
     measured = metrics.stiffness(res)
     predicted = statics.scenario_plateaus(lib, sc, controller)
     assert [m["direction"] for m in measured] == [p["direction"] for p in predicted] == ["y", "xy", "x"] * 3
-    for m, p in zip(measured, predicted):
+    for m, p in zip(measured, predicted, strict=True):
         assert m["settled"], m
         assert (m["K_set_x"], m["K_set_y"]) == (p["K_set_x"], p["K_set_y"])
         for ax in "xy":

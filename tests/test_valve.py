@@ -114,5 +114,6 @@ def test_nominal_flow_at_festo_condition(lib):
     assert DIN1343_RHO == pytest.approx(DIN1343_P_PA / (r * DIN1343_T_K), rel=1e-3)
     q_nominal = FESTO_QN_L_MIN * 1e-3 / 60.0 * DIN1343_RHO          # kg/s
     q_map = flow_at(lib, [U_FULL], FESTO_P1_PA - FESTO_DP_PA)[0]
-    assert abs(q_map / q_nominal - 1) <= FESTO_QN_TOL, \
-        f"map {q_map * 1e3:.4f} g/s = {q_map / DIN1343_RHO * 60e3:.1f} l/min (DIN 1343), Festo {q_nominal * 1e3:.4f} g/s"
+    assert abs(q_map / q_nominal - 1) <= FESTO_QN_TOL, (
+        f"map {q_map * 1e3:.4f} g/s = {q_map / DIN1343_RHO * 60e3:.1f} l/min (DIN 1343), "
+        f"Festo {q_nominal * 1e3:.4f} g/s")

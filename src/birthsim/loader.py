@@ -107,10 +107,10 @@ class _Function:
 
     def _pack(self, flat: list[np.ndarray]):
         res = [f.reshape(shape[::-1]).T.copy() if len(shape) == 2 else f.reshape(shape)
-               for f, shape in ((f, _shape_out(s)) for f, (_, s) in zip(flat, self.outputs))]
+               for f, shape in ((f, _shape_out(s)) for f, (_, s) in zip(flat, self.outputs, strict=True))]
         if len(res) == 1:
             return res[0]
-        return Outputs({n: r for (n, _), r in zip(self.outputs, res)})
+        return Outputs({n: r for (n, _), r in zip(self.outputs, res, strict=True)})
 
     def __call__(self, **kwargs):
         return self._pack(self._eval(self._args(kwargs)))
@@ -153,12 +153,12 @@ class _Function:
                 flat.append((self._shared_arg(name, shared), 0))
         outs = self._eval_batch(n, flat)
         res = []
-        for o, (name, shape) in zip(outs, self.outputs):
+        for o, (_, shape) in zip(outs, self.outputs, strict=True):
             s = _shape_out(shape)
             res.append(o.reshape(n, shape[1], shape[0]).transpose(0, 2, 1) if len(s) == 2 else o.reshape((n,) + s))
         if len(res) == 1:
             return res[0]
-        return Outputs({n_: r for (n_, _), r in zip(self.outputs, res)})
+        return Outputs({n_: r for (n_, _), r in zip(self.outputs, res, strict=True)})
 
     def _shared_arg(self, name, shared):
         r, c = dict(self.inputs)[name]
@@ -222,7 +222,8 @@ class _CFunction(_Function):
         for i, (name, (r, c)) in enumerate(self.outputs):
             s = spo(i)
             if (s[0], s[1]) != (r, c):
-                raise StaleLibraryError(f"{sym}: output {name} is {s[0]}x{s[1]} in the library, {r}x{c} in the manifest")
+                raise StaleLibraryError(f"{sym}: output {name} is {s[0]}x{s[1]} in the library, "
+                                        f"{r}x{c} in the manifest")
         work = getattr(lib, sym + "_work")
         work.argtypes = [ctypes.POINTER(_INT)] * 4
         sz = [_INT() for _ in range(4)]
@@ -244,7 +245,7 @@ class _CFunction(_Function):
 
     def _eval(self, args):
         with self._lock:
-            for buf, a in zip(self._in, args):
+            for buf, a in zip(self._in, args, strict=True):
                 buf[:] = a
             if self._f(self._arg, self._res, self._iw, self._w, 0):
                 raise EvaluationError(f"{self.name}: generated code returned an error")
@@ -257,7 +258,7 @@ class _CFunction(_Function):
         buffers once, here; each call of the result is one ctypes call and returns its
         status.  Not thread safe; the next ordinary call overwrites the buffers.
         """
-        for buf, a in zip(self._in, self._args(kwargs)):
+        for buf, a in zip(self._in, self._args(kwargs), strict=True):
             buf[:] = a
         f, arg, res, iw, w = self._f, self._arg, self._res, self._iw, self._w
         return lambda: f(arg, res, iw, w, 0)
@@ -266,8 +267,8 @@ class _CFunction(_Function):
         n_in, n_out = len(self.inputs), len(self.outputs)
         ins = [np.ascontiguousarray(a, dtype=float).reshape(-1) for a, _ in flat]
         outs = [np.zeros(n * r * c) for _, (r, c) in self.outputs]
-        in_p = (ctypes.POINTER(ctypes.c_double) * n_in)(*[a.ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for a in ins])
-        out_p = (ctypes.POINTER(ctypes.c_double) * n_out)(*[a.ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for a in outs])
+        in_p = (_D * n_in)(*[a.ctypes.data_as(_D) for a in ins])
+        out_p = (_D * n_out)(*[a.ctypes.data_as(_D) for a in outs])
         in_s = (ctypes.c_long * n_in)(*[s for _, s in flat])
         out_s = (ctypes.c_long * n_out)(*[r * c for _, (r, c) in self.outputs])
         if self._map(ctypes.cast(self._f, ctypes.c_void_p), n, n_in, in_s, in_p, n_out, out_s, out_p):
@@ -283,18 +284,19 @@ class _CasadiFunction(_Function):
         self._f = f
 
     def _eval(self, args):
-        res = self._f.call([np.reshape(a, (r, c), order="F") for a, (_, (r, c)) in zip(args, self.inputs)])
+        res = self._f.call([np.reshape(a, (r, c), order="F") for a, (_, (r, c)) in zip(args, self.inputs, strict=True)])
         return [np.asarray(o, dtype=float).reshape(-1, order="F") for o in res]
 
     def _eval_batch(self, n, flat):
         fm = self._f.map(n)
         args = []
-        for (a, stride), (_, (r, c)) in zip(flat, self.inputs):
-            a = np.asarray(a, float).reshape(n, r * c) if stride else np.tile(np.asarray(a, float).reshape(r * c, 1), n).T
+        for (a, stride), (_, (r, c)) in zip(flat, self.inputs, strict=True):
+            a = np.asarray(a, float)
+            a = a.reshape(n, r * c) if stride else np.tile(a.reshape(r * c, 1), n).T
             args.append(a.reshape(n, c, r).transpose(2, 0, 1).reshape(r, n * c) if c > 1 else a.T)
         res = fm.call(args)
         outs = []
-        for o, (_, (r, c)) in zip(res, self.outputs):
+        for o, (_, (r, c)) in zip(res, self.outputs, strict=True):
             o = np.asarray(o, float)                       # r x (c n), column blocks per call
             outs.append(o.reshape(r, n, c).transpose(1, 2, 0).reshape(-1) if c > 1 else o.T.reshape(-1))
         return outs

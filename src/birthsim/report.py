@@ -40,14 +40,15 @@ def table4(summary: dict) -> str:
             rows = [e for e in st if (e["B_cl1"], e["B_cl2"]) == B]
             lines.append(f"\nTable 4 ({ctl}, B_cl1 = {B[0]:g}, B_cl2 = {B[1]:g} N s/m)"
                          + ("   [paper's Table 4 in brackets]" if B == dampings[0] and ctl in PAPER_TABLE4 else ""))
-            lines.append(f"{'disturbance':18s} {'axis':4s} {'K_set':>7s} {'disp mm':>16s} {'K_meas N/m':>18s} {'err %':>16s}")
+            lines.append(f"{'disturbance':18s} {'axis':4s} {'K_set':>7s} {'disp mm':>16s} {'K_meas N/m':>18s} "
+                         f"{'err %':>16s}")
             for key, label in _ROWS:
                 direction, axis = key
                 sel = sorted((e for e in rows if e["direction"] == direction), key=lambda e: e[f"K_set_{axis}"])
                 paper = PAPER_TABLE4[ctl][key] if B == dampings[0] and ctl in PAPER_TABLE4 else None
                 for j, e in enumerate(sel):
                     K, err, d = e[f"K_meas_{axis}"], e[f"err_{axis}_pct"], e[f"d{axis}_mm"]
-                    pv = (lambda k: f" [{paper[k][j]:>7g}]") if paper and j < 3 else (lambda k: "")
+                    pv = (lambda k, j=j, paper=paper: f" [{paper[k][j]:>7g}]") if paper and j < 3 else (lambda k: "")
                     mark = "" if e.get("settled", True) else "  (*)"
                     lines.append(f"{label:18s} {axis:4s} {e[f'K_set_{axis}']:7.0f} {d:8.2f}{pv('d_mm'):>8s} "
                                  f"{K:8.0f}{pv('K'):>10s} {err:7.2f}{pv('err'):>9s}{mark}")
@@ -98,7 +99,7 @@ def _style(name: str) -> tuple[str, str]:
 
 def _finish(fig, ax, titles, xlabels, ylabels, suptitle, path):
     plt = _plt()
-    for a, ttl, xl, yl in zip(ax.flat, titles, xlabels, ylabels):
+    for a, ttl, xl, yl in zip(ax.flat, titles, xlabels, ylabels, strict=True):
         a.set_title(ttl, fontsize=10)
         a.set_xlabel(xl)
         a.set_ylabel(yl)
@@ -144,7 +145,8 @@ def figure8(lib, results: dict, path) -> None:
     ax[1, 2].plot(1e3 * ref[:, 0], 1e3 * ref[:, 1], "k--", lw=1, label="reference")
     ax[1, 2].set_aspect("equal", adjustable="datalim")
     titles = ["(a) x position", "(b) y position", "(c) pneumatic stiffnesses",
-              f"(d) x error after t = {first.scenario.settle:g} s", f"(e) y error after t = {first.scenario.settle:g} s",
+              f"(d) x error after t = {first.scenario.settle:g} s",
+              f"(e) y error after t = {first.scenario.settle:g} s",
               "(f) path in the x-y plane"]
     xl = ["t [s]"] * 5 + ["x_c [mm]"]
     yl = ["x_c [mm]", "y_c [mm]", "K_pneu [N/m]", "e_x [mm]", "e_y [mm]", "y_c [mm]"]

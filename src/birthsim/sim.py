@@ -107,7 +107,7 @@ def check_schedule(lib: Library, sc: Scenario, t, q_d, sched, controller: str, p
     where = f"period {int(t[k] // s['period']) + 1} of the schedule, " if s["type"] == "periods" else ""
     raise InfeasibleGainsError(
         f"{sc.source}: {where}schedule at t = {t[k]:.3f} s ("
-        + ", ".join(f"{nm} = {v:g} {L.SCHED.unit(nm)}" for nm, v in zip(L.SCHED.names, sched[k]))
+        + ", ".join(f"{nm} = {v:g} {L.SCHED.unit(nm)}" for nm, v in zip(L.SCHED.names, sched[k], strict=True))
         + f") is refused by the {controller} controller's {lay.doc.split(' of ')[0]}: {names[i]} "
         f"violated by {-g.margins[k, i]:.4g}")
 
@@ -251,7 +251,7 @@ def simulate(lib: Library, sc: Scenario, controller: str = "backstepping", *, pr
     res = Result(controller, sc, inp, logbuf, columns, pos, x.copy(), wall, status)
     if status != "ok":
         t_stop = n_done * sc.dt_control
-        state = ", ".join(f"{nm}={v:.6g}" for nm, v in zip(lib.manifest["state"], x))
+        state = ", ".join(f"{nm}={v:.6g}" for nm, v in zip(lib.manifest["state"], x, strict=True))
         raise DivergenceError(f"{sc.name} / {controller}: simulation {status} at t = {t_stop:.4f} s; "
                               f"state: {state}", t=t_stop, state=x.copy(), log=res)
     return res

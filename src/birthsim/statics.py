@@ -256,8 +256,10 @@ def main(argv=None) -> int:
     from .errors import ScenarioError
 
     ap = argparse.ArgumentParser(prog="python -m birthsim.statics", description=main.__doc__)
-    ap.add_argument("--scenario", default="disturbance", help="a scenario with a constant reference (default: %(default)s)")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override, as in birthsim.run")
+    ap.add_argument("--scenario", default="disturbance",
+                    help="a scenario with a constant reference (default: %(default)s)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="scenario override, as in birthsim.run")
     ap.add_argument("--controller", action="append", choices=CONTROLLERS,
                     help="repeatable (default: backstepping and impedance)")
     ap.add_argument("--simulate", action="store_true",
@@ -273,10 +275,10 @@ def main(argv=None) -> int:
     worst = 0.0
     for ctl in args.controller or list(sim.CONTROLLERS):
         pred = scenario_plateaus(lib, sc, ctl)
-        meas = metrics.stiffness(sim.simulate(lib, sc, ctl, progress=False)) if args.simulate and ctl in sim.CONTROLLERS \
-            else [None] * len(pred)
+        simulated = args.simulate and ctl in sim.CONTROLLERS
+        meas = metrics.stiffness(sim.simulate(lib, sc, ctl, progress=False)) if simulated else [None] * len(pred)
         print(f"\n{ctl}: eq. (B.1) errors, %" + ("  (model | simulation | difference)" if meas[0] else "  (model)"))
-        for p_, m_ in zip(pred, meas):
+        for p_, m_ in zip(pred, meas, strict=True):
             for ax in "xy":
                 e = p_[f"err_{ax}_pct"]
                 if e is None:
@@ -296,7 +298,8 @@ def main(argv=None) -> int:
                       f"{L['theta1_deg']:.2f} deg, F_r {r['F_r']:.2f} -> {L['F_r']:.2f} N, "
                       f"F_t {r['F_t']:.2f} -> {L['F_t']:.2f} N")
                 print(f"      J^T F {np.round(r['JtF'], 2)} -> {np.round(L['JtF'], 2)} N, joint springs "
-                      f"{np.round(dd['K_joint'], 1)} N/m (eq. 67 at the loaded pose {np.round(dd['eq67_at_loaded'], 1)}), "
+                      f"{np.round(dd['K_joint'], 1)} N/m (eq. 67 at the loaded pose "
+                      f"{np.round(dd['eq67_at_loaded'], 1)}), "
                       f"gravity left to the springs {np.round(dd['G_uncomp'], 3)} N")
     if args.simulate:
         print(f"\nlargest |simulation - model| over settled plateaus: {worst:.3f} point")

@@ -60,9 +60,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--progress", action="store_true", help="progress on stderr even when it is not a terminal")
     ap.add_argument("--quiet", action="store_true", help="no progress bar, no summary on stdout")
     ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    ap.add_argument("--casadi", action="store_true", help="evaluate through CasADi instead of the compiled library (slow)")
+    ap.add_argument("--casadi", action="store_true",
+                    help="evaluate through CasADi instead of the compiled library (slow)")
     ap.add_argument("--list", action="store_true", help="list the runs (id, controller, values, recorded?) and exit")
-    ap.add_argument("--rerun", metavar="ID", help="simulate one run again (id or unique prefix) and compare with its row")
+    ap.add_argument("--rerun", metavar="ID",
+                    help="simulate one run again (id or unique prefix) and compare with its row")
     ap.add_argument("--save-log", type=Path, metavar="PATH.npz", help="with --rerun: write the run's full log")
     return ap
 

@@ -40,7 +40,7 @@ def stiffness_errors(rows: list[dict], path: Path, title: str) -> None:
     rows = _ok(rows)
     ctls = sorted({r["controller"] for r in rows})
     fig, axes = plt.subplots(2, 2, figsize=(13, 8), squeeze=False)
-    for ax, (direction, axis, name) in zip(axes.flat, PANELS):
+    for ax, (direction, axis, name) in zip(axes.flat, PANELS, strict=True):
         data = {}                                           # (K_set, B1, B2) -> controller -> errors
         for r in rows:
             for e in r.get("stiffness", []):
@@ -57,8 +57,8 @@ def stiffness_errors(rows: list[dict], path: Path, title: str) -> None:
             if not vals:
                 continue
             color = COLORS.get(c, "0.6")
-            few = [(p, v) for p, v in zip(pos, vals) if len(v) < BOX_MIN]
-            many = [(p, v) for p, v in zip(pos, vals) if len(v) >= BOX_MIN]
+            few = [(p, v) for p, v in zip(pos, vals, strict=True) if len(v) < BOX_MIN]
+            many = [(p, v) for p, v in zip(pos, vals, strict=True) if len(v) >= BOX_MIN]
             if many:                                        # a distribution: a box
                 bp = ax.boxplot([v for _, v in many], positions=[p for p, _ in many], widths=width * 0.85,
                                 patch_artist=True, manage_ticks=False, flierprops={"markersize": 3},
@@ -96,7 +96,7 @@ def summary_hist(rows: list[dict], path: Path, title: str, panels=STIFFNESS_HIST
     rows = _ok(rows)
     ctls = sorted({r["controller"] for r in rows})
     fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4.5), squeeze=False)
-    for ax, (src, key, name) in zip(axes.flat, panels):
+    for ax, (src, key, name) in zip(axes.flat, panels, strict=True):
         vals = {c: [r[src][key] for r in rows if r["controller"] == c and r[src].get(key) is not None]
                 for c in ctls}
         allv = [v for vs in vals.values() for v in vs]
@@ -124,7 +124,7 @@ def sensitivity(rows: list[dict], names: list[str], path: Path, title: str) -> N
     cols = min(n, 4)
     fig, axes = plt.subplots((n + cols - 1) // cols, cols, figsize=(3.6 * cols, 3.2 * ((n + cols - 1) // cols)),
                              squeeze=False)
-    for ax, name in zip(axes.flat, names):
+    for ax, name in zip(axes.flat, names, strict=True):
         for c in ctls:
             pts = [(r["plant"][name], r["summary"]["max_abs_err_single_axis"]) for r in rows
                    if r["controller"] == c and r["summary"].get("max_abs_err_single_axis") is not None]
