@@ -221,31 +221,28 @@ LOG = concat("log", {"x": STATE, "U": VOLTAGES, "xi": XI, "z": Z, "u_AT": U_AT, 
                      "gains": GAINS},
              "one row per control period: plant state at its start, the controller's outputs, its integrators")
 
-# --- margins (positive inside the feasible set) -------------------------------------
-WORKSPACE_MARGINS = Layout(
-    "workspace_margins",
-    [Element("stroke_y1", "m", "stroke y1 (|y1| <= l1/2)"), Element("stroke_y2", "m", "stroke y2 (|y2| <= l2/2)"),
-     Element("asin_theta1", "-", "arcsin domain of theta1 (eq. 2)"),
-     Element("asin_theta3", "-", "arcsin domain of theta3 (eq. 2)"),
-     Element("asin_theta5", "-", "arcsin domain of theta5 (eq. 2)")],
-    doc="workspace margins of kinematics.workspace_margins")
-TUNING_MARGINS = Layout(
-    "tuning_margins",
-    [Element("K_cl1", "N/m", "K_cl1 > M r2^2/(d6^2 cos th5)  (eq. 64, first)"),
-     Element("K_cl2", "N/m", "K_cl2 > M  (eq. 64, second)"),
-     Element("B_cl1", "N*s/m", "B_cl1 >= 2 sqrt(m1 (K_cl1 - m1))  (eq. 64, third)"),
-     Element("B_cl2", "N*s/m", "B_cl2 >= 2 sqrt(M (K_cl2 - M))  (eq. 64, fourth)")],
-    doc="eq. (64) margins of tuning.gains, >= 0 when feasible")
-
-FULL_TUNING_MARGINS = Layout(
-    "full_tuning_margins",
-    [Element("K_clx", "N/m", "K_clx > 0  (K_cart positive definite)"),
-     Element("det_K", "N^2/m^2", "K_clx K_cly - K_clxy^2 > 0  (K_cart positive definite)"),
-     Element("B_cl1", "N*s/m", "B_cl1 > 0  (Cartesian damping positive definite)"),
-     Element("B_cl2", "N*s/m", "B_cl2 > 0  (Cartesian damping positive definite)"),
-     Element("bandwidth", "1/s",
-             "sqrt(lambda_max(K_cart)/M) <= min(C3, C7) / ctl_full_bw_ratio  (force loop faster than the mechanics)")],
-    doc="feasibility margins of the full-model controller's tuning (tuning.cartesian_gains), > 0 when feasible")
+# --- margins (positive inside the feasible set): name -> (doc, ((element, unit, meaning), ...)) ---
+_MARGINS = {
+    "workspace_margins": ("workspace margins of kinematics.workspace_margins", (
+        ("stroke_y1", "m", "stroke y1 (|y1| <= l1/2)"), ("stroke_y2", "m", "stroke y2 (|y2| <= l2/2)"),
+        ("asin_theta1", "-", "arcsin domain of theta1 (eq. 2)"), ("asin_theta3", "-", "arcsin domain of theta3 (eq. 2)"),
+        ("asin_theta5", "-", "arcsin domain of theta5 (eq. 2)"))),
+    "tuning_margins": ("eq. (64) margins of tuning.gains, >= 0 when feasible", (
+        ("K_cl1", "N/m", "K_cl1 > M r2^2/(d6^2 cos th5)  (eq. 64, first)"),
+        ("K_cl2", "N/m", "K_cl2 > M  (eq. 64, second)"),
+        ("B_cl1", "N*s/m", "B_cl1 >= 2 sqrt(m1 (K_cl1 - m1))  (eq. 64, third)"),
+        ("B_cl2", "N*s/m", "B_cl2 >= 2 sqrt(M (K_cl2 - M))  (eq. 64, fourth)"))),
+    "full_tuning_margins": ("feasibility margins of the full-model controller's tuning "
+                            "(tuning.cartesian_feasibility), >= 0 when feasible", (
+        ("K_clx", "N/m", "K_clx > 0  (K_cart positive definite)"),
+        ("det_K", "N^2/m^2", "K_clx K_cly > 0  (K_cart positive definite)"),
+        ("B_cl1", "N*s/m", "B_cl1 > 0  (Cartesian damping positive definite)"),
+        ("B_cl2", "N*s/m", "B_cl2 > 0  (Cartesian damping positive definite)"),
+        ("bandwidth", "1/s",
+         "sqrt(lambda_max(K_cart)/M) <= min(C3, C7) / ctl_full_bw_ratio  (force loop faster than the mechanics)"))),
+}
+WORKSPACE_MARGINS, TUNING_MARGINS, FULL_TUNING_MARGINS = (
+    Layout(name, [Element(*e) for e in elements], doc=doc) for name, (doc, elements) in _MARGINS.items())
 
 WORKSPACE_MARGIN_NAMES = tuple(e.doc for e in WORKSPACE_MARGINS.elements)
 TUNING_MARGIN_NAMES = tuple(e.doc for e in TUNING_MARGINS.elements)

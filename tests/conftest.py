@@ -31,6 +31,7 @@ import pytest
 
 import birthsim
 from birthsim_models import params
+from birthsim_models.plant import rk4_step
 
 REPO = Path(__file__).resolve().parents[1]
 GENERATED = REPO / "generated"
@@ -276,13 +277,8 @@ def central_difference(f, x0, steps):
     return np.stack(cols, axis=-1)
 
 
-def rk4(f, x, dt):
-    """One classical Runge-Kutta step of x' = f(x) (dt may be negative)."""
-    k1 = f(x)
-    k2 = f(x + dt / 2 * k1)
-    k3 = f(x + dt / 2 * k2)
-    k4 = f(x + dt * k3)
-    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+# One classical Runge-Kutta step of x' = f(x) (dt may be negative): the models' own, plain arithmetic.
+rk4 = rk4_step
 
 
 def advance_reference(ref, t):
