@@ -22,7 +22,7 @@ from birthsim_models import control_model as cm
 from birthsim_models import control_model_full as cmf
 from birthsim_models import controller_table
 from birthsim_models import controllers as ctl
-from birthsim_models import dynamics, kinematics as kin, layout, plant, reference, tuning
+from birthsim_models import dynamics, kinematics as kin, layout, plant, reference_jet, tuning
 from birthsim_models import valve as valve_model
 from birthsim_models._sym import ParamView, p_sym
 
@@ -267,7 +267,7 @@ def _cl_from_gains(c):
 
 def _joint_reference(c):
     jet = _sym("pos_jet", 2, 4)
-    q0, q1, q2, q3 = reference.joint_jet(jet, c.P)
+    q0, q1, q2, q3 = reference_jet.joint_jet(jet, c.P)
     return c.fn("joint_reference", {"pos_jet": jet}, {"q_d": q0, "v_d": q1, "a_d": q2, "j_d": q3})
 
 
