@@ -1,8 +1,9 @@
 """Acceptance 5: bad input is refused with an error that names what is wrong.
 
-Parameters (vector, overrides, TOML files), infeasible stiffness requests (eq. 64),
-positions outside the workspace, stale generated code, malformed calls of a library
-function, malformed valve-map files.
+Parameters (vector, overrides, TOML files), scenario files and their ``--set`` overrides
+(one error format: where, the key, the value, the bound and its unit), infeasible stiffness
+requests (eq. 64), positions outside the workspace, stale generated code, malformed calls of
+a library function, malformed valve-map files.
 """
 from __future__ import annotations
 
@@ -17,7 +18,8 @@ import pytest
 import birthsim
 import birthsim.tuning
 import birthsim.workspace
-from birthsim.errors import InfeasibleGainsError, WorkspaceError
+from birthsim import run as run_cli, scenario, sweep as sweep_cli
+from birthsim.errors import InfeasibleGainsError, ScenarioError, WorkspaceError
 from birthsim.loader import StaleLibraryError
 from birthsim_codegen import valve_map
 from birthsim_models import params
@@ -96,6 +98,118 @@ def test_load_toml_refuses_invalid_toml_naming_the_line(tmp_path, text, line):
     f.write_text(text)
     with pytest.raises(ParameterError, match=rf"{re.escape(str(f))}: cannot read .*line {line}\b"):
         params.load_toml(f)
+
+
+# ----------------------------------------------------------------------------- scenarios
+
+# One bound violation per table kind (and per variant), as a --set on the scenario that has the
+# table; the message is the same whether the value comes from the file or from --set.
+SCENARIO_BOUNDS = [
+    ("disturbance", "scenario.duration", "-1", "scenario.duration = -1 s is outside (0, 3600] s"),
+    ("disturbance", "scenario.dt_plant", "1e-2", "scenario.dt_plant = 0.01 s is outside [1e-06, 0.001] s"),
+    ("disturbance", "initial.P", "0", "initial.P = 0 Pa is outside (0, 2e+06] Pa"),
+    ("disturbance", "reference.x", "3", "reference.x = 3 m is outside [-1, 1] m"),
+    ("tracking", "reference.vx", "5", "reference.vx = 5 m/s is outside [-1, 1] m/s"),
+    ("circle", "reference.radius", "-0.04", "reference.radius = -0.04 m is outside [0, 0.5] m"),
+    ("circle", "kpneu.K1", "1e6", "kpneu.K1 = 1e+06 N/m is outside (0, 30000] N/m"),
+    ("tracking", "kpneu.tau", "0", "kpneu.tau = 0 s is outside (0, 60] s"),
+    ("tracking", "kpneu.K1_range", "[2000.0, 5e4]", "kpneu.K1_range[1] = 50000 N/m is outside (0, 30000] N/m"),
+    ("tracking", "schedule.B_cl1", "-300", "schedule.B_cl1 = -300 N s/m is outside [0, 100000] N s/m"),
+    ("disturbance", "schedule.K_cl", "[1500.0, 2e6, 3000.0, 1500.0, 2250.0, 3000.0]",
+     "schedule.K_cl[1] = 2e+06 N/m is outside [0, 1e+06] N/m"),
+    ("disturbance", "force.F_x", "-2000", "force.F_x = -2000 N is outside [-500, 500] N"),
+    ("disturbance", "force.n_periods", "-1", "force.n_periods = -1 is outside [0, 1000]"),
+    ("disturbance", "params.M", "1e3", "params.M = 1000 kg is outside [0.05, 50] kg"),
+    ("disturbance", "ctl_params.C3", "0", "ctl_params.C3 = 0 1/s is outside [0.001, 100000] 1/s"),
+]
+
+
+@pytest.mark.parametrize("name, key, value, message", SCENARIO_BOUNDS, ids=[b[1] for b in SCENARIO_BOUNDS])
+def test_scenario_bound_same_message_from_file_and_set(tmp_path, name, key, value, message):
+    with pytest.raises(ScenarioError) as from_set:
+        scenario.load(name, [f"{key}={value}"])
+    assert str(from_set.value) == f"--set: {message}"
+    table, k = key.split(".")
+    text = scenario.SCENARIO_DIR.joinpath(f"{name}.toml").read_text()
+    f = tmp_path / f"{name}.toml"                   # the file with the key replaced (or added)
+    lines, out, inside = text.splitlines(), [], None
+    for line in lines:
+        if line.startswith("["):
+            inside = line.split("]")[0][1:]
+            out.append(line)
+            if inside == table:
+                out.append(f"{k} = {value}")
+            continue
+        if inside == table and line.split("=")[0].strip() == k:
+            continue
+        out.append(line)
+    if f"[{table}]" not in text:
+        out += [f"[{table}]", f"{k} = {value}"]
+    f.write_text("\n".join(out) + "\n")
+    with pytest.raises(ScenarioError) as from_file:
+        scenario.load(f)
+    assert str(from_file.value) == f"{f}: {message}"
+
+
+@pytest.mark.parametrize("sets, message", [
+    (["durtion=20"], "--set: unknown key 'durtion' in [scenario]; known: description, dt_control, dt_plant, duration, "
+                     "name, section, seed, settle"),
+    (["reference.radius=0.1"], "--set: unknown key 'radius' in [reference] (type = 'constant'); known: x, y, type"),
+    (["reference.type=circle"], "disturbance.toml: unknown key 'x' in [reference] (type = 'circle', set by --set); "
+                                "known: omega, radius, xc, yc, type"),
+    (["force.type=pulses"], "--set: force.type = 'pulses' is not one of: none, plateaus"),
+    (["kpneu.hold=4"], "--set: unknown key 'hold' in [kpneu] (type = 'constant'); known: K1, K2, type"),
+    (["shape.x=1"], "--set: unknown key 'shape' in [scenario]; known: "),
+    (["params.Mass=2"], "--set: unknown key 'Mass' in [params]; known: M, g, F_c1,"),
+    (["duration='20'"], "--set: scenario.duration = '20' is not a number (s)"),
+    (["duration=twenty"], "--set: scenario.duration = 'twenty' is not a number (s)"),
+    (["seed=1.5"], "--set: scenario.seed = 1.5 is not an integer"),
+    (["force.n_periods=true"], "--set: force.n_periods = True is not an integer"),
+    (["force.F_x=nan"], "--set: force.F_x = nan is not finite"),
+    (["initial.T=inf"], "--set: initial.T = inf is not finite"),
+    (["schedule.K_cl=1500"], "--set: schedule.K_cl = 1500 is not a list of numbers"),
+    (["schedule.B_cl1=[250.0]"], "--set: schedule.K_cl, schedule.B_cl1, schedule.B_cl2 must have one entry per period"),
+    (["settle=60"], "--set: scenario.settle = 60 s must be below scenario.duration = 60 s"),
+    (["force.x_on=0.2"], "--set: the plateaus need 0 <= force.y_on < force.x_on < force.y_off < force.x_off <= "
+                         "force.period; got 0.5, 0.2, 6.5, 9.5, 10 s"),
+    (["force.measure=3"], "--set: force.measure = 3 s must fit in each plateau after its ramp: at most 2.8 s"),
+    (["params.S_n1=5e-4"], "--set: params: S_n1 = 0.0005 m^2 must be smaller than S_p1 = 0.000491 m^2 (rod side)"),
+    (["force"], "--set 'force': expected key=value"),
+], ids=lambda x: x[0] if isinstance(x, list) else None)
+def test_scenario_setting_is_refused_naming_it(sets, message):
+    with pytest.raises(ScenarioError) as exc:
+        scenario.load("disturbance", sets)
+    msg = str(exc.value)
+    assert msg.replace(str(scenario.SCENARIO_DIR) + "/", "").startswith(message), msg
+
+
+def test_tracking_only_key_is_refused_on_a_constant_reference_but_not_on_tracking():
+    assert scenario.load("tracking", ["reference.amp=0.01"]).reference.amp == 0.01
+    with pytest.raises(ScenarioError, match=r"unknown key 'amp' in \[reference\] \(type = 'constant'\)"):
+        scenario.load("disturbance", ["reference.amp=0.01"])
+
+
+def test_scenario_is_typed_and_frozen():
+    sc = scenario.load("disturbance", ["duration=10"])
+    assert sc.scenario.duration == 10.0 and isinstance(sc.duration, float) and sc.n_periods == 10000
+    assert (sc.reference.type, sc.force.type, sc.force.F_x, sc.schedule.K_cl[2]) == ("constant", "plateaus", -50.0,
+                                                                                        3000.0)
+    with pytest.raises(AttributeError):
+        sc.force.F_x = 0.0
+    assert not hasattr(sc, "data")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--set", "force.F_x=-2000"], "error: --set: force.F_x = -2000 N is outside [-500, 500] N\n"),
+    (["--set", "durtion=3"], "error: --set: unknown key 'durtion' in [scenario]; known: description, dt_control, "
+                             "dt_plant, duration, name, section, seed, settle\n"),
+    (["--set", "duration"], "error: --set 'duration': expected key=value\n"),
+])
+def test_run_and_sweep_clis_refuse_bad_settings_with_one_line(tmp_path, capsys, argv, message):
+    assert run_cli.main(["--generated", "--scenario", "disturbance", "--quiet", "--out", str(tmp_path)] + argv) == 2
+    assert capsys.readouterr().err == message
+    assert sweep_cli.main(["gain_grid", "--out", str(tmp_path / "s")] + argv) == 2
+    assert capsys.readouterr().err == message
 
 
 # ----------------------------------------------------------------------------- eq. (64)

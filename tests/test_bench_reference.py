@@ -76,8 +76,8 @@ def short_run(lib, nr):
     sc = scenario.load("disturbance", ["duration=2", "settle=0.5"])
     inp = sim.prepare(lib, sc, sc.p_ctl())
     gen = sim.simulate(lib, sc, "backstepping", progress=False, inputs=inp)
-    ini = sc.data["initial"]
-    x0 = nr.initial_state(ini["x_c"], ini["y_c"], ini["P"], ini["T"], sc.p_plant())
+    ini = sc.initial
+    x0 = nr.initial_state(ini.x_c, ini.y_c, ini.P, ini.T, sc.p_plant())
     return sc, inp, gen, x0
 
 

@@ -86,11 +86,11 @@ def test_pneumatic_stiffness_follows_reference(lib):
 
 
 def test_unknown_scenario_key_is_named():
-    with pytest.raises(errors.ScenarioError, match="force.F_z"):
+    with pytest.raises(errors.ScenarioError, match=r"unknown key 'F_z' in \[force\] \(type = 'plateaus'\)"):
         scenario.load("disturbance", ["force.F_z=3"])
-    with pytest.raises(errors.ScenarioError, match="unknown key 'bogus'"):
-        scenario.validate({**scenario.load("tracking").data, "scenario": {
-            **scenario.load("tracking").data["scenario"], "bogus": 1}})
+    with pytest.raises(errors.ScenarioError, match="unknown key 'bogus' in \\[scenario\\]"):
+        scenario.validate({**scenario.load("tracking").tables, "scenario": {
+            **scenario.load("tracking").tables["scenario"], "bogus": 1}})
 
 
 def test_non_integer_step_ratio_is_refused():
@@ -112,8 +112,9 @@ def test_reference_outside_workspace_names_time_and_point(lib):
 
 
 def test_divergence_stops_with_time_state_and_log(lib):
-    # 2000 N pulls the end effector through the stroke end: the divergence guard stops the run
-    sc = scenario.load("disturbance", SHORT + ["force.F_x=-20000.0", "params.k_stop=0.0"])
+    # 500 N (the bound of force.F_x, above the cylinders' 295 N of paper T1) pulls the end effector
+    # through the stroke end, without end stop: the divergence guard stops the run
+    sc = scenario.load("disturbance", SHORT + ["force.F_x=-500.0", "params.k_stop=0.0"])
     with pytest.raises(errors.DivergenceError) as exc:
         sim.simulate(lib, sc, "backstepping", progress=False)
     e = exc.value
@@ -147,4 +148,4 @@ def test_run_cli_refuses_bad_input(tmp_path, capsys):
     assert "leaves the workspace" in capsys.readouterr().err
     assert run.main(["--generated", "--scenario", "tracking", "--set", "params.M=-1", "--quiet",
                      "--out", str(tmp_path)]) == 2
-    assert "'M'" in capsys.readouterr().err
+    assert capsys.readouterr().err == "error: --set: params.M = -1 kg is outside [0.05, 50] kg\n"

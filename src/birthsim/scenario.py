@@ -1,81 +1,312 @@
 """Scenarios: a typed description of one simulation, read from TOML, with ``--set`` overrides.
 
-A scenario file has these tables (every key is checked; an unknown key is an error):
+A scenario file has these tables, each a frozen schema of :mod:`birthsim.settings` (every
+key has a unit, a default, bounds, a doc and a source; an unknown key is an error that lists
+the known ones; :func:`describe` lists them all):
 
-- ``[scenario]``: name, section (of the paper), description, duration (s), dt_plant (s),
-  dt_control (s), seed, settle (s: tracking errors are measured after it);
-- ``[initial]``: x_c, y_c (m), P (Pa, all four chambers), T (K);
-- ``[reference]``: the Cartesian reference, ``type`` = ``tracking`` | ``constant`` | ``circle``;
+- ``[scenario]`` (:class:`Header`): name, section (of the paper), description, duration,
+  dt_plant, dt_control, seed, settle (tracking errors are measured after it);
+- ``[initial]`` (:class:`Initial`): x_c, y_c, P (all four chambers), T;
+- ``[reference]``: the Cartesian reference, ``type`` = ``constant`` | ``tracking`` | ``circle``;
 - ``[kpneu]``: the pneumatic stiffness references, ``type`` = ``constant`` | ``random_steps``;
 - ``[schedule]``: K_clx, K_cly, B_cl1, B_cl2, ``type`` = ``constant`` | ``periods``;
 - ``[force]``: the end-effector force, ``type`` = ``none`` | ``plateaus``;
 - ``[params]`` and ``[ctl_params]``: overrides of the plant's and the controller's
-  parameter vectors (names of :mod:`birthsim_models.params`).
+  parameter vectors (names, units and bounds of :mod:`birthsim_models.params`).
+
+A variant table has one schema per ``type``; a key of another variant is refused.  An
+absent table or key takes its default (the values of the paper's section 7.2 unless the
+doc says otherwise); only ``scenario.name`` has none.
 
 ``--set table.key=value`` overrides one entry (``--set duration=20`` is short for
-``scenario.duration``); values are parsed as TOML.
+``scenario.duration``); values are parsed as TOML.  Consumers read typed attributes:
+``sc.scenario.duration``, ``sc.reference.type``, ``sc.force.F_x``.
 """
 from __future__ import annotations
 
-import copy
-import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar, Mapping
 
 import numpy as np
 
 from birthsim_models import params as _params
 
+from . import settings
 from .errors import ScenarioError
+from .settings import REQUIRED, Invalid, param_table, setting, table, variant
 
 SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
 
-_NUM = (int, float)
-_COMMON = {
-    "scenario": {"name": str, "section": str, "description": str, "duration": _NUM, "dt_plant": _NUM,
-                 "dt_control": _NUM, "seed": int, "settle": _NUM},
-    "initial": {"x_c": _NUM, "y_c": _NUM, "P": _NUM, "T": _NUM},
-}
-_TYPED = {
-    "reference": {
-        "constant": {"x": _NUM, "y": _NUM},
-        "tracking": {"x0": _NUM, "vx": _NUM, "y0": _NUM, "amp": _NUM, "wx": _NUM},
-        "circle": {"xc": _NUM, "yc": _NUM, "radius": _NUM, "omega": _NUM},
-    },
-    "kpneu": {
-        "constant": {"K1": _NUM, "K2": _NUM},
-        "random_steps": {"K1_0": _NUM, "K2_0": _NUM, "K1_range": list, "K2_range": list,
-                         "t_first": _NUM, "hold": _NUM, "tau": _NUM},
-    },
-    "schedule": {
-        "constant": {"K_clx": _NUM, "K_cly": _NUM, "B_cl1": _NUM, "B_cl2": _NUM},
-        "periods": {"period": _NUM, "K_cl": list, "B_cl1": list, "B_cl2": list},
-    },
-    "force": {
-        "none": {},
-        "plateaus": {"period": _NUM, "n_periods": int, "F_x": _NUM, "F_y": _NUM, "y_on": _NUM, "y_off": _NUM,
-                     "x_on": _NUM, "x_off": _NUM, "ramp": _NUM, "measure": _NUM},
-    },
-}
-_PARAM_TABLES = ("params", "ctl_params")
-INITIAL_P = (0.0, 2e6)      # Pa, absolute: the initial chamber pressure (above the 7 bar supply is allowed)
-INITIAL_T = (200.0, 400.0)  # K: the bounds of T_env and T_s in the parameter table
+# Bounds shared by several keys, each with its reason ([own]: a choice of this module).
+POSITION = (-1.0, 1.0)       # m: a box around the robot (links of 0.48-0.64 m, paper T3); the workspace
+                             # itself is the model's, checked before a run (sim.prepare, sim.initial_state)
+SPEED_MAX = 1.0              # m/s, reference speeds: a haptic trainer moves far slower   [own]
+K_PNEUD_MAX = 3.0e4          # N/m, largest pneumatic stiffness reference: 5x the paper's 6000 N/m   [own]
+K_PNEUD = settings.Bounds(0.0, K_PNEUD_MAX, lo_open=True)   # N/m: positive (chamber pressures are)
+K_CL_MAX = 1.0e6             # N/m, closed-loop stiffness: a sanity bound; feasibility is eq. (64)'s   [own]
+B_CL_MAX = 1.0e5             # N s/m, closed-loop damping: likewise   [own]
+# N: above the cylinders' 295 N at 6 bar (paper T1) a force can only drive the robot into a stroke
+# end; 500 N leaves room for divergence studies without end stops   [own]
+F_MAX = 500.0
+DURATION_MAX = 3600.0        # s: an hour of simulated time is 3.6e6 control periods (a log of GBs)   [own]
+DT_PLANT = (1e-6, 1e-3)      # s: up to the valve lag tau_valve = 1.4 ms (RK4 stability); below 1 us a run takes days
+DT_CONTROL = (1e-5, 1e-2)    # s: gains up to 200 1/s (paper s7) need C dt well below 1   [own]
+SEED_MAX = 2**63 - 1         # an int64: portable through JSON, CSV and C
+INITIAL_P = (0.0, 2e6)       # Pa, absolute: the initial chamber pressure (above the 7 bar supply is allowed)
+INITIAL_T = (200.0, 400.0)   # K: the bounds of T_env and T_s in the parameter table
 
 
-@dataclass
-class Scenario:
-    """A validated scenario; ``data`` holds the tables as read (after overrides)."""
+class ScenarioSettingError(settings.SettingError, ScenarioError):
+    """A scenario key or value that the schema refuses (a :class:`ScenarioError` for the callers)."""
 
-    data: dict
-    source: str = "<dict>"
-    raw: dict = field(default_factory=dict)
 
-    def __getattr__(self, name):
-        d = self.__dict__.get("data", {})
-        if name in d.get("scenario", {}):
-            return d["scenario"][name]
-        raise AttributeError(name)
+@dataclass(frozen=True)
+class _Table(settings.Table):
+    ERROR: ClassVar[type] = ScenarioSettingError
+
+
+# --------------------------------------------------------------------------- [scenario], [initial]
+
+@dataclass(frozen=True)
+class Header(_Table):
+    """``[scenario]``: what the run is and its time grid."""
+
+    name: str = setting(REQUIRED, "-", None, "identifier (output file names)", "-")
+    section: str = setting("", "-", None, "the paper's section it reproduces", "-")
+    description: str = setting("", "-", None, "one line for reports", "-")
+    duration: float = setting(60.0, "s", (0.0, DURATION_MAX), "simulated time",
+                              "paper s7.2 (6 periods of 10 s, NOTES 5)", open="lo")
+    dt_plant: float = setting(1e-4, "s", DT_PLANT, "fixed RK4 step of the plant", "[est] NOTES 1 (0.1 ms)")
+    dt_control: float = setting(1e-3, "s", DT_CONTROL, "control period (zero-order hold); a whole number of dt_plant",
+                                "[est] NOTES 1 (1 ms)")
+    seed: int = setting(1, "-", (0, SEED_MAX), "seed of every random signal (random_steps)", "[own] explicit, STYLE 8")
+    settle: float = setting(1.0, "s", (0.0, DURATION_MAX), "tracking errors are measured after it; below duration",
+                            "paper s7.2 (Fig. 9c removes the first second)", open="hi")
+
+    def validate(self):
+        if _substeps(self.dt_control, self.dt_plant) is None:
+            r = self.dt_control / self.dt_plant
+            raise Invalid(f"{{0}} / {{1}} = {self.dt_control:g} / {self.dt_plant:g} = {r:g} must be a whole "
+                          f"number of plant steps", "dt_control", "dt_plant")
+        if not self.settle < self.duration:
+            raise Invalid(f"{{0}} = {self.settle:g} s must be below {{1}} = {self.duration:g} s", "settle", "duration")
+
+
+@dataclass(frozen=True)
+class Initial(_Table):
+    """``[initial]``: the robot at rest at (x_c, y_c), the four chambers at P and T."""
+
+    x_c: float = setting(0.350, "m", POSITION, "end-effector x (inside the workspace)",
+                         "paper s7.2 (at the reference)")
+    y_c: float = setting(-0.005, "m", POSITION, "end-effector y (inside the workspace)",
+                         "paper s7.2 (at the reference)")
+    P: float = setting(1.0e5, "Pa", INITIAL_P, "absolute pressure, all four chambers", "NOTES 4 (atmospheric)",
+                       open="lo")
+    T: float = setting(298.0, "K", INITIAL_T, "temperature, all four chambers", "paper T3", open="both")
+
+
+# --------------------------------------------------------------------------- [reference]
+
+@dataclass(frozen=True)
+class ConstantReference(_Table):
+    """A fixed point (section 7.2)."""
+
+    type: ClassVar[str] = "constant"
+    x: float = setting(0.350, "m", POSITION, "x_cd", "paper s7.2")
+    y: float = setting(-0.005, "m", POSITION, "y_cd", "paper s7.2")
+
+
+@dataclass(frozen=True)
+class TrackingReference(_Table):
+    """Section 7.1: x_cd = x0 + vx t, y_cd = y0 + amp sin(wx x_cd)."""
+
+    type: ClassVar[str] = "tracking"
+    x0: float = setting(0.3, "m", POSITION, "x_cd at t = 0", "paper s7.1")
+    vx: float = setting(0.004, "m/s", (-SPEED_MAX, SPEED_MAX), "speed along x", "paper s7.1")
+    y0: float = setting(-0.03, "m", POSITION, "mean y_cd", "paper s7.1")
+    amp: float = setting(0.025, "m", (0.0, 0.5), "amplitude of the sine (at most half the 1 m box)", "paper s7.1")
+    wx: float = setting(500.0, "rad/m", (0.0, 1e4), "spatial frequency (1e4 rad/m: a 0.6 mm wavelength)", "paper s7.1")
+
+
+@dataclass(frozen=True)
+class CircleReference(_Table):
+    """Section 8.1: x_cd = xc + R cos(omega t), y_cd = yc + R sin(omega t)."""
+
+    type: ClassVar[str] = "circle"
+    xc: float = setting(0.36, "m", POSITION, "centre x",
+                        "paper s8.1 moved inside the workspace (scenarios/circle.toml)")
+    yc: float = setting(-0.005, "m", POSITION, "centre y", "paper s8.1 moved inside the workspace")
+    radius: float = setting(0.04, "m", (0.0, 0.5), "radius R", "paper s8.1")
+    omega: float = setting(1.0 / 3.0, "rad/s", (-20.0, 20.0), "angular rate (the paper's 2t/6); 20 rad/s: jerk R w^3 "
+                           "far beyond the valves", "paper s8.1")
+
+
+# --------------------------------------------------------------------------- [kpneu]
+
+@dataclass(frozen=True)
+class ConstantKpneu(_Table):
+    """Constant pneumatic stiffness references (section 7.2)."""
+
+    type: ClassVar[str] = "constant"
+    K1: float = setting(6000.0, "N/m", K_PNEUD, "K_pneud1 (cylinder 1)", "paper s7.2")
+    K2: float = setting(3000.0, "N/m", K_PNEUD, "K_pneud2 (cylinder 2)", "paper s7.2")
+
+
+@dataclass(frozen=True)
+class RandomStepsKpneu(_Table):
+    """Section 7.1: random steps smoothed by tanh (C^1), seeded by ``scenario.seed``."""
+
+    type: ClassVar[str] = "random_steps"
+    K1_0: float = setting(1091.0, "N/m", K_PNEUD, "K_pneud1 before the first step", "paper s7.1")
+    K2_0: float = setting(540.0, "N/m", K_PNEUD, "K_pneud2 before the first step", "paper s7.1")
+    K1_range: tuple[float, ...] = setting([2000.0, 6000.0], "N/m", K_PNEUD, "[low, high] of the K_pneud1 "
+                                          "levels", "[own] reachable with 1-7 bar over the path", length=2)
+    K2_range: tuple[float, ...] = setting([1000.0, 3000.0], "N/m", K_PNEUD, "[low, high] of the K_pneud2 "
+                                          "levels", "[own]", length=2)
+    t_first: float = setting(0.5, "s", (0.0, DURATION_MAX), "time of the first step", "[own] after the start at P_atm")
+    hold: float = setting(4.0, "s", (0.0, DURATION_MAX), "time between steps", "[own]", open="lo")
+    tau: float = setting(0.3, "s", (0.0, 60.0), "tanh time constant of a step", "[own]", open="lo")
+
+    def validate(self):
+        for k in ("K1_range", "K2_range"):
+            lo, hi = getattr(self, k)
+            if not lo < hi:
+                raise Invalid(f"{{0}} = [{lo:g}, {hi:g}] N/m must be [low, high] with low < high", k)
+
+
+# --------------------------------------------------------------------------- [schedule]
+
+@dataclass(frozen=True)
+class ConstantSchedule(_Table):
+    """Constant closed-loop stiffness and damping (checked against eq. (64) before a run)."""
+
+    type: ClassVar[str] = "constant"
+    K_clx: float = setting(1500.0, "N/m", (0.0, K_CL_MAX), "Cartesian stiffness along x", "paper s7.2 (periods 1, 4)")
+    K_cly: float = setting(1500.0, "N/m", (0.0, K_CL_MAX), "Cartesian stiffness along y", "paper s7.2")
+    B_cl1: float = setting(250.0, "N s/m", (0.0, B_CL_MAX), "damping, cylinder 1", "paper s7.2")
+    B_cl2: float = setting(500.0, "N s/m", (0.0, B_CL_MAX), "damping, cylinder 2", "paper s7.2")
+
+
+@dataclass(frozen=True)
+class PeriodSchedule(_Table):
+    """One entry per period (K_clx = K_cly = K_cl); the last entry holds after the last period."""
+
+    type: ClassVar[str] = "periods"
+    period: float = setting(10.0, "s", (0.0, DURATION_MAX), "length of a period", "paper s7.2", open="lo")
+    K_cl: tuple[float, ...] = setting([1500.0, 2250.0, 3000.0, 1500.0, 2250.0, 3000.0], "N/m", (0.0, K_CL_MAX),
+                                      "K_clx = K_cly per period", "paper s7.2, NOTES 5", min_length=1)
+    B_cl1: tuple[float, ...] = setting([250.0] * 3 + [500.0] * 3, "N s/m", (0.0, B_CL_MAX), "B_cl1 per period",
+                                       "paper s7.2, NOTES 5", min_length=1)
+    B_cl2: tuple[float, ...] = setting([500.0] * 3 + [1000.0] * 3, "N s/m", (0.0, B_CL_MAX), "B_cl2 per period",
+                                       "paper s7.2, NOTES 5", min_length=1)
+
+    def validate(self):
+        if not len(self.K_cl) == len(self.B_cl1) == len(self.B_cl2):
+            raise Invalid(f"{{0}}, {{1}}, {{2}} must have one entry per period: got {len(self.K_cl)}, "
+                          f"{len(self.B_cl1)}, {len(self.B_cl2)}", "K_cl", "B_cl1", "B_cl2")
+
+
+# --------------------------------------------------------------------------- [force]
+
+@dataclass(frozen=True)
+class NoForce(_Table):
+    """No external force."""
+
+    type: ClassVar[str] = "none"
+
+
+@dataclass(frozen=True)
+class PlateauForce(_Table):
+    """Section 7.2 read as in NOTES 5: per period a y-only, a two-axis and an x-only plateau."""
+
+    type: ClassVar[str] = "plateaus"
+    period: float = setting(10.0, "s", (0.0, DURATION_MAX), "length of a period", "paper s7.2", open="lo")
+    n_periods: int = setting(6, "-", (0, 1000), "number of periods with forces", "paper s7.2")
+    F_x: float = setting(-50.0, "N", (-F_MAX, F_MAX), "F_ex on its plateaus", "NOTES 5 (Table 4: about 50 N, F_ex < 0)")
+    F_y: float = setting(50.0, "N", (-F_MAX, F_MAX), "F_ey on its plateaus", "NOTES 5 (F_ey > 0)")
+    y_on: float = setting(0.5, "s", (0.0, DURATION_MAX), "F_ey ramps up, in the period", "[own] NOTES 5")
+    x_on: float = setting(3.5, "s", (0.0, DURATION_MAX), "F_ex ramps up (a quarter cycle later)", "[own] NOTES 5")
+    y_off: float = setting(6.5, "s", (0.0, DURATION_MAX), "F_ey ramps down", "[own] NOTES 5")
+    x_off: float = setting(9.5, "s", (0.0, DURATION_MAX), "F_ex ramps down", "[own] NOTES 5")
+    ramp: float = setting(0.2, "s", (0.0, 60.0), "raised-cosine ramp length", "[own]", open="lo")
+    measure: float = setting(1.0, "s", (0.0, DURATION_MAX), "eq. (B.1) window, the end of each plateau", "[own]",
+                             open="lo")
+
+    def validate(self):
+        if not (0 <= self.y_on < self.x_on < self.y_off < self.x_off <= self.period):
+            raise Invalid(f"the plateaus need 0 <= {{0}} < {{1}} < {{2}} < {{3}} <= {{4}}; got {self.y_on:g}, "
+                          f"{self.x_on:g}, {self.y_off:g}, {self.x_off:g}, {self.period:g} s",
+                          "y_on", "x_on", "y_off", "x_off", "period")
+        room = min(self.x_on - self.y_on, self.y_off - self.x_on, self.x_off - self.y_off) - self.ramp
+        if not self.measure <= room:
+            raise Invalid(f"{{0}} = {self.measure:g} s must fit in each plateau after its ramp: at most {room:g} s",
+                          "measure")
+
+
+# --------------------------------------------------------------------------- the scenario
+
+@dataclass(frozen=True)
+class Scenario(_Table):
+    """A validated scenario: one attribute per table (``sc.reference.type``, ``sc.force.F_x``).
+
+    ``source`` is where it was read from; ``tables`` the tables as read, after the overrides
+    (the input of a sweep's run id).
+    """
+
+    SHORTHAND: ClassVar[str] = "scenario"
+
+    scenario: Header = table(Header, "what the run is and its time grid")
+    initial: Initial = table(Initial, "the initial state")
+    reference: ConstantReference | TrackingReference | CircleReference = variant(
+        {"constant": ConstantReference, "tracking": TrackingReference, "circle": CircleReference}, "constant",
+        "the Cartesian reference", "paper s7.1, s7.2, s8.1")
+    kpneu: ConstantKpneu | RandomStepsKpneu = variant(
+        {"constant": ConstantKpneu, "random_steps": RandomStepsKpneu}, "constant", "pneumatic stiffness references",
+        "paper s7.1, s7.2")
+    schedule: ConstantSchedule | PeriodSchedule = variant(
+        {"constant": ConstantSchedule, "periods": PeriodSchedule}, "constant", "closed-loop stiffness and damping",
+        "paper s7")
+    force: NoForce | PlateauForce = variant({"none": NoForce, "plateaus": PlateauForce}, "none",
+                                            "the end-effector force", "paper s7.2, NOTES 5")
+    params: Mapping[str, float] = param_table(_params.PARAMS, "plant parameter overrides", "birthsim_models.params")
+    ctl_params: Mapping[str, float] = param_table(_params.PARAMS, "controller parameter overrides",
+                                                  "birthsim_models.params")
+    source: str = settings.meta("<dict>")
+    tables: dict = settings.meta(None)
+
+    def validate(self):
+        for name in ("params", "ctl_params"):     # relations between parameters (S_n < S_p, ...)
+            try:
+                _params.pack(getattr(self, name))
+            except _params.ParameterError as exc:
+                raise Invalid("{0}: " + str(exc).replace("{", "{{").replace("}", "}}"), name) from None
+
+    # the scenario table's entries, used everywhere
+    @property
+    def name(self) -> str:
+        return self.scenario.name
+
+    @property
+    def seed(self) -> int:
+        return self.scenario.seed
+
+    @property
+    def settle(self) -> float:
+        return self.scenario.settle
+
+    @property
+    def duration(self) -> float:
+        return self.scenario.duration
+
+    @property
+    def dt_control(self) -> float:
+        return self.scenario.dt_control
+
+    @property
+    def dt_plant(self) -> float:
+        return self.scenario.dt_plant
 
     @property
     def n_sub(self) -> int:
@@ -86,126 +317,64 @@ class Scenario:
         return int(round(self.duration / self.dt_control))
 
     def p_plant(self) -> np.ndarray:
-        return _params.pack(self.data.get("params", {}))
+        return _params.pack(self.params)
 
     def p_ctl(self) -> np.ndarray:
-        return _params.pack(self.data.get("ctl_params", {}))
+        return _params.pack(self.ctl_params)
+
+
+def _substeps(dt_control: float, dt_plant: float) -> int | None:
+    """dt_control / dt_plant if it is a whole number >= 1 (to 1e-9 relative), else None."""
+    if not (dt_plant > 0 and dt_control > 0):
+        return None
+    ratio = dt_control / dt_plant
+    n = int(round(ratio))
+    return n if n >= 1 and abs(ratio - n) <= 1e-9 * max(ratio, 1) else None
 
 
 def plant_substeps(dt_control: float, dt_plant: float) -> int:
     """The number of plant steps per control period; refuses a non-integer ratio."""
-    if not (dt_plant > 0 and dt_control > 0):
-        raise ScenarioError(f"dt_plant = {dt_plant} s and dt_control = {dt_control} s must be positive")
-    ratio = dt_control / dt_plant
-    n = int(round(ratio))
-    if n < 1 or abs(ratio - n) > 1e-9 * max(ratio, 1):
-        raise ScenarioError(f"dt_control / dt_plant = {dt_control:g} / {dt_plant:g} = {ratio:g} "
-                            f"must be a whole number of plant steps")
+    n = _substeps(dt_control, dt_plant)
+    if n is None:
+        raise ScenarioError(f"dt_control / dt_plant = {dt_control:g} / {dt_plant:g} s must be a whole number "
+                            f"of plant steps (both positive)")
     return n
 
 
-def _check_table(where, table, allowed):
-    for key, val in table.items():
-        if key not in allowed:
-            raise ScenarioError(f"{where}: unknown key {key!r}; allowed: {', '.join(sorted(allowed))}")
-        want = allowed[key]
-        if isinstance(val, bool) or not isinstance(val, want):
-            raise ScenarioError(f"{where}.{key} = {val!r}: expected {getattr(want, '__name__', 'a number')}")
-        if want is _NUM and not math.isfinite(val):
-            raise ScenarioError(f"{where}.{key} = {val!r} is not finite")
-    missing = set(allowed) - set(table)
-    if missing:
-        raise ScenarioError(f"{where}: missing key(s) {', '.join(sorted(missing))}")
+def describe() -> list[settings.Entry]:
+    """Every key of a scenario file (unit, default, bounds, doc, source): for generated docs."""
+    return settings.describe(Scenario)
 
 
-def validate(data: dict, source: str = "<dict>") -> Scenario:
-    """Check every table and key; return the Scenario."""
-    known = set(_COMMON) | set(_TYPED) | set(_PARAM_TABLES)
-    for t in data:
-        if t not in known:
-            raise ScenarioError(f"{source}: unknown table [{t}]; known: {', '.join(sorted(known))}")
-    for t, allowed in _COMMON.items():
-        if t not in data:
-            raise ScenarioError(f"{source}: missing table [{t}]")
-        _check_table(f"{source}: {t}", data[t], allowed)
-    for t, types in _TYPED.items():
-        if t not in data:
-            raise ScenarioError(f"{source}: missing table [{t}]")
-        table = dict(data[t])
-        kind = table.pop("type", None)
-        if kind not in types:
-            raise ScenarioError(f"{source}: {t}.type = {kind!r}; expected one of {', '.join(types)}")
-        _check_table(f"{source}: {t} ({kind})", table, types[kind])
-    for t in _PARAM_TABLES:
-        for k, v in data.get(t, {}).items():
-            try:
-                _params.lookup(k).check(v)
-            except _params.ParameterError as exc:
-                raise ScenarioError(f"{source}: [{t}] {exc}") from None
-    s = data["scenario"]
-    for k in ("duration", "dt_plant", "dt_control"):
-        if not s[k] > 0:
-            raise ScenarioError(f"{source}: scenario.{k} = {s[k]} must be positive")
-    plant_substeps(s["dt_control"], s["dt_plant"])
-    if not 0 <= s["settle"] < s["duration"]:
-        raise ScenarioError(f"{source}: scenario.settle = {s['settle']} must be in [0, duration)")
-    ini = data["initial"]
-    if not INITIAL_P[0] < ini["P"] <= INITIAL_P[1]:
-        raise ScenarioError(f"{source}: initial.P = {ini['P']} Pa outside ({INITIAL_P[0]:g}, {INITIAL_P[1]:g}] Pa")
-    if not INITIAL_T[0] < ini["T"] < INITIAL_T[1]:
-        raise ScenarioError(f"{source}: initial.T = {ini['T']} K outside ({INITIAL_T[0]:g}, {INITIAL_T[1]:g}) K")
-    return Scenario(copy.deepcopy(data), source)
+def validate(tables: Mapping, source: str = "<dict>", sets=(), origin: str = "--set",
+             origins: Mapping[str, str] | None = None) -> Scenario:
+    """The Scenario of ``tables`` (a parsed file) with the ``key=value`` overrides ``sets`` (from ``origin``)."""
+    merged, origins = settings.merge(Scenario, tables, list(sets), origin, origins)
+    return settings.parse(Scenario, merged, source, origins, {"source": source, "tables": merged})
 
 
-def _parse_value(text: str):
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
-def apply_overrides(data: dict, sets: list[str], source="--set") -> dict:
-    """``table.key=value`` overrides (``key=value`` means ``scenario.key``); unknown keys fail."""
-    data = copy.deepcopy(data)
-    for item in sets:
-        if "=" not in item:
-            raise ScenarioError(f"{source} {item!r}: expected key=value")
-        key, text = item.split("=", 1)
-        parts = key.strip().split(".")
-        if len(parts) == 1:
-            parts = ["scenario"] + parts
-        if len(parts) != 2:
-            raise ScenarioError(f"{source} {item!r}: key must be table.key")
-        table, k = parts
-        if table in _PARAM_TABLES:
-            _params.lookup(k)
-        elif table in _COMMON:
-            if k not in _COMMON[table]:
-                raise ScenarioError(f"{source}: unknown key {key.strip()!r}")
-        elif table in _TYPED:
-            kind = data.get(table, {}).get("type")
-            allowed = set(_TYPED[table].get(kind, {})) | {"type"}
-            if k not in allowed:
-                raise ScenarioError(f"{source}: unknown key {key.strip()!r} for {table}.type = {kind!r}")
-        else:
-            raise ScenarioError(f"{source}: unknown table {table!r} in {key.strip()!r}")
-        data.setdefault(table, {})[k] = _parse_value(text.strip())
-    return data
-
-
-def load(name_or_path: str | Path, sets: list[str] | None = None) -> Scenario:
-    """A scenario by name (``scenarios/NAME.toml``) or path, with overrides."""
+def find(name_or_path: str | Path) -> Path:
+    """A scenario file: by name (``scenarios/NAME.toml``) or path."""
     path = Path(name_or_path)
     if not path.suffix:
         path = SCENARIO_DIR / f"{name_or_path}.toml"
     if not path.exists():
         known = sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
-        raise ScenarioError(f"scenario {str(name_or_path)!r} not found; known: {', '.join(known)}")
+        raise ScenarioSettingError(f"scenario {str(name_or_path)!r} not found; known: {', '.join(known)}")
+    return path
+
+
+def read(name_or_path: str | Path) -> tuple[dict, str]:
+    """``(tables, source)`` of a scenario file, unchecked (see :func:`validate`)."""
+    path = find(name_or_path)
     try:
-        raw = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text()), str(path)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: {exc}") from None
-    data = apply_overrides(raw, sets or [])
-    sc = validate(data, str(path))
-    sc.raw = raw
-    return sc
+        raise ScenarioSettingError(f"{path}: {exc}") from None
+
+
+def load(name_or_path: str | Path, sets: list[str] | None = None) -> Scenario:
+    """A scenario by name (``scenarios/NAME.toml``) or path, with ``--set`` overrides."""
+    tables, source = read(name_or_path)
+    return validate(tables, source, sets or [])
+

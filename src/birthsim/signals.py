@@ -9,7 +9,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ScenarioError
 from .scenario import Scenario
 
 
@@ -31,72 +30,64 @@ class Plateau:
 
 def cartesian_jet(sc: Scenario, t: np.ndarray) -> np.ndarray:
     """(n, 2, 4): position, velocity, acceleration, jerk of (x_cd, y_cd)."""
-    r = dict(sc.data["reference"])
-    kind = r.pop("type")
+    r = sc.reference
     jet = np.zeros((t.size, 2, 4))
-    if kind == "constant":
-        jet[:, 0, 0], jet[:, 1, 0] = r["x"], r["y"]
-    elif kind == "tracking":
+    if r.type == "constant":
+        jet[:, 0, 0], jet[:, 1, 0] = r.x, r.y
+    elif r.type == "tracking":
         # Section 7.1: x_cd = x0 + vx t, y_cd = y0 + amp sin(wx x_cd)
-        x = r["x0"] + r["vx"] * t
-        w = r["wx"] * r["vx"]                                   # rad/s
-        ph = r["wx"] * x
-        jet[:, 0, 0], jet[:, 0, 1] = x, r["vx"]
-        jet[:, 1, 0] = r["y0"] + r["amp"] * np.sin(ph)
-        jet[:, 1, 1] = r["amp"] * w * np.cos(ph)
-        jet[:, 1, 2] = -r["amp"] * w**2 * np.sin(ph)
-        jet[:, 1, 3] = -r["amp"] * w**3 * np.cos(ph)
-    elif kind == "circle":
+        x = r.x0 + r.vx * t
+        w = r.wx * r.vx                                         # rad/s
+        ph = r.wx * x
+        jet[:, 0, 0], jet[:, 0, 1] = x, r.vx
+        jet[:, 1, 0] = r.y0 + r.amp * np.sin(ph)
+        jet[:, 1, 1] = r.amp * w * np.cos(ph)
+        jet[:, 1, 2] = -r.amp * w**2 * np.sin(ph)
+        jet[:, 1, 3] = -r.amp * w**3 * np.cos(ph)
+    elif r.type == "circle":
         # Section 8.1: x_cd = xc + R cos(omega t), y_cd = yc + R sin(omega t)
-        R, w = r["radius"], r["omega"]
+        R, w = r.radius, r.omega
         c, s = np.cos(w * t), np.sin(w * t)
-        jet[:, 0, :] = np.stack([r["xc"] + R * c, -R * w * s, -R * w**2 * c, R * w**3 * s], axis=1)
-        jet[:, 1, :] = np.stack([r["yc"] + R * s, R * w * c, -R * w**2 * s, -R * w**3 * c], axis=1)
+        jet[:, 0, :] = np.stack([r.xc + R * c, -R * w * s, -R * w**2 * c, R * w**3 * s], axis=1)
+        jet[:, 1, :] = np.stack([r.yc + R * s, R * w * c, -R * w**2 * s, -R * w**3 * c], axis=1)
     return jet
 
 
 def kpneu_reference(sc: Scenario, t: np.ndarray):
     """(K_pneud, dK_pneud), each (n, 2) in the order (cylinder 1, cylinder 2)."""
-    k = dict(sc.data["kpneu"])
-    kind = k.pop("type")
+    k = sc.kpneu
     K = np.zeros((t.size, 2))
     dK = np.zeros((t.size, 2))
-    if kind == "constant":
-        K[:, 0], K[:, 1] = k["K1"], k["K2"]
+    if k.type == "constant":
+        K[:, 0], K[:, 1] = k.K1, k.K2
         return K, dK
-    # Section 7.1: a succession of random steps smoothed by tanh (C^1): seeded.
+    # Section 7.1: a succession of random steps smoothed by tanh (C^1): seeded.  hold, tau > 0
+    # and low < high are the schema's (scenario.RandomStepsKpneu).
     rng = np.random.default_rng(sc.seed)
-    if not (k["hold"] > 0 and k["tau"] > 0):
-        raise ScenarioError(f"{sc.source}: kpneu.hold and kpneu.tau must be positive")
-    times = np.arange(k["t_first"], sc.duration, k["hold"])
-    for j, (K0, rng_ab) in enumerate(((k["K1_0"], k["K1_range"]), (k["K2_0"], k["K2_range"]))):
-        if len(rng_ab) != 2 or not rng_ab[0] < rng_ab[1]:
-            raise ScenarioError(f"{sc.source}: kpneu.K{j + 1}_range = {rng_ab} must be [low, high]")
+    times = np.arange(k.t_first, sc.duration, k.hold)
+    for j, (K0, rng_ab) in enumerate(((k.K1_0, k.K1_range), (k.K2_0, k.K2_range))):
         levels = np.concatenate([[K0], rng.uniform(rng_ab[0], rng_ab[1], times.size)])
         K[:, j] = K0
         for tk, dlev in zip(times, np.diff(levels)):
-            a = np.tanh((t - tk) / k["tau"])
+            a = np.tanh((t - tk) / k.tau)
             K[:, j] += dlev * (1 + a) / 2
-            dK[:, j] += dlev * (1 - a**2) / (2 * k["tau"])
+            dK[:, j] += dlev * (1 - a**2) / (2 * k.tau)
     return K, dK
 
 
 def schedule(sc: Scenario, t: np.ndarray) -> np.ndarray:
     """(n, 4): K_clx, K_cly, B_cl1, B_cl2 at each control instant."""
-    s = dict(sc.data["schedule"])
-    kind = s.pop("type")
+    s = sc.schedule
     out = np.zeros((t.size, 4))
-    if kind == "constant":
-        out[:] = [s["K_clx"], s["K_cly"], s["B_cl1"], s["B_cl2"]]
+    if s.type == "constant":
+        out[:] = [s.K_clx, s.K_cly, s.B_cl1, s.B_cl2]
         return out
-    n = len(s["K_cl"])
-    if not (len(s["B_cl1"]) == len(s["B_cl2"]) == n) or n == 0:
-        raise ScenarioError(f"{sc.source}: schedule lists K_cl, B_cl1, B_cl2 must have one entry per period")
-    idx = np.minimum((t // s["period"]).astype(int), n - 1)
-    K = np.asarray(s["K_cl"], float)
+    # one entry per period (equal lengths: scenario.PeriodSchedule); the last one holds
+    idx = np.minimum((t // s.period).astype(int), len(s.K_cl) - 1)
+    K = np.asarray(s.K_cl, float)
     out[:, 0] = out[:, 1] = K[idx]
-    out[:, 2] = np.asarray(s["B_cl1"], float)[idx]
-    out[:, 3] = np.asarray(s["B_cl2"], float)[idx]
+    out[:, 2] = np.asarray(s.B_cl1, float)[idx]
+    out[:, 3] = np.asarray(s.B_cl2, float)[idx]
     return out
 
 
@@ -110,37 +101,32 @@ def _ramp(t, t_on, t_off, ramp):
 
 def force(sc: Scenario, t: np.ndarray):
     """(F_cart (n, 2), plateaus) of the scenario."""
-    f = dict(sc.data["force"])
-    kind = f.pop("type")
+    f = sc.force
     F = np.zeros((t.size, 2))
     plateaus: list[Plateau] = []
-    if kind == "none":
+    if f.type == "none":
         return F, plateaus
     # Section 7.2 read as in NOTES 5: per period a y-only, a both and an x-only plateau
-    # (F_ex and F_ey shifted by a quarter of their cycle).
-    P = f["period"]
-    if not (0 <= f["y_on"] < f["x_on"] < f["y_off"] < f["x_off"] <= P):
-        raise ScenarioError(f"{sc.source}: force plateaus need 0 <= y_on < x_on < y_off < x_off <= period")
-    if not 0 < f["measure"] <= min(f["x_on"] - f["y_on"], f["y_off"] - f["x_on"], f["x_off"] - f["y_off"]) - f["ramp"]:
-        raise ScenarioError(f"{sc.source}: force.measure = {f['measure']} s must fit in each plateau after its ramp")
+    # (F_ex and F_ey shifted by a quarter of their cycle).  The order of the switching times
+    # and the fit of the measurement window are the schema's (scenario.PlateauForce).
+    P = f.period
     tau = np.mod(t, P)
     period_idx = (t // P).astype(int)
-    active = period_idx < f["n_periods"]
-    F[:, 0] = f["F_x"] * _ramp(tau, f["x_on"], f["x_off"], f["ramp"]) * active
-    F[:, 1] = f["F_y"] * _ramp(tau, f["y_on"], f["y_off"], f["ramp"]) * active
+    active = period_idx < f.n_periods
+    F[:, 0] = f.F_x * _ramp(tau, f.x_on, f.x_off, f.ramp) * active
+    F[:, 1] = f.F_y * _ramp(tau, f.y_on, f.y_off, f.ramp) * active
     sched = schedule(sc, t)
     k = 0
-    for j in range(f["n_periods"]):
+    for j in range(f.n_periods):
         t0 = j * P
-        for direction, on, end in (("y", f["y_on"], f["x_on"]), ("xy", f["x_on"], f["y_off"]),
-                                   ("x", f["y_off"], f["x_off"])):
+        for direction, on, end in (("y", f.y_on, f.x_on), ("xy", f.x_on, f.y_off), ("x", f.y_off, f.x_off)):
             t_end = t0 + end
-            t_start = t_end - f["measure"]
+            t_start = t_end - f.measure
             if t_end > sc.duration + 1e-12:
                 break
             i = min(int(np.searchsorted(t, t_start)), t.size - 1)
-            plateaus.append(Plateau(k, direction, t0 + on + f["ramp"], t_start, t_end,
-                                    f["F_x"] if "x" in direction else 0.0, f["F_y"] if "y" in direction else 0.0,
+            plateaus.append(Plateau(k, direction, t0 + on + f.ramp, t_start, t_end,
+                                    f.F_x if "x" in direction else 0.0, f.F_y if "y" in direction else 0.0,
                                     *sched[i]))
             k += 1
     return F, plateaus

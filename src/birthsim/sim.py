@@ -93,7 +93,7 @@ def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray) -> Inputs:
                             f"(x_cd, y_cd) = ({jet[k, 0, 0]:.4f}, {jet[k, 1, 0]:.4f}) m: "
                             f"{WORKSPACE_MARGIN_NAMES[i]} violated by {-m[k, i]:.4g}"
                             + (" m" if i < 2 else "") + " (scenarios/circle.toml is a feasible circle)"
-                            * (sc.data["reference"]["type"] == "circle"))
+                            * (sc.reference.type == "circle"))
     jr = lib.joint_reference.batch(pos_jet=jet, p=p_ctl)
     K, dK = signals.kpneu_reference(sc, t)
     ref = np.column_stack([jr.q_d[:, 0], jr.v_d[:, 0], jr.a_d[:, 0], jr.j_d[:, 0],
@@ -105,8 +105,8 @@ def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray) -> Inputs:
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
         i = int(np.flatnonzero(~(g.margins[k] >= 0))[0])
-        s = sc.data["schedule"]
-        where = f"period {int(t[k] // s['period']) + 1} of the schedule, " if s["type"] == "periods" else ""
+        s = sc.schedule
+        where = f"period {int(t[k] // s.period) + 1} of the schedule, " if s.type == "periods" else ""
         raise InfeasibleGainsError(
             f"{sc.source}: {where}schedule at t = {t[k]:.3f} s (K_clx = {sched[k, 0]:g}, K_cly = {sched[k, 1]:g} N/m, "
             f"B_cl1 = {sched[k, 2]:g}, B_cl2 = {sched[k, 3]:g} N s/m) violates eq. (64): {MARGIN_NAMES[i]} "
@@ -116,14 +116,14 @@ def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray) -> Inputs:
 
 
 def initial_state(lib: Library, sc: Scenario, p_plant: np.ndarray) -> np.ndarray:
-    ini = sc.data["initial"]
-    q0 = lib.ikm(pos=[ini["x_c"], ini["y_c"]], p=p_plant)
+    ini = sc.initial
+    q0 = lib.ikm(pos=[ini.x_c, ini.y_c], p=p_plant)
     m = lib.workspace_margins(q=q0, p=p_plant)
     if not (m >= 0).all():
         i = int(np.flatnonzero(~(m >= 0))[0])
-        raise ScenarioError(f"{sc.source}: initial position ({ini['x_c']}, {ini['y_c']}) m is outside the "
+        raise ScenarioError(f"{sc.source}: initial position ({ini.x_c}, {ini.y_c}) m is outside the "
                             f"workspace: {WORKSPACE_MARGIN_NAMES[i]}")
-    return np.r_[q0, 0.0, 0.0, [ini["P"]] * 4, [ini["T"]] * 4]
+    return np.r_[q0, 0.0, 0.0, [ini.P] * 4, [ini.T] * 4]
 
 
 class _Progress:

@@ -1,6 +1,9 @@
 """Sweep files: what a batch study varies, read from TOML, checked key by key, expanded into runs.
 
-A sweep file has three tables (an unknown table or key is an error that names it):
+A sweep file has three tables, read through the schemas of :mod:`birthsim.settings`
+(:class:`SweepTable`, :class:`PlantGrid`, the distributions of :data:`DISTS`,
+:class:`GridAxis`; :func:`describe` lists their keys): an unknown table or key, a wrong
+type or a value out of its bounds is an error that names the key, the value and the bound.
 
 ``[sweep]``
     ``name`` (str, required), ``description`` (str), ``scenario`` (required: a name in
@@ -59,34 +62,146 @@ import tomllib
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar, Mapping
 
 import numpy as np
 
 from birthsim_models import params as _params
 
-from .. import scenario as scenario_mod
+from .. import scenario as scenario_mod, settings
 from ..errors import ParameterError, ScenarioError
+from ..scenario import SEED_MAX, Scenario
+from ..settings import REQUIRED, Invalid, entries, setting, table
 from ..sim import CONTROLLERS
 
 SWEEP_DIR = Path(__file__).resolve().parents[3] / "sweeps"
 
+# Parameters only the controllers read (besides the ctl_ ones), refused in [plant].
+CONTROLLER_GAINS = ("C3", "C4", "Ki3", "C7", "C8", "Ki7")
+SAMPLES_MAX = 1_000_000      # a million runs per grid point and controller is days of computing: a typo   [own]
+LINSPACE_MAX = 10_000        # points of one linspace grid axis, likewise   [own]
 
-class SweepError(ValueError):
+
+class SweepError(settings.SettingError):
     """A malformed sweep file, or a sweep that cannot run; the message names the key."""
 
 
-_SWEEP_KEYS = {"name": str, "description": str, "scenario": str, "set": list, "controllers": list,
-               "samples": int, "seed": int}
-_TABLES = ("sweep", "plant", "grid")
-_DISTS = {                                   # required, optional keys
-    "uniform": (("low", "high"), ()),
-    "normal": (("mean", "std"), ("low", "high")),
-    "lognormal": (("median", "sigma"), ("low", "high")),
-}
-_GRID_KEYS = ("values", "linspace")
-# Parameters only the controllers read (besides the ctl_ ones), refused in [plant].
-CONTROLLER_GAINS = ("C3", "C4", "Ki3", "C7", "C8", "Ki7")
-_AXIS_KEYS = ("set", "values", "linspace")
+# --------------------------------------------------------------------------- schemas
+
+@dataclass(frozen=True)
+class _Table(settings.Table):
+    ERROR: ClassVar[type] = SweepError
+
+
+@dataclass(frozen=True)
+class SweepTable(_Table):
+    """``[sweep]``: what is run."""
+
+    name: str = setting(REQUIRED, "-", None, "the sweep's name (output folder runs/sweeps/NAME)", "-")
+    description: str = setting("", "-", None, "one line for the summary", "-")
+    scenario: str = setting(REQUIRED, "-", None, "a name in scenarios/ or a .toml path (relative to the sweep file)",
+                            "-")
+    set: tuple[str, ...] = setting((), "-", None, "scenario overrides table.key=value, as --set of birthsim.run", "-")
+    controllers: tuple[str, ...] = setting(CONTROLLERS, "-", None, "the controllers to run, distinct",
+                                           "sim.CONTROLLERS", choices=CONTROLLERS, min_length=1)
+    samples: int | None = setting(None, "-", (1, SAMPLES_MAX), "plant samples; with, and only with, a distribution",
+                                  "-")
+    seed: int | None = setting(None, "-", (0, SEED_MAX), "seed of the samples; with, and only with, a distribution",
+                               "[own] explicit, STYLE 8")
+
+    def validate(self):
+        if len(set(self.controllers)) != len(self.controllers):
+            raise Invalid(f"{{0}} = {list(self.controllers)!r}: expected distinct controllers", "controllers")
+
+
+def _check_linspace(g) -> None:
+    if g.linspace is not None and not (g.linspace[2].is_integer() and 1 <= g.linspace[2] <= LINSPACE_MAX):
+        raise Invalid(f"{{0}} = {settings.toml_value(list(g.linspace))}: expected [start, stop, number], number a "
+                      f"whole number in [1, {LINSPACE_MAX}]", "linspace")
+
+
+def _one_of_values_linspace(g) -> None:
+    if (g.values is None) == (g.linspace is None):
+        raise Invalid("give one of {0}, {1}", "values", "linspace")
+    _check_linspace(g)
+
+
+@dataclass(frozen=True)
+class PlantGrid(_Table):
+    """A ``[plant]`` grid as a table: ``{ values = [...] }`` or ``{ linspace = [start, stop, number] }``."""
+
+    values: tuple[float, ...] | None = setting(None, "(the parameter's)", None, "the grid's values", "-",
+                                               min_length=1)
+    linspace: tuple[float, ...] | None = setting(None, "(the parameter's)", None, "[start, stop, number]", "-",
+                                                 length=3)
+
+    def validate(self):
+        _one_of_values_linspace(self)
+
+
+@dataclass(frozen=True)
+class UniformDist(_Table):
+    """``dist = "uniform"`` on [low, high] (inside the parameter's bounds)."""
+
+    type: ClassVar[str] = "uniform"
+    low: float = setting(REQUIRED, "(the parameter's)", None, "lower end", "-")
+    high: float = setting(REQUIRED, "(the parameter's)", None, "upper end", "-")
+
+
+@dataclass(frozen=True)
+class NormalDist(_Table):
+    """``dist = "normal"``, truncated to [low, high] (default: the parameter's bounds)."""
+
+    type: ClassVar[str] = "normal"
+    mean: float = setting(REQUIRED, "(the parameter's)", None, "mean, inside [low, high]", "-")
+    std: float = setting(REQUIRED, "(the parameter's)", (0.0, None), "standard deviation", "-", open="lo")
+    low: float | None = setting(None, "(the parameter's)", None, "truncation; default the parameter's lower bound", "-")
+    high: float | None = setting(None, "(the parameter's)", None, "truncation; default its upper bound", "-")
+
+
+@dataclass(frozen=True)
+class LognormalDist(_Table):
+    """``dist = "lognormal"``: log(value) normal around log(median), truncated to [low, high]."""
+
+    type: ClassVar[str] = "lognormal"
+    median: float = setting(REQUIRED, "(the parameter's)", (0.0, None), "median, inside [low, high]", "-", open="lo")
+    sigma: float = setting(REQUIRED, "-", (0.0, None), "standard deviation of log(value)", "-", open="lo")
+    low: float | None = setting(None, "(the parameter's)", None, "truncation; default the parameter's lower bound", "-")
+    high: float | None = setting(None, "(the parameter's)", None, "truncation; default its upper bound", "-")
+
+
+DISTS = {"uniform": UniformDist, "normal": NormalDist, "lognormal": LognormalDist}
+
+
+@dataclass(frozen=True)
+class GridAxis(_Table):
+    """``[grid.AXIS]``: scenario entries set together to each level."""
+
+    set: tuple[str, ...] = setting(REQUIRED, "-", None, "scenario keys table.key (as --set)", "-", min_length=1)
+    values: tuple | None = setting(None, "-", None, "the levels: a scalar (fills a list entry), or a list with one "
+                                   "value per key", "-", min_length=1)
+    linspace: tuple[float, ...] | None = setting(None, "-", None, "[start, stop, number] instead of values", "-",
+                                                 length=3)
+
+    def validate(self):
+        _one_of_values_linspace(self)
+
+
+@dataclass(frozen=True)
+class SweepFile(_Table):
+    """A sweep file: ``[sweep]``, ``[plant]``, ``[grid.AXIS]``."""
+
+    sweep: SweepTable = table(SweepTable, "what is run")
+    plant: Mapping = entries("one entry per varied plant parameter: a number, a list, or a table (PlantGrid or a dist)",
+                             "birthsim_models.params")
+    grid: Mapping = entries("one table per grid axis (GridAxis)", "-")
+
+
+def describe() -> list[settings.Entry]:
+    """Every key of a sweep file's own tables (``[sweep]``; ``[plant]`` and ``[grid]`` entries are listed apart)."""
+    return (settings.describe(SweepFile) + settings.describe(PlantGrid, "plant.NAME.")
+            + [e for name, cls in DISTS.items() for e in settings.describe(cls, f"plant.NAME.[dist = {name}].")]
+            + settings.describe(GridAxis, "grid.AXIS."))
 
 
 def _is_num(v) -> bool:
@@ -144,8 +259,9 @@ class Spec:
     seed: int | None = None
     description: str = ""
     text: str = ""
-    _base: object = field(default=None, repr=False)
+    _base: object = field(default=None, repr=False)         # the Scenario with the sweep's overrides
     _order: list = field(default_factory=list, repr=False)
+    _raw: dict = field(default_factory=dict, repr=False)    # the scenario file's tables, before any override
 
     @property
     def columns(self) -> list[str]:
@@ -174,149 +290,140 @@ class Spec:
 
 # --------------------------------------------------------------------------- parsing
 
-def _linspace(where, v):
-    if not (isinstance(v, list) and len(v) == 3 and _is_num(v[0]) and _is_num(v[1])
-            and isinstance(v[2], int) and not isinstance(v[2], bool) and v[2] >= 1):
-        raise SweepError(f"{where}.linspace = {v!r}: expected [start, stop, number >= 1]")
-    return [float(x) for x in np.linspace(v[0], v[1], v[2])]
+def _linspace(v) -> list[float]:
+    return [float(x) for x in np.linspace(v[0], v[1], int(v[2]))]
 
 
-def _num(where, key, v):
-    if not _is_num(v) or not math.isfinite(v):
-        raise SweepError(f"{where}.{key} = {v!r}: expected a finite number")
-    return float(v)
-
-
-def _check_param(where, name, v):
-    try:
-        return _params.lookup(name).check(v)
-    except ParameterError as exc:
-        raise SweepError(f"{where}: {exc}") from None
-
-
-def _plant_entry(src, name, v):
-    """('fixed', value) | ('grid', values) | ('dist', Dist)."""
-    where = f"{src}: plant.{name}"
-    try:
-        par = _params.lookup(name)
-    except ParameterError as exc:
-        raise SweepError(f"{src}: [plant] {exc}") from None
+def _plant_param(src: str, name: str):
+    """The parameter a ``[plant]`` entry varies: known to the model's table and read by the plant."""
+    if name not in _params.BY_NAME:
+        raise SweepError(f"{src}: unknown key {name!r} in [plant]; known: {', '.join(_params.NAMES)}")
     if name.startswith("ctl_") or name in CONTROLLER_GAINS:
-        raise SweepError(f"{where}: {name!r} is read by the controller only (it would not change the plant); "
-                         f"grid it with [grid.{name}] set = [\"ctl_params.{name}\"]")
+        raise SweepError(f"{src}: plant.{name}: {name!r} is read by the controller only (it would not change the "
+                         f"plant); grid it with [grid.{name}] set = [\"ctl_params.{name}\"]")
+    return _params.BY_NAME[name]
+
+
+def _in_param(src: str, key: str, par, v) -> float:
+    """``v`` inside the bounds of the parameter ``par`` (the model's table), in the one error format."""
+    return par.check(settings.number(v, key, par.unit, (par.lo, par.hi), src, SweepError))
+
+
+def _plant_entry(src: str, name: str, v):
+    """('fixed', value) | ('grid', values) | ('dist', Dist) of one ``[plant]`` entry."""
+    where = f"plant.{name}"
+    par = _plant_param(src, name)
     if _is_num(v):
-        return "fixed", _check_param(where, name, v)
+        return "fixed", _in_param(src, where, par, v)
     if isinstance(v, list):
         if not v:
-            raise SweepError(f"{where} = []: a grid needs at least one value")
-        return "grid", [_check_param(where, name, x) for x in v]
+            raise SweepError(f"{src}: {where} = []: a grid needs at least one value")
+        return "grid", [_in_param(src, f"{where}[{i}]", par, x) for i, x in enumerate(v)]
     if not isinstance(v, dict):
-        raise SweepError(f"{where} = {v!r}: expected a number, a list, or a table (values, linspace or dist)")
-    if "dist" not in v:
-        unknown = [k for k in v if k not in _GRID_KEYS]
-        if unknown:
-            raise SweepError(f"{where}: unknown key {unknown[0]!r}; allowed: dist, values, linspace")
-        if len(v) != 1:
-            raise SweepError(f"{where}: give one of values, linspace")
-        if "values" in v:
-            if not isinstance(v["values"], list):
-                raise SweepError(f"{where}.values = {v['values']!r}: expected a list")
-            return _plant_entry(src, name, v["values"])
-        return "grid", [_check_param(where, name, x) for x in _linspace(where, v["linspace"])]
-    kind = v["dist"]
-    if kind not in _DISTS:
-        raise SweepError(f"{where}.dist = {kind!r}: unknown distribution; expected one of {', '.join(_DISTS)}")
-    required, optional = _DISTS[kind]
-    for k in v:
-        if k != "dist" and k not in required + optional:
-            raise SweepError(f"{where}: unknown key {k!r} for dist = {kind!r}; "
-                             f"allowed: {', '.join(required + optional)}")
-    for k in required:
-        if k not in v:
-            raise SweepError(f"{where}: missing key {k!r} for dist = {kind!r}")
-    low = _num(where, "low", v["low"]) if "low" in v else par.lo
-    high = _num(where, "high", v["high"]) if "high" in v else par.hi
-    for k, b in (("low", low), ("high", high)):
-        if not par.lo <= b <= par.hi:
-            raise SweepError(f"{where}.{k} = {b:g} {par.unit} is outside the bounds of {name!r} "
-                             f"[{par.lo:g}, {par.hi:g}] {par.unit}")
+        raise SweepError(f"{src}: {where} = {v!r}: expected a number, a list, or a table (values, linspace or dist)")
+    if "dist" in v:
+        return "dist", _dist(src, where, par, settings.parse_variant(DISTS, v, src, where, "dist", error=SweepError))
+    g = settings.parse(PlantGrid, v, src, path=where)
+    values = list(g.values) if g.values is not None else _linspace(g.linspace)
+    return "grid", [_in_param(src, f"{where}.values[{i}]", par, x) for i, x in enumerate(values)]
+
+
+def _dist(src: str, where: str, par, d) -> Dist:
+    """The truncated distribution of ``d`` (a DISTS schema), its bounds inside the parameter's."""
+    low = par.lo if d.low is None else _in_param(src, f"{where}.low", par, d.low)
+    high = par.hi if d.high is None else _in_param(src, f"{where}.high", par, d.high)
     if not low < high:
-        raise SweepError(f"{where}: bad bounds, low = {low:g} must be below high = {high:g}")
-    if kind == "uniform":
-        return "dist", Dist(name, kind, low, high)
-    if kind == "normal":
-        mean, std = _num(where, "mean", v["mean"]), _num(where, "std", v["std"])
-        if not std > 0:
-            raise SweepError(f"{where}.std = {std:g} must be positive")
-        if not low <= mean <= high:
-            raise SweepError(f"{where}.mean = {mean:g} is outside its bounds [low, high] = [{low:g}, {high:g}]")
-        return "dist", Dist(name, kind, low, high, mean, std)
-    median, sigma = _num(where, "median", v["median"]), _num(where, "sigma", v["sigma"])
-    if not sigma > 0:
-        raise SweepError(f"{where}.sigma = {sigma:g} must be positive")
-    if not median > 0:
-        raise SweepError(f"{where}.median = {median:g} must be positive (lognormal)")
-    if not low <= median <= high:
-        raise SweepError(f"{where}.median = {median:g} is outside its bounds [low, high] = [{low:g}, {high:g}]")
-    return "dist", Dist(name, kind, low, high, math.log(median), sigma)
+        raise SweepError(f"{src}: {where}.low = {low:g} {par.unit} must be below {where}.high = {high:g} {par.unit}")
+    centre = {"uniform": None, "normal": "mean", "lognormal": "median"}[d.type]
+    if centre and not low <= getattr(d, centre) <= high:
+        raise SweepError(f"{src}: {where}.{centre} = {getattr(d, centre):g} {par.unit} is outside its bounds "
+                         f"[low, high] = [{low:g}, {high:g}] {par.unit}")
+    if d.type == "uniform":
+        return Dist(par.name, "uniform", low, high)
+    if d.type == "normal":
+        return Dist(par.name, "normal", low, high, d.mean, d.std)
+    return Dist(par.name, "lognormal", low, high, math.log(d.median), d.sigma)
 
 
-def _toml_value(v) -> str:
-    """A Python value as TOML text (for ``table.key=value`` overrides)."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else ("inf" if v > 0 else "-inf"))
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise SweepError(f"cannot write {v!r} as a scenario value")
+def _plant(src: str, plant: Mapping):
+    """(fixed, plant grid axes, distributions, names in file order) of ``[plant]``."""
+    fixed, axes, dists, order = {}, [], [], []
+    for name, v in plant.items():
+        kind, val = _plant_entry(src, name, v)
+        order.append(name)
+        if kind == "fixed":
+            fixed[name] = val
+        elif kind == "grid":
+            axes.append(Axis(name, True, (name,), tuple(val)))
+        else:
+            dists.append(val)
+    return fixed, axes, dists, order
 
 
-def _axis(src, name, t, base_data):
-    where = f"{src}: grid.{name}"
-    if not isinstance(t, dict):
-        raise SweepError(f"{where}: expected a table with set and values (or linspace)")
-    for k in t:
-        if k not in _AXIS_KEYS:
-            raise SweepError(f"{where}: unknown key {k!r}; allowed: {', '.join(_AXIS_KEYS)}")
-    keys = t.get("set")
-    if not (isinstance(keys, list) and keys and all(isinstance(k, str) for k in keys)):
-        raise SweepError(f"{where}.set = {keys!r}: expected a non-empty list of scenario keys (table.key)")
-    if ("values" in t) == ("linspace" in t):
-        raise SweepError(f"{where}: give one of values, linspace")
-    values = _linspace(where, t["linspace"]) if "linspace" in t else t["values"]
-    if not (isinstance(values, list) and values):
-        raise SweepError(f"{where}.values = {values!r}: expected a non-empty list")
+def _axis(src: str, name: str, t, base: Scenario) -> Axis:
+    """One ``[grid.NAME]`` axis; its keys must be scenario settings (checked against the base scenario's variants)."""
+    where = f"grid.{name}"
+    g = settings.parse(GridAxis, t, src, path=where)
+    keys = list(g.set)
+    values = list(g.values) if g.values is not None else _linspace(g.linspace)
     for k in keys:                      # names the unknown scenario key
         try:
-            scenario_mod.apply_overrides(base_data, [f"{k}=0"], source=f"{where}.set")
-        except (ScenarioError, ParameterError) as exc:
+            settings.check_key(Scenario, base.tables, k, source=f"{src}: {where}.set")
+        except ScenarioError as exc:
             raise SweepError(str(exc)) from None
     for v in values:
         if len(keys) > 1 and isinstance(v, list) and len(v) != len(keys):
-            raise SweepError(f"{where}.values: {v!r} has {len(v)} entries for {len(keys)} keys {keys}")
+            raise SweepError(f"{src}: {where}.values: {v!r} has {len(v)} entries for {len(keys)} keys {keys}")
         try:
-            _toml_value(v)
-        except SweepError:
-            raise SweepError(f"{where}.values: {v!r} is not a scenario value (number, string, boolean or list)") from None
+            settings.toml_value(v)
+        except TypeError:
+            raise SweepError(f"{src}: {where}.values: {v!r} is not a scenario value "
+                             f"(number, string, boolean or list)") from None
     return Axis(name, False, tuple(keys), tuple(values))
 
 
-def axis_overrides(axis: Axis, value, base_data: dict) -> list[str]:
-    """The ``table.key=value`` overrides of one grid level; a scalar fills a list entry."""
-    per_key = value if (len(axis.keys) > 1 and isinstance(value, list)) else [value] * len(axis.keys)
-    out = []
-    for key, v in zip(axis.keys, per_key):
-        table, k = key.split(".", 1) if "." in key else ("scenario", key)
-        current = base_data.get(table, {}).get(k)
-        if isinstance(current, list) and not isinstance(v, list):
-            v = [v] * len(current)
-        out.append(f"{key}={_toml_value(v)}")
-    return out
+def _grid(src: str, grid: Mapping, plant_names: list, base: Scenario) -> list[Axis]:
+    axes = []
+    for name, t in grid.items():
+        if name in plant_names:
+            raise SweepError(f"{src}: grid.{name}: the name is already a [plant] parameter")
+        axes.append(_axis(src, name, t, base))
+    return axes
+
+
+def _base_scenario(src: str, scen: str, sweep_sets, extra_sets) -> tuple[dict, Scenario]:
+    """(the scenario file's tables, the Scenario with ``sweep.set`` and then the command line's ``--set``)."""
+    try:
+        raw, scen_source = scenario_mod.read(scen)
+    except ScenarioError as exc:
+        raise SweepError(f"{src}: sweep.scenario: {exc}") from None
+    try:
+        tables, origins = settings.merge(Scenario, raw, sweep_sets, f"{src}: sweep.set")
+        return raw, scenario_mod.validate(tables, scen_source, extra_sets, "--set", origins)
+    except ScenarioError as exc:
+        raise SweepError(str(exc)) from None
+
+
+def _check_fixed(src: str, base: Scenario, fixed: dict) -> None:
+    """The fixed plant values together with the scenario's ``[params]`` (relations such as S_n < S_p)."""
+    try:
+        _params.pack({**base.params, **fixed})
+    except ParameterError as exc:
+        raise SweepError(f"{src}: [plant]: {exc}") from None
+
+
+def _samples(src: str, sw: SweepTable, dists: list) -> tuple[int | None, int | None]:
+    """``sweep.samples`` and ``sweep.seed``: required with a distribution, refused without."""
+    if dists:
+        for k in ("samples", "seed"):
+            if getattr(sw, k) is None:
+                raise SweepError(f"{src}: missing key {k!r} in [sweep] (needed by the distributions of "
+                                 f"{', '.join(d.name for d in dists)})")
+        return sw.samples, sw.seed
+    if sw.samples is not None:
+        raise SweepError(f"{src}: sweep.samples = {sw.samples}: no [plant] parameter has a distribution "
+                         f"(runs are deterministic: a grid needs no samples)")
+    return None, sw.seed
 
 
 def resolve_scenario(name: str, sweep_path: Path | None) -> str:
@@ -355,73 +462,17 @@ def load(path: str | Path, extra_sets: list[str] | None = None) -> Spec:
 
 def parse(data: dict, source: str = "<dict>", extra_sets: list[str] | None = None, text: str = "",
           path: Path | None = None) -> Spec:
-    src = source
-    for t in data:
-        if t not in _TABLES:
-            raise SweepError(f"{src}: unknown table [{t}]; known: {', '.join(_TABLES)}")
-        if not isinstance(data[t], dict):
-            raise SweepError(f"{src}: {t} must be a table")
-    sw = data.get("sweep")
-    if sw is None:
-        raise SweepError(f"{src}: missing table [sweep]")
-    for k, v in sw.items():
-        if k not in _SWEEP_KEYS:
-            raise SweepError(f"{src}: sweep: unknown key {k!r}; allowed: {', '.join(_SWEEP_KEYS)}")
-        if isinstance(v, bool) or not isinstance(v, _SWEEP_KEYS[k]):
-            raise SweepError(f"{src}: sweep.{k} = {v!r}: expected {_SWEEP_KEYS[k].__name__}")
-    for k in ("name", "scenario"):
-        if k not in sw:
-            raise SweepError(f"{src}: sweep: missing key {k!r}")
-    controllers = sw.get("controllers", list(CONTROLLERS))
-    if not controllers or len(set(controllers)) != len(controllers):
-        raise SweepError(f"{src}: sweep.controllers = {controllers!r}: expected distinct controllers")
-    for c in controllers:
-        if c not in CONTROLLERS:
-            raise SweepError(f"{src}: sweep.controllers: unknown controller {c!r}; expected {', '.join(CONTROLLERS)}")
-    sets = list(sw.get("set", [])) + list(extra_sets or [])
-    if not all(isinstance(s, str) for s in sets):
-        raise SweepError(f"{src}: sweep.set: expected strings table.key=value")
-    scen = resolve_scenario(sw["scenario"], path)
-    try:
-        base = scenario_mod.load(scen, sets)
-    except ScenarioError as exc:
-        raise SweepError(f"{src}: sweep.scenario / sweep.set: {exc}") from None
-
-    fixed, axes, dists, order = {}, [], [], []
-    for name, v in data.get("plant", {}).items():
-        kind, val = _plant_entry(src, name, v)
-        order.append(name)
-        if kind == "fixed":
-            fixed[name] = val
-        elif kind == "grid":
-            axes.append(Axis(name, True, (name,), tuple(val)))
-        else:
-            dists.append(val)
-    for name, t in data.get("grid", {}).items():
-        if name in order:
-            raise SweepError(f"{src}: grid.{name}: the name is already a [plant] parameter")
-        axes.append(_axis(src, name, t, base.data))
-    try:                                   # fixed values together with the scenario's [params]
-        _params.pack({**base.data.get("params", {}), **fixed})
-    except ParameterError as exc:
-        raise SweepError(f"{src}: [plant]: {exc}") from None
-
-    samples, seed = sw.get("samples"), sw.get("seed")
-    if dists:
-        for k, v in (("samples", samples), ("seed", seed)):
-            if v is None:
-                raise SweepError(f"{src}: sweep: missing key {k!r} (needed by the distributions of "
-                                 f"{', '.join(d.name for d in dists)})")
-        if samples < 1:
-            raise SweepError(f"{src}: sweep.samples = {samples}: expected at least 1")
-        if seed < 0:
-            raise SweepError(f"{src}: sweep.seed = {seed}: expected a non-negative integer")
-    elif samples is not None:
-        raise SweepError(f"{src}: sweep.samples = {samples}: no [plant] parameter has a distribution "
-                         f"(runs are deterministic: a grid needs no samples)")
-    spec = Spec(sw["name"], src, scen, sets, list(controllers), fixed, axes, dists,
-                samples if dists else None, seed, sw.get("description", ""), text, base, order)
-    return spec
+    """A checked :class:`Spec` from a sweep file's tables (``extra_sets``: the command line's ``--set``)."""
+    f = settings.parse(SweepFile, data, source)
+    sw = f.sweep
+    scen = resolve_scenario(sw.scenario, path)
+    raw, base = _base_scenario(source, scen, list(sw.set), list(extra_sets or []))
+    fixed, axes, dists, order = _plant(source, f.plant)
+    axes += _grid(source, f.grid, order, base)
+    _check_fixed(source, base, fixed)
+    samples, seed = _samples(source, sw, dists)
+    return Spec(sw.name, source, scen, list(sw.set) + list(extra_sets or []), list(sw.controllers), fixed, axes,
+                dists, samples, seed, sw.description, text, base, order, raw)
 
 
 # --------------------------------------------------------------------------- expansion
@@ -434,6 +485,39 @@ def run_id(scenario_data: dict, controller: str, plant: dict, seed) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
+def axis_overrides(axis: Axis, value, base: Scenario) -> list[str]:
+    """The ``table.key=value`` overrides of one grid level; a scalar fills a list setting (one per period)."""
+    per_key = value if (len(axis.keys) > 1 and isinstance(value, list)) else [value] * len(axis.keys)
+    out = []
+    for key, v in zip(axis.keys, per_key):
+        try:
+            current = settings.get(base, key if "." in key else f"{Scenario.SHORTHAND}.{key}")
+        except (AttributeError, KeyError):
+            current = None
+        if isinstance(current, tuple) and not isinstance(v, list):
+            v = [v] * len(current)
+        out.append(f"{key}={settings.toml_value(v)}")
+    return out
+
+
+def _variants(spec: Spec) -> dict:
+    """{grid-axis levels: (overrides, Scenario)}: every scenario variant, checked before anything runs."""
+    base = spec._base
+    scen_axes = [a for a in spec.axes if not a.plant]
+    variants = {}
+    for combo in itertools.product(*(range(len(a.values)) for a in scen_axes)):
+        sets = list(spec.sets)
+        for a, i in zip(scen_axes, combo):
+            sets += axis_overrides(a, a.values[i], base)
+        lv = ", ".join(f"{a.name} = {a.values[i]!r}" for a, i in zip(scen_axes, combo))
+        try:
+            variants[combo] = (sets, scenario_mod.validate(spec._raw, base.source, sets,
+                                                           f"{spec.source}: grid point ({lv})"))
+        except ScenarioError as exc:
+            raise SweepError(str(exc)) from None
+    return variants
+
+
 def expand(spec: Spec) -> list[dict]:
     """Every run of the sweep, as a task (a plain dict a worker runs; see :mod:`.worker`).
 
@@ -441,45 +525,33 @@ def expand(spec: Spec) -> list[dict]:
     grid value is refused before anything runs.  A task holds the resolved scenario
     tables, so a worker needs no files, and a row is reproducible from its task alone.
     """
-    base = spec._base
     plant_axes = [a for a in spec.axes if a.plant]
     scen_axes = [a for a in spec.axes if not a.plant]
-    variants = {}
-    for combo in itertools.product(*(range(len(a.values)) for a in scen_axes)):
-        sets = list(spec.sets)
-        for a, i in zip(scen_axes, combo):
-            sets += axis_overrides(a, a.values[i], base.data)
-        try:
-            sc = scenario_mod.validate(scenario_mod.apply_overrides(base.raw, sets, source="grid"),
-                                       base.source)
-        except (ScenarioError, ParameterError) as exc:
-            lv = ", ".join(f"{a.name} = {a.values[i]!r}" for a, i in zip(scen_axes, combo))
-            raise SweepError(f"{spec.source}: grid point ({lv}): {exc}") from None
-        variants[combo] = (sets, sc.data)
+    variants = _variants(spec)
     samples = range(spec.samples) if spec.dists else [None]
     seeds = {j: (spec.sample_seed(j) if j is not None else None) for j in samples}
     draws = {j: (spec.draw(seeds[j]) if j is not None else {}) for j in samples}
     tasks, seen = [], set()
     for pcombo in itertools.product(*(range(len(a.values)) for a in plant_axes)):
         grid_plant = {a.name: a.values[i] for a, i in zip(plant_axes, pcombo)}
-        for combo, (sets, data) in variants.items():
+        for combo, (sets, sc) in variants.items():
             levels = {a.name: a.values[i] for a, i in zip(scen_axes, combo)}
             for j in samples:
                 plant = {**spec.fixed, **grid_plant, **draws[j]}
                 plant = {n: plant[n] for n in spec.plant_names}
                 try:
-                    _params.pack({**data.get("params", {}), **plant})
+                    _params.pack({**sc.params, **plant})
                 except ParameterError as exc:
                     raise SweepError(f"{spec.source}: run with plant {plant}: {exc}") from None
                 for ctl in spec.controllers:
-                    rid = run_id(data, ctl, plant, seeds[j])
+                    rid = run_id(sc.tables, ctl, plant, seeds[j])
                     if rid in seen:
                         raise SweepError(f"{spec.source}: two runs with identical settings (id {rid}): "
                                          f"a grid lists a value twice?")
                     seen.add(rid)
                     tasks.append({"id": rid, "seed": seeds[j], "sample": j, "controller": ctl,
                                   "plant": plant, "levels": copy.deepcopy(levels), "sets": sets,
-                                  "scenario": copy.deepcopy(data), "source": base.source,
+                                  "scenario": copy.deepcopy(sc.tables), "source": sc.source,
                                   "sweep": spec.name})
     return tasks
 

@@ -100,7 +100,7 @@ def run_task(task: dict, generated: bool = True, keep_result: bool = False) -> d
     res = None
     try:
         sc = scenario_mod.validate(task["scenario"], task.get("source", "<sweep>"))
-        p_plant = _params.pack({**sc.data.get("params", {}), **task["plant"]})
+        p_plant = _params.pack({**sc.params, **task["plant"]})
         p_ctl = sc.p_ctl()
         key = variant_key(task)
         cache = st["inputs"]
