@@ -151,16 +151,113 @@ def test_force_specs():
 
 
 # --------------------------------------------------------------------------- config
-def test_config_overrides_refuse_unknown_keys_and_bad_values():
+@pytest.mark.parametrize("bad, message", [
+    (["K_clz=1"], "--set: unknown key 'K_clz' in [loop]; known: B_cl1, B_cl2, K_clx,"),
+    (["K_clx=abc"], "--set: K_clx = 'abc' is not a number (N/m)"),
+    (["pressure=1"], "--set: pressure = 1 is not a table"),
+    (["pressure.nope=1"], "--set: unknown key 'nope' in [pressure]; known: accuracy,"),
+    (["K_clx"], "--set 'K_clx': expected key=value"),
+    (["K_clx=nan"], "--set: K_clx = nan is not finite"),
+    (["rt_priority=5.5"], "--set: rt_priority = 5.5 is not an integer"),
+    (["controller=pid"], "--set: controller = 'pid' is not one of: backstepping, impedance"),
+    (["p_min=6e5"], "--set: p_min = 600000 Pa is outside [0, 90000] Pa"),
+    (["u_min=6", "u_safe=5.5", "u_max=5"], "--set: u_min = 6 V must be below u_max = 5 V"),
+    (["rate_hz=100", "sensor_timeout=0.005"], "--set: sensor_timeout = 0.005 s is shorter than one control period "
+                                              "1/rate_hz = 0.01 s"),
+    (["auto_recover=0.01"], "--set: auto_recover = 0.01 s must be 0 (latch) or at least arm_after = 0.05 s"),
+    (["pressure.v_valid_hi=4.8"], "--set: need pressure.v_sat_lo < pressure.v_valid_lo < pressure.v_valid_hi < "
+                                  "pressure.v_sat_hi (a saturated output must read as a fault)"),
+], ids=lambda x: x[0] if isinstance(x, list) else None)
+def test_config_overrides_refuse_unknown_keys_and_bad_values(bad, message):
     c = override(LoopConfig(), ["K_clx=2000", "pressure.noise_v_rms=0", "controller=impedance"])
     assert c.K_clx == 2000.0 and c.pressure.noise_v_rms == 0.0 and c.controller == "impedance"
-    for bad in (["K_clz=1"], ["K_clx=abc"], ["pressure=1"], ["pressure.nope=1"], ["K_clx"], ["K_clx=nan"]):
-        with pytest.raises(ConfigError):
-            override(LoopConfig(), bad)
-    with pytest.raises(ConfigError):
+    with pytest.raises(ConfigError) as exc:
+        override(LoopConfig(), bad)
+    assert str(exc.value).startswith(message), str(exc.value)
+
+
+def test_rig_config_cross_checks():
+    with pytest.raises(ConfigError, match=r"^--set: the rig period 1/rate_hz = 0.001 s is not a whole number of "
+                                          r"plant steps of plant_step = 0.00015 s$"):
         check_rig(override(RigConfig(), ["plant_step=0.00015"]))        # 1 ms is not a whole number of steps
-    with pytest.raises(ConfigError):
+    with pytest.raises(ConfigError, match=r"^--set: tracker.rate_hz = 400 Hz is above tracker.rate_max_hz = 250 Hz$"):
         check_rig(override(RigConfig(), ["tracker.rate_hz=400"]))       # above the tracker's 250 Hz
+    assert override(RigConfig(), ["tracker.rate_hz=250"]).tracker.rate_hz == 250.0
+
+
+# Each timeout and limit of the watchdog, above its safe bound: refused, the bound named (config.py gives
+# the reasons).  1e9 s is the "switch it off" value; the others are unit slips (ms typed for s, bar for Pa).
+WATCHDOG = [
+    (LoopConfig, "sensor_timeout=1e9", "sensor_timeout = 1e+09 s is outside (0, 0.1] s"),
+    (LoopConfig, "sensor_timeout=20", "sensor_timeout = 20 s is outside (0, 0.1] s"),
+    (LoopConfig, "packet_age_max=0.2", "packet_age_max = 0.2 s is outside (0, 0.05] s"),
+    (LoopConfig, "tracker_timeout=50", "tracker_timeout = 50 s is outside (0, 0.1] s"),
+    (LoopConfig, "packet_fault_hold=50", "packet_fault_hold = 50 s is outside [0, 1] s"),
+    (LoopConfig, "arm_after=50", "arm_after = 50 s is outside [0, 10] s"),
+    (LoopConfig, "auto_recover=1e9", "auto_recover = 1e+09 s is outside [0, 60] s"),
+    (LoopConfig, "p_max=2e6", "p_max = 2e+06 Pa is outside [150000, 800000] Pa"),
+    (LoopConfig, "p_min=1.2e5", "p_min = 120000 Pa is outside [0, 90000] Pa"),
+    (LoopConfig, "stroke_margin=0", "stroke_margin = 0 m is outside [0.001, 0.05] m"),
+    (LoopConfig, "stroke_margin=5", "stroke_margin = 5 m is outside [0.001, 0.05] m"),
+    (RigConfig, "command_timeout=50", "command_timeout = 50 s is outside (0, 0.1] s"),
+    (RigConfig, "max_catch_up=5", "max_catch_up = 5 s is outside (0, 1] s"),
+    (RigConfig, "interlock_hold=0", "interlock_hold = 0 s is outside (0, 10] s"),
+    (RigConfig, "p_interlock=7.5", "p_interlock = 7.5 Pa is outside [150000, 800000] Pa"),
+    (RigConfig, "stroke_switch_margin=2", "stroke_switch_margin = 2 m is outside [0.001, 0.05] m"),
+    (RigConfig, "pressure.noise_v_rms=1", "pressure.noise_v_rms = 1 V is outside [0, 0.1] V"),
+    (RigConfig, "tracker.latency=1", "tracker.latency = 1 s is outside [0, 0.1] s"),
+]
+
+
+@pytest.mark.parametrize("schema, item, message", WATCHDOG, ids=[w[1] for w in WATCHDOG])
+def test_watchdog_settings_beyond_their_bound_are_refused(schema, item, message):
+    with pytest.raises(ConfigError) as exc:
+        override(schema(), [item])
+    assert str(exc.value) == f"--set: {message}"
+    key, value = item.split("=")
+    if "." not in key:                                     # built in code, it is refused as well
+        with pytest.raises(ConfigError) as exc:
+            schema(**{key: float(value)})
+        assert str(exc.value) == f"{schema.__name__}: {message}"
+
+
+def test_watchdog_bounds_themselves_are_accepted():
+    c = override(LoopConfig(), ["sensor_timeout=0.1", "tracker_timeout=0.1", "packet_age_max=0.05",
+                                "auto_recover=60", "p_max=8e5", "stroke_margin=1e-3"])
+    assert (c.sensor_timeout, c.p_max, c.auto_recover) == (0.1, 8e5, 60.0)
+    assert override(RigConfig(), ["command_timeout=0.1"]).command_timeout == 0.1
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--set", "sensor_timeout=1e9"], "error: --set: sensor_timeout = 1e+09 s is outside (0, 0.1] s"),
+    (["--set", "sensor_timout=0.01"], "error: --set: unknown key 'sensor_timout' in [loop]; known: "),
+    (["--set", "pressure.noise_v_rms=2e-3", "--set", "K_clx=fast"], "error: --set: K_clx = 'fast' is not a number"),
+    (["--param", "M=1e3"], "error: --param: M = 1000 kg is outside [0.05, 50] kg"),
+    (["--param", "Mass=2"], "error: --param: unknown key 'Mass' in the parameter table; known: M, g,"),
+    (["--param", "S_n1=5e-4"], "error: --param: S_n1 = 0.0005 m^2 must be smaller than S_p1"),
+    (["--backend", "sim", "--rig-set", "command_timeout=1"], "error: --rig-set: command_timeout = 1 s is outside "
+                                                             "(0, 0.1] s"),
+], ids=lambda x: x[1] if isinstance(x, list) else None)
+def test_loop_cli_refuses_bad_settings_with_one_line(argv, message, capsys):
+    from birthsim.rt.loop import main
+
+    assert main(argv + ["--command-port", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(message) and err.count("\n") == 1, err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--set", "command_timeout=1e9"], "error: --set: command_timeout = 1e+09 s is outside (0, 0.1] s"),
+    (["--set", "tracker.rate_hz=400"], "error: --set: tracker.rate_hz = 400 Hz is above tracker.rate_max_hz = 250 Hz"),
+    (["--seed", "-1"], "error: --seed: seed = -1 is outside [0, 9223372036854775807]"),
+    (["--param", "tau_valve=1"], "error: --param: tau_valve = 1 s is outside [0, 0.1] s"),
+], ids=lambda x: x[1] if isinstance(x, list) else None)
+def test_rig_cli_refuses_bad_settings_with_one_line(argv, message, capsys):
+    from birthsim.rt.rig import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(message) and err.count("\n") == 1, err
 
 
 def test_pressure_line_inverts():

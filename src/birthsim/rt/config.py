@@ -1,26 +1,40 @@
-"""Every number of the real-time layer, named, with its unit and its source.
+"""Every number of the real-time layer, named, with its unit, its bounds and its source.
 
 Tags as in ``docs/NOTES.md``: **[pub]** published (source given), **[paper]** the
 paper, **[est]** an engineering estimate (a parameter, never a hidden constant), **[own]** a
 design choice of this layer (a safety bound or a software setting), with the reason.
 
-Three typed configurations, each a frozen dataclass with ``--set key=value`` overrides
-(:func:`override`; an unknown key or a value of the wrong type is an error):
+Typed configurations, each a frozen schema of :mod:`birthsim.settings` (every key has a
+unit, a default, bounds, a doc and a source; ``--set key=value`` overrides through
+:func:`override`; an unknown key, a value of the wrong type, a non-finite value or one
+outside its bounds is an error that names the key, the value and the bound):
 
 - :class:`PressureSensor`: the Honeywell 40PC100G2A chain (NOTES 3) and the ADC behind it;
 - :class:`Tracker`: the Trackstar magnetic tracker (NOTES 3);
 - :class:`RigConfig`: the simulated rig process (plant step, rates, sensors, watchdog);
 - :class:`LoopConfig`: the control loop (rate, watchdog bounds, limits, estimator, log).
 
+**Every timeout and limit has a safe bound** (the ``*_MAX`` constants below, each with its
+reason): a value beyond it would switch a safety net off without a word (``--set
+sensor_timeout=1e9``, or a unit slip such as milliseconds typed for seconds).
+
 The plant's own physical parameters (areas, masses, the valve lag ``tau_valve``) stay in
-:mod:`birthsim_models.params`; this module holds only what the hardware loop adds.
+:mod:`birthsim_models.params` (``--param NAME=VALUE``, :func:`parse_params`); this module
+holds only what the hardware loop adds.
 """
 from __future__ import annotations
 
-import dataclasses
-import math
 import typing
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import ClassVar
+
+from birthsim_models import params as _params
+
+from .. import settings
+from ..scenario import B_CL_MAX, DT_PLANT, INITIAL_P, INITIAL_T, K_CL_MAX, K_PNEUD, POSITION, SEED_MAX, SPEED_MAX
+from ..scenario import K_PNEUD_MAX  # noqa: F401  (the loop's bound on live K_pneud commands)
+from ..settings import Invalid, setting, table
+from ..sim import CONTROLLERS
 
 PSI = 6894.757293168  # Pa per psi (exact by definition of the pound-force and inch)
 
@@ -30,9 +44,49 @@ U_MIN, U_MAX, U_SAFE = 0.0, 10.0, 5.0   # V
 INJECT_DELAY = 0.05    # s, default extra latency of the rig's "delay" fault injection  [own]
 INJECT_RANGE_V = 4.9   # V, sensor output of the "range" fault injection: above v_valid_hi  [own]
 
+# --- safe bounds of the watchdog and the limits  [own], each with its reason -------------------
+# A link or a tracker that stops is noticed within this; meanwhile the valves act on stale
+# set-points: at 0.5 m/s a piston covers 5 cm in 0.1 s, a quarter of the 0.2 m stroke l1
+# (paper T3).  Bounds sensor_timeout, tracker_timeout (8 samples at 80 Hz) and the rig's
+# command_timeout (a stopped loop leaves its last set-points acting).
+TIMEOUT_MAX = 0.1          # s
+# A packet's age is a delay in the loop: a delay tau costs omega tau of phase.  At the
+# stiffest mode of section 7, sqrt(K_cl / M) = sqrt(3000 / 2) = 39 rad/s, 0.05 s is 110
+# degrees, more than the closed loop has.
+PACKET_AGE_MAX = 0.05      # s
+# Holding a fault or waiting longer to arm is safe, only slower: beyond these a unit slip is
+# likelier than intent (and the operator's `reset` is the tool for long waits).
+HOLD_MAX = 1.0             # s, packet_fault_hold
+ARM_MAX = 10.0             # s, arm_after, the rig's interlock_hold
+RECOVER_MAX = 60.0         # s, auto_recover
+# The pressure chain saturates at v_sat_hi = 4.75 V, 8.3 bar abs (40PC100G2A line, NOTES 3);
+# a pressure limit above 8 bar abs could never fire (p_max, the rig's p_interlock).  Below
+# 1.5 bar abs the limit trips with the chambers almost at rest.
+P_LIMIT = (1.5e5, 8.0e5)   # Pa abs
+# The chambers rest at P_atm = 1 bar abs (paper T3): a low-pressure limit at or above it trips
+# at rest.
+P_LOW_MAX = 0.9e5          # Pa abs
+# Stroke margins: below 1 mm (the tracker's noise is 1.4 mm RMS, NOTES 3) the check fires in
+# the end stop; above 5 cm (a quarter of the 0.2 m stroke l1) too little stroke is left.
+STROKE_MARGIN = (1.0e-3, 0.05)   # m
+# Rates: below 100 Hz the gains of section 7 (up to 200 1/s) give C T = 2, an unstable
+# discrete loop; above 20 kHz a tick (50 us) is shorter than one Python tick's work.
+RATE = (100.0, 20000.0)    # Hz
+VOLTS = (U_MIN, U_MAX)     # V, the MPYE set-point range (NOTES 2)
+SENSOR_V = (0.0, 5.0)      # V, a 5 V ratiometric output (datasheet)
+
+
+class ConfigError(settings.SettingError):
+    """A configuration key or value that the tables refuse."""
+
 
 @dataclass(frozen=True)
-class PressureSensor:
+class _Table(settings.Table):
+    ERROR: ClassVar[type] = ConfigError
+
+
+@dataclass(frozen=True)
+class PressureSensor(_Table):
     """Honeywell 40PC100G2A gauge sensor + the board's ADC: Pa <-> volts (NOTES 3).
 
     Transfer function (datasheet, ratiometric at 5 V supply)::
@@ -42,20 +96,33 @@ class PressureSensor:
     The rig model adds a per-sensor static offset (accuracy), white noise, clipping at the
     output's saturation levels and quantization by the ADC; the loop inverts the line and
     refuses outputs outside ``[v_valid_lo, v_valid_hi]`` (a saturated sensor or a broken
-    wire reads there).
+    wire reads there: the validator keeps the saturation levels outside that window).
     """
 
-    span_pa: float = 100.0 * PSI       # Pa, 0-100 psi gauge                      [pub] Honeywell 40PC100G2A
-    v_zero: float = 0.5                # V at 0 psi gauge                          [pub] datasheet, 0.5-4.5 V
-    v_span: float = 4.0                # V from 0 to 100 psi                       [pub] datasheet
-    accuracy: float = 0.002            # fraction of span, static error bound      [pub, secondary] NOTES 3 (0.2 %)
-    noise_v_rms: float = 1.0e-3        # V RMS white output noise                  [est] (about 170 Pa)
-    v_sat_lo: float = 0.25             # V, lowest output the amplifier can drive  [est]
-    v_sat_hi: float = 4.75             # V, highest output                         [est]
-    adc_bits: int = 16                 # bits                                      [pub] dSPACE MicroLabBox ADC class 1
-    adc_range_v: float = 20.0          # V, full range (+/-10 V)                   [pub] dSPACE MicroLabBox
-    v_valid_lo: float = 0.30           # V; below: broken wire / sensor fault      [own] 0.66 bar abs, not reachable by the chambers
-    v_valid_hi: float = 4.60           # V; above: over range / sensor fault       [own] 8.07 bar abs, above the 7 bar supply
+    span_pa: float = setting(100.0 * PSI, "Pa", (1e4, 1e7), "full-scale span, 0-100 psi gauge (bounds: 0.1-100 bar)",
+                             "[pub] Honeywell 40PC100G2A")
+    v_zero: float = setting(0.5, "V", SENSOR_V, "output at 0 psi gauge", "[pub] datasheet, 0.5-4.5 V")
+    v_span: float = setting(4.0, "V", SENSOR_V, "output from 0 to 100 psi", "[pub] datasheet", open="lo")
+    accuracy: float = setting(0.002, "-", (0.0, 0.05), "static error bound, fraction of span (5 %: ten times the "
+                              "datasheet's)", "[pub, secondary] NOTES 3 (0.2 %)")
+    noise_v_rms: float = setting(1.0e-3, "V", (0.0, 0.1), "white output noise, RMS (about 170 Pa; 0.1 V: a broken "
+                                 "sensor)", "[est]")
+    v_sat_lo: float = setting(0.25, "V", SENSOR_V, "lowest output the amplifier can drive", "[est]")
+    v_sat_hi: float = setting(4.75, "V", SENSOR_V, "highest output", "[est]")
+    adc_bits: int = setting(16, "bits", (8, 24), "ADC resolution", "[pub] dSPACE MicroLabBox ADC class 1")
+    adc_range_v: float = setting(20.0, "V", (0.0, 40.0), "ADC full range (+/-10 V)", "[pub] dSPACE MicroLabBox",
+                                 open="lo")
+    v_valid_lo: float = setting(0.30, "V", SENSOR_V, "below: broken wire / sensor fault",
+                                "[own] 0.66 bar abs, not reachable by the chambers")
+    v_valid_hi: float = setting(4.60, "V", SENSOR_V, "above: over range / sensor fault",
+                                "[own] 8.07 bar abs, above the 7 bar supply")
+
+    def validate(self):
+        # a saturated output (broken wire, over range) must read as a sensor fault
+        if not self.v_sat_lo < self.v_valid_lo < self.v_valid_hi < self.v_sat_hi:
+            raise Invalid(f"need {{0}} < {{1}} < {{2}} < {{3}} (a saturated output must read as a fault); got "
+                          f"{self.v_sat_lo:g} V, {self.v_valid_lo:g} V, {self.v_valid_hi:g} V, {self.v_sat_hi:g} V",
+                          "v_sat_lo", "v_valid_lo", "v_valid_hi", "v_sat_hi")
 
     @property
     def lsb_v(self) -> float:
@@ -72,34 +139,58 @@ class PressureSensor:
 
 
 @dataclass(frozen=True)
-class Tracker:
+class Tracker(_Table):
     """Trackstar (Ascension) magnetic tracker of the end-effector pose (NOTES 3)."""
 
-    rate_hz: float = 80.0              # Hz, update rate (default; adjustable)     [est] NOTES 3 "about 80 Hz by default"
-    rate_max_hz: float = 250.0         # Hz, highest update rate                   [est] NOTES 3 "up to about 250 Hz"
-    noise_rms: float = 1.4e-3          # m RMS per axis, white                     [est] NOTES 3 "about 1.4 mm RMS"
-    latency: float = 5.0e-3            # s, measurement to availability            [est] no published value at hand
+    rate_hz: float = setting(80.0, "Hz", (1.0, 1000.0), "update rate (adjustable, up to rate_max_hz)",
+                             "[est] NOTES 3 \"about 80 Hz by default\"")
+    rate_max_hz: float = setting(250.0, "Hz", (1.0, 1000.0), "highest update rate",
+                                 "[est] NOTES 3 \"up to about 250 Hz\"")
+    noise_rms: float = setting(1.4e-3, "m", (0.0, 0.01), "white noise per axis, RMS (1 cm: no usable pose in a "
+                               "workspace of a few cm)", "[est] NOTES 3 \"about 1.4 mm RMS\"")
+    latency: float = setting(5.0e-3, "s", (0.0, TIMEOUT_MAX), "measurement to availability (at most the loop's "
+                             "largest tracker_timeout)", "[est] no published value at hand")
+
+    def validate(self):
+        if not self.rate_hz <= self.rate_max_hz:
+            raise Invalid(f"{{0}} = {self.rate_hz:g} Hz is above {{1}} = {self.rate_max_hz:g} Hz",
+                          "rate_hz", "rate_max_hz")
 
 
 @dataclass(frozen=True)
-class RigConfig:
+class RigConfig(_Table):
     """The simulated rig process (``python -m birthsim.rig``)."""
 
-    rate_hz: float = 1000.0            # Hz, rig tick (plant advance + one sensor packet)   [own] = control rate
-    plant_step: float = 1.0e-4         # s, RK4 step inside birthsim_plant_advance           [est] NOTES 1 (0.1 ms)
-    command_timeout: float = 0.05      # s without a valid command -> valves to 5 V          [own] 50 control periods
-    max_catch_up: float = 0.5          # s; a longer stall is not integrated (plant paused)  [own] keeps one call bounded
-    interlock_hold: float = 0.1        # s the rig keeps the safe state after an interlock   [own]
-    stroke_switch_margin: float = 2.0e-3  # m before a stroke end: end-of-stroke switch opens  [own] reed switches
-    p_interlock: float = 7.5e5         # Pa abs measured above which the rig goes safe       [own] supply + 0.5 bar
-    seed: int = 0                      # RNG seed of every sensor model                      [own] explicit, per STYLE 8
+    NAME: ClassVar[str] = "rig"
+
+    rate_hz: float = setting(1000.0, "Hz", RATE, "rig tick (plant advance + one sensor packet)", "[own] = control rate")
+    plant_step: float = setting(1.0e-4, "s", DT_PLANT, "RK4 step inside birthsim_plant_advance; a whole number per "
+                                "tick", "[est] NOTES 1 (0.1 ms)")
+    command_timeout: float = setting(0.05, "s", (0.0, TIMEOUT_MAX), "without a valid command -> valves to 5 V",
+                                     "[own] 50 control periods; bound: TIMEOUT_MAX", open="lo")
+    max_catch_up: float = setting(0.5, "s", (0.0, 1.0), "a longer stall is not integrated (plant paused); 1 s = 1e4 "
+                                  "RK4 steps in one call", "[own] keeps one call bounded", open="lo")
+    interlock_hold: float = setting(0.1, "s", (0.0, ARM_MAX), "the rig keeps the safe state after an interlock",
+                                    "[own]", open="lo")
+    stroke_switch_margin: float = setting(2.0e-3, "m", STROKE_MARGIN, "before a stroke end: end-of-stroke switch "
+                                          "opens", "[own] reed switches")
+    p_interlock: float = setting(7.5e5, "Pa", P_LIMIT, "absolute, measured: above it the rig goes safe",
+                                 "[own] supply + 0.5 bar; bound: P_LIMIT")
+    seed: int = setting(0, "-", (0, SEED_MAX), "RNG seed of every sensor model", "[own] explicit, per STYLE 8")
     # initial plant state: at rest at this Cartesian position, chambers at p0, T0 (NOTES 5, scenario 7.2)
-    x0: float = 0.350                  # m, initial x_c                                      [paper] s7.2 reference
-    y0: float = -0.005                 # m, initial y_c                                      [paper] s7.2 reference
-    p0: float = 1.0e5                  # Pa abs in all four chambers                          [paper] T3 / NOTES 4
-    T0: float = 298.0                  # K in all four chambers                               [paper] T3
-    pressure: PressureSensor = field(default_factory=PressureSensor)
-    tracker: Tracker = field(default_factory=Tracker)
+    x0: float = setting(0.350, "m", POSITION, "initial x_c", "[paper] s7.2 reference")
+    y0: float = setting(-0.005, "m", POSITION, "initial y_c", "[paper] s7.2 reference")
+    p0: float = setting(1.0e5, "Pa", INITIAL_P, "absolute, in all four chambers", "[paper] T3 / NOTES 4", open="lo")
+    T0: float = setting(298.0, "K", INITIAL_T, "in all four chambers", "[paper] T3", open="both")
+    pressure: PressureSensor = table(PressureSensor, "the rig's pressure chain")
+    tracker: Tracker = table(Tracker, "the rig's tracker")
+
+    def validate(self):
+        # STYLE 7: the ratio of rig period to plant step is validated here, once
+        ratio = self.period / self.plant_step
+        if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+            raise Invalid(f"the rig period 1/{{0}} = {self.period:g} s is not a whole number of plant steps "
+                          f"of {{1}} = {self.plant_step:g} s", "rate_hz", "plant_step")
 
     @property
     def period(self) -> float:
@@ -107,157 +198,121 @@ class RigConfig:
 
     @property
     def n_sub(self) -> int:
-        """Plant steps per rig tick (validated to be an integer in :func:`check_rig`)."""
+        """Plant steps per rig tick (an integer: :meth:`validate`)."""
         return int(round(self.period / self.plant_step))
 
 
 @dataclass(frozen=True)
-class LoopConfig:
+class LoopConfig(_Table):
     """The control loop (``python -m birthsim.loop``)."""
 
-    rate_hz: float = 1000.0            # Hz, control rate                                    [est] NOTES 1 (1 ms ZOH)
-    controller: str = "backstepping"   # backstepping | impedance                            [paper] s5 / s7
+    NAME: ClassVar[str] = "loop"
+
+    rate_hz: float = setting(1000.0, "Hz", RATE, "control rate", "[est] NOTES 1 (1 ms ZOH)")
+    controller: str = setting("backstepping", "-", None, "the control law", "[paper] s5 / s7", choices=CONTROLLERS)
     # reference and schedule: the disturbance scenario 7.2 (NOTES 5)
-    x_cd: float = 0.350                # m                                                   [paper] s7.2
-    y_cd: float = -0.005               # m                                                   [paper] s7.2
-    K_pneud1: float = 6000.0           # N/m                                                 [paper] s7.2
-    K_pneud2: float = 3000.0           # N/m                                                 [paper] s7.2
-    K_clx: float = 1500.0              # N/m                                                 [paper] s7.2
-    K_cly: float = 1500.0              # N/m                                                 [paper] s7.2
-    B_cl1: float = 250.0               # N s/m                                               [paper] s7.2
-    B_cl2: float = 500.0               # N s/m                                               [paper] s7.2
-    ref_speed: float = 0.05            # m/s, mean speed of a reference move                 [own] slow, haptic use
-    ref_min_time: float = 0.5          # s, shortest reference move (also the K_pneud ramp)  [own]
-    # watchdog bounds
-    sensor_timeout: float = 0.02       # s without a valid sensor packet -> safe             [own] 20 rig periods
-    packet_age_max: float = 0.02       # s, bound on a packet's age from the echoed command  [own] catches delayed links
-    tracker_timeout: float = 0.05      # s, oldest acceptable tracker sample                 [own] 3 periods at 80 Hz + latency
-    packet_fault_hold: float = 0.05    # s a malformed datagram keeps the packet fault active  [own] a burst is one episode
-    arm_after: float = 0.05            # s of healthy data before the first arming           [own] estimator settles
-    auto_recover: float = 0.0          # s of healthy data after a fault to re-arm; 0: latch [own] a real rig waits for `reset`
+    x_cd: float = setting(0.350, "m", POSITION, "reference x", "[paper] s7.2")
+    y_cd: float = setting(-0.005, "m", POSITION, "reference y", "[paper] s7.2")
+    K_pneud1: float = setting(6000.0, "N/m", K_PNEUD, "pneumatic stiffness reference, cylinder 1",
+                              "[paper] s7.2")
+    K_pneud2: float = setting(3000.0, "N/m", K_PNEUD, "pneumatic stiffness reference, cylinder 2",
+                              "[paper] s7.2")
+    K_clx: float = setting(1500.0, "N/m", (0.0, K_CL_MAX), "closed-loop stiffness along x (eq. 64 checked)",
+                           "[paper] s7.2")
+    K_cly: float = setting(1500.0, "N/m", (0.0, K_CL_MAX), "closed-loop stiffness along y", "[paper] s7.2")
+    B_cl1: float = setting(250.0, "N s/m", (0.0, B_CL_MAX), "closed-loop damping, cylinder 1", "[paper] s7.2")
+    B_cl2: float = setting(500.0, "N s/m", (0.0, B_CL_MAX), "closed-loop damping, cylinder 2", "[paper] s7.2")
+    ref_speed: float = setting(0.05, "m/s", (1e-4, SPEED_MAX), "mean speed of a reference move",
+                               "[own] slow, haptic use")
+    ref_min_time: float = setting(0.5, "s", (0.0, 60.0), "shortest reference move (also the K_pneud ramp)", "[own]")
+    # watchdog bounds (see the *_MAX constants for the reasons of their upper bounds)
+    sensor_timeout: float = setting(0.02, "s", (0.0, TIMEOUT_MAX), "without a valid sensor packet -> safe; at least "
+                                    "one control period", "[own] 20 rig periods; bound: TIMEOUT_MAX", open="lo")
+    packet_age_max: float = setting(0.02, "s", (0.0, PACKET_AGE_MAX), "bound on a packet's age from the echoed "
+                                    "command", "[own] catches delayed links; bound: PACKET_AGE_MAX", open="lo")
+    tracker_timeout: float = setting(0.05, "s", (0.0, TIMEOUT_MAX), "oldest acceptable tracker sample",
+                                     "[own] 3 periods at 80 Hz + latency; bound: TIMEOUT_MAX", open="lo")
+    packet_fault_hold: float = setting(0.05, "s", (0.0, HOLD_MAX), "a malformed datagram keeps the packet fault "
+                                       "active", "[own] a burst is one episode; bound: HOLD_MAX")
+    arm_after: float = setting(0.05, "s", (0.0, ARM_MAX), "of healthy data before the first arming",
+                               "[own] estimator settles; bound: ARM_MAX")
+    auto_recover: float = setting(0.0, "s", (0.0, RECOVER_MAX), "of healthy data after a fault to re-arm; 0: latch; "
+                                  "else at least arm_after", "[own] a real rig waits for `reset`; bound: RECOVER_MAX")
     # limits
-    u_min: float = U_MIN               # V                                                   [pub] MPYE 0-10 V set-point (NOTES 2)
-    u_max: float = U_MAX               # V                                                   [pub] NOTES 2
-    u_safe: float = U_SAFE             # V, closed mid position                              [pub] NOTES 2
-    stroke_margin: float = 5.0e-3      # m kept from each stroke end by the estimate         [own]
-    p_min: float = 0.5e5               # Pa abs, below: sensor or model fault                [own] half an atmosphere
-    p_max: float = 7.5e5               # Pa abs, above: over-pressure                        [own] supply 7 bar + 0.5 bar
+    u_min: float = setting(U_MIN, "V", VOLTS, "lowest set-point sent", "[pub] MPYE 0-10 V set-point (NOTES 2)")
+    u_max: float = setting(U_MAX, "V", VOLTS, "highest set-point sent", "[pub] NOTES 2")
+    u_safe: float = setting(U_SAFE, "V", VOLTS, "the safe state: closed mid position", "[pub] NOTES 2")
+    stroke_margin: float = setting(5.0e-3, "m", STROKE_MARGIN, "kept from each stroke end by the estimate",
+                                   "[own]; bounds: STROKE_MARGIN")
+    p_min: float = setting(0.5e5, "Pa", (0.0, P_LOW_MAX), "absolute; below: sensor or model fault",
+                           "[own] half an atmosphere; bound: P_LOW_MAX")
+    p_max: float = setting(7.5e5, "Pa", P_LIMIT, "absolute; above: over-pressure",
+                           "[own] supply 7 bar + 0.5 bar; bounds: P_LIMIT")
     # state estimation (see estimator.py)
-    est_bandwidth_hz: float = 12.0     # Hz, double pole of the alpha-beta position/velocity tracker  [own] tuned, see estimator.py
-    est_v_max: float = 2.0             # m/s, velocity estimate clamp                        [own] well above the robot's speeds
+    est_bandwidth_hz: float = setting(12.0, "Hz", (0.1, 200.0), "double pole of the alpha-beta position/velocity "
+                                      "tracker", "[own] tuned, see estimator.py")
+    est_v_max: float = setting(2.0, "m/s", (1e-3, 20.0), "velocity estimate clamp",
+                               "[own] well above the robot's speeds")
     # real-time settings
-    rt_priority: int = 10              # SCHED_FIFO priority where allowed; 0: do not ask     [own] sleeps, never spins: cannot starve the machine
-    spin: float = 0.0                  # s of busy-wait before each deadline                 [own] 0: sleep only (shared cores)
-    flush_interval: float = 0.1        # s between log flushes (what a crash may lose)       [own] a crash loses at most a fraction of a second
-    fsync_interval: float = 1.0        # s between fsyncs by a helper thread; 0: none        [own]
-    pressure: PressureSensor = field(default_factory=PressureSensor)
+    rt_priority: int = setting(10, "-", (0, 99), "SCHED_FIFO priority where allowed (Linux: 1-99); 0: do not ask",
+                               "[own] sleeps, never spins: cannot starve the machine")
+    spin: float = setting(0.0, "s", (0.0, 1e-3), "of busy-wait before each deadline; below one period",
+                          "[own] 0: sleep only (shared cores)")
+    flush_interval: float = setting(0.1, "s", (0.0, 10.0), "between log flushes (what a crash may lose)",
+                                    "[own] a crash loses at most a fraction of a second", open="lo")
+    fsync_interval: float = setting(1.0, "s", (0.0, 60.0), "between fsyncs by a helper thread; 0: none", "[own]")
+    pressure: PressureSensor = table(PressureSensor, "the loop's model of the pressure chain")
+
+    def validate(self):
+        # cross-field rules the single bounds cannot express
+        if not self.p_min < self.p_max:
+            raise Invalid(f"{{0}} = {self.p_min:g} Pa must be below {{1}} = {self.p_max:g} Pa", "p_min", "p_max")
+        if not self.u_min < self.u_max:
+            raise Invalid(f"{{0}} = {self.u_min:g} V must be below {{1}} = {self.u_max:g} V", "u_min", "u_max")
+        if not self.u_min <= self.u_safe <= self.u_max:
+            raise Invalid(f"{{0}} = {self.u_safe:g} V must lie in [{{1}}, {{2}}] = [{self.u_min:g}, {self.u_max:g}] V",
+                          "u_safe", "u_min", "u_max")
+        if self.sensor_timeout < self.period:
+            raise Invalid(f"{{0}} = {self.sensor_timeout:g} s is shorter than one control period 1/{{1}} = "
+                          f"{self.period:g} s", "sensor_timeout", "rate_hz")
+        if not self.spin < self.period:
+            raise Invalid(f"{{0}} = {self.spin:g} s must be shorter than one control period 1/{{1}} = "
+                          f"{self.period:g} s (it would busy-wait always)", "spin", "rate_hz")
+        if self.auto_recover and self.auto_recover < self.arm_after:
+            raise Invalid(f"{{0}} = {self.auto_recover:g} s must be 0 (latch) or at least {{1}} = "
+                          f"{self.arm_after:g} s: re-arming after a fault needs the data healthy as long as "
+                          f"the first arming", "auto_recover", "arm_after")
 
     @property
     def period(self) -> float:
         return 1.0 / self.rate_hz
 
 
-class ConfigError(ValueError):
-    """A configuration key or value that the tables refuse."""
+def override(cfg, assignments: typing.Iterable[str], origin: str = "--set"):
+    """``cfg`` with ``key=value`` overrides (values as TOML); nested tables as ``pressure.noise_v_rms=2e-3``."""
+    return settings.override(cfg, assignments, origin)
 
 
-def _convert(value: str, typ):
-    if typ is bool:
-        if value.lower() in ("1", "true", "yes", "on"):
-            return True
-        if value.lower() in ("0", "false", "no", "off"):
-            return False
-        raise ValueError(value)
-    return typ(value)
-
-
-def override(cfg, assignments: typing.Iterable[str]):
-    """``cfg`` with ``key=value`` overrides; nested tables as ``pressure.noise_v_rms=2e-3``."""
-    for item in assignments:
-        if "=" not in item:
-            raise ConfigError(f"--set {item!r}: expected key=value")
-        key, value = (s.strip() for s in item.split("=", 1))
-        cfg = _set(cfg, key.split("."), value, key)
-    return cfg
-
-
-def _set(cfg, path, value, full):
-    names = {f.name: f for f in dataclasses.fields(cfg)}
-    if path[0] not in names:
-        raise ConfigError(f"unknown setting {full!r} for {type(cfg).__name__}; known: {', '.join(sorted(names))}")
-    cur = getattr(cfg, path[0])
-    if dataclasses.is_dataclass(cur):
-        if len(path) == 1:
-            raise ConfigError(f"{full!r} is a table; set one of its fields, e.g. {full}.{dataclasses.fields(cur)[0].name}")
-        return dataclasses.replace(cfg, **{path[0]: _set(cur, path[1:], value, full)})
-    if len(path) > 1:
-        raise ConfigError(f"{full!r}: {path[0]} is not a table")
-    typ = type(cur)
-    try:
-        new = _convert(value, typ)
-    except ValueError:
-        raise ConfigError(f"{full} = {value!r} is not a valid {typ.__name__}") from None
-    if isinstance(new, float) and not math.isfinite(new):
-        raise ConfigError(f"{full} = {value!r} is not finite")
-    return dataclasses.replace(cfg, **{path[0]: new})
-
-
-def parse_params(assignments: typing.Iterable[str]) -> dict[str, float]:
-    """``NAME=VALUE`` plant/controller parameter overrides as numbers (validated by params.pack)."""
-    out = {}
-    for item in assignments:
-        name, sep, value = item.partition("=")
-        if not sep:
-            raise ConfigError(f"--param {item!r}: expected NAME=VALUE")
-        try:
-            out[name.strip()] = float(value)
-        except ValueError:
-            raise ConfigError(f"--param {item!r}: {value!r} is not a number") from None
+def parse_params(assignments: typing.Iterable[str], flag: str = "--param") -> dict[str, float]:
+    """``NAME=VALUE`` plant/controller parameter overrides, checked against :mod:`birthsim_models.params`."""
+    out = settings.parse_param_assignments(_params.PARAMS, assignments, flag, ConfigError)
+    try:                                   # relations between parameters (S_n < S_p, ...)
+        _params.pack(out)
+    except _params.ParameterError as exc:
+        raise ConfigError(f"{flag}: {exc}") from None
     return out
 
 
 def check_rig(cfg: RigConfig) -> None:
-    """The ratio of rig period to plant step is validated here, once (STYLE 7)."""
-    ratio = cfg.period / cfg.plant_step
-    if cfg.rate_hz <= 0 or cfg.plant_step <= 0 or abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
-        raise ConfigError(f"rig period {cfg.period:g} s is not a whole number of plant steps of {cfg.plant_step:g} s")
-    if not (0 < cfg.tracker.rate_hz <= cfg.tracker.rate_max_hz):
-        raise ConfigError(f"tracker.rate_hz = {cfg.tracker.rate_hz:g} Hz outside (0, {cfg.tracker.rate_max_hz:g}] Hz")
-    for name in ("command_timeout", "interlock_hold"):
-        if getattr(cfg, name) <= 0:
-            raise ConfigError(f"{name} = {getattr(cfg, name)!r} s must be positive")
-    if cfg.tracker.noise_rms < 0 or cfg.tracker.latency < 0 or cfg.pressure.noise_v_rms < 0:
-        raise ConfigError("noise levels and latency must be non-negative")
-
-
-# Bounds of the loop settings that a bad value would turn into a crash or a weaker
-# safety net: name -> (low, high, unit).  Voltages within the valve's 0-10 V set-point
-# range (NOTES 2); pressures within 0-20 bar absolute; margins within half the shorter
-# stroke (0.1 m, Table 1).
-LOOP_BOUNDS = {
-    "rate_hz": (1.0, 20000.0, "Hz"), "ref_speed": (1e-4, 1.0, "m/s"), "ref_min_time": (0.0, 60.0, "s"),
-    "est_v_max": (1e-3, 20.0, "m/s"), "est_bandwidth_hz": (0.1, 200.0, "Hz"),
-    "u_min": (0.0, 10.0, "V"), "u_max": (0.0, 10.0, "V"), "u_safe": (0.0, 10.0, "V"),
-    "p_min": (0.0, 2e6, "Pa"), "p_max": (0.0, 2e6, "Pa"), "stroke_margin": (0.0, 0.05, "m"),
-    "auto_recover": (0.0, 3600.0, "s"), "arm_after": (0.0, 60.0, "s"),
-}
+    """Check a rig configuration (bounds and cross-field rules; :meth:`RigConfig.validate`)."""
+    settings.check(cfg)
 
 
 def check_loop(cfg: LoopConfig) -> None:
-    for name, (lo, hi, unit) in LOOP_BOUNDS.items():
-        v = getattr(cfg, name)
-        if not (lo <= v <= hi):
-            raise ConfigError(f"{name} = {v!r} {unit} is outside [{lo:g}, {hi:g}] {unit}")
-    if not cfg.p_min < cfg.p_max:
-        raise ConfigError(f"p_min = {cfg.p_min:g} Pa must be below p_max = {cfg.p_max:g} Pa")
-    if not cfg.u_min < cfg.u_max:
-        raise ConfigError(f"u_min = {cfg.u_min:g} V must be below u_max = {cfg.u_max:g} V")
-    if cfg.controller not in ("backstepping", "impedance"):
-        raise ConfigError(f"controller {cfg.controller!r}: backstepping or impedance")
-    if not (cfg.u_min <= cfg.u_safe <= cfg.u_max):
-        raise ConfigError("u_safe must lie in [u_min, u_max]")
-    for name in ("sensor_timeout", "packet_age_max", "tracker_timeout", "flush_interval", "est_bandwidth_hz"):
-        if getattr(cfg, name) <= 0:
-            raise ConfigError(f"{name} = {getattr(cfg, name)!r} must be positive")
-    if cfg.sensor_timeout < cfg.period:
-        raise ConfigError("sensor_timeout shorter than one control period")
+    """Check a loop configuration (bounds and cross-field rules; :meth:`LoopConfig.validate`)."""
+    settings.check(cfg)
+
+
+def describe(schema=LoopConfig) -> list[settings.Entry]:
+    """Every key of ``LoopConfig`` or ``RigConfig`` (unit, default, bounds, doc, source): for generated docs."""
+    return settings.describe(schema)

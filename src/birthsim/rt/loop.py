@@ -48,7 +48,7 @@ from ..tuning import gains as check_gains
 from ..workspace import check_cartesian
 from . import protocol
 from .command import CommandChannel
-from .config import ConfigError, LoopConfig, check_loop, override, parse_params
+from .config import K_PNEUD_MAX, ConfigError, LoopConfig, check_loop, override, parse_params
 from .estimator import Estimator
 from .reference import Reference
 from .rig_io import BACKENDS, RigInterface
@@ -58,7 +58,6 @@ from .timing import GcPause, MonotonicClock, Stat, Ticker, VirtualClock, setup_r
 
 log = logging.getLogger("birthsim.loop")
 
-K_PNEUD_MAX = 3.0e4      # N/m, largest pneumatic stiffness reference accepted   [own] 5x the paper's 6000 N/m
 SCHED_KEYS = ("K_clx", "K_cly", "B_cl1", "B_cl2")
 REF_KEYS = ("x", "y", "K_pneud1", "K_pneud2", "duration")
 
@@ -565,7 +564,7 @@ def main(argv=None):
                            a.log, a.duration, None if a.command_port < 0 else a.command_port, p, a.port_file,
                            meta={"argv": sys.argv if argv is None else argv})
     except (ConfigError, ForceError, InfeasibleGainsError, WorkspaceError, ValueError, OSError) as exc:
-        log.error("%s", exc)
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     loop.run()
     return 0

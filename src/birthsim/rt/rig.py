@@ -373,13 +373,13 @@ def main(argv=None):
     try:
         cfg = override(RigConfig(), a.set)
         if a.seed is not None:
-            cfg = override(cfg, [f"seed={a.seed}"])
+            cfg = override(cfg, [f"seed={a.seed}"], "--seed")
         check_rig(cfg)
         forces = ForceSchedule.parse(a.forces)
         injections = [Injection.parse(s) for s in a.inject]
         p = params.pack(parse_params(a.param)) if a.param else None
     except (ConfigError, ForceError, ValueError) as exc:
-        log.error("%s", exc)
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     peer = None
     if a.peer:

@@ -241,7 +241,7 @@ class SimRig(RigInterface):
     @classmethod
     def from_args(cls, args, cfg, lib, p):
         from .config import override
-        return cls(cfg, lib, override(RigConfig(), args.rig_set), ForceSchedule.parse(args.forces), p)
+        return cls(cfg, lib, override(RigConfig(), args.rig_set, "--rig-set"), ForceSchedule.parse(args.forces), p)
 
     def read(self, now: float) -> ReadResult:
         if self.t0 is None:
