@@ -1,6 +1,8 @@
 """The one configuration mechanism (birthsim.settings): schemas, parser, overrides, one error format.
 
-A toy schema exercises the mechanism on its own.
+A toy schema exercises the mechanism on its own; the real schemas (scenario, loop, rig,
+sweep files) are checked for completeness: every key has a unit, a doc and a source, every
+number has bounds, and every default lies inside them.
 """
 from __future__ import annotations
 
@@ -13,8 +15,10 @@ from typing import ClassVar, Mapping
 
 import pytest
 
-from birthsim import settings
+from birthsim import scenario, settings
+from birthsim.rt import config
 from birthsim.settings import REQUIRED, Invalid, SettingError, param_table, setting, table, variant
+from birthsim.sweeps import spec as spec_mod
 from birthsim_models import params
 
 
@@ -190,3 +194,50 @@ def test_describe_lists_every_key():
     assert (e["inner.gain"].unit, e["inner.gain"].default, e["inner.gain"].bounds) == ("N/m", 2.0, "(0, 10]")
     assert e["shape.rate"].variant == "type = ramp" and e["tag"].default is REQUIRED
     assert e["shape.type"].choices == ("step", "ramp")
+
+
+# --------------------------------------------------------------------------- the real schemas
+
+SCHEMAS = {"scenario": scenario.Scenario, "loop": config.LoopConfig, "rig": config.RigConfig,
+           "sweep": spec_mod.SweepFile, "sweep plant grid": spec_mod.PlantGrid, "grid axis": spec_mod.GridAxis,
+           **{f"dist {k}": v for k, v in spec_mod.DISTS.items()}}
+ENTRIES = [(name, e) for name, schema in SCHEMAS.items() for e in settings.describe(schema)]
+
+
+@pytest.mark.parametrize("name, entry", ENTRIES, ids=[f"{n}:{e.key}:{e.variant}" for n, e in ENTRIES])
+def test_every_key_has_unit_doc_source_and_bounds(name, entry):
+    assert entry.unit and entry.doc and entry.source, entry
+    # a sweep's distribution keys are bounded by the varied parameter's own bounds (spec._dist)
+    if entry.type in ("float", "int", "list of float", "list of int") and entry.unit != "(the parameter's)":
+        assert entry.bounds, f"{name}: {entry.key} has no bounds"
+        if entry.default is not REQUIRED:
+            b = _bounds(entry.bounds)
+            for v in (entry.default if isinstance(entry.default, tuple) else [entry.default]):
+                assert v in b, f"{name}: default {entry.key} = {v} outside {entry.bounds}"
+
+
+def _bounds(text):
+    m = re.fullmatch(r"([\[(])(\S+), (\S+)([\])])", text)
+    lo, hi = (None if x in ("-inf", "inf") else float(x) for x in m.group(2, 3))
+    return settings.Bounds(lo, hi, m.group(1) == "(", m.group(4) == ")")
+
+
+@pytest.mark.parametrize("name", ["sensor_timeout", "packet_age_max", "tracker_timeout", "packet_fault_hold",
+                                  "arm_after", "auto_recover", "p_max", "p_min", "stroke_margin"])
+def test_every_watchdog_setting_has_a_finite_upper_bound(name):
+    e = {x.key: x for x in config.describe(config.LoopConfig)}[name]
+    assert math.isfinite(_bounds(e.bounds).hi) and "bound" in e.source, e
+
+
+@pytest.mark.parametrize("name", ["command_timeout", "max_catch_up", "interlock_hold", "p_interlock",
+                                  "stroke_switch_margin"])
+def test_every_rig_limit_has_a_finite_upper_bound(name):
+    e = {x.key: x for x in config.describe(config.RigConfig)}[name]
+    assert math.isfinite(_bounds(e.bounds).hi), e
+
+
+def test_scenario_reference_lists_the_paper_defaults():
+    e = {(x.key, x.variant): x for x in scenario.describe()}
+    assert e[("force.F_x", "type = plateaus")].bounds == "[-500, 500]"
+    assert e[("scenario.dt_plant", "")].default == 1e-4 and e[("scenario.name", "")].default is REQUIRED
+    assert e[("params.M", "")].unit == "kg"
