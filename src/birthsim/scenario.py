@@ -51,6 +51,7 @@ B_CL_MAX = 1.0e5             # N s/m, closed-loop damping: likewise   [own]
 # end; 500 N leaves room for divergence studies without end stops   [own]
 F_MAX = 500.0
 DURATION_MAX = 3600.0        # s: an hour of simulated time is 3.6e6 control periods (a log of GBs)   [own]
+SLOW_MAX = 60.0              # s, ramps and time constants: six of the paper's 10 s periods; longer is a unit slip
 DT_PLANT = (1e-6, 1e-3)      # s: up to the valve lag tau_valve = 1.4 ms (RK4 stability); below 1 us a run takes days
 DT_CONTROL = (1e-5, 1e-2)    # s: gains up to 200 1/s (paper s7) need C dt well below 1   [own]
 SEED_MAX = 2**63 - 1         # an int64: portable through JSON, CSV and C
@@ -167,7 +168,7 @@ class RandomStepsKpneu(_Table):
                                           "levels", "[own]", length=2)
     t_first: float = setting(0.5, "s", (0.0, DURATION_MAX), "time of the first step", "[own] after the start at P_atm")
     hold: float = setting(4.0, "s", (0.0, DURATION_MAX), "time between steps", "[own]", open="lo")
-    tau: float = setting(0.3, "s", (0.0, 60.0), "tanh time constant of a step", "[own]", open="lo")
+    tau: float = setting(0.3, "s", (0.0, SLOW_MAX), "tanh time constant of a step", "[own]", open="lo")
 
     def validate(self):
         for k in ("K1_range", "K2_range"):
@@ -223,14 +224,15 @@ class PlateauForce(_Table):
 
     type: ClassVar[str] = "plateaus"
     period: float = setting(10.0, "s", (0.0, DURATION_MAX), "length of a period", "paper s7.2", open="lo")
-    n_periods: int = setting(6, "-", (0, 1000), "number of periods with forces", "paper s7.2")
+    n_periods: int = setting(6, "-", (0, 1000), "number of periods with forces (1000 of 10 s: beyond DURATION_MAX)",
+                             "paper s7.2")
     F_x: float = setting(-50.0, "N", (-F_MAX, F_MAX), "F_ex on its plateaus", "NOTES 5 (Table 4: about 50 N, F_ex < 0)")
     F_y: float = setting(50.0, "N", (-F_MAX, F_MAX), "F_ey on its plateaus", "NOTES 5 (F_ey > 0)")
     y_on: float = setting(0.5, "s", (0.0, DURATION_MAX), "F_ey ramps up, in the period", "[own] NOTES 5")
     x_on: float = setting(3.5, "s", (0.0, DURATION_MAX), "F_ex ramps up (a quarter cycle later)", "[own] NOTES 5")
     y_off: float = setting(6.5, "s", (0.0, DURATION_MAX), "F_ey ramps down", "[own] NOTES 5")
     x_off: float = setting(9.5, "s", (0.0, DURATION_MAX), "F_ex ramps down", "[own] NOTES 5")
-    ramp: float = setting(0.2, "s", (0.0, 60.0), "raised-cosine ramp length", "[own]", open="lo")
+    ramp: float = setting(0.2, "s", (0.0, SLOW_MAX), "raised-cosine ramp length", "[own]", open="lo")
     measure: float = setting(1.0, "s", (0.0, DURATION_MAX), "eq. (B.1) window, the end of each plateau", "[own]",
                              open="lo")
 

@@ -132,11 +132,29 @@ class _Spec:
 
 def setting(default, unit: str = "-", bounds=None, doc: str = "", source: str = "", *, open: str | None = None,
             choices: Sequence[str] | None = None, length: int | None = None, min_length: int = 0):
-    """A setting: its default, unit, bounds (``(lo, hi)`` closed unless ``open`` names an end), doc, source.
+    """Declare one setting of a schema (a dataclass field).
 
-    ``default`` may be :data:`REQUIRED` (the key must be given).  A list default is
-    stored as a tuple (the objects are frozen).  ``choices`` restricts a string (or each
-    string of a list); ``length``/``min_length`` constrain a list.
+    Parameters
+    ----------
+    default
+        The value when the key is absent; :data:`REQUIRED` if it must be given.  A list is
+        stored as a tuple (schema objects are frozen).
+    unit : str
+        Physical unit (``"-"``: dimensionless; in parentheses: a description, not printed).
+    bounds : tuple of (float or None, float or None) or Bounds, optional
+        Closed ``(lo, hi)`` unless ``open`` is ``"lo"``, ``"hi"`` or ``"both"``; ``None``
+        is unbounded on that side.  For a list, the bounds of each entry.
+    doc, source : str
+        One line of documentation; where the default comes from (``paper T3``, ``[own]``...).
+    choices : sequence of str, optional
+        The allowed strings (of a string setting or of each entry of a list of strings).
+    length, min_length : int, optional
+        The exact, or the smallest, number of entries of a list.
+
+    Returns
+    -------
+    dataclasses.Field
+        To be assigned in the class body: ``gain: float = setting(2.0, "N/m", (0, 10), ...)``.
     """
     if isinstance(default, list):
         default = tuple(default)
@@ -249,10 +267,21 @@ class Entry:
 
 
 def describe(schema: type, prefix: str = "") -> list[Entry]:
-    """Every key of ``schema`` with its type, unit, default, bounds, doc and source, in declaration order.
+    """Every key of ``schema``, for generated documentation.
 
-    Nested tables and each variant's keys are listed under their dotted names;
-    a parameter table lists every parameter of the model's table.
+    Parameters
+    ----------
+    schema : type
+        A :class:`Table` dataclass.
+    prefix : str
+        Prepended to every key (``"plant.NAME."``).
+
+    Returns
+    -------
+    list of Entry
+        In declaration order: type, unit, default, bounds, doc and source of each key;
+        nested tables and each variant's keys under their dotted names (with the variant
+        in ``Entry.variant``); a parameter table lists every parameter of the model's table.
     """
     out: list[Entry] = []
     for f, spec, hint in _fields(schema):
@@ -300,12 +329,36 @@ class _Ctx:
 
 def parse(schema: type, data: Mapping, source: str = "<dict>", origins: Mapping[str, str] | None = None,
           meta_values: Mapping | None = None, path: str = ""):
-    """A ``schema`` object from ``data`` (a parsed TOML document or a dict), checked key by key.
+    """A ``schema`` object from ``data``, checked key by key, then by the schemas' validators.
 
-    ``source`` names where the data came from (a file path); ``origins`` maps the dotted keys
-    that overrides changed to where the override came from (see :func:`merge`);
-    ``meta_values`` fills the schema's :func:`meta` fields; ``path`` is where ``data`` sits
-    in a larger document (``plant.M``: the keys are named ``plant.M.low``, ...).
+    Parameters
+    ----------
+    schema : type
+        A :class:`Table` dataclass.
+    data : Mapping
+        A parsed TOML document (or a dict of the same shape).
+    source : str
+        Where ``data`` came from (a file path), the prefix of the messages.
+    origins : Mapping of str to str, optional
+        Dotted keys set by overrides -> where the override came from (from :func:`merge`):
+        the message about such a key names that origin instead of ``source``.
+    meta_values : Mapping, optional
+        Values of the schema's :func:`meta` fields.
+    path : str
+        Where ``data`` sits in a larger document (``plant.M``: its keys are named
+        ``plant.M.low``, ...).
+
+    Returns
+    -------
+    Table
+        The frozen, checked object; absent keys and tables take their defaults.
+
+    Raises
+    ------
+    SettingError
+        (``schema.ERROR``) naming the origin, the key, the value and the violated bound:
+        an unknown key (with the known ones), a missing required key, a wrong type, a
+        non-finite number, a value out of bounds, a broken cross-field rule.
     """
     ctx = _Ctx(source, origins or {}, schema.ERROR)
     return _build(schema, data, ctx, path, meta_values or {})
@@ -498,11 +551,30 @@ def parse_param_assignments(params: Sequence, items: Iterable[str], flag: str = 
 
 def merge(schema: type, data: Mapping, items: Iterable[str], origin: str = "--set",
           origins: Mapping[str, str] | None = None) -> tuple[dict, dict]:
-    """``(data with the overrides, origins)``: each ``key=value`` of ``items`` set into a copy of ``data``.
+    """Set ``key=value`` overrides into a copy of ``data``; the keys are checked by :func:`parse` afterwards.
 
-    A key without a table goes to the schema's ``SHORTHAND`` table.  Keys are checked by
-    :func:`parse` afterwards (so that a ``type`` override may come before its variant's
-    keys); ``origins`` records ``origin`` for every key set here.
+    Checking after all overrides lets a variant's ``type`` be switched together with its keys.
+
+    Parameters
+    ----------
+    schema : type
+        The schema of ``data`` (for its ``SHORTHAND`` table: ``duration=20`` is
+        ``scenario.duration``).
+    data : Mapping
+        The tables (not modified).
+    items : iterable of str
+        ``key=value`` strings; values parsed as TOML (:func:`parse_value`).
+    origin : str
+        Where the items came from (``--set``, ``sweep.toml: sweep.set``), for the messages.
+    origins : Mapping of str to str, optional
+        Origins of earlier overrides, extended and returned.
+
+    Returns
+    -------
+    data : dict
+        The merged tables.
+    origins : dict
+        Dotted key -> origin, for :func:`parse`.
     """
     data = copy.deepcopy(dict(data))
     origins = dict(origins or {})
@@ -520,7 +592,23 @@ def merge(schema: type, data: Mapping, items: Iterable[str], origin: str = "--se
 
 
 def override(obj: Table, items: Iterable[str], origin: str = "--set") -> Table:
-    """``obj`` with ``key=value`` overrides, checked as a whole (cross-field rules included)."""
+    """``obj`` with ``key=value`` overrides, checked as a whole (cross-field rules included).
+
+    Parameters
+    ----------
+    obj : Table
+        A schema object (not modified).
+    items : iterable of str
+        ``key=value`` strings, as for :func:`merge`; a variant whose ``type`` is overridden
+        starts from the new variant's defaults.
+    origin : str
+        Where the items came from, for the messages.
+
+    Returns
+    -------
+    Table
+        A new object of the same schema.
+    """
     items = list(items)
     if not items:
         return obj

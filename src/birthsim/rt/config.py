@@ -73,6 +73,9 @@ STROKE_MARGIN = (1.0e-3, 0.05)   # m
 # discrete loop; above 20 kHz a tick (50 us) is shorter than one Python tick's work.
 RATE = (100.0, 20000.0)    # Hz
 VOLTS = (U_MIN, U_MAX)     # V, the MPYE set-point range (NOTES 2)
+# The software settings (estimator, reference moves, log intervals, scheduling) and the sensor
+# constants are bounded to sanity ranges, given in their docs: beyond them a value is likelier a
+# unit slip than a choice.
 SENSOR_V = (0.0, 5.0)      # V, a 5 V ratiometric output (datasheet)
 
 
@@ -109,9 +112,10 @@ class PressureSensor(_Table):
                                  "sensor)", "[est]")
     v_sat_lo: float = setting(0.25, "V", SENSOR_V, "lowest output the amplifier can drive", "[est]")
     v_sat_hi: float = setting(4.75, "V", SENSOR_V, "highest output", "[est]")
-    adc_bits: int = setting(16, "bits", (8, 24), "ADC resolution", "[pub] dSPACE MicroLabBox ADC class 1")
-    adc_range_v: float = setting(20.0, "V", (0.0, 40.0), "ADC full range (+/-10 V)", "[pub] dSPACE MicroLabBox",
-                                 open="lo")
+    adc_bits: int = setting(16, "bits", (8, 24), "ADC resolution (8-24 bits: control boards' ADCs)",
+                            "[pub] dSPACE MicroLabBox ADC class 1")
+    adc_range_v: float = setting(20.0, "V", (0.0, 40.0), "ADC full range (+/-10 V; at most +/-20 V)",
+                                 "[pub] dSPACE MicroLabBox", open="lo")
     v_valid_lo: float = setting(0.30, "V", SENSOR_V, "below: broken wire / sensor fault",
                                 "[own] 0.66 bar abs, not reachable by the chambers")
     v_valid_hi: float = setting(4.60, "V", SENSOR_V, "above: over range / sensor fault",
@@ -142,7 +146,8 @@ class PressureSensor(_Table):
 class Tracker(_Table):
     """Trackstar (Ascension) magnetic tracker of the end-effector pose (NOTES 3)."""
 
-    rate_hz: float = setting(80.0, "Hz", (1.0, 1000.0), "update rate (adjustable, up to rate_max_hz)",
+    rate_hz: float = setting(80.0, "Hz", (1.0, 1000.0), "update rate (adjustable, up to rate_max_hz; 1 kHz: "
+                             "beyond magnetic trackers)",
                              "[est] NOTES 3 \"about 80 Hz by default\"")
     rate_max_hz: float = setting(250.0, "Hz", (1.0, 1000.0), "highest update rate",
                                  "[est] NOTES 3 \"up to about 250 Hz\"")
