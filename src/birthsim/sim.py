@@ -103,8 +103,8 @@ def check_schedule(lib: Library, sc: Scenario, t, q_d, sched, controller: str, p
         return
     k = int(np.flatnonzero(bad)[0])
     i = int(np.flatnonzero(~(g.margins[k] >= 0))[0])
-    s = sc.data["schedule"]
-    where = f"period {int(t[k] // s['period']) + 1} of the schedule, " if s["type"] == "periods" else ""
+    s = sc.schedule
+    where = f"period {int(t[k] // s.period) + 1} of the schedule, " if s.type == "periods" else ""
     raise InfeasibleGainsError(
         f"{sc.source}: {where}schedule at t = {t[k]:.3f} s ("
         + ", ".join(f"{nm} = {v:g} {L.SCHED.unit(nm)}" for nm, v in zip(L.SCHED.names, sched[k], strict=True))
@@ -127,7 +127,7 @@ def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray, controllers=CONTROLLE
                             f"(x_cd, y_cd) = ({jet[k, 0, 0]:.4f}, {jet[k, 1, 0]:.4f}) m: "
                             f"{WORKSPACE_MARGIN_NAMES[i]} violated by {-m[k, i]:.4g}"
                             + (" m" if i < 2 else "") + " (scenarios/circle.toml is a feasible circle)"
-                            * (sc.data["reference"]["type"] == "circle"))
+                            * (sc.reference.type == "circle"))
     jr = lib.joint_reference.batch(pos_jet=jet, p=p_ctl)
     ref = L.ref_from_jets(jr.q_d, jr.v_d, jr.a_d, jr.j_d, *signals.kpneu_reference(sc, t))
     sched = signals.schedule(sc, t)
@@ -138,15 +138,15 @@ def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray, controllers=CONTROLLE
 
 
 def initial_state(lib: Library, sc: Scenario, p_plant: np.ndarray) -> np.ndarray:
-    ini = sc.data["initial"]
-    q0 = lib.ikm(pos=[ini["x_c"], ini["y_c"]], p=p_plant)
+    ini = sc.initial
+    q0 = lib.ikm(pos=[ini.x_c, ini.y_c], p=p_plant)
     m = lib.workspace_margins(q=q0, p=p_plant)
     if not (m >= 0).all():
         i = int(np.flatnonzero(~(m >= 0))[0])
-        raise ScenarioError(f"{sc.source}: initial position ({ini['x_c']}, {ini['y_c']}) m is outside the "
+        raise ScenarioError(f"{sc.source}: initial position ({ini.x_c}, {ini.y_c}) m is outside the "
                             f"workspace: {WORKSPACE_MARGIN_NAMES[i]}")
     x = np.zeros(L.STATE.size)
-    x[L.STATE["q"]], x[L.STATE["P"]], x[L.STATE["T"]] = q0, ini["P"], ini["T"]
+    x[L.STATE["q"]], x[L.STATE["P"]], x[L.STATE["T"]] = q0, ini.P, ini.T
     return x
 
 

@@ -209,14 +209,14 @@ def scenario_plateaus(lib: Library, sc, controller: str) -> list[dict]:
     """
     from . import signals
 
-    ref = sc.data["reference"]
-    if ref["type"] != "constant":
-        raise ValueError(f"{sc.source}: statics need a constant reference, not {ref['type']!r}")
+    ref = sc.reference
+    if ref.type != "constant":
+        raise ValueError(f"{sc.source}: statics need a constant reference, not {ref.type!r}")
     t = np.arange(sc.n_periods) * sc.dt_control
     _, plateaus = signals.force(sc, t)
     out = []
     for pl in plateaus:
-        eq = equilibrium(lib, controller, (ref["x"], ref["y"]), (pl.F_x, pl.F_y), (pl.K_set_x, pl.K_set_y),
+        eq = equilibrium(lib, controller, (ref.x, ref.y), (pl.F_x, pl.F_y), (pl.K_set_x, pl.K_set_y),
                          (pl.B_cl1, pl.B_cl2), p_ctl=sc.p_ctl(), p_plant=sc.p_plant())
         out.append({"index": pl.index, "direction": pl.direction, "K_set_x": pl.K_set_x, "K_set_y": pl.K_set_y,
                     "F_x": pl.F_x, "F_y": pl.F_y, "dx_mm": 1e3 * eq.d[0], "dy_mm": 1e3 * eq.d[1],
