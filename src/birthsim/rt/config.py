@@ -34,7 +34,7 @@ from .. import settings
 from ..scenario import B_CL_MAX, DT_PLANT, INITIAL_P, INITIAL_T, K_CL_MAX, K_PNEUD, POSITION, SEED_MAX, SPEED_MAX
 from ..scenario import K_PNEUD_MAX  # noqa: F401  (the loop's bound on live K_pneud commands)
 from ..settings import Invalid, setting, table
-from ..sim import CONTROLLERS
+from birthsim_models.controller_table import NAMES as CONTROLLERS
 
 PSI = 6894.757293168  # Pa per psi (exact by definition of the pound-force and inch)
 

@@ -72,7 +72,7 @@ from .. import scenario as scenario_mod, settings
 from ..errors import ParameterError, ScenarioError
 from ..scenario import SEED_MAX, Scenario
 from ..settings import REQUIRED, Invalid, entries, setting, table
-from ..sim import CONTROLLERS
+from birthsim_models.controller_table import NAMES as CONTROLLERS
 
 SWEEP_DIR = Path(__file__).resolve().parents[3] / "sweeps"
 
