@@ -118,7 +118,21 @@ class RigInterface(abc.ABC):
 
 @register("udp")
 class UdpRig(RigInterface):
-    """An I/O target over UDP (:mod:`birthsim.rt.protocol`)."""
+    """An I/O target over UDP (:mod:`birthsim.rt.protocol`).
+
+    Parameters
+    ----------
+    cfg : LoopConfig
+        The loop's settings (safe state, pressure calibration).
+    host, port : str, int
+        The target's address.
+    P_atm : float
+        Atmospheric pressure, Pa (gauge sensor outputs to absolute pressure).
+    local_port : int
+        Local UDP port (0: ephemeral).
+    bind_host : str
+        Local address to bind.
+    """
 
     HISTORY = 4096        # commands whose send times are kept for the echo age bound
 
@@ -135,7 +149,6 @@ class UdpRig(RigInterface):
         self._sent_t = np.zeros(self.HISTORY)
         self._last_seq = None
         self.n_tx = 0
-        self.tx_errors = 0
 
     @classmethod
     def add_arguments(cls, parser) -> None:
@@ -192,6 +205,21 @@ class UdpRig(RigInterface):
         return SensorSample(now, m.seq, m.t_send, m.volts, P, m.pose, m.tracker_age, m.tracker_seq, age, m.flags)
 
     def write(self, U, safe, now, echo_seq, loop_state) -> None:
+        """Send one COMMAND datagram and remember its send time for the echo age bound.
+
+        Parameters
+        ----------
+        U : array_like, shape (4,)
+            Valve set-points, V.
+        safe : bool
+            Ask the target for its safe state too (``CMD_SAFE``).
+        now : float
+            Loop clock, s (the datagram's timestamp).
+        echo_seq : int
+            Sequence number of the newest SENSOR datagram the loop has read.
+        loop_state : int
+            The loop's state (:data:`~birthsim.rt.safety.STATE_NAMES`).
+        """
         self.seq = (self.seq + 1) % protocol.MAX_SEQ or 1
         data = protocol.encode_command(self.seq, now, protocol.CMD_SAFE if safe else 0, U, echo_seq, loop_state)
         i = self.seq % self.HISTORY
@@ -200,8 +228,8 @@ class UdpRig(RigInterface):
         try:
             self.sock.sendto(data, self.addr)
             self.n_tx += 1
-        except OSError:
-            self.tx_errors += 1      # the target is not there (yet): the watchdog sees the silence
+        except OSError:          # the target is not there (yet): the watchdog sees the silence
+            pass
 
     def close(self) -> None:
         self.sock.close()
@@ -219,6 +247,19 @@ class SimRig(RigInterface):
     ``rig.period`` the plant is advanced by the whole rig ticks between the two.  The
     rig-side guard (clamp, interlocks) applies as on the UDP target; the command timeout
     cannot occur in-process.
+
+    Parameters
+    ----------
+    cfg : LoopConfig
+        The loop's settings (set-point range, safe state, pressure calibration).
+    lib : Library
+        The loaded generated library (the plant).
+    rig_cfg : RigConfig
+        The simulated rig's settings (rate, sensors, seed, interlocks).
+    forces : ForceSchedule
+        External force at the end effector.
+    p : array_like, optional
+        Plant parameters (default: the parameter table's defaults).
     """
 
     def __init__(self, cfg: LoopConfig, lib, rig_cfg: RigConfig, forces: ForceSchedule, p=None):
@@ -230,7 +271,6 @@ class SimRig(RigInterface):
         self.t0 = None
         self.seq = 0
         self.flags = protocol.RIG_SAFE
-        self.U_applied = self.safe_U.copy()
 
     @classmethod
     def add_arguments(cls, parser) -> None:
@@ -244,6 +284,18 @@ class SimRig(RigInterface):
         return cls(cfg, lib, override(RigConfig(), args.rig_set), ForceSchedule.parse(args.forces), p)
 
     def read(self, now: float) -> ReadResult:
+        """Advance the simulated rig to ``now`` under the last set-points, then sample its sensors.
+
+        Parameters
+        ----------
+        now : float
+            Loop clock, s; the first call sets the rig's time origin.
+
+        Returns
+        -------
+        ReadResult
+            One fresh sample, no errors, one datagram's worth of receipt.
+        """
         if self.t0 is None:
             self.t0 = now
         target = int(math.floor((now - self.t0) / self.sim.cfg.period + 1e-9))
@@ -255,7 +307,6 @@ class SimRig(RigInterface):
                                                      self.sim.x[0:2], self.sim.diverged)
             if cause:
                 log.warning("simulated rig: %s", cause)
-            self.U_applied = U
             self.sim.advance(U, n)
         volts, pose, age, tseq = self.sim.sense()
         self.seq += 1

@@ -146,7 +146,18 @@ class Supervisor:
 
 
 class RigGuard:
-    """The I/O target's own protections (rig side); see the module docstring."""
+    """The I/O target's own protections (rig side); see the module docstring.
+
+    Parameters
+    ----------
+    cfg : RigConfig
+        Interlock thresholds, hold time and command timeout.
+    l_strokes : sequence of float, length 2
+        Cylinder strokes l1, l2, m (the end-of-stroke switches sit ``stroke_switch_margin``
+        inside their ends).
+    u_min, u_max, u_safe : float
+        Set-point range and safe state, V.
+    """
 
     def __init__(self, cfg, l_strokes, u_min=U_MIN, u_max=U_MAX, u_safe=U_SAFE):
         self.cfg = cfg
@@ -154,13 +165,39 @@ class RigGuard:
         self.u_min, self.u_max, self.u_safe = u_min, u_max, u_safe
         self.safe_U = np.full(4, u_safe)
         self.interlock_until = -math.inf
-        self.interlock_cause = ""
         self.counts = {"cmd_timeout": 0, "cmd_nan": 0, "interlock": 0, "diverged": 0}
         self._timed_out = False
         self._diverged_seen = False
 
     def decide(self, t, U_cmd, cmd_safe: bool, cmd_age: float, P_meas, y_true, diverged: bool):
-        """(U to apply (4), SENSOR flags, cause of a new fault or '')."""
+        """Choose the set-points the rig applies this tick: the command, clamped, or the safe state.
+
+        Parameters
+        ----------
+        t : float
+            Rig time, s.
+        U_cmd : array_like, shape (4,), or None
+            The newest valid command's set-points, V (None before the first command).
+        cmd_safe : bool
+            The command asks for the safe state.
+        cmd_age : float
+            Time since that command arrived, s.
+        P_meas : array_like, shape (4,)
+            Chamber pressures as the rig measures them, Pa abs (the over-pressure interlock).
+        y_true : array_like, shape (2,)
+            True piston positions, m (the end-of-stroke switches).
+        diverged : bool
+            The simulated plant left its physical range.
+
+        Returns
+        -------
+        U : ndarray, shape (4,)
+            Set-points to apply, V.
+        flags : int
+            ``protocol.RIG_*`` bits for the SENSOR datagram.
+        cause : str
+            The cause of a fault that starts this tick, or ``""``.
+        """
         cause = ""
         flags = 0
         if diverged:
@@ -177,7 +214,6 @@ class RigGuard:
                 self.counts["interlock"] += 1
                 cause = cause or (f"over-pressure chamber {['P_p1', 'P_n1', 'P_p2', 'P_n2'][over[0]]}" if over.size
                          else f"end-of-stroke switch cylinder {ends[0] + 1}")
-                self.interlock_cause = cause
             self.interlock_until = t + self.cfg.interlock_hold
         if U_cmd is None or cmd_age > self.cfg.command_timeout:
             if U_cmd is not None and not self._timed_out:
