@@ -30,11 +30,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from birthsim_models import params as _params
-from birthsim_models.plant import N_STATE
+from birthsim_models.labels import STATE_NAMES
 
 from .config import U_SAFE, RigConfig, check_rig
 
 _D = ctypes.POINTER(ctypes.c_double)
+# the plant state's length, from the pure-Python name table (birthsim_models.plant needs CasADi)
+N_STATE = len(STATE_NAMES)
 
 
 def bind_plant_advance(lib):
