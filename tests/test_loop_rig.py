@@ -21,7 +21,7 @@ import time
 import numpy as np
 import pytest
 
-from birthsim import rtlog
+from birthsim.rt import ticklog
 from birthsim.rt import protocol
 from birthsim.rt.analysis import stiffness
 from birthsim.rt.command import request
@@ -88,7 +88,7 @@ def test_holds_reference_and_yields_with_requested_stiffness(tmp_path, procs):
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr[-3000:]
     assert stop(rig) == 0, _stderr(tmp_path, "rig")[-2000:]
-    r = rtlog.read(tmp_path / "rig")
+    r = ticklog.read(tmp_path / "rig")
     t = r["t"]
     before = (t > 0.8) & (t < 1.5)
     # holds the reference (x_cd, y_cd) = (0.350, -0.005) m: within 3 mm (friction 15 N / 1500 N/m bounds it at 10 mm)
@@ -99,12 +99,12 @@ def test_holds_reference_and_yields_with_requested_stiffness(tmp_path, procs):
     # and the short plateaus of this schedule; the in-process runs of this configuration give about +15 %
     assert K["x"] == pytest.approx(1500, rel=0.3), K
     assert K["y"] == pytest.approx(1500, rel=0.3), K
-    rep = rtlog.read_report(tmp_path / "loop")
+    rep = ticklog.read_report(tmp_path / "loop")
     assert rep["final_state"] == "stop" and rep["ticks"] >= 5000
     U = np.c_[r["U_cmd_p1"], r["U_cmd_n1"], r["U_cmd_p2"], r["U_cmd_n2"]]
     assert np.nanmin(U) >= 0.0 and np.nanmax(U) <= 10.0
     # after the loop's last tick (its goodbye: the safe state) the rig holds the safe state
-    after = r["mono"] > rtlog.read(tmp_path / "loop")["mono"][-1] + 2 * T
+    after = r["mono"] > ticklog.read(tmp_path / "loop")["mono"][-1] + 2 * T
     assert after.sum() > 5
     assert np.all(r["U_app_p1"][after] == 5.0) and np.all(r["flags"][after].astype(int) & protocol.RIG_SAFE)
 
@@ -132,8 +132,8 @@ def test_faults_go_safe_within_their_bound_are_counted_and_never_crash(tmp_path,
                                   "--set", "auto_recover=0.2"), capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr[-3000:]          # never crashes
     assert stop(rig) == 0
-    L, R = rtlog.read(tmp_path / "loop"), rtlog.read(tmp_path / "rig")
-    ev = [e for e in rtlog.read_events(tmp_path / "loop") if e.get("event") == "fault"]
+    L, R = ticklog.read(tmp_path / "loop"), ticklog.read(tmp_path / "rig")
+    ev = [e for e in ticklog.read_events(tmp_path / "loop") if e.get("event") == "fault"]
     # rig time -> monotonic clock -> loop time
     mono_of_rig = lambda tr: np.interp(tr, R["t"], R["mono"])
     loop_of_mono = lambda m: np.interp(m, L["mono"], L["t"])
@@ -155,7 +155,7 @@ def test_faults_go_safe_within_their_bound_are_counted_and_never_crash(tmp_path,
         found.append((kind, hits[0]["t"] - tl))
     # the delayed datagrams, once they arrive, are recognised as such (echo age bound)
     assert any(e["kind"] == "delayed" for e in ev)
-    rep = rtlog.read_report(tmp_path / "loop")
+    rep = ticklog.read_report(tmp_path / "loop")
     for kind in ("timeout", "nan", "packet", "delayed", "tracker_stale", "sensor_range"):
         assert rep["faults"].get(kind, 0) >= 1, rep["faults"]
     # one episode per injected burst (packet_fault_hold), every bad datagram counted
@@ -219,7 +219,7 @@ def test_rig_without_commands_goes_safe_by_itself(tmp_path, procs):
     last = recv_latest()                                  # its goodbye: safe state, flagged RIG_EXIT
     assert last is not None and last.flags & protocol.RIG_EXIT and last.flags & protocol.RIG_SAFE
     s.close()
-    r = rtlog.read(tmp_path / "rig")
+    r = ticklog.read(tmp_path / "rig")
     over = r["U_cmd_p1"] == 12.0
     assert over.any() and np.all(r["U_app_p1"][over] <= 10.0) and (r["U_app_p1"][over] == 10.0).any()  # clamped
     # judged on the rig's own clock (the test client's pacing is not real time): the first tick flagged
@@ -231,7 +231,7 @@ def test_rig_without_commands_goes_safe_by_itself(tmp_path, procs):
     bound = RigConfig().command_timeout
     assert bound <= r["cmd_age"][first] <= bound + RigConfig().period + SLACK, r["cmd_age"][first]
     assert np.all(r["U_app_p1"][first:] == 5.0) and np.all(r["U_app_n2"][first:] == 5.0)
-    rep = rtlog.read_report(tmp_path / "rig")
+    rep = ticklog.read_report(tmp_path / "rig")
     assert rep["guard"]["cmd_timeout"] >= 1 and rep["rx_errors"]["short"] + rep["rx_errors"]["magic"] >= 50
     assert rep["stop_reason"] == "SIGTERM"
 
@@ -285,7 +285,7 @@ def test_retuning_refuses_infeasible_and_applies_feasible(tmp_path, procs):
     assert stop(loop, signal.SIGINT) == 0                   # SIGINT: safe state, log flushed, clean exit
     time.sleep(0.1)
     assert stop(rig) == 0
-    L, R = rtlog.read(tmp_path / "loop"), rtlog.read(tmp_path / "rig")
+    L, R = ticklog.read(tmp_path / "loop"), ticklog.read(tmp_path / "rig")
     i = int(np.searchsorted(L["k"], k_applied))
     assert np.all(L["K_clx"][:i] == 1500.0) and np.all(L["K_clx"][i:] == 3000.0)   # takes effect at that tick
     run_after = (L["k"] > k_applied) & (L["state"] == 1)
@@ -297,9 +297,9 @@ def test_retuning_refuses_infeasible_and_applies_feasible(tmp_path, procs):
     # the reference move reached x = 0.36 m
     after = (R["mono"] > L["mono"][-1] - 1.2) & (R["mono"] < L["mono"][-1] - 0.6)
     assert abs(R["x_c"][after].mean() - 0.36) < 5e-3
-    ev = rtlog.read_events(tmp_path / "loop")
+    ev = ticklog.read_events(tmp_path / "loop")
     assert any(e.get("event") == "exit" and e.get("reason") == "SIGINT" for e in ev)
-    rep = rtlog.read_report(tmp_path / "loop")
+    rep = ticklog.read_report(tmp_path / "loop")
     assert rep["commands"]["refused"] >= 6 and rep["commands"]["accepted"] >= 4
     # the rig saw the loop's goodbye: the safe state right after the loop's last tick
     last = R["mono"] > L["mono"][-1] + 0.01

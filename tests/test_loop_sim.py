@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import birthsim
-from birthsim import rtlog
+from birthsim.rt import ticklog
 from birthsim.errors import InfeasibleGainsError, WorkspaceError
 from birthsim.rt.config import LoopConfig, RigConfig, override
 from birthsim.rt.loop import ControlLoop
@@ -32,7 +32,7 @@ def run(lib, base, loop_set=(), rig_set=(), forces="none", duration=2.0):
     cfg = override(LoopConfig(), list(loop_set))
     rig = SimRig(cfg, lib, override(RigConfig(), list(rig_set)), ForceSchedule.parse(forces))
     rep = ControlLoop(lib, cfg, rig, VirtualClock(), base, duration, None).run()
-    return rep, rtlog.read(base), rig
+    return rep, ticklog.read(base), rig
 
 
 def test_same_seed_gives_a_bit_identical_run(lib, tmp_path):

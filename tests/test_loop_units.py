@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from birthsim import rtlog
+from birthsim.rt import ticklog
 from birthsim.rt import protocol
 from birthsim.rt.config import ConfigError, LoopConfig, PressureSensor, RigConfig, check_rig, override
 from birthsim.rt.estimator import AlphaBeta
@@ -174,20 +174,20 @@ def test_pressure_line_inverts():
 def test_rtlog_round_trip_partial_record_and_npz(tmp_path):
     base = tmp_path / "run"
     cols = [("t", "s"), ("a", "V"), ("b", "-")]
-    with rtlog.Writer(base, cols, {"seed": 3}, flush_interval=0.0, fsync_interval=0) as w:
+    with ticklog.Writer(base, cols, {"seed": 3}, flush_interval=0.0, fsync_interval=0) as w:
         for i in range(1000):
             w.row([i * 1e-3, math.sin(i), i])
             w.tick()
         w.event(event="fault", kind="nan", cause="test")
-    d = rtlog.read(base)
+    d = ticklog.read(base)
     assert list(d) == ["t", "a", "b"] and len(d["t"]) == 1000
     assert d["a"][10] == math.sin(10)
-    assert rtlog.read_meta(str(base) + ".bin")["meta"]["seed"] == 3
-    assert rtlog.read_events(base)[0]["cause"] == "test"
+    assert ticklog.read_meta(str(base) + ".bin")["meta"]["seed"] == 3
+    assert ticklog.read_events(base)[0]["cause"] == "test"
     with open(str(base) + ".bin", "ab") as f:    # a crash mid-record: 12 stray bytes
         f.write(b"\1" * 12)
-    assert len(rtlog.read(base)["t"]) == 1000
-    out = rtlog.to_npz(base)
+    assert len(ticklog.read(base)["t"]) == 1000
+    out = ticklog.to_npz(base)
     z = np.load(out)
     np.testing.assert_array_equal(z["b"], d["b"])
     assert json.loads(str(z["__events__"]))[0]["kind"] == "nan"
@@ -197,12 +197,12 @@ def test_rtlog_flushes_while_running(tmp_path):
     """A crash loses at most the unflushed part: records are on disk before close()."""
     base = tmp_path / "live"
     clock = VirtualClock()
-    w = rtlog.Writer(base, [("t", "s")], flush_interval=0.1, fsync_interval=0, clock=clock.now)
+    w = ticklog.Writer(base, [("t", "s")], flush_interval=0.1, fsync_interval=0, clock=clock.now)
     for i in range(250):
         w.row([i * 1e-3])
         clock.advance(1e-3)
         w.tick()
-    n_on_disk = len(rtlog.read(base)["t"])
+    n_on_disk = len(ticklog.read(base)["t"])
     assert 200 <= n_on_disk <= 250 and 250 - n_on_disk <= 100       # at most 0.1 s behind at 1 kHz
     w.close()
 
@@ -328,4 +328,4 @@ def test_cli_backend_flag_is_not_taken_for_backend_module(tmp_path):
 
     rc = main(["--backend", "sim", "--virtual-clock", "--duration", "0.2", "--command-port", "-1",
                "--log", str(tmp_path / "cli")])
-    assert rc == 0 and len(rtlog.read(tmp_path / "cli")["t"]) == 200
+    assert rc == 0 and len(ticklog.read(tmp_path / "cli")["t"]) == 200

@@ -15,7 +15,6 @@ module             its one job
 ``loop``           the control loop (``python -m birthsim.loop``)
 ``rig``            the rig process (``python -m birthsim.rig``)
 ``analysis``       plateau stiffness (eq. B.1) from a rig log
+``ticklog``        the loop's and the rig's tick logs: writer, readers, .npz
 =================  ==============================================================
-
-Logs are written by :mod:`birthsim.rtlog`.
 """

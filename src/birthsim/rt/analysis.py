@@ -18,7 +18,7 @@ import argparse
 
 import numpy as np
 
-from .. import rtlog
+from . import ticklog
 
 F_THRESHOLD = 1.0      # N: a force above this is "applied"
 MIN_PLATEAU = 0.3      # s: shorter force intervals are not plateaus
@@ -48,7 +48,7 @@ def stiffness(rig_log, settle=0.5, rest=0.5):
     ``rig_log``: a dict of columns or a log path.  One entry per plateau of each axis
     and per part of it (that axis alone, both axes), when that part has settled samples.
     """
-    d = rtlog.read(rig_log) if not isinstance(rig_log, dict) else rig_log
+    d = ticklog.read(rig_log) if not isinstance(rig_log, dict) else rig_log
     t = d["t"]
     out = []
     for axis, fcol, pcol, other in (("x", "F_ex", "x_c", "F_ey"), ("y", "F_ey", "y_c", "F_ex")):

@@ -42,11 +42,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import rtlog
 from ..errors import InfeasibleGainsError, WorkspaceError
 from ..tuning import gains as check_gains
 from ..workspace import check_cartesian
-from . import protocol
+from . import protocol, ticklog
 from .command import CommandChannel
 from .config import ConfigError, LoopConfig, check_loop, override, parse_params
 from .estimator import Estimator
@@ -431,7 +430,7 @@ class ControlLoop:
                 "params": self.p.tolist(), "fault_kinds": list(KINDS), "fault_bits": BIT,
                 "states": STATE_NAMES, **self.meta}
         if self.log_base:
-            self.writer = rtlog.Writer(self.log_base, COLUMNS, meta, c.flush_interval, c.fsync_interval,
+            self.writer = ticklog.Writer(self.log_base, COLUMNS, meta, c.flush_interval, c.fsync_interval,
                                        clock=time.monotonic)
         installed = {}
         try:
@@ -489,8 +488,7 @@ class ControlLoop:
         self._event(t=self.ticker.k * self.T, k=self.ticker.k, event="exit", reason=reason)
         if self.writer is not None:
             self.writer.close()
-            base = rtlog._base(self.log_base)
-            base.with_name(base.name + ".report.json").write_text(json.dumps(report, indent=1, default=str))
+            ticklog.write_report(self.log_base, report)
         for sg, h in installed.items():
             signal.signal(sg, h)
         if self.cmd is not None:

@@ -46,8 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import rtlog
-from . import protocol
+from . import protocol, ticklog
 from .config import INJECT_DELAY, INJECT_RANGE_V, ConfigError, RigConfig, check_rig, override, parse_params
 from .rigsim import ForceError, ForceSchedule, SimulatedRig
 from .safety import RigGuard
@@ -228,7 +227,7 @@ class RigServer:
             meta = {"kind": "rig", "config": asdict(cfg), "forces": self.sim.forces.spec, "port": self.port,
                     "injections": [asdict(i) for i in self.injections], "protocol_version": protocol.PROTOCOL_VERSION,
                     "library_hash": self.lib.manifest["content_hash"], "params": self.sim.p.tolist()}
-            self.writer = rtlog.Writer(self.log_base, rig_columns(), meta)
+            self.writer = ticklog.Writer(self.log_base, rig_columns(), meta)
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, self._signal)
         notes = setup_realtime(self.rt_priority)
@@ -323,7 +322,7 @@ class RigServer:
         if self.writer:
             self.writer.event(t=self.sim.t, event="exit", reason=self._stop)
             self.writer.close()
-            rtlog_report(self.log_base, report)
+            ticklog.write_report(self.log_base, report)
         self.sock.close()
         log.info("rig stopped (%s): %s", self._stop, json.dumps(report["timing"]))
         return report
@@ -335,12 +334,6 @@ class RigServer:
                            "lateness_us": self.stats["lateness"].summary(), "busy_us": self.stats["busy"].summary()},
                 "rx": self.n_rx, "tx": self.n_tx, "rx_errors": self.rx_errors, "guard": self.guard.counts,
                 "diverged": self.sim.diverged, "realtime": notes}
-
-
-def rtlog_report(base, report):
-    base = rtlog._base(base)
-    p = base.with_name(base.name + ".report.json")
-    p.write_text(json.dumps(report, indent=1, default=str))
 
 
 def build_parser():

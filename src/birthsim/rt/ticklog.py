@@ -1,0 +1,356 @@
+"""Tick logs of the real-time loop and rig: fixed-width binary records, written as they happen.
+
+A log named ``BASE`` is three files:
+
+- ``BASE.json``: the header, written once at opening (``format``, ``version``, ``dtype``
+  = ``"<f8"``, ``columns`` (names), ``units``, ``row_bytes``, ``meta``: the configuration
+  and provenance of the run);
+- ``BASE.bin``: the records, ``len(columns)`` little-endian float64 each, appended in
+  blocks and flushed to the OS at least every ``flush_interval`` (0.1 s by default), so a
+  crash of the process loses at most that much; a helper thread fsyncs every
+  ``fsync_interval`` (1 s) against a crash of the machine;
+- ``BASE.events.jsonl``: one JSON object per line (faults with their cause, accepted and
+  refused commands, state changes), flushed with the records.
+
+A partial last record (the process died mid-write) is ignored by :func:`read`.
+
+At exit the loop and the rig add ``BASE.report.json`` (:func:`write_report`).
+
+``read(path) -> dict`` of column name -> 1-D numpy array; ``read_meta``, ``read_events``,
+``read_report``; every function takes ``BASE`` or any of its files (:func:`base_path`).
+``to_npz(path, out)`` writes the columns plus ``__meta__`` and ``__events__`` (JSON text)
+to one ``.npz``::
+
+    python -m birthsim.rtlog runs/loop/run1 --npz run1.npz
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+FORMAT = "birthsim-rtlog"
+VERSION = 1
+DTYPE = "<f8"
+
+log = logging.getLogger(__name__)
+
+
+def base_path(path) -> Path:
+    """The base name ``BASE`` of a log, from the base itself or any of its files.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        ``BASE`` or ``BASE.bin``, ``BASE.json``, ``BASE.events.jsonl``, ``BASE.report.json``,
+        ``BASE.npz``.
+
+    Returns
+    -------
+    pathlib.Path
+        ``BASE``, to which the writer and the readers append the suffixes.
+    """
+    p = Path(path)
+    for suffix in (".bin", ".json", ".events.jsonl", ".report.json", ".npz"):
+        if p.name.endswith(suffix):
+            return p.with_name(p.name[: -len(suffix)])
+    return p
+
+
+class Writer:
+    """Appends fixed-width float64 records; see the module docstring for the files.
+
+    ``columns`` is a sequence of ``(name, unit)``.  Fill a record with :meth:`row` (a
+    sequence of floats) or write into the view :meth:`next_row` returns; call
+    :meth:`tick` once per period (it flushes when ``flush_interval`` has passed).
+    """
+
+    def __init__(self, base, columns: Sequence[tuple[str, str]], meta: dict | None = None,
+                 flush_interval: float = 0.1, fsync_interval: float = 1.0, capacity: int | None = None,
+                 clock=time.monotonic):
+        self.base = base_path(base)
+        self.base.parent.mkdir(parents=True, exist_ok=True)
+        names = [c[0] for c in columns]
+        if len(set(names)) != len(names):
+            raise ValueError(f"duplicate column names in log {self.base}")
+        self.columns = names
+        self.index = {n: i for i, n in enumerate(names)}
+        self.width = len(names)
+        self.flush_interval = float(flush_interval)
+        self._clock = clock
+        header = {"format": FORMAT, "version": VERSION, "dtype": DTYPE, "columns": names,
+                  "units": [c[1] for c in columns], "row_bytes": 8 * self.width,
+                  "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "meta": meta or {}}
+        tmp = self.base.with_name(self.base.name + ".json.tmp")
+        tmp.write_text(json.dumps(header, indent=1, default=str))
+        os.replace(tmp, self.base.with_name(self.base.name + ".json"))
+        self._bin = open(self.base.with_name(self.base.name + ".bin"), "wb")
+        self._ev = open(self.base.with_name(self.base.name + ".events.jsonl"), "w")
+        # at least one flush interval of records at 1 kHz, doubled
+        self._cap = capacity or 256
+        self._buf = np.full((self._cap, self.width), np.nan)
+        self._n = 0
+        self._events: list[str] = []
+        self.rows_written = 0
+        self._last_flush = clock()
+        self._closed = False
+        self._stop = threading.Event()
+        self._syncer = None
+        if fsync_interval and fsync_interval > 0:
+            self._syncer = threading.Thread(target=self._sync_loop,
+                                            args=(float(fsync_interval), (self._bin.fileno(), self._ev.fileno())),
+                                            name=f"fsync {self.base.name}", daemon=True)
+            self._syncer.start()
+
+    def next_row(self) -> np.ndarray:
+        """A view of the next record (pre-filled with NaN); it is committed immediately."""
+        if self._n == self._cap:
+            self.flush()
+        r = self._buf[self._n]
+        r[:] = np.nan
+        self._n += 1
+        return r
+
+    def row(self, values: Iterable[float]) -> None:
+        if self._n == self._cap:
+            self.flush()
+        self._buf[self._n] = values
+        self._n += 1
+
+    def event(self, **fields) -> None:
+        self._events.append(json.dumps(fields, default=_json_default))
+
+    def tick(self, now: float | None = None) -> bool:
+        """Flush if ``flush_interval`` has passed since the last flush; True if it flushed."""
+        now = self._clock() if now is None else now
+        if now - self._last_flush >= self.flush_interval:
+            self.flush(now)
+            return True
+        return False
+
+    def flush(self, now: float | None = None) -> None:
+        """Hand the buffered records and events to the OS (the writer's thread only)."""
+        if self._closed:
+            return
+        if self._n:
+            self._bin.write(self._buf[: self._n].astype(DTYPE, copy=False).tobytes())
+            self.rows_written += self._n
+            self._n = 0
+        self._bin.flush()
+        if self._events:
+            self._ev.write("\n".join(self._events) + "\n")
+            self._events.clear()
+        self._ev.flush()
+        self._last_flush = self._clock() if now is None else now
+
+    def _sync_loop(self, interval, fds):
+        # No lock: fsync may run while the writer's thread writes (the kernel orders them);
+        # close() stops and joins this thread before it closes the files.
+        while not self._stop.wait(interval):
+            for fd in fds:
+                try:
+                    os.fsync(fd)
+                except OSError:
+                    pass
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self.flush()
+        self._stop.set()
+        if self._syncer is not None:
+            self._syncer.join(timeout=5.0)
+        for f in (self._bin, self._ev):
+            try:
+                f.flush()
+                os.fsync(f.fileno())
+            except (OSError, ValueError):
+                pass
+            f.close()
+        self._closed = True
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    return str(o)
+
+
+def read_meta(path) -> dict:
+    """The header ``BASE.json`` of a log, checked for this format and version.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The log's base name or any of its files.
+
+    Returns
+    -------
+    dict
+        ``format``, ``version``, ``dtype``, ``columns``, ``units``, ``row_bytes``, ``created``, ``meta``.
+
+    Raises
+    ------
+    ValueError
+        The file is not a tick-log header, or of another format version.
+    """
+    base = base_path(path)
+    header = json.loads(base.with_name(base.name + ".json").read_text())
+    if header.get("format") != FORMAT:
+        raise ValueError(f"{base}.json is not a {FORMAT} header")
+    if header.get("version") != VERSION:
+        raise ValueError(f"{base}.json: log format version {header.get('version')}, this reader reads {VERSION}")
+    return header
+
+
+def read(path) -> dict[str, np.ndarray]:
+    """The records of a log, by column; a partial last record is dropped.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The log's base name or any of its files.
+
+    Returns
+    -------
+    dict of str to ndarray
+        Column name -> 1-D float64 array, one entry per record.
+    """
+    base = base_path(path)
+    header = read_meta(base)
+    width = len(header["columns"])
+    raw = np.fromfile(base.with_name(base.name + ".bin"), dtype=header["dtype"])
+    n = raw.size // width
+    data = raw[: n * width].reshape(n, width)
+    return {name: data[:, i].copy() for i, name in enumerate(header["columns"])}
+
+
+def read_events(path) -> list[dict]:
+    """The events ``BASE.events.jsonl`` of a log, in order, up to a line cut by a crash.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The log's base name or any of its files.
+
+    Returns
+    -------
+    list of dict
+        One dict per event; empty if the log has no events file.
+    """
+    base = base_path(path)
+    out = []
+    p = base.with_name(base.name + ".events.jsonl")
+    if not p.exists():
+        return out
+    for line in p.read_text().splitlines():
+        line = line.strip()
+        if not line:
+            continue
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:      # a line cut by a crash
+            break
+    return out
+
+
+def read_report(path) -> dict | None:
+    """The end-of-run report ``BASE.report.json`` (see :func:`write_report`).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The log's base name or any of its files.
+
+    Returns
+    -------
+    dict or None
+        The report, or None if the run wrote none (it is still running, or it crashed).
+    """
+    base = base_path(path)
+    p = base.with_name(base.name + ".report.json")
+    return json.loads(p.read_text()) if p.exists() else None
+
+
+def write_report(path, report: dict) -> Path:
+    """Write a run's end-of-run report as ``BASE.report.json`` (what :func:`read_report` reads).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The log's base name or any of its files.
+    report : dict
+        The report; values JSON cannot encode are written as their ``str``.
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+    """
+    base = base_path(path)
+    p = base.with_name(base.name + ".report.json")
+    p.write_text(json.dumps(report, indent=1, default=str))
+    return p
+
+
+def to_npz(path, out=None) -> Path:
+    """Write the columns, ``__meta__`` and ``__events__`` (JSON strings) to one .npz.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The log's base name or any of its files.
+    out : str or os.PathLike, optional
+        The .npz to write (default ``BASE.npz``).
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+    """
+    base = base_path(path)
+    out = Path(out) if out is not None else base.with_name(base.name + ".npz")
+    cols = read(base)
+    np.savez(out, **cols, __meta__=np.array(json.dumps(read_meta(base))),
+             __events__=np.array(json.dumps(read_events(base))))
+    return out
+
+
+def main(argv=None):
+    """Command line: print a log's size, events and meta keys; with ``--npz``, convert it.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments (default ``sys.argv[1:]``).
+    """
+    ap = argparse.ArgumentParser(prog="python -m birthsim.rtlog", description=__doc__.split("\n\n")[0])
+    ap.add_argument("log", help="log base name (or any of its files)")
+    ap.add_argument("--npz", nargs="?", const="", default=None, help="write a .npz (default: BASE.npz)")
+    a = ap.parse_args(argv)
+    cols = read(a.log)
+    meta = read_meta(a.log)
+    n = len(next(iter(cols.values()))) if cols else 0
+    print(f"{base_path(a.log)}: {n} records x {len(cols)} columns; {len(read_events(a.log))} events; "
+          f"meta keys {sorted(meta.get('meta', {}))}")
+    if a.npz is not None:
+        print(f"wrote {to_npz(a.log, a.npz or None)}")
+
+
+if __name__ == "__main__":
+    main()
