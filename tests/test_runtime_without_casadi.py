@@ -1,6 +1,9 @@
-"""The compiled path needs no CasADi: load, call, simulate with CasADi made unimportable."""
+"""The compiled path needs no CasADi: load, call, simulate with CasADi made unimportable; every
+runtime entry point imports with CasADi and SymPy made unimportable."""
 import subprocess
 import sys
+
+import pytest
 
 SCRIPT = r"""
 import sys
@@ -23,4 +26,27 @@ print("ok")
 def test_compiled_runtime_imports_no_casadi():
     out = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
+
+
+# every module a user runs (python -m ...) or a sweep worker imports; the tick-log module
+# under both its names (the package module and the command-line entry point)
+ENTRY_POINTS = ["birthsim.run", "birthsim.sim", "birthsim.loop", "birthsim.rt.loop", "birthsim.rig", "birthsim.rt.rig",
+                "birthsim.rt.rigsim", "birthsim.sweep", "birthsim.sweeps.worker", "birthsim.sweeps.runner",
+                "birthsim.rt.ticklog", "birthsim.rtlog", "birthsim.rt.analysis"]
+
+IMPORT_BLOCKED = r"""
+import importlib, sys
+sys.modules["casadi"] = None          # any 'import casadi' or 'import sympy' now raises ImportError
+sys.modules["sympy"] = None
+importlib.import_module(sys.argv[1])
+print("ok")
+"""
+
+
+@pytest.mark.parametrize("module", ENTRY_POINTS)
+def test_runtime_entry_point_imports_without_symbolic_tools(module):
+    """Each entry point imports in a fresh interpreter with CasADi and SymPy unimportable."""
+    out = subprocess.run([sys.executable, "-c", IMPORT_BLOCKED, module], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, f"import {module} with casadi and sympy blocked:\n{out.stderr}"
     assert out.stdout.strip() == "ok"
