@@ -103,7 +103,7 @@ def test_alpha_beta_velocity_noise_falls_with_bandwidth():
 
 # --------------------------------------------------------------------------- references
 def test_septic_derivatives_by_central_differences():
-    h = np.finfo(float).eps ** (1 / 3)           # step ~ eps^(1/3) (STYLE 9)
+    h = np.finfo(float).eps ** (1 / 3)           # eps^(1/3): truncation error (h^2) balances round-off (eps/h)
     for u in (0.1, 0.37, 0.5, 0.81):
         f = [septic(u + k * h) for k in (-1, 1)]
         s = septic(u)
