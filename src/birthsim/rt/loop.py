@@ -86,6 +86,11 @@ COLUMNS = loop_columns()
 COL = {n: i for i, (n, _) in enumerate(COLUMNS)}
 
 
+def _refused(why: str) -> dict:
+    """A command's refusal: ``{"ok": False, "error": why}``."""
+    return {"ok": False, "error": why}
+
+
 class ControlLoop:
     """The loop; :meth:`run` until the duration, a ``stop`` command or a signal."""
 
@@ -152,83 +157,201 @@ class ControlLoop:
             q = check_cartesian(self.lib, pt, self.p, what=what)
             check_gains(self.lib, q, sched[0:2], sched[2:4], self.p, what=what)
 
+    def _straight_move(self, start, end, what: str, duration: float = 0.0) -> float:
+        """Check a straight reference move at 11 points along it; its duration.
+
+        Parameters
+        ----------
+        start, end : ndarray, shape (2,)
+            Cartesian end points, m.
+        what : str
+            Names the move in the error message.
+        duration : float
+            Shortest duration wanted, s.
+
+        Returns
+        -------
+        float
+            The duration, s: at least ``duration`` and ``ref_min_time``, and long enough
+            for ``ref_speed``.
+
+        Raises
+        ------
+        WorkspaceError, InfeasibleGainsError
+            A point of the path outside the workspace or violating eq. (64) with the current schedule.
+        """
+        dur = max(duration, self.cfg.ref_min_time, float(np.linalg.norm(end - start)) / self.cfg.ref_speed)
+        path = [start + (end - start) * s for s in np.linspace(0.0, 1.0, 11)]
+        self._check_path(path, self.sched, what)
+        return dur
+
     def _signal(self, signum, frame):
         self._stop = signal.Signals(signum).name
 
     # ---------------------------------------------------------------- commands
     def _handle(self, req: dict, t: float, k: int) -> dict:
+        """Carry out one command-channel request by its handler in :attr:`_COMMANDS`.
+
+        Parameters
+        ----------
+        req : dict
+            The request: ``cmd``, optionally ``id``, and the command's fields.
+        t : float
+            Loop time of this tick, s.
+        k : int
+            This tick's index.
+
+        Returns
+        -------
+        dict
+            The reply, ``{"ok": True, ...}`` or ``{"ok": False, "error": reason}``; an
+            unknown ``cmd`` is refused with the list of known ones.
+        """
         cmd = req.get("cmd")
         fields = {kk: v for kk, v in req.items() if kk not in ("cmd", "id")}
-        if cmd == "status":
-            pos, K = self.ref.target
-            return {"ok": True, "state": STATE_NAMES[self.sup.state], "t": t, "k": k,
-                    "sched": dict(zip(SCHED_KEYS, self.sched.tolist())),
-                    "target": {"x": pos[0], "y": pos[1], "K_pneud1": K[0], "K_pneud2": K[1]},
-                    "moving": self.ref.moving(t), "faults": self.sup.counts, "latched": self.sup.latched,
-                    "overruns": self.ticker.overruns, "packet_errors": self.pkt_errors}
-        if cmd == "set":
-            bad = set(fields) - set(SCHED_KEYS)
-            if bad or not fields:
-                return {"ok": False, "error": f"set takes {', '.join(SCHED_KEYS)}; got {sorted(fields) or 'nothing'}"}
-            new = self.sched.copy()
-            for kk, v in fields.items():
-                try:
-                    new[SCHED_KEYS.index(kk)] = float(v)
-                except (TypeError, ValueError):
-                    return {"ok": False, "error": f"{kk} = {v!r} is not a number"}
+        handler = self._COMMANDS.get(cmd) if isinstance(cmd, str) else None
+        if handler is None:
+            *first, last = self._COMMANDS
+            return _refused(f"unknown cmd {cmd!r}: {', '.join(first)} or {last}")
+        return handler(self, fields, t, k)
+
+    def _cmd_set(self, fields: dict, t: float, k: int) -> dict:
+        """``set``: a new schedule (any of :data:`SCHED_KEYS`), checked against eq. (64) along the reference.
+
+        Parameters
+        ----------
+        fields : dict
+            Schedule entry name -> new value (N/m or N s/m).
+        t : float
+            Loop time, s (the rest of a reference move in progress is checked too).
+        k : int
+            This tick's index (echoed in the reply).
+
+        Returns
+        -------
+        dict
+            The schedule applied, or the reason it was refused (then nothing changes).
+        """
+        bad = set(fields) - set(SCHED_KEYS)
+        if bad or not fields:
+            return _refused(f"set takes {', '.join(SCHED_KEYS)}; got {sorted(fields) or 'nothing'}")
+        new = self.sched.copy()
+        for kk, v in fields.items():
             try:
-                self._check_path(self.ref.path(t), new, "set")
-            except (InfeasibleGainsError, WorkspaceError) as exc:
-                return {"ok": False, "error": str(exc)}
-            self.sched = new
-            return {"ok": True, "applied": dict(zip(SCHED_KEYS, new.tolist())), "k": k}
-        if cmd == "ref":
-            bad = set(fields) - set(REF_KEYS)
-            if bad or not fields:
-                return {"ok": False, "error": f"ref takes {', '.join(REF_KEYS)}; got {sorted(fields) or 'nothing'}"}
-            if self.ref.moving(t):
-                return {"ok": False, "error": "a reference move is in progress; wait for its end"}
-            pos, K = self.ref.target
-            try:
-                for kk, v in fields.items():
-                    if kk != "duration":
-                        v = float(v)
-                        if not math.isfinite(v):
-                            raise ValueError(f"{kk} = {v!r} is not finite")
-                    if kk == "x":
-                        pos[0] = v
-                    elif kk == "y":
-                        pos[1] = v
-                    elif kk == "K_pneud1":
-                        K[0] = v
-                    elif kk == "K_pneud2":
-                        K[1] = v
-                self._check_K(K)
-                dur = float(fields.get("duration", 0.0))
-                if not math.isfinite(dur) or dur < 0:
-                    raise ValueError(f"duration = {dur!r} must be a non-negative number of seconds")
-                start, _ = self.ref.target
-                dur = max(dur, self.cfg.ref_min_time, float(np.linalg.norm(pos - start)) / self.cfg.ref_speed)
-                path = [start + (pos - start) * s for s in np.linspace(0.0, 1.0, 11)]
-                self._check_path(path, self.sched, "ref")
-            except (InfeasibleGainsError, WorkspaceError, ValueError, TypeError) as exc:
-                return {"ok": False, "error": str(exc)}
-            jet, K_now, _ = self.ref.at(t)
-            self.ref.move(jet[:, 0], K_now, pos, K, t, dur)
-            self._ref_cache = None
-            return {"ok": True, "applied": {"x": pos[0], "y": pos[1], "K_pneud1": K[0], "K_pneud2": K[1]},
-                    "duration": dur, "k": k, "note": "" if self.sup.state == RUN else
-                    f"the loop is {STATE_NAMES[self.sup.state]}: the move runs meanwhile"}
-        if cmd == "reset":
-            ok, why = self.sup.reset(t, k)
-            return {"ok": ok, **({"note": why} if ok else {"error": why})}
-        if cmd == "safe":
-            self.sup.fault("operator", "safe state requested on the command channel")
-            return {"ok": True, "note": "safe state latched; send reset to re-arm"}
-        if cmd == "stop":
-            self._stop = "stop command"
-            return {"ok": True, "note": "stopping"}
-        return {"ok": False, "error": f"unknown cmd {cmd!r}: set, ref, status, reset, safe or stop"}
+                new[SCHED_KEYS.index(kk)] = float(v)
+            except (TypeError, ValueError):
+                return _refused(f"{kk} = {v!r} is not a number")
+        try:
+            self._check_path(self.ref.path(t), new, "set")
+        except (InfeasibleGainsError, WorkspaceError) as exc:
+            return _refused(str(exc))
+        self.sched = new
+        return {"ok": True, "applied": dict(zip(SCHED_KEYS, new.tolist())), "k": k}
+
+    def _cmd_ref(self, fields: dict, t: float, k: int) -> dict:
+        """``ref``: a C^3 move to a new target (any of :data:`REF_KEYS`), from where the reference is now.
+
+        Parameters
+        ----------
+        fields : dict
+            ``x``, ``y`` (m), ``K_pneud1``, ``K_pneud2`` (N/m): the new target, unnamed
+            entries unchanged; ``duration`` (s): the shortest move wanted.
+        t : float
+            Loop time, s (the move starts now).
+        k : int
+            This tick's index (echoed in the reply).
+
+        Returns
+        -------
+        dict
+            The target and duration of the move started, or the reason it was refused
+            (a move in progress, a value that is not a finite number, a target or path
+            outside the workspace or eq. (64)).
+        """
+        bad = set(fields) - set(REF_KEYS)
+        if bad or not fields:
+            return _refused(f"ref takes {', '.join(REF_KEYS)}; got {sorted(fields) or 'nothing'}")
+        if self.ref.moving(t):
+            return _refused("a reference move is in progress; wait for its end")
+        try:
+            pos, K, dur = self._requested_move(fields)
+        except (InfeasibleGainsError, WorkspaceError, ValueError, TypeError) as exc:
+            return _refused(str(exc))
+        jet, K_now, _ = self.ref.at(t)
+        self.ref.move(jet[:, 0], K_now, pos, K, t, dur)
+        self._ref_cache = None
+        return {"ok": True, "applied": {"x": pos[0], "y": pos[1], "K_pneud1": K[0], "K_pneud2": K[1]},
+                "duration": dur, "k": k, "note": "" if self.sup.state == RUN else
+                f"the loop is {STATE_NAMES[self.sup.state]}: the move runs meanwhile"}
+
+    def _requested_move(self, fields: dict):
+        """The target and duration a ``ref`` request asks for, checked; raises with the reason.
+
+        Parameters
+        ----------
+        fields : dict
+            The request's fields (names already checked against :data:`REF_KEYS`).
+
+        Returns
+        -------
+        pos : ndarray, shape (2,)
+            Target (x_cd, y_cd), m.
+        K : ndarray, shape (2,)
+            Target (K_pneud1, K_pneud2), N/m.
+        duration : float
+            Move duration, s: the requested one, or longer (see :meth:`_straight_move`).
+
+        Raises
+        ------
+        ValueError, TypeError
+            A value that is not a finite number, a stiffness out of range, a negative duration.
+        WorkspaceError, InfeasibleGainsError
+            A point of the straight path from the current target outside the workspace or eq. (64).
+        """
+        pos, K = self.ref.target
+        slot = {"x": (pos, 0), "y": (pos, 1), "K_pneud1": (K, 0), "K_pneud2": (K, 1)}
+        for kk, v in fields.items():
+            if kk == "duration":
+                continue
+            v = float(v)
+            if not math.isfinite(v):
+                raise ValueError(f"{kk} = {v!r} is not finite")
+            vec, i = slot[kk]
+            vec[i] = v
+        self._check_K(K)
+        dur = float(fields.get("duration", 0.0))
+        if not math.isfinite(dur) or dur < 0:
+            raise ValueError(f"duration = {dur!r} must be a non-negative number of seconds")
+        start, _ = self.ref.target
+        return pos, K, self._straight_move(start, pos, "ref", dur)
+
+    def _cmd_status(self, fields: dict, t: float, k: int) -> dict:
+        """``status``: state, time, schedule, target, fault and packet counters (fields ignored)."""
+        pos, K = self.ref.target
+        return {"ok": True, "state": STATE_NAMES[self.sup.state], "t": t, "k": k,
+                "sched": dict(zip(SCHED_KEYS, self.sched.tolist())),
+                "target": {"x": pos[0], "y": pos[1], "K_pneud1": K[0], "K_pneud2": K[1]},
+                "moving": self.ref.moving(t), "faults": self.sup.counts, "latched": self.sup.latched,
+                "overruns": self.ticker.overruns, "packet_errors": self.pkt_errors}
+
+    def _cmd_reset(self, fields: dict, t: float, k: int) -> dict:
+        """``reset``: re-arm after a latched fault, if no fault is active now (fields ignored)."""
+        ok, why = self.sup.reset(t, k)
+        return {"ok": ok, **({"note": why} if ok else {"error": why})}
+
+    def _cmd_safe(self, fields: dict, t: float, k: int) -> dict:
+        """``safe``: the operator's safe state, latched until a ``reset`` (fields ignored)."""
+        self.sup.fault("operator", "safe state requested on the command channel")
+        return {"ok": True, "note": "safe state latched; send reset to re-arm"}
+
+    def _cmd_stop(self, fields: dict, t: float, k: int) -> dict:
+        """``stop``: end the run after this tick (safe state, log flushed; fields ignored)."""
+        self._stop = "stop command"
+        return {"ok": True, "note": "stopping"}
+
+    # command name -> handler(self, fields, t, k); the order is the one the refusal of an unknown name lists
+    _COMMANDS = {"set": _cmd_set, "ref": _cmd_ref, "status": _cmd_status, "reset": _cmd_reset, "safe": _cmd_safe,
+                 "stop": _cmd_stop}
 
     def _commands(self, t, k):
         if self.cmd is None:
@@ -302,15 +425,26 @@ class ControlLoop:
         return ref
 
     def _arm(self, t, meas):
-        """Entering RUN: integrators to zero, the reference moves from where the robot is."""
+        """Entering RUN: integrators to zero, the reference moves from where the robot is.
+
+        Parameters
+        ----------
+        t : float
+            Loop time, s (the move starts now).
+        meas : ndarray, shape (8,)
+            This tick's estimate; its pistons give the robot's position.
+
+        Raises
+        ------
+        WorkspaceError, InfeasibleGainsError
+            The straight move to the target leaves the workspace or violates eq. (64).
+        """
         self.xi[:] = 0.0
         pos_now = np.asarray(self.lib.fkm(q=meas[0:2], p=self.p), float)
         target, K_target = self.ref.target
         K_now = np.where(np.isfinite(self.est.K_pneu), self.est.K_pneu, K_target)
         K_now = np.clip(K_now, 1.0, K_PNEUD_MAX)
-        dur = max(self.cfg.ref_min_time, float(np.linalg.norm(target - pos_now)) / self.cfg.ref_speed)
-        path = [pos_now + (target - pos_now) * s for s in np.linspace(0.0, 1.0, 11)]
-        self._check_path(path, self.sched, "arming move")
+        dur = self._straight_move(pos_now, target, "arming move")
         self.ref.move(pos_now, K_now, target, K_target, t, dur)
         self._ref_cache = None
         self._event(t=t, k=self.k, event="arm", pos=pos_now, target=target, K_from=K_now, K_to=K_target, duration=dur)
