@@ -450,20 +450,86 @@ class ControlLoop:
         self._event(t=t, k=self.k, event="arm", pos=pos_now, target=target, K_from=K_now, K_to=K_target, duration=dur)
 
     def _tick(self, k, d, late, row):
-        c, sup, now = self.cfg, self.sup, self.clock.now()
-        t = k * self.T
+        """One control tick, the module docstring's steps 1 to 6: read, check, command, control, write, log.
+
+        Parameters
+        ----------
+        k : int
+            Tick index (loop time ``k T``).
+        d : float
+            This tick's deadline on the loop clock, s.
+        late : float
+            How late the tick was released, s.
+        row : ndarray or None
+            This tick's log record to fill (None: no log).
+
+        Returns
+        -------
+        now : float
+            Loop clock at the tick's start, s.
+        t_read, t_ctl : float
+            ``time.perf_counter()`` after the rig read and before the rig write (compute time).
+        """
+        now, t = self.clock.now(), k * self.T
         self.k = k
-        sup.begin_tick()
+        self.sup.begin_tick()
         rr = self.rig.read(now)
         t_read = time.perf_counter()          # compute time is CPU time spent, on any clock
-        for kind, msg in rr.errors:
+        self._packet_faults(rr.errors, now)
+        self._take_sample(rr.sample, now, t)
+        self._watch(now)
+        meas, finite = self._estimate(now)
+        # operator commands after every fault check of this tick, so that a reset is
+        # judged against all the faults active now, not only the packet faults
+        self._commands(t, k)
+        out, U = self._control(t, meas)
+        state = self._settle_state(t, k, meas, finite)
+        if state == RUN and U is not None:
+            self._integrate(k, out.xi_dot)
+        else:
+            U = self.rig.safe_U
+            self.k_prev_run = None
+        self.U = U
+        t_ctl = time.perf_counter()
+        self.rig.write(U, state != RUN, now, self.last.seq if self.last is not None else 0, state)
+        self.state_ticks[STATE_NAMES[state]] += 1
+        self.out = out
+        if row is not None:
+            self._record_tick(row, t, k, late, now, t_read, t_ctl, state)
+            self._record_signals(row, meas, U, out)
+        return now, t_read, t_ctl
+
+    def _packet_faults(self, errors, now):
+        """Count rejected datagrams by kind; a ``packet`` fault is held ``packet_fault_hold`` after the last.
+
+        Parameters
+        ----------
+        errors : list of (str, str)
+            ``(kind, message)`` of the datagrams the rig interface rejected this tick.
+        now : float
+            Loop clock, s.
+        """
+        for kind, msg in errors:
             self.pkt_errors[kind] = self.pkt_errors.get(kind, 0) + 1
             if now >= self._pkt_until:
                 self._pkt_cause = f"{kind}: {msg}"
-            self._pkt_until = now + c.packet_fault_hold
+            self._pkt_until = now + self.cfg.packet_fault_hold
         if now < self._pkt_until:           # every datagram counts; a burst is one fault episode
-            sup.fault("packet", self._pkt_cause)
-        s = rr.sample
+            self.sup.fault("packet", self._pkt_cause)
+
+    def _take_sample(self, s, now, t):
+        """Judge a new sensor sample and feed its pressures and tracker pose to the estimator.
+
+        Parameters
+        ----------
+        s : SensorSample or None
+            The newest valid sample since the last tick (None: nothing new; warned about,
+            once a second, until the first one arrives).
+        now : float
+            Loop clock, s.
+        t : float
+            Loop time, s.
+        """
         if s is not None:
             self.last = s
             self.sample_faults = self._judge(s, now)
@@ -475,80 +541,159 @@ class ControlLoop:
         elif self.last is None and t - self._warned_nodata >= 1.0:
             self._warned_nodata = t
             log.warning("no sensor data from the rig yet (t = %.1f s)", t)
-        self._watch(now)
+
+    def _estimate(self, now):
+        """The controller's ``meas`` now, and the end-of-stroke and non-finite-estimate faults.
+
+        Parameters
+        ----------
+        now : float
+            Loop clock, s.
+
+        Returns
+        -------
+        meas : ndarray, shape (8,)
+            Pistons (m), their velocities (m/s), F_pneu (N), K_pneu (N/m).
+        finite : bool
+            Every entry of ``meas`` is finite.
+        """
         meas = self.est.estimate(now, self.P)
         finite = bool(np.all(np.isfinite(meas)))
         if finite:
             for i in range(2):
-                lim = self.l[i] / 2 - c.stroke_margin
+                lim = self.l[i] / 2 - self.cfg.stroke_margin
                 if abs(meas[i]) > lim:
-                    sup.fault("stroke", f"y{i + 1} = {meas[i] * 1e3:.1f} mm beyond +/-{lim * 1e3:.1f} mm")
+                    self.sup.fault("stroke", f"y{i + 1} = {meas[i] * 1e3:.1f} mm beyond +/-{lim * 1e3:.1f} mm")
         elif self.last is not None:
-            sup.fault("nan", "no valid position/velocity estimate")
-        # operator commands after every fault check of this tick, so that a reset is
-        # judged against all the faults active now, not only the packet faults
-        self._commands(t, k)
-        U = self.rig.safe_U
-        out = None
-        ran = False
-        if sup.state == RUN and not sup.active:
-            ref = self._reference(t)
-            out = self.controller(meas=meas, ref=ref, sched=self.sched, xi=self.xi, p=self.p)
-            if not np.all(np.isfinite(out.U)) or not np.all(np.isfinite(out.xi_dot)):
-                sup.fault("controller", f"non-finite controller output U = {out.U.tolist()}")
-            else:
-                U = np.clip(out.U, c.u_min, c.u_max)
-                ran = True
-        state_before = sup.state
-        state = sup.end_tick(t, k)
+            self.sup.fault("nan", "no valid position/velocity estimate")
+        return meas, finite
+
+    def _control(self, t, meas):
+        """One call of the generated controller, if the loop runs and no fault is active.
+
+        Parameters
+        ----------
+        t : float
+            Loop time, s (the reference at this instant).
+        meas : ndarray, shape (8,)
+            This tick's estimate.
+
+        Returns
+        -------
+        out : Outputs or None
+            The controller's outputs (None: it was not called).
+        U : ndarray, shape (4,), or None
+            Its voltages clamped to [u_min, u_max], V; None if it was not called or
+            returned a non-finite voltage or integrator rate (a ``controller`` fault).
+        """
+        if self.sup.state != RUN or self.sup.active:
+            return None, None
+        ref = self._reference(t)
+        out = self.controller(meas=meas, ref=ref, sched=self.sched, xi=self.xi, p=self.p)
+        if not np.all(np.isfinite(out.U)) or not np.all(np.isfinite(out.xi_dot)):
+            self.sup.fault("controller", f"non-finite controller output U = {out.U.tolist()}")
+            return out, None
+        return out, np.clip(out.U, self.cfg.u_min, self.cfg.u_max)
+
+    def _settle_state(self, t, k, meas, finite):
+        """Apply this tick's faults to the supervisor; arm (see :meth:`_arm`) on entering RUN.
+
+        Parameters
+        ----------
+        t : float
+            Loop time, s.
+        k : int
+            Tick index.
+        meas : ndarray, shape (8,)
+            This tick's estimate (arming starts the reference from it).
+        finite : bool
+            The estimate is finite (arming waits for one that is).
+
+        Returns
+        -------
+        int
+            The state to act on this tick; a failed arming is a ``workspace`` fault.
+        """
+        state_before = self.sup.state
+        state = self.sup.end_tick(t, k)
         if state == RUN and state_before != RUN and finite:
             try:
                 self._arm(t, meas)
             except (InfeasibleGainsError, WorkspaceError) as exc:
-                sup.begin_tick()
-                sup.fault("workspace", f"cannot arm: {exc}")
-                state = sup.end_tick(t, k)
-        if state == RUN and ran:
-            steps = k - self.k_prev_run if self.k_prev_run is not None else 1
-            self.xi += self.T * max(steps, 1) * out.xi_dot
-            self.k_prev_run = k
-        else:
-            U = self.rig.safe_U
-            self.k_prev_run = None
-        self.U = U
-        t_ctl = time.perf_counter()
-        self.rig.write(U, state != RUN, now, self.last.seq if self.last is not None else 0, state)
-        self.state_ticks[STATE_NAMES[state]] += 1
-        self.out = out
-        # --- the log record, by column name (COLUMNS)
-        if row is not None:
-            L = self.last
-            put = self._put
-            put(row, "t", (t, k, late, now - self._prev_start if self._prev_start is not None else self.T,
-                           t_ctl - t_read, math.nan, state, sup.active, sum(sup.counts.values()),
-                           sum(self.pkt_errors.values())))
-            if L is not None:
-                put(row, "rx_seq", (L.seq, L.t_rig, now - L.t_rx, L.age_bound, L.tracker_seq, L.tracker_age,
-                                    L.rig_flags))
-                put(row, "V_p1", L.volts)
-                put(row, "P_p1", L.P)
-                put(row, "x_m", L.pose)
-            row[COL["mono"]] = now
-            put(row, "y1_m", self.est.y_meas)
-            put(row, "y1", meas[0:4])
-            put(row, "F_pneu1", self.est.F_pneu)
-            put(row, "K_pneu1", self.est.K_pneu)
-            if self._ref_cache is not None:
-                ref, pos = self._ref_cache[1], self._ref_cache[2]
-                put(row, "x_cd", pos)
-                put(row, "y_d1", (ref[0], ref[4], ref[1], ref[5], ref[8], ref[10]))
-            put(row, "K_clx", self.sched)
-            put(row, "U_p1", U)
-            put(row, "xi1", self.xi)
-            if out is not None:
-                put(row, "z1", out.z)
-                put(row, "C1", out.gains)
-        return now, t_read, t_ctl
+                self.sup.begin_tick()
+                self.sup.fault("workspace", f"cannot arm: {exc}")
+                state = self.sup.end_tick(t, k)
+        return state
+
+    def _integrate(self, k, xi_dot):
+        """Advance the integrators ``xi += T xi_dot`` over the periods since the last tick that ran.
+
+        Parameters
+        ----------
+        k : int
+            Tick index.
+        xi_dot : ndarray, shape (2,)
+            The controller's integrator rates.
+        """
+        steps = k - self.k_prev_run if self.k_prev_run is not None else 1
+        self.xi += self.T * max(steps, 1) * xi_dot
+        self.k_prev_run = k
+
+    def _record_tick(self, row, t, k, late, now, t_read, t_ctl, state):
+        """Log record, part 1: timing, state, fault and packet counters, the sensor sample.
+
+        Parameters
+        ----------
+        row : ndarray
+            The record (columns :data:`COLUMNS`).
+        t, k, late, now : float, int, float, float
+            Loop time (s), tick index, release lateness (s), loop clock (s).
+        t_read, t_ctl : float
+            ``perf_counter`` after the read and before the write (the compute time).
+        state : int
+            The state acted on.
+        """
+        put, sup, L = self._put, self.sup, self.last
+        put(row, "t", (t, k, late, now - self._prev_start if self._prev_start is not None else self.T,
+                       t_ctl - t_read, math.nan, state, sup.active, sum(sup.counts.values()),
+                       sum(self.pkt_errors.values())))
+        if L is not None:
+            put(row, "rx_seq", (L.seq, L.t_rig, now - L.t_rx, L.age_bound, L.tracker_seq, L.tracker_age,
+                                L.rig_flags))
+            put(row, "V_p1", L.volts)
+            put(row, "P_p1", L.P)
+            put(row, "x_m", L.pose)
+        row[COL["mono"]] = now
+
+    def _record_signals(self, row, meas, U, out):
+        """Log record, part 2: estimate, reference, schedule, voltages, integrators, controller internals.
+
+        Parameters
+        ----------
+        row : ndarray
+            The record (columns :data:`COLUMNS`).
+        meas : ndarray, shape (8,)
+            This tick's estimate.
+        U : ndarray, shape (4,)
+            The voltages written, V.
+        out : Outputs or None
+            The controller's outputs, if it was called.
+        """
+        put = self._put
+        put(row, "y1_m", self.est.y_meas)
+        put(row, "y1", meas[0:4])
+        put(row, "F_pneu1", self.est.F_pneu)
+        put(row, "K_pneu1", self.est.K_pneu)
+        if self._ref_cache is not None:
+            ref, pos = self._ref_cache[1], self._ref_cache[2]
+            put(row, "x_cd", pos)
+            put(row, "y_d1", (ref[0], ref[4], ref[1], ref[5], ref[8], ref[10]))
+        put(row, "K_clx", self.sched)
+        put(row, "U_p1", U)
+        put(row, "xi1", self.xi)
+        if out is not None:
+            put(row, "z1", out.z)
+            put(row, "C1", out.gains)
 
     @staticmethod
     def _put(row, first: str, values) -> None:
@@ -558,28 +703,59 @@ class ControlLoop:
 
     # ---------------------------------------------------------------- run
     def run(self) -> dict:
-        c = self.cfg
-        meta = {"kind": "loop", "config": asdict(c), "rig": self.rig.describe(), "duration": self.duration,
-                "protocol_version": protocol.PROTOCOL_VERSION, "library_hash": self.lib.manifest["content_hash"],
-                "params": self.p.tolist(), "fault_kinds": list(KINDS), "fault_bits": BIT,
-                "states": STATE_NAMES, **self.meta}
+        """Run until the duration, a ``stop`` command or a signal; then the safe state, the log closed.
+
+        Returns
+        -------
+        dict
+            The run's report (:meth:`report`), also written as ``BASE.report.json``.
+        """
+        self._open_log()
+        installed = self._install_signal_handlers()
+        notes = setup_realtime(self.cfg.rt_priority) if not self.clock.virtual else ["virtual clock"]
+        self._write_port_file()
+        self._event(t=0.0, k=0, event="start", controller=self.cfg.controller, rate_hz=self.cfg.rate_hz,
+                    realtime=notes, command_port=self.cmd.port if self.cmd else None, rig=self.rig.describe())
+        self._tick_until_stopped()
+        return self._shut_down(notes, installed)
+
+    def _open_log(self):
+        """Open the tick log (if a base name was given), its header carrying the run's provenance."""
         if self.log_base:
-            self.writer = ticklog.Writer(self.log_base, COLUMNS, meta, c.flush_interval, c.fsync_interval,
-                                       clock=time.monotonic)
+            meta = {"kind": "loop", "config": asdict(self.cfg), "rig": self.rig.describe(), "duration": self.duration,
+                    "protocol_version": protocol.PROTOCOL_VERSION, "library_hash": self.lib.manifest["content_hash"],
+                    "params": self.p.tolist(), "fault_kinds": list(KINDS), "fault_bits": BIT,
+                    "states": STATE_NAMES, **self.meta}
+            self.writer = ticklog.Writer(self.log_base, COLUMNS, meta, self.cfg.flush_interval,
+                                         self.cfg.fsync_interval, clock=time.monotonic)
+
+    def _install_signal_handlers(self) -> dict:
+        """SIGINT and SIGTERM stop the loop cleanly; the previous handlers, to restore at exit.
+
+        Returns
+        -------
+        dict
+            Signal -> previous handler (empty outside the main thread, where the caller
+            stops the loop by :meth:`stop`).
+        """
         installed = {}
         try:
             for sg in (signal.SIGINT, signal.SIGTERM):
                 installed[sg] = signal.signal(sg, self._signal)
         except ValueError:              # not the main thread: the caller stops us by stop()
             pass
-        notes = setup_realtime(c.rt_priority) if not self.clock.virtual else ["virtual clock"]
+        return installed
+
+    def _write_port_file(self):
+        """Tell a supervising process the command and local ports and the pid (atomic replace)."""
         if self.port_file:
             tmp = Path(str(self.port_file) + ".tmp")
             tmp.write_text(json.dumps({"command_port": self.cmd.port if self.cmd else None,
                                        "local_port": getattr(self.rig, "local_port", None), "pid": os.getpid()}))
             os.replace(tmp, self.port_file)
-        self._event(t=0.0, k=0, event="start", controller=c.controller, rate_hz=c.rate_hz, realtime=notes,
-                    command_port=self.cmd.port if self.cmd else None, rig=self.rig.describe())
+
+    def _tick_until_stopped(self):
+        """Release ticks at absolute deadlines until the duration, a ``stop`` or a signal."""
         self.ticker = Ticker(self.T, self.clock)
         self._prev_start = None
         self.k = 0
@@ -590,30 +766,72 @@ class ControlLoop:
                 if self._stop is not None or (self.duration and k * self.T >= self.duration - 1e-12):
                     break
                 row = self.writer.next_row() if self.writer is not None else None
-                try:
-                    now, t_read, t_ctl = self._tick(k, d, late, row)
-                except Exception as exc:          # never crash with the valves open
-                    log.exception("tick %d", k)
-                    self.sup.begin_tick()
-                    self.sup.fault("internal", f"{exc.__class__.__name__}: {exc}")
-                    state = self.sup.end_tick(k * self.T, k)
-                    self.rig.safe(self.clock.now(), self.last.seq if self.last is not None else 0, state)
-                    now = self.clock.now()
-                    t_read = t_ctl = time.perf_counter()
-                if self._prev_start is not None:
-                    self.stats["jitter"].add(abs(now - self._prev_start - self.T))
-                self._prev_start = now
-                self.stats["lateness"].add(late)
-                self.stats["compute"].add(t_ctl - t_read)
-                busy = self.clock.now() - d
-                if row is not None:
-                    row[COL["busy"]] = busy        # before the flush below writes the record out
-                self.stats["busy"].add(busy)
-                if self.writer is not None:
-                    t_f = time.perf_counter()
-                    if self.writer.tick():
-                        self.stats["flush"].add(time.perf_counter() - t_f)
+                now, t_read, t_ctl = self._guarded_tick(k, d, late, row)
+                self._account(now, d, late, t_read, t_ctl, row)
                 gcp.idle(now)
+
+    def _guarded_tick(self, k, d, late, row):
+        """:meth:`_tick`; an exception inside it is an ``internal`` fault with the safe state sent.
+
+        Parameters and returns as :meth:`_tick`.
+        """
+        try:
+            return self._tick(k, d, late, row)
+        except Exception as exc:          # never crash with the valves open
+            log.exception("tick %d", k)
+            self.sup.begin_tick()
+            self.sup.fault("internal", f"{exc.__class__.__name__}: {exc}")
+            state = self.sup.end_tick(k * self.T, k)
+            self.rig.safe(self.clock.now(), self.last.seq if self.last is not None else 0, state)
+            now = self.clock.now()
+            t_read = t_ctl = time.perf_counter()
+            return now, t_read, t_ctl
+
+    def _account(self, now, d, late, t_read, t_ctl, row):
+        """Timing statistics of the tick just run; the record's ``busy`` column; the log's periodic flush.
+
+        Parameters
+        ----------
+        now : float
+            Loop clock at the tick's start, s.
+        d : float
+            The tick's deadline, s.
+        late : float
+            Release lateness, s.
+        t_read, t_ctl : float
+            ``perf_counter`` after the read and before the write.
+        row : ndarray or None
+            The tick's log record.
+        """
+        if self._prev_start is not None:
+            self.stats["jitter"].add(abs(now - self._prev_start - self.T))
+        self._prev_start = now
+        self.stats["lateness"].add(late)
+        self.stats["compute"].add(t_ctl - t_read)
+        busy = self.clock.now() - d
+        if row is not None:
+            row[COL["busy"]] = busy        # before the flush below writes the record out
+        self.stats["busy"].add(busy)
+        if self.writer is not None:
+            t_f = time.perf_counter()
+            if self.writer.tick():
+                self.stats["flush"].add(time.perf_counter() - t_f)
+
+    def _shut_down(self, notes, installed) -> dict:
+        """The safe state (sent three times), the report, the log closed, handlers and sockets released.
+
+        Parameters
+        ----------
+        notes : list of str
+            What the real-time setup was granted (for the report).
+        installed : dict
+            Signal -> previous handler, restored here.
+
+        Returns
+        -------
+        dict
+            The run's report.
+        """
         reason = self._stop or "duration"
         self.sup.stop(self.ticker.k * self.T, self.ticker.k, reason)
         for _ in range(3):                        # UDP: say it more than once
