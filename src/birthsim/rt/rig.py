@@ -140,6 +140,8 @@ class RigServer:
         self._frozen = None
         self._volts = self.sim.pressure_volts()
         self.writer = None
+        self._started = None       # tick index at which the plant's clock started (None: not yet)
+        self._k_adv = 0            # ticks of plant time advanced
 
     def _signal(self, signum, frame):
         self._stop = signal.Signals(signum).name
@@ -221,104 +223,25 @@ class RigServer:
         return data
 
     def run(self) -> dict:
-        cfg = self.cfg
-        self.writer = None
-        if self.log_base:
-            meta = {"kind": "rig", "config": asdict(cfg), "forces": self.sim.forces.spec, "port": self.port,
-                    "injections": [asdict(i) for i in self.injections], "protocol_version": protocol.PROTOCOL_VERSION,
-                    "library_hash": self.lib.manifest["content_hash"], "params": self.sim.p.tolist()}
-            self.writer = ticklog.Writer(self.log_base, rig_columns(), meta)
+        """Serve rig ticks until a signal or ``duration``; then the safe state, a last datagram, the report.
+
+        Returns
+        -------
+        dict
+            The rig's report (:meth:`report`), also written as ``BASE.report.json``.
+        """
+        self._open_log()
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, self._signal)
         notes = setup_realtime(self.rt_priority)
-        if self.port_file:
-            tmp = Path(str(self.port_file) + ".tmp")
-            tmp.write_text(str(self.port))
-            os.replace(tmp, self.port_file)
+        self._write_port_file()
         log.info("rig listening on 127.0.0.1:%d (rate %g Hz, %d plant steps of %g s per tick, forces %s)",
-                 self.port, cfg.rate_hz, cfg.n_sub, cfg.plant_step, self.sim.forces.spec)
-        ticker = Ticker(cfg.period, self.clock)
-        started = None            # tick index at which the plant's clock started
-        k_adv = 0                 # ticks of plant time advanced
-        n_rows = 0
-        with GcPause() as gcp:
-            ticker.start()
-            while self._stop is None:
-                k, d, late = ticker.next()
-                now = self.clock.now()
-                t_rig = (k - started) * cfg.period if started is not None else 0.0
-                active = {i.kind for i in self.injections if started is not None and i.active(t_rig)}
-                self._drain(now, t_rig, "deaf" in active)
-                if started is None:
-                    if self.cmd is None:
-                        continue
-                    started = k
-                    t_rig = 0.0
-                    if self.writer:
-                        self.writer.event(t=0.0, event="start", why="first valid command")
-                    log.info("first command from %s: plant clock started", self.peer)
-                self.stats["lateness"].add(late)
-                # ticks of plant time owed: lock plant time to wall time after a stall, in one call
-                n = (k - started + 1) - k_adv
-                cap = max(1, int(cfg.max_catch_up / cfg.period))
-                if n > cap:                     # a stall this long is not integrated: the plant pauses
-                    if self.writer:
-                        self.writer.event(t=t_rig, event="stall", seconds=n * cfg.period, integrated=cap * cfg.period)
-                    log.warning("rig stalled %.3f s; %.3f s integrated", n * cfg.period, cap * cfg.period)
-                    k_adv += n - cap
-                    n = cap
-                n = max(n, 1)
-                # the interlock sees what the target measures: the outputs it sent last
-                P_meas = cfg.pressure.pascal(self._volts, self.sim.P_atm)
-                U, flags, cause = self.guard.decide(t_rig, self.cmd, self.cmd_safe, now - self.cmd_t,
-                                                    P_meas, self.sim.x[0:2], self.sim.diverged)
-                if cause and self.writer:
-                    self.writer.event(t=t_rig, event="rig_fault", cause=cause)
-                if cause:
-                    log.warning("rig: %s at t = %.3f s", cause, t_rig)
-                self.sim.advance(U, n)
-                k_adv += n
-                if self.sim.diverged:
-                    flags |= protocol.RIG_DIVERGED | protocol.RIG_SAFE
-                volts, pose, age, tseq = self.sim.sense()
-                self._volts = volts
-                if "freeze" in active:          # the tracker's output stops changing, its age grows
-                    if self._frozen is None:
-                        self._frozen = (pose, tseq, self.sim.t - age)
-                    pose, tseq, t_meas = self._frozen
-                    age = self.sim.t - t_meas
-                else:
-                    self._frozen = None
-                if "silence" not in active:
-                    self._send(self._packet(now, t_rig, flags, volts, pose, age, tseq, active), now, t_rig)
-                if self.writer:
-                    r = self.writer.next_row()
-                    put(r, "t", (self.sim.t, k - started, late, self.clock.now() - d, n, flags, self.cmd_seq,
-                                 now - self.cmd_t if self.cmd is not None else math.nan,
-                                 sum(self.rx_errors.values()), sum(1 << INJECT_KINDS.index(a) for a in active), now))
-                    put(r, "U_cmd_p1", self.cmd if self.cmd is not None else np.full(4, math.nan))
-                    put(r, "U_app_p1", U)
-                    put(r, "spool_p1", self.sim.spool)
-                    put(r, "F_ex", self.sim.F)
-                    put(r, "y1", self.sim.x)
-                    put(r, "x_c", self.sim.true_cartesian())
-                    put(r, "V_p1", volts)
-                    put(r, "x_m", pose)
-                    put(r, "tracker_age", (age, tseq))
-                    self.writer.tick(now)
-                    n_rows += 1
-                self.stats["busy"].add(self.clock.now() - d)
-                gcp.idle(now)
-                if self.duration and self.sim.t >= self.duration - 1e-9:
-                    self._stop = "duration"
-        if started is not None:
-            # the safe state on the way out, and a last datagram saying so
-            self.sim.advance(self.guard.safe_U, 1)
-            volts, pose, age, tseq = self.sim.sense()
-            for _ in range(3):
-                self._sendto(self._packet(self.clock.now(), self.sim.t, protocol.RIG_SAFE | protocol.RIG_EXIT,
-                                          volts, pose, age, tseq, set()))
-        report = self.report(ticker, notes, started)
+                 self.port, self.cfg.rate_hz, self.cfg.n_sub, self.cfg.plant_step, self.sim.forces.spec)
+        ticker = Ticker(self.cfg.period, self.clock)
+        self._serve(ticker)
+        if self._started is not None:
+            self._send_exit()
+        report = self.report(ticker, notes, self._started)
         if self.writer:
             self.writer.event(t=self.sim.t, event="exit", reason=self._stop)
             self.writer.close()
@@ -326,6 +249,220 @@ class RigServer:
         self.sock.close()
         log.info("rig stopped (%s): %s", self._stop, json.dumps(report["timing"]))
         return report
+
+    def _open_log(self):
+        """Open the rig's tick log (if a base name was given), its header carrying the run's provenance."""
+        self.writer = None
+        if self.log_base:
+            meta = {"kind": "rig", "config": asdict(self.cfg), "forces": self.sim.forces.spec, "port": self.port,
+                    "injections": [asdict(i) for i in self.injections], "protocol_version": protocol.PROTOCOL_VERSION,
+                    "library_hash": self.lib.manifest["content_hash"], "params": self.sim.p.tolist()}
+            self.writer = ticklog.Writer(self.log_base, rig_columns(), meta)
+
+    def _write_port_file(self):
+        """Tell a supervising process the bound port (atomic replace)."""
+        if self.port_file:
+            tmp = Path(str(self.port_file) + ".tmp")
+            tmp.write_text(str(self.port))
+            os.replace(tmp, self.port_file)
+
+    def _serve(self, ticker):
+        """Release rig ticks at absolute deadlines until a signal or ``duration`` sets ``_stop``.
+
+        Parameters
+        ----------
+        ticker : Ticker
+            The rig's deadlines (period ``cfg.period``).
+        """
+        with GcPause() as gcp:
+            ticker.start()
+            while self._stop is None:
+                k, d, late = ticker.next()
+                now = self.clock.now()
+                if self._tick(k, d, late, now):
+                    gcp.idle(now)
+
+    def _tick(self, k, d, late, now) -> bool:
+        """One rig tick, the module docstring's steps 1 to 5: commands, set-points, plant, sensors, log.
+
+        Parameters
+        ----------
+        k : int
+            Tick index of the ticker.
+        d : float
+            This tick's deadline, s.
+        late : float
+            How late the tick was released, s.
+        now : float
+            Rig clock at the tick's start, s.
+
+        Returns
+        -------
+        bool
+            False while the rig waits for its first valid command (the plant's clock has
+            not started; nothing is sent or logged).
+        """
+        t_rig = (k - self._started) * self.cfg.period if self._started is not None else 0.0
+        active = {i.kind for i in self.injections if self._started is not None and i.active(t_rig)}
+        self._drain(now, t_rig, "deaf" in active)
+        if self._started is None:
+            if self.cmd is None:
+                return False
+            self._start_plant_clock(k)
+            t_rig = 0.0
+        self.stats["lateness"].add(late)
+        n = self._ticks_owed(k, t_rig)
+        U, flags = self._apply(t_rig, now, n)
+        sensed = self._sense(active)
+        if "silence" not in active:
+            self._send(self._packet(now, t_rig, flags, *sensed, active), now, t_rig)
+        if self.writer:
+            self._record(k, d, late, now, n, flags, active, U, sensed)
+        self.stats["busy"].add(self.clock.now() - d)
+        if self.duration and self.sim.t >= self.duration - 1e-9:
+            self._stop = "duration"
+        return True
+
+    def _start_plant_clock(self, k):
+        """The first valid command has arrived: plant time 0 is tick ``k``."""
+        self._started = k
+        if self.writer:
+            self.writer.event(t=0.0, event="start", why="first valid command")
+        log.info("first command from %s: plant clock started", self.peer)
+
+    def _ticks_owed(self, k, t_rig) -> int:
+        """Ticks of plant time to advance now: plant time locked to wall time after a stall, in one call.
+
+        A stall longer than ``max_catch_up`` is not integrated: the plant pauses for the
+        rest (an event and a warning say so).
+
+        Parameters
+        ----------
+        k : int
+            Tick index.
+        t_rig : float
+            Rig time, s (for the event).
+
+        Returns
+        -------
+        int
+            At least 1, at most ``max_catch_up / period``.
+        """
+        cfg = self.cfg
+        n = (k - self._started + 1) - self._k_adv
+        cap = max(1, int(cfg.max_catch_up / cfg.period))
+        if n > cap:                     # a stall this long is not integrated: the plant pauses
+            if self.writer:
+                self.writer.event(t=t_rig, event="stall", seconds=n * cfg.period, integrated=cap * cfg.period)
+            log.warning("rig stalled %.3f s; %.3f s integrated", n * cfg.period, cap * cfg.period)
+            self._k_adv += n - cap
+            n = cap
+        return max(n, 1)
+
+    def _apply(self, t_rig, now, n):
+        """Set-points through the guard (clamp, safe state, interlocks), then the plant advanced ``n`` ticks.
+
+        Parameters
+        ----------
+        t_rig : float
+            Rig time, s.
+        now : float
+            Rig clock, s (the age of the newest command).
+        n : int
+            Ticks to advance.
+
+        Returns
+        -------
+        U : ndarray, shape (4,)
+            The set-points applied, V.
+        flags : int
+            ``protocol.RIG_*`` bits for this tick's SENSOR datagram.
+        """
+        # the interlock sees what the target measures: the outputs it sent last
+        P_meas = self.cfg.pressure.pascal(self._volts, self.sim.P_atm)
+        U, flags, cause = self.guard.decide(t_rig, self.cmd, self.cmd_safe, now - self.cmd_t,
+                                            P_meas, self.sim.x[0:2], self.sim.diverged)
+        if cause and self.writer:
+            self.writer.event(t=t_rig, event="rig_fault", cause=cause)
+        if cause:
+            log.warning("rig: %s at t = %.3f s", cause, t_rig)
+        self.sim.advance(U, n)
+        self._k_adv += n
+        if self.sim.diverged:
+            flags |= protocol.RIG_DIVERGED | protocol.RIG_SAFE
+        return U, flags
+
+    def _sense(self, active):
+        """The sensor outputs after this tick's advance, with a ``freeze`` injection applied.
+
+        Parameters
+        ----------
+        active : set of str
+            The fault injections active now.
+
+        Returns
+        -------
+        volts : ndarray, shape (4,)
+            Pressure sensor outputs, V.
+        pose : ndarray, shape (2,)
+            The tracker's latest (x_c, y_c), m.
+        age : float
+            That sample's age, s.
+        tseq : int
+            Its counter.
+        """
+        volts, pose, age, tseq = self.sim.sense()
+        self._volts = volts
+        if "freeze" in active:          # the tracker's output stops changing, its age grows
+            if self._frozen is None:
+                self._frozen = (pose, tseq, self.sim.t - age)
+            pose, tseq, t_meas = self._frozen
+            age = self.sim.t - t_meas
+        else:
+            self._frozen = None
+        return volts, pose, age, tseq
+
+    def _record(self, k, d, late, now, n, flags, active, U, sensed):
+        """Append this tick's record to the rig's log (columns :func:`rig_columns`) and flush it when due.
+
+        Parameters
+        ----------
+        k, d, late, now : int, float, float, float
+            Tick index, deadline (s), release lateness (s), rig clock at the tick's start (s).
+        n : int
+            Ticks of plant time advanced.
+        flags : int
+            The SENSOR datagram's ``RIG_*`` bits.
+        active : set of str
+            Fault injections active now.
+        U : ndarray, shape (4,)
+            Set-points applied, V.
+        sensed : tuple
+            ``(volts, pose, age, tseq)`` as sent (see :meth:`_sense`).
+        """
+        volts, pose, age, tseq = sensed
+        r = self.writer.next_row()
+        put(r, "t", (self.sim.t, k - self._started, late, self.clock.now() - d, n, flags, self.cmd_seq,
+                     now - self.cmd_t if self.cmd is not None else math.nan,
+                     sum(self.rx_errors.values()), sum(1 << INJECT_KINDS.index(a) for a in active), now))
+        put(r, "U_cmd_p1", self.cmd if self.cmd is not None else np.full(4, math.nan))
+        put(r, "U_app_p1", U)
+        put(r, "spool_p1", self.sim.spool)
+        put(r, "F_ex", self.sim.F)
+        put(r, "y1", self.sim.x)
+        put(r, "x_c", self.sim.true_cartesian())
+        put(r, "V_p1", volts)
+        put(r, "x_m", pose)
+        put(r, "tracker_age", (age, tseq))
+        self.writer.tick(now)
+
+    def _send_exit(self):
+        """The safe state on the way out, and a last datagram saying so (``RIG_EXIT``, sent three times)."""
+        self.sim.advance(self.guard.safe_U, 1)
+        volts, pose, age, tseq = self.sim.sense()
+        for _ in range(3):
+            self._sendto(self._packet(self.clock.now(), self.sim.t, protocol.RIG_SAFE | protocol.RIG_EXIT,
+                                      volts, pose, age, tseq, set()))
 
     def report(self, ticker, notes, started) -> dict:
         return {"kind": "rig", "stop_reason": self._stop, "ticks": ticker.k + 1,
