@@ -38,6 +38,7 @@ import ctypes
 import filecmp
 import importlib.util
 import json
+import math
 import os
 import platform
 import re
@@ -47,6 +48,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from unittest import mock
 
@@ -133,6 +135,33 @@ def _machine() -> dict:
             "casadi": casadi.__version__, "cc": cc_version, "load_avg_start": list(os.getloadavg())}
 
 
+# ----------------------------------------------------------------------------- the one use of loader internals
+
+def _bare_call(lib, name: str):
+    """A zero-argument callable: one bare ctypes call of the generated function ``name``.
+
+    It reuses the argument, result and work buffers of the loader's last call of ``name``
+    (call it once first), so it times the C function through ctypes without the loader's
+    argument handling.  This is the only place the module reads the loader's private
+    attributes (``_f``, ``_arg``, ``_res``, ``_iw``, ``_w`` of ``loader._CFunction``); a
+    public loader API for the bare call is meant to replace this body.
+
+    Parameters
+    ----------
+    lib : Library
+        The compiled library (``birthsim.load()``).
+    name : str
+        A generated function of it, e.g. ``"backstepping"``.
+
+    Returns
+    -------
+    callable
+        ``f()`` makes the call and returns the C function's status.
+    """
+    fc = getattr(lib, name)
+    return lambda: fc._f(fc._arg, fc._res, fc._iw, fc._w, 0)
+
+
 # ----------------------------------------------------------------------------- path 4: the C driver
 
 def build_c_driver(manifest: dict) -> tuple[Path, float]:
@@ -217,7 +246,7 @@ def _agreement(x_ref, x_gen) -> dict:
             "max_abs_dT_K": float(np.max(np.abs(x_ref[:, 8:12] - x_gen[:, 8:12])))}
 
 
-# ----------------------------------------------------------------------------- main
+# ----------------------------------------------------------------------------- memory
 
 def _vm_hwm_mb() -> float:
     """This process's own peak resident set (VmHWM of /proc/self/status), MB; ru_maxrss if unavailable."""
@@ -241,7 +270,74 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, hwm)
 """
 
 
-def main(argv=None) -> int:
+# ----------------------------------------------------------------------------- set-up (untimed)
+
+@dataclass
+class _Context:
+    """What every measurement shares, set up once and untimed.
+
+    The arguments, the library, the scenario and its inputs, the warm-up run of path 1 (its
+    log seeds path 3) and the set-up of paths 2 to 4.
+    """
+
+    args: argparse.Namespace
+    rss: dict                     # MB, peak resident set size at named checkpoints
+    lib: object
+    sc: object
+    p_plant: np.ndarray
+    p_ctl: np.ndarray
+    inp: object                   # sim.prepare(...): ref, sched, fext per control period
+    x0: np.ndarray
+    ctl_id: int
+    gen: object = None            # the warm-up generated run (sim.Result)
+    exe: Path | None = None       # path 4: the C driver and its input file
+    drv_in: Path | None = None
+    drv_kw: dict | None = None
+    t_driver_cc: float = math.nan
+    sym: object = None            # path 2: the library evaluated through CasADi
+    t_load_sym: float = math.nan
+    numpy: "_NumpySetup | None" = None
+    one_call: object = None       # the library's birthsim_simulate for the whole run, from Python
+    chunk_call: object = None     # ... for a zero-period chunk (the per-chunk overhead)
+
+    @property
+    def with_numpy(self) -> bool:
+        """Path 3 implements the backstepping controller only."""
+        return self.args.controller == "backstepping"
+
+    @property
+    def n(self) -> int:
+        """Control periods of the run."""
+        return self.sc.n_periods
+
+    @property
+    def dur(self) -> float:
+        """Simulated duration of the run, s."""
+        return float(self.sc.duration)
+
+    def simulate(self, L):
+        """Path 1 or 2: ``sim.simulate`` of the scenario with library ``L`` on the prepared inputs."""
+        return sim.simulate(L, self.sc, self.args.controller, progress=False, inputs=self.inp)
+
+
+@dataclass
+class _NumpySetup:
+    """Path 3: the NumPy/SciPy reference, its valve map, the segments timed and what round 0 records."""
+
+    nr: object                    # the benchmarks/numpy_reference.py module
+    valves: object
+    starts: list                  # first control period of each segment
+    m: int                        # control periods per segment
+    simulated: float              # s of simulated time in all the segments
+    scale: float                  # whole run / simulated
+    segment: object               # k0 -> the reference's result on segment k0
+    seg_costs: list = field(default_factory=list)
+    agree: list = field(default_factory=list)
+    nfev: int = 0
+
+
+def _parse_args(argv):
+    """The command line, with the round counts made consistent (path 2 and 3 rounds within the rounds)."""
     ap = argparse.ArgumentParser(prog="python -m birthsim.bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--controller", default="backstepping", choices=sim.CONTROLLERS)
@@ -258,48 +354,67 @@ def main(argv=None) -> int:
     args.repeats = max(1, args.repeats)
     args.casadi_repeats = max(1, min(args.casadi_repeats, args.repeats))
     args.numpy_repeats = max(1, min(args.numpy_repeats, args.repeats))
-    with_numpy = args.controller == "backstepping"
-    if not with_numpy:
-        print("note: path 3 (NumPy reference) implements the backstepping controller only; it is skipped",
-              file=sys.stderr)
-    t_bench0 = time.perf_counter()
-    res: dict = {"machine": _machine()}
-    rss = {"start": _rss_mb()}
+    return args
 
+
+def _setup(args) -> _Context:
+    """Load the library and the scenario, run path 1 once (warm-up), set up paths 4, 2 and 3."""
+    rss = {"start": _rss_mb()}
     lib = load()
     sc = scenario.load("disturbance")
     p_plant, p_ctl = sc.p_plant(), sc.p_ctl()
-    inp = sim.prepare(lib, sc, p_ctl)
-    n, n_sub, h, dur = sc.n_periods, sc.n_sub, float(sc.dt_plant), float(sc.duration)
-    ctl_id = sim.CONTROLLERS.index(args.controller)
-    res["scenario"] = {"name": sc.name, "controller": args.controller, "duration_s": dur,
-                       "dt_control_s": sc.dt_control, "dt_plant_s": sc.dt_plant, "n_periods": n, "n_sub": n_sub,
-                       "chunk_s": sim.CHUNK_SECONDS}
-    run = lambda L: sim.simulate(L, sc, args.controller, progress=False, inputs=inp)
-    x0 = sim.initial_state(lib, sc, p_plant)
-    gen = run(lib)                                              # warm-up (page-in, bindings); its log seeds path 3
+    ctx = _Context(args, rss, lib, sc, p_plant, p_ctl, sim.prepare(lib, sc, p_ctl),
+                   sim.initial_state(lib, sc, p_plant), sim.CONTROLLERS.index(args.controller))
+    ctx.gen = ctx.simulate(lib)                             # warm-up (page-in, bindings); its log seeds path 3
     rss["after_generated_run"] = _rss_mb()
-
-    # --- set-up of paths 4, 2, 3 (untimed) ------------------------------------------------------
-    exe, t_driver_cc = build_c_driver(lib.manifest)
-    drv_in = BENCH_BUILD / "disturbance_input.bin"
-    kw = dict(n_sub=n_sub, h=h, ctl_id=ctl_id, p_plant=p_plant, p_ctl=p_ctl, x0=x0, inp=inp)
-    write_driver_input(drv_in, repeats=1, n_calls=1, call_repeats=1, **kw)
-    t_load_sym, sym = _timed(lambda: load(generated=False))
+    _setup_c_driver(ctx)
+    ctx.t_load_sym, ctx.sym = _timed(lambda: load(generated=False))
     rss["after_casadi_load"] = _rss_mb()
-    if with_numpy:
-        nr = _numpy_reference()
-        vmap = Path(lib.manifest["valve_map"]["file"])
-        valves = nr.ValveMap(vmap if vmap.is_absolute() else REPO / vmap)
-        ix = gen.columns.index("xi1")
-        starts, m = _segments(dur, sc.dt_control, args.numpy_segments, args.numpy_segment_s)
-        simulated = len(starts) * m * sc.dt_control
-        scale = dur / simulated
-        seg = lambda k0: nr.simulate(gen.log[k0, :12], inp.ref[k0:k0 + m], inp.sched[k0:k0 + m],
-                                     inp.fext[k0:k0 + m], p_plant, p_ctl, sc.dt_control, sc.dt_plant, "RK45",
-                                     valves=valves, xi0=gen.log[k0, ix:ix + 2])
+    if ctx.with_numpy:
+        ctx.numpy = _setup_numpy(ctx)
+    ctx.one_call, ctx.chunk_call = _c_entry_calls(ctx)
+    return ctx
 
-    # --- the library called once for the whole run from Python (no chunks), and a zero-period chunk call
+
+def _setup_c_driver(ctx: _Context) -> None:
+    """Path 4: build the C driver and write its input file for the timed runs (one run, no call loops)."""
+    ctx.exe, ctx.t_driver_cc = build_c_driver(ctx.lib.manifest)
+    ctx.drv_in = BENCH_BUILD / "disturbance_input.bin"
+    sc = ctx.sc
+    ctx.drv_kw = dict(n_sub=sc.n_sub, h=float(sc.dt_plant), ctl_id=ctx.ctl_id, p_plant=ctx.p_plant, p_ctl=ctx.p_ctl,
+                      x0=ctx.x0, inp=ctx.inp)
+    write_driver_input(ctx.drv_in, repeats=1, n_calls=1, call_repeats=1, **ctx.drv_kw)
+
+
+def _setup_numpy(ctx: _Context) -> _NumpySetup:
+    """Path 3: import the reference, read the valve map, choose the segments timed."""
+    args, sc, inp, gen = ctx.args, ctx.sc, ctx.inp, ctx.gen
+    nr = _numpy_reference()
+    vmap = Path(ctx.lib.manifest["valve_map"]["file"])
+    valves = nr.ValveMap(vmap if vmap.is_absolute() else REPO / vmap)
+    ix = gen.columns.index("xi1")
+    starts, m = _segments(ctx.dur, sc.dt_control, args.numpy_segments, args.numpy_segment_s)
+    simulated = len(starts) * m * sc.dt_control
+    p_plant, p_ctl = ctx.p_plant, ctx.p_ctl
+    seg = lambda k0: nr.simulate(gen.log[k0, :12], inp.ref[k0:k0 + m], inp.sched[k0:k0 + m],
+                                 inp.fext[k0:k0 + m], p_plant, p_ctl, sc.dt_control, sc.dt_plant, "RK45",
+                                 valves=valves, xi0=gen.log[k0, ix:ix + 2])
+    return _NumpySetup(nr, valves, starts, m, simulated, ctx.dur / simulated, seg)
+
+
+def _c_entry_calls(ctx: _Context):
+    """The library's ``birthsim_simulate`` called from Python without ``sim.simulate``'s chunks and set-up.
+
+    Returns
+    -------
+    one_call : callable
+        The whole run in one ctypes call; returns the final state.
+    chunk_call : callable
+        One call for a zero-period chunk: the fixed cost ``sim.simulate`` pays per chunk.
+    """
+    lib, inp, gen = ctx.lib, ctx.inp, ctx.gen
+    ctl_id, n, n_sub, h = ctx.ctl_id, ctx.n, ctx.sc.n_sub, float(ctx.sc.dt_plant)
+    p_plant, p_ctl, x0 = ctx.p_plant, ctx.p_ctl, ctx.x0
     f_sim = sim._bind_simulate(lib)
     P = ctypes.POINTER(ctypes.c_double)
     D = lambda a: a.ctypes.data_as(P)
@@ -315,184 +430,263 @@ def main(argv=None) -> int:
     xb, xib, logbuf = x0.copy(), np.zeros(2), np.zeros((2, len(gen.columns)))
     chunk_call = lambda: f_sim(ctl_id, 0, n_sub, h, D(p_plant), D(p_ctl), D(xb), D(xib), D(ref_c[1000:]),
                                D(sched_c[1000:]), D(fext_c[1000:]), D(logbuf[1:]), ctypes.byref(done))
+    return one_call, chunk_call
 
-    # --- rounds: path 1 and path 4 every round, path 2 and path 3 in the first rounds ------------
-    t_gen, cpu_gen, t_loop, t_c, cpu_c, t_cas, cpu_cas, t_np, cpu_np, t_one, cpu_one = ([] for _ in range(11))
-    seg_costs, agree, nfev = [], [], 0
-    for i in range(args.repeats):
-        t, c, g = _cpu_timed(lambda: run(lib))
-        t_gen.append(t)
-        cpu_gen.append(c)
-        t_loop.append(g.wall_time_s)
-        t, c, _ = _cpu_timed(one_call)
-        t_one.append(t)
-        cpu_one.append(c)
-        d = run_driver(exe, drv_in)
-        t_c.append(d["runs_s"][0])
-        cpu_c.append(d["cpu_s"][0])
-        if i < args.casadi_repeats:
-            t, c, cas = _cpu_timed(lambda: run(sym))
-            t_cas.append(t)
-            cpu_cas.append(c)
-            rss.setdefault("after_first_casadi_run", _rss_mb())
-        if with_numpy and i < args.numpy_repeats:
-            total = total_cpu = 0.0
-            for k0 in starts:
-                t, c, r3 = _cpu_timed(lambda: seg(k0))
-                total += t
-                total_cpu += c
-                if i == 0:
-                    seg_costs.append(t / (m * sc.dt_control))
-                    agree.append(_agreement(r3.x, gen.log[k0:k0 + m, :12]))
-                    nfev += r3.n_rhs
-            t_np.append(total * scale)
-            cpu_np.append(total_cpu * scale)
-            rss.setdefault("after_first_numpy_segments", _rss_mb())
-        print(f"round {i + 1}/{args.repeats}: generated {t_gen[-1]:.3f} s, C {t_c[-1]:.3f} s"
-              + (f", CasADi {t_cas[-1]:.1f} s" if i < args.casadi_repeats else "")
-              + (f", NumPy (scaled) {t_np[-1]:.1f} s" if with_numpy and i < args.numpy_repeats else ""),
-              file=sys.stderr, flush=True)
-    dx_cas = float(np.max(np.abs(cas.x_final - gen.x_final)))
-    rss["after_rounds"] = _rss_mb()
-    write_driver_input(drv_in, repeats=3, n_calls=100_000, call_repeats=5, **kw)
-    drv = run_driver(exe, drv_in)
-    dx_c = float(np.max(np.abs(np.array(drv["x_final"]) - gen.x_final)))
-    T_gen, T_c = _median(t_gen), _median(t_c)
 
-    t_chunk = _per_call(chunk_call, 5000, 5)
-    n_chunks = int(np.ceil(n / max(1, int(round(sim.CHUNK_SECONDS / sc.dt_control)))))
+# ----------------------------------------------------------------------------- the rounds
 
-    # --- controller per call: loader, bare ctypes, CasADi (in C: from the driver) ----------------
+def _measure_generated(ctx: _Context, i: int) -> dict:
+    """Path 1: one ``sim.simulate`` with the compiled library (and the time of its chunked C loop)."""
+    t, c, g = _cpu_timed(lambda: ctx.simulate(ctx.lib))
+    return {"wall": t, "cpu": c, "c_loop": g.wall_time_s}
+
+
+def _measure_one_call(ctx: _Context, i: int) -> dict:
+    """The library called once for the whole run through ctypes (no chunks, no set-up)."""
+    t, c, _ = _cpu_timed(ctx.one_call)
+    return {"wall": t, "cpu": c}
+
+
+def _measure_c_driver(ctx: _Context, i: int) -> dict:
+    """Path 4: one run of the C driver, timed in C."""
+    d = run_driver(ctx.exe, ctx.drv_in)
+    return {"wall": d["runs_s"][0], "cpu": d["cpu_s"][0]}
+
+
+def _measure_casadi(ctx: _Context, i: int) -> dict:
+    """Path 2: one ``sim.simulate`` with the functions evaluated through CasADi."""
+    t, c, cas = _cpu_timed(lambda: ctx.simulate(ctx.sym))
+    ctx.rss.setdefault("after_first_casadi_run", _rss_mb())
+    return {"wall": t, "cpu": c, "x_final": cas.x_final}
+
+
+def _measure_numpy(ctx: _Context, i: int) -> dict:
+    """Path 3: the segments, scaled to the whole run; round 0 also records cost, agreement, evaluations."""
+    nps, sc = ctx.numpy, ctx.sc
+    total = total_cpu = 0.0
+    for k0 in nps.starts:
+        t, c, r3 = _cpu_timed(lambda: nps.segment(k0))
+        total += t
+        total_cpu += c
+        if i == 0:
+            nps.seg_costs.append(t / (nps.m * sc.dt_control))
+            nps.agree.append(_agreement(r3.x, ctx.gen.log[k0:k0 + nps.m, :12]))
+            nps.nfev += r3.n_rhs
+    ctx.rss.setdefault("after_first_numpy_segments", _rss_mb())
+    return {"wall": total * nps.scale, "cpu": total_cpu * nps.scale}
+
+
+@dataclass(frozen=True)
+class _Case:
+    """A path timed in the rounds: its name, in how many of the first rounds, one measurement, its progress label."""
+
+    name: str
+    rounds: object                # ctx -> number of rounds (from the first) that time this case
+    measure: object               # (ctx, round index) -> {"wall": s, "cpu": s, ...}
+    label: str | None = None      # in the progress line (None: not shown)
+    fmt: str = ".3f"
+
+
+# the rounds, in the order each round times them (paths timed back to back see the same machine load)
+CASES = (
+    _Case("generated", lambda ctx: ctx.args.repeats, _measure_generated, "generated"),
+    _Case("one_call", lambda ctx: ctx.args.repeats, _measure_one_call),
+    _Case("c_driver", lambda ctx: ctx.args.repeats, _measure_c_driver, "C"),
+    _Case("casadi", lambda ctx: ctx.args.casadi_repeats, _measure_casadi, "CasADi", ".1f"),
+    _Case("numpy_rk45", lambda ctx: ctx.args.numpy_repeats if ctx.with_numpy else 0, _measure_numpy,
+          "NumPy (scaled)", ".1f"),
+)
+
+
+def time_rounds(ctx: _Context) -> dict:
+    """Every case of :data:`CASES` in its rounds; a progress line per round on stderr.
+
+    Returns
+    -------
+    dict
+        Case name -> measured quantity -> list over the rounds that timed it.
+    """
+    samples = {case.name: {} for case in CASES}
+    for i in range(ctx.args.repeats):
+        shown = []
+        for case in CASES:
+            if i < case.rounds(ctx):
+                for key, v in case.measure(ctx, i).items():
+                    samples[case.name].setdefault(key, []).append(v)
+                if case.label:
+                    shown.append(f"{case.label} {samples[case.name]['wall'][-1]:{case.fmt}} s")
+        print(f"round {i + 1}/{ctx.args.repeats}: " + ", ".join(shown), file=sys.stderr, flush=True)
+    return samples
+
+
+# ----------------------------------------------------------------------------- after the rounds
+
+def _bench_controller_calls(ctx: _Context) -> dict:
+    """The controller's cost per call (s): through the loader, bare ctypes, CasADi (in C: from the driver)."""
     meas = np.r_[-0.016, 0.1, 0, 0, [3e5] * 4]
     ref = np.zeros(12)
     ref[[0, 4, 8, 10]] = [-0.016, 0.1, 6000, 3000]
     ckw = dict(meas=meas, ref=ref, sched=[1500, 1500, 250, 500], xi=[0, 0])
-    fc = getattr(lib, args.controller)
-    fc(**ckw)
-    bare = lambda: fc._f(fc._arg, fc._res, fc._iw, fc._w, 0)     # the loader's bound call, buffers filled
-    calls = {"loader_wrapper": _per_call(lambda: fc(**ckw), 20000, 5), "bare_ctypes": _per_call(bare, 50000, 5),
-             "casadi": _per_call(lambda: getattr(sym, args.controller)(**ckw), 2000, 3)}
-    del sym, cas
+    fc = getattr(ctx.lib, ctx.args.controller)
+    fc(**ckw)                                                   # fills the buffers the bare call reuses
+    bare = _bare_call(ctx.lib, ctx.args.controller)
+    sym, name = ctx.sym, ctx.args.controller
+    return {"loader_wrapper": _per_call(lambda: fc(**ckw), 20000, 5), "bare_ctypes": _per_call(bare, 50000, 5),
+            "casadi": _per_call(lambda: getattr(sym, name)(**ckw), 2000, 3)}
 
-    # --- path 3 extras: the RK4 variant, optionally the whole RK45 run ---------------------------
-    numpy_res = {}
-    if with_numpy:
-        T_np = _median(t_np)
-        numpy_res["rk45"] = {
-            "what": "benchmarks/numpy_reference.py: scipy.integrate.solve_ivp RK45, rtol 1e-6, atol 1e-6 x "
-                    "(0.1 m, 0.1 m, 1 m/s, 1 m/s, 1e5 Pa, 300 K), restarted at every control instant; "
-                    "valve flows from the map at every evaluation",
-            "wall_s": T_np, "runs_s": t_np, "estimated": True, "real_time_factor": dur / T_np,
-            "timed": {"how": f"{len(starts)} segments of {args.numpy_segment_s:g} s spread over the run, each started "
-                             f"from the generated run's state and integrators; wall time scaled by {scale:.3f}",
-                      "segment_start_s": [k * sc.dt_control for k in starts], "simulated_s": simulated,
-                      "scale": scale,
-                      "cost_per_simulated_s": {"min": min(seg_costs), "max": max(seg_costs), "by_segment": seg_costs}},
-            "rhs_evaluations_per_period": nfev / (len(starts) * m),
-            "agreement_with_generated": {k: max(a[k] for a in agree) for k in agree[0]},
-        }
-        if args.numpy_full:
-            t, r3 = _timed(lambda: nr.simulate(x0, inp.ref, inp.sched, inp.fext, p_plant, p_ctl, sc.dt_control,
-                                               sc.dt_plant, "RK45", valves=valves))
-            numpy_res["rk45"]["full_run"] = {"wall_s": t, "rhs_evaluations_per_period": r3.n_rhs / n,
-                                             "agreement_with_generated": _agreement(r3.x, gen.log[:, :12]),
-                                             "segment_estimate_error": T_np / t - 1}
-        m4 = int(round(args.rk4_seconds / sc.dt_control))
-        t_rk4 = []
-        for _ in range(2):
-            t, r4 = _timed(lambda: nr.simulate(x0, inp.ref[:m4], inp.sched[:m4], inp.fext[:m4], p_plant, p_ctl,
-                                               sc.dt_control, sc.dt_plant, "RK4", valves=valves))
-            t_rk4.append(t)
-        T_rk4 = _median(t_rk4) * dur / (m4 * sc.dt_control)
-        numpy_res["rk4"] = {"what": f"benchmarks/numpy_reference.py: fixed-step classical RK4, h = {sc.dt_plant:g} s, "
-                                    "valve flows held over each step (as the generated plant_step)",
-                            "wall_s": T_rk4, "estimated": True, "real_time_factor": dur / T_rk4,
-                            "timed": {"how": f"the first {args.rk4_seconds:g} s (cost per period is constant), "
-                                             f"scaled by {dur / (m4 * sc.dt_control):.1f}", "runs_s": t_rk4},
-                            "ratio_to_generated_note": "against the median generated time of the rounds",
-                            "agreement_with_generated": _agreement(r4.x, gen.log[:m4, :12])}
-        rss["after_numpy"] = _rss_mb()
 
-    # --- codegen, sizes, memory of a plain user process -------------------------------------------
-    cg = time_codegen(lib.manifest, args.codegen_repeats)
-    sizes = {s: (provenance.GENERATED / s).stat().st_size for s in lib.manifest["sources"]}
-    out = subprocess.run([sys.executable, "-c", _USER_PROCESS, args.controller], capture_output=True, text=True,
-                         check=True, cwd=REPO).stdout.split()
-    user_maxrss_kb, user_hwm_kb = int(out[-2]), int(out[-1])
-
-    # --- assemble ---------------------------------------------------------------------------------
-    ctl_ns, step_ns = _median(drv["controller_call_ns"]), _median(drv["plant_step_ns"])
-    ctl_rep, plant_rep = _median(drv["controller_replay_s"]), _median(drv["plant_replay_s"])
-    calls_us = {k: 1e6 * v for k, v in calls.items()}
-    calls_us["in_c"] = ctl_ns / 1e3
-    pairs = lambda a, b: [x / y for x, y in zip(a, b)]
-    res["paths"] = {
-        "generated": {"what": "sim.simulate(birthsim.load(), ...): one birthsim_simulate call per chunk",
-                      "wall_s": T_gen, "runs_s": t_gen, "real_time_factor": dur / T_gen,
-                      "cpu_s": _median(cpu_gen), "cpu_runs_s": cpu_gen, "real_time_factor_cpu": dur / _median(cpu_gen),
-                      "c_loop_s": _median(t_loop), "c_loop_runs_s": t_loop},
-        "casadi": {"what": "sim.simulate(birthsim.load(generated=False), ...)", "wall_s": _median(t_cas),
-                   "runs_s": t_cas, "real_time_factor": dur / _median(t_cas),
-                   "cpu_s": _median(cpu_cas), "cpu_runs_s": cpu_cas, "load_s": t_load_sym,
-                   "final_state_max_abs_diff_vs_generated": dx_cas},
-        "c_driver": {"what": "benchmarks/c_driver.c: birthsim_simulate over the whole run, timed in C",
-                     "wall_s": T_c, "runs_s": t_c, "real_time_factor": dur / T_c,
-                     "cpu_s": _median(cpu_c), "cpu_runs_s": cpu_c, "real_time_factor_cpu": dur / _median(cpu_c),
-                     "final_state_max_abs_diff_vs_generated": dx_c, "compile_s": t_driver_cc,
-                     "executable": str(exe.relative_to(REPO))},
+def _numpy_rk45_result(ctx: _Context, t_np: list) -> dict:
+    """Path 3's entry of the results (segments timed in the rounds), optionally the whole run timed once."""
+    args, sc, nps = ctx.args, ctx.sc, ctx.numpy
+    T_np = _median(t_np)
+    res = {
+        "what": "benchmarks/numpy_reference.py: scipy.integrate.solve_ivp RK45, rtol 1e-6, atol 1e-6 x "
+                "(0.1 m, 0.1 m, 1 m/s, 1 m/s, 1e5 Pa, 300 K), restarted at every control instant; "
+                "valve flows from the map at every evaluation",
+        "wall_s": T_np, "runs_s": t_np, "estimated": True, "real_time_factor": ctx.dur / T_np,
+        "timed": {"how": f"{len(nps.starts)} segments of {args.numpy_segment_s:g} s spread over the run, each "
+                         f"started from the generated run's state and integrators; wall time scaled by {nps.scale:.3f}",
+                  "segment_start_s": [k * sc.dt_control for k in nps.starts], "simulated_s": nps.simulated,
+                  "scale": nps.scale,
+                  "cost_per_simulated_s": {"min": min(nps.seg_costs), "max": max(nps.seg_costs),
+                                           "by_segment": nps.seg_costs}},
+        "rhs_evaluations_per_period": nps.nfev / (len(nps.starts) * nps.m),
+        "agreement_with_generated": {k: max(a[k] for a in nps.agree) for k in nps.agree[0]},
     }
-    ratios = {"generated_real_time_factor": dur / T_gen,
-              "casadi_over_generated": _median(pairs(t_cas, t_gen)),
-              "generated_over_c": _median(pairs(t_gen, t_c)),
-              "per_round": {"casadi_over_generated": pairs(t_cas, t_gen), "generated_over_c": pairs(t_gen, t_c)},
-              "cpu_time": {"generated_real_time_factor": dur / _median(cpu_gen),
-                           "casadi_over_generated": _median(pairs(cpu_cas, cpu_gen)),
-                           "generated_over_c": _median(pairs(cpu_gen, cpu_c))},
+    if args.numpy_full:
+        inp = ctx.inp
+        t, r3 = _timed(lambda: nps.nr.simulate(ctx.x0, inp.ref, inp.sched, inp.fext, ctx.p_plant, ctx.p_ctl,
+                                                sc.dt_control, sc.dt_plant, "RK45", valves=nps.valves))
+        res["full_run"] = {"wall_s": t, "rhs_evaluations_per_period": r3.n_rhs / ctx.n,
+                           "agreement_with_generated": _agreement(r3.x, ctx.gen.log[:, :12]),
+                           "segment_estimate_error": T_np / t - 1}
+    return res
+
+
+def _numpy_rk4_result(ctx: _Context) -> dict:
+    """Path 3's fixed-step RK4 variant: the first ``--rk4-seconds`` timed twice, scaled to the run."""
+    args, sc, nps, inp = ctx.args, ctx.sc, ctx.numpy, ctx.inp
+    m4 = int(round(args.rk4_seconds / sc.dt_control))
+    t_rk4 = []
+    for _ in range(2):
+        t, r4 = _timed(lambda: nps.nr.simulate(ctx.x0, inp.ref[:m4], inp.sched[:m4], inp.fext[:m4], ctx.p_plant,
+                                                ctx.p_ctl, sc.dt_control, sc.dt_plant, "RK4", valves=nps.valves))
+        t_rk4.append(t)
+    T_rk4 = _median(t_rk4) * ctx.dur / (m4 * sc.dt_control)
+    return {"what": f"benchmarks/numpy_reference.py: fixed-step classical RK4, h = {sc.dt_plant:g} s, "
+                    "valve flows held over each step (as the generated plant_step)",
+            "wall_s": T_rk4, "estimated": True, "real_time_factor": ctx.dur / T_rk4,
+            "timed": {"how": f"the first {args.rk4_seconds:g} s (cost per period is constant), "
+                             f"scaled by {ctx.dur / (m4 * sc.dt_control):.1f}", "runs_s": t_rk4},
+            "ratio_to_generated_note": "against the median generated time of the rounds",
+            "agreement_with_generated": _agreement(r4.x, ctx.gen.log[:m4, :12])}
+
+
+def _user_process_memory(controller: str) -> tuple[int, int]:
+    """(ru_maxrss kB, VmHWM kB) of a fresh Python process doing one generated run."""
+    out = subprocess.run([sys.executable, "-c", _USER_PROCESS, controller], capture_output=True, text=True,
+                         check=True, cwd=REPO).stdout.split()
+    return int(out[-2]), int(out[-1])
+
+
+# ----------------------------------------------------------------------------- the results
+
+def _pairs(a, b):
+    """Within-round ratios a[i] / b[i] (over the rounds both timed)."""
+    return [x / y for x, y in zip(a, b)]
+
+
+def _paths(ctx: _Context, S: dict, drv: dict, numpy_res: dict) -> dict:
+    """The ``paths`` entry: each path's times, real-time factors and agreement with the generated run."""
+    dur, g, cas, c = ctx.dur, S["generated"], S["casadi"], S["c_driver"]
+    T_gen, T_c = _median(g["wall"]), _median(c["wall"])
+    paths = {
+        "generated": {"what": "sim.simulate(birthsim.load(), ...): one birthsim_simulate call per chunk",
+                      "wall_s": T_gen, "runs_s": g["wall"], "real_time_factor": dur / T_gen,
+                      "cpu_s": _median(g["cpu"]), "cpu_runs_s": g["cpu"], "real_time_factor_cpu": dur / _median(g["cpu"]),
+                      "c_loop_s": _median(g["c_loop"]), "c_loop_runs_s": g["c_loop"]},
+        "casadi": {"what": "sim.simulate(birthsim.load(generated=False), ...)", "wall_s": _median(cas["wall"]),
+                   "runs_s": cas["wall"], "real_time_factor": dur / _median(cas["wall"]),
+                   "cpu_s": _median(cas["cpu"]), "cpu_runs_s": cas["cpu"], "load_s": ctx.t_load_sym,
+                   "final_state_max_abs_diff_vs_generated": float(np.max(np.abs(cas["x_final"][-1] - ctx.gen.x_final)))},
+        "c_driver": {"what": "benchmarks/c_driver.c: birthsim_simulate over the whole run, timed in C",
+                     "wall_s": T_c, "runs_s": c["wall"], "real_time_factor": dur / T_c,
+                     "cpu_s": _median(c["cpu"]), "cpu_runs_s": c["cpu"], "real_time_factor_cpu": dur / _median(c["cpu"]),
+                     "final_state_max_abs_diff_vs_generated": float(np.max(np.abs(np.array(drv["x_final"]) - ctx.gen.x_final))),
+                     "compile_s": ctx.t_driver_cc, "executable": str(ctx.exe.relative_to(REPO))},
+    }
+    if ctx.with_numpy:
+        paths["numpy_rk45"] = numpy_res["rk45"]
+        paths["numpy_rk45"].update(cpu_s=_median(S["numpy_rk45"]["cpu"]), cpu_runs_s=S["numpy_rk45"]["cpu"])
+        paths["numpy_rk4"] = numpy_res["rk4"]
+    return paths
+
+
+def _ratios(ctx: _Context, S: dict, paths: dict) -> dict:
+    """The ``ratios`` entry: each a median over rounds of its within-round value, also in CPU time."""
+    g, cas, c = S["generated"], S["casadi"], S["c_driver"]
+    ratios = {"generated_real_time_factor": ctx.dur / _median(g["wall"]),
+              "casadi_over_generated": _median(_pairs(cas["wall"], g["wall"])),
+              "generated_over_c": _median(_pairs(g["wall"], c["wall"])),
+              "per_round": {"casadi_over_generated": _pairs(cas["wall"], g["wall"]),
+                            "generated_over_c": _pairs(g["wall"], c["wall"])},
+              "cpu_time": {"generated_real_time_factor": ctx.dur / _median(g["cpu"]),
+                           "casadi_over_generated": _median(_pairs(cas["cpu"], g["cpu"])),
+                           "generated_over_c": _median(_pairs(g["cpu"], c["cpu"]))},
               "note": "each ratio is the median over rounds of the ratio within a round (paths timed back to back); "
                       "cpu_time: the same from process CPU time, which a busy machine inflates less than wall time"}
-    if with_numpy:
-        res["paths"]["numpy_rk45"] = numpy_res["rk45"]
-        res["paths"]["numpy_rk45"].update(cpu_s=_median(cpu_np), cpu_runs_s=cpu_np)
-        res["paths"]["numpy_rk4"] = numpy_res["rk4"]
-        ratios["numpy_over_generated"] = _median(pairs(t_np, t_gen))
-        ratios["per_round"]["numpy_over_generated"] = pairs(t_np, t_gen)
-        ratios["cpu_time"]["numpy_over_generated"] = _median(pairs(cpu_np, cpu_gen))
-        ratios["numpy_rk4_over_generated"] = T_rk4 / T_gen
-    res["ratios"] = ratios
-    res["targets"] = {}
+    if ctx.with_numpy:
+        npy = S["numpy_rk45"]
+        ratios["numpy_over_generated"] = _median(_pairs(npy["wall"], g["wall"]))
+        ratios["per_round"]["numpy_over_generated"] = _pairs(npy["wall"], g["wall"])
+        ratios["cpu_time"]["numpy_over_generated"] = _median(_pairs(npy["cpu"], g["cpu"]))
+        ratios["numpy_rk4_over_generated"] = paths["numpy_rk4"]["wall_s"] / _median(g["wall"])
+    return ratios
+
+
+def _targets(ratios: dict) -> dict:
+    """The ``targets`` entry: each speed target of :data:`TARGETS` this run measured, met or not."""
+    targets = {}
     for k, (op, lim, doc) in TARGETS.items():
         if k in ratios:
             ok = lambda v: bool(v >= lim if op == ">=" else v <= lim)
             v, vc = ratios[k], ratios["cpu_time"][k]
-            res["targets"][k] = {"what": doc, "target": f"{op} {lim:g}", "measured": v, "met": ok(v),
-                                 "measured_cpu_time": vc, "met_cpu_time": ok(vc)}
-    res["profile"] = {
+            targets[k] = {"what": doc, "target": f"{op} {lim:g}", "measured": v, "met": ok(v),
+                          "measured_cpu_time": vc, "met_cpu_time": ok(vc)}
+    return targets
+
+
+def _profile(ctx: _Context, S: dict, drv: dict, t_chunk: float, n_chunks: int) -> dict:
+    """The ``profile`` entry: where the time goes, in C (controller vs plant) and in Python (chunks, set-up)."""
+    ctl_ns, step_ns = _median(drv["controller_call_ns"]), _median(drv["plant_step_ns"])
+    ctl_rep, plant_rep = _median(drv["controller_replay_s"]), _median(drv["plant_replay_s"])
+    T_gen, T_c, T_loop = _median(S["generated"]["wall"]), _median(S["c_driver"]["wall"]), _median(S["generated"]["c_loop"])
+    one = S["one_call"]
+    return {
         "c": {"controller_call_ns": ctl_ns, "plant_step_ns": step_ns,
-              "per_period_from_isolated_calls_us": (ctl_ns + n_sub * step_ns) / 1e3,
-              "per_period_measured_us": 1e6 * T_c / n,
+              "per_period_from_isolated_calls_us": (ctl_ns + ctx.sc.n_sub * step_ns) / 1e3,
+              "per_period_measured_us": 1e6 * T_c / ctx.n,
               "controller_replay_s": ctl_rep, "plant_replay_s": plant_rep,
               "controller_share": ctl_rep / (ctl_rep + plant_rep), "plant_share": plant_rep / (ctl_rep + plant_rep),
               "note": "replay: the run's controller calls alone, then its plant steps alone, on the logged inputs; "
                       "isolated calls: one fixed input repeated (everything in cache)"},
         "python": {"per_chunk_call_us": 1e6 * t_chunk, "n_chunks": n_chunks,
                    "chunk_calls_total_ms": 1e3 * t_chunk * n_chunks,
-                   "simulate_minus_c_loop_ms": 1e3 * (T_gen - _median(t_loop)),
-                   "c_loop_minus_c_driver_ms": 1e3 * (_median(t_loop) - T_c),
-                   "generated_minus_c_cpu_ms": 1e3 * (_median(cpu_gen) - _median(cpu_c)),
-                   "one_call_whole_run_s": _median(t_one), "one_call_whole_run_cpu_s": _median(cpu_one),
-                   "one_call_whole_run_runs_s": t_one,
+                   "simulate_minus_c_loop_ms": 1e3 * (T_gen - T_loop),
+                   "c_loop_minus_c_driver_ms": 1e3 * (T_loop - T_c),
+                   "generated_minus_c_cpu_ms": 1e3 * (_median(S["generated"]["cpu"]) - _median(S["c_driver"]["cpu"])),
+                   "one_call_whole_run_s": _median(one["wall"]), "one_call_whole_run_cpu_s": _median(one["cpu"]),
+                   "one_call_whole_run_runs_s": one["wall"],
                    "note": "simulate() = set-up (initial state, log allocation) + the chunk loop + post-processing "
                            "(fkm over the log); the chunk loop = the C work + one ctypes call per chunk; "
                            "one_call_whole_run: birthsim_simulate of the library called once through ctypes for "
                            "the whole run (the library from Python without chunks or set-up)"},
     }
-    res["controller_call_us"] = calls_us
-    res["plant_step_us_in_c"] = step_ns / 1e3
-    res["codegen"] = cg
-    res["size"] = {"generated_c_bytes": sum(sizes.values()), "generated_c_files": sizes,
-                   "library_bytes": Path(lib.path).stat().st_size}
-    rss["end"] = _rss_mb()
-    res["memory_peak_mb"] = {
+
+
+def _memory(rss: dict, drv: dict, user_maxrss_kb: int, user_hwm_kb: int) -> dict:
+    """The ``memory_peak_mb`` entry: this process's checkpoints, the C driver, a plain user process."""
+    return {
         "bench_process_ru_maxrss": rss, "bench_process_vm_hwm": _vm_hwm_mb(),
         "c_driver_vm_hwm": drv["vm_hwm_kb"] / 1024.0, "c_driver_ru_maxrss": drv["maxrss_kb"] / 1024.0,
         "user_process_generated_run_vm_hwm": user_hwm_kb / 1024.0,
@@ -500,23 +694,100 @@ def main(argv=None) -> int:
         "note": "bench_process checkpoints are cumulative peaks; for a child process started from this one, "
                 "Linux's ru_maxrss also counts the parent's peak before exec, so VmHWM (the child's own "
                 "address space) is the figure to read"}
+
+
+def _write_results(res: dict, out: Path) -> None:
+    """Write ``results.json`` and ``results.txt`` (the table) into ``out``; print the table."""
+    table = format_table(res)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(res, indent=1) + "\n")
+    (out / "results.txt").write_text(table + "\n")
+    print(table)
+    print(f"wrote {out / 'results.json'} and {out / 'results.txt'}")
+
+
+# ----------------------------------------------------------------------------- main
+
+def main(argv=None) -> int:
+    """Run the benchmarks (see the module docstring); write and print the results.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments (default ``sys.argv[1:]``); ``--help`` lists them.
+
+    Returns
+    -------
+    int
+        0.
+    """
+    args = _parse_args(argv)
+    if args.controller != "backstepping":
+        print("note: path 3 (NumPy reference) implements the backstepping controller only; it is skipped",
+              file=sys.stderr)
+    t_bench0 = time.perf_counter()
+    res: dict = {"machine": _machine()}
+    ctx = _setup(args)
+    sc = ctx.sc
+    res["scenario"] = {"name": sc.name, "controller": args.controller, "duration_s": ctx.dur,
+                       "dt_control_s": sc.dt_control, "dt_plant_s": sc.dt_plant, "n_periods": ctx.n,
+                       "n_sub": sc.n_sub, "chunk_s": sim.CHUNK_SECONDS}
+
+    S = time_rounds(ctx)
+    ctx.rss["after_rounds"] = _rss_mb()
+    write_driver_input(ctx.drv_in, repeats=3, n_calls=100_000, call_repeats=5, **ctx.drv_kw)   # profile mode
+    drv = run_driver(ctx.exe, ctx.drv_in)
+    t_chunk = _per_call(ctx.chunk_call, 5000, 5)
+    n_chunks = int(np.ceil(ctx.n / max(1, int(round(sim.CHUNK_SECONDS / sc.dt_control)))))
+    calls = _bench_controller_calls(ctx)
+    ctx.sym = None
+    numpy_res = {}
+    if ctx.with_numpy:
+        numpy_res["rk45"] = _numpy_rk45_result(ctx, S["numpy_rk45"]["wall"])
+        numpy_res["rk4"] = _numpy_rk4_result(ctx)
+        ctx.rss["after_numpy"] = _rss_mb()
+    cg = time_codegen(ctx.lib.manifest, args.codegen_repeats)
+    sizes = {s: (provenance.GENERATED / s).stat().st_size for s in ctx.lib.manifest["sources"]}
+    user_maxrss_kb, user_hwm_kb = _user_process_memory(args.controller)
+
+    res["paths"] = _paths(ctx, S, drv, numpy_res)
+    res["ratios"] = _ratios(ctx, S, res["paths"])
+    res["targets"] = _targets(res["ratios"])
+    res["profile"] = _profile(ctx, S, drv, t_chunk, n_chunks)
+    res["controller_call_us"] = {**{k: 1e6 * v for k, v in calls.items()},
+                                 "in_c": res["profile"]["c"]["controller_call_ns"] / 1e3}
+    res["plant_step_us_in_c"] = res["profile"]["c"]["plant_step_ns"] / 1e3
+    res["codegen"] = cg
+    res["size"] = {"generated_c_bytes": sum(sizes.values()), "generated_c_files": sizes,
+                   "library_bytes": Path(ctx.lib.path).stat().st_size}
+    ctx.rss["end"] = _rss_mb()
+    res["memory_peak_mb"] = _memory(ctx.rss, drv, user_maxrss_kb, user_hwm_kb)
     res["machine"]["load_avg_end"] = list(os.getloadavg())
     res["bench_wall_s"] = time.perf_counter() - t_bench0
-
-    table = format_table(res)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "results.json").write_text(json.dumps(res, indent=1) + "\n")
-    (args.out / "results.txt").write_text(table + "\n")
-    print(table)
-    print(f"wrote {args.out / 'results.json'} and {args.out / 'results.txt'}")
+    _write_results(res, args.out)
     return 0
 
 
 def format_table(res: dict) -> str:
-    s, p, r = res["scenario"], res["paths"], res["ratios"]
-    m = res["machine"]
+    """The printed summary of a results dict (``results.txt``): paths, targets, where the time goes.
+
+    Parameters
+    ----------
+    res : dict
+        What :func:`main` writes to ``results.json``.
+
+    Returns
+    -------
+    str
+        The table, lines joined by newlines.
+    """
+    return "\n".join(_table_paths(res) + [""] + _table_targets(res) + [""] + _table_costs(res))
+
+
+def _table_paths(res: dict) -> list[str]:
+    """The header and one row per path, with the notes on the estimated NumPy paths."""
+    s, p, r, m = res["scenario"], res["paths"], res["ratios"], res["machine"]
     dur = s["duration_s"]
-    gen = p["generated"]["wall_s"]
     L = [f"birthsim bench: {dur:g} s {s['name']} run, {s['controller']}, {s['n_periods']} control periods x "
          f"{s['n_sub']} plant steps; {m['cpu']} ({m['cpus']} CPUs), load avg {m['load_avg_start'][0]:.2f} -> "
          f"{m['load_avg_end'][0]:.2f}",
@@ -542,22 +813,33 @@ def format_table(res: dict) -> str:
     L.append(f"wall times: medians ({len(p['generated']['runs_s'])} rounds; CasADi {len(p['casadi']['runs_s'])}"
              + (f", NumPy {len(p['numpy_rk45']['runs_s'])}" if "numpy_rk45" in p else "") + ")")
     if "numpy_rk45" in p:
-        n3 = p["numpy_rk45"]
-        t = n3["timed"]
-        L.append(f"(*)  {t['how']}; {n3['rhs_evaluations_per_period']:.1f} rhs evaluations per period; "
-                 f"cost {t['cost_per_simulated_s']['min']:.2f} to {t['cost_per_simulated_s']['max']:.2f} s per simulated s "
-                 "by segment (friction-stiff phases at rest cost most)")
-        a = n3["agreement_with_generated"]
-        L.append(f"     agrees with the generated run: |dy| <= {a['max_abs_dy_m']:.1e} m, |dP|/P <= {a['max_rel_dP']:.1e}, "
-                 f"|dT| <= {a['max_abs_dT_K']:.1e} K")
-        if "full_run" in n3:
-            fr = n3["full_run"]
-            L.append(f"     whole run timed once: {fr['wall_s']:.1f} s (segment estimate off by "
-                     f"{100 * fr['segment_estimate_error']:+.1f} %)")
-        L.append(f"(**) {p['numpy_rk4']['timed']['how']}; agrees with the generated run to "
-                 f"|dy| <= {p['numpy_rk4']['agreement_with_generated']['max_abs_dy_m']:.1e} m")
-    L.append("")
-    L.append("targets:")
+        L += _table_numpy_notes(p)
+    return L
+
+
+def _table_numpy_notes(p: dict) -> list[str]:
+    """Notes (*) and (**): how the NumPy paths were timed and how well they agree with the generated run."""
+    n3 = p["numpy_rk45"]
+    t = n3["timed"]
+    L = [f"(*)  {t['how']}; {n3['rhs_evaluations_per_period']:.1f} rhs evaluations per period; "
+         f"cost {t['cost_per_simulated_s']['min']:.2f} to {t['cost_per_simulated_s']['max']:.2f} s per simulated s "
+         "by segment (friction-stiff phases at rest cost most)"]
+    a = n3["agreement_with_generated"]
+    L.append(f"     agrees with the generated run: |dy| <= {a['max_abs_dy_m']:.1e} m, |dP|/P <= {a['max_rel_dP']:.1e}, "
+             f"|dT| <= {a['max_abs_dT_K']:.1e} K")
+    if "full_run" in n3:
+        fr = n3["full_run"]
+        L.append(f"     whole run timed once: {fr['wall_s']:.1f} s (segment estimate off by "
+                 f"{100 * fr['segment_estimate_error']:+.1f} %)")
+    L.append(f"(**) {p['numpy_rk4']['timed']['how']}; agrees with the generated run to "
+             f"|dy| <= {p['numpy_rk4']['agreement_with_generated']['max_abs_dy_m']:.1e} m")
+    return L
+
+
+def _table_targets(res: dict) -> list[str]:
+    """The speed targets, met or missed; the spread over rounds; a note if the machine was busy."""
+    r, m = res["ratios"], res["machine"]
+    L = ["targets:"]
     for k, t in res["targets"].items():
         L.append(f"  {t['what']:48s} {t['target']:>8s}   measured {t['measured']:8.2f}   "
                  f"{'met' if t['met'] else 'MISSED':6s}   (in CPU time {t['measured_cpu_time']:.2f}: "
@@ -572,9 +854,14 @@ def format_table(res: dict) -> str:
     if busy > m["cpus"]:                     # this process itself counts 1
         L.append(f"  NOTE: the machine was busy (load average up to {busy:.1f} on {m['cpus']} CPUs): wall times are "
                  "inflated and noisy; the CPU-time figures are less affected")
-    L.append("")
+    return L
+
+
+def _table_costs(res: dict) -> list[str]:
+    """Where the time goes (C, Python), the controller per call, codegen, sizes, memory, the bench's own time."""
+    s, p = res["scenario"], res["paths"]
     pc, pp = res["profile"]["c"], res["profile"]["python"]
-    L.append("where the time goes:")
+    L = ["where the time goes:"]
     L.append(f"  in C, per control period {pc['per_period_measured_us']:.2f} us: replayed alone, the controller takes "
              f"{100 * pc['controller_share']:.0f} % and the {s['n_sub']} plant steps {100 * pc['plant_share']:.0f} % "
              f"({pc['controller_replay_s']:.3f} s + {pc['plant_replay_s']:.3f} s per run)")
@@ -606,7 +893,7 @@ def format_table(res: dict) -> str:
              f"{b['after_casadi_load']:.1f} with CasADi loaded, {b.get('after_first_casadi_run', float('nan')):.1f} after "
              f"a CasADi run)")
     L.append(f"bench wall time {res['bench_wall_s']:.0f} s")
-    return "\n".join(L)
+    return L
 
 
 if __name__ == "__main__":
