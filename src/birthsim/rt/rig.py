@@ -107,6 +107,36 @@ def put(row, first: str, values) -> None:
 
 
 class RigServer:
+    """The simulated rig as a UDP I/O target: :meth:`run` serves rig ticks (see the module docstring).
+
+    Parameters
+    ----------
+    lib : Library
+        The loaded generated library (the plant).
+    cfg : RigConfig
+        Rate, sensors, seed, interlocks, command timeout.
+    forces : ForceSchedule
+        External force at the end effector.
+    port : int
+        UDP port on 127.0.0.1 (0: ephemeral; the bound one is :attr:`port`).
+    injections : sequence of Injection
+        Fault injections (rig time).
+    log_base : str or os.PathLike, optional
+        Base name of the rig's tick log (None: no log).
+    duration : float
+        Plant seconds to run after the first command (0: until a signal).
+    peer : tuple of (str, int), optional
+        Where to send sensor datagrams before the first command (normally learnt from it).
+    p : array_like, optional
+        Plant parameters (default: the parameter table's defaults).
+    rt_priority : int
+        ``SCHED_FIFO`` priority to ask for (0: do not ask).
+    port_file : str or os.PathLike, optional
+        Write the bound port to this file.
+    clock : optional
+        The rig's clock (default :class:`~birthsim.rt.timing.MonotonicClock`).
+    """
+
     def __init__(self, lib, cfg: RigConfig, forces: ForceSchedule, port: int = 0, injections=(),
                  log_base=None, duration: float = 0.0, peer=None, p=None, rt_priority: int = 0,
                  port_file=None, clock=None):

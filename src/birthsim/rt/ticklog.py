@@ -70,6 +70,23 @@ class Writer:
     ``columns`` is a sequence of ``(name, unit)``.  Fill a record with :meth:`row` (a
     sequence of floats) or write into the view :meth:`next_row` returns; call
     :meth:`tick` once per period (it flushes when ``flush_interval`` has passed).
+
+    Parameters
+    ----------
+    base : str or os.PathLike
+        The log's base name (or any of its files, see :func:`base_path`); folders are created.
+    columns : sequence of (str, str)
+        Column names and units; names must be unique.
+    meta : dict, optional
+        The run's configuration and provenance, stored in the header.
+    flush_interval : float
+        s between flushes to the OS (the most a crash of the process loses).
+    fsync_interval : float
+        s between fsyncs by a helper thread (0: none).
+    capacity : int, optional
+        Records buffered between flushes (default 256).
+    clock : callable
+        Time source of ``flush_interval`` (s).
     """
 
     def __init__(self, base, columns: Sequence[tuple[str, str]], meta: dict | None = None,
