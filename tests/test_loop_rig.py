@@ -21,8 +21,7 @@ import time
 import numpy as np
 import pytest
 
-from birthsim.rt import ticklog
-from birthsim.rt import protocol
+from birthsim.rt import protocol, ticklog
 from birthsim.rt.analysis import stiffness
 from birthsim.rt.command import request
 from birthsim.rt.config import LoopConfig, RigConfig

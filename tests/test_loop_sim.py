@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import birthsim
-from birthsim.rt import ticklog
 from birthsim.errors import InfeasibleGainsError, WorkspaceError
+from birthsim.rt import ticklog
 from birthsim.rt.config import LoopConfig, RigConfig, override
 from birthsim.rt.loop import ControlLoop
 from birthsim.rt.rig_io import SimRig

@@ -5,8 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from birthsim.rt import ticklog
-from birthsim.rt import protocol
+from birthsim.rt import protocol, ticklog
 from birthsim.rt.config import ConfigError, LoopConfig, PressureSensor, RigConfig, check_rig, override
 from birthsim.rt.estimator import AlphaBeta
 from birthsim.rt.reference import Reference, septic
