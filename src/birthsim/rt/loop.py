@@ -44,11 +44,10 @@ import numpy as np
 
 from birthsim_models import layout as L
 
-from .. import rtlog
 from ..errors import InfeasibleGainsError, WorkspaceError
 from ..tuning import gains as check_gains
 from ..workspace import check_cartesian
-from . import protocol
+from . import protocol, ticklog
 from .command import CommandChannel
 from .config import K_PNEUD_MAX, ConfigError, LoopConfig, check_loop, override, parse_params
 from .estimator import Estimator
@@ -86,6 +85,11 @@ def loop_columns():
 
 COLUMNS = loop_columns()
 COL = {n: i for i, (n, _) in enumerate(COLUMNS)}
+
+
+def _refused(why: str) -> dict:
+    """A command's refusal: ``{"ok": False, "error": why}``."""
+    return {"ok": False, "error": why}
 
 
 class ControlLoop:
@@ -154,83 +158,201 @@ class ControlLoop:
             q = check_cartesian(self.lib, pt, self.p, what=what)
             check_gains(self.lib, q, sched[0:2], sched[2:4], self.p, what=what)
 
+    def _straight_move(self, start, end, what: str, duration: float = 0.0) -> float:
+        """Check a straight reference move at 11 points along it; its duration.
+
+        Parameters
+        ----------
+        start, end : ndarray, shape (2,)
+            Cartesian end points, m.
+        what : str
+            Names the move in the error message.
+        duration : float
+            Shortest duration wanted, s.
+
+        Returns
+        -------
+        float
+            The duration, s: at least ``duration`` and ``ref_min_time``, and long enough
+            for ``ref_speed``.
+
+        Raises
+        ------
+        WorkspaceError, InfeasibleGainsError
+            A point of the path outside the workspace or violating eq. (64) with the current schedule.
+        """
+        dur = max(duration, self.cfg.ref_min_time, float(np.linalg.norm(end - start)) / self.cfg.ref_speed)
+        path = [start + (end - start) * s for s in np.linspace(0.0, 1.0, 11)]
+        self._check_path(path, self.sched, what)
+        return dur
+
     def _signal(self, signum, frame):
         self._stop = signal.Signals(signum).name
 
     # ---------------------------------------------------------------- commands
     def _handle(self, req: dict, t: float, k: int) -> dict:
+        """Carry out one command-channel request by its handler in :attr:`_COMMANDS`.
+
+        Parameters
+        ----------
+        req : dict
+            The request: ``cmd``, optionally ``id``, and the command's fields.
+        t : float
+            Loop time of this tick, s.
+        k : int
+            This tick's index.
+
+        Returns
+        -------
+        dict
+            The reply, ``{"ok": True, ...}`` or ``{"ok": False, "error": reason}``; an
+            unknown ``cmd`` is refused with the list of known ones.
+        """
         cmd = req.get("cmd")
         fields = {kk: v for kk, v in req.items() if kk not in ("cmd", "id")}
-        if cmd == "status":
-            pos, K = self.ref.target
-            return {"ok": True, "state": STATE_NAMES[self.sup.state], "t": t, "k": k,
-                    "sched": dict(zip(SCHED_KEYS, self.sched.tolist())),
-                    "target": {"x": pos[0], "y": pos[1], "K_pneud1": K[0], "K_pneud2": K[1]},
-                    "moving": self.ref.moving(t), "faults": self.sup.counts, "latched": self.sup.latched,
-                    "overruns": self.ticker.overruns, "packet_errors": self.pkt_errors}
-        if cmd == "set":
-            bad = set(fields) - set(SCHED_KEYS)
-            if bad or not fields:
-                return {"ok": False, "error": f"set takes {', '.join(SCHED_KEYS)}; got {sorted(fields) or 'nothing'}"}
-            new = self.sched.copy()
-            for kk, v in fields.items():
-                try:
-                    new[SCHED_KEYS.index(kk)] = float(v)
-                except (TypeError, ValueError):
-                    return {"ok": False, "error": f"{kk} = {v!r} is not a number"}
+        handler = self._COMMANDS.get(cmd) if isinstance(cmd, str) else None
+        if handler is None:
+            *first, last = self._COMMANDS
+            return _refused(f"unknown cmd {cmd!r}: {', '.join(first)} or {last}")
+        return handler(self, fields, t, k)
+
+    def _cmd_set(self, fields: dict, t: float, k: int) -> dict:
+        """``set``: a new schedule (any of :data:`SCHED_KEYS`), checked against eq. (64) along the reference.
+
+        Parameters
+        ----------
+        fields : dict
+            Schedule entry name -> new value (N/m or N s/m).
+        t : float
+            Loop time, s (the rest of a reference move in progress is checked too).
+        k : int
+            This tick's index (echoed in the reply).
+
+        Returns
+        -------
+        dict
+            The schedule applied, or the reason it was refused (then nothing changes).
+        """
+        bad = set(fields) - set(SCHED_KEYS)
+        if bad or not fields:
+            return _refused(f"set takes {', '.join(SCHED_KEYS)}; got {sorted(fields) or 'nothing'}")
+        new = self.sched.copy()
+        for kk, v in fields.items():
             try:
-                self._check_path(self.ref.path(t), new, "set")
-            except (InfeasibleGainsError, WorkspaceError) as exc:
-                return {"ok": False, "error": str(exc)}
-            self.sched = new
-            return {"ok": True, "applied": dict(zip(SCHED_KEYS, new.tolist())), "k": k}
-        if cmd == "ref":
-            bad = set(fields) - set(REF_KEYS)
-            if bad or not fields:
-                return {"ok": False, "error": f"ref takes {', '.join(REF_KEYS)}; got {sorted(fields) or 'nothing'}"}
-            if self.ref.moving(t):
-                return {"ok": False, "error": "a reference move is in progress; wait for its end"}
-            pos, K = self.ref.target
-            try:
-                for kk, v in fields.items():
-                    if kk != "duration":
-                        v = float(v)
-                        if not math.isfinite(v):
-                            raise ValueError(f"{kk} = {v!r} is not finite")
-                    if kk == "x":
-                        pos[0] = v
-                    elif kk == "y":
-                        pos[1] = v
-                    elif kk == "K_pneud1":
-                        K[0] = v
-                    elif kk == "K_pneud2":
-                        K[1] = v
-                self._check_K(K)
-                dur = float(fields.get("duration", 0.0))
-                if not math.isfinite(dur) or dur < 0:
-                    raise ValueError(f"duration = {dur!r} must be a non-negative number of seconds")
-                start, _ = self.ref.target
-                dur = max(dur, self.cfg.ref_min_time, float(np.linalg.norm(pos - start)) / self.cfg.ref_speed)
-                path = [start + (pos - start) * s for s in np.linspace(0.0, 1.0, 11)]
-                self._check_path(path, self.sched, "ref")
-            except (InfeasibleGainsError, WorkspaceError, ValueError, TypeError) as exc:
-                return {"ok": False, "error": str(exc)}
-            jet, K_now, _ = self.ref.at(t)
-            self.ref.move(jet[:, 0], K_now, pos, K, t, dur)
-            self._ref_cache = None
-            return {"ok": True, "applied": {"x": pos[0], "y": pos[1], "K_pneud1": K[0], "K_pneud2": K[1]},
-                    "duration": dur, "k": k, "note": "" if self.sup.state == RUN else
-                    f"the loop is {STATE_NAMES[self.sup.state]}: the move runs meanwhile"}
-        if cmd == "reset":
-            ok, why = self.sup.reset(t, k)
-            return {"ok": ok, **({"note": why} if ok else {"error": why})}
-        if cmd == "safe":
-            self.sup.fault("operator", "safe state requested on the command channel")
-            return {"ok": True, "note": "safe state latched; send reset to re-arm"}
-        if cmd == "stop":
-            self._stop = "stop command"
-            return {"ok": True, "note": "stopping"}
-        return {"ok": False, "error": f"unknown cmd {cmd!r}: set, ref, status, reset, safe or stop"}
+                new[SCHED_KEYS.index(kk)] = float(v)
+            except (TypeError, ValueError):
+                return _refused(f"{kk} = {v!r} is not a number")
+        try:
+            self._check_path(self.ref.path(t), new, "set")
+        except (InfeasibleGainsError, WorkspaceError) as exc:
+            return _refused(str(exc))
+        self.sched = new
+        return {"ok": True, "applied": dict(zip(SCHED_KEYS, new.tolist())), "k": k}
+
+    def _cmd_ref(self, fields: dict, t: float, k: int) -> dict:
+        """``ref``: a C^3 move to a new target (any of :data:`REF_KEYS`), from where the reference is now.
+
+        Parameters
+        ----------
+        fields : dict
+            ``x``, ``y`` (m), ``K_pneud1``, ``K_pneud2`` (N/m): the new target, unnamed
+            entries unchanged; ``duration`` (s): the shortest move wanted.
+        t : float
+            Loop time, s (the move starts now).
+        k : int
+            This tick's index (echoed in the reply).
+
+        Returns
+        -------
+        dict
+            The target and duration of the move started, or the reason it was refused
+            (a move in progress, a value that is not a finite number, a target or path
+            outside the workspace or eq. (64)).
+        """
+        bad = set(fields) - set(REF_KEYS)
+        if bad or not fields:
+            return _refused(f"ref takes {', '.join(REF_KEYS)}; got {sorted(fields) or 'nothing'}")
+        if self.ref.moving(t):
+            return _refused("a reference move is in progress; wait for its end")
+        try:
+            pos, K, dur = self._requested_move(fields)
+        except (InfeasibleGainsError, WorkspaceError, ValueError, TypeError) as exc:
+            return _refused(str(exc))
+        jet, K_now, _ = self.ref.at(t)
+        self.ref.move(jet[:, 0], K_now, pos, K, t, dur)
+        self._ref_cache = None
+        return {"ok": True, "applied": {"x": pos[0], "y": pos[1], "K_pneud1": K[0], "K_pneud2": K[1]},
+                "duration": dur, "k": k, "note": "" if self.sup.state == RUN else
+                f"the loop is {STATE_NAMES[self.sup.state]}: the move runs meanwhile"}
+
+    def _requested_move(self, fields: dict):
+        """The target and duration a ``ref`` request asks for, checked; raises with the reason.
+
+        Parameters
+        ----------
+        fields : dict
+            The request's fields (names already checked against :data:`REF_KEYS`).
+
+        Returns
+        -------
+        pos : ndarray, shape (2,)
+            Target (x_cd, y_cd), m.
+        K : ndarray, shape (2,)
+            Target (K_pneud1, K_pneud2), N/m.
+        duration : float
+            Move duration, s: the requested one, or longer (see :meth:`_straight_move`).
+
+        Raises
+        ------
+        ValueError, TypeError
+            A value that is not a finite number, a stiffness out of range, a negative duration.
+        WorkspaceError, InfeasibleGainsError
+            A point of the straight path from the current target outside the workspace or eq. (64).
+        """
+        pos, K = self.ref.target
+        slot = {"x": (pos, 0), "y": (pos, 1), "K_pneud1": (K, 0), "K_pneud2": (K, 1)}
+        for kk, v in fields.items():
+            if kk == "duration":
+                continue
+            v = float(v)
+            if not math.isfinite(v):
+                raise ValueError(f"{kk} = {v!r} is not finite")
+            vec, i = slot[kk]
+            vec[i] = v
+        self._check_K(K)
+        dur = float(fields.get("duration", 0.0))
+        if not math.isfinite(dur) or dur < 0:
+            raise ValueError(f"duration = {dur!r} must be a non-negative number of seconds")
+        start, _ = self.ref.target
+        return pos, K, self._straight_move(start, pos, "ref", dur)
+
+    def _cmd_status(self, fields: dict, t: float, k: int) -> dict:
+        """``status``: state, time, schedule, target, fault and packet counters (fields ignored)."""
+        pos, K = self.ref.target
+        return {"ok": True, "state": STATE_NAMES[self.sup.state], "t": t, "k": k,
+                "sched": dict(zip(SCHED_KEYS, self.sched.tolist())),
+                "target": {"x": pos[0], "y": pos[1], "K_pneud1": K[0], "K_pneud2": K[1]},
+                "moving": self.ref.moving(t), "faults": self.sup.counts, "latched": self.sup.latched,
+                "overruns": self.ticker.overruns, "packet_errors": self.pkt_errors}
+
+    def _cmd_reset(self, fields: dict, t: float, k: int) -> dict:
+        """``reset``: re-arm after a latched fault, if no fault is active now (fields ignored)."""
+        ok, why = self.sup.reset(t, k)
+        return {"ok": ok, **({"note": why} if ok else {"error": why})}
+
+    def _cmd_safe(self, fields: dict, t: float, k: int) -> dict:
+        """``safe``: the operator's safe state, latched until a ``reset`` (fields ignored)."""
+        self.sup.fault("operator", "safe state requested on the command channel")
+        return {"ok": True, "note": "safe state latched; send reset to re-arm"}
+
+    def _cmd_stop(self, fields: dict, t: float, k: int) -> dict:
+        """``stop``: end the run after this tick (safe state, log flushed; fields ignored)."""
+        self._stop = "stop command"
+        return {"ok": True, "note": "stopping"}
+
+    # command name -> handler(self, fields, t, k); the order is the one the refusal of an unknown name lists
+    _COMMANDS = {"set": _cmd_set, "ref": _cmd_ref, "status": _cmd_status, "reset": _cmd_reset, "safe": _cmd_safe,
+                 "stop": _cmd_stop}
 
     def _commands(self, t, k):
         if self.cmd is None:
@@ -303,34 +425,111 @@ class ControlLoop:
         return ref
 
     def _arm(self, t, meas):
-        """Entering RUN: integrators to zero, the reference moves from where the robot is."""
+        """Entering RUN: integrators to zero, the reference moves from where the robot is.
+
+        Parameters
+        ----------
+        t : float
+            Loop time, s (the move starts now).
+        meas : ndarray, shape (8,)
+            This tick's estimate; its pistons give the robot's position.
+
+        Raises
+        ------
+        WorkspaceError, InfeasibleGainsError
+            The straight move to the target leaves the workspace or violates eq. (64).
+        """
         self.xi[:] = 0.0
         pos_now = np.asarray(self.lib.fkm(q=meas[0:2], p=self.p), float)
         target, K_target = self.ref.target
         K_now = np.where(np.isfinite(self.est.K_pneu), self.est.K_pneu, K_target)
         K_now = np.clip(K_now, 1.0, K_PNEUD_MAX)
-        dur = max(self.cfg.ref_min_time, float(np.linalg.norm(target - pos_now)) / self.cfg.ref_speed)
-        path = [pos_now + (target - pos_now) * s for s in np.linspace(0.0, 1.0, 11)]
-        self._check_path(path, self.sched, "arming move")
+        dur = self._straight_move(pos_now, target, "arming move")
         self.ref.move(pos_now, K_now, target, K_target, t, dur)
         self._ref_cache = None
         self._event(t=t, k=self.k, event="arm", pos=pos_now, target=target, K_from=K_now, K_to=K_target, duration=dur)
 
     def _tick(self, k, d, late, row):
-        c, sup, now = self.cfg, self.sup, self.clock.now()
-        t = k * self.T
+        """One control tick, the module docstring's steps 1 to 6: read, check, command, control, write, log.
+
+        Parameters
+        ----------
+        k : int
+            Tick index (loop time ``k T``).
+        d : float
+            This tick's deadline on the loop clock, s.
+        late : float
+            How late the tick was released, s.
+        row : ndarray or None
+            This tick's log record to fill (None: no log).
+
+        Returns
+        -------
+        now : float
+            Loop clock at the tick's start, s.
+        t_read, t_ctl : float
+            ``time.perf_counter()`` after the rig read and before the rig write (compute time).
+        """
+        now, t = self.clock.now(), k * self.T
         self.k = k
-        sup.begin_tick()
+        self.sup.begin_tick()
         rr = self.rig.read(now)
         t_read = time.perf_counter()          # compute time is CPU time spent, on any clock
-        for kind, msg in rr.errors:
+        self._packet_faults(rr.errors, now)
+        self._take_sample(rr.sample, now, t)
+        self._watch(now)
+        meas, finite = self._estimate(now)
+        # operator commands after every fault check of this tick, so that a reset is
+        # judged against all the faults active now, not only the packet faults
+        self._commands(t, k)
+        out, U = self._control(t, meas)
+        state = self._settle_state(t, k, meas, finite)
+        if state == RUN and U is not None:
+            self._integrate(k, out.xi_dot)
+        else:
+            U = self.rig.safe_U
+            self.k_prev_run = None
+        self.U = U
+        t_ctl = time.perf_counter()
+        self.rig.write(U, state != RUN, now, self.last.seq if self.last is not None else 0, state)
+        self.state_ticks[STATE_NAMES[state]] += 1
+        self.out = out
+        if row is not None:
+            self._record_tick(row, t, k, late, now, t_read, t_ctl, state)
+            self._record_signals(row, meas, U, out)
+        return now, t_read, t_ctl
+
+    def _packet_faults(self, errors, now):
+        """Count rejected datagrams by kind; a ``packet`` fault is held ``packet_fault_hold`` after the last.
+
+        Parameters
+        ----------
+        errors : list of (str, str)
+            ``(kind, message)`` of the datagrams the rig interface rejected this tick.
+        now : float
+            Loop clock, s.
+        """
+        for kind, msg in errors:
             self.pkt_errors[kind] = self.pkt_errors.get(kind, 0) + 1
             if now >= self._pkt_until:
                 self._pkt_cause = f"{kind}: {msg}"
-            self._pkt_until = now + c.packet_fault_hold
+            self._pkt_until = now + self.cfg.packet_fault_hold
         if now < self._pkt_until:           # every datagram counts; a burst is one fault episode
-            sup.fault("packet", self._pkt_cause)
-        s = rr.sample
+            self.sup.fault("packet", self._pkt_cause)
+
+    def _take_sample(self, s, now, t):
+        """Judge a new sensor sample and feed its pressures and tracker pose to the estimator.
+
+        Parameters
+        ----------
+        s : SensorSample or None
+            The newest valid sample since the last tick (None: nothing new; warned about,
+            once a second, until the first one arrives).
+        now : float
+            Loop clock, s.
+        t : float
+            Loop time, s.
+        """
         if s is not None:
             self.last = s
             self.sample_faults = self._judge(s, now)
@@ -342,80 +541,159 @@ class ControlLoop:
         elif self.last is None and t - self._warned_nodata >= 1.0:
             self._warned_nodata = t
             log.warning("no sensor data from the rig yet (t = %.1f s)", t)
-        self._watch(now)
+
+    def _estimate(self, now):
+        """The controller's ``meas`` now, and the end-of-stroke and non-finite-estimate faults.
+
+        Parameters
+        ----------
+        now : float
+            Loop clock, s.
+
+        Returns
+        -------
+        meas : ndarray, shape (8,)
+            Pistons (m), their velocities (m/s), F_pneu (N), K_pneu (N/m).
+        finite : bool
+            Every entry of ``meas`` is finite.
+        """
         meas = self.est.estimate(now, self.P)
         finite = bool(np.all(np.isfinite(meas)))
         if finite:
             for i in range(2):
-                lim = self.l[i] / 2 - c.stroke_margin
+                lim = self.l[i] / 2 - self.cfg.stroke_margin
                 if abs(meas[i]) > lim:
-                    sup.fault("stroke", f"y{i + 1} = {meas[i] * 1e3:.1f} mm beyond +/-{lim * 1e3:.1f} mm")
+                    self.sup.fault("stroke", f"y{i + 1} = {meas[i] * 1e3:.1f} mm beyond +/-{lim * 1e3:.1f} mm")
         elif self.last is not None:
-            sup.fault("nan", "no valid position/velocity estimate")
-        # operator commands after every fault check of this tick, so that a reset is
-        # judged against all the faults active now, not only the packet faults
-        self._commands(t, k)
-        U = self.rig.safe_U
-        out = None
-        ran = False
-        if sup.state == RUN and not sup.active:
-            ref = self._reference(t)
-            out = self.controller(meas=meas, ref=ref, sched=self.sched, xi=self.xi, p=self.p)
-            if not np.all(np.isfinite(out.U)) or not np.all(np.isfinite(out.xi_dot)):
-                sup.fault("controller", f"non-finite controller output U = {out.U.tolist()}")
-            else:
-                U = np.clip(out.U, c.u_min, c.u_max)
-                ran = True
-        state_before = sup.state
-        state = sup.end_tick(t, k)
+            self.sup.fault("nan", "no valid position/velocity estimate")
+        return meas, finite
+
+    def _control(self, t, meas):
+        """One call of the generated controller, if the loop runs and no fault is active.
+
+        Parameters
+        ----------
+        t : float
+            Loop time, s (the reference at this instant).
+        meas : ndarray, shape (8,)
+            This tick's estimate.
+
+        Returns
+        -------
+        out : Outputs or None
+            The controller's outputs (None: it was not called).
+        U : ndarray, shape (4,), or None
+            Its voltages clamped to [u_min, u_max], V; None if it was not called or
+            returned a non-finite voltage or integrator rate (a ``controller`` fault).
+        """
+        if self.sup.state != RUN or self.sup.active:
+            return None, None
+        ref = self._reference(t)
+        out = self.controller(meas=meas, ref=ref, sched=self.sched, xi=self.xi, p=self.p)
+        if not np.all(np.isfinite(out.U)) or not np.all(np.isfinite(out.xi_dot)):
+            self.sup.fault("controller", f"non-finite controller output U = {out.U.tolist()}")
+            return out, None
+        return out, np.clip(out.U, self.cfg.u_min, self.cfg.u_max)
+
+    def _settle_state(self, t, k, meas, finite):
+        """Apply this tick's faults to the supervisor; arm (see :meth:`_arm`) on entering RUN.
+
+        Parameters
+        ----------
+        t : float
+            Loop time, s.
+        k : int
+            Tick index.
+        meas : ndarray, shape (8,)
+            This tick's estimate (arming starts the reference from it).
+        finite : bool
+            The estimate is finite (arming waits for one that is).
+
+        Returns
+        -------
+        int
+            The state to act on this tick; a failed arming is a ``workspace`` fault.
+        """
+        state_before = self.sup.state
+        state = self.sup.end_tick(t, k)
         if state == RUN and state_before != RUN and finite:
             try:
                 self._arm(t, meas)
             except (InfeasibleGainsError, WorkspaceError) as exc:
-                sup.begin_tick()
-                sup.fault("workspace", f"cannot arm: {exc}")
-                state = sup.end_tick(t, k)
-        if state == RUN and ran:
-            steps = k - self.k_prev_run if self.k_prev_run is not None else 1
-            self.xi += self.T * max(steps, 1) * out.xi_dot
-            self.k_prev_run = k
-        else:
-            U = self.rig.safe_U
-            self.k_prev_run = None
-        self.U = U
-        t_ctl = time.perf_counter()
-        self.rig.write(U, state != RUN, now, self.last.seq if self.last is not None else 0, state)
-        self.state_ticks[STATE_NAMES[state]] += 1
-        self.out = out
-        # --- the log record, by column name (COLUMNS)
-        if row is not None:
-            L = self.last
-            put = self._put
-            put(row, "t", (t, k, late, now - self._prev_start if self._prev_start is not None else self.T,
-                           t_ctl - t_read, math.nan, state, sup.active, sum(sup.counts.values()),
-                           sum(self.pkt_errors.values())))
-            if L is not None:
-                put(row, "rx_seq", (L.seq, L.t_rig, now - L.t_rx, L.age_bound, L.tracker_seq, L.tracker_age,
-                                    L.rig_flags))
-                put(row, "V_p1", L.volts)
-                put(row, "P_p1", L.P)
-                put(row, "x_m", L.pose)
-            row[COL["mono"]] = now
-            put(row, "y1_m", self.est.y_meas)
-            put(row, "y1", meas[0:4])
-            put(row, "F_pneu1", self.est.F_pneu)
-            put(row, "K_pneu1", self.est.K_pneu)
-            if self._ref_cache is not None:
-                ref, pos = self._ref_cache[1], self._ref_cache[2]
-                put(row, "x_cd", pos)
-                put(row, "y_d1", (ref[0], ref[4], ref[1], ref[5], ref[8], ref[10]))
-            put(row, "K_clx", self.sched)
-            put(row, "U_p1", U)
-            put(row, "xi1", self.xi)
-            if out is not None:
-                put(row, "z1", out.z)
-                put(row, "C1", out.gains)
-        return now, t_read, t_ctl
+                self.sup.begin_tick()
+                self.sup.fault("workspace", f"cannot arm: {exc}")
+                state = self.sup.end_tick(t, k)
+        return state
+
+    def _integrate(self, k, xi_dot):
+        """Advance the integrators ``xi += T xi_dot`` over the periods since the last tick that ran.
+
+        Parameters
+        ----------
+        k : int
+            Tick index.
+        xi_dot : ndarray, shape (2,)
+            The controller's integrator rates.
+        """
+        steps = k - self.k_prev_run if self.k_prev_run is not None else 1
+        self.xi += self.T * max(steps, 1) * xi_dot
+        self.k_prev_run = k
+
+    def _record_tick(self, row, t, k, late, now, t_read, t_ctl, state):
+        """Log record, part 1: timing, state, fault and packet counters, the sensor sample.
+
+        Parameters
+        ----------
+        row : ndarray
+            The record (columns :data:`COLUMNS`).
+        t, k, late, now : float, int, float, float
+            Loop time (s), tick index, release lateness (s), loop clock (s).
+        t_read, t_ctl : float
+            ``perf_counter`` after the read and before the write (the compute time).
+        state : int
+            The state acted on.
+        """
+        put, sup, L = self._put, self.sup, self.last
+        put(row, "t", (t, k, late, now - self._prev_start if self._prev_start is not None else self.T,
+                       t_ctl - t_read, math.nan, state, sup.active, sum(sup.counts.values()),
+                       sum(self.pkt_errors.values())))
+        if L is not None:
+            put(row, "rx_seq", (L.seq, L.t_rig, now - L.t_rx, L.age_bound, L.tracker_seq, L.tracker_age,
+                                L.rig_flags))
+            put(row, "V_p1", L.volts)
+            put(row, "P_p1", L.P)
+            put(row, "x_m", L.pose)
+        row[COL["mono"]] = now
+
+    def _record_signals(self, row, meas, U, out):
+        """Log record, part 2: estimate, reference, schedule, voltages, integrators, controller internals.
+
+        Parameters
+        ----------
+        row : ndarray
+            The record (columns :data:`COLUMNS`).
+        meas : ndarray, shape (8,)
+            This tick's estimate.
+        U : ndarray, shape (4,)
+            The voltages written, V.
+        out : Outputs or None
+            The controller's outputs, if it was called.
+        """
+        put = self._put
+        put(row, "y1_m", self.est.y_meas)
+        put(row, "y1", meas[0:4])
+        put(row, "F_pneu1", self.est.F_pneu)
+        put(row, "K_pneu1", self.est.K_pneu)
+        if self._ref_cache is not None:
+            ref, pos = self._ref_cache[1], self._ref_cache[2]
+            put(row, "x_cd", pos)
+            put(row, "y_d1", (ref[0], ref[4], ref[1], ref[5], ref[8], ref[10]))
+        put(row, "K_clx", self.sched)
+        put(row, "U_p1", U)
+        put(row, "xi1", self.xi)
+        if out is not None:
+            put(row, "z1", out.z)
+            put(row, "C1", out.gains)
 
     @staticmethod
     def _put(row, first: str, values) -> None:
@@ -425,28 +703,59 @@ class ControlLoop:
 
     # ---------------------------------------------------------------- run
     def run(self) -> dict:
-        c = self.cfg
-        meta = {"kind": "loop", "config": asdict(c), "rig": self.rig.describe(), "duration": self.duration,
-                "protocol_version": protocol.PROTOCOL_VERSION, "library_hash": self.lib.manifest["content_hash"],
-                "params": self.p.tolist(), "fault_kinds": list(KINDS), "fault_bits": BIT,
-                "states": STATE_NAMES, **self.meta}
+        """Run until the duration, a ``stop`` command or a signal; then the safe state, the log closed.
+
+        Returns
+        -------
+        dict
+            The run's report (:meth:`report`), also written as ``BASE.report.json``.
+        """
+        self._open_log()
+        installed = self._install_signal_handlers()
+        notes = setup_realtime(self.cfg.rt_priority) if not self.clock.virtual else ["virtual clock"]
+        self._write_port_file()
+        self._event(t=0.0, k=0, event="start", controller=self.cfg.controller, rate_hz=self.cfg.rate_hz,
+                    realtime=notes, command_port=self.cmd.port if self.cmd else None, rig=self.rig.describe())
+        self._tick_until_stopped()
+        return self._shut_down(notes, installed)
+
+    def _open_log(self):
+        """Open the tick log (if a base name was given), its header carrying the run's provenance."""
         if self.log_base:
-            self.writer = rtlog.Writer(self.log_base, COLUMNS, meta, c.flush_interval, c.fsync_interval,
-                                       clock=time.monotonic)
+            meta = {"kind": "loop", "config": asdict(self.cfg), "rig": self.rig.describe(), "duration": self.duration,
+                    "protocol_version": protocol.PROTOCOL_VERSION, "library_hash": self.lib.manifest["content_hash"],
+                    "params": self.p.tolist(), "fault_kinds": list(KINDS), "fault_bits": BIT,
+                    "states": STATE_NAMES, **self.meta}
+            self.writer = ticklog.Writer(self.log_base, COLUMNS, meta, self.cfg.flush_interval,
+                                         self.cfg.fsync_interval, clock=time.monotonic)
+
+    def _install_signal_handlers(self) -> dict:
+        """SIGINT and SIGTERM stop the loop cleanly; the previous handlers, to restore at exit.
+
+        Returns
+        -------
+        dict
+            Signal -> previous handler (empty outside the main thread, where the caller
+            stops the loop by :meth:`stop`).
+        """
         installed = {}
         try:
             for sg in (signal.SIGINT, signal.SIGTERM):
                 installed[sg] = signal.signal(sg, self._signal)
         except ValueError:              # not the main thread: the caller stops us by stop()
             pass
-        notes = setup_realtime(c.rt_priority) if not self.clock.virtual else ["virtual clock"]
+        return installed
+
+    def _write_port_file(self):
+        """Tell a supervising process the command and local ports and the pid (atomic replace)."""
         if self.port_file:
             tmp = Path(str(self.port_file) + ".tmp")
             tmp.write_text(json.dumps({"command_port": self.cmd.port if self.cmd else None,
                                        "local_port": getattr(self.rig, "local_port", None), "pid": os.getpid()}))
             os.replace(tmp, self.port_file)
-        self._event(t=0.0, k=0, event="start", controller=c.controller, rate_hz=c.rate_hz, realtime=notes,
-                    command_port=self.cmd.port if self.cmd else None, rig=self.rig.describe())
+
+    def _tick_until_stopped(self):
+        """Release ticks at absolute deadlines until the duration, a ``stop`` or a signal."""
         self.ticker = Ticker(self.T, self.clock)
         self._prev_start = None
         self.k = 0
@@ -457,30 +766,72 @@ class ControlLoop:
                 if self._stop is not None or (self.duration and k * self.T >= self.duration - 1e-12):
                     break
                 row = self.writer.next_row() if self.writer is not None else None
-                try:
-                    now, t_read, t_ctl = self._tick(k, d, late, row)
-                except Exception as exc:          # never crash with the valves open
-                    log.exception("tick %d", k)
-                    self.sup.begin_tick()
-                    self.sup.fault("internal", f"{exc.__class__.__name__}: {exc}")
-                    state = self.sup.end_tick(k * self.T, k)
-                    self.rig.safe(self.clock.now(), self.last.seq if self.last is not None else 0, state)
-                    now = self.clock.now()
-                    t_read = t_ctl = time.perf_counter()
-                if self._prev_start is not None:
-                    self.stats["jitter"].add(abs(now - self._prev_start - self.T))
-                self._prev_start = now
-                self.stats["lateness"].add(late)
-                self.stats["compute"].add(t_ctl - t_read)
-                busy = self.clock.now() - d
-                if row is not None:
-                    row[COL["busy"]] = busy        # before the flush below writes the record out
-                self.stats["busy"].add(busy)
-                if self.writer is not None:
-                    t_f = time.perf_counter()
-                    if self.writer.tick():
-                        self.stats["flush"].add(time.perf_counter() - t_f)
+                now, t_read, t_ctl = self._guarded_tick(k, d, late, row)
+                self._account(now, d, late, t_read, t_ctl, row)
                 gcp.idle(now)
+
+    def _guarded_tick(self, k, d, late, row):
+        """:meth:`_tick`; an exception inside it is an ``internal`` fault with the safe state sent.
+
+        Parameters and returns as :meth:`_tick`.
+        """
+        try:
+            return self._tick(k, d, late, row)
+        except Exception as exc:          # never crash with the valves open
+            log.exception("tick %d", k)
+            self.sup.begin_tick()
+            self.sup.fault("internal", f"{exc.__class__.__name__}: {exc}")
+            state = self.sup.end_tick(k * self.T, k)
+            self.rig.safe(self.clock.now(), self.last.seq if self.last is not None else 0, state)
+            now = self.clock.now()
+            t_read = t_ctl = time.perf_counter()
+            return now, t_read, t_ctl
+
+    def _account(self, now, d, late, t_read, t_ctl, row):
+        """Timing statistics of the tick just run; the record's ``busy`` column; the log's periodic flush.
+
+        Parameters
+        ----------
+        now : float
+            Loop clock at the tick's start, s.
+        d : float
+            The tick's deadline, s.
+        late : float
+            Release lateness, s.
+        t_read, t_ctl : float
+            ``perf_counter`` after the read and before the write.
+        row : ndarray or None
+            The tick's log record.
+        """
+        if self._prev_start is not None:
+            self.stats["jitter"].add(abs(now - self._prev_start - self.T))
+        self._prev_start = now
+        self.stats["lateness"].add(late)
+        self.stats["compute"].add(t_ctl - t_read)
+        busy = self.clock.now() - d
+        if row is not None:
+            row[COL["busy"]] = busy        # before the flush below writes the record out
+        self.stats["busy"].add(busy)
+        if self.writer is not None:
+            t_f = time.perf_counter()
+            if self.writer.tick():
+                self.stats["flush"].add(time.perf_counter() - t_f)
+
+    def _shut_down(self, notes, installed) -> dict:
+        """The safe state (sent three times), the report, the log closed, handlers and sockets released.
+
+        Parameters
+        ----------
+        notes : list of str
+            What the real-time setup was granted (for the report).
+        installed : dict
+            Signal -> previous handler, restored here.
+
+        Returns
+        -------
+        dict
+            The run's report.
+        """
         reason = self._stop or "duration"
         self.sup.stop(self.ticker.k * self.T, self.ticker.k, reason)
         for _ in range(3):                        # UDP: say it more than once
@@ -489,8 +840,7 @@ class ControlLoop:
         self._event(t=self.ticker.k * self.T, k=self.ticker.k, event="exit", reason=reason)
         if self.writer is not None:
             self.writer.close()
-            base = rtlog._base(self.log_base)
-            base.with_name(base.name + ".report.json").write_text(json.dumps(report, indent=1, default=str))
+            ticklog.write_report(self.log_base, report)
         for sg, h in installed.items():
             signal.signal(sg, h)
         if self.cmd is not None:
