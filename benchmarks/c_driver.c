@@ -10,8 +10,8 @@
  * INPUT.bin, written by the bench (native byte order):
  *     int64  magic 0x314e454248534242 ("BBSHBEN1"), n_periods, n_sub, n_params,
  *            controller (0 backstepping, 1 impedance), repeats, n_calls, call_repeats
- *     double h, p_plant[n_params], p_ctl[n_params], x0[12],
- *            ref[n_periods * 12], sched[n_periods * 4], fext[n_periods * 2]
+ *     double h, p_plant[n_params], p_ctl[n_params], x0[BIRTHSIM_STATE_N],
+ *            ref[n_periods * BIRTHSIM_REF_N], sched[n_periods * BIRTHSIM_SCHED_N], fext[n_periods * BIRTHSIM_FORCE_N]
  *
  * Does, and reports as one JSON object on stdout:
  *  - `repeats` timed runs of birthsim_simulate over all n_periods in one call (after one
@@ -38,6 +38,7 @@
 
 #include "birthsim_gen.h"
 #include "birthsim_sizes.h"
+#include "birthsim_controllers.h"
 #include "birthsim_sim.h"
 
 #define MAGIC 0x314e454248534242LL
@@ -87,8 +88,8 @@ int main(int argc, char **argv)
     int64_t hdr[8];
     long n, n_sub, n_par, repeats, n_calls, call_repeats, r;
     int ctl_id, status = 0;
-    double h, *p_plant, *p_ctl, x0[BIRTHSIM_NX], *ref, *sched, *fext;
-    double x[BIRTHSIM_NX], xi[2], runs[MAX_REPEATS], cpu[MAX_REPEATS], ctl_ns[MAX_REPEATS], step_ns[MAX_REPEATS];
+    double h, *p_plant, *p_ctl, x0[BIRTHSIM_STATE_N], *ref, *sched, *fext;
+    double x[BIRTHSIM_STATE_N], xi[BIRTHSIM_XI_N], runs[MAX_REPEATS], cpu[MAX_REPEATS], ctl_ns[MAX_REPEATS], step_ns[MAX_REPEATS];
     double ctl_replay[MAX_REPEATS], plant_replay[MAX_REPEATS], *logbuf = NULL;
     long n_done = 0;
     FILE *f;
@@ -105,19 +106,20 @@ int main(int argc, char **argv)
     }
     n = (long)hdr[1]; n_sub = (long)hdr[2]; n_par = (long)hdr[3]; ctl_id = (int)hdr[4];
     repeats = (long)hdr[5]; n_calls = (long)hdr[6]; call_repeats = (long)hdr[7];
-    if (n < 1 || n_sub < 1 || n_par < 1 || repeats < 1 || repeats > MAX_REPEATS || n_calls < 1
+    if (n < 1 || n_sub < 1 || n_par < 1 || ctl_id < 0 || ctl_id >= BIRTHSIM_N_CONTROLLERS || repeats < 1 || repeats > MAX_REPEATS || n_calls < 1
         || call_repeats < 1 || call_repeats > MAX_REPEATS) {
         fprintf(stderr, "%s: bad header\n", argv[1]);
         return 2;
     }
     p_plant = malloc(sizeof(double) * (size_t)n_par);
     p_ctl = malloc(sizeof(double) * (size_t)n_par);
-    ref = malloc(sizeof(double) * (size_t)(n * 12));
-    sched = malloc(sizeof(double) * (size_t)(n * 4));
-    fext = malloc(sizeof(double) * (size_t)(n * 2));
+    ref = malloc(sizeof(double) * (size_t)(n * BIRTHSIM_REF_N));
+    sched = malloc(sizeof(double) * (size_t)(n * BIRTHSIM_SCHED_N));
+    fext = malloc(sizeof(double) * (size_t)(n * BIRTHSIM_FORCE_N));
     if (!p_plant || !p_ctl || !ref || !sched || !fext || fread(&h, sizeof h, 1, f) != 1
-        || !read_doubles(f, p_plant, n_par) || !read_doubles(f, p_ctl, n_par) || !read_doubles(f, x0, BIRTHSIM_NX)
-        || !read_doubles(f, ref, n * 12) || !read_doubles(f, sched, n * 4) || !read_doubles(f, fext, n * 2)) {
+        || !read_doubles(f, p_plant, n_par) || !read_doubles(f, p_ctl, n_par) || !read_doubles(f, x0, BIRTHSIM_STATE_N)
+        || !read_doubles(f, ref, n * BIRTHSIM_REF_N) || !read_doubles(f, sched, n * BIRTHSIM_SCHED_N)
+        || !read_doubles(f, fext, n * BIRTHSIM_FORCE_N)) {
         fprintf(stderr, "%s: truncated input\n", argv[1]);
         return 2;
     }
@@ -127,10 +129,10 @@ int main(int argc, char **argv)
     for (r = -1; r < repeats; ++r) {
         double t0, c0;
         free(logbuf);
-        logbuf = calloc((size_t)(n * BIRTHSIM_LOG_WIDTH), sizeof(double));
+        logbuf = calloc((size_t)(n * BIRTHSIM_LOG_N), sizeof(double));
         if (!logbuf) { fprintf(stderr, "out of memory\n"); return 2; }
         memcpy(x, x0, sizeof x);
-        xi[0] = xi[1] = 0.0;
+        memset(xi, 0, sizeof xi);
         t0 = now();
         c0 = cpu_now();
         status = birthsim_simulate(ctl_id, n, n_sub, h, p_plant, p_ctl, x, xi, ref, sched, fext, logbuf, &n_done);
@@ -146,21 +148,29 @@ int main(int argc, char **argv)
         casadi_real w[BIRTHSIM_SZ_W];
         const casadi_real *arg[BIRTHSIM_SZ_ARG];
         casadi_real *res[BIRTHSIM_SZ_RES];
-        double meas[8], U[4], xi_dot[2], z[8], u_AT[4], q_req[4], q_sat[4], gains[6], xs[BIRTHSIM_NX], x_next[BIRTHSIM_NX];
-        double xi0[2] = {0.0, 0.0}, sink = 0.0;
-        const double *ref_k = ref + (n - 1) * 12, *sched_k = sched + (n - 1) * 4, *f_k = fext + (n - 1) * 2;
-        birthsim_fn ctl = ctl_id == 0 ? birthsim_backstepping : birthsim_impedance;
+        static const birthsim_fn controllers[BIRTHSIM_N_CONTROLLERS] = BIRTHSIM_CONTROLLER_FUNCTIONS;
+        static const int meas_from_state[BIRTHSIM_MEAS_N] = BIRTHSIM_MEAS_FROM_STATE;
+        double meas[BIRTHSIM_MEAS_N], U[BIRTHSIM_VOLTAGES_N], xi_dot[BIRTHSIM_XI_N], z[BIRTHSIM_Z_N];
+        double u_AT[BIRTHSIM_U_AT_N], q_req[BIRTHSIM_Q_REQ_N], q_sat[BIRTHSIM_Q_SAT_N], gains[BIRTHSIM_GAINS_N];
+        double xs[BIRTHSIM_STATE_N], x_next[BIRTHSIM_STATE_N];
+        double xi0[BIRTHSIM_XI_N] = {0.0}, sink = 0.0;
+        const double *ref_k = ref + (n - 1) * BIRTHSIM_REF_N, *sched_k = sched + (n - 1) * BIRTHSIM_SCHED_N;
+        const double *f_k = fext + (n - 1) * BIRTHSIM_FORCE_N;
+        birthsim_fn ctl = controllers[ctl_id];
         long c;
+        int i;
         /* the run replayed in two halves: controller alone, plant alone, on the logged inputs */
         for (r = 0; r < call_repeats; ++r) {
             double t0 = now();
             long k;
             for (k = 0; k < n_done; ++k) {
-                const double *row = logbuf + k * BIRTHSIM_LOG_WIDTH;
-                arg[0] = row; arg[1] = ref + k * 12; arg[2] = sched + k * 4; arg[3] = row + 16; arg[4] = p_ctl;
+                const double *row = logbuf + k * BIRTHSIM_LOG_N;
+                for (i = 0; i < BIRTHSIM_MEAS_N; ++i) meas[i] = row[BIRTHSIM_LOG_G_X + meas_from_state[i]];
+                arg[0] = meas; arg[1] = ref + k * BIRTHSIM_REF_N; arg[2] = sched + k * BIRTHSIM_SCHED_N;
+                arg[3] = row + BIRTHSIM_LOG_G_XI; arg[4] = p_ctl;
                 res[0] = U; res[1] = xi_dot; res[2] = z; res[3] = u_AT; res[4] = q_req; res[5] = q_sat; res[6] = gains;
                 if (ctl(arg, res, iw, w, 0)) return 3;
-                sink += U[0];
+                sink += U[BIRTHSIM_VOLTAGES_U_P1];
             }
             ctl_replay[r] = now() - t0;
         }
@@ -168,19 +178,19 @@ int main(int argc, char **argv)
             double t0 = now();
             long k, s;
             for (k = 0; k < n_done; ++k) {
-                const double *row = logbuf + k * BIRTHSIM_LOG_WIDTH;
-                memcpy(xs, row, sizeof xs);
+                const double *row = logbuf + k * BIRTHSIM_LOG_N;
+                memcpy(xs, row + BIRTHSIM_LOG_G_X, sizeof xs);
                 for (s = 0; s < n_sub; ++s) {
-                    arg[0] = xs; arg[1] = row + 12; arg[2] = fext + k * 2; arg[3] = &h; arg[4] = p_plant;
+                    arg[0] = xs; arg[1] = row + BIRTHSIM_LOG_G_U; arg[2] = fext + k * BIRTHSIM_FORCE_N; arg[3] = &h; arg[4] = p_plant;
                     res[0] = x_next;
                     if (birthsim_plant_step(arg, res, iw, w, 0)) return 3;
                     memcpy(xs, x_next, sizeof xs);
                 }
-                sink += xs[0];
+                sink += xs[BIRTHSIM_STATE_Y1];
             }
             plant_replay[r] = now() - t0;
         }
-        memcpy(meas, x, sizeof meas);
+        for (i = 0; i < BIRTHSIM_MEAS_N; ++i) meas[i] = x[meas_from_state[i]];
         memcpy(xs, x, sizeof xs);
         for (r = 0; r < call_repeats; ++r) {
             double t0 = now();
@@ -188,7 +198,7 @@ int main(int argc, char **argv)
                 arg[0] = meas; arg[1] = ref_k; arg[2] = sched_k; arg[3] = xi0; arg[4] = p_ctl;
                 res[0] = U; res[1] = xi_dot; res[2] = z; res[3] = u_AT; res[4] = q_req; res[5] = q_sat; res[6] = gains;
                 if (ctl(arg, res, iw, w, 0)) return 3;
-                sink += U[0];
+                sink += U[BIRTHSIM_VOLTAGES_U_P1];
             }
             ctl_ns[r] = 1e9 * (now() - t0) / (double)n_calls;
         }
@@ -198,7 +208,7 @@ int main(int argc, char **argv)
                 arg[0] = xs; arg[1] = U; arg[2] = f_k; arg[3] = &h; arg[4] = p_plant;
                 res[0] = x_next;
                 if (birthsim_plant_step(arg, res, iw, w, 0)) return 3;
-                sink += x_next[0];
+                sink += x_next[BIRTHSIM_STATE_Y1];
             }
             step_ns[r] = 1e9 * (now() - t0) / (double)n_calls;
         }
@@ -210,8 +220,8 @@ int main(int argc, char **argv)
         print_array("plant_replay_s", plant_replay, call_repeats, 0);
         print_array("controller_call_ns", ctl_ns, call_repeats, 0);
         print_array("plant_step_ns", step_ns, call_repeats, 0);
-        print_array("x_final", x, BIRTHSIM_NX, 0);
-        print_array("xi_final", xi, 2, 0);
+        print_array("x_final", x, BIRTHSIM_STATE_N, 0);
+        print_array("xi_final", xi, BIRTHSIM_XI_N, 0);
         printf("\"n_calls\": %ld,\n\"sink\": %.17g,\n\"maxrss_kb\": %ld,\n\"vm_hwm_kb\": %ld\n}\n",
                n_calls, sink, (long)ru.ru_maxrss, vm_hwm_kb());
     }

@@ -225,7 +225,8 @@ LOG = concat("log", {"x": STATE, "U": VOLTAGES, "xi": XI, "z": Z, "u_AT": U_AT, 
 _MARGINS = {
     "workspace_margins": ("workspace margins of kinematics.workspace_margins", (
         ("stroke_y1", "m", "stroke y1 (|y1| <= l1/2)"), ("stroke_y2", "m", "stroke y2 (|y2| <= l2/2)"),
-        ("asin_theta1", "-", "arcsin domain of theta1 (eq. 2)"), ("asin_theta3", "-", "arcsin domain of theta3 (eq. 2)"),
+        ("asin_theta1", "-", "arcsin domain of theta1 (eq. 2)"),
+        ("asin_theta3", "-", "arcsin domain of theta3 (eq. 2)"),
         ("asin_theta5", "-", "arcsin domain of theta5 (eq. 2)"))),
     "tuning_margins": ("eq. (64) margins of tuning.gains, >= 0 when feasible", (
         ("K_cl1", "N/m", "K_cl1 > M r2^2/(d6^2 cos th5)  (eq. 64, first)"),

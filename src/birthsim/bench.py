@@ -34,7 +34,6 @@ Writes ``bench/results.json`` and ``bench/results.txt`` (the printed table).
 from __future__ import annotations
 
 import argparse
-import ctypes
 import filecmp
 import importlib.util
 import json
@@ -50,15 +49,15 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from unittest import mock
 
 import numpy as np
 
 from birthsim_codegen import provenance
+from birthsim_codegen.provenance import REPO
+from birthsim_models import layout as lay
 
 from . import scenario, sim
 from .loader import load
-from birthsim_codegen.provenance import REPO
 
 BENCH_SRC = REPO / "benchmarks"
 BENCH_BUILD = REPO / "build" / "bench"
@@ -137,33 +136,6 @@ def _machine() -> dict:
             "casadi": casadi.__version__, "cc": cc_version, "load_avg_start": list(os.getloadavg())}
 
 
-# ----------------------------------------------------------------------------- the one use of loader internals
-
-def _bare_call(lib, name: str):
-    """A zero-argument callable: one bare ctypes call of the generated function ``name``.
-
-    It reuses the argument, result and work buffers of the loader's last call of ``name``
-    (call it once first), so it times the C function through ctypes without the loader's
-    argument handling.  This is the only place the module reads the loader's private
-    attributes (``_f``, ``_arg``, ``_res``, ``_iw``, ``_w`` of ``loader._CFunction``); a
-    public loader API for the bare call is meant to replace this body.
-
-    Parameters
-    ----------
-    lib : Library
-        The compiled library (``birthsim.load()``).
-    name : str
-        A generated function of it, e.g. ``"backstepping"``.
-
-    Returns
-    -------
-    callable
-        ``f()`` makes the call and returns the C function's status.
-    """
-    fc = getattr(lib, name)
-    return lambda: fc._f(fc._arg, fc._res, fc._iw, fc._w, 0)
-
-
 # ----------------------------------------------------------------------------- path 4: the C driver
 
 def build_c_driver(manifest: dict) -> tuple[Path, float]:
@@ -207,7 +179,7 @@ def time_codegen(manifest: dict, repeats: int) -> dict:
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as tmp:
             cmd = [sys.executable, "-m", "birthsim_codegen", "--out", tmp, "--no-build", "--valve-map", str(vmap)]
-            t, out = _timed(lambda: subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=REPO))
+            t, out = _timed(lambda cmd=cmd: subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=REPO))
             emit_wall.append(t)
             m = re.search(r"in ([0-9.]+) s", out.stdout)
             if m:
@@ -217,8 +189,7 @@ def time_codegen(manifest: dict, repeats: int) -> dict:
             identical &= not (mismatch or errors)
             em = json.loads((Path(tmp) / "manifest.json").read_text())
             target = BENCH_BUILD / f"libbirthsim_codegen_timing_{em['content_hash'][:16]}.so"
-            with mock.patch.object(provenance, "library_path", lambda _h: target):
-                t, so = _timed(lambda: build.compile_library(Path(tmp), em))
+            t, so = _timed(lambda em=em, target=target: build.compile_library(Path(tmp), em, out=target))
             compile_s.append(t)
             lib_bytes = so.stat().st_size
             so.unlink()
@@ -366,7 +337,7 @@ def _setup(args) -> _Context:
     sc = scenario.load("disturbance")
     p_plant, p_ctl = sc.p_plant(), sc.p_ctl()
     ctx = _Context(args, rss, lib, sc, p_plant, p_ctl, sim.prepare(lib, sc, p_ctl),
-                   sim.initial_state(lib, sc, p_plant), sim.CONTROLLERS.index(args.controller))
+                   sim.initial_state(lib, sc, p_plant), lib.driver.controller_id(args.controller))
     ctx.gen = ctx.simulate(lib)                             # warm-up (page-in, bindings); its log seeds path 3
     rss["after_generated_run"] = _rss_mb()
     _setup_c_driver(ctx)
@@ -414,24 +385,19 @@ def _c_entry_calls(ctx: _Context):
     chunk_call : callable
         One call for a zero-period chunk: the fixed cost ``sim.simulate`` pays per chunk.
     """
-    lib, inp, gen = ctx.lib, ctx.inp, ctx.gen
-    ctl_id, n, n_sub, h = ctx.ctl_id, ctx.n, ctx.sc.n_sub, float(ctx.sc.dt_plant)
+    drv, inp, gen, name = ctx.lib.driver, ctx.inp, ctx.gen, ctx.args.controller
+    n, n_sub, h = ctx.n, ctx.sc.n_sub, float(ctx.sc.dt_plant)
     p_plant, p_ctl, x0 = ctx.p_plant, ctx.p_ctl, ctx.x0
-    f_sim = sim._bind_simulate(lib)
-    P = ctypes.POINTER(ctypes.c_double)
-    D = lambda a: a.ctypes.data_as(P)
     ref_c, sched_c, fext_c = (np.ascontiguousarray(a) for a in (inp.ref, inp.sched, inp.fext))
-    done = ctypes.c_long(0)
 
     def one_call():
-        x, xi, log = x0.copy(), np.zeros(2), np.zeros((n, len(gen.columns)))
-        f_sim(ctl_id, n, n_sub, h, D(p_plant), D(p_ctl), D(x), D(xi), D(ref_c), D(sched_c), D(fext_c), D(log),
-              ctypes.byref(done))
+        x, xi, log = x0.copy(), np.zeros(lay.XI.size), np.zeros((n, len(gen.columns)))
+        drv.simulate(name, n_sub, h, p_plant, p_ctl, x, xi, ref_c, sched_c, fext_c, log)
         return x
 
-    xb, xib, logbuf = x0.copy(), np.zeros(2), np.zeros((2, len(gen.columns)))
-    chunk_call = lambda: f_sim(ctl_id, 0, n_sub, h, D(p_plant), D(p_ctl), D(xb), D(xib), D(ref_c[1000:]),
-                               D(sched_c[1000:]), D(fext_c[1000:]), D(logbuf[1:]), ctypes.byref(done))
+    xb, xib, logbuf = x0.copy(), np.zeros(lay.XI.size), np.zeros((2, len(gen.columns)))
+    chunk_call = lambda: drv.simulate(name, n_sub, h, p_plant, p_ctl, xb, xib, ref_c[1000:1000],  # noqa: E731
+                                      sched_c[1000:1000], fext_c[1000:1000], logbuf[1:])
     return one_call, chunk_call
 
 
@@ -467,7 +433,7 @@ def _measure_numpy(ctx: _Context, i: int) -> dict:
     nps, sc = ctx.numpy, ctx.sc
     total = total_cpu = 0.0
     for k0 in nps.starts:
-        t, c, r3 = _cpu_timed(lambda: nps.segment(k0))
+        t, c, r3 = _cpu_timed(lambda k0=k0: nps.segment(k0))
         total += t
         total_cpu += c
         if i == 0:
@@ -525,16 +491,36 @@ def time_rounds(ctx: _Context) -> dict:
 
 def _bench_controller_calls(ctx: _Context) -> dict:
     """The controller's cost per call (s): through the loader, bare ctypes, CasADi (in C: from the driver)."""
-    meas = np.r_[-0.016, 0.1, 0, 0, [3e5] * 4]
-    ref = np.zeros(12)
-    ref[[0, 4, 8, 10]] = [-0.016, 0.1, 6000, 3000]
-    ckw = dict(meas=meas, ref=ref, sched=[1500, 1500, 250, 500], xi=[0, 0])
+    meas = lay.MEAS.pack({**{n: 0.0 for n in lay.MEAS.names}, "y1": -0.016, "y2": 0.1,
+                        **{n: 3e5 for n in lay.MEAS.group_names("P")}})
+    ref = lay.REF.pack({**{n: 0.0 for n in lay.REF.names}, "y_d1": -0.016, "y_d2": 0.1, "K_pneud1": 6000.0,
+                      "K_pneud2": 3000.0})
+    ckw = dict(meas=meas, ref=ref, sched=lay.SCHED.pack({"K_clx": 1500.0, "K_cly": 1500.0, "B_cl1": 250.0,
+                                                       "B_cl2": 500.0}), xi=np.zeros(lay.XI.size))
     fc = getattr(ctx.lib, ctx.args.controller)
-    fc(**ckw)                                                   # fills the buffers the bare call reuses
-    bare = _bare_call(ctx.lib, ctx.args.controller)
+    bare = fc.bare(**ckw)                                       # one ctypes call, no argument handling
     sym, name = ctx.sym, ctx.args.controller
     return {"loader_wrapper": _per_call(lambda: fc(**ckw), 20000, 5), "bare_ctypes": _per_call(bare, 50000, 5),
             "casadi": _per_call(lambda: getattr(sym, name)(**ckw), 2000, 3)}
+
+
+CONTROLLER_RUNS = 3      # timed runs per controller of the table (median), after one warm-up
+
+
+def _controller_speeds(ctx: _Context) -> dict:
+    """Every controller of the table on the same run: the generated path's wall and CPU time (median)."""
+    out = {}
+    for name in sim.CONTROLLERS:
+        run = lambda name=name: sim.simulate(ctx.lib, ctx.sc, name, progress=False, inputs=ctx.inp)  # noqa: E731
+        run()
+        walls, cpus = [], []
+        for _ in range(CONTROLLER_RUNS):
+            t, c, _ = _cpu_timed(run)
+            walls.append(t)
+            cpus.append(c)
+        out[name] = {"wall_s": _median(walls), "runs_s": walls, "cpu_s": _median(cpus),
+                     "real_time_factor": ctx.dur / _median(walls), "real_time_factor_cpu": ctx.dur / _median(cpus)}
+    return out
 
 
 def _numpy_rk45_result(ctx: _Context, t_np: list) -> dict:
@@ -595,7 +581,7 @@ def _user_process_memory(controller: str) -> tuple[int, int]:
 
 def _pairs(a, b):
     """Within-round ratios a[i] / b[i] (over the rounds both timed)."""
-    return [x / y for x, y in zip(a, b)]
+    return [x / y for x, y in zip(a, b, strict=True)]
 
 
 def _paths(ctx: _Context, S: dict, drv: dict, numpy_res: dict) -> dict:
@@ -605,16 +591,20 @@ def _paths(ctx: _Context, S: dict, drv: dict, numpy_res: dict) -> dict:
     paths = {
         "generated": {"what": "sim.simulate(birthsim.load(), ...): one birthsim_simulate call per chunk",
                       "wall_s": T_gen, "runs_s": g["wall"], "real_time_factor": dur / T_gen,
-                      "cpu_s": _median(g["cpu"]), "cpu_runs_s": g["cpu"], "real_time_factor_cpu": dur / _median(g["cpu"]),
+                      "cpu_s": _median(g["cpu"]), "cpu_runs_s": g["cpu"],
+                      "real_time_factor_cpu": dur / _median(g["cpu"]),
                       "c_loop_s": _median(g["c_loop"]), "c_loop_runs_s": g["c_loop"]},
         "casadi": {"what": "sim.simulate(birthsim.load(generated=False), ...)", "wall_s": _median(cas["wall"]),
                    "runs_s": cas["wall"], "real_time_factor": dur / _median(cas["wall"]),
                    "cpu_s": _median(cas["cpu"]), "cpu_runs_s": cas["cpu"], "load_s": ctx.t_load_sym,
-                   "final_state_max_abs_diff_vs_generated": float(np.max(np.abs(cas["x_final"][-1] - ctx.gen.x_final)))},
+                   "final_state_max_abs_diff_vs_generated":
+                       float(np.max(np.abs(cas["x_final"][-1] - ctx.gen.x_final)))},
         "c_driver": {"what": "benchmarks/c_driver.c: birthsim_simulate over the whole run, timed in C",
                      "wall_s": T_c, "runs_s": c["wall"], "real_time_factor": dur / T_c,
-                     "cpu_s": _median(c["cpu"]), "cpu_runs_s": c["cpu"], "real_time_factor_cpu": dur / _median(c["cpu"]),
-                     "final_state_max_abs_diff_vs_generated": float(np.max(np.abs(np.array(drv["x_final"]) - ctx.gen.x_final))),
+                     "cpu_s": _median(c["cpu"]), "cpu_runs_s": c["cpu"],
+                     "real_time_factor_cpu": dur / _median(c["cpu"]),
+                     "final_state_max_abs_diff_vs_generated":
+                         float(np.max(np.abs(np.array(drv["x_final"]) - ctx.gen.x_final))),
                      "compile_s": ctx.t_driver_cc, "executable": str(ctx.exe.relative_to(REPO))},
     }
     if ctx.with_numpy:
@@ -646,12 +636,23 @@ def _ratios(ctx: _Context, S: dict, paths: dict) -> dict:
     return ratios
 
 
-def _targets(ratios: dict) -> dict:
-    """The ``targets`` entry: each speed target of :data:`TARGETS` this run measured, met or not."""
+def _targets(ratios: dict, controllers: dict | None = None) -> dict:
+    """The ``targets`` entry: each speed target of :data:`TARGETS` this run measured, met or not.
+
+    With ``controllers`` (:func:`_controller_speeds`), also the real-time target for the
+    slowest controller of the table.
+    """
     targets = {}
+    if controllers:
+        slow = min(controllers, key=lambda c: controllers[c]["real_time_factor"])
+        op, lim, _ = TARGETS["generated_real_time_factor"]
+        v, vc = controllers[slow]["real_time_factor"], controllers[slow]["real_time_factor_cpu"]
+        targets["slowest_controller_real_time_factor"] = {
+            "what": f"slowest controller ({slow}), x real time", "target": f"{op} {lim:g}", "measured": v,
+            "met": bool(v >= lim), "measured_cpu_time": vc, "met_cpu_time": bool(vc >= lim)}
     for k, (op, lim, doc) in TARGETS.items():
         if k in ratios:
-            ok = lambda v: bool(v >= lim if op == ">=" else v <= lim)
+            ok = lambda v, op=op, lim=lim: bool(v >= lim if op == ">=" else v <= lim)  # noqa: E731
             v, vc = ratios[k], ratios["cpu_time"][k]
             targets[k] = {"what": doc, "target": f"{op} {lim:g}", "measured": v, "met": ok(v),
                           "measured_cpu_time": vc, "met_cpu_time": ok(vc)}
@@ -662,7 +663,8 @@ def _profile(ctx: _Context, S: dict, drv: dict, t_chunk: float, n_chunks: int) -
     """The ``profile`` entry: where the time goes, in C (controller vs plant) and in Python (chunks, set-up)."""
     ctl_ns, step_ns = _median(drv["controller_call_ns"]), _median(drv["plant_step_ns"])
     ctl_rep, plant_rep = _median(drv["controller_replay_s"]), _median(drv["plant_replay_s"])
-    T_gen, T_c, T_loop = _median(S["generated"]["wall"]), _median(S["c_driver"]["wall"]), _median(S["generated"]["c_loop"])
+    T_gen, T_c = _median(S["generated"]["wall"]), _median(S["c_driver"]["wall"])
+    T_loop = _median(S["generated"]["c_loop"])
     one = S["one_call"]
     return {
         "c": {"controller_call_ns": ctl_ns, "plant_step_ns": step_ns,
@@ -754,7 +756,8 @@ def main(argv=None) -> int:
 
     res["paths"] = _paths(ctx, S, drv, numpy_res)
     res["ratios"] = _ratios(ctx, S, res["paths"])
-    res["targets"] = _targets(res["ratios"])
+    res["controllers"] = _controller_speeds(ctx)
+    res["targets"] = _targets(res["ratios"], res["controllers"])
     res["profile"] = _profile(ctx, S, drv, t_chunk, n_chunks)
     res["controller_call_us"] = {**{k: 1e6 * v for k, v in calls.items()},
                                  "in_c": res["profile"]["c"]["controller_call_ns"] / 1e3}
@@ -783,7 +786,17 @@ def format_table(res: dict) -> str:
     str
         The table, lines joined by newlines.
     """
-    return "\n".join(_table_paths(res) + [""] + _table_targets(res) + [""] + _table_costs(res))
+    return "\n".join(_table_paths(res) + [""] + _table_controllers(res) + [""] + _table_targets(res) + [""]
+                     + _table_costs(res))
+
+
+def _table_controllers(res: dict) -> list[str]:
+    """One row per controller of the table: the generated path on the same run."""
+    L = [f"every controller, generated path, median of {CONTROLLER_RUNS} runs:"]
+    for name, c in res.get("controllers", {}).items():
+        L.append(f"  {name:18s} {c['wall_s']:7.3f} s wall  {c['real_time_factor']:7.1f}x real time   "
+                 f"(CPU {c['cpu_s']:.3f} s, {c['real_time_factor_cpu']:.1f}x)")
+    return L
 
 
 def _table_paths(res: dict) -> list[str]:
@@ -842,7 +855,7 @@ def _table_targets(res: dict) -> list[str]:
     """The speed targets, met or missed; the spread over rounds; a note if the machine was busy."""
     r, m = res["ratios"], res["machine"]
     L = ["targets:"]
-    for k, t in res["targets"].items():
+    for t in res["targets"].values():
         L.append(f"  {t['what']:48s} {t['target']:>8s}   measured {t['measured']:8.2f}   "
                  f"{'met' if t['met'] else 'MISSED':6s}   (in CPU time {t['measured_cpu_time']:.2f}: "
                  f"{'met' if t['met_cpu_time'] else 'missed'})")
@@ -870,7 +883,8 @@ def _table_costs(res: dict) -> list[str]:
     L.append(f"  isolated calls (one input, in cache): controller {pc['controller_call_ns'] / 1e3:.2f} us, plant step "
              f"{pc['plant_step_ns'] / 1e3:.3f} us -> {pc['per_period_from_isolated_calls_us']:.2f} us per period")
     L.append(f"  Python: {pp['per_chunk_call_us']:.1f} us per chunk call x {pp['n_chunks']} chunks = "
-             f"{pp['chunk_calls_total_ms']:.2f} ms; simulate() minus its C loop {pp['simulate_minus_c_loop_ms']:.1f} ms "
+             f"{pp['chunk_calls_total_ms']:.2f} ms; simulate() minus its C loop "
+             f"{pp['simulate_minus_c_loop_ms']:.1f} ms "
              f"(set-up, log, fkm); generated minus C driver: {pp['generated_minus_c_cpu_ms']:.0f} ms CPU, "
              f"{1e3 * (p['generated']['wall_s'] - p['c_driver']['wall_s']):.0f} ms wall")
     L.append(f"  the library called once for the whole run through ctypes: {pp['one_call_whole_run_s']:.3f} s wall, "
@@ -892,7 +906,8 @@ def _table_costs(res: dict) -> list[str]:
     L.append(f"peak memory: C driver {mem['c_driver_vm_hwm']:.1f} MB; a Python process doing one generated run "
              f"{mem['user_process_generated_run_vm_hwm']:.1f} MB (VmHWM); this bench process {b['end']:.1f} MB "
              f"(ru_maxrss; {b['after_generated_run']:.1f} after the first generated run, "
-             f"{b['after_casadi_load']:.1f} with CasADi loaded, {b.get('after_first_casadi_run', float('nan')):.1f} after "
+             f"{b['after_casadi_load']:.1f} with CasADi loaded, "
+             f"{b.get('after_first_casadi_run', float('nan')):.1f} after "
              f"a CasADi run)")
     L.append(f"bench wall time {res['bench_wall_s']:.0f} s")
     return L

@@ -68,7 +68,7 @@ def kpneu_reference(sc: Scenario, t: np.ndarray):
     for j, (K0, rng_ab) in enumerate(((k.K1_0, k.K1_range), (k.K2_0, k.K2_range))):
         levels = np.concatenate([[K0], rng.uniform(rng_ab[0], rng_ab[1], times.size)])
         K[:, j] = K0
-        for tk, dlev in zip(times, np.diff(levels)):
+        for tk, dlev in zip(times, np.diff(levels), strict=True):
             a = np.tanh((t - tk) / k.tau)
             K[:, j] += dlev * (1 + a) / 2
             dK[:, j] += dlev * (1 - a**2) / (2 * k.tau)

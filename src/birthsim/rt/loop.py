@@ -247,7 +247,7 @@ class ControlLoop:
         except (InfeasibleGainsError, WorkspaceError) as exc:
             return _refused(str(exc))
         self.sched = new
-        return {"ok": True, "applied": dict(zip(SCHED_KEYS, new.tolist())), "k": k}
+        return {"ok": True, "applied": dict(zip(SCHED_KEYS, new.tolist(), strict=True)), "k": k}
 
     def _cmd_ref(self, fields: dict, t: float, k: int) -> dict:
         """``ref``: a C^3 move to a new target (any of :data:`REF_KEYS`), from where the reference is now.
@@ -330,7 +330,7 @@ class ControlLoop:
         """``status``: state, time, schedule, target, fault and packet counters (fields ignored)."""
         pos, K = self.ref.target
         return {"ok": True, "state": STATE_NAMES[self.sup.state], "t": t, "k": k,
-                "sched": dict(zip(SCHED_KEYS, self.sched.tolist())),
+                "sched": dict(zip(SCHED_KEYS, self.sched.tolist(), strict=True)),
                 "target": {"x": pos[0], "y": pos[1], "K_pneud1": K[0], "K_pneud2": K[1]},
                 "moving": self.ref.moving(t), "faults": self.sup.counts, "latched": self.sup.latched,
                 "overruns": self.ticker.overruns, "packet_errors": self.pkt_errors}
@@ -394,9 +394,9 @@ class ControlLoop:
             out.append(("delayed", f"sensor datagram up to {s.age_bound * 1e3:.1f} ms old "
                                    f"(bound {c.packet_age_max * 1e3:g} ms, from the echoed command)"))
         if s.rig_flags & protocol.RIG_FAULT_MASK:
-            names = [n for b, n in ((protocol.RIG_CMD_TIMEOUT, "command timeout"), (protocol.RIG_INTERLOCK, "interlock"),
-                                    (protocol.RIG_DIVERGED, "plant diverged"), (protocol.RIG_EXIT, "shutting down"))
-                     if s.rig_flags & b]
+            flags = ((protocol.RIG_CMD_TIMEOUT, "command timeout"), (protocol.RIG_INTERLOCK, "interlock"),
+                     (protocol.RIG_DIVERGED, "plant diverged"), (protocol.RIG_EXIT, "shutting down"))
+            names = [n for b, n in flags if s.rig_flags & b]
             out.append(("rig", f"the rig reports: {', '.join(names)}"))
         return out
 
@@ -406,12 +406,14 @@ class ControlLoop:
             return
         gap = now - self.last.t_rx
         if gap > c.sensor_timeout:
-            sup.fault("timeout", f"no valid sensor datagram for {gap * 1e3:.1f} ms (bound {c.sensor_timeout * 1e3:g} ms)")
+            sup.fault("timeout",
+                      f"no valid sensor datagram for {gap * 1e3:.1f} ms (bound {c.sensor_timeout * 1e3:g} ms)")
         for kind, cause in self.sample_faults:
             sup.fault(kind, cause)
         t_age = self.last.tracker_age + (now - self.last.t_rx)
         if math.isfinite(t_age) and t_age > c.tracker_timeout:
-            sup.fault("tracker_stale", f"tracker sample {t_age * 1e3:.1f} ms old (bound {c.tracker_timeout * 1e3:g} ms)")
+            sup.fault("tracker_stale",
+                      f"tracker sample {t_age * 1e3:.1f} ms old (bound {c.tracker_timeout * 1e3:g} ms)")
 
     # ---------------------------------------------------------------- one tick
     def _reference(self, t):
@@ -537,7 +539,8 @@ class ControlLoop:
                 self.P = s.P.copy()
                 q = self.est.tracker_sample(s.pose, s.t_rx - s.tracker_age, s.tracker_seq)
                 if not np.all(np.isfinite(q)):
-                    self.sample_faults.append(("workspace", f"tracker pose {s.pose.tolist()} has no inverse kinematics"))
+                    self.sample_faults.append(("workspace",
+                                               f"tracker pose {s.pose.tolist()} has no inverse kinematics"))
         elif self.last is None and t - self._warned_nodata >= 1.0:
             self._warned_nodata = t
             log.warning("no sensor data from the rig yet (t = %.1f s)", t)
@@ -878,11 +881,13 @@ def build_parser(backends=None):
     ap.add_argument("--backend-module", action="append", default=[], metavar="MODULE",
                     help="import MODULE first (it registers more backends, e.g. a vendor board)")
     ap.add_argument("--backend", choices=sorted(backends or BACKENDS), default="udp", help="rig backend (default udp)")
-    ap.add_argument("--command-port", type=int, default=47010, help="command channel port on 127.0.0.1 (0: ephemeral, -1: none)")
+    ap.add_argument("--command-port", type=int, default=47010,
+                    help="command channel port on 127.0.0.1 (0: ephemeral, -1: none)")
     ap.add_argument("--port-file", help="write {command_port, local_port, pid} as JSON to this file")
     ap.add_argument("--duration", type=float, default=0.0, help="seconds to run (0: until stop / SIGINT / SIGTERM)")
     ap.add_argument("--log", help="log base name (BASE.bin, .json, .events.jsonl, .report.json)")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="LoopConfig override, e.g. K_clx=2000")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="LoopConfig override, e.g. K_clx=2000")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="controller parameter override")
     ap.add_argument("--virtual-clock", action="store_true", help="sim backend: simulated time (faster than real time)")
     ap.add_argument("-v", "--verbose", action="store_true")

@@ -137,7 +137,8 @@ def decode(data: bytes, expect: int | None = None):
     if version != PROTOCOL_VERSION:
         raise ProtocolError("version", f"protocol version {version}, this end speaks {PROTOCOL_VERSION}")
     if mtype not in PAYLOAD or (expect is not None and mtype != expect):
-        raise ProtocolError("type", f"message type {mtype} (expected {expect if expect is not None else sorted(PAYLOAD)})")
+        expected = expect if expect is not None else sorted(PAYLOAD)
+        raise ProtocolError("type", f"message type {mtype} (expected {expected})")
     want = PAYLOAD[mtype].size
     if length != want:
         raise ProtocolError("length", f"length field {length}, type {mtype} has {want} payload bytes")

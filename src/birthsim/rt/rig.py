@@ -511,7 +511,8 @@ def build_parser():
     ap.add_argument("--peer", help="host:port to send sensor datagrams to before the first command (normally learnt)")
     ap.add_argument("--forces", default="none", help="external force schedule (see rigsim.ForceSchedule)")
     ap.add_argument("--inject", action="append", default=[], help="fault injection KIND@T0+DUR[:ARG] (repeatable)")
-    ap.add_argument("--duration", type=float, default=0.0, help="plant seconds to run after the first command (0: until a signal)")
+    ap.add_argument("--duration", type=float, default=0.0,
+                    help="plant seconds to run after the first command (0: until a signal)")
     ap.add_argument("--log", help="log base name (BASE.bin, BASE.json, BASE.events.jsonl, BASE.report.json)")
     ap.add_argument("--seed", type=int, help="RNG seed (overrides the config)")
     ap.add_argument("--rt-priority", type=int, default=10, help="SCHED_FIFO priority if allowed (0: do not ask)")

@@ -91,7 +91,8 @@ class RigInterface(abc.ABC):
 
     @classmethod
     def add_arguments(cls, parser) -> None:
-        """Command-line options of this backend (prefix them with the backend's name)."""
+        """Command-line options of this backend (prefix them with the backend's name); none by default."""
+        return None
 
     @classmethod
     def from_args(cls, args, cfg: LoopConfig, lib, p) -> "RigInterface":
@@ -110,7 +111,8 @@ class RigInterface(abc.ABC):
         self.write(self.safe_U, True, now, echo_seq, loop_state)
 
     def close(self) -> None:
-        pass
+        """Release the backend's resources; nothing to release by default."""
+        return None
 
     def describe(self) -> dict:
         return {"backend": self.name}

@@ -96,7 +96,8 @@ class Supervisor:
                 self.last_cause = f"{kind}: {cause}"
                 self.first_fault_t.setdefault(kind, t)
                 if self.log_event:
-                    self.log_event(t=t, k=k, event="fault", kind=kind, cause=cause, state_before=STATE_NAMES[self.state])
+                    self.log_event(t=t, k=k, event="fault", kind=kind, cause=cause,
+                                   state_before=STATE_NAMES[self.state])
         if self.active:
             self.healthy_since = None
             if self.active & BIT["operator"] and self.state != STOP:   # the operator's safe latches from any state
@@ -220,7 +221,8 @@ class RigGuard:
                 self.counts["cmd_timeout"] += 1
                 cause = cause or f"no valid command for {cmd_age * 1e3:.1f} ms"
             self._timed_out = U_cmd is not None
-            return self.safe_U, flags | protocol.RIG_SAFE | (protocol.RIG_CMD_TIMEOUT if U_cmd is not None else 0), cause
+            timeout = protocol.RIG_CMD_TIMEOUT if U_cmd is not None else 0
+            return self.safe_U, flags | protocol.RIG_SAFE | timeout, cause
         self._timed_out = False
         if t < self.interlock_until:
             return self.safe_U, flags | protocol.RIG_SAFE | protocol.RIG_INTERLOCK, cause

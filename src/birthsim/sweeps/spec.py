@@ -13,9 +13,9 @@ type or a value out of its bounds is an error that names the key, the value and 
     only when, a parameter has a distribution).
 
 ``[plant]``: one entry per varied plant parameter (names and bounds of
-    ``birthsim_models.params``; not the controller's ``ctl_*`` and gains).  The variation goes into the plant's parameter vector
-    only (``p_plant``); the controller keeps its nominal model (``p_ctl``), so the sweep
-    measures the closed loop under model error.  An entry is one of::
+    ``birthsim_models.params``; not the controller's ``ctl_*`` and gains).  The variation
+    goes into the plant's parameter vector only (``p_plant``); the controller keeps its
+    nominal model (``p_ctl``), so the sweep measures the closed loop under model error.  An entry is one of::
 
         M = 2.2                                              # fixed
         M = [1.8, 2.0, 2.2]                                  # grid
@@ -489,7 +489,7 @@ def axis_overrides(axis: Axis, value, base: Scenario) -> list[str]:
     """The ``table.key=value`` overrides of one grid level; a scalar fills a list setting (one per period)."""
     per_key = value if (len(axis.keys) > 1 and isinstance(value, list)) else [value] * len(axis.keys)
     out = []
-    for key, v in zip(axis.keys, per_key):
+    for key, v in zip(axis.keys, per_key, strict=True):
         try:
             current = settings.get(base, key if "." in key else f"{Scenario.SHORTHAND}.{key}")
         except (AttributeError, KeyError):
@@ -507,9 +507,9 @@ def _variants(spec: Spec) -> dict:
     variants = {}
     for combo in itertools.product(*(range(len(a.values)) for a in scen_axes)):
         sets = list(spec.sets)
-        for a, i in zip(scen_axes, combo):
+        for a, i in zip(scen_axes, combo, strict=True):
             sets += axis_overrides(a, a.values[i], base)
-        lv = ", ".join(f"{a.name} = {a.values[i]!r}" for a, i in zip(scen_axes, combo))
+        lv = ", ".join(f"{a.name} = {a.values[i]!r}" for a, i in zip(scen_axes, combo, strict=True))
         try:
             variants[combo] = (sets, scenario_mod.validate(spec._raw, base.source, sets,
                                                            f"{spec.source}: grid point ({lv})"))
@@ -533,9 +533,9 @@ def expand(spec: Spec) -> list[dict]:
     draws = {j: (spec.draw(seeds[j]) if j is not None else {}) for j in samples}
     tasks, seen = [], set()
     for pcombo in itertools.product(*(range(len(a.values)) for a in plant_axes)):
-        grid_plant = {a.name: a.values[i] for a, i in zip(plant_axes, pcombo)}
+        grid_plant = {a.name: a.values[i] for a, i in zip(plant_axes, pcombo, strict=True)}
         for combo, (sets, sc) in variants.items():
-            levels = {a.name: a.values[i] for a, i in zip(scen_axes, combo)}
+            levels = {a.name: a.values[i] for a, i in zip(scen_axes, combo, strict=True)}
             for j in samples:
                 plant = {**spec.fixed, **grid_plant, **draws[j]}
                 plant = {n: plant[n] for n in spec.plant_names}
