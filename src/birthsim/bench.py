@@ -581,7 +581,8 @@ def _user_process_memory(controller: str) -> tuple[int, int]:
 
 def _pairs(a, b):
     """Within-round ratios a[i] / b[i] (over the rounds both timed)."""
-    return [x / y for x, y in zip(a, b, strict=True)]
+    # a has one entry per round that timed both paths (the first rounds), b one per round: pair the first ones
+    return [x / y for x, y in zip(a, b, strict=False)]
 
 
 def _paths(ctx: _Context, S: dict, drv: dict, numpy_res: dict) -> dict:
