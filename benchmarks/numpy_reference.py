@@ -208,7 +208,7 @@ def plant_rhs(x, qm, F_cart, P):
 
 def gains(y_d1, y_d2, sched, P):
     """C1, C2, C5, C6 of eq. (63), with K_cl1, K_cl2 from eq. (67), at the reference position."""
-    K_x, K_y, B1, B2 = sched
+    K_x, K_y, B1, B2 = sched[0], sched[1], sched[2], sched[3]      # the paper's schedule; a 5th K_clxy unused
     th1, _, c5, dth1 = _triangle(y_d1, P)
     r2 = y_d2 + P.k2
     J00, J10 = r2 * math.cos(th1) * dth1, r2 * math.sin(th1) * dth1      # d(x_c, y_c)/dy1
@@ -312,7 +312,7 @@ def simulate(x0, ref, sched, fext, p_plant, p_ctl, dt_control=1e-3, dt_plant=1e-
              rtol=1e-6, atol=None, valves: ValveMap | None = None, xi0=None) -> Run:
     """Closed loop over len(ref) control periods from plant state x0 and integrators xi0 (default 0).
 
-    ref (n, 12), sched (n, 4), fext (n, 2): one row per control period, as the generated
+    ref (n, 12), sched (n, 5), fext (n, 2): one row per control period, as the generated
     simulator takes them (``birthsim.sim.prepare``).  ``rtol``, ``atol`` are solve_ivp's
     (RK45 only); the default atol is 1e-6 of each state's scale.
     """

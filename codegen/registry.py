@@ -228,9 +228,9 @@ def _gain_tuning(c):
 
 
 def _cartesian_tuning(c):
-    q, K, B = _sym("q", 2), _sym("K_cart", 2), _sym("B_cl", 2)
-    Kcl, margins = tuning.cartesian_feasibility(q, K, B, c.P)
-    return c.fn("cartesian_tuning", {"q": q, "K_cart": K, "B_cl": B},
+    q, K, B, Kxy = _sym("q", 2), _sym("K_cart", 2), _sym("B_cl", 2), _sym("K_clxy", 1)
+    Kcl, margins = tuning.cartesian_feasibility(q, K, B, Kxy, c.P)
+    return c.fn("cartesian_tuning", {"q": q, "K_cart": K, "B_cl": B, "K_clxy": Kxy},
                 {"K_cl1": Kcl[0], "K_cl2": Kcl[1], "margins": margins})
 
 

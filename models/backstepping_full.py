@@ -53,9 +53,8 @@ the schedule's joint dampings (the paper's B_cl1, B_cl2 of eq. 62) carried to th
 effector by the congruence at the reference, so that one schedule means the same physical
 damping for every controller near the reference pose, while the damping force is a
 Cartesian viscous force (passive, and (b) holds for any positive definite B_cart).  The
-stiffness is Cartesian by construction: ``K_cart = diag(K_clx, K_cly)``; the law takes the
-matrix, so a symmetric positive definite K_cart with off-diagonal terms is a change of
-the schedule layout only.
+stiffness is Cartesian by construction: ``K_cart = [[K_clx, K_clxy], [K_clxy, K_cly]]``,
+any symmetric positive definite matrix (the paper's diagonal one with K_clxy = 0).
 """
 from __future__ import annotations
 
@@ -78,8 +77,9 @@ def cartesian_reference(ref, P: ParamView):
 
 
 def stiffness_matrix(sched):
-    """K_cart (2x2, N/m) of the schedule: diag(K_clx, K_cly)."""
-    return ca.diag(sched[_S["K_cart"]])
+    """K_cart (2x2, N/m) of the schedule: [[K_clx, K_clxy], [K_clxy, K_cly]] (symmetric)."""
+    Kx, Ky, Kxy = (sched[_S[n]] for n in ("K_clx", "K_cly", "K_clxy"))
+    return ca.blockcat([[Kx, Kxy], [Kxy, Ky]])
 
 
 def damping_matrix(ref, sched, P: ParamView):

@@ -40,6 +40,9 @@ class Controller:
     k_pneu : str
         The generated function (inputs q, P) giving the pneumatic stiffness this law tracks
         (eq. 15, or eq. 15 on the effective lengths with dead volumes).
+    full_stiffness : bool
+        Whether the law renders a full symmetric K_cart (the schedule's K_clxy); the
+        paper's designs render diag(K_clx, K_cly) through eq. (67) and refuse K_clxy != 0.
     """
 
     name: str
@@ -52,6 +55,7 @@ class Controller:
     tuning: str = "gain_tuning"
     margins: str = "tuning_margins"
     k_pneu: str = "k_pneu"
+    full_stiffness: bool = False
 
 
 CONTROLLERS: tuple[Controller, ...] = (
@@ -61,7 +65,7 @@ CONTROLLERS: tuple[Controller, ...] = (
                "paper section 7, Fig. 7 (not in the text: the design is stated in models/controllers.py)"),
     Controller("backstepping_full", "backstepping_full", "full-model backstepping (Cartesian stiffness)", "bsf",
                "tab:green", "-.", "derived here on the full model (models/backstepping_full.py)",
-               tuning="cartesian_tuning", margins="full_tuning_margins", k_pneu="k_pneu_full"),
+               tuning="cartesian_tuning", margins="full_tuning_margins", k_pneu="k_pneu_full", full_stiffness=True),
 )
 
 NAMES: tuple[str, ...] = tuple(c.name for c in CONTROLLERS)

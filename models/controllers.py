@@ -186,7 +186,7 @@ def backstepping_full(table: valve.ValveTable, meas, ref, sched, xi, P: ParamVie
     z, u_AT = laws(X, ref, sched, xi, cmf.coulomb_direction(X, P), p)
     q_req, U, q_sat = valve_stage(table, meas, cmf.chamber_flows(meas, u_AT, P))
     q_d = ca.vertcat(ref[_R["y_d1"]], ref[_R["y_d2"]])
-    K_cl = ca.vertcat(*tuning.joint_stiffness(q_d, sched[_S["K_cart"]], P))
+    K_cl = ca.vertcat(*tuning.joint_stiffness(q_d, sched[_S["K_cart"]], P, sched[_S["K_clxy"]]))
     xi_dot = ca.vertcat(z[layout.Z["z3"]], z[layout.Z["z7"]])
     return dict(U=U, xi_dot=xi_dot, z=z, u_AT=u_AT, q_req=q_req, q_sat=q_sat,
                 gains=ca.vertcat(ca.SX.zeros(4), K_cl))

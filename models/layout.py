@@ -175,9 +175,10 @@ REF = Layout(
     {"cyl1": ("y_d1", "v_d1", "a_d1", "j_d1"), "cyl2": ("y_d2", "v_d2", "a_d2", "j_d2"),
      "kpneu1": ("K_pneud1", "dK_pneud1"), "kpneu2": ("K_pneud2", "dK_pneud2")},
     "joint references with their derivatives (eq. 22) and pneumatic stiffness references (section 5)")
-SCHED = Layout("sched", _E("K_clx N/m; K_cly N/m; B_cl1 N*s/m; B_cl2 N*s/m"),
+SCHED = Layout("sched", _E("K_clx N/m; K_cly N/m; B_cl1 N*s/m; B_cl2 N*s/m; K_clxy N/m"),
                {"K_cart": ("K_clx", "K_cly"), "B_cl": ("B_cl1", "B_cl2")},
-               "closed-loop stiffness (Cartesian, eq. 67) and joint damping (eq. 62) schedule")
+               "closed-loop stiffness (Cartesian, eq. 67: the diagonal K_clx, K_cly and the off-diagonal K_clxy, "
+               "which only a controller with a full Cartesian stiffness renders) and joint damping (eq. 62)")
 XI = Layout("xi", _E("xi1 N*s; xi2 N*s"), doc="controller integrator states: int z3 dt (31), int z7 dt (47)")
 Z = Layout("z", _E("z1 m; z2 m/s; z3 N; z4 N/m; z5 m; z6 m/s; z7 N; z8 N/m"),
            doc="tracking errors: backstepping eqs. 23-50; impedance the same kinds (position, velocity, force, "
@@ -236,7 +237,7 @@ _MARGINS = {
     "full_tuning_margins": ("feasibility margins of the full-model controller's tuning "
                             "(tuning.cartesian_feasibility), >= 0 when feasible", (
         ("K_clx", "N/m", "K_clx > 0  (K_cart positive definite)"),
-        ("det_K", "N^2/m^2", "K_clx K_cly > 0  (K_cart positive definite)"),
+        ("det_K", "N^2/m^2", "K_clx K_cly - K_clxy^2 > 0  (K_cart positive definite)"),
         ("B_cl1", "N*s/m", "B_cl1 > 0  (Cartesian damping positive definite)"),
         ("B_cl2", "N*s/m", "B_cl2 > 0  (Cartesian damping positive definite)"),
         ("bandwidth", "1/s",

@@ -21,10 +21,15 @@ from ._sym import ParamView
 MARGIN_NAMES = layout.TUNING_MARGIN_NAMES
 
 
-def joint_stiffness(q, K_cart, P: ParamView):
-    """K_cl1, K_cl2 from K_clx, K_cly, eq. (67): the diagonal of J^T diag(K) J."""
+def joint_stiffness(q, K_cart, P: ParamView, K_xy=None):
+    """K_cl1, K_cl2 from K_clx, K_cly, eq. (67): the diagonal of J^T diag(K) J.
+
+    With ``K_xy`` (the off-diagonal K_clxy of a full symmetric K_cart, not in the paper)
+    the diagonal of J^T K_cart J.
+    """
     J = kin.jacobian(q, P)
-    Kj = J.T @ ca.diag(K_cart) @ J
+    Kc = ca.diag(K_cart) if K_xy is None else ca.blockcat([[K_cart[0], K_xy], [K_xy, K_cart[1]]])
+    Kj = J.T @ Kc @ J
     return Kj[0, 0], Kj[1, 1]
 
 
@@ -55,7 +60,7 @@ def closed_loop_from_gains(q, C, P: ParamView):
             ca.vertcat(m1 * (C5 + C6), P.M * (C1 + C2)))
 
 
-def cartesian_feasibility(q, K_cart, B_cl, P: ParamView):
+def cartesian_feasibility(q, K_cart, B_cl, K_xy, P: ParamView):
     """The full-model controller's tuning: joint stiffnesses diag(J^T K J) at q (eq. 67) and its margins.
 
     The full-model controller (:mod:`backstepping_full`) renders K_cart and
@@ -65,9 +70,10 @@ def cartesian_feasibility(q, K_cart, B_cl, P: ParamView):
     min(C3, C7) / ctl_full_bw_ratio, so that the force loop (whose error decays at C3,
     C7) stays faster than the closed-loop mechanics it serves.
     """
-    K1, K2 = joint_stiffness(q, K_cart, P)
-    k_max = ca.fmax(K_cart[0], K_cart[1])                 # lambda_max of diag(K_clx, K_cly)
+    K1, K2 = joint_stiffness(q, K_cart, P, K_xy)
+    Kx, Ky = K_cart[0], K_cart[1]
+    k_max = (Kx + Ky) / 2 + ca.sqrt(((Kx - Ky) / 2) ** 2 + K_xy**2)    # lambda_max of [[Kx, Kxy], [Kxy, Ky]]
     omega = ca.sqrt(ca.fmax(k_max, 0) / P.M)
-    margins = ca.vertcat(K_cart[0], K_cart[0] * K_cart[1], B_cl[0], B_cl[1],
+    margins = ca.vertcat(Kx, Kx * Ky - K_xy**2, B_cl[0], B_cl[1],
                          ca.fmin(P.C3, P.C7) / P.ctl_full_bw_ratio - omega)
     return ca.vertcat(K1, K2), margins

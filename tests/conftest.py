@@ -196,9 +196,13 @@ class Sampler:
         return C
 
     def sched(self, q_d) -> np.ndarray:
-        """(K_clx, K_cly, B_cl1, B_cl2), feasible at the reference position q_d."""
+        """(K_clx, K_cly, B_cl1, B_cl2, K_clxy), feasible at the reference position q_d.
+
+        K_clxy up to 0.3 sqrt(K_clx K_cly), so K_cart stays positive definite; the paper's
+        laws do not read it, the full-model controller renders it.
+        """
         K = self.K_cart()
-        return np.concatenate([K, self.B_cl(q_d, K)])
+        return np.concatenate([K, self.B_cl(q_d, K), [self.u(-0.3, 0.3) * np.sqrt(K[0] * K[1])]])
 
     # --- by manifest input name ------------------------------------------------------
     def input(self, name: str, ctx: dict) -> np.ndarray:
@@ -226,6 +230,7 @@ class Sampler:
             "meas": self.meas,
             "K_cart": self.K_cart,
             "B_cl": lambda: self.B_cl(ctx["q"], ctx["K_cart"]),
+            "K_clxy": lambda: self.u(-0.3, 0.3) * np.sqrt(ctx["K_cart"][0] * ctx["K_cart"][1]),
             "pos_jet": self.pos_jet,
             "p": lambda: self.p,
         }

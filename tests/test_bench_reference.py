@@ -113,7 +113,7 @@ def test_pieces_match_generated(lib, nr, valves, rng):
         yd = x[:2] + rng.uniform(-0.01, 0.01, 2)
         ref = np.r_[yd[0], rng.normal(0, 0.05, 3), yd[1], rng.normal(0, 0.05, 3),
                     rng.uniform(4000, 8000), rng.normal(0, 500), rng.uniform(2000, 4000), rng.normal(0, 500)]
-        sched = np.r_[rng.uniform(1500, 3000, 2), 300.0, 600.0]
+        sched = np.r_[rng.uniform(1500, 3000, 2), 300.0, 600.0, 0.0]       # layout sched, K_clxy = 0
         xi = rng.normal(0, 1e-2, 2)
         out = lib.backstepping(meas=x[:8], ref=ref, sched=sched, xi=xi, p=p)
         U, xi_dot, z = ctl(x[:8], ref, sched, xi)

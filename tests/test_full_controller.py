@@ -150,3 +150,55 @@ def test_infeasible_cartesian_request_is_refused_by_name(lib):
                                        "schedule.B_cl2=[2000.0, 500.0, 500.0, 1000.0, 1000.0, 1000.0]"])
     with pytest.raises(InfeasibleGainsError, match="backstepping_full.*sqrt\\(lambda_max\\(K_cart\\)/M\\)"):
         sim.prepare(lib, sc, sc.p_ctl(), ["backstepping_full"])
+
+
+# A full symmetric positive definite K_cart: anisotropic, coupled (eigenvalues 1219 and 3281 N/m).
+K_FULL = {"K_clx": 2000.0, "K_cly": 2500.0, "K_clxy": 1000.0}
+
+
+def _full_stiffness_scenario(tmp_path, extra=()):
+    """The disturbance scenario with a constant schedule of K_FULL (a scenario file, as a user writes one)."""
+    import re
+    text = (scenario.SCENARIO_DIR / "disturbance.toml").read_text()
+    block = ('[schedule]\ntype = "constant"\n' + "".join(f"{k} = {v}\n" for k, v in K_FULL.items())
+             + "B_cl1 = 250.0\nB_cl2 = 500.0\n\n")
+    text = re.sub(r"\[schedule\].*?(?=\n\[force\])", block, text, flags=re.S)
+    path = tmp_path / "full_stiffness.toml"
+    path.write_text(text)
+    return scenario.load(path, ["duration=10", *extra])
+
+
+def test_deflection_law_with_a_full_stiffness_matrix(lib, tmp_path):
+    """K_cart with off-diagonal terms: the plant deflects by K_cart^-1 F, coupling the axes.
+
+    Under F_x alone the deflection has a y part K_cart^-1[1, 0] F_x (here 40 % of the x part,
+    K_clxy / K_cly); the same 0.5 % tolerance as the diagonal law.
+    """
+    sc = _full_stiffness_scenario(tmp_path, ["force.F_x=-30.0", "force.F_y=30.0"])
+    res = sim.simulate(lib, sc, "backstepping_full", progress=False)
+    K = np.array([[K_FULL["K_clx"], K_FULL["K_clxy"]], [K_FULL["K_clxy"], K_FULL["K_cly"]]])
+    for e in metrics.stiffness(res):
+        want = np.linalg.solve(K, [e["F_x"], e["F_y"]])
+        got = 1e-3 * np.array([e["dx_mm"], e["dy_mm"]])
+        assert np.linalg.norm(got - want) <= DEFLECTION_TOL * np.linalg.norm(want), e
+        if e["direction"] == "x":
+            assert abs(got[1]) > 0.3 * abs(got[0])          # the coupling shows: y moves under F_x alone
+
+
+@pytest.mark.parametrize("controller", ["backstepping", "impedance"])
+def test_the_paper_designs_refuse_an_off_diagonal_stiffness(lib, controller, tmp_path):
+    """Eq. (67) takes diag(K_clx, K_cly): K_clxy != 0 is refused by name for the paper's designs."""
+    from birthsim import tuning
+    from birthsim.errors import InfeasibleGainsError
+    sc = _full_stiffness_scenario(tmp_path)
+    with pytest.raises(InfeasibleGainsError, match=f"K_clxy = 1000 N/m, but the {controller} controller"):
+        sim.prepare(lib, sc, sc.p_ctl(), [controller])
+    sim.prepare(lib, sc, sc.p_ctl(), ["backstepping_full"])
+    sched = L.SCHED.pack({**K_FULL, "B_cl1": 250.0, "B_cl2": 500.0})
+    q = lib.ikm(pos=(0.35, -0.005))
+    with pytest.raises(InfeasibleGainsError, match="bound: K_clxy = 0"):
+        tuning.check(lib, q, sched, controller=controller)
+    tuning.check(lib, q, sched, controller="backstepping_full")
+    sched[L.SCHED["K_clxy"]] = 3000.0                            # det K_cart < 0: not positive definite
+    with pytest.raises(InfeasibleGainsError, match=r"K_clx K_cly - K_clxy\^2 > 0"):
+        tuning.check(lib, q, sched, controller="backstepping_full")

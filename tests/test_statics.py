@@ -13,7 +13,7 @@ from conftest import assert_close
 
 REF_POS = (0.350, -0.005)         # section 7.2's constant reference (scenarios/disturbance.toml)
 K_PNEUD = (6000.0, 3000.0)        # section 7.2's K_pneud1, K_pneud2 (N/m); no static role
-SCHED = (1500.0, 1500.0, 250.0, 500.0)
+SCHED = (1500.0, 1500.0, 250.0, 500.0, 0.0)     # layout sched: K_clx, K_cly, B_cl1, B_cl2, K_clxy
 # Rest poses drawn within +/- 40 mm of the reference joints: the loaded poses of Table 4
 # are within 31 mm (y2) and 25 mm (y1) of it at 50 N and 1500 N/m.
 POSE_SPREAD_M = 0.04
@@ -41,8 +41,8 @@ def test_static_law_is_the_compiled_controller_at_rest(lib, rng, controller):
     """
     p = params.defaults()
     q_d = lib.ikm(pos=REF_POS)
-    law = statics.StaticLaw(lib, controller, q_d, np.array(SCHED[:2]), np.array(SCHED[2:]), p, p)
-    g = lib.gain_tuning(q=q_d, K_cart=SCHED[:2], B_cl=SCHED[2:])
+    law = statics.StaticLaw(lib, controller, q_d, np.array(SCHED[:2]), np.array(SCHED[2:4]), p, p)
+    g = lib.gain_tuning(q=q_d, K_cart=SCHED[:2], B_cl=SCHED[2:4])
     C = np.array([g.C1, g.C2, g.C5, g.C6])
     ref = _rest_ref(q_d)
     for _ in range(20):
@@ -129,7 +129,7 @@ def test_diagonal_plateau_mechanism(lib):
     """
     K, F = (1500.0, 1500.0), (-50.0, 50.0)
     eq = {c: statics.equilibrium(lib, c, REF_POS, F, K) for c in statics.CONTROLLERS}
-    at_loaded = lambda e: lib.gain_tuning(q=e.q, K_cart=K, B_cl=SCHED[2:]).K_cl1
+    at_loaded = lambda e: lib.gain_tuning(q=e.q, K_cart=K, B_cl=SCHED[2:4]).K_cl1
     assert abs(eq["backstepping"].K_joint[0] / at_loaded(eq["backstepping"]) - 1) < 0.01
     assert eq["impedance"].K_joint[0] == pytest.approx(at_loaded(eq["impedance"]), rel=1e-12)
     assert 1.15 < eq["impedance_at_reference"].K_joint[0] / at_loaded(eq["impedance_at_reference"]) < 1.20

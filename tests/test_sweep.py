@@ -269,7 +269,8 @@ BAD = [
      "missing key 'samples'"),
     ("[sweep]\nname='x'\nscenario='disturbance'\nsamples=3\n", "sweep.samples = 3"),
     ("[sweep]\nname='x'\nscenario='disturbance'\n[grid.K]\nset=['schedule.K_cll']\nvalues=[1.0]\n",
-     "grid.K.set: unknown key 'K_cll' in [schedule] (type = 'periods'); known: B_cl1, B_cl2, K_cl, period, type"),
+     "grid.K.set: unknown key 'K_cll' in [schedule] (type = 'periods'); "
+     "known: B_cl1, B_cl2, K_cl, K_clxy, period, type"),
     ("[sweep]\nname='x'\nscenario='disturbance'\n[grid.K]\nset=['schedule.K_cl']\nvaluez=[1.0]\n",
      "unknown key 'valuez' in [grid.K]; known: linspace, set, values"),
     ("[sweep]\nname='x'\nscenario='disturbance'\n[grid.C]\nset=['ctl_params.C33']\nvalues=[1.0]\n",

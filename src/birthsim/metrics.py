@@ -77,7 +77,7 @@ def expected_positions(lib, res: Result):
     """Eq. (68): joint and Cartesian positions expected from the set stiffnesses.
 
     y_iexp = y_di + F_ei / K_cli with F_e = J^T (F_ex, F_ey) (eq. 66) at the reference,
-    x_cexp = x_cd + F_ex / K_clx, y_cexp = y_cd + F_ey / K_cly.
+    x_cexp = x_cd + F_ex / K_clx, y_cexp = y_cd + F_ey / K_cly (K_cart^-1 F for a full K_cart).
     """
     p = res.scenario.p_ctl()
     n = res.n
@@ -89,5 +89,7 @@ def expected_positions(lib, res: Result):
     K_cl = L.GAINS.take(res.cols("gains"), "K_cl")
     y_exp = q_d + Fe / K_cl
     sched = res.inputs.sched[:n]
-    c_exp = res.inputs.jet[:n, :, 0] + F / L.SCHED.take(sched, "K_cart")
+    Kx, Ky, Kxy = (L.SCHED.take(sched, k) for k in ("K_clx", "K_cly", "K_clxy"))
+    K_cart = np.stack([np.stack([Kx, Kxy], -1), np.stack([Kxy, Ky], -1)], -2)     # (n, 2, 2), symmetric
+    c_exp = res.inputs.jet[:n, :, 0] + np.linalg.solve(K_cart, F[..., None])[..., 0]
     return y_exp, c_exp

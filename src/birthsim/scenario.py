@@ -188,6 +188,9 @@ class ConstantSchedule(_Table):
     K_cly: float = setting(1500.0, "N/m", (0.0, K_CL_MAX), "Cartesian stiffness along y", "paper s7.2")
     B_cl1: float = setting(250.0, "N s/m", (0.0, B_CL_MAX), "damping, cylinder 1", "paper s7.2")
     B_cl2: float = setting(500.0, "N s/m", (0.0, B_CL_MAX), "damping, cylinder 2", "paper s7.2")
+    K_clxy: float = setting(0.0, "N/m", (-K_CL_MAX, K_CL_MAX),
+                            "off-diagonal Cartesian stiffness (a full symmetric K_cart; controllers with a full "
+                            "Cartesian stiffness only)", "own (the paper's K_cart is diagonal)")
 
 
 @dataclass(frozen=True)
@@ -202,11 +205,17 @@ class PeriodSchedule(_Table):
                                        "paper s7.2, NOTES 5", min_length=1)
     B_cl2: tuple[float, ...] = setting([500.0] * 3 + [1000.0] * 3, "N s/m", (0.0, B_CL_MAX), "B_cl2 per period",
                                        "paper s7.2, NOTES 5", min_length=1)
+    K_clxy: tuple[float, ...] = setting([], "N/m", (-K_CL_MAX, K_CL_MAX),
+                                        "off-diagonal Cartesian stiffness per period (empty: 0)",
+                                        "own (the paper's K_cart is diagonal)")
 
     def validate(self):
         if not len(self.K_cl) == len(self.B_cl1) == len(self.B_cl2):
             raise Invalid(f"{{0}}, {{1}}, {{2}} must have one entry per period: got {len(self.K_cl)}, "
                           f"{len(self.B_cl1)}, {len(self.B_cl2)}", "K_cl", "B_cl1", "B_cl2")
+        if self.K_clxy and len(self.K_clxy) != len(self.K_cl):
+            raise Invalid(f"{{0}} must be empty or have one entry per period: got {len(self.K_clxy)}, "
+                          f"expected {len(self.K_cl)}", "K_clxy")
 
 
 # --------------------------------------------------------------------------- [force]

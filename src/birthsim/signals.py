@@ -9,6 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from birthsim_models import layout as L
+
 from .scenario import Scenario
 
 
@@ -26,6 +28,7 @@ class Plateau:
     K_set_y: float
     B_cl1: float
     B_cl2: float
+    K_set_xy: float = 0.0   # off-diagonal of K_cart (N/m)
 
 
 def cartesian_jet(sc: Scenario, t: np.ndarray) -> np.ndarray:
@@ -76,19 +79,17 @@ def kpneu_reference(sc: Scenario, t: np.ndarray):
 
 
 def schedule(sc: Scenario, t: np.ndarray) -> np.ndarray:
-    """(n, 4): K_clx, K_cly, B_cl1, B_cl2 at each control instant."""
+    """(n, layout sched): K_clx, K_cly, B_cl1, B_cl2, K_clxy at each control instant."""
     s = sc.schedule
-    out = np.zeros((t.size, 4))
+    ones = np.ones(t.size)
     if s.type == "constant":
-        out[:] = [s.K_clx, s.K_cly, s.B_cl1, s.B_cl2]
-        return out
+        return L.SCHED.pack({n: getattr(s, n) * ones for n in L.SCHED.names})
     # one entry per period (equal lengths: scenario.PeriodSchedule); the last one holds
     idx = np.minimum((t // s.period).astype(int), len(s.K_cl) - 1)
-    K = np.asarray(s.K_cl, float)
-    out[:, 0] = out[:, 1] = K[idx]
-    out[:, 2] = np.asarray(s.B_cl1, float)[idx]
-    out[:, 3] = np.asarray(s.B_cl2, float)[idx]
-    return out
+    K = np.asarray(s.K_cl, float)[idx]
+    K_xy = np.asarray(s.K_clxy, float)[idx] if s.K_clxy else 0.0 * ones
+    return L.SCHED.pack({"K_clx": K, "K_cly": K, "B_cl1": np.asarray(s.B_cl1, float)[idx],
+                         "B_cl2": np.asarray(s.B_cl2, float)[idx], "K_clxy": K_xy})
 
 
 def _ramp(t, t_on, t_off, ramp):
@@ -127,6 +128,6 @@ def force(sc: Scenario, t: np.ndarray):
             i = min(int(np.searchsorted(t, t_start)), t.size - 1)
             plateaus.append(Plateau(k, direction, t0 + on + f.ramp, t_start, t_end,
                                     f.F_x if "x" in direction else 0.0, f.F_y if "y" in direction else 0.0,
-                                    *sched[i]))
+                                    *(sched[i, L.SCHED[n]] for n in ("K_clx", "K_cly", "B_cl1", "B_cl2", "K_clxy"))))
             k += 1
     return F, plateaus

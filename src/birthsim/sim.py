@@ -96,15 +96,24 @@ def check_schedule(lib: Library, sc: Scenario, t, q_d, sched, controller: str, p
     entry = controller_table.lookup(controller)
     lay = getattr(L, entry.margins.upper())
     names = [e.doc for e in lay.elements]
-    g = getattr(lib, entry.tuning).batch(q=q_d, K_cart=L.SCHED.take(sched, "K_cart"),
-                                         B_cl=L.SCHED.take(sched, "B_cl"), p=p_ctl)
+    s = sc.schedule
+    period = lambda k: f"period {int(t[k] // s.period) + 1} of the schedule, " if s.type == "periods" else ""  # noqa
+    K_xy = L.SCHED.take(sched, "K_clxy")
+    if not entry.full_stiffness and np.any(K_xy != 0):
+        k = int(np.flatnonzero(K_xy != 0)[0])
+        raise InfeasibleGainsError(
+            f"{sc.source}: {period(k)}schedule at t = {t[k]:.3f} s: K_clxy = {K_xy[k]:g} N/m, but the {controller} "
+            f"controller renders diag(K_clx, K_cly) through eq. (67) (bound: K_clxy = 0); a full Cartesian "
+            f"stiffness needs " + ", ".join(c.name for c in controller_table.CONTROLLERS if c.full_stiffness))
+    fn = getattr(lib, entry.tuning)
+    kw = {"K_clxy": K_xy} if "K_clxy" in dict(fn.inputs) else {}
+    g = fn.batch(q=q_d, K_cart=L.SCHED.take(sched, "K_cart"), B_cl=L.SCHED.take(sched, "B_cl"), p=p_ctl, **kw)
     bad = ~(g.margins >= 0).all(axis=1)
     if not bad.any():
         return
     k = int(np.flatnonzero(bad)[0])
     i = int(np.flatnonzero(~(g.margins[k] >= 0))[0])
-    s = sc.schedule
-    where = f"period {int(t[k] // s.period) + 1} of the schedule, " if s.type == "periods" else ""
+    where = period(k)
     raise InfeasibleGainsError(
         f"{sc.source}: {where}schedule at t = {t[k]:.3f} s ("
         + ", ".join(f"{nm} = {v:g} {L.SCHED.unit(nm)}" for nm, v in zip(L.SCHED.names, sched[k], strict=True))

@@ -103,23 +103,29 @@ class Equilibrium:
 class StaticLaw:
     """The static force law of one controller: joint springs about q_d plus the gravity it compensates."""
 
-    def __init__(self, lib: Library, controller: str, q_d, K_cart, B_cl, p_ctl, p_plant):
+    def __init__(self, lib: Library, controller: str, q_d, K_cart, B_cl, p_ctl, p_plant, K_xy: float = 0.0):
         if controller not in CONTROLLERS:
             raise ValueError(f"controller {controller!r}; expected one of {CONTROLLERS}")
         self.lib, self.controller, self.q_d = lib, controller, q_d
         self.spring_kind, self.gravity_kind = MODELS[controller]
         self.K_cart, self.B_cl, self.p_ctl, self.p_plant = K_cart, B_cl, p_ctl, p_plant
+        if K_xy != 0.0 and MODELS[controller][0] != "cartesian":
+            raise ValueError(f"statics of {controller}: eq. (67) takes a diagonal K_cart, K_clxy = {K_xy:g} N/m")
         # eq. (63) at the reference (refused if eq. (64) is violated); only C1 C2 and
         # C5 C6 enter the statics, and they do not depend on B_cl where (64) holds
         if self.spring_kind == "cartesian":
             self.pos_d = np.asarray(lib.fkm(q=q_d, p=p_ctl), float)
+            self.K_matrix = np.array([[K_cart[0], K_xy], [K_xy, K_cart[1]]], float)
             return
         self.g_ref = tuning.gains(lib, q_d, K_cart, B_cl, p=p_ctl, what=f"statics of {controller}")
         self.C_ref = np.array([self.g_ref.C1, self.g_ref.C2, self.g_ref.C5, self.g_ref.C6], float)
 
     def springs(self, q) -> np.ndarray:
         """(K_1(q), K_2(q)): the joint stiffness the controller applies at position q (N/m)."""
-        if self.spring_kind in ("eq67_q", "cartesian"):         # eq. (67) at the measured q
+        if self.spring_kind == "cartesian":                     # diag(J^T K_cart J) at the measured q
+            J = np.asarray(self.lib.jacobian(q=q, p=self.p_ctl), float)
+            return np.diag(J.T @ self.K_matrix @ J).copy()
+        if self.spring_kind == "eq67_q":                        # eq. (67) at the measured q
             g = self.lib.gain_tuning(q=q, K_cart=self.K_cart, B_cl=self.B_cl, p=self.p_ctl)
             return np.array([g.K_cl1, g.K_cl2], float)
         if self.spring_kind == "eq67_qd":                       # eq. (67) at q_d
@@ -151,7 +157,7 @@ class StaticLaw:
         if self.spring_kind == "cartesian":
             J = np.asarray(self.lib.jacobian(q=q, p=self.p_ctl), float)
             e = np.asarray(self.lib.fkm(q=q, p=self.p_ctl), float) - self.pos_d
-            return self.model_gravity(q) - J.T @ (np.diag(self.K_cart) @ e)
+            return self.model_gravity(q) - J.T @ (self.K_matrix @ e)
         return self.model_gravity(q) - self.springs(q) * (q - self.q_d)
 
     def residual(self, q, F) -> np.ndarray:
@@ -171,7 +177,7 @@ class StaticLaw:
 
 
 def equilibrium(lib: Library, controller: str, pos_ref, F, K_cart, B_cl=(250.0, 500.0),
-                p_ctl=None, p_plant=None) -> Equilibrium:
+                p_ctl=None, p_plant=None, K_xy: float = 0.0) -> Equilibrium:
     """The static equilibrium of ``controller`` at reference ``pos_ref`` = (x_cd, y_cd) (m)
     under the Cartesian force ``F`` = (F_ex, F_ey) (N) with the schedule ``K_cart`` =
     (K_clx, K_cly) (N/m).
@@ -189,7 +195,7 @@ def equilibrium(lib: Library, controller: str, pos_ref, F, K_cart, B_cl=(250.0, 
     K_cart = np.asarray(K_cart, float).reshape(2)
     B_cl = np.asarray(B_cl, float).reshape(2)
     q_d = np.asarray(lib.ikm(pos=pos_ref, p=p_ctl), float)
-    m = StaticLaw(lib, controller, q_d, K_cart, B_cl, p_ctl, p_plant)
+    m = StaticLaw(lib, controller, q_d, K_cart, B_cl, p_ctl, p_plant, K_xy)
     q_rest = m.solve(np.zeros(2), q_d)
     # first guess: the joint springs at the reference under J(q_d)^T F (eq. 68)
     J_d = np.asarray(lib.jacobian(q=q_d, p=p_plant), float)
@@ -217,7 +223,7 @@ def scenario_plateaus(lib: Library, sc, controller: str) -> list[dict]:
     out = []
     for pl in plateaus:
         eq = equilibrium(lib, controller, (ref.x, ref.y), (pl.F_x, pl.F_y), (pl.K_set_x, pl.K_set_y),
-                         (pl.B_cl1, pl.B_cl2), p_ctl=sc.p_ctl(), p_plant=sc.p_plant())
+                         (pl.B_cl1, pl.B_cl2), p_ctl=sc.p_ctl(), p_plant=sc.p_plant(), K_xy=pl.K_set_xy)
         out.append({"index": pl.index, "direction": pl.direction, "K_set_x": pl.K_set_x, "K_set_y": pl.K_set_y,
                     "F_x": pl.F_x, "F_y": pl.F_y, "dx_mm": 1e3 * eq.d[0], "dy_mm": 1e3 * eq.d[1],
                     "K_meas_x": eq.K_meas(0), "K_meas_y": eq.K_meas(1),

@@ -1,8 +1,10 @@
-"""Closed-loop stiffness/damping requests checked against eq. (64) before use."""
+"""Closed-loop stiffness/damping requests checked before use: eq. (64), or each controller's own tuning."""
 from __future__ import annotations
 
 import numpy as np
 
+from birthsim_models import controller_table
+from birthsim_models import layout as L
 from birthsim_models.layout import TUNING_MARGIN_NAMES as MARGIN_NAMES
 
 from .errors import InfeasibleGainsError
@@ -32,4 +34,37 @@ def gains(lib, q, K_cart, B_cl, p=None, what="request"):
             f"{what}: {label} = {float(value):.6g} violates eq. (64): {MARGIN_NAMES[i]}; "
             f"bound {bound:.6g} (K_clx = {K_cart[0]:g}, K_cly = {K_cart[1]:g} N/m, "
             f"B_cl1 = {B_cl[0]:g}, B_cl2 = {B_cl[1]:g} N s/m at y = ({q[0]:.4f}, {q[1]:.4f}) m)")
+    return out
+
+
+def check(lib, q, sched, p=None, what="request", controller="backstepping"):
+    """Refuse a schedule vector (layout ``sched``) that ``controller``'s tuning cannot realise at q.
+
+    The paper's designs: eq. (64) through :func:`gains`, and K_clxy must be 0 (eq. 67 takes
+    a diagonal K_cart).  A controller with its own tuning (its table entry's ``tuning``
+    and ``margins``): those margins, the violated one named.  Returns the tuning's outputs.
+    """
+    entry = controller_table.lookup(controller)
+    sched = np.asarray(sched, float).reshape(L.SCHED.size)
+    if not np.all(np.isfinite(sched)):
+        raise InfeasibleGainsError(f"{what}: schedule {dict(zip(L.SCHED.names, sched.tolist(), strict=True))} "
+                                   f"is not finite")
+    K_xy = float(sched[L.SCHED["K_clxy"]])
+    if not entry.full_stiffness:
+        if K_xy != 0.0:
+            raise InfeasibleGainsError(f"{what}: K_clxy = {K_xy:g} N/m, but the {controller} controller renders "
+                                       f"diag(K_clx, K_cly) through eq. (67) (bound: K_clxy = 0)")
+        return gains(lib, q, sched[L.SCHED["K_cart"]], sched[L.SCHED["B_cl"]], p, what)
+    kw = {} if p is None else {"p": p}
+    out = getattr(lib, entry.tuning)(q=np.asarray(q, float).reshape(2), K_cart=sched[L.SCHED["K_cart"]],
+                                     B_cl=sched[L.SCHED["B_cl"]], K_clxy=K_xy, **kw)
+    m = np.asarray(out.margins)
+    if np.any(m < 0) or not np.all(np.isfinite(m)):
+        i = int(np.flatnonzero(~(m >= 0))[0])
+        lay = getattr(L, entry.margins.upper())
+        raise InfeasibleGainsError(
+            f"{what}: the {controller} controller refuses "
+            + ", ".join(f"{n} = {v:g} {L.SCHED.unit(n)}" for n, v in zip(L.SCHED.names, sched, strict=True))
+            + f" at y = ({q[0]:.4f}, {q[1]:.4f}) m: {lay.elements[i].doc} violated by "
+            f"{-m[i]:.4g} {lay.elements[i].unit}")
     return out

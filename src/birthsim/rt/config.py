@@ -227,6 +227,9 @@ class LoopConfig(_Table):
     K_cly: float = setting(1500.0, "N/m", (0.0, K_CL_MAX), "closed-loop stiffness along y", "[paper] s7.2")
     B_cl1: float = setting(250.0, "N s/m", (0.0, B_CL_MAX), "closed-loop damping, cylinder 1", "[paper] s7.2")
     B_cl2: float = setting(500.0, "N s/m", (0.0, B_CL_MAX), "closed-loop damping, cylinder 2", "[paper] s7.2")
+    K_clxy: float = setting(0.0, "N/m", (-K_CL_MAX, K_CL_MAX),
+                            "off-diagonal Cartesian stiffness (controllers with a full Cartesian stiffness only)",
+                            "own (the paper's K_cart is diagonal)")
     ref_speed: float = setting(0.05, "m/s", (1e-4, SPEED_MAX), "mean speed of a reference move",
                                "[own] slow, haptic use")
     ref_min_time: float = setting(0.5, "s", (0.0, 60.0), "shortest reference move (also the K_pneud ramp)", "[own]")

@@ -45,7 +45,7 @@ import numpy as np
 from birthsim_models import layout as L
 
 from ..errors import InfeasibleGainsError, WorkspaceError
-from ..tuning import gains as check_gains
+from ..tuning import check as check_gains
 from ..workspace import check_cartesian
 from . import protocol, ticklog
 from .command import CommandChannel
@@ -59,7 +59,7 @@ from .timing import GcPause, MonotonicClock, Stat, Ticker, VirtualClock, setup_r
 
 log = logging.getLogger("birthsim.loop")
 
-SCHED_KEYS = ("K_clx", "K_cly", "B_cl1", "B_cl2")
+SCHED_KEYS = L.SCHED.names
 REF_KEYS = ("x", "y", "K_pneud1", "K_pneud2", "duration")
 
 
@@ -75,11 +75,8 @@ def loop_columns():
           ("F_pneu1", "N"), ("F_pneu2", "N"), ("K_pneu1", "N/m"), ("K_pneu2", "N/m")]
     c += [("x_cd", "m"), ("y_cd", "m"), ("y_d1", "m"), ("y_d2", "m"), ("v_d1", "m/s"), ("v_d2", "m/s"),
           ("K_pneud1", "N/m"), ("K_pneud2", "N/m")]
-    c += [("K_clx", "N/m"), ("K_cly", "N/m"), ("B_cl1", "N s/m"), ("B_cl2", "N s/m")]
-    c += [(f"U_{n}", "V") for n in ("p1", "n1", "p2", "n2")]
-    c += [("xi1", "-"), ("xi2", "-")]
-    c += [(f"z{i}", "-") for i in range(1, 9)]
-    c += [("C1", "1/s"), ("C2", "1/s"), ("C5", "1/s"), ("C6", "1/s"), ("K_cl1", "N/m"), ("K_cl2", "N/m")]
+    for lay in (L.SCHED, L.VOLTAGES, L.XI, L.Z, L.GAINS):            # as the controller sees and returns them
+        c += [(e.name, e.unit) for e in lay.elements]
     return c
 
 
@@ -112,12 +109,12 @@ class ControlLoop:
         self.meta = meta or {}
         self.est = Estimator(lib, self.p, cfg.est_bandwidth_hz, cfg.est_v_max)
         self.sup = Supervisor(self.T, cfg.arm_after, cfg.auto_recover, log_event=self._event)
-        self.sched = np.array([cfg.K_clx, cfg.K_cly, cfg.B_cl1, cfg.B_cl2], float)
+        self.sched = L.SCHED.pack({n: getattr(cfg, n) for n in L.SCHED.names})
         target = np.array([cfg.x_cd, cfg.y_cd])
         self.target_K = np.array([cfg.K_pneud1, cfg.K_pneud2], float)
         # the starting request must be feasible: refuse to start otherwise (raises)
         q = check_cartesian(lib, target, self.p, what="reference")
-        check_gains(lib, q, self.sched[0:2], self.sched[2:4], self.p, what="schedule")
+        check_gains(lib, q, self.sched, self.p, what="schedule", controller=cfg.controller)
         self._check_K(self.target_K)
         self.ref = Reference(target, self.target_K)
         self.cmd = CommandChannel(command_port) if command_port is not None else None
@@ -156,7 +153,7 @@ class ControlLoop:
         """Workspace and eq. (64) at sampled points of a reference path; raises with the reason."""
         for pt in points:
             q = check_cartesian(self.lib, pt, self.p, what=what)
-            check_gains(self.lib, q, sched[0:2], sched[2:4], self.p, what=what)
+            check_gains(self.lib, q, sched, self.p, what=what, controller=self.cfg.controller)
 
     def _straight_move(self, start, end, what: str, duration: float = 0.0) -> float:
         """Check a straight reference move at 11 points along it; its duration.
@@ -690,7 +687,7 @@ class ControlLoop:
         if self._ref_cache is not None:
             ref, pos = self._ref_cache[1], self._ref_cache[2]
             put(row, "x_cd", pos)
-            put(row, "y_d1", (ref[0], ref[4], ref[1], ref[5], ref[8], ref[10]))
+            put(row, "y_d1", L.REF.take(ref, ("y_d1", "y_d2", "v_d1", "v_d2", "K_pneud1", "K_pneud2")))
         put(row, "K_clx", self.sched)
         put(row, "U_p1", U)
         put(row, "xi1", self.xi)
