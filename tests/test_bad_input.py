@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import birthsim
-import birthsim.tuning
+import birthsim.feasibility
 import birthsim.workspace
 from birthsim import run as run_cli, scenario, sweep as sweep_cli
 from birthsim.errors import InfeasibleGainsError, ScenarioError, WorkspaceError
@@ -232,7 +232,7 @@ def _m1_and_K(lib, q, K_cart):
 def test_infeasible_request_names_the_bound(lib, K_cart, B_cl, named, which):
     q = lib.ikm(pos=Q_DIST)
     with pytest.raises(InfeasibleGainsError) as exc:
-        birthsim.tuning.gains(lib, q, K_cart, B_cl)
+        birthsim.feasibility.gains(lib, q, K_cart, B_cl)
     msg = str(exc.value)
     assert named in msg and "eq. (64)" in msg, msg
     m1, K = _m1_and_K(lib, q, np.asarray(K_cart, float))
@@ -250,7 +250,7 @@ def test_second_condition_of_eq64(lib):
     out = lib.gain_tuning(q=q, K_cart=K_cart, B_cl=[300, 400])
     assert out.margins[1] < 0 and out.margins[0] > 0 and out.margins[2] > 0, out.margins
     with pytest.raises(InfeasibleGainsError, match=r"K_cl2 = [0-9.]+ violates eq\. \(64\)"):
-        birthsim.tuning.gains(lib, q, K_cart, [300, 400])
+        birthsim.feasibility.gains(lib, q, K_cart, [300, 400])
 
 
 @pytest.mark.parametrize("K_cart, B_cl, named", [([math.nan, 2000], [300, 400], "K_clx"),
@@ -259,11 +259,11 @@ def test_second_condition_of_eq64(lib):
                                                   ([2000, 2000], [300, -1], "B_cl2")])
 def test_non_finite_or_negative_request(lib, K_cart, B_cl, named):
     with pytest.raises(InfeasibleGainsError, match=named):
-        birthsim.tuning.gains(lib, lib.ikm(pos=Q_DIST), K_cart, B_cl)
+        birthsim.feasibility.gains(lib, lib.ikm(pos=Q_DIST), K_cart, B_cl)
 
 
 def test_feasible_request_passes(lib):
-    out = birthsim.tuning.gains(lib, lib.ikm(pos=Q_DIST), [2000, 2000], [300, 400])   # section 7.1 values
+    out = birthsim.feasibility.gains(lib, lib.ikm(pos=Q_DIST), [2000, 2000], [300, 400])   # section 7.1 values
     assert min(out.C1, out.C2, out.C5, out.C6) > 0
 
 

@@ -188,7 +188,7 @@ def test_deflection_law_with_a_full_stiffness_matrix(lib, tmp_path):
 @pytest.mark.parametrize("controller", ["backstepping", "impedance"])
 def test_the_paper_designs_refuse_an_off_diagonal_stiffness(lib, controller, tmp_path):
     """Eq. (67) takes diag(K_clx, K_cly): K_clxy != 0 is refused by name for the paper's designs."""
-    from birthsim import tuning
+    from birthsim import feasibility
     from birthsim.errors import InfeasibleGainsError
     sc = _full_stiffness_scenario(tmp_path)
     with pytest.raises(InfeasibleGainsError, match=f"K_clxy = 1000 N/m, but the {controller} controller"):
@@ -197,8 +197,8 @@ def test_the_paper_designs_refuse_an_off_diagonal_stiffness(lib, controller, tmp
     sched = L.SCHED.pack({**K_FULL, "B_cl1": 250.0, "B_cl2": 500.0})
     q = lib.ikm(pos=(0.35, -0.005))
     with pytest.raises(InfeasibleGainsError, match="bound: K_clxy = 0"):
-        tuning.check(lib, q, sched, controller=controller)
-    tuning.check(lib, q, sched, controller="backstepping_full")
+        feasibility.check(lib, q, sched, controller=controller)
+    feasibility.check(lib, q, sched, controller="backstepping_full")
     sched[L.SCHED["K_clxy"]] = 3000.0                            # det K_cart < 0: not positive definite
     with pytest.raises(InfeasibleGainsError, match=r"K_clx K_cly - K_clxy\^2 > 0"):
-        tuning.check(lib, q, sched, controller="backstepping_full")
+        feasibility.check(lib, q, sched, controller="backstepping_full")

@@ -12,7 +12,7 @@ import birthsim
 from birthsim.errors import InfeasibleGainsError, WorkspaceError
 from birthsim.rt import ticklog
 from birthsim.rt.config import LoopConfig, RigConfig, override
-from birthsim.rt.loop import ControlLoop
+from birthsim.rt.control_loop import ControlLoop
 from birthsim.rt.rig_io import SimRig
 from birthsim.rt.rigsim import ForceSchedule
 from birthsim.rt.timing import VirtualClock

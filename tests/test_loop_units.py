@@ -8,7 +8,7 @@ import pytest
 from birthsim.rt import protocol, ticklog
 from birthsim.rt.config import ConfigError, LoopConfig, PressureSensor, RigConfig, check_rig, override
 from birthsim.rt.estimator import AlphaBeta
-from birthsim.rt.reference import Reference, septic
+from birthsim.rt.moves import Reference, septic
 from birthsim.rt.rigsim import ForceError, ForceSchedule
 from birthsim.rt.safety import RUN, SAFE, WAIT, RigGuard, Supervisor
 from birthsim.rt.timing import Stat, Ticker, VirtualClock
@@ -238,7 +238,7 @@ def test_watchdog_bounds_themselves_are_accepted():
                                                              "(0, 0.1] s"),
 ], ids=lambda x: x[1] if isinstance(x, list) else None)
 def test_loop_cli_refuses_bad_settings_with_one_line(argv, message, capsys):
-    from birthsim.rt.loop import main
+    from birthsim.rt.control_loop import main
 
     assert main(argv + ["--command-port", "-1"]) == 2
     err = capsys.readouterr().err
@@ -252,7 +252,7 @@ def test_loop_cli_refuses_bad_settings_with_one_line(argv, message, capsys):
     (["--param", "tau_valve=1"], "error: --param: tau_valve = 1 s is outside [0, 0.1] s"),
 ], ids=lambda x: x[1] if isinstance(x, list) else None)
 def test_rig_cli_refuses_bad_settings_with_one_line(argv, message, capsys):
-    from birthsim.rt.rig import main
+    from birthsim.rt.rig_server import main
 
     assert main(argv) == 2
     err = capsys.readouterr().err
@@ -390,7 +390,7 @@ def test_refused_realtime_scheduling_falls_back_with_a_note(monkeypatch):
 
 def test_a_new_backend_is_one_registered_class():
     from birthsim.rt import rig_io
-    from birthsim.rt.loop import build_parser
+    from birthsim.rt.control_loop import build_parser
 
     @rig_io.register("fakeboard")
     class FakeBoard(rig_io.RigInterface):
@@ -420,7 +420,7 @@ def test_a_new_backend_is_one_registered_class():
 
 
 def test_cli_backend_flag_is_not_taken_for_backend_module(tmp_path):
-    from birthsim.rt.loop import main
+    from birthsim.rt.control_loop import main
 
     rc = main(["--backend", "sim", "--virtual-clock", "--duration", "0.2", "--command-port", "-1",
                "--log", str(tmp_path / "cli")])

@@ -18,7 +18,7 @@ import pytest
 from birthsim import scenario, settings
 from birthsim.rt import config
 from birthsim.settings import REQUIRED, Invalid, SettingError, param_table, setting, table, variant
-from birthsim.sweeps import spec as spec_mod
+from birthsim.batch import spec as spec_mod
 from birthsim_models import params
 
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from birthsim import scenario, sim, sweep as sweep_cli
-from birthsim.sweeps import engines, runner, spec as spec_mod, store, worker
-from birthsim.sweeps.spec import SweepError
+from birthsim.batch import engines, runner, spec as spec_mod, store, worker
+from birthsim.batch.spec import SweepError
 from birthsim_models import params
 
 REPO = Path(__file__).resolve().parents[1]

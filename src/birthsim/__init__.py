@@ -2,7 +2,7 @@
 
 ``birthsim.load()`` gives the generated functions (see :mod:`birthsim.loader`).
 """
-from . import errors, tuning, workspace
+from . import errors, feasibility, workspace
 from .loader import EvaluationError, Library, Outputs, StaleLibraryError, load
 
-__all__ = ["errors", "tuning", "workspace", "load", "Library", "Outputs", "StaleLibraryError", "EvaluationError"]
+__all__ = ["errors", "feasibility", "workspace", "load", "Library", "Outputs", "StaleLibraryError", "EvaluationError"]

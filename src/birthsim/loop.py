@@ -1,7 +1,7 @@
-"""``python -m birthsim.loop``: the real-time control loop (see :mod:`birthsim.rt.loop`)."""
+"""``python -m birthsim.loop``: the real-time control loop (see :mod:`birthsim.rt.control_loop`)."""
 import sys
 
-from .rt.loop import main
+from .rt.control_loop import main
 
 if __name__ == "__main__":
     sys.exit(main())

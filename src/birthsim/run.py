@@ -29,7 +29,7 @@ from pathlib import Path
 
 from birthsim_models import controller_table
 
-from . import logio, metrics, report, scenario as scenario_mod, sim
+from . import logio, metrics, paper_report, scenario as scenario_mod, sim
 from .errors import DivergenceError, InfeasibleGainsError, ParameterError, ScenarioError, WorkspaceError
 from .loader import StaleLibraryError, load
 from birthsim_codegen.provenance import REPO
@@ -123,17 +123,17 @@ def main(argv=None) -> int:
             logio.save(out / f"{sc.name}_{ctl}.npz", lib, r, mat=args.mat)
     summary = summarize(lib, {k: v for k, v in results.items() if v})
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-    text = "".join(report.tracking_table(summary["scenarios"][name], name, sc.settle) + "\n"
+    text = "".join(paper_report.tracking_table(summary["scenarios"][name], name, sc.settle) + "\n"
                    for name, sc in ((sc.name, sc) for sc in scenarios)
                    if name in summary["scenarios"] and not prepared[name].plateaus)
-    text += report.table4(summary) + "\n"
+    text += paper_report.table4(summary) + "\n"
     (out / "tables.txt").write_text(text)
     if not args.no_figures:
         for name, res in results.items():
             if not res:
                 continue
             first = next(iter(res.values()))
-            (report.figure9 if first.inputs.plateaus else report.figure8)(
+            (paper_report.figure9 if first.inputs.plateaus else paper_report.figure8)(
                 lib, res, out / f"fig{'9' if first.inputs.plateaus else '8'}_{name}.png")
     if not args.quiet:
         print(text)

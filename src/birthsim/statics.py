@@ -50,7 +50,7 @@ from scipy import optimize
 
 from birthsim_models import params as _params
 
-from . import tuning
+from . import feasibility
 from .loader import Library
 
 # controller -> (joint springs, gravity in the force reference):
@@ -117,7 +117,7 @@ class StaticLaw:
             self.pos_d = np.asarray(lib.fkm(q=q_d, p=p_ctl), float)
             self.K_matrix = np.array([[K_cart[0], K_xy], [K_xy, K_cart[1]]], float)
             return
-        self.g_ref = tuning.gains(lib, q_d, K_cart, B_cl, p=p_ctl, what=f"statics of {controller}")
+        self.g_ref = feasibility.gains(lib, q_d, K_cart, B_cl, p=p_ctl, what=f"statics of {controller}")
         self.C_ref = np.array([self.g_ref.C1, self.g_ref.C2, self.g_ref.C5, self.g_ref.C6], float)
 
     def springs(self, q) -> np.ndarray:

@@ -1,6 +1,6 @@
 """``python -m birthsim.sweep``: batch runs of a scenario over plant-parameter variations and controller grids.
 
-A sweep file (TOML, format in :mod:`birthsim.sweeps.spec`; examples in ``sweeps/``) names
+A sweep file (TOML, format in :mod:`birthsim.batch.spec`; examples in ``sweeps/``) names
 the scenario, the plant parameters to vary (grids, or distributions with a seed: they go
 into the plant only, the controller keeps its nominal model) and the controller settings
 to grid (schedule entries K_cl, B_cl1, B_cl2, ...).  Every run is simulated with the
@@ -38,8 +38,8 @@ from pathlib import Path
 from . import logio
 from .errors import InfeasibleGainsError, ParameterError, ScenarioError, WorkspaceError
 from .loader import StaleLibraryError
-from .sweeps import engines, runner, spec as spec_mod, store
-from .sweeps.spec import SweepError
+from .batch import engines, runner, spec as spec_mod, store
+from .batch.spec import SweepError
 
 
 def build_parser() -> argparse.ArgumentParser:

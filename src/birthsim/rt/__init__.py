@@ -8,12 +8,12 @@ module             its one job
 ``rig_io``         the rig interface and its backends (``udp``, ``sim``)
 ``rigsim``         the simulated rig: plant, spool lag, sensor models, forces
 ``estimator``      tracker pose + pressures -> the controller's ``meas``
-``reference``      C^3 reference moves (position and pneumatic stiffness)
+``moves``          C^3 reference moves (position and pneumatic stiffness)
 ``safety``         fault kinds, the loop's supervisor, the rig's guard
 ``command``        the loop's JSON command channel (live retuning)
 ``timing``         absolute-deadline ticks, overruns, RT setup, percentiles
-``loop``           the control loop (``python -m birthsim.loop``)
-``rig``            the rig process (``python -m birthsim.rig``)
+``control_loop``   the control loop (``python -m birthsim.loop``)
+``rig_server``     the rig process (``python -m birthsim.rig``)
 ``analysis``       plateau stiffness (eq. B.1) from a rig log
 ``ticklog``        the loop's and the rig's tick logs: writer, readers, .npz
 =================  ==============================================================

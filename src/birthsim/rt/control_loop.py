@@ -10,7 +10,7 @@ see :mod:`birthsim.rt.timing`):
    own fault flags; any fault sends the safe state in this tick;
 4. **estimate** (:mod:`birthsim.rt.estimator`): pistons from the tracker pose through
    the IKM, velocities by an alpha-beta tracker, F_pneu and K_pneu from the pressures;
-5. **control**: the reference move at this tick (:mod:`birthsim.rt.reference`) through
+5. **control**: the reference move at this tick (:mod:`birthsim.rt.moves`) through
    ``lib.joint_reference``, then one call of the generated controller
    (``lib.backstepping`` or ``lib.impedance``) through ctypes; voltages clamped to
    [u_min, u_max]; the integrators advanced ``xi += T xi_dot``;
@@ -45,13 +45,13 @@ import numpy as np
 from birthsim_models import layout as L
 
 from ..errors import InfeasibleGainsError, WorkspaceError
-from ..tuning import check as check_gains
+from ..feasibility import check as check_gains
 from ..workspace import check_cartesian
 from . import protocol, ticklog
 from .command import CommandChannel
 from .config import K_PNEUD_MAX, ConfigError, LoopConfig, check_loop, override, parse_params
 from .estimator import Estimator
-from .reference import Reference
+from .moves import Reference
 from .rig_io import BACKENDS, RigInterface
 from .rigsim import ForceError
 from .safety import BIT, KINDS, RUN, STATE_NAMES, STOP, Supervisor
