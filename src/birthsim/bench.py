@@ -214,9 +214,11 @@ def _segments(duration, dt_control, n_seg, seg_len):
 
 
 def _agreement(x_ref, x_gen) -> dict:
-    return {"max_abs_dy_m": float(np.max(np.abs(x_ref[:, :2] - x_gen[:, :2]))),
-            "max_rel_dP": float(np.max(np.abs(x_ref[:, 4:8] - x_gen[:, 4:8]) / x_gen[:, 4:8])),
-            "max_abs_dT_K": float(np.max(np.abs(x_ref[:, 8:12] - x_gen[:, 8:12])))}
+    """Largest differences of two plant-state trajectories (layout state): positions, pressures, temperatures."""
+    d = lambda g: lay.STATE.take(x_ref, g) - lay.STATE.take(x_gen, g)      # noqa: E731
+    return {"max_abs_dy_m": float(np.max(np.abs(d("q")))),
+            "max_rel_dP": float(np.max(np.abs(d("P")) / lay.STATE.take(x_gen, "P"))),
+            "max_abs_dT_K": float(np.max(np.abs(d("T"))))}
 
 
 # ----------------------------------------------------------------------------- memory

@@ -30,6 +30,8 @@ import math
 
 import numpy as np
 
+from birthsim_models import layout as L
+
 
 class AlphaBeta:
     """Position/velocity tracker of an n-vector from sporadic, delayed position samples."""
@@ -88,7 +90,7 @@ class Estimator:
         self.ab = AlphaBeta(2, bandwidth_hz, v_max)
         self.tracker_seq = None
         self.y_meas = np.full(2, np.nan)        # IKM of the latest tracker sample
-        self.meas = np.full(8, np.nan)
+        self.meas = np.full(L.MEAS.size, np.nan)
         self.F_pneu = np.full(2, np.nan)
         self.K_pneu = np.full(2, np.nan)
 
@@ -109,9 +111,9 @@ class Estimator:
             self.meas[:] = np.nan
             return self.meas
         y, v = self.ab.at(t)
-        self.meas[0:2] = y
-        self.meas[2:4] = v
-        self.meas[4:8] = P
+        self.meas[L.MEAS["q"]] = y
+        self.meas[L.MEAS["qdot"]] = v
+        self.meas[L.MEAS["P"]] = P
         self.F_pneu = np.asarray(self.lib.f_pneu(P=P, p=self.p).F_pneu, float)
         self.K_pneu = np.asarray(self.lib.k_pneu(q=y, P=P, p=self.p), float)
         return self.meas

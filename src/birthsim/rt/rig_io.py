@@ -38,6 +38,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from birthsim_models import layout as L
+
 from . import protocol
 from .config import LoopConfig, RigConfig
 from .rigsim import ForceSchedule, SimulatedRig
@@ -306,7 +308,7 @@ class SimRig(RigInterface):
             # the rig's own interlock reads the rig's own pressure chain, as RigServer does
             P_meas = self.sim.cfg.pressure.pascal(self.sim.pressure_volts(), self.sim.P_atm)
             U, self.flags, cause = self.guard.decide(self.sim.t, self.U_cmd, self.cmd_safe, 0.0, P_meas,
-                                                     self.sim.x[0:2], self.sim.diverged)
+                                                     self.sim.x[L.STATE["q"]], self.sim.diverged)
             if cause:
                 log.warning("simulated rig: %s", cause)
             self.sim.advance(U, n)
