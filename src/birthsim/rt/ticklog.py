@@ -17,7 +17,8 @@ A partial last record (the process died mid-write) is ignored by :func:`read`.
 At exit the loop and the rig add ``BASE.report.json`` (:func:`write_report`).
 
 ``read(path) -> dict`` of column name -> 1-D numpy array; ``read_meta``, ``read_events``,
-``read_report``; every function takes ``BASE`` or any of its files (:func:`base_path`).
+``read_report``.  The ``path`` every function takes is the log: its base name ``BASE`` or any
+of its files (:func:`base_path`).
 ``to_npz(path, out)`` writes the columns plus ``__meta__`` and ``__events__`` (JSON text)
 to one ``.npz``::
 
@@ -64,6 +65,11 @@ def base_path(path) -> Path:
     return p
 
 
+def _file(base: Path, suffix: str) -> Path:
+    """The file ``BASE`` + ``suffix`` of the log whose base name is ``base``."""
+    return base.with_name(base.name + suffix)
+
+
 class Writer:
     """Appends fixed-width float64 records; see the module docstring for the files.
 
@@ -105,11 +111,11 @@ class Writer:
         header = {"format": FORMAT, "version": VERSION, "dtype": DTYPE, "columns": names,
                   "units": [c[1] for c in columns], "row_bytes": 8 * self.width,
                   "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "meta": meta or {}}
-        tmp = self.base.with_name(self.base.name + ".json.tmp")
+        tmp = _file(self.base, ".json.tmp")
         tmp.write_text(json.dumps(header, indent=1, default=str))
-        os.replace(tmp, self.base.with_name(self.base.name + ".json"))
-        self._bin = open(self.base.with_name(self.base.name + ".bin"), "wb")
-        self._ev = open(self.base.with_name(self.base.name + ".events.jsonl"), "w")
+        os.replace(tmp, _file(self.base, ".json"))
+        self._bin = open(_file(self.base, ".bin"), "wb")
+        self._ev = open(_file(self.base, ".events.jsonl"), "w")
         # at least one flush interval of records at 1 kHz, doubled
         self._cap = capacity or 256
         self._buf = np.full((self._cap, self.width), np.nan)
@@ -209,12 +215,7 @@ def _json_default(o):
 
 
 def read_meta(path) -> dict:
-    """The header ``BASE.json`` of a log, checked for this format and version.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The log's base name or any of its files.
+    """The header ``BASE.json`` of the log ``path``, checked for this format and version.
 
     Returns
     -------
@@ -227,7 +228,7 @@ def read_meta(path) -> dict:
         The file is not a tick-log header, or of another format version.
     """
     base = base_path(path)
-    header = json.loads(base.with_name(base.name + ".json").read_text())
+    header = json.loads(_file(base, ".json").read_text())
     if header.get("format") != FORMAT:
         raise ValueError(f"{base}.json is not a {FORMAT} header")
     if header.get("version") != VERSION:
@@ -236,12 +237,7 @@ def read_meta(path) -> dict:
 
 
 def read(path) -> dict[str, np.ndarray]:
-    """The records of a log, by column; a partial last record is dropped.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The log's base name or any of its files.
+    """The records of the log ``path``, by column; a partial last record is dropped.
 
     Returns
     -------
@@ -251,28 +247,22 @@ def read(path) -> dict[str, np.ndarray]:
     base = base_path(path)
     header = read_meta(base)
     width = len(header["columns"])
-    raw = np.fromfile(base.with_name(base.name + ".bin"), dtype=header["dtype"])
+    raw = np.fromfile(_file(base, ".bin"), dtype=header["dtype"])
     n = raw.size // width
     data = raw[: n * width].reshape(n, width)
     return {name: data[:, i].copy() for i, name in enumerate(header["columns"])}
 
 
 def read_events(path) -> list[dict]:
-    """The events ``BASE.events.jsonl`` of a log, in order, up to a line cut by a crash.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The log's base name or any of its files.
+    """The events ``BASE.events.jsonl`` of the log ``path``, in order, up to a line cut by a crash.
 
     Returns
     -------
     list of dict
         One dict per event; empty if the log has no events file.
     """
-    base = base_path(path)
     out = []
-    p = base.with_name(base.name + ".events.jsonl")
+    p = _file(base_path(path), ".events.jsonl")
     if not p.exists():
         return out
     for line in p.read_text().splitlines():
@@ -287,20 +277,14 @@ def read_events(path) -> list[dict]:
 
 
 def read_report(path) -> dict | None:
-    """The end-of-run report ``BASE.report.json`` (see :func:`write_report`).
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The log's base name or any of its files.
+    """The end-of-run report ``BASE.report.json`` of the log ``path`` (see :func:`write_report`).
 
     Returns
     -------
     dict or None
         The report, or None if the run wrote none (it is still running, or it crashed).
     """
-    base = base_path(path)
-    p = base.with_name(base.name + ".report.json")
+    p = _file(base_path(path), ".report.json")
     return json.loads(p.read_text()) if p.exists() else None
 
 
@@ -310,7 +294,7 @@ def write_report(path, report: dict) -> Path:
     Parameters
     ----------
     path : str or os.PathLike
-        The log's base name or any of its files.
+        The log (see the module docstring).
     report : dict
         The report; values JSON cannot encode are written as their ``str``.
 
@@ -319,8 +303,7 @@ def write_report(path, report: dict) -> Path:
     pathlib.Path
         The file written.
     """
-    base = base_path(path)
-    p = base.with_name(base.name + ".report.json")
+    p = _file(base_path(path), ".report.json")
     p.write_text(json.dumps(report, indent=1, default=str))
     return p
 
@@ -331,7 +314,7 @@ def to_npz(path, out=None) -> Path:
     Parameters
     ----------
     path : str or os.PathLike
-        The log's base name or any of its files.
+        The log (see the module docstring).
     out : str or os.PathLike, optional
         The .npz to write (default ``BASE.npz``).
 
@@ -341,7 +324,7 @@ def to_npz(path, out=None) -> Path:
         The file written.
     """
     base = base_path(path)
-    out = Path(out) if out is not None else base.with_name(base.name + ".npz")
+    out = Path(out) if out is not None else _file(base, ".npz")
     cols = read(base)
     np.savez(out, **cols, __meta__=np.array(json.dumps(read_meta(base))),
              __events__=np.array(json.dumps(read_events(base))))
