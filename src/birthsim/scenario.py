@@ -63,9 +63,7 @@ class ScenarioSettingError(settings.SettingError, ScenarioError):
     """A scenario key or value that the schema refuses (a :class:`ScenarioError` for the callers)."""
 
 
-@dataclass(frozen=True)
-class _Table(settings.Table):
-    ERROR: ClassVar[type] = ScenarioSettingError
+_Table = settings.schema_base(ScenarioSettingError)
 
 
 # --------------------------------------------------------------------------- [scenario], [initial]

@@ -44,8 +44,8 @@ from typing import Any, ClassVar
 
 __all__ = ["REQUIRED", "Bounds", "Entry", "FrozenDict", "Invalid", "SettingError", "Table", "as_dict", "check",
            "check_key", "describe", "entries", "get", "merge", "meta", "number", "override", "param_table", "parse",
-           "parse_assignments", "parse_param_assignments", "parse_value", "parse_variant", "setting", "table",
-           "toml_value", "variant"]
+           "parse_assignments", "parse_param_assignments", "parse_value", "parse_variant", "schema_base",
+           "setting", "table", "toml_value", "variant"]
 
 
 class _Required:
@@ -223,7 +223,8 @@ class Table:
     Class attributes a schema may set: ``NAME`` (how its root is named in messages, e.g.
     ``"loop"``), ``SHORTHAND`` (the table a key without a table goes to: ``--set
     duration=20`` is ``scenario.duration``), ``ERROR`` (the :class:`SettingError` subclass
-    raised for it).  A variant schema sets ``type`` (its name).
+    raised for it; :func:`schema_base` gives the schemas of one module theirs).  A variant
+    schema sets ``type`` (its name).
     """
 
     NAME: ClassVar[str | None] = None
@@ -247,6 +248,25 @@ class Table:
         for name, v in values.items():
             object.__setattr__(self, name, v)
         _run_validate(self, ctx, "")
+
+
+def schema_base(error: type) -> type:
+    """The base class of one module's schemas: a :class:`Table` whose ``ERROR`` is ``error``.
+
+    Parameters
+    ----------
+    error : type
+        The :class:`SettingError` subclass the module's schemas raise.
+
+    Returns
+    -------
+    type
+        A subclass of :class:`Table` to derive the ``@dataclass(frozen=True)`` schemas from.
+    """
+    if not (isinstance(error, type) and issubclass(error, SettingError)):
+        raise TypeError(f"{error!r} is not a subclass of settings.SettingError")
+    return type("_Table", (Table,), {"ERROR": error, "__module__": error.__module__,
+                                     "__doc__": f"Base of the schemas that raise {error.__name__}."})
 
 
 # --------------------------------------------------------------------------- introspection

@@ -88,9 +88,7 @@ class SweepError(settings.SettingError):
 
 # --------------------------------------------------------------------------- schemas
 
-@dataclass(frozen=True)
-class _Table(settings.Table):
-    ERROR: ClassVar[type] = SweepError
+_Table = settings.schema_base(SweepError)
 
 
 @dataclass(frozen=True)

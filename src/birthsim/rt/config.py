@@ -83,9 +83,7 @@ class ConfigError(settings.SettingError):
     """A configuration key or value that the tables refuse."""
 
 
-@dataclass(frozen=True)
-class _Table(settings.Table):
-    ERROR: ClassVar[type] = ConfigError
+_Table = settings.schema_base(ConfigError)
 
 
 @dataclass(frozen=True)
