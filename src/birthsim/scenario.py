@@ -24,6 +24,7 @@ doc says otherwise); only ``scenario.name`` has none.
 """
 from __future__ import annotations
 
+import operator
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -256,6 +257,11 @@ class PlateauForce(_Table):
 
 # --------------------------------------------------------------------------- the scenario
 
+def _header_entry(key: str) -> property:
+    """A read-only attribute of a :class:`Scenario`: ``key`` of its ``[scenario]`` table."""
+    return property(operator.attrgetter(f"scenario.{key}"), doc=f"``scenario.{key}``")
+
+
 @dataclass(frozen=True)
 class Scenario(_Table):
     """A validated scenario: one attribute per table (``sc.reference.type``, ``sc.force.F_x``).
@@ -293,29 +299,12 @@ class Scenario(_Table):
                 raise Invalid("{0}: " + str(exc).replace("{", "{{").replace("}", "}}"), name) from None
 
     # the scenario table's entries, used everywhere
-    @property
-    def name(self) -> str:
-        return self.scenario.name
-
-    @property
-    def seed(self) -> int:
-        return self.scenario.seed
-
-    @property
-    def settle(self) -> float:
-        return self.scenario.settle
-
-    @property
-    def duration(self) -> float:
-        return self.scenario.duration
-
-    @property
-    def dt_control(self) -> float:
-        return self.scenario.dt_control
-
-    @property
-    def dt_plant(self) -> float:
-        return self.scenario.dt_plant
+    name = _header_entry("name")
+    seed = _header_entry("seed")
+    settle = _header_entry("settle")
+    duration = _header_entry("duration")
+    dt_control = _header_entry("dt_control")
+    dt_plant = _header_entry("dt_plant")
 
     @property
     def n_sub(self) -> int:
