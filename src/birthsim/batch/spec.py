@@ -112,29 +112,26 @@ class SweepTable(_Table):
             raise Invalid(f"{{0}} = {list(self.controllers)!r}: expected distinct controllers", "controllers")
 
 
-def _check_linspace(g) -> None:
-    if g.linspace is not None and not (g.linspace[2].is_integer() and 1 <= g.linspace[2] <= LINSPACE_MAX):
-        raise Invalid(f"{{0}} = {settings.toml_value(list(g.linspace))}: expected [start, stop, number], number a "
-                      f"whole number in [1, {LINSPACE_MAX}]", "linspace")
+class _Grid(_Table):
+    """A grid of levels: ``values``, or ``linspace = [start, stop, number]`` (declared by each grid)."""
 
-
-def _one_of_values_linspace(g) -> None:
-    if (g.values is None) == (g.linspace is None):
-        raise Invalid("give one of {0}, {1}", "values", "linspace")
-    _check_linspace(g)
+    def validate(self):
+        if (self.values is None) == (self.linspace is None):
+            raise Invalid("give one of {0}, {1}", "values", "linspace")
+        g = self.linspace
+        if g is not None and not (g[2].is_integer() and 1 <= g[2] <= LINSPACE_MAX):
+            raise Invalid(f"{{0}} = {settings.toml_value(list(g))}: expected [start, stop, number], number a "
+                          f"whole number in [1, {LINSPACE_MAX}]", "linspace")
 
 
 @dataclass(frozen=True)
-class PlantGrid(_Table):
+class PlantGrid(_Grid):
     """A ``[plant]`` grid as a table: ``{ values = [...] }`` or ``{ linspace = [start, stop, number] }``."""
 
     values: tuple[float, ...] | None = setting(None, "(the parameter's)", None, "the grid's values", "-",
                                                min_length=1)
     linspace: tuple[float, ...] | None = setting(None, "(the parameter's)", None, "[start, stop, number]", "-",
                                                  length=3)
-
-    def validate(self):
-        _one_of_values_linspace(self)
 
 
 @dataclass(frozen=True)
@@ -172,7 +169,7 @@ DISTS = {"uniform": UniformDist, "normal": NormalDist, "lognormal": LognormalDis
 
 
 @dataclass(frozen=True)
-class GridAxis(_Table):
+class GridAxis(_Grid):
     """``[grid.AXIS]``: scenario entries set together to each level."""
 
     set: tuple[str, ...] = setting(REQUIRED, "-", None, "scenario keys table.key (as --set)", "-", min_length=1)
@@ -180,9 +177,6 @@ class GridAxis(_Table):
                                    "value per key", "-", min_length=1)
     linspace: tuple[float, ...] | None = setting(None, "-", None, "[start, stop, number] instead of values", "-",
                                                  length=3)
-
-    def validate(self):
-        _one_of_values_linspace(self)
 
 
 @dataclass(frozen=True)
