@@ -38,7 +38,6 @@ import signal
 import sys
 import time
 from dataclasses import asdict
-from pathlib import Path
 
 import numpy as np
 
@@ -749,10 +748,9 @@ class ControlLoop:
     def _write_port_file(self):
         """Tell a supervising process the command and local ports and the pid (atomic replace)."""
         if self.port_file:
-            tmp = Path(str(self.port_file) + ".tmp")
-            tmp.write_text(json.dumps({"command_port": self.cmd.port if self.cmd else None,
-                                       "local_port": getattr(self.rig, "local_port", None), "pid": os.getpid()}))
-            os.replace(tmp, self.port_file)
+            ports = {"command_port": self.cmd.port if self.cmd else None,
+                     "local_port": getattr(self.rig, "local_port", None), "pid": os.getpid()}
+            ticklog.write_atomic(self.port_file, json.dumps(ports))
 
     def _tick_until_stopped(self):
         """Release ticks at absolute deadlines until the duration, a ``stop`` or a signal."""

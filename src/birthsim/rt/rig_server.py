@@ -37,12 +37,10 @@ import argparse
 import json
 import logging
 import math
-import os
 import signal
 import socket
 import sys
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -292,9 +290,7 @@ class RigServer:
     def _write_port_file(self):
         """Tell a supervising process the bound port (atomic replace)."""
         if self.port_file:
-            tmp = Path(str(self.port_file) + ".tmp")
-            tmp.write_text(str(self.port))
-            os.replace(tmp, self.port_file)
+            ticklog.write_atomic(self.port_file, str(self.port))
 
     def _serve(self, ticker):
         """Release rig ticks at absolute deadlines until a signal or ``duration`` sets ``_stop``.

@@ -65,6 +65,21 @@ def base_path(path) -> Path:
     return p
 
 
+def write_atomic(path, text: str) -> None:
+    """Write ``text`` to ``path`` through ``path.tmp`` and an atomic replace: no reader sees it half-written.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file (a log's header, a port file a supervising process waits for).
+    text : str
+        Its contents.
+    """
+    tmp = Path(f"{path}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
 def _file(base: Path, suffix: str) -> Path:
     """The file ``BASE`` + ``suffix`` of the log whose base name is ``base``."""
     return base.with_name(base.name + suffix)
@@ -111,9 +126,7 @@ class Writer:
         header = {"format": FORMAT, "version": VERSION, "dtype": DTYPE, "columns": names,
                   "units": [c[1] for c in columns], "row_bytes": 8 * self.width,
                   "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "meta": meta or {}}
-        tmp = _file(self.base, ".json.tmp")
-        tmp.write_text(json.dumps(header, indent=1, default=str))
-        os.replace(tmp, _file(self.base, ".json"))
+        write_atomic(_file(self.base, ".json"), json.dumps(header, indent=1, default=str))
         self._bin = open(_file(self.base, ".bin"), "wb")
         self._ev = open(_file(self.base, ".events.jsonl"), "w")
         # at least one flush interval of records at 1 kHz, doubled
