@@ -54,19 +54,21 @@ def _sym(name, n, m=1):
     return ca.SX.sym(name, n, m)
 
 
-def _fkm(c):
-    q = _sym("q", 2)
-    return c.fn("fkm", {"q": q}, {"pos": kin.fkm(q, c.P)})
+def _unary(name, arg, size, out, f):
+    """The builder of ``name``: one input ``arg`` of ``size`` entries, one output ``out = f(arg, P)``."""
+    def build(c):
+        x = _sym(arg, size)
+        return c.fn(name, {arg: x}, {out: f(x, c.P)})
+    return build
 
 
-def _ikm(c):
-    pos = _sym("pos", 2)
-    return c.fn("ikm", {"pos": pos}, {"q": kin.ikm(pos, c.P)})
-
-
-def _jacobian(c):
-    q = _sym("q", 2)
-    return c.fn("jacobian", {"q": q}, {"J": kin.jacobian(q, c.P)})
+_fkm = _unary("fkm", "q", 2, "pos", kin.fkm)
+_ikm = _unary("ikm", "pos", 2, "q", kin.ikm)
+_jacobian = _unary("jacobian", "q", 2, "J", kin.jacobian)
+_workspace = _unary("workspace_margins", "q", 2, "margins", kin.workspace_margins)
+_mass = _unary("mass_matrix", "q", 2, "M", dynamics.mass_matrix)
+_gravity = _unary("gravity", "q", 2, "G", dynamics.gravity)
+_friction = _unary("friction", "qdot", 2, "D", dynamics.friction)
 
 
 def _passive(c):
@@ -74,29 +76,9 @@ def _passive(c):
     return c.fn("passive_joints", {"q": q}, {"theta": ca.vertcat(*kin.passive_joints(q, c.P))})
 
 
-def _workspace(c):
-    q = _sym("q", 2)
-    return c.fn("workspace_margins", {"q": q}, {"margins": kin.workspace_margins(q, c.P)})
-
-
-def _mass(c):
-    q = _sym("q", 2)
-    return c.fn("mass_matrix", {"q": q}, {"M": dynamics.mass_matrix(q, c.P)})
-
-
 def _coriolis(c):
     q, qd = _sym("q", 2), _sym("qdot", 2)
     return c.fn("coriolis", {"q": q, "qdot": qd}, {"C": dynamics.coriolis(q, qd, c.P)})
-
-
-def _gravity(c):
-    q = _sym("q", 2)
-    return c.fn("gravity", {"q": q}, {"G": dynamics.gravity(q, c.P)})
-
-
-def _friction(c):
-    qd = _sym("qdot", 2)
-    return c.fn("friction", {"qdot": qd}, {"D": dynamics.friction(qd, c.P)})
 
 
 def _f_pneu(c):
@@ -191,9 +173,7 @@ def _plant_step_flows(c):
     return _rk4_mx("plant_step_flows", _plant_rhs_flows(c), ["q_m"])
 
 
-def _plant_energy(c):
-    x = _sym("x", layout.STATE.size)
-    return c.fn("plant_energy", {"x": x}, {"E": plant.energy(x, c.P)})
+_plant_energy = _unary("plant_energy", "x", layout.STATE.size, "E", plant.energy)
 
 
 def _cm_rhs(c):
