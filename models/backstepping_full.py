@@ -48,6 +48,11 @@ B_cart positive definite, LaSalle's invariance principle gives asymptotic conver
 (de = 0, z_F = 0 and (a) give e = 0).  (b) is checked symbolically-numerically by the
 verifier and along closed-loop trajectories by the tests.
 
+The weights are the paper's (unit weights on the squared errors, eqs. 32, 48, 55): V
+adds an energy (J) to squared forces (N^2), and the cross term of step 3 adds a velocity
+to a force rate; each cancellation is exact in SI units, so the claim (b) holds, but V
+is a Lyapunov function, not an energy.
+
 **Damping in Cartesian coordinates.**  ``B_cart = J(q_d)^-T diag(B_cl1, B_cl2) J(q_d)^-1``:
 the schedule's joint dampings (the paper's B_cl1, B_cl2 of eq. 62) carried to the end
 effector by the congruence at the reference, so that one schedule means the same physical
@@ -104,9 +109,6 @@ def derive(X, U, ref, sched, xi, sgn, P: ParamView) -> dict:
     q, qdot, F, K = (X[_X[g]] for g in ("q", "qdot", "F", "K"))
     p_d, pdot_d = cartesian_reference(ref, P)
     pddot_d = ca.jtimes(pdot_d, ref, refdot)
-    if ca.depends_on(pddot_d, ref[_R[bs.NOT_DIFFERENTIATED]]) and ca.depends_on(
-            ca.jtimes(pddot_d, ref, refdot), ref[_R[("dK_pneud1", "dK_pneud2")]]):
-        raise AssertionError("the reference acceleration needs a rate that ref does not supply")
     pos, J = kin.fkm(q, P), kin.jacobian(q, P)
     e, de = pos - p_d, J @ qdot - pdot_d
     Kc, Bc = stiffness_matrix(sched), damping_matrix(ref, sched, P)
@@ -118,6 +120,8 @@ def derive(X, U, ref, sched, xi, sgn, P: ParamView) -> dict:
     a0 = ca.substitute(pddot, F, ca.SX.zeros(2))
     target = pddot_d - (Kc @ e + Bc @ de) / P.M
     F_star = ca.solve(G_F, target - a0)
+    if ca.depends_on(F_star, ref[_R[bs.NOT_DIFFERENTIATED]]):
+        raise AssertionError("F* depends on a reference whose rate is not supplied")
     dF_star = dt(F_star)
     if ca.depends_on(dF_star, U):
         raise AssertionError("dF*/dt depends on the controls: the model is not in strict-feedback form")

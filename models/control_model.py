@@ -31,20 +31,27 @@ _X = layout.CM_STATE
 _M = layout.MEAS
 
 
-def chamber_lengths(y, l):
-    """L_pi(y_i) = l_i/2 + y_i and L_ni(y_i) = l_i/2 - y_i (below eq. 13)."""
-    return l / 2 + y, l / 2 - y
+def chamber_lengths(y, l, dead=None):
+    """L_pi(y_i) = l_i/2 + y_i and L_ni(y_i) = l_i/2 - y_i (below eq. 13).
+
+    ``dead`` = (a_p, a_n), the dead lengths V0_p/S_p, V0_n/S_n of the full-model
+    controller (:mod:`control_model_full`), adds them: the effective lengths of chambers
+    with dead volumes.  None (the paper's control model): no dead volume.
+    """
+    if dead is None:
+        return l / 2 + y, l / 2 - y
+    return l / 2 + y + dead[0], l / 2 - y + dead[1]
 
 
-def at_transform(y, q_p, q_n, l):
-    """A-T transform, eq. (14): chamber flows -> (q_mA, q_mT)."""
-    Lp, Ln = chamber_lengths(y, l)
+def at_transform(y, q_p, q_n, l, dead=None):
+    """A-T transform, eq. (14): chamber flows -> (q_mA, q_mT) (on the effective lengths with ``dead``)."""
+    Lp, Ln = chamber_lengths(y, l, dead)
     return l / 2 * (q_p / Lp - q_n / Ln), l / 2 * (q_p / Lp + q_n / Ln)
 
 
-def at_inverse(y, q_A, q_T, l):
+def at_inverse(y, q_A, q_T, l, dead=None):
     """Inverse of eq. (14): (q_mA, q_mT) -> chamber flows (q_mp, q_mn)."""
-    Lp, Ln = chamber_lengths(y, l)
+    Lp, Ln = chamber_lengths(y, l, dead)
     return Lp * (q_A + q_T) / l, Ln * (q_T - q_A) / l
 
 
@@ -53,15 +60,15 @@ def f_pneu(P_p, P_n, S_p, S_n):
     return P_p * S_p - P_n * S_n
 
 
-def k_pneu(y, P_p, P_n, S_p, S_n, l, k):
+def k_pneu(y, P_p, P_n, S_p, S_n, l, k, dead=None):
     """K_pneu_i = k (P_pi S_pi / L_pi + P_ni S_ni / L_ni), eq. (15)."""
-    Lp, Ln = chamber_lengths(y, l)
+    Lp, Ln = chamber_lengths(y, l, dead)
     return k * (P_p * S_p / Lp + P_n * S_n / Ln)
 
 
-def pressures_from_FK(y, F, K, S_p, S_n, l, k):
+def pressures_from_FK(y, F, K, S_p, S_n, l, k, dead=None):
     """The chamber pressures that give (F_pneu, K_pneu): eqs. (8), (15) solved for (P_p, P_n)."""
-    Lp, Ln = chamber_lengths(y, l)
+    Lp, Ln = chamber_lengths(y, l, dead)
     # F = S_p P_p - S_n P_n ;  K / k = S_p P_p / Lp + S_n P_n / Ln
     det = S_p * S_n * (1 / Ln + 1 / Lp)
     P_p = (F * S_n / Ln + S_n * K / k) / det
@@ -69,42 +76,48 @@ def pressures_from_FK(y, F, K, S_p, S_n, l, k):
     return P_p, P_n
 
 
-def polytropic_rates(y, v, P_p, P_n, q_p, q_n, S_p, S_n, l, k, rT):
+def polytropic_rates(y, v, P_p, P_n, q_p, q_n, S_p, S_n, l, k, rT, dead=None):
     """dP_p/dt, dP_n/dt of eq. (13)."""
-    Lp, Ln = chamber_lengths(y, l)
+    Lp, Ln = chamber_lengths(y, l, dead)
     return (k / (S_p * Lp) * (rT * q_p - P_p * S_p * v),
             k / (S_n * Ln) * (rT * q_n + P_n * S_n * v))
 
 
-@functools.lru_cache(maxsize=1)
-def _pneumatic_rates_exact():
+@functools.lru_cache(maxsize=2)
+def _pneumatic_rates_exact(with_dead: bool = False):
     """dF/dt, dK/dt derived with SymPy from (8), (13)-(15) and the inverse of (14), simplified.
 
     Exact algebra matters here: the dependence of dF/dt on q_mT cancels only after
     simplification, and the backstepping derivation relies on that structure (21).
-    Returns a function of (y, v, F, K, q_A, q_T, S_p, S_n, l, k, rT) usable on CasADi SX.
+    Returns a function of (y, v, F, K, q_A, q_T, S_p, S_n, l, k, rT) usable on CasADi SX,
+    and with ``with_dead`` of (..., a_p, a_n), the dead lengths of :func:`chamber_lengths`.
     """
     y, v, F, K, qA, qT, Sp, Sn, l, k, rT = sp.symbols("y v F K q_A q_T S_p S_n l k rT", real=True)
-    Lp, Ln = chamber_lengths(y, l)
-    P_p, P_n = pressures_from_FK(y, F, K, Sp, Sn, l, k)
-    q_p, q_n = at_inverse(y, qA, qT, l)
-    dPp, dPn = polytropic_rates(y, v, P_p, P_n, q_p, q_n, Sp, Sn, l, k, rT)
+    extra = sp.symbols("a_p a_n", real=True) if with_dead else ()
+    dead = extra or None
+    P_p, P_n = pressures_from_FK(y, F, K, Sp, Sn, l, k, dead)
+    q_p, q_n = at_inverse(y, qA, qT, l, dead)
+    dPp, dPn = polytropic_rates(y, v, P_p, P_n, q_p, q_n, Sp, Sn, l, k, rT, dead)
     yy, pp, nn = sp.symbols("yy pp nn", real=True)
-    Kfun = k_pneu(yy, pp, nn, Sp, Sn, l, k)
+    Kfun = k_pneu(yy, pp, nn, Sp, Sn, l, k, dead)
     at = {yy: y, pp: P_p, nn: P_n}
     dF = sp.simplify(Sp * dPp - Sn * dPn)
     dK = sp.simplify((sp.diff(Kfun, yy) * v + sp.diff(Kfun, pp) * dPp + sp.diff(Kfun, nn) * dPn).subs(at))
-    return sp.lambdify((y, v, F, K, qA, qT, Sp, Sn, l, k, rT), (dF, dK), modules=[{}])
+    return sp.lambdify((y, v, F, K, qA, qT, Sp, Sn, l, k, rT, *extra), (dF, dK), modules=[{}])
 
 
-def pneumatic_FK_rates(y, v, F, K, q_A, q_T, S_p, S_n, l, k, rT):
+def pneumatic_FK_rates(y, v, F, K, q_A, q_T, S_p, S_n, l, k, rT, dead=None):
     """dF_pneu/dt and dK_pneu/dt: eq. (16), derived.
 
     Chain rule of (8) and (15) along (13), with the flows from the inverse A-T transform
     and the pressures recovered from (F, K); simplified exactly (SymPy) to
-    dF/dt = 2 k r T q_mA / l - K v and a dK/dt affine in (q_mA, q_mT).
+    dF/dt = 2 k r T q_mA / l - K v and a dK/dt affine in (q_mA, q_mT).  With ``dead``
+    (the dead lengths of :func:`chamber_lengths`) the same derivation on the effective
+    lengths.
     """
-    return _pneumatic_rates_exact()(y, v, F, K, q_A, q_T, S_p, S_n, l, k, rT)
+    if dead is None:
+        return _pneumatic_rates_exact()(y, v, F, K, q_A, q_T, S_p, S_n, l, k, rT)
+    return _pneumatic_rates_exact(True)(y, v, F, K, q_A, q_T, S_p, S_n, l, k, rT, *dead)
 
 
 def coulomb_direction(X, P: ParamView):

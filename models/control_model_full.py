@@ -24,10 +24,7 @@ the mechanics depends on F_pneu, not on the flows; dF_pneu/dt on q_mA only; dK_p
 """
 from __future__ import annotations
 
-import functools
-
 import casadi as ca
-import sympy as sp
 
 from . import control_model as cm
 from . import dynamics, layout
@@ -38,61 +35,24 @@ _U = layout.CM_INPUT
 _M = layout.MEAS
 
 
-def effective_lengths(y, l, V0_p, V0_n, S_p, S_n):
-    """L_p = l/2 + y + V0_p/S_p and L_n = l/2 - y + V0_n/S_n: eq. (13)'s lengths with the dead volumes."""
-    return l / 2 + y + V0_p / S_p, l / 2 - y + V0_n / S_n
-
-
 def cylinder_params(P: ParamView, i: int):
     """(S_p, S_n, l, V0_p, V0_n) of cylinder i."""
     return tuple(getattr(P, f"{n}{i}") for n in ("S_p", "S_n", "l", "V0_p", "V0_n"))
 
 
+def dead_lengths(S_p, S_n, V0_p, V0_n):
+    """(V0_p / S_p, V0_n / S_n): the dead volumes as lengths added to the chambers' (13)."""
+    return V0_p / S_p, V0_n / S_n
+
+
 def k_pneu(y, P_p, P_n, S_p, S_n, l, V0_p, V0_n, k):
     """K_pneu = k (P_p S_p / L_p + P_n S_n / L_n): eq. (15) on the effective lengths."""
-    Lp, Ln = effective_lengths(y, l, V0_p, V0_n, S_p, S_n)
-    return k * (P_p * S_p / Lp + P_n * S_n / Ln)
-
-
-def at_transform(y, q_p, q_n, l, Lp, Ln):
-    """A-T transform (14) on the effective lengths: chamber flows -> (q_mA, q_mT)."""
-    return l / 2 * (q_p / Lp - q_n / Ln), l / 2 * (q_p / Lp + q_n / Ln)
-
-
-def at_inverse(q_A, q_T, l, Lp, Ln):
-    """Inverse of :func:`at_transform`: (q_mA, q_mT) -> chamber flows (q_mp, q_mn)."""
-    return Lp * (q_A + q_T) / l, Ln * (q_T - q_A) / l
-
-
-@functools.lru_cache(maxsize=1)
-def _pneumatic_rates_exact():
-    """dF/dt, dK/dt derived with SymPy from (8), (13) with dead volumes, (15), and the inverse A-T.
-
-    As :func:`control_model._pneumatic_rates_exact`, with the dead lengths a_p = V0_p/S_p,
-    a_n = V0_n/S_n in the chamber lengths.  Returns a function of
-    (y, v, F, K, q_A, q_T, S_p, S_n, l, a_p, a_n, k, rT).
-    """
-    y, v, F, K, qA, qT, Sp, Sn, l, ap, an, k, rT = sp.symbols("y v F K q_A q_T S_p S_n l a_p a_n k rT", real=True)
-    Lp, Ln = l / 2 + y + ap, l / 2 - y + an
-    # F = S_p P_p - S_n P_n ;  K / k = S_p P_p / Lp + S_n P_n / Ln, solved for the pressures
-    Pp_, Pn_ = sp.symbols("Pp Pn", real=True)
-    sol = sp.solve([Sp * Pp_ - Sn * Pn_ - F, Sp * Pp_ / Lp + Sn * Pn_ / Ln - K / k], [Pp_, Pn_], dict=True)[0]
-    Pp, Pn = sol[Pp_], sol[Pn_]
-    q_p, q_n = Lp * (qA + qT) / l, Ln * (qT - qA) / l
-    # eq. (13): dP_p/dt = k/(S_p L_p) (rT q_p - P_p S_p v), dP_n/dt = k/(S_n L_n) (rT q_n + P_n S_n v)
-    dPp = k / (Sp * Lp) * (rT * q_p - Pp * Sp * v)
-    dPn = k / (Sn * Ln) * (rT * q_n + Pn * Sn * v)
-    yy, pp, nn = sp.symbols("yy pp nn", real=True)
-    Kfun = k * (pp * Sp / (l / 2 + yy + ap) + nn * Sn / (l / 2 - yy + an))
-    at = {yy: y, pp: Pp, nn: Pn}
-    dF = sp.simplify(Sp * dPp - Sn * dPn)
-    dK = sp.simplify((sp.diff(Kfun, yy) * v + sp.diff(Kfun, pp) * dPp + sp.diff(Kfun, nn) * dPn).subs(at))
-    return sp.lambdify((y, v, F, K, qA, qT, Sp, Sn, l, ap, an, k, rT), (dF, dK), modules=[{}])
+    return cm.k_pneu(y, P_p, P_n, S_p, S_n, l, k, dead_lengths(S_p, S_n, V0_p, V0_n))
 
 
 def pneumatic_FK_rates(y, v, F, K, q_A, q_T, S_p, S_n, l, V0_p, V0_n, k, rT):
-    """dF_pneu/dt and dK_pneu/dt of one cylinder with dead volumes (derived; cf. eq. 16)."""
-    return _pneumatic_rates_exact()(y, v, F, K, q_A, q_T, S_p, S_n, l, V0_p / S_p, V0_n / S_n, k, rT)
+    """dF_pneu/dt and dK_pneu/dt of one cylinder with dead volumes: eq. (16) derived on the effective lengths."""
+    return cm.pneumatic_FK_rates(y, v, F, K, q_A, q_T, S_p, S_n, l, k, rT, dead_lengths(S_p, S_n, V0_p, V0_n))
 
 
 def mechanics(X, P: ParamView, sgn):
@@ -147,6 +107,5 @@ def chamber_flows(meas, u_AT, P: ParamView):
     out = []
     for i, (A, T) in ((1, ("q_mA1", "q_mT1")), (2, ("q_mA2", "q_mT2"))):
         S_p, S_n, l, V0_p, V0_n = cylinder_params(P, i)
-        Lp, Ln = effective_lengths(meas[_M[f"y{i}"]], l, V0_p, V0_n, S_p, S_n)
-        out += list(at_inverse(u_AT[_U[A]], u_AT[_U[T]], l, Lp, Ln))
+        out += list(cm.at_inverse(meas[_M[f"y{i}"]], u_AT[_U[A]], u_AT[_U[T]], l, dead_lengths(S_p, S_n, V0_p, V0_n)))
     return ca.vertcat(*out)

@@ -236,10 +236,8 @@ _MARGINS = {
         ("B_cl2", "N*s/m", "B_cl2 >= 2 sqrt(M (K_cl2 - M))  (eq. 64, fourth)"))),
     "full_tuning_margins": ("feasibility margins of the full-model controller's tuning "
                             "(tuning.cartesian_feasibility), >= 0 when feasible", (
-        ("K_clx", "N/m", "K_clx > 0  (K_cart positive definite)"),
-        ("det_K", "N^2/m^2", "K_clx K_cly - K_clxy^2 > 0  (K_cart positive definite)"),
-        ("B_cl1", "N*s/m", "B_cl1 > 0  (Cartesian damping positive definite)"),
-        ("B_cl2", "N*s/m", "B_cl2 > 0  (Cartesian damping positive definite)"),
+        ("K_min", "N/m", "lambda_min(K_cart) >= M  (K_cart positive definite, the floor of eq. 64 on K_cl2)"),
+        ("B_min", "N*s/m", "lambda_min(B_cart) >= M  (B_cart = J^-T diag(B_cl1, B_cl2) J^-1 positive definite)"),
         ("bandwidth", "1/s",
          "sqrt(lambda_max(K_cart)/M) <= min(C3, C7) / ctl_full_bw_ratio  (force loop faster than the mechanics)"))),
 }

@@ -60,20 +60,36 @@ def closed_loop_from_gains(q, C, P: ParamView):
             ca.vertcat(m1 * (C5 + C6), P.M * (C1 + C2)))
 
 
+def _eig_sym2(a, b, d):
+    """(lambda_min, lambda_max) of the symmetric 2x2 matrix [[a, b], [b, d]]."""
+    mid, rad = (a + d) / 2, ca.sqrt(((a - d) / 2) ** 2 + b**2)
+    return mid - rad, mid + rad
+
+
 def cartesian_feasibility(q, K_cart, B_cl, K_xy, P: ParamView):
     """The full-model controller's tuning: joint stiffnesses diag(J^T K J) at q (eq. 67) and its margins.
 
     The full-model controller (:mod:`backstepping_full`) renders K_cart and
-    B_cart = J^-T diag(B_cl) J^-1 directly, so its feasibility is not eq. (64) but
-    (layout ``full_tuning_margins``, each > 0 when feasible): K_cart and B_cart positive
-    definite, and the mechanical natural frequency sqrt(lambda_max(K_cart)/M) at most
-    min(C3, C7) / ctl_full_bw_ratio, so that the force loop (whose error decays at C3,
-    C7) stays faster than the closed-loop mechanics it serves.
+    B_cart = J^-T diag(B_cl) J^-1 directly, so its feasibility is not eq. (64) but three
+    margins (layout ``full_tuning_margins``, each >= 0 when feasible):
+
+    - lambda_min(K_cart) >= M (N/m) and lambda_min(B_cart) >= M (N s/m): both matrices
+      positive definite with the floor eq. (64) puts on K_cl2 (> M), so that no mode is
+      slower than 1 rad/s (stiffness) or 1 1/s (damping) -- a singular K_cart or a zero
+      damping is refused;
+    - sqrt(lambda_max(K_cart)/M) <= min(C3, C7) / ctl_full_bw_ratio: the natural frequency
+      of the closed-loop mechanics below the force loops' rate (their errors decay at C3,
+      C7).  The fast pole of an overdamped mode, about lambda_max(B_cart)/M, is not bounded
+      here: the paper's designs run with the same pole (C1 ~ B_cl2/M, 250-500 1/s in
+      section 7.2) above their force-loop rate, and so does this one (Table 4 within
+      0.1 %, docs/findings.md).
     """
     K1, K2 = joint_stiffness(q, K_cart, P, K_xy)
     Kx, Ky = K_cart[0], K_cart[1]
-    k_max = (Kx + Ky) / 2 + ca.sqrt(((Kx - Ky) / 2) ** 2 + K_xy**2)    # lambda_max of [[Kx, Kxy], [Kxy, Ky]]
+    k_min, k_max = _eig_sym2(Kx, K_xy, Ky)
+    Jinv = ca.inv(kin.jacobian(q, P))
+    Bc = Jinv.T @ ca.diag(B_cl) @ Jinv
+    b_min, _ = _eig_sym2(Bc[0, 0], Bc[0, 1], Bc[1, 1])
     omega = ca.sqrt(ca.fmax(k_max, 0) / P.M)
-    margins = ca.vertcat(Kx, Kx * Ky - K_xy**2, B_cl[0], B_cl[1],
-                         ca.fmin(P.C3, P.C7) / P.ctl_full_bw_ratio - omega)
+    margins = ca.vertcat(k_min - P.M, b_min - P.M, ca.fmin(P.C3, P.C7) / P.ctl_full_bw_ratio - omega)
     return ca.vertcat(K1, K2), margins

@@ -200,5 +200,20 @@ def test_the_paper_designs_refuse_an_off_diagonal_stiffness(lib, controller, tmp
         feasibility.check(lib, q, sched, controller=controller)
     feasibility.check(lib, q, sched, controller="backstepping_full")
     sched[L.SCHED["K_clxy"]] = 3000.0                            # det K_cart < 0: not positive definite
-    with pytest.raises(InfeasibleGainsError, match=r"K_clx K_cly - K_clxy\^2 > 0"):
+    with pytest.raises(InfeasibleGainsError, match=r"lambda_min\(K_cart\) >= M"):
         feasibility.check(lib, q, sched, controller="backstepping_full")
+
+
+@pytest.mark.parametrize("change, bound", [
+    ({"K_clx": 0.0, "K_cly": 0.0}, r"lambda_min\(K_cart\) >= M"),                  # no stiffness at all
+    ({"K_clx": 2000.0, "K_cly": 2000.0, "K_clxy": 2000.0}, r"lambda_min\(K_cart\) >= M"),   # singular K_cart
+    ({"B_cl1": 0.0}, r"lambda_min\(B_cart\) >= M"),                                   # no damping of joint 1
+])
+def test_singular_or_undamped_requests_are_refused(lib, change, bound):
+    """The boundary cases of positive definiteness are refused, not run (they track by centimetres)."""
+    from birthsim import feasibility
+    from birthsim.errors import InfeasibleGainsError
+    sched = L.SCHED.pack({"K_clx": 1500.0, "K_cly": 1500.0, "B_cl1": 250.0, "B_cl2": 500.0, "K_clxy": 0.0,
+                          **change})
+    with pytest.raises(InfeasibleGainsError, match=f"backstepping_full controller refuses.*{bound}"):
+        feasibility.check(lib, lib.ikm(pos=(0.35, -0.005)), sched, controller="backstepping_full")

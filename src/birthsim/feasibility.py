@@ -27,9 +27,9 @@ def gains(lib, q, K_cart, B_cl, p=None, what="request"):
     m = np.asarray(out.margins)
     if np.any(m < 0) or not np.all(np.isfinite(m)):
         i = int(np.flatnonzero(~(m >= 0))[0])
-        value = {0: out.K_cl1, 1: out.K_cl2, 2: B_cl[0], 3: B_cl[1]}[i]
+        label = L.TUNING_MARGINS.names[i]               # the margin's own quantity (layout tuning_margins)
+        value = {"K_cl1": out.K_cl1, "K_cl2": out.K_cl2, "B_cl1": B_cl[0], "B_cl2": B_cl[1]}[label]
         bound = float(value - m[i])
-        label = {0: "K_cl1", 1: "K_cl2", 2: "B_cl1", 3: "B_cl2"}[i]
         raise InfeasibleGainsError(
             f"{what}: {label} = {float(value):.6g} violates eq. (64): {MARGIN_NAMES[i]}; "
             f"bound {bound:.6g} (K_clx = {K_cart[0]:g}, K_cly = {K_cart[1]:g} N/m, "
@@ -50,14 +50,16 @@ def check(lib, q, sched, p=None, what="request", controller="backstepping"):
         raise InfeasibleGainsError(f"{what}: schedule {dict(zip(L.SCHED.names, sched.tolist(), strict=True))} "
                                    f"is not finite")
     K_xy = float(sched[L.SCHED["K_clxy"]])
-    if not entry.full_stiffness:
-        if K_xy != 0.0:
-            raise InfeasibleGainsError(f"{what}: K_clxy = {K_xy:g} N/m, but the {controller} controller renders "
-                                       f"diag(K_clx, K_cly) through eq. (67) (bound: K_clxy = 0)")
+    if not entry.full_stiffness and K_xy != 0.0:
+        raise InfeasibleGainsError(f"{what}: K_clxy = {K_xy:g} N/m, but the {controller} controller renders "
+                                   f"diag(K_clx, K_cly) through eq. (67) (bound: K_clxy = 0)")
+    if entry.tuning == "gain_tuning":                  # eq. (64), with the bound named by gains()
         return gains(lib, q, sched[L.SCHED["K_cart"]], sched[L.SCHED["B_cl"]], p, what)
     kw = {} if p is None else {"p": p}
-    out = getattr(lib, entry.tuning)(q=np.asarray(q, float).reshape(2), K_cart=sched[L.SCHED["K_cart"]],
-                                     B_cl=sched[L.SCHED["B_cl"]], K_clxy=K_xy, **kw)
+    fn = getattr(lib, entry.tuning)
+    if "K_clxy" in dict(fn.inputs):
+        kw["K_clxy"] = K_xy
+    out = fn(q=np.asarray(q, float).reshape(2), K_cart=sched[L.SCHED["K_cart"]], B_cl=sched[L.SCHED["B_cl"]], **kw)
     m = np.asarray(out.margins)
     if np.any(m < 0) or not np.all(np.isfinite(m)):
         i = int(np.flatnonzero(~(m >= 0))[0])

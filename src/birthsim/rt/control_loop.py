@@ -41,6 +41,7 @@ from dataclasses import asdict
 
 import numpy as np
 
+from birthsim_models import controller_table
 from birthsim_models import layout as L
 
 from ..errors import InfeasibleGainsError, WorkspaceError
@@ -106,7 +107,8 @@ class ControlLoop:
         self.log_base = log_base
         self.port_file = port_file
         self.meta = meta or {}
-        self.est = Estimator(lib, self.p, cfg.est_bandwidth_hz, cfg.est_v_max)
+        self.est = Estimator(lib, self.p, cfg.est_bandwidth_hz, cfg.est_v_max,
+                             controller_table.lookup(cfg.controller).k_pneu)
         self.sup = Supervisor(self.T, cfg.arm_after, cfg.auto_recover, log_event=self._event)
         self.sched = L.SCHED.pack({n: getattr(cfg, n) for n in L.SCHED.names})
         target = np.array([cfg.x_cd, cfg.y_cd])
@@ -438,7 +440,7 @@ class ControlLoop:
             The straight move to the target leaves the workspace or violates eq. (64).
         """
         self.xi[:] = 0.0
-        pos_now = np.asarray(self.lib.fkm(q=meas[0:2], p=self.p), float)
+        pos_now = np.asarray(self.lib.fkm(q=meas[L.MEAS["q"]], p=self.p), float)
         target, K_target = self.ref.target
         K_now = np.where(np.isfinite(self.est.K_pneu), self.est.K_pneu, K_target)
         K_now = np.clip(K_now, 1.0, K_PNEUD_MAX)
@@ -680,7 +682,7 @@ class ControlLoop:
         """
         put = self._put
         put(row, "y1_m", self.est.y_meas)
-        put(row, "y1", meas[0:4])
+        put(row, "y1", L.MEAS.take(meas, ("y1", "y2", "v1", "v2")))
         put(row, "F_pneu1", self.est.F_pneu)
         put(row, "K_pneu1", self.est.K_pneu)
         if self._ref_cache is not None:

@@ -84,9 +84,10 @@ class AlphaBeta:
 class Estimator:
     """Tracker pose + pressures -> ``meas`` for the controller, and F_pneu, K_pneu."""
 
-    def __init__(self, lib, p, bandwidth_hz: float, v_max: float):
+    def __init__(self, lib, p, bandwidth_hz: float, v_max: float, k_pneu: str = "k_pneu"):
         self.lib = lib
         self.p = p
+        self._k_pneu = getattr(lib, k_pneu)      # the stiffness the controller tracks (its table entry)
         self.ab = AlphaBeta(2, bandwidth_hz, v_max)
         self.tracker_seq = None
         self.y_meas = np.full(2, np.nan)        # IKM of the latest tracker sample
@@ -115,5 +116,5 @@ class Estimator:
         self.meas[L.MEAS["qdot"]] = v
         self.meas[L.MEAS["P"]] = P
         self.F_pneu = np.asarray(self.lib.f_pneu(P=P, p=self.p).F_pneu, float)
-        self.K_pneu = np.asarray(self.lib.k_pneu(q=y, P=P, p=self.p), float)
+        self.K_pneu = np.asarray(self._k_pneu(q=y, P=P, p=self.p), float)
         return self.meas

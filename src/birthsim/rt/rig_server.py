@@ -44,6 +44,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from birthsim_models import layout as L
+
 from . import protocol, ticklog
 from .config import INJECT_DELAY, INJECT_RANGE_V, ConfigError, RigConfig, check_rig, override, parse_params
 from .rigsim import ForceError, ForceSchedule, SimulatedRig
@@ -407,7 +409,7 @@ class RigServer:
         # the interlock sees what the target measures: the outputs it sent last
         P_meas = self.cfg.pressure.pascal(self._volts, self.sim.P_atm)
         U, flags, cause = self.guard.decide(t_rig, self.cmd, self.cmd_safe, now - self.cmd_t,
-                                            P_meas, self.sim.x[0:2], self.sim.diverged)
+                                            P_meas, self.sim.x[L.STATE["q"]], self.sim.diverged)
         if cause and self.writer:
             self.writer.event(t=t_rig, event="rig_fault", cause=cause)
         if cause:
