@@ -14,7 +14,7 @@ help:
 	@echo "make codegen   emit C into generated/ and compile build/lib/libbirthsim_<hash>.so"
 	@echo "make verify    audit the paper's printed equations (runs/verify/report.md)"
 	@echo "make bench     benchmarks (results in bench/results.json and bench/results.txt)"
-	@echo "make sweep     200-run Monte Carlo of the disturbance scenario (runs/sweeps/monte_carlo/)"
+	@echo "make sweep     300-run Monte Carlo of the disturbance scenario (runs/sweeps/monte_carlo/)"
 	@echo "make valve-map re-synthesize the servovalve map file"
 
 $(STAMP): pyproject.toml

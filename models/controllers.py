@@ -1,6 +1,6 @@
-"""The two controllers as the rig sees them: measurements + references -> four voltages.
+"""The controllers as the rig sees them: measurements + references -> four voltages.
 
-Both share one interface (inputs ``meas`` (8), ``ref`` (12), ``sched`` (4), ``xi`` (2),
+All share one interface (inputs ``meas``, ``ref``, ``sched``, ``xi`` of :mod:`layout`,
 ``p``) and one output stage: the four virtual flows (q_mA2, q_mT2, q_mA1, q_mT1) go
 through the inverse A-T transform (14) to chamber mass flows, then through the inverse
 valve map (saturated to what each valve can deliver at its chamber pressure) to the
@@ -8,9 +8,12 @@ voltages (U_p1, U_n1, U_p2, U_n2).
 
 - ``meas`` = (y1, y2, v1, v2, P_p1, P_n1, P_p2, P_n2): what a rig measures or estimates.
 - ``ref`` = :data:`backstepping.REF_NAMES`: joint references with their derivatives.
-- ``sched`` = (K_clx, K_cly, B_cl1, B_cl2): the closed-loop stiffness/damping schedule;
-  the gains of eq. (63) are evaluated at the reference position (y_d1, y_d2), where the
-  transformation (67) is valid (the unloaded equilibrium, section 7.2).
+- ``sched`` = (K_clx, K_cly, B_cl1, B_cl2, K_clxy): the closed-loop stiffness/damping
+  schedule; the backstepping's gains of eq. (63) are evaluated at the reference position
+  (y_d1, y_d2), where the transformation (67) is valid (the unloaded equilibrium, section
+  7.2); the impedance controller applies eq. (67) at the measured position (its
+  docstring); the full-model controller renders K_cart directly (K_clxy is read by it
+  alone).
 - ``xi`` = the controller's two integrator states; ``xi_dot`` is returned and the caller
   integrates it over the control period.
 """

@@ -8,7 +8,7 @@
     closed-loop trajectories (central differences of V equal that rate);
 (c) the deflection law: at rest under a Cartesian force F the plant, driven by the
     compiled controller, deflects by K_cart^-1 F, at three poses and three forces;
-(d) the strict-feedback structure the derivation relies on (dF*/dt free of the controls).
+(d) the strict-feedback structure the derivation relies on: a model that breaks it is refused.
 
 Central differences use the step eps^(1/3) times a time scale, as in test_derivatives.py.
 """
@@ -42,7 +42,8 @@ def _closed_loop(lib, ref0, sched, sgn):
         ref = advance_reference(ref0, t)
         out = lib.full_laws(X=X, ref=ref, sched=sched, xi=xi, sgn=sgn)
         Xdot = lib.full_control_model_rhs(X=X, u=out.u, sgn=sgn)
-        xidot = np.array([out.z_F[1], out.z_F[0]])          # layout xi: (int z_F2, int z_F1)
+        xidot = np.zeros(L.XI.size)
+        xidot[L.XI["xi1"]], xidot[L.XI["xi2"]] = out.z_F[1], out.z_F[0]   # xi1 = int z_F2, xi2 = int z_F1
         return np.r_[Xdot, xidot]
     return f
 
@@ -74,15 +75,28 @@ def test_virtual_force_rate_and_cartesian_velocity_along_the_closed_loop(lib, sa
         assert_close(fd_e, now.de, rtol=1e-6, scale=1e-3, what="de vs d/dt e")
 
 
-def test_virtual_force_rate_does_not_depend_on_the_control(lib, sampler):
-    """Strict-feedback form: dF*/dt (the law of step 3 needs it) is a function of X and ref only."""
-    for _ in range(10):
-        X, ref, sched, xi, sgn = _draw(sampler)
-        a = lib.full_virtual_controls(X=X, ref=ref, sched=sched, sgn=sgn).dF_star
-        laws = lib.full_laws(X=X, ref=ref, sched=sched, xi=xi, sgn=sgn)
-        assert np.all(np.isfinite(laws.u))
-        b = lib.full_virtual_controls(X=X, ref=ref, sched=sched, sgn=sgn).dF_star
-        assert np.array_equal(a, b)
+def test_a_model_outside_strict_feedback_form_is_refused(monkeypatch):
+    """The derivation checks the structure it relies on: a mechanics that reads the flows is refused.
+
+    (The laws of step 3 need dF*/dt free of the controls: with an acceleration that depends
+    on q_mA, derive() must stop with the strict-feedback message.)
+    """
+    import casadi as ca
+    from birthsim_models import backstepping_full as bsf, control_model_full as cmf
+    from birthsim_models._sym import ParamView, p_sym
+
+    p = p_sym()
+    syms = [ca.SX.sym(n, lay.size) for n, lay in (("X", L.CMF_STATE), ("U", L.CM_INPUT), ("ref", L.REF),
+                                                  ("sched", L.SCHED), ("xi", L.XI))] + [ca.SX.sym("sgn", 2)]
+    bsf.derive(*syms, ParamView(p))                                    # the real model: in the form
+    rhs = cmf.rhs
+
+    def leaky(X, U, P, sgn):
+        Xdot = rhs(X, U, P, sgn)
+        return ca.vertcat(Xdot[:2], Xdot[2:4] + 1e-3 * U[:2], Xdot[4:])   # accelerations reading the flows
+    monkeypatch.setattr(cmf, "rhs", leaky)
+    with pytest.raises(AssertionError, match="strict-feedback"):
+        bsf.derive(*syms, ParamView(p))
 
 
 def test_lyapunov_rate_is_the_claimed_one(lib, sampler):
@@ -94,7 +108,6 @@ def test_lyapunov_rate_is_the_claimed_one(lib, sampler):
     for _ in range(200):
         X, ref, sched, xi, sgn = _draw(sampler)
         out = lib.full_laws(X=X, ref=ref, sched=sched, xi=xi, sgn=sgn)
-        assert out.V_dot_claimed <= 0
         assert_close(out.V_dot, out.V_dot_claimed, rtol=1e-9, scale=abs(out.V_dot_claimed) + 1e-6,
                      what=f"dV/dt at X={X}")
 

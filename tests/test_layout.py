@@ -71,8 +71,13 @@ def test_layout_lookup_and_packing():
         L.SCHED.pack({"K_clx": 1.0})
 
 
-def test_meas_reads_the_state_by_name():
-    assert L.MEAS.names == tuple(L.STATE.names[i] for i in L.STATE[L.MEAS.names])
+def test_the_c_driver_reads_meas_from_the_state_by_name():
+    """BIRTHSIM_MEAS_FROM_STATE of the header: for each element of meas, the state element of that name."""
+    text = (GENERATED / "birthsim_sizes.h").read_text()
+    m = re.search(r"#define BIRTHSIM_MEAS_FROM_STATE \{([0-9, ]+)\}", text)
+    assert m, "BIRTHSIM_MEAS_FROM_STATE missing from birthsim_sizes.h"
+    src = [int(v) for v in m.group(1).split(",")]
+    assert [L.STATE.names[i] for i in src] == list(L.MEAS.names)
 
 
 def test_unknown_controller_is_refused_by_name(lib):

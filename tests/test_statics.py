@@ -22,7 +22,7 @@ FORCE_SCALE_N = 50.0
 
 
 def _rest_ref(q_d):
-    """The reference vector (labels.REF_NAMES) of a constant reference at q_d."""
+    """The reference vector (layout ref) of a constant reference at q_d."""
     return np.array([q_d[0], 0, 0, 0, q_d[1], 0, 0, 0, K_PNEUD[0], 0, K_PNEUD[1], 0], float)
 
 

@@ -548,7 +548,7 @@ def _numpy_rk45_result(ctx: _Context, t_np: list) -> dict:
         t, r3 = _timed(lambda: nps.nr.simulate(ctx.x0, inp.ref, inp.sched, inp.fext, ctx.p_plant, ctx.p_ctl,
                                                 sc.dt_control, sc.dt_plant, "RK45", valves=nps.valves))
         res["full_run"] = {"wall_s": t, "rhs_evaluations_per_period": r3.n_rhs / ctx.n,
-                           "agreement_with_generated": _agreement(r3.x, ctx.gen.log[:, :12]),
+                           "agreement_with_generated": _agreement(r3.x, ctx.gen.cols("x")),
                            "segment_estimate_error": T_np / t - 1}
     return res
 

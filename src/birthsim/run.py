@@ -1,7 +1,8 @@
 """``python -m birthsim.run``: simulate the paper's scenarios, write tables, figures and logs.
 
 With no ``--scenario``, runs ``tracking`` (section 7.1) and ``disturbance`` (section 7.2)
-for both controllers and prints the tracking table and Table 4 next to the paper's values.
+for every controller of the table and prints the tracking table and Table 4 next to the paper's
+values (the paper's two designs; the full-model controller has none).
 
 Outputs in ``--out`` (default ``runs/paper`` for the default job, else
 ``runs/<scenario>[+<scenario>...][_<controller>]``):

@@ -81,7 +81,8 @@ class Header(_Table):
     dt_plant: float = setting(1e-4, "s", DT_PLANT, "fixed RK4 step of the plant", "[est] NOTES 1 (0.1 ms)")
     dt_control: float = setting(1e-3, "s", DT_CONTROL, "control period (zero-order hold); a whole number of dt_plant",
                                 "[est] NOTES 1 (1 ms)")
-    seed: int = setting(1, "-", (0, SEED_MAX), "seed of every random signal (random_steps)", "[own] explicit, STYLE 8")
+    seed: int = setting(1, "-", (0, SEED_MAX), "seed of every random signal (random_steps)",
+                        "[own] explicit, so that a run is reproducible from its file")
     settle: float = setting(1.0, "s", (0.0, DURATION_MAX), "tracking errors are measured after it; below duration",
                             "paper s7.2 (Fig. 9c removes the first second)", open="hi")
 

@@ -48,6 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize
 
+from birthsim_models import layout as L
 from birthsim_models import params as _params
 
 from . import feasibility
@@ -114,6 +115,9 @@ class StaticLaw:
         # eq. (63) at the reference (refused if eq. (64) is violated); only C1 C2 and
         # C5 C6 enter the statics, and they do not depend on B_cl where (64) holds
         if self.spring_kind == "cartesian":
+            sched = L.SCHED.pack({"K_clx": K_cart[0], "K_cly": K_cart[1], "B_cl1": B_cl[0], "B_cl2": B_cl[1],
+                                  "K_clxy": K_xy})
+            feasibility.check(lib, q_d, sched, p_ctl, what=f"statics of {controller}", controller=controller)
             self.pos_d = np.asarray(lib.fkm(q=q_d, p=p_ctl), float)
             self.K_matrix = np.array([[K_cart[0], K_xy], [K_xy, K_cart[1]]], float)
             return
@@ -142,14 +146,15 @@ class StaticLaw:
         # F_pext_i = P_atm (S_pi - S_ni) of eq. (8): the chambers at P_atm give F_pneu = F_pext
         P_atm = self.p_ctl[_params.INDEX["P_atm"]]
         Fext = np.asarray(self.lib.f_pneu(P=np.full(4, P_atm), p=self.p_ctl).F_pext, float)
-        X = np.array([q[1], 0.0, Fext[1], 0.0, q[0], 0.0, Fext[0], 0.0])
-        zero_u, zero_sgn = np.zeros(4), np.zeros(2)
-        a = self.lib.control_model_rhs(X=X, u=zero_u, sgn=zero_sgn, p=self.p_ctl)
-        X1 = X.copy()
-        X1[[2, 6]] += 1.0                                      # +1 N on both F_pneu
-        b = self.lib.control_model_rhs(X=X1, u=zero_u, sgn=zero_sgn, p=self.p_ctl)
-        inv_m = np.array([b[5] - a[5], b[1] - a[1]])          # 1/M11, 1/M22 of (18)
-        return -np.array([a[5], a[1]]) / inv_m
+        X_of = lambda dF: L.CM_STATE.pack({"y1": q[0], "y2": q[1], "v1": 0.0, "v2": 0.0,       # noqa: E731
+                                           "F_pneu1": Fext[0] + dF, "F_pneu2": Fext[1] + dF,
+                                           "K_pneu1": 0.0, "K_pneu2": 0.0})
+        rhs = lambda X: self.lib.control_model_rhs(X=X, u=np.zeros(L.CM_INPUT.size), sgn=np.zeros(2),  # noqa: E731
+                                                   p=self.p_ctl)
+        a, b = rhs(X_of(0.0)), rhs(X_of(1.0))                  # +1 N on both F_pneu
+        acc = lambda r: L.CM_STATE.take(r, ("v1", "v2"))      # noqa: E731  the rows of dv1/dt, dv2/dt
+        inv_m = acc(b) - acc(a)                                # 1/M11, 1/M22 of (18)
+        return -acc(a) / inv_m
 
     def f_pneu(self, q) -> np.ndarray:
         """F_pneu_i - F_pext_i that the controller asks for at rest at q (N)."""
@@ -254,30 +259,10 @@ def describe(lib: Library, eq: Equilibrium, p=None) -> dict:
     return out
 
 
-def main(argv=None) -> int:
-    """``python -m birthsim.statics``: the static model's Table 4, optionally next to the simulation."""
-    import argparse
+def _print_table(lib, sc, args) -> float:
+    """Print the model's (and with --simulate the simulation's) plateau errors; the largest difference."""
+    from . import metrics, sim
 
-    from . import load, metrics, scenario, sim
-    from .errors import ScenarioError
-
-    ap = argparse.ArgumentParser(prog="python -m birthsim.statics", description=main.__doc__)
-    ap.add_argument("--scenario", default="disturbance",
-                    help="a scenario with a constant reference (default: %(default)s)")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="scenario override, as in birthsim.run")
-    ap.add_argument("--controller", action="append", choices=CONTROLLERS,
-                    help="repeatable (default: backstepping and impedance)")
-    ap.add_argument("--simulate", action="store_true",
-                    help="also simulate (compiled library) and print the simulated error and the difference")
-    ap.add_argument("--detail", action="store_true", help="print the mechanism quantities of each diagonal plateau")
-    args = ap.parse_args(argv)
-    try:
-        sc = scenario.load(args.scenario, args.set)
-    except ScenarioError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    lib = load()
     worst = 0.0
     for ctl in args.controller or list(sim.CONTROLLERS):
         pred = scenario_plateaus(lib, sc, ctl)
@@ -299,14 +284,46 @@ def main(argv=None) -> int:
                 print(line)
             if args.detail and p_["direction"] == "xy":
                 dd = describe(lib, p_["equilibrium"], sc.p_ctl())
-                r, L = dd["ref"], dd["loaded"]
-                print(f"      r2 {r['r2_mm']:.2f} -> {L['r2_mm']:.2f} mm, theta1 {r['theta1_deg']:.2f} -> "
-                      f"{L['theta1_deg']:.2f} deg, F_r {r['F_r']:.2f} -> {L['F_r']:.2f} N, "
-                      f"F_t {r['F_t']:.2f} -> {L['F_t']:.2f} N")
+                r, ld = dd["ref"], dd["loaded"]
+                print(f"      r2 {r['r2_mm']:.2f} -> {ld['r2_mm']:.2f} mm, theta1 {r['theta1_deg']:.2f} -> "
+                      f"{ld['theta1_deg']:.2f} deg, F_r {r['F_r']:.2f} -> {ld['F_r']:.2f} N, "
+                      f"F_t {r['F_t']:.2f} -> {ld['F_t']:.2f} N")
                 print(f"      J^T F {np.round(r['JtF'], 2)} -> {np.round(L['JtF'], 2)} N, joint springs "
                       f"{np.round(dd['K_joint'], 1)} N/m (eq. 67 at the loaded pose "
                       f"{np.round(dd['eq67_at_loaded'], 1)}), "
                       f"gravity left to the springs {np.round(dd['G_uncomp'], 3)} N")
+    return worst
+
+
+def main(argv=None) -> int:
+    """``python -m birthsim.statics``: the static model's Table 4, optionally next to the simulation."""
+    import argparse
+
+    from . import load, scenario
+    from .errors import DivergenceError, ScenarioError
+    from .loader import StaleLibraryError
+
+    ap = argparse.ArgumentParser(prog="python -m birthsim.statics", description=main.__doc__)
+    ap.add_argument("--scenario", default="disturbance",
+                    help="a scenario with a constant reference (default: %(default)s)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="scenario override, as in birthsim.run")
+    ap.add_argument("--controller", action="append", choices=CONTROLLERS,
+                    help="repeatable (default: every controller of the table)")
+    ap.add_argument("--simulate", action="store_true",
+                    help="also simulate (compiled library) and print the simulated error and the difference")
+    ap.add_argument("--detail", action="store_true", help="print the mechanism quantities of each diagonal plateau")
+    args = ap.parse_args(argv)
+    try:
+        sc = scenario.load(args.scenario, args.set)
+    except ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        worst = _print_table(load(), sc, args)
+    except (ValueError, RuntimeError, StaleLibraryError, DivergenceError) as exc:   # refusals, no equilibrium
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if args.simulate:
         print(f"\nlargest |simulation - model| over settled plateaus: {worst:.3f} point")
     return 0

@@ -105,7 +105,7 @@ class SweepTable(_Table):
     samples: int | None = setting(None, "-", (1, SAMPLES_MAX), "plant samples; with, and only with, a distribution",
                                   "-")
     seed: int | None = setting(None, "-", (0, SEED_MAX), "seed of the samples; with, and only with, a distribution",
-                               "[own] explicit, STYLE 8")
+                               "[own] explicit, so that a sweep is reproducible from its file")
 
     def validate(self):
         if len(set(self.controllers)) != len(self.controllers):

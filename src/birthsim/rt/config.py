@@ -179,7 +179,8 @@ class RigConfig(_Table):
                                           "opens", "[own] reed switches")
     p_interlock: float = setting(7.5e5, "Pa", P_LIMIT, "absolute, measured: above it the rig goes safe",
                                  "[own] supply + 0.5 bar; bound: P_LIMIT")
-    seed: int = setting(0, "-", (0, SEED_MAX), "RNG seed of every sensor model", "[own] explicit, per STYLE 8")
+    seed: int = setting(0, "-", (0, SEED_MAX), "RNG seed of every sensor model",
+                        "[own] explicit, so that a run is reproducible from its configuration")
     # initial plant state: at rest at this Cartesian position, chambers at p0, T0 (NOTES 5, scenario 7.2)
     x0: float = setting(0.350, "m", POSITION, "initial x_c", "[paper] s7.2 reference")
     y0: float = setting(-0.005, "m", POSITION, "initial y_c", "[paper] s7.2 reference")
@@ -189,7 +190,7 @@ class RigConfig(_Table):
     tracker: Tracker = table(Tracker, "the rig's tracker")
 
     def validate(self):
-        # STYLE 7: the ratio of rig period to plant step is validated here, once
+        # the ratio of rig period to plant step is validated here, once, so the rig and the loop cannot disagree
         ratio = self.period / self.plant_step
         if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
             raise Invalid(f"the rig period 1/{{0}} = {self.period:g} s is not a whole number of plant steps "

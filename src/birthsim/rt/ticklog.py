@@ -30,6 +30,7 @@ import argparse
 import json
 import logging
 import os
+import sys
 import threading
 import time
 from pathlib import Path
@@ -356,14 +357,19 @@ def main(argv=None):
     ap.add_argument("log", help="log base name (or any of its files)")
     ap.add_argument("--npz", nargs="?", const="", default=None, help="write a .npz (default: BASE.npz)")
     a = ap.parse_args(argv)
-    cols = read(a.log)
-    meta = read_meta(a.log)
-    n = len(next(iter(cols.values()))) if cols else 0
-    print(f"{base_path(a.log)}: {n} records x {len(cols)} columns; {len(read_events(a.log))} events; "
-          f"meta keys {sorted(meta.get('meta', {}))}")
-    if a.npz is not None:
-        print(f"wrote {to_npz(a.log, a.npz or None)}")
+    try:
+        cols = read(a.log)
+        meta = read_meta(a.log)
+        n = len(next(iter(cols.values()))) if cols else 0
+        print(f"{base_path(a.log)}: {n} records x {len(cols)} columns; {len(read_events(a.log))} events; "
+              f"meta keys {sorted(meta.get('meta', {}))}")
+        if a.npz is not None:
+            print(f"wrote {to_npz(a.log, a.npz or None)}")
+    except (OSError, ValueError, KeyError) as exc:     # a missing, truncated or foreign log
+        print(f"error: {a.log}: {exc}", file=sys.stderr)
+        return 2
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
