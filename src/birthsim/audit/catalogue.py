@@ -183,7 +183,8 @@ class Catalogue:
         ddth1 = w1 * n.dv1 + sp.diff(w1, n.y1) * n.v1**2      # exact theta1 ddot
         at_e = lambda e: e.xreplace({n.y1: ye, n.v1: 0, n.dv1: 0})
         lin1 = at_e(sp.diff(dth1, n.v1)) * n.v1 + at_e(sp.diff(dth1, n.y1)) * n.y1
-        lin2 = at_e(sp.diff(ddth1, n.dv1)) * n.dv1 + at_e(sp.diff(ddth1, n.v1)) * n.v1 + at_e(sp.diff(ddth1, n.y1)) * n.y1
+        lin2 = (at_e(sp.diff(ddth1, n.dv1)) * n.dv1 + at_e(sp.diff(ddth1, n.v1)) * n.v1
+                + at_e(sp.diff(ddth1, n.y1)) * n.y1)
         th5_e = D.angles()[n.th5].xreplace({n.y1: ye})
         return Check("eq17", "linearized theta1 dot, theta1 ddot at x_e", [
             Comparison("theta1 dot", p["dtheta1"], lin1), Comparison("theta1 ddot", p["ddtheta1"], lin2)],
@@ -206,17 +207,18 @@ class Catalogue:
             self.cmp(k, p[k], v) for k, v in derived.items()],
             variants=[Variant("M11 of the r4-Lagrangian with (17) substituted (M r2^2/d6^2)",
                               self.cmp("M11 pure", p["M11"], n.M * _r2**2 / n.d6**2)),
-                      Variant("M11 of (6) (exact, M r2^2/(d6^2 cos^2 theta5))", self.cmp("M11 exact", p["M11"], Mq[0, 0]))],
+                      Variant("M11 of (6) (exact, M r2^2/(d6^2 cos^2 theta5))",
+                              self.cmp("M11 exact", p["M11"], Mq[0, 0]))],
             relevance=[self.rel("|cos theta5 - 1| (F_pneu1 gain of v1 dot, (18) against the pure (17) substitution)",
                                 _c5 - 1, None, None, "")],
-            explain={"agree": "(18) follows from Lagrange's equations of the point mass written in (theta1, r2): "
-                              "M r2^2 theta1'' + 2 M r2 r2' theta1' + M g r2 sin theta1 = tau, the piston force mapped by "
-                              "the exact virtual work F1 = (dtheta1/dr4) tau = -tau/(d6 cos theta5), then theta1', "
+            explain={"agree": "(18) follows from Lagrange's equations of the point mass written in (theta1, r2): M "
+                              "r2^2 theta1'' + 2 M r2 r2' theta1' + M g r2 sin theta1 = tau, the piston force mapped "
+                              "by the exact virtual work F1 = (dtheta1/dr4) tau = -tau/(d6 cos theta5), then theta1', "
                               "theta1'' replaced by (17); on cylinder 2 the centrifugal term and the weight dropped "
-                              "(section 4). That is why cos theta5 stays in M11, C1 and G1. It is neither (6) "
-                              "(exact: M11 = M r2^2/(d6^2 cos^2 theta5)) nor (17) substituted into the r4-Lagrangian "
-                              "(M11 = M r2^2/d6^2, no cos theta5 anywhere): relative to the latter only the F_pneu1 "
-                              "gain of v1 dot differs, by the factor cos theta5 (size below)."})
+                              "(section 4). That is why cos theta5 stays in M11, C1 and G1. It is neither (6) (exact: "
+                              "M11 = M r2^2/(d6^2 cos^2 theta5)) nor (17) substituted into the r4-Lagrangian (M11 = M "
+                              "r2^2/d6^2, no cos theta5 anywhere): relative to the latter only the F_pneu1 gain of v1 "
+                              "dot differs, by the factor cos theta5 (size below)."})
 
     # --- section 5.1 ----------------------------------------------------------------------------
     def eq24(self):
@@ -254,7 +256,8 @@ class Catalogue:
         lit = self.f.eq30_literal()["dz3"]
         return Check("eq30", "closed-loop z2 dot, open-loop z3 dot", [
             self.cmp("z2 dot", p["dz2"], D.ddt(self.bs.z[n.z2])), self.cmp("z3 dot", p["dz3"], derived_dz3)],
-            variants=[Variant("literal parenthesisation of the extraction", self.cmp("z3 dot literal", lit, derived_dz3))],
+            variants=[Variant("literal parenthesisation of the extraction",
+                              self.cmp("z3 dot literal", lit, derived_dz3))],
             explain={"agree": "z2 dot with F_pneu2 = F*_pneu2 + z3, and z3 dot = F_pneu2 dot - F*_pneu2 dot along "
                               "the control model, with b_2 = F_v2 (undefined in the paper). The extracted second "
                               "line is garbled: read with (C1 + C2) multiplying (z3/M - z1 - C2 z2) (paper_forms); "
@@ -329,11 +332,12 @@ class Catalogue:
         slip = (n.dK_pneud2 - n.dK_pneu2) * L_p(n.y2, n.l2) * L_n(n.y2, n.l2) / (n.k**2 * n.r * n.T)
         return Check("eq36", "real control q_mT2", [self.cmp("q_mT2", p, self.bs.qT2)],
                      differences=[self.diff("q_mT2", "K_pneu2 dot printed for K_pneud2 dot", slip)],
-                     variants=[Variant("read with K_pneud2 dot", self.cmp("q_mT2 read", p.xreplace({n.dK_pneu2: n.dK_pneud2}), self.bs.qT2))],
+                     variants=[Variant("read with K_pneud2 dot",
+                                       self.cmp("q_mT2 read", p.xreplace({n.dK_pneu2: n.dK_pneud2}), self.bs.qT2))],
                      explain={"disagree": "(36) prints K_pneu2 dot (the state's own rate, which makes the law "
-                                          "implicit) where the reference rate K_pneud2 dot of (35) is meant; read so, it "
-                                          "agrees exactly (variant). L_pi(y_i) L_ni(y_i) read with i = 2. No numerical "
-                                          "consequence once read correctly.",
+                                          "implicit) where the reference rate K_pneud2 dot of (35) is meant; read so, "
+                                          "it agrees exactly (variant). L_pi(y_i) L_ni(y_i) read with i = 2. No "
+                                          "numerical consequence once read correctly.",
                               "agree": "q_mT2 solves z4 dot = -C4 z4."})
 
     def eq37(self):
@@ -350,39 +354,41 @@ class Catalogue:
                      differences=[self.diff("z6 dot", "Coriolis term of (18): -2 v1 v2/(y2+k2), printed -v1 v2/(y2+k2)",
                                             -n.v1 * n.v2 / _r2)],
                      relevance=[self.rel("missing -v1 v2/(y2+k2)", n.v1 * n.v2 / _r2, n.a_d1, "|a_d1|", "m/s^2")],
-                     explain={"disagree": "(18) gives C1/M11 = 2 v1 v2/(y2+k2) (C1 = 2 M r2 r2' r4'/(d6^2 cos theta5)); "
-                                          "(43) has v1 v2/(y2+k2). Agreeing form: ... - 2 v1 v2/(y2+k2) - a_d1 + C5 z5 dot.",
+                     explain={"disagree": "(18) gives C1/M11 = 2 v1 v2/(y2+k2) (C1 = 2 M r2 r2' r4'/(d6^2 cos "
+                                          "theta5)); (43) has v1 v2/(y2+k2). Agreeing form: ... - 2 v1 v2/(y2+k2) - "
+                                          "a_d1 + C5 z5 dot.",
                               "agree": "z6 dot along the control model."})
 
     def eq44(self):
         term = n.M * n.v1 * n.v2 * _r2 / (n.d6**2 * _c5)
-        return Check("eq44", "virtual control F*_pneu1", [self.cmp("F*_pneu1", self.f.eq44()["F*_pneu1"], self.bs.F1s,
-                                                                                   product_ref=("virtual_controls", "F1s", 0))],
+        return Check("eq44", "virtual control F*_pneu1", [
+            self.cmp("F*_pneu1", self.f.eq44()["F*_pneu1"], self.bs.F1s, product_ref=("virtual_controls", "F1s", 0))],
                      differences=[self.diff("F*_pneu1", "second half of the Coriolis compensation", term)],
                      relevance=[self.rel("missing M v1 v2 (y2+k2)/(d6^2 cos theta5)", term,
                                          self.f.eq44()["F*_pneu1"], "|F*_pneu1|", "N")],
-                     explain={"disagree": "F*_pneu1 solving z6 dot = -z5 - C6 z6 along (18) has 2 M v1 v2 (y2+k2)/(d6^2 "
-                                          "cos theta5); (44) has half of it (consistent with (43), and with Appendix A "
-                                          "which has 2 v1 v2). Agreeing form: replace M v1 v2 (y2+k2)/(d6^2 cos theta5) "
-                                          "by 2 M v1 v2 (y2+k2)/(d6^2 cos theta5).",
+                     explain={"disagree": "F*_pneu1 solving z6 dot = -z5 - C6 z6 along (18) has 2 M v1 v2 "
+                                          "(y2+k2)/(d6^2 cos theta5); (44) has half of it (consistent with (43), and "
+                                          "with Appendix A which has 2 v1 v2). Agreeing form: replace M v1 v2 "
+                                          "(y2+k2)/(d6^2 cos theta5) by 2 M v1 v2 (y2+k2)/(d6^2 cos theta5).",
                               "agree": "F*_pneu1 solves z6 dot = -z5 - C6 z6."})
 
     def eq46(self):
         return Check("eq46", "closed-loop z6 dot", [self.cmp("z6 dot", self.f.eq46()["dz6"], D.ddt(self.bs.z[n.z6]))],
-                     explain={"agree": "z6 dot along (18) with F_pneu1 = F*_pneu1 + z7 (F*_pneu1 derived, with 2 v1 v2): "
-                                       "exactly (46). (46) also follows from the printed (43), (44), which share the "
-                                       "missing factor 2; z7 dot = F_pneu1 dot - F*_pneu1 dot is a definition."})
+                     explain={"agree": "z6 dot along (18) with F_pneu1 = F*_pneu1 + z7 (F*_pneu1 derived, with 2 v1 "
+                                       "v2): exactly (46). (46) also follows from the printed (43), (44), which share "
+                                       "the missing factor 2; z7 dot = F_pneu1 dot - F*_pneu1 dot is a definition."})
 
     def eq47(self):
         term = -n.l1 / (2 * n.k * n.r * n.T) * (_G6 - _G6_PRINTED) * n.z6
         return Check("eq47", "real control q_mA1", [self.cmp("q_mA1", self.f.eq47()["q_mA1"], self.bs.qA1)],
-                     differences=[self.diff("q_mA1", "z6 gain: d6^2 cos theta5/(M (y2+k2)^2), printed d6 cos theta5/(M (y2+k2)^2)", term)],
-                     explain={"disagree": "q_mA1 must cancel the cross term g6 z6 z7 of V3 dot, g6 = d(v1 dot)/dF_pneu1 = "
-                                          "d6^2 cos theta5/(M (y2+k2)^2) (the z7 coefficient of (46)); (47) prints d6 "
-                                          "instead of d6^2 (perhaps an exponent lost in extraction). Agreeing form: "
-                                          "... - d6^2 cos theta5/(M (y2+k2)^2) z6. The term vanishes on the reference "
-                                          "(z6 = 0); as a feedback gain the printed one is 1/d6 = 2.09 times too large "
-                                          "(d6 in m).",
+                     differences=[self.diff("q_mA1", "z6 gain: d6^2 cos theta5/(M (y2+k2)^2), printed d6 cos "
+                                                     "theta5/(M (y2+k2)^2)", term)],
+                     explain={"disagree": "q_mA1 must cancel the cross term g6 z6 z7 of V3 dot, g6 = d(v1 "
+                                          "dot)/dF_pneu1 = d6^2 cos theta5/(M (y2+k2)^2) (the z7 coefficient of (46)); "
+                                          "(47) prints d6 instead of d6^2 (perhaps an exponent lost in extraction). "
+                                          "Agreeing form: ... - d6^2 cos theta5/(M (y2+k2)^2) z6. The term vanishes on "
+                                          "the reference (z6 = 0); as a feedback gain the printed one is 1/d6 = 2.09 "
+                                          "times too large (d6 in m).",
                               "agree": "q_mA1 solves z7 dot = -C7 z7 - K_i7 z7i - g6 z6."})
 
     def eq48(self):
@@ -390,9 +396,10 @@ class Catalogue:
                      differences=[self.diff("V3", "weights C5, C6, C7 where the design has 1",
                                             ((1 - n.C5) * n.z5**2 + (1 - n.C6) * n.z6**2 + (1 - n.C7) * n.z7**2) / 2)],
                      explain={"disagree": "(48) weights z5^2, z6^2, z7^2 by C5, C6, C7; the design of (41)-(47) (cross "
-                                          "terms z5 z6 and z6 z7 cancelled between consecutive errors, as in V1 of (32)) "
-                                          "needs unit weights: with (48), (49) does not follow (see eq49). (48) is "
-                                          "positive definite. Agreeing form: V3 = z5^2/2 + z6^2/2 + z7^2/2 + K_i7 z7i^2/2.",
+                                          "terms z5 z6 and z6 z7 cancelled between consecutive errors, as in V1 of "
+                                          "(32)) needs unit weights: with (48), (49) does not follow (see eq49). (48) "
+                                          "is positive definite. Agreeing form: V3 = z5^2/2 + z6^2/2 + z7^2/2 + K_i7 "
+                                          "z7i^2/2.",
                               "agree": "the design's unit-weight candidate."})
 
     def eq49(self):
@@ -401,27 +408,33 @@ class Catalogue:
         res, res_bound = self._residual49()
         return Check("eq49", "dV3/dt", [self._lyapunov("dV3/dt", V3, claim)],
                      differences=[Difference("dV3/dt", "dV3/dt - (49)", res, res_bound)],
-                     variants=[Variant("unit weights, derived (44), (47)", self._lyapunov("unit", unit, claim, printed=False)),
-                               Variant("(48) weights, derived (44), (47)", self._lyapunov("weights", V3, claim, printed=False)),
-                               Variant("unit weights, printed (44), (47)", self._lyapunov("unit printed", unit, claim))],
-                     explain={"disagree": "V3 of (48) differentiated along the control model closed by the printed (44), "
-                                          "(47) is not (49): the residual (difference) has the weight terms, cross terms "
-                                          "(C5 - C6) z5 z6, (C6 g6 - C7 g6') z6 z7, (1 - C7) K_i7 z7 z7i (with C7 = 150 "
-                                          "this last one makes dV3/dt indefinite) and -C6 z6 v1 v2/(y2+k2) from (44). "
-                                          "(49) holds with unit weights and the derived (44), (47) (variants); the "
-                                          "weights alone break it, and so do (44), (47) alone.",
+                     variants=[Variant("unit weights, derived (44), (47)",
+                                       self._lyapunov("unit", unit, claim, printed=False)),
+                               Variant("(48) weights, derived (44), (47)",
+                                       self._lyapunov("weights", V3, claim, printed=False)),
+                               Variant("unit weights, printed (44), (47)",
+                                       self._lyapunov("unit printed", unit, claim))],
+                     explain={"disagree": "V3 of (48) differentiated along the control model closed by the printed "
+                                          "(44), (47) is not (49): the residual (difference) has the weight terms, "
+                                          "cross terms (C5 - C6) z5 z6, (C6 g6 - C7 g6') z6 z7, (1 - C7) K_i7 z7 z7i "
+                                          "(with C7 = 150 this last one makes dV3/dt indefinite) and -C6 z6 v1 "
+                                          "v2/(y2+k2) from (44). (49) holds with unit weights and the derived (44), "
+                                          "(47) (variants); the weights alone break it, and so do (44), (47) alone.",
                               "agree": "(49) holds along the stated loop."})
 
     # --- section 5.4 -------------------------------------------------------------------------------
     def eq51(self):
         p = self.f.eq51()["dz8"]
         return Check("eq51", "open-loop z8 dot", [self.cmp("z8 dot", p, D.ddt(self.bs.z[n.z8]))],
-                     differences=[self.diff("z8 dot", "K_pneu1 dot printed for K_pneud1 dot", n.dK_pneu1 - n.dK_pneud1)],
-                     variants=[Variant("read with K_pneud1 dot", self.cmp("z8 dot read", p.xreplace({n.dK_pneu1: n.dK_pneud1}),
-                                                                          D.ddt(self.bs.z[n.z8])))],
-                     explain={"disagree": "(51) ends with - K_pneu1 dot where z8 dot = K_pneu1 dot - K_pneud1 dot needs the "
-                                          "reference rate K_pneud1 dot (literally the right side would be K_pneu1 dot - "
-                                          "K_pneu1 dot); read so, it agrees exactly (variant). No numerical consequence.",
+                     differences=[self.diff("z8 dot", "K_pneu1 dot printed for K_pneud1 dot",
+                                            n.dK_pneu1 - n.dK_pneud1)],
+                     variants=[Variant("read with K_pneud1 dot",
+                                       self.cmp("z8 dot read", p.xreplace({n.dK_pneu1: n.dK_pneud1}),
+                                                D.ddt(self.bs.z[n.z8])))],
+                     explain={"disagree": "(51) ends with - K_pneu1 dot where z8 dot = K_pneu1 dot - K_pneud1 dot "
+                                          "needs the reference rate K_pneud1 dot (literally the right side would be "
+                                          "K_pneu1 dot - K_pneu1 dot); read so, it agrees exactly (variant). No "
+                                          "numerical consequence.",
                               "agree": "K_pneu1 dot of (16) minus the reference rate."})
 
     def eq52(self):
@@ -440,12 +453,12 @@ class Catalogue:
                      relevance=[self.rel("4 y1 q_mA1/l1 (printed - derived)", sign, self.bs.qT1, "|q_mT1|", "kg/s"),
                                 self.rel("steady K_pneu1 error -4 k^2 r T y1 q_mA1/(l1 L_p1 L_n1 C8) the sign causes",
                                          z8_err, n.K_pneud1, "K_pneud1", "N/m")],
-                     explain={"disagree": "q_mT1 solving z8 dot = -C8 z8 along (16) has + 2 y1 q_mA1/l1 (B_11/B2 = 2/l1, "
-                                          "as + 2 y2 q_mA2/l2 in (36)); (52) prints - 2 y1 q_ma1/l1 (q_ma1 read as q_mA1), "
-                                          "and K_pneu1 dot for K_pneud1 dot as (51). With the printed sign, z8 dot = "
-                                          "-C8 z8 - 4 k^2 r T y1 q_mA1/(l1 L_p1 L_n1): a stiffness error driven by the "
-                                          "active flow (size below). Agreeing form: (K_pneud1 dot - C8 z8) L_p1 L_n1/B2 + "
-                                          "A2 v1 F_pneu1/B2 - A1 v1 y1 K_pneu1/B2 + 2 y1 q_mA1/l1.",
+                     explain={"disagree": "q_mT1 solving z8 dot = -C8 z8 along (16) has + 2 y1 q_mA1/l1 (B_11/B2 = "
+                                          "2/l1, as + 2 y2 q_mA2/l2 in (36)); (52) prints - 2 y1 q_ma1/l1 (q_ma1 read "
+                                          "as q_mA1), and K_pneu1 dot for K_pneud1 dot as (51). With the printed sign, "
+                                          "z8 dot = -C8 z8 - 4 k^2 r T y1 q_mA1/(l1 L_p1 L_n1): a stiffness error "
+                                          "driven by the active flow (size below). Agreeing form: (K_pneud1 dot - C8 "
+                                          "z8) L_p1 L_n1/B2 + A2 v1 F_pneu1/B2 - A1 v1 y1 K_pneu1/B2 + 2 y1 q_mA1/l1.",
                               "agree": "q_mT1 solves z8 dot = -C8 z8."})
 
     def eq54(self):
@@ -454,9 +467,9 @@ class Catalogue:
         return Check("eq54", "dV4/dt", [self._lyapunov("dV4/dt", V4, claim)],
                      differences=[Difference("dV4/dt", "dV4/dt - (54), from the sign in (52)", res, res_bound)],
                      variants=[Variant("derived (52)", self._lyapunov("derived", V4, claim, printed=False))],
-                     explain={"disagree": "V4 along the loop closed by (52) (read with K_pneud1 dot) is not (54): the sign "
-                                          "of 2 y1 q_mA1/l1 leaves -4 k^2 r T y1 q_mA1 z8/(l1 L_p1 L_n1), sign-indefinite. "
-                                          "With the derived (52), (54) holds (variant).",
+                     explain={"disagree": "V4 along the loop closed by (52) (read with K_pneud1 dot) is not (54): the "
+                                          "sign of 2 y1 q_mA1/l1 leaves -4 k^2 r T y1 q_mA1 z8/(l1 L_p1 L_n1), "
+                                          "sign-indefinite. With the derived (52), (54) holds (variant).",
                               "agree": "(54) holds."})
 
     def _sum_of_parts(self, label, pairs, printed):
@@ -477,18 +490,19 @@ class Catalogue:
         Vs = [f.eq32()["V1"], f.eq37()["V2"], f.eq48()["V3"], f.eq53()["V4"]]
         if sp.expand(sum(Vs) - f.eq55()["V"]) != 0:
             Vs = [f.eq55()["V"], 0, 0, 0]
-        main = self._sum_of_parts("dV/dt", list(zip(Vs, split)), True)
-        unit = self._sum_of_parts("unit", list(zip(D.design_lyapunov(), split)), False)
+        main = self._sum_of_parts("dV/dt", list(zip(Vs, split, strict=True)), True)
+        unit = self._sum_of_parts("unit", list(zip(D.design_lyapunov(), split, strict=True)), False)
         (r49, b49), (r54, b54) = self._residual49(), self._residual54()
         return Check("eq56", "dV/dt of the whole loop", [main],
                      differences=[Difference("dV/dt", "residual of (49)", r49, b49, part=2),
                                   Difference("dV/dt", "residual of (54)", r54, b54, part=3)],
                      variants=[Variant("unit weights, all derived laws", unit)],
-                     explain={"disagree": "V = V1 + V2 + V3 + V4 (55) along the loop of all printed laws: the residuals of "
-                                          "(49) and (54) remain (differences); with unit weights in V3 and the derived "
-                                          "(44), (47), (52), dV/dt = -sum C_i z_i^2 holds (variant). Even then dV/dt is "
-                                          "only negative semi-definite in (z, z3i, z7i): convergence of the integral "
-                                          "errors needs LaSalle/Barbalat, not 'negative definite'.",
+                     explain={"disagree": "V = V1 + V2 + V3 + V4 (55) along the loop of all printed laws: the "
+                                          "residuals of (49) and (54) remain (differences); with unit weights in V3 "
+                                          "and the derived (44), (47), (52), dV/dt = -sum C_i z_i^2 holds (variant). "
+                                          "Even then dV/dt is only negative semi-definite in (z, z3i, z7i): "
+                                          "convergence of the integral errors needs LaSalle/Barbalat, not 'negative "
+                                          "definite'.",
                               "agree": "(56) holds; dV/dt is negative semi-definite in (z, z3i, z7i)."})
 
     # --- section 6 ---------------------------------------------------------------------------------
@@ -507,15 +521,17 @@ class Catalogue:
         p = self.f.eq58()
         Fe1, Fe2 = D.quasi_static_forces()
         term = n.M * _r2 * n.v1 * n.v2 / (n.d6**2 * _c5)
-        return Check("eq58", "quasi-static external forces", [self.cmp("F_e2", p["F_e2"], Fe2), self.cmp("F_e1", p["F_e1"], Fe1)],
-                     differences=[self.diff("F_e1", "Coriolis term of (18): 2 M (y2+k2) v1 v2/(d6^2 cos theta5), printed once", term)],
+        return Check("eq58", "quasi-static external forces",
+                     [self.cmp("F_e2", p["F_e2"], Fe2), self.cmp("F_e1", p["F_e1"], Fe1)],
+                     differences=[self.diff("F_e1", "Coriolis term of (18): 2 M (y2+k2) v1 v2/(d6^2 cos theta5), "
+                                                    "printed once", term)],
                      relevance=[self.rel("missing M (y2+k2) v1 v2/(d6^2 cos theta5)", term, 50.0,
                                          "50 N (the disturbance of section 7.2, NOTES 5)", "N")],
-                     explain={"disagree": "F_e from (5) with the M, C, G of (18) at zero accelerations: F_e2 agrees; F_e1 has "
-                                          "the Coriolis term C1 = 2 M (y2+k2) v1 v2/(d6^2 cos theta5), (58) has half of it "
-                                          "(as (43), (44)). Agreeing form: F_e1 = F_f1 - M (y2+k2)/(d6 cos theta5) (g sin "
-                                          "theta1 - 2 v1 v2/d6) - F_pneu1 + F_pext1. It vanishes at rest (the disturbance "
-                                          "scenario 7.2 holds constant references).",
+                     explain={"disagree": "F_e from (5) with the M, C, G of (18) at zero accelerations: F_e2 agrees; "
+                                          "F_e1 has the Coriolis term C1 = 2 M (y2+k2) v1 v2/(d6^2 cos theta5), (58) "
+                                          "has half of it (as (43), (44)). Agreeing form: F_e1 = F_f1 - M (y2+k2)/(d6 "
+                                          "cos theta5) (g sin theta1 - 2 v1 v2/d6) - F_pneu1 + F_pext1. It vanishes at "
+                                          "rest (the disturbance scenario 7.2 holds constant references).",
                               "agree": "quasi-static (5) with (18)."})
 
     def eq59(self):
@@ -552,7 +568,8 @@ class Catalogue:
         p = self.f.eq60()
         d, exact = self._stiffness_damping(), self._stiffness_damping(frozen=False)
         twin = {"K_cl1": ("closed_loop_from_gains", "K_cl", 0), "K_cl2": ("closed_loop_from_gains", "K_cl", 1)}
-        return Check("eq60", "closed-loop stiffnesses", [self.cmp(k, p[k], d[k], product_ref=twin[k]) for k in ("K_cl2", "K_cl1")],
+        return Check("eq60", "closed-loop stiffnesses",
+                     [self.cmp(k, p[k], d[k], product_ref=twin[k]) for k in ("K_cl2", "K_cl1")],
                      relevance=[self.rel("K_cl1 exact - (60) (the neglected variation of cos theta5)",
                                          exact["K_cl1"] - self.bound(p["K_cl1"]), p["K_cl1"], "K_cl1", "N/m")],
                      explain={"agree": "dF_e2/dz1 (z2 = v2 tilde + C1 z1) = M (C1 C2 + 1) exactly; dF_e1/dz5 = "
@@ -565,7 +582,8 @@ class Catalogue:
         p = self.f.eq62()
         d = self._stiffness_damping(frozen=False)
         twin = {"B_cl1": ("closed_loop_from_gains", "B_cl", 0), "B_cl2": ("closed_loop_from_gains", "B_cl", 1)}
-        return Check("eq62", "closed-loop dampings", [self.cmp(k, p[k], d[k], product_ref=twin[k]) for k in ("B_cl2", "B_cl1")],
+        return Check("eq62", "closed-loop dampings",
+                     [self.cmp(k, p[k], d[k], product_ref=twin[k]) for k in ("B_cl2", "B_cl1")],
                      explain={"agree": "dF_e/d v tilde at fixed z (exact: m1 does not depend on the velocity)."})
 
     def eq63(self):
@@ -585,8 +603,9 @@ class Catalogue:
         p = self.f.eq64()
         m1 = n.M * _r2**2 / (n.d6**2 * _c5)
         comps = []
-        for i, (K, B, m, printed) in ((1, (n.K_cl1, n.B_cl1, m1, sp.And(p["K_cl1 > m1"], p["B_cl1 >= 2 sqrt(m1 (K_cl1 - m1))"]))),
-                                      (2, (n.K_cl2, n.B_cl2, n.M, sp.And(p["K_cl2 > M"], p["B_cl2 >= 2 sqrt(M (K_cl2 - M))"])))):
+        printed1 = sp.And(p["K_cl1 > m1"], p["B_cl1 >= 2 sqrt(m1 (K_cl1 - m1))"])
+        printed2 = sp.And(p["K_cl2 > M"], p["B_cl2 >= 2 sqrt(M (K_cl2 - M))"])
+        for i, (K, B, m, printed) in ((1, (n.K_cl1, n.B_cl1, m1, printed1)), (2, (n.K_cl2, n.B_cl2, n.M, printed2))):
             delta = B**2 - 4 * m * (K - m)
             derived = sp.And(delta >= 0, B - sp.sqrt(delta) > 0)      # both roots of (63) real and > 0
             comps.append(self.cmp(f"cylinder {i}", printed, derived, kind="predicate"))
@@ -636,15 +655,17 @@ class Catalogue:
                                        Comparison("corrected", corrected, self.bs.dF1s, reference=ref,
                                                   reference_name="the product's dF1s"), method="numeric"),
                                Variant("theta1 dot read as (17) (-v1/d6)",
-                                       self.cmp("(17) reading", printed.xreplace({n.dth1: -n.v1 / n.d6}), self.bs.dF1s))],
-                     relevance=[self.rel(label, e, self.bs.dF1s, "|dF*_pneu1/dt|", "N/s", self.acc) for label, e in terms],
+                                       self.cmp("(17) reading", printed.xreplace({n.dth1: -n.v1 / n.d6}),
+                                                self.bs.dF1s))],
+                     relevance=[self.rel(label, e, self.bs.dF1s, "|dF*_pneu1/dt|", "N/s", self.acc)
+                                for label, e in terms],
                      explain={"disagree": "the time derivative of the derived F*_pneu1 along the control model (16), "
                                           "(18) differs from Appendix A by exactly five terms (differences, verified "
-                                          "exactly): the friction rate, the sin theta5 of d(cos theta5)/dt, v1 dot taken "
-                                          "from (43) (one v1 v2) although the bracket differentiated has 2 v1 v2, v2 dot "
-                                          "taken from the full model (6), (9) instead of (18), and C5 z5 for C5 z5 dot. "
-                                          "Readings of the garbled lines in paper_forms. Agreeing form: Appendix A plus "
-                                          "these terms (also checked against the product, variant).",
+                                          "exactly): the friction rate, the sin theta5 of d(cos theta5)/dt, v1 dot "
+                                          "taken from (43) (one v1 v2) although the bracket differentiated has 2 v1 "
+                                          "v2, v2 dot taken from the full model (6), (9) instead of (18), and C5 z5 "
+                                          "for C5 z5 dot. Readings of the garbled lines in paper_forms. Agreeing form: "
+                                          "Appendix A plus these terms (also checked against the product, variant).",
                               "agree": "Appendix A is the derivative of (44) along the control model."})
 
 
@@ -662,7 +683,8 @@ def product_checks() -> tuple[Check, ...]:
     unit_V = sum(D.design_lyapunov())
     qT2 = bs.qT2.xreplace({n.q_mA2: bs.qA2})
     qT1 = bs.qT1.xreplace({n.q_mA1: bs.qA1_explicit})
-    roots = lambda m, K, B: ((B + sp.sqrt(B**2 - 4 * m * (K - m))) / (2 * m), (B - sp.sqrt(B**2 - 4 * m * (K - m))) / (2 * m))
+    roots = lambda m, K, B: ((B + sp.sqrt(B**2 - 4 * m * (K - m))) / (2 * m),
+                             (B - sp.sqrt(B**2 - 4 * m * (K - m))) / (2 * m))
     C1, C2 = roots(n.M, Kj[1, 1], n.B_cl2)
     C5, C6 = roots(m1, Kj[0, 0], n.B_cl1)
     X = (n.y2, n.v2, n.F_pneu2, n.K_pneu2, n.y1, n.v1, n.F_pneu1, n.K_pneu1)

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from . import notation as n
-from .paper_forms import FORMS as STATED, UNDEFINED_SYMBOL_READINGS, L_n, L_p
+from .paper_forms import FORMS as STATED, UNDEFINED_SYMBOL_READINGS
 
 # ====================================================================== exact zero test
 _R4 = sp.Symbol("R4", positive=True)        # r4 = y1 + k1 > 0
@@ -92,7 +92,10 @@ def is_zero(expr: sp.Expr) -> bool:
 
 # ====================================================================== kinematics: Table 2
 def kk_transform(gamma, b, alpha, d, theta, rr):
-    """Khalil-Kleinfinger transform a(j) -> j: Rot(z, gamma) Trans(z, b) Rot(x, alpha) Trans(x, d) Rot(z, theta) Trans(z, r)."""
+    """Khalil-Kleinfinger transform a(j) -> j.
+
+    Rot(z, gamma) Trans(z, b) Rot(x, alpha) Trans(x, d) Rot(z, theta) Trans(z, r).
+    """
     def rot(axis, a):
         c, s = sp.cos(a), sp.sin(a)
         m = sp.eye(4)
@@ -181,7 +184,7 @@ def point_mass_dynamics():
     th1 = angles()[n.th1]
     xc, yc = end_effector(th1, n.y2 + n.k2)
     q, qd = (n.y1, n.y2), (n.v1, n.v2)
-    vel = [sum(sp.diff(c, a) * b for a, b in zip(q, qd)) for c in (xc, yc)]
+    vel = [sum(sp.diff(c, a) * b for a, b in zip(q, qd, strict=True)) for c in (xc, yc)]
     T_kin = n.M / 2 * (vel[0] ** 2 + vel[1] ** 2)
     return lagrange(T_kin, n.M * n.g * yc, q, qd)
 
@@ -246,7 +249,8 @@ def pneumatic_rates(i):
     press = sp.solve([F_of_P - Fs, K_of_P - Ks], [c["P_p"], c["P_n"]], dict=True)[0]
     rates = {k_: v_.xreplace(flows) for k_, v_ in STATED.eq13(i).items()}
     dF = c["S_p"] * rates["dP_p"] - c["S_n"] * rates["dP_n"]
-    dK = sp.diff(K_of_P, c["y"]) * c["v"] + sp.diff(K_of_P, c["P_p"]) * rates["dP_p"] + sp.diff(K_of_P, c["P_n"]) * rates["dP_n"]
+    dK = (sp.diff(K_of_P, c["y"]) * c["v"] + sp.diff(K_of_P, c["P_p"]) * rates["dP_p"]
+          + sp.diff(K_of_P, c["P_n"]) * rates["dP_n"])
     back = {**press}
     sub = {Fs: c["F"], Ks: c["K"], qA: c["q_A"], qT: c["q_T"]}
     dF = sp.factor(sp.cancel(dF.xreplace(back))).xreplace(sub)

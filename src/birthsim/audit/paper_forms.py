@@ -170,7 +170,8 @@ class PrintedForms:
         c = CYL[i]
         LpLn = L_p(c["y"], c["l"]) * L_n(c["y"], c["l"])
         return {"dF_pneu": 2 * k * r * T / c["l"] * c["q_A"] - c["K"] * c["v"],
-                "dK_pneu": (_A1() * c["v"] * c["y"] * c["K"] - _A2() * c["v"] * c["F"] - _B1(i) * c["y"] * c["q_A"]) / LpLn
+                "dK_pneu": (_A1() * c["v"] * c["y"] * c["K"] - _A2() * c["v"] * c["F"]
+                            - _B1(i) * c["y"] * c["q_A"]) / LpLn
                            + _B2() * c["q_T"] / LpLn}
 
     def eq17(self):
@@ -277,13 +278,15 @@ class PrintedForms:
 
     def eq43(self):
         """(43) open-loop z6 dynamics (z5 dot kept as printed)."""
-        return {"dz6": d6 / (y2 + k2) * (g * sp.sin(th1) - d6 * sp.cos(th5) / (M * (y2 + k2)) * (F_f1 + F_pext1 - F_pneu1))
+        return {"dz6": d6 / (y2 + k2) * (g * sp.sin(th1)
+                                         - d6 * sp.cos(th5) / (M * (y2 + k2)) * (F_f1 + F_pext1 - F_pneu1))
                        - v1 * v2 / (y2 + k2) - a_d1 + C5 * dz5}
 
     def eq44(self):
         """(44) the virtual control F*_pneu1 (the extraction's stray closing parenthesis dropped)."""
         c5 = sp.cos(th5)
-        return {"F*_pneu1": F_pext1 + F_f1 + M * (y2 + k2) ** 2 / (d6**2 * c5) * (a_d1 + (C5**2 - 1) * z5 - (C5 + C6) * z6)
+        return {"F*_pneu1": F_pext1 + F_f1
+                            + M * (y2 + k2) ** 2 / (d6**2 * c5) * (a_d1 + (C5**2 - 1) * z5 - (C5 + C6) * z6)
                             + M * v1 * v2 * (y2 + k2) / (d6**2 * c5) - M * g * sp.sin(th1) * (y2 + k2) / (d6 * c5)}
 
     def eq45(self):
@@ -331,7 +334,7 @@ class PrintedForms:
     def eq56(self):
         zs = (z1, z2, z3, z4, z5, z6, z7, z8)
         gains = (C1, C2, C3, C4, C5, C6, C7, C8)
-        return {"dV": -sum(c * z**2 for c, z in zip(gains, zs))}
+        return {"dV": -sum(c * z**2 for c, z in zip(gains, zs, strict=True))}
 
     # --- section 6: disturbance rejection and closed-loop stiffness ------------------------------
     def eq57(self):
@@ -342,7 +345,8 @@ class PrintedForms:
     def eq58(self):
         """(58) quasi-static external forces."""
         return {"F_e2": -(F_pneu2 - F_pext2 - F_f2),
-                "F_e1": F_f1 - M * (y2 + k2) / (d6 * sp.cos(th5)) * (g * sp.sin(th1) - v1 * v2 / d6) - F_pneu1 + F_pext1}
+                "F_e1": F_f1 - M * (y2 + k2) / (d6 * sp.cos(th5)) * (g * sp.sin(th1) - v1 * v2 / d6)
+                        - F_pneu1 + F_pext1}
 
     def eq59(self):
         """(59) closed-loop stiffnesses as derivatives (unevaluated, as printed)."""

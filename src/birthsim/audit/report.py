@@ -38,7 +38,8 @@ def _relevance_text(r: dict) -> str:
         return f"{r['label']}: {r.get('note', '')}"
     if r["max_abs"] == 0:
         return f"{r['label']}: zero on the reference (a feedback term: it acts only through the errors z)"
-    ratio = "" if r["ratio"] is None or r["against"] is None else f" = {100 * r['ratio']:.3g} % of max {r['against']} ({r['against_max_abs']:.4g})"
+    ratio = ("" if r["ratio"] is None or r["against"] is None
+             else f" = {100 * r['ratio']:.3g} % of max {r['against']} ({r['against_max_abs']:.4g})")
     at = "" if r["at_t"] is None else f" at t = {r['at_t']:.3g} s"
     return f"{r['label']}: max {r['max_abs']:.3g} {r['unit']}{at}{ratio}"
 
@@ -56,11 +57,13 @@ def note(r: CheckResult) -> str:
     if r.differences:
         verified = all(o.status == "agree" for o in r.differences_verified)
         diffs = "; ".join(f"{label}: {expr}" for _, label, expr in r.differences)
-        parts.append(f"Derived - printed: {diffs} ({'verified: printed + these = derived, ' + r.differences_verified[0].method if verified else 'NOT verified'}).")
+        how = "verified: printed + these = derived, " + r.differences_verified[0].method if verified else "NOT verified"
+        parts.append(f"Derived - printed: {diffs} ({how}).")
     bad = [o for o in r.outcomes if o.status != "agree"]
     for o in bad:
         w = _where(o.where)
-        parts.append(f"[{o.label}] {o.status}: {o.detail}" + (f"; largest relative difference {o.max_rel_err:.3g} at {w}" if w else "") + ".")
+        at = f"; largest relative difference {o.max_rel_err:.3g} at {w}" if w else ""
+        parts.append(f"[{o.label}] {o.status}: {o.detail}" + at + ".")
     if r.relevance:
         parts.append("Size on " + r.relevance[0].get("scenario", "the scenario") + ": "
                      + "; ".join(_relevance_text(x) for x in r.relevance) + ".")
@@ -78,7 +81,8 @@ def details(r: CheckResult) -> dict:
             "comparisons": [{"label": o.label, "status": o.status, "method": o.method,
                              "max_rel_err": _num(o.max_rel_err), "where": o.where, "detail": o.detail}
                             for o in r.outcomes],
-            "differences": [{"comparison": c, "label": label, "derived_minus_printed": expr} for c, label, expr in r.differences],
+            "differences": [{"comparison": c, "label": label, "derived_minus_printed": expr}
+                            for c, label, expr in r.differences],
             "differences_verified": [_outcome_text(o) for o in r.differences_verified],
             "variants": [{"label": label, "status": o.status, "method": o.method, "max_rel_err": _num(o.max_rel_err)}
                          for label, o in r.variants],
@@ -111,9 +115,9 @@ def markdown(report: dict, results: list[CheckResult], product_results: list[Che
         "",
         f"{s['paper']}",
         "",
-        f"Each printed equation is compared with what the model the paper states at that point implies "
-        f"(`python -m birthsim.verify`; seed {s['seed']}, {s['n_points']} random admissible points per numerical "
-        f"comparison). **{counts['agree']} agree, {counts['disagree']} disagree, {counts['inconclusive']} inconclusive.**",
+        f"Each printed equation is compared with what the model the paper states at that point implies (`python -m "
+        f"birthsim.verify`; seed {s['seed']}, {s['n_points']} random admissible points per numerical comparison). "
+        f"**{counts['agree']} agree, {counts['disagree']} disagree, {counts['inconclusive']} inconclusive.**",
         "",
         "- *symbolic*: exact SymPy comparison. Agreement is proven (the difference reduces to 0 in the field of the "
         "kinematics, see `audit/derivations.py`); a disagreement is shown by the exact expressions differing at seeded "
@@ -126,7 +130,7 @@ def markdown(report: dict, results: list[CheckResult], product_results: list[Che
         "| equation | status | method | max rel. diff. | note |",
         "|---|---|---|---|---|",
     ]
-    for e, r in zip(report["equations"], results):
+    for e, r in zip(report["equations"], results, strict=True):
         err = "-" if e["max_rel_err"] is None else f"{e['max_rel_err']:.3g}"
         status = f"**{e['status']}**" if e["status"] != "agree" else e["status"]
         lines.append(f"| ({e['id'][2:]}) {_cell(r.title)} | {status} | {e['method']} | {err} | {_cell(_short(r))} |"
@@ -146,7 +150,8 @@ def markdown(report: dict, results: list[CheckResult], product_results: list[Che
               "| function.output | status | max rel. diff. |", "|---|---|---|"]
     for e in report["product_checks"]:
         err = "-" if e["max_rel_err"] is None else f"{e['max_rel_err']:.3g}"
-        lines.append(f"| `{e['id']}` | {e['status'] if e['status'] == 'agree' else '**' + e['status'] + '**'} | {err} |")
+        status = e["status"] if e["status"] == "agree" else "**" + e["status"] + "**"
+        lines.append(f"| `{e['id']}` | {status} | {err} |")
     bad = [e for e in report["product_checks"] if e["status"] != "agree"]
     for e in bad:
         lines += ["", f"- `{e['id']}`: {e['note']}"]

@@ -59,7 +59,7 @@ def tracking() -> Sample:
     s.update({n.y1: s[n.y_d1], n.y2: s[n.y_d2], n.v1: s[n.v_d1], n.v2: s[n.v_d2],
               n.dv1: s[n.a_d1], n.dv2: s[n.a_d2], n.sgn1: np.sign(s[n.v_d1]), n.sgn2: np.sign(s[n.v_d2]),
               n.z3i: np.zeros_like(t), n.z7i: np.zeros_like(t)})
-    for i, Kd in zip((1, 2), K_PNEUD):
+    for i, Kd in zip((1, 2), K_PNEUD, strict=True):
         c = n.CYL[i]
         s[c["K_d"]], s[c["dK_d"]], s[c["K"]] = np.full_like(t, Kd), np.zeros_like(t), np.full_like(t, Kd)
         s[n.dK_pneu1 if i == 1 else n.dK_pneu2] = np.zeros_like(t)       # K_pneu follows K_pneud exactly
