@@ -15,10 +15,11 @@ import numpy as np
 
 from birthsim_models import params as _params
 
+from . import full_notation as fn
 from . import notation as n
 from .engine import Sample
 
-_GAIN_PARAMS = {"C3": n.C3, "C4": n.C4, "C7": n.C7, "C8": n.C8, "Ki3": n.K_i3, "Ki7": n.K_i7}
+_GAIN_PARAMS = {"C3": n.C3, "C4": n.C4, "C7": n.C7, "C8": n.C8, "Ki3": n.K_i3, "Ki7": n.K_i7, "ctl_full_Ki": fn.K_iF}
 
 _INPUTS = {
     "q": (n.y1, n.y2),
@@ -35,8 +36,15 @@ _INPUTS = {
     "K_cart": (n.K_clx, n.K_cly),
     "B_cl": (n.B_cl1, n.B_cl2),
     "pos_jet": (n.x_c, n.y_c, n.vx_c, n.vy_c, n.ax_c, n.ay_c, n.jx_c, n.jy_c),
+    "sched": (n.K_clx, n.K_cly, n.B_cl1, n.B_cl2),
 }
 """registry input name -> the base symbols it stacks (column-major for a matrix input)."""
+
+_CMF_STATE = (n.y1, n.y2, n.v1, n.v2, n.F_pneu1, n.F_pneu2, n.K_pneu1, n.K_pneu2)
+_FUNCTION_INPUTS = {"full_control_model_rhs": {"X": _CMF_STATE}, "full_virtual_controls": {"X": _CMF_STATE},
+                    "full_laws": {"X": _CMF_STATE}}
+"""Inputs whose layout depends on the function: the full control model's state is in joint order
+(layout ``cmf_state``), the paper's control model's in the order of eq. (20)."""
 
 
 @functools.lru_cache(maxsize=None)
@@ -68,9 +76,10 @@ def call(name: str, values: Sample) -> dict[str, np.ndarray]:
         if iname == "p":
             args.append(_param_matrix(values, size))
             continue
-        if iname not in _INPUTS:
-            raise KeyError(f"{name}: unknown input {iname!r} (known: {', '.join(_INPUTS)})")
-        syms = _INPUTS[iname]
+        known = {**_INPUTS, **_FUNCTION_INPUTS.get(name, {})}
+        if iname not in known:
+            raise KeyError(f"{name}: unknown input {iname!r} (known: {', '.join(known)})")
+        syms = known[iname]
         rows, cols = f.size1_in(i), f.size2_in(i)
         if rows * cols != len(syms):
             raise ValueError(f"{name}: input {iname!r} has {rows * cols} entries, expected {len(syms)}")
