@@ -1,0 +1,93 @@
+"""Sample points for the full-model design's checks: a point of :func:`.space.draw` completed.
+
+:func:`full_point` (a check's ``resample``) adds, drawn after the paper's symbols from the same
+seeded generator (so the paper's checks see the same points as before):
+
+- a symmetric positive definite K_cart: the off-diagonal K_clxy = s sqrt(K_clx K_cly), |s| <= 0.5;
+- an external Cartesian force |F_cx|, |F_cy| <= 50 N (the disturbance of section 7.2);
+- the force-loop integral gain K_iF in 500-6000 1/s^2 (the product's default is 3000) and the
+  named rates dF*_1, dF*_2 in +-1e4 N/s (as the paper's dF_pneu1_star);
+
+and computes, so that every quantity is the one the product would see at that state:
+
+- the mechanism at (q, qdot): pos, J, dJ/dt, C, G (:func:`.full_derivations.mechanism`);
+- the Cartesian reference from the joint reference, as the product forms it: p_d = fkm(q_d),
+  pdot_d = J(q_d) v_d, pddot_d = J(q_d) a_d + dJ/dt(q_d, v_d) v_d;
+- B_cart = J(q_d)^-T diag(B_cl1, B_cl2) J(q_d)^-1 (the design's damping schedule).
+
+The error coordinates e, de, z_F, z_K of the Lyapunov check (:func:`.full_derivations.error_coordinates`)
+are independent variables of its identities (the change of coordinates is invertible; the state
+variables it replaces do not occur there), so they are drawn, not computed from the state: at sizes
+where the terms of (b) -- de^T B_cart de (B_cart of a few hundred N s/m), z_F^T C_F z_F, z_K^T C_K z_K
+(C of 50-300 1/s) -- and the cross term M de^T G_F z_F of step 3 (M G_F = J^-T, of order 1) are all
+visible: |e| <= 2 cm, |de| <= 0.1 m/s, |z_F| <= 0.2 N, |z_K| <= 0.2 N/m.  A term dropped or flipped
+then changes dV/dt by more than 1e-3 of its size at some points.  (The cross term can never exceed
+1/(2 sqrt(B C)) of the dissipation it sits between, about 1e-3 to 1e-2 at these gains, whatever the sizes.)
+
+:func:`product_point` is the same with K_clxy = 0: the product's schedule is diag(K_clx, K_cly).
+"""
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import sympy as sp
+
+from . import full_derivations as FD
+from . import full_notation as f
+from . import notation as n
+from .engine import Sample, evaluate
+
+PARAM_VALUES = {**n.PARAM_VALUES, **f.PARAM_VALUES}
+F_CART_MAX = 50.0        # N, the disturbance of section 7.2 (NOTES 5)
+K_OFFDIAG = 0.5          # |K_clxy| <= K_OFFDIAG sqrt(K_clx K_cly): K_cart stays positive definite
+K_IF_RANGE = (500.0, 6000.0)
+DFS_MAX = 1e4            # N/s, as the paper's dF_pneu1_star in space.draw
+ERROR_HALF_RANGES = {"e": 0.02, "de": 0.1, "z_F": 0.2, "z_K": 0.2}     # m, m/s, N, N/m (module docstring)
+
+_AT_REF = {n.y1: n.y_d1, n.y2: n.y_d2, n.v1: n.v_d1, n.v2: n.v_d2}
+
+
+@functools.lru_cache(maxsize=1)
+def _exprs() -> dict:
+    m = FD.mechanism()
+    J_d, dJ_d = m["J"].xreplace(_AT_REF), m["dJ"].xreplace(_AT_REF)
+    v_d, a_d = sp.Matrix([n.v_d1, n.v_d2]), sp.Matrix([n.a_d1, n.a_d2])
+    return {"mech": FD.mechanism_symbols(), "p_d": m["pos"].xreplace(_AT_REF), "pdot_d": J_d * v_d,
+            "pddot_d": J_d * a_d + dJ_d * v_d, "J_d": J_d}
+
+
+def full_point(values: Sample, rng: np.random.Generator, diagonal: bool = False) -> Sample:
+    """The point completed for the full design (see the module docstring)."""
+    size = len(values[n.y1])
+    pv = PARAM_VALUES
+    s = dict(values)
+    U = lambda lo, hi: rng.uniform(lo, hi, size)
+    s[f.K_clxy] = U(-K_OFFDIAG, K_OFFDIAG) * np.sqrt(s[n.K_clx] * s[n.K_cly])
+    s[f.F_cx], s[f.F_cy] = U(-F_CART_MAX, F_CART_MAX), U(-F_CART_MAX, F_CART_MAX)
+    s[f.K_iF] = U(*K_IF_RANGE)
+    s[f.dFs1], s[f.dFs2] = U(-DFS_MAX, DFS_MAX), U(-DFS_MAX, DFS_MAX)
+    for name, syms in (("e", (f.e_x, f.e_y)), ("de", (f.de_x, f.de_y)), ("z_F", (f.zF1, f.zF2)),
+                       ("z_K", (f.zK1, f.zK2))):
+        for sym in syms:
+            s[sym] = U(-ERROR_HALF_RANGES[name], ERROR_HALF_RANGES[name])
+    if diagonal:
+        s[f.K_clxy] = np.zeros(size)
+    ex = _exprs()
+    for sym, e in ex["mech"].items():
+        s[sym] = evaluate(e, s, pv)
+    for syms, key in (((f.x_d, f.y_d), "p_d"), ((f.vx_d, f.vy_d), "pdot_d"), ((f.ax_d, f.ay_d), "pddot_d")):
+        for j, sym in enumerate(syms):
+            s[sym] = evaluate(ex[key][j], s, pv)
+    Jd = np.stack([np.stack([evaluate(ex["J_d"][a, b], s, pv) for b in (0, 1)], -1) for a in (0, 1)], -2)
+    Jinv = np.linalg.inv(Jd)                                              # (size, 2, 2)
+    Bj = np.zeros((size, 2, 2))
+    Bj[:, 0, 0], Bj[:, 1, 1] = s[n.B_cl1], s[n.B_cl2]
+    B = np.transpose(Jinv, (0, 2, 1)) @ Bj @ Jinv
+    s[f.B_xx], s[f.B_xy], s[f.B_yy] = B[:, 0, 0], B[:, 0, 1], B[:, 1, 1]
+    return s
+
+
+def product_point(values: Sample, rng: np.random.Generator) -> Sample:
+    """:func:`full_point` at the product's schedule (K_cart diagonal)."""
+    return full_point(values, rng, diagonal=True)
