@@ -2,8 +2,10 @@
 
 Writes ``report.md`` (a table: equation, status, method, largest difference, note) and
 ``report.json`` (``{"equations": [{"id", "status", "method", "max_rel_err", "note"}, ...], ...}``)
-into DIR.  The paper disagreeing with its own models is a finding, not a failure: the exit
-status is non-zero only if a check could not run.
+into DIR, with a last section for the full-model design's claims (``models/backstepping_full.py``,
+not in the paper; ids ``full.*``, key ``full_design``), checked the same way.  The paper
+disagreeing with its own models is a finding, not a failure: the exit status is non-zero only if a
+check could not run.
 """
 from __future__ import annotations
 
@@ -22,8 +24,11 @@ def main(argv=None) -> int:
     ap.add_argument("--points", type=int, default=audit.DEFAULT_POINTS,
                     help=f"random points per numerical comparison (default {audit.DEFAULT_POINTS})")
     ap.add_argument("--seed", type=int, default=audit.DEFAULT_SEED, help="seed of the random points")
-    ap.add_argument("--only", nargs="+", metavar="ID", help="run only these checks (e.g. eq52 appA)")
+    ap.add_argument("--only", nargs="+", metavar="ID",
+                    help="run only these checks (e.g. eq52 appA full.lyapunov); the full-model section runs only if "
+                         "one of its checks (full.*) is named")
     ap.add_argument("--no-product", action="store_true", help="skip the cross-check of the product's functions")
+    ap.add_argument("--no-full", action="store_true", help="skip the full-model design's section")
     ap.add_argument("--method", choices=("symbolic", "numeric"),
                     help="use this method for every check (default: each check's own; numeric compares with the "
                          "product's functions where the derivation has a twin there)")
@@ -32,13 +37,15 @@ def main(argv=None) -> int:
         ap.error("--points must be at least 10")
     t0 = time.perf_counter()
     try:
-        from .audit import catalogue, report
-        unknown = sorted(set(args.only or ()) - set(catalogue.ORDER))
+        from .audit import catalogue, full_catalogue, report
+        known = catalogue.ORDER + full_catalogue.FULL_ORDER
+        unknown = sorted(set(args.only or ()) - set(known))
         if unknown:
-            ap.error(f"unknown check id(s) {unknown}; known: {' '.join(catalogue.ORDER)}")
+            ap.error(f"unknown check id(s) {unknown}; known: {' '.join(known)}")
         res = audit.run(ids=args.only, n_points=args.points, seed=args.seed, product=not args.no_product,
-                        method=args.method)
-        rep = report.write(args.out, res.results, res.product_results, res.remarks, res.settings)
+                        method=args.method, full=False if args.no_full else None)
+        rep = report.write(args.out, res.results, res.product_results, res.remarks, res.settings,
+                           res.full_results, res.full_product_results)
     except Exception as exc:            # the verifier itself failed
         print(f"verify: the audit failed to run: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2
@@ -47,7 +54,13 @@ def main(argv=None) -> int:
           f"{counts['inconclusive']} inconclusive; {len(rep['product_checks'])} product cross-checks "
           f"({sum(1 for e in rep['product_checks'] if e['status'] != 'agree')} not agreeing); "
           f"{args.out / 'report.md'} in {time.perf_counter() - t0:.1f} s")
-    for e in rep["equations"]:
+    if rep["full_design"]:
+        full = {s: sum(1 for e in rep["full_design"] if e["status"] == s) for s in report.STATUSES}
+        print(f"full-model design: {len(rep['full_design'])} claims: {full['agree']} agree, {full['disagree']} "
+              f"disagree, {full['inconclusive']} inconclusive; {len(rep['full_design_product_checks'])} product "
+              f"cross-checks ({sum(1 for e in rep['full_design_product_checks'] if e['status'] != 'agree')} not "
+              f"agreeing)")
+    for e in rep["equations"] + rep["full_design"]:
         if e["status"] == "disagree":
             print(f"  {e['id']:6s} disagree")
     if res.failed:

@@ -13,11 +13,15 @@ Modules, one job each:
 - :mod:`.catalogue`: the checks, equation by equation;
 - :mod:`.report`: report.json and report.md.
 
+The full-model design (``models/backstepping_full.py``, not in the paper) has its own section,
+checked the same way: :mod:`.full_notation`, :mod:`.full_claims` (its stated forms),
+:mod:`.full_derivations`, :mod:`.full_space`, :mod:`.full_catalogue`.
+
 ``birthsim.audit.run()`` runs everything; ``python -m birthsim.verify`` writes the report.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 DEFAULT_POINTS = 400
 DEFAULT_SEED = 20180326
@@ -31,27 +35,51 @@ class AuditResult:
     product_results: list
     remarks: tuple
     settings: dict
+    full_results: list = field(default_factory=list)          # the full-model design's claims
+    full_product_results: list = field(default_factory=list)  # its product cross-checks
 
     @property
     def failed(self) -> list:
         """The checks that could not run (their error is in the report)."""
-        return [r for r in self.results + self.product_results if r.error]
+        return [r for r in self.results + self.product_results + self.full_results + self.full_product_results
+                if r.error]
 
 
 def make_engine(n_points: int = DEFAULT_POINTS, seed: int = DEFAULT_SEED):
     """The engine with the admissible space, Table 3's parameters and the tracking scenario."""
-    from . import derivations, engine, notation, scenario, space
-    return engine.Engine(derivations.is_zero, space.draw, notation.PARAM_VALUES, n_points=n_points, seed=seed,
+    from . import derivations, engine, full_space, notation, scenario, space
+    # the paper's parameters and the full design's (dead volumes, bandwidth ratio): disjoint symbols
+    return engine.Engine(derivations.is_zero, space.draw, full_space.PARAM_VALUES, n_points=n_points, seed=seed,
                          scenario=scenario.tracking(), scenario_label=scenario.LABEL, scenario_time=notation.t)
 
 
+def is_full_id(check_id: str) -> bool:
+    """Ids of the full-model design's checks start with ``full.``."""
+    return check_id.startswith("full.")
+
+
 def run(forms=None, ids=None, n_points: int = DEFAULT_POINTS, seed: int = DEFAULT_SEED, product: bool = True,
-        method: str | None = None) -> AuditResult:
-    """Run the checks (all, or ``ids``) for the printed forms ``forms`` (default: the paper's)."""
-    from . import catalogue, paper_forms
+        method: str | None = None, claims=None, full: bool | None = None) -> AuditResult:
+    """Run the checks (all, or ``ids``) for the printed forms ``forms`` (default: the paper's) and the
+    full-model design's stated forms ``claims`` (default: as stated in models/).
+
+    ``ids`` may name the paper's checks and the full design's (``full.*``).  The full design's section
+    runs when ``full`` is True, or when ``full`` is None and ``ids`` is None or names one of its checks;
+    its product cross-checks run with it when ``product``.
+    """
+    from . import catalogue, full_catalogue, paper_forms
     eng = make_engine(n_points, seed)
+    paper_ids = None if ids is None else [i for i in ids if not is_full_id(i)]
+    full_ids = None if ids is None else [i for i in ids if is_full_id(i)]
     cat = catalogue.Catalogue(forms or paper_forms.FORMS)
-    results = [eng.run(c, method) for c in cat.checks(ids)]
+    results = [eng.run(c, method) for c in cat.checks(paper_ids)] if paper_ids is None or paper_ids else []
     product_results = [eng.run(c) for c in catalogue.product_checks()] if product else []
+    if full is None:
+        full = ids is None or bool(full_ids)
+    full_results, full_product_results = [], []
+    if full:
+        fcat = full_catalogue.FullCatalogue(claims or full_catalogue.CLAIMS)
+        full_results = [eng.run(c, method) for c in fcat.checks(full_ids or None)]
+        full_product_results = [eng.run(c) for c in full_catalogue.full_product_checks()] if product else []
     settings = {"paper": PAPER, "seed": seed, "n_points": n_points}
-    return AuditResult(results, product_results, paper_forms.REMARKS, settings)
+    return AuditResult(results, product_results, paper_forms.REMARKS, settings, full_results, full_product_results)

@@ -5,7 +5,12 @@
     {"equations": [{"id": "eq52", "status": "agree" | "disagree" | "inconclusive",
                     "method": "symbolic" | "numeric", "max_rel_err": float | null, "note": str}, ...],
      "product_checks": [... same fields, ids "<function>.<output>" ...],
+     "full_design": [... same fields, ids "full.<claim>" ...],
+     "full_design_product_checks": [... same fields, ids "<function>.<output>" ...],
      "remarks": [str, ...], "settings": {...}, "details": {id: {...}}}
+
+``full_design`` is the section of the full-model design (``models/backstepping_full.py``, not in
+the paper), empty when it did not run; report.md then ends with the paper's sections unchanged.
 
 Both files are deterministic for a given seed and number of points (no timings, sorted
 keys, floats rounded to 6 significant digits).
@@ -89,11 +94,18 @@ def details(r: CheckResult) -> dict:
             "relevance": [{k: (_num(v) if isinstance(v, float) else v) for k, v in x.items()} for x in r.relevance]}
 
 
-def build(results: list[CheckResult], product_results: list[CheckResult], remarks, settings: dict) -> dict:
+def build(results: list[CheckResult], product_results: list[CheckResult], remarks, settings: dict,
+          full_results: list[CheckResult] = (), full_product_results: list[CheckResult] = ()) -> dict:
+    every = list(results) + list(product_results) + list(full_results) + list(full_product_results)
+    ids = [r.id for r in every]
+    if len(ids) != len(set(ids)):
+        raise ValueError(f"check ids are not unique: {sorted({i for i in ids if ids.count(i) > 1})}")
     return {"equations": [entry(r) for r in results],
             "product_checks": [entry(r) for r in product_results],
+            "full_design": [entry(r) for r in full_results],
+            "full_design_product_checks": [entry(r) for r in full_product_results],
             "remarks": list(remarks), "settings": settings,
-            "details": {r.id: details(r) for r in list(results) + list(product_results)}}
+            "details": {r.id: details(r) for r in every}}
 
 
 def _cell(text: str) -> str:
@@ -107,7 +119,8 @@ def _short(r: CheckResult) -> str:
     return first + "."
 
 
-def markdown(report: dict, results: list[CheckResult], product_results: list[CheckResult]) -> str:
+def markdown(report: dict, results: list[CheckResult], product_results: list[CheckResult],
+             full_results: list[CheckResult] = ()) -> str:
     s = report["settings"]
     counts = {st: sum(1 for e in report["equations"] if e["status"] == st) for st in STATUSES}
     lines = [
@@ -156,13 +169,59 @@ def markdown(report: dict, results: list[CheckResult], product_results: list[Che
     for e in bad:
         lines += ["", f"- `{e['id']}`: {e['note']}"]
     lines += ["", "## Remarks on the text", ""] + [f"- {x}" for x in report["remarks"]] + [""]
+    if report.get("full_design"):
+        lines += full_design_markdown(report, full_results)
     return "\n".join(lines)
 
 
-def write(out: Path, results: list[CheckResult], product_results: list[CheckResult], remarks, settings: dict) -> dict:
+FULL_DESIGN_TITLE = "## Full-model design (not in the paper)"
+
+
+def _status_cell(status: str) -> str:
+    return status if status == "agree" else f"**{status}**"
+
+
+def full_design_markdown(report: dict, full_results: list[CheckResult]) -> list[str]:
+    """The section of the full-model design: its claims, as the paper's equations, and its product checks."""
+    counts = {st: sum(1 for e in report["full_design"] if e["status"] == st) for st in STATUSES}
+    lines = [
+        FULL_DESIGN_TITLE, "",
+        "The third controller, `backstepping_full`, is the project's own design on the full model "
+        "(`models/backstepping_full.py`, `models/control_model_full.py`). Each claim its docstrings state is "
+        "compared with an independent SymPy derivation from the stated models (`audit/full_derivations.py`: the "
+        "point-mass mechanics (5) of the Lagrangian, friction (9), rod forces (8), the chambers (13) with dead "
+        "volumes), with the same engine, methods and tolerances as the paper's equations. The design algebra is "
+        "proven for a general invertible J with M(q) = M J^T J, itself proven on the kinematics of (2); K_cart and "
+        "B_cart are symbolic symmetric matrices. "
+        f"**{counts['agree']} agree, {counts['disagree']} disagree, {counts['inconclusive']} inconclusive.**", "",
+        "| claim | status | method | max rel. diff. | note |",
+        "|---|---|---|---|---|",
+    ]
+    for e, r in zip(report["full_design"], full_results, strict=True):
+        err = "-" if e["max_rel_err"] is None else f"{e['max_rel_err']:.3g}"
+        lines.append(f"| `{e['id']}` {_cell(r.title)} | {_status_cell(e['status'])} | {e['method']} | {err} | "
+                     f"{_cell(_short(r))} |")
+    lines += ["", "### Notes on the full-model claims", ""]
+    lines += [f"- **{e['id']}** ({e['status']}): {e['note']}" for e in report["full_design"]]
+    if report.get("full_design_product_checks"):
+        lines += ["", "### The product's full-model functions against the audit's derivation", "",
+                  "The registry functions of the full design (CasADi) against the derivation above, numerically, at "
+                  "seeded points of the product's schedule (K_cart diagonal).", "",
+                  "| function.output | status | max rel. diff. |", "|---|---|---|"]
+        for e in report["full_design_product_checks"]:
+            err = "-" if e["max_rel_err"] is None else f"{e['max_rel_err']:.3g}"
+            lines.append(f"| `{e['id']}` | {_status_cell(e['status'])} | {err} |")
+        for e in report["full_design_product_checks"]:
+            if e["status"] != "agree":
+                lines += ["", f"- `{e['id']}`: {e['note']}"]
+    return lines + [""]
+
+
+def write(out: Path, results: list[CheckResult], product_results: list[CheckResult], remarks, settings: dict,
+          full_results: list[CheckResult] = (), full_product_results: list[CheckResult] = ()) -> dict:
     """Write report.json and report.md into ``out``; returns the JSON object."""
     out.mkdir(parents=True, exist_ok=True)
-    report = build(results, product_results, remarks, settings)
+    report = build(results, product_results, remarks, settings, full_results, full_product_results)
     (out / "report.json").write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
-    (out / "report.md").write_text(markdown(report, results, product_results))
+    (out / "report.md").write_text(markdown(report, results, product_results, full_results))
     return report
