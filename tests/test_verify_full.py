@@ -145,8 +145,8 @@ def test_product_functions_agree_and_an_error_in_one_is_found(monkeypatch):
     eng = audit.make_engine(N_POINTS)
     checks = full_catalogue.full_product_checks()
     ids = [c.id for c in checks]
-    for name in ("k_pneu_full.K", "full_virtual_controls.F_star", "full_laws.V", "full_laws.V_dot",
-                 "full_control_model_rhs.Xdot", "cartesian_tuning.margins"):
+    for name in ("k_pneu_full.K", "full_virtual_controls.F_star", "full_virtual_controls.dF_star", "full_laws.u",
+                 "full_laws.V", "full_laws.V_dot", "full_control_model_rhs.Xdot", "cartesian_tuning.margins"):
         assert name in ids
     for c in checks:
         r = eng.run(c)

@@ -230,13 +230,17 @@ def full_product_checks() -> tuple[Check, ...]:
     rates = [FD.pneumatic_rates(i) for i in (1, 2)]
     Kj, _ = D.joint_stiffness_matrix()
     dV = bind(CLAIMS.lyapunov_rate()["dV"])
+    dFs = FD.virtual_force_rate(CLAIMS)
+    u = FD.laws(CLAIMS)                  # with the named dF*/dt, which product_point sets to the derived dFs
     spec = [
         ("k_pneu_full", "K", [CLAIMS.k_pneu(i)["K_pneu"] for i in (1, 2)]),
         ("full_control_model_rhs", "Xdot", [n.v1, n.v2, qdd[0], qdd[1], rates[0][0], rates[1][0], rates[0][1],
                                             rates[1][1]]),
         ("full_virtual_controls", "F_star", Fs),
+        ("full_virtual_controls", "dF_star", list(dFs)),
         ("full_virtual_controls", "e", [bind(x) for x in err["e"]]),
         ("full_virtual_controls", "de", [bind(x) for x in err["de"]]),
+        ("full_laws", "u", [u[s] for s in (n.q_mA2, n.q_mT2, n.q_mA1, n.q_mT1)]),       # layout cm_input
         ("full_laws", "z_F", [bind(f.zF1), bind(f.zF2)]),
         ("full_laws", "z_K", [bind(f.zK1), bind(f.zK2)]),
         ("full_laws", "V", [bind(CLAIMS.lyapunov()["V"])]),

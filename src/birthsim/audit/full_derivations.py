@@ -66,6 +66,23 @@ def mechanism_symbols() -> dict:
     return out
 
 
+def mechanism_rate_symbols() -> dict:
+    """The rate symbols of :mod:`.full_notation` (dJ/dq, ddJ, dC/dq qdot, dC/dv, dG/dq qdot) -> expressions."""
+    m = mechanism()
+    q, qd = (n.y1, n.y2), (n.v1, n.v2)
+    out = {}
+    for (i, j, k_), sym in f.JQ.items():
+        out[sym] = sp.diff(m["J"][i - 1, j - 1], q[k_ - 1])
+    for sym, (a, b) in ((f.ddJ11, (0, 0)), (f.ddJ12, (0, 1)), (f.ddJ21, (1, 0)), (f.ddJ22, (1, 1))):
+        out[sym] = sum((sp.diff(m["dJ"][a, b], qk) * vk for qk, vk in zip(q, qd, strict=True)), sp.Integer(0))
+    for i, (Cdq, Gd) in ((1, (f.Cdq1, f.Gd1)), (2, (f.Cdq2, f.Gd2))):
+        out[Cdq] = sum((sp.diff(m["C"][i - 1], qk) * vk for qk, vk in zip(q, qd, strict=True)), sp.Integer(0))
+        out[Gd] = sum((sp.diff(m["G"][i - 1], qk) * vk for qk, vk in zip(q, qd, strict=True)), sp.Integer(0))
+    for (i, k_), sym in f.CV.items():
+        out[sym] = sp.diff(m["C"][i - 1], qd[k_ - 1])
+    return out
+
+
 # ====================================================================== the design algebra
 def point_mass_inertia() -> sp.Matrix:
     """M J^T J: the inertia matrix of the point mass (T = M/2 |J qdot|^2)."""
@@ -271,6 +288,30 @@ def closed_loop_rates(claims: DesignClaims) -> dict:
         out[zF] = dF.xreplace(u) - dFs
         out[zK] = dK.xreplace({c["q_T"]: u_K[c["q_T"]]}) - c["dK_d"]
     return out
+
+
+def motion_rates() -> dict:
+    """Rates of every base symbol F* depends on, along the control model (f_e = 0) and the reference, in the
+    design algebra: the kinematic rates, d(dJ)/dt, dC/dt, dG/dt through the rate symbols of
+    :mod:`.full_notation`, the Cartesian jet up to its jerk and dB_cart/dt.  K_cart, the schedule and the
+    Coulomb direction are constant (held, as the product holds sgn)."""
+    rates = kinematic_rates(fc.F_pneu)
+    qdd = (rates[n.v1], rates[n.v2])
+    for (i, j), (sym, dd) in {(1, 1): (f.dJ11, f.ddJ11), (1, 2): (f.dJ12, f.ddJ12), (2, 1): (f.dJ21, f.ddJ21),
+                              (2, 2): (f.dJ22, f.ddJ22)}.items():
+        rates[sym] = dd + sum(f.JQ[(i, j, k_)] * qdd[k_ - 1] for k_ in (1, 2))
+    for i, (C, Cdq, G, Gd) in ((1, (f.Cq1, f.Cdq1, f.Gq1, f.Gd1)), (2, (f.Cq2, f.Cdq2, f.Gq2, f.Gd2))):
+        rates[C] = Cdq + sum(f.CV[(i, k_)] * qdd[k_ - 1] for k_ in (1, 2))
+        rates[G] = Gd
+    rates.update({f.ax_d: f.jx_d, f.ay_d: f.jy_d, f.B_xx: f.dB_xx, f.B_xy: f.dB_xy, f.B_yy: f.dB_yy})
+    return rates
+
+
+def virtual_force_rate(claims: DesignClaims) -> sp.Matrix:
+    """dF*/dt of the F* of ``claims`` (base symbols) along :func:`motion_rates`."""
+    Fs = bind(virtual_force(claims), claims)
+    rates = motion_rates()
+    return Fs.applyfunc(lambda x: D.ddt(x, rates))
 
 
 def lyapunov_rate(claims: DesignClaims) -> sp.Expr:

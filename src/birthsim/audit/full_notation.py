@@ -60,6 +60,14 @@ K_iF = sp.Symbol("K_iF", positive=True)                   # force-loop integral 
 dFs1, dFs2 = _real("dFs1 dFs2")                           # the exact rates of F*_1, F*_2 (named, as (47) names its own)
 dJ11, dJ12, dJ21, dJ22 = _real("dJ11 dJ12 dJ21 dJ22")    # dJ/dt along qdot: sum_k dJ/dq_k qdot_k
 Cq1, Cq2, Gq1, Gq2 = _real("Cq1 Cq2 Gq1 Gq2")              # C(q, qdot) and G(q) of eq. (5)
+# the rates of those along the motion, for dF*/dt (the product's cross-check of dF*/dt and of the real controls):
+# d(dJ_ij)/dt = ddJ_ij + sum_k dJ_ij/dq_k qddot_k, dC_i/dt = Cdq_i + sum_k dC_i/dv_k qddot_k, dG_i/dt = Gd_i
+JQ = {(i, j, k_): sp.Symbol(f"dJ{i}{j}_dq{k_}", real=True) for i in (1, 2) for j in (1, 2) for k_ in (1, 2)}
+ddJ11, ddJ12, ddJ21, ddJ22 = _real("ddJ11 ddJ12 ddJ21 ddJ22")      # sum_k d(dJ_ij)/dq_k qdot_k
+Cdq1, Cdq2, Gd1, Gd2 = _real("Cdq1 Cdq2 Gd1 Gd2")                  # sum_k dC_i/dq_k qdot_k, sum_k dG_i/dq_k qdot_k
+CV = {(i, k_): sp.Symbol(f"dC{i}_dv{k_}", real=True) for i in (1, 2) for k_ in (1, 2)}
+jx_d, jy_d = _real("jx_d jy_d")                                    # the rate of pddot_d
+dB_xx, dB_xy, dB_yy = _real("dB_xx dB_xy dB_yy")                   # the rate of B_cart (it follows q_d)
 
 # --- design symbols (bound by the checks) ---------------------------------------------------
 e_x, e_y, de_x, de_y = _real("e_x e_y de_x de_y")
