@@ -13,7 +13,8 @@ The design is audited at two levels (see :mod:`.full_derivations`):
 
 Base symbols (assigned by a sample point): the off-diagonal entry of a symmetric K_cart,
 the entries of a symmetric B_cart, the Cartesian reference jet, the external Cartesian force,
-the force-loop integral gain, the named rates of F*, and the mechanism's dJ/dt, C, G.
+the force-loop integral gain, the named rates of F*, the mechanism's dJ/dt, C, G, and the rates of
+those along the motion (for the product's dF*/dt: dJ/dq, dC/dqdot, ..., the reference's jerk, dB_cart/dt).
 Parameters: the dead volumes of the chambers (NOTES 1) and the tuning's bandwidth ratio (values
 from the product's table).
 Design symbols (bound by the checks): the errors e, de, z_F, z_K, the virtual force F*, the

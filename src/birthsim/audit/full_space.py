@@ -1,7 +1,7 @@
 """Sample points for the full-model design's checks: a point of :func:`.space.draw` completed.
 
-:func:`full_point` (a check's ``resample``) adds, drawn after the paper's symbols from the same
-seeded generator (so the paper's checks see the same points as before):
+:func:`full_point` (a check's ``resample``) adds, drawn after the paper's symbols from the check's
+seeded generator (the paper's symbols keep the values :func:`.space.draw` gives them):
 
 - a symmetric positive definite K_cart: the off-diagonal K_clxy = s sqrt(K_clx K_cly), |s| <= 0.5;
 - an external Cartesian force |F_cx|, |F_cy| <= 50 N (the disturbance of section 7.2);
@@ -20,9 +20,11 @@ are independent variables of its identities (the change of coordinates is invert
 variables it replaces do not occur there), so they are drawn, not computed from the state: at sizes
 where the terms of (b) -- de^T B_cart de (B_cart of a few hundred N s/m), z_F^T C_F z_F, z_K^T C_K z_K
 (C of 50-300 1/s) -- and the cross term M de^T G_F z_F of step 3 (M G_F = J^-T, of order 1) are all
-visible: |e| <= 2 cm, |de| <= 0.1 m/s, |z_F| <= 0.2 N, |z_K| <= 0.2 N/m.  A term dropped or flipped
-then changes dV/dt by more than 1e-3 of its size at some points.  (The cross term can never exceed
-1/(2 sqrt(B C)) of the dissipation it sits between, about 1e-3 to 1e-2 at these gains, whatever the sizes.)
+visible: |e| <= 2 cm, |de| <= 0.1 m/s, |z_F| <= 0.2 N, |z_K| <= 0.2 N/m.  The cross term is the
+smallest: at most |J^-T| / (2 sqrt(B C)) of the dissipation it sits between (a few 1e-3 at these
+gains, whatever the sizes), and dropping it still changes dV/dt by about 2e-2 of its size at the
+worst of the default 400 points -- above the engine's counterexample threshold (1e-3), so the
+symbolic method shows the disagreement without the (slower) exact test.
 
 :func:`product_point` is the same with K_clxy = 0 (the product's schedule is diag(K_clx, K_cly)) and
 with the rates dF*/dt needs: dJ/dq, d(dJ/dt)/dq qdot, dC/dq qdot, dC/dqdot, dG/dq qdot at (q, qdot)
