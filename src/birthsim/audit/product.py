@@ -36,9 +36,11 @@ _INPUTS = {
     "K_cart": (n.K_clx, n.K_cly),
     "B_cl": (n.B_cl1, n.B_cl2),
     "pos_jet": (n.x_c, n.y_c, n.vx_c, n.vy_c, n.ax_c, n.ay_c, n.jx_c, n.jy_c),
-    "sched": (n.K_clx, n.K_cly, n.B_cl1, n.B_cl2),
+    "sched": (n.K_clx, n.K_cly, n.B_cl1, n.B_cl2, 0.0),
+    "K_clxy": (0.0,),
 }
-"""registry input name -> the base symbols it stacks (column-major for a matrix input)."""
+"""registry input name -> the base symbols it stacks (column-major for a matrix input); a number
+is a constant entry: the off-diagonal K_clxy of the schedule is 0, the paper's diagonal K_cart."""
 
 _CMF_STATE = (n.y1, n.y2, n.v1, n.v2, n.F_pneu1, n.F_pneu2, n.K_pneu1, n.K_pneu2)
 _FUNCTION_INPUTS = {"full_control_model_rhs": {"X": _CMF_STATE}, "full_virtual_controls": {"X": _CMF_STATE},
@@ -83,7 +85,8 @@ def call(name: str, values: Sample) -> dict[str, np.ndarray]:
         rows, cols = f.size1_in(i), f.size2_in(i)
         if rows * cols != len(syms):
             raise ValueError(f"{name}: input {iname!r} has {rows * cols} entries, expected {len(syms)}")
-        A = np.vstack([np.broadcast_to(values[s], (size,)) for s in syms])        # (rows*cols, size)
+        A = np.vstack([np.broadcast_to(values[s] if not isinstance(s, float) else s, (size,))
+                       for s in syms])                                            # (rows*cols, size)
         # Function.map takes the calls' matrices side by side: column block k is call k
         args.append(A.reshape(rows, cols, size, order="F").transpose(0, 2, 1).reshape(rows, size * cols))
     res = f.map(size).call(args)
