@@ -498,7 +498,7 @@ def _bench_controller_calls(ctx: _Context) -> dict:
     ref = lay.REF.pack({**{n: 0.0 for n in lay.REF.names}, "y_d1": -0.016, "y_d2": 0.1, "K_pneud1": 6000.0,
                       "K_pneud2": 3000.0})
     ckw = dict(meas=meas, ref=ref, sched=lay.SCHED.pack({"K_clx": 1500.0, "K_cly": 1500.0, "B_cl1": 250.0,
-                                                       "B_cl2": 500.0}), xi=np.zeros(lay.XI.size))
+                                                       "B_cl2": 500.0, "K_clxy": 0.0}), xi=np.zeros(lay.XI.size))
     fc = getattr(ctx.lib, ctx.args.controller)
     bare = fc.bare(**ckw)                                       # one ctypes call, no argument handling
     sym, name = ctx.sym, ctx.args.controller
