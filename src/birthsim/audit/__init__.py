@@ -8,7 +8,7 @@ Modules, one job each:
   garbled text);
 - :mod:`.derivations`: SymPy re-derivations from the stated models, and the exact zero test;
 - :mod:`.engine`: the comparison engine (symbolic and numeric, seeded);
-- :mod:`.space`, :mod:`.scenario`: admissible random points; the tracking scenario of 7.1;
+- :mod:`.space`, :mod:`.tracking_sample`: admissible random points; the tracking scenario of 7.1;
 - :mod:`.product`: the product's CasADi functions as numerical references;
 - :mod:`.catalogue`: the checks, equation by equation;
 - :mod:`.report`: report.json and report.md.
@@ -47,10 +47,11 @@ class AuditResult:
 
 def make_engine(n_points: int = DEFAULT_POINTS, seed: int = DEFAULT_SEED):
     """The engine with the admissible space, Table 3's parameters and the tracking scenario."""
-    from . import derivations, engine, full_space, notation, scenario, space
+    from . import derivations, engine, full_space, notation, space, tracking_sample
     # the paper's parameters and the full design's (dead volumes, bandwidth ratio): disjoint symbols
     return engine.Engine(derivations.is_zero, space.draw, full_space.PARAM_VALUES, n_points=n_points, seed=seed,
-                         scenario=scenario.tracking(), scenario_label=scenario.LABEL, scenario_time=notation.t)
+                         scenario=tracking_sample.tracking(), scenario_label=tracking_sample.LABEL,
+                         scenario_time=notation.t)
 
 
 def is_full_id(check_id: str) -> bool:
