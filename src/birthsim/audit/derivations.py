@@ -236,25 +236,34 @@ def free_response_stiffness(i):
     return sp.cancel(-dF_dt / c["v"])
 
 
+def chain_rule_FK(i, at, K_of_P, chambers, K_motion):
+    """dF_pneui/dt, dK_pneui/dt by the chain rule of (8) and a K_pneu(P) along chamber rates ``chambers``.
+
+    ``at`` is an A-T transform (flows -> q_mA, q_mT) solved for the chamber flows, ``K_motion`` the part of
+    dK/dt due to the motion at fixed pressures.  Returns (dF, dK, press, sub): the rates with the
+    flows eliminated, still in the pressures; ``press`` eliminates the pressures for (F, K) and ``sub``
+    names the symbols back (F, K, q_mA, q_mT of the cylinder).
+    """
+    c = n.CYL[i]
+    qA, qT = sp.symbols("qA qT", real=True)
+    flows = sp.solve([at["q_mA"] - qA, at["q_mT"] - qT], [c["q_p"], c["q_n"]], dict=True)[0]
+    F_of_P = STATED.eq8(i)["F_pneu"]
+    Fs, Ks = sp.symbols("Fs Ks", real=True)
+    press = sp.solve([F_of_P - Fs, K_of_P - Ks], [c["P_p"], c["P_n"]], dict=True)[0]
+    rates = {k_: v_.xreplace(flows) for k_, v_ in chambers.items()}
+    dF = c["S_p"] * rates["dP_p"] - c["S_n"] * rates["dP_n"]
+    dK = K_motion + sp.diff(K_of_P, c["P_p"]) * rates["dP_p"] + sp.diff(K_of_P, c["P_n"]) * rates["dP_n"]
+    return dF, dK, press, {Fs: c["F"], Ks: c["K"], qA: c["q_A"], qT: c["q_T"]}
+
+
 @functools.lru_cache(maxsize=None)
 def pneumatic_rates(i):
     """dF_pneui/dt, dK_pneui/dt in (y, v, F, K, q_mA, q_mT): chain rule of (8), (15) along (13), flows from (14)."""
     c = n.CYL[i]
-    qA, qT = sp.symbols("qA qT", real=True)
-    at = STATED.eq14(i)
-    flows = sp.solve([at["q_mA"] - qA, at["q_mT"] - qT], [c["q_p"], c["q_n"]], dict=True)[0]
-    F_of_P = STATED.eq8(i)["F_pneu"]
     K_of_P = STATED.eq15(i)["K_pneu"]
-    Fs, Ks = sp.symbols("Fs Ks", real=True)
-    press = sp.solve([F_of_P - Fs, K_of_P - Ks], [c["P_p"], c["P_n"]], dict=True)[0]
-    rates = {k_: v_.xreplace(flows) for k_, v_ in STATED.eq13(i).items()}
-    dF = c["S_p"] * rates["dP_p"] - c["S_n"] * rates["dP_n"]
-    dK = (sp.diff(K_of_P, c["y"]) * c["v"] + sp.diff(K_of_P, c["P_p"]) * rates["dP_p"]
-          + sp.diff(K_of_P, c["P_n"]) * rates["dP_n"])
-    back = {**press}
-    sub = {Fs: c["F"], Ks: c["K"], qA: c["q_A"], qT: c["q_T"]}
-    dF = sp.factor(sp.cancel(dF.xreplace(back))).xreplace(sub)
-    dK = sp.factor(sp.cancel(dK.xreplace(back))).xreplace(sub)
+    dF, dK, press, sub = chain_rule_FK(i, STATED.eq14(i), K_of_P, STATED.eq13(i), sp.diff(K_of_P, c["y"]) * c["v"])
+    dF = sp.factor(sp.cancel(dF.xreplace(press))).xreplace(sub)
+    dK = sp.factor(sp.cancel(dK.xreplace(press))).xreplace(sub)
     return dF, dK
 
 

@@ -26,31 +26,17 @@ import sympy as sp
 from . import full_notation as f
 from . import notation as n
 
-q = f.vector(n.y1, n.y2)
-qdot = f.vector(n.v1, n.v2)
-F_pneu = f.vector(n.F_pneu1, n.F_pneu2)
-K_pneu = f.vector(n.K_pneu1, n.K_pneu2)
-K_pneud = f.vector(n.K_pneud1, n.K_pneud2)
-pos = f.vector(n.x_c, n.y_c)
-J = f.matrix(n.J11, n.J12, n.J21, n.J22)
-dJ = f.matrix(f.dJ11, f.dJ12, f.dJ21, f.dJ22)
-Mq = f.matrix(f.Mq11, f.Mq12, f.Mq12, f.Mq22)
-C = f.vector(f.Cq1, f.Cq2)
-G = f.vector(f.Gq1, f.Gq2)
-D = f.vector(n.F_f1, n.F_f2)
-F_pext = f.vector(n.F_pext1, n.F_pext2)
-F_c = f.vector(f.F_cx, f.F_cy)
-p_d = f.vector(f.x_d, f.y_d)
-pdot_d = f.vector(f.vx_d, f.vy_d)
-pddot_d = f.vector(f.ax_d, f.ay_d)
-e = f.vector(f.e_x, f.e_y)
-de = f.vector(f.de_x, f.de_y)
-z_F = f.vector(f.zF1, f.zF2)
-z_K = f.vector(f.zK1, f.zK2)
-xi_F = f.vector(n.z7i, n.z3i)                    # (int z_F1 dt, int z_F2 dt)
-G_F = f.matrix(f.GF11, f.GF12, f.GF21, f.GF22)
-K_cart = f.matrix(n.K_clx, f.K_clxy, f.K_clxy, n.K_cly)
-B_cart = f.matrix(f.B_xx, f.B_xy, f.B_xy, f.B_yy)
+# the 2-vectors of the design (joint order (1, 2), Cartesian (x, y)); xi_F = (int z_F1 dt, int z_F2 dt)
+(q, qdot, F_pneu, K_pneu, K_pneud, pos, C, G, D, F_pext, F_c, p_d, pdot_d, pddot_d, e, de, z_F, z_K,
+ xi_F) = (f.vector(*pair) for pair in (
+    (n.y1, n.y2), (n.v1, n.v2), (n.F_pneu1, n.F_pneu2), (n.K_pneu1, n.K_pneu2), (n.K_pneud1, n.K_pneud2),
+    (n.x_c, n.y_c), (f.Cq1, f.Cq2), (f.Gq1, f.Gq2), (n.F_f1, n.F_f2), (n.F_pext1, n.F_pext2), (f.F_cx, f.F_cy),
+    (f.x_d, f.y_d), (f.vx_d, f.vy_d), (f.ax_d, f.ay_d), (f.e_x, f.e_y), (f.de_x, f.de_y), (f.zF1, f.zF2),
+    (f.zK1, f.zK2), (n.z7i, n.z3i)))
+# the 2x2 matrices, row by row (M(q), K_cart and B_cart symmetric)
+J, dJ, Mq, G_F, K_cart, B_cart = (f.matrix(*entries) for entries in (
+    (n.J11, n.J12, n.J21, n.J22), (f.dJ11, f.dJ12, f.dJ21, f.dJ22), (f.Mq11, f.Mq12, f.Mq12, f.Mq22),
+    (f.GF11, f.GF12, f.GF21, f.GF22), (n.K_clx, f.K_clxy, f.K_clxy, n.K_cly), (f.B_xx, f.B_xy, f.B_xy, f.B_yy)))
 C_F = sp.diag(n.C7, n.C3)                        # the paper's gains of the same loops (section 7)
 C_K = sp.diag(n.C8, n.C4)
 K_iF = f.K_iF * sp.eye(2)

@@ -31,7 +31,6 @@ from . import full_claims as fc
 from . import full_notation as f
 from . import notation as n
 from .full_claims import CLAIMS, DesignClaims
-from .paper_forms import FORMS as STATED
 
 
 def _solve2(A: sp.Matrix, b: sp.Matrix) -> sp.Matrix:
@@ -183,18 +182,10 @@ def pneumatic_rates(i: int) -> tuple[sp.Expr, sp.Expr]:
     gen = _GenericLengths(Lp, Ln)
     lengths = CLAIMS.chamber_lengths(i)
     dL = {Lp: sp.diff(lengths["L_p"], c["y"]) * c["v"], Ln: sp.diff(lengths["L_n"], c["y"]) * c["v"]}
-    qA, qT = sp.symbols("qA qT", real=True)
-    at = gen.at_transform(i)
-    flows = sp.solve([at["q_mA"] - qA, at["q_mT"] - qT], [c["q_p"], c["q_n"]], dict=True)[0]
-    F_of_P = STATED.eq8(i)["F_pneu"]
     K_of_P = gen.k_pneu(i)["K_pneu"]
-    Fs, Ks = sp.symbols("Fs Ks", real=True)
-    press = sp.solve([F_of_P - Fs, K_of_P - Ks], [c["P_p"], c["P_n"]], dict=True)[0]
-    rates = {k_: v_.xreplace(flows) for k_, v_ in gen.chambers(i).items()}
-    dF = c["S_p"] * rates["dP_p"] - c["S_n"] * rates["dP_n"]
-    dK = (sum(sp.diff(K_of_P, L_) * rate for L_, rate in dL.items())
-          + sp.diff(K_of_P, c["P_p"]) * rates["dP_p"] + sp.diff(K_of_P, c["P_n"]) * rates["dP_n"])
-    sub = {Fs: c["F"], Ks: c["K"], qA: c["q_A"], qT: c["q_T"], Lp: lengths["L_p"], Ln: lengths["L_n"]}
+    motion = sum(sp.diff(K_of_P, L_) * rate for L_, rate in dL.items())
+    dF, dK, press, sub = D.chain_rule_FK(i, gen.at_transform(i), K_of_P, gen.chambers(i), motion)
+    sub = {**sub, Lp: lengths["L_p"], Ln: lengths["L_n"]}
     dF = sp.cancel(dF.xreplace(press)).xreplace(sub)
     dK = sp.cancel(dK.xreplace(press)).xreplace(sub)
     return dF, dK

@@ -160,14 +160,7 @@ def markdown(report: dict, results: list[CheckResult], product_results: list[Che
     lines += ["", "## The product's functions against the audit's derivations", "",
               "The derivations of this audit (SymPy, independent of `models/`) against the product's registry "
               "functions (CasADi), numerically.", "",
-              "| function.output | status | max rel. diff. |", "|---|---|---|"]
-    for e in report["product_checks"]:
-        err = "-" if e["max_rel_err"] is None else f"{e['max_rel_err']:.3g}"
-        status = e["status"] if e["status"] == "agree" else "**" + e["status"] + "**"
-        lines.append(f"| `{e['id']}` | {status} | {err} |")
-    bad = [e for e in report["product_checks"] if e["status"] != "agree"]
-    for e in bad:
-        lines += ["", f"- `{e['id']}`: {e['note']}"]
+              ] + _product_table(report["product_checks"])
     lines += ["", "## Remarks on the text", ""] + [f"- {x}" for x in report["remarks"]] + [""]
     if report.get("full_design"):
         lines += full_design_markdown(report, full_results)
@@ -179,6 +172,18 @@ FULL_DESIGN_TITLE = "## Full-model design (not in the paper)"
 
 def _status_cell(status: str) -> str:
     return status if status == "agree" else f"**{status}**"
+
+
+def _product_table(checks: list[dict]) -> list[str]:
+    """The product cross-checks as a table (function.output, status, max rel. diff.), then notes on the others."""
+    lines = ["| function.output | status | max rel. diff. |", "|---|---|---|"]
+    for e in checks:
+        err = "-" if e["max_rel_err"] is None else f"{e['max_rel_err']:.3g}"
+        lines.append(f"| `{e['id']}` | {_status_cell(e['status'])} | {err} |")
+    for e in checks:
+        if e["status"] != "agree":
+            lines += ["", f"- `{e['id']}`: {e['note']}"]
+    return lines
 
 
 def full_design_markdown(report: dict, full_results: list[CheckResult]) -> list[str]:
@@ -206,14 +211,8 @@ def full_design_markdown(report: dict, full_results: list[CheckResult]) -> list[
     if report.get("full_design_product_checks"):
         lines += ["", "### The product's full-model functions against the audit's derivation", "",
                   "The registry functions of the full design (CasADi) against the derivation above, numerically, at "
-                  "seeded points of the product's schedule (K_cart diagonal).", "",
-                  "| function.output | status | max rel. diff. |", "|---|---|---|"]
-        for e in report["full_design_product_checks"]:
-            err = "-" if e["max_rel_err"] is None else f"{e['max_rel_err']:.3g}"
-            lines.append(f"| `{e['id']}` | {_status_cell(e['status'])} | {err} |")
-        for e in report["full_design_product_checks"]:
-            if e["status"] != "agree":
-                lines += ["", f"- `{e['id']}`: {e['note']}"]
+                  "seeded points of the product's schedule (K_cart diagonal).", ""]
+        lines += _product_table(report["full_design_product_checks"])
     return lines + [""]
 
 
