@@ -43,9 +43,6 @@ from . import control_model as cm
 from . import layout
 from ._sym import ParamView
 
-REF_NAMES = layout.REF.names
-N_REF = layout.REF.size
-Z_NAMES = layout.Z.names
 
 
 # d/dt of each reference entry, where ref itself carries it (eq. 22); the others are not

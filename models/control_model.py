@@ -25,8 +25,6 @@ from . import kinematics as kin
 from . import layout
 from ._sym import ParamView, smooth_sign
 
-X_NAMES = layout.CM_STATE.names
-U_NAMES = layout.CM_INPUT.names
 _X = layout.CM_STATE
 _M = layout.MEAS
 

@@ -83,10 +83,6 @@ def lookup(name: str) -> Controller:
     raise UnknownControllerError(f"unknown controller {name!r}; known: {', '.join(NAMES)}")
 
 
-def c_id(name: str) -> int:
-    """The controller's index in the C driver's dispatch table."""
-    return NAMES.index(lookup(name).name)
-
 
 def select(choice: str) -> list[str]:
     """Controller names for a command-line choice: one name, or ``all`` for every entry."""

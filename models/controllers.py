@@ -7,7 +7,7 @@ valve map (saturated to what each valve can deliver at its chamber pressure) to 
 voltages (U_p1, U_n1, U_p2, U_n2).
 
 - ``meas`` = (y1, y2, v1, v2, P_p1, P_n1, P_p2, P_n2): what a rig measures or estimates.
-- ``ref`` = :data:`backstepping.REF_NAMES`: joint references with their derivatives.
+- ``ref`` = the ``ref`` layout (:mod:`layout`): joint references with their derivatives.
 - ``sched`` = (K_clx, K_cly, B_cl1, B_cl2, K_clxy): the closed-loop stiffness/damping
   schedule; the backstepping's gains of eq. (63) are evaluated at the reference position
   (y_d1, y_d2), where the transformation (67) is valid (the unloaded equilibrium, section

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import casadi as ca
 
-from . import layout
 from ._sym import ParamView
 
 
@@ -90,4 +89,3 @@ def workspace_margins(q, P: ParamView):
                       1 - ca.fabs(s1), 1 - ca.fabs(s3), 1 - ca.fabs(s5))
 
 
-WORKSPACE_MARGIN_NAMES = layout.WORKSPACE_MARGIN_NAMES

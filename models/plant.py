@@ -20,8 +20,6 @@ from . import dynamics, thermo, valve
 from . import layout
 from ._sym import ParamView
 
-STATE_NAMES = layout.STATE.names
-N_STATE = layout.STATE.size
 
 
 def rhs_flows(x, qm, F_cart, P: ParamView):

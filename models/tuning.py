@@ -15,10 +15,8 @@ import casadi as ca
 
 from . import control_model as cm
 from . import kinematics as kin
-from . import layout
 from ._sym import ParamView
 
-MARGIN_NAMES = layout.TUNING_MARGIN_NAMES
 
 
 def joint_stiffness(q, K_cart, P: ParamView, K_xy=None):

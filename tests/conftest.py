@@ -287,7 +287,7 @@ rk4 = rk4_step
 
 
 def advance_reference(ref, t):
-    """The reference vector (backstepping.REF_NAMES) at time t, consistently with its rates.
+    """The reference vector (layout ref) at time t, consistently with its rates.
 
     Eq. (22): the joint references are C^3 with a constant jerk over [0, t]
     (y_d(t) = y_d + v_d t + a_d t^2/2 + j_d t^3/6, ...), the stiffness references C^1 with a
