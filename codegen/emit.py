@@ -79,8 +79,8 @@ def _sizes_header(digest: str, sz: dict) -> str:
         *[f"#define BIRTHSIM_SZ_{k.upper()} {max(v, 1)}" for k, v in sz.items()],
         "/* parameter vector entries the driver reads (models/params.py) */",
         f"#define BIRTHSIM_P_N {params.N_PARAMS}",
-        f"#define BIRTHSIM_P_L1 {params.INDEX['l1']}",
-        f"#define BIRTHSIM_P_L2 {params.INDEX['l2']}",
+        *[f"#define BIRTHSIM_P_{layout.c_name(q.name)} {params.INDEX[q.name]}  /* {q.unit} */"
+          for q in params.PARAMS],
         "/* divergence guard: |y_i| beyond this many strokes stops a run */",
         f"#define BIRTHSIM_STROKE_FACTOR {layout.STROKE_FACTOR!r}",
     ]

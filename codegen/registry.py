@@ -22,7 +22,7 @@ from birthsim_models import control_model as cm
 from birthsim_models import control_model_full as cmf
 from birthsim_models import controller_table
 from birthsim_models import controllers as ctl
-from birthsim_models import dynamics, kinematics as kin, layout, plant, reference_jet, tuning
+from birthsim_models import dynamics, estimation, kinematics as kin, layout, plant, reference_jet, tuning
 from birthsim_models import valve as valve_model
 from birthsim_models._sym import ParamView, p_sym
 
@@ -79,6 +79,12 @@ def _passive(c):
 def _coriolis(c):
     q, qd = _sym("q", 2), _sym("qdot", 2)
     return c.fn("coriolis", {"q": q, "qdot": qd}, {"C": dynamics.coriolis(q, qd, c.P)})
+
+
+def _est_accel(c):
+    q, qd, Pc, vs = _sym("q", 2), _sym("qdot", 2), _sym("P", 4), _sym("v_sgn", 1)
+    a, Av, Aq = estimation.known_acceleration(q, qd, Pc, vs, c.P)
+    return c.fn("est_accel", {"q": q, "qdot": qd, "P": Pc, "v_sgn": vs}, {"a": a, "A_v": Av, "A_q": Aq})
 
 
 def _f_pneu(c):
@@ -281,6 +287,8 @@ MODEL_SPECS: tuple[Spec, ...] = (
     Spec("gravity", "5 (derived), cf. 9", "G(q) = dV/dq", _gravity),
     Spec("friction", "9", "Coulomb (smoothed sgn) + viscous", _friction),
     Spec("f_pneu", "8", "F_pneu_i and F_pext_i", _f_pneu),
+    Spec("est_accel", "5, 8, 9 (without F_e)", "the acceleration the pressures explain, with its "
+         "Jacobians: the Kalman estimator's prediction", _est_accel),
     Spec("k_pneu", "15", "pneumatic stiffness of both cylinders", _k_pneu),
     Spec("k_pneu_full", "15 with dead volumes", "pneumatic stiffness on the effective chamber lengths", _k_pneu_full),
     Spec("at_transform", "14", "chamber flows -> (q_mA2, q_mT2, q_mA1, q_mT1)", _at),

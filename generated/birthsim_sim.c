@@ -8,6 +8,11 @@
  * external force held (zero-order hold).  All buffers are on the stack, sized at
  * generation time (birthsim_sizes.h); nothing is allocated.
  *
+ * With a sensing configuration (birthsim_sense.h) the controller sees what a rig gives
+ * it: pressures through the sensor chain, positions and velocities estimated from
+ * tracker samples, and the plant receives the valves' spool response; without one (NULL)
+ * it sees the exact state (the paper's simulations).
+ *
  * The run stops early, with status BIRTHSIM_DIVERGED, as soon as the plant state is not
  * finite or leaves its physical range (pressure or temperature non-positive, or a
  * piston beyond BIRTHSIM_STROKE_FACTOR times its stroke); *n_done then counts the
@@ -20,6 +25,7 @@
 #include "birthsim_sizes.h"
 #include "birthsim_controllers.h"
 #include "birthsim_sim.h"
+#include "birthsim_sense.h"
 
 typedef birthsim_fn bsm_fn;
 
@@ -94,6 +100,7 @@ int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
                       const double *p_plant, const double *p_ctl,
                       double *x, double *xi,
                       const double *ref, const double *sched, const double *fext,
+                      const double *sense_cfg, birthsim_sensors *sensors, birthsim_estimator *est,
                       double *log, long *n_done)
 {
     casadi_int iw[BIRTHSIM_SZ_IW];
@@ -109,13 +116,24 @@ int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
     *n_done = 0;
     if (n_periods < 0 || n_sub < 1 || !(h > 0.0)) return BIRTHSIM_BAD_ARGS;
     if (controller < 0 || controller >= BIRTHSIM_N_CONTROLLERS) return BIRTHSIM_BAD_ARGS;
+    if (sense_cfg && (!sensors || !est)) return BIRTHSIM_BAD_ARGS;
     ctl = CONTROLLERS[controller];
     for (k = 0; k < n_periods; ++k) {
         double *row = log + k * BIRTHSIM_LOG_N;
         const double *ref_k = ref + k * BIRTHSIM_REF_N, *sched_k = sched + k * BIRTHSIM_SCHED_N;
         const double *f_k = fext + k * BIRTHSIM_FORCE_N;
-        /* what a rig measures: positions, velocities, four pressures */
-        for (i = 0; i < BIRTHSIM_MEAS_N; ++i) meas[i] = x[MEAS_FROM_STATE[i]];
+        if (sense_cfg) {
+            /* what a rig gives: the sensors read, the estimator's positions and velocities */
+            double volts[BIRTHSIM_MEAS_G_P_N], P[BIRTHSIM_MEAS_G_P_N], pose[2], age;
+            long seq;
+            birthsim_sensors_read(sensors, sense_cfg, p_plant, x, volts, pose, &age, &seq);
+            birthsim_pressure_pa(est, sense_cfg, p_ctl[BIRTHSIM_P_P_ATM], volts, P);
+            if (!birthsim_estimate(est, sense_cfg, p_ctl, pose, sensors->tr_t, seq, sensors->t, P, meas, NULL))
+                return BIRTHSIM_NO_ESTIMATE;
+        } else {
+            /* the exact state: positions, velocities, four pressures */
+            for (i = 0; i < BIRTHSIM_MEAS_N; ++i) meas[i] = x[MEAS_FROM_STATE[i]];
+        }
         /* the controller writes its outputs straight into the log row (layout log) */
         arg[0] = meas; arg[1] = ref_k; arg[2] = sched_k; arg[3] = xi; arg[4] = p_ctl;
         res[0] = row + BIRTHSIM_LOG_G_U; res[1] = xi_dot; res[2] = row + BIRTHSIM_LOG_G_Z;
@@ -125,7 +143,15 @@ int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
         /* log the period: state at its start and the integrators the controller used */
         memcpy(row + BIRTHSIM_LOG_G_X, x, sizeof(double) * BIRTHSIM_STATE_N);
         memcpy(row + BIRTHSIM_LOG_G_XI, xi, sizeof(double) * BIRTHSIM_XI_N);
+        memcpy(row + BIRTHSIM_LOG_G_MEAS, meas, sizeof meas);
         for (i = 0; i < BIRTHSIM_XI_N; ++i) xi[i] += tc * xi_dot[i];
+        if (sense_cfg) {
+            int status = birthsim_rig_advance(sensors, sense_cfg, n_sub, h, p_plant, x, row + BIRTHSIM_LOG_G_U, f_k,
+                                              NULL);
+            *n_done = k + 1;
+            if (status) return status;
+            continue;
+        }
         if (advance(n_sub, h, p_plant, x, row + BIRTHSIM_LOG_G_U, f_k, arg, res, iw, w)) return BIRTHSIM_EVAL_FAILED;
         *n_done = k + 1;
         if (!plant_ok(x, p_plant)) return BIRTHSIM_DIVERGED;

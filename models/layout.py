@@ -116,14 +116,14 @@ class Layout:
         tag = self.name.upper()
         out = [f"/* {self.name}: {self.doc} */" if self.doc else f"/* {self.name} */",
                f"#define BIRTHSIM_{tag}_N {self.size}"]
-        out += [f"#define BIRTHSIM_{tag}_{_c_name(n)} {i}" for i, n in enumerate(self.names)]
+        out += [f"#define BIRTHSIM_{tag}_{c_name(n)} {i}" for i, n in enumerate(self.names)]
         for g, s in self.groups.items():
-            out += [f"#define BIRTHSIM_{tag}_G_{_c_name(g)} {s.start}",
-                    f"#define BIRTHSIM_{tag}_G_{_c_name(g)}_N {s.stop - s.start}"]
+            out += [f"#define BIRTHSIM_{tag}_G_{c_name(g)} {s.start}",
+                    f"#define BIRTHSIM_{tag}_G_{c_name(g)}_N {s.stop - s.start}"]
         return out
 
 
-def _c_name(name: str) -> str:
+def c_name(name: str) -> str:
     return "".join(c if c.isalnum() else "_" for c in name).upper()
 
 
@@ -218,9 +218,43 @@ CMF_STATE = Layout("cmf_state", _E("y1 m; y2 m; v1 m/s; v2 m/s; F_pneu1 N; F_pne
 
 # --- the simulation log of the C driver (one row per control period) ----------------
 # Its blocks are named as the controller outputs they hold (codegen/registry.py CONTROLLER_OUTPUTS).
+MEAS_USED = Layout("meas_used", [Element(f"m_{e.name}", e.unit, f"{e.doc} as the controller saw it")
+                                 for e in MEAS.elements],
+                   {"q": ("m_y1", "m_y2"), "qdot": ("m_v1", "m_v2"), "P": ("m_P_p1", "m_P_n1", "m_P_p2", "m_P_n2")},
+                   "the controller's input meas (exact state, or the estimate under rig sensing)")
 LOG = concat("log", {"x": STATE, "U": VOLTAGES, "xi": XI, "z": Z, "u_AT": U_AT, "q_req": QREQ, "q_sat": QSAT,
-                     "gains": GAINS},
-             "one row per control period: plant state at its start, the controller's outputs, its integrators")
+                     "gains": GAINS, "meas": MEAS_USED},
+             "one row per control period: plant state at its start, the controller's outputs, its integrators, "
+             "the measurement it used")
+
+# --- the sensing configuration (codegen/c/birthsim_sense.h; packed by src/birthsim/sensing.py) ---
+SENSE = Layout(
+    "sense",
+    [Element("spool", "-", "1: valve spool lag tau_valve of the plant's parameters; 0: none"),
+     Element("u_closed", "V", "set-point of the closed mid position (spool state at start)"),
+     Element("p_span", "Pa", "pressure sensor span"), Element("p_v_zero", "V", "sensor output at 0 gauge"),
+     Element("p_v_span", "V", "sensor output over the span"),
+     Element("p_accuracy", "-", "static offset bound, fraction of v_span"),
+     Element("p_noise", "V", "sensor white noise, RMS"),
+     Element("p_sat_lo", "V", "lowest output"), Element("p_sat_hi", "V", "highest output"),
+     Element("p_lsb", "V", "ADC quantization step (0: none)"),
+     Element("tr_period", "s", "tracker sampling period"), Element("tr_noise", "m", "tracker noise per axis, RMS"),
+     Element("tr_latency", "s", "tracker latency"),
+     Element("est_kind", "-", "estimator: 0 alpha-beta, 1 Kalman (models/estimation.py)"),
+     Element("est_bandwidth", "Hz", "alpha-beta: double pole"), Element("est_v_max", "m/s", "velocity clamp"),
+     Element("est_dt_min", "s", "alpha-beta: shortest sample interval used in the gains"),
+     Element("est_dt_max", "s", "a longer gap restarts the estimator"),
+     Element("est_sigma_pos", "m", "Kalman: tracker noise per axis, RMS"),
+     Element("est_q_acc", "m/s^1.5", "Kalman: white acceleration noise on the velocity, per sqrt(s)"),
+     Element("est_q_dist", "m/s^2.5", "Kalman: white rate noise of the disturbance d, per sqrt(s)"),
+     Element("est_init_v", "m/s", "Kalman: initial velocity standard deviation"),
+     Element("est_init_d", "m/s^2", "Kalman: initial disturbance standard deviation"),
+     Element("est_v_sgn", "m/s", "Kalman: Coulomb sign smoothing of the prediction (models/estimation.py)")],
+    {"pressure": ("p_span", "p_v_zero", "p_v_span", "p_accuracy", "p_noise", "p_sat_lo", "p_sat_hi", "p_lsb"),
+     "tracker": ("tr_period", "tr_noise", "tr_latency"),
+     "estimator": ("est_kind", "est_bandwidth", "est_v_max", "est_dt_min", "est_dt_max", "est_sigma_pos",
+                   "est_q_acc", "est_q_dist", "est_init_v", "est_init_d", "est_v_sgn")},
+    "the rig's sensor chain and the loop's estimator (docs/NOTES.md section 3)")
 
 # --- margins (positive inside the feasible set): name -> (doc, ((element, unit, meaning), ...)) ---
 _MARGINS = {
@@ -249,7 +283,7 @@ TUNING_MARGIN_NAMES = tuple(e.doc for e in TUNING_MARGINS.elements)
 
 # Every layout that crosses the C boundary, for the manifest and the header.
 ALL: tuple[Layout, ...] = (STATE, VOLTAGES, FORCE, FLOWS, MEAS, REF, SCHED, XI, Z, U_AT, QREQ, QSAT, GAINS,
-                           CM_STATE, CM_INPUT, CMF_STATE, LOG, WORKSPACE_MARGINS, TUNING_MARGINS,
+                           CM_STATE, CM_INPUT, CMF_STATE, MEAS_USED, LOG, SENSE, WORKSPACE_MARGINS, TUNING_MARGINS,
                            FULL_TUNING_MARGINS)
 
 # Divergence guard of the simulators: |y_i| beyond this many strokes stops a run.

@@ -226,6 +226,7 @@ class Sampler:
             "C": lambda: self.gains(q_ref()),
             "xi": lambda: self.u(-0.5, 0.5, 2),
             "sgn": lambda: self.u(-1.0, 1.0, 2),
+            "v_sgn": lambda: np.array(self.u(1e-3, 2e-2)),          # the Kalman estimator's smoothing (m/s)
             "sched": lambda: self.sched(q_ref()),
             "meas": self.meas,
             "K_cart": self.K_cart,

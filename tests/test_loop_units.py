@@ -7,7 +7,6 @@ import pytest
 
 from birthsim.rt import protocol, ticklog
 from birthsim.rt.config import ConfigError, LoopConfig, PressureSensor, RigConfig, check_rig, override
-from birthsim.rt.estimator import AlphaBeta
 from birthsim.rt.moves import Reference, septic
 from birthsim.rt.rigsim import ForceError, ForceSchedule
 from birthsim.rt.safety import RUN, SAFE, WAIT, RigGuard, Supervisor
@@ -60,44 +59,6 @@ def test_stat_percentiles_within_one_bin():
     for q in (50, 90, 99):
         assert s.percentile(q) == pytest.approx(np.percentile(x, q), abs=2 * Stat.BIN)
     assert s.max == x.max()
-
-
-# --------------------------------------------------------------------------- estimator
-def test_alpha_beta_gains_place_a_double_pole():
-    ab = AlphaBeta(1, 12.0, 10.0)
-    dt = 1 / 80
-    a, b = ab.gains(dt)
-    r = math.exp(-2 * math.pi * 12 * dt)
-    # characteristic polynomial z^2 - (2 - a - b) z + (1 - a) = (z - r)^2
-    assert 2 - a - b == pytest.approx(2 * r) and 1 - a == pytest.approx(r * r)
-
-
-def test_alpha_beta_tracks_a_ramp_through_latency():
-    # a 0.1 m/s ramp sampled at 80 Hz, each sample 5 ms old on arrival; no noise:
-    # after settling, position at the current time and velocity are exact (type-2 tracker)
-    ab = AlphaBeta(1, 12.0, 10.0)
-    v, lat = 0.1, 5e-3
-    for j in range(200):
-        t_m = j / 80
-        ab.update([v * t_m], t_m)
-        now = t_m + lat
-        y, vv = ab.at(now)
-    assert vv[0] == pytest.approx(v, rel=1e-6)
-    assert y[0] == pytest.approx(v * now, abs=1e-9)
-
-
-def test_alpha_beta_velocity_noise_falls_with_bandwidth():
-    rng = np.random.default_rng(0)
-    out = {}
-    for bw in (6.0, 24.0):
-        ab = AlphaBeta(1, bw, 10.0)
-        vs = []
-        for j in range(4000):
-            ab.update([rng.normal(0, 1.4e-3)], j / 80)
-            if j > 200:
-                vs.append(ab.v[0])
-        out[bw] = np.std(vs)
-    assert out[6.0] < out[24.0] / 2
 
 
 # --------------------------------------------------------------------------- references

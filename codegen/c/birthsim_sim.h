@@ -4,10 +4,14 @@
 
 #include "birthsim_gen.h"
 
+struct birthsim_sensors_s;
+struct birthsim_estimator_s;
+
 #define BIRTHSIM_OK 0
 #define BIRTHSIM_DIVERGED 1
 #define BIRTHSIM_EVAL_FAILED 2
 #define BIRTHSIM_BAD_ARGS 3
+#define BIRTHSIM_NO_ESTIMATE 4   /* with sensing: the estimator has no finite meas (tracker pose without IKM) */
 
 /* Content hash of the sources this library was generated from (hex). */
 const char *birthsim_hash(void);
@@ -39,11 +43,16 @@ int birthsim_plant_advance(long n_sub, double h, const double *p_plant,
  * final ones on return.  ref (n_periods x BIRTHSIM_REF_N), sched (n_periods x
  * BIRTHSIM_SCHED_N), fext (n_periods x BIRTHSIM_FORCE_N) are row-major, one row per
  * period; log (n_periods x BIRTHSIM_LOG_N, layout log) receives one row per period.
+ * sense_cfg (layout sense) with sensors and est (birthsim_sense.h, initialised by the
+ * caller, carried across calls): the rig's sensing between plant and controller; all
+ * three NULL: the controller sees the exact state.
  */
 int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
                       const double *p_plant, const double *p_ctl,
                       double *x, double *xi,
                       const double *ref, const double *sched, const double *fext,
+                      const double *sense_cfg, struct birthsim_sensors_s *sensors,
+                      struct birthsim_estimator_s *est,
                       double *log, long *n_done);
 
 #endif

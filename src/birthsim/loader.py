@@ -177,6 +177,7 @@ _REAL_PP = ctypes.POINTER(ctypes.POINTER(ctypes.c_double))
 _INT = ctypes.c_longlong
 _D = ctypes.POINTER(ctypes.c_double)
 _L = ctypes.c_long
+_V = ctypes.c_void_p
 
 # The hand-written driver of generated/birthsim_sim.h: name -> (argtypes, restype),
 # bound once at load time.
@@ -186,8 +187,18 @@ DRIVER = {
     "birthsim_map": ([ctypes.c_void_p, _L, ctypes.c_int, ctypes.POINTER(_L), ctypes.POINTER(_D),
                       ctypes.c_int, ctypes.POINTER(_L), ctypes.POINTER(_D)], ctypes.c_int),
     "birthsim_plant_advance": ([_L, ctypes.c_double, _D, _D, _D, _D], ctypes.c_int),
-    "birthsim_simulate": ([ctypes.c_int, _L, _L, ctypes.c_double, _D, _D, _D, _D, _D, _D, _D, _D,
-                           ctypes.POINTER(_L)], ctypes.c_int),
+    "birthsim_simulate": ([ctypes.c_int, _L, _L, ctypes.c_double, _D, _D, _D, _D, _D, _D, _D,
+                           _D, _V, _V, _D, ctypes.POINTER(_L)], ctypes.c_int),
+    # generated/birthsim_sense.h: the rig's sensors and the loop's estimator (birthsim.sensing)
+    "birthsim_sensors_size": ([], ctypes.c_long),
+    "birthsim_estimator_size": ([], ctypes.c_long),
+    "birthsim_sensors_init": ([_V, _D, ctypes.c_uint64, _D, _D], ctypes.c_int),
+    "birthsim_sensors_read": ([_V, _D, _D, _D, _D, _D, _D, ctypes.POINTER(_L)], None),
+    "birthsim_rig_tick": ([_V, _D, _L, ctypes.c_double, _D, _D, _D, _D, _D, _D, _D, _D, ctypes.POINTER(_L)],
+                          ctypes.c_int),
+    "birthsim_estimator_reset": ([_V], None),
+    "birthsim_tare": ([_V, _V, _D, _D, _D, _L], None),
+    "birthsim_estimate": ([_V, _D, _D, _D, ctypes.c_double, _L, ctypes.c_double, _D, _D, _D], ctypes.c_int),
 }
 
 
@@ -314,9 +325,11 @@ class Driver:
     those of the header (:data:`STATUS`).
     """
 
-    STATUS = {0: "ok", 1: "diverged", 2: "evaluation failed", 3: "bad arguments"}
+    STATUS = {0: "ok", 1: "diverged", 2: "evaluation failed", 3: "bad arguments",
+              4: "no estimate (a tracker pose without inverse kinematics)"}
 
     def __init__(self, cdll: ctypes.CDLL, manifest: dict):
+        self.cdll = cdll
         self._simulate = cdll.birthsim_simulate
         self._advance = cdll.birthsim_plant_advance
         lay = manifest["layouts"]
@@ -336,17 +349,26 @@ class Driver:
             raise DriverError(f"{what}: shape {a.shape}, expected {shape}")
         return a.ctypes.data_as(_D)
 
+    def checked(self, what: str, a, n: int, writeable: bool = False) -> np.ndarray:
+        """``a`` itself if it is a float64, C-contiguous vector of length ``n`` (writeable if asked)."""
+        self._check(what, a, (n,), writeable)
+        return a
+
     def controller_id(self, name: str) -> int:
         """The C id of a controller (its position in the manifest's controller table)."""
         if name not in self.controllers:
             raise DriverError(f"unknown controller {name!r}; the library has {', '.join(self.controllers)}")
         return self.controllers.index(name)
 
-    def simulate(self, controller: str, n_sub: int, h: float, p_plant, p_ctl, x, xi, ref, sched, fext, log):
+    def simulate(self, controller: str, n_sub: int, h: float, p_plant, p_ctl, x, xi, ref, sched, fext, log,
+                 sensing=None):
         """Run ``len(ref)`` control periods in C; returns (status, periods done).
 
         ``x`` (state) and ``xi`` (xi) hold the final states on return; ``log`` (at least
-        ``len(ref)`` rows of the log layout) receives one row per period.
+        ``len(ref)`` rows of the log layout) receives one row per period.  ``sensing``:
+        None (the controller sees the exact state) or ``(cfg, sensors, estimator)``, the
+        layout-``sense`` vector and the two C states of :mod:`birthsim.sensing` (byte
+        buffers, carried across calls).
         """
         n = ref.shape[0] if isinstance(ref, np.ndarray) and ref.ndim == 2 else -1
         s = self.size
@@ -357,9 +379,24 @@ class Driver:
         if not (isinstance(log, np.ndarray) and log.ndim == 2 and log.shape[0] >= n):
             raise DriverError(f"log: expected at least {n} rows of {s['log']} columns")
         args.append(self._check("log", log[:n] if log.shape[0] > n else log, (n, s["log"]), True))
+        if sensing is None:
+            sense = [None, None, None]
+        else:
+            cfg, sens, est = sensing
+            sense = [self._check("sense", cfg, (s["sense"],)),
+                     *(self._state(nm, b) for nm, b in (("sensors", sens), ("estimator", est)))]
+        args[7:7] = sense
         done = ctypes.c_long(0)
         status = self._simulate(self.controller_id(controller), n, int(n_sub), float(h), *args, ctypes.byref(done))
         return int(status), int(done.value)
+
+    def _state(self, what: str, buf):
+        """A C state buffer (:mod:`birthsim.sensing`): a writeable uint8 array of the size C asks."""
+        n = int(getattr(self.cdll, f"birthsim_{what}_size")())
+        if not (isinstance(buf, np.ndarray) and buf.dtype == np.uint8 and buf.flags.c_contiguous
+                and buf.flags.writeable and buf.size == n):
+            raise DriverError(f"{what}: expected a writeable, contiguous uint8 array of {n} bytes")
+        return buf.ctypes.data_as(_V)
 
     def plant_advance(self, n_sub: int, h: float, p_plant, x, U, fext) -> int:
         """Advance the plant ``n_sub`` RK4 steps with U (voltages) and fext (force) held; x in/out."""

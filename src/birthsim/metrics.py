@@ -40,6 +40,13 @@ def stiffness(res: Result) -> list[dict]:
     K_meas = mean(F) / mean(displacement from the reference), per loaded axis; the error
     is (K_meas - K_set) / K_set in percent.  Axes not loaded are null.
 
+    ``K_rest_*`` / ``err_rest_*_pct`` read eq. (B.1) as its text intends, the displacement
+    *due to the force*: from the mean position over the window just before that axis's force
+    ramps up (``scenario.force.rest``), so that a static offset (gravity
+    the loop does not cancel, a pressure sensor's offset) is not counted as a stiffness
+    error.  Where the other axis's force is on in that window (x in scenario 7.2), a change
+    of the cross-coupling between the two windows counts in it.
+
     ``tau_s`` is the slower joint's closed-loop time constant B_cl_i / K_cl_i (the
     quasi-static response of eqs. 60-62) and ``settled`` says whether the window starts
     at least SETTLED_TAUS tau after the force is fully applied; an unsettled entry measures the
@@ -61,14 +68,21 @@ def stiffness(res: Result) -> list[dict]:
                  "F_x": float(F[:, 0].mean()), "F_y": float(F[:, 1].mean()),
                  "dx_mm": 1e3 * float(d[:, 0].mean()), "dy_mm": 1e3 * float(d[:, 1].mean())}
         for ax, i in (("x", 0), ("y", 1)):
+            rest = pl.rest_x if ax == "x" else pl.rest_y
+            wr = (t >= rest[0]) & (t < rest[1]) if rest else np.zeros_like(w)
             if ax in pl.direction:
-                K = float(F[:, i].mean() / d[:, i].mean())
                 Kset = pl.K_set_x if ax == "x" else pl.K_set_y
+                K = float(F[:, i].mean() / d[:, i].mean())
                 entry[f"K_meas_{ax}"] = K
                 entry[f"err_{ax}_pct"] = 100.0 * (K - Kset) / Kset
+                if wr.any():
+                    Kr = float(F[:, i].mean() / (res.pos[w, i].mean() - res.pos[wr, i].mean()))
+                    entry[f"K_rest_{ax}"], entry[f"err_rest_{ax}_pct"] = Kr, 100.0 * (Kr - Kset) / Kset
+                else:
+                    entry[f"K_rest_{ax}"] = entry[f"err_rest_{ax}_pct"] = None
             else:
-                entry[f"K_meas_{ax}"] = None
-                entry[f"err_{ax}_pct"] = None
+                entry[f"K_meas_{ax}"] = entry[f"err_{ax}_pct"] = None
+                entry[f"K_rest_{ax}"] = entry[f"err_rest_{ax}_pct"] = None
         out.append(entry)
     return out
 

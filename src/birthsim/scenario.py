@@ -11,6 +11,9 @@ the known ones; :func:`describe` lists them all):
 - ``[kpneu]``: the pneumatic stiffness references, ``type`` = ``constant`` | ``random_steps``;
 - ``[schedule]``: K_clx, K_cly, B_cl1, B_cl2, ``type`` = ``constant`` | ``periods``;
 - ``[force]``: the end-effector force, ``type`` = ``none`` | ``plateaus``;
+- ``[sensors]`` (:class:`birthsim.sensing.Sensors`): what the controller sees, ``mode`` =
+  ``ideal`` (the exact state, the paper's simulations; the default) | ``rig`` (the rig's
+  sensor chain, valve spool lag and the loop's estimator, seeded by ``scenario.seed``);
 - ``[params]`` and ``[ctl_params]``: overrides of the plant's and the controller's
   parameter vectors (names, units and bounds of :mod:`birthsim_models.params`).
 
@@ -36,6 +39,7 @@ from birthsim_models import params as _params
 
 from . import settings
 from .errors import ScenarioError
+from .sensing import Sensors
 from .settings import REQUIRED, Invalid, param_table, setting, table, variant
 
 SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
@@ -81,7 +85,8 @@ class Header(_Table):
     dt_plant: float = setting(1e-4, "s", DT_PLANT, "fixed RK4 step of the plant", "[est] NOTES 1 (0.1 ms)")
     dt_control: float = setting(1e-3, "s", DT_CONTROL, "control period (zero-order hold); a whole number of dt_plant",
                                 "[est] NOTES 1 (1 ms)")
-    seed: int = setting(1, "-", (0, SEED_MAX), "seed of every random signal (random_steps)",
+    seed: int = setting(1, "-", (0, SEED_MAX), "seed of every random signal (random_steps, the sensors of "
+                        "[sensors])",
                         "[own] explicit, so that a run is reproducible from its file")
     settle: float = setting(1.0, "s", (0.0, DURATION_MAX), "tracking errors are measured after it; below duration",
                             "paper s7.2 (Fig. 9c removes the first second)", open="hi")
@@ -244,6 +249,10 @@ class PlateauForce(_Table):
     ramp: float = setting(0.2, "s", (0.0, SLOW_MAX), "raised-cosine ramp length", "[own]", open="lo")
     measure: float = setting(1.0, "s", (0.0, DURATION_MAX), "eq. (B.1) window, the end of each plateau", "[own]",
                              open="lo")
+    rest: float = setting(0.3, "s", (0.0, DURATION_MAX), "window just before an axis's force ramps up: the "
+                          "position that axis's displacement is measured from (eq. B.1 read as a displacement due "
+                          "to the force); shorter where the schedule leaves less room after t = 0 or the previous "
+                          "ramp", "[own]", open="lo")
 
     def validate(self):
         if not (0 <= self.y_on < self.x_on < self.y_off < self.x_off <= self.period):
@@ -286,6 +295,8 @@ class Scenario(_Table):
         "paper s7")
     force: NoForce | PlateauForce = variant({"none": NoForce, "plateaus": PlateauForce}, "none",
                                             "the end-effector force", "paper s7.2, NOTES 5")
+    sensors: Sensors = table(Sensors, "what the controller sees: the exact state, or the rig's sensors and "
+                             "estimator", "NOTES 3")
     params: Mapping[str, float] = param_table(_params.PARAMS, "plant parameter overrides", "birthsim_models.params")
     ctl_params: Mapping[str, float] = param_table(_params.PARAMS, "controller parameter overrides",
                                                   "birthsim_models.params")

@@ -29,6 +29,8 @@ class Plateau:
     B_cl1: float
     B_cl2: float
     K_set_xy: float = 0.0   # off-diagonal of K_cart (N/m)
+    rest_x: tuple = ()      # (t0, t1): before F_ex ramps up in this period (s), if x is loaded
+    rest_y: tuple = ()      # likewise before F_ey
 
 
 def cartesian_jet(sc: Scenario, t: np.ndarray) -> np.ndarray:
@@ -126,8 +128,12 @@ def force(sc: Scenario, t: np.ndarray):
             if t_end > sc.duration + 1e-12:
                 break
             i = min(int(np.searchsorted(t, t_start)), t.size - 1)
+            rest = {ax: (max(t0 + ax_on - f.rest, prev), t0 + ax_on) if ax in direction else ()
+                    for ax, ax_on, prev in (("x", f.x_on, t0 + f.y_on + f.ramp),
+                                            ("y", f.y_on, max(0.0, t0 - f.period + f.x_off + f.ramp)))}
             plateaus.append(Plateau(k, direction, t0 + on + f.ramp, t_start, t_end,
                                     f.F_x if "x" in direction else 0.0, f.F_y if "y" in direction else 0.0,
-                                    *(sched[i, L.SCHED[n]] for n in ("K_clx", "K_cly", "B_cl1", "B_cl2", "K_clxy"))))
+                                    *(sched[i, L.SCHED[n]] for n in ("K_clx", "K_cly", "B_cl1", "B_cl2", "K_clxy")),
+                                    rest_x=rest["x"], rest_y=rest["y"]))
             k += 1
     return F, plateaus

@@ -30,7 +30,7 @@ from birthsim_models import layout as L
 from birthsim_models import params as _params
 from birthsim_models.layout import STROKE_FACTOR, WORKSPACE_MARGIN_NAMES
 
-from . import signals
+from . import sensing, signals
 from .errors import DivergenceError, InfeasibleGainsError, ScenarioError
 from .loader import Library
 from .scenario import Scenario
@@ -179,7 +179,25 @@ class _Progress:
             sys.stderr.write("\n")
 
 
-def _run_compiled(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress):
+def _sensing(lib, sc: Scenario, p_plant, p_ctl, x):
+    """None (ideal sensing), or the C sensing of ``sc.sensors`` started at the plant state ``x``."""
+    if sc.sensors.mode == "ideal":
+        return None
+    s = sc.sensors
+    cfg = sensing.pack_sensors(s)
+    rig = sensing.RigSensors(lib, cfg, sc.seed, p_plant, x.copy())
+    est = sensing.CEstimator(lib, cfg, p_ctl)
+    if s.tare_samples:
+        P_atm = float(p_plant[_params.INDEX["P_atm"]])
+        if sc.initial.P != P_atm:
+            raise ScenarioError(f"{sc.source}: sensors.tare_samples = {s.tare_samples} zeroes the pressure sensors "
+                                f"with the chambers vented, but initial.P = {sc.initial.P:g} Pa is not P_atm = "
+                                f"{P_atm:g} Pa (set sensors.tare_samples = 0)")
+        sensing.tare(rig, est, s.tare_samples)
+    return cfg, rig.state, est.state
+
+
+def _run_compiled(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress, sense):
     """The run inside the C driver, one foreign call per chunk of CHUNK_SECONDS."""
     drv = lib.driver
     n = inp.t.size
@@ -189,7 +207,7 @@ def _run_compiled(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf,
     while k < n:
         m = min(chunk, n - k)
         status, done = drv.simulate(controller, n_sub, h, p_plant, p_ctl, x, xi,
-                                    ref[k:k + m], sched[k:k + m], fext[k:k + m], logbuf[k:k + m])
+                                    ref[k:k + m], sched[k:k + m], fext[k:k + m], logbuf[k:k + m], sense)
         k += done
         progress.update(k)
         if status:
@@ -223,7 +241,7 @@ def _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, p
         meas = x[L.STATE[L.MEAS.names]]
         res = ctl(meas, inp.ref[k], inp.sched[k], xi, p_ctl)
         out = {ctl.name_out(i): np.asarray(r, float).ravel() for i, r in enumerate(res)}
-        for block, value in (("x", x), ("xi", xi), *((b, out[b]) for b in L.LOG.groups if b in out)):
+        for block, value in (("x", x), ("xi", xi), ("meas", meas), *((b, out[b]) for b in L.LOG.groups if b in out)):
             logbuf[k, L.LOG[block]] = value
         xi = xi + tc * out["xi_dot"]
         x = np.asarray(period(x, out["U"], inp.fext[k], p_plant), float).ravel()
@@ -249,9 +267,13 @@ def simulate(lib: Library, sc: Scenario, controller: str = "backstepping", *, pr
     bar = _Progress(f"{sc.name} / {controller}", inp.t.size, progress)
     t0 = time.perf_counter()
     if lib.generated:
+        sense = _sensing(lib, sc, p_plant, p_ctl, x)
         n_done, status = _run_compiled(lib, controller, inp, x, xi, n_sub, h,
-                                       p_plant, p_ctl, logbuf, bar)
+                                       p_plant, p_ctl, logbuf, bar, sense)
     else:
+        if sc.sensors.mode != "ideal":
+            raise ScenarioError(f"{sc.source}: sensors.mode = {sc.sensors.mode!r} runs in the compiled library "
+                                f"only (python -m birthsim.run --generated)")
         n_done, status, x = _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, bar)
     wall = time.perf_counter() - t0
     bar.close()

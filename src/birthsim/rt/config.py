@@ -9,8 +9,9 @@ unit, a default, bounds, a doc and a source; ``--set key=value`` overrides throu
 :func:`override`; an unknown key, a value of the wrong type, a non-finite value or one
 outside its bounds is an error that names the key, the value and the bound):
 
-- :class:`PressureSensor`: the Honeywell 40PC100G2A chain (NOTES 3) and the ADC behind it;
-- :class:`Tracker`: the Trackstar magnetic tracker (NOTES 3);
+- :class:`PressureSensor`, :class:`Tracker`, :class:`EstimatorSettings` (declared in
+  :mod:`birthsim.sensing`, shared with the simulator's rig sensing): the Honeywell
+  40PC100G2A chain and the ADC behind it, the Trackstar tracker (NOTES 3), the estimator;
 - :class:`RigConfig`: the simulated rig process (plant step, rates, sensors, watchdog);
 - :class:`LoopConfig`: the control loop (rate, watchdog bounds, limits, estimator, log).
 
@@ -33,23 +34,20 @@ from birthsim_models import params as _params
 from .. import settings
 from ..scenario import B_CL_MAX, DT_PLANT, INITIAL_P, INITIAL_T, K_CL_MAX, K_PNEUD, POSITION, SEED_MAX, SPEED_MAX
 from ..scenario import K_PNEUD_MAX  # noqa: F401  (the loop's bound on live K_pneud commands)
+from ..sensing import TIMEOUT_MAX, U_CLOSED, EstimatorSettings, PressureSensor, Tracker  # noqa: F401  (re-exported)
 from ..settings import Invalid, setting, table
 from birthsim_models.controller_table import NAMES as CONTROLLERS
 
-PSI = 6894.757293168  # Pa per psi (exact by definition of the pound-force and inch)
 
 # The MPYE set-point range and its closed mid position (NOTES 2 [pub]: 0-10 V, 5 V = flow
 # blocked); the safe state of both sides of the link.
-U_MIN, U_MAX, U_SAFE = 0.0, 10.0, 5.0   # V
+U_MIN, U_MAX, U_SAFE = 0.0, 10.0, U_CLOSED   # V
 INJECT_DELAY = 0.05    # s, default extra latency of the rig's "delay" fault injection  [own]
 INJECT_RANGE_V = 4.9   # V, sensor output of the "range" fault injection: above v_valid_hi  [own]
 
 # --- safe bounds of the watchdog and the limits  [own], each with its reason -------------------
-# A link or a tracker that stops is noticed within this; meanwhile the valves act on stale
-# set-points: at 0.5 m/s a piston covers 5 cm in 0.1 s, a quarter of the 0.2 m stroke l1
-# (paper T3).  Bounds sensor_timeout, tracker_timeout (8 samples at 80 Hz) and the rig's
-# command_timeout (a stopped loop leaves its last set-points acting).
-TIMEOUT_MAX = 0.1          # s
+# TIMEOUT_MAX (birthsim.sensing, 0.1 s): a link or a tracker that stops is noticed within
+# it.  Bounds sensor_timeout, tracker_timeout and the rig's command_timeout.
 # A packet's age is a delay in the loop: a delay tau costs omega tau of phase.  At the
 # stiffest mode of section 7, sqrt(K_cl / M) = sqrt(3000 / 2) = 39 rad/s, 0.05 s is 110
 # degrees, more than the closed loop has.
@@ -76,7 +74,6 @@ VOLTS = (U_MIN, U_MAX)     # V, the MPYE set-point range (NOTES 2)
 # The software settings (estimator, reference moves, log intervals, scheduling) and the sensor
 # constants are bounded to sanity ranges, given in their docs: beyond them a value is likelier a
 # unit slip than a choice.
-SENSOR_V = (0.0, 5.0)      # V, a 5 V ratiometric output (datasheet)
 
 
 class ConfigError(settings.SettingError):
@@ -84,80 +81,6 @@ class ConfigError(settings.SettingError):
 
 
 _Table = settings.schema_base(ConfigError)
-
-
-@dataclass(frozen=True)
-class PressureSensor(_Table):
-    """Honeywell 40PC100G2A gauge sensor + the board's ADC: Pa <-> volts (NOTES 3).
-
-    Transfer function (datasheet, ratiometric at 5 V supply)::
-
-        V = v_zero + v_span * (P_abs - P_atm) / span_pa
-
-    The rig model adds a per-sensor static offset (accuracy), white noise, clipping at the
-    output's saturation levels and quantization by the ADC; the loop inverts the line and
-    refuses outputs outside ``[v_valid_lo, v_valid_hi]`` (a saturated sensor or a broken
-    wire reads there: the validator keeps the saturation levels outside that window).
-    """
-
-    span_pa: float = setting(100.0 * PSI, "Pa", (1e4, 1e7), "full-scale span, 0-100 psi gauge (bounds: 0.1-100 bar)",
-                             "[pub] Honeywell 40PC100G2A")
-    v_zero: float = setting(0.5, "V", SENSOR_V, "output at 0 psi gauge", "[pub] datasheet, 0.5-4.5 V")
-    v_span: float = setting(4.0, "V", SENSOR_V, "output from 0 to 100 psi", "[pub] datasheet", open="lo")
-    accuracy: float = setting(0.002, "-", (0.0, 0.05), "static error bound, fraction of span (5 %: ten times the "
-                              "datasheet's)", "[pub, secondary] NOTES 3 (0.2 %)")
-    noise_v_rms: float = setting(1.0e-3, "V", (0.0, 0.1), "white output noise, RMS (about 170 Pa; 0.1 V: a broken "
-                                 "sensor)", "[est]")
-    v_sat_lo: float = setting(0.25, "V", SENSOR_V, "lowest output the amplifier can drive", "[est]")
-    v_sat_hi: float = setting(4.75, "V", SENSOR_V, "highest output", "[est]")
-    adc_bits: int = setting(16, "bits", (8, 24), "ADC resolution (8-24 bits: control boards' ADCs)",
-                            "[pub] dSPACE MicroLabBox ADC class 1")
-    adc_range_v: float = setting(20.0, "V", (0.0, 40.0), "ADC full range (+/-10 V; at most +/-20 V)",
-                                 "[pub] dSPACE MicroLabBox", open="lo")
-    v_valid_lo: float = setting(0.30, "V", SENSOR_V, "below: broken wire / sensor fault",
-                                "[own] 0.66 bar abs, not reachable by the chambers")
-    v_valid_hi: float = setting(4.60, "V", SENSOR_V, "above: over range / sensor fault",
-                                "[own] 8.07 bar abs, above the 7 bar supply")
-
-    def validate(self):
-        # a saturated output (broken wire, over range) must read as a sensor fault
-        if not self.v_sat_lo < self.v_valid_lo < self.v_valid_hi < self.v_sat_hi:
-            raise Invalid(f"need {{0}} < {{1}} < {{2}} < {{3}} (a saturated output must read as a fault); got "
-                          f"{self.v_sat_lo:g} V, {self.v_valid_lo:g} V, {self.v_valid_hi:g} V, {self.v_sat_hi:g} V",
-                          "v_sat_lo", "v_valid_lo", "v_valid_hi", "v_sat_hi")
-
-    @property
-    def lsb_v(self) -> float:
-        """ADC quantization step (V)."""
-        return self.adc_range_v / 2 ** self.adc_bits
-
-    def volts(self, P_abs, P_atm):
-        """Ideal sensor output (V) for absolute pressure(s) ``P_abs`` (Pa)."""
-        return self.v_zero + self.v_span * (P_abs - P_atm) / self.span_pa
-
-    def pascal(self, volts, P_atm):
-        """Absolute pressure (Pa) from the sensor output(s) ``volts`` (V): the inverse line."""
-        return P_atm + (volts - self.v_zero) * self.span_pa / self.v_span
-
-
-@dataclass(frozen=True)
-class Tracker(_Table):
-    """Trackstar (Ascension) magnetic tracker of the end-effector pose (NOTES 3)."""
-
-    rate_hz: float = setting(80.0, "Hz", (1.0, 1000.0), "update rate (adjustable, up to rate_max_hz; 1 kHz: "
-                             "beyond magnetic trackers)",
-                             "[est] NOTES 3 \"about 80 Hz by default\"")
-    rate_max_hz: float = setting(250.0, "Hz", (1.0, 1000.0), "highest update rate",
-                                 "[est] NOTES 3 \"up to about 250 Hz\"")
-    noise_rms: float = setting(1.4e-3, "m", (0.0, 0.01), "white noise per axis, RMS (1 cm: no usable pose in a "
-                               "workspace of a few cm)", "[est] NOTES 3 \"about 1.4 mm RMS\"")
-    latency: float = setting(5.0e-3, "s", (0.0, TIMEOUT_MAX), "measurement to availability (at most the loop's "
-                             "largest tracker_timeout)", "[est] no published value at hand")
-
-    def validate(self):
-        if not self.rate_hz <= self.rate_max_hz:
-            raise Invalid(f"{{0}} = {self.rate_hz:g} Hz is above {{1}} = {self.rate_max_hz:g} Hz",
-                          "rate_hz", "rate_max_hz")
 
 
 @dataclass(frozen=True)
@@ -255,11 +178,6 @@ class LoopConfig(_Table):
                            "[own] half an atmosphere; bound: P_LOW_MAX")
     p_max: float = setting(7.5e5, "Pa", P_LIMIT, "absolute; above: over-pressure",
                            "[own] supply 7 bar + 0.5 bar; bounds: P_LIMIT")
-    # state estimation (see estimator.py)
-    est_bandwidth_hz: float = setting(12.0, "Hz", (0.1, 200.0), "double pole of the alpha-beta position/velocity "
-                                      "tracker", "[own] tuned, see estimator.py")
-    est_v_max: float = setting(2.0, "m/s", (1e-3, 20.0), "velocity estimate clamp",
-                               "[own] well above the robot's speeds")
     # real-time settings
     rt_priority: int = setting(10, "-", (0, 99), "SCHED_FIFO priority where allowed (Linux: 1-99); 0: do not ask",
                                "[own] sleeps, never spins: cannot starve the machine")
@@ -269,6 +187,7 @@ class LoopConfig(_Table):
                                     "[own] a crash loses at most a fraction of a second", open="lo")
     fsync_interval: float = setting(1.0, "s", (0.0, 60.0), "between fsyncs by a helper thread; 0: none", "[own]")
     pressure: PressureSensor = table(PressureSensor, "the loop's model of the pressure chain")
+    estimator: EstimatorSettings = table(EstimatorSettings, "the position/velocity estimator (estimator.py)")
 
     def validate(self):
         # cross-field rules the single bounds cannot express

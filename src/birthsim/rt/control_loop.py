@@ -107,8 +107,7 @@ class ControlLoop:
         self.log_base = log_base
         self.port_file = port_file
         self.meta = meta or {}
-        self.est = Estimator(lib, self.p, cfg.est_bandwidth_hz, cfg.est_v_max,
-                             controller_table.lookup(cfg.controller).k_pneu)
+        self.est = Estimator(lib, self.p, cfg.estimator, controller_table.lookup(cfg.controller).k_pneu)
         self.sup = Supervisor(self.T, cfg.arm_after, cfg.auto_recover, log_event=self._event)
         self.sched = L.SCHED.pack({n: getattr(cfg, n) for n in L.SCHED.names})
         target = np.array([cfg.x_cd, cfg.y_cd])
@@ -535,10 +534,7 @@ class ControlLoop:
             self.sample_faults = self._judge(s, now)
             if not any(kk == "nan" for kk, _ in self.sample_faults):
                 self.P = s.P.copy()
-                q = self.est.tracker_sample(s.pose, s.t_rx - s.tracker_age, s.tracker_seq)
-                if not np.all(np.isfinite(q)):
-                    self.sample_faults.append(("workspace",
-                                               f"tracker pose {s.pose.tolist()} has no inverse kinematics"))
+                self.est.tracker_sample(s.pose, s.t_rx - s.tracker_age, s.tracker_seq)
         elif self.last is None and t - self._warned_nodata >= 1.0:
             self._warned_nodata = t
             log.warning("no sensor data from the rig yet (t = %.1f s)", t)
@@ -559,6 +555,10 @@ class ControlLoop:
             Every entry of ``meas`` is finite.
         """
         meas = self.est.estimate(now, self.P)
+        if self.est.rejected_pose is not None:        # asserted now and, with the sample's others, until a new one
+            fault = ("workspace", f"tracker pose {self.est.rejected_pose.tolist()} has no inverse kinematics")
+            self.sample_faults.append(fault)
+            self.sup.fault(*fault)
         finite = bool(np.all(np.isfinite(meas)))
         if finite:
             for i in range(2):

@@ -1,29 +1,30 @@
 """The simulated rig: the generated plant, the valve spool lag, the sensors, external forces.
 
 One :class:`SimulatedRig` is what the hardware is to the loop: it takes four valve
-set-points, is advanced by whole rig ticks (one ``birthsim_plant_advance`` call per
-advance, ``n_sub`` RK4 steps per tick), and is read through sensor models (NOTES 3):
+set-points, is advanced by whole rig ticks, and is read through sensor models (NOTES 3).
+The valves, the plant and the sensors run in C, the same implementation as the simulator's
+rig sensing (``generated/birthsim_sense.c``, :mod:`birthsim.sensing`), one foreign call
+(``birthsim_rig_tick``) per advance:
 
 - **valve spool lag** (NOTES 1, ``tau_valve`` of the parameter table): first order per
   valve, solved exactly over each advance; the plant receives the *mean* of the spool
-  response over the interval (voltages are held within one plant_advance call), and the
-  spool state carries the end value to the next advance;
-- **pressure chain** (:class:`~birthsim.rt.config.PressureSensor`): gauge line, a static
+  response over the interval (voltages are held within one advance);
+- **pressure chain** (:class:`~birthsim.sensing.PressureSensor`): gauge line, a static
   offset per sensor drawn once within +/- ``accuracy`` of the span, white noise,
-  clipping at the output's saturation levels, ADC quantization;
-- **tracker** (:class:`~birthsim.rt.config.Tracker`): the end-effector pose sampled at
+  clipping at the output's saturation levels, ADC quantization, read at the end of each
+  advance;
+- **tracker** (:class:`~birthsim.sensing.Tracker`): the end-effector pose sampled at
   ``rate_hz`` (on the first rig tick at or after each sampling instant), plus white
   noise of ``noise_rms`` per axis, made available ``latency`` seconds later; each sample
   carries its age;
 - **external force** (:class:`ForceSchedule`) at the end effector, held over an advance
   at its mid-interval value.
 
-Every random draw comes from one ``numpy.random.Generator`` seeded by ``RigConfig.seed``.
+Every random draw comes from the C state's generator, seeded by ``RigConfig.seed``.
 """
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,7 +32,8 @@ import numpy as np
 from birthsim_models import params as _params
 from birthsim_models import layout as L
 
-from .config import U_SAFE, RigConfig, check_rig
+from .. import sensing
+from .config import RigConfig, check_rig
 
 
 
@@ -140,7 +142,9 @@ def _pop_ramp(parts, ramp):
 class SimulatedRig:
     """Plant + spool lag + sensors + forces, advanced by whole rig ticks.
 
-    ``p`` is the plant's parameter vector (:mod:`birthsim_models.params`).
+    ``p`` is the plant's parameter vector (:mod:`birthsim_models.params`).  The spool, the
+    sensors and the plant run in C (:class:`birthsim.sensing.RigSensors`, the same code the
+    simulator's rig sensing runs): one foreign call per advance.
     """
 
     def __init__(self, lib, cfg: RigConfig, forces: ForceSchedule | None = None, p=None):
@@ -149,88 +153,53 @@ class SimulatedRig:
         self.cfg = cfg
         self.p = np.ascontiguousarray(_params.defaults() if p is None else _params.validate(p))
         self.P_atm = float(self.p[_params.INDEX["P_atm"]])
-        self.tau = float(self.p[_params.INDEX["tau_valve"]])
         self.l = (float(self.p[_params.INDEX["l1"]]), float(self.p[_params.INDEX["l2"]]))
         self.forces = forces or ForceSchedule.parse("none")
-        self.rng = np.random.default_rng(cfg.seed)
         if lib.driver is None:
             raise RuntimeError("the rig needs the compiled library (birthsim.load()), not the CasADi path")
         q0 = np.asarray(lib.ikm(pos=[cfg.x0, cfg.y0], p=self.p), float)
-        # buffers handed to C, allocated once and checked once by the driver
         self.x = np.zeros(L.STATE.size)
         self.x[L.STATE["q"]] = q0
         self.x[L.STATE["P"]] = cfg.p0
         self.x[L.STATE["T"]] = cfg.T0
-        self._U = np.full(L.VOLTAGES.size, U_SAFE)
-        self._f = np.zeros(L.FORCE.size)
-        self._advance = lib.driver.bind_plant_advance(self.p, self.x, self._U, self._f)
-        self.spool = np.full(4, U_SAFE)       # valve spool state, as a set-point (V)
+        # buffers handed to C, allocated once and checked once
+        self.sensors = sensing.RigSensors(lib, sensing.pack(cfg.pressure, cfg.tracker, sensing.EstimatorSettings()),
+                                          cfg.seed, self.p, self.x)
         self.t = 0.0
         self.ticks = 0
         self.diverged = False
         self.F = np.zeros(2)
-        ps = cfg.pressure
-        self._p_offset = self.rng.uniform(-1.0, 1.0, 4) * ps.accuracy * ps.v_span
-        tr = cfg.tracker
-        self._tr_period = 1.0 / tr.rate_hz
-        self._tr_next = 0.0
-        self._tr_fifo: deque = deque()
-        self.tr_seq = 0
-        self.tr_pose = self._measure_pose()
-        self.tr_t = -tr.latency              # the tracker was running before t = 0
         self.true_pose = np.asarray(lib.fkm(q=self.x[L.STATE["q"]], p=self.p), float)
 
-    def _measure_pose(self):
-        pose = np.asarray(self.lib.fkm(q=self.x[L.STATE["q"]], p=self.p), float)
-        return pose + self.rng.normal(0.0, self.cfg.tracker.noise_rms, 2)
+    @property
+    def spool(self) -> np.ndarray:
+        """The voltages the plant saw over the last advance: the spools' mean response (V)."""
+        return self.sensors.U_applied.copy()
 
     def advance(self, U, n_ticks: int = 1) -> bool:
         """Apply set-points ``U`` (4, V) for ``n_ticks`` rig ticks; False if the plant diverged."""
         dt = n_ticks * self.cfg.period
-        U = np.asarray(U, float)
-        if self.tau > 0:
-            a = math.exp(-dt / self.tau)
-            mean = U + (self.spool - U) * (self.tau / dt) * (1.0 - a)
-            self.spool = U + (self.spool - U) * a
-        else:
-            mean = U
-            self.spool = U.copy()
-        self._U[:] = mean
-        self._f[:] = self.forces(self.t + 0.5 * dt)
-        self.F[:] = self._f
-        x_before = self.x.copy()
-        rc = self._advance(n_ticks * self.cfg.n_sub, self.cfg.plant_step)
+        s = self.sensors
+        s.U[:] = U
+        s.fext[:] = self.forces(self.t + 0.5 * dt)
+        self.F[:] = s.fext
+        rc = s.tick(n_ticks * self.cfg.n_sub, self.cfg.plant_step)
         self.t += dt
         self.ticks += n_ticks
         if rc != 0:
-            # keep the last physical state: the rig reports the divergence and goes safe
-            self.x[:] = x_before
+            # C kept the last physical state: the rig reports the divergence and goes safe
             self.diverged = True
             return False
-        self._sample_tracker()
         return True
 
-    def _sample_tracker(self):
-        tr = self.cfg.tracker
-        eps = 1e-9
-        if self.t + eps >= self._tr_next:
-            self._tr_fifo.append((self.t, self._measure_pose()))
-            self._tr_next += self._tr_period
-            if self._tr_next <= self.t:                 # after a stall: resynchronise, no burst
-                self._tr_next = self.t + self._tr_period
-        while self._tr_fifo and self._tr_fifo[0][0] + tr.latency <= self.t + eps:
-            self.tr_t, self.tr_pose = self._tr_fifo.popleft()
-            self.tr_seq += 1
-
     def pressure_volts(self) -> np.ndarray:
-        ps = self.cfg.pressure
-        v = ps.volts(self.x[L.STATE["P"]], self.P_atm) + self._p_offset + self.rng.normal(0.0, ps.noise_v_rms, 4)
-        v = np.clip(v, ps.v_sat_lo, ps.v_sat_hi)
-        return np.round(v / ps.lsb_v) * ps.lsb_v
+        """The pressure sensors' outputs read at the end of the last advance (V)."""
+        return self.sensors.volts.copy()
 
     def sense(self):
         """(pressure volts (4), pose (2), tracker sample age (s), tracker sample counter)."""
-        return self.pressure_volts(), self.tr_pose.copy(), self.t - self.tr_t, self.tr_seq
+        s = self.sensors
+        return s.volts.copy(), s.pose.copy(), s.age, s.seq
 
     def true_cartesian(self) -> np.ndarray:
         self.true_pose = np.asarray(self.lib.fkm(q=self.x[L.STATE["q"]], p=self.p), float)
