@@ -30,7 +30,7 @@ from pathlib import Path
 
 from birthsim_models import controller_table
 
-from . import logio, metrics, paper_report, scenario as scenario_mod, sim
+from . import logio, metrics, paper_report, scenario as scenario_mod, sensing, sim
 from .errors import DivergenceError, InfeasibleGainsError, ParameterError, ScenarioError, WorkspaceError
 from .loader import StaleLibraryError, load
 from birthsim_codegen.provenance import REPO
@@ -51,6 +51,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a scenario entry, e.g. --set duration=20 --set force.F_x=-40 "
                          "--set params.M=2.5 (plant) --set ctl_params.C3=200 (controller)")
+    ap.add_argument("--sensors", choices=sensing.MODES, default=None,
+                    help="what the controllers see: ideal (the exact state, the paper's simulations; the scenarios' "
+                         "default) or rig (the rig's sensors and the loop's estimator, scenario table [sensors]); "
+                         "short for --set sensors.mode=...")
     ap.add_argument("--mat", action="store_true", help="also write the logs as MATLAB .mat files")
     ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     ap.add_argument("--quiet", action="store_true", help="no progress bar, no tables on stdout")
@@ -60,10 +64,11 @@ def build_parser() -> argparse.ArgumentParser:
 def default_out(names, args) -> Path:
     """runs/paper for the default job; otherwise a folder named by the scenarios and the
     controller, so that a partial run never overwrites the default job's outputs."""
+    tag = f"_{args.sensors}_sensors" if args.sensors == "rig" else ""
     if not args.scenario and args.controller == "all":
-        return REPO / "runs" / "paper"
+        return REPO / "runs" / f"paper{tag}"
     stem = "+".join(Path(n).stem for n in names)
-    return REPO / "runs" / (stem if args.controller == "all" else f"{stem}_{args.controller}")
+    return REPO / "runs" / ((stem if args.controller == "all" else f"{stem}_{args.controller}") + tag)
 
 
 def summarize(lib, results_by_scenario: dict) -> dict:
@@ -74,7 +79,8 @@ def summarize(lib, results_by_scenario: dict) -> dict:
     for name, results in results_by_scenario.items():
         details[name] = {}
         for ctl, r in results.items():
-            entry = {"tracking": metrics.tracking(lib, r), "stiffness": metrics.stiffness(r),
+            entry = {"sensors": r.scenario.sensors.mode,
+                     "tracking": metrics.tracking(lib, r), "stiffness": metrics.stiffness(r),
                      "sim_time_s": r.n * r.scenario.dt_control, "wall_time_s": r.wall_time_s,
                      "status": r.status}
             details[name][ctl] = entry
@@ -98,7 +104,8 @@ def main(argv=None) -> int:
     out = args.out or default_out(names, args)
     try:
         lib = load(generated=args.generated)
-        scenarios = [scenario_mod.load(n, args.set) for n in names]
+        sets = [*args.set, *([f'sensors.mode="{args.sensors}"'] if args.sensors else [])]
+        scenarios = [scenario_mod.load(n, sets) for n in names]
         prepared = {}
         for sc in scenarios:                      # refuse bad input before simulating anything
             prepared[sc.name] = sim.prepare(lib, sc, sc.p_ctl(), controllers)
@@ -128,6 +135,11 @@ def main(argv=None) -> int:
                    for name, sc in ((sc.name, sc) for sc in scenarios)
                    if name in summary["scenarios"] and not prepared[name].plateaus)
     text += paper_report.table4(summary) + "\n"
+    rig = sorted(sc.name for sc in scenarios if sc.sensors.mode != "ideal")
+    if rig:      # the paper's simulations gave their controllers the exact state
+        text = (f"Sensing: rig ({', '.join(rig)}): the controllers saw the rig's sensors through the "
+                f"{scenarios[0].sensors.estimator.kind} estimator, not the exact state the paper's simulations "
+                f"used.\n\n") + text
     (out / "tables.txt").write_text(text)
     if not args.no_figures:
         for name, res in results.items():

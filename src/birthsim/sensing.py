@@ -141,9 +141,9 @@ class EstimatorSettings(_Table):
                             "[own] 8 samples at 80 Hz")
     sigma_pos: float = setting(1.4e-3, "m", (1e-6, 0.01), "Kalman: the tracker's noise per axis, RMS",
                                "[est] NOTES 3 (1.4 mm)")
-    q_acc: float = setting(0.03, "m/s^1.5", (0.0, 1e3), "Kalman: white acceleration noise on the velocity, per "
+    q_acc: float = setting(0.3, "m/s^1.5", (0.0, 1e3), "Kalman: white acceleration noise on the velocity, per "
                            "sqrt(s) (what the model misses at once)", "[own] tuned, docs/findings.md")
-    q_dist: float = setting(10.0, "m/s^2.5", (0.0, 1e5), "Kalman: white rate noise of the unexplained acceleration "
+    q_dist: float = setting(20.0, "m/s^2.5", (0.0, 1e5), "Kalman: white rate noise of the unexplained acceleration "
                             "d, per sqrt(s) (how fast an external force may change)", "[own] tuned, docs/findings.md")
     init_v: float = setting(0.1, "m/s", (1e-6, 20.0), "Kalman: initial velocity standard deviation",
                             "[own] the robot starts near rest", open="lo")

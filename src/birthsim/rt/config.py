@@ -187,6 +187,11 @@ class LoopConfig(_Table):
                                     "[own] a crash loses at most a fraction of a second", open="lo")
     fsync_interval: float = setting(1.0, "s", (0.0, 60.0), "between fsyncs by a helper thread; 0: none", "[own]")
     pressure: PressureSensor = table(PressureSensor, "the loop's model of the pressure chain")
+    tare_samples: int = setting(0, "-", (0, 100000), "pressure samples before the first arming averaged to zero "
+                                "each sensor's offset (0: none); only with the chambers vented during the wait, e.g. "
+                                "the supply off: closed MPYE valves leak (NOTES 2), so the simulated rig's chambers "
+                                "rise by kPa within 50 ms", "[own] docs/findings.md (offsets of 0.2 % of span bias the "
+                                "rendered stiffness from the reference, not from the rest)")
     estimator: EstimatorSettings = table(EstimatorSettings, "the position/velocity estimator (estimator.py)")
 
     def validate(self):

@@ -123,6 +123,9 @@ class ControlLoop:
         self.last = None                   # newest valid SensorSample
         self.sample_faults = []            # faults of the newest sample, asserted until a new one arrives
         self.P = np.full(4, np.nan)
+        # pressure tare: the samples before the first arming (valves closed, chambers vented)
+        self._tare_sum, self._tare_n, self._tared = np.zeros(4), 0, cfg.tare_samples == 0
+        self.p_offset = np.zeros(4)        # Pa, subtracted from every pressure once tared
         self.k_prev_run = None
         self._ref_cache = None
         self._stop = None
@@ -439,6 +442,12 @@ class ControlLoop:
             The straight move to the target leaves the workspace or violates eq. (64).
         """
         self.xi[:] = 0.0
+        if not self._tared and self._tare_n:
+            # the line's output at gauge 0 is v_zero: what is left is each sensor's offset
+            ps = self.cfg.pressure
+            self.p_offset = (self._tare_sum / self._tare_n - ps.v_zero) * ps.span_pa / ps.v_span
+            self._tared = True
+            self._event(t=t, k=self.k, event="tare", samples=self._tare_n, offset_pa=self.p_offset)
         pos_now = np.asarray(self.lib.fkm(q=meas[L.MEAS["q"]], p=self.p), float)
         target, K_target = self.ref.target
         K_now = np.where(np.isfinite(self.est.K_pneu), self.est.K_pneu, K_target)
@@ -533,7 +542,10 @@ class ControlLoop:
             self.last = s
             self.sample_faults = self._judge(s, now)
             if not any(kk == "nan" for kk, _ in self.sample_faults):
-                self.P = s.P.copy()
+                if not self._tared and self._tare_n < self.cfg.tare_samples:
+                    self._tare_sum += s.volts
+                    self._tare_n += 1
+                self.P = s.P - self.p_offset
                 self.est.tracker_sample(s.pose, s.t_rx - s.tracker_age, s.tracker_seq)
         elif self.last is None and t - self._warned_nodata >= 1.0:
             self._warned_nodata = t
