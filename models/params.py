@@ -40,6 +40,7 @@ class Param:
     hi: float
     doc: str
     source: str
+    choices: tuple[float, ...] = ()     # a switch: the only values allowed (inside [lo, hi])
 
     def check(self, value: float) -> float:
         if isinstance(value, (bool, np.bool_, str, bytes)):
@@ -54,6 +55,9 @@ class Param:
             raise ParameterError(
                 f"parameter {self.name!r} = {v:g} {self.unit} is outside its bounds "
                 f"[{self.lo:g}, {self.hi:g}] {self.unit}")
+        if self.choices and v not in self.choices:
+            raise ParameterError(
+                f"parameter {self.name!r} = {v:g} is a switch: one of {', '.join(f'{c:g}' for c in self.choices)}")
         return v
 
 
@@ -68,6 +72,28 @@ PARAMS: tuple[Param, ...] = (
     Param("F_c2", "N", 15.0, 0.0, 500.0, "Coulomb friction, cylinder 2 (horizontal)", "paper T3"),
     Param("F_v1", "N s/m", 50.0, 0.0, 5000.0, "viscous friction, cylinder 1", "paper T3"),
     Param("F_v2", "N s/m", 50.0, 0.0, 5000.0, "viscous friction, cylinder 2", "paper T3"),
+    # --- plant friction law: eq. (9) or LuGre (NOTES 6; plant only, the controllers keep eq. 9) ----
+    # LuGre (Canudas de Wit, Olsson, Astrom, Lischinsky, IEEE TAC 40(3) 1995, 419-425), per cylinder i:
+    #   dz/dt = v - sigma0 |v| z / g(v),  g(v) = F_c + (F_s - F_c) exp(-(v / v_s)^2),
+    #   F_f = sigma0 z + sigma1 dz/dt + sigma2 v,
+    # with F_c = F_ci and sigma2 = F_vi of eq. (9): NOTES 6 builds its LuGre set on the paper's F_c, F_v
+    # (sigma2 = 50 N s/m = F_v), so at steady sliding well above v_s the LuGre force is eq. (9)'s and a
+    # sweep of F_ci or F_vi moves both laws alike.  models/dynamics.py, models/plant.py (the step).
+    Param("friction_lugre", "-", 0.0, 0.0, 1.0,
+          "plant friction law (a switch): 0 = eq. (9), Coulomb with tanh(v / v_sgn) + viscous (the paper's); "
+          "1 = LuGre with the bristle states zb1, zb2 (stick-slip, breakaway at F_si)",
+          "own choice (paper s8.1, s9: future work; NOTES 6)", choices=(0.0, 1.0)),
+    Param("F_s1", "N", 20.0, 0.0, 500.0,
+          "LuGre static (breakaway) friction, cylinder 1; >= F_c1 (checked when friction_lugre = 1)", "NOTES 6 [est]"),
+    Param("F_s2", "N", 20.0, 0.0, 500.0,
+          "LuGre static (breakaway) friction, cylinder 2; >= F_c2 (checked when friction_lugre = 1)", "NOTES 6 [est]"),
+    Param("v_s", "m/s", 0.01, 1e-5, 1.0, "LuGre Stribeck velocity (both cylinders)", "NOTES 6 [est]"),
+    Param("sigma0", "N/m", 2e5, 1e3, 1e7, "LuGre bristle stiffness (both cylinders)", "NOTES 6 [est]"),
+    Param("sigma1", "N s/m", 1000.0, 0.0, 5000.0,
+          "LuGre bristle damping (both cylinders; NOTES 6: 600-1300, about critical for 2 kg); explicit in the "
+          "plant's RK4 step: stable while h (sigma1 + F_vi) / M_ii(q) stays well below 2.8 (models/plant.py "
+          "split_step)",
+          "NOTES 6 [est]"),
     Param("S_p1", "m^2", 4.91e-4, 1e-5, 1e-2, "piston area, chamber P of cylinder 1", "paper T3"),
     Param("S_n1", "m^2", 4.12e-4, 1e-5, 1e-2, "annular area, chamber N of cylinder 1", "paper T3"),
     Param("S_p2", "m^2", 4.91e-4, 1e-5, 1e-2, "piston area, chamber P of cylinder 2", "paper T3"),
@@ -176,6 +202,16 @@ def check_consistency(p: np.ndarray) -> None:
         if not v["S_n" + i] < v["S_p" + i]:
             raise ParameterError(
                 f"S_n{i} = {v['S_n' + i]:g} m^2 must be smaller than S_p{i} = {v['S_p' + i]:g} m^2 (rod side)")
+    if v["friction_lugre"] == 1.0:     # LuGre only: under eq. (9) F_si is not read (sweeps draw F_ci > F_si)
+        for i in ("1", "2"):
+            if not v["F_c" + i] > 0:
+                raise ParameterError(
+                    f"F_c{i} = {v['F_c' + i]:g} N must be positive under friction_lugre = 1 (the bristle rate "
+                    f"divides by g(v), which tends to F_c{i} at speed)")
+            if not v["F_s" + i] >= v["F_c" + i]:
+                raise ParameterError(
+                    f"F_s{i} = {v['F_s' + i]:g} N must be at least F_c{i} = {v['F_c' + i]:g} N under "
+                    f"friction_lugre = 1 (static friction above the Coulomb level)")
 
 
 def as_dict(p: np.ndarray) -> dict[str, float]:

@@ -476,7 +476,11 @@ def _param_values(params: Sequence, table, ctx: _Ctx, key: str) -> FrozenDict:
             where = f"[{key}]" if key else "the parameter table"
             raise ctx.error(sub, f"unknown key {name!r} in {where}; known: {', '.join(by_name)}")
         spec = _Spec("value", p.unit, Bounds(p.lo, p.hi))
-        out[name] = p.check(_value(spec, float, v, ctx, sub))    # the model's table has the last word
+        value = _value(spec, float, v, ctx, sub)
+        try:
+            out[name] = p.check(value)    # the model's table has the last word
+        except ValueError as exc:        # what it refuses inside the bounds (a switch's other values)
+            raise ctx.error(sub, str(exc)) from None
     return FrozenDict(out)
 
 
