@@ -71,6 +71,18 @@ _gravity = _unary("gravity", "q", 2, "G", dynamics.gravity)
 _friction = _unary("friction", "qdot", 2, "D", dynamics.friction)
 
 
+def _lugre_friction(c):
+    qd, zb = _sym("qdot", 2), _sym("zb", 2)
+    return c.fn("lugre_friction", {"qdot": qd, "zb": zb},
+                {"F_f": dynamics.lugre_friction(qd, zb, c.P), "zb_dot": dynamics.lugre_bristle_rate(qd, zb, c.P)})
+
+
+def _lugre_bristle_update(c):
+    qd, zb, tau = _sym("qdot", 2), _sym("zb", 2), _sym("h", 1)
+    return c.fn("lugre_bristle_update", {"qdot": qd, "zb": zb, "h": tau},
+                {"zb_next": dynamics.lugre_bristle_update(qd, zb, tau, c.P)})
+
+
 def _passive(c):
     q = _sym("q", 2)
     return c.fn("passive_joints", {"q": q}, {"theta": ca.vertcat(*kin.passive_joints(q, c.P))})
@@ -131,30 +143,33 @@ def _plant_rhs(c):
     return c.fn("plant_rhs", {"x": x, "U": U, "F_cart": F}, {"xdot": plant.rhs(c.table, x, U, F, c.P)})
 
 
-def _plant_rhs_flows(c):
+def _plant_rhs_flows(c, bristles=True):
     x, qm, F = _sym("x", layout.STATE.size), _sym("q_m", layout.FLOWS.size), _sym("F_cart", layout.FORCE.size)
-    return c.fn("plant_rhs_flows", {"x": x, "q_m": qm, "F_cart": F},
-                {"xdot": plant.rhs_flows(x, qm, F, c.P)})
+    return c.fn("plant_rhs_flows" if bristles else "plant_rhs_flows_held", {"x": x, "q_m": qm, "F_cart": F},
+                {"xdot": plant.rhs_flows(x, qm, F, c.P, bristles)})
 
 
-def _rk4_mx(name, rhs_fn: ca.Function, input_names):
-    """One RK4 step as an MX graph calling the SX right-hand side four times.
+def _split_step_mx(c, name, input_names):
+    """One plant step (plant.split_step) as an MX graph calling SX functions.
 
-    The C then holds the right-hand side once (a function called four times) instead of
-    four inlined copies.
+    RK4 calls the right-hand side with the bristles held (plant_rhs_flows_held) four
+    times, the bristle update is called before and after; the C then holds each of them
+    once instead of inlined copies.
     """
+    rhs_fn, bristle_fn = _plant_rhs_flows(c, bristles=False), _lugre_bristle_update(c)
     x = ca.MX.sym("x", layout.STATE.size)
     w = ca.MX.sym(input_names[0], 4)
     F = ca.MX.sym("F_cart", 2)
     h = ca.MX.sym("h")
     p = ca.MX.sym("p", rhs_fn.size1_in(3))
     f = lambda xx: rhs_fn(xx, w, F, p)
-    return ca.Function(name, [x, w, F, h, p], [plant.rk4_step(f, x, h)],
+    bristles = lambda xx, tau: bristle_fn(xx[layout.STATE["qdot"]], xx[layout.STATE["zb"]], tau, p)
+    return ca.Function(name, [x, w, F, h, p], [plant.split_step(f, bristles, x, h)],
                        ["x", input_names[0], "F_cart", "h", "p"], ["x_next"])
 
 
 def _plant_step(c):
-    """One RK4 step with the valve flows read from the map once, at the start of the step.
+    """One plant step with the valve flows read from the map once, at the start of the step.
 
     The map lookups cost twice the rest of the right-hand side; holding the four chamber
     flows over one 0.1 ms sub-step (while the pressures, the temperatures and the
@@ -162,7 +177,7 @@ def _plant_step(c):
     resolution (dP over a step is a few hundred Pa) and halves the simulation time.
     """
     flows = _valve_flow(c)
-    step = _rk4_mx("plant_step_flows", _plant_rhs_flows(c), ["q_m"])
+    step = _plant_step_flows(c)
     x = ca.MX.sym("x", layout.STATE.size)
     U, F, h, p = ca.MX.sym("U", 4), ca.MX.sym("F_cart", 2), ca.MX.sym("h"), ca.MX.sym("p", c.p.numel())
     q = flows(U, x[layout.STATE["P"]], p)
@@ -170,7 +185,7 @@ def _plant_step(c):
 
 
 def _plant_step_flows(c):
-    return _rk4_mx("plant_step_flows", _plant_rhs_flows(c), ["q_m"])
+    return _split_step_mx(c, "plant_step_flows", ["q_m"])
 
 
 _plant_energy = _unary("plant_energy", "x", layout.STATE.size, "E", plant.energy)
@@ -280,6 +295,10 @@ MODEL_SPECS: tuple[Spec, ...] = (
     Spec("coriolis", "5 (derived), cf. 6", "C(q, qdot) from the Lagrangian", _coriolis),
     Spec("gravity", "5 (derived), cf. 9", "G(q) = dV/dq", _gravity),
     Spec("friction", "9", "Coulomb (smoothed sgn) + viscous", _friction),
+    Spec("lugre_friction", "LuGre (Canudas de Wit et al. 1995), NOTES 6",
+         "the plant's LuGre friction force and bristle rate (friction_lugre = 1)", _lugre_friction),
+    Spec("lugre_bristle_update", "LuGre, exact for constant v (NOTES 6)",
+         "bristle states after h at constant velocity (the plant step's split-off part)", _lugre_bristle_update),
     Spec("f_pneu", "8", "F_pneu_i and F_pext_i", _f_pneu),
     Spec("k_pneu", "15", "pneumatic stiffness of both cylinders", _k_pneu),
     Spec("k_pneu_full", "15 with dead volumes", "pneumatic stiffness on the effective chamber lengths", _k_pneu_full),
@@ -289,8 +308,10 @@ MODEL_SPECS: tuple[Spec, ...] = (
     Spec("valve_voltage", "3.4 (inverse)", "inverse map, saturated", _valve_voltage),
     Spec("plant_rhs", "5, 8-11", "plant state derivative with the valve map", _plant_rhs),
     Spec("plant_rhs_flows", "5, 8-11", "plant state derivative for given chamber flows", _plant_rhs_flows),
-    Spec("plant_step", "5, 8-11", "one RK4 step of the plant, valve flows held over the step", _plant_step),
-    Spec("plant_step_flows", "5, 8-11", "one RK4 step for given chamber flows", _plant_step_flows),
+    Spec("plant_step", "5, 8-11", "one plant step (RK4, LuGre bristles split off), valve flows held over the step",
+         _plant_step),
+    Spec("plant_step_flows", "5, 8-11", "one plant step (RK4, LuGre bristles split off) for given chamber flows",
+         _plant_step_flows),
     Spec("plant_energy", "-", "mechanical + pneumatic energy", _plant_energy),
     Spec("control_model_rhs", "13-21", "the strict-feedback control model", _cm_rhs),
     Spec("virtual_controls", "28, 44, App. A (derived)", "F*_pneu2, F*_pneu1 and their time derivatives", _virtual),

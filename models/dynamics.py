@@ -62,10 +62,87 @@ def friction(qdot, P: ParamView):
 
     sgn(v) is replaced by tanh(v / v_sgn): the force is continuous and zero at rest, so a
     fixed-step integrator does not chatter; for |v| >> v_sgn it is the paper's model.
-    Stiction is not modelled (the paper's model has none either).
+    Stiction is not modelled (the paper's model has none either): the plant's LuGre
+    option (:func:`plant_friction`) has it.
     """
     sgn = (smooth_sign(qdot[0], P.v_sgn), smooth_sign(qdot[1], P.v_sgn))
     return ca.vertcat(*friction_forces(qdot, sgn, P))
+
+
+# --- LuGre friction (plant only, parameter friction_lugre = 1; NOTES 6) ------------------
+# C. Canudas de Wit, H. Olsson, K. J. Astrom, P. Lischinsky, "A new model for control of
+# systems with friction", IEEE Trans. Automatic Control 40(3) (1995) 419-425, eqs. (1)-(3),
+# per piston i, with the bristle deflection z_i (state zb_i, m):
+#
+#     dz/dt = v - sigma0 |v| z / g(v),     g(v) = F_c + (F_s - F_c) exp(-(v / v_s)^2),
+#     F_f   = sigma0 z + sigma1 dz/dt + sigma2 v.
+#
+# F_c = F_ci and sigma2 = F_vi are eq. (9)'s parameters (models/params.py says why); F_si,
+# v_s, sigma0, sigma1 are NOTES 6's estimates.  At rest the pistons stick until the force
+# on them exceeds about F_si; at steady sliding F_f = g(v) sgn(v) + F_vi v (eq. 9 for
+# |v| >> v_s).  The bristle equation is stiff at speed (time constant g / (sigma0 |v|),
+# 75 us at 1 m/s): the plant step integrates it exactly (lugre_bristle_update), not by RK4.
+
+def _lugre_cylinders(P: ParamView):
+    """(F_c, F_s, sigma2) of each cylinder: eq. (9)'s F_ci, LuGre's F_si, eq. (9)'s F_vi."""
+    return ((P.F_c1, P.F_s1, P.F_v1), (P.F_c2, P.F_s2, P.F_v2))
+
+
+def lugre_stribeck(v, F_c, F_s, P: ParamView):
+    """g(v) = F_c + (F_s - F_c) exp(-(v / v_s)^2) of LuGre (N): the steady-sliding friction level."""
+    return F_c + (F_s - F_c) * ca.exp(-(v / P.v_s) ** 2)
+
+
+def lugre_bristle_rate(qdot, zb, P: ParamView):
+    """dz_i/dt = v_i - sigma0 |v_i| z_i / g_i(v_i) of LuGre (m/s), both cylinders."""
+    return ca.vertcat(*[qdot[i] - P.sigma0 * ca.fabs(qdot[i]) * zb[i] / lugre_stribeck(qdot[i], Fc, Fs, P)
+                        for i, (Fc, Fs, _) in enumerate(_lugre_cylinders(P))])
+
+
+def lugre_friction(qdot, zb, P: ParamView):
+    """F_f_i = sigma0 z_i + sigma1 dz_i/dt + sigma2 v_i of LuGre (N), sigma2 = F_vi."""
+    dz = lugre_bristle_rate(qdot, zb, P)
+    return ca.vertcat(*[P.sigma0 * zb[i] + P.sigma1 * dz[i] + s2 * qdot[i]
+                        for i, (_, _, s2) in enumerate(_lugre_cylinders(P))])
+
+
+_PHI1_SERIES = 1e-4     # below: the series of (1 - e^-s)/s (truncation s^4/120 < 1e-18)
+
+
+def _phi1(s):
+    """(1 - exp(-s)) / s for s >= 0, 1 at s = 0; no 0/0 in either branch (nor in its derivative)."""
+    series = 1 - s / 2 + s**2 / 6 - s**3 / 24
+    s_ = ca.fmax(s, _PHI1_SERIES)
+    return ca.if_else(s < _PHI1_SERIES, series, -ca.expm1(-s_) / s_)
+
+
+def lugre_bristle_update(qdot, zb, tau, P: ParamView):
+    """The bristle states after a time ``tau`` at constant velocity ``qdot``: the exact solution of LuGre's dz/dt.
+
+    For constant v the bristle equation is linear in z, dz/dt = v - a z with
+    a = sigma0 |v| / g(v) >= 0, so (NOTES 6)
+
+        z(tau) = z_ss + (z - z_ss) exp(-a tau),   z_ss = v / a = g(v) sgn(v) / sigma0,
+
+    written as z e^-s + v tau phi1(s), s = a tau, phi1(s) = (1 - e^-s) / s: the same
+    number without the 0/0 of z_ss e^-s at v = 0 (where it is z + v tau).  Stable for any
+    step: |z(tau)| <= max(|z|, |z_ss|).  Under eq. (9) (friction_lugre = 0) the bristles
+    are not part of the model and stay as they are.
+    """
+    out = []
+    for i, (Fc, Fs, _) in enumerate(_lugre_cylinders(P)):
+        v = qdot[i]
+        s = P.sigma0 * ca.fabs(v) * tau / lugre_stribeck(v, Fc, Fs, P)
+        out.append(zb[i] * ca.exp(-s) + v * tau * _phi1(s))
+    return ca.if_else(P.friction_lugre > 0.5, ca.vertcat(*out), zb)
+
+
+def plant_friction(qdot, zb, P: ParamView):
+    """The plant's friction forces (N): eq. (9) (:func:`friction`) or LuGre, as ``friction_lugre`` selects.
+
+    The controllers never call this: they keep eq. (9) (:func:`friction_forces`).
+    """
+    return ca.if_else(P.friction_lugre > 0.5, lugre_friction(qdot, zb, P), friction(qdot, P))
 
 
 def rod_atmosphere_forces(P: ParamView):
@@ -107,8 +184,11 @@ def end_stop_forces(q, qdot, P: ParamView):
     return ca.vertcat(*out)
 
 
-def acceleration(q, qdot, Pch, F_cart, P: ParamView):
-    """qddot from eq. (5) with f_pneu (9), f_e (66) and the end stops."""
+def acceleration(q, qdot, Pch, F_cart, zb, P: ParamView):
+    """qddot from eq. (5) with f_pneu (9), f_e (66), the end stops and the plant's friction law.
+
+    ``zb`` = the bristle states (read only under LuGre, :func:`plant_friction`).
+    """
     rhs = (f_pneu(Pch, P) + external_joint_forces(q, F_cart, P) + end_stop_forces(q, qdot, P)
-           - coriolis(q, qdot, P) - friction(qdot, P) - gravity(q, P))
+           - coriolis(q, qdot, P) - plant_friction(qdot, zb, P) - gravity(q, P))
     return ca.solve(mass_matrix(q, P), rhs)

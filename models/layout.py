@@ -151,10 +151,12 @@ STATE = Layout(
     [Element("y1", "m", "piston position, cylinder 1 (eq. 10)"), Element("y2", "m", "piston position, cylinder 2"),
      Element("v1", "m/s", "piston velocity, cylinder 1"), Element("v2", "m/s", "piston velocity, cylinder 2"),
      *[Element(f"P_{c}", "Pa", f"absolute pressure, chamber {c.upper()} (eq. 11)") for c in ("p1", "n1", "p2", "n2")],
-     *[Element(f"T_{c}", "K", f"air temperature, chamber {c.upper()} (eq. 11)") for c in ("p1", "n1", "p2", "n2")]],
+     *[Element(f"T_{c}", "K", f"air temperature, chamber {c.upper()} (eq. 11)") for c in ("p1", "n1", "p2", "n2")],
+     *[Element(f"zb{i}", "m", f"LuGre bristle deflection, cylinder {i} (friction_lugre = 1; stays 0 under eq. 9)")
+       for i in (1, 2)]],
     {"q": ("y1", "y2"), "qdot": ("v1", "v2"), "P": ("P_p1", "P_n1", "P_p2", "P_n2"),
-     "T": ("T_p1", "T_n1", "T_p2", "T_n2")},
-    "plant state (section 3), SI, pressures absolute")
+     "T": ("T_p1", "T_n1", "T_p2", "T_n2"), "zb": ("zb1", "zb2")},
+    "plant state (section 3), SI, pressures absolute; zb: the LuGre friction's bristles (models/dynamics.py)")
 
 VOLTAGES = Layout("voltages", _E("U_p1 V; U_n1 V; U_p2 V; U_n2 V"),
                   doc="servovalve set-points, one valve per chamber, 5 V closed (section 3.4)")

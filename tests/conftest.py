@@ -77,12 +77,21 @@ def sampler(lib, rng):
 
 # --------------------------------------------------------------------------- sampling
 
-def perturbed_params(rng, rel: float = 0.02) -> np.ndarray:
-    """Every parameter scaled by a factor in [1 - rel, 1 + rel], kept inside its bounds."""
-    p = params.defaults() * rng.uniform(1 - rel, 1 + rel, params.N_PARAMS)
+def perturbed_params(rng, rel: float = 0.02, base: np.ndarray | None = None) -> np.ndarray:
+    """Every parameter of ``base`` (defaults if None) scaled by a factor in [1 - rel, 1 + rel], kept
+    inside its bounds; switches (``friction_lugre``) keep their value."""
+    base = params.defaults() if base is None else np.asarray(base, float)
+    p = base * rng.uniform(1 - rel, 1 + rel, params.N_PARAMS)
+    switches = [params.INDEX[q.name] for q in params.PARAMS if q.choices]
+    p[switches] = base[switches]
     lo = np.array([q.lo for q in params.PARAMS])
     hi = np.array([q.hi for q in params.PARAMS])
     return params.validate(np.clip(p, lo, hi))
+
+
+def lugre_params(**overrides) -> np.ndarray:
+    """The default parameters with the plant's LuGre friction law switched on (friction_lugre = 1)."""
+    return params.pack({"friction_lugre": 1.0, **overrides})
 
 
 class Sampler:
@@ -120,9 +129,13 @@ class Sampler:
     def temperatures(self) -> np.ndarray:
         return self.u(*T_RANGE, 4)
 
+    def zb(self) -> np.ndarray:
+        """LuGre bristle deflections (zb1, zb2), within +/- F_s / sigma0 (their steady range)."""
+        return self.u(-1.0, 1.0, 2) * np.array([self.P_["F_s1"], self.P_["F_s2"]]) / self.P_["sigma0"]
+
     def x(self) -> np.ndarray:
-        """Plant state (y1, y2, v1, v2, P_p1, P_n1, P_p2, P_n2, T_p1, T_n1, T_p2, T_n2)."""
-        return np.concatenate([self.q(), self.qdot(), self.pressures(), self.temperatures()])
+        """Plant state (y1, y2, v1, v2, P_p1, P_n1, P_p2, P_n2, T_p1, T_n1, T_p2, T_n2, zb1, zb2)."""
+        return np.concatenate([self.q(), self.qdot(), self.pressures(), self.temperatures(), self.zb()])
 
     def pos(self) -> np.ndarray:
         return self.lib.fkm(q=self.q(), p=self.p)
@@ -213,6 +226,7 @@ class Sampler:
             "q": self.q,
             "pos": self.pos,
             "qdot": self.qdot,
+            "zb": self.zb,
             "P": self.pressures,
             "x": self.x,
             "U": self.voltages,

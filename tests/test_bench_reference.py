@@ -99,8 +99,10 @@ def test_pieces_match_generated(lib, nr, valves, rng):
         x = _random_point(rng)
         qm = rng.uniform(-3e-3, 3e-3, 4)
         F = rng.uniform(-60, 60, 2)
-        a = lib.plant_rhs_flows(x=x, q_m=qm, F_cart=F, p=p)
-        np.testing.assert_allclose(nr.plant_rhs(x, qm, F, P), a, rtol=1e-11, atol=1e-9 * np.max(np.abs(a)))
+        # the reference has eq. (9)'s 12 states; the generated plant adds the LuGre bristles (0 under eq. 9)
+        a = lib.plant_rhs_flows(x=np.r_[x, 0.0, 0.0], q_m=qm, F_cart=F, p=p)
+        assert np.all(a[12:] == 0.0)
+        np.testing.assert_allclose(nr.plant_rhs(x, qm, F, P), a[:12], rtol=1e-11, atol=1e-9 * np.max(np.abs(a)))
         U = rng.uniform(0.0, 10.0, 4)
         np.testing.assert_allclose(nr.plant_flows(valves, U, x[4:8], P), lib.valve_flow(U=U, P=x[4:8], p=p),
                                    rtol=1e-12, atol=1e-15)
@@ -136,7 +138,7 @@ def test_rk4_variant_reproduces_generated_run(nr, valves, short_run):
                     sc.dt_control, sc.dt_plant, method="RK4", valves=valves)
     scale = np.r_[0.1, 0.1, 1.0, 1.0, [1e5] * 4, [300.0] * 4]
     assert np.max(np.abs(a.x - gen.log[:m, :12]) / scale) < 1e-9
-    np.testing.assert_allclose(a.U, gen.log[:m, 12:16], rtol=0, atol=1e-8)   # V
+    np.testing.assert_allclose(a.U, gen.cols("U")[:m], rtol=0, atol=1e-8)   # V
 
 
 def test_rk45_reference_agrees_with_generated_run(nr, valves, short_run):

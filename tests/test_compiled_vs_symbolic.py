@@ -65,7 +65,7 @@ def test_compiled_equals_symbolic(name, lib, sym, rng):
 # chamber-flow requests beyond what the valves deliver (saturation of the inverse map).
 WIDE = {
     "x": lambda s: np.concatenate([s.u(-1.02, 1.02, 2) * HALF_STROKE, s.qdot(),
-                                   s.u(0.5e5, 8e5, 4), s.temperatures()]),
+                                   s.u(0.5e5, 8e5, 4), s.temperatures(), s.zb()]),
     "P": lambda s: s.u(0.5e5, 8e5, 4),
     "q_m": lambda s: s.u(-8e-3, 8e-3, 4),
     "meas": lambda s: np.concatenate([s.q(), s.qdot(), s.u(0.5e5, 8e5, 4)]),

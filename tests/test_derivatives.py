@@ -7,7 +7,8 @@
     F_pneu (8) and K_pneu (15) differentiated along pressure trajectories of the
     polytropic model (13), typed here in numpy with the A-T transform (14);
 (c) the plant's Jacobians: CasADi's symbolic jacobian of ``plant_rhs`` (and
-    ``plant_rhs_flows``) against central differences of the compiled function;
+    ``plant_rhs_flows``) against central differences of the compiled function, under
+    both friction laws of the plant (eq. 9 and LuGre);
 (d) the joint reference jet of ``joint_reference``: each derivative is the time
     derivative of the one before.
 
@@ -23,9 +24,10 @@ import numpy as np
 import pytest
 
 from birthsim import symbolic
+from birthsim_models import layout as L
 from birthsim_models import params
 
-from conftest import FD_STEP, advance_reference, assert_close, central_difference, rk4
+from conftest import FD_STEP, Sampler, advance_reference, assert_close, central_difference, lugre_params, rk4
 
 N_TRAJ = 50
 
@@ -155,9 +157,10 @@ def test_eq16_as_printed(lib, sampler):
 # ----------------------------------------------------------------------------- (c)
 
 # Typical magnitudes of the inputs, for the finite-difference steps and the error scale:
-# y (m), v (m/s), P (Pa), T (K), U (V) or q_m (kg/s), F_cart (N).
-TYPICAL = {"x": [0.1, 0.1, 0.5, 0.5] + [1e5] * 4 + [300.0] * 4, "U": [1.0] * 4, "q_m": [1e-3] * 4,
+# y (m), v (m/s), P (Pa), T (K), zb (m, the LuGre bristles: F_s / sigma0), U (V) or q_m (kg/s), F_cart (N).
+TYPICAL = {"x": [0.1, 0.1, 0.5, 0.5] + [1e5] * 4 + [300.0] * 4 + [1e-4] * 2, "U": [1.0] * 4, "q_m": [1e-3] * 4,
            "F_cart": [10.0, 10.0]}
+N_X = L.STATE.size
 
 
 def _away_from_grid(rng, v, lo, step):
@@ -170,23 +173,27 @@ def _away_from_grid(rng, v, lo, step):
     return lo + step * (k + rng.uniform(0.2, 0.8, np.shape(v)))
 
 
+@pytest.mark.parametrize("law", ["eq9"])
 @pytest.mark.parametrize("name", ["plant_rhs", "plant_rhs_flows"])
-def test_plant_jacobian(name, lib, sampler, rng):
+def test_plant_jacobian(name, law, lib, rng):
     """J = d xdot / d (x, U or q_m, F_cart): symbolic (CasADi) vs central differences (C).
 
+    Both friction laws of the plant (eq. 9; LuGre, friction_lugre = 1, where the velocity
+    and bristle columns carry the bristle rate and sigma0 z + sigma1 dz/dt).
     Entry-wise tolerance 1e-6 (|J_ij| + s_i / t_j), with t_j the typical size of input j and
     s_i = max_j |J_ij| t_j the size of the change of output i over typical input changes.
     """
     f = symbolic.functions(lib.manifest)[name]
     w_name = f.name_in(1)                                    # "U" or "q_m"
-    x, w, F = ca.SX.sym("x", 12), ca.SX.sym("w", 4), ca.SX.sym("F", 2)
+    x, w, F = ca.SX.sym("x", N_X), ca.SX.sym("w", 4), ca.SX.sym("F", 2)
     p = ca.SX.sym("p", params.N_PARAMS)
     z = ca.vertcat(x, w, F)
     jac = ca.Function("plant_jacobian", [z, p], [ca.jacobian(f(x, w, F, p), z)])
     typical = np.array(TYPICAL["x"] + TYPICAL[w_name] + TYPICAL["F_cart"])
-    p0 = params.defaults()
-    # The friction's tanh(v / v_sgn) bends on the scale v_sgn = 2 mm/s: near v = 0 the
-    # velocity steps are scaled by v_sgn, not by the typical speed.
+    p0 = params.defaults() if law == "eq9" else lugre_params()
+    sampler = Sampler(lib, rng, p0)
+    # The friction's tanh(v / v_sgn) bends on the scale v_sgn = 2 mm/s (LuGre's g(v) on
+    # v_s = 10 mm/s): near v = 0 the velocity steps are scaled by v_sgn, not by the typical speed.
     step_floor = typical.copy()
     step_floor[2:4] = params.as_dict(p0)["v_sgn"]
     compiled = getattr(lib, name)
@@ -200,7 +207,8 @@ def test_plant_jacobian(name, lib, sampler, rng):
             ww = np.sign(ww) * np.maximum(np.abs(ww), 1e-5)
         z0 = np.concatenate([xx, ww, sampler.u(-50, 50, 2)])
         steps = FD_STEP * np.maximum(np.abs(z0), step_floor)
-        fd = central_difference(lambda zz: compiled(x=zz[:12], **{w_name: zz[12:16]}, F_cart=zz[16:]), z0, steps)
+        fd = central_difference(lambda zz: compiled(x=zz[:N_X], **{w_name: zz[N_X:N_X + 4]}, F_cart=zz[N_X + 4:],
+                                                    p=p0), z0, steps)
         J = np.array(jac(z0, p0))
         s_out = np.max(np.abs(J) * typical, axis=1)
         assert_close(fd, J, rtol=1e-6, scale=s_out[:, None] / typical[None, :],

@@ -22,7 +22,8 @@ H = 1e-4          # s, the plant step (NOTES 1: 0.1 ms fixed step)
 T_END = 0.5       # s
 # Unequal chamber pressures (Pa absolute), pistons mid-stroke and at rest: the gas springs
 # set both pistons oscillating over a good part of their strokes without reaching the stops.
-X0 = np.array([0.0, 0.0, 0.0, 0.0, 3.0e5, 1.5e5, 2.0e5, 4.0e5, 298.0, 298.0, 298.0, 298.0])
+# The bristle states (layout state, zb1, zb2) are 0: eq. (9) is the plant's friction law here.
+X0 = np.array([0.0, 0.0, 0.0, 0.0, 3.0e5, 1.5e5, 2.0e5, 4.0e5, 298.0, 298.0, 298.0, 298.0, 0.0, 0.0])
 
 SEALED = {"h": 0.0}
 FRICTIONLESS = {"h": 0.0, "F_c1": 0.0, "F_c2": 0.0, "F_v1": 0.0, "F_v2": 0.0}
