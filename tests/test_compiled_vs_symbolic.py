@@ -4,15 +4,18 @@ The compiled library (generated C, ctypes) and ``birthsim.load(generated=False)`
 symbolic models evaluated by CasADi's virtual machine) must agree to about 1e-12
 relative, at random admissible points: joint positions over the whole stroke inside the
 workspace, speeds within +/-0.5 m/s, pressures 1-7 bar absolute, temperatures 280-330 K,
-with default and with perturbed (+/-2 %) parameter vectors.  Every function of the
-manifest is compared; an input name the sampler does not know fails the test.
+with default and with perturbed (+/-2 %) parameter vectors; the plant's functions also
+with its LuGre friction law switched on.  Every function of the manifest is compared; an
+input name the sampler does not know fails the test.
 """
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from conftest import HALF_STROKE, Sampler, assert_close, manifest_function_names, perturbed_params
+from birthsim_models import layout as L
+
+from conftest import HALF_STROKE, Sampler, assert_close, lugre_params, manifest_function_names, perturbed_params
 
 FUNCTIONS = manifest_function_names()
 N_POINTS = 100
@@ -80,6 +83,29 @@ def test_compiled_equals_symbolic_outside_the_grid(name, lib, sym, rng):
         inputs = s.inputs_for(getattr(lib, name))
         for key in inputs.keys() & WIDE.keys():
             inputs[key] = WIDE[key](s)
+        return inputs
+
+    _compare(lib, sym, name, draw)
+
+
+# The plant's LuGre branch (friction_lugre = 1): every function that reads the friction law or
+# the bristles, at default and perturbed LuGre parameters; the speeds include rest and
+# creeping (|v| down to 1e-9 m/s: the series branch of the exact bristle update).
+LUGRE_FUNCTIONS = ["lugre_friction", "lugre_bristle_update", "plant_rhs", "plant_rhs_flows", "plant_step",
+                   "plant_step_flows", "plant_energy"]
+
+
+@pytest.mark.parametrize("name", LUGRE_FUNCTIONS)
+def test_compiled_equals_symbolic_lugre(name, lib, sym, rng):
+    def draw(k):
+        p = lugre_params() if k % 2 == 0 else perturbed_params(rng, base=lugre_params())
+        s = Sampler(lib, rng, p)
+        inputs = s.inputs_for(getattr(lib, name))
+        v = inputs["x"][L.STATE["qdot"]] if "x" in inputs else inputs["qdot"]
+        if k % 4 == 1:
+            v[:] = 0.0
+        elif k % 4 == 3:
+            v *= 10.0 ** s.u(-9, -2)
         return inputs
 
     _compare(lib, sym, name, draw)

@@ -173,7 +173,7 @@ def _away_from_grid(rng, v, lo, step):
     return lo + step * (k + rng.uniform(0.2, 0.8, np.shape(v)))
 
 
-@pytest.mark.parametrize("law", ["eq9"])
+@pytest.mark.parametrize("law", ["eq9", "lugre"])
 @pytest.mark.parametrize("name", ["plant_rhs", "plant_rhs_flows"])
 def test_plant_jacobian(name, law, lib, rng):
     """J = d xdot / d (x, U or q_m, F_cart): symbolic (CasADi) vs central differences (C).
