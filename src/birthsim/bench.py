@@ -545,8 +545,9 @@ def _numpy_rk45_result(ctx: _Context, t_np: list) -> dict:
     }
     if args.numpy_full:
         inp = ctx.inp
-        t, r3 = _timed(lambda: nps.nr.simulate(ctx.x0, inp.ref, inp.sched, inp.fext, ctx.p_plant, ctx.p_ctl,
-                                                sc.dt_control, sc.dt_plant, "RK45", valves=nps.valves))
+        # the reference is eq. (9)'s plant: the state without the LuGre bristles (layout state's first 12)
+        t, r3 = _timed(lambda: nps.nr.simulate(ctx.x0[:nps.nr.N_STATE], inp.ref, inp.sched, inp.fext, ctx.p_plant,
+                                                ctx.p_ctl, sc.dt_control, sc.dt_plant, "RK45", valves=nps.valves))
         res["full_run"] = {"wall_s": t, "rhs_evaluations_per_period": r3.n_rhs / ctx.n,
                            "agreement_with_generated": _agreement(r3.x, ctx.gen.cols("x")),
                            "segment_estimate_error": T_np / t - 1}
@@ -559,8 +560,9 @@ def _numpy_rk4_result(ctx: _Context) -> dict:
     m4 = int(round(args.rk4_seconds / sc.dt_control))
     t_rk4 = []
     for _ in range(2):
-        t, r4 = _timed(lambda: nps.nr.simulate(ctx.x0, inp.ref[:m4], inp.sched[:m4], inp.fext[:m4], ctx.p_plant,
-                                                ctx.p_ctl, sc.dt_control, sc.dt_plant, "RK4", valves=nps.valves))
+        t, r4 = _timed(lambda: nps.nr.simulate(ctx.x0[:nps.nr.N_STATE], inp.ref[:m4], inp.sched[:m4], inp.fext[:m4],
+                                                ctx.p_plant, ctx.p_ctl, sc.dt_control, sc.dt_plant, "RK4",
+                                                valves=nps.valves))
         t_rk4.append(t)
     T_rk4 = _median(t_rk4) * ctx.dur / (m4 * sc.dt_control)
     return {"what": f"benchmarks/numpy_reference.py: fixed-step classical RK4, h = {sc.dt_plant:g} s, "
