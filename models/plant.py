@@ -102,7 +102,8 @@ def split_step(f_held, bristle_update, x, h):
     0.1 m/s for M_ii >= 0.12 kg (eq. 9's own step, with its slope F_c / v_sgn = 7500 N s/m
     at rest, needs about 0.19 kg).  M22 = M = 2 kg; M11(q) >= 0.69 kg along the
     scenarios, where for |v| <= 0.5 m/s the step's radius is below 1 wherever the vector
-    field's exp(h lambda) is, and within 4e-3 of it.  M11 falls to
+    field's exp(h lambda) is, its logarithm within 4e-3 of h lambda (2.3e-2 at v = 0,
+    where |v| has no derivative; tests/test_lugre.py).  M11 falls to
     0.022 kg at the workspace's edge y2 -> -l2/2: there (y2 < -0.13 m) the step must be
     shortened.  Above about 0.7 m/s a reversal amplifies by up to 0.7 % per step for
     the one or two steps the bristles take to flip (time constant 75 us at 1 m/s).

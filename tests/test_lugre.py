@@ -24,6 +24,9 @@ of NOTES 6.  Per piston, with the bristle deflection z (state zb_i):
     agree, the bristles stay within their steady range (the compiled-vs-symbolic
     comparison of every plant function under LuGre is in test_compiled_vs_symbolic.py,
     the Jacobians in test_derivatives.py).
+(s) Stability of the split step (models/plant.py split_step): at the scenarios' smallest
+    effective mass M11 the step decays wherever the exact flow does; at the workspace's
+    corner (M11 = 0.022 kg) it is unstable, as documented.
 """
 from __future__ import annotations
 
@@ -351,3 +354,63 @@ def test_closed_loop_with_lugre(lib, sym, controller):
     assert np.max(np.abs(zb)) <= P["F_s2"] / P["sigma0"] * (1 + 1e-12)
     c9 = sim.simulate(lib, scenario.load("tracking", LUGRE_SET[1:]), controller, progress=False)
     assert not np.array_equal(c9.state("q"), a.state("q"))
+
+
+# ----------------------------------------------------------------------------- stability of the split step
+
+# The smallest M11(q) along the scenarios (tracking, disturbance, circle; every controller, LuGre on):
+# 0.695 kg at this q (m); M22 = M = 2 kg everywhere.  At the workspace's edge y2 -> -l2/2 M11 falls to 0.022 kg.
+Q_SCENARIO_MIN_M11 = np.array([-0.00572582, 0.03117788])
+Q_WORKSPACE_CORNER = np.array([-0.025, -0.2])
+
+
+@pytest.fixture(scope="module")
+def step_jacobians(lib):
+    """d x_next / d x of plant_step_flows (RK4 step h) and d xdot / d x of plant_rhs_flows (CasADi)."""
+    from birthsim import symbolic
+
+    fns = symbolic.functions(lib.manifest)
+    x, qm, F, p = (ca.MX.sym(n, k) for n, k in (("x", L.STATE.size), ("q_m", 4), ("F", 2), ("p", params.N_PARAMS)))
+    step = ca.Function("Jd", [x, qm, F, p], [ca.jacobian(fns["plant_step_flows"](x, qm, F, H, p), x)])
+    rhs = ca.Function("Jc", [x, qm, F, p], [ca.jacobian(fns["plant_rhs_flows"](x, qm, F, p), x)])
+    return step, rhs
+
+
+def _radii(step_jacobians, q, v, z_of_ss):
+    """Per cylinder: spectral radius of the (v_i, zb_i) block of the step's Jacobian, and exp(h max Re lambda)
+    of the same block of the vector field's (the radius the exact flow over h has)."""
+    p = lugre_params()
+    P = params.as_dict(p)
+    x = np.zeros(L.STATE.size)
+    x[L.STATE["q"]], x[L.STATE["qdot"]], x[L.STATE["P"]], x[L.STATE["T"]] = q, v, 3e5, 298.0
+    x[L.STATE["zb"]] = [z_of_ss * stribeck(v, P, i) * (np.sign(v) if v else 1.0) / P["sigma0"] for i in (1, 2)]
+    Jd, Jc = (np.array(f(x, np.zeros(4), np.zeros(2), p)) for f in step_jacobians)
+    out = []
+    for i in range(2):
+        ix = np.ix_([L.STATE["qdot"].start + i, L.STATE["zb"].start + i], [L.STATE["qdot"].start + i,
+                                                                          L.STATE["zb"].start + i])
+        out.append((np.max(np.abs(np.linalg.eigvals(Jd[ix]))), np.exp(H * np.max(np.linalg.eigvals(Jc[ix]).real))))
+    return out
+
+
+@pytest.mark.parametrize("v", [0.0, 1e-3, 0.01, 0.1, 0.47])
+@pytest.mark.parametrize("z_of_ss", [0.0, 0.9, 1.0, -1.0])
+def test_split_step_is_stable_along_the_scenarios(lib, step_jacobians, v, z_of_ss):
+    """At the scenarios' smallest M11 (0.695 kg) and M22 = 2 kg, at rest, in the Stribeck range,
+    sliding and in a reversal (z = -z_ss) up to the scenarios' top speed 0.47 m/s: wherever the
+    exact flow over h decays (exp(h lambda) < 1) the step does, and its per-step exponent
+    ln(radius) is the flow's to 5e-3 (3e-2 at v = 0 exactly, where |v| has no derivative;
+    measured 3.4e-3 and 2.3e-2).  The flow itself grows where steady sliding is unstable
+    (negative Stribeck slope, v ~ v_s, z near z_ss)."""
+    for rho_step, rho_flow in _radii(step_jacobians, Q_SCENARIO_MIN_M11, v, z_of_ss):
+        if rho_flow < 1.0:
+            assert rho_step < 1.0, (rho_step, rho_flow)
+        assert abs(np.log(rho_step / rho_flow)) < (5e-3 if v else 3e-2), (rho_step, rho_flow)
+
+
+def test_split_step_limit_at_the_workspace_corner(lib, step_jacobians):
+    """Where M11 = 0.022 kg (y2 -> -l2/2) the explicit sigma1 damping, h (sigma1 + F_v) / M11 = 4.8,
+    is beyond RK4's 2.8: the step is unstable at rest there (plant.split_step says so); piston 2 is not."""
+    (rho1, flow1), (rho2, flow2) = _radii(step_jacobians, Q_WORKSPACE_CORNER, 0.0, 0.0)
+    assert rho1 > 2.0 and flow1 < 1.0 and rho2 < 1.0, (rho1, flow1, rho2)
+    assert np.asarray(lib.mass_matrix(q=Q_WORKSPACE_CORNER))[0, 0] < 0.025
