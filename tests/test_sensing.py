@@ -201,9 +201,12 @@ def test_est_accel_is_the_plant_acceleration_without_the_force(lib, sampler, rng
     v_sgn = float(p[params.INDEX["v_sgn"]])
     for _ in range(20):
         q, qd = sampler.q(), sampler.qdot()
-        x = np.r_[q, qd, rng.uniform(1.5e5, 6e5, 4), np.full(4, 298.0)]
+        x = np.zeros(L.STATE.size)
+        x[L.STATE["q"]], x[L.STATE["qdot"]] = q, qd
+        x[L.STATE["P"]], x[L.STATE["T"]] = rng.uniform(1.5e5, 6e5, 4), 298.0
+        P = x[L.STATE["P"]]
         xdot = lib.plant_rhs_flows(x=x, q_m=np.zeros(4), F_cart=np.zeros(2), p=p)
-        a = lib.est_accel(q=q, qdot=qd, P=x[4:8], v_sgn=v_sgn, p=p)
+        a = lib.est_accel(q=q, qdot=qd, P=P, v_sgn=v_sgn, p=p)
         np.testing.assert_allclose(a.a, L.STATE.take(np.asarray(xdot, float), "qdot"), rtol=1e-9, atol=1e-9)
         # the Jacobians the filter's prediction uses, against central differences
         for name, arg, base in (("A_v", "qdot", qd), ("A_q", "q", q)):
@@ -214,7 +217,7 @@ def test_est_accel_is_the_plant_acceleration_without_the_force(lib, sampler, rng
                 hi, lo = base.copy(), base.copy()
                 hi[j] += h
                 lo[j] -= h
-                f = [np.asarray(lib.est_accel(**{**kw, arg: b}, P=x[4:8], v_sgn=v_sgn, p=p).a, float) for b in (hi, lo)]
+                f = [np.asarray(lib.est_accel(**{**kw, arg: b}, P=P, v_sgn=v_sgn, p=p).a, float) for b in (hi, lo)]
                 J[:, j] = (f[0] - f[1]) / (2 * h)
             np.testing.assert_allclose(getattr(a, name), J, rtol=1e-5, atol=1e-4 * np.abs(J).max())
 
