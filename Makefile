@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 VALVE_MAP ?= data/valve/mpye5_m5_010b_synthetic.csv
 
-.PHONY: setup codegen codegen-check valve-map test lint run verify bench sweep clean help
+.PHONY: setup codegen codegen-check valve-map test lint run verify bench sweep robustness clean help
 
 help:
 	@echo "make run       set up, generate, compile, simulate the paper's scenarios (tables, figures in runs/)"
@@ -15,6 +15,7 @@ help:
 	@echo "make verify    audit the paper's printed equations (runs/verify/report.md)"
 	@echo "make bench     benchmarks (results in bench/results.json and bench/results.txt)"
 	@echo "make sweep     300-run Monte Carlo of the disturbance scenario (runs/sweeps/monte_carlo/)"
+	@echo "make robustness  336-run plant-mismatch x friction x sensing study (runs/sweeps/robustness/)"
 	@echo "make valve-map re-synthesize the servovalve map file"
 
 $(STAMP): pyproject.toml
@@ -50,6 +51,9 @@ bench: codegen
 
 sweep: codegen
 	$(PY) -m birthsim.sweep sweeps/monte_carlo.toml
+
+robustness: codegen
+	$(PY) -m birthsim.sweep sweeps/robustness.toml
 
 clean:
 	rm -rf build runs $(VENV)

@@ -352,3 +352,64 @@ def test_resume_with_another_library_build_is_refused(sweep_file, tmp_path):
     path.write_text("".join(json.dumps(x) + "\n" for x in lines))
     with pytest.raises(SweepError, match="library build.*0123456789abcdef"):
         runner.run_sweep(sweep_file, out, engine="serial", figures=False)
+
+
+# --------------------------------------------------------------------------- studies over several scenarios
+def _study_text(extra=""):
+    return f"""
+[sweep]
+name = "study"
+scenarios = ["disturbance", "tracking"]
+set = ["duration=4", "settle=0.5"]       # the disturbance scenario's first y-only plateau is measured at 2.5-3.5 s
+controllers = ["impedance"]
+
+[grid.case]
+set = ["params.M", "params.F_c1"]
+labels = ["nominal", "heavy"]
+values = [[2.0, 15.0], [2.5, 15.0]]
+{extra}"""
+
+
+def test_a_study_over_two_scenarios_reads_each_axis(tmp_path):
+    f = tmp_path / "study.toml"
+    f.write_text(_study_text())
+    sp = spec_mod.load(f)
+    tasks = spec_mod.expand(sp)
+    assert len(tasks) == 4 and sp.n_runs == 4 and sp.columns[:2] == ["scenario", "case"]
+    assert {(t["levels"]["scenario"], t["levels"]["case"]) for t in tasks} == {
+        (s, c) for s in ("disturbance", "tracking") for c in ("nominal", "heavy")}
+    heavy = [t for t in tasks if t["levels"]["case"] == "heavy"]
+    assert all(t["scenario"]["params"]["M"] == 2.5 for t in heavy)        # the plant's, not the controller's
+    assert all("M" not in t["scenario"].get("ctl_params", {}) for t in heavy)
+    rep = runner.run_sweep(f, tmp_path / "out", engine="serial", figures=True)
+    assert rep.status == {"ok": 4}
+    recs = _csv(tmp_path / "out" / "by_level.csv")
+    by = {(r["axis"], r["level"]): r for r in recs}
+    assert set(by) == {("scenario", "disturbance"), ("scenario", "tracking"), ("case", "nominal"), ("case", "heavy")}
+    # the disturbance runs measure stiffness, the tracking runs tracking errors
+    assert by[("scenario", "disturbance")]["max_abs_err_single_axis"] and not by[("scenario", "disturbance")][
+        "tracking_rms_x_mm"]
+    assert by[("scenario", "tracking")]["tracking_rms_x_mm"] and not by[("scenario", "tracking")][
+        "max_abs_err_single_axis"]
+    rows = {r["id"]: r for r in (json.loads(x) for x in (tmp_path / "out" / store.RESULTS).read_text().split("\n")
+                                   if x.strip())}
+    dist = [r for r in rows.values() if r["levels"]["scenario"] == "disturbance"]
+    for lv in ("nominal", "heavy"):           # a level's bias is the mean over its runs of their signed means
+        v = [r["summary"]["mean_err_single_axis"] for r in dist if r["levels"]["case"] == lv]
+        assert float(by[("case", lv)]["mean_err_single_axis"]) == pytest.approx(sum(v) / len(v), rel=1e-12)
+    assert (tmp_path / "out" / "by_level.png").stat().st_size > 0
+    assert "against case" in rep.summary and "heavy" in rep.summary
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (lambda t: t.replace('scenarios = ["disturbance", "tracking"]',
+                         'scenario = "disturbance"\nscenarios = ["tracking"]'), "give one of sweep.scenario"),
+    (lambda t: t.replace('"tracking"]', '"disturbance"]'), "expected distinct scenarios"),
+    (lambda t: t.replace('labels = ["nominal", "heavy"]', 'labels = ["nominal"]'), "1 labels for 2 levels"),
+    (lambda t: t.replace("[grid.case]", "[grid.scenario]"), "reserved"),
+])
+def test_bad_studies_are_refused_by_name(tmp_path, edit, needle):
+    f = tmp_path / "bad.toml"
+    f.write_text(edit(_study_text()))
+    with pytest.raises(SweepError, match=needle):
+        spec_mod.load(f)

@@ -144,6 +144,45 @@ def sensitivity(rows: list[dict], names: list[str], path: Path, title: str) -> N
     plt.close(fig)
 
 
+def by_level(stats: list[dict], axes: list, controllers: list, path: Path, title: str) -> Path:
+    """``by_level.png``: per axis, the bias (mean signed error) and the worst |error| of the single-axis
+    stiffness (eq. B.1, %), and the rms tracking error (mm) where runs track, at each level, per controller."""
+    plt = _plt()
+    has_track = any(r.get("tracking_rms_x_mm") is not None for r in stats)
+    nrow = 3 if has_track else 2
+    fig, axs = plt.subplots(nrow, len(axes), figsize=(max(5.0, 4.2 * len(axes)), 2.8 * nrow), squeeze=False)
+    rows_def = [("mean_err_single_axis", "stiffness bias [%]"),
+                ("max_abs_err_single_axis", "worst |stiffness error| [%]")]
+    if has_track:
+        rows_def.append(("tracking_rms_x_mm", "rms tracking error x [mm]"))
+    for j, (axis, levels) in enumerate(axes):
+        x = np.arange(len(levels))
+        for i, (key, ylabel) in enumerate(rows_def):
+            ax = axs[i, j]
+            for k, c in enumerate(controllers):
+                entry = controller_table.lookup(c)
+                y = [next((r[key] for r in stats if r["axis"] == axis and r["level"] == lv and r["controller"] == c),
+                          None) for lv in levels]
+                y = np.array([np.nan if v is None else v for v in y], float)
+                ax.plot(x + 0.08 * (k - 1), y, marker="o", ms=4, color=entry.color, linestyle=entry.linestyle,
+                        label=entry.display)
+            if key == "mean_err_single_axis":
+                ax.axhline(0.0, color="0.6", lw=0.8)
+            ax.set_ylabel(ylabel, fontsize=8)
+            ax.set_xticks(x)
+            ax.set_xticklabels([str(lv) for lv in levels], rotation=40, ha="right", fontsize=7)
+            ax.grid(alpha=0.3)
+            if i == 0:
+                ax.set_title(f"against {axis}", fontsize=9)
+    handles, labels = axs[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=len(controllers), fontsize=8, bbox_to_anchor=(0.5, 1.0))
+    fig.suptitle(f"{title}: stiffness and tracking against each axis", y=1.04, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
 def write_all(rows: list[dict], varied_plant: list[str], folder: Path, title: str) -> list[Path]:
     """Every figure that the rows support; returns the files written."""
     folder = Path(folder)

@@ -84,6 +84,54 @@ def summary_text(spec: Spec, tasks: list[dict], rows: dict) -> str:
     return "\n".join(lines)
 
 
+LEVEL_KEYS = (("summary", "mean_err_single_axis", "bias %"), ("summary", "max_abs_err_single_axis", "worst |e| %"),
+              ("summary", "mean_err_rest_single_axis", "bias rest %"),
+              ("summary", "max_abs_err_rest_single_axis", "worst rest %"),
+              ("tracking", "tracking_rms_x_mm", "rms x mm"), ("tracking", "tracking_rms_y_mm", "rms y mm"))
+
+
+def level_axes(spec: Spec) -> list[tuple[str, list]]:
+    """(name, levels in file order) of every axis a study is read against: the scenarios, then the grids."""
+    out = [("scenario", [b[0] for b in spec._bases])] if spec.multi else []
+    return out + [(a.name, [a.level(i) for i in range(len(a.values))]) for a in spec.axes]
+
+
+def level_stats(spec: Spec, tasks: list[dict], rows: dict) -> list[dict]:
+    """One record per (axis, level, controller): runs ok/diverged and, over its ok runs, the mean of each
+    run's signed single-axis error (the bias), the worst single-axis |error|, both from the rest as well,
+    and the mean rms tracking errors (runs without plateaus)."""
+    out = []
+    for axis, levels in level_axes(spec):
+        for lv in levels:
+            for c in spec.controllers:
+                rs = [rows[t["id"]] for t in tasks if t["controller"] == c and t["id"] in rows
+                      and {**t["plant"], **t["levels"]}.get(axis) == lv]
+                ok = [r for r in rs if r["status"] == "ok"]
+                rec = {"axis": axis, "level": lv, "controller": c, "runs": len(rs), "ok": len(ok),
+                       "diverged": sum(r["status"] == "diverged" for r in rs)}
+                for src, k, _ in LEVEL_KEYS:
+                    v = [r[src][k] for r in ok if r[src].get(k) is not None]
+                    agg = max if k.startswith("max") else np.mean
+                    rec[k] = float(agg(v)) if v else None
+                out.append(rec)
+    return out
+
+
+def level_text(spec: Spec, stats: list[dict]) -> str:
+    """The study read against each axis: one block per axis, one line per level and controller."""
+    lines = []
+    for axis, _ in level_axes(spec):
+        lines += ["", f"against {axis}  (over the runs at each level; stiffness eq. B.1 from the reference "
+                      f"and from the rest, single-axis plateaus)",
+                  f"{'level':28s} {'controller':18s} {'ok':>4s} {'div':>4s} "
+                  + " ".join(f"{lab:>12s}" for _, _, lab in LEVEL_KEYS)]
+        for rec in (r for r in stats if r["axis"] == axis):
+            cells = " ".join(f"{rec[k]:12.3f}" if rec[k] is not None else f"{'-':>12s}" for _, k, _ in LEVEL_KEYS)
+            lines.append(f"{str(rec['level'])[:28]:28s} {rec['controller']:18s} {rec['ok']:4d} {rec['diverged']:4d} "
+                         + cells)
+    return "\n".join(lines)
+
+
 class _StopFlag:
     """SIGINT/SIGTERM ask the sweep to stop after the runs in flight; a second one aborts."""
 
@@ -169,10 +217,15 @@ def run_sweep(sweep, out: Path | None = None, *, engine: str = "process", jobs: 
     rep.csv = out / store.TABLE
     store.write_csv(rep.csv, tasks, rows, spec.columns)
     mine = [rows[t["id"]] for t in tasks if t["id"] in rows]
+    stats = level_stats(spec, tasks, rows)
     if figures:
         varied = [n for n in spec.plant_names if n not in spec.fixed]
         rep.figures = plots.write_all(mine, varied, out, spec.name)
-    rep.summary = summary_text(spec, tasks, rows)
+        if level_axes(spec):
+            rep.figures.append(plots.by_level(stats, level_axes(spec), spec.controllers, out / "by_level.png",
+                                              spec.name))
+    rep.summary = summary_text(spec, tasks, rows) + (level_text(spec, stats) if level_axes(spec) else "")
+    store.write_records(out / "by_level.csv", stats)
     (out / "summary.txt").write_text(rep.summary + "\n")
     rep.wall_s = time.perf_counter() - t0
     return rep

@@ -97,8 +97,10 @@ class SweepTable(_Table):
 
     name: str = setting(REQUIRED, "-", None, "the sweep's name (output folder runs/sweeps/NAME)", "-")
     description: str = setting("", "-", None, "one line for the summary", "-")
-    scenario: str = setting(REQUIRED, "-", None, "a name in scenarios/ or a .toml path (relative to the sweep file)",
+    scenario: str = setting("", "-", None, "a name in scenarios/ or a .toml path (relative to the sweep file)",
                             "-")
+    scenarios: tuple[str, ...] = setting((), "-", None, "several scenarios instead of one: every run of the sweep "
+                                         "for each (a column 'scenario' tells them apart)", "-")
     set: tuple[str, ...] = setting((), "-", None, "scenario overrides table.key=value, as --set of birthsim.run", "-")
     controllers: tuple[str, ...] = setting(CONTROLLERS, "-", None, "the controllers to run, distinct",
                                            "sim.CONTROLLERS", choices=CONTROLLERS, min_length=1)
@@ -110,6 +112,15 @@ class SweepTable(_Table):
     def validate(self):
         if len(set(self.controllers)) != len(self.controllers):
             raise Invalid(f"{{0}} = {list(self.controllers)!r}: expected distinct controllers", "controllers")
+        if bool(self.scenario) == bool(self.scenarios):
+            raise Invalid("give one of {0} (a name) or {1} (a list of names)", "scenario", "scenarios")
+        if len(set(self.scenarios)) != len(self.scenarios):
+            raise Invalid(f"{{0}} = {list(self.scenarios)!r}: expected distinct scenarios", "scenarios")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The scenarios of the sweep, in file order."""
+        return self.scenarios or (self.scenario,)
 
 
 class _Grid(_Table):
@@ -177,6 +188,8 @@ class GridAxis(_Grid):
                                    "value per key", "-", min_length=1)
     linspace: tuple[float, ...] | None = setting(None, "-", None, "[start, stop, number] instead of values", "-",
                                                  length=3)
+    labels: tuple[str, ...] = setting((), "-", None, "a name per level, for the tables, the CSV and the figures "
+                                      "(default: the values)", "-")
 
 
 @dataclass(frozen=True)
@@ -234,6 +247,11 @@ class Axis:
     plant: bool
     keys: tuple
     values: tuple
+    labels: tuple = ()
+
+    def level(self, i: int):
+        """How level ``i`` is shown: its label, else its value."""
+        return self.labels[i] if self.labels else self.values[i]
 
 
 @dataclass
@@ -251,14 +269,20 @@ class Spec:
     seed: int | None = None
     description: str = ""
     text: str = ""
-    _base: object = field(default=None, repr=False)         # the Scenario with the sweep's overrides
+    _base: object = field(default=None, repr=False)         # the (first) Scenario with the sweep's overrides
     _order: list = field(default_factory=list, repr=False)
-    _raw: dict = field(default_factory=dict, repr=False)    # the scenario file's tables, before any override
+    _raw: dict = field(default_factory=dict, repr=False)    # the (first) scenario file's tables, before any override
+    _bases: list = field(default_factory=list, repr=False)  # (name, raw tables, Scenario) of every scenario
+
+    @property
+    def multi(self) -> bool:
+        """The sweep runs several scenarios (a ``scenario`` level tells them apart)."""
+        return len(self._bases) > 1
 
     @property
     def columns(self) -> list[str]:
         """The varied (and fixed) quantities, one CSV column each, in file order."""
-        return self.plant_names + [a.name for a in self.axes if not a.plant]
+        return (["scenario"] if self.multi else []) + self.plant_names + [a.name for a in self.axes if not a.plant]
 
     @property
     def plant_names(self) -> list[str]:
@@ -274,7 +298,7 @@ class Spec:
 
     @property
     def n_runs(self) -> int:
-        n = len(self.controllers) * (self.samples or 1)
+        n = len(self.controllers) * (self.samples or 1) * max(1, len(self._bases))
         for a in self.axes:
             n *= len(a.values)
         return n
@@ -371,7 +395,11 @@ def _axis(src: str, name: str, t, base: Scenario) -> Axis:
         except TypeError:
             raise SweepError(f"{src}: {where}.values: {v!r} is not a scenario value "
                              f"(number, string, boolean or list)") from None
-    return Axis(name, False, tuple(keys), tuple(values))
+    if g.labels and len(g.labels) != len(values):
+        raise SweepError(f"{src}: {where}.labels: {len(g.labels)} labels for {len(values)} levels")
+    if len(set(g.labels)) != len(g.labels):
+        raise SweepError(f"{src}: {where}.labels: {list(g.labels)!r}: expected distinct labels")
+    return Axis(name, False, tuple(keys), tuple(values), tuple(g.labels))
 
 
 def _grid(src: str, grid: Mapping, plant_names: list, base: Scenario) -> list[Axis]:
@@ -379,6 +407,8 @@ def _grid(src: str, grid: Mapping, plant_names: list, base: Scenario) -> list[Ax
     for name, t in grid.items():
         if name in plant_names:
             raise SweepError(f"{src}: grid.{name}: the name is already a [plant] parameter")
+        if name == "scenario":
+            raise SweepError(f"{src}: grid.{name}: the name is reserved (the column of sweep.scenarios)")
         axes.append(_axis(src, name, t, base))
     return axes
 
@@ -457,14 +487,22 @@ def parse(data: dict, source: str = "<dict>", extra_sets: list[str] | None = Non
     """A checked :class:`Spec` from a sweep file's tables (``extra_sets``: the command line's ``--set``)."""
     f = settings.parse(SweepFile, data, source)
     sw = f.sweep
-    scen = resolve_scenario(sw.scenario, path)
-    raw, base = _base_scenario(source, scen, list(sw.set), list(extra_sets or []))
+    bases = []
+    for name in sw.names:
+        scen = resolve_scenario(name, path)
+        raw, base = _base_scenario(source, scen, list(sw.set), list(extra_sets or []))
+        bases.append((Path(name).stem, raw, base))
+    if len({b[0] for b in bases}) != len(bases):
+        raise SweepError(f"{source}: sweep.scenarios = {list(sw.names)!r}: two scenarios of one name")
     fixed, axes, dists, order = _plant(source, f.plant)
-    axes += _grid(source, f.grid, order, base)
-    _check_fixed(source, base, fixed)
+    grid = [_grid(source, f.grid, order, base) for _, _, base in bases]     # every key valid in every scenario
+    axes += grid[0]
+    for _, _, base in bases:
+        _check_fixed(source, base, fixed)
     samples, seed = _samples(source, sw, dists)
-    return Spec(sw.name, source, scen, list(sw.set) + list(extra_sets or []), list(sw.controllers), fixed, axes,
-                dists, samples, seed, sw.description, text, base, order, raw)
+    first = resolve_scenario(sw.names[0], path)
+    return Spec(sw.name, source, first, list(sw.set) + list(extra_sets or []), list(sw.controllers), fixed, axes,
+                dists, samples, seed, sw.description, text, bases[0][2], order, bases[0][1], bases)
 
 
 # --------------------------------------------------------------------------- expansion
@@ -493,20 +531,20 @@ def axis_overrides(axis: Axis, value, base: Scenario) -> list[str]:
 
 
 def _variants(spec: Spec) -> dict:
-    """{grid-axis levels: (overrides, Scenario)}: every scenario variant, checked before anything runs."""
-    base = spec._base
+    """{(scenario, grid-axis levels): (overrides, Scenario)}: every scenario variant, checked before anything runs."""
     scen_axes = [a for a in spec.axes if not a.plant]
     variants = {}
-    for combo in itertools.product(*(range(len(a.values)) for a in scen_axes)):
-        sets = list(spec.sets)
-        for a, i in zip(scen_axes, combo, strict=True):
-            sets += axis_overrides(a, a.values[i], base)
-        lv = ", ".join(f"{a.name} = {a.values[i]!r}" for a, i in zip(scen_axes, combo, strict=True))
-        try:
-            variants[combo] = (sets, scenario_mod.validate(spec._raw, base.source, sets,
-                                                           f"{spec.source}: grid point ({lv})"))
-        except ScenarioError as exc:
-            raise SweepError(str(exc)) from None
+    for name, raw, base in spec._bases or [(Path(spec.scenario).stem, spec._raw, spec._base)]:
+        for combo in itertools.product(*(range(len(a.values)) for a in scen_axes)):
+            sets = list(spec.sets)
+            for a, i in zip(scen_axes, combo, strict=True):
+                sets += axis_overrides(a, a.values[i], base)
+            lv = ", ".join(f"{a.name} = {a.level(i)!r}" for a, i in zip(scen_axes, combo, strict=True))
+            try:
+                variants[(name, combo)] = (sets, scenario_mod.validate(raw, base.source, sets,
+                                                                       f"{spec.source}: grid point ({lv})"))
+            except ScenarioError as exc:
+                raise SweepError(str(exc)) from None
     return variants
 
 
@@ -526,8 +564,10 @@ def expand(spec: Spec) -> list[dict]:
     tasks, seen = [], set()
     for pcombo in itertools.product(*(range(len(a.values)) for a in plant_axes)):
         grid_plant = {a.name: a.values[i] for a, i in zip(plant_axes, pcombo, strict=True)}
-        for combo, (sets, sc) in variants.items():
-            levels = {a.name: a.values[i] for a, i in zip(scen_axes, combo, strict=True)}
+        for (name, combo), (sets, sc) in variants.items():
+            levels = {a.name: a.level(i) for a, i in zip(scen_axes, combo, strict=True)}
+            if spec.multi:
+                levels = {"scenario": name, **levels}
             for j in samples:
                 plant = {**spec.fixed, **grid_plant, **draws[j]}
                 plant = {n: plant[n] for n in spec.plant_names}

@@ -168,3 +168,15 @@ def write_csv(path: Path, tasks: list[dict], rows: dict, varied: list[str]) -> i
         os.fsync(f.fileno())
     os.replace(tmp, path)
     return len(body)
+
+
+def write_records(path: Path, records: list[dict]) -> None:
+    """A CSV of flat records (the keys of the first one as the header); nothing if there are none."""
+    if not records:
+        return
+    head = list(records[0])
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(head)
+        for r in records:
+            w.writerow([_cell(r.get(k)) for k in head])

@@ -67,23 +67,33 @@ def _clean(v):
 def flatten(stiffness: list[dict], tracking: dict) -> tuple[dict, dict, dict]:
     """(per-plateau errors, summary, tracking) columns of a row.
 
-    Per plateau ``pNN_<direction>_err_<axis>_pct`` for the loaded axes; the summary has
-    the largest and mean absolute errors of the single-axis plateaus (Table 4's x-only
-    and y-only rows) and of the two-axis plateaus.
+    Per plateau ``pNN_<direction>_err_<axis>_pct`` for the loaded axes (and
+    ``..._err_rest_<axis>_pct``, eq. B.1 from the rest before the force); the summary has the
+    largest and mean absolute errors of the single-axis plateaus (Table 4's x-only and y-only
+    rows) and of the two-axis plateaus, the signed mean of the single-axis ones (the bias),
+    and the same two of the single-axis errors measured from the rest.
     """
-    errs, single, both = {}, [], []
+    errs, single, both, rest = {}, [], [], []
+    num = lambda v: None if v is None or not math.isfinite(float(v)) else float(v)     # noqa: E731
     for e in stiffness:
         tag = f"p{e['index']:02d}_{e['direction']}"
         for ax in ("x", "y"):
             if ax in e["direction"]:
-                v = e[f"err_{ax}_pct"]
-                v = None if v is None or not math.isfinite(float(v)) else float(v)
+                v = num(e[f"err_{ax}_pct"])
                 errs[f"{tag}_err_{ax}_pct"] = v
                 if v is not None:
-                    (single if len(e["direction"]) == 1 else both).append(abs(v))
-    stat = lambda f, a: float(f(a)) if a else None
-    summary = {"max_abs_err_single_axis": stat(max, single), "mean_abs_err_single_axis": stat(np.mean, single),
-               "max_abs_err_xy": stat(max, both), "mean_abs_err_xy": stat(np.mean, both)}
+                    (single if len(e["direction"]) == 1 else both).append(v)
+                r = num(e.get(f"err_rest_{ax}_pct"))
+                errs[f"{tag}_err_rest_{ax}_pct"] = r
+                if r is not None and len(e["direction"]) == 1:
+                    rest.append(r)
+    stat = lambda f, a: float(f(a)) if a else None          # noqa: E731
+    absmax = lambda a: max(abs(x) for x in a)               # noqa: E731
+    absmean = lambda a: float(np.mean(np.abs(a)))           # noqa: E731
+    summary = {"max_abs_err_single_axis": stat(absmax, single), "mean_abs_err_single_axis": stat(absmean, single),
+               "mean_err_single_axis": stat(np.mean, single),
+               "max_abs_err_xy": stat(absmax, both), "mean_abs_err_xy": stat(absmean, both),
+               "max_abs_err_rest_single_axis": stat(absmax, rest), "mean_err_rest_single_axis": stat(np.mean, rest)}
     return errs, summary, {f"tracking_{k}": _clean(v) for k, v in tracking.items()}
 
 
