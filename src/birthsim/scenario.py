@@ -10,7 +10,7 @@ the known ones; :func:`describe` lists them all):
 - ``[reference]``: the Cartesian reference, ``type`` = ``constant`` | ``tracking`` | ``circle``;
 - ``[kpneu]``: the pneumatic stiffness references, ``type`` = ``constant`` | ``random_steps``;
 - ``[schedule]``: K_clx, K_cly, B_cl1, B_cl2, ``type`` = ``constant`` | ``periods``;
-- ``[force]``: the end-effector force, ``type`` = ``none`` | ``plateaus``;
+- ``[force]``: the end-effector force, ``type`` = ``none`` | ``plateaus`` (7.2) | ``hand`` (8.2);
 - ``[sensors]`` (:class:`birthsim.sensing.Sensors`): what the controller sees, ``mode`` =
   ``ideal`` (the exact state, the paper's simulations; the default) | ``rig`` (the rig's
   sensor chain, valve spool lag and the loop's estimator, seeded by ``scenario.seed``);
@@ -265,6 +265,44 @@ class PlateauForce(_Table):
                           "measure")
 
 
+@dataclass(frozen=True)
+class HandForce(_Table):
+    """Section 8.2: a push by hand on x, then one on y, measured with a force sensor (Fig. 12a, 13a).
+
+    Each push ramps up, is held and ramps down; the hand adds a band-limited noise (white noise
+    through a first-order low-pass of ``noise_hz``, ``noise`` RMS as a fraction of the level,
+    seeded by ``scenario.seed``) and, from grabbing the sensor, a component on the other axis of
+    ``cross`` times the push (the paper's remark in s8.2).
+    """
+
+    type: ClassVar[str] = "hand"
+    F_x: float = setting(40.0, "N", (-F_MAX, F_MAX), "push on x (held level)", "paper T.B6/B7 scaled to this "
+                         "geometry's workspace (birthsim.table5)")
+    F_y: float = setting(-30.0, "N", (-F_MAX, F_MAX), "push on y (held level)", "paper T.B6/B7 scaled (F_ey < 0)")
+    x_on: float = setting(1.0, "s", (0.0, DURATION_MAX), "the x push starts ramping up", "[own]")
+    y_on: float = setting(6.5, "s", (0.0, DURATION_MAX), "the y push starts ramping up", "[own]")
+    ramp: float = setting(0.6, "s", (0.0, SLOW_MAX), "ramp up and down (raised cosine)", "[est] a hand's push",
+                          open="lo")
+    hold: float = setting(3.5, "s", (0.0, DURATION_MAX), "held between the ramps", "[est] Fig. 12a", open="lo")
+    noise: float = setting(0.08, "-", (0.0, 1.0), "hand noise, RMS as a fraction of the level", "[est] Fig. 12a, 13a")
+    noise_hz: float = setting(3.0, "Hz", (0.01, 100.0), "corner of the hand noise's low-pass", "[est] Fig. 12a, 13a")
+    cross: float = setting(0.15, "-", (-1.0, 1.0), "component on the other axis, fraction of the push",
+                           "[est] s8.2 (grabbing the sensor)")
+    measure: float = setting(2.0, "s", (0.0, DURATION_MAX), "eq. (B.1) window, the end of each hold", "[own]",
+                             open="lo")
+    rest: float = setting(0.5, "s", (0.0, DURATION_MAX), "window before each push: the position its displacement is "
+                          "measured from (eq. B.1)", "[own]", open="lo")
+
+    def validate(self):
+        if not self.measure <= self.hold:
+            raise Invalid(f"{{0}} = {self.measure:g} s must fit in {{1}} = {self.hold:g} s", "measure", "hold")
+        if not self.x_on + 2 * self.ramp + self.hold + self.rest <= self.y_on:
+            raise Invalid(f"the x push ({{0}} = {self.x_on:g} s + 2 ramps + hold) and the rest window must end "
+                          f"before {{1}} = {self.y_on:g} s", "x_on", "y_on")
+        if not self.rest <= self.x_on:
+            raise Invalid(f"{{0}} = {self.rest:g} s must fit before {{1}} = {self.x_on:g} s", "rest", "x_on")
+
+
 # --------------------------------------------------------------------------- the scenario
 
 def _header_entry(key: str) -> property:
@@ -293,8 +331,9 @@ class Scenario(_Table):
     schedule: ConstantSchedule | PeriodSchedule = variant(
         {"constant": ConstantSchedule, "periods": PeriodSchedule}, "constant", "closed-loop stiffness and damping",
         "paper s7")
-    force: NoForce | PlateauForce = variant({"none": NoForce, "plateaus": PlateauForce}, "none",
-                                            "the end-effector force", "paper s7.2, NOTES 5")
+    force: NoForce | PlateauForce | HandForce = variant(
+        {"none": NoForce, "plateaus": PlateauForce, "hand": HandForce}, "none", "the end-effector force",
+        "paper s7.2, s8.2, NOTES 5")
     sensors: Sensors = table(Sensors, "what the controller sees: the exact state, or the rig's sensors and "
                              "estimator", "NOTES 3")
     params: Mapping[str, float] = param_table(_params.PARAMS, "plant parameter overrides", "birthsim_models.params")

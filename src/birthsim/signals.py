@@ -5,9 +5,11 @@ joint references of section 5 (C^3 positions, C^1 stiffnesses) are exact.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.signal import lfilter
 
 from birthsim_models import layout as L
 
@@ -94,6 +96,34 @@ def schedule(sc: Scenario, t: np.ndarray) -> np.ndarray:
                          "B_cl2": np.asarray(s.B_cl2, float)[idx], "K_clxy": K_xy})
 
 
+def _hand(sc: Scenario, t: np.ndarray):
+    """Section 8.2's pushes by hand (scenario.HandForce): an x push, then a y push, noisy, with a cross component."""
+    f = sc.force
+    F = np.zeros((t.size, 2))
+    rng = np.random.default_rng([sc.seed, 82])           # apart from the other seeded signals (8.2)
+    dt = float(t[1] - t[0]) if t.size > 1 else sc.dt_control
+    a = math.exp(-2 * math.pi * f.noise_hz * dt)         # first-order low-pass, unit-RMS output
+    plateaus = []
+    sched = schedule(sc, t)
+    for k, (axis, level, t_on) in enumerate((("x", f.F_x, f.x_on), ("y", f.F_y, f.y_on))):
+        env = _ramp(t, t_on, t_on + f.ramp + f.hold, f.ramp)
+        n = lfilter([math.sqrt(1 - a * a)], [1.0, -a], rng.standard_normal(t.size))
+        push = level * env * (1 + f.noise * n)
+        i_main = 0 if axis == "x" else 1
+        F[:, i_main] += push
+        F[:, 1 - i_main] += f.cross * push
+        t_end = t_on + f.ramp + f.hold
+        if t_end > sc.duration + 1e-12:
+            continue
+        i = min(int(np.searchsorted(t, t_end - f.measure)), t.size - 1)
+        rest = (t_on - f.rest, t_on)
+        plateaus.append(Plateau(k, axis, t_on + f.ramp, t_end - f.measure, t_end,
+                                level if axis == "x" else 0.0, level if axis == "y" else 0.0,
+                                *(sched[i, L.SCHED[n_]] for n_ in ("K_clx", "K_cly", "B_cl1", "B_cl2", "K_clxy")),
+                                rest_x=rest if axis == "x" else (), rest_y=rest if axis == "y" else ()))
+    return F, plateaus
+
+
 def _ramp(t, t_on, t_off, ramp):
     """0 -> 1 -> 0 with raised-cosine ramps of length ramp starting at t_on and t_off."""
     def up(tt):
@@ -109,6 +139,8 @@ def force(sc: Scenario, t: np.ndarray):
     plateaus: list[Plateau] = []
     if f.type == "none":
         return F, plateaus
+    if f.type == "hand":
+        return _hand(sc, t)
     # Section 7.2 read as in NOTES 5: per period a y-only, a both and an x-only plateau
     # (F_ex and F_ey shifted by a quarter of their cycle).  The order of the switching times
     # and the fit of the measurement window are the schema's (scenario.PlateauForce).
