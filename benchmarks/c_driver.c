@@ -135,7 +135,8 @@ int main(int argc, char **argv)
         memset(xi, 0, sizeof xi);
         t0 = now();
         c0 = cpu_now();
-        status = birthsim_simulate(ctl_id, n, n_sub, h, p_plant, p_ctl, x, xi, ref, sched, fext, logbuf, &n_done);
+        status = birthsim_simulate(ctl_id, n, n_sub, h, p_plant, p_ctl, x, xi, ref, sched, fext, NULL, NULL, NULL,
+                                   logbuf, &n_done);   /* ideal sensing */
         if (r >= 0) {
             runs[r] = now() - t0;
             cpu[r] = cpu_now() - c0;

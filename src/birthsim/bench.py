@@ -507,21 +507,32 @@ def _bench_controller_calls(ctx: _Context) -> dict:
 
 
 CONTROLLER_RUNS = 3      # timed runs per controller of the table (median), after one warm-up
+RIG_SENSING_REAL_TIME = 50.0   # x real time with the rig's sensors and estimator (the sensing target)
 
 
 def _controller_speeds(ctx: _Context) -> dict:
-    """Every controller of the table on the same run: the generated path's wall and CPU time (median)."""
+    """Every controller of the table on the same run: the generated path's wall and CPU time (median),
+    with exact sensing and (``rig_sensing``) with the rig's sensors and estimator (scenario [sensors])."""
     out = {}
+    sc_rig = scenario.load("disturbance", ['sensors.mode="rig"'])
     for name in sim.CONTROLLERS:
-        run = lambda name=name: sim.simulate(ctx.lib, ctx.sc, name, progress=False, inputs=ctx.inp)  # noqa: E731
-        run()
-        walls, cpus = [], []
-        for _ in range(CONTROLLER_RUNS):
-            t, c, _ = _cpu_timed(run)
-            walls.append(t)
-            cpus.append(c)
-        out[name] = {"wall_s": _median(walls), "runs_s": walls, "cpu_s": _median(cpus),
-                     "real_time_factor": ctx.dur / _median(walls), "real_time_factor_cpu": ctx.dur / _median(cpus)}
+        entry = None
+        for sc in (ctx.sc, sc_rig):
+            run = lambda name=name, sc=sc: sim.simulate(ctx.lib, sc, name, progress=False,  # noqa: E731
+                                                        inputs=ctx.inp)
+            run()
+            walls, cpus = [], []
+            for _ in range(CONTROLLER_RUNS):
+                t, c, _ = _cpu_timed(run)
+                walls.append(t)
+                cpus.append(c)
+            r = {"wall_s": _median(walls), "runs_s": walls, "cpu_s": _median(cpus),
+                 "real_time_factor": ctx.dur / _median(walls), "real_time_factor_cpu": ctx.dur / _median(cpus)}
+            if entry is None:
+                entry = r
+            else:
+                entry["rig_sensing"] = r
+        out[name] = entry
     return out
 
 
@@ -655,6 +666,14 @@ def _targets(ratios: dict, controllers: dict | None = None) -> dict:
         targets["slowest_controller_real_time_factor"] = {
             "what": f"slowest controller ({slow}), x real time", "target": f"{op} {lim:g}", "measured": v,
             "met": bool(v >= lim), "measured_cpu_time": vc, "met_cpu_time": bool(vc >= lim)}
+        rig = {c: e["rig_sensing"] for c, e in controllers.items() if "rig_sensing" in e}
+        if rig:
+            slow = min(rig, key=lambda c: rig[c]["real_time_factor"])
+            lim = RIG_SENSING_REAL_TIME
+            v, vc = rig[slow]["real_time_factor"], rig[slow]["real_time_factor_cpu"]
+            targets["slowest_controller_rig_sensing_real_time_factor"] = {
+                "what": f"slowest controller ({slow}) with rig sensing, x real time", "target": f">= {lim:g}",
+                "measured": v, "met": bool(v >= lim), "measured_cpu_time": vc, "met_cpu_time": bool(vc >= lim)}
     for k, (op, lim, doc) in TARGETS.items():
         if k in ratios:
             ok = lambda v, op=op, lim=lim: bool(v >= lim if op == ">=" else v <= lim)  # noqa: E731
@@ -801,6 +820,10 @@ def _table_controllers(res: dict) -> list[str]:
     for name, c in res.get("controllers", {}).items():
         L.append(f"  {name:18s} {c['wall_s']:7.3f} s wall  {c['real_time_factor']:7.1f}x real time   "
                  f"(CPU {c['cpu_s']:.3f} s, {c['real_time_factor_cpu']:.1f}x)")
+        if "rig_sensing" in c:
+            r = c["rig_sensing"]
+            L.append(f"  {'  rig sensing':18s} {r['wall_s']:7.3f} s wall  {r['real_time_factor']:7.1f}x real time   "
+                     f"(CPU {r['cpu_s']:.3f} s, {r['real_time_factor_cpu']:.1f}x)")
     return L
 
 
