@@ -14,6 +14,10 @@ A log named ``BASE`` is three files:
 
 A partial last record (the process died mid-write) is ignored by :func:`read`.
 
+An existing log is never overwritten: a writer refuses a base name any of whose files
+exists (:class:`LogExistsError`, e.g. the log of a run that crashed, kept for its
+post-mortem), and claims the base by creating ``BASE.bin`` exclusively.
+
 At exit the loop and the rig add ``BASE.report.json`` (:func:`write_report`).
 
 ``read(path) -> dict`` of column name -> 1-D numpy array; ``read_meta``, ``read_events``,
@@ -29,6 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import os
 import sys
 import threading
@@ -86,6 +91,54 @@ def _file(base: Path, suffix: str) -> Path:
     return base.with_name(base.name + suffix)
 
 
+SUFFIXES = (".bin", ".json", ".events.jsonl", ".report.json")
+
+
+class LogExistsError(FileExistsError):
+    """A log base name that an earlier run's log already uses."""
+
+
+def check_new(path) -> Path:
+    """The base name of a log about to be written; LogExistsError if a file of it exists, OSError if its
+    folder cannot be made (a regular file on the way)."""
+    base = base_path(path)
+    found = [_file(base, s) for s in SUFFIXES if os.path.lexists(_file(base, s))]
+    if found:
+        raise LogExistsError(f"--log {base}: {found[0]} exists (an earlier run's log is never overwritten): "
+                             f"choose another base name or move that log away")
+    try:
+        base.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OSError(f"--log {base}: cannot create its folder {base.parent}: {exc.strerror or exc}") from None
+    return base
+
+
+class Throttle:
+    """Rate limit of repetitive events: per kind, the first at once, then at most one per ``interval``
+    carrying the count since the last one reported (a flood must not flood the log too).
+
+    Parameters
+    ----------
+    interval : float
+        s between two reports of one kind.
+    """
+
+    def __init__(self, interval: float = 1.0):
+        self.interval = float(interval)
+        self._next: dict = {}
+        self._n: dict = {}
+
+    def __call__(self, kind: str, now: float) -> int:
+        """Count one occurrence; the number to report now (0: stay quiet)."""
+        n = self._n.get(kind, 0) + 1
+        if now >= self._next.get(kind, -math.inf):
+            self._n[kind] = 0
+            self._next[kind] = now + self.interval
+            return n
+        self._n[kind] = n
+        return 0
+
+
 class Writer:
     """Appends fixed-width float64 records; see the module docstring for the files.
 
@@ -114,8 +167,7 @@ class Writer:
     def __init__(self, base, columns: Sequence[tuple[str, str]], meta: dict | None = None,
                  flush_interval: float = 0.1, fsync_interval: float = 1.0, capacity: int | None = None,
                  clock=time.monotonic):
-        self.base = base_path(base)
-        self.base.parent.mkdir(parents=True, exist_ok=True)
+        self.base = check_new(base)
         names = [c[0] for c in columns]
         if len(set(names)) != len(names):
             raise ValueError(f"duplicate column names in log {self.base}")
@@ -127,9 +179,12 @@ class Writer:
         header = {"format": FORMAT, "version": VERSION, "dtype": DTYPE, "columns": names,
                   "units": [c[1] for c in columns], "row_bytes": 8 * self.width,
                   "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "meta": meta or {}}
+        try:
+            self._bin = open(_file(self.base, ".bin"), "xb")          # claims the base name (exclusive)
+        except FileExistsError:
+            raise LogExistsError(f"--log {self.base}: {self.base}.bin appeared meanwhile: not overwritten") from None
         write_atomic(_file(self.base, ".json"), json.dumps(header, indent=1, default=str))
-        self._bin = open(_file(self.base, ".bin"), "wb")
-        self._ev = open(_file(self.base, ".events.jsonl"), "w")
+        self._ev = open(_file(self.base, ".events.jsonl"), "x")
         # at least one flush interval of records at 1 kHz, doubled
         self._cap = capacity or 256
         self._buf = np.full((self._cap, self.width), np.nan)
@@ -243,7 +298,7 @@ def read_meta(path) -> dict:
     """
     base = base_path(path)
     header = json.loads(_file(base, ".json").read_text())
-    if header.get("format") != FORMAT:
+    if not isinstance(header, dict) or header.get("format") != FORMAT:
         raise ValueError(f"{base}.json is not a {FORMAT} header")
     if header.get("version") != VERSION:
         raise ValueError(f"{base}.json: log format version {header.get('version')}, this reader reads {VERSION}")
@@ -260,8 +315,11 @@ def read(path) -> dict[str, np.ndarray]:
     """
     base = base_path(path)
     header = read_meta(base)
-    width = len(header["columns"])
-    raw = np.fromfile(_file(base, ".bin"), dtype=header["dtype"])
+    cols = header.get("columns")
+    if not (isinstance(cols, list) and cols and all(isinstance(c, str) for c in cols)) or header.get("dtype") != DTYPE:
+        raise ValueError(f"{base}.json: malformed header (columns must be a list of names, dtype {DTYPE!r})")
+    width = len(cols)
+    raw = np.fromfile(_file(base, ".bin"), dtype=DTYPE)
     n = raw.size // width
     data = raw[: n * width].reshape(n, width)
     return {name: data[:, i].copy() for i, name in enumerate(header["columns"])}
@@ -365,7 +423,7 @@ def main(argv=None):
               f"meta keys {sorted(meta.get('meta', {}))}")
         if a.npz is not None:
             print(f"wrote {to_npz(a.log, a.npz or None)}")
-    except (OSError, ValueError, KeyError) as exc:     # a missing, truncated or foreign log
+    except (OSError, ValueError, KeyError, TypeError) as exc:     # a missing, truncated or foreign log
         print(f"error: {a.log}: {exc}", file=sys.stderr)
         return 2
     return 0
