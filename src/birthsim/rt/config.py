@@ -24,6 +24,7 @@ holds only what the hardware loop adds.
 """
 from __future__ import annotations
 
+import math
 import typing
 from dataclasses import dataclass
 from typing import ClassVar
@@ -31,7 +32,8 @@ from typing import ClassVar
 from birthsim_models import params as _params
 
 from .. import settings
-from ..scenario import B_CL_MAX, DT_PLANT, INITIAL_P, INITIAL_T, K_CL_MAX, K_PNEUD, POSITION, SEED_MAX, SPEED_MAX
+from ..scenario import (B_CL_MAX, DT_PLANT, F_MAX, INITIAL_P, INITIAL_T, K_CL_MAX, K_PNEUD, POSITION, SEED_MAX,
+                        SLOW_MAX, SPEED_MAX)
 from ..scenario import K_PNEUD_MAX  # noqa: F401  (the loop's bound on live K_pneud commands)
 from ..settings import Invalid, setting, table
 from birthsim_models.controller_table import NAMES as CONTROLLERS
@@ -77,6 +79,28 @@ VOLTS = (U_MIN, U_MAX)     # V, the MPYE set-point range (NOTES 2)
 # constants are bounded to sanity ranges, given in their docs: beyond them a value is likelier a
 # unit slip than a choice.
 SENSOR_V = (0.0, 5.0)      # V, a 5 V ratiometric output (datasheet)
+
+# --- the command channel, reference moves, forces and run lengths  [own], each with its reason ---
+# A tick reads at most CMD_PER_TICK requests and starts none once CMD_BUDGET_FRACTION of its
+# period went to commands; the rest wait in the socket's queue (what overflows it the kernel
+# drops).  The costliest request (set, ref: eq. (64) and the workspace at the 11 points of the
+# path) takes about 0.1 ms here, so at 1 kHz a tick spends at most 0.2 ms + one request on
+# commands, whatever arrives: the control call and the write keep the rest of the period.
+CMD_PER_TICK = 4
+CMD_BUDGET_FRACTION = 0.2
+# One reference move at a time: a move blocks every later `ref` until it ends.  The longest
+# move of the defaults (the 0.2 m stroke l1 at ref_speed 0.05 m/s) takes 4 s; beyond a minute
+# (ref_min_time's bound too) a unit slip (ms typed for s) is likelier than intent.
+REF_DURATION_MAX = 60.0    # s
+# The rig's external forces (--forces): the scenarios' F_MAX (above the cylinders' 295 N at
+# 6 bar, paper T1, a force only drives the robot into a stroke end); at most as many steps
+# as the scenarios' 1000 force periods hold (4 each), ramps at most SLOW_MAX.
+FORCE_MAX = F_MAX          # N, each axis
+FORCE_STEPS_MAX = 4000
+FORCE_RAMP_MAX = SLOW_MAX  # s
+# --duration of the loop and the rig: 0 runs until stopped; a stated length is at most a week
+# (a tick log of 1 kHz records grows by about 0.5 GB an hour).
+RUN_DURATION_MAX = 7 * 86400.0   # s
 
 
 class ConfigError(settings.SettingError):
@@ -308,6 +332,31 @@ def parse_params(assignments: typing.Iterable[str], flag: str = "--param") -> di
     except _params.ParameterError as exc:
         raise ConfigError(f"{flag}: {exc}") from None
     return out
+
+
+def check_forces(forces) -> None:
+    """Refuse a force schedule (:class:`~birthsim.rt.rigsim.ForceSchedule`) beyond :data:`FORCE_MAX`,
+    :data:`FORCE_STEPS_MAX` or :data:`FORCE_RAMP_MAX`, naming the value and the bound (ConfigError)."""
+    if not 0.0 < forces.ramp <= FORCE_RAMP_MAX:
+        raise ConfigError(f"--forces {forces.spec!r}: ramp = {forces.ramp:g} s is outside (0, {FORCE_RAMP_MAX:g}] s")
+    for axis, steps in (("x", forces.steps_x), ("y", forces.steps_y)):
+        if len(steps) > FORCE_STEPS_MAX:
+            raise ConfigError(f"--forces {forces.spec!r}: {len(steps)} steps along {axis}, at most {FORCE_STEPS_MAX}")
+        level = 0.0
+        for t, dF in sorted(steps):
+            level += dF
+            if not (math.isfinite(t) and t >= 0.0):
+                raise ConfigError(f"--forces {forces.spec!r}: step time {t!r} s must be finite and not negative")
+            if not abs(level) <= FORCE_MAX:
+                raise ConfigError(f"--forces {forces.spec!r}: F_{axis} = {level:g} N from t = {t:g} s is outside "
+                                  f"[-{FORCE_MAX:g}, {FORCE_MAX:g}] N")
+
+
+def check_duration(value: float, flag: str = "--duration") -> float:
+    """A run length: 0 (until stopped) or in (0, :data:`RUN_DURATION_MAX`] s; ConfigError naming the value and bound."""
+    if not (math.isfinite(value) and 0.0 <= value <= RUN_DURATION_MAX):
+        raise ConfigError(f"{flag} {value!r} s is outside [0, {RUN_DURATION_MAX:g}] s (0: until stopped)")
+    return float(value)
 
 
 def check_rig(cfg: RigConfig) -> None:
