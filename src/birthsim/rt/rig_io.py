@@ -6,7 +6,8 @@ and writes the four valve set-points; :meth:`RigInterface.safe` writes the safe 
 
 - ``udp`` (:class:`UdpRig`): an I/O target on the network speaking
   :mod:`birthsim.rt.protocol` (the simulated rig of ``python -m birthsim.rig``, or a real
-  board's firmware);
+  board's firmware), in a session the loop opens (:mod:`birthsim.rt.session`: a key and
+  fixed addresses in an owner-only file);
 - ``sim`` (:class:`SimRig`): the simulated rig in the loop's own process, advanced
   between the loop's ticks (with the virtual clock a run is faster than real time and
   reproducible bit for bit).
@@ -40,7 +41,7 @@ import numpy as np
 
 from birthsim_models import layout as L
 
-from . import protocol
+from . import protocol, session
 from .config import LoopConfig, RigConfig
 from .rigsim import ForceSchedule, SimulatedRig
 from .safety import RigGuard
@@ -67,8 +68,9 @@ class SensorSample:
 @dataclass
 class ReadResult:
     sample: SensorSample | None                           # the newest valid reading since the last read
-    errors: list = field(default_factory=list)            # [(kind, message)] of rejected datagrams
+    errors: list = field(default_factory=list)            # [(kind, message)] of malformed datagrams (faults)
     n_rx: int = 0                                         # datagrams received
+    dropped: list = field(default_factory=list)           # [(kind, message)]: peer, auth, replay (no fault)
 
 
 BACKENDS: dict[str, type] = {}
@@ -122,7 +124,12 @@ class RigInterface(abc.ABC):
 
 @register("udp")
 class UdpRig(RigInterface):
-    """An I/O target over UDP (:mod:`birthsim.rt.protocol`).
+    """An I/O target over UDP (:mod:`birthsim.rt.protocol`), in a session this end opens.
+
+    The socket is bound to ``(bind_host, local_port)`` and ``connect()``-ed to the target, so
+    the kernel delivers nothing from any other sender; then the session file is written
+    (:func:`birthsim.rt.session.create`: a fresh key, both addresses), which the target
+    reads.  :meth:`close` removes it, ending the session.
 
     Parameters
     ----------
@@ -136,45 +143,69 @@ class UdpRig(RigInterface):
         Local UDP port (0: ephemeral).
     bind_host : str
         Local address to bind.
+    session_file : str or os.PathLike, optional
+        The session file (default: :func:`~birthsim.rt.session.default_session_path` of ``port``).
     """
 
     HISTORY = 4096        # commands whose send times are kept for the echo age bound
 
     def __init__(self, cfg: LoopConfig, host: str, port: int, P_atm: float, local_port: int = 0,
-                 bind_host: str = "127.0.0.1"):
+                 bind_host: str = "127.0.0.1", session_file=None):
         super().__init__(cfg)
+        session.check_port(port, "--rig port", lo=1)
+        session.check_port(local_port, "--local-port")
         self._p_atm = float(P_atm)
         self.addr = (host, int(port))
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind((bind_host, int(local_port)))
-        self.sock.setblocking(False)
+        try:
+            self.sock.bind((bind_host, int(local_port)))
+            self.sock.connect(self.addr)          # the kernel now drops datagrams of any other sender
+            self.sock.setblocking(False)
+            self.addr = self.sock.getpeername()
+            path = session_file if session_file is not None else session.default_session_path(port)
+            self.session = session.create(path, self.sock.getsockname(), self.addr)
+        except BaseException:
+            self.sock.close()
+            raise
+        self.key = self.session.key
+        self.guard = protocol.SeqGuard()
         self.seq = 0
         self._sent_seq = np.full(self.HISTORY, -1, dtype=np.int64)
         self._sent_t = np.zeros(self.HISTORY)
-        self._last_seq = None
         self.n_tx = 0
+        self.dropped = {k: 0 for k in protocol.DROP_KINDS}
 
     @classmethod
     def add_arguments(cls, parser) -> None:
         parser.add_argument("--rig", default="127.0.0.1:47000", help="udp: the I/O target's HOST:PORT")
         parser.add_argument("--local-port", type=int, default=0, help="udp: local port (0: ephemeral)")
+        parser.add_argument("--session-file", help="udp: the session file the loop writes and the target reads "
+                                                   "(default: rig-<port>.session in the private folder)")
 
     @classmethod
     def from_args(cls, args, cfg, lib, p):
         from birthsim_models import params as _params
-        host, _, port = args.rig.rpartition(":")
-        return cls(cfg, host or "127.0.0.1", int(port), float(p[_params.INDEX["P_atm"]]), args.local_port)
+        host, port = session.parse_addr(args.rig, "--rig")
+        return cls(cfg, host, port, float(p[_params.INDEX["P_atm"]]), args.local_port,
+                   session_file=args.session_file)
 
     @property
     def local_port(self) -> int:
         return self.sock.getsockname()[1]
 
     def read(self, now: float) -> ReadResult:
+        """Everything that arrived since the last call: the newest datagram that passes every check.
+
+        Checks, in order: the sender is the target (``peer``; the connected socket already
+        makes the kernel drop any other), the decoder's (malformed kinds: ``errors``; the
+        tag: ``auth``), then the replay rules of :class:`~birthsim.rt.protocol.SeqGuard`
+        (``replay``).  ``peer``, ``auth`` and ``replay`` are :attr:`ReadResult.dropped`.
+        """
         res = ReadResult(None)
         newest = None
         while True:
             try:
-                data, _ = self.sock.recvfrom(2048)
+                data, addr = self.sock.recvfrom(2048)
             except BlockingIOError:
                 break
             except OSError as exc:
@@ -183,21 +214,30 @@ class UdpRig(RigInterface):
                 res.errors.append(("socket", str(exc)))
                 break
             res.n_rx += 1
-            try:
-                msg = protocol.decode(data, expect=protocol.TYPE_SENSOR)
-            except protocol.ProtocolError as exc:
-                res.errors.append((exc.kind, str(exc)))
+            if addr != self.addr:
+                self._drop(res, "peer", f"datagram from {addr[0]}:{addr[1]}, not the target")
                 continue
-            ok, restarted = protocol.seq_accept(msg.seq, self._last_seq)
-            if not ok:
-                continue                       # duplicate or reordered: older than what we have
-            if restarted:
-                log.warning("the I/O target restarted its sequence (%d after %d)", msg.seq, self._last_seq)
-            self._last_seq = msg.seq
+            try:
+                msg = protocol.decode(data, self.key, expect=protocol.TYPE_SENSOR)
+            except protocol.ProtocolError as exc:
+                if exc.kind == "auth":
+                    self._drop(res, "auth", str(exc))
+                else:
+                    res.errors.append((exc.kind, str(exc)))
+                continue
+            why = self.guard.check(msg.seq, msg.echo_seq)
+            if why:
+                self._drop(res, "replay", why)
+                continue
+            self.guard.accept(msg.seq, msg.echo_seq)
             newest = msg
         if newest is not None:
             res.sample = self._sample(newest, now)
         return res
+
+    def _drop(self, res, kind, why):
+        self.dropped[kind] += 1
+        res.dropped.append((kind, why))
 
     def _sample(self, m: protocol.Sensor, now: float) -> SensorSample:
         age = math.nan
@@ -224,23 +264,25 @@ class UdpRig(RigInterface):
         loop_state : int
             The loop's state (:data:`~birthsim.rt.safety.STATE_NAMES`).
         """
-        self.seq = (self.seq + 1) % protocol.MAX_SEQ or 1
-        data = protocol.encode_command(self.seq, now, protocol.CMD_SAFE if safe else 0, U, echo_seq, loop_state)
+        self.seq = protocol.next_seq(self.seq)
+        data = protocol.encode_command(self.key, self.seq, now, protocol.CMD_SAFE if safe else 0, U, echo_seq,
+                                       loop_state)
         i = self.seq % self.HISTORY
         self._sent_seq[i] = self.seq
         self._sent_t[i] = now
         try:
-            self.sock.sendto(data, self.addr)
+            self.sock.send(data)
             self.n_tx += 1
         except OSError:          # the target is not there (yet): the watchdog sees the silence
             pass
 
     def close(self) -> None:
+        session.remove(self.session)
         self.sock.close()
 
     def describe(self) -> dict:
         return {"backend": self.name, "target": f"{self.addr[0]}:{self.addr[1]}", "local_port": self.local_port,
-                "protocol_version": protocol.PROTOCOL_VERSION}
+                "protocol_version": protocol.PROTOCOL_VERSION, "session_file": str(self.session.path)}
 
 
 @register("sim")
@@ -284,8 +326,10 @@ class SimRig(RigInterface):
 
     @classmethod
     def from_args(cls, args, cfg, lib, p):
-        from .config import override
-        return cls(cfg, lib, override(RigConfig(), args.rig_set, "--rig-set"), ForceSchedule.parse(args.forces), p)
+        from .config import check_forces, override
+        forces = ForceSchedule.parse(args.forces)
+        check_forces(forces)
+        return cls(cfg, lib, override(RigConfig(), args.rig_set, "--rig-set"), forces, p)
 
     def read(self, now: float) -> ReadResult:
         """Advance the simulated rig to ``now`` under the last set-points, then sample its sensors.

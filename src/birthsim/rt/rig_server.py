@@ -2,8 +2,12 @@
 
 Each rig tick (1 kHz by default, absolute deadlines):
 
-1. drain the command socket (decode, reject malformed datagrams, keep the newest valid
-   command; the loop's address is learnt from it);
+1. check the session file (:mod:`birthsim.rt.session`, every ``SESSION_POLL``): a new one
+   is a new session -- its key, its loop address (the socket is ``connect()``-ed to it: the
+   rig never takes a peer from a datagram), sequence numbers anew, the safe state until its
+   first command; a removed one ends the session; then drain the command socket (the
+   sender checked, decoded, the tag checked, replays dropped: :meth:`RigServer.accept`;
+   keep the newest valid command);
 2. decide the set-points (:class:`~birthsim.rt.safety.RigGuard`: clamp to 0-10 V, the
    safe state at 5 V when commands stop for ``command_timeout`` or the loop asks,
    interlocks);
@@ -18,18 +22,25 @@ On SIGINT or SIGTERM (or at ``--duration``) the rig applies the safe state, send
 SENSOR datagram flagged ``RIG_EXIT``, flushes its log and writes its report.
 
 The plant's clock starts on the first valid command (an I/O target waiting for its host);
-until then the robot rests at its initial state.  Bound to 127.0.0.1 only.
+until then the robot rests at its initial state.  Bound to 127.0.0.1 only.  Without a
+session nothing is sent; every datagram is dropped (``auth``: no key).  Dropped datagrams
+(``peer``, ``auth``, ``replay``) are counted in the report's ``rx_dropped`` and logged as
+``rx_dropped`` events (at most one per kind and second, with the count).
 
 Fault injection for tests (``--inject KIND@T0+DUR[:ARG]``, rig time, repeatable):
 ``silence`` (send nothing), ``nan`` (NaN pressure output P_p1 and pose x), ``garbage``
 (random bytes), ``truncate`` (datagrams cut short), ``version`` (wrong protocol
 version), ``crc`` (one flipped payload byte), ``delay`` (datagrams held ARG seconds,
 default 0.05), ``freeze`` (the tracker stops updating), ``range`` (pressure output P_n2
-at 4.9 V, above the sensor's band), ``deaf`` (ignore all commands).
+at 4.9 V, above the sensor's band), ``deaf`` (ignore all commands).  ``version`` sends the
+previous protocol version's number; ``crc`` flips a byte after the tag was computed.
 
 Example::
 
     python -m birthsim.rig --port 47000 --forces plateaus:F=50,period=4,n=2,start=1 --log runs/rig/r1
+
+(the loop, started with ``--rig 127.0.0.1:47000``, opens the session: both default to the
+same session file).
 """
 from __future__ import annotations
 
@@ -46,8 +57,9 @@ import numpy as np
 
 from birthsim_models import layout as L
 
-from . import protocol, ticklog
-from .config import INJECT_DELAY, INJECT_RANGE_V, ConfigError, RigConfig, check_rig, override, parse_params
+from . import protocol, session, ticklog
+from .config import (INJECT_DELAY, INJECT_RANGE_V, RUN_DURATION_MAX, ConfigError, RigConfig, check_duration,
+                     check_forces, check_rig, override, parse_params)
 from .rigsim import ForceError, ForceSchedule, SimulatedRig
 from .safety import RigGuard
 from .timing import GcPause, MonotonicClock, Stat, Ticker, setup_realtime
@@ -76,6 +88,11 @@ class Injection:
             inj = cls(kind.strip(), float(t0), float(dur), float(arg) if arg else math.nan)
         except ValueError:
             raise ValueError(f"--inject {spec!r}: expected KIND@T0+DURATION[:ARG]") from None
+        for what, v in (("T0", inj.t0), ("DURATION", inj.duration)):
+            if not (math.isfinite(v) and 0.0 <= v <= RUN_DURATION_MAX):
+                raise ValueError(f"--inject {spec!r}: {what} = {v!r} s is outside [0, {RUN_DURATION_MAX:g}] s")
+        if arg and not (math.isfinite(inj.arg) and 0.0 <= inj.arg <= 1.0):
+            raise ValueError(f"--inject {spec!r}: ARG = {inj.arg!r} is outside [0, 1] (the delay, s)")
         if inj.kind not in INJECT_KINDS:
             raise ValueError(f"--inject {spec!r}: kind must be one of {', '.join(INJECT_KINDS)}")
         return inj
@@ -125,8 +142,9 @@ class RigServer:
         Base name of the rig's tick log (None: no log).
     duration : float
         Plant seconds to run after the first command (0: until a signal).
-    peer : tuple of (str, int), optional
-        Where to send sensor datagrams before the first command (normally learnt from it).
+    session_file : str or os.PathLike, optional
+        The session file the loop writes (default:
+        :func:`~birthsim.rt.session.default_session_path` of the bound port).
     p : array_like, optional
         Plant parameters (default: the parameter table's defaults).
     rt_priority : int
@@ -138,9 +156,13 @@ class RigServer:
     """
 
     def __init__(self, lib, cfg: RigConfig, forces: ForceSchedule, port: int = 0, injections=(),
-                 log_base=None, duration: float = 0.0, peer=None, p=None, rt_priority: int = 0,
+                 log_base=None, duration: float = 0.0, session_file=None, p=None, rt_priority: int = 0,
                  port_file=None, clock=None):
         check_rig(cfg)
+        check_duration(duration)
+        session.check_port(port, "--port")
+        if log_base:
+            ticklog.check_new(log_base)
         self.cfg = cfg
         self.lib = lib
         self.sim = SimulatedRig(lib, cfg, forces, p)
@@ -150,10 +172,21 @@ class RigServer:
         self.clock = clock or MonotonicClock()
         self.rt_priority = rt_priority
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", int(port)))      # loopback only
+        try:
+            self.sock.bind(("127.0.0.1", int(port)))      # loopback only
+        except OSError:
+            self.sock.close()
+            raise
         self.sock.setblocking(False)
         self.port = self.sock.getsockname()[1]
-        self.peer = peer
+        self.peer = None           # the session's loop address (from the session file only)
+        self.key = None            # the session's key (None: no session, every datagram dropped)
+        self.seq_guard = protocol.SeqGuard()
+        self.watch = session.Watch(session_file if session_file is not None else
+                                   session.default_session_path(self.port), self.clock.now)
+        self.sessions = 0
+        self.dropped = {k: 0 for k in protocol.DROP_KINDS}
+        self._throttle = ticklog.Throttle()
         self.port_file = port_file
         self.log_base = log_base
         self.rng = np.random.default_rng(cfg.seed + 1)   # fault-injection draws, apart from the sensors'
@@ -177,39 +210,92 @@ class RigServer:
         self._stop = signal.Signals(signum).name
 
     def _drain(self, now, t_rig, deaf):
+        self._session(t_rig)
         while True:
             try:
                 data, addr = self.sock.recvfrom(2048)
-            except BlockingIOError:
-                return
-            except OSError:
+            except OSError:               # nothing waiting (BlockingIOError), or an ICMP error of a send
                 return
             self.n_rx += 1
-            if deaf:
-                continue
+            if not deaf:
+                self.accept(data, addr, now, t_rig)
+
+    def _session(self, t_rig):
+        """Start or end a session as the session file says (see the module docstring)."""
+        change = self.watch.poll()
+        if change is None:
+            return
+        what, arg = change
+        if what == "start" and arg.rig[1] != self.port:
+            what, arg = "refused", f"{arg.path} names rig port {arg.rig[1]}, this rig listens on {self.port}"
+        if what == "start":
             try:
-                m = protocol.decode(data, expect=protocol.TYPE_COMMAND)
-            except protocol.ProtocolError as exc:
-                self.rx_errors[exc.kind] += 1
-                if self.writer:
-                    self.writer.event(t=t_rig, event="rx_error", kind=exc.kind, cause=str(exc))
-                continue
-            # a new peer (a restarted loop) or a restarted counter starts a new sequence
-            ok, restarted = protocol.seq_accept(m.seq, self.cmd_seq if self.cmd is not None and addr == self.peer
-                                                else None)
-            if not ok:
-                continue
-            if self.peer != addr:
-                self.peer = addr
-                if self.writer:
-                    self.writer.event(t=t_rig, event="peer", addr=f"{addr[0]}:{addr[1]}")
-            self.cmd = m.U
-            self.cmd_seq = m.seq
-            self.cmd_t = now
-            self.cmd_safe = bool(m.flags & protocol.CMD_SAFE)
+                self.sock.connect(arg.loop)          # the kernel now delivers only the session's loop's datagrams
+            except OSError as exc:
+                what, arg = "refused", f"cannot connect to the loop at {arg.loop[0]}:{arg.loop[1]}: {exc}"
+        if what == "start":
+            self.key, self.peer = arg.key, self.sock.getpeername()
+            self.seq_guard = protocol.SeqGuard()
+            self.cmd_seq, self.cmd_safe = 0, True
+            self.sessions += 1
+            log.info("session %d: loop %s:%d (pid %d), from %s", self.sessions, *self.peer, arg.pid, arg.path)
+            self._rig_event(t=t_rig, event="session", state="start", loop=f"{self.peer[0]}:{self.peer[1]}",
+                            pid=arg.pid)
+            return
+        if self.key is not None or what == "refused":
+            log.warning("session ended: %s", arg or "the session file was removed")
+            self._rig_event(t=t_rig, event="session", state="end", cause=arg or "session file removed")
+        self.key, self.peer, self.cmd_safe = None, None, True
+
+    def _rig_event(self, **fields):
+        if self.writer:
+            self.writer.event(**fields)
+
+    def accept(self, data: bytes, addr, now: float, t_rig: float) -> bool:
+        """Judge one received datagram; keep it as the newest command if it passes every check.
+
+        Checks, in order: the sender is the session's loop (``peer``), the decoder's checks
+        (malformed: :attr:`rx_errors`; the tag with the session's key: ``auth``), the replay
+        rules (``replay``).  ``peer``, ``auth`` and ``replay`` go to :attr:`dropped`.
+
+        Returns
+        -------
+        bool
+            The datagram was taken as the newest command.
+        """
+        if self.peer is not None and addr != self.peer:
+            return self._drop("peer", f"datagram from {addr[0]}:{addr[1]}, not the session's loop", t_rig)
+        try:
+            m = protocol.decode(data, self.key, expect=protocol.TYPE_COMMAND)
+        except protocol.ProtocolError as exc:
+            if exc.kind == "auth":
+                return self._drop("auth", str(exc), t_rig)
+            self.rx_errors[exc.kind] += 1
+            if self.writer:
+                self.writer.event(t=t_rig, event="rx_error", kind=exc.kind, cause=str(exc))
+            return False
+        why = self.seq_guard.check(m.seq, m.echo_seq)
+        if why:
+            return self._drop("replay", why, t_rig)
+        self.seq_guard.accept(m.seq, m.echo_seq)
+        self.cmd = m.U
+        self.cmd_seq = m.seq
+        self.cmd_t = now
+        self.cmd_safe = bool(m.flags & protocol.CMD_SAFE)
+        return True
+
+    def _drop(self, kind: str, why: str, t_rig: float) -> bool:
+        self.dropped[kind] += 1
+        n = self._throttle(kind, self.clock.now())
+        if n:      # before the session file is read, the loop's first commands are expected here
+            log.log(logging.INFO if self.key is None else logging.WARNING, "dropped %d %s datagram(s): %s", n, kind,
+                    why)
+            self._rig_event(t=t_rig, event="rx_dropped", kind=kind, count=n, cause=why)
+        return False
 
     def _send(self, data: bytes, now: float, t_rig: float):
         if self.peer is None:
+            self.delayed.clear()
             return
         delay = next((i.arg if math.isfinite(i.arg) else INJECT_DELAY for i in self.injections
                       if i.kind == "delay" and i.active(t_rig)), None)
@@ -223,14 +309,16 @@ class RigServer:
             self._sendto(self.delayed.pop(0)[1])
 
     def _sendto(self, data):
+        if self.peer is None:
+            return
         try:
-            self.sock.sendto(data, self.peer)
+            self.sock.send(data)          # connected to the session's loop
             self.n_tx += 1
         except OSError:
             pass
 
     def _packet(self, now, t_rig, flags, volts, pose, age, tseq, active):
-        self.seq = (self.seq + 1) % protocol.MAX_SEQ or 1
+        self.seq = protocol.next_seq(self.seq)
         if "nan" in active:
             volts = volts.copy()
             volts[0] = math.nan
@@ -239,13 +327,13 @@ class RigServer:
         if "range" in active:
             volts = volts.copy()
             volts[3] = INJECT_RANGE_V
-        data = protocol.encode_sensor(self.seq, now, flags, volts, pose, age, tseq, self.cmd_seq)
+        data = protocol.encode_sensor(self.key, self.seq, now, flags, volts, pose, age, tseq, self.cmd_seq)
         if "garbage" in active:
             data = self.rng.bytes(int(self.rng.integers(1, 120)))
         elif "truncate" in active:
             data = data[: int(self.rng.integers(1, len(data)))]
         elif "version" in active:
-            data = data[:2] + bytes([protocol.PROTOCOL_VERSION + 1]) + data[3:]
+            data = data[:2] + bytes([protocol.PROTOCOL_VERSION - 1]) + data[3:]
         elif "crc" in active:
             b = bytearray(data)
             b[protocol.HEADER.size + 3] ^= 0x40
@@ -260,7 +348,8 @@ class RigServer:
         dict
             The rig's report (:meth:`report`), also written as ``BASE.report.json``.
         """
-        self._open_log()
+        if self.writer is None:
+            self._open_log()
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, self._signal)
         notes = setup_realtime(self.rt_priority)
@@ -342,7 +431,7 @@ class RigServer:
         n = self._ticks_owed(k, t_rig)
         U, flags = self._apply(t_rig, now, n)
         sensed = self._sense(active)
-        if "silence" not in active:
+        if "silence" not in active and self.key is not None:      # without a session nothing is sent
             self._send(self._packet(now, t_rig, flags, *sensed, active), now, t_rig)
         if self.writer:
             self._record(k, d, late, now, n, flags, active, U, sensed)
@@ -488,6 +577,8 @@ class RigServer:
         """The safe state on the way out, and a last datagram saying so (``RIG_EXIT``, sent three times)."""
         self.sim.advance(self.guard.safe_U, 1)
         volts, pose, age, tseq = self.sim.sense()
+        if self.key is None:
+            return
         for _ in range(3):
             self._sendto(self._packet(self.clock.now(), self.sim.t, protocol.RIG_SAFE | protocol.RIG_EXIT,
                                       volts, pose, age, tseq, set()))
@@ -497,7 +588,8 @@ class RigServer:
                 "plant_time": self.sim.t, "started": started is not None,
                 "timing": {"period_us": ticker.T * 1e6, "overruns": ticker.overruns, "missed_deadlines": ticker.missed,
                            "lateness_us": self.stats["lateness"].summary(), "busy_us": self.stats["busy"].summary()},
-                "rx": self.n_rx, "tx": self.n_tx, "rx_errors": self.rx_errors, "guard": self.guard.counts,
+                "rx": self.n_rx, "tx": self.n_tx, "rx_errors": self.rx_errors, "rx_dropped": self.dropped,
+                "sessions": self.sessions, "guard": self.guard.counts,
                 "diverged": self.sim.diverged, "realtime": notes}
 
 
@@ -506,7 +598,8 @@ def build_parser():
                                  formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     ap.add_argument("--port", type=int, default=47000, help="UDP port on 127.0.0.1 (0: ephemeral; see --port-file)")
     ap.add_argument("--port-file", help="write the bound port number to this file")
-    ap.add_argument("--peer", help="host:port to send sensor datagrams to before the first command (normally learnt)")
+    ap.add_argument("--session-file", help="the session file the loop writes (default: rig-<port>.session in the "
+                                           "private folder, see birthsim.rt.session)")
     ap.add_argument("--forces", default="none", help="external force schedule (see rigsim.ForceSchedule)")
     ap.add_argument("--inject", action="append", default=[], help="fault injection KIND@T0+DUR[:ARG] (repeatable)")
     ap.add_argument("--duration", type=float, default=0.0,
@@ -529,23 +622,27 @@ def main(argv=None):
     import birthsim
     from birthsim_models import params
 
+    from ..loader import StaleLibraryError
     try:
         cfg = override(RigConfig(), a.set)
         if a.seed is not None:
             cfg = override(cfg, [f"seed={a.seed}"], "--seed")
         check_rig(cfg)
         forces = ForceSchedule.parse(a.forces)
+        check_forces(forces)
         injections = [Injection.parse(s) for s in a.inject]
         p = params.pack(parse_params(a.param)) if a.param else None
-    except (ConfigError, ForceError, ValueError) as exc:
+        session.check_port(a.port, "--port")
+        check_duration(a.duration)
+        if not 0 <= a.rt_priority <= 99:
+            raise ConfigError(f"--rt-priority {a.rt_priority} is outside [0, 99]")
+        lib = birthsim.load()
+        srv = RigServer(lib, cfg, forces, a.port, injections, a.log, a.duration, a.session_file, p, a.rt_priority,
+                        a.port_file)
+        srv._open_log()
+    except (ConfigError, ForceError, ValueError, StaleLibraryError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    peer = None
-    if a.peer:
-        host, _, port = a.peer.rpartition(":")
-        peer = (host or "127.0.0.1", int(port))
-    lib = birthsim.load()
-    srv = RigServer(lib, cfg, forces, a.port, injections, a.log, a.duration, peer, p, a.rt_priority, a.port_file)
     srv.run()
     return 0
 
