@@ -21,7 +21,7 @@ import time
 import numpy as np
 import pytest
 
-from birthsim.rt import protocol, ticklog
+from birthsim.rt import protocol, session, ticklog
 from birthsim.rt.analysis import stiffness
 from birthsim.rt.command import request
 from birthsim.rt.config import LoopConfig, RigConfig
@@ -46,14 +46,15 @@ def start_rig(tmp, *args, name="rig"):
     pf = tmp / f"{name}.port"
     err = open(tmp / f"{name}.stderr", "w")
     proc = subprocess.Popen([PY, "-m", "birthsim.rig", "--port", "0", "--port-file", str(pf),
-                             "--log", str(tmp / name), *args], stderr=err, stdout=subprocess.DEVNULL)
+                             "--session-file", str(tmp / f"{name}.session"), "--log", str(tmp / name), *args],
+                            stderr=err, stdout=subprocess.DEVNULL)
     port = int(_wait_file(pf, proc))
     return proc, port
 
 
-def loop_cmd(tmp, port, *args, name="loop"):
+def loop_cmd(tmp, port, *args, name="loop", rig="rig"):
     return [PY, "-m", "birthsim.loop", "--rig", f"127.0.0.1:{port}", "--log", str(tmp / name),
-            "--port-file", str(tmp / f"{name}.port"), *args]
+            "--port-file", str(tmp / f"{name}.port"), "--session-file", str(tmp / f"{rig}.session"), *args]
 
 
 def stop(proc, sig=signal.SIGTERM, timeout=20.0):
@@ -115,7 +116,7 @@ INJECTIONS = [
     ("nan", 1.60, 0.05, None, "nan", "non-finite", 2 * T),
     ("garbage", 2.10, 0.03, None, "packet", "", 2 * T),
     ("truncate", 2.60, 0.03, None, "packet", "", 2 * T),
-    ("version", 3.10, 0.03, None, "packet", "version 2", 2 * T),
+    ("version", 3.10, 0.03, None, "packet", "version 1", 2 * T),
     ("crc", 3.60, 0.03, None, "packet", "CRC", 2 * T),
     ("delay", 4.10, 0.10, 0.05, "timeout", "", LoopConfig().sensor_timeout + T),
     ("freeze", 4.80, 0.15, None, "tracker_stale", "tracker sample", LoopConfig().tracker_timeout + T),
@@ -174,12 +175,15 @@ def test_rig_without_commands_goes_safe_by_itself(tmp_path, procs):
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
     s.settimeout(1.0)
+    # this test is the loop: it opens the session the rig reads
+    key = session.create(tmp_path / "rig.session", s.getsockname(), ("127.0.0.1", port)).key
+    time.sleep(3 * session.SESSION_POLL)
     seq = 0
 
     def send(U, flags=0, raw=None):
         nonlocal seq
         seq += 1
-        s.sendto(raw if raw is not None else protocol.encode_command(seq, time.monotonic(), flags, U, 0, 1),
+        s.sendto(raw if raw is not None else protocol.encode_command(key, seq, time.monotonic(), flags, U, 0, 1),
                  ("127.0.0.1", port))
 
     def recv_latest():
@@ -187,7 +191,7 @@ def test_rig_without_commands_goes_safe_by_itself(tmp_path, procs):
         m = None
         try:
             while True:
-                m = protocol.decode(s.recvfrom(2048)[0], expect=protocol.TYPE_SENSOR)
+                m = protocol.decode(s.recvfrom(2048)[0], key, expect=protocol.TYPE_SENSOR)
         except BlockingIOError:
             pass
         s.settimeout(1.0)
@@ -212,7 +216,7 @@ def test_rig_without_commands_goes_safe_by_itself(tmp_path, procs):
             seen = time.monotonic() - t_last
             break
     assert seen is not None, "no datagram flagged RIG_CMD_TIMEOUT within 2 s of silence"
-    send(None, raw=protocol.encode_command(seq + 1, 0.0, 0, [math.nan, 5, 5, 5], 0, 1))   # NaN: refused
+    send(None, raw=protocol.encode_command(key, seq + 1, 0.0, 0, [math.nan, 5, 5, 5], 0, 1))   # NaN: refused
     time.sleep(0.05)
     assert stop(rig) == 0
     last = recv_latest()                                  # its goodbye: safe state, flagged RIG_EXIT
@@ -299,7 +303,7 @@ def test_retuning_refuses_infeasible_and_applies_feasible(tmp_path, procs):
     ev = ticklog.read_events(tmp_path / "loop")
     assert any(e.get("event") == "exit" and e.get("reason") == "SIGINT" for e in ev)
     rep = ticklog.read_report(tmp_path / "loop")
-    assert rep["commands"]["refused"] >= 6 and rep["commands"]["accepted"] >= 4
+    assert rep["commands"]["refused"] >= 5 and rep["commands"]["malformed"] >= 1 and rep["commands"]["accepted"] >= 4
     # the rig saw the loop's goodbye: the safe state right after the loop's last tick
     last = R["mono"] > L["mono"][-1] + 0.01
     assert np.all(R["U_app_p1"][last] == 5.0)

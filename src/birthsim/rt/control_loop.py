@@ -4,8 +4,12 @@ One tick (1 kHz by default; absolute deadlines, overruns counted, no catch-up bu
 see :mod:`birthsim.rt.timing`):
 
 1. **read** the rig (:mod:`birthsim.rt.rig_io`): the newest valid sensor datagram,
-   rejected datagrams with their cause;
-2. **commands** from the command channel (:mod:`birthsim.rt.command`), applied now;
+   rejected datagrams with their cause (malformed ones are ``packet`` faults; those not of
+   the session -- another sender, a wrong tag, a replay -- are dropped and counted,
+   ``rx_dropped``, without a fault);
+2. **commands** from the command channel (:mod:`birthsim.rt.command`), applied now: at most
+   ``CMD_PER_TICK`` requests, none started after ``CMD_BUDGET_FRACTION`` of the period
+   (:mod:`birthsim.rt.config`), each carrying the loop's token;
 3. **watchdog** (:mod:`birthsim.rt.safety`): staleness, NaN, ranges, limits, the rig's
    own fault flags; any fault sends the safe state in this tick;
 4. **estimate** (:mod:`birthsim.rt.estimator`): pistons from the tracker pose through
@@ -17,7 +21,12 @@ see :mod:`birthsim.rt.timing`):
 6. **write** the four set-points (or the safe state), then **log** the tick.
 
 At exit (duration, ``stop`` command, SIGINT, SIGTERM) the loop sends the safe state,
-flushes its log and writes a timing report (``BASE.report.json``, also logged).
+flushes its log and writes a timing report (``BASE.report.json``, also logged), and removes
+its session and control files (:mod:`birthsim.rt.session`).
+
+Bad input of the command line (a setting or a port out of its bounds, a ``--duration``
+that is not 0 or a positive number of seconds, an existing ``--log``, a missing or stale
+library) is refused in one line naming the value and the bound, exit status 2.
 
 Two commands, by hand (two shells)::
 
@@ -47,9 +56,11 @@ from birthsim_models import layout as L
 from ..errors import InfeasibleGainsError, WorkspaceError
 from ..feasibility import check as check_gains
 from ..workspace import check_cartesian
-from . import protocol, ticklog
+from ..loader import StaleLibraryError
+from . import command as command_mod, protocol, session, ticklog
 from .command import CommandChannel
-from .config import K_PNEUD_MAX, ConfigError, LoopConfig, check_loop, override, parse_params
+from .config import (CMD_BUDGET_FRACTION, CMD_PER_TICK, K_PNEUD_MAX, REF_DURATION_MAX, ConfigError, LoopConfig,
+                     check_duration, check_loop, override, parse_params)
 from .estimator import Estimator
 from .moves import Reference
 from .rig_io import BACKENDS, RigInterface
@@ -65,7 +76,7 @@ REF_KEYS = ("x", "y", "K_pneud1", "K_pneud2", "duration")
 
 def loop_columns():
     c = [("t", "s"), ("k", "-"), ("lateness", "s"), ("period", "s"), ("compute", "s"), ("busy", "s"),
-         ("state", "-"), ("faults", "bits"), ("n_faults", "-"), ("n_pkt_err", "-"),
+         ("n_cmd", "-"), ("cmd_time", "s"), ("state", "-"), ("faults", "bits"), ("n_faults", "-"), ("n_pkt_err", "-"),
          ("rx_seq", "-"), ("t_rig", "s"), ("rx_age", "s"), ("age_bound", "s"), ("tracker_seq", "-"),
          ("tracker_age", "s"), ("rig_flags", "bits"), ("mono", "s")]
     c += [(f"V_{n}", "V") for n in ("p1", "n1", "p2", "n2")]
@@ -96,6 +107,9 @@ class ControlLoop:
                  command_port: int | None = None, p=None, port_file=None, meta=None):
         from birthsim_models import params as _params
         check_loop(cfg)
+        self.duration = check_duration(duration)
+        if log_base:
+            ticklog.check_new(log_base)
         self.lib, self.cfg, self.rig = lib, cfg, rig
         self.clock = clock or MonotonicClock(cfg.spin)
         self.p = np.ascontiguousarray(_params.defaults() if p is None else _params.validate(p))
@@ -103,7 +117,6 @@ class ControlLoop:
         self.l = (float(self.p[_params.INDEX["l1"]]), float(self.p[_params.INDEX["l2"]]))
         self.controller = getattr(lib, cfg.controller)
         self.T = cfg.period
-        self.duration = float(duration)
         self.log_base = log_base
         self.port_file = port_file
         self.meta = meta or {}
@@ -130,12 +143,20 @@ class ControlLoop:
         self.pkt_errors = {}
         self._pkt_until = -math.inf
         self._pkt_cause = ""
-        self.commands = {"accepted": 0, "refused": 0}
+        # accepted, refused (carried out or refused by the loop), malformed, unauthorized (refused unread);
+        # budget_ticks: ticks that stopped reading at the budget (more may have waited)
+        self.commands = {"accepted": 0, "refused": 0, "malformed": 0, "unauthorized": 0, "budget_ticks": 0}
+        self.dropped = {k: 0 for k in protocol.DROP_KINDS}
+        self._throttle = ticklog.Throttle()
         self.state_ticks = {n: 0 for n in STATE_NAMES.values()}
-        self.stats = {n: Stat() for n in ("lateness", "jitter", "compute", "busy", "flush")}
+        self.stats = {n: Stat() for n in ("lateness", "jitter", "compute", "busy", "flush", "commands")}
+        self._cmd_n, self._cmd_time = 0, 0.0
         self.writer = None
         self._warned_nodata = 0.0
         self.out = None
+        self._control_files = []
+        if log_base:
+            self._open_log()
 
     # ---------------------------------------------------------------- helpers
     def _event(self, **fields):
@@ -207,7 +228,7 @@ class ControlLoop:
             unknown ``cmd`` is refused with the list of known ones.
         """
         cmd = req.get("cmd")
-        fields = {kk: v for kk, v in req.items() if kk not in ("cmd", "id")}
+        fields = {kk: v for kk, v in req.items() if kk not in ("cmd", "id", "token")}
         handler = self._COMMANDS.get(cmd) if isinstance(cmd, str) else None
         if handler is None:
             *first, last = self._COMMANDS
@@ -303,7 +324,8 @@ class ControlLoop:
         Raises
         ------
         ValueError, TypeError
-            A value that is not a finite number, a stiffness out of range, a negative duration.
+            A value that is not a finite number, a stiffness out of range, a duration outside
+            [0, REF_DURATION_MAX] (asked for, or needed at ``ref_speed``).
         WorkspaceError, InfeasibleGainsError
             A point of the straight path from the current target outside the workspace or eq. (64).
         """
@@ -319,10 +341,15 @@ class ControlLoop:
             vec[i] = v
         self._check_K(K)
         dur = float(fields.get("duration", 0.0))
-        if not math.isfinite(dur) or dur < 0:
-            raise ValueError(f"duration = {dur!r} must be a non-negative number of seconds")
+        if not (math.isfinite(dur) and 0.0 <= dur <= REF_DURATION_MAX):
+            raise ValueError(f"duration = {dur!r} s is outside [0, {REF_DURATION_MAX:g}] s (REF_DURATION_MAX: one move "
+                             f"at a time)")
         start, _ = self.ref.target
-        return pos, K, self._straight_move(start, pos, "ref", dur)
+        dur = self._straight_move(start, pos, "ref", dur)
+        if dur > REF_DURATION_MAX:
+            raise ValueError(f"the move would take {dur:g} s at ref_speed = {self.cfg.ref_speed:g} m/s, above "
+                             f"REF_DURATION_MAX = {REF_DURATION_MAX:g} s")
+        return pos, K, dur
 
     def _cmd_status(self, fields: dict, t: float, k: int) -> dict:
         """``status``: state, time, schedule, target, fault and packet counters (fields ignored)."""
@@ -331,7 +358,8 @@ class ControlLoop:
                 "sched": dict(zip(SCHED_KEYS, self.sched.tolist(), strict=True)),
                 "target": {"x": pos[0], "y": pos[1], "K_pneud1": K[0], "K_pneud2": K[1]},
                 "moving": self.ref.moving(t), "faults": self.sup.counts, "latched": self.sup.latched,
-                "overruns": self.ticker.overruns, "packet_errors": self.pkt_errors}
+                "overruns": self.ticker.overruns, "packet_errors": self.pkt_errors, "rx_dropped": self.dropped,
+                "commands": self.commands}
 
     def _cmd_reset(self, fields: dict, t: float, k: int) -> dict:
         """``reset``: re-arm after a latched fault, if no fault is active now (fields ignored)."""
@@ -353,21 +381,67 @@ class ControlLoop:
                  "stop": _cmd_stop}
 
     def _commands(self, t, k):
+        """Serve the command channel within this tick's budget (module docstring, step 2).
+
+        At most ``CMD_PER_TICK`` datagrams are read, and none after ``CMD_BUDGET_FRACTION``
+        of the period went to commands; the rest wait in the socket for the next ticks.
+        The count and the time spent go to the log (``n_cmd``, ``cmd_time``) and the report.
+        """
+        self._cmd_n, self._cmd_time = 0, 0.0
         if self.cmd is None:
             return
-        for addr, req, err in self.cmd.poll():
-            if err is None:
-                try:
-                    rep = self._handle(req, t, k)
-                except Exception as exc:         # a bad request must never stop the loop
-                    rep = {"ok": False, "error": f"{exc.__class__.__name__}: {exc}"}
-            else:
-                rep = {"ok": False, "error": err}
-            if req and "id" in req:
-                rep["id"] = req["id"]
+        t0 = time.perf_counter()
+        budget = CMD_BUDGET_FRACTION * self.T
+        n = 0
+        while n < CMD_PER_TICK and time.perf_counter() - t0 < budget:
+            item = self.cmd.read()
+            if item is None:
+                break
+            n += 1
+            self._command(item, t, k)
+        else:
+            self.commands["budget_ticks"] += 1
+        if n:
+            self._cmd_n, self._cmd_time = n, time.perf_counter() - t0
+            self.stats["commands"].add(self._cmd_time)
+
+    def _command(self, item, t, k):
+        """Answer one datagram of the command channel: carry out an authorized request, refuse the rest.
+
+        Parameters
+        ----------
+        item : tuple
+            ``(kind, addr, request, reason)`` from :meth:`CommandChannel.read`.
+        t, k : float, int
+            Loop time (s) and tick index.
+        """
+        kind, addr, req, err = item
+        if kind != command_mod.REQUEST:
+            self.commands[kind] += 1
+            rep = _refused(err)
+            n = self._throttle(f"command {kind}", t)
+            if n:                          # a flood of refusals is one event a second, with its count
+                self._event(t=t, k=k, event="command_refused", kind=kind, count=n, cause=err,
+                            sender=f"{addr[0]}:{addr[1]}")
+        else:
+            try:
+                rep = self._handle(req, t, k)
+            except Exception as exc:         # a bad request must never stop the loop
+                rep = {"ok": False, "error": f"{exc.__class__.__name__}: {exc}"}
             self.commands["accepted" if rep.get("ok") else "refused"] += 1
-            self._event(t=t, k=k, event="command", request=req, reply=rep)
-            self.cmd.reply(addr, rep)
+            shown = {kk: v for kk, v in req.items() if kk != "token"}
+            if "id" in req:
+                rep["id"] = req["id"]
+            self._event(t=t, k=k, event="command", request=shown, reply=rep)
+        self.cmd.reply(addr, rep)
+
+    def _dropped(self, dropped, t, k):
+        """Count the datagrams the rig interface dropped (not the session's); one event per kind a second."""
+        for kind, why in dropped:
+            self.dropped[kind] += 1
+            n = self._throttle(f"rx {kind}", t)
+            if n:
+                self._event(t=t, k=k, event="rx_dropped", kind=kind, count=n, cause=why)
 
     # ---------------------------------------------------------------- the watchdog
     def _judge(self, s, now):
@@ -475,6 +549,8 @@ class ControlLoop:
         self.sup.begin_tick()
         rr = self.rig.read(now)
         t_read = time.perf_counter()          # compute time is CPU time spent, on any clock
+        if rr.dropped:
+            self._dropped(rr.dropped, t, k)
         self._packet_faults(rr.errors, now)
         self._take_sample(rr.sample, now, t)
         self._watch(now)
@@ -656,8 +732,8 @@ class ControlLoop:
         """
         put, sup, L = self._put, self.sup, self.last
         put(row, "t", (t, k, late, now - self._prev_start if self._prev_start is not None else self.T,
-                       t_ctl - t_read, math.nan, state, sup.active, sum(sup.counts.values()),
-                       sum(self.pkt_errors.values())))
+                       t_ctl - t_read, math.nan, self._cmd_n, self._cmd_time, state, sup.active,
+                       sum(sup.counts.values()), sum(self.pkt_errors.values())))
         if L is not None:
             put(row, "rx_seq", (L.seq, L.t_rig, now - L.t_rx, L.age_bound, L.tracker_seq, L.tracker_age,
                                 L.rig_flags))
@@ -711,7 +787,6 @@ class ControlLoop:
         dict
             The run's report (:meth:`report`), also written as ``BASE.report.json``.
         """
-        self._open_log()
         installed = self._install_signal_handlers()
         notes = setup_realtime(self.cfg.rt_priority) if not self.clock.virtual else ["virtual clock"]
         self._write_port_file()
@@ -748,11 +823,20 @@ class ControlLoop:
         return installed
 
     def _write_port_file(self):
-        """Tell a supervising process the command and local ports and the pid (atomic replace)."""
-        if self.port_file:
-            ports = {"command_port": self.cmd.port if self.cmd else None,
-                     "local_port": getattr(self.rig, "local_port", None), "pid": os.getpid()}
-            ticklog.write_atomic(self.port_file, json.dumps(ports))
+        """The control file(s): command port, local port, pid and the command token, owner-only (mode 0600).
+
+        Written to ``port_file`` if given, and with a command channel always to
+        :func:`~birthsim.rt.session.default_control_path` of its port, where
+        ``python -m birthsim.rt.command PORT`` finds the token.
+        """
+        ports = {"command_port": self.cmd.port if self.cmd else None,
+                 "local_port": getattr(self.rig, "local_port", None), "pid": os.getpid(),
+                 "token": self.cmd.token if self.cmd else None}
+        paths = ([self.port_file] if self.port_file else []) + \
+            ([session.default_control_path(self.cmd.port)] if self.cmd else [])
+        for path in paths:
+            session.write_private(path, json.dumps(ports))
+            self._control_files.append(path)
 
     def _tick_until_stopped(self):
         """Release ticks at absolute deadlines until the duration, a ``stop`` or a signal."""
@@ -846,9 +930,14 @@ class ControlLoop:
         if self.cmd is not None:
             self.cmd.close()
         self.rig.close()
+        for path in self._control_files[1 if self.port_file else 0:]:   # the default one; --port-file is the caller's
+            try:
+                os.unlink(path)
+            except OSError:
+                pass
         log.info("timing report: %s", json.dumps(report["timing"]))
-        log.info("faults: %s; packet errors: %s; commands: %s", report["faults"], report["packet_errors"],
-                 report["commands"])
+        log.info("faults: %s; packet errors: %s; dropped: %s; commands: %s", report["faults"],
+                 report["packet_errors"], report["rx_dropped"], report["commands"])
         return report
 
     def stop(self, reason="stop()"):
@@ -862,10 +951,13 @@ class ControlLoop:
                            "period_jitter_us": self.stats["jitter"].summary(),
                            "compute_us": self.stats["compute"].summary(),
                            "busy_us": self.stats["busy"].summary(),
-                           "log_flush_us": self.stats["flush"].summary()},
+                           "log_flush_us": self.stats["flush"].summary(),
+                           "commands_us": self.stats["commands"].summary()},
                 "faults": {k: v for k, v in self.sup.counts.items() if v},
                 "first_fault_t": self.sup.first_fault_t,
-                "packet_errors": self.pkt_errors, "commands": self.commands, "state_ticks": self.state_ticks,
+                "packet_errors": self.pkt_errors, "rx_dropped": self.dropped, "commands": self.commands,
+                "command_budget": {"per_tick": CMD_PER_TICK, "us": CMD_BUDGET_FRACTION * self.T * 1e6},
+                "state_ticks": self.state_ticks,
                 "final_state": STATE_NAMES[self.sup.state], "realtime": notes,
                 "rx_tx": {"tx": getattr(self.rig, "n_tx", None)}}
 
@@ -880,7 +972,7 @@ def build_parser(backends=None):
     ap.add_argument("--backend", choices=sorted(backends or BACKENDS), default="udp", help="rig backend (default udp)")
     ap.add_argument("--command-port", type=int, default=47010,
                     help="command channel port on 127.0.0.1 (0: ephemeral, -1: none)")
-    ap.add_argument("--port-file", help="write {command_port, local_port, pid} as JSON to this file")
+    ap.add_argument("--port-file", help="write {command_port, local_port, pid, token} as JSON to this file (mode 0600)")
     ap.add_argument("--duration", type=float, default=0.0, help="seconds to run (0: until stop / SIGINT / SIGTERM)")
     ap.add_argument("--log", help="log base name (BASE.bin, .json, .events.jsonl, .report.json)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -907,16 +999,25 @@ def main(argv=None):
     if a.virtual_clock and a.backend != "sim":
         log.error("--virtual-clock needs --backend sim")
         return 2
-    lib = birthsim.load()
+    rig = None
     try:
         cfg = override(LoopConfig(), a.set)
         check_loop(cfg)
+        duration = check_duration(a.duration)
+        if a.command_port != -1:
+            session.check_port(a.command_port, "--command-port")
         p = params.pack(parse_params(a.param)) if a.param else params.defaults()
+        if a.log:
+            ticklog.check_new(a.log)
+        lib = birthsim.load()
         rig = BACKENDS[a.backend].from_args(a, cfg, lib, p)
         loop = ControlLoop(lib, cfg, rig, VirtualClock() if a.virtual_clock else MonotonicClock(cfg.spin),
-                           a.log, a.duration, None if a.command_port < 0 else a.command_port, p, a.port_file,
+                           a.log, duration, None if a.command_port == -1 else a.command_port, p, a.port_file,
                            meta={"argv": sys.argv if argv is None else argv})
-    except (ConfigError, ForceError, InfeasibleGainsError, WorkspaceError, ValueError, OSError) as exc:
+    except (ConfigError, ForceError, InfeasibleGainsError, WorkspaceError, StaleLibraryError, ValueError,
+            OSError) as exc:
+        if rig is not None:
+            rig.close()
         print(f"error: {exc}", file=sys.stderr)
         return 2
     loop.run()
