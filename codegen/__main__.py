@@ -35,13 +35,23 @@ def main(argv=None) -> int:
     ap.add_argument("--check", action="store_true", help="regenerate in memory and compare with --out")
     args = ap.parse_args(argv)
     try:
-        valve_map.read(args.valve_map)
+        from birthsim_models.valve import ValveTable
+        U, P, Q = valve_map.read(args.valve_map)
+        try:
+            ValveTable(U, P, Q)                 # the controllers' inverse needs rows that fill and exhaust
+        except ValueError as exc:
+            raise valve_map.ValveMapError(f"{args.valve_map}: {exc}") from None
     except valve_map.ValveMapError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.check:
         return _check(args.out, args.valve_map)
     t0 = time.perf_counter()
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"error: --out {args.out}: cannot create the folder: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     manifest = emit.generate(args.out, args.valve_map)
     t1 = time.perf_counter()
     size = sum((args.out / s).stat().st_size for s in manifest["sources"])

@@ -9,8 +9,10 @@ Format (plain text, comma separated, ``#`` starts a comment line)::
     55000,...                                  strictly increasing; values: chamber mass flow
                                                (kg/s), positive entering the chamber
 
-The first line must be ``# birthsim valve map v1``.  For every pressure row the flow must
-increase strictly with the voltage (the controllers invert it row by row).  A measured
+The first line must be ``# birthsim valve map v1``.  Pressures are absolute, above 0 Pa; the
+voltage grid spans 0-10 V.  For every pressure row the flow must increase strictly with the
+voltage (the controllers invert it row by row), and at least two contiguous rows must both
+fill and exhaust (:class:`birthsim_models.valve.ValveTable`, checked by ``make codegen``).  A measured
 map of a user's own valves in this format replaces the synthetic one:
 ``make codegen VALVE_MAP=path/to/map.csv``.
 
@@ -67,6 +69,8 @@ def read(path: str | Path):
         U = np.array([float(c) for c in cells[1:]])
     except ValueError as exc:
         raise ValveMapError(f"{path}:{n0}: voltage grid: {exc}") from None
+    if U.size < 2 or not np.all(np.isfinite(U)):
+        raise ValveMapError(f"{path}:{n0}: voltage grid must hold at least two finite voltages, got {U.size}")
     P, rows = [], []
     for n, ln in body[1:]:
         cells = [c.strip() for c in ln.split(",")]
@@ -85,6 +89,8 @@ def read(path: str | Path):
         raise ValveMapError(f"{path}:{n0}: voltage grid must be strictly increasing")
     if np.any(np.diff(P) <= 0):
         raise ValveMapError(f"{path}: pressure column must be strictly increasing")
+    if P[0] <= 0.0:
+        raise ValveMapError(f"{path}: pressure column starts at {P[0]:g} Pa: pressures are absolute, above 0 Pa")
     if U[0] > 0.0 or U[-1] < 10.0:
         raise ValveMapError(f"{path}:{n0}: voltage grid must span 0-10 V, got {U[0]:g}-{U[-1]:g} V")
     bad = np.argwhere(np.diff(Q, axis=1) <= 0)
