@@ -1,6 +1,8 @@
-"""Compile generated/ into the shared library build/lib/libbirthsim_<hash>.so."""
+"""Compile generated/ into the shared library build/lib/libbirthsim_<hash>.so and its build record
+(``<library>.json``: the content hash and the library file's SHA-256, checked by the loader before loading)."""
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import tempfile
@@ -30,8 +32,15 @@ def compile_library(gen_dir: Path, manifest: dict, out: Path | None = None, cc: 
     cmd = [cc, *CFLAGS, "-shared", "-I", str(gen_dir), "-o", tmp, *sources, "-lm"]
     try:
         subprocess.run(cmd, check=True)
+        digest = provenance.file_sha256(Path(tmp))
         os.replace(tmp, out)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+    # the build record the loader checks before dlopen (provenance.library_record_path)
+    record = provenance.library_record_path(out)
+    rec_tmp = record.with_name(record.name + ".tmp")
+    rec_tmp.write_text(json.dumps({"format": "birthsim-library", "content_hash": manifest["content_hash"],
+                                   "sha256": digest, "bytes": out.stat().st_size}, indent=1) + "\n")
+    os.replace(rec_tmp, record)
     return out

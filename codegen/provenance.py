@@ -11,7 +11,9 @@ Two hashes, both SHA-256 in hex:
   library and is stamped into the C, the header and the manifest;
 - the **file hashes** of the emitted files themselves (:func:`file_digests`), recorded in
   the manifest, so that an edited ``generated/birthsim_gen.c`` is refused like a stale
-  library even where the sources are not at hand (an installed package).
+  library even where the sources are not at hand (an installed package);
+- the **library's hash**, the SHA-256 of the compiled ``.so``, in its build record
+  (:func:`library_record_path`), checked before the library is loaded.
 """
 from __future__ import annotations
 
@@ -61,6 +63,26 @@ def file_digests(folder: Path, names) -> dict[str, str]:
 def library_path(hash_hex: str, build_dir: Path = BUILD) -> Path:
     """The built library is named by its content hash, so a rebuilt library is a new file."""
     return Path(build_dir) / f"libbirthsim_{hash_hex[:16]}.so"
+
+
+def library_record_path(library: Path) -> Path:
+    """The build record next to a compiled library: ``<library>.json`` (content hash and the file's SHA-256).
+
+    The compiled bytes depend on the compiler, so their digest cannot be in the committed
+    manifest; the build writes it here, and the loader checks the file against it before
+    ``dlopen`` (a truncated or replaced library is refused instead of crashing the process).
+    """
+    library = Path(library)
+    return library.with_name(library.name + ".json")
+
+
+def file_sha256(path: Path) -> str:
+    """SHA-256 (hex) of a file's bytes, read in blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def repo_relative(path: Path) -> str:

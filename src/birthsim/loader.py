@@ -11,9 +11,10 @@ scalar a 0-D array, a matrix 2-D (column-major on the C side, handled here).
 CasADi (needs CasADi and the sources); ``load()`` needs neither.
 
 The compiled path refuses a library whose content hash does not match the manifest, a
-``generated/`` whose files do not match the hashes the manifest records (an edited
-``birthsim_gen.c``), and a manifest that does not match the current sources: it names
-what to run.
+library file whose SHA-256 is not its build record's (checked before ``dlopen``: a
+truncated or replaced ``.so`` is refused, not a crash), a ``generated/`` whose files do not
+match the hashes the manifest records (an edited ``birthsim_gen.c``), a manifest that does
+not match the current sources, and a missing or malformed manifest: it names what to run.
 
 ``lib.driver`` (compiled path only) is the closed-loop C driver of
 ``generated/birthsim_sim.h`` -- :meth:`Driver.simulate` and :meth:`Driver.plant_advance`
@@ -59,11 +60,49 @@ class Outputs(dict):
             raise AttributeError(name) from None
 
 
+# the manifest's top-level entries the loader reads, and their JSON types
+MANIFEST_KEYS = {"content_hash": str, "valve_map": dict, "params": list, "layouts": dict, "controllers": list,
+                 "files": dict, "functions": list}
+
+
 def read_manifest(path: Path = provenance.MANIFEST) -> dict:
+    """The manifest of a generated folder; StaleLibraryError (naming what to run) if it is missing or malformed."""
     try:
-        return json.loads(Path(path).read_text())
+        m = json.loads(Path(path).read_text())
     except FileNotFoundError:
         raise StaleLibraryError(f"{path} does not exist: run `make codegen`") from None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise StaleLibraryError(f"{path} is not a readable manifest ({exc}): run `make codegen`") from None
+    if not isinstance(m, dict):
+        raise StaleLibraryError(f"{path} is not a manifest (a JSON {type(m).__name__}, not an object): "
+                                f"run `make codegen`")
+    for key, kind in MANIFEST_KEYS.items():
+        if not isinstance(m.get(key), kind):
+            raise StaleLibraryError(f"{path} is malformed ({key!r} missing or not a {kind.__name__}): "
+                                    f"run `make codegen`")
+    return m
+
+
+def check_library_file(path: Path, manifest: dict) -> None:
+    """Refuse a compiled library that is not the one its build record describes, before it is loaded.
+
+    The build record (:func:`birthsim_codegen.provenance.library_record_path`) holds the
+    content hash it was built from and the file's SHA-256: a truncated, replaced or
+    foreign file is refused here instead of crashing the process in ``dlopen``.
+    """
+    rec_path = provenance.library_record_path(path)
+    try:
+        rec = json.loads(rec_path.read_text())
+        want, digest = rec["content_hash"], rec["sha256"]
+    except FileNotFoundError:
+        raise StaleLibraryError(f"{path} has no build record {rec_path.name}: run `make codegen`") from None
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise StaleLibraryError(f"{rec_path} is not a build record ({exc}): run `make codegen`") from None
+    if want != manifest["content_hash"]:
+        raise StaleLibraryError(f"{path} was built from other sources than generated/: run `make codegen`")
+    if provenance.file_sha256(path) != digest:
+        raise StaleLibraryError(f"{path} differs from the library that was built (its SHA-256 is not the build "
+                                f"record's: truncated or replaced): run `make codegen`")
 
 
 def _shape_out(shape):
@@ -423,7 +462,11 @@ def check_generated_files(manifest: dict, folder: Path) -> None:
         path = Path(folder) / name
         if not path.is_file():
             raise StaleLibraryError(f"generated file {path} is missing: run `make codegen`")
-        if provenance.text_digest(path.read_text()) != digest:
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise StaleLibraryError(f"generated file {path} is unreadable ({exc}): run `make codegen`") from None
+        if provenance.text_digest(text) != digest:
             raise StaleLibraryError(f"{path} was edited after generation (its hash differs from the "
                                     f"manifest's): run `make codegen`")
 
@@ -462,20 +505,29 @@ def load(generated: bool = True, manifest_path: Path = provenance.MANIFEST, chec
     compiled library (default: ``build/lib/libbirthsim_<hash>.so`` of the manifest's hash).
     """
     manifest = read_manifest(manifest_path)
-    if check:
-        check_fresh(manifest, Path(manifest_path).parent)
-    defaults = _params.defaults()
-    if generated:
-        path = Path(library) if library is not None else provenance.library_path(manifest["content_hash"])
-        if not path.exists():
-            raise StaleLibraryError(f"compiled library {path} not found: run `make codegen`")
-        lib = ctypes.CDLL(str(path))
-        _bind_driver(lib)
-        if lib.birthsim_hash().decode() != manifest["content_hash"]:
-            raise StaleLibraryError(f"{path} was built from other sources than generated/: run `make codegen`")
-        fns = {e["name"]: _CFunction(e, defaults, lib) for e in manifest["functions"]}
-        return Library(manifest, fns, True, cdll=lib, path=path)
-    from . import symbolic
-    built = symbolic.functions(manifest)
-    fns = {e["name"]: _CasadiFunction(e, defaults, built[e["name"]]) for e in manifest["functions"]}
-    return Library(manifest, fns, False)
+    try:
+        if check:
+            check_fresh(manifest, Path(manifest_path).parent)
+        defaults = _params.defaults()
+        if generated:
+            path = Path(library) if library is not None else provenance.library_path(manifest["content_hash"])
+            if not path.is_file():
+                raise StaleLibraryError(f"compiled library {path} not found: run `make codegen`")
+            check_library_file(path, manifest)          # before dlopen: a truncated file would crash it
+            try:
+                lib = ctypes.CDLL(str(path))
+                _bind_driver(lib)
+            except (OSError, AttributeError) as exc:
+                raise StaleLibraryError(f"{path} cannot be loaded as the birthsim library ({exc}): "
+                                        f"run `make codegen`") from None
+            if lib.birthsim_hash().decode() != manifest["content_hash"]:
+                raise StaleLibraryError(f"{path} was built from other sources than generated/: run `make codegen`")
+            fns = {e["name"]: _CFunction(e, defaults, lib) for e in manifest["functions"]}
+            return Library(manifest, fns, True, cdll=lib, path=path)
+        from . import symbolic
+        built = symbolic.functions(manifest)
+        fns = {e["name"]: _CasadiFunction(e, defaults, built[e["name"]]) for e in manifest["functions"]}
+        return Library(manifest, fns, False)
+    except (KeyError, TypeError, IndexError, AttributeError) as exc:   # an entry of the manifest malformed
+        raise StaleLibraryError(f"{manifest_path} is malformed ({exc.__class__.__name__}: {exc}): "
+                                f"run `make codegen`") from None
