@@ -1,5 +1,21 @@
 """Errors the runtime raises for bad input; each message names the value and the bound."""
+from pathlib import Path
+
 from birthsim_models.params import ParameterError  # noqa: F401  (re-exported)
+
+
+class OutputError(OSError):
+    """An output folder that cannot be made (a regular file on its way, no permission)."""
+
+
+def output_dir(path, flag: str = "--out") -> Path:
+    """Make the output folder ``path`` (and its parents); OutputError naming the flag, the path and why."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{flag} {path}: cannot create the folder: {exc.strerror or exc}") from None
+    return path
 
 
 class InfeasibleGainsError(ValueError):

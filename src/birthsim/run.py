@@ -31,7 +31,8 @@ from pathlib import Path
 from birthsim_models import controller_table
 
 from . import logio, metrics, paper_report, scenario as scenario_mod, sim
-from .errors import DivergenceError, InfeasibleGainsError, ParameterError, ScenarioError, WorkspaceError
+from .errors import (DivergenceError, InfeasibleGainsError, OutputError, ParameterError, ScenarioError, WorkspaceError,
+                     output_dir)
 from .loader import StaleLibraryError, load
 from birthsim_codegen.provenance import REPO
 
@@ -103,10 +104,10 @@ def main(argv=None) -> int:
         for sc in scenarios:                      # refuse bad input before simulating anything
             prepared[sc.name] = sim.prepare(lib, sc, sc.p_ctl(), controllers)
             sim.initial_state(lib, sc, sc.p_plant())
-    except (ScenarioError, ParameterError, InfeasibleGainsError, WorkspaceError, StaleLibraryError) as exc:
+        output_dir(out)
+    except (ScenarioError, ParameterError, InfeasibleGainsError, WorkspaceError, StaleLibraryError, OutputError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    out.mkdir(parents=True, exist_ok=True)
     results: dict = {}
     status = 0
     for sc in scenarios:

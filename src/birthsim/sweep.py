@@ -36,10 +36,12 @@ import sys
 from pathlib import Path
 
 from . import logio
-from .errors import InfeasibleGainsError, ParameterError, ScenarioError, WorkspaceError
+from .errors import InfeasibleGainsError, OutputError, ParameterError, ScenarioError, WorkspaceError, output_dir
 from .loader import StaleLibraryError
 from .batch import engines, runner, spec as spec_mod, store
 from .batch.spec import SweepError
+
+JOBS_MAX = 256   # worker processes: each loads the library and holds a run's log; beyond is a typo  [own]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -115,12 +117,17 @@ def main(argv=None) -> int:
     if args.scheduler and args.engine != "dask":
         print("error: --scheduler goes with --engine dask", file=sys.stderr)
         return 2
-    if args.jobs is not None and args.jobs < 1:
-        print(f"error: --jobs {args.jobs}: expected at least 1", file=sys.stderr)
+    if args.jobs is not None and not 1 <= args.jobs <= JOBS_MAX:
+        print(f"error: --jobs {args.jobs} is outside [1, {JOBS_MAX}]", file=sys.stderr)
+        return 2
+    if args.limit is not None and args.limit < 0:
+        print(f"error: --limit {args.limit} is outside [0, inf)", file=sys.stderr)
         return 2
     try:
         sp = spec_mod.load(args.sweep, args.set)
         out = args.out or runner.default_out(sp)
+        if not args.list:
+            output_dir(out)
         if args.list:
             return _list(sp, out)
         if args.rerun:
@@ -130,7 +137,7 @@ def main(argv=None) -> int:
                                progress=(args.progress or sys.stderr.isatty()) and not args.quiet,
                                figures=not args.no_figures)
     except (SweepError, ScenarioError, ParameterError, InfeasibleGainsError, WorkspaceError,
-            StaleLibraryError) as exc:
+            StaleLibraryError, OutputError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except (store.StoreBusyError, engines.WorkerDied) as exc:

@@ -15,6 +15,9 @@ import time
 from pathlib import Path
 
 from . import audit
+from .errors import OutputError, output_dir
+
+POINTS_MAX = 100_000   # random points per comparison: the default is a few hundred; more is a typo  [own]
 
 
 def main(argv=None) -> int:
@@ -33,8 +36,15 @@ def main(argv=None) -> int:
                     help="use this method for every check (default: each check's own; numeric compares with the "
                          "product's functions where the derivation has a twin there)")
     args = ap.parse_args(argv)
-    if args.points < 10:
-        ap.error("--points must be at least 10")
+    for flag, v, lo, hi in (("--points", args.points, 10, POINTS_MAX), ("--seed", args.seed, 0, 2**63 - 1)):
+        if not lo <= v <= hi:
+            print(f"error: {flag} {v} is outside [{lo}, {hi}]", file=sys.stderr)
+            return 2
+    try:
+        output_dir(args.out)
+    except OutputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     try:
         from .audit import catalogue, full_catalogue, report
