@@ -8,7 +8,8 @@ is started, and the runs already executing are finished and recorded.
 
 - ``serial``: one run after another in this process (debugging, tests);
 - ``process``: a :class:`concurrent.futures.ProcessPoolExecutor` with ``jobs`` workers
-  (default: the cores this process may use); each worker loads the library once;
+  (default: the cores this process may use); each worker loads the library once and exits
+  when this process dies, even by ``kill -9`` (:func:`.worker.die_with_parent`);
 - ``dask``: a Dask ``distributed`` cluster, given by its scheduler address (workers
   started with ``dask worker ADDRESS`` on machines where birthsim is installed and
   built the same way: each row records the library hash it ran with), or a
@@ -76,7 +77,9 @@ def _process(it, on_row, jobs, generated, stop):
     main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     try:
-        ex = ProcessPoolExecutor(jobs, mp_context=ctx, initializer=worker.init, initargs=(generated,))
+        # the workers die with this process, even by kill -9 (worker.die_with_parent)
+        ex = ProcessPoolExecutor(jobs, mp_context=ctx, initializer=worker.init,
+                                 initargs=(generated, os.getpid(), main))
 
         def fill():
             while not stopping and len(running) < 2 * jobs:

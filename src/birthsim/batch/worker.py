@@ -30,9 +30,47 @@ _local = threading.local()
 _CACHE_VARIANTS = 8
 
 
-def init(generated: bool = True) -> None:
-    """Load the library in this worker (a ProcessPoolExecutor initializer; lazy elsewhere)."""
+_PR_SET_PDEATHSIG = 1
+PARENT_POLL = 0.5          # s between a worker's checks that its parent is alive
+
+
+def die_with_parent(parent: int, deathsig: bool = True) -> None:
+    """End this worker process when the process ``parent`` (the sweep) ends, however it ends (``kill -9``).
+
+    Two guards: on Linux ``prctl(PR_SET_PDEATHSIG, SIGKILL)`` (immediate; only where the
+    parent spawned the workers from its main thread, since the kernel fires it when that
+    *thread* ends), and everywhere a daemon thread that exits the process once ``getppid()``
+    is no longer ``parent`` (within :data:`PARENT_POLL`; the C calls of a run release the
+    GIL).  A parent already gone when this runs is caught by the same comparison.
+    """
+    import ctypes
     import signal
+    import sys
+    if deathsig and sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:
+        os._exit(1)
+
+    def watch():
+        while True:
+            time.sleep(PARENT_POLL)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="parent watchdog", daemon=True).start()
+
+
+def init(generated: bool = True, parent: int | None = None, deathsig: bool = True) -> None:
+    """Load the library in this worker (a ProcessPoolExecutor initializer; lazy elsewhere).
+
+    With ``parent`` (the sweep's pid) the worker exits when the sweep dies (:func:`die_with_parent`).
+    """
+    import signal
+    if parent is not None:
+        die_with_parent(parent, deathsig)
     if threading.current_thread() is threading.main_thread():
         try:                       # Ctrl-C goes to the parent, which stops the sweep cleanly
             signal.signal(signal.SIGINT, signal.SIG_IGN)
