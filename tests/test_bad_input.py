@@ -449,3 +449,204 @@ def test_malformed_valve_map_is_refused(tmp_path, corrupt):
 def test_default_valve_map_reads(tmp_path):
     U, P, Q = valve_map.read(valve_map.DEFAULT_MAP)
     assert Q.shape == (P.size, U.size) and U[0] == 0.0 and U[-1] == 10.0
+
+
+# ----------------------------------------------------------------------------- issue 13: no traceback for any CLI
+
+def _one_line(capsys, code, *fragments):
+    """The CLI returned 2 and wrote one line to stderr, naming every fragment (the value and its bound)."""
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2, err
+    assert len(lines) == 1 and "Traceback" not in err, err
+    for f in fragments:
+        assert f in lines[0], (f, lines[0])
+    return lines[0]
+
+
+@pytest.fixture
+def a_file(tmp_path):
+    f = tmp_path / "a_file"
+    f.write_text("not a folder\n")
+    return f
+
+
+@pytest.fixture
+def old_log(tmp_path):
+    """A log an earlier run left (its crash log, say): never to be overwritten."""
+    from birthsim.rt import ticklog
+    with ticklog.Writer(tmp_path / "old", [("t", "s")], fsync_interval=0) as w:
+        for i in range(1247):
+            w.row([float(i)])
+    return tmp_path / "old"
+
+
+LOOP_BAD = [
+    (["--duration", "nan"], ["--duration nan s", "[0, 604800] s"]),
+    (["--duration", "-1"], ["--duration -1.0 s", "[0, 604800] s"]),
+    (["--duration", "inf"], ["--duration inf s", "[0, 604800] s"]),
+    (["--command-port", "99999"], ["--command-port 99999", "[0, 65535]"]),
+    (["--rig", "127.0.0.1:99999"], ["127.0.0.1:99999", "[1, 65535]"]),
+    (["--rig", "127.0.0.1:47000", "--local-port", "70000"], ["--local-port 70000", "[0, 65535]"]),
+    (["--backend", "sim", "--virtual-clock", "--forces", "const:0,-2000"], ["F_y = -2000 N", "[-500, 500] N"]),
+    (["--backend", "sim", "--virtual-clock", "--forces", "plateaus:F=50,n=100000"], ["steps", "at most 4000"]),
+    (["--set", "sensor_timeout=1e9"], ["sensor_timeout = 1e+09 s", "(0, 0.1] s"]),
+    (["--set", "packet_age_max=1e9"], ["packet_age_max = 1e+09 s", "(0, 0.05] s"]),
+    (["--set", "tracker_timeout=1e9"], ["tracker_timeout = 1e+09 s", "(0, 0.1] s"]),
+    (["--set", "p_max=2e6"], ["p_max = 2e+06 Pa", "[150000, 800000] Pa"]),
+]
+
+
+@pytest.mark.parametrize("argv, fragments", LOOP_BAD, ids=[" ".join(a) for a, _ in LOOP_BAD])
+def test_loop_cli_refuses_bad_input_in_one_line(capsys, tmp_path, argv, fragments):
+    from birthsim.rt import control_loop
+    code = control_loop.main(["--command-port", "-1", "--session-file", str(tmp_path / "s.session"), *argv])
+    _one_line(capsys, code, *fragments)
+    assert not (tmp_path / "s.session").exists()          # no session left open by a refused start
+
+
+def test_loop_and_rig_never_overwrite_a_log_and_refuse_one_under_a_file(capsys, tmp_path, old_log, a_file):
+    from birthsim.rt import control_loop, rig_server, ticklog
+    size = (tmp_path / "old.bin").stat().st_size
+    base = ["--backend", "sim", "--virtual-clock", "--duration", "0.01", "--command-port", "-1"]
+    _one_line(capsys, control_loop.main(base + ["--log", str(old_log)]), str(old_log), "never overwritten")
+    _one_line(capsys, rig_server.main(["--port", "0", "--log", str(old_log)]), "never overwritten")
+    assert (tmp_path / "old.bin").stat().st_size == size and len(ticklog.read(old_log)["t"]) == 1247
+    _one_line(capsys, control_loop.main(base + ["--log", str(a_file / "log")]), f"{a_file} is a file, not a folder")
+    _one_line(capsys, rig_server.main(["--port", "0", "--log", str(a_file / "log")]), f"{a_file} is a file")
+    assert control_loop.main(base + ["--log", str(tmp_path / "new")]) == 0        # a new name is fine
+
+
+RIG_BAD = [
+    (["--port", "99999"], ["--port 99999", "[0, 65535]"]),
+    (["--duration", "-1"], ["--duration -1.0 s", "[0, 604800] s"]),
+    (["--duration", "nan"], ["--duration nan s"]),
+    (["--forces", "const:2000,0"], ["F_x = 2000 N", "[-500, 500] N"]),
+    (["--forces", "steps:1=0,0;ramp=1e6"], ["ramp = 1e+06 s", "(0, 60] s"]),
+    (["--rt-priority", "200"], ["--rt-priority 200", "[0, 99]"]),
+    (["--inject", "silence@nan+1"], ["T0 = nan s"]),
+    (["--inject", "delay@1+1:50"], ["ARG = 50.0", "[0, 1]"]),
+    (["--set", "command_timeout=1e9"], ["command_timeout = 1e+09 s", "(0, 0.1] s"]),
+    (["--seed", "-1"], ["seed = -1", "[0, 9223372036854775807]"]),
+]
+
+
+@pytest.mark.parametrize("argv, fragments", RIG_BAD, ids=[" ".join(a) for a, _ in RIG_BAD])
+def test_rig_cli_refuses_bad_input_in_one_line(capsys, argv, fragments):
+    from birthsim.rt import rig_server
+    _one_line(capsys, rig_server.main(argv), *fragments)
+
+
+def test_command_client_refuses_a_bad_port_and_a_missing_control_file(capsys, tmp_path):
+    from birthsim.rt import command
+    _one_line(capsys, command.main(["99999", "status"]), "port 99999", "[1, 65535]")
+    _one_line(capsys, command.main(["47999", "status", "--port-file", str(tmp_path / "none.json")]), "does not exist")
+
+
+def test_out_under_a_regular_file_is_refused_in_one_line(capsys, a_file):
+    from birthsim import verify
+    out = str(a_file / "sub")
+    _one_line(capsys, run_cli.main(["--generated", "--scenario", "disturbance", "--quiet", "--out", out]),
+              f"--out {out}", f"{a_file} is a file, not a folder")
+    _one_line(capsys, sweep_cli.main(["gain_grid", "--out", out, "--engine", "serial"]), f"--out {out}")
+    _one_line(capsys, verify.main(["--out", out, "--only", "eq52"]), f"--out {out}")
+
+
+@pytest.mark.parametrize("key, value, fragment", [
+    ("schedule.K_cl", '["a"]', "schedule.K_cl[0] = 'a' is not a number"),
+    ("force.n_periods", "-1", "force.n_periods = -1 is outside [0, 1000]"),
+    ("seed", "-1", "scenario.seed = -1 is outside [0, 9223372036854775807]"),
+])
+def test_scenario_settings_of_the_issue_are_refused_by_every_cli(capsys, tmp_path, key, value, fragment):
+    from birthsim import statics
+    s = ["--set", f"{key}={value}"]
+    _one_line(capsys, run_cli.main(["--generated", "--scenario", "disturbance", "--quiet", "--out", str(tmp_path)] + s),
+              fragment)
+    _one_line(capsys, sweep_cli.main(["gain_grid", "--out", str(tmp_path / "s"), "--engine", "serial"] + s), fragment)
+    _one_line(capsys, statics.main(s), fragment)
+
+
+@pytest.mark.parametrize("argv, fragment", [(["--jobs", "99999999999"], "--jobs 99999999999 is outside [1, 256]"),
+                                            (["--limit", "-3"], "--limit -3")])
+def test_sweep_counts_out_of_bounds(capsys, tmp_path, argv, fragment):
+    _one_line(capsys, sweep_cli.main(["gain_grid", "--out", str(tmp_path)] + argv), fragment)
+
+
+def test_rtlog_refuses_a_foreign_header_in_one_line(capsys, tmp_path):
+    from birthsim import rtlog  # noqa: F401  (the entry point module)
+    from birthsim.rt import ticklog
+    for text in ("[]", '{"format": "birthsim-rtlog", "version": 1, "dtype": "<f8", "columns": 3}', "{trunc"):
+        (tmp_path / "x.json").write_text(text)
+        (tmp_path / "x.bin").write_bytes(b"\0" * 16)
+        _one_line(capsys, ticklog.main([str(tmp_path / "x")]), str(tmp_path / "x"))
+
+
+@pytest.mark.parametrize("corrupt, fragment", [
+    (lambda L: L[:6] + ["P_Pa\\U_V"] + ["100000", "200000"], "at least two finite voltages"),
+    (lambda L: L[:_data_row(L, 0)] + ["-50000" + L[_data_row(L, 0)][L[_data_row(L, 0)].index(","):]]
+     + L[_data_row(L, 0) + 1:], "above 0 Pa"),
+    (lambda L: L[:_data_row(L, 0)], "needs a header line and at least two pressure rows"),
+    (lambda L: L[:_data_row(L, 0) + 2], "fewer than two pressure rows where the valve can both fill and exhaust"),
+], ids=["no_voltages", "negative_pressure", "no_rows", "no_row_fills_and_exhausts"])
+def test_make_codegen_refuses_a_bad_valve_map_in_one_line(capsys, tmp_path, corrupt, fragment):
+    from birthsim_codegen.__main__ import main as codegen_main
+    f = tmp_path / "map.csv"
+    f.write_text("\n".join(corrupt(_map_lines())) + "\n")
+    _one_line(capsys, codegen_main(["--valve-map", str(f), "--out", str(tmp_path / "gen"), "--no-build"]), fragment)
+    assert not (tmp_path / "gen").exists()
+
+
+@pytest.mark.parametrize("text, fragment", [
+    (lambda t: t[:500], "not a readable manifest"), (lambda t: "[]", "not a manifest"),
+    (lambda t: "", "not a readable manifest"), (lambda t: '{"content_hash": 3}', "'content_hash' missing or not a str"),
+], ids=["truncated", "list", "empty", "wrong_type"])
+@pytest.mark.parametrize("generated", [True, False], ids=["compiled", "casadi"])
+def test_a_truncated_or_empty_manifest_is_refused(tmp_path, text, fragment, generated):
+    folder = _generated_copy(tmp_path)
+    (folder / "manifest.json").write_text(text((folder / "manifest.json").read_text()))
+    with pytest.raises(StaleLibraryError, match=fragment):
+        birthsim.loader.load(generated=generated, manifest_path=folder / "manifest.json")
+
+
+def _library_copy(tmp_path, mutate=None):
+    from birthsim_codegen import provenance
+    m = json.loads(MANIFEST.read_text())
+    src = provenance.library_path(m["content_hash"])
+    dst = tmp_path / src.name
+    shutil.copy(src, dst)
+    shutil.copy(provenance.library_record_path(src), provenance.library_record_path(dst))
+    if mutate:
+        mutate(dst)
+    return dst
+
+
+@pytest.mark.parametrize("mutate, fragment", [
+    (lambda p: p.write_bytes(p.read_bytes()[:20000]), "SHA-256 is not the build record's"),    # bus error before
+    (lambda p: p.write_bytes(np.random.default_rng(1).bytes(p.stat().st_size)), "SHA-256 is not the build record's"),
+    (lambda p: p.with_name(p.name + ".json").unlink(), "has no build record"),
+    (lambda p: p.with_name(p.name + ".json").write_text("[]"), "is not a build record"),
+], ids=["truncated", "garbage", "no_record", "bad_record"])
+def test_a_library_file_is_hash_checked_before_it_is_loaded(tmp_path, mutate, fragment):
+    lib = _library_copy(tmp_path, mutate)
+    with pytest.raises(StaleLibraryError, match=fragment):
+        birthsim.loader.load(library=lib)
+    (tmp_path / "ok").mkdir()
+    assert birthsim.loader.load(library=_library_copy(tmp_path / "ok")).functions       # the unmodified copy loads
+
+
+def test_clis_refuse_a_garbage_library_or_manifest_in_one_line(capsys, tmp_path, monkeypatch):
+    """The loop with a missing or garbage library, the run with a truncated manifest: one line, exit 2."""
+    from birthsim.rt import control_loop, rig_server
+    garbage = _library_copy(tmp_path, lambda p: p.write_bytes(p.read_bytes()[:20000]))
+    monkeypatch.setattr(birthsim.loader.provenance, "library_path", lambda h, build_dir=None: garbage)
+    loop_argv = ["--backend", "sim", "--virtual-clock", "--duration", "0.01", "--command-port", "-1"]
+    _one_line(capsys, control_loop.main(loop_argv), str(garbage), "make codegen")
+    _one_line(capsys, rig_server.main(["--port", "0"]), str(garbage), "make codegen")
+    monkeypatch.setattr(birthsim.loader.provenance, "library_path", lambda h, build_dir=None: tmp_path / "none.so")
+    _one_line(capsys, control_loop.main(loop_argv), "not found", "make codegen")
+    folder = _generated_copy(tmp_path)
+    (folder / "manifest.json").write_text((folder / "manifest.json").read_text()[:300])
+    d = birthsim.loader.load.__defaults__
+    monkeypatch.setattr(birthsim.loader.load, "__defaults__", (d[0], folder / "manifest.json") + d[2:])
+    _one_line(capsys, run_cli.main(["--generated", "--quiet", "--out", str(tmp_path / "o")]), "not a readable manifest")
+    _one_line(capsys, control_loop.main(loop_argv), "not a readable manifest")

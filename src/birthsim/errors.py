@@ -14,8 +14,16 @@ def output_dir(path, flag: str = "--out") -> Path:
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise OutputError(f"{flag} {path}: cannot create the folder: {exc.strerror or exc}") from None
+        raise OutputError(f"{flag} {path}: cannot create the folder: {why_not_a_folder(path, exc)}") from None
     return path
+
+
+def why_not_a_folder(path: Path, exc: OSError) -> str:
+    """Why ``path`` could not be made a folder: the regular file on its way, or the system's reason."""
+    for p in (Path(path), *Path(path).parents):
+        if p.exists() and not p.is_dir():
+            return f"{p} is a file, not a folder"
+    return exc.strerror or str(exc)
 
 
 class InfeasibleGainsError(ValueError):

@@ -109,7 +109,8 @@ def check_new(path) -> Path:
     try:
         base.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise OSError(f"--log {base}: cannot create its folder {base.parent}: {exc.strerror or exc}") from None
+        from ..errors import why_not_a_folder
+        raise OSError(f"--log {base}: cannot create its folder: {why_not_a_folder(base.parent, exc)}") from None
     return base
 
 
