@@ -84,8 +84,9 @@ SENSOR_V = (0.0, 5.0)      # V, a 5 V ratiometric output (datasheet)
 # A tick reads at most CMD_PER_TICK requests and starts none once CMD_BUDGET_FRACTION of its
 # period went to commands; the rest wait in the socket's queue (what overflows it the kernel
 # drops).  The costliest request (set, ref: eq. (64) and the workspace at the 11 points of the
-# path) takes about 0.1 ms here, so at 1 kHz a tick spends at most 0.2 ms + one request on
-# commands, whatever arrives: the control call and the write keep the rest of the period.
+# path) takes 0.1-0.3 ms here, so at 1 kHz a tick spends at most 0.2 ms + one request on
+# commands, whatever arrives (benchmarks/rt_flood.py: 0.35 ms p99, 0.51 ms max under a
+# 20,000-request flood): the control call and the write keep the rest of the period.
 CMD_PER_TICK = 4
 CMD_BUDGET_FRACTION = 0.2
 # One reference move at a time: a move blocks every later `ref` until it ends.  The longest
