@@ -77,21 +77,21 @@ def _flood(sock, datagrams, seconds):
 # --------------------------------------------------------------------------- the attacked run
 @pytest.fixture(scope="module")
 def attacked(tmp_path_factory):
-    """One rig + loop run (4 s) under three attacks from other local ports, in turn:
+    """One rig + loop run (5 s) under three attacks from other local ports, in turn once the loop runs:
 
-    0.8-1.8 s  1,000 SENSOR datagrams to the loop's port from another port: valid CRC,
-               ``echo_seq = 0``, pose +10 mm, tagged with a key of the attacker's;
-    1.9-2.9 s  2,000 COMMAND datagrams to the rig from another port (9.875/0.125 V):
-               the issue's hijack, once with the attacker's key and once with the
-               session's own key (read from the session file: still not the peer);
-    3.0-3.3 s  ``set``, ``reset``, ``stop`` to the command port without the token.
+    1 s  1,000 SENSOR datagrams to the loop's port from another port: valid CRC,
+         ``echo_seq = 0``, pose +10 mm, tagged with a key of the attacker's;
+    1 s  2,000 COMMAND datagrams to the rig from another port (9.875/0.125 V): the
+         issue's hijack, half with the attacker's key and half with the session's own
+         key (read from the session file: still not the peer);
+    then ``set``, ``reset``, ``stop`` and ``safe`` to the command port without the token.
     """
     tmp = tmp_path_factory.mktemp("attacked")
     started = []
     try:
         rig, port = start_rig(tmp)
         started.append(rig)
-        loop = subprocess.Popen(loop_cmd(tmp, port, "--duration", "4.0", "--command-port", "0",
+        loop = subprocess.Popen(loop_cmd(tmp, port, "--duration", "5.0", "--command-port", "0",
                                          "--set", "auto_recover=0.1"),
                                 stderr=open(tmp / "loop.stderr", "w"), stdout=subprocess.DEVNULL)
         started.append(loop)
@@ -123,6 +123,7 @@ def attacked(tmp_path_factory):
                                {"cmd": "safe", "token": "0" * 32})]
         out.update(replies=replies, noports=None if noports0 is None else noports1 - noports0, t_attack=t_start)
         assert loop.wait(timeout=60) == 0, _stderr(tmp, "loop")[-3000:]
+        time.sleep(4 * session.SESSION_POLL)              # the rig sees the session file go
         assert stop(rig) == 0, _stderr(tmp, "rig")[-3000:]
         out.update(L=ticklog.read(tmp / "loop"), R=ticklog.read(tmp / "rig"), Lrep=ticklog.read_report(tmp / "loop"),
                    Rrep=ticklog.read_report(tmp / "rig"), Lev=ticklog.read_events(tmp / "loop"),
