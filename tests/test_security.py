@@ -151,6 +151,8 @@ def test_spoofed_sensor_datagrams_from_another_port_never_reach_the_loop(attacke
     if attacked["noports"] is not None:
         assert attacked["noports"] >= sent
     assert set(rep["rx_dropped"]) == {"peer", "auth", "replay"} and sum(rep["rx_dropped"].values()) == 0
+    print(f"spoofed sensor datagrams: {sent} sent, {refused} refused by ICMP; kernel NoPorts +{attacked['noports']}; "
+          f"loop faults {rep['faults']}, dropped {rep['rx_dropped']}")
 
 
 def test_commands_to_the_rig_from_another_port_are_never_applied(attacked):
@@ -164,6 +166,8 @@ def test_commands_to_the_rig_from_another_port_are_never_applied(attacked):
     assert sum(rrep["rx_dropped"].values()) == rrep["rx_dropped"]["auth"]  # only the loop's first, before the file
     if attacked["noports"] is not None:
         assert attacked["noports"] >= attacked["sensor"][0] + sent
+    print(f"hijack commands: {sent} sent, {refused} refused by ICMP; rig sessions {rrep['sessions']}, "
+          f"dropped {rrep['rx_dropped']}, rx_errors {sum(rrep['rx_errors'].values())}")
 
 
 def test_command_port_requests_without_the_token_are_refused_and_counted(attacked):
