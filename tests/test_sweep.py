@@ -272,7 +272,7 @@ BAD = [
      "grid.K.set: unknown key 'K_cll' in [schedule] (type = 'periods'); "
      "known: B_cl1, B_cl2, K_cl, K_clxy, period, type"),
     ("[sweep]\nname='x'\nscenario='disturbance'\n[grid.K]\nset=['schedule.K_cl']\nvaluez=[1.0]\n",
-     "unknown key 'valuez' in [grid.K]; known: linspace, set, values"),
+     "unknown key 'valuez' in [grid.K]; known: labels, linspace, set, values"),
     ("[sweep]\nname='x'\nscenario='disturbance'\n[grid.C]\nset=['ctl_params.C33']\nvalues=[1.0]\n",
      "grid.C.set: unknown key 'C33' in [ctl_params]; known: M,"),
     ("[sweep]\nname='x'\nscenario='disturbance'\n[grid.B]\nset=['schedule.B_cl1', 'schedule.B_cl2']\n"

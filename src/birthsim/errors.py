@@ -1,5 +1,29 @@
 """Errors the runtime raises for bad input; each message names the value and the bound."""
+from pathlib import Path
+
 from birthsim_models.params import ParameterError  # noqa: F401  (re-exported)
+
+
+class OutputError(OSError):
+    """An output folder that cannot be made (a regular file on its way, no permission)."""
+
+
+def output_dir(path, flag: str = "--out") -> Path:
+    """Make the output folder ``path`` (and its parents); OutputError naming the flag, the path and why."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{flag} {path}: cannot create the folder: {why_not_a_folder(path, exc)}") from None
+    return path
+
+
+def why_not_a_folder(path: Path, exc: OSError) -> str:
+    """Why ``path`` could not be made a folder: the regular file on its way, or the system's reason."""
+    for p in (Path(path), *Path(path).parents):
+        if p.exists() and not p.is_dir():
+            return f"{p} is a file, not a folder"
+    return exc.strerror or str(exc)
 
 
 class InfeasibleGainsError(ValueError):
