@@ -290,3 +290,15 @@ ALL: tuple[Layout, ...] = (STATE, VOLTAGES, FORCE, FLOWS, MEAS, REF, SCHED, XI, 
 
 # Divergence guard of the simulators: |y_i| beyond this many strokes stops a run.
 STROKE_FACTOR = 2.0
+
+# What the plant model covers (issue: a run that leaves it stops with status "out of the model",
+# naming the time, the state and the bound).  [own], each with its reason:
+# - chamber pressures inside the valve map's pressure grid (the plant's map is read there;
+#   beyond, it would reuse its edge rows), to MODEL_P_TOL relative: round-off at the edges;
+MODEL_P_TOL = 1e-3
+# - air temperatures where the chamber model's constant heat capacities hold: air's c_p
+#   varies by under 1.5 % from 200 K to 450 K (standard air tables), gamma = 1.4 of paper T3;
+MODEL_T_RANGE = (200.0, 450.0)    # K
+# - piston speeds within four times what the valves can feed: 100 l/min (ANR, NOTES 2) at
+#   7 bar abs into the 4.91e-4 m^2 piston (paper T3) is 0.49 m/s.
+MODEL_V_MAX = 2.0                 # m/s

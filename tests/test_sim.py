@@ -208,3 +208,26 @@ def test_run_cli_refuses_bad_input(tmp_path, capsys):
     assert run.main(["--generated", "--scenario", "tracking", "--set", "params.M=-1", "--quiet",
                      "--out", str(tmp_path)]) == 2
     assert capsys.readouterr().err == "error: --set: params.M = -1 kg is outside [0.05, 50] kg\n"
+
+
+def test_a_run_that_leaves_the_model_stops_naming_the_bound(lib):
+    # 450 N on both axes drives a chamber beyond the 7 bar of the valve map (the plant's map ends there)
+    sc = scenario.load("disturbance", ["duration=2", "force.F_x=-450", "force.F_y=-450"])
+    with pytest.raises(errors.DivergenceError) as exc:
+        sim.simulate(lib, sc, "backstepping", progress=False)
+    msg = str(exc.value)
+    assert "out of the model at t = " in msg and "outside the valve map's pressures [99900, 700700] Pa" in msg
+    res = exc.value.log
+    assert res.status == "out of the model" and res.n > 0                   # what was logged is kept
+
+
+def test_model_bounds_name_the_element_value_and_bound(lib):
+    from birthsim_models import layout as L
+    x = sim.initial_state(lib, scenario.load("disturbance"), scenario.load("disturbance").p_plant())
+    assert sim.model_violation(x, lib.manifest) is None
+    for name, value, needle in (("T_n2", 460.0, "T_n2 = 460 K is outside [200, 450] K"),
+                                ("v1", -2.5, "|v1| = 2.5 m/s is above 2 m/s"),
+                                ("P_p2", 0.5e5, "P_p2 = 50000 Pa is outside")):
+        y = x.copy()
+        y[L.STATE[name]] = value
+        assert needle in sim.model_violation(y, lib.manifest)

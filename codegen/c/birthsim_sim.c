@@ -13,6 +13,10 @@
  * tracker samples, and the plant receives the valves' spool response; without one (NULL)
  * it sees the exact state (the paper's simulations).
  *
+ * A run whose state leaves what the plant model covers (a chamber pressure outside the
+ * valve map's grid, a temperature or a piston speed beyond the bounds of models/layout.py
+ * MODEL_*) stops with status BIRTHSIM_OUT_OF_MODEL.
+ *
  * The run stops early, with status BIRTHSIM_DIVERGED, as soon as the plant state is not
  * finite or leaves its physical range (pressure or temperature non-positive, or a
  * piston beyond BIRTHSIM_STROKE_FACTOR times its stroke); *n_done then counts the
@@ -34,6 +38,22 @@ static const bsm_fn CONTROLLERS[BIRTHSIM_N_CONTROLLERS] = BIRTHSIM_CONTROLLER_FU
 static const int MEAS_FROM_STATE[BIRTHSIM_MEAS_N] = BIRTHSIM_MEAS_FROM_STATE;
 
 const char *birthsim_hash(void) { return BIRTHSIM_HASH; }
+
+/* inside what the plant model covers: pressures in the valve map's grid, temperatures, speeds */
+static int model_ok(const double *x) {
+    int i;
+    for (i = 0; i < BIRTHSIM_STATE_G_P_N; ++i) {
+        const double P = x[BIRTHSIM_STATE_G_P + i];
+        if (P < BIRTHSIM_MODEL_P_MIN || P > BIRTHSIM_MODEL_P_MAX) return 0;
+    }
+    for (i = 0; i < BIRTHSIM_STATE_G_T_N; ++i) {
+        const double T = x[BIRTHSIM_STATE_G_T + i];
+        if (T < BIRTHSIM_MODEL_T_MIN || T > BIRTHSIM_MODEL_T_MAX) return 0;
+    }
+    for (i = 0; i < BIRTHSIM_STATE_G_QDOT_N; ++i)
+        if (fabs(x[BIRTHSIM_STATE_G_QDOT + i]) > BIRTHSIM_MODEL_V_MAX) return 0;
+    return 1;
+}
 int birthsim_log_width(void) { return BIRTHSIM_LOG_N; }
 
 static int plant_ok(const double *x, const double *p_plant) {
@@ -93,7 +113,8 @@ int birthsim_plant_advance(long n_sub, double h, const double *p_plant,
     if (n_sub < 1 || !(h > 0.0)) return BIRTHSIM_BAD_ARGS;
     status = advance(n_sub, h, p_plant, x, U, fext, arg, res, iw, w);
     if (status) return status;
-    return plant_ok(x, p_plant) ? BIRTHSIM_OK : BIRTHSIM_DIVERGED;
+    if (!plant_ok(x, p_plant)) return BIRTHSIM_DIVERGED;
+    return model_ok(x) ? BIRTHSIM_OK : BIRTHSIM_OUT_OF_MODEL;
 }
 
 int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
@@ -155,6 +176,7 @@ int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
         if (advance(n_sub, h, p_plant, x, row + BIRTHSIM_LOG_G_U, f_k, arg, res, iw, w)) return BIRTHSIM_EVAL_FAILED;
         *n_done = k + 1;
         if (!plant_ok(x, p_plant)) return BIRTHSIM_DIVERGED;
+        if (!model_ok(x)) return BIRTHSIM_OUT_OF_MODEL;
     }
     return BIRTHSIM_OK;
 }

@@ -12,6 +12,7 @@ struct birthsim_estimator_s;
 #define BIRTHSIM_EVAL_FAILED 2
 #define BIRTHSIM_BAD_ARGS 3
 #define BIRTHSIM_NO_ESTIMATE 4   /* with sensing: the estimator has no finite meas (tracker pose without IKM) */
+#define BIRTHSIM_OUT_OF_MODEL 5  /* the state left what the plant model covers (birthsim_sim.c model_ok) */
 
 /* Content hash of the sources this library was generated from (hex). */
 const char *birthsim_hash(void);

@@ -365,7 +365,7 @@ class Driver:
     """
 
     STATUS = {0: "ok", 1: "diverged", 2: "evaluation failed", 3: "bad arguments",
-              4: "no estimate (a tracker pose without inverse kinematics)"}
+              4: "no estimate (a tracker pose without inverse kinematics)", 5: "out of the model"}
 
     def __init__(self, cdll: ctypes.CDLL, manifest: dict):
         self.cdll = cdll

@@ -215,6 +215,29 @@ def _run_compiled(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf,
     return k, "ok"
 
 
+def model_violation(x, manifest) -> str | None:
+    """Which bound of what the plant model covers ``x`` violates (layout MODEL_*, the valve map's pressures), or None.
+
+    The C driver's test (birthsim_sim.c model_ok), here to name the element, its value and the bound.
+    """
+    lo, hi = manifest["valve_map"]["pressure_range"]
+    lo, hi = lo * (1 - L.MODEL_P_TOL), hi * (1 + L.MODEL_P_TOL)
+    for nm in L.STATE.group_names("P"):
+        v = float(L.STATE.take(x, nm))
+        if not lo <= v <= hi:
+            return f"{nm} = {v:.6g} Pa is outside the valve map's pressures [{lo:.6g}, {hi:.6g}] Pa"
+    t_lo, t_hi = L.MODEL_T_RANGE
+    for nm in L.STATE.group_names("T"):
+        v = float(L.STATE.take(x, nm))
+        if not t_lo <= v <= t_hi:
+            return f"{nm} = {v:.6g} K is outside [{t_lo:g}, {t_hi:g}] K (constant heat capacities)"
+    for nm in L.STATE.group_names("qdot"):
+        v = float(L.STATE.take(x, nm))
+        if abs(v) > L.MODEL_V_MAX:
+            return f"|{nm}| = {abs(v):.6g} m/s is above {L.MODEL_V_MAX:g} m/s (four times what the valves can feed)"
+    return None
+
+
 def _plant_ok(x, p_plant) -> bool:
     """The C driver's divergence test (birthsim_sim.c plant_ok), for the CasADi path."""
     q, PT = L.STATE.take(x, "q"), np.r_[L.STATE.take(x, "P"), L.STATE.take(x, "T")]
@@ -249,6 +272,8 @@ def _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, p
             progress.update(k)
         if not _plant_ok(x, p_plant):
             return k + 1, "diverged", x
+        if model_violation(x, lib.manifest):
+            return k + 1, "out of the model", x
     return n, "ok", x
 
 
@@ -283,6 +308,7 @@ def simulate(lib: Library, sc: Scenario, controller: str = "backstepping", *, pr
     if status != "ok":
         t_stop = n_done * sc.dt_control
         state = ", ".join(f"{nm}={v:.6g}" for nm, v in zip(lib.manifest["state"], x, strict=True))
-        raise DivergenceError(f"{sc.name} / {controller}: simulation {status} at t = {t_stop:.4f} s; "
-                              f"state: {state}", t=t_stop, state=x.copy(), log=res)
+        why = model_violation(x, lib.manifest) if status == "out of the model" else None
+        raise DivergenceError(f"{sc.name} / {controller}: simulation {status} at t = {t_stop:.4f} s"
+                              + (f" ({why})" if why else "") + f"; state: {state}", t=t_stop, state=x.copy(), log=res)
     return res
