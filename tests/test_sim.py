@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from birthsim import errors, metrics, run, scenario, sim
+from birthsim import errors, logio, metrics, run, scenario, sim
 
 # A 1.5 s disturbance-like scenario: one y-only, one both and one x-only plateau.
 SHORT = ["duration=1.5", "settle=0.1", "force.y_on=0.2", "force.x_on=0.6", "force.y_off=1.0",
@@ -231,3 +231,35 @@ def test_model_bounds_name_the_element_value_and_bound(lib):
         y = x.copy()
         y[L.STATE[name]] = value
         assert needle in sim.model_violation(y, lib.manifest)
+
+
+def test_a_run_records_its_settings_and_reruns_bit_for_bit(tmp_path, capsys):
+    out = tmp_path / "r"
+    argv = ["--generated", "--scenario", "disturbance", "--controller", "impedance", "--set", "duration=12",
+            "--set", "params.M=2.5", "--quiet", "--no-figures", "--out", str(out)]
+    assert run.main(argv) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    rec = summary["provenance"]["disturbance"]
+    assert rec["tables"]["params"] == {"M": 2.5} and rec["tables"]["scenario"]["duration"] == 12
+    assert {"name": "M", "unit": "kg", "value": 2.5} in rec["p_plant"]
+    assert {"name": "M", "unit": "kg", "value": 2.0} in rec["p_ctl"]                # the controller's model
+    assert len(rec["valve_maps"]["plant"]["sha256"]) == 64 and rec["versions"]["numpy"]
+    assert rec["argv"] == argv and rec["paper_settings"] is False and rec["seed"] == 1
+    assert summary["units"]["stiffness"]["K_meas_x"] == "N/m"
+    assert "[paper" not in (out / "tables.txt").read_text()                 # not the paper's settings
+    _, meta = logio.load(out / "disturbance_impedance.npz")
+    assert meta["record"]["tables"]["params"] == {"M": 2.5} and meta["units"]["P_p1"] == "Pa"
+    assert run.main(["--generated", "--rerun", str(out / "summary.json")]) == 0
+    assert "reproduced bit for bit" in capsys.readouterr().out
+    e = summary["scenarios"]["disturbance"]["impedance"]["stiffness"][0]
+    e["K_meas_y"] = e["K_meas_y"] + 1e-9                                   # one number off
+    (out / "summary.json").write_text(json.dumps(summary))
+    assert run.main(["--generated", "--rerun", str(out / "summary.json")]) == 1
+
+
+def test_only_the_papers_settings_are_the_papers():
+    from birthsim import record
+    assert record.is_paper(scenario.load("disturbance"))
+    assert not record.is_paper(scenario.load("disturbance", ["params.M=2.5"]))
+    assert not record.is_paper(scenario.load("disturbance", ['sensors.mode="rig"']))
+    assert not record.is_paper(scenario.load("hand"))                      # section 8.2, but rig sensing

@@ -37,18 +37,34 @@ def columns_of(lib, res) -> dict:
     return out
 
 
-def save(path: Path, lib, res, mat: bool = False) -> Path:
+def save(path: Path, lib, res, mat: bool = False, record: dict | None = None) -> Path:
+    """Write ``res`` as ``path`` (.npz; .mat too with ``mat``); ``record``: the run's
+    :func:`birthsim.record.run_record`, kept in the meta (what the run was)."""
     cols = columns_of(lib, res)
     meta = {"scenario": res.scenario.name, "source": res.scenario.source, "controller": res.controller,
             "status": res.status, "content_hash": lib.manifest["content_hash"],
             "dt_control": res.scenario.dt_control, "dt_plant": res.scenario.dt_plant,
-            "backend": "compiled" if lib.generated else "casadi"}
+            "backend": "compiled" if lib.generated else "casadi",
+            "units": {c: _unit(c) for c in cols}, "record": record}
     path = Path(path)
     np.savez_compressed(path, columns=np.array(list(cols)), meta=np.array(json.dumps(meta)), **cols)
     if mat:
         from scipy.io import savemat
         savemat(path.with_suffix(".mat"), {**cols, "meta": json.dumps(meta)}, do_compression=True)
     return path
+
+
+_DERIVED_UNITS = {"t": "s", "x_c": "m", "y_c": "m", "x_cd": "m", "y_cd": "m"}
+
+
+def _unit(name: str) -> str:
+    """A log column's unit, from the layouts (the one table of units)."""
+    if name in _DERIVED_UNITS:
+        return _DERIVED_UNITS[name]
+    for lay in (L.LOG, L.REF, L.SCHED, L.FORCE):
+        if name in lay.names:
+            return lay.unit(name)
+    return "-"
 
 
 def load(path: Path) -> tuple[dict, dict]:

@@ -28,9 +28,13 @@ _ROWS = ((("y", "y"), "F_y only (up)"), (("x", "x"), "F_x only (left)"),
          (("xy", "y"), "both, y axis"), (("xy", "x"), "both, x axis"))
 
 
-def table4(summary: dict) -> str:
-    """Table 4 layout: ours next to the paper's, one block per controller and damping set."""
+def table4(summary: dict, with_paper: bool = True) -> str:
+    """Table 4 layout: ours next to the paper's, one block per controller and damping set.
+
+    ``with_paper``: print the paper's values in brackets (only where the settings are the
+    paper's: :func:`birthsim.record.is_paper`)."""
     lines = []
+    table4_paper = PAPER_TABLE4 if with_paper else {}
     for ctl in controller_table.NAMES:
         st = (summary.get(ctl) or {}).get("stiffness")
         if not st:
@@ -39,13 +43,13 @@ def table4(summary: dict) -> str:
         for B in dampings:
             rows = [e for e in st if (e["B_cl1"], e["B_cl2"]) == B]
             lines.append(f"\nTable 4 ({ctl}, B_cl1 = {B[0]:g}, B_cl2 = {B[1]:g} N s/m)"
-                         + ("   [paper's Table 4 in brackets]" if B == dampings[0] and ctl in PAPER_TABLE4 else ""))
+                         + ("   [paper's Table 4 in brackets]" if B == dampings[0] and ctl in table4_paper else ""))
             lines.append(f"{'disturbance':18s} {'axis':4s} {'K_set':>7s} {'disp mm':>16s} {'K_meas N/m':>18s} "
                          f"{'err %':>16s}")
             for key, label in _ROWS:
                 direction, axis = key
                 sel = sorted((e for e in rows if e["direction"] == direction), key=lambda e: e[f"K_set_{axis}"])
-                paper = PAPER_TABLE4[ctl][key] if B == dampings[0] and ctl in PAPER_TABLE4 else None
+                paper = table4_paper[ctl][key] if B == dampings[0] and ctl in table4_paper else None
                 for j, e in enumerate(sel):
                     K, err, d = e[f"K_meas_{axis}"], e[f"err_{axis}_pct"], e[f"d{axis}_mm"]
                     pv = (lambda k, j=j, paper=paper: f" [{paper[k][j]:>7g}]") if paper and j < 3 else (lambda k: "")
@@ -56,8 +60,10 @@ def table4(summary: dict) -> str:
            for e in ((summary.get(c) or {}).get("stiffness") or [])):
         lines.append("(*) not settled: the window starts less than 3 B_cl/K_cl after the force is applied, "
                      "so the error measures the settling as much as the stiffness")
-    if lines:
+    if lines and table4_paper:
         lines.append("Brackets: the paper's Table 4, taken to be the periods with B_cl1 = 250, B_cl2 = 500 N s/m.")
+    elif lines:
+        lines.append("(the paper's values are not shown: these settings are not the paper's)")
     return "\n".join(lines)
 
 

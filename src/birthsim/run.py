@@ -28,9 +28,11 @@ import logging
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from birthsim_models import controller_table
 
-from . import logio, metrics, paper_report, scenario as scenario_mod, sensing, sim
+from . import logio, metrics, paper_report, record, scenario as scenario_mod, sensing, sim
 from .errors import (DivergenceError, InfeasibleGainsError, OutputError, ParameterError, ScenarioError, WorkspaceError,
                      output_dir)
 from .loader import StaleLibraryError, load
@@ -59,7 +61,22 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--mat", action="store_true", help="also write the logs as MATLAB .mat files")
     ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     ap.add_argument("--quiet", action="store_true", help="no progress bar, no tables on stdout")
+    ap.add_argument("--rerun", type=Path, metavar="SUMMARY",
+                    help="rerun what a summary.json recorded (its scenarios after their overrides, its controllers) "
+                         "and compare: exit 0 if every metric and log is identical, 1 if not")
     return ap
+
+
+# The units of summary.json's keys (per controller entry; "stiffness" entries are metrics.stiffness's).
+SUMMARY_UNITS = {
+    "tracking": {"rms_x_mm": "mm", "rms_y_mm": "mm", "max_x_mm": "mm", "max_y_mm": "mm", "rms_kpneu1": "N/m",
+                 "rms_kpneu2": "N/m"},
+    "stiffness": {"t_start": "s", "t_end": "s", "tau_s": "s", "K_set_x": "N/m", "K_set_y": "N/m",
+                  "B_cl1": "N*s/m", "B_cl2": "N*s/m", "F_x": "N", "F_y": "N", "dx_mm": "mm", "dy_mm": "mm",
+                  "K_meas_x": "N/m", "K_meas_y": "N/m", "err_x_pct": "%", "err_y_pct": "%",
+                  "K_rest_x": "N/m", "K_rest_y": "N/m", "err_rest_x_pct": "%", "err_rest_y_pct": "%"},
+    "sim_time_s": "s", "wall_time_s": "s",
+}
 
 
 def default_out(names, args) -> Path:
@@ -97,8 +114,51 @@ def summarize(lib, results_by_scenario: dict) -> dict:
     return summary
 
 
+def rerun(path: Path, generated: bool = True) -> int:
+    """Rerun the scenarios and controllers a ``summary.json`` recorded; compare metrics and logs bit for bit."""
+    try:
+        summary = json.loads(Path(path).read_text())
+        records = summary["provenance"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        print(f"error: {path}: not a summary.json with a provenance record ({type(exc).__name__}: {exc})",
+              file=sys.stderr)
+        return 2
+    lib = load(generated=generated)
+    diffs, n = [], 0
+    for name, rec in records.items():
+        try:
+            sc = record.scenario_of(rec)
+        except ScenarioError as exc:
+            print(f"error: {path}: scenario {name!r}: {exc}", file=sys.stderr)
+            return 2
+        if rec["library"]["content_hash"] != lib.manifest["content_hash"]:
+            print(f"note: recorded with library {rec['library']['content_hash'][:16]}, now "
+                  f"{lib.manifest['content_hash'][:16]}: numbers may differ")
+        for ctl, entry in summary["scenarios"][name].items():
+            r = sim.simulate(lib, sc, ctl, progress=False)
+            n += 1
+            new = {"tracking": metrics.tracking(lib, r), "stiffness": metrics.stiffness(r)}
+            for k in new:
+                if json.loads(json.dumps(new[k])) != entry[k]:
+                    diffs.append(f"{name} / {ctl}: {k} differs")
+            log = Path(path).parent / f"{name}_{ctl}.npz"
+            if log.exists():
+                old, _ = logio.load(log)
+                cur = logio.columns_of(lib, r)
+                bad = [c for c in old if c in cur and not np.array_equal(old[c], cur[c])]
+                if bad:
+                    diffs.append(f"{name} / {ctl}: log columns differ: {', '.join(bad[:5])}")
+    if diffs:
+        print("rerun DIFFERS:\n  " + "\n  ".join(diffs))
+        return 1
+    print(f"rerun of {path}: {n} run(s) reproduced bit for bit (metrics and logs)")
+    return 0
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if args.rerun:
+        return rerun(args.rerun, args.generated)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     names = args.scenario or list(DEFAULT_SCENARIOS)
     controllers = controller_table.select(args.controller)
@@ -117,6 +177,7 @@ def main(argv=None) -> int:
         return 2
     results: dict = {}
     status = 0
+    records = {sc.name: record.run_record(lib, sc, argv) for sc in scenarios}
     for sc in scenarios:
         results[sc.name] = {}
         for ctl in controllers:
@@ -126,16 +187,19 @@ def main(argv=None) -> int:
                 print(f"error: {exc}", file=sys.stderr)
                 r = exc.log
                 status = 3
-                logio.save(out / f"{sc.name}_{ctl}.npz", lib, r, mat=args.mat)
+                logio.save(out / f"{sc.name}_{ctl}.npz", lib, r, mat=args.mat, record=records[sc.name])
                 continue
             results[sc.name][ctl] = r
-            logio.save(out / f"{sc.name}_{ctl}.npz", lib, r, mat=args.mat)
+            logio.save(out / f"{sc.name}_{ctl}.npz", lib, r, mat=args.mat, record=records[sc.name])
     summary = summarize(lib, {k: v for k, v in results.items() if v})
+    summary["provenance"] = {sc.name: records[sc.name] for sc in scenarios if results.get(sc.name)}
+    summary["units"] = SUMMARY_UNITS
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     text = "".join(paper_report.tracking_table(summary["scenarios"][name], name, sc.settle) + "\n"
                    for name, sc in ((sc.name, sc) for sc in scenarios)
                    if name in summary["scenarios"] and not prepared[name].plateaus)
-    text += paper_report.table4(summary) + "\n"
+    dist = [sc for sc in scenarios if prepared[sc.name].plateaus]
+    text += paper_report.table4(summary, with_paper=bool(dist) and record.is_paper(dist[0])) + "\n"
     rig = sorted(sc.name for sc in scenarios if sc.sensors.mode != "ideal")
     if rig:      # the paper's simulations gave their controllers the exact state
         text = (f"Sensing: rig ({', '.join(rig)}): the controllers saw the rig's sensors through the "

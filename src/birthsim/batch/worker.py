@@ -21,7 +21,7 @@ import numpy as np
 
 from birthsim_models import params as _params
 
-from .. import metrics, scenario as scenario_mod, sim
+from .. import metrics, record, scenario as scenario_mod, sim
 from ..errors import DivergenceError, InfeasibleGainsError, ParameterError, ScenarioError, WorkspaceError
 from ..loader import EvaluationError
 from .spec import variant_key
@@ -142,7 +142,8 @@ def run_task(task: dict, generated: bool = True, keep_result: bool = False) -> d
     lib = st["lib"]
     t0 = time.perf_counter()
     row = {k: task[k] for k in ("id", "seed", "sample", "controller", "plant", "levels")}
-    row.update(status="ok", message="", library=lib.manifest["content_hash"][:16],
+    row.update(status="ok", message="", library=lib.manifest["content_hash"][:16], versions=record.versions(),
+               valve_maps=record.valve_maps(lib),
                backend="compiled" if lib.generated else "casadi", host=platform.node(), pid=os.getpid(),
                task=task)
     res = None

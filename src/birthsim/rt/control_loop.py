@@ -53,6 +53,7 @@ import numpy as np
 from birthsim_models import controller_table
 from birthsim_models import layout as L
 
+from .. import record
 from ..errors import InfeasibleGainsError, WorkspaceError
 from ..feasibility import check as check_gains
 from ..workspace import check_cartesian
@@ -812,7 +813,8 @@ class ControlLoop:
         if self.log_base:
             meta = {"kind": "loop", "config": asdict(self.cfg), "rig": self.rig.describe(), "duration": self.duration,
                     "protocol_version": protocol.PROTOCOL_VERSION, "library_hash": self.lib.manifest["content_hash"],
-                    "params": self.p.tolist(), "fault_kinds": list(KINDS), "fault_bits": BIT,
+                    "params": record.params_table(self.p), "valve_maps": record.valve_maps(self.lib),
+                    "versions": record.versions(), "fault_kinds": list(KINDS), "fault_bits": BIT,
                     "states": STATE_NAMES, **self.meta}
             self.writer = ticklog.Writer(self.log_base, COLUMNS, meta, self.cfg.flush_interval,
                                          self.cfg.fsync_interval, clock=time.monotonic)
