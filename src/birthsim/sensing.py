@@ -194,6 +194,15 @@ def _buffer(cdll, what: str) -> np.ndarray:
     return np.zeros(n, dtype=np.uint8)
 
 
+def _bind(lib, who: str, cfg, p_name: str, p, state: str):
+    """(driver, CDLL, checked cfg, checked p, a new C state buffer) for a handle on a C state of birthsim_sense.h."""
+    drv = lib.driver
+    if drv is None:
+        raise RuntimeError(f"{who} needs the compiled library (birthsim.load()), not the CasADi path")
+    return (drv, drv.cdll, drv.checked("sense", cfg, L.SENSE.size), drv.checked(p_name, p, drv.n_params),
+            _buffer(drv.cdll, state))
+
+
 def _ptr(a: np.ndarray):
     return a.ctypes.data_as(ctypes.c_void_p)
 
@@ -207,14 +216,8 @@ class RigSensors:
     """
 
     def __init__(self, lib, cfg: np.ndarray, seed: int, p_plant: np.ndarray, x: np.ndarray):
-        drv = lib.driver
-        if drv is None:
-            raise RuntimeError("rig sensing needs the compiled library (birthsim.load()), not the CasADi path")
-        self._c = drv.cdll
-        self.cfg = drv.checked("sense", cfg, L.SENSE.size)
-        self.p = drv.checked("p_plant", p_plant, drv.n_params)
+        drv, self._c, self.cfg, self.p, self.state = _bind(lib, "rig sensing", cfg, "p_plant", p_plant, "sensors")
         self.x = drv.checked("x", x, L.STATE.size, writeable=True)
-        self.state = _buffer(self._c, "sensors")
         self.U = np.zeros(L.VOLTAGES.size)
         self.U_applied = np.zeros(L.VOLTAGES.size)
         self.fext = np.zeros(L.FORCE.size)
@@ -268,13 +271,7 @@ class CEstimator:
     """The C state of the loop's estimator (``birthsim_estimator``): one call per tick."""
 
     def __init__(self, lib, cfg: np.ndarray, p_ctl: np.ndarray):
-        drv = lib.driver
-        if drv is None:
-            raise RuntimeError("the estimator needs the compiled library (birthsim.load()), not the CasADi path")
-        self._c = drv.cdll
-        self.cfg = drv.checked("sense", cfg, L.SENSE.size)
-        self.p = drv.checked("p_ctl", p_ctl, drv.n_params)
-        self.state = _buffer(self._c, "estimator")
+        _, self._c, self.cfg, self.p, self.state = _bind(lib, "the estimator", cfg, "p_ctl", p_ctl, "estimator")
         self.meas = np.full(L.MEAS.size, np.nan)
         self.q_sample = np.full(2, np.nan)
         self.P = np.full(4, np.nan)
