@@ -419,14 +419,16 @@ def test_a_tick_serves_at_most_the_budget_of_requests(loop):
 
 
 def test_the_time_budget_stops_a_tick_from_starting_more_requests(loop, monkeypatch):
-    """Counted work: with each request costing 0.15 ms (a fake clock), a 1 kHz tick starts two, then stops."""
+    """Counted work: with each request costing 0.06 ms (a fake clock) and room for four by count, a 1 kHz
+    tick starts two (0, 0.06 ms), then stops at the 0.1 ms budget."""
     from birthsim.rt import control_loop
     now = [0.0]
+    monkeypatch.setattr(control_loop, "CMD_PER_TICK", 4)
     monkeypatch.setattr(control_loop.time, "perf_counter", lambda: now[0])
-    monkeypatch.setattr(loop, "_command", lambda item, t, k: now.__setitem__(0, now[0] + 0.15e-3))
+    monkeypatch.setattr(loop, "_command", lambda item, t, k: now.__setitem__(0, now[0] + 0.06e-3))
     s = _send(loop.cmd.port, [{"cmd": "status"}] * 6)
     loop._commands(0.0, 0)
-    assert CMD_BUDGET_FRACTION * loop.T == pytest.approx(0.2e-3)
+    assert CMD_BUDGET_FRACTION * loop.T == pytest.approx(0.1e-3)
     assert loop._cmd_n == 2 and loop.commands["budget_ticks"] == 1
     s.close()
 

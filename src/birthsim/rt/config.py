@@ -81,11 +81,13 @@ VOLTS = (U_MIN, U_MAX)     # V, the MPYE set-point range (NOTES 2)
 # A tick reads at most CMD_PER_TICK requests and starts none once CMD_BUDGET_FRACTION of its
 # period went to commands; the rest wait in the socket's queue (what overflows it the kernel
 # drops).  The costliest request (set, ref: eq. (64) and the workspace at the 11 points of the
-# path) takes 0.1-0.3 ms here, so at 1 kHz a tick spends at most 0.2 ms + one request on
-# commands, whatever arrives (benchmarks/rt_flood.py: 0.35 ms p99, 0.51 ms max under a
-# 20,000-request flood): the control call and the write keep the rest of the period.
-CMD_PER_TICK = 4
-CMD_BUDGET_FRACTION = 0.2
+# path) takes 0.1-0.3 ms here (up to 1 ms on a loaded machine), and the Python tick's own work
+# p99 is about 0.5 ms: with 4 requests a tick and 0.2 ms, a 20,000-request flood made 20
+# ticks miss their deadline (against 2 and 1 in the quiet windows of the same run,
+# benchmarks/rt_flood.py).  One request a tick (1000 a second, far more than an operator
+# sends) and none started after 0.1 ms keep the commands' share to one request.
+CMD_PER_TICK = 1
+CMD_BUDGET_FRACTION = 0.1
 # One reference move at a time: a move blocks every later `ref` until it ends.  The longest
 # move of the defaults (the 0.2 m stroke l1 at ref_speed 0.05 m/s) takes 4 s; beyond a minute
 # (ref_min_time's bound too) a unit slip (ms typed for s) is likelier than intent.
