@@ -3,7 +3,6 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
-VALVE_MAP ?= data/valve/mpye5_m5_010b_synthetic.csv
 
 .PHONY: setup codegen codegen-check valve-map test lint run verify bench sweep clean help
 
@@ -15,7 +14,7 @@ help:
 	@echo "make verify    audit the paper's printed equations (runs/verify/report.md)"
 	@echo "make bench     benchmarks (results in bench/results.json and bench/results.txt)"
 	@echo "make sweep     300-run Monte Carlo of the disturbance scenario (runs/sweeps/monte_carlo/)"
-	@echo "make valve-map re-synthesize the servovalve map file"
+	@echo "make valve-map re-synthesize the default servovalve map file (maps are run-time data: docs/valve_maps.md)"
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -25,10 +24,10 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 codegen: $(STAMP)
-	$(PY) -m birthsim_codegen --valve-map $(VALVE_MAP)
+	$(PY) -m birthsim_codegen
 
 codegen-check: $(STAMP)
-	$(PY) -m birthsim_codegen --check --valve-map $(VALVE_MAP)
+	$(PY) -m birthsim_codegen --check
 
 valve-map: $(STAMP)
 	$(PY) -m birthsim_codegen.valve_map

@@ -11,7 +11,8 @@
  *     int64  magic 0x314e454248534242 ("BBSHBEN1"), n_periods, n_sub, n_params,
  *            controller (0 backstepping, 1 impedance), repeats, n_calls, call_repeats
  *     double h, p_plant[n_params], p_ctl[n_params], x0[BIRTHSIM_STATE_N],
- *            ref[n_periods * BIRTHSIM_REF_N], sched[n_periods * BIRTHSIM_SCHED_N], fext[n_periods * BIRTHSIM_FORCE_N]
+ *            ref[n_periods * BIRTHSIM_REF_N], sched[n_periods * BIRTHSIM_SCHED_N], fext[n_periods * BIRTHSIM_FORCE_N],
+ *            map_plant[BIRTHSIM_VMAP_N], map_ctl[BIRTHSIM_VMAP_N] (the packed valve maps, birthsim_vmap.h)
  *
  * Does, and reports as one JSON object on stdout:
  *  - `repeats` timed runs of birthsim_simulate over all n_periods in one call (after one
@@ -40,6 +41,7 @@
 #include "birthsim_sizes.h"
 #include "birthsim_controllers.h"
 #include "birthsim_sim.h"
+#include "birthsim_vmap.h"
 
 #define MAGIC 0x314e454248534242LL
 #define MAX_REPEATS 1000
@@ -88,7 +90,7 @@ int main(int argc, char **argv)
     int64_t hdr[8];
     long n, n_sub, n_par, repeats, n_calls, call_repeats, r;
     int ctl_id, status = 0;
-    double h, *p_plant, *p_ctl, x0[BIRTHSIM_STATE_N], *ref, *sched, *fext;
+    double h, *p_plant, *p_ctl, x0[BIRTHSIM_STATE_N], *ref, *sched, *fext, *map_plant, *map_ctl;
     double x[BIRTHSIM_STATE_N], xi[BIRTHSIM_XI_N], runs[MAX_REPEATS], cpu[MAX_REPEATS], ctl_ns[MAX_REPEATS], step_ns[MAX_REPEATS];
     double ctl_replay[MAX_REPEATS], plant_replay[MAX_REPEATS], *logbuf = NULL;
     long n_done = 0;
@@ -116,10 +118,13 @@ int main(int argc, char **argv)
     ref = malloc(sizeof(double) * (size_t)(n * BIRTHSIM_REF_N));
     sched = malloc(sizeof(double) * (size_t)(n * BIRTHSIM_SCHED_N));
     fext = malloc(sizeof(double) * (size_t)(n * BIRTHSIM_FORCE_N));
-    if (!p_plant || !p_ctl || !ref || !sched || !fext || fread(&h, sizeof h, 1, f) != 1
+    map_plant = malloc(sizeof(double) * BIRTHSIM_VMAP_N);
+    map_ctl = malloc(sizeof(double) * BIRTHSIM_VMAP_N);
+    if (!p_plant || !p_ctl || !ref || !sched || !fext || !map_plant || !map_ctl || fread(&h, sizeof h, 1, f) != 1
         || !read_doubles(f, p_plant, n_par) || !read_doubles(f, p_ctl, n_par) || !read_doubles(f, x0, BIRTHSIM_STATE_N)
         || !read_doubles(f, ref, n * BIRTHSIM_REF_N) || !read_doubles(f, sched, n * BIRTHSIM_SCHED_N)
-        || !read_doubles(f, fext, n * BIRTHSIM_FORCE_N)) {
+        || !read_doubles(f, fext, n * BIRTHSIM_FORCE_N) || !read_doubles(f, map_plant, BIRTHSIM_VMAP_N)
+        || !read_doubles(f, map_ctl, BIRTHSIM_VMAP_N)) {
         fprintf(stderr, "%s: truncated input\n", argv[1]);
         return 2;
     }
@@ -135,7 +140,8 @@ int main(int argc, char **argv)
         memset(xi, 0, sizeof xi);
         t0 = now();
         c0 = cpu_now();
-        status = birthsim_simulate(ctl_id, n, n_sub, h, p_plant, p_ctl, x, xi, ref, sched, fext, logbuf, &n_done);
+        status = birthsim_simulate(ctl_id, n, n_sub, h, p_plant, p_ctl, map_plant, map_ctl, x, xi, ref, sched, fext,
+                                   NULL, NULL, NULL, logbuf, &n_done);
         if (r >= 0) {
             runs[r] = now() - t0;
             cpu[r] = cpu_now() - c0;
@@ -167,7 +173,7 @@ int main(int argc, char **argv)
                 const double *row = logbuf + k * BIRTHSIM_LOG_N;
                 for (i = 0; i < BIRTHSIM_MEAS_N; ++i) meas[i] = row[BIRTHSIM_LOG_G_X + meas_from_state[i]];
                 arg[0] = meas; arg[1] = ref + k * BIRTHSIM_REF_N; arg[2] = sched + k * BIRTHSIM_SCHED_N;
-                arg[3] = row + BIRTHSIM_LOG_G_XI; arg[4] = p_ctl;
+                arg[3] = row + BIRTHSIM_LOG_G_XI; arg[4] = map_ctl; arg[5] = p_ctl;
                 res[0] = U; res[1] = xi_dot; res[2] = z; res[3] = u_AT; res[4] = q_req; res[5] = q_sat; res[6] = gains;
                 if (ctl(arg, res, iw, w, 0)) return 3;
                 sink += U[BIRTHSIM_VOLTAGES_U_P1];
@@ -181,7 +187,8 @@ int main(int argc, char **argv)
                 const double *row = logbuf + k * BIRTHSIM_LOG_N;
                 memcpy(xs, row + BIRTHSIM_LOG_G_X, sizeof xs);
                 for (s = 0; s < n_sub; ++s) {
-                    arg[0] = xs; arg[1] = row + BIRTHSIM_LOG_G_U; arg[2] = fext + k * BIRTHSIM_FORCE_N; arg[3] = &h; arg[4] = p_plant;
+                    arg[0] = xs; arg[1] = row + BIRTHSIM_LOG_G_U; arg[2] = fext + k * BIRTHSIM_FORCE_N; arg[3] = &h;
+                    arg[4] = map_plant; arg[5] = p_plant;
                     res[0] = x_next;
                     if (birthsim_plant_step(arg, res, iw, w, 0)) return 3;
                     memcpy(xs, x_next, sizeof xs);
@@ -195,7 +202,7 @@ int main(int argc, char **argv)
         for (r = 0; r < call_repeats; ++r) {
             double t0 = now();
             for (c = 0; c < n_calls; ++c) {
-                arg[0] = meas; arg[1] = ref_k; arg[2] = sched_k; arg[3] = xi0; arg[4] = p_ctl;
+                arg[0] = meas; arg[1] = ref_k; arg[2] = sched_k; arg[3] = xi0; arg[4] = map_ctl; arg[5] = p_ctl;
                 res[0] = U; res[1] = xi_dot; res[2] = z; res[3] = u_AT; res[4] = q_req; res[5] = q_sat; res[6] = gains;
                 if (ctl(arg, res, iw, w, 0)) return 3;
                 sink += U[BIRTHSIM_VOLTAGES_U_P1];
@@ -205,7 +212,7 @@ int main(int argc, char **argv)
         for (r = 0; r < call_repeats; ++r) {
             double t0 = now();
             for (c = 0; c < n_calls; ++c) {
-                arg[0] = xs; arg[1] = U; arg[2] = f_k; arg[3] = &h; arg[4] = p_plant;
+                arg[0] = xs; arg[1] = U; arg[2] = f_k; arg[3] = &h; arg[4] = map_plant; arg[5] = p_plant;
                 res[0] = x_next;
                 if (birthsim_plant_step(arg, res, iw, w, 0)) return 3;
                 sink += x_next[BIRTHSIM_STATE_Y1];
@@ -225,6 +232,6 @@ int main(int argc, char **argv)
         printf("\"n_calls\": %ld,\n\"sink\": %.17g,\n\"maxrss_kb\": %ld,\n\"vm_hwm_kb\": %ld\n}\n",
                n_calls, sink, (long)ru.ru_maxrss, vm_hwm_kb());
     }
-    free(logbuf); free(p_plant); free(p_ctl); free(ref); free(sched); free(fext);
+    free(logbuf); free(p_plant); free(p_ctl); free(ref); free(sched); free(fext); free(map_plant); free(map_ctl);
     return 0;
 }

@@ -1,8 +1,8 @@
 """``python -m birthsim_codegen`` (``make codegen``): generate C into generated/ and build it.
 
-Options: ``--valve-map FILE`` (default: the synthetic MPYE map in data/valve/),
-``--no-build`` (emit only), ``--check`` (render in memory and fail if it differs from
-generated/: the determinism check).
+Options: ``--no-build`` (emit only), ``--check`` (render in memory and fail if it differs
+from generated/: the determinism check).  No valve map: maps are run-time data, chosen
+per run (``python -m birthsim.run --plant-valve-map FILE --ctl-valve-map FILE``).
 """
 from __future__ import annotations
 
@@ -11,11 +11,11 @@ import sys
 import time
 from pathlib import Path
 
-from . import build, emit, provenance, valve_map
+from . import build, emit, provenance
 
 
-def _check(out: Path, map_path: Path) -> int:
-    files = emit.render(map_path)
+def _check(out: Path) -> int:
+    files = emit.render()
     differ = sorted(n for n, text in files.items()
                     if not (out / n).is_file() or (out / n).read_text() != text)
     if differ:
@@ -28,21 +28,14 @@ def _check(out: Path, map_path: Path) -> int:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m birthsim_codegen", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--valve-map", type=Path, default=valve_map.DEFAULT_MAP,
-                    help="valve characterization map file (format: see birthsim_codegen.valve_map)")
     ap.add_argument("--out", type=Path, default=provenance.GENERATED, help="output folder (default: generated/)")
     ap.add_argument("--no-build", action="store_true", help="emit C only, do not compile")
     ap.add_argument("--check", action="store_true", help="regenerate in memory and compare with --out")
     args = ap.parse_args(argv)
-    try:
-        valve_map.read(args.valve_map)
-    except valve_map.ValveMapError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
     if args.check:
-        return _check(args.out, args.valve_map)
+        return _check(args.out)
     t0 = time.perf_counter()
-    manifest = emit.generate(args.out, args.valve_map)
+    manifest = emit.generate(args.out)
     t1 = time.perf_counter()
     size = sum((args.out / s).stat().st_size for s in manifest["sources"])
     print(f"emitted {len(manifest['functions'])} functions into {args.out} "

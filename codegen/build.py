@@ -14,6 +14,16 @@ CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic"
           "-Wno-unused-parameter"]
 
 
+def compile_kernel(source: Path, include_dir: Path, out: Path, cc: str | None = None) -> Path:
+    """Compile one hand-written C file alone into a shared library ``out`` (the valve-map kernels
+    the generator declares to CasADi as external functions, :func:`birthsim_codegen.emit.render`)."""
+    cc = cc or os.environ.get("CC", "gcc")
+    cmd = [cc, *CFLAGS, "-shared", "-I", str(include_dir), "-I", str(Path(source).parent), "-o", str(out),
+           str(source), "-lm"]
+    subprocess.run(cmd, check=True)
+    return Path(out)
+
+
 def compile_library(gen_dir: Path, manifest: dict, out: Path | None = None, cc: str | None = None) -> Path:
     """Compile the sources of ``gen_dir`` into the shared library ``out``.
 

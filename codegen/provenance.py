@@ -6,8 +6,9 @@ the runtime loader (which checks them) import it without a cycle.
 
 Two hashes, both SHA-256 in hex:
 
-- the **content hash** of everything the C depends on: the model and generator sources,
-  the valve map file and the CasADi version (:func:`content_hash`); it names the compiled
+- the **content hash** of everything the C depends on: the model and generator sources
+  and the CasADi version (:func:`content_hash`; not the valve map, which is run-time data
+  since the map became an input of the generated functions); it names the compiled
   library and is stamped into the C, the header and the manifest;
 - the **file hashes** of the emitted files themselves (:func:`file_digests`), recorded in
   the manifest, so that an edited ``generated/birthsim_gen.c`` is refused like a stale
@@ -38,12 +39,11 @@ def sources_present() -> bool:
     return MODELS.is_dir() and any(MODELS.glob("*.py"))
 
 
-def content_hash(valve_map: Path, casadi_version: str) -> str:
-    """SHA-256 over the sources, the valve map file and the CasADi version (hex)."""
+def content_hash(casadi_version: str) -> str:
+    """SHA-256 over the sources and the CasADi version (hex)."""
     h = hashlib.sha256()
-    for f in source_files() + [Path(valve_map)]:
-        rel = f.name if f == Path(valve_map) else str(f.relative_to(REPO))
-        h.update(rel.encode() + b"\0" + f.read_bytes() + b"\0")
+    for f in source_files():
+        h.update(str(f.relative_to(REPO)).encode() + b"\0" + f.read_bytes() + b"\0")
     h.update(b"casadi " + casadi_version.encode())
     return h.hexdigest()
 

@@ -5,6 +5,14 @@ Each entry builds a CasADi ``Function`` whose last input is the parameter vector
 CasADi evaluation path of the runtime (``birthsim.load(generated=False)``), so the two
 can never disagree about what a function is.
 
+The functions that read the servovalve map (``valve_flow``, ``valve_voltage``,
+``plant_rhs``, ``plant_step`` and every controller) take the packed map as their input
+``valve_map`` (before ``p``; layout :mod:`birthsim_models.valve_data`): the map is data
+read at run time, not constants compiled in.  They are MX compositions of SX functions
+that never see the map and of the two lookups of a :class:`valve.Lookup` (the C kernels
+of ``codegen/c/birthsim_vmap.c`` for the generator, CasADi interpolants for the CasADi
+path), which receive the map by pointer.
+
 Vector conventions: q = (y1, y2); pos = (x_c, y_c); P = (P_p1, P_n1, P_p2, P_n2);
 x, U, meas, ref, sched, xi, X, u and the controller outputs: the layouts of
 :mod:`birthsim_models.layout` (sizes from there, element names in the manifest).
@@ -24,6 +32,7 @@ from birthsim_models import controller_table
 from birthsim_models import controllers as ctl
 from birthsim_models import dynamics, estimation, kinematics as kin, layout, plant, reference_jet, tuning
 from birthsim_models import valve as valve_model
+from birthsim_models import valve_data
 from birthsim_models._sym import ParamView, p_sym
 
 
@@ -36,12 +45,19 @@ class Spec:
 
 
 class Context:
-    """What the builders share: the symbolic parameter vector and the valve table."""
+    """What the builders share: the symbolic parameter vector and the valve-map lookup."""
 
-    def __init__(self, table: valve_model.ValveTable):
-        self.table = table
+    def __init__(self, lookup: valve_model.Lookup):
+        self.lookup = lookup
         self.p = p_sym()
         self.P = ParamView(self.p)
+
+    @staticmethod
+    def mx_inputs(**sizes):
+        """MX symbols by name (``valve_map`` and ``p`` get their lengths): the inputs of a composition."""
+        sizes.setdefault("valve_map", valve_data.N)
+        sizes.setdefault("p", p_sym().numel())
+        return {name: ca.MX.sym(name, n) for name, n in sizes.items()}
 
     def fn(self, name, inputs: dict, outputs: dict) -> ca.Function:
         ins = list(inputs.values()) + [self.p]
@@ -133,20 +149,24 @@ def _at_inv(c):
 
 
 def _valve_flow(c):
-    U, Pc = _sym("U", 4), _sym("P", 4)
-    return c.fn("valve_flow", {"U": U, "P": Pc}, {"q_m": plant.valve_flows(c.table, U, Pc, c.P)})
+    s = c.mx_inputs(U=4, P=4)
+    q = plant.valve_flows(c.lookup, s["U"], s["P"], s["valve_map"], ParamView(s["p"]))
+    return ca.Function("valve_flow", list(s.values()), [q], list(s), ["q_m"])
 
 
 def _valve_voltage(c):
-    qm, Pc = _sym("q_m", 4), _sym("P", 4)
-    out = [valve_model.map_voltage(c.table, qm[i], Pc[i]) for i in range(4)]
-    return c.fn("valve_voltage", {"q_m": qm, "P": Pc},
-                {"U": ca.vertcat(*[o[0] for o in out]), "q_sat": ca.vertcat(*[o[1] for o in out])})
+    s = c.mx_inputs(q_m=4, P=4)
+    U, q_sat = c.lookup.inverse(s["q_m"], s["P"], s["valve_map"])
+    return ca.Function("valve_voltage", list(s.values()), [U, q_sat], list(s), ["U", "q_sat"])
 
 
 def _plant_rhs(c):
-    x, U, F = _sym("x", layout.STATE.size), _sym("U", layout.VOLTAGES.size), _sym("F_cart", layout.FORCE.size)
-    return c.fn("plant_rhs", {"x": x, "U": U, "F_cart": F}, {"xdot": plant.rhs(c.table, x, U, F, c.P)})
+    """The plant's derivative with the flows of the map: plant_rhs_flows after valve_flow."""
+    rhs, flows = _plant_rhs_flows(c), _valve_flow(c)
+    s = c.mx_inputs(x=layout.STATE.size, U=layout.VOLTAGES.size, F_cart=layout.FORCE.size)
+    x, p = s["x"], s["p"]
+    xdot = rhs(x, flows(s["U"], x[layout.STATE["P"]], s["valve_map"], p), s["F_cart"], p)
+    return ca.Function("plant_rhs", list(s.values()), [xdot], list(s), ["xdot"])
 
 
 def _plant_rhs_flows(c, bristles=True):
@@ -184,10 +204,10 @@ def _plant_step(c):
     """
     flows = _valve_flow(c)
     step = _plant_step_flows(c)
-    x = ca.MX.sym("x", layout.STATE.size)
-    U, F, h, p = ca.MX.sym("U", 4), ca.MX.sym("F_cart", 2), ca.MX.sym("h"), ca.MX.sym("p", c.p.numel())
-    q = flows(U, x[layout.STATE["P"]], p)
-    return ca.Function("plant_step", [x, U, F, h, p], [step(x, q, F, h, p)], ["x", "U", "F_cart", "h", "p"], ["x_next"])
+    s = c.mx_inputs(x=layout.STATE.size, U=4, F_cart=2, h=1)
+    x, p = s["x"], s["p"]
+    q = flows(s["U"], x[layout.STATE["P"]], s["valve_map"], p)
+    return ca.Function("plant_step", list(s.values()), [step(x, q, s["F_cart"], s["h"], p)], list(s), ["x_next"])
 
 
 def _plant_step_flows(c):
@@ -273,21 +293,33 @@ def _joint_reference(c):
 
 
 def _controller(entry: controller_table.Controller):
-    """The registry entry of one controller of the table: measurements + references -> voltages."""
+    """The registry entry of one controller of the table: measurements + references -> voltages.
+
+    The law (SX, no map) gives everything up to the requested chamber flows ``q_req``; the
+    inverse valve map, read from the ``valve_map`` input, turns them into the voltages ``U``
+    and the flows ``q_sat`` the valves can deliver at the measured pressures.
+    """
     law = getattr(ctl, entry.law)
 
     def build(c):
         meas, ref = _sym("meas", layout.MEAS.size), _sym("ref", layout.REF.size)
         sched, xi = _sym("sched", layout.SCHED.size), _sym("xi", layout.XI.size)
-        d = law(c.table, meas, ref, sched, xi, c.P, c.p)
-        return c.fn(entry.name, {"meas": meas, "ref": ref, "sched": sched, "xi": xi},
-                    {name: d[name] for name in CONTROLLER_OUTPUTS})
+        d = law(meas, ref, sched, xi, c.P, c.p)
+        core = c.fn(entry.name + "_law", {"meas": meas, "ref": ref, "sched": sched, "xi": xi},
+                    {name: d[name] for name in LAW_OUTPUTS})
+        s = c.mx_inputs(meas=layout.MEAS.size, ref=layout.REF.size, sched=layout.SCHED.size, xi=layout.XI.size)
+        out = dict(zip(LAW_OUTPUTS, core(s["meas"], s["ref"], s["sched"], s["xi"], s["p"]), strict=True))
+        out["U"], out["q_sat"] = c.lookup.inverse(out["q_req"], s["meas"][layout.MEAS["P"]], s["valve_map"])
+        return ca.Function(entry.name, list(s.values()), [out[n] for n in CONTROLLER_OUTPUTS], list(s),
+                           list(CONTROLLER_OUTPUTS))
     return build
 
 
 # The outputs every controller law returns, in order, with their layouts (the C driver logs them).
 CONTROLLER_OUTPUTS = {"U": layout.VOLTAGES, "xi_dot": layout.XI, "z": layout.Z, "u_AT": layout.U_AT,
                       "q_req": layout.QREQ, "q_sat": layout.QSAT, "gains": layout.GAINS}
+# What a law gives (controllers.py); the inverse map adds U and q_sat.
+LAW_OUTPUTS = tuple(n for n in CONTROLLER_OUTPUTS if n not in ("U", "q_sat"))
 
 
 # The functions of the models; the controllers follow, one per entry of the controller table.
@@ -342,6 +374,6 @@ def specs() -> tuple[Spec, ...]:
                                for e in controller_table.CONTROLLERS)
 
 
-def build_all(table: valve_model.ValveTable) -> list[tuple[Spec, ca.Function]]:
-    c = Context(table)
+def build_all(lookup: valve_model.Lookup) -> list[tuple[Spec, ca.Function]]:
+    c = Context(lookup)
     return [(s, s.build(c)) for s in specs()]

@@ -10,9 +10,12 @@ Format (plain text, comma separated, ``#`` starts a comment line)::
                                                (kg/s), positive entering the chamber
 
 The first line must be ``# birthsim valve map v1``.  For every pressure row the flow must
-increase strictly with the voltage (the controllers invert it row by row).  A measured
-map of a user's own valves in this format replaces the synthetic one:
-``make codegen VALVE_MAP=path/to/map.csv``.
+increase strictly with the voltage (the controllers invert it row by row); the other
+checks (sizes, bounds) are :func:`birthsim_models.valve_data.check`'s.  A map is run-time
+data: a measured map of a user's own valves in this format is used per run, for the plant
+and the controller apart (``python -m birthsim.run --plant-valve-map FILE --ctl-valve-map
+FILE``, scenario table ``[valves]``), with no regeneration; ``docs/valve_maps.md`` says how
+to measure one.
 
 ``python -m birthsim_codegen.valve_map [--out FILE]`` (``make valve-map``) synthesizes the
 default map from the model of NOTES 2 (:func:`birthsim_models.valve.synthetic_flow`).
@@ -24,6 +27,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
+
+from birthsim_models.valve_data import ValveMapError, check
+
+__all__ = ["DEFAULT_MAP", "MAGIC", "ValveMapError", "read", "synthesis_grid", "synthesize", "write"]
 
 MAGIC = "# birthsim valve map v1"
 HEADER0 = "P_Pa\\U_V"
@@ -43,12 +50,11 @@ def synthesis_grid(V: dict):
     return U, np.round(np.linspace(V["P_atm"], V["P_s"], n_p), 6)
 
 
-class ValveMapError(ValueError):
-    """A malformed valve map file."""
-
-
 def read(path: str | Path):
-    """(U_grid, P_grid, Q) from a map file, Q[i, j] at P_grid[i], U_grid[j]; strict checks."""
+    """(U_grid, P_grid, Q) from a map file, Q[i, j] at P_grid[i], U_grid[j]; strict checks.
+
+    Every error is a :class:`ValveMapError` of one line naming the file (and the line or the
+    value and its bound)."""
     path = Path(path)
     try:
         lines = path.read_text().splitlines()
@@ -80,19 +86,7 @@ def read(path: str | Path):
             raise ValveMapError(f"{path}:{n}: non-finite value")
         P.append(vals[0])
         rows.append(vals[1:])
-    P, Q = np.array(P), np.array(rows)
-    if np.any(np.diff(U) <= 0):
-        raise ValveMapError(f"{path}:{n0}: voltage grid must be strictly increasing")
-    if np.any(np.diff(P) <= 0):
-        raise ValveMapError(f"{path}: pressure column must be strictly increasing")
-    if U[0] > 0.0 or U[-1] < 10.0:
-        raise ValveMapError(f"{path}:{n0}: voltage grid must span 0-10 V, got {U[0]:g}-{U[-1]:g} V")
-    bad = np.argwhere(np.diff(Q, axis=1) <= 0)
-    if bad.size:
-        i, j = bad[0]
-        raise ValveMapError(f"{path}: flow not strictly increasing in voltage at P = {P[i]:g} Pa "
-                            f"between {U[j]:g} and {U[j + 1]:g} V")
-    return U, P, Q
+    return check(U, np.array(P), np.array(rows), str(path))
 
 
 def write(path: str | Path, U, P, Q, comments: list[str]) -> None:

@@ -162,8 +162,8 @@ static void tracker(birthsim_sensors *s, const double *cfg, const double *p_plan
 }
 
 int birthsim_rig_advance(birthsim_sensors *s, const double *cfg, long n_sub, double h,
-                         const double *p_plant, double *x, const double *U_cmd, const double *fext,
-                         double *U_applied) {
+                         const double *p_plant, const double *map_plant, double *x, const double *U_cmd,
+                         const double *fext, double *U_applied) {
     double mean[4], before[BIRTHSIM_STATE_N];
     const double dt = h * (double)n_sub;
     int status;
@@ -171,7 +171,7 @@ int birthsim_rig_advance(birthsim_sensors *s, const double *cfg, long n_sub, dou
     valves(s, cfg, p_plant, U_cmd, dt, mean);
     if (U_applied) memcpy(U_applied, mean, sizeof mean);
     memcpy(before, x, sizeof before);
-    status = birthsim_plant_advance(n_sub, h, p_plant, x, mean, fext);
+    status = birthsim_plant_advance(n_sub, h, p_plant, map_plant, x, mean, fext);
     s->t += dt;
     if (status) {
         memcpy(x, before, sizeof before);
@@ -198,9 +198,9 @@ void birthsim_sensors_read(birthsim_sensors *s, const double *cfg, const double 
 }
 
 int birthsim_rig_tick(birthsim_sensors *s, const double *cfg, long n_sub, double h,
-                      const double *p_plant, double *x, const double *U_cmd, const double *fext,
-                      double *U_applied, double *volts, double *pose, double *age, long *seq) {
-    int status = birthsim_rig_advance(s, cfg, n_sub, h, p_plant, x, U_cmd, fext, U_applied);
+                      const double *p_plant, const double *map_plant, double *x, const double *U_cmd,
+                      const double *fext, double *U_applied, double *volts, double *pose, double *age, long *seq) {
+    int status = birthsim_rig_advance(s, cfg, n_sub, h, p_plant, map_plant, x, U_cmd, fext, U_applied);
     birthsim_sensors_read(s, cfg, p_plant, x, volts, pose, age, seq);
     return status;
 }

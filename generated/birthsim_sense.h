@@ -89,10 +89,11 @@ int birthsim_sensors_init(birthsim_sensors *s, const double *cfg, uint64_t seed,
  * fext held, the rig clock advances, the tracker samples and delivers.  On divergence
  * the state keeps its value from before the interval (the last physical one) and the
  * return is BIRTHSIM_DIVERGED.  U_applied (4, may be NULL) receives the voltages the plant saw.
+ * map_plant: the plant's packed valve map (birthsim_vmap.h).
  */
 int birthsim_rig_advance(birthsim_sensors *s, const double *cfg, long n_sub, double h,
-                         const double *p_plant, double *x, const double *U_cmd, const double *fext,
-                         double *U_applied);
+                         const double *p_plant, const double *map_plant, double *x, const double *U_cmd,
+                         const double *fext, double *U_applied);
 
 /*
  * Read the sensors at the rig clock: the four pressure outputs (V: offset, noise,
@@ -104,8 +105,8 @@ void birthsim_sensors_read(birthsim_sensors *s, const double *cfg, const double 
 
 /* One rig tick: birthsim_rig_advance, then birthsim_sensors_read (one foreign call). */
 int birthsim_rig_tick(birthsim_sensors *s, const double *cfg, long n_sub, double h,
-                      const double *p_plant, double *x, const double *U_cmd, const double *fext,
-                      double *U_applied, double *volts, double *pose, double *age, long *seq);
+                      const double *p_plant, const double *map_plant, double *x, const double *U_cmd,
+                      const double *fext, double *U_applied, double *volts, double *pose, double *age, long *seq);
 
 /* Absolute pressures (Pa) from the sensor outputs (V): the inverse of the sensor's line, after
  * subtracting the offsets e found at rest (birthsim_tare). */

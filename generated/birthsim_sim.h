@@ -31,9 +31,10 @@ int birthsim_map(birthsim_fn f, long n, int n_in, const long *in_stride, const d
 
 /*
  * Advance the plant alone by n_sub RK4 steps of h seconds with voltages U (4) and the
- * end-effector force fext (layout force) held; x (layout state) in/out.  For real-time rig models.
+ * end-effector force fext (layout force) held; x (layout state) in/out; map_plant the plant's
+ * packed valve map (birthsim_vmap.h).  For real-time rig models.
  */
-int birthsim_plant_advance(long n_sub, double h, const double *p_plant,
+int birthsim_plant_advance(long n_sub, double h, const double *p_plant, const double *map_plant,
                            double *x, const double *U, const double *fext);
 
 /*
@@ -45,10 +46,13 @@ int birthsim_plant_advance(long n_sub, double h, const double *p_plant,
  * period; log (n_periods x BIRTHSIM_LOG_N, layout log) receives one row per period.
  * sense_cfg (layout sense) with sensors and est (birthsim_sense.h, initialised by the
  * caller, carried across calls): the rig's sensing between plant and controller; all
- * three NULL: the controller sees the exact state.
+ * three NULL: the controller sees the exact state.  map_plant and map_ctl: the packed valve
+ * maps of the plant's valves and of the controller's inverse (birthsim_vmap.h; checked,
+ * BIRTHSIM_BAD_ARGS if unusable).
  */
 int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
                       const double *p_plant, const double *p_ctl,
+                      const double *map_plant, const double *map_ctl,
                       double *x, double *xi,
                       const double *ref, const double *sched, const double *fext,
                       const double *sense_cfg, struct birthsim_sensors_s *sensors,

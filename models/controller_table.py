@@ -2,8 +2,9 @@
 sweeps, tables, figures) iterates over this table.
 
 Adding a controller is one entry here plus its law in :mod:`birthsim_models.controllers`
-(a function ``law(table, meas, ref, sched, xi, P, p) -> dict`` with the outputs of the
-shared interface).  The C id of a controller is its position in :data:`CONTROLLERS`: the
+(a function ``law(meas, ref, sched, xi, P, p) -> dict`` with the outputs of the shared
+interface up to the requested chamber flows ``q_req``; the generator appends the inverse
+valve map, read from the run-time map input).  The C id of a controller is its position in :data:`CONTROLLERS`: the
 generator emits the C driver's dispatch table in that order.
 
 Pure Python (no CasADi): the runtime reads the names, ids and styles without the

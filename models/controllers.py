@@ -2,9 +2,12 @@
 
 All share one interface (inputs ``meas``, ``ref``, ``sched``, ``xi`` of :mod:`layout`,
 ``p``) and one output stage: the four virtual flows (q_mA2, q_mT2, q_mA1, q_mT1) go
-through the inverse A-T transform (14) to chamber mass flows, then through the inverse
-valve map (saturated to what each valve can deliver at its chamber pressure) to the
-voltages (U_p1, U_n1, U_p2, U_n2).
+through the inverse A-T transform (14) to the requested chamber mass flows ``q_req``;
+the inverse valve map (saturated to what each valve can deliver at its chamber
+pressure) turns them into the voltages (U_p1, U_n1, U_p2, U_n2).  The laws here stop at
+``q_req``: the map is run-time data, an input of the generated controller, and the
+registry (``codegen/registry.py``) appends the inverse map
+(:class:`valve.Lookup`) to every law the same way.
 
 - ``meas`` = (y1, y2, v1, v2, P_p1, P_n1, P_p2, P_n2): what a rig measures or estimates.
 - ``ref`` = the ``ref`` layout (:mod:`layout`): joint references with their derivatives.
@@ -25,30 +28,18 @@ from . import backstepping as bs
 from . import backstepping_full as bsf
 from . import control_model as cm
 from . import control_model_full as cmf
-from . import dynamics, layout, tuning, valve
+from . import dynamics, layout, tuning
 from ._sym import ParamView
 
 _M, _R, _S, _X, _U = layout.MEAS, layout.REF, layout.SCHED, layout.CM_STATE, layout.U_AT
 
 
-def output_stage(table: valve.ValveTable, meas, u_AT, P: ParamView):
-    """(q_mA2, q_mT2, q_mA1, q_mT1) -> requested chamber flows, voltages, delivered flows."""
+def output_stage(meas, u_AT, P: ParamView):
+    """(q_mA2, q_mT2, q_mA1, q_mT1) -> the requested chamber flows (layout q_req)."""
     y1, y2 = meas[_M["y1"]], meas[_M["y2"]]
     q_p1, q_n1 = cm.at_inverse(y1, u_AT[_U["q_mA1"]], u_AT[_U["q_mT1"]], P.l1)
     q_p2, q_n2 = cm.at_inverse(y2, u_AT[_U["q_mA2"]], u_AT[_U["q_mT2"]], P.l2)
-    q_req = ca.vertcat(q_p1, q_n1, q_p2, q_n2)          # chamber order P1, N1, P2, N2 (layout q_req)
-    return valve_stage(table, meas, q_req)
-
-
-def valve_stage(table: valve.ValveTable, meas, q_req):
-    """Requested chamber flows (layout q_req) -> (q_req, voltages, delivered flows): the inverse map."""
-    P_ch = meas[_M["P"]]                                 # the same chamber order (layout meas)
-    U, q_sat = [], []
-    for i in range(4):
-        ui, qi = valve.map_voltage(table, q_req[i], P_ch[i])
-        U.append(ui)
-        q_sat.append(qi)
-    return q_req, ca.vertcat(*U), ca.vertcat(*q_sat)
+    return ca.vertcat(q_p1, q_n1, q_p2, q_n2)            # chamber order P1, N1, P2, N2 (layout q_req)
 
 
 def scheduled_gains(ref, sched, P: ParamView):
@@ -76,19 +67,18 @@ def backstepping_laws(P: ParamView, p):
                        ["X", "ref", "C", "xi", "sgn", "p"], ["z", "u", "F2s", "dF2s", "F1s", "dF1s"])
 
 
-def backstepping(table: valve.ValveTable, meas, ref, sched, xi, P: ParamView, p):
+def backstepping(meas, ref, sched, xi, P: ParamView, p):
     """The backstepping controller of section 5 (Fig. 6)."""
     laws = backstepping_laws(P, p)
     C, K_cl, _ = scheduled_gains(ref, sched, P)
     X = cm.state_from_measurements(meas, P)
     z, u_AT, *_ = laws(X, ref, C, xi, cm.coulomb_direction(X, P), p)
-    q_req, U, q_sat = output_stage(table, meas, u_AT, P)
+    q_req = output_stage(meas, u_AT, P)
     xi_dot = ca.vertcat(z[layout.Z["z3"]], z[layout.Z["z7"]])
-    return dict(U=U, xi_dot=xi_dot, z=z, u_AT=u_AT, q_req=q_req, q_sat=q_sat,
-                gains=ca.vertcat(C, K_cl))
+    return dict(xi_dot=xi_dot, z=z, u_AT=u_AT, q_req=q_req, gains=ca.vertcat(C, K_cl))
 
 
-def impedance(table: valve.ValveTable, meas, ref, sched, xi, P: ParamView, p):
+def impedance(meas, ref, sched, xi, P: ParamView, p):
     """Linear joint-space impedance controller with gravity compensation (section 7, Fig. 7).
 
     The paper's Fig. 7 is not in the text; this is the design used here, stated fully:
@@ -158,13 +148,12 @@ def impedance(table: valve.ValveTable, meas, ref, sched, xi, P: ParamView, p):
     qT1 = (r["dK_pneud1"] - P.C8 * err["z8"] - a1) / b1
     flows = {"q_mA2": qA2, "q_mT2": qT2, "q_mA1": qA1, "q_mT1": qT1}
     u_AT = ca.vertcat(*(flows[n] for n in _U.names))
-    q_req, U, q_sat = output_stage(table, meas, u_AT, P)
+    q_req = output_stage(meas, u_AT, P)
     C, _, _ = scheduled_gains(ref, sched, P)
-    return dict(U=U, xi_dot=ca.vertcat(err["z3"], err["z7"]), z=e, u_AT=u_AT, q_req=q_req, q_sat=q_sat,
-                gains=ca.vertcat(C, K_cl))
+    return dict(xi_dot=ca.vertcat(err["z3"], err["z7"]), z=e, u_AT=u_AT, q_req=q_req, gains=ca.vertcat(C, K_cl))
 
 
-def backstepping_full(table: valve.ValveTable, meas, ref, sched, xi, P: ParamView, p):
+def backstepping_full(meas, ref, sched, xi, P: ParamView, p):
     """The full-model backstepping controller (:mod:`backstepping_full`): stiffness in Cartesian space.
 
     Not in the paper.  Same measurements and the same pneumatic inner loop as the paper's
@@ -187,9 +176,8 @@ def backstepping_full(table: valve.ValveTable, meas, ref, sched, xi, P: ParamVie
                        ["X", "ref", "sched", "xi", "sgn", "p"], ["z", "u"])
     X = cmf.state_from_measurements(meas, P)
     z, u_AT = laws(X, ref, sched, xi, cmf.coulomb_direction(X, P), p)
-    q_req, U, q_sat = valve_stage(table, meas, cmf.chamber_flows(meas, u_AT, P))
+    q_req = cmf.chamber_flows(meas, u_AT, P)
     q_d = ca.vertcat(ref[_R["y_d1"]], ref[_R["y_d2"]])
     K_cl = ca.vertcat(*tuning.joint_stiffness(q_d, sched[_S["K_cart"]], P, sched[_S["K_clxy"]]))
     xi_dot = ca.vertcat(z[layout.Z["z3"]], z[layout.Z["z7"]])
-    return dict(U=U, xi_dot=xi_dot, z=z, u_AT=u_AT, q_req=q_req, q_sat=q_sat,
-                gains=ca.vertcat(ca.SX.zeros(4), K_cl))
+    return dict(xi_dot=xi_dot, z=z, u_AT=u_AT, q_req=q_req, gains=ca.vertcat(ca.SX.zeros(4), K_cl))

@@ -49,14 +49,14 @@ def rhs_flows(x, qm, F_cart, P: ParamView, bristles: bool = True):
     return ca.vertcat(qdot, qddot, *dP, *dT, dzb)
 
 
-def valve_flows(table: valve.ValveTable, u, Pch, P: ParamView):
-    """The four chamber mass flows of the plant's valves (kg/s): the map times valve_gain."""
-    return P.valve_gain * ca.vertcat(*[valve.map_flow(table, u[i], Pch[i]) for i in range(4)])
+def valve_flows(lookup: valve.Lookup, u, Pch, valve_map, P: ParamView):
+    """The four chamber mass flows of the plant's valves (kg/s): the map times valve_gain.
 
-
-def rhs(table: valve.ValveTable, x, u, F_cart, P: ParamView):
-    """dx/dt with the chamber flows from the valve map."""
-    return rhs_flows(x, valve_flows(table, u, x[layout.STATE["P"]], P), F_cart, P)
+    ``valve_map`` is the packed map (:mod:`.valve_data`), an input of the generated
+    functions; ``lookup`` reads it (:class:`valve.Lookup`).  The registry composes
+    ``plant_rhs`` and ``plant_step`` from this and :func:`rhs_flows`.
+    """
+    return P.valve_gain * lookup.forward(u, Pch, valve_map)
 
 
 def rk4_step(f, x, h):

@@ -9,8 +9,10 @@ and chamber pressure, Fig. 5) whose data is not in the text.  Two layers here:
    Festo's opening curve (mirrored below 5 V) plus a leak conductance.  The map file is
    this model sampled on a grid (``make valve-map``); a measured map in the same file
    format replaces it.
-2. :func:`map_flow` and :func:`map_voltage` are what the plant and the controllers use:
-   bilinear interpolation in the map's table, and its row-wise inverse.
+2. :class:`Lookup` is what the plant and the controllers use: bilinear interpolation in
+   the map's table, and its row-wise inverse (the tables of
+   :class:`birthsim_models.valve_data.ValveTable`), with the map an input of the
+   generated functions (:mod:`.valve_data`: data read at run time, not constants).
 
 Sign convention: positive mass flow enters the chamber (as q_m in eq. 11).
 """
@@ -18,6 +20,12 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+
+from . import valve_data as D
+from .valve_data import ValveTable
+
+__all__ = ["Lookup", "ValveTable", "iso6358_flow", "opening_fraction", "signed_edge_flow", "synthesize_table",
+           "synthetic_flow"]
 
 # Festo's normalised flow versus set-point (% of nominal flow), digitised (NOTES 2,
 # [pub, digitised]).  The last point (10 V, 100 %) closes the curve at full opening
@@ -82,98 +90,59 @@ def synthesize_table(U_grid, P_grid, V: dict) -> np.ndarray:
     return np.asarray(fm(UU.reshape(1, -1), PP.reshape(1, -1))).reshape(PP.shape)
 
 
-class ValveTable:
-    """A forward map (U grid, P grid, Q[P, U]) and the inverse tables derived from it.
+class Lookup:
+    """The valve-map lookup the registry's functions call, with the map as an input.
 
-    The inverse is built row by row (fixed pressure): the flow is strictly increasing in
-    the voltage, so it is inverted by linear interpolation, on a grid of the signed
-    normalised flow ``s = q / q_max(P)`` (s >= 0) or ``q / |q_min(P)|`` (s < 0), s in
-    [-1, 1].  The grid is uniform in ``sigma = sgn(s) sqrt(|s|)``: it is dense where the
-    flows are small (slow motion, holding a position), where the voltage changes fastest
-    with the flow (the dead band about 5 V); a uniform grid in s put the first cell at
-    0.5 % of full flow and left position errors proportional to the velocity.  Rows where
-    the valve cannot both fill and exhaust (chamber pressure at or below P_atm, at or above
-    P_s) are left out: the inverse clamps the pressure to the
-    rows it has.
+    ``forward``: (U[4], P[4], valve_map) -> q_m[4], the chamber mass flows of the map,
+    bilinear in (U, P), both clamped to the grid; ``inverse``: (q_m[4], P[4], valve_map)
+    -> (U[4], q_sat[4]), the voltages for the requested flows, saturated to what each
+    valve can deliver at its pressure.  ``valve_map`` is the packed vector of
+    :mod:`.valve_data`.
+
+    Two implementations of the same arithmetic: :meth:`symbolic` (CasADi's parametric
+    linear interpolants: the CasADi evaluation path) and :meth:`external` (the C kernels of
+    ``codegen/c/birthsim_vmap.c``, called by name from the generated code: the compiled
+    path).  ``tests/test_valve_maps.py`` holds them to each other.
     """
 
-    def __init__(self, U_grid, P_grid, Q, n_s: int = 401):
-        self.U = np.asarray(U_grid, float)
-        self.P = np.asarray(P_grid, float)
-        self.Q = np.asarray(Q, float)
-        if self.Q.shape != (self.P.size, self.U.size):
-            raise ValueError(f"map table is {self.Q.shape}, expected {(self.P.size, self.U.size)}")
-        if np.any(np.diff(self.U) <= 0) or np.any(np.diff(self.P) <= 0):
-            raise ValueError("map grids must be strictly increasing")
-        dq = np.diff(self.Q, axis=1)
-        if np.any(dq <= 0):
-            i, j = np.argwhere(dq <= 0)[0]
-            raise ValueError(f"map flow is not strictly increasing in voltage at P = {self.P[i]:g} Pa, "
-                             f"U = {self.U[j]:g}..{self.U[j + 1]:g} V")
-        ok = (self.Q[:, 0] < 0) & (self.Q[:, -1] > 0)
-        if ok.sum() < 2:
-            raise ValueError("map has fewer than two pressure rows where the valve can both fill and exhaust")
-        first, last = np.argmax(ok), len(ok) - 1 - np.argmax(ok[::-1])
-        if not ok[first:last + 1].all():
-            raise ValueError("rows where the valve can both fill and exhaust must be contiguous")
-        self.inv_P = self.P[first:last + 1]
-        self.q_max = self.Q[first:last + 1, -1]
-        self.q_min = self.Q[first:last + 1, 0]
-        self.sigma = np.linspace(-1.0, 1.0, n_s)
-        s_grid = np.sign(self.sigma) * self.sigma**2
-        inv = np.empty((self.inv_P.size, n_s))
-        for k, row in enumerate(self.Q[first:last + 1]):
-            q = np.where(s_grid >= 0, s_grid * row[-1], -s_grid * row[0])
-            inv[k] = np.interp(q, row, self.U)
-        self.inv_U = inv
+    def __init__(self, forward: ca.Function, inverse: ca.Function):
+        self.forward, self.inverse = forward, inverse
 
-    def forward_interpolant(self):
-        # Built once per table, so that generated code holds each data table once.
-        # CasADi's linear interpolant takes values with the first grid dimension fastest.
-        if getattr(self, "_fwd", None) is None:
-            self._fwd = ca.interpolant("valve_map", "linear", [self.U.tolist(), self.P.tolist()],
-                                       self.Q.reshape(-1).tolist(), _lookup(self.U, self.P))
-        return self._fwd
+    @classmethod
+    def external(cls, library: str) -> "Lookup":
+        """The C kernels ``birthsim_vmap_forward``/``_inverse`` of a compiled ``library`` (the generator's)."""
+        return cls(ca.external("birthsim_vmap_forward", library), ca.external("birthsim_vmap_inverse", library))
 
-    def inverse_interpolants(self):
-        if getattr(self, "_inv", None) is not None:
-            return self._inv
-        inv = ca.interpolant("valve_map_inv", "linear", [self.sigma.tolist(), self.inv_P.tolist()],
-                             self.inv_U.reshape(-1).tolist(), _lookup(self.sigma, self.inv_P))
-        qmax = ca.interpolant("valve_qmax", "linear", [self.inv_P.tolist()], self.q_max.tolist(), _lookup(self.inv_P))
-        qmin = ca.interpolant("valve_qmin", "linear", [self.inv_P.tolist()], self.q_min.tolist(), _lookup(self.inv_P))
-        self._inv = (inv, qmax, qmin)
-        return self._inv
+    @classmethod
+    def symbolic(cls) -> "Lookup":
+        """The lookup in CasADi: linear interpolants whose grids and values are slices of the map input.
 
-
-def _lookup(*grids) -> dict:
-    """Interpolant options: O(1) index lookup on uniform grids, binary search otherwise."""
-    modes = []
-    for g in grids:
-        d = np.diff(np.asarray(g, float))
-        modes.append("exact" if np.allclose(d, d[0], rtol=1e-9, atol=0) else "binary")
-    return {"lookup_mode": modes}
-
-
-def map_flow(table: ValveTable, u, p_ch):
-    """Chamber mass flow (kg/s) from the map: bilinear in (U, P), inputs clamped to the grid."""
-    f = table.forward_interpolant()
-    uc = ca.fmin(ca.fmax(u, table.U[0]), table.U[-1])
-    pc = ca.fmin(ca.fmax(p_ch, table.P[0]), table.P[-1])
-    return f(ca.vertcat(uc, pc))
-
-
-def map_voltage(table: ValveTable, qm, p_ch):
-    """Inverse map: the voltage that gives flow ``qm`` at chamber pressure ``p_ch``.
-
-    The request is saturated to what the valve can deliver at that pressure
-    (q_min(P) <= qm <= q_max(P)); returns (U, q_delivered).
-    """
-    inv, qmax_f, qmin_f = table.inverse_interpolants()
-    pc = ca.fmin(ca.fmax(p_ch, table.inv_P[0]), table.inv_P[-1])
-    qmax, qmin = qmax_f(pc), qmin_f(pc)
-    s = ca.if_else(qm >= 0, qm / qmax, qm / (-qmin))
-    s = ca.fmin(ca.fmax(s, -1), 1)
-    q_sat = ca.if_else(s >= 0, s * qmax, -s * qmin)
-    sigma = ca.sign(s) * ca.sqrt(ca.fabs(s))
-    return inv(ca.vertcat(sigma, pc)), q_sat
+        The interpolants span the full arrays of the layout (the maxima; past the actual
+        sizes the grids continue and the tables repeat their last entry, never weighted)
+        and search by bisection; the compiled kernels use the actual sizes and, on uniform
+        grids, casadi_low's computed index: the two agree to rounding.
+        """
+        U, P, q = ca.MX.sym("U", 4), ca.MX.sym("P", 4), ca.MX.sym("q_m", 4)
+        m = ca.MX.sym("valve_map", D.N)
+        blk = lambda name: m[D.OFFSET[name]:D.OFFSET[name] + D.SIZE[name]]  # noqa: E731
+        hdr = lambda name: m[D.HEADER[name]]  # noqa: E731
+        clamp = lambda x, lo, hi: ca.fmin(ca.fmax(x, hdr(lo)), hdr(hi))  # noqa: E731
+        opts = lambda n: {"lookup_mode": ["binary"] * n}  # noqa: E731
+        table2 = ca.interpolant("vmap_table2", "linear", [D.U_MAX, D.P_MAX], 1, opts(2))
+        inv2 = ca.interpolant("vmap_inverse_table2", "linear", [D.S_MAX, D.P_MAX], 1, opts(2))
+        row1 = ca.interpolant("vmap_row1", "linear", [D.P_MAX], 1, opts(1))
+        fwd = [table2(ca.vertcat(clamp(U[i], "U_lo", "U_hi"), clamp(P[i], "P_lo", "P_hi")),
+                      ca.vertcat(blk("U"), blk("P")), blk("Q")) for i in range(4)]
+        forward = ca.Function("vmap_forward", [U, P, m], [ca.vertcat(*fwd)], ["U", "P", "valve_map"], ["q_m"])
+        volts, q_sat = [], []
+        for i in range(4):
+            pc = clamp(P[i], "PI_lo", "PI_hi")
+            qmax, qmin = row1(pc, blk("PI"), blk("QMAX")), row1(pc, blk("PI"), blk("QMIN"))
+            s = ca.if_else(q[i] >= 0, q[i] / qmax, q[i] / (-qmin))
+            s = ca.fmin(ca.fmax(s, -1), 1)
+            q_sat.append(ca.if_else(s >= 0, s * qmax, -s * qmin))
+            sigma = ca.sign(s) * ca.sqrt(ca.fabs(s))
+            volts.append(inv2(ca.vertcat(sigma, pc), ca.vertcat(blk("S"), blk("PI")), blk("INV")))
+        inverse = ca.Function("vmap_inverse", [q, P, m], [ca.vertcat(*volts), ca.vertcat(*q_sat)],
+                              ["q_m", "P", "valve_map"], ["U", "q_sat"])
+        return cls(forward, inverse)

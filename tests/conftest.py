@@ -30,6 +30,7 @@ import numpy as np
 import pytest
 
 import birthsim
+from birthsim import valve_maps
 from birthsim_models import params
 from birthsim_models.plant import rk4_step
 
@@ -101,11 +102,12 @@ class Sampler:
     every library call made while sampling uses it.
     """
 
-    def __init__(self, lib, rng, p=None):
+    def __init__(self, lib, rng, p=None, valve_map=None):
         self.lib = lib
         self.rng = rng
         self.p = params.defaults() if p is None else np.asarray(p, float)
         self.P_ = params.as_dict(self.p)
+        self.valve_map = valve_maps.default() if valve_map is None else valve_map   # a birthsim.valve_maps.ValveMap
 
     def u(self, lo, hi, n=None):
         return self.rng.uniform(lo, hi, n)
@@ -248,6 +250,7 @@ class Sampler:
             "K_clxy": lambda: self.u(-0.3, 0.3) * np.sqrt(ctx["K_cart"][0] * ctx["K_cart"][1]),
             "pos_jet": self.pos_jet,
             "p": lambda: self.p,
+            "valve_map": lambda: self.valve_map.vector,
         }
         if name not in draw:
             pytest.fail(f"no sampler for input {name!r}: add one to tests/conftest.py")

@@ -435,7 +435,7 @@ def _constant_run(lines):
     lambda L: (L[:_data_row(L)] + [L[_data_row(L)].replace(",", ",abc,", 1).rsplit(",", 1)[0]]
                + L[_data_row(L) + 1:], r":\d+: could not convert string to float: 'abc'"),
     lambda L: (L[:_data_row(L)] + [L[_data_row(L) + 1], L[_data_row(L)]] + L[_data_row(L) + 2:],
-               "pressure column"),
+               "pressure grid must be strictly increasing"),
 ], ids=["wrong_magic", "no_magic", "non_monotone_row", "flat_row", "ragged_short", "ragged_long", "text_cell",
         "pressures_out_of_order"])
 def test_malformed_valve_map_is_refused(tmp_path, corrupt):

@@ -23,7 +23,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from birthsim import symbolic
+from birthsim import symbolic, valve_maps
 from birthsim_models import layout as L
 from birthsim_models import params
 
@@ -185,10 +185,11 @@ def test_plant_jacobian(name, law, lib, rng):
     """
     f = symbolic.functions(lib.manifest)[name]
     w_name = f.name_in(1)                                    # "U" or "q_m"
-    x, w, F = ca.SX.sym("x", N_X), ca.SX.sym("w", 4), ca.SX.sym("F", 2)
-    p = ca.SX.sym("p", params.N_PARAMS)
+    x, w, F = ca.MX.sym("x", N_X), ca.MX.sym("w", 4), ca.MX.sym("F", 2)
+    p = ca.MX.sym("p", params.N_PARAMS)
     z = ca.vertcat(x, w, F)
-    jac = ca.Function("plant_jacobian", [z, p], [ca.jacobian(f(x, w, F, p), z)])
+    vmap = [ca.DM(valve_maps.default().vector)] if "valve_map" in f.name_in() else []   # plant_rhs reads the map
+    jac = ca.Function("plant_jacobian", [z, p], [ca.jacobian(f(x, w, F, *vmap, p), z)])
     typical = np.array(TYPICAL["x"] + TYPICAL[w_name] + TYPICAL["F_cart"])
     p0 = params.defaults() if law == "eq9" else lugre_params()
     sampler = Sampler(lib, rng, p0)

@@ -11,7 +11,7 @@ import json
 
 import pytest
 
-from birthsim_codegen import emit, valve_map
+from birthsim_codegen import emit
 
 from conftest import GENERATED
 
@@ -19,7 +19,7 @@ from conftest import GENERATED
 @pytest.fixture(scope="module")
 def regenerated(tmp_path_factory):
     out = tmp_path_factory.mktemp("generated")
-    manifest = emit.generate(out, valve_map.DEFAULT_MAP)
+    manifest = emit.generate(out)
     return out, manifest
 
 

@@ -106,14 +106,14 @@ def test_driver_checks_its_buffers(lib):
 
 def test_a_third_controller_is_one_table_entry(lib, tmp_path, monkeypatch):
     """Generate, compile, load and simulate with one more entry in the controller table."""
-    from birthsim_codegen import build, emit, valve_map
+    from birthsim_codegen import build, emit
 
     extra = controller_table.Controller("impedance_copy", "impedance", "impedance (copy)", "cpy", "tab:green",
                                         ":", "test: the impedance law under another name")
     monkeypatch.setattr(controller_table, "CONTROLLERS", controller_table.CONTROLLERS + (extra,))
     monkeypatch.setattr(controller_table, "NAMES", controller_table.NAMES + (extra.name,))
     out = tmp_path / "generated"
-    manifest = emit.generate(out, valve_map.DEFAULT_MAP)
+    manifest = emit.generate(out)
     assert [c["name"] for c in manifest["controllers"]][-1] == "impedance_copy"
     so = build.compile_library(out, manifest, out=tmp_path / "libthird.so")
     third = loader.load(manifest_path=out / "manifest.json", library=so)

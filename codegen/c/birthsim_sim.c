@@ -8,6 +8,10 @@
  * external force held (zero-order hold).  All buffers are on the stack, sized at
  * generation time (birthsim_sizes.h); nothing is allocated.
  *
+ * Valve maps are run-time data (birthsim_vmap.h): map_plant is the plant's (its valves'
+ * flows), map_ctl the controller's (the inverse it applies); either may be any map the
+ * runtime packed, the two apart.
+ *
  * With a sensing configuration (birthsim_sense.h) the controller sees what a rig gives
  * it: pressures through the sensor chain, positions and velocities estimated from
  * tracker samples, and the plant receives the valves' spool response; without one (NULL)
@@ -26,6 +30,7 @@
 #include "birthsim_controllers.h"
 #include "birthsim_sim.h"
 #include "birthsim_sense.h"
+#include "birthsim_vmap.h"
 
 typedef birthsim_fn bsm_fn;
 
@@ -68,13 +73,14 @@ int birthsim_map(bsm_fn f, long n, int n_in, const long *in_stride, const double
 }
 
 /* n_sub RK4 steps of the plant with U and fext held; x in/out.  Shared by both entry points. */
-static int advance(long n_sub, double h, const double *p_plant, double *x, const double *U, const double *fext,
+static int advance(long n_sub, double h, const double *p_plant, const double *map_plant, double *x,
+                   const double *U, const double *fext,
                    const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w)
 {
     double x_next[BIRTHSIM_STATE_N];
     long s;
     for (s = 0; s < n_sub; ++s) {
-        arg[0] = x; arg[1] = U; arg[2] = fext; arg[3] = &h; arg[4] = p_plant;
+        arg[0] = x; arg[1] = U; arg[2] = fext; arg[3] = &h; arg[4] = map_plant; arg[5] = p_plant;
         res[0] = x_next;
         if (birthsim_plant_step(arg, res, iw, w, 0)) return BIRTHSIM_EVAL_FAILED;
         memcpy(x, x_next, sizeof x_next);
@@ -82,7 +88,7 @@ static int advance(long n_sub, double h, const double *p_plant, double *x, const
     return BIRTHSIM_OK;
 }
 
-int birthsim_plant_advance(long n_sub, double h, const double *p_plant,
+int birthsim_plant_advance(long n_sub, double h, const double *p_plant, const double *map_plant,
                            double *x, const double *U, const double *fext)
 {
     casadi_int iw[BIRTHSIM_SZ_IW];
@@ -90,14 +96,15 @@ int birthsim_plant_advance(long n_sub, double h, const double *p_plant,
     const casadi_real *arg[BIRTHSIM_SZ_ARG];
     casadi_real *res[BIRTHSIM_SZ_RES];
     int status;
-    if (n_sub < 1 || !(h > 0.0)) return BIRTHSIM_BAD_ARGS;
-    status = advance(n_sub, h, p_plant, x, U, fext, arg, res, iw, w);
+    if (n_sub < 1 || !(h > 0.0) || birthsim_vmap_check(map_plant)) return BIRTHSIM_BAD_ARGS;
+    status = advance(n_sub, h, p_plant, map_plant, x, U, fext, arg, res, iw, w);
     if (status) return status;
     return plant_ok(x, p_plant) ? BIRTHSIM_OK : BIRTHSIM_DIVERGED;
 }
 
 int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
                       const double *p_plant, const double *p_ctl,
+                      const double *map_plant, const double *map_ctl,
                       double *x, double *xi,
                       const double *ref, const double *sched, const double *fext,
                       const double *sense_cfg, birthsim_sensors *sensors, birthsim_estimator *est,
@@ -117,6 +124,7 @@ int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
     if (n_periods < 0 || n_sub < 1 || !(h > 0.0)) return BIRTHSIM_BAD_ARGS;
     if (controller < 0 || controller >= BIRTHSIM_N_CONTROLLERS) return BIRTHSIM_BAD_ARGS;
     if (sense_cfg && (!sensors || !est)) return BIRTHSIM_BAD_ARGS;
+    if (birthsim_vmap_check(map_plant) || birthsim_vmap_check(map_ctl)) return BIRTHSIM_BAD_ARGS;
     ctl = CONTROLLERS[controller];
     for (k = 0; k < n_periods; ++k) {
         double *row = log + k * BIRTHSIM_LOG_N;
@@ -135,7 +143,7 @@ int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
             for (i = 0; i < BIRTHSIM_MEAS_N; ++i) meas[i] = x[MEAS_FROM_STATE[i]];
         }
         /* the controller writes its outputs straight into the log row (layout log) */
-        arg[0] = meas; arg[1] = ref_k; arg[2] = sched_k; arg[3] = xi; arg[4] = p_ctl;
+        arg[0] = meas; arg[1] = ref_k; arg[2] = sched_k; arg[3] = xi; arg[4] = map_ctl; arg[5] = p_ctl;
         res[0] = row + BIRTHSIM_LOG_G_U; res[1] = xi_dot; res[2] = row + BIRTHSIM_LOG_G_Z;
         res[3] = row + BIRTHSIM_LOG_G_U_AT; res[4] = row + BIRTHSIM_LOG_G_Q_REQ; res[5] = row + BIRTHSIM_LOG_G_Q_SAT;
         res[6] = row + BIRTHSIM_LOG_G_GAINS;
@@ -146,13 +154,14 @@ int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
         memcpy(row + BIRTHSIM_LOG_G_MEAS, meas, sizeof meas);
         for (i = 0; i < BIRTHSIM_XI_N; ++i) xi[i] += tc * xi_dot[i];
         if (sense_cfg) {
-            int status = birthsim_rig_advance(sensors, sense_cfg, n_sub, h, p_plant, x, row + BIRTHSIM_LOG_G_U, f_k,
-                                              NULL);
+            int status = birthsim_rig_advance(sensors, sense_cfg, n_sub, h, p_plant, map_plant, x,
+                                              row + BIRTHSIM_LOG_G_U, f_k, NULL);
             *n_done = k + 1;
             if (status) return status;
             continue;
         }
-        if (advance(n_sub, h, p_plant, x, row + BIRTHSIM_LOG_G_U, f_k, arg, res, iw, w)) return BIRTHSIM_EVAL_FAILED;
+        if (advance(n_sub, h, p_plant, map_plant, x, row + BIRTHSIM_LOG_G_U, f_k, arg, res, iw, w))
+            return BIRTHSIM_EVAL_FAILED;
         *n_done = k + 1;
         if (!plant_ok(x, p_plant)) return BIRTHSIM_DIVERGED;
     }

@@ -56,7 +56,7 @@ from birthsim_codegen import provenance
 from birthsim_codegen.provenance import REPO
 from birthsim_models import layout as lay
 
-from . import scenario, sim
+from . import scenario, sim, valve_maps
 from .loader import load
 
 BENCH_SRC = REPO / "benchmarks"
@@ -155,7 +155,8 @@ def write_driver_input(path: Path, *, n_sub, h, ctl_id, p_plant, p_ctl, x0, inp,
     hdr = np.array([DRIVER_MAGIC, n, n_sub, p_plant.size, ctl_id, repeats, n_calls, call_repeats], dtype=np.int64)
     with open(path, "wb") as f:
         f.write(hdr.tobytes())
-        for a in (np.array([h]), p_plant, p_ctl, x0, inp.ref, inp.sched, inp.fext):
+        vmap = valve_maps.default().vector                     # the plant's and the controller's map
+        for a in (np.array([h]), p_plant, p_ctl, x0, inp.ref, inp.sched, inp.fext, vmap, vmap):
             f.write(np.ascontiguousarray(a, dtype=np.float64).tobytes())
 
 
@@ -171,14 +172,12 @@ def time_codegen(manifest: dict, repeats: int) -> dict:
     a fresh interpreter as make runs it) and the compile (``birthsim_codegen.build.compile_library``
     on the emitted folder, its output redirected to build/bench/ so that build/lib/ is untouched)."""
     from birthsim_codegen import build
-    vmap = Path(manifest["valve_map"]["file"])
-    vmap = vmap if vmap.is_absolute() else REPO / vmap
     BENCH_BUILD.mkdir(parents=True, exist_ok=True)
     emit_wall, emit_inner, compile_s, identical = [], [], [], True
     lib_bytes = 0
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as tmp:
-            cmd = [sys.executable, "-m", "birthsim_codegen", "--out", tmp, "--no-build", "--valve-map", str(vmap)]
+            cmd = [sys.executable, "-m", "birthsim_codegen", "--out", tmp, "--no-build"]
             t, out = _timed(lambda cmd=cmd: subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=REPO))
             emit_wall.append(t)
             m = re.search(r"in ([0-9.]+) s", out.stdout)
@@ -365,8 +364,7 @@ def _setup_numpy(ctx: _Context) -> _NumpySetup:
     """Path 3: import the reference, read the valve map, choose the segments timed."""
     args, sc, inp, gen = ctx.args, ctx.sc, ctx.inp, ctx.gen
     nr = _numpy_reference()
-    vmap = Path(ctx.lib.manifest["valve_map"]["file"])
-    valves = nr.ValveMap(vmap if vmap.is_absolute() else REPO / vmap)
+    valves = nr.ValveMap(valve_maps.default().path)
     ix = gen.columns.index("xi1")
     starts, m = _segments(ctx.dur, sc.dt_control, args.numpy_segments, args.numpy_segment_s)
     simulated = len(starts) * m * sc.dt_control

@@ -2,9 +2,11 @@
 
 ``birthsim.load()`` returns a :class:`Library` whose attributes are the functions listed
 in ``generated/manifest.json``.  Each takes numpy arrays as keyword arguments named as
-in the manifest (``p``, the parameter vector, may be left out: defaults) and returns a
-dense numpy array, or a :class:`Outputs` (attribute and key access) when it has several
-outputs.  Shapes follow the manifest: an n x 1 entry is a 1-D array of length n, a
+in the manifest (``p``, the parameter vector, may be left out: defaults; so may
+``valve_map``, the packed servovalve map of the functions that read one: the synthesized
+map; give ``valve_map=birthsim.valve_maps.load(FILE)`` or its ``.vector`` for another) and
+returns a dense numpy array, or a :class:`Outputs` (attribute and key access) when it has
+several outputs.  Shapes follow the manifest: an n x 1 entry is a 1-D array of length n, a
 scalar a 0-D array, a matrix 2-D (column-major on the C side, handled here).
 
 ``load(generated=False)`` evaluates the same functions from the symbolic models through
@@ -37,6 +39,9 @@ import numpy as np
 
 from birthsim_codegen import provenance
 from birthsim_models import params as _params
+from birthsim_models import valve_data as _valve_data
+
+from . import valve_maps as _valve
 
 log = logging.getLogger(__name__)
 
@@ -66,6 +71,36 @@ def read_manifest(path: Path = provenance.MANIFEST) -> dict:
         raise StaleLibraryError(f"{path} does not exist: run `make codegen`") from None
 
 
+VALVE_MAP = "valve_map"          # the input name of the packed map (birthsim_models.valve_data)
+
+
+class _Defaults:
+    """The inputs that may be left out: ``p`` (the parameter table's defaults) and ``valve_map``
+    (the synthesized map, read when first needed)."""
+
+    def __init__(self, p: np.ndarray):
+        self.p = p
+
+    def __contains__(self, name):
+        return name in ("p", VALVE_MAP)
+
+    def __getitem__(self, name):
+        return self.p if name == "p" else _valve.default().vector
+
+
+def valve_map_vector(value, what: str = VALVE_MAP) -> np.ndarray:
+    """A packed map from a :class:`birthsim.valve_maps.ValveMap`, a path, or a vector (checked: the C trusts it)."""
+    if isinstance(value, _valve.ValveMap):
+        return value.vector
+    if isinstance(value, (str, Path)):
+        return _valve.load(value).vector
+    try:
+        a = np.asarray(value, dtype=float)
+        return _valve_data.check_packed(a if a.flags.c_contiguous else np.ascontiguousarray(a), what)
+    except _valve_data.ValveMapError as exc:
+        raise ValueError(str(exc)) from None
+
+
 def _shape_out(shape):
     r, c = shape
     if c == 1:
@@ -76,7 +111,7 @@ def _shape_out(shape):
 class _Function:
     """One function: argument checking and conversion shared by both back ends."""
 
-    def __init__(self, entry: dict, defaults: np.ndarray):
+    def __init__(self, entry: dict, defaults: _Defaults):
         self.name = entry["name"]
         self.doc = entry.get("doc", "")
         self.inputs = [(i["name"], tuple(i["shape"])) for i in entry["inputs"]]
@@ -93,10 +128,13 @@ class _Function:
         out = []
         for name, (r, c) in self.inputs:
             if name not in kwargs:
-                if name == "p":
-                    out.append(self._defaults)
+                if name in self._defaults:
+                    out.append(self._defaults[name])
                     continue
                 raise TypeError(f"{self.name}() missing input {name!r} (shape {r}x{c})")
+            if name == VALVE_MAP:
+                out.append(valve_map_vector(kwargs[name], f"{self.name}(): input {name!r}"))
+                continue
             a = np.asarray(kwargs[name], dtype=float)
             if a.size != r * c:
                 raise ValueError(f"{self.name}(): input {name!r} has {a.size} entries, expected {r}x{c}")
@@ -120,7 +158,9 @@ class _Function:
         its plain shape -- (n,) for a scalar, (n, r) for an r-vector, (n, r, c) for a
         matrix -- varies per call; one given with its plain shape is shared (e.g. ``p``).
 
-        Returns arrays (or Outputs) with a leading axis n.  One foreign call in all.
+        ``valve_map`` is shared (a map, a path or a packed vector) or per call (an
+        n x N array of packed vectors).  Returns arrays (or Outputs) with a leading axis n.
+        One foreign call in all.
         """
         unknown = set(kwargs) - {n_ for n_, _ in self.inputs}
         if unknown:
@@ -130,6 +170,8 @@ class _Function:
         for name, (r, c) in self.inputs:
             if name not in kwargs:
                 continue
+            if name == VALVE_MAP and not (isinstance(kwargs[name], np.ndarray) and kwargs[name].ndim == 2):
+                continue                                       # one map shared by the whole batch
             a = np.asarray(kwargs[name], dtype=float)
             plain_ndim = 0 if r * c == 1 else (1 if c == 1 else 2)
             if a.ndim == plain_ndim + 1:
@@ -145,7 +187,12 @@ class _Function:
         shared = {k: v for k, v in kwargs.items() if k not in per_call}
         flat = []
         for name, (r, c) in self.inputs:
-            if name in per_call:
+            if name in per_call and name == VALVE_MAP:
+                a = np.ascontiguousarray(kwargs[name], dtype=float)
+                for k in range(n):
+                    valve_map_vector(a[k], f"{self.name}.batch(): input {name!r}[{k}]")
+                flat.append((a, r * c))
+            elif name in per_call:
                 a = np.asarray(kwargs[name], dtype=float).reshape(n, -1) if c == 1 else \
                     np.asarray(kwargs[name], dtype=float).reshape(n, r, c).transpose(0, 2, 1).reshape(n, -1)
                 flat.append((np.ascontiguousarray(a), r * c))
@@ -163,9 +210,11 @@ class _Function:
     def _shared_arg(self, name, shared):
         r, c = dict(self.inputs)[name]
         if name not in shared:
-            if name == "p":
-                return self._defaults
+            if name in self._defaults:
+                return self._defaults[name]
             raise TypeError(f"{self.name}.batch() missing input {name!r}")
+        if name == VALVE_MAP:
+            return valve_map_vector(shared[name], f"{self.name}.batch(): input {name!r}")
         a = np.asarray(shared[name], dtype=float)
         return np.ascontiguousarray(a.reshape(-1, order="F") if a.ndim == 2 else a.reshape(-1))
 
@@ -186,15 +235,15 @@ DRIVER = {
     "birthsim_log_width": ([], ctypes.c_int),
     "birthsim_map": ([ctypes.c_void_p, _L, ctypes.c_int, ctypes.POINTER(_L), ctypes.POINTER(_D),
                       ctypes.c_int, ctypes.POINTER(_L), ctypes.POINTER(_D)], ctypes.c_int),
-    "birthsim_plant_advance": ([_L, ctypes.c_double, _D, _D, _D, _D], ctypes.c_int),
-    "birthsim_simulate": ([ctypes.c_int, _L, _L, ctypes.c_double, _D, _D, _D, _D, _D, _D, _D,
+    "birthsim_plant_advance": ([_L, ctypes.c_double, _D, _D, _D, _D, _D], ctypes.c_int),
+    "birthsim_simulate": ([ctypes.c_int, _L, _L, ctypes.c_double, _D, _D, _D, _D, _D, _D, _D, _D, _D,
                            _D, _V, _V, _D, ctypes.POINTER(_L)], ctypes.c_int),
     # generated/birthsim_sense.h: the rig's sensors and the loop's estimator (birthsim.sensing)
     "birthsim_sensors_size": ([], ctypes.c_long),
     "birthsim_estimator_size": ([], ctypes.c_long),
     "birthsim_sensors_init": ([_V, _D, ctypes.c_uint64, _D, _D], ctypes.c_int),
     "birthsim_sensors_read": ([_V, _D, _D, _D, _D, _D, _D, ctypes.POINTER(_L)], None),
-    "birthsim_rig_tick": ([_V, _D, _L, ctypes.c_double, _D, _D, _D, _D, _D, _D, _D, _D, ctypes.POINTER(_L)],
+    "birthsim_rig_tick": ([_V, _D, _L, ctypes.c_double, _D, _D, _D, _D, _D, _D, _D, _D, _D, ctypes.POINTER(_L)],
                           ctypes.c_int),
     "birthsim_estimator_reset": ([_V], None),
     "birthsim_tare": ([_V, _V, _D, _D, _D, _L], None),
@@ -253,11 +302,24 @@ class _CFunction(_Function):
         self._w = (ctypes.c_double * n_w)()
         self._map = lib.birthsim_map
         self._lock = threading.Lock()
+        # the valve map (tens of thousands of doubles, checked and contiguous) is passed by
+        # pointer, not copied: a controller call per real-time tick stays cheap
+        self._by_pointer = [i for i, (name, _) in enumerate(self.inputs) if name == VALVE_MAP]
+
+    def _point(self, args) -> list:
+        keep = []
+        for i in self._by_pointer:
+            a = np.ascontiguousarray(args[i], dtype=float)
+            self._arg[i] = a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+            keep.append(a)
+        return keep
 
     def _eval(self, args):
         with self._lock:
-            for buf, a in zip(self._in, args, strict=True):
-                buf[:] = a
+            for i, (buf, a) in enumerate(zip(self._in, args, strict=True)):
+                if i not in self._by_pointer:
+                    buf[:] = a
+            keep = self._point(args)   # noqa: F841 (alive during the call)
             if self._f(self._arg, self._res, self._iw, self._w, 0):
                 raise EvaluationError(f"{self.name}: generated code returned an error")
             return [o.copy() for o in self._out]
@@ -269,10 +331,13 @@ class _CFunction(_Function):
         buffers once, here; each call of the result is one ctypes call and returns its
         status.  Not thread safe; the next ordinary call overwrites the buffers.
         """
-        for buf, a in zip(self._in, self._args(kwargs), strict=True):
-            buf[:] = a
+        args = self._args(kwargs)
+        for i, (buf, a) in enumerate(zip(self._in, args, strict=True)):
+            if i not in self._by_pointer:
+                buf[:] = a
+        keep = self._point(args)
         f, arg, res, iw, w = self._f, self._arg, self._res, self._iw, self._w
-        return lambda: f(arg, res, iw, w, 0)
+        return lambda: (keep, f(arg, res, iw, w, 0))[1]
 
     def _eval_batch(self, n, flat):
         n_in, n_out = len(self.inputs), len(self.outputs)
@@ -303,7 +368,10 @@ class _CasadiFunction(_Function):
         args = []
         for (a, stride), (_, (r, c)) in zip(flat, self.inputs, strict=True):
             a = np.asarray(a, float)
-            a = a.reshape(n, r * c) if stride else np.tile(a.reshape(r * c, 1), n).T
+            if not stride:                  # shared: CasADi's map repeats an input given once
+                args.append(a.reshape(c, r).T)
+                continue
+            a = a.reshape(n, r * c)
             args.append(a.reshape(n, c, r).transpose(2, 0, 1).reshape(r, n * c) if c > 1 else a.T)
         res = fm.call(args)
         outs = []
@@ -360,20 +428,31 @@ class Driver:
             raise DriverError(f"unknown controller {name!r}; the library has {', '.join(self.controllers)}")
         return self.controllers.index(name)
 
+    def valve_map(self, what: str, value) -> np.ndarray:
+        """A packed valve map for C (default: the synthesized map), checked: DriverError otherwise."""
+        try:
+            return valve_map_vector(_valve.default() if value is None else value, what)
+        except (ValueError, _valve_data.ValveMapError) as exc:
+            raise DriverError(str(exc)) from None
+
     def simulate(self, controller: str, n_sub: int, h: float, p_plant, p_ctl, x, xi, ref, sched, fext, log,
-                 sensing=None):
+                 sensing=None, map_plant=None, map_ctl=None):
         """Run ``len(ref)`` control periods in C; returns (status, periods done).
 
         ``x`` (state) and ``xi`` (xi) hold the final states on return; ``log`` (at least
         ``len(ref)`` rows of the log layout) receives one row per period.  ``sensing``:
         None (the controller sees the exact state) or ``(cfg, sensors, estimator)``, the
         layout-``sense`` vector and the two C states of :mod:`birthsim.sensing` (byte
-        buffers, carried across calls).
+        buffers, carried across calls).  ``map_plant``, ``map_ctl``: the valve maps of the
+        plant and of the controller (:class:`birthsim.valve_maps.ValveMap`, a path or a packed
+        vector; None: the synthesized map).
         """
         n = ref.shape[0] if isinstance(ref, np.ndarray) and ref.ndim == 2 else -1
         s = self.size
+        maps = [self._check(w, self.valve_map(w, m), (_valve_data.N,))
+                for w, m in (("map_plant", map_plant), ("map_ctl", map_ctl))]
         args = [self._check("p_plant", p_plant, (self.n_params,)), self._check("p_ctl", p_ctl, (self.n_params,)),
-                self._check("x", x, (s["state"],), True), self._check("xi", xi, (s["xi"],), True),
+                *maps, self._check("x", x, (s["state"],), True), self._check("xi", xi, (s["xi"],), True),
                 self._check("ref", ref, (n, s["ref"])), self._check("sched", sched, (n, s["sched"])),
                 self._check("fext", fext, (n, s["force"]))]
         if not (isinstance(log, np.ndarray) and log.ndim == 2 and log.shape[0] >= n):
@@ -385,7 +464,7 @@ class Driver:
             cfg, sens, est = sensing
             sense = [self._check("sense", cfg, (s["sense"],)),
                      *(self._state(nm, b) for nm, b in (("sensors", sens), ("estimator", est)))]
-        args[7:7] = sense
+        args[9:9] = sense
         done = ctypes.c_long(0)
         status = self._simulate(self.controller_id(controller), n, int(n_sub), float(h), *args, ctypes.byref(done))
         return int(status), int(done.value)
@@ -398,21 +477,29 @@ class Driver:
             raise DriverError(f"{what}: expected a writeable, contiguous uint8 array of {n} bytes")
         return buf.ctypes.data_as(_V)
 
-    def plant_advance(self, n_sub: int, h: float, p_plant, x, U, fext) -> int:
-        """Advance the plant ``n_sub`` RK4 steps with U (voltages) and fext (force) held; x in/out."""
-        return self.bind_plant_advance(p_plant, x, U, fext)(n_sub, h)
+    def plant_advance(self, n_sub: int, h: float, p_plant, x, U, fext, map_plant=None) -> int:
+        """Advance the plant ``n_sub`` RK4 steps with U (voltages) and fext (force) held; x in/out.
 
-    def bind_plant_advance(self, p_plant, x, U, fext):
-        """Check the four buffers once; return ``advance(n_sub, h) -> status`` that uses them.
+        ``map_plant``: the plant's valve map (None: the synthesized map).
+        """
+        return self.bind_plant_advance(p_plant, x, U, fext, map_plant)(n_sub, h)
+
+    def bind_plant_advance(self, p_plant, x, U, fext, map_plant=None):
+        """Check the buffers once; return ``advance(n_sub, h) -> status`` that uses them.
 
         For a real-time tick: the checks and pointer conversions are paid once, each call
         is one foreign call.  The buffers must stay alive (and in place) while it is used.
         """
         s = self.size
-        ptrs = (self._check("p_plant", p_plant, (self.n_params,)), self._check("x", x, (s["state"],), True),
+        vmap = self.valve_map("map_plant", map_plant)
+        ptrs = (self._check("p_plant", p_plant, (self.n_params,)), self._check("map_plant", vmap, (_valve_data.N,)),
+                self._check("x", x, (s["state"],), True),
                 self._check("U", U, (s["voltages"],)), self._check("fext", fext, (s["force"],)))
         f = self._advance
-        return lambda n_sub, h: int(f(int(n_sub), float(h), *ptrs))
+
+        def advance(n_sub, h, _keep=vmap):      # the map stays alive with the callable
+            return int(f(int(n_sub), float(h), *ptrs))
+        return advance
 
 
 class Library:
@@ -445,11 +532,6 @@ def _check_params(manifest):
         raise StaleLibraryError("the parameter table changed since generation: run `make codegen`")
 
 
-def _valve_map_path(manifest) -> Path:
-    p = Path(manifest["valve_map"]["file"])
-    return p if p.is_absolute() else provenance.REPO / p
-
-
 def check_generated_files(manifest: dict, folder: Path) -> None:
     """Raise StaleLibraryError if a file of ``folder`` differs from the hash the manifest records."""
     files = manifest.get("files")
@@ -469,8 +551,8 @@ def check_fresh(manifest: dict, folder: Path = provenance.GENERATED) -> None:
     """Raise StaleLibraryError if generated/ no longer matches the sources or was edited.
 
     Two references: the manifest's hash of every generated file (always checked), and,
-    where the sources are at hand (a checkout), the content hash of the sources, the
-    valve map and the CasADi version.  Without the sources (an installed package) the
+    where the sources are at hand (a checkout), the content hash of the sources and the
+    CasADi version (valve maps are run-time data: no map is part of it).  Without the sources (an installed package) the
     shipped files are checked against the manifest alone, and a debug message says so.
     """
     _check_params(manifest)
@@ -483,12 +565,9 @@ def check_fresh(manifest: dict, folder: Path = provenance.GENERATED) -> None:
         version = casadi.__version__
     except ImportError:       # the runtime needs no CasADi: compare with the recorded version
         version = manifest["tools"]["casadi"]
-    map_path = _valve_map_path(manifest)
-    if not map_path.exists():
-        raise StaleLibraryError(f"valve map {map_path} used for generation is missing: run `make codegen`")
-    if provenance.content_hash(map_path, version) != manifest["content_hash"]:
-        raise StaleLibraryError("generated/ does not match the sources (models/, codegen/, valve map, "
-                                "CasADi version): run `make codegen`")
+    if provenance.content_hash(version) != manifest["content_hash"]:
+        raise StaleLibraryError("generated/ does not match the sources (models/, codegen/, CasADi version): "
+                                "run `make codegen`")
 
 
 def load(generated: bool = True, manifest_path: Path = provenance.MANIFEST, check: bool = True,
@@ -501,7 +580,10 @@ def load(generated: bool = True, manifest_path: Path = provenance.MANIFEST, chec
     manifest = read_manifest(manifest_path)
     if check:
         check_fresh(manifest, Path(manifest_path).parent)
-    defaults = _params.defaults()
+    if manifest.get("valve_map", {}).get("size") != _valve_data.N:
+        raise StaleLibraryError(f"{manifest_path} was generated for another valve-map layout than "
+                                f"birthsim_models.valve_data's: run `make codegen`")
+    defaults = _Defaults(_params.defaults())
     if generated:
         path = Path(library) if library is not None else provenance.library_path(manifest["content_hash"])
         if not path.exists():

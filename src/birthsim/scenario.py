@@ -15,7 +15,10 @@ the known ones; :func:`describe` lists them all):
   ``ideal`` (the exact state, the paper's simulations; the default) | ``rig`` (the rig's
   sensor chain, valve spool lag and the loop's estimator, seeded by ``scenario.seed``);
 - ``[params]`` and ``[ctl_params]``: overrides of the plant's and the controller's
-  parameter vectors (names, units and bounds of :mod:`birthsim_models.params`).
+  parameter vectors (names, units and bounds of :mod:`birthsim_models.params`);
+- ``[valves]`` (:class:`Valves`): the servovalve map files of the plant and of the
+  controller (relative to the scenario file; default the synthesized map), read and
+  checked with the scenario (:mod:`birthsim.valve_maps`).
 
 A variant table has one schema per ``type``; a key of another variant is refused.  An
 absent table or key takes its default (the values of the paper's section 7.2 unless the
@@ -37,7 +40,7 @@ import numpy as np
 
 from birthsim_models import params as _params
 
-from . import settings
+from . import settings, valve_maps as valve_mod
 from .errors import ScenarioError
 from .sensing import Sensors
 from .settings import REQUIRED, Invalid, param_table, setting, table, variant
@@ -265,6 +268,24 @@ class PlateauForce(_Table):
                           "measure")
 
 
+# --------------------------------------------------------------------------- [valves]
+
+_DEFAULT_MAP_NOTE = "empty: the synthesized map data/valve/mpye5_m5_010b_synthetic.csv"
+
+
+@dataclass(frozen=True)
+class Valves(_Table):
+    """``[valves]``: the valve map files (format: ``birthsim_codegen.valve_map``; docs/valve_maps.md).
+
+    The plant's map gives its valves' flows (times ``params.valve_gain``); the controller's
+    is the one its inverse map assumes: a measured plant against a nominal controller is
+    ``plant = "my_rig.csv"`` alone.  Paths are relative to the scenario file.
+    """
+
+    plant: str = setting("", "-", None, f"valve map of the plant's valves; {_DEFAULT_MAP_NOTE}", "NOTES 2")
+    controller: str = setting("", "-", None, f"valve map the controllers invert; {_DEFAULT_MAP_NOTE}", "NOTES 2")
+
+
 # --------------------------------------------------------------------------- the scenario
 
 def _header_entry(key: str) -> property:
@@ -297,6 +318,7 @@ class Scenario(_Table):
                                             "the end-effector force", "paper s7.2, NOTES 5")
     sensors: Sensors = table(Sensors, "what the controller sees: the exact state, or the rig's sensors and "
                              "estimator", "NOTES 3")
+    valves: Valves = table(Valves, "the valve maps of the plant and of the controller", "NOTES 2")
     params: Mapping[str, float] = param_table(_params.PARAMS, "plant parameter overrides", "birthsim_models.params")
     ctl_params: Mapping[str, float] = param_table(_params.PARAMS, "controller parameter overrides",
                                                   "birthsim_models.params")
@@ -309,6 +331,20 @@ class Scenario(_Table):
                 _params.pack(getattr(self, name))
             except _params.ParameterError as exc:
                 raise Invalid("{0}: " + str(exc).replace("{", "{{").replace("}", "}}"), name) from None
+        for key in ("plant", "controller"):      # read and check the maps now (cached)
+            try:
+                self.valve_map(key)
+            except valve_mod.ValveMapError as exc:
+                raise Invalid("{0}: " + str(exc).replace("{", "{{").replace("}", "}}"), f"valves.{key}") from None
+
+    @property
+    def folder(self) -> Path | None:
+        """The scenario file's folder (relative paths start there); None for a scenario not read from a file."""
+        return Path(self.source).parent if self.source and not self.source.startswith("<") else None
+
+    def valve_map(self, which: str) -> "valve_mod.ValveMap":
+        """The valve map of ``"plant"`` or ``"controller"`` (``[valves]``), checked."""
+        return valve_mod.load(getattr(self.valves, which), self.folder)
 
     # the scenario table's entries, used everywhere
     name = _header_entry("name")

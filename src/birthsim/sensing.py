@@ -204,15 +204,18 @@ class RigSensors:
     ``tick(U, n_sub, h)`` is one foreign call: the spool follows ``U``, the plant ``x``
     advances with the force ``fext`` held (both arrays owned here, written in place),
     the tracker samples, the sensors are read into ``volts``, ``pose``, ``age``, ``seq``.
+    ``valve_map``: the plant's valve map (:class:`birthsim.valve_maps.ValveMap`, a path or a
+    packed vector; None: the synthesized map).
     """
 
-    def __init__(self, lib, cfg: np.ndarray, seed: int, p_plant: np.ndarray, x: np.ndarray):
+    def __init__(self, lib, cfg: np.ndarray, seed: int, p_plant: np.ndarray, x: np.ndarray, valve_map=None):
         drv = lib.driver
         if drv is None:
             raise RuntimeError("rig sensing needs the compiled library (birthsim.load()), not the CasADi path")
         self._c = drv.cdll
         self.cfg = drv.checked("sense", cfg, L.SENSE.size)
         self.p = drv.checked("p_plant", p_plant, drv.n_params)
+        self.valve_map = drv.valve_map("map_plant", valve_map)
         self.x = drv.checked("x", x, L.STATE.size, writeable=True)
         self.state = _buffer(self._c, "sensors")
         self.U = np.zeros(L.VOLTAGES.size)
@@ -224,7 +227,8 @@ class RigSensors:
         self._seq = ctypes.c_long(0)
         D = ctypes.POINTER(ctypes.c_double)
         self._args = [_ptr(self.state), self.cfg.ctypes.data_as(D)]
-        self._tail = [self.p.ctypes.data_as(D), self.x.ctypes.data_as(D), self.U.ctypes.data_as(D),
+        self._tail = [self.p.ctypes.data_as(D), self.valve_map.ctypes.data_as(D), self.x.ctypes.data_as(D),
+                      self.U.ctypes.data_as(D),
                       self.fext.ctypes.data_as(D), self.U_applied.ctypes.data_as(D), self.volts.ctypes.data_as(D),
                       self.pose.ctypes.data_as(D), ctypes.byref(self._age), ctypes.byref(self._seq)]
         rc = self._c.birthsim_sensors_init(_ptr(self.state), self.cfg.ctypes.data_as(D), ctypes.c_uint64(seed),

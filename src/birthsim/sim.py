@@ -15,6 +15,10 @@ Two paths, same arithmetic:
 References, schedule and forces are computed before the run (vectorised, one foreign
 call per signal) and checked: a reference outside the workspace, or a stiffness/damping
 request violating eq. (64), is refused before anything is simulated.
+
+The plant and the controller each have a valve map (the scenario's ``[valves]``, or the
+``valve_plant``/``valve_ctl`` arguments of :func:`simulate`): run-time data handed to the
+C driver (or to the CasADi functions), recorded in the result (file and content hash).
 """
 from __future__ import annotations
 
@@ -30,7 +34,7 @@ from birthsim_models import layout as L
 from birthsim_models import params as _params
 from birthsim_models.layout import STROKE_FACTOR, WORKSPACE_MARGIN_NAMES
 
-from . import sensing, signals
+from . import sensing, signals, valve_maps as valve_mod
 from .errors import DivergenceError, InfeasibleGainsError, ScenarioError
 from .loader import Library
 from .scenario import Scenario
@@ -65,6 +69,7 @@ class Result:
     x_final: np.ndarray
     wall_time_s: float
     status: str = "ok"
+    valve_maps: dict = field(default_factory=dict)   # {"plant": ValveMap.describe(), "controller": ...}
 
     def col(self, name: str) -> np.ndarray:
         """One log column by name (layout log)."""
@@ -179,13 +184,13 @@ class _Progress:
             sys.stderr.write("\n")
 
 
-def _sensing(lib, sc: Scenario, p_plant, p_ctl, x):
+def _sensing(lib, sc: Scenario, p_plant, p_ctl, x, map_plant):
     """None (ideal sensing), or the C sensing of ``sc.sensors`` started at the plant state ``x``."""
     if sc.sensors.mode == "ideal":
         return None
     s = sc.sensors
     cfg = sensing.pack_sensors(s)
-    rig = sensing.RigSensors(lib, cfg, sc.seed, p_plant, x.copy())
+    rig = sensing.RigSensors(lib, cfg, sc.seed, p_plant, x.copy(), valve_map=map_plant)
     est = sensing.CEstimator(lib, cfg, p_ctl)
     if s.tare_samples:
         P_atm = float(p_plant[_params.INDEX["P_atm"]])
@@ -197,7 +202,7 @@ def _sensing(lib, sc: Scenario, p_plant, p_ctl, x):
     return cfg, rig.state, est.state
 
 
-def _run_compiled(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress, sense):
+def _run_compiled(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress, sense, maps):
     """The run inside the C driver, one foreign call per chunk of CHUNK_SECONDS."""
     drv = lib.driver
     n = inp.t.size
@@ -207,7 +212,8 @@ def _run_compiled(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf,
     while k < n:
         m = min(chunk, n - k)
         status, done = drv.simulate(controller, n_sub, h, p_plant, p_ctl, x, xi,
-                                    ref[k:k + m], sched[k:k + m], fext[k:k + m], logbuf[k:k + m], sense)
+                                    ref[k:k + m], sched[k:k + m], fext[k:k + m], logbuf[k:k + m], sense,
+                                    map_plant=maps[0].vector, map_ctl=maps[1].vector)
         k += done
         progress.update(k)
         if status:
@@ -222,19 +228,25 @@ def _plant_ok(x, p_plant) -> bool:
     return bool(np.all(np.isfinite(x)) and np.all(PT > 0) and np.all(np.abs(q) <= STROKE_FACTOR * strokes))
 
 
-def _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress):
+def _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress, maps):
     import casadi as ca
     from . import symbolic
 
     fns = symbolic.functions(lib.manifest)
-    ctl = fns[controller]
     step = fns["plant_step"]
+    map_plant, map_ctl = (ca.DM(m.vector) for m in maps)      # constants of the two functions below
     xs, ps = ca.MX.sym("x", x.size), ca.MX.sym("p", p_plant.size)
     Us, Fs = ca.MX.sym("U", L.VOLTAGES.size), ca.MX.sym("F", L.FORCE.size)
     xx = xs
     for _ in range(n_sub):
-        xx = step(xx, Us, Fs, h, ps)
+        xx = step(xx, Us, Fs, h, map_plant, ps)
     period = ca.Function("plant_period", [xs, Us, Fs, ps], [xx])
+    law = fns[controller]
+    cin = [ca.MX.sym(law.name_in(i), law.sparsity_in(i)) for i in range(law.n_in())]
+    cin_map = law.index_in("valve_map")
+    ctl = ca.Function(controller, [a for i, a in enumerate(cin) if i != cin_map],
+                      law.call([map_ctl if i == cin_map else a for i, a in enumerate(cin)]),
+                      [law.name_in(i) for i in range(law.n_in()) if i != cin_map], law.name_out())
     n = inp.t.size
     tc = h * n_sub
     for k in range(n):
@@ -253,9 +265,15 @@ def _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, p
 
 
 def simulate(lib: Library, sc: Scenario, controller: str = "backstepping", *, progress: bool = True,
-             inputs: Inputs | None = None, p_plant=None, p_ctl=None) -> Result:
-    """Run one scenario with one controller; raise DivergenceError (with the log so far) on divergence."""
+             inputs: Inputs | None = None, p_plant=None, p_ctl=None, valve_plant=None, valve_ctl=None) -> Result:
+    """Run one scenario with one controller; raise DivergenceError (with the log so far) on divergence.
+
+    ``valve_plant``, ``valve_ctl``: valve maps (:class:`birthsim.valve_maps.ValveMap` or a path)
+    replacing the scenario's ``[valves]`` for the plant and the controller.
+    """
     controller = controller_table.lookup(controller).name
+    maps = tuple(m if isinstance(m, valve_mod.ValveMap) else (sc.valve_map(key) if m is None else valve_mod.load(m))
+                 for key, m in (("plant", valve_plant), ("controller", valve_ctl)))
     p_plant = np.ascontiguousarray(sc.p_plant() if p_plant is None else p_plant, dtype=float)
     p_ctl = np.ascontiguousarray(sc.p_ctl() if p_ctl is None else p_ctl, dtype=float)
     inp = inputs if inputs is not None else prepare(lib, sc, p_ctl, [controller])
@@ -267,19 +285,20 @@ def simulate(lib: Library, sc: Scenario, controller: str = "backstepping", *, pr
     bar = _Progress(f"{sc.name} / {controller}", inp.t.size, progress)
     t0 = time.perf_counter()
     if lib.generated:
-        sense = _sensing(lib, sc, p_plant, p_ctl, x)
+        sense = _sensing(lib, sc, p_plant, p_ctl, x, maps[0].vector)
         n_done, status = _run_compiled(lib, controller, inp, x, xi, n_sub, h,
-                                       p_plant, p_ctl, logbuf, bar, sense)
+                                       p_plant, p_ctl, logbuf, bar, sense, maps)
     else:
         if sc.sensors.mode != "ideal":
             raise ScenarioError(f"{sc.source}: sensors.mode = {sc.sensors.mode!r} runs in the compiled library "
                                 f"only (python -m birthsim.run --generated)")
-        n_done, status, x = _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, bar)
+        n_done, status, x = _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, bar, maps)
     wall = time.perf_counter() - t0
     bar.close()
     logbuf = logbuf[:n_done]
     pos = lib.fkm.batch(q=L.STATE.take(L.LOG.take(logbuf, "x"), "q"), p=p_plant) if n_done else np.zeros((0, 2))
-    res = Result(controller, sc, inp, logbuf, columns, pos, x.copy(), wall, status)
+    res = Result(controller, sc, inp, logbuf, columns, pos, x.copy(), wall, status,
+                 {"plant": maps[0].describe(), "controller": maps[1].describe()})
     if status != "ok":
         t_stop = n_done * sc.dt_control
         state = ", ".join(f"{nm}={v:.6g}" for nm, v in zip(lib.manifest["state"], x, strict=True))

@@ -1,24 +1,23 @@
 """The CasADi evaluation path: the registry's functions built from the symbolic models.
 
-Used by ``birthsim.load(generated=False)`` and the no-``--generated`` simulator path.
+Used by ``birthsim.load(generated=False)`` and the no-``--generated`` simulator path.  The
+functions that read a valve map take it as their input ``valve_map`` (the packed vector of
+``birthsim_models.valve_data``), looked up by CasADi's interpolants
+(``birthsim_models.valve.Lookup.symbolic``): one build serves every map.
 """
 from __future__ import annotations
 
 import functools
-from pathlib import Path
-
-from birthsim_codegen import provenance
 
 
-@functools.lru_cache(maxsize=4)
-def _build(map_path: str):
-    from birthsim_codegen import registry, valve_map
+@functools.lru_cache(maxsize=1)
+def _build():
+    from birthsim_codegen import registry
     from birthsim_models import valve
 
-    U, P, Q = valve_map.read(Path(map_path))
-    return {spec.name: f for spec, f in registry.build_all(valve.ValveTable(U, P, Q))}
+    return {spec.name: f for spec, f in registry.build_all(valve.Lookup.symbolic())}
 
 
-def functions(manifest: dict) -> dict:
-    p = Path(manifest["valve_map"]["file"])
-    return _build(str(p if p.is_absolute() else provenance.REPO / p))
+def functions(manifest: dict | None = None) -> dict:
+    """{name: casadi.Function} of every registry function (``manifest``: unused, kept for the callers)."""
+    return _build()

@@ -51,7 +51,7 @@ _FUNCTION_INPUTS = {"full_control_model_rhs": {"X": _CMF_STATE}, "full_virtual_c
 
 @functools.lru_cache(maxsize=None)
 def function(name: str) -> ca.Function:
-    """The registry's function ``name`` (built without a valve table: none of those used needs one)."""
+    """The registry's function ``name`` (built without a valve-map lookup: none of those used reads a map)."""
     from birthsim_codegen import registry
     specs = {s.name: s for s in registry.specs()}
     if name not in specs:
