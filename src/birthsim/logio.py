@@ -2,7 +2,8 @@
 
 An ``.npz`` log holds one 1-D array per signal, all of length n (one sample per control
 period, at the period's start), plus ``columns`` (the signal names in order) and
-``meta`` (a JSON string: scenario, controller, content hash, units).  Read it with
+``meta`` (a JSON string: scenario, controller, content hash, the valve maps of the plant and
+of the controller with their SHA-256, units).  Read it with
 ``numpy.load(path)`` or :func:`load`.
 
 Signals: ``t`` (s); the plant state y1, y2 (m), v1, v2 (m/s), P_p1..P_n2 (Pa),
@@ -42,7 +43,7 @@ def save(path: Path, lib, res, mat: bool = False) -> Path:
     meta = {"scenario": res.scenario.name, "source": res.scenario.source, "controller": res.controller,
             "status": res.status, "content_hash": lib.manifest["content_hash"],
             "dt_control": res.scenario.dt_control, "dt_plant": res.scenario.dt_plant,
-            "backend": "compiled" if lib.generated else "casadi"}
+            "backend": "compiled" if lib.generated else "casadi", "valve_maps": res.valve_maps}
     path = Path(path)
     np.savez_compressed(path, columns=np.array(list(cols)), meta=np.array(json.dumps(meta)), **cols)
     if mat:

@@ -9,7 +9,8 @@ Outputs in ``--out`` (default ``runs/paper`` for the default job, else
 
 - ``summary.json``: per controller ``tracking`` (rms/max Cartesian errors in mm after the
   settling window, rms pneumatic stiffness errors in N/m), ``stiffness`` (one entry per
-  disturbance plateau, eq. B.1), ``sim_time_s`` and ``wall_time_s``;
+  disturbance plateau, eq. B.1), ``sim_time_s`` and ``wall_time_s``; per scenario and
+  controller also ``valve_maps`` (the plant's and the controller's map: file, sha256, grid);
 - ``tables.txt``: the printed tables (tracking errors per scenario without forces; Table 4
   per controller and damping set, entries marked when their plateau had not settled);
 - ``fig8_<scenario>.png`` (tracking-like scenarios) and ``fig9_<scenario>.png``
@@ -17,8 +18,13 @@ Outputs in ``--out`` (default ``runs/paper`` for the default job, else
 - ``<scenario>_<controller>.npz``: the full log (see :func:`birthsim.logio.save`);
   ``.mat`` as well with ``--mat``.
 
-Exit status: 0 ok, 2 bad input (scenario, parameters, infeasible schedule, workspace),
-3 a run diverged (its log up to the divergence is still written).
+Valve maps: ``--plant-valve-map FILE`` and ``--ctl-valve-map FILE`` (paths relative to the
+current folder) set the scenario's ``[valves]`` ``plant`` and ``controller``: the plant's
+valves and the map the controllers invert, apart; the default is the synthesized map.
+A map is run-time data: no regeneration (``docs/valve_maps.md``).
+
+Exit status: 0 ok, 2 bad input (scenario, parameters, infeasible schedule, workspace,
+valve map), 3 a run diverged (its log up to the divergence is still written).
 """
 from __future__ import annotations
 
@@ -30,7 +36,7 @@ from pathlib import Path
 
 from birthsim_models import controller_table
 
-from . import logio, metrics, paper_report, scenario as scenario_mod, sensing, sim
+from . import logio, metrics, paper_report, scenario as scenario_mod, sensing, settings, sim
 from .errors import DivergenceError, InfeasibleGainsError, ParameterError, ScenarioError, WorkspaceError
 from .loader import StaleLibraryError, load
 from birthsim_codegen.provenance import REPO
@@ -55,6 +61,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="what the controllers see: ideal (the exact state, the paper's simulations; the scenarios' "
                          "default) or rig (the rig's sensors and the loop's estimator, scenario table [sensors]); "
                          "short for --set sensors.mode=...")
+    ap.add_argument("--plant-valve-map", type=Path, metavar="FILE",
+                    help="valve map of the plant's valves (default: the scenario's [valves] plant, else the "
+                         "synthesized map); short for --set valves.plant=ABSOLUTE_PATH")
+    ap.add_argument("--ctl-valve-map", type=Path, metavar="FILE",
+                    help="valve map the controllers invert (default: the scenario's [valves] controller, else the "
+                         "synthesized map); short for --set valves.controller=ABSOLUTE_PATH")
     ap.add_argument("--mat", action="store_true", help="also write the logs as MATLAB .mat files")
     ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     ap.add_argument("--quiet", action="store_true", help="no progress bar, no tables on stdout")
@@ -65,6 +77,8 @@ def default_out(names, args) -> Path:
     """runs/paper for the default job; otherwise a folder named by the scenarios and the
     controller, so that a partial run never overwrites the default job's outputs."""
     tag = f"_{args.sensors}_sensors" if args.sensors == "rig" else ""
+    tag += "".join(f"_{who}-{path.stem}" for who, path in (("plant", args.plant_valve_map),
+                                                            ("ctl", args.ctl_valve_map)) if path)
     if not args.scenario and args.controller == "all":
         return REPO / "runs" / f"paper{tag}"
     stem = "+".join(Path(n).stem for n in names)
@@ -79,7 +93,7 @@ def summarize(lib, results_by_scenario: dict) -> dict:
     for name, results in results_by_scenario.items():
         details[name] = {}
         for ctl, r in results.items():
-            entry = {"sensors": r.scenario.sensors.mode,
+            entry = {"sensors": r.scenario.sensors.mode, "valve_maps": r.valve_maps,
                      "tracking": metrics.tracking(lib, r), "stiffness": metrics.stiffness(r),
                      "sim_time_s": r.n * r.scenario.dt_control, "wall_time_s": r.wall_time_s,
                      "status": r.status}
@@ -104,7 +118,9 @@ def main(argv=None) -> int:
     out = args.out or default_out(names, args)
     try:
         lib = load(generated=args.generated)
-        sets = [*args.set, *([f'sensors.mode="{args.sensors}"'] if args.sensors else [])]
+        sets = [*args.set, *([f'sensors.mode="{args.sensors}"'] if args.sensors else []),
+                *(f"valves.{key}={settings.toml_value(str(path.resolve()))}"
+                  for key, path in (("plant", args.plant_valve_map), ("controller", args.ctl_valve_map)) if path)]
         scenarios = [scenario_mod.load(n, sets) for n in names]
         prepared = {}
         for sc in scenarios:                      # refuse bad input before simulating anything
