@@ -1,4 +1,6 @@
-"""Servovalve maps at run time: load a map file for the plant or the controller.
+"""Servovalve maps at run time: load a map file for the plant or the controller; draw it (Fig. 5).
+
+(The command line is ``python -m birthsim.valve``, which runs :func:`main`.)
 
 A map is data the generated code reads at run time (``birthsim_models.valve_data``):
 :func:`load` reads a map file (format: ``birthsim_codegen.valve_map``), checks it (sizes,
@@ -7,17 +9,25 @@ the inverse tables and packs the vector every generated function that reads a ma
 as its input ``valve_map``.  Each error is one line naming the file, the value and its
 bound (:class:`ValveMapError`).  Loads are cached by file (path, size, modification time).
 
-The plant and the controller have a map each: the scenario table ``[valves]`` (``plant =
-"..."``, ``controller = "..."``, relative to the scenario file; sweeps grid them as any
-scenario key).  The default is the synthesized map ``data/valve/mpye5_m5_010b_synthetic.csv``.
+The plant and the controller have a map each: ``python -m birthsim.run --plant-valve-map
+FILE --ctl-valve-map FILE``, or the scenario table ``[valves]`` (``plant = "..."``,
+``controller = "..."``, relative to the scenario file; sweeps grid them as any scenario
+key).  The default is the synthesized map ``data/valve/mpye5_m5_010b_synthetic.csv``.
 How to measure a map on a rig: ``docs/valve_maps.md``.
+
+Command line::
+
+    python -m birthsim.valve plot [MAP] [--out FILE]   # Fig. 5 and the inverse (PNG, SVG or PDF)
+    python -m birthsim.valve check MAP                 # read, check, print sizes and hash
 
 No CasADi needed.
 """
 from __future__ import annotations
 
+import argparse
 import functools
 import hashlib
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -105,3 +115,108 @@ def load(path: str | Path | None = None, base: Path | None = None) -> ValveMap:
 def default() -> ValveMap:
     """The synthesized map (``data/valve/mpye5_m5_010b_synthetic.csv``, ``make valve-map``)."""
     return load(None)
+
+
+# ----------------------------------------------------------------------------- Fig. 5
+
+def plot(vmap: ValveMap, out: Path, pressures=None) -> Path:
+    """Fig. 5 (chamber flow against voltage, one curve per pressure) and the inverse (voltage
+    against the requested flow, saturated) in one figure, written to ``out``."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = vmap.table
+    if pressures is None:      # every whole bar + 0.5 inside the inverse's rows (at its ends it clamps)
+        bars = np.arange(np.floor(t.inv_P[0] / 1e5) + 0.5, t.inv_P[-1] / 1e5, 1.0)
+        bars = bars[bars * 1e5 >= t.inv_P[0]]
+        pressures = bars * 1e5 if bars.size >= 3 else np.linspace(t.inv_P[0], t.inv_P[-1], 6)
+    pressures = np.asarray(pressures, float)
+    u = np.linspace(t.U[0], t.U[-1], 801)
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12.5, 5.0), layout="constrained")
+    cmap = plt.get_cmap("viridis")
+    for k, p in enumerate(pressures):
+        colour = cmap(k / max(len(pressures) - 1, 1))
+        label = f"{p / 1e5:.2f} bar"
+        q = _flow(t, u, p)
+        ax1.plot(u, q * 1e3, color=colour, label=label)
+        qmax, qmin = _limits(t, p)
+        qr = np.linspace(1.15 * qmin, 1.15 * qmax, 801)       # beyond what the valve delivers: saturated
+        ax2.plot(qr * 1e3, _voltage(t, qr, p), color=colour, label=label)
+    ax1.axhline(0.0, color="0.6", lw=0.6)
+    ax1.axvline(5.0, color="0.6", lw=0.6, ls=":")
+    ax1.set(xlabel="set-point voltage U (V)", ylabel="chamber mass flow q_m (g/s)",
+            title="forward map (Fig. 5): flow into the chamber")
+    ax2.axvline(0.0, color="0.6", lw=0.6)
+    ax2.axhline(5.0, color="0.6", lw=0.6, ls=":")
+    ax2.set(xlabel="requested chamber mass flow q_m (g/s)", ylabel="set-point voltage U (V)",
+            title="inverse map (the controllers'), saturated")
+    for ax in (ax1, ax2):
+        ax.grid(True, lw=0.4, alpha=0.5)
+    ax2.legend(title="chamber pressure (abs.)", loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
+    fig.suptitle(f"valve map {vmap.name} ({t.P.size} pressures x {t.U.size} voltages, "
+                 f"sha256 {vmap.sha256[:12]})", fontsize=10)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=130)
+    plt.close(fig)
+    return out
+
+
+def _interp_row(grid, table, p):
+    """The table's row at pressure p (linear between rows, clamped), as the lookup does."""
+    p = min(max(p, grid[0]), grid[-1])
+    i = int(np.clip(np.searchsorted(grid, p, side="right") - 1, 0, grid.size - 2))
+    a = (p - grid[i]) / (grid[i + 1] - grid[i])
+    return (1 - a) * table[i] + a * table[i + 1]
+
+
+def _flow(t: ValveTable, u, p):
+    return np.interp(np.clip(u, t.U[0], t.U[-1]), t.U, _interp_row(t.P, t.Q, p))
+
+
+def _limits(t: ValveTable, p):
+    return float(_interp_row(t.inv_P, t.q_max, p)), float(_interp_row(t.inv_P, t.q_min, p))
+
+
+def _voltage(t: ValveTable, q, p):
+    qmax, qmin = _limits(t, p)
+    s = np.clip(np.where(q >= 0, q / qmax, q / -qmin), -1.0, 1.0)
+    return np.interp(np.sign(s) * np.sqrt(np.abs(s)), t.sigma, _interp_row(t.inv_P, t.inv_U, p))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m birthsim.valve", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    pl = sub.add_parser("plot", help="draw Fig. 5 (flow vs voltage per pressure) and the inverse")
+    pl.add_argument("map", nargs="?", default=None, help="map file (default: the synthesized map)")
+    pl.add_argument("--out", type=Path, default=None,
+                    help="figure file, .png, .svg or .pdf (default: runs/valve/<map name>.png)")
+    pl.add_argument("--pressure", type=float, action="append", metavar="BAR",
+                    help="draw this absolute pressure in bar (repeatable; default: 1.5, 2.5, ... bar over the grid)")
+    ck = sub.add_parser("check", help="read and check a map, print its sizes and content hash")
+    ck.add_argument("map")
+    args = ap.parse_args(argv)
+    try:
+        vmap = load(args.map)
+    except ValveMapError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.cmd == "check":
+        t = vmap.table
+        print(f"{vmap.name}: ok, {t.P.size} pressures ({t.P[0]:g}-{t.P[-1]:g} Pa) x {t.U.size} voltages "
+              f"({t.U[0]:g}-{t.U[-1]:g} V), inverse on {t.inv_P.size} rows; flow {t.Q.min() * 1e3:.4g} to "
+              f"{t.Q.max() * 1e3:.4g} g/s; sha256 {vmap.sha256}")
+        return 0
+    out = args.out or provenance.REPO / "runs" / "valve" / f"{vmap.path.stem}.png"
+    if out.suffix.lower() not in (".png", ".svg", ".pdf"):
+        print(f"error: --out {out}: the figure format must be .png, .svg or .pdf", file=sys.stderr)
+        return 2
+    pressures = None if not args.pressure else [b * 1e5 for b in args.pressure]
+    print(f"wrote {plot(vmap, out, pressures)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
