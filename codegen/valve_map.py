@@ -90,11 +90,13 @@ def read(path: str | Path):
 
 
 def write(path: str | Path, U, P, Q, comments: list[str]) -> None:
-    """Write a map file (deterministic text: fixed number formats)."""
+    """Write a map file (deterministic text: pressures to 0.1 Pa, or exactly where that would round
+    them; voltages to 0.1 mV; flows to 10 significant digits)."""
     out = [MAGIC] + [f"# {c}" for c in comments]
     out.append(",".join([HEADER0] + [f"{u:.4f}" for u in U]))
     for p, row in zip(P, Q, strict=True):
-        out.append(",".join([f"{p:.1f}"] + [f"{q:.9e}" for q in row]))
+        ptext = f"{p:.1f}" if float(f"{p:.1f}") == p else repr(float(p))    # exact: no two rows alike
+        out.append(",".join([ptext] + [f"{q:.9e}" for q in row]))
     Path(path).write_text("\n".join(out) + "\n")
 
 
