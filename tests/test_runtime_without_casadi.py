@@ -31,9 +31,10 @@ def test_compiled_runtime_imports_no_casadi():
 
 # every module a user runs (python -m ...) or a sweep worker imports; the tick-log module
 # under both its names (the package module and the command-line entry point)
-ENTRY_POINTS = ["birthsim.run", "birthsim.sim", "birthsim.loop", "birthsim.rt.control_loop", "birthsim.rig",
-                "birthsim.rt.rig_server", "birthsim.rt.rigsim", "birthsim.sweep", "birthsim.batch.worker",
-                "birthsim.batch.runner", "birthsim.rt.ticklog", "birthsim.rtlog", "birthsim.rt.analysis"]
+ENTRY_POINTS = ["birthsim.run", "birthsim.sim", "birthsim.valve", "birthsim.valve_maps", "birthsim.loop",
+                "birthsim.rt.control_loop", "birthsim.rig", "birthsim.rt.rig_server", "birthsim.rt.rigsim",
+                "birthsim.sweep", "birthsim.batch.worker", "birthsim.batch.runner", "birthsim.rt.ticklog",
+                "birthsim.rtlog", "birthsim.rt.analysis"]
 
 IMPORT_BLOCKED = r"""
 import importlib, sys
