@@ -52,12 +52,18 @@ class Context:
         self.p = p_sym()
         self.P = ParamView(self.p)
 
-    @staticmethod
-    def mx_inputs(**sizes):
-        """MX symbols by name (``valve_map`` and ``p`` get their lengths): the inputs of a composition."""
-        sizes.setdefault("valve_map", valve_data.N)
+    def mx_inputs(self, **sizes):
+        """MX symbols by name, ``valve_map`` (unless the lookup has its map built in) and ``p`` last:
+        the inputs of a composition."""
+        if self.lookup is None or self.lookup.takes_map:
+            sizes.setdefault("valve_map", valve_data.N)
         sizes.setdefault("p", p_sym().numel())
         return {name: ca.MX.sym(name, n) for name, n in sizes.items()}
+
+    @staticmethod
+    def map_of(s: dict) -> list:
+        """The ``valve_map`` argument of a composition's inputs ``s``, as a list (empty: built in)."""
+        return [s["valve_map"]] if "valve_map" in s else []
 
     def fn(self, name, inputs: dict, outputs: dict) -> ca.Function:
         ins = list(inputs.values()) + [self.p]
@@ -150,13 +156,13 @@ def _at_inv(c):
 
 def _valve_flow(c):
     s = c.mx_inputs(U=4, P=4)
-    q = plant.valve_flows(c.lookup, s["U"], s["P"], s["valve_map"], ParamView(s["p"]))
+    q = plant.valve_flows(c.lookup, s["U"], s["P"], c.map_of(s), ParamView(s["p"]))
     return ca.Function("valve_flow", list(s.values()), [q], list(s), ["q_m"])
 
 
 def _valve_voltage(c):
     s = c.mx_inputs(q_m=4, P=4)
-    U, q_sat = c.lookup.inverse(s["q_m"], s["P"], s["valve_map"])
+    U, q_sat = c.lookup.inverse(s["q_m"], s["P"], *c.map_of(s))
     return ca.Function("valve_voltage", list(s.values()), [U, q_sat], list(s), ["U", "q_sat"])
 
 
@@ -165,7 +171,7 @@ def _plant_rhs(c):
     rhs, flows = _plant_rhs_flows(c), _valve_flow(c)
     s = c.mx_inputs(x=layout.STATE.size, U=layout.VOLTAGES.size, F_cart=layout.FORCE.size)
     x, p = s["x"], s["p"]
-    xdot = rhs(x, flows(s["U"], x[layout.STATE["P"]], s["valve_map"], p), s["F_cart"], p)
+    xdot = rhs(x, flows(s["U"], x[layout.STATE["P"]], *c.map_of(s), p), s["F_cart"], p)
     return ca.Function("plant_rhs", list(s.values()), [xdot], list(s), ["xdot"])
 
 
@@ -206,7 +212,7 @@ def _plant_step(c):
     step = _plant_step_flows(c)
     s = c.mx_inputs(x=layout.STATE.size, U=4, F_cart=2, h=1)
     x, p = s["x"], s["p"]
-    q = flows(s["U"], x[layout.STATE["P"]], s["valve_map"], p)
+    q = flows(s["U"], x[layout.STATE["P"]], *c.map_of(s), p)
     return ca.Function("plant_step", list(s.values()), [step(x, q, s["F_cart"], s["h"], p)], list(s), ["x_next"])
 
 
@@ -309,7 +315,7 @@ def _controller(entry: controller_table.Controller):
                     {name: d[name] for name in LAW_OUTPUTS})
         s = c.mx_inputs(meas=layout.MEAS.size, ref=layout.REF.size, sched=layout.SCHED.size, xi=layout.XI.size)
         out = dict(zip(LAW_OUTPUTS, core(s["meas"], s["ref"], s["sched"], s["xi"], s["p"]), strict=True))
-        out["U"], out["q_sat"] = c.lookup.inverse(out["q_req"], s["meas"][layout.MEAS["P"]], s["valve_map"])
+        out["U"], out["q_sat"] = c.lookup.inverse(out["q_req"], s["meas"][layout.MEAS["P"]], *c.map_of(s))
         return ca.Function(entry.name, list(s.values()), [out[n] for n in CONTROLLER_OUTPUTS], list(s),
                            list(CONTROLLER_OUTPUTS))
     return build

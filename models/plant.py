@@ -49,14 +49,15 @@ def rhs_flows(x, qm, F_cart, P: ParamView, bristles: bool = True):
     return ca.vertcat(qdot, qddot, *dP, *dT, dzb)
 
 
-def valve_flows(lookup: valve.Lookup, u, Pch, valve_map, P: ParamView):
+def valve_flows(lookup: valve.Lookup, u, Pch, valve_map: list, P: ParamView):
     """The four chamber mass flows of the plant's valves (kg/s): the map times valve_gain.
 
-    ``valve_map`` is the packed map (:mod:`.valve_data`), an input of the generated
-    functions; ``lookup`` reads it (:class:`valve.Lookup`).  The registry composes
-    ``plant_rhs`` and ``plant_step`` from this and :func:`rhs_flows`.
+    ``valve_map`` is ``[the packed map]`` (:mod:`.valve_data`), an input of the generated
+    functions, or ``[]`` for a lookup with its map built in; ``lookup`` reads it
+    (:class:`valve.Lookup`).  The registry composes ``plant_rhs`` and ``plant_step`` from
+    this and :func:`rhs_flows`.
     """
-    return P.valve_gain * lookup.forward(u, Pch, valve_map)
+    return P.valve_gain * lookup.forward(u, Pch, *valve_map)
 
 
 def rk4_step(f, x, h):

@@ -99,19 +99,53 @@ class Lookup:
     valve can deliver at its pressure.  ``valve_map`` is the packed vector of
     :mod:`.valve_data`.
 
-    Two implementations of the same arithmetic: :meth:`symbolic` (CasADi's parametric
-    linear interpolants: the CasADi evaluation path) and :meth:`external` (the C kernels of
+    Implementations of the same arithmetic: :meth:`external` (the C kernels of
     ``codegen/c/birthsim_vmap.c``, called by name from the generated code: the compiled
-    path).  ``tests/test_valve_maps.py`` holds them to each other.
+    path), :meth:`symbolic` (CasADi's parametric linear interpolants over the map input:
+    ``birthsim.load(generated=False)``, any map) and :meth:`baked` (one map's tables as
+    interpolant constants: the CasADi simulator).  ``tests/test_valve_maps.py`` holds them
+    to each other.
     """
 
     def __init__(self, forward: ca.Function, inverse: ca.Function):
         self.forward, self.inverse = forward, inverse
+        self.takes_map = forward.n_in() == 3      # False: the map is built in (baked), no input
 
     @classmethod
     def external(cls, library: str) -> "Lookup":
         """The C kernels ``birthsim_vmap_forward``/``_inverse`` of a compiled ``library`` (the generator's)."""
         return cls(ca.external("birthsim_vmap_forward", library), ca.external("birthsim_vmap_inverse", library))
+
+    @classmethod
+    def baked(cls, vector) -> "Lookup":
+        """One map's lookup with its tables as constants of CasADi interpolants, no ``valve_map``
+        input (``forward(U, P)``, ``inverse(q_m, P)``): what the generated code held before maps
+        became inputs, for the CasADi simulator, where the parametric :meth:`symbolic` lookup
+        (and any map input: CasADi's virtual machine copies its inputs) would copy the whole
+        packed map at every call.  Lookup modes and sizes from the vector's header."""
+        d = D.unpack(vector)
+        h = d["header"]
+        modes = lambda *names: {"lookup_mode": ["exact" if h[f"mode_{n}"] == D.LOOKUP_UNIFORM else "binary"  # noqa
+                                                for n in names]}
+        table2 = ca.interpolant("vmap_table2", "linear", [d["U"].tolist(), d["P"].tolist()],
+                                d["Q"].reshape(-1).tolist(), modes("U", "P"))
+        inv2 = ca.interpolant("vmap_inverse_table2", "linear", [d["S"].tolist(), d["PI"].tolist()],
+                              d["INV"].reshape(-1).tolist(), modes("S", "PI"))
+        qmax_f = ca.interpolant("vmap_qmax", "linear", [d["PI"].tolist()], d["QMAX"].tolist(), modes("PI"))
+        qmin_f = ca.interpolant("vmap_qmin", "linear", [d["PI"].tolist()], d["QMIN"].tolist(), modes("PI"))
+        U, P, q = ca.MX.sym("U", 4), ca.MX.sym("P", 4), ca.MX.sym("q_m", 4)
+        clamp = lambda x, lo, hi: ca.fmin(ca.fmax(x, float(h[lo])), float(h[hi]))  # noqa: E731
+        fwd = [table2(ca.vertcat(clamp(U[i], "U_lo", "U_hi"), clamp(P[i], "P_lo", "P_hi"))) for i in range(4)]
+        forward = ca.Function("vmap_forward", [U, P], [ca.vertcat(*fwd)], ["U", "P"], ["q_m"])
+        volts, q_sat = [], []
+        for i in range(4):
+            pc = clamp(P[i], "PI_lo", "PI_hi")
+            u, qs = _saturated_inverse(q[i], pc, qmax_f(pc), qmin_f(pc), lambda sigma, pc: inv2(ca.vertcat(sigma, pc)))
+            volts.append(u)
+            q_sat.append(qs)
+        inverse = ca.Function("vmap_inverse", [q, P], [ca.vertcat(*volts), ca.vertcat(*q_sat)], ["q_m", "P"],
+                              ["U", "q_sat"])
+        return cls(forward, inverse)
 
     @classmethod
     def symbolic(cls) -> "Lookup":
@@ -131,18 +165,29 @@ class Lookup:
         table2 = ca.interpolant("vmap_table2", "linear", [D.U_MAX, D.P_MAX], 1, opts(2))
         inv2 = ca.interpolant("vmap_inverse_table2", "linear", [D.S_MAX, D.P_MAX], 1, opts(2))
         row1 = ca.interpolant("vmap_row1", "linear", [D.P_MAX], 1, opts(1))
-        fwd = [table2(ca.vertcat(clamp(U[i], "U_lo", "U_hi"), clamp(P[i], "P_lo", "P_hi")),
-                      ca.vertcat(blk("U"), blk("P")), blk("Q")) for i in range(4)]
+        g_fwd, v_fwd = ca.vertcat(blk("U"), blk("P")), blk("Q")
+        fwd = [table2(ca.vertcat(clamp(U[i], "U_lo", "U_hi"), clamp(P[i], "P_lo", "P_hi")), g_fwd, v_fwd)
+               for i in range(4)]
         forward = ca.Function("vmap_forward", [U, P, m], [ca.vertcat(*fwd)], ["U", "P", "valve_map"], ["q_m"])
         volts, q_sat = [], []
+        g_inv, v_inv = ca.vertcat(blk("S"), blk("PI")), blk("INV")
+        pi, qmax_v, qmin_v = blk("PI"), blk("QMAX"), blk("QMIN")
+        table = lambda sigma, pc: inv2(ca.vertcat(sigma, pc), g_inv, v_inv)  # noqa: E731
         for i in range(4):
             pc = clamp(P[i], "PI_lo", "PI_hi")
-            qmax, qmin = row1(pc, blk("PI"), blk("QMAX")), row1(pc, blk("PI"), blk("QMIN"))
-            s = ca.if_else(q[i] >= 0, q[i] / qmax, q[i] / (-qmin))
-            s = ca.fmin(ca.fmax(s, -1), 1)
-            q_sat.append(ca.if_else(s >= 0, s * qmax, -s * qmin))
-            sigma = ca.sign(s) * ca.sqrt(ca.fabs(s))
-            volts.append(inv2(ca.vertcat(sigma, pc), ca.vertcat(blk("S"), blk("PI")), blk("INV")))
+            u, qs = _saturated_inverse(q[i], pc, row1(pc, pi, qmax_v), row1(pc, pi, qmin_v), table)
+            volts.append(u)
+            q_sat.append(qs)
         inverse = ca.Function("vmap_inverse", [q, P, m], [ca.vertcat(*volts), ca.vertcat(*q_sat)],
                               ["q_m", "P", "valve_map"], ["U", "q_sat"])
         return cls(forward, inverse)
+
+
+def _saturated_inverse(q, pc, qmax, qmin, table):
+    """(U, q_sat) of one valve: the request saturated to [q_min, q_max] at that pressure, as a
+    signed fraction s, and the voltage of sigma = sgn(s) sqrt|s| from ``table(sigma, pc)``."""
+    s = ca.if_else(q >= 0, q / qmax, q / (-qmin))
+    s = ca.fmin(ca.fmax(s, -1), 1)
+    q_sat = ca.if_else(s >= 0, s * qmax, -s * qmin)
+    sigma = ca.sign(s) * ca.sqrt(ca.fabs(s))
+    return table(sigma, pc), q_sat

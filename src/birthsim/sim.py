@@ -232,21 +232,15 @@ def _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, p
     import casadi as ca
     from . import symbolic
 
-    fns = symbolic.functions(lib.manifest)
-    step = fns["plant_step"]
-    map_plant, map_ctl = (ca.DM(m.vector) for m in maps)      # constants of the two functions below
+    # each function with its map built in (symbolic.for_map: no valve_map input)
+    step = symbolic.for_map("plant_step", maps[0].vector)
+    ctl = symbolic.for_map(controller, maps[1].vector)
     xs, ps = ca.MX.sym("x", x.size), ca.MX.sym("p", p_plant.size)
     Us, Fs = ca.MX.sym("U", L.VOLTAGES.size), ca.MX.sym("F", L.FORCE.size)
     xx = xs
     for _ in range(n_sub):
-        xx = step(xx, Us, Fs, h, map_plant, ps)
+        xx = step(xx, Us, Fs, h, ps)
     period = ca.Function("plant_period", [xs, Us, Fs, ps], [xx])
-    law = fns[controller]
-    cin = [ca.MX.sym(law.name_in(i), law.sparsity_in(i)) for i in range(law.n_in())]
-    cin_map = law.index_in("valve_map")
-    ctl = ca.Function(controller, [a for i, a in enumerate(cin) if i != cin_map],
-                      law.call([map_ctl if i == cin_map else a for i, a in enumerate(cin)]),
-                      [law.name_in(i) for i in range(law.n_in()) if i != cin_map], law.name_out())
     n = inp.t.size
     tc = h * n_sub
     for k in range(n):

@@ -2,8 +2,11 @@
 
 Used by ``birthsim.load(generated=False)`` and the no-``--generated`` simulator path.  The
 functions that read a valve map take it as their input ``valve_map`` (the packed vector of
-``birthsim_models.valve_data``), looked up by CasADi's interpolants
-(``birthsim_models.valve.Lookup.symbolic``): one build serves every map.
+``birthsim_models.valve_data``): :func:`functions` looks it up with CasADi's parametric
+interpolants (``birthsim_models.valve.Lookup.symbolic``: one build serves every map);
+:func:`for_map` builds one function for one map, its tables constants of the interpolants
+(``Lookup.baked``), for the simulator: a parametric lookup copies the whole map at every
+call of CasADi's virtual machine.
 """
 from __future__ import annotations
 
@@ -21,3 +24,24 @@ def _build():
 def functions(manifest: dict | None = None) -> dict:
     """{name: casadi.Function} of every registry function (``manifest``: unused, kept for the callers)."""
     return _build()
+
+
+@functools.lru_cache(maxsize=16)
+def _for_map(name: str, digest: str, vector_bytes: bytes):
+    import numpy as np
+
+    from birthsim_codegen import registry
+    from birthsim_models import valve
+
+    specs = {s.name: s for s in registry.specs()}
+    return specs[name].build(registry.Context(valve.Lookup.baked(np.frombuffer(vector_bytes))))
+
+
+def for_map(name: str, vector) -> "casadi.Function":  # noqa: F821
+    """Registry function ``name`` with the packed map ``vector`` built in (no ``valve_map`` input)."""
+    import numpy as np
+
+    from birthsim_models import valve_data
+
+    v = np.ascontiguousarray(vector, dtype=float)
+    return _for_map(name, valve_data.digest(v), v.tobytes())
