@@ -80,12 +80,17 @@ class _Defaults:
 
     def __init__(self, p: np.ndarray):
         self.p = p
+        self._map = None
 
     def __contains__(self, name):
         return name in ("p", VALVE_MAP)
 
     def __getitem__(self, name):
-        return self.p if name == "p" else _valve.default().vector
+        if name == "p":
+            return self.p
+        if self._map is None:               # read once per library: a call stays cheap
+            self._map = _valve.default().vector
+        return self._map
 
 
 def valve_map_vector(value, what: str = VALVE_MAP) -> np.ndarray:
@@ -305,21 +310,22 @@ class _CFunction(_Function):
         # the valve map (tens of thousands of doubles, checked and contiguous) is passed by
         # pointer, not copied: a controller call per real-time tick stays cheap
         self._by_pointer = [i for i, (name, _) in enumerate(self.inputs) if name == VALVE_MAP]
+        self._pointed = {}                  # input index -> the array its pointer points into (kept alive)
 
-    def _point(self, args) -> list:
-        keep = []
+    def _point(self, args) -> None:
         for i in self._by_pointer:
-            a = np.ascontiguousarray(args[i], dtype=float)
-            self._arg[i] = a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
-            keep.append(a)
-        return keep
+            a = args[i]
+            if a is not self._pointed.get(i):
+                a = np.ascontiguousarray(a, dtype=float)
+                self._arg[i] = a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+                self._pointed[i] = a
 
     def _eval(self, args):
         with self._lock:
             for i, (buf, a) in enumerate(zip(self._in, args, strict=True)):
                 if i not in self._by_pointer:
                     buf[:] = a
-            keep = self._point(args)   # noqa: F841 (alive during the call)
+            self._point(args)
             if self._f(self._arg, self._res, self._iw, self._w, 0):
                 raise EvaluationError(f"{self.name}: generated code returned an error")
             return [o.copy() for o in self._out]
@@ -335,9 +341,9 @@ class _CFunction(_Function):
         for i, (buf, a) in enumerate(zip(self._in, args, strict=True)):
             if i not in self._by_pointer:
                 buf[:] = a
-        keep = self._point(args)
+        self._point(args)
         f, arg, res, iw, w = self._f, self._arg, self._res, self._iw, self._w
-        return lambda: (keep, f(arg, res, iw, w, 0))[1]
+        return lambda: f(arg, res, iw, w, 0)
 
     def _eval_batch(self, n, flat):
         n_in, n_out = len(self.inputs), len(self.outputs)
