@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from birthsim import loader, run, scenario, sim, valve_maps
+from birthsim import loader, run, scenario, sim, symbolic, valve_maps
 from birthsim.batch import spec as sweep_spec, worker
 from birthsim_codegen import valve_map as vm_file
 from birthsim_models import layout as L
@@ -124,6 +124,25 @@ def test_compiled_equals_symbolic_with_a_user_map(name, map_name, lib, sym, rng,
     for key in got:
         a, b = np.stack(got[key]), np.stack(want[key])
         assert_close(a, b, 1e-12, scale=np.max(np.abs(b), axis=0), what=f"{name}.{key}, map {map_name}")
+
+
+@pytest.mark.parametrize("name", ["valve_flow", "valve_voltage", "plant_rhs", "plant_step", "impedance"])
+def test_parametric_lookup_equals_compiled(name, lib, rng, user_maps):
+    """The CasADi lookup that reads the map input (parametric interpolants over the padded
+    arrays, bisection: birthsim.symbolic.functions) against the C kernels, on every test map;
+    the loader's CasADi path builds each map in (symbolic.for_map), so this one is held here."""
+    f = symbolic.functions()[name]
+    for vmap in [valve_maps.default(), *user_maps.values()]:
+        for k in range(12):
+            s = Sampler(lib, rng, valve_map=vmap)
+            inputs = s.inputs_for(getattr(lib, name))
+            if k % 3 == 2 and "P" in inputs:
+                inputs["P"] = s.u(0.5e5, 8e5, 4)
+            got = getattr(lib, name)(**inputs)
+            want = f.call([inputs[n] for n in f.name_in()])
+            for g, w in zip(got.values() if isinstance(got, dict) else [got], want, strict=True):
+                w = np.asarray(w, float).reshape(np.shape(g))
+                assert_close(g, w, 1e-12, scale=np.max(np.abs(w)), what=f"{name}, map {vmap.name}")
 
 
 def test_the_lookup_reads_the_map_it_is_given(lib, user_maps):

@@ -359,20 +359,46 @@ class _CFunction(_Function):
 
 
 class _CasadiFunction(_Function):
-    """The same function evaluated from the symbolic model through CasADi."""
+    """The same function evaluated from the symbolic model through CasADi.
+
+    A function that reads a valve map is evaluated with that map's tables built in
+    (:func:`birthsim.symbolic.for_map`, cached per map): CasADi's virtual machine copies its
+    inputs, and a packed map is tens of thousands of doubles.  Only a batch with a map per
+    call goes through the parametric lookup, which reads the map input.
+    """
 
     def __init__(self, entry, defaults, f):
         super().__init__(entry, defaults)
         self._f = f
+        names = [n for n, _ in self.inputs]
+        self._map_index = names.index(VALVE_MAP) if VALVE_MAP in names else None
+        self._baked = (None, None)          # (the map array last used, its function)
+
+    def _split(self, args):
+        """(the CasADi function, its inputs' indices into args): the map built in where there is one."""
+        i = self._map_index
+        if i is None:
+            return self._f, list(range(len(args)))
+        vector = args[i]
+        if vector is not self._baked[0]:
+            from . import symbolic
+            self._baked = (vector, symbolic.for_map(self.name, vector))
+        return self._baked[1], [k for k in range(len(args)) if k != i]
 
     def _eval(self, args):
-        res = self._f.call([np.reshape(a, (r, c), order="F") for a, (_, (r, c)) in zip(args, self.inputs, strict=True)])
+        f, keep = self._split(args)
+        res = f.call([np.reshape(args[k], self.inputs[k][1], order="F") for k in keep])
         return [np.asarray(o, dtype=float).reshape(-1, order="F") for o in res]
 
     def _eval_batch(self, n, flat):
-        fm = self._f.map(n)
+        if self._map_index is not None and flat[self._map_index][1] == 0:      # one map for the batch
+            f, keep = self._split([a for a, _ in flat])
+        else:
+            f, keep = self._f, list(range(len(flat)))
+        fm = f.map(n)
         args = []
-        for (a, stride), (_, (r, c)) in zip(flat, self.inputs, strict=True):
+        for k in keep:
+            (a, stride), (_, (r, c)) = flat[k], self.inputs[k]
             a = np.asarray(a, float)
             if not stride:                  # shared: CasADi's map repeats an input given once
                 args.append(a.reshape(c, r).T)
