@@ -102,8 +102,8 @@ class Lookup:
     Implementations of the same arithmetic: :meth:`external` (the C kernels of
     ``codegen/c/birthsim_vmap.c``, called by name from the generated code: the compiled
     path), :meth:`symbolic` (CasADi's parametric linear interpolants over the map input:
-    ``birthsim.load(generated=False)``, any map) and :meth:`baked` (one map's tables as
-    interpolant constants: the CasADi simulator).  ``tests/test_valve_maps.py`` holds them
+    any map, even a symbolic one: ``birthsim.symbolic.functions``) and :meth:`baked` (one
+    map's tables as interpolant constants: what the CasADi path evaluates).  ``tests/test_valve_maps.py`` holds them
     to each other.
     """
 

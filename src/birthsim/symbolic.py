@@ -3,10 +3,11 @@
 Used by ``birthsim.load(generated=False)`` and the no-``--generated`` simulator path.  The
 functions that read a valve map take it as their input ``valve_map`` (the packed vector of
 ``birthsim_models.valve_data``): :func:`functions` looks it up with CasADi's parametric
-interpolants (``birthsim_models.valve.Lookup.symbolic``: one build serves every map);
-:func:`for_map` builds one function for one map, its tables constants of the interpolants
-(``Lookup.baked``), for the simulator: a parametric lookup copies the whole map at every
-call of CasADi's virtual machine.
+interpolants (``birthsim_models.valve.Lookup.symbolic``: one build serves every map, and
+the map may be symbolic); :func:`for_map` builds one function for one map, its tables
+constants of the interpolants (``Lookup.baked``), without the ``valve_map`` input: what
+the loader's CasADi functions and the simulator evaluate, since CasADi's virtual machine
+copies every input, the whole map at every call.
 """
 from __future__ import annotations
 
