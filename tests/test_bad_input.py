@@ -435,7 +435,7 @@ def _constant_run(lines):
     lambda L: (L[:_data_row(L)] + [L[_data_row(L)].replace(",", ",abc,", 1).rsplit(",", 1)[0]]
                + L[_data_row(L) + 1:], r":\d+: could not convert string to float: 'abc'"),
     lambda L: (L[:_data_row(L)] + [L[_data_row(L) + 1], L[_data_row(L)]] + L[_data_row(L) + 2:],
-               "pressure column"),
+               "pressure grid must be strictly increasing"),
 ], ids=["wrong_magic", "no_magic", "non_monotone_row", "flat_row", "ragged_short", "ragged_long", "text_cell",
         "pressures_out_of_order"])
 def test_malformed_valve_map_is_refused(tmp_path, corrupt):
@@ -584,16 +584,15 @@ def test_rtlog_refuses_a_foreign_header_in_one_line(capsys, tmp_path):
 @pytest.mark.parametrize("corrupt, fragment", [
     (lambda L: L[:6] + ["P_Pa\\U_V"] + ["100000", "200000"], "at least two finite voltages"),
     (lambda L: L[:_data_row(L, 0)] + ["-50000" + L[_data_row(L, 0)][L[_data_row(L, 0)].index(","):]]
-     + L[_data_row(L, 0) + 1:], "above 0 Pa"),
+     + L[_data_row(L, 0) + 1:], "pressure -50000 Pa is below the bound 10000 Pa"),
     (lambda L: L[:_data_row(L, 0)], "needs a header line and at least two pressure rows"),
-    (lambda L: L[:_data_row(L, 0) + 2], "fewer than two pressure rows where the valve can both fill and exhaust"),
+    (lambda L: L[:_data_row(L, 0) + 2], "at least 2 needed"),
 ], ids=["no_voltages", "negative_pressure", "no_rows", "no_row_fills_and_exhausts"])
-def test_make_codegen_refuses_a_bad_valve_map_in_one_line(capsys, tmp_path, corrupt, fragment):
-    from birthsim_codegen.__main__ import main as codegen_main
+def test_a_bad_valve_map_is_refused_in_one_line(capsys, tmp_path, corrupt, fragment):
     f = tmp_path / "map.csv"
     f.write_text("\n".join(corrupt(_map_lines())) + "\n")
-    _one_line(capsys, codegen_main(["--valve-map", str(f), "--out", str(tmp_path / "gen"), "--no-build"]), fragment)
-    assert not (tmp_path / "gen").exists()
+    _one_line(capsys, run_cli.main(["--generated", "--scenario", "disturbance", "--plant-valve-map", str(f), "--quiet",
+                                    "--no-figures", "--out", str(tmp_path / "out")]), fragment)
 
 
 @pytest.mark.parametrize("text, fragment", [

@@ -224,13 +224,15 @@ def test_a_run_that_leaves_the_model_stops_naming_the_bound(lib):
 def test_model_bounds_name_the_element_value_and_bound(lib):
     from birthsim_models import layout as L
     x = sim.initial_state(lib, scenario.load("disturbance"), scenario.load("disturbance").p_plant())
-    assert sim.model_violation(x, lib.manifest) is None
+    from birthsim import valve_maps
+    plant_map = valve_maps.default()
+    assert sim.model_violation(x, plant_map) is None
     for name, value, needle in (("T_n2", 460.0, "T_n2 = 460 K is outside [200, 450] K"),
                                 ("v1", -2.5, "|v1| = 2.5 m/s is above 2 m/s"),
                                 ("P_p2", 0.5e5, "P_p2 = 50000 Pa is outside")):
         y = x.copy()
         y[L.STATE[name]] = value
-        assert needle in sim.model_violation(y, lib.manifest)
+        assert needle in sim.model_violation(y, plant_map)
 
 
 def test_a_run_records_its_settings_and_reruns_bit_for_bit(tmp_path, capsys):

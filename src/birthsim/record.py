@@ -47,11 +47,14 @@ def params_table(vec) -> list[dict]:
     return [{"name": q.name, "unit": q.unit, "value": float(v)} for q, v in zip(_params.PARAMS, vec, strict=True)]
 
 
-def valve_maps(lib) -> dict:
-    """The valve maps of the plant and of the controller: file (as the manifest records it) and SHA-256."""
-    vm = lib.manifest.get("valve_map", {})
-    entry = {"file": vm.get("file"), "sha256": file_sha256(vm["file"]) if vm.get("file") else None}
-    return {"plant": dict(entry), "controller": dict(entry)}
+def valve_maps(sc=None) -> dict:
+    """The valve maps of the plant and of the controller (a scenario's ``[valves]``; None: the synthesized
+    map for both): file, SHA-256 of its content, grid sizes and ranges."""
+    from . import valve_maps as valve_mod
+    if sc is None:
+        d = valve_mod.default().describe()
+        return {"plant": d, "controller": dict(d)}
+    return {"plant": sc.valve_map("plant").describe(), "controller": sc.valve_map("controller").describe()}
 
 
 def is_paper(sc) -> bool:
@@ -72,7 +75,7 @@ def run_record(lib, sc, argv=None) -> dict:
     return {"scenario": sc.name, "source": sc.source, "seed": sc.seed, "tables": sc.tables,
             "sensors": sc.sensors.mode, "paper_settings": is_paper(sc),
             "p_plant": params_table(sc.p_plant()), "p_ctl": params_table(sc.p_ctl()),
-            "valve_maps": valve_maps(lib),
+            "valve_maps": valve_maps(sc),
             "library": {"content_hash": lib.manifest["content_hash"], "backend":
                         "compiled" if lib.generated else "casadi"},
             "versions": versions(), "argv": list(sys.argv if argv is None else argv)}

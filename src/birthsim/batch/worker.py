@@ -143,12 +143,13 @@ def run_task(task: dict, generated: bool = True, keep_result: bool = False) -> d
     t0 = time.perf_counter()
     row = {k: task[k] for k in ("id", "seed", "sample", "controller", "plant", "levels")}
     row.update(status="ok", message="", library=lib.manifest["content_hash"][:16], versions=record.versions(),
-               valve_maps=record.valve_maps(lib),
+               valve_maps=None,
                backend="compiled" if lib.generated else "casadi", host=platform.node(), pid=os.getpid(),
                task=task)
     res = None
     try:
         sc = scenario_mod.validate(task["scenario"], task.get("source", "<sweep>"))
+        row["valve_maps"] = record.valve_maps(sc)
         p_plant = _params.pack({**sc.params, **task["plant"]})
         p_ctl = sc.p_ctl()
         key = variant_key(task)

@@ -813,7 +813,7 @@ class ControlLoop:
         if self.log_base:
             meta = {"kind": "loop", "config": asdict(self.cfg), "rig": self.rig.describe(), "duration": self.duration,
                     "protocol_version": protocol.PROTOCOL_VERSION, "library_hash": self.lib.manifest["content_hash"],
-                    "params": record.params_table(self.p), "valve_maps": record.valve_maps(self.lib),
+                    "params": record.params_table(self.p), "valve_maps": record.valve_maps(),
                     "versions": record.versions(), "fault_kinds": list(KINDS), "fault_bits": BIT,
                     "states": STATE_NAMES, **self.meta}
             self.writer = ticklog.Writer(self.log_base, COLUMNS, meta, self.cfg.flush_interval,
