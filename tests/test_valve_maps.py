@@ -61,7 +61,7 @@ def user_maps(tmp_path_factory):
     U, P, Q = _default()
     idx = sorted(set(range(0, 90, 3)) | set(range(90, 111)) | set(range(111, U.size, 3)) | {U.size - 1})
     return {"coarse": valve_maps.load(_write(d / "coarse.csv", U[::4], P[::3], Q[::3, ::4])),
-            "nonuniform": valve_maps.load(_write(d / "nonuniform.csv", U[idx], P[::2], Q[::2][:, idx])),   # covers P_atm
+            "nonuniform": valve_maps.load(_write(d / "nonuniform.csv", U[idx], P[::2], Q[::2][:, idx])),  # has P_atm
             "scaled": valve_maps.load(_write(d / "scaled.csv", U, P, 1.2 * Q))}
 
 
