@@ -14,7 +14,7 @@ help:
 	@echo "make verify    audit the paper's printed equations (runs/verify/report.md)"
 	@echo "make bench     benchmarks (results in bench/results.json and bench/results.txt)"
 	@echo "make sweep     300-run Monte Carlo of the disturbance scenario (runs/sweeps/monte_carlo/)"
-	@echo "make robustness  336-run plant-mismatch x friction x sensing study (runs/sweeps/robustness/)"
+	@echo "make robustness  360-run plant-mismatch x friction x sensing study (runs/sweeps/robustness/)"
 	@echo "make valve-map re-synthesize the default servovalve map file (maps are run-time data: docs/valve_maps.md)"
 
 $(STAMP): pyproject.toml

@@ -102,10 +102,17 @@ def write(path: str | Path, U, P, Q, comments: list[str]) -> None:
     Path(path).write_text("\n".join(out) + "\n")
 
 
-def synthesize(out: Path = DEFAULT_MAP) -> Path:
+def synthesize(out: Path = DEFAULT_MAP, overrides: dict | None = None) -> Path:
+    """Write the synthetic map of the synthesis parameters (``params.VALVE_SYNTH``, with ``overrides``)."""
     from birthsim_models import params, valve
 
     V = {q.name: q.default for q in params.VALVE_SYNTH}
+    for name, v in (overrides or {}).items():
+        q = next((q for q in params.VALVE_SYNTH if q.name == name), None)
+        if q is None:
+            raise ValveMapError(f"--set {name}: not a synthesis parameter; known: "
+                                + ", ".join(q.name for q in params.VALVE_SYNTH))
+        V[name] = q.check(v)
     U_GRID, P_GRID = synthesis_grid(V)
     Q = valve.synthesize_table(U_GRID, P_GRID, V)
     comments = [
@@ -124,8 +131,23 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m birthsim_codegen.valve_map", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=DEFAULT_MAP, help="map file to write (default: %(default)s)")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="a synthesis parameter other than its default, e.g. --set P_s=6e5 (a 6 bar abs supply)")
     args = ap.parse_args(argv)
-    path = synthesize(args.out)
+    try:
+        over = {}
+        for item in args.set:
+            name, sep, value = item.partition("=")
+            if not sep:
+                raise ValveMapError(f"--set {item!r}: expected NAME=VALUE")
+            try:
+                over[name.strip()] = float(value)
+            except ValueError:
+                raise ValveMapError(f"--set {item!r}: {value!r} is not a number") from None
+        path = synthesize(args.out, over)
+    except (ValveMapError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     U, P, Q = read(path)
     print(f"wrote {path}: {P.size} pressures x {U.size} voltages, "
           f"flow {Q.min() * 1e3:.3f} .. {Q.max() * 1e3:.3f} g/s")
