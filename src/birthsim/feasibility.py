@@ -1,4 +1,8 @@
-"""Closed-loop stiffness/damping requests checked before use: eq. (64), or each controller's own tuning."""
+"""Closed-loop stiffness/damping requests checked before use: eq. (64), or each controller's own tuning.
+
+A refusal names every violated bound (not only the first), each with the request's value and
+the bound (eq. 64) or the shortfall (a controller's own margins).
+"""
 from __future__ import annotations
 
 import numpy as np
@@ -10,12 +14,43 @@ from birthsim_models.layout import TUNING_MARGIN_NAMES as MARGIN_NAMES
 from .errors import InfeasibleGainsError
 
 
+def violated(margins) -> list[int]:
+    """The indices of the violated margins (negative or not finite), in layout order."""
+    m = np.asarray(margins, float).reshape(-1)
+    return [int(i) for i in np.flatnonzero(~(m >= 0))]
+
+
+def eq64_violations(margins, K_cl1, K_cl2, B_cl) -> str:
+    """Every violated condition of eq. (64), each as ``LABEL = value violates eq. (64): condition; bound b``.
+
+    ``margins`` are the four of ``tuning.gains`` (layout ``tuning_margins``): each is the
+    request's quantity minus its bound, so the bound is value - margin.
+    """
+    m = np.asarray(margins, float).reshape(-1)
+    B_cl = np.asarray(B_cl, float).reshape(2)
+    values = {"K_cl1": float(K_cl1), "K_cl2": float(K_cl2), "B_cl1": float(B_cl[0]), "B_cl2": float(B_cl[1])}
+    parts = []
+    for i in violated(m):
+        label = L.TUNING_MARGINS.names[i]               # the margin's own quantity (layout tuning_margins)
+        value = values[label]
+        parts.append(f"{label} = {value:.6g} violates eq. (64): {MARGIN_NAMES[i]}; bound {value - m[i]:.6g} "
+                     f"{L.TUNING_MARGINS.elements[i].unit.replace('*', ' ')}")
+    return "; and ".join(parts)
+
+
+def margin_violations(margins, lay) -> str:
+    """Every violated margin of the layout ``lay`` (a controller's own tuning), each named with its shortfall."""
+    m = np.asarray(margins, float).reshape(-1)
+    return "; and ".join(f"{lay.elements[i].doc} violated by {-m[i]:.4g} {lay.elements[i].unit.replace('*', ' ')}"
+                         for i in violated(m))
+
+
 def gains(lib, q, K_cart, B_cl, p=None, what="request"):
     """C1, C2, C5, C6, K_cl1, K_cl2 for a feasible request; InfeasibleGainsError otherwise.
 
     ``q`` is the joint position at which the gains are evaluated (eq. 63 depends on it
-    through r2 and theta5); the error names the violated condition of eq. (64), the
-    requested value and the bound.
+    through r2 and theta5); the error names every violated condition of eq. (64), each
+    with the requested value and the bound.
     """
     K_cart = np.asarray(K_cart, float).reshape(2)
     B_cl = np.asarray(B_cl, float).reshape(2)
@@ -26,13 +61,9 @@ def gains(lib, q, K_cart, B_cl, p=None, what="request"):
     out = lib.gain_tuning(q=np.asarray(q, float).reshape(2), K_cart=K_cart, B_cl=B_cl, **kw)
     m = np.asarray(out.margins)
     if np.any(m < 0) or not np.all(np.isfinite(m)):
-        i = int(np.flatnonzero(~(m >= 0))[0])
-        label = L.TUNING_MARGINS.names[i]               # the margin's own quantity (layout tuning_margins)
-        value = {"K_cl1": out.K_cl1, "K_cl2": out.K_cl2, "B_cl1": B_cl[0], "B_cl2": B_cl[1]}[label]
-        bound = float(value - m[i])
         raise InfeasibleGainsError(
-            f"{what}: {label} = {float(value):.6g} violates eq. (64): {MARGIN_NAMES[i]}; "
-            f"bound {bound:.6g} (K_clx = {K_cart[0]:g}, K_cly = {K_cart[1]:g} N/m, "
+            f"{what}: " + eq64_violations(m, out.K_cl1, out.K_cl2, B_cl)
+            + f" (K_clx = {K_cart[0]:g}, K_cly = {K_cart[1]:g} N/m, "
             f"B_cl1 = {B_cl[0]:g}, B_cl2 = {B_cl[1]:g} N s/m at y = ({q[0]:.4f}, {q[1]:.4f}) m)")
     return out
 
@@ -62,11 +93,9 @@ def check(lib, q, sched, p=None, what="request", controller="backstepping"):
     out = fn(q=np.asarray(q, float).reshape(2), K_cart=sched[L.SCHED["K_cart"]], B_cl=sched[L.SCHED["B_cl"]], **kw)
     m = np.asarray(out.margins)
     if np.any(m < 0) or not np.all(np.isfinite(m)):
-        i = int(np.flatnonzero(~(m >= 0))[0])
         lay = getattr(L, entry.margins.upper())
         raise InfeasibleGainsError(
             f"{what}: the {controller} controller refuses "
             + ", ".join(f"{n} = {v:g} {L.SCHED.unit(n)}" for n, v in zip(L.SCHED.names, sched, strict=True))
-            + f" at y = ({q[0]:.4f}, {q[1]:.4f}) m: {lay.elements[i].doc} violated by "
-            f"{-m[i]:.4g} {lay.elements[i].unit}")
+            + f" at y = ({q[0]:.4f}, {q[1]:.4f}) m: {margin_violations(m, lay)}")
     return out

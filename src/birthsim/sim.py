@@ -30,7 +30,7 @@ from birthsim_models import layout as L
 from birthsim_models import params as _params
 from birthsim_models.layout import STROKE_FACTOR, WORKSPACE_MARGIN_NAMES
 
-from . import sensing, signals
+from . import feasibility, sensing, signals
 from .errors import DivergenceError, InfeasibleGainsError, ScenarioError
 from .loader import Library
 from .scenario import Scenario
@@ -91,11 +91,11 @@ def check_schedule(lib: Library, sc: Scenario, t, q_d, sched, controller: str, p
     """Refuse a stiffness/damping schedule that ``controller``'s tuning cannot realise.
 
     Each controller of the table names its tuning function and its margins (eq. 64 for
-    the paper's designs); the error names the period, the request and the violated bound.
+    the paper's designs); the error names the first refused period (or instant), the request
+    there, every bound it violates, and the other refused periods.
     """
     entry = controller_table.lookup(controller)
     lay = getattr(L, entry.margins.upper())
-    names = [e.doc for e in lay.elements]
     s = sc.schedule
     period = lambda k: f"period {int(t[k] // s.period) + 1} of the schedule, " if s.type == "periods" else ""  # noqa
     K_xy = L.SCHED.take(sched, "K_clxy")
@@ -112,13 +112,21 @@ def check_schedule(lib: Library, sc: Scenario, t, q_d, sched, controller: str, p
     if not bad.any():
         return
     k = int(np.flatnonzero(bad)[0])
-    i = int(np.flatnonzero(~(g.margins[k] >= 0))[0])
-    where = period(k)
+    if entry.tuning == "gain_tuning":
+        why = feasibility.eq64_violations(g.margins[k], g.K_cl1[k], g.K_cl2[k], L.SCHED.take(sched[k], "B_cl"))
+    else:
+        why = feasibility.margin_violations(g.margins[k], lay)
+    others = ""
+    if s.type == "periods":
+        periods = sorted({int(t[j] // s.period) + 1 for j in np.flatnonzero(bad)} - {int(t[k] // s.period) + 1})
+        others = (f"; period{'s' * (len(periods) > 1)} {', '.join(map(str, periods))} "
+                  f"{'are' if len(periods) > 1 else 'is'} refused as well") if periods else ""
+    elif int(bad.sum()) > 1:
+        others = f"; {int(bad.sum()) - 1} later control instant(s) refused as well"
     raise InfeasibleGainsError(
-        f"{sc.source}: {where}schedule at t = {t[k]:.3f} s ("
+        f"{sc.source}: {period(k)}schedule at t = {t[k]:.3f} s ("
         + ", ".join(f"{nm} = {v:g} {L.SCHED.unit(nm)}" for nm, v in zip(L.SCHED.names, sched[k], strict=True))
-        + f") is refused by the {controller} controller's {lay.doc.split(' of ')[0]}: {names[i]} "
-        f"violated by {-g.margins[k, i]:.4g}")
+        + f") is refused by the {controller} controller's {lay.doc.split(' of ')[0]}: {why}{others}")
 
 
 def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray, controllers=CONTROLLERS) -> Inputs:
