@@ -38,6 +38,15 @@ class ScenarioError(ValueError):
     """A malformed or infeasible scenario."""
 
 
+class InfeasibleScenarioError(ScenarioError):
+    """A well-formed scenario the robot cannot realise: a reference or an initial position outside the
+    workspace, a reference beyond the valves' or the cylinders' capacity (:mod:`birthsim.trajectory`).
+
+    A sweep records such a grid point as a row of status ``infeasible`` and goes on; a malformed
+    scenario (any other :class:`ScenarioError`) stops it.
+    """
+
+
 class DivergenceError(RuntimeError):
     """A simulation that left the physical range; carries the time, the state and the log so far."""
 

@@ -7,8 +7,12 @@ the known ones; :func:`describe` lists them all):
 - ``[scenario]`` (:class:`Header`): name, section (of the paper), description, duration,
   dt_plant, dt_control, seed, settle (tracking errors are measured after it);
 - ``[initial]`` (:class:`Initial`): x_c, y_c, P (all four chambers), T;
-- ``[reference]``: the Cartesian reference, ``type`` = ``constant`` | ``tracking`` | ``circle``;
-- ``[kpneu]``: the pneumatic stiffness references, ``type`` = ``constant`` | ``random_steps``;
+- ``[reference]``: the Cartesian reference, ``type`` = ``constant`` | ``tracking`` | ``circle`` |
+  ``file`` (your own samples t, x_c, y_c [, K_pneud1, K_pneud2] from a CSV or NPZ file,
+  smoothed and differentiated as :mod:`birthsim.trajectory` says; from Python arrays:
+  :meth:`birthsim.trajectory.FileReference.attach`);
+- ``[kpneu]``: the pneumatic stiffness references, ``type`` = ``constant`` | ``random_steps``
+  (with a file reference that has K_pneud columns, the file's instead: ``reference.kpneu``);
 - ``[schedule]``: K_clx, K_cly, B_cl1, B_cl2, ``type`` = ``constant`` | ``periods``;
 - ``[force]``: the end-effector force, ``type`` = ``none`` | ``plateaus`` (7.2) | ``hand`` (8.2);
 - ``[sensors]`` (:class:`birthsim.sensing.Sensors`): what the controller sees, ``mode`` =
@@ -37,7 +41,7 @@ import numpy as np
 
 from birthsim_models import params as _params
 
-from . import settings
+from . import settings, trajectory
 from .errors import ScenarioError
 from .sensing import Sensors
 from .settings import REQUIRED, Invalid, param_table, setting, table, variant
@@ -147,6 +151,44 @@ class CircleReference(_Table):
     radius: float = setting(0.04, "m", (0.0, 0.5), "radius R", "paper s8.1")
     omega: float = setting(1.0 / 3.0, "rad/s", (-20.0, 20.0), "angular rate (the paper's 2t/6); 20 rad/s: jerk R w^3 "
                            "far beyond the valves", "paper s8.1")
+
+
+KPNEU_SOURCES = ("auto", "file", "table")
+
+
+@dataclass(frozen=True)
+class FileReferenceTable(_Table):
+    """Your own trajectory: samples from a CSV or NPZ file, smoothed and differentiated (:mod:`birthsim.trajectory`).
+
+    K_pneud: with ``kpneu = "auto"`` (the default) the file's K_pneud1, K_pneud2 columns when
+    it has them, else the ``[kpneu]`` table; ``"file"`` requires the columns, ``"table"``
+    ignores them.  A ``[kpneu]`` table given together with K_pneud from the file is refused
+    (two sources for one signal).
+    """
+
+    type: ClassVar[str] = "file"
+    path: str = setting(REQUIRED, "-", None, "CSV (header row) or NPZ file with t (s), x_c, y_c (m) and optionally "
+                        "K_pneud1, K_pneud2 (N/m); relative to the scenario file", "-")
+    cutoff: float = setting(trajectory.CUTOFF_DEFAULT, "Hz", trajectory.CUTOFF_RANGE,
+                            "-3 dB corner of the zero-phase smoothing (Savitzky-Golay, degree 5, on the control grid) "
+                            "that also gives the three derivatives", "[own] sqrt(K_cl/M)/(2 pi) at the paper's "
+                            "K_cl = 2000 N/m, M = 2 kg; bounds: birthsim.trajectory.CUTOFF_RANGE")
+    kpneu: str = setting("auto", "-", None, "where K_pneud comes from: auto (the file's columns if any, else "
+                         "[kpneu]), file (the file's, required), table ([kpneu], the file's ignored)", "[own]",
+                         choices=KPNEU_SOURCES)
+    sha256: str = setting("", "-", None, "the file's SHA-256 (64 hex digits), optional: a file with other contents "
+                          "is refused, and a sweep's run ids then follow the contents", "[own]")
+
+    def validate(self):
+        if self.sha256 and not (len(self.sha256) == 64 and all(c in "0123456789abcdef" for c in self.sha256)):
+            raise Invalid(f"{{0}} = {self.sha256!r} is not a SHA-256 (64 lower-case hex digits)", "sha256")
+
+    def resolve(self, source: str) -> Path:
+        """``path`` as a file: relative paths from the folder of the scenario file ``source`` (else the cwd)."""
+        p = Path(self.path).expanduser()
+        if p.is_absolute() or source.startswith("<"):
+            return p
+        return Path(source).parent / p
 
 
 # --------------------------------------------------------------------------- [kpneu]
@@ -322,9 +364,9 @@ class Scenario(_Table):
 
     scenario: Header = table(Header, "what the run is and its time grid")
     initial: Initial = table(Initial, "the initial state")
-    reference: ConstantReference | TrackingReference | CircleReference = variant(
-        {"constant": ConstantReference, "tracking": TrackingReference, "circle": CircleReference}, "constant",
-        "the Cartesian reference", "paper s7.1, s7.2, s8.1")
+    reference: ConstantReference | TrackingReference | CircleReference | FileReferenceTable = variant(
+        {"constant": ConstantReference, "tracking": TrackingReference, "circle": CircleReference,
+         "file": FileReferenceTable}, "constant", "the Cartesian reference", "paper s7.1, s7.2, s8.1; file: own")
     kpneu: ConstantKpneu | RandomStepsKpneu = variant(
         {"constant": ConstantKpneu, "random_steps": RandomStepsKpneu}, "constant", "pneumatic stiffness references",
         "paper s7.1, s7.2")
@@ -341,8 +383,12 @@ class Scenario(_Table):
                                                   "birthsim_models.params")
     source: str = settings.meta("<dict>")
     tables: dict = settings.meta(None)
+    samples: object = settings.meta(None)      # a trajectory.FileReference given in Python (with_samples)
 
     def validate(self):
+        if self.reference.type == "file" and self.reference.kpneu == "file" and "kpneu" in (self.tables or {}):
+            raise Invalid("{0} = 'file' takes K_pneud from the reference file: a [kpneu] table as well is refused "
+                          "(remove it, or set {0} = 'table')", "reference.kpneu")
         for name in ("params", "ctl_params"):     # relations between parameters (S_n < S_p, ...)
             try:
                 _params.pack(getattr(self, name))
@@ -370,6 +416,16 @@ class Scenario(_Table):
 
     def p_ctl(self) -> np.ndarray:
         return _params.pack(self.ctl_params)
+
+
+def with_samples(sc: Scenario, samples) -> Scenario:
+    """``sc`` (a ``reference.type = "file"`` scenario) following the in-memory samples ``samples``
+    (a :class:`birthsim.trajectory.FileReference`) instead of reading ``reference.path``."""
+    import dataclasses
+    if sc.reference.type != "file":
+        raise ScenarioSettingError(f"{sc.source}: reference.type = {sc.reference.type!r}: samples go with "
+                                   f"reference.type = 'file'")
+    return dataclasses.replace(sc, samples=samples)
 
 
 def _substeps(dt_control: float, dt_plant: float) -> int | None:
@@ -427,3 +483,10 @@ def load(name_or_path: str | Path, sets: list[str] | None = None) -> Scenario:
     tables, source = read(name_or_path)
     return validate(tables, source, sets or [])
 
+
+
+if __name__ == "__main__":       # python -m birthsim.scenario --doc > docs/scenarios.md
+    import sys
+
+    from birthsim.scenario_doc import main as _doc_main
+    sys.exit(_doc_main())

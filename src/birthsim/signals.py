@@ -1,7 +1,9 @@
 """The time signals of a scenario, sampled at the control instants t_k = k dt_control.
 
-Everything is analytic (references with their derivatives in closed form), so the
-joint references of section 5 (C^3 positions, C^1 stiffnesses) are exact.
+The built-in references are analytic (with their derivatives in closed form), so the
+joint references of section 5 (C^3 positions, C^1 stiffnesses) are exact; a reference
+from samples (``reference.type = "file"``) is smoothed and differentiated on the control
+grid as :mod:`birthsim.trajectory` says (:class:`FileReference`).
 """
 from __future__ import annotations
 
@@ -13,7 +15,11 @@ from scipy.signal import lfilter
 
 from birthsim_models import layout as L
 
+from .errors import ScenarioError
 from .scenario import Scenario
+from .trajectory import FileReference, TrajectoryError, read_cached
+
+__all__ = ["FileReference", "Plateau", "cartesian_jet", "force", "kpneu_reference", "reference_samples", "schedule"]
 
 
 @dataclass
@@ -35,11 +41,26 @@ class Plateau:
     rest_y: tuple = ()      # likewise before F_ey
 
 
+def reference_samples(sc: Scenario) -> FileReference:
+    """The samples of a ``reference.type = "file"`` scenario: those given in Python, else the file's (checked)."""
+    r = sc.reference
+    if sc.samples is not None:
+        return sc.samples
+    path = r.resolve(sc.source)
+    ref = read_cached(path)
+    if r.sha256 and ref.sha256 != r.sha256:
+        raise TrajectoryError(f"{sc.source}: reference.path = {r.path!r}: the file's SHA-256 is {ref.sha256}, not "
+                              f"reference.sha256 = {r.sha256} (the file changed)")
+    return ref
+
+
 def cartesian_jet(sc: Scenario, t: np.ndarray) -> np.ndarray:
     """(n, 2, 4): position, velocity, acceleration, jerk of (x_cd, y_cd)."""
     r = sc.reference
     jet = np.zeros((t.size, 2, 4))
-    if r.type == "constant":
+    if r.type == "file":
+        jet = reference_samples(sc).jet(t, r.cutoff)
+    elif r.type == "constant":
         jet[:, 0, 0], jet[:, 1, 0] = r.x, r.y
     elif r.type == "tracking":
         # Section 7.1: x_cd = x0 + vx t, y_cd = y0 + amp sin(wx x_cd)
@@ -61,7 +82,22 @@ def cartesian_jet(sc: Scenario, t: np.ndarray) -> np.ndarray:
 
 
 def kpneu_reference(sc: Scenario, t: np.ndarray):
-    """(K_pneud, dK_pneud), each (n, 2) in the order (cylinder 1, cylinder 2)."""
+    """(K_pneud, dK_pneud), each (n, 2) in the order (cylinder 1, cylinder 2).
+
+    From the ``[kpneu]`` table, or from a file reference's K_pneud columns (``reference.kpneu``).
+    """
+    r = sc.reference
+    if r.type == "file" and r.kpneu != "table":
+        got = reference_samples(sc).kpneu(t, r.cutoff)
+        if got is None and r.kpneu == "file":
+            raise ScenarioError(f"{sc.source}: reference.kpneu = 'file', but {r.path} has no K_pneud1, K_pneud2 "
+                                f"columns")
+        if got is not None:
+            if "kpneu" in (sc.tables or {}):
+                raise ScenarioError(f"{sc.source}: {r.path} gives K_pneud1, K_pneud2 (reference.kpneu = "
+                                    f"{r.kpneu!r}), and a [kpneu] table gives them too: remove [kpneu], or set "
+                                    f"reference.kpneu = 'table' to use it")
+            return got
     k = sc.kpneu
     K = np.zeros((t.size, 2))
     dK = np.zeros((t.size, 2))

@@ -13,7 +13,8 @@ Two paths, same arithmetic:
 - CasADi: the same registry functions through CasADi, one call per control period.
 
 References, schedule and forces are computed before the run (vectorised, one foreign
-call per signal) and checked: a reference outside the workspace, or a stiffness/damping
+call per signal) and checked: a reference outside the workspace or beyond the valves' and
+cylinders' capacity (:func:`birthsim.trajectory.check_capacity`), or a stiffness/damping
 request violating eq. (64), is refused before anything is simulated.
 """
 from __future__ import annotations
@@ -30,8 +31,8 @@ from birthsim_models import layout as L
 from birthsim_models import params as _params
 from birthsim_models.layout import STROKE_FACTOR, WORKSPACE_MARGIN_NAMES
 
-from . import feasibility, sensing, signals
-from .errors import DivergenceError, InfeasibleGainsError, ScenarioError
+from . import feasibility, sensing, signals, trajectory
+from .errors import DivergenceError, InfeasibleGainsError, InfeasibleScenarioError, ScenarioError
 from .loader import Library
 from .scenario import Scenario
 
@@ -130,7 +131,7 @@ def check_schedule(lib: Library, sc: Scenario, t, q_d, sched, controller: str, p
 
 
 def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray, controllers=CONTROLLERS) -> Inputs:
-    """Sample the scenario's signals and refuse infeasible ones (workspace; each controller's tuning)."""
+    """Sample the scenario's signals and refuse infeasible ones (workspace, capacity; each controller's tuning)."""
     n = sc.n_periods
     t = np.arange(n) * sc.dt_control
     jet = signals.cartesian_jet(sc, t)
@@ -140,12 +141,13 @@ def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray, controllers=CONTROLLE
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
         i = int(np.flatnonzero(~(m[k] >= 0))[0])
-        raise ScenarioError(f"{sc.source}: the reference leaves the workspace at t = {t[k]:.3f} s, "
+        raise InfeasibleScenarioError(f"{sc.source}: the reference leaves the workspace at t = {t[k]:.3f} s, "
                             f"(x_cd, y_cd) = ({jet[k, 0, 0]:.4f}, {jet[k, 1, 0]:.4f}) m: "
                             f"{WORKSPACE_MARGIN_NAMES[i]} violated by {-m[k, i]:.4g}"
                             + (" m" if i < 2 else "") + " (scenarios/circle.toml is a feasible circle)"
                             * (sc.reference.type == "circle"))
     jr = lib.joint_reference.batch(pos_jet=jet, p=p_ctl)
+    trajectory.check_capacity(lib, sc, t, jr, p_ctl)
     ref = L.ref_from_jets(jr.q_d, jr.v_d, jr.a_d, jr.j_d, *signals.kpneu_reference(sc, t))
     sched = signals.schedule(sc, t)
     for c in controllers:
@@ -160,7 +162,7 @@ def initial_state(lib: Library, sc: Scenario, p_plant: np.ndarray) -> np.ndarray
     m = lib.workspace_margins(q=q0, p=p_plant)
     if not (m >= 0).all():
         i = int(np.flatnonzero(~(m >= 0))[0])
-        raise ScenarioError(f"{sc.source}: initial position ({ini.x_c}, {ini.y_c}) m is outside the "
+        raise InfeasibleScenarioError(f"{sc.source}: initial position ({ini.x_c}, {ini.y_c}) m is outside the "
                             f"workspace: {WORKSPACE_MARGIN_NAMES[i]}")
     x = np.zeros(L.STATE.size)
     x[L.STATE["q"]], x[L.STATE["P"]], x[L.STATE["T"]] = q0, ini.P, ini.T
