@@ -315,7 +315,9 @@ def test_malformed_sweep_file_names_the_key(tmp_path, text, expected):
     assert expected in str(exc.value)
 
 
-def test_infeasible_grid_point_refused_before_running(tmp_path, capsys):
+def test_infeasible_grid_point_is_a_row_and_the_sweep_goes_on(tmp_path, capsys):
+    """K_cl = 60000 N/m breaks eq. (64) (and the full controller's bandwidth margin) for every controller:
+    those rows are 'infeasible' with every violated bound, not simulated; the other grid point runs."""
     f = tmp_path / "infeasible.toml"
     f.write_text(f"""[sweep]
 name = "infeasible"
@@ -325,10 +327,57 @@ set = {json.dumps(SHORT)}
 set = ["schedule.K_cl"]
 values = [1500.0, 60000.0]
 """)
+    out = tmp_path / "out"
+    assert sweep_cli.main([str(f), "--out", str(out), "--engine", "serial", "--no-figures"]) == 0
+    text = capsys.readouterr().out
+    rows = _csv(out / store.TABLE)
+    assert [r["status"] for r in rows] == ["ok"] * 3 + ["infeasible"] * 3
+    for r in rows[3:]:
+        assert "K_cl = 60000.0" in r["message"] and r["max_abs_err_single_axis"] == "", r
+    assert "eq. (64)" in rows[3]["message"] and "bandwidth" not in rows[3]["message"]
+    assert "force loop faster than the mechanics" in rows[5]["message"]
+    line = next(ln for ln in text.splitlines() if ln.startswith("backstepping "))
+    assert line.split()[1:5] == ["1", "0", "0", "1"], line            # ok, div, err, inf
+
+
+def test_grid_point_infeasible_for_one_controller_only(tmp_path):
+    """K_clxy != 0: the paper's controllers refuse it (eq. 67 renders a diagonal K_cart), the full-model
+    controller runs it."""
+    f = tmp_path / "kxy.toml"
+    f.write_text(f"""[sweep]
+name = "kxy"
+scenario = "disturbance"
+set = {json.dumps(SHORT)}
+controllers = ["backstepping", "backstepping_full"]
+[grid.K_xy]
+set = ["schedule.K_clxy"]
+values = [[0.0, 0.0, 0.0, 0.0, 0.0, 0.0], [300.0, 300.0, 300.0, 300.0, 300.0, 300.0]]
+labels = ["0", "300"]
+""")
+    rep = runner.run_sweep(f, tmp_path / "out", engine="serial", figures=False)
+    assert rep.complete and rep.status == {"ok": 3, "infeasible": 1}
+    rows = {(r["controller"], r["K_xy"]): r for r in _csv(rep.csv)}
+    assert rows[("backstepping", "300")]["status"] == "infeasible"
+    assert "bound: K_clxy = 0" in rows[("backstepping", "300")]["message"]
+    assert rows[("backstepping_full", "300")]["status"] == "ok"
+
+
+def test_malformed_grid_point_still_refuses_the_sweep(tmp_path, capsys):
+    """A grid point whose reference file is missing is malformed, not infeasible: exit 2, nothing runs."""
+    (tmp_path / "mine.toml").write_text('[scenario]\nname = "mine"\nduration = 1.0\nsettle = 0.2\n'
+                                        '[reference]\ntype = "file"\npath = "nowhere.csv"\n')
+    f = tmp_path / "missing.toml"
+    f.write_text("""[sweep]
+name = "missing"
+scenario = "mine.toml"
+[grid.cutoff]
+set = ["reference.cutoff"]
+values = [2.0, 5.0]
+""")
     out = tmp_path / "never"
     assert sweep_cli.main([str(f), "--out", str(out), "--engine", "serial"]) == 2
     err = capsys.readouterr().err
-    assert "K_cl = 60000.0" in err and "eq. (64)" in err and "K_cl = 1500.0" not in err
+    assert "nowhere.csv: cannot read it" in err, err
     assert not (out / store.RESULTS).exists()
 
 

@@ -13,8 +13,11 @@ Outputs in ``--out`` (default ``runs/sweeps/<sweep name>``):
   tables, controller, plant values, seed; its status and metrics; the library hash),
   appended and fsynced as each run finishes;
 - ``results.csv``: one row per run, in sweep order: run, id, seed, sample, controller,
-  the varied values, status, the summary (max/mean |error| over single-axis and two-axis
-  plateaus), ``tracking_*``, ``pNN_<direction>_err_<axis>_pct`` per plateau, message;
+  the varied values, status (``ok``, ``diverged``, ``error``, or ``infeasible``: a grid point
+  the robot or the controller cannot realise, outside the workspace, beyond the valves'
+  capacity or eq. (64), not simulated, every violated bound in its message), the summary
+  (max/mean |error| over single-axis and two-axis plateaus), ``tracking_*``,
+  ``pNN_<direction>_err_<axis>_pct`` per plateau, message;
 - ``stiffness_errors.png``, ``summary_hist.png``, ``sensitivity.png`` (``tracking_hist.png``
   for a scenario without disturbance plateaus); ``summary.txt``;
   ``sweep.toml`` (the sweep file as run).
@@ -25,8 +28,8 @@ Ctrl-C aborts (the record stays valid).  ``--rerun ID`` simulates one recorded r
 and checks that its metrics are reproduced bit for bit.
 
 Exit status: 0 done (or ``--limit`` reached), 1 a rerun differs or the engine failed,
-2 bad input (sweep file, scenario, parameters, infeasible grid point), 130 stopped by a
-signal before the end (run again to resume).
+2 bad input (a malformed sweep file, scenario or parameters; an infeasible grid point is a
+row, not an error), 130 stopped by a signal before the end (run again to resume).
 """
 from __future__ import annotations
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import scenario as scenario_mod, sim
-from ..errors import InfeasibleGainsError, ParameterError, ScenarioError, WorkspaceError
+from ..errors import InfeasibleGainsError, InfeasibleScenarioError, ParameterError, ScenarioError, WorkspaceError
 from birthsim_codegen.provenance import REPO
 from . import engines, plots, store, worker
 from .progress import Progress
@@ -31,7 +31,7 @@ class Report:
     before: int                 # already recorded when it started
     ran: int = 0                # recorded by this call
     done: int = 0               # recorded now, of the sweep's runs
-    status: dict = field(default_factory=dict)      # ok / diverged / error -> count (all recorded runs)
+    status: dict = field(default_factory=dict)      # ok / diverged / error / infeasible -> count (recorded runs)
     stopped: bool = False       # a stop was requested (signal)
     wall_s: float = 0.0
     csv: Path | None = None
@@ -47,40 +47,61 @@ def default_out(spec: Spec) -> Path:
     return REPO / "runs" / "sweeps" / spec.name
 
 
-def check_variants(lib, tasks: list[dict]) -> None:
-    """Refuse a sweep whose scenario variants are infeasible (workspace, eq. 64), naming them all."""
-    bad, seen = [], set()
+INFEASIBLE = (InfeasibleGainsError, InfeasibleScenarioError, WorkspaceError)   # a grid point the robot cannot do
+
+
+def check_variants(lib, tasks: list[dict]) -> dict:
+    """{variant key: why} of the scenario variants the robot or a controller cannot realise (workspace,
+    capacity, eq. 64): their runs are recorded ``infeasible`` and the sweep goes on.  A variant that
+    is malformed otherwise (an unreadable reference file, ...) refuses the sweep, naming them all.
+
+    The schedule is checked for the controllers each variant runs with: a grid point infeasible
+    for one controller only is infeasible for that controller's runs only.
+    """
+    bad, infeasible, seen = [], {}, {}
     for t in tasks:
         k = variant_key(t)
-        if k in seen:
-            continue
-        seen.add(k)
+        seen.setdefault(k, (t, set()))[1].add(t["controller"])
+    for k, (t, controllers) in seen.items():
         sc = scenario_mod.validate(t["scenario"], t["source"])
+        lv = ", ".join(f"{a} = {v!r}" for a, v in t["levels"].items()) or "the scenario"
         try:
-            sim.prepare(lib, sc, sc.p_ctl())
-        except (ScenarioError, InfeasibleGainsError, WorkspaceError, ParameterError) as exc:
-            lv = ", ".join(f"{a} = {v!r}" for a, v in t["levels"].items()) or "the scenario"
+            sim.prepare(lib, sc, sc.p_ctl(), [])
+            sim.initial_state(lib, sc, sc.p_plant())
+        except INFEASIBLE as exc:
+            infeasible.update({(k, c): f"{lv}: {exc}" for c in controllers})
+            continue
+        except (ScenarioError, ParameterError) as exc:
             bad.append(f"  {lv}: {exc}")
+            continue
+        for c in sorted(controllers):
+            try:
+                sim.prepare(lib, sc, sc.p_ctl(), [c])
+            except INFEASIBLE as exc:
+                infeasible[(k, c)] = f"{lv}: {exc}"
     if bad:
         raise SweepError(f"{len(bad)} scenario variant(s) of the sweep cannot run:\n" + "\n".join(bad))
+    return infeasible
 
 
 def summary_text(spec: Spec, tasks: list[dict], rows: dict) -> str:
     """Per controller: counts by status and quantiles of the run summaries."""
     lines = [f"sweep {spec.name}: {sum(t['id'] in rows for t in tasks)} of {len(tasks)} runs recorded"]
     keys = ("max_abs_err_single_axis", "max_abs_err_xy", "tracking_rms_x_mm", "tracking_rms_y_mm")
-    lines.append(f"{'controller':18s} {'ok':>5s} {'div':>5s} {'err':>5s}   "
+    lines.append(f"{'controller':18s} {'ok':>5s} {'div':>5s} {'err':>5s} {'inf':>5s}   "
                  + "  ".join(f"{k + ' (median/p95/max)':>38s}" for k in keys))
     for c in spec.controllers:
         rs = [rows[t["id"]] for t in tasks if t["controller"] == c and t["id"] in rows]
-        n = {s: sum(r["status"] == s for r in rs) for s in ("ok", "diverged", "error")}
+        n = {s: sum(r["status"] == s for r in rs) for s in ("ok", "diverged", "error", "infeasible")}
         cells = []
         for k in keys:
             src = "tracking" if k.startswith("tracking_") else "summary"
             v = [r[src][k] for r in rs if r["status"] == "ok" and r[src].get(k) is not None]
             cells.append(f"{np.median(v):12.3f} {np.percentile(v, 95):12.3f} {max(v):12.3f}" if v else f"{'-':>38s}")
-        lines.append(f"{c:18s} {n['ok']:5d} {n['diverged']:5d} {n['error']:5d}   " + "  ".join(cells))
-    lines.append("(stiffness errors in %, eq. B.1; tracking rms in mm after the settling window)")
+        lines.append(f"{c:18s} {n['ok']:5d} {n['diverged']:5d} {n['error']:5d} {n['infeasible']:5d}   "
+                     + "  ".join(cells))
+    lines.append("(stiffness errors in %, eq. B.1; tracking rms in mm after the settling window; inf: grid points "
+                 "the robot or the controller cannot realise, recorded as status 'infeasible' with the reason)")
     return "\n".join(lines)
 
 
@@ -108,7 +129,8 @@ def level_stats(spec: Spec, tasks: list[dict], rows: dict) -> list[dict]:
                       and {**t["plant"], **t["levels"]}.get(axis) == lv]
                 ok = [r for r in rs if r["status"] == "ok"]
                 rec = {"axis": axis, "level": lv, "controller": c, "runs": len(rs), "ok": len(ok),
-                       "diverged": sum(r["status"] == "diverged" for r in rs)}
+                       "diverged": sum(r["status"] == "diverged" for r in rs),
+                       "infeasible": sum(r["status"] == "infeasible" for r in rs)}
                 for src, k, _ in LEVEL_KEYS:
                     v = [r[src][k] for r in ok if r[src].get(k) is not None]
                     agg = max if k.startswith("max") else np.mean
@@ -123,12 +145,12 @@ def level_text(spec: Spec, stats: list[dict]) -> str:
     for axis, _ in level_axes(spec):
         lines += ["", f"against {axis}  (over the runs at each level; stiffness eq. B.1 from the reference "
                       f"and from the rest, single-axis plateaus)",
-                  f"{'level':28s} {'controller':18s} {'ok':>4s} {'div':>4s} "
+                  f"{'level':28s} {'controller':18s} {'ok':>4s} {'div':>4s} {'inf':>4s} "
                   + " ".join(f"{lab:>12s}" for _, _, lab in LEVEL_KEYS)]
         for rec in (r for r in stats if r["axis"] == axis):
             cells = " ".join(f"{rec[k]:12.3f}" if rec[k] is not None else f"{'-':>12s}" for _, k, _ in LEVEL_KEYS)
             lines.append(f"{str(rec['level'])[:28]:28s} {rec['controller']:18s} {rec['ok']:4d} {rec['diverged']:4d} "
-                         + cells)
+                         f"{rec['infeasible']:4d} " + cells)
     return "\n".join(lines)
 
 
@@ -175,7 +197,7 @@ def run_sweep(sweep, out: Path | None = None, *, engine: str = "process", jobs: 
     t0 = time.perf_counter()
     from ..loader import load as load_lib
     lib = load_lib(generated=generated)
-    check_variants(lib, tasks)
+    infeasible = check_variants(lib, tasks)
     lib_hash = lib.manifest["content_hash"][:16]
     with store.Store(out) as st:
         done = st.done()
@@ -200,9 +222,17 @@ def run_sweep(sweep, out: Path | None = None, *, engine: str = "process", jobs: 
             rep.ran += 1
             bar.update(row)
 
+        runnable = []
+        for t in pending:               # infeasible grid points: recorded with the reason, not simulated
+            why = infeasible.get((variant_key(t), t["controller"]))
+            if why is None:
+                runnable.append(t)
+            else:
+                on_row(worker.infeasible_row(t, why, lib))
+
         with _StopFlag() as stop:
             try:
-                engines.execute(pending, on_row, engine, jobs=jobs, scheduler=scheduler, generated=generated,
+                engines.execute(runnable, on_row, engine, jobs=jobs, scheduler=scheduler, generated=generated,
                                 stop=stop)
             finally:
                 bar.close()

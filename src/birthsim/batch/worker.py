@@ -19,10 +19,12 @@ from collections import OrderedDict
 
 import numpy as np
 
+from birthsim_models import layout as L
 from birthsim_models import params as _params
 
 from .. import metrics, scenario as scenario_mod, sim
-from ..errors import DivergenceError, InfeasibleGainsError, ParameterError, ScenarioError, WorkspaceError
+from ..errors import (DivergenceError, InfeasibleGainsError, InfeasibleScenarioError, ParameterError, ScenarioError,
+                      WorkspaceError)
 from ..loader import EvaluationError
 from .spec import variant_key
 
@@ -135,16 +137,29 @@ def flatten(stiffness: list[dict], tracking: dict) -> tuple[dict, dict, dict]:
     return errs, summary, {f"tracking_{k}": _clean(v) for k, v in tracking.items()}
 
 
-def run_task(task: dict, generated: bool = True, keep_result: bool = False) -> dict:
-    """Simulate one task; return its row (``status`` ok, diverged or error: never raises for
-    a run that the models refuse).  ``keep_result`` adds the :class:`sim.Result` (not JSON)."""
-    st = _state(generated)
-    lib = st["lib"]
-    t0 = time.perf_counter()
+def _row(task: dict, lib) -> dict:
     row = {k: task[k] for k in ("id", "seed", "sample", "controller", "plant", "levels")}
     row.update(status="ok", message="", library=lib.manifest["content_hash"][:16],
                backend="compiled" if lib.generated else "casadi", host=platform.node(), pid=os.getpid(),
                task=task)
+    return row
+
+
+def infeasible_row(task: dict, why: str, lib) -> dict:
+    """The row of a run whose grid point the robot or its controller cannot realise: status
+    ``infeasible``, ``why`` (every violated bound) as its message, nothing simulated."""
+    row = _row(task, lib)
+    row.update(status="infeasible", message=why, wall_time_s=0.0)
+    return row
+
+
+def run_task(task: dict, generated: bool = True, keep_result: bool = False) -> dict:
+    """Simulate one task; return its row (``status`` ok, diverged, infeasible or error: never raises
+    for a run that the models refuse).  ``keep_result`` adds the :class:`sim.Result` (not JSON)."""
+    st = _state(generated)
+    lib = st["lib"]
+    t0 = time.perf_counter()
+    row = _row(task, lib)
     res = None
     try:
         sc = scenario_mod.validate(task["scenario"], task.get("source", "<sweep>"))
@@ -155,9 +170,12 @@ def run_task(task: dict, generated: bool = True, keep_result: bool = False) -> d
         if key in cache:
             cache.move_to_end(key)
         else:
-            cache[key] = sim.prepare(lib, sc, p_ctl)
+            cache[key] = sim.prepare(lib, sc, p_ctl, [])     # the schedule is checked per controller below
             while len(cache) > _CACHE_VARIANTS:
                 cache.popitem(last=False)
+        inp = cache[key]
+        sim.check_schedule(lib, sc, inp.t, L.REF.take(inp.ref, ("y_d1", "y_d2")), inp.sched, task["controller"],
+                           p_ctl)
         res = sim.simulate(lib, sc, task["controller"], progress=False, inputs=cache[key],
                            p_plant=p_plant, p_ctl=p_ctl)
         stiff = metrics.stiffness(res)
@@ -170,7 +188,9 @@ def run_task(task: dict, generated: bool = True, keep_result: bool = False) -> d
     except DivergenceError as exc:
         res = exc.log
         row.update(status="diverged", message=str(exc), sim_time_s=exc.t)
-    except (ScenarioError, ParameterError, InfeasibleGainsError, WorkspaceError, EvaluationError) as exc:
+    except (InfeasibleGainsError, InfeasibleScenarioError, WorkspaceError) as exc:
+        row.update(status="infeasible", message=str(exc))
+    except (ScenarioError, ParameterError, EvaluationError) as exc:
         row.update(status="error", message=f"{type(exc).__name__}: {exc}")
     row["wall_time_s"] = time.perf_counter() - t0
     if keep_result:
