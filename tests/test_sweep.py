@@ -76,7 +76,8 @@ def test_small_sweep_table(serial, sweep_file):
     head = list(rows[0])
     for col in ("run", "id", "seed", "controller", "M", "F_c1", "h", "K_cl", "status",
                 "max_abs_err_single_axis", "max_abs_err_xy",
-                "p00_y_err_y_pct", "p01_xy_err_x_pct", "p01_xy_err_y_pct", "p02_x_err_x_pct"):
+                "p00_y_err_y_pct", "p01_xy_err_x_pct", "p01_xy_err_y_pct", "p02_x_err_x_pct",
+                "p00_y_y_overshoot_pct", "p01_xy_x_settling_s", "p02_x_y_ss_err_mm", "max_plateau_settling_s"):
         assert col in head, col
     assert "p00_y_err_x_pct" not in head                 # the unloaded axis of a y-only plateau
     assert "tracking_rms_x_mm" not in head               # a disturbance scenario has no tracking error

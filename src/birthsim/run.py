@@ -9,9 +9,12 @@ Outputs in ``--out`` (default ``runs/paper`` for the default job, else
 
 - ``summary.json``: per controller ``tracking`` (rms/max Cartesian errors in mm after the
   settling window, rms pneumatic stiffness errors in N/m), ``stiffness`` (one entry per
-  disturbance plateau, eq. B.1), ``sim_time_s`` and ``wall_time_s``;
+  disturbance plateau, eq. B.1), ``sim_time_s`` and ``wall_time_s``; per scenario and
+  controller (``scenarios``) also ``transients``: overshoot, 2 % settling time, rise time and
+  steady-state error per plateau and per reference step (defined in :mod:`birthsim.transients`);
 - ``tables.txt``: the printed tables (tracking errors per scenario without forces; Table 4
-  per controller and damping set, entries marked when their plateau had not settled);
+  per controller and damping set, entries marked when their plateau had not settled; the
+  transients per plateau and per reference step);
 - ``fig8_<scenario>.png`` (tracking-like scenarios) and ``fig9_<scenario>.png``
   (scenarios with forces);
 - ``<scenario>_<controller>.npz``: the full log (see :func:`birthsim.logio.save`);
@@ -30,7 +33,7 @@ from pathlib import Path
 
 from birthsim_models import controller_table
 
-from . import logio, metrics, paper_report, scenario as scenario_mod, sensing, sim
+from . import logio, metrics, paper_report, scenario as scenario_mod, sensing, sim, transients
 from .errors import (DivergenceError, InfeasibleGainsError, OutputError, ParameterError, ScenarioError, WorkspaceError,
                      output_dir)
 from .loader import StaleLibraryError, load
@@ -82,6 +85,7 @@ def summarize(lib, results_by_scenario: dict) -> dict:
         for ctl, r in results.items():
             entry = {"sensors": r.scenario.sensors.mode,
                      "tracking": metrics.tracking(lib, r), "stiffness": metrics.stiffness(r),
+                     "transients": transients.of(lib, r),
                      "sim_time_s": r.n * r.scenario.dt_control, "wall_time_s": r.wall_time_s,
                      "status": r.status}
             details[name][ctl] = entry
@@ -136,6 +140,8 @@ def main(argv=None) -> int:
                    for name, sc in ((sc.name, sc) for sc in scenarios)
                    if name in summary["scenarios"] and not prepared[name].plateaus)
     text += paper_report.table4(summary) + "\n"
+    text += "".join(transients.table(summary["scenarios"][sc.name], sc.name) + "\n"
+                    for sc in scenarios if sc.name in summary["scenarios"])
     rig = sorted(sc.name for sc in scenarios if sc.sensors.mode != "ideal")
     if rig:      # the paper's simulations gave their controllers the exact state
         text = (f"Sensing: rig ({', '.join(rig)}): the controllers saw the rig's sensors through the "

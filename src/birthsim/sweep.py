@@ -17,7 +17,10 @@ Outputs in ``--out`` (default ``runs/sweeps/<sweep name>``):
   the robot or the controller cannot realise, outside the workspace, beyond the valves'
   capacity or eq. (64), not simulated, every violated bound in its message), the summary
   (max/mean |error| over single-axis and two-axis plateaus), ``tracking_*``,
-  ``pNN_<direction>_err_<axis>_pct`` per plateau, message;
+  ``pNN_<direction>_err_<axis>_pct`` per plateau, the transients
+  (``pNN_<direction>_<axis>_{overshoot_pct, rise_s, settling_s, ss_err_mm}`` per plateau,
+  ``sNN_<signal>_...`` per reference step, ``max_plateau_overshoot_pct``, ...:
+  :mod:`birthsim.transients`), message;
 - ``stiffness_errors.png``, ``summary_hist.png``, ``sensitivity.png`` (``tracking_hist.png``
   for a scenario without disturbance plateaus); ``summary.txt``;
   ``sweep.toml`` (the sweep file as run).

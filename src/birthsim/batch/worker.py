@@ -22,7 +22,7 @@ import numpy as np
 from birthsim_models import layout as L
 from birthsim_models import params as _params
 
-from .. import metrics, scenario as scenario_mod, sim
+from .. import metrics, scenario as scenario_mod, sim, transients
 from ..errors import (DivergenceError, InfeasibleGainsError, InfeasibleScenarioError, ParameterError, ScenarioError,
                       WorkspaceError)
 from ..loader import EvaluationError
@@ -184,6 +184,7 @@ def run_task(task: dict, generated: bool = True, keep_result: bool = False) -> d
         tr = {} if res.inputs.plateaus else metrics.tracking(lib, res)
         errs, summary, tracking = flatten(stiff, tr)
         row.update(summary=summary, tracking=tracking, errors=errs, stiffness=_clean(stiff),
+                   transients=_clean(transients.flatten(transients.of(lib, res))),
                    sim_time_s=res.n * sc.dt_control)
     except DivergenceError as exc:
         res = exc.log
