@@ -60,11 +60,12 @@ side lobes leak by (2 pi f)^3: noise at 300 Hz would dominate the jerk.)
 by numerical differentiation, has a sharper stop band but (i) pads the ends by reflection,
 which bends the second and third derivatives there (a reference that starts moving is read
 as one that starts at rest), and (ii) differentiates a filtered signal three times.  The
-local polynomial gives the derivatives of one fit, is exact at the ends for polynomial
-motion, and amplifies noise no more: white position noise of 0.1 mm RMS at 1 kHz comes out
-as 0.14 m/s^3 RMS jerk at a 5 Hz corner (a 4th-order zero-phase Butterworth with a quintic
-spline: 0.17 m/s^3).  Degree 5 (not 3) so that the third derivative is itself fitted with a
-quadratic trend in the window rather than read as a constant.
+local polynomial gives the derivatives of one fit and is exact at the ends for polynomial
+motion; its noise gain is comparable: white position noise of 0.1 mm RMS at 1 kHz comes out
+at a 5 Hz corner as 4.6e-3 m/s^2 and 0.20 m/s^3 RMS (acceleration, jerk), against 5.4e-3 m/s^2
+and 0.17 m/s^3 for a 4th-order zero-phase Butterworth at the same -3 dB corner differentiated
+through a quintic spline.  Degree 5 (not 3) so that the third derivative is itself fitted
+with a quadratic trend in the window rather than read as a constant.
 
 Capacity
 --------
