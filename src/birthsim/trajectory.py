@@ -490,22 +490,34 @@ class Capacity:
     P_s: float               # the supply pressure: the valve map's highest pressure (Pa)
 
 
-def _map_pressures(lib) -> tuple[float, float]:
-    """The valve map's pressure range (Pa): its top is the supply pressure it was made for."""
-    lo, hi = lib.manifest["valve_map"]["pressure_range"]
-    return float(lo), float(hi)
+def _map_pressures(lib, valve_map=None) -> tuple[float, float]:
+    """The valve map's pressure range (Pa): its top is the supply pressure it was made for.
+
+    From ``valve_map`` (a run-time map: an object with ``table.P``, issue 12 item 2) when given,
+    else from the library's manifest (a map compiled into the library), else the default map.
+    """
+    if valve_map is not None:
+        P = np.asarray(valve_map.table.P, float)
+        return float(P.min()), float(P.max())
+    rng = lib.manifest.get("valve_map", {}).get("pressure_range")
+    if rng is None:
+        from . import valve_maps                 # maps as run-time data
+        return _map_pressures(lib, valve_maps.default())
+    return float(rng[0]), float(rng[1])
 
 
-def valve_capacity(lib, p) -> Capacity:
-    """The speed and force capacity of both cylinders (module doc), from the valve map of ``lib``."""
+def valve_capacity(lib, p, valve_map=None) -> Capacity:
+    """The speed and force capacity of both cylinders (module doc), from the valve map of ``lib``
+    (or ``valve_map``, a run-time map passed to ``valve_flow`` as its ``valve_map`` input)."""
     p = np.asarray(p, float)
     P = lambda n: float(p[_params.INDEX[n]])        # noqa: E731
-    lo, P_s = _map_pressures(lib)
+    lo, P_s = _map_pressures(lib, valve_map)
     P_grid = np.linspace(max(lo, P("P_atm")), P_s, CAPACITY_PRESSURES)[1:-1]   # the ends cannot fill or vent
     n = P_grid.size
     press = np.repeat(P_grid[:, None], 4, axis=1)
-    fill = lib.valve_flow.batch(U=np.full((n, 4), U_FILL), P=press, p=p)
-    vent = lib.valve_flow.batch(U=np.full((n, 4), U_EXHAUST), P=press, p=p)
+    kw = {} if valve_map is None else {"valve_map": valve_map}
+    fill = lib.valve_flow.batch(U=np.full((n, 4), U_FILL), P=press, p=p, **kw)
+    vent = lib.valve_flow.batch(U=np.full((n, 4), U_EXHAUST), P=press, p=p, **kw)
     flow = np.minimum(fill, -vent)                  # kg/s per chamber (p1, n1, p2, n2)
     vol = P("r") * P("T_s") / P_grid                # m^3 per kg at P and the supply temperature
     v_max, P_best = np.zeros(2), 0.0
@@ -518,9 +530,10 @@ def valve_capacity(lib, p) -> Capacity:
     return Capacity(v_max, P_best, dP * np.array([P("S_p1"), P("S_p2")]), dP * np.array([P("S_n1"), P("S_n2")]), P_s)
 
 
-def check_capacity(lib, sc, t: np.ndarray, jr, p) -> None:
-    """Refuse a joint reference (``joint_reference`` outputs q_d, v_d, a_d) beyond :func:`valve_capacity`."""
-    cap = valve_capacity(lib, p)
+def check_capacity(lib, sc, t: np.ndarray, jr, p, valve_map=None) -> None:
+    """Refuse a joint reference (``joint_reference`` outputs q_d, v_d, a_d) beyond :func:`valve_capacity`
+    (with the controller's parameters ``p`` and, when maps are run-time data, the controller's map)."""
+    cap = valve_capacity(lib, p, valve_map)
     v = np.asarray(jr.v_d, float)
     over = np.abs(v) > cap.v_max
     if over.any():
@@ -544,9 +557,9 @@ def check_capacity(lib, sc, t: np.ndarray, jr, p) -> None:
             f"S_{'p' if lim > 0 else 'n'}{i + 1} at P_s = {cap.P_s / 1e5:g} bar (birthsim.trajectory)")
 
 
-def describe_capacity(lib, p) -> str:
+def describe_capacity(lib, p, valve_map=None) -> str:
     """One line per cylinder: the capacity bounds (for reports and the docs)."""
-    cap = valve_capacity(lib, p)
+    cap = valve_capacity(lib, p, valve_map)
     return "\n".join(f"cylinder {i + 1}: |v| <= {cap.v_max[i]:.3f} m/s, -{cap.f_pull[i]:.1f} N <= f <= "
                      f"{cap.f_push[i]:.1f} N" for i in range(2))
 
