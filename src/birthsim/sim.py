@@ -13,7 +13,8 @@ Two paths, same arithmetic:
 - CasADi: the same registry functions through CasADi, one call per control period.
 
 References, schedule and forces are computed before the run (vectorised, one foreign
-call per signal) and checked: a reference outside the workspace, or a stiffness/damping
+call per signal) and checked: a reference outside the workspace or beyond the valves' and
+cylinders' capacity (:func:`birthsim.trajectory.check_capacity`), or a stiffness/damping
 request violating eq. (64), is refused before anything is simulated.
 
 The plant and the controller each have a valve map (the scenario's ``[valves]``, or the
@@ -34,8 +35,8 @@ from birthsim_models import layout as L
 from birthsim_models import params as _params
 from birthsim_models.layout import STROKE_FACTOR, WORKSPACE_MARGIN_NAMES
 
-from . import sensing, signals, valve_maps as valve_mod
-from .errors import DivergenceError, InfeasibleGainsError, ScenarioError
+from . import feasibility, sensing, signals, trajectory, valve_maps as valve_mod
+from .errors import DivergenceError, InfeasibleGainsError, InfeasibleScenarioError, ScenarioError
 from .loader import Library
 from .scenario import Scenario
 
@@ -96,11 +97,11 @@ def check_schedule(lib: Library, sc: Scenario, t, q_d, sched, controller: str, p
     """Refuse a stiffness/damping schedule that ``controller``'s tuning cannot realise.
 
     Each controller of the table names its tuning function and its margins (eq. 64 for
-    the paper's designs); the error names the period, the request and the violated bound.
+    the paper's designs); the error names the first refused period (or instant), the request
+    there, every bound it violates, and the other refused periods.
     """
     entry = controller_table.lookup(controller)
     lay = getattr(L, entry.margins.upper())
-    names = [e.doc for e in lay.elements]
     s = sc.schedule
     period = lambda k: f"period {int(t[k] // s.period) + 1} of the schedule, " if s.type == "periods" else ""  # noqa
     K_xy = L.SCHED.take(sched, "K_clxy")
@@ -117,17 +118,25 @@ def check_schedule(lib: Library, sc: Scenario, t, q_d, sched, controller: str, p
     if not bad.any():
         return
     k = int(np.flatnonzero(bad)[0])
-    i = int(np.flatnonzero(~(g.margins[k] >= 0))[0])
-    where = period(k)
+    if entry.tuning == "gain_tuning":
+        why = feasibility.eq64_violations(g.margins[k], g.K_cl1[k], g.K_cl2[k], L.SCHED.take(sched[k], "B_cl"))
+    else:
+        why = feasibility.margin_violations(g.margins[k], lay)
+    others = ""
+    if s.type == "periods":
+        periods = sorted({int(t[j] // s.period) + 1 for j in np.flatnonzero(bad)} - {int(t[k] // s.period) + 1})
+        others = (f"; period{'s' * (len(periods) > 1)} {', '.join(map(str, periods))} "
+                  f"{'are' if len(periods) > 1 else 'is'} refused as well") if periods else ""
+    elif int(bad.sum()) > 1:
+        others = f"; {int(bad.sum()) - 1} later control instant(s) refused as well"
     raise InfeasibleGainsError(
-        f"{sc.source}: {where}schedule at t = {t[k]:.3f} s ("
+        f"{sc.source}: {period(k)}schedule at t = {t[k]:.3f} s ("
         + ", ".join(f"{nm} = {v:g} {L.SCHED.unit(nm)}" for nm, v in zip(L.SCHED.names, sched[k], strict=True))
-        + f") is refused by the {controller} controller's {lay.doc.split(' of ')[0]}: {names[i]} "
-        f"violated by {-g.margins[k, i]:.4g}")
+        + f") is refused by the {controller} controller's {lay.doc.split(' of ')[0]}: {why}{others}")
 
 
 def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray, controllers=CONTROLLERS) -> Inputs:
-    """Sample the scenario's signals and refuse infeasible ones (workspace; each controller's tuning)."""
+    """Sample the scenario's signals and refuse infeasible ones (workspace, capacity; each controller's tuning)."""
     n = sc.n_periods
     t = np.arange(n) * sc.dt_control
     jet = signals.cartesian_jet(sc, t)
@@ -137,12 +146,13 @@ def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray, controllers=CONTROLLE
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
         i = int(np.flatnonzero(~(m[k] >= 0))[0])
-        raise ScenarioError(f"{sc.source}: the reference leaves the workspace at t = {t[k]:.3f} s, "
+        raise InfeasibleScenarioError(f"{sc.source}: the reference leaves the workspace at t = {t[k]:.3f} s, "
                             f"(x_cd, y_cd) = ({jet[k, 0, 0]:.4f}, {jet[k, 1, 0]:.4f}) m: "
                             f"{WORKSPACE_MARGIN_NAMES[i]} violated by {-m[k, i]:.4g}"
                             + (" m" if i < 2 else "") + " (scenarios/circle.toml is a feasible circle)"
                             * (sc.reference.type == "circle"))
     jr = lib.joint_reference.batch(pos_jet=jet, p=p_ctl)
+    trajectory.check_capacity(lib, sc, t, jr, p_ctl, sc.valve_map("controller"))   # the map the controller knows
     ref = L.ref_from_jets(jr.q_d, jr.v_d, jr.a_d, jr.j_d, *signals.kpneu_reference(sc, t))
     sched = signals.schedule(sc, t)
     for c in controllers:
@@ -157,7 +167,7 @@ def initial_state(lib: Library, sc: Scenario, p_plant: np.ndarray) -> np.ndarray
     m = lib.workspace_margins(q=q0, p=p_plant)
     if not (m >= 0).all():
         i = int(np.flatnonzero(~(m >= 0))[0])
-        raise ScenarioError(f"{sc.source}: initial position ({ini.x_c}, {ini.y_c}) m is outside the "
+        raise InfeasibleScenarioError(f"{sc.source}: initial position ({ini.x_c}, {ini.y_c}) m is outside the "
                             f"workspace: {WORKSPACE_MARGIN_NAMES[i]}")
     x = np.zeros(L.STATE.size)
     x[L.STATE["q"]], x[L.STATE["P"]], x[L.STATE["T"]] = q0, ini.P, ini.T
