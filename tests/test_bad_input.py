@@ -167,8 +167,9 @@ def test_scenario_bound_same_message_from_file_and_set(tmp_path, name, key, valu
     (["force.n_periods=true"], "--set: force.n_periods = True is not an integer"),
     (["force.F_x=nan"], "--set: force.F_x = nan is not finite"),
     (["initial.T=inf"], "--set: initial.T = inf is not finite"),
-    (["schedule.K_cl=1500"], "--set: schedule.K_cl = 1500 is not a list of numbers"),
-    (["schedule.B_cl1=[250.0]"], "--set: schedule.K_cl, schedule.B_cl1, schedule.B_cl2 must have one entry per period"),
+    (["schedule.K_cl=true"], "--set: schedule.K_cl = True is not a list of numbers"),   # a number fills the periods
+    (["schedule.B_cl1=[250.0]"], "--set: schedule.B_cl1 has 1 entry; expected 6, one per period as schedule.K_cl "
+                                 "and schedule.B_cl2"),
     (["settle=60"], "--set: scenario.settle = 60 s must be below scenario.duration = 60 s"),
     (["force.x_on=0.2"], "--set: the plateaus need 0 <= force.y_on < force.x_on < force.y_off < force.x_off <= "
                          "force.period; got 0.5, 0.2, 6.5, 9.5, 10 s"),

@@ -203,9 +203,13 @@ class ConstantSchedule(_Table):
 
 @dataclass(frozen=True)
 class PeriodSchedule(_Table):
-    """One entry per period (K_clx = K_cly = K_cl); the last entry holds after the last period."""
+    """One entry per period (K_clx = K_cly = K_cl); the last entry holds after the last period.
+
+    A single number for a list key fills every period (``--set schedule.K_cl=2500``), as in a sweep's grid.
+    """
 
     type: ClassVar[str] = "periods"
+    BROADCAST: ClassVar[tuple[str, ...]] = ("K_cl", "B_cl1", "B_cl2", "K_clxy")
     period: float = setting(10.0, "s", (0.0, DURATION_MAX), "length of a period", "paper s7.2", open="lo")
     K_cl: tuple[float, ...] = setting([1500.0, 2250.0, 3000.0, 1500.0, 2250.0, 3000.0], "N/m", (0.0, K_CL_MAX),
                                       "K_clx = K_cly per period", "paper s7.2, NOTES 5", min_length=1)
@@ -218,9 +222,16 @@ class PeriodSchedule(_Table):
                                         "own (the paper's K_cart is diagonal)")
 
     def validate(self):
-        if not len(self.K_cl) == len(self.B_cl1) == len(self.B_cl2):
-            raise Invalid(f"{{0}}, {{1}}, {{2}} must have one entry per period: got {len(self.K_cl)}, "
-                          f"{len(self.B_cl1)}, {len(self.B_cl2)}", "K_cl", "B_cl1", "B_cl2")
+        lens = {k: len(getattr(self, k)) for k in ("K_cl", "B_cl1", "B_cl2")}
+        if len(set(lens.values())) > 1:
+            # the expected length: the one most of the three share (on a tie K_cl's, the stiffness per period)
+            n = max(lens.values(), key=lambda m: (list(lens.values()).count(m), m == lens["K_cl"]))
+            bad = next(k for k in lens if lens[k] != n)
+            same = [k for k in lens if lens[k] == n]
+            raise Invalid(f"{{0}} has {lens[bad]} entr{'y' if lens[bad] == 1 else 'ies'}; expected {n}, one per "
+                          f"period as "
+                          + " and ".join(f"{{{i + 1}}}" for i in range(len(same)))
+                          + " (a single number fills every period)", bad, *same)
         if self.K_clxy and len(self.K_clxy) != len(self.K_cl):
             raise Invalid(f"{{0}} must be empty or have one entry per period: got {len(self.K_clxy)}, "
                           f"expected {len(self.K_cl)}", "K_clxy")

@@ -223,13 +223,16 @@ class Table:
     Class attributes a schema may set: ``NAME`` (how its root is named in messages, e.g.
     ``"loop"``), ``SHORTHAND`` (the table a key without a table goes to: ``--set
     duration=20`` is ``scenario.duration``), ``ERROR`` (the :class:`SettingError` subclass
-    raised for it; :func:`schema_base` gives the schemas of one module theirs).  A variant
-    schema sets ``type`` (its name).
+    raised for it; :func:`schema_base` gives the schemas of one module theirs), ``BROADCAST``
+    (list keys that share one length, e.g. one entry per period: a single number given for
+    one of them fills it to the length of the others given as lists, else of its
+    default; see :func:`_broadcast`).  A variant schema sets ``type`` (its name).
     """
 
     NAME: ClassVar[str | None] = None
     SHORTHAND: ClassVar[str | None] = None
     ERROR: ClassVar[type] = SettingError
+    BROADCAST: ClassVar[tuple[str, ...]] = ()
 
     def validate(self) -> None:
         """Cross-field rules; raise :class:`Invalid` naming the keys.  None by default."""
@@ -402,6 +405,8 @@ def _build(schema: type, data, ctx: _Ctx, path: str, meta_values: Mapping | None
         raise ctx.error(path, f"{path} = {_show(data)} is not a table")
     fields = _fields(schema)
     names = [f.name for f, spec, _ in fields if spec.kind != "meta"]
+    if schema.BROADCAST:
+        data = _broadcast(schema, data)
     for key in data:
         if key not in names:
             raise ctx.error(_join(path, key), _unknown(schema, path, key, names, variant_note))
@@ -423,6 +428,23 @@ def _build(schema: type, data, ctx: _Ctx, path: str, meta_values: Mapping | None
         object.__setattr__(obj, name, v)
     _run_validate(obj, ctx, path)
     return obj
+
+
+def _broadcast(schema: type, data: Mapping) -> dict:
+    """``data`` with a single number given for a list key of ``schema.BROADCAST`` repeated to the common length.
+
+    The length is that of the first key of ``BROADCAST`` given as a non-empty list, else that
+    of the first key's default: ``--set schedule.K_cl=2500`` on a six-period schedule gives
+    six entries of 2500, as a sweep's grid level does (:func:`birthsim.batch.spec.axis_overrides`).
+    Lists of other lengths are left for the schema's :meth:`Table.validate` to refuse.
+    """
+    keys = [k for k in schema.BROADCAST if k in data]
+    lists = [len(data[k]) for k in schema.BROADCAST if isinstance(data.get(k), (list, tuple)) and data[k]]
+    if not any(_is_number(data[k]) for k in keys):
+        return data
+    first = {f.name: f.default for f, _, _ in _fields(schema)}[schema.BROADCAST[0]]
+    n = lists[0] if lists else len(first)
+    return {k: ([v] * n if k in keys and _is_number(v) else v) for k, v in data.items()}
 
 
 def _run_validate(obj, ctx: _Ctx, path: str) -> None:
