@@ -52,3 +52,66 @@ def test_run_accepts_a_scalar_schedule_override(tmp_path, capsys):
                      "--set", "schedule.B_cl1=[1, 2]"]) == 2
     assert capsys.readouterr().err.strip().endswith("expected 6, one per period as schedule.K_cl and "
                                                     "schedule.B_cl2 (a single number fills every period)")
+
+
+# --------------------------------------------------------------------------- logs: size and units
+LOG_BOUND = 10e6      # bytes: the paper's job (make run) must write less than this of logs (issue 12 item 7)
+
+
+@pytest.fixture(scope="module")
+def paper_run(tmp_path_factory):
+    """The paper's job as ``make run`` runs it (defaults), without figures: its folder."""
+    out = tmp_path_factory.mktemp("paper")
+    assert run.main(["--generated", "--quiet", "--no-figures", "--out", str(out)]) == 0
+    return out
+
+
+def test_the_paper_run_writes_less_than_10_MB_of_logs(paper_run):
+    logs = sorted(paper_run.glob("*.npz"))
+    size = sum(f.stat().st_size for f in logs)
+    print(f"paper run: {len(logs)} logs, {size / 1e6:.2f} MB")
+    assert len(logs) == 6 and size < LOG_BOUND
+
+
+def test_the_npz_meta_gives_every_signals_unit_and_the_sampling(paper_run):
+    from birthsim import logio
+    sig, meta = logio.load(paper_run / "disturbance_backstepping.npz")
+    assert set(meta["units"]) == set(sig)
+    assert (meta["units"]["t"], meta["units"]["P_p1"], meta["units"]["B_cl1"], meta["units"]["F_ex"],
+            meta["units"]["qsat_p1"]) == ("s", "Pa", "N*s/m", "N", "kg/s")
+    assert meta["log_every"] == logio.LOG_EVERY and meta["n_periods"] == 60000
+    assert sig["t"].size == 60000 // logio.LOG_EVERY and sig["t"].dtype == np.float64
+    assert sig["P_p1"].dtype == np.float32
+    np.testing.assert_allclose(np.diff(sig["t"]), meta["dt_log"], rtol=1e-9)
+
+
+def test_a_full_rate_log_on_request_and_the_mat_meta(tmp_path):
+    from scipy.io import loadmat
+    from birthsim import logio
+    assert run.main(["--generated", "--scenario", "disturbance", "--controller", "impedance", "--quiet",
+                     "--no-figures", "--mat", "--log-every", "1", "--log-dtype", "float64", "--out", str(tmp_path),
+                     *sum((["--set", s] for s in SHORT), [])]) == 0
+    sig, meta = logio.load(tmp_path / "disturbance_impedance.npz")
+    assert sig["t"].size == 1500 and sig["y1"].dtype == np.float64 and meta["log_every"] == 1
+    import json
+    mat = json.loads(str(loadmat(tmp_path / "disturbance_impedance.mat")["meta"][0]))
+    assert mat["units"] == meta["units"]
+
+
+@pytest.mark.parametrize("flag, value, message", [
+    ("--log-every", "0", "error: --log-every 0 is not a whole number of control periods in [1, 1000]"),
+    ("--log-every", "2.5", "error: --log-every 2.5 is not a whole number of control periods in [1, 1000]"),
+    ("--log-dtype", "float16", "error: --log-dtype float16 is not one of: float32, float64"),
+])
+def test_bad_log_settings_are_refused_in_one_line(tmp_path, capsys, flag, value, message):
+    assert run.main(["--generated", "--scenario", "disturbance", "--quiet", "--out", str(tmp_path), flag, value]) == 2
+    assert capsys.readouterr().err == message + "\n"
+
+
+def test_a_run_that_did_not_end_ok_is_logged_at_every_period(lib, tmp_path):
+    from birthsim import errors, logio
+    sc = scenario.load("disturbance", SHORT + ["force.F_x=-500.0", "params.k_stop=0.0"])   # through the stroke end
+    with pytest.raises(errors.DivergenceError) as exc:
+        sim.simulate(lib, sc, "backstepping", progress=False)
+    sig, meta = logio.load(logio.save(tmp_path / "div.npz", lib, exc.value.log))
+    assert meta["status"] != "ok" and meta["log_every"] == 1 and sig["t"].size == exc.value.log.n

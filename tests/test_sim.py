@@ -199,7 +199,7 @@ def test_run_cli_writes_summary_and_logs(tmp_path):
     with np.load(tmp_path / "disturbance_backstepping.npz") as z:
         cols = [str(c) for c in z["columns"]]
         assert {"t", "y1", "x_c", "U_p1", "z1", "F_ex", "K_clx"} <= set(cols)
-        assert z["t"].shape == (1500,)
+        assert z["t"].shape == (1500 // logio.LOG_EVERY,)           # every LOG_EVERY-th of the 1500 periods
 
 
 def test_run_cli_refuses_bad_input(tmp_path, capsys):

@@ -15,8 +15,8 @@ Outputs in ``--out`` (default ``runs/paper`` for the default job, else
   per controller and damping set, entries marked when their plateau had not settled);
 - ``fig8_<scenario>.png`` (tracking-like scenarios) and ``fig9_<scenario>.png``
   (scenarios with forces);
-- ``<scenario>_<controller>.npz``: the full log (see :func:`birthsim.logio.save`);
-  ``.mat`` as well with ``--mat``.
+- ``<scenario>_<controller>.npz``: the log, every ``--log-every`` period in ``--log-dtype``
+  (see :func:`birthsim.logio.save`); ``.mat`` as well with ``--mat``.
 
 Valve maps: ``--plant-valve-map FILE`` and ``--ctl-valve-map FILE`` (paths relative to the
 current folder) set the scenario's ``[valves]`` ``plant`` and ``controller``: the plant's
@@ -71,6 +71,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="valve map the controllers invert (default: the scenario's [valves] controller, else the "
                          "synthesized map); short for --set valves.controller=ABSOLUTE_PATH")
     ap.add_argument("--mat", action="store_true", help="also write the logs as MATLAB .mat files")
+    ap.add_argument("--log-every", default=str(logio.LOG_EVERY), metavar="N",
+                    help=f"log every N-th control period (default {logio.LOG_EVERY}; 1: all; tables and figures "
+                         f"always use every period)")
+    ap.add_argument("--log-dtype", default=logio.LOG_DTYPE, metavar="|".join(logio.LOG_DTYPES),
+                    help=f"floating type of the logged signals (default {logio.LOG_DTYPE}; t is always float64)")
     ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     ap.add_argument("--quiet", action="store_true", help="no progress bar, no tables on stdout")
     ap.add_argument("--rerun", type=Path, metavar="SUMMARY",
@@ -157,8 +162,9 @@ def rerun(path: Path, generated: bool = True) -> int:
                     diffs.append(f"{name} / {ctl}: {k} differs")
             log = Path(path).parent / f"{name}_{ctl}.npz"
             if log.exists():
-                old, _ = logio.load(log)
-                cur = logio.columns_of(lib, r)
+                old, meta = logio.load(log)
+                cur = logio.sample(logio.columns_of(lib, r), meta.get("log_every", 1),
+                                   meta.get("dtype", {}).get("other", "float64"))
                 bad = [c for c in old if c in cur and not np.array_equal(old[c], cur[c])]
                 if bad:
                     diffs.append(f"{name} / {ctl}: log columns differ: {', '.join(bad[:5])}")
@@ -178,6 +184,7 @@ def main(argv=None) -> int:
     controllers = controller_table.select(args.controller)
     out = args.out or default_out(names, args)
     try:
+        log_opts = {"every": logio.check_log_every(args.log_every), "dtype": logio.check_log_dtype(args.log_dtype)}
         lib = load(generated=args.generated)
         sets = [*args.set, *([f'sensors.mode="{args.sensors}"'] if args.sensors else []),
                 *(f"valves.{key}={settings.toml_value(str(path.resolve()))}"
@@ -188,7 +195,8 @@ def main(argv=None) -> int:
             prepared[sc.name] = sim.prepare(lib, sc, sc.p_ctl(), controllers)
             sim.initial_state(lib, sc, sc.p_plant())
         output_dir(out)
-    except (ScenarioError, ParameterError, InfeasibleGainsError, WorkspaceError, StaleLibraryError, OutputError) as exc:
+    except (ScenarioError, ParameterError, InfeasibleGainsError, WorkspaceError, StaleLibraryError, OutputError,
+            logio.LogSettingError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     results: dict = {}
@@ -203,10 +211,10 @@ def main(argv=None) -> int:
                 print(f"error: {exc}", file=sys.stderr)
                 r = exc.log
                 status = 3
-                logio.save(out / f"{sc.name}_{ctl}.npz", lib, r, mat=args.mat, record=records[sc.name])
+                logio.save(out / f"{sc.name}_{ctl}.npz", lib, r, mat=args.mat, record=records[sc.name], **log_opts)
                 continue
             results[sc.name][ctl] = r
-            logio.save(out / f"{sc.name}_{ctl}.npz", lib, r, mat=args.mat, record=records[sc.name])
+            logio.save(out / f"{sc.name}_{ctl}.npz", lib, r, mat=args.mat, record=records[sc.name], **log_opts)
     summary = summarize(lib, {k: v for k, v in results.items() if v})
     summary["provenance"] = {sc.name: records[sc.name] for sc in scenarios if results.get(sc.name)}
     summary["units"] = SUMMARY_UNITS

@@ -94,7 +94,7 @@ def _rerun(sp, out: Path, args) -> int:
         print("  " + ", ".join(f"{k} = {v:.4f}" for k, v in new["summary"].items() if v is not None))
     if new.get("result") is not None and args.save_log:
         from .loader import load
-        logio.save(args.save_log, load(generated=not args.casadi), new["result"])
+        logio.save(args.save_log, load(generated=not args.casadi), new["result"], every=1, dtype="float64")
         print(f"  log written to {args.save_log}")
     if row.get("status") is None:
         print("  (not recorded yet: nothing to compare)")
