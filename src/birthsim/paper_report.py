@@ -1,6 +1,9 @@
 """Tables as the paper lays them out, and the figures a reader compares with Figs. 8 and 9."""
 from __future__ import annotations
 
+import textwrap
+from pathlib import Path
+
 import numpy as np
 
 from birthsim_models import controller_table
@@ -90,6 +93,31 @@ def workspace_outline(lib, p, n=200):
     return lib.fkm.batch(q=q, p=p)
 
 
+FORMATS = ("png", "svg", "pdf")     # what --format of birthsim.run and birthsim.sweep accepts
+DPI = 110                            # PNG resolution: a 15 in wide figure is 1650 px, its 7 pt labels readable
+TITLE_CHARS = 150                    # a scenario's description in a title, cut to one line of a 15 in figure
+PA_PER_BAR = 1e5
+G_PER_KG = 1e3
+MM_PER_M = 1e3
+# The paper's scenarios and their figures: a scenario is the paper's only as shipped (no override, exact sensors)
+PAPER_FIGURES = {"tracking": "Fig. 8 (section 7.1)", "disturbance": "Fig. 9 (section 7.2)"}
+REFERENCE = {"color": "k", "ls": "--", "lw": 1.0}        # references and eq. (68): black, dashed
+U_CLOSED = 5.0                       # V: the MPYE's closed mid position (NOTES 2)
+CHAMBERS = (("p1", "cylinder 1, cap side"), ("n1", "cylinder 1, rod side"), ("p2", "cylinder 2, cap side"),
+            ("n2", "cylinder 2, rod side"))
+
+
+class FigureFormatError(ValueError):
+    """A ``--format`` that the figures do not support."""
+
+
+def check_format(fmt: str) -> str:
+    """``fmt`` if it is one of :data:`FORMATS`; else the one-line refusal naming them."""
+    if fmt not in FORMATS:
+        raise FigureFormatError(f"--format {fmt} is not one of: {', '.join(FORMATS)}")
+    return fmt
+
+
 def _plt():
     import matplotlib
     matplotlib.use("Agg")
@@ -97,108 +125,210 @@ def _plt():
     return plt
 
 
-def _style(name: str) -> tuple[str, str]:
-    """(colour, tag) of a controller's curves, from the controller table (tags: the paper's subscripts)."""
+def style(name: str) -> dict:
+    """Line properties of a controller's curves (colour and line style of the controller table), with its label."""
     c = controller_table.lookup(name)
-    return c.color, c.tag
+    return {"color": c.color, "ls": c.linestyle, "lw": 1.0, "label": c.display}
 
 
-def _finish(fig, ax, titles, xlabels, ylabels, suptitle, path):
-    plt = _plt()
-    for a, ttl, xl, yl in zip(ax.flat, titles, xlabels, ylabels, strict=True):
-        a.set_title(ttl, fontsize=10)
-        a.set_xlabel(xl)
-        a.set_ylabel(yl)
-        a.grid(alpha=0.3)
-        if a.get_legend_handles_labels()[0]:
-            a.legend(fontsize=7, ncol=2, loc="best")
-    fig.suptitle(suptitle)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def paper_figure(sc) -> str | None:
+    """The paper's figure a scenario reproduces (``"Fig. 8 (section 7.1)"``), or None.
+
+    None unless the scenario is one of :data:`PAPER_FIGURES` read from its file in
+    ``scenarios/`` with no override (a ``--set``, ``--sensors rig``, a sweep's level): a
+    user's scenario, or the paper's with other settings, is not the paper's figure.
+    """
+    from . import scenario as scenario_mod
+    name = sc.name
+    if name not in PAPER_FIGURES:
+        return None
+    try:
+        raw, source = scenario_mod.read(name)
+    except scenario_mod.ScenarioError:
+        return None
+    if str(Path(sc.source).resolve()) != str(Path(source).resolve()) or sc.tables != raw:
+        return None
+    return PAPER_FIGURES[name]
 
 
-def figure8(lib, results: dict, path) -> None:
-    """Fig. 8: positions and references, pneumatic stiffnesses, errors, x-y path over the workspace.
+def title(sc, what: str) -> str:
+    """A figure's title: what it shows and the scenario by name (and description), citing the paper's figure only
+    for the paper's own scenario (:func:`paper_figure`)."""
+    desc = sc.scenario.description
+    cite = paper_figure(sc)
+    head = f"{what}: scenario '{sc.name}'" + (f", cf. the paper's {cite}" if cite else "")
+    return head + (f"\n{textwrap.shorten(desc, TITLE_CHARS)}" if desc else "")
 
-    The errors are drawn after the settling window (the initial transient from the
-    paper's initial pose to the reference would set their scale).
+
+def _legend(fig, axes, slot=None):
+    """One legend for the panels ``axes``, outside every data area: in the empty panel ``slot``, else below the
+    figure.  Its entries are the labelled lines of those panels, each label once."""
+    seen = {}
+    for a in axes:
+        for h, lab in zip(*a.get_legend_handles_labels(), strict=True):
+            if not lab.startswith("_"):
+                seen.setdefault(lab, h)
+    if slot is not None:
+        slot.axis("off")
+        return slot.legend(list(seen.values()), list(seen), loc="center", fontsize=8, frameon=False)
+    return fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncol=min(len(seen), 4),
+                      fontsize=8, frameon=False)
+
+
+def _label(ax, ttl: str, xlabel: str, ylabel: str) -> None:
+    ax.set_title(ttl, fontsize=9)
+    ax.set_xlabel(xlabel, fontsize=8)
+    ax.set_ylabel(ylabel, fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.grid(alpha=0.3)
+
+
+def save(fig, path, close: bool = True):
+    """Write ``fig`` to ``path`` in the format its suffix names (one of :data:`FORMATS`); return the figure."""
+    path = Path(path)
+    check_format(path.suffix.lstrip("."))
+    fig.savefig(path, dpi=DPI)
+    if close:
+        _plt().close(fig)
+    return fig
+
+
+def figure8(lib, results: dict, path, close: bool = True):
+    """Tracking (as the paper's Fig. 8): positions, pneumatic stiffnesses, errors, path in the x-y plane.
+
+    One quantity per panel: x_c and y_c (mm) with their references, K_pneu1 and K_pneu2
+    (N/m, the stiffness each controller tracks, its table entry's ``k_pneu``) with theirs,
+    the errors (mm) after the settling window (the initial transient from the initial pose
+    would set their scale), the path over the workspace.  Returns the figure.
     """
     plt = _plt()
-    fig, ax = plt.subplots(2, 3, figsize=(15, 8))
+    fig, ax = plt.subplots(2, 4, figsize=(16, 7.5), layout="constrained")
     first = next(iter(results.values()))
+    sc = first.scenario
     t, ref = first.t, first.inputs.jet[: first.n, :, 0]
-    ax[0, 0].plot(t, 1e3 * ref[:, 0], "k--", lw=1, label="x_cd")
-    ax[0, 1].plot(t, 1e3 * ref[:, 1], "k--", lw=1, label="y_cd")
+    Kd = L.REF.take(first.inputs.ref[: first.n], ("K_pneud1", "K_pneud2"))
+    ax[0, 0].plot(t, MM_PER_M * ref[:, 0], **REFERENCE, label="reference (x_cd, y_cd, K_pneud)")
+    ax[0, 1].plot(t, MM_PER_M * ref[:, 1], **REFERENCE)
+    ax[0, 2].plot(t, Kd[:, 0], **REFERENCE)
+    ax[0, 3].plot(t, Kd[:, 1], **REFERENCE)
     for ctl, r in results.items():
-        c, tag = _style(ctl)
-        ax[0, 0].plot(r.t, 1e3 * r.pos[:, 0], color=c, lw=1, label=f"x_c {tag}")
-        ax[0, 1].plot(r.t, 1e3 * r.pos[:, 1], color=c, lw=1, label=f"y_c {tag}")
+        st = style(ctl)
         K = getattr(lib, controller_table.lookup(ctl).k_pneu).batch(q=r.state("q"), P=r.state("P"),
                                                                    p=r.scenario.p_ctl())
-        ax[0, 2].plot(r.t, K[:, 0], color=c, lw=1, label=f"K_pneu1 {tag}")
-        ax[0, 2].plot(r.t, K[:, 1], color=c, lw=1, ls="-.", label=f"K_pneu2 {tag}")
         keep = r.t >= r.scenario.settle
         e = r.pos - r.inputs.jet[: r.n, :, 0]
-        ax[1, 0].plot(r.t[keep], 1e3 * e[keep, 0], color=c, lw=1, label=f"x_c - x_cd {tag}")
-        ax[1, 1].plot(r.t[keep], 1e3 * e[keep, 1], color=c, lw=1, label=f"y_c - y_cd {tag}")
-        ax[1, 2].plot(1e3 * r.pos[:, 0], 1e3 * r.pos[:, 1], color=c, lw=1, label=tag)
-    Kd = L.REF.take(first.inputs.ref[: first.n], ("K_pneud1", "K_pneud2"))
-    ax[0, 2].plot(t, Kd[:, 0], "k--", lw=1, label="K_pneud1")
-    ax[0, 2].plot(t, Kd[:, 1], "k:", lw=1, label="K_pneud2")
-    ws = workspace_outline(lib, first.scenario.p_plant())
-    ax[1, 2].plot(1e3 * ws[:, 0], 1e3 * ws[:, 1], color="0.6", lw=1, label="workspace (strokes)")
-    ax[1, 2].plot(1e3 * ref[:, 0], 1e3 * ref[:, 1], "k--", lw=1, label="reference")
+        ax[0, 0].plot(r.t, MM_PER_M * r.pos[:, 0], **st)
+        ax[0, 1].plot(r.t, MM_PER_M * r.pos[:, 1], **st)
+        ax[0, 2].plot(r.t, K[:, 0], **st)
+        ax[0, 3].plot(r.t, K[:, 1], **st)
+        ax[1, 0].plot(r.t[keep], MM_PER_M * e[keep, 0], **st)
+        ax[1, 1].plot(r.t[keep], MM_PER_M * e[keep, 1], **st)
+        ax[1, 2].plot(MM_PER_M * r.pos[:, 0], MM_PER_M * r.pos[:, 1], **st)
+    ws = workspace_outline(lib, sc.p_plant())
+    ax[1, 2].plot(MM_PER_M * ws[:, 0], MM_PER_M * ws[:, 1], color="0.6", lw=1, label="workspace (strokes, Table 3)")
+    ax[1, 2].plot(MM_PER_M * ref[:, 0], MM_PER_M * ref[:, 1], **REFERENCE)
     ax[1, 2].set_aspect("equal", adjustable="datalim")
-    titles = ["(a) x position", "(b) y position", "(c) pneumatic stiffnesses",
-              f"(d) x error after t = {first.scenario.settle:g} s",
-              f"(e) y error after t = {first.scenario.settle:g} s",
-              "(f) path in the x-y plane"]
-    xl = ["t [s]"] * 5 + ["x_c [mm]"]
-    yl = ["x_c [mm]", "y_c [mm]", "K_pneu [N/m]", "e_x [mm]", "e_y [mm]", "y_c [mm]"]
-    _finish(fig, ax, titles, xl, yl, f"Position and pneumatic stiffness tracking ({first.scenario.name}; "
-            f"cf. the paper's Fig. 8)", path)
+    after = f"after t = {sc.settle:g} s"
+    for a, (ttl, xl, yl) in zip(ax.flat, [
+            ("(a) x position", "t [s]", "x_c [mm]"), ("(b) y position", "t [s]", "y_c [mm]"),
+            ("(c) pneumatic stiffness, cylinder 1", "t [s]", "K_pneu1 [N/m]"),
+            ("(d) pneumatic stiffness, cylinder 2", "t [s]", "K_pneu2 [N/m]"),
+            (f"(e) x error {after}", "t [s]", "x_c - x_cd [mm]"), (f"(f) y error {after}", "t [s]", "y_c - y_cd [mm]"),
+            ("(g) path in the x-y plane", "x_c [mm]", "y_c [mm]")], strict=False):
+        _label(a, ttl, xl, yl)
+    _legend(fig, ax.flat, ax[1, 3])
+    fig.suptitle(title(sc, "Position and pneumatic stiffness tracking"), fontsize=11)
+    return save(fig, path, close)
 
 
-def figure9(lib, results: dict, path) -> None:
-    """Fig. 9: forces, stiffness/damping schedule, x-y plane, displacements with eq. (68).
+def figure9(lib, results: dict, path, close: bool = True):
+    """Disturbance rejection (as the paper's Fig. 9): forces, schedule, displacements with eq. (68), x-y plane.
 
-    Displacements from the reference are drawn instead of positions (a 33 mm response
-    on a 350 mm position is unreadable), each with the displacement eq. (68) expects.
+    The schedule on top, one quantity per panel (forces N, stiffness N/m, damping N s/m),
+    each with its own legend outside it; below, per controller, the displacements from the
+    reference (mm; a 33 mm response on a 350 mm position is unreadable), each with the
+    displacement eq. (68) expects, and the end effector in the x-y plane.  Returns the figure.
     """
     from .metrics import expected_positions
     plt = _plt()
-    fig, ax = plt.subplots(2, 3, figsize=(15, 8))
+    fig = plt.figure(figsize=(15, 10.5), layout="constrained")
+    top, bottom = fig.subfigures(2, 1, height_ratios=[1, 2.1])
+    sa = top.subplots(1, 3)
+    ax = bottom.subplots(2, 3)
     first = next(iter(results.values()))
+    sc = first.scenario
     t = first.t
     F, S = first.inputs.fext[: first.n], first.inputs.sched[: first.n]
-    ax[0, 0].plot(t, L.FORCE.take(F, "F_ex"), "k", lw=1, label="F_ex")
-    ax[0, 0].plot(t, L.FORCE.take(F, "F_ey"), "k--", lw=1, label="F_ey")
-    ax[0, 1].plot(t, L.SCHED.take(S, "K_clx"), "tab:green", lw=1, label="K_clx = K_cly [N/m]")
-    ax[0, 1].plot(t, L.SCHED.take(S, "B_cl1"), "tab:purple", lw=1, label="B_cl1 [N s/m]")
-    ax[0, 1].plot(t, L.SCHED.take(S, "B_cl2"), "tab:orange", lw=1, label="B_cl2 [N s/m]")
+    sa[0].plot(t, L.FORCE.take(F, "F_ex"), color="k", lw=1, label="F_ex")
+    sa[0].plot(t, L.FORCE.take(F, "F_ey"), color="0.55", lw=1, ls="-.", label="F_ey")
+    Kx, Ky, Kxy = (L.SCHED.take(S, k) for k in ("K_clx", "K_cly", "K_clxy"))
+    if np.array_equal(Kx, Ky):
+        sa[1].plot(t, Kx, color="k", lw=1, label="K_clx = K_cly")
+    else:
+        sa[1].plot(t, Kx, color="k", lw=1, label="K_clx")
+        sa[1].plot(t, Ky, color="0.55", lw=1, ls="-.", label="K_cly")
+    if np.any(Kxy != 0):
+        sa[1].plot(t, Kxy, color="0.3", lw=1, ls=":", label="K_clxy")
+    sa[2].plot(t, L.SCHED.take(S, "B_cl1"), color="k", lw=1, label="B_cl1")
+    sa[2].plot(t, L.SCHED.take(S, "B_cl2"), color="0.55", lw=1, ls="-.", label="B_cl2")
+    for a, (ttl, yl) in zip(sa, [("(a) disturbance forces", "F [N]"),
+                                 ("(b) closed-loop stiffness (Cartesian)", "K_cl [N/m]"),
+                                 ("(c) closed-loop damping (joints)", "B_cl [N s/m]")], strict=True):
+        _label(a, ttl, "t [s]", yl)
+        a.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=7, frameon=False)
     y_exp, c_exp = expected_positions(lib, first)
     ref_c = first.inputs.jet[: first.n, :, 0]
     ref_q = L.REF.take(first.inputs.ref[: first.n], ("y_d1", "y_d2"))
-    ax[1, 0].plot(t, 1e3 * (c_exp[:, 0] - ref_c[:, 0]), "k--", lw=1, label="F_ex / K_clx (68)")
-    ax[1, 1].plot(t, 1e3 * (c_exp[:, 1] - ref_c[:, 1]), "k--", lw=1, label="F_ey / K_cly (68)")
-    ax[1, 2].plot(t, 1e3 * (y_exp[:, 0] - ref_q[:, 0]), "k--", lw=1, label="F_e1 / K_cl1 (68)")
-    ax[1, 2].plot(t, 1e3 * (y_exp[:, 1] - ref_q[:, 1]), "k:", lw=1, label="F_e2 / K_cl2 (68)")
+    ax[0, 0].plot(t, MM_PER_M * (c_exp[:, 0] - ref_c[:, 0]), **REFERENCE, label="eq. (68): F / K_cl expected")
+    ax[0, 1].plot(t, MM_PER_M * (c_exp[:, 1] - ref_c[:, 1]), **REFERENCE)
+    ax[1, 0].plot(t, MM_PER_M * (y_exp[:, 0] - ref_q[:, 0]), **REFERENCE)
+    ax[1, 1].plot(t, MM_PER_M * (y_exp[:, 1] - ref_q[:, 1]), **REFERENCE)
     for ctl, r in results.items():
-        c, tag = _style(ctl)
+        st = style(ctl)
         keep = r.t >= r.scenario.settle
         d = r.pos - r.inputs.jet[: r.n, :, 0]
-        ax[0, 2].plot(1e3 * r.pos[keep, 0], 1e3 * r.pos[keep, 1], color=c, lw=1, label=tag)
-        ax[1, 0].plot(r.t, 1e3 * d[:, 0], color=c, lw=1, label=f"x_c - x_cd {tag}")
-        ax[1, 1].plot(r.t, 1e3 * d[:, 1], color=c, lw=1, label=f"y_c - y_cd {tag}")
         dq = r.state("q") - L.REF.take(r.inputs.ref[: r.n], ("y_d1", "y_d2"))
-        ax[1, 2].plot(r.t, 1e3 * dq[:, 0], color=c, lw=1, label=f"y1 - y_d1 {tag}")
-        ax[1, 2].plot(r.t, 1e3 * dq[:, 1], color=c, lw=1, ls="-.", label=f"y2 - y_d2 {tag}")
+        ax[0, 0].plot(r.t, MM_PER_M * d[:, 0], **st)
+        ax[0, 1].plot(r.t, MM_PER_M * d[:, 1], **st)
+        ax[0, 2].plot(MM_PER_M * r.pos[keep, 0], MM_PER_M * r.pos[keep, 1], **st)
+        ax[1, 0].plot(r.t, MM_PER_M * dq[:, 0], **st)
+        ax[1, 1].plot(r.t, MM_PER_M * dq[:, 1], **st)
     ax[0, 2].set_aspect("equal", adjustable="datalim")
-    titles = ["(a) disturbance forces", "(b) closed-loop stiffness and damping",
-              f"(c) end effector in the x-y plane (after t = {first.scenario.settle:g} s)",
-              "(d) x displacement and eq. (68)", "(e) y displacement and eq. (68)",
-              "(f) joint displacements and eq. (68)"]
-    xl = ["t [s]", "t [s]", "x_c [mm]", "t [s]", "t [s]", "t [s]"]
-    yl = ["F [N]", "K_cl [N/m], B_cl [N s/m]", "y_c [mm]", "dx_c [mm]", "dy_c [mm]", "dy_i [mm]"]
-    _finish(fig, ax, titles, xl, yl, f"Disturbance rejection ({first.scenario.name}; cf. the paper's Fig. 9)", path)
+    for a, (ttl, xl, yl) in zip(ax.flat, [
+            ("(d) x displacement and eq. (68)", "t [s]", "x_c - x_cd [mm]"),
+            ("(e) y displacement and eq. (68)", "t [s]", "y_c - y_cd [mm]"),
+            (f"(f) end effector in the x-y plane (after t = {sc.settle:g} s)", "x_c [mm]", "y_c [mm]"),
+            ("(g) cylinder 1 displacement and eq. (68)", "t [s]", "y1 - y_d1 [mm]"),
+            ("(h) cylinder 2 displacement and eq. (68)", "t [s]", "y2 - y_d2 [mm]")], strict=False):
+        _label(a, ttl, xl, yl)
+    _legend(fig, ax.flat, ax[1, 2])
+    fig.suptitle(title(sc, "Disturbance rejection"), fontsize=11)
+    return save(fig, path, close)
+
+
+def pneumatics(lib, results: dict, path, close: bool = True):
+    """Pressures, voltages and flows of one scenario: a column per chamber, a row per quantity, a line per controller.
+
+    Rows: the chamber's absolute pressure (bar), its valve's set-point (V; 5 V closed), the
+    chamber mass flow the controller commands (g/s, positive entering: the requested flow
+    through the inverse valve map, saturated to what the valve can deliver at that
+    pressure, ``q_sat`` of the log).  Returns the figure.
+    """
+    plt = _plt()
+    fig, ax = plt.subplots(3, 4, figsize=(16, 9), layout="constrained", sharex=True)
+    first = next(iter(results.values()))
+    for ctl, r in results.items():
+        st = style(ctl)
+        for j, (ch, _) in enumerate(CHAMBERS):
+            ax[0, j].plot(r.t, r.state(f"P_{ch}") / PA_PER_BAR, **st)
+            ax[1, j].plot(r.t, r.cols(f"U_{ch}"), **st)
+            ax[2, j].plot(r.t, G_PER_KG * r.cols(f"qsat_{ch}"), **st)
+    for j, (ch, where) in enumerate(CHAMBERS):
+        _label(ax[0, j], f"chamber {ch} ({where})", "", f"P_{ch} [bar abs]")
+        _label(ax[1, j], f"valve {ch}", "", f"U_{ch} [V]")
+        _label(ax[2, j], f"chamber {ch}: commanded flow", "t [s]", f"q_{ch} [g/s]")
+        ax[1, j].axhline(U_CLOSED, color="0.6", lw=0.8, ls=":", label=f"{U_CLOSED:g} V: valve closed (mid position)")
+        ax[2, j].axhline(0.0, color="0.6", lw=0.8, ls=":")
+    _legend(fig, ax.flat)
+    fig.suptitle(title(first.scenario, "Pressures, valve voltages and chamber flows"), fontsize=11)
+    return save(fig, path, close)

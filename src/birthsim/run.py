@@ -14,7 +14,8 @@ Outputs in ``--out`` (default ``runs/paper`` for the default job, else
 - ``tables.txt``: the printed tables (tracking errors per scenario without forces; Table 4
   per controller and damping set, entries marked when their plateau had not settled);
 - ``fig8_<scenario>.png`` (tracking-like scenarios) and ``fig9_<scenario>.png``
-  (scenarios with forces);
+  (scenarios with forces), ``pneumatics_<scenario>.png`` (pressures, voltages, flows);
+  ``--format svg|pdf`` for other formats;
 - ``<scenario>_<controller>.npz``: the log, every ``--log-every`` period in ``--log-dtype``
   (see :func:`birthsim.logio.save`); ``.mat`` as well with ``--mat``.
 
@@ -76,7 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
                          f"always use every period)")
     ap.add_argument("--log-dtype", default=logio.LOG_DTYPE, metavar="|".join(logio.LOG_DTYPES),
                     help=f"floating type of the logged signals (default {logio.LOG_DTYPE}; t is always float64)")
-    ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    ap.add_argument("--no-figures", action="store_true", help="skip the figures")
+    ap.add_argument("--format", default="png", metavar="|".join(paper_report.FORMATS),
+                    help="file format of the figures (default png)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar, no tables on stdout")
     ap.add_argument("--rerun", type=Path, metavar="SUMMARY",
                     help="rerun what a summary.json recorded (its scenarios after their overrides, its controllers) "
@@ -185,6 +188,7 @@ def main(argv=None) -> int:
     out = args.out or default_out(names, args)
     try:
         log_opts = {"every": logio.check_log_every(args.log_every), "dtype": logio.check_log_dtype(args.log_dtype)}
+        paper_report.check_format(args.format)
         lib = load(generated=args.generated)
         sets = [*args.set, *([f'sensors.mode="{args.sensors}"'] if args.sensors else []),
                 *(f"valves.{key}={settings.toml_value(str(path.resolve()))}"
@@ -196,7 +200,7 @@ def main(argv=None) -> int:
             sim.initial_state(lib, sc, sc.p_plant())
         output_dir(out)
     except (ScenarioError, ParameterError, InfeasibleGainsError, WorkspaceError, StaleLibraryError, OutputError,
-            logio.LogSettingError) as exc:
+            logio.LogSettingError, paper_report.FigureFormatError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     results: dict = {}
@@ -236,7 +240,8 @@ def main(argv=None) -> int:
                 continue
             first = next(iter(res.values()))
             (paper_report.figure9 if first.inputs.plateaus else paper_report.figure8)(
-                lib, res, out / f"fig{'9' if first.inputs.plateaus else '8'}_{name}.png")
+                lib, res, out / f"fig{'9' if first.inputs.plateaus else '8'}_{name}.{args.format}")
+            paper_report.pneumatics(lib, res, out / f"pneumatics_{name}.{args.format}")
     if not args.quiet:
         print(text)
         for name, res in summary["scenarios"].items():
