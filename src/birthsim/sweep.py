@@ -16,7 +16,9 @@ Outputs in ``--out`` (default ``runs/sweeps/<sweep name>``):
   the varied values, status, the summary (max/mean |error| over single-axis and two-axis
   plateaus), ``tracking_*``, ``pNN_<direction>_err_<axis>_pct`` per plateau, message;
 - ``stiffness_errors.png``, ``summary_hist.png``, ``sensitivity.png`` (``tracking_hist.png``
-  for a scenario without disturbance plateaus); ``summary.txt``;
+  for a scenario without disturbance plateaus), ``by_level.png`` (each grid axis),
+  ``grid_map.png`` (two grid axes), ``--format svg|pdf`` for other formats (see
+  :mod:`birthsim.batch.plots`); ``summary.txt``;
   ``sweep.toml`` (the sweep file as run).
 
 Resuming: run the same command again; recorded runs (by id, a hash of the run's
@@ -36,6 +38,7 @@ import sys
 from pathlib import Path
 
 from . import logio
+from .paper_report import FigureFormatError, check_format
 from .errors import InfeasibleGainsError, OutputError, ParameterError, ScenarioError, WorkspaceError, output_dir
 from .loader import StaleLibraryError
 from .batch import engines, runner, spec as spec_mod, store
@@ -61,7 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="scenario override added to sweep.set (changes the run ids)")
     ap.add_argument("--progress", action="store_true", help="progress on stderr even when it is not a terminal")
     ap.add_argument("--quiet", action="store_true", help="no progress bar, no summary on stdout")
-    ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    ap.add_argument("--no-figures", action="store_true", help="skip the figures")
+    ap.add_argument("--format", default="png", metavar="png|svg|pdf", help="file format of the figures (default png)")
     ap.add_argument("--casadi", action="store_true",
                     help="evaluate through CasADi instead of the compiled library (slow)")
     ap.add_argument("--list", action="store_true", help="list the runs (id, controller, values, recorded?) and exit")
@@ -124,6 +128,7 @@ def main(argv=None) -> int:
         print(f"error: --limit {args.limit} is outside [0, inf)", file=sys.stderr)
         return 2
     try:
+        check_format(args.format)
         sp = spec_mod.load(args.sweep, args.set)
         out = args.out or runner.default_out(sp)
         if not args.list:
@@ -135,9 +140,9 @@ def main(argv=None) -> int:
         rep = runner.run_sweep(sp, out, engine=args.engine, jobs=args.jobs, scheduler=args.scheduler,
                                generated=not args.casadi, limit=args.limit,
                                progress=(args.progress or sys.stderr.isatty()) and not args.quiet,
-                               figures=not args.no_figures)
+                               figures=not args.no_figures, fmt=args.format)
     except (SweepError, ScenarioError, ParameterError, InfeasibleGainsError, WorkspaceError,
-            StaleLibraryError, OutputError) as exc:
+            StaleLibraryError, OutputError, FigureFormatError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except (store.StoreBusyError, engines.WorkerDied) as exc:

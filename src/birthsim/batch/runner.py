@@ -163,7 +163,7 @@ class _StopFlag:
 
 def run_sweep(sweep, out: Path | None = None, *, engine: str = "process", jobs: int | None = None,
               scheduler=None, generated: bool = True, limit: int | None = None, progress: bool = False,
-              figures: bool = True, sets: list[str] | None = None) -> Report:
+              figures: bool = True, sets: list[str] | None = None, fmt: str = "png") -> Report:
     """Run a sweep (a :class:`Spec` or a sweep file) into ``out`` (default ``runs/sweeps/<name>``).
 
     Runs already in ``out/results.jsonl`` are skipped; ``limit`` caps the number of runs
@@ -220,10 +220,11 @@ def run_sweep(sweep, out: Path | None = None, *, engine: str = "process", jobs: 
     stats = level_stats(spec, tasks, rows)
     if figures:
         varied = [n for n in spec.plant_names if n not in spec.fixed]
-        rep.figures = plots.write_all(mine, varied, out, spec.name)
+        units = plots.axis_units(spec)
+        rep.figures = plots.write_all(mine, varied, out, spec.name, fmt, level_axes(spec), units)
         if level_axes(spec):
-            rep.figures.append(plots.by_level(stats, level_axes(spec), spec.controllers, out / "by_level.png",
-                                              spec.name))
+            rep.figures.append(plots.by_level(stats, level_axes(spec), spec.controllers, out / f"by_level.{fmt}",
+                                              spec.name, units))
     rep.summary = summary_text(spec, tasks, rows) + (level_text(spec, stats) if level_axes(spec) else "")
     store.write_records(out / "by_level.csv", stats)
     (out / "summary.txt").write_text(rep.summary + "\n")
