@@ -582,6 +582,7 @@ class ControlLoop:
         if row is not None:
             self._record_tick(row, t, k, late, now, t_read, t_ctl, state)
             self._record_signals(row, meas, U, out)
+            self.rig.log_values(row[len(COLUMNS):])        # the backend's own columns (a simulated rig's truth)
         return now, t_read, t_ctl
 
     def _packet_faults(self, errors, now):
@@ -816,8 +817,8 @@ class ControlLoop:
                     "params": record.params_table(self.p), "valve_maps": record.valve_maps(),
                     "versions": record.versions(), "fault_kinds": list(KINDS), "fault_bits": BIT,
                     "states": STATE_NAMES, **self.meta}
-            self.writer = ticklog.Writer(self.log_base, COLUMNS, meta, self.cfg.flush_interval,
-                                         self.cfg.fsync_interval, clock=time.monotonic)
+            self.writer = ticklog.Writer(self.log_base, [*COLUMNS, *self.rig.log_columns()], meta,
+                                         self.cfg.flush_interval, self.cfg.fsync_interval, clock=time.monotonic)
 
     def _install_signal_handlers(self) -> dict:
         """SIGINT and SIGTERM stop the loop cleanly; the previous handlers, to restore at exit.

@@ -121,6 +121,14 @@ class RigInterface(abc.ABC):
     def describe(self) -> dict:
         return {"backend": self.name}
 
+    def log_columns(self) -> tuple:
+        """``(name, unit)`` of the columns this backend adds to the loop's log, after the loop's own (none here)."""
+        return ()
+
+    def log_values(self, row) -> None:
+        """Fill this tick's values of :meth:`log_columns` into ``row`` (a view of those columns)."""
+        return None
+
 
 @register("udp")
 class UdpRig(RigInterface):
@@ -365,6 +373,17 @@ class SimRig(RigInterface):
     def write(self, U, safe, now, echo_seq, loop_state) -> None:
         self.U_cmd = np.array(U, float)
         self.cmd_safe = bool(safe)
+
+    # What only a simulated rig knows, in the loop's log (as the UDP rig's own log has them): the force it
+    # applies and the true end-effector position, so that the log alone gives eq. (B.1) (birthsim.rt.analysis).
+    LOG_COLUMNS = (("F_ex", "N"), ("F_ey", "N"), ("x_c", "m"), ("y_c", "m"))
+
+    def log_columns(self) -> tuple:
+        return self.LOG_COLUMNS
+
+    def log_values(self, row) -> None:
+        row[0:2] = self.sim.F
+        row[2:4] = self.sim.true_cartesian()
 
     def describe(self) -> dict:
         c = self.sim.cfg
