@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from birthsim import run, scenario, sim
+from birthsim_models import controller_table
 from birthsim.batch import spec as spec_mod
 from birthsim.errors import ScenarioError
 
@@ -115,3 +116,21 @@ def test_a_run_that_did_not_end_ok_is_logged_at_every_period(lib, tmp_path):
         sim.simulate(lib, sc, "backstepping", progress=False)
     sig, meta = logio.load(logio.save(tmp_path / "div.npz", lib, exc.value.log))
     assert meta["status"] != "ok" and meta["log_every"] == 1 and sig["t"].size == exc.value.log.n
+
+
+# --------------------------------------------------------------------------- summary.json units
+def test_every_summary_key_has_a_unit_written_and_documented(paper_run):
+    import json
+    from birthsim import outputs
+    from birthsim_codegen.provenance import REPO
+    summary = json.loads((paper_run / "summary.json").read_text())
+    assert outputs.unknown_keys(summary) == []
+    assert summary["units"] == outputs.units()
+    assert summary["units"]["stiffness"]["K_meas_x"] == "N/m" and summary["units"]["stiffness"]["err_x_pct"] == "%"
+    for ctl in controller_table.NAMES:                        # every key of a controller's entry, nested as it
+        entry, u = summary["scenarios"]["disturbance"][ctl], summary["units"]
+        assert set(entry) <= set(u) and set(entry["stiffness"][0]) == set(u["stiffness"])
+        assert set(summary["scenarios"]["tracking"][ctl]["tracking"]) == set(u["tracking"])
+    assert (REPO / "docs" / "outputs.md").read_text() == outputs.markdown()    # python -m birthsim.outputs
+    summary["backstepping"]["overshoot"] = 1.0                                 # a key nobody documented
+    assert outputs.unknown_keys(summary) == ["backstepping.overshoot"]

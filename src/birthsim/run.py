@@ -11,6 +11,7 @@ Outputs in ``--out`` (default ``runs/paper`` for the default job, else
   settling window, rms pneumatic stiffness errors in N/m), ``stiffness`` (one entry per
   disturbance plateau, eq. B.1), ``sim_time_s`` and ``wall_time_s``; per scenario and
   controller also ``valve_maps`` (the plant's and the controller's map: file, sha256, grid);
+  ``units``: every key's unit (:mod:`birthsim.outputs`, ``docs/outputs.md``);
 - ``tables.txt``: the printed tables (tracking errors per scenario without forces; Table 4
   per controller and damping set, entries marked when their plateau had not settled);
 - ``fig8_<scenario>.png`` (tracking-like scenarios) and ``fig9_<scenario>.png``
@@ -39,7 +40,7 @@ import numpy as np
 
 from birthsim_models import controller_table
 
-from . import logio, metrics, paper_report, record, scenario as scenario_mod, sensing, settings, sim
+from . import logio, metrics, outputs, paper_report, record, scenario as scenario_mod, sensing, settings, sim
 from .errors import (DivergenceError, InfeasibleGainsError, OutputError, ParameterError, ScenarioError, WorkspaceError,
                      output_dir)
 from .loader import StaleLibraryError, load
@@ -87,16 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-# The units of summary.json's keys (per controller entry; "stiffness" entries are metrics.stiffness's).
-SUMMARY_UNITS = {
-    "tracking": {"rms_x_mm": "mm", "rms_y_mm": "mm", "max_x_mm": "mm", "max_y_mm": "mm", "rms_kpneu1": "N/m",
-                 "rms_kpneu2": "N/m"},
-    "stiffness": {"t_start": "s", "t_end": "s", "tau_s": "s", "K_set_x": "N/m", "K_set_y": "N/m",
-                  "B_cl1": "N*s/m", "B_cl2": "N*s/m", "F_x": "N", "F_y": "N", "dx_mm": "mm", "dy_mm": "mm",
-                  "K_meas_x": "N/m", "K_meas_y": "N/m", "err_x_pct": "%", "err_y_pct": "%",
-                  "K_rest_x": "N/m", "K_rest_y": "N/m", "err_rest_x_pct": "%", "err_rest_y_pct": "%"},
-    "sim_time_s": "s", "wall_time_s": "s",
-}
+# The units of summary.json's keys, nested as a controller's entry: birthsim.outputs (docs/outputs.md)
+SUMMARY_UNITS = outputs.units()
 
 
 def default_out(names, args) -> Path:
