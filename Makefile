@@ -1,8 +1,22 @@
-# birthsim: every target sets itself up (virtual environment, install, codegen); all are idempotent.
+# birthsim: every target sets itself up (virtual environment, install, codegen); all are idempotent, and
+# rebuild nothing when nothing changed: a second `make run` neither regenerates nor recompiles nor reruns.
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+
+# Code generation is up to date when build/codegen.stamp is newer than everything the generated C depends on
+# (the inputs of birthsim_codegen.provenance.content_hash: models, generator, C sources; the installed tools;
+# the generated files themselves, so that a hand edit is undone) and the library it names exists.
+CODEGEN    := build/codegen.stamp
+GEN_INPUTS := $(wildcard models/*.py codegen/*.py codegen/c/*) $(wildcard generated/*)
+ifeq ($(wildcard $(shell cat $(CODEGEN) 2>/dev/null)),)
+.PHONY: $(CODEGEN)
+endif
+# The paper's job is up to date when its outputs are newer than the library, the runtime's sources, the
+# scenarios and the default valve map (rm runs/paper/.done to run it again regardless)
+RUN_DONE   := runs/paper/.done
+RUN_INPUTS := $(wildcard src/birthsim/*.py src/birthsim/*/*.py scenarios/*.toml data/valve/*)
 
 .PHONY: setup codegen codegen-check valve-map test lint run verify bench sweep robustness clean help
 
@@ -24,8 +38,12 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
-codegen: $(STAMP)
+$(CODEGEN): $(STAMP) $(GEN_INPUTS)
 	$(PY) -m birthsim_codegen
+	@mkdir -p $(@D)
+	$(PY) -c "import birthsim; print(birthsim.load().path)" > $@.tmp && mv $@.tmp $@
+
+codegen: $(CODEGEN)
 
 codegen-check: $(STAMP)
 	$(PY) -m birthsim_codegen --check
@@ -33,25 +51,28 @@ codegen-check: $(STAMP)
 valve-map: $(STAMP)
 	$(PY) -m birthsim_codegen.valve_map
 
-test: codegen lint
+test: $(CODEGEN) lint
 	$(PY) -m pytest -q
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
 
-run: codegen
+$(RUN_DONE): $(CODEGEN) $(RUN_INPUTS)
 	$(PY) -m birthsim.run --generated
+	touch $@
 
-verify: codegen
+run: $(RUN_DONE)
+
+verify: $(CODEGEN)
 	$(PY) -m birthsim.verify --out runs/verify
 
-bench: codegen
+bench: $(CODEGEN)
 	$(PY) -m birthsim.bench
 
-sweep: codegen
+sweep: $(CODEGEN)
 	$(PY) -m birthsim.sweep sweeps/monte_carlo.toml
 
-robustness: codegen
+robustness: $(CODEGEN)
 	$(PY) -m birthsim.sweep sweeps/robustness.toml
 
 clean:

@@ -134,3 +134,31 @@ def test_every_summary_key_has_a_unit_written_and_documented(paper_run):
     assert (REPO / "docs" / "outputs.md").read_text() == outputs.markdown()    # python -m birthsim.outputs
     summary["backstepping"]["overshoot"] = 1.0                                 # a key nobody documented
     assert outputs.unknown_keys(summary) == ["backstepping.overshoot"]
+
+
+# --------------------------------------------------------------------------- make rebuilds nothing
+def _make(*args):
+    import shutil
+    import subprocess
+    from birthsim_codegen.provenance import REPO
+    if shutil.which("make") is None:
+        pytest.skip("no make")
+    return subprocess.run(["make", "--no-print-directory", *args], cwd=REPO, capture_output=True, text=True,
+                          timeout=600)
+
+
+def test_a_second_make_codegen_rebuilds_nothing():
+    from birthsim_codegen.provenance import REPO
+    first = _make("codegen")                        # brings the tree up to date (nothing to do after make test)
+    assert first.returncode == 0, first.stderr
+    files = sorted((REPO / "generated").iterdir()) + sorted((REPO / "build" / "lib").glob("libbirthsim_*.so"))
+    before = {f: f.stat().st_mtime_ns for f in files}
+    second = _make("codegen")
+    assert second.returncode == 0 and "birthsim_codegen" not in second.stdout, second.stdout
+    assert {f: f.stat().st_mtime_ns for f in files} == before          # nothing regenerated, nothing recompiled
+    assert _make("-q", "build/codegen.stamp").returncode == 0           # make -q: up to date
+    # make run would only run the simulation, not generate nor compile
+    dry = _make("-n", "run")
+    assert dry.returncode == 0 and "birthsim_codegen" not in dry.stdout, dry.stdout
+    # and an edited model would regenerate (-W: as if models/params.py had just changed; nothing is touched)
+    assert _make("-q", "-W", "models/params.py", "build/codegen.stamp").returncode == 1
