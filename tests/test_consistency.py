@@ -162,3 +162,11 @@ def test_a_second_make_codegen_rebuilds_nothing():
     assert dry.returncode == 0 and "birthsim_codegen" not in dry.stdout, dry.stdout
     # and an edited model would regenerate (-W: as if models/params.py had just changed; nothing is touched)
     assert _make("-q", "-W", "models/params.py", "build/codegen.stamp").returncode == 1
+
+
+def test_the_notes_cite_the_paper_by_its_reference():
+    import re
+    from birthsim_codegen.provenance import REPO
+    text = (REPO / "docs" / "NOTES.md").read_text()
+    assert "doi:10.1016/j.conengprac.2017.12.007" in text and "Control Engineering Practice 73 (2018) 26-39" in text
+    assert not re.search(r"`\.\./|/work/|seeds/", text)            # no path outside the repository
