@@ -2,6 +2,12 @@
 
 - a single number for a ``schedule.*`` list fills every period, in ``run --set`` as in a sweep's grid,
   and a list of the wrong length is refused naming the expected length;
+- the paper's job writes less than 10 MB of logs, each log with its signals' units and sampling in its meta;
+- every ``summary.json`` key has a unit, written in the file and documented (``docs/outputs.md``);
+- a second ``make codegen`` rebuilds nothing, and ``make run`` would not regenerate;
+- ``docs/NOTES.md`` cites the paper by its reference.
+
+(``rt.analysis`` on in-process rig logs: ``tests/test_rt_analysis.py``.)
 """
 import numpy as np
 import pytest
