@@ -134,21 +134,12 @@ def style(name: str) -> dict:
 def paper_figure(sc) -> str | None:
     """The paper's figure a scenario reproduces (``"Fig. 8 (section 7.1)"``), or None.
 
-    None unless the scenario is one of :data:`PAPER_FIGURES` read from its file in
-    ``scenarios/`` with no override (a ``--set``, ``--sensors rig``, a sweep's level): a
-    user's scenario, or the paper's with other settings, is not the paper's figure.
+    None unless the scenario is one of :data:`PAPER_FIGURES` with the paper's settings
+    (:func:`birthsim.record.is_paper`: its file of ``scenarios/`` read without any override,
+    exact sensing): a user's scenario, or the paper's with other settings, is not the paper's figure.
     """
-    from . import scenario as scenario_mod
-    name = sc.name
-    if name not in PAPER_FIGURES:
-        return None
-    try:
-        raw, source = scenario_mod.read(name)
-    except scenario_mod.ScenarioError:
-        return None
-    if str(Path(sc.source).resolve()) != str(Path(source).resolve()) or sc.tables != raw:
-        return None
-    return PAPER_FIGURES[name]
+    from .record import is_paper
+    return PAPER_FIGURES[sc.name] if sc.name in PAPER_FIGURES and is_paper(sc) else None
 
 
 def title(sc, what: str) -> str:
