@@ -347,7 +347,7 @@ def _send(port, reqs, raw=False):
     return s
 
 
-def _serve_all(loop, ticks=100):
+def _serve_all(loop, ticks=1000):
     """Run the command step of ``ticks`` ticks (each within its budget): everything waiting gets served."""
     served = []
     for k in range(ticks):

@@ -13,13 +13,15 @@ Outputs in ``--out`` (default ``runs/paper`` for the default job, else
   controller also ``valve_maps`` (the plant's and the controller's map: file, sha256, grid);
   controller (``scenarios``) also ``transients``: overshoot, 2 % settling time, rise time and
   steady-state error per plateau and per reference step (defined in :mod:`birthsim.transients`);
+  ``units``: every key's unit (:mod:`birthsim.outputs`, ``docs/outputs.md``);
 - ``tables.txt``: the printed tables (tracking errors per scenario without forces; Table 4
   per controller and damping set, entries marked when their plateau had not settled; the
   transients per plateau and per reference step);
 - ``fig8_<scenario>.png`` (tracking-like scenarios) and ``fig9_<scenario>.png``
-  (scenarios with forces);
-- ``<scenario>_<controller>.npz``: the full log (see :func:`birthsim.logio.save`);
-  ``.mat`` as well with ``--mat``.
+  (scenarios with forces), ``pneumatics_<scenario>.png`` (pressures, voltages, flows);
+  ``--format svg|pdf`` for other formats;
+- ``<scenario>_<controller>.npz``: the log, every ``--log-every`` period in ``--log-dtype``
+  (see :func:`birthsim.logio.save`); ``.mat`` as well with ``--mat``.
 
 Valve maps: ``--plant-valve-map FILE`` and ``--ctl-valve-map FILE`` (paths relative to the
 current folder) set the scenario's ``[valves]`` ``plant`` and ``controller``: the plant's
@@ -41,7 +43,8 @@ import numpy as np
 
 from birthsim_models import controller_table
 
-from . import logio, metrics, paper_report, record, scenario as scenario_mod, sensing, settings, sim, transients
+from . import (logio, metrics, outputs, paper_report, record, scenario as scenario_mod, sensing, settings, sim,
+               transients)
 from .errors import (DivergenceError, InfeasibleGainsError, OutputError, ParameterError, ScenarioError, WorkspaceError,
                      output_dir)
 from .loader import StaleLibraryError, load
@@ -74,7 +77,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="valve map the controllers invert (default: the scenario's [valves] controller, else the "
                          "synthesized map); short for --set valves.controller=ABSOLUTE_PATH")
     ap.add_argument("--mat", action="store_true", help="also write the logs as MATLAB .mat files")
-    ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    ap.add_argument("--log-every", default=str(logio.LOG_EVERY), metavar="N",
+                    help=f"log every N-th control period (default {logio.LOG_EVERY}; 1: all; tables and figures "
+                         f"always use every period)")
+    ap.add_argument("--log-dtype", default=logio.LOG_DTYPE, metavar="|".join(logio.LOG_DTYPES),
+                    help=f"floating type of the logged signals (default {logio.LOG_DTYPE}; t is always float64)")
+    ap.add_argument("--no-figures", action="store_true", help="skip the figures")
+    ap.add_argument("--format", default="png", metavar="|".join(paper_report.FORMATS),
+                    help="file format of the figures (default png)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar, no tables on stdout")
     ap.add_argument("--rerun", type=Path, metavar="SUMMARY",
                     help="rerun what a summary.json recorded (its scenarios after their overrides, its controllers) "
@@ -82,16 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-# The units of summary.json's keys (per controller entry; "stiffness" entries are metrics.stiffness's).
-SUMMARY_UNITS = {
-    "tracking": {"rms_x_mm": "mm", "rms_y_mm": "mm", "max_x_mm": "mm", "max_y_mm": "mm", "rms_kpneu1": "N/m",
-                 "rms_kpneu2": "N/m"},
-    "stiffness": {"t_start": "s", "t_end": "s", "tau_s": "s", "K_set_x": "N/m", "K_set_y": "N/m",
-                  "B_cl1": "N*s/m", "B_cl2": "N*s/m", "F_x": "N", "F_y": "N", "dx_mm": "mm", "dy_mm": "mm",
-                  "K_meas_x": "N/m", "K_meas_y": "N/m", "err_x_pct": "%", "err_y_pct": "%",
-                  "K_rest_x": "N/m", "K_rest_y": "N/m", "err_rest_x_pct": "%", "err_rest_y_pct": "%"},
-    "sim_time_s": "s", "wall_time_s": "s",
-}
+# The units of summary.json's keys, nested as a controller's entry: birthsim.outputs (docs/outputs.md)
+SUMMARY_UNITS = outputs.units()
 
 
 def default_out(names, args) -> Path:
@@ -161,8 +163,9 @@ def rerun(path: Path, generated: bool = True) -> int:
                     diffs.append(f"{name} / {ctl}: {k} differs")
             log = Path(path).parent / f"{name}_{ctl}.npz"
             if log.exists():
-                old, _ = logio.load(log)
-                cur = logio.columns_of(lib, r)
+                old, meta = logio.load(log)
+                cur = logio.sample(logio.columns_of(lib, r), meta.get("log_every", 1),
+                                   meta.get("dtype", {}).get("other", "float64"))
                 bad = [c for c in old if c in cur and not np.array_equal(old[c], cur[c])]
                 if bad:
                     diffs.append(f"{name} / {ctl}: log columns differ: {', '.join(bad[:5])}")
@@ -182,6 +185,8 @@ def main(argv=None) -> int:
     controllers = controller_table.select(args.controller)
     out = args.out or default_out(names, args)
     try:
+        log_opts = {"every": logio.check_log_every(args.log_every), "dtype": logio.check_log_dtype(args.log_dtype)}
+        paper_report.check_format(args.format)
         lib = load(generated=args.generated)
         sets = [*args.set, *([f'sensors.mode="{args.sensors}"'] if args.sensors else []),
                 *(f"valves.{key}={settings.toml_value(str(path.resolve()))}"
@@ -192,7 +197,8 @@ def main(argv=None) -> int:
             prepared[sc.name] = sim.prepare(lib, sc, sc.p_ctl(), controllers)
             sim.initial_state(lib, sc, sc.p_plant())
         output_dir(out)
-    except (ScenarioError, ParameterError, InfeasibleGainsError, WorkspaceError, StaleLibraryError, OutputError) as exc:
+    except (ScenarioError, ParameterError, InfeasibleGainsError, WorkspaceError, StaleLibraryError, OutputError,
+            logio.LogSettingError, paper_report.FigureFormatError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     results: dict = {}
@@ -207,10 +213,10 @@ def main(argv=None) -> int:
                 print(f"error: {exc}", file=sys.stderr)
                 r = exc.log
                 status = 3
-                logio.save(out / f"{sc.name}_{ctl}.npz", lib, r, mat=args.mat, record=records[sc.name])
+                logio.save(out / f"{sc.name}_{ctl}.npz", lib, r, mat=args.mat, record=records[sc.name], **log_opts)
                 continue
             results[sc.name][ctl] = r
-            logio.save(out / f"{sc.name}_{ctl}.npz", lib, r, mat=args.mat, record=records[sc.name])
+            logio.save(out / f"{sc.name}_{ctl}.npz", lib, r, mat=args.mat, record=records[sc.name], **log_opts)
     summary = summarize(lib, {k: v for k, v in results.items() if v})
     summary["provenance"] = {sc.name: records[sc.name] for sc in scenarios if results.get(sc.name)}
     summary["units"] = SUMMARY_UNITS
@@ -234,7 +240,8 @@ def main(argv=None) -> int:
                 continue
             first = next(iter(res.values()))
             (paper_report.figure9 if first.inputs.plateaus else paper_report.figure8)(
-                lib, res, out / f"fig{'9' if first.inputs.plateaus else '8'}_{name}.png")
+                lib, res, out / f"fig{'9' if first.inputs.plateaus else '8'}_{name}.{args.format}")
+            paper_report.pneumatics(lib, res, out / f"pneumatics_{name}.{args.format}")
     if not args.quiet:
         print(text)
         for name, res in summary["scenarios"].items():
