@@ -265,3 +265,14 @@ def test_only_the_papers_settings_are_the_papers():
     assert not record.is_paper(scenario.load("disturbance", ["params.M=2.5"]))
     assert not record.is_paper(scenario.load("disturbance", ['sensors.mode="rig"']))
     assert not record.is_paper(scenario.load("hand"))                      # section 8.2, but rig sensing
+
+
+def test_a_run_that_did_not_finish_is_in_the_summary_and_the_tables(tmp_path):
+    out = tmp_path / "r"
+    argv = ["--generated", "--scenario", "disturbance", "--controller", "backstepping", "--set", "duration=2",
+            "--set", "force.F_x=-450", "--set", "force.F_y=-450", "--quiet", "--no-figures", "--out", str(out)]
+    assert run.main(argv) == 3
+    e = json.loads((out / "summary.json").read_text())["scenarios"]["disturbance"]["backstepping"]
+    assert e["status"] == "out of the model" and "outside the valve map's pressures" in e["message"]
+    assert "disturbance / backstepping: did not finish (out of the model at t = " in (out / "tables.txt").read_text()
+    assert run.main(["--generated", "--rerun", str(out / "summary.json")]) == 0      # fails again, the same way

@@ -36,6 +36,7 @@ SUMMARY: dict[str, tuple[str, str]] = {
     "U_range_V": ("V", "[first, last] voltage of the map's grid"),
     "P_range_Pa": ("Pa", "[first, last] absolute pressure of the map's grid"),
     "status": ("-", "ok, diverged or out of the model"),
+    "message": ("-", "why a run did not finish: the time, the state and the bound (status not ok)"),
     "sim_time_s": ("s", "simulated time (summed over the scenarios in the per-controller summary)"),
     "wall_time_s": ("s", "wall-clock time of the simulation (summed likewise)"),
     # tracking (metrics.tracking)

@@ -155,8 +155,16 @@ def rerun(path: Path, generated: bool = True) -> int:
             print(f"note: recorded with library {rec['library']['content_hash'][:16]}, now "
                   f"{lib.manifest['content_hash'][:16]}: numbers may differ")
         for ctl, entry in summary["scenarios"][name].items():
-            r = sim.simulate(lib, sc, ctl, progress=False)
             n += 1
+            try:
+                r = sim.simulate(lib, sc, ctl, progress=False)
+            except DivergenceError as exc:             # a recorded failure must fail again, the same way
+                if entry.get("status", "ok") == "ok" or entry.get("message") != str(exc):
+                    diffs.append(f"{name} / {ctl}: now {exc}")
+                continue
+            if entry.get("status", "ok") != "ok":
+                diffs.append(f"{name} / {ctl}: recorded {entry['status']}, now ok")
+                continue
             new = {"tracking": metrics.tracking(lib, r), "stiffness": metrics.stiffness(r)}
             for k in new:
                 if json.loads(json.dumps(new[k])) != entry[k]:
@@ -202,6 +210,7 @@ def main(argv=None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     results: dict = {}
+    failed: dict = {}                               # scenario -> controller -> status, message, sim_time_s
     status = 0
     records = {sc.name: record.run_record(lib, sc, argv) for sc in scenarios}
     for sc in scenarios:
@@ -213,12 +222,15 @@ def main(argv=None) -> int:
                 print(f"error: {exc}", file=sys.stderr)
                 r = exc.log
                 status = 3
+                failed.setdefault(sc.name, {})[ctl] = {"status": r.status, "message": str(exc), "sim_time_s": exc.t}
                 logio.save(out / f"{sc.name}_{ctl}.npz", lib, r, mat=args.mat, record=records[sc.name], **log_opts)
                 continue
             results[sc.name][ctl] = r
             logio.save(out / f"{sc.name}_{ctl}.npz", lib, r, mat=args.mat, record=records[sc.name], **log_opts)
     summary = summarize(lib, {k: v for k, v in results.items() if v})
-    summary["provenance"] = {sc.name: records[sc.name] for sc in scenarios if results.get(sc.name)}
+    for name, runs in failed.items():           # a run that did not finish: its status and why, not a silent gap
+        summary["scenarios"].setdefault(name, {}).update(runs)
+    summary["provenance"] = {sc.name: records[sc.name] for sc in scenarios if results.get(sc.name) or sc.name in failed}
     summary["units"] = SUMMARY_UNITS
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     text = "".join(paper_report.tracking_table(summary["scenarios"][name], name, sc.settle) + "\n"
@@ -228,6 +240,9 @@ def main(argv=None) -> int:
     text += paper_report.table4(summary, with_paper=bool(dist) and record.is_paper(dist[0])) + "\n"
     text += "".join(transients.table(summary["scenarios"][sc.name], sc.name) + "\n"
                     for sc in scenarios if sc.name in summary["scenarios"])
+    for name, runs in failed.items():
+        text += "".join(f"\n{name} / {ctl}: did not finish ({e['status']} at t = {e['sim_time_s']:.4f} s): its rows "
+                        f"are missing above; summary.json has the message\n" for ctl, e in runs.items())
     rig = sorted(sc.name for sc in scenarios if sc.sensors.mode != "ideal")
     if rig:      # the paper's simulations gave their controllers the exact state
         text = (f"Sensing: rig ({', '.join(rig)}): the controllers saw the rig's sensors through the "

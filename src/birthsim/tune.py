@@ -217,7 +217,7 @@ def report(reg: Region, lib) -> str:
              f"m, y = ({reg.q[0]:.4f}, {reg.q[1]:.4f}) m, K_clx = {Kx:g}, K_cly = {Ky:g}"
              + (f", K_clxy = {reg.K_xy:g}" if reg.K_xy else "") + " N/m",
              f"  joint stiffnesses (eq. 67): K_cl1 = {reg.K_cl[0]:.6g} N/m, K_cl2 = {reg.K_cl[1]:.6g} N/m",
-             "  bounds no damping changes:"]
+             "  bounds that no damping changes:"]
     for b in (b for b in reg.bounds if not b.on_damping):
         lines.append(f"    {b.doc:72s} {'ok' if b.ok else 'VIOLATED'}, margin {b.margin:.6g} {b.unit}")
     if not reg.stiffness_ok:
