@@ -10,7 +10,6 @@ then do the tables print the paper's values beside ours.
 """
 from __future__ import annotations
 
-import hashlib
 import platform
 import sys
 from importlib import metadata
@@ -32,14 +31,6 @@ def versions() -> dict:
         except metadata.PackageNotFoundError:
             out[name] = None
     return out
-
-
-def file_sha256(path) -> str | None:
-    p = Path(path)
-    if not p.is_absolute():
-        from birthsim_codegen.provenance import REPO
-        p = REPO / p
-    return hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else None
 
 
 def params_table(vec) -> list[dict]:

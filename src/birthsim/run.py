@@ -92,10 +92,6 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-# The units of summary.json's keys, nested as a controller's entry: birthsim.outputs (docs/outputs.md)
-SUMMARY_UNITS = outputs.units()
-
-
 def default_out(names, args) -> Path:
     """runs/paper for the default job; otherwise a folder named by the scenarios and the
     controller, so that a partial run never overwrites the default job's outputs."""
@@ -231,7 +227,7 @@ def main(argv=None) -> int:
     for name, runs in failed.items():           # a run that did not finish: its status and why, not a silent gap
         summary["scenarios"].setdefault(name, {}).update(runs)
     summary["provenance"] = {sc.name: records[sc.name] for sc in scenarios if results.get(sc.name) or sc.name in failed}
-    summary["units"] = SUMMARY_UNITS
+    summary["units"] = outputs.units()          # nested as a controller's entry (docs/outputs.md)
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     text = "".join(paper_report.tracking_table(summary["scenarios"][name], name, sc.settle) + "\n"
                    for name, sc in ((sc.name, sc) for sc in scenarios)
