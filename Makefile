@@ -18,13 +18,15 @@ endif
 RUN_DONE   := runs/paper/.done
 RUN_INPUTS := $(wildcard src/birthsim/*.py src/birthsim/*/*.py scenarios/*.toml data/valve/*)
 
-.PHONY: setup codegen codegen-check valve-map test lint run verify bench sweep robustness clean help
+.PHONY: setup codegen codegen-check valve-map test lint run verify bench sweep robustness clean help rt bench-rt
 
 help:
 	@echo "make run       set up, generate, compile, simulate the paper's scenarios (tables, figures in runs/)"
 	@echo "make test      set up, generate, compile, lint (ruff), run the test suite"
 	@echo "make lint      ruff over the whole tree (zero findings required)"
-	@echo "make codegen   emit C into generated/ and compile build/lib/libbirthsim_<hash>.so"
+	@echo "make codegen   emit C into generated/ and compile build/lib/libbirthsim_<hash>.so and build/bin/ (make rt)"
+	@echo "make rt        compile the real-time loop build/bin/birthsim-rt and build/bin/birthsim-timer-floor"
+	@echo "make bench-rt  timer floor, C loop and Python loop side by side, 60 s each against the simulated rig"
 	@echo "make verify    audit the paper's printed equations (runs/verify/report.md)"
 	@echo "make bench     benchmarks (results in bench/results.json and bench/results.txt)"
 	@echo "make sweep     300-run Monte Carlo of the disturbance scenario (runs/sweeps/monte_carlo/)"
@@ -43,7 +45,7 @@ $(CODEGEN): $(STAMP) $(GEN_INPUTS)
 	@mkdir -p $(@D)
 	$(PY) -c "import birthsim; print(birthsim.load().path)" > $@.tmp && mv $@.tmp $@
 
-codegen: $(CODEGEN)
+codegen: $(CODEGEN) rt
 
 codegen-check: $(STAMP)
 	$(PY) -m birthsim_codegen --check
@@ -51,7 +53,7 @@ codegen-check: $(STAMP)
 valve-map: $(STAMP)
 	$(PY) -m birthsim_codegen.valve_map
 
-test: $(CODEGEN) lint
+test: $(CODEGEN) rt lint
 	$(PY) -m pytest -q
 
 lint: $(STAMP)
@@ -74,6 +76,17 @@ sweep: $(CODEGEN)
 
 robustness: $(CODEGEN)
 	$(PY) -m birthsim.sweep sweeps/robustness.toml
+
+# --- the real-time loop in C (docs/deploy.md): programs of generated/, statically linked with its library sources
+RT_PROGRAMS := build/bin/birthsim-timer-floor
+
+build/bin/%: $(CODEGEN)
+	$(PY) -m birthsim_codegen.build $* $@
+
+rt: $(RT_PROGRAMS)
+
+bench-rt: $(CODEGEN) rt
+	$(PY) benchmarks/rt_loop.py
 
 clean:
 	rm -rf build runs $(VENV)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -54,3 +55,53 @@ def compile_library(gen_dir: Path, manifest: dict, out: Path | None = None, cc: 
                                    "sha256": digest, "bytes": out.stat().st_size}, indent=1) + "\n")
     os.replace(rec_tmp, record)
     return out
+
+
+def compile_program(gen_dir: Path, manifest: dict, name: str, out: Path, cc: str | None = None) -> Path:
+    """Compile the program ``name`` of the manifest (``birthsim-rt``, ``birthsim-timer-floor``) into ``out``.
+
+    Its own sources (``manifest["programs"][name]``) with, for ``birthsim-rt``, every source of
+    the library statically (no dlopen, no hash check at run time: the executable is the build);
+    the library's strict flags, without ``-fPIC``.
+    """
+    cc = cc or os.environ.get("CC", "gcc")
+    if name not in manifest.get("programs", {}):
+        raise ValueError(f"program {name!r} is not in {gen_dir}/manifest.json: one of "
+                         f"{sorted(manifest.get('programs', {}))}")
+    own = list(manifest["programs"][name])
+    sources = own + (list(manifest["sources"]) if name == "birthsim-rt" else [])
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    flags = [f for f in CFLAGS if f != "-fPIC"]
+    fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=".tmp")
+    os.close(fd)
+    try:
+        subprocess.run([cc, *flags, "-I", str(gen_dir), "-o", tmp, *[str(gen_dir / s) for s in sources], "-lm"],
+                       check=True)
+        os.chmod(tmp, 0o755)
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return out
+
+
+def main(argv=None) -> int:
+    """``python -m birthsim_codegen.build PROGRAM OUT`` (``make rt``): compile one program of generated/."""
+    import argparse
+    ap = argparse.ArgumentParser(prog="python -m birthsim_codegen.build", description=main.__doc__)
+    ap.add_argument("program")
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--generated", type=Path, default=provenance.GENERATED)
+    a = ap.parse_args(argv)
+    manifest = json.loads((a.generated / provenance.MANIFEST_NAME).read_text())
+    try:
+        print(compile_program(a.generated, manifest, a.program, a.out))
+    except (ValueError, subprocess.CalledProcessError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -18,7 +18,10 @@ Besides CasADi's ``birthsim_gen.c/.h`` the output holds
 - the hand-written C copied from ``codegen/c/``: the driver ``birthsim_sim.c/.h``, the
   sensing ``birthsim_sense.c/.h`` and the valve-map kernels ``birthsim_vmap.c/.h``, which
   the generated functions call by name (declared to CasADi as external functions: the
-  generator compiles ``birthsim_vmap.c`` alone into a scratch library to do so);
+  generator compiles ``birthsim_vmap.c`` alone into a scratch library to do so), the link's
+  protocol ``birthsim_rt_proto.c/.h``; and the sources of the programs (:data:`PROGRAMS`:
+  the real-time loop ``birthsim-rt`` and its timer reference ``birthsim-timer-floor``), which
+  are not compiled into the library;
 - ``manifest.json``: content hash, tools, the valve-map layout and default map, parameters,
   layouts, controllers, every function's inputs and outputs, and the SHA-256 of every
   other generated file.
@@ -43,6 +46,11 @@ VMAP_KERNEL = "birthsim_vmap.c"
 CG_OPTIONS = {"with_header": True, "casadi_int": "long long int", "casadi_real": "double",
               "cpp": False, "with_export": True, "verbose": False, "mex": False}
 HAND_WRITTEN = Path(__file__).parent / "c"
+# Hand-written C that is not part of the library: the programs' own sources (a main(), POSIX I/O),
+# compiled by `make rt` into build/bin/ (program name -> its sources besides the library's).  The
+# library stays pure C99 without I/O, for an I/O board's firmware as much as for ctypes.
+PROGRAMS = {"birthsim-timer-floor": ("birthsim_timer_floor.c", "birthsim_rt_posix.c")}
+PROGRAM_ONLY = frozenset(f for srcs in PROGRAMS.values() for f in srcs)
 
 # Columns of one row of the simulation log written by birthsim_simulate (see c/birthsim_sim.c).
 LOG_COLUMNS = list(layout.LOG.names)
@@ -146,7 +154,8 @@ def _manifest(digest, built, files: dict[str, str]) -> dict:
         "log_columns": LOG_COLUMNS,
         "controllers": [{"name": e.name, "c_id": i, "display": e.display, "source": e.source}
                         for i, e in enumerate(controller_table.CONTROLLERS)],
-        "sources": sorted(n for n in files if n.endswith(".c")),
+        "sources": sorted(n for n in files if n.endswith(".c") and n not in PROGRAM_ONLY),
+        "programs": {name: list(srcs) for name, srcs in PROGRAMS.items()},
         "files": {n: provenance.text_digest(t) for n, t in sorted(files.items())},
         "functions": [
             {"name": spec.name, "symbol": PREFIX + spec.name, "equations": spec.equations, "doc": spec.doc,

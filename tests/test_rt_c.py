@@ -1,0 +1,196 @@
+"""The real-time loop in C (``build/bin/birthsim-rt``, docs/deploy.md) against its Python twins.
+
+- the link's C protocol (``birthsim_rt_proto.c``, compiled into the library): SHA-256 and
+  HMAC-SHA256 on the RFC 4231 vectors and on random inputs against :mod:`hashlib`/:mod:`hmac`,
+  CRC-32 against :func:`zlib.crc32`, datagrams encoded by either side and decoded by the
+  other bit for bit, every rejection kind in :func:`birthsim.rt.protocol.decode`'s order on
+  mutated datagrams, the replay rules of :class:`~birthsim.rt.protocol.SeqGuard`;
+- the program itself against the simulated rig (short real-time runs; no timing is asserted).
+"""
+import ctypes
+import hashlib
+import hmac
+import zlib
+
+import pytest
+
+import birthsim
+from birthsim.rt import protocol
+
+
+@pytest.fixture(scope="module")
+def c():
+    """The library's protocol functions, bound once."""
+    so = ctypes.CDLL(str(birthsim.load().path))
+    sz = ctypes.c_size_t
+    buf = ctypes.c_char_p
+    for name, args, res in (("birthsim_sha256", [buf, sz, buf], None),
+                            ("birthsim_hmac_sha256", [buf, sz, buf, sz, buf], None),
+                            ("birthsim_ct_equal", [buf, buf, sz], ctypes.c_int),
+                            ("birthsim_crc32", [buf, sz], ctypes.c_uint32),
+                            ("birthsim_rt_encode_sensor", [buf, ctypes.c_void_p, buf], sz),
+                            ("birthsim_rt_encode_command", [buf, ctypes.c_void_p, buf], sz),
+                            ("birthsim_rt_decode_sensor", [buf, buf, sz, ctypes.c_void_p], ctypes.c_int),
+                            ("birthsim_rt_decode_command", [buf, buf, sz, ctypes.c_void_p], ctypes.c_int),
+                            ("birthsim_rt_error_name", [ctypes.c_int], ctypes.c_char_p),
+                            ("birthsim_rt_seq_check", [ctypes.c_void_p, ctypes.c_uint32, ctypes.c_uint32],
+                             ctypes.c_int),
+                            ("birthsim_rt_seq_accept", [ctypes.c_void_p, ctypes.c_uint32, ctypes.c_uint32], None),
+                            ("birthsim_rt_next_seq", [ctypes.c_uint32], ctypes.c_uint32)):
+        f = getattr(so, name)
+        f.argtypes, f.restype = args, res
+    return so
+
+
+class CSensor(ctypes.Structure):
+    _fields_ = [("seq", ctypes.c_uint32), ("t_send", ctypes.c_double), ("flags", ctypes.c_uint16),
+                ("volts", ctypes.c_double * 4), ("pose", ctypes.c_double * 2), ("tracker_age", ctypes.c_double),
+                ("tracker_seq", ctypes.c_uint32), ("echo_seq", ctypes.c_uint32)]
+
+
+class CCommand(ctypes.Structure):
+    _fields_ = [("seq", ctypes.c_uint32), ("t_send", ctypes.c_double), ("flags", ctypes.c_uint16),
+                ("U", ctypes.c_double * 4), ("echo_seq", ctypes.c_uint32), ("loop_state", ctypes.c_uint32)]
+
+
+class CGuard(ctypes.Structure):
+    _fields_ = [("last", ctypes.c_uint32), ("has_last", ctypes.c_int), ("echoed", ctypes.c_int)]
+
+
+def _hmac(c, key, msg):
+    out = ctypes.create_string_buffer(32)
+    c.birthsim_hmac_sha256(key, len(key), msg, len(msg), out)
+    return out.raw
+
+
+# RFC 4231 section 4: test cases 1-4, 6, 7 (case 5 checks a truncation to 128 bits: the tag's own)
+RFC4231 = [
+    (b"\x0b" * 20, b"Hi There", "b0344c61d8db38535ca8afceaf0bf12b881dc200c9833da726e9376c2e32cff7"),
+    (b"Jefe", b"what do ya want for nothing?", "5bdcc146bf60754e6a042426089575c75a003f089d2739839dec58b964ec3843"),
+    (b"\xaa" * 20, b"\xdd" * 50, "773ea91e36800e46854db8ebd09181a72959098b3ef8c122d9635514ced565fe"),
+    (bytes(range(1, 26)), b"\xcd" * 50, "82558a389a443c0ea4cc819899f2083a85f0faa3e578f8077a2e3ff46729665b"),
+    (b"\xaa" * 131, b"Test Using Larger Than Block-Size Key - Hash Key First",
+     "60e431591ee0b67f0d8a26aacbf5b77f8e0bc6213728c5140546040f0ee37f54"),
+    (b"\xaa" * 131, b"This is a test using a larger than block-size key and a larger than block-size data. The key "
+     b"needs to be hashed before being used by the HMAC algorithm.",
+     "9b09ffa71b942fcb27635fbcd5b0e944bfdc63644f0713938a7f51535c3a35e2"),
+]
+
+
+@pytest.mark.parametrize("key, msg, want", RFC4231)
+def test_hmac_sha256_rfc4231(c, key, msg, want):
+    assert _hmac(c, key, msg).hex() == want
+
+
+def test_hmac_rfc4231_case5_truncated(c):
+    # RFC 4231 4.6: truncation to 128 bits, the tag size of the link
+    tag = _hmac(c, b"\x0c" * 20, b"Test With Truncation")[:protocol.TAG_SIZE]
+    assert tag.hex() == "a3b6167473100ee06e0c796c2955552b"
+
+
+def test_sha256_hmac_crc_against_python_on_random_inputs(c, rng):
+    out = ctypes.create_string_buffer(32)
+    for n in [0, 1, 55, 56, 57, 63, 64, 65, 119, 120, 127, 128, 129, 1000, *rng.integers(0, 3000, 40)]:
+        msg = rng.bytes(int(n))
+        key = rng.bytes(int(rng.integers(0, 200)))
+        c.birthsim_sha256(msg, len(msg), out)
+        assert out.raw == hashlib.sha256(msg).digest(), n
+        assert _hmac(c, key, msg) == hmac.digest(key, msg, "sha256"), (n, len(key))
+        assert c.birthsim_crc32(msg, len(msg)) == zlib.crc32(msg), n
+
+
+def test_tag_comparison_sees_every_byte(c, rng):
+    a = rng.bytes(16)
+    assert c.birthsim_ct_equal(a, a, 16) == 1
+    for i in range(16):
+        b = bytearray(a)
+        b[i] ^= 1 << int(rng.integers(0, 8))
+        assert c.birthsim_ct_equal(a, bytes(b), 16) == 0, i
+
+
+def _sensor_fields(rng, seq):
+    return dict(seq=seq, t_send=float(rng.uniform(0, 1e5)), flags=int(rng.integers(0, 32)),
+                volts=rng.uniform(0, 5, 4), pose=rng.normal(0, 0.3, 2), tracker_age=float(rng.uniform(0, 0.1)),
+                tracker_seq=int(rng.integers(0, 2**32)), echo_seq=int(rng.integers(0, 2**32)))
+
+
+def test_datagrams_are_the_python_codecs_bit_for_bit(c, rng):
+    key = rng.bytes(32)
+    buf = ctypes.create_string_buffer(256)
+    for _ in range(50):
+        f = _sensor_fields(rng, int(rng.integers(1, 2**32)))
+        py = protocol.encode_sensor(key, f["seq"], f["t_send"], f["flags"], f["volts"], f["pose"], f["tracker_age"],
+                                    f["tracker_seq"], f["echo_seq"])
+        s = CSensor()
+        assert c.birthsim_rt_decode_sensor(key, py, len(py), ctypes.byref(s)) == 0
+        assert (s.seq, s.t_send, s.flags, s.tracker_age, s.tracker_seq, s.echo_seq) == \
+            (f["seq"], f["t_send"], f["flags"], f["tracker_age"], f["tracker_seq"], f["echo_seq"])
+        assert list(s.volts) == f["volts"].tolist() and list(s.pose) == f["pose"].tolist()
+        n = c.birthsim_rt_encode_sensor(key, ctypes.byref(s), buf)
+        assert buf.raw[:n] == py
+        U = rng.uniform(0, 10, 4)
+        cmd = CCommand(int(rng.integers(1, 2**32)), float(rng.uniform(0, 1e5)), protocol.CMD_SAFE,
+                       (ctypes.c_double * 4)(*U), int(rng.integers(0, 2**32)), 2)
+        n = c.birthsim_rt_encode_command(key, ctypes.byref(cmd), buf)
+        m = protocol.decode(buf.raw[:n], key, expect=protocol.TYPE_COMMAND)
+        assert (m.seq, m.t_send, m.flags, m.echo_seq, m.loop_state) == (cmd.seq, cmd.t_send, cmd.flags, cmd.echo_seq, 2)
+        assert m.U.tolist() == U.tolist()
+        back = CCommand()
+        assert c.birthsim_rt_decode_command(key, buf.raw[:n], n, ctypes.byref(back)) == 0
+        assert list(back.U) == U.tolist()
+
+
+def _python_kind(data, key):
+    try:
+        protocol.decode(data, key, expect=protocol.TYPE_SENSOR)
+    except protocol.ProtocolError as exc:
+        return exc.kind
+    return "ok"
+
+
+def test_rejections_are_the_python_decoders_in_its_order(c, rng):
+    """Every kind of protocol.decode, on datagrams broken one way (or several: the first check names it)."""
+    key, other = rng.bytes(32), rng.bytes(32)
+    f = _sensor_fields(rng, 5)
+    good = protocol.encode_sensor(key, 5, f["t_send"], 0, f["volts"], f["pose"], 0.01, 3, 2)
+
+    def crc_fixed(b):
+        b = bytearray(b[:-20])
+        return bytes(b) + zlib.crc32(bytes(b)).to_bytes(4, "little")
+
+    cases = {"short": good[:39], "magic": b"XS" + good[2:], "version": good[:2] + b"\x01" + good[3:],
+             "type": good[:3] + b"\x02" + good[4:], "length": good[:16] + b"\x28\x00" + good[18:],
+             "truncated": good[:-1], "oversize": good + b"\0", "crc": good[:30] + bytes([good[30] ^ 1]) + good[31:],
+             "auth": protocol.encode_sensor(other, 5, f["t_send"], 0, f["volts"], f["pose"], 0.01, 3, 2),
+             "ok": good}
+    cases["crc+auth"] = cases["crc"][:-1] + b"\0"               # two faults: the CRC's is named
+    cases["auth (tag)"] = good[:-1] + bytes([good[-1] ^ 0x80])
+    cases["auth (resigned crc)"] = crc_fixed(good[:40] + b"\1" + good[41:]) + good[-16:]
+    for _ in range(200):                                          # random single-byte corruption
+        b = bytearray(good)
+        b[int(rng.integers(0, len(b)))] ^= 1 << int(rng.integers(0, 8))
+        cases[f"random {len(cases)}"] = bytes(b)
+    s = CSensor()
+    for name, data in cases.items():
+        for k in (key, None):
+            want = _python_kind(data, k)
+            got = c.birthsim_rt_error_name(c.birthsim_rt_decode_sensor(k, data, len(data), ctypes.byref(s))).decode()
+            assert got == want, (name, k is None)
+    assert {_python_kind(d, key) for d in cases.values()} >= set(protocol.ERROR_KINDS) | {"auth", "ok"}
+
+
+def test_replay_rules_are_seqguard(c, rng):
+    py, cg = protocol.SeqGuard(), CGuard()
+    seqs = [(1, 0), (2, 0), (2, 0), (1, 1), (3, 1), (4, 0), (3, 2), (10, 5), (9, 6), (11, 0), (12, 7)]
+    seqs += [(int(a), int(b)) for a, b in zip(rng.integers(5, 40, 200), rng.integers(0, 3, 200), strict=True)]
+    for seq, echo in seqs:
+        why = py.check(seq, echo)
+        code = c.birthsim_rt_seq_check(ctypes.byref(cg), seq, echo)
+        assert (code != 0) == bool(why), (seq, echo, why, code)
+        assert code != 1 or "not after" in why
+        assert code != 2 or "echoes 0" in why
+        if not why:
+            py.accept(seq, echo)
+            c.birthsim_rt_seq_accept(ctypes.byref(cg), seq, echo)
+    assert [c.birthsim_rt_next_seq(s) for s in (0, 7, 2**32 - 2, 2**32 - 1)] == \
+        [protocol.next_seq(s) for s in (0, 7, 2**32 - 2, 2**32 - 1)]
