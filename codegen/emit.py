@@ -100,6 +100,14 @@ def _sizes_header(digest: str, sz: dict) -> str:
     ]
     for lay in layout.ALL:
         lines += lay.c_macros()
+    lines += ["/* the control tick (codegen/c/birthsim_tick.h): its codes, in the order of models/layout.py */",
+              f"#define BIRTHSIM_TICK_EVENTS_MAX {layout.TICK_EVENTS_MAX}",
+              f"#define BIRTHSIM_TICK_PATH_MAX {layout.TICK_PATH_MAX}"]
+    for prefix, names in (("FAULT", layout.FAULT_KINDS), ("LOOP", layout.LOOP_STATES),
+                          ("TICK_CMD", layout.TICK_COMMANDS), ("TICK_RESULT", layout.TICK_RESULTS),
+                          ("TICK_CHECK", layout.TICK_CHECKS), ("TICK_WHY", layout.TICK_WHY),
+                          ("TICK_EV", layout.TICK_EVENT_TYPES)):
+        lines += [f"#define BIRTHSIM_{prefix}_{layout.c_name(n)} {i}" for i, n in enumerate(names)]
     src = ", ".join(str(layout.STATE.index(n)) for n in layout.MEAS.names)
     lines += ["/* for each element of meas, its position in state (same names) */",
               f"#define BIRTHSIM_MEAS_FROM_STATE {{{src}}}", "#endif", ""]
@@ -114,8 +122,38 @@ def _controllers_header() -> str:
              "/* controller C id -> generated law; the id is the position in the table */",
              *[f"#define BIRTHSIM_CONTROLLER_{e.name.upper()} {i}" for i, e in enumerate(entries)],
              "#define BIRTHSIM_CONTROLLER_FUNCTIONS { " + ", ".join(PREFIX + e.name for e in entries) + " }",
+             "/* per controller: the stiffness it tracks (eq. 15 or its full-model form), its tuning check",
+             " * (BIRTHSIM_TUNING_*: eq. 64 through gain_tuning, or cartesian_tuning's margins), whether it",
+             " * renders a full Cartesian stiffness (else K_clxy must be 0), its work-buffer sizes */",
+             *[f"#define BIRTHSIM_TUNING_{t.upper()} {i}" for i, t in enumerate(TUNINGS)],
+             "#define BIRTHSIM_CONTROLLER_K_PNEU { " + ", ".join(PREFIX + e.k_pneu for e in entries) + " }",
+             "#define BIRTHSIM_CONTROLLER_TUNING { " + ", ".join(f"BIRTHSIM_TUNING_{_tuning(e).upper()}"
+                                                                for e in entries) + " }",
+             "#define BIRTHSIM_CONTROLLER_FULL_STIFFNESS { " + ", ".join(str(int(e.full_stiffness))
+                                                                         for e in entries) + " }",
+             *[f"#define BIRTHSIM_CONTROLLERS_SZ_{k} ({_max_macro([PREFIX + e.name + '_SZ_' + k for e in entries])})"
+               for k in ("ARG", "RES", "IW", "W")],
              "#endif", ""]
     return "\n".join(lines)
+
+
+# The tunings the control tick can check (codegen/c/birthsim_tick.c): a controller table entry names one.
+TUNINGS = ("gain_tuning", "cartesian_tuning")
+
+
+def _tuning(entry) -> str:
+    if entry.tuning not in TUNINGS:
+        raise ValueError(f"controller {entry.name!r}: tuning {entry.tuning!r} is not one the control tick checks "
+                         f"({', '.join(TUNINGS)}): add it to codegen/c/birthsim_tick.c and TUNINGS")
+    return entry.tuning
+
+
+def _max_macro(names: list[str]) -> str:
+    """A C constant expression: the largest of the macros ``names``."""
+    expr = names[0]
+    for n in names[1:]:
+        expr = f"(({n}) > ({expr}) ? ({n}) : ({expr}))"
+    return expr
 
 
 def _vmap_layout_header() -> str:

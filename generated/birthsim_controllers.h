@@ -8,4 +8,16 @@
 #define BIRTHSIM_CONTROLLER_IMPEDANCE 1
 #define BIRTHSIM_CONTROLLER_BACKSTEPPING_FULL 2
 #define BIRTHSIM_CONTROLLER_FUNCTIONS { birthsim_backstepping, birthsim_impedance, birthsim_backstepping_full }
+/* per controller: the stiffness it tracks (eq. 15 or its full-model form), its tuning check
+ * (BIRTHSIM_TUNING_*: eq. 64 through gain_tuning, or cartesian_tuning's margins), whether it
+ * renders a full Cartesian stiffness (else K_clxy must be 0), its work-buffer sizes */
+#define BIRTHSIM_TUNING_GAIN_TUNING 0
+#define BIRTHSIM_TUNING_CARTESIAN_TUNING 1
+#define BIRTHSIM_CONTROLLER_K_PNEU { birthsim_k_pneu, birthsim_k_pneu, birthsim_k_pneu_full }
+#define BIRTHSIM_CONTROLLER_TUNING { BIRTHSIM_TUNING_GAIN_TUNING, BIRTHSIM_TUNING_GAIN_TUNING, BIRTHSIM_TUNING_CARTESIAN_TUNING }
+#define BIRTHSIM_CONTROLLER_FULL_STIFFNESS { 0, 0, 1 }
+#define BIRTHSIM_CONTROLLERS_SZ_ARG (((birthsim_backstepping_full_SZ_ARG) > (((birthsim_impedance_SZ_ARG) > (birthsim_backstepping_SZ_ARG) ? (birthsim_impedance_SZ_ARG) : (birthsim_backstepping_SZ_ARG))) ? (birthsim_backstepping_full_SZ_ARG) : (((birthsim_impedance_SZ_ARG) > (birthsim_backstepping_SZ_ARG) ? (birthsim_impedance_SZ_ARG) : (birthsim_backstepping_SZ_ARG)))))
+#define BIRTHSIM_CONTROLLERS_SZ_RES (((birthsim_backstepping_full_SZ_RES) > (((birthsim_impedance_SZ_RES) > (birthsim_backstepping_SZ_RES) ? (birthsim_impedance_SZ_RES) : (birthsim_backstepping_SZ_RES))) ? (birthsim_backstepping_full_SZ_RES) : (((birthsim_impedance_SZ_RES) > (birthsim_backstepping_SZ_RES) ? (birthsim_impedance_SZ_RES) : (birthsim_backstepping_SZ_RES)))))
+#define BIRTHSIM_CONTROLLERS_SZ_IW (((birthsim_backstepping_full_SZ_IW) > (((birthsim_impedance_SZ_IW) > (birthsim_backstepping_SZ_IW) ? (birthsim_impedance_SZ_IW) : (birthsim_backstepping_SZ_IW))) ? (birthsim_backstepping_full_SZ_IW) : (((birthsim_impedance_SZ_IW) > (birthsim_backstepping_SZ_IW) ? (birthsim_impedance_SZ_IW) : (birthsim_backstepping_SZ_IW)))))
+#define BIRTHSIM_CONTROLLERS_SZ_W (((birthsim_backstepping_full_SZ_W) > (((birthsim_impedance_SZ_W) > (birthsim_backstepping_SZ_W) ? (birthsim_impedance_SZ_W) : (birthsim_backstepping_SZ_W))) ? (birthsim_backstepping_full_SZ_W) : (((birthsim_impedance_SZ_W) > (birthsim_backstepping_SZ_W) ? (birthsim_impedance_SZ_W) : (birthsim_backstepping_SZ_W)))))
 #endif

@@ -116,11 +116,18 @@ class Layout:
         tag = self.name.upper()
         out = [f"/* {self.name}: {self.doc} */" if self.doc else f"/* {self.name} */",
                f"#define BIRTHSIM_{tag}_N {self.size}"]
-        out += [f"#define BIRTHSIM_{tag}_{c_name(n)} {i}" for i, n in enumerate(self.names)]
+        out += [f"#define BIRTHSIM_{tag}_{c_name(e.name)} {i}  /* {_c_comment(e)} */"
+                for i, e in enumerate(self.elements)]
         for g, s in self.groups.items():
             out += [f"#define BIRTHSIM_{tag}_G_{c_name(g)} {s.start}",
                     f"#define BIRTHSIM_{tag}_G_{c_name(g)}_N {s.stop - s.start}"]
         return out
+
+
+def _c_comment(e: Element) -> str:
+    """``unit, doc`` of an element for a C comment (no comment terminator inside)."""
+    text = f"{e.unit}, {e.doc}" if e.doc else e.unit
+    return text.replace("*/", "* /")
 
 
 def c_name(name: str) -> str:
@@ -283,10 +290,167 @@ WORKSPACE_MARGINS, TUNING_MARGINS, FULL_TUNING_MARGINS = (
 WORKSPACE_MARGIN_NAMES = tuple(e.doc for e in WORKSPACE_MARGINS.elements)
 TUNING_MARGIN_NAMES = tuple(e.doc for e in TUNING_MARGINS.elements)
 
+# --- one control tick of the hardware loop (codegen/c/birthsim_tick.h; src/birthsim/rt/control_loop.py) ---
+# Fault kinds of the loop's watchdog, in bit order (bit i = 1 << i): rt/safety.py documents each.
+FAULT_KINDS = ("timeout", "packet", "delayed", "tracker_stale", "nan", "sensor_range", "pressure", "stroke",
+               "workspace", "rig", "controller", "internal", "operator")
+# Loop states (logged as numbers): WAIT -> RUN <-> SAFE -> STOP.
+LOOP_STATES = ("wait", "run", "safe", "stop")
+
+TICK_CFG = Layout(
+    "tick_cfg",
+    [Element("period", "s", "control period T"),
+     Element("controller", "-", "controller C id (birthsim_controllers.h)"),
+     Element("u_min", "V", "lowest set-point sent"), Element("u_max", "V", "highest set-point sent"),
+     Element("u_safe", "V", "the safe state: closed mid position"),
+     Element("sensor_timeout", "s", "without a valid sensor sample -> timeout fault"),
+     Element("packet_age_max", "s", "bound on a sample's age from the echoed command -> delayed fault"),
+     Element("tracker_timeout", "s", "oldest acceptable tracker sample -> tracker_stale fault"),
+     Element("packet_fault_hold", "s", "a malformed datagram keeps the packet fault this long"),
+     Element("arm_after", "s", "of healthy data before arming"),
+     Element("auto_recover", "s", "of healthy data after a fault to re-arm; 0: latch"),
+     Element("stroke_margin", "m", "kept from each stroke end by the estimate"),
+     Element("p_min", "Pa", "absolute pressure floor"), Element("p_max", "Pa", "absolute pressure ceiling"),
+     Element("v_valid_lo", "V", "pressure output below: sensor fault"),
+     Element("v_valid_hi", "V", "pressure output above: sensor fault"),
+     Element("p_span", "Pa", "pressure line: span"), Element("p_v_zero", "V", "pressure line: output at 0 gauge"),
+     Element("p_v_span", "V", "pressure line: output over the span"),
+     Element("tare_samples", "-", "samples before the first arming averaged into the sensor offsets (0: none)"),
+     Element("rig_fault_mask", "bits", "rig flags that are a rig fault (protocol RIG_FAULT_MASK)"),
+     Element("ref_speed", "m/s", "mean speed of a reference move"),
+     Element("ref_min_time", "s", "shortest reference move"),
+     Element("ref_duration_max", "s", "longest reference move (REF_DURATION_MAX)"),
+     Element("k_pneud_max", "N/m", "bound of a K_pneud reference (K_PNEUD_MAX)"),
+     Element("path_points", "-", "points checked along a straight move (PATH_POINTS)"),
+     Element("x_cd", "m", "initial target x"), Element("y_cd", "m", "initial target y"),
+     Element("K_pneud1", "N/m", "initial K_pneud reference, cylinder 1"),
+     Element("K_pneud2", "N/m", "initial K_pneud reference, cylinder 2"),
+     *[Element(e.name, e.unit, f"initial schedule: {e.name}") for e in SCHED.elements]],
+    {"sched": SCHED.names},
+    "the loop's settings as one tick reads them (rt/config.py LoopConfig; packed by rt/control_loop.py)")
+
+TICK_IN = Layout(
+    "tick_in",
+    [Element("k", "-", "tick index"), Element("t", "s", "loop time k T"),
+     Element("now", "s", "loop clock at the tick's start"),
+     Element("n_pkt_err", "-", "malformed datagrams rejected since the last tick (packet faults)"),
+     Element("new_sample", "-", "1: the fields below hold a new valid sensor sample; 0: none arrived"),
+     Element("t_rx", "s", "loop clock at its receipt"), Element("seq", "-", "the rig's datagram counter"),
+     Element("t_rig", "s", "the rig's clock at sending"),
+     *[Element(f"V_{c}", "V", f"pressure sensor output, chamber {c.upper()}") for c in ("p1", "n1", "p2", "n2")],
+     Element("x_m", "m", "tracker pose x_c of the latest tracker sample"), Element("y_m", "m", "tracker pose y_c"),
+     Element("tracker_age", "s", "age of the pose at t_rig"), Element("tracker_seq", "-", "tracker sample counter"),
+     Element("age_bound", "s", "upper bound of the sample's age at t_rx (NaN: unknown)"),
+     Element("rig_flags", "bits", "the rig's RIG_* flags")],
+    {"volts": ("V_p1", "V_n1", "V_p2", "V_n2"), "pose": ("x_m", "y_m")},
+    "one tick's input: its time and, if one arrived, the newest valid sensor sample")
+
+# command kinds of tick_cmd.kind (the shell parses and authenticates the request)
+TICK_COMMANDS = ("none", "set", "ref", "reset", "safe")
+_CMD_VALUES = [*[Element(e.name, e.unit, f"set: {e.name}") for e in SCHED.elements],
+               Element("x", "m", "ref: target x_cd"), Element("y", "m", "ref: target y_cd"),
+               Element("K_pneud1", "N/m", "ref: target K_pneud1"), Element("K_pneud2", "N/m", "ref: target K_pneud2"),
+               Element("duration", "s", "ref: shortest move wanted")]
+TICK_CMD = Layout(
+    "tick_cmd",
+    [Element("kind", "-", "command: index in TICK_COMMANDS (0: none this tick)"),
+     Element("given", "bits", "bit i set: value element i (counted from K_clx) was given"), *_CMD_VALUES],
+    {"values": tuple(e.name for e in _CMD_VALUES), "sched": SCHED.names},
+    "at most one decoded command per tick")
+
+# result codes of a command (tick_out.cmd_result); the shell formats the reply from them
+TICK_RESULTS = ("ok", "check", "moving", "not_finite", "k_range", "duration", "too_long", "reset_stopping",
+                "reset_active", "reset_running", "reset_done", "safe_latched", "bad_kind")
+# codes of a path check (tick_check.code): the reasons of workspace.py and feasibility.py, in their order
+TICK_CHECKS = ("ok", "pos_not_finite", "no_ikm", "workspace", "sched_not_finite", "k_clxy", "negative", "eq64",
+               "margins")
+TICK_CHECK = Layout(
+    "tick_check",
+    [Element("code", "-", "index in TICK_CHECKS"), Element("x", "m", "the point refused: x_c"),
+     Element("y", "m", "the point refused: y_c"), Element("q1", "m", "its y1 (IKM)"), Element("q2", "m", "its y2"),
+     Element("index", "-", "workspace: margin index; negative: schedule element index"),
+     Element("value", "-", "the value refused (unit of the element named)"),
+     *[Element(f"m{i + 1}", "-", f"margin {i + 1} of the check (workspace, tuning or the controller's)")
+       for i in range(5)],
+     Element("K_cl1", "N/m", "eq. (67) joint stiffness at the point"), Element("K_cl2", "N/m", "likewise")],
+    {"margins": tuple(f"m{i + 1}" for i in range(5))},
+    "why a reference path or a schedule was refused (workspace.py check_cartesian, feasibility.py check)")
+
+# state-transition reasons (tick_event.why)
+TICK_WHY = ("none", "data_healthy", "auto_recover", "fault", "reset", "stop")
+TICK_EVENT_TYPES = ("none", "fault", "state", "tare", "arm")
+TICK_EVENT = Layout(
+    "tick_event",
+    [Element("type", "-", "index in TICK_EVENT_TYPES"),
+     Element("a", "-", "fault: kind bit index; state: old state"),
+     Element("b", "-", "fault: state before; state: new state"),
+     Element("why", "-", "state: index in TICK_WHY; fault: 1 if raised by the arming move"),
+     Element("value", "-", "state: healthy time (s) of an auto-recover, last fault kind of a fault")],
+    doc="one event of a tick, in the order it happened (the shell logs them)")
+TICK_EVENTS_MAX = 24     # events a tick can report: 13 fault kinds, the arming's fault, 4 transitions, tare, arm
+TICK_PATH_MAX = 101      # most points a path check may take (tick_cfg.path_points)
+
+_FAULT_FIELDS = (("variant", "-", "which message of the kind"), ("index", "-", "element (chamber, cylinder)"),
+                 ("value", "-", "the value seen (unit of the kind)"), ("bound", "-", "the bound it violated"))
+TICK_OUT = Layout(
+    "tick_out",
+    [Element("state", "-", "state acted on (index in LOOP_STATES)"),
+     Element("state_before", "-", "state at the tick's start"),
+     Element("active", "bits", "fault bits of this tick (FAULT_KINDS order)"),
+     Element("rising", "bits", "bits that rose this tick (a new episode each)"),
+     Element("latched", "bits", "kinds latched until a reset"),
+     Element("run", "-", "1: U holds the controller's clamped voltages; 0: the safe state"),
+     Element("ctl_called", "-", "1: the controller was called (z, gains, xi_dot valid)"),
+     Element("pkt_new_cause", "-", "1: the first malformed datagram of this tick starts a packet episode"),
+     Element("n_events", "-", "events written"),
+     Element("cmd_state", "-", "state when the command was applied"),
+     Element("cmd_result", "-", "index in TICK_RESULTS"), Element("cmd_index", "-", "element named by the result"),
+     Element("cmd_value", "-", "the value refused"), Element("cmd_bound", "-", "the bound it violated"),
+     Element("cmd_duration", "s", "ref: duration of the move started"),
+     *[Element(f"cmd_chk_{e.name}", e.unit, f"command check: {e.doc}") for e in TICK_CHECK.elements],
+     *[Element(f"arm_chk_{e.name}", e.unit, f"arming check: {e.doc}") for e in TICK_CHECK.elements],
+     *[Element(f"f_{k}_{n}", u, f"{k}: {d}") for k in FAULT_KINDS for n, u, d in _FAULT_FIELDS],
+     *[Element(f"U_{c}", "V", f"set-point written, chamber {c.upper()}") for c in ("p1", "n1", "p2", "n2")],
+     *[Element(f"P_{c}", "Pa", f"pressure the estimator used (tared), chamber {c.upper()}")
+       for c in ("p1", "n1", "p2", "n2")],
+     *[Element(f"p_offset_{c}", "Pa", f"tare offset, chamber {c.upper()}") for c in ("p1", "n1", "p2", "n2")],
+     Element("tare_n", "-", "samples averaged into the tare"),
+     *[Element(f"est_{e.name}", e.unit, f"estimate: {e.doc}") for e in MEAS.elements],
+     Element("y1_m", "m", "IKM of the latest tracker sample, cylinder 1"), Element("y2_m", "m", "likewise, 2"),
+     Element("F_pneu1", "N", "pneumatic force from the pressures (eq. 8)"), Element("F_pneu2", "N", "likewise"),
+     Element("K_pneu1", "N/m", "pneumatic stiffness the controller tracks (eq. 15)"),
+     Element("K_pneu2", "N/m", "likewise"),
+     Element("x_cd", "m", "reference position x of the last reference computed"), Element("y_cd", "m", "likewise y"),
+     *[Element(f"ref_{e.name}", e.unit, f"reference: {e.doc}") for e in REF.elements],
+     *[Element(f"sched_{e.name}", e.unit, f"schedule: {e.doc}") for e in SCHED.elements],
+     *[Element(e.name, e.unit, e.doc) for e in XI.elements],
+     Element("xi_dot1", "N", "integrator rate 1"), Element("xi_dot2", "N", "integrator rate 2"),
+     *[Element(e.name, e.unit, e.doc) for e in Z.elements], *[Element(e.name, e.unit, e.doc) for e in GAINS.elements],
+     Element("target_x", "m", "target x_cd"), Element("target_y", "m", "target y_cd"),
+     Element("target_K1", "N/m", "target K_pneud1"), Element("target_K2", "N/m", "target K_pneud2"),
+     Element("moving", "-", "1: a reference move is in progress"),
+     Element("move_t0", "s", "start of the current move"), Element("move_T", "s", "its duration (0: none)"),
+     Element("arm_x", "m", "arming: start x"), Element("arm_y", "m", "arming: start y"),
+     Element("arm_K1", "N/m", "arming: start K_pneud1"), Element("arm_K2", "N/m", "arming: start K_pneud2"),
+     Element("arm_duration", "s", "arming: move duration")],
+    {"cmd_chk": tuple(f"cmd_chk_{n}" for n in TICK_CHECK.names),
+     "arm_chk": tuple(f"arm_chk_{n}" for n in TICK_CHECK.names),
+     "faults": tuple(f"f_{k}_{n}" for k in FAULT_KINDS for n, _, _ in _FAULT_FIELDS),
+     "U": ("U_p1", "U_n1", "U_p2", "U_n2"), "P": ("P_p1", "P_n1", "P_p2", "P_n2"),
+     "p_offset": ("p_offset_p1", "p_offset_n1", "p_offset_p2", "p_offset_n2"),
+     "meas": tuple(f"est_{n}" for n in MEAS.names), "y_m": ("y1_m", "y2_m"),
+     "F_pneu": ("F_pneu1", "F_pneu2"), "K_pneu": ("K_pneu1", "K_pneu2"), "pos_d": ("x_cd", "y_cd"),
+     "ref": tuple(f"ref_{n}" for n in REF.names), "sched": tuple(f"sched_{n}" for n in SCHED.names),
+     "xi": XI.names, "xi_dot": ("xi_dot1", "xi_dot2"), "z": Z.names, "gains": GAINS.names,
+     "target": ("target_x", "target_y", "target_K1", "target_K2"),
+     "arm": ("arm_x", "arm_y", "arm_K1", "arm_K2", "arm_duration")},
+    "one tick's outputs: state, faults with the numbers of their messages, the command's result, the "
+    "set-points, the estimate, the reference and the controller's internals")
+
 # Every layout that crosses the C boundary, for the manifest and the header.
 ALL: tuple[Layout, ...] = (STATE, VOLTAGES, FORCE, FLOWS, MEAS, REF, SCHED, XI, Z, U_AT, QREQ, QSAT, GAINS,
                            CM_STATE, CM_INPUT, CMF_STATE, MEAS_USED, LOG, SENSE, WORKSPACE_MARGINS, TUNING_MARGINS,
-                           FULL_TUNING_MARGINS)
+                           FULL_TUNING_MARGINS, TICK_CFG, TICK_IN, TICK_CMD, TICK_CHECK, TICK_EVENT, TICK_OUT)
 
 # Divergence guard of the simulators: |y_i| beyond this many strokes stops a run.
 STROKE_FACTOR = 2.0

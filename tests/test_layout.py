@@ -23,7 +23,8 @@ from conftest import GENERATED
 
 def _header_macros() -> dict[str, int]:
     text = (GENERATED / "birthsim_sizes.h").read_text()
-    return {m.group(1): int(m.group(2)) for m in re.finditer(r"#define (BIRTHSIM_\w+) (-?\d+)\s*$", text, re.M)}
+    pattern = r"#define (BIRTHSIM_\w+) (-?\d+)\s*(?:/\*.*\*/)?\s*$"      # an element's unit and doc may follow
+    return {m.group(1): int(m.group(2)) for m in re.finditer(pattern, text, re.M)}
 
 
 @pytest.mark.parametrize("lay", L.ALL, ids=lambda lay: lay.name)
