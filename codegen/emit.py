@@ -49,7 +49,8 @@ HAND_WRITTEN = Path(__file__).parent / "c"
 # Hand-written C that is not part of the library: the programs' own sources (a main(), POSIX I/O),
 # compiled by `make rt` into build/bin/ (program name -> its sources besides the library's).  The
 # library stays pure C99 without I/O, for an I/O board's firmware as much as for ctypes.
-PROGRAMS = {"birthsim-timer-floor": ("birthsim_timer_floor.c", "birthsim_rt_posix.c")}
+PROGRAMS = {"birthsim-rt": ("birthsim_rt_main.c", "birthsim_rt_posix.c"),
+            "birthsim-timer-floor": ("birthsim_timer_floor.c", "birthsim_rt_posix.c")}
 PROGRAM_ONLY = frozenset(f for srcs in PROGRAMS.values() for f in srcs)
 
 # Columns of one row of the simulation log written by birthsim_simulate (see c/birthsim_sim.c).

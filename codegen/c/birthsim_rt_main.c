@@ -1,0 +1,713 @@
+/*
+ * birthsim-rt: the hardware control loop in C, the I/O shell around birthsim_tick
+ * (hand-written; copied into generated/ by codegen; built by `make rt` into build/bin/).
+ *
+ * Started and supervised by `python -m birthsim.loop --engine c` (src/birthsim/rt/engine_c.py),
+ * which owns everything that is not the tick's period: the session with the rig (the UDP
+ * socket bound, connect()-ed and the session file written by rt/rig_io.py UdpRig, exactly as
+ * for the Python loop), the command channel and its token (rt/command.py), the tick log's
+ * header and events (rt/ticklog.py) and the report.  The program inherits
+ *
+ *   fd 0        the setup, read once before the first tick (float64 little-endian, below);
+ *   --udp-fd    the connected UDP socket of the session;
+ *   --ctl-fd    a SOCK_SEQPACKET socketpair end: the only way in for commands (the supervisor
+ *               holds the other end; no one else can open it), and the way out for the
+ *               tick's events, command results, status and the final report;
+ *   --log-fd    BASE.bin of the tick log, opened by the supervisor (-1: no log).
+ *
+ * One tick (period T, absolute deadlines: birthsim_rt_ticker, rt/timing.py Ticker):
+ *   1. read every datagram waiting on the UDP socket: the sender must be the session's peer
+ *      (peer), the datagram well formed (short ... crc: packet faults, counted by kind) and
+ *      the key's (auth), newer than the last accepted (replay: birthsim_rt_seqguard);
+ *      peer/auth/replay are dropped and counted without a fault (rt/rig_io.py UdpRig.read);
+ *      the newest valid one is the tick's sample, its age bounded by the echoed command's
+ *      send time;
+ *   2. at most one binary command (layout tick_cmd) from the supervisor: the tick never
+ *      parses JSON;
+ *   3. birthsim_tick: watchdog, supervisor, estimator, reference, controller, integrators;
+ *   4. send the COMMAND datagram (the set-points, or the safe state with CMD_SAFE);
+ *   5. the log record (columns chosen by the supervisor: the setup's column map), flushed
+ *      every flush_interval; the tick's events and a command's result to the supervisor.
+ * At the end (duration, `stop`, SIGINT, SIGTERM): state STOP, the safe state sent three times,
+ * the log flushed, the report sent, exit 0.  `--describe` prints the names this program
+ * fills (the shell's log values, the status fields) as JSON and exits.
+ *
+ * Setup (float64 values; sizes checked against this build's layouts):
+ *   [SETUP_VERSION, rate_hz, duration (0: until stopped), rt_priority, spin, flush_interval, mlock,
+ *    n_cfg, n_sense, n_p, n_vmap, n_cols, key[32] (one byte each), cfg[n_cfg] (tick_cfg),
+ *    sense[n_sense], p[n_p], valve_map[n_vmap], columns[2 n_cols] (source, index)]
+ * with column sources 0 (NaN), 1 (the shell's values, SHELL_NAMES), 2 (tick_in), 3 (tick_out).
+ *
+ * Messages on the control socket, float64 each, the first the type:
+ *   to the program   CMD [2, id, tick_cmd...], STOP [3], STATUS [4, id]
+ *   from it          READY [10, json...], TICK [11, k, t, now, id, n_events, tick_in, tick_out, events],
+ *                    STATUS [12, id, STATUS_NAMES...], REPORT [13, json...] (json: UTF-8 text
+ *                    after the first 8 bytes)
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <math.h>
+#include <netinet/in.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include "birthsim_rt_posix.h"
+#include "birthsim_rt_proto.h"
+#include "birthsim_tick.h"
+
+#define SETUP_VERSION 1.0
+#define SETUP_HEAD 12
+#define MSG_CMD 2
+#define MSG_STOP 3
+#define MSG_STATUS 4
+#define MSG_READY 10
+#define MSG_TICK 11
+#define MSG_STATUS_REPLY 12
+#define MSG_REPORT 13
+#define SRC_NAN 0
+#define SRC_SHELL 1
+#define SRC_IN 2
+#define SRC_OUT 3
+#define HISTORY 4096           /* commands whose send times are kept for the echo age bound (UdpRig.HISTORY) */
+#define RX_PER_TICK 64         /* datagrams read per tick at most; the rest wait for the next tick */
+#define ROWS_BUFFERED 256      /* log records between two writes (ticklog.Writer's capacity) */
+#define STATUS_INTERVAL 1.0    /* s between the status messages to the supervisor (its rx_dropped events) */
+#define N_STATES 4             /* WAIT RUN SAFE STOP: layout LOOP_STATES */
+#define N_FAULT_BITS 32
+
+/* the shell's values of a log record (column source SRC_SHELL), in this order */
+static const char *const SHELL_NAMES[] = {
+    "t", "k", "lateness", "period", "compute", "busy", "n_cmd", "cmd_time", "n_faults", "n_pkt_err",
+    "rx_seq", "t_rig", "rx_age", "age_bound", "tracker_seq", "tracker_age", "rig_flags", "mono",
+    "V_p1", "V_n1", "V_p2", "V_n2", "x_m", "y_m"};
+enum {
+    SH_T, SH_K, SH_LATENESS, SH_PERIOD, SH_COMPUTE, SH_BUSY, SH_N_CMD, SH_CMD_TIME, SH_N_FAULTS, SH_N_PKT_ERR,
+    SH_RX_SEQ, SH_T_RIG, SH_RX_AGE, SH_AGE_BOUND, SH_TRACKER_SEQ, SH_TRACKER_AGE, SH_RIG_FLAGS, SH_MONO,
+    SH_V, SH_POSE = SH_V + 4, SH_N = SH_POSE + 2};
+
+/* the status message's values, in this order (after the type and the request id) */
+static const char *const STATUS_NAMES[] = {
+    "k", "overruns", "missed_deadlines", "late_over_period", "rx", "tx", "drop_peer", "drop_auth", "drop_replay",
+    "pkt_short", "pkt_magic", "pkt_version", "pkt_type", "pkt_length", "pkt_truncated", "pkt_oversize", "pkt_crc",
+    "socket_errors", "rows_written", "messages_lost", "state", "active", "latched"};
+#define STATUS_N ((int)(sizeof STATUS_NAMES / sizeof STATUS_NAMES[0]))
+
+static volatile sig_atomic_t stop_signal = 0;
+
+static void on_signal(int sig) { stop_signal = sig; }
+
+typedef struct {
+    /* settings */
+    double rate, T, duration, spin, flush_interval;
+    int priority, lock;
+    uint8_t key[BIRTHSIM_RT_KEY];
+    double *cfg_loop, *sense, *p, *vmap;
+    long n_vmap;
+    int n_cols;
+    int *col_src, *col_idx;
+    int udp, ctl, logfd;
+    /* the tick */
+    birthsim_tick_cfg cfg;
+    birthsim_tick_state *st;
+    double in[BIRTHSIM_TICK_IN_N], cmd[BIRTHSIM_TICK_CMD_N], out[BIRTHSIM_TICK_OUT_N];
+    double events[BIRTHSIM_TICK_EVENTS_MAX * BIRTHSIM_TICK_EVENT_N];
+    double shell[SH_N];
+    /* the link */
+    struct sockaddr_storage peer;
+    socklen_t peer_len;
+    birthsim_rt_seqguard guard;
+    birthsim_rt_sensor last;
+    int have_last;
+    double last_t_rx, last_age_bound;
+    uint32_t tx_seq;
+    uint32_t hist_seq[HISTORY];
+    double hist_t[HISTORY];
+    long long n_rx, n_tx, dropped[3], pkt[BIRTHSIM_RT_N_ERRORS], socket_errors;
+    /* counters */
+    long long fault_counts[N_FAULT_BITS], state_ticks[N_STATES], n_faults, n_pkt_err, messages_lost, rows_written;
+    double first_fault_t;
+    /* log buffer */
+    double *rows;
+    int n_rows;
+    double last_flush;
+    /* timing */
+    birthsim_rt_stat lateness, jitter, compute, busy, flush, commands;
+    birthsim_rt_ticker tk;
+} loop_t;
+
+static void die(const char *msg)
+{
+    fprintf(stderr, "birthsim-rt: error: %s\n", msg);
+    exit(2);
+}
+
+static int read_all(int fd, void *buf, size_t n)
+{
+    uint8_t *p = buf;
+    while (n > 0) {
+        ssize_t r = read(fd, p, n);
+        if (r < 0 && errno == EINTR)
+            continue;
+        if (r <= 0)
+            return 0;
+        p += r;
+        n -= (size_t)r;
+    }
+    return 1;
+}
+
+static double *read_doubles(int fd, long n, const char *what)
+{
+    double *v = calloc((size_t)(n > 0 ? n : 1), sizeof *v);
+    char msg[160];
+    if (v == NULL || !read_all(fd, v, (size_t)n * sizeof *v)) {
+        snprintf(msg, sizeof msg, "setup: cannot read %s (%ld values)", what, n);
+        die(msg);
+    }
+    return v;
+}
+
+static void expect_size(const char *what, double got, long want)
+{
+    char msg[200];
+    if (got != (double)want) {
+        snprintf(msg, sizeof msg, "setup: %s has %g values, this build's layout %ld (rebuild: make rt)", what, got,
+                 want);
+        die(msg);
+    }
+}
+
+static void read_setup(loop_t *L)
+{
+    double h[SETUP_HEAD], *key, *cols;
+    int i;
+    if (!read_all(0, h, sizeof h))
+        die("setup: no setup on standard input (this program is started by python -m birthsim.loop --engine c)");
+    if (h[0] != SETUP_VERSION)
+        die("setup: version mismatch with the supervisor (rebuild: make rt)");
+    L->rate = h[1];
+    L->duration = h[2];
+    L->priority = (int)h[3];
+    L->spin = h[4];
+    L->flush_interval = h[5];
+    L->lock = h[6] != 0.0;
+    if (!(L->rate >= 100.0 && L->rate <= 20000.0) || !(L->duration >= 0.0) || !(L->spin >= 0.0) ||
+        !(L->spin < 1.0 / L->rate) || L->priority < 0 || L->priority > 99 || !(L->flush_interval >= 0.0))
+        die("setup: a setting outside its bounds (the supervisor checks them: rt/config.py)");
+    L->T = 1.0 / L->rate;
+    expect_size("tick_cfg", h[7], BIRTHSIM_TICK_CFG_N);
+    expect_size("sense", h[8], BIRTHSIM_SENSE_N);
+    expect_size("p", h[9], BIRTHSIM_P_N);
+    if (!(h[10] >= 1.0 && h[10] < 1e8) || !(h[11] >= 1.0 && h[11] <= 4096.0))
+        die("setup: malformed sizes of the valve map or the column map");
+    L->n_vmap = (long)h[10];
+    L->n_cols = (int)h[11];
+    key = read_doubles(0, BIRTHSIM_RT_KEY, "the session key");
+    for (i = 0; i < BIRTHSIM_RT_KEY; i++)
+        L->key[i] = (uint8_t)key[i];
+    free(key);
+    L->cfg_loop = read_doubles(0, BIRTHSIM_TICK_CFG_N, "tick_cfg");
+    L->sense = read_doubles(0, BIRTHSIM_SENSE_N, "sense");
+    L->p = read_doubles(0, BIRTHSIM_P_N, "p");
+    L->vmap = read_doubles(0, L->n_vmap, "the valve map");
+    cols = read_doubles(0, 2L * L->n_cols, "the column map");
+    L->col_src = calloc((size_t)L->n_cols, sizeof(int));
+    L->col_idx = calloc((size_t)L->n_cols, sizeof(int));
+    if (L->col_src == NULL || L->col_idx == NULL)
+        die("out of memory");
+    for (i = 0; i < L->n_cols; i++) {
+        int src = (int)cols[2 * i], idx = (int)cols[2 * i + 1];
+        int n = src == SRC_SHELL ? SH_N : src == SRC_IN ? BIRTHSIM_TICK_IN_N : src == SRC_OUT ? BIRTHSIM_TICK_OUT_N : 1;
+        if (src < SRC_NAN || src > SRC_OUT || idx < 0 || idx >= n)
+            die("setup: a column map entry outside the vectors of this build");
+        L->col_src[i] = src;
+        L->col_idx[i] = idx;
+    }
+    free(cols);
+}
+
+static int int_arg(const char *name, const char *text)
+{
+    char *end;
+    long v = strtol(text, &end, 10);
+    char msg[120];
+    if (*text == '\0' || *end != '\0' || v < -1 || v > 65535) {
+        snprintf(msg, sizeof msg, "%s %s: expected a file descriptor", name, text);
+        die(msg);
+    }
+    return (int)v;
+}
+
+static void describe(void)
+{
+    int i;
+    printf("{\"setup_version\": %g, \"tick_cfg_n\": %d, \"sense_n\": %d, \"p_n\": %d, \"tick_in_n\": %d, "
+           "\"tick_out_n\": %d, \"tick_cmd_n\": %d, \"tick_event_n\": %d, \"events_max\": %d, \"shell\": [",
+           SETUP_VERSION, BIRTHSIM_TICK_CFG_N, BIRTHSIM_SENSE_N, BIRTHSIM_P_N, BIRTHSIM_TICK_IN_N,
+           BIRTHSIM_TICK_OUT_N, BIRTHSIM_TICK_CMD_N, BIRTHSIM_TICK_EVENT_N, BIRTHSIM_TICK_EVENTS_MAX);
+    for (i = 0; i < SH_N; i++)
+        printf("%s\"%s\"", i ? ", " : "", SHELL_NAMES[i]);
+    printf("], \"status\": [");
+    for (i = 0; i < STATUS_N; i++)
+        printf("%s\"%s\"", i ? ", " : "", STATUS_NAMES[i]);
+    printf("], \"hash\": \"%s\"}\n", BIRTHSIM_HASH);
+}
+
+/* A message to the supervisor; never waits: a full socket loses it (counted, in the report). */
+static void send_msg(loop_t *L, const double *v, size_t n)
+{
+    if (send(L->ctl, v, n * sizeof *v, MSG_DONTWAIT | MSG_NOSIGNAL) < 0)
+        L->messages_lost++;
+}
+
+static void send_text(loop_t *L, int type, const char *text)
+{
+    size_t n = strlen(text);
+    size_t words = 1 + (n + 7) / 8;
+    double *v = calloc(words, sizeof *v);
+    if (v == NULL)
+        return;
+    v[0] = type;
+    memcpy(v + 1, text, n);
+    if (send(L->ctl, v, 8 + n, MSG_NOSIGNAL) < 0)          /* at the start and the end only: may wait */
+        L->messages_lost++;
+    free(v);
+}
+
+static void send_status(loop_t *L, double id)
+{
+    double v[2 + STATUS_N];
+    int i = 0, j;
+    v[i++] = MSG_STATUS_REPLY;
+    v[i++] = id;
+    v[i++] = (double)L->tk.k;
+    v[i++] = (double)L->tk.overruns;
+    v[i++] = (double)L->tk.missed;
+    v[i++] = (double)L->tk.late_over_period;
+    v[i++] = (double)L->n_rx;
+    v[i++] = (double)L->n_tx;
+    for (j = 0; j < 3; j++)
+        v[i++] = (double)L->dropped[j];
+    for (j = BIRTHSIM_RT_E_SHORT; j <= BIRTHSIM_RT_E_CRC; j++)
+        v[i++] = (double)L->pkt[j];
+    v[i++] = (double)L->socket_errors;
+    v[i++] = (double)L->rows_written;
+    v[i++] = (double)L->messages_lost;
+    v[i++] = L->out[BIRTHSIM_TICK_OUT_STATE];
+    v[i++] = L->out[BIRTHSIM_TICK_OUT_ACTIVE];
+    v[i++] = L->out[BIRTHSIM_TICK_OUT_LATCHED];
+    send_msg(L, v, (size_t)i);
+}
+
+static int same_peer(const loop_t *L, const struct sockaddr_storage *a, socklen_t n)
+{
+    const struct sockaddr_in *x = (const struct sockaddr_in *)a, *y = (const struct sockaddr_in *)&L->peer;
+    if (n != L->peer_len || a->ss_family != L->peer.ss_family)
+        return 0;
+    if (a->ss_family == AF_INET)
+        return x->sin_port == y->sin_port && x->sin_addr.s_addr == y->sin_addr.s_addr;
+    return memcmp(a, &L->peer, n) == 0;
+}
+
+/* Step 1: every datagram waiting; the newest valid one fills tick_in (UdpRig.read). */
+static void read_rig(loop_t *L, double now)
+{
+    uint8_t buf[2048];
+    birthsim_rt_sensor m, newest;
+    int have = 0, n_err = 0, i;
+    for (i = 0; i < RX_PER_TICK; i++) {
+        struct sockaddr_storage from;
+        socklen_t from_len = sizeof from;
+        ssize_t n = recvfrom(L->udp, buf, sizeof buf, MSG_DONTWAIT, (struct sockaddr *)&from, &from_len);
+        int err;
+        if (n < 0) {
+            if (errno == EAGAIN || errno == EWOULDBLOCK)
+                break;
+            if (errno == ECONNREFUSED || errno == EINTR)   /* ICMP port unreachable after a send: not data */
+                continue;
+            L->socket_errors++;
+            break;
+        }
+        L->n_rx++;
+        if (!same_peer(L, &from, from_len)) {
+            L->dropped[0]++;
+            continue;
+        }
+        err = birthsim_rt_decode_sensor(L->key, buf, (size_t)n, &m);
+        if (err == BIRTHSIM_RT_E_AUTH) {
+            L->dropped[1]++;
+            continue;
+        }
+        if (err) {
+            L->pkt[err]++;
+            n_err++;
+            continue;
+        }
+        if (birthsim_rt_seq_check(&L->guard, m.seq, m.echo_seq)) {
+            L->dropped[2]++;
+            continue;
+        }
+        birthsim_rt_seq_accept(&L->guard, m.seq, m.echo_seq);
+        newest = m;
+        have = 1;
+    }
+    L->n_pkt_err += n_err;
+    for (i = 0; i < BIRTHSIM_TICK_IN_N; i++)
+        L->in[i] = NAN;
+    L->in[BIRTHSIM_TICK_IN_NOW] = now;
+    L->in[BIRTHSIM_TICK_IN_N_PKT_ERR] = n_err;
+    L->in[BIRTHSIM_TICK_IN_NEW_SAMPLE] = have;
+    if (have) {
+        double age = NAN;
+        uint32_t e = newest.echo_seq;
+        if (e && L->hist_seq[e % HISTORY] == e)
+            age = now - L->hist_t[e % HISTORY];
+        L->last = newest;
+        L->have_last = 1;
+        L->last_t_rx = now;
+        L->last_age_bound = age;
+        L->in[BIRTHSIM_TICK_IN_T_RX] = now;
+        L->in[BIRTHSIM_TICK_IN_SEQ] = newest.seq;
+        L->in[BIRTHSIM_TICK_IN_T_RIG] = newest.t_send;
+        for (i = 0; i < 4; i++)
+            L->in[BIRTHSIM_TICK_IN_G_VOLTS + i] = newest.volts[i];
+        L->in[BIRTHSIM_TICK_IN_G_POSE] = newest.pose[0];
+        L->in[BIRTHSIM_TICK_IN_G_POSE + 1] = newest.pose[1];
+        L->in[BIRTHSIM_TICK_IN_TRACKER_AGE] = newest.tracker_age;
+        L->in[BIRTHSIM_TICK_IN_TRACKER_SEQ] = newest.tracker_seq;
+        L->in[BIRTHSIM_TICK_IN_AGE_BOUND] = age;
+        L->in[BIRTHSIM_TICK_IN_RIG_FLAGS] = newest.flags;
+    }
+}
+
+/* Step 2: at most one message from the supervisor; returns the command's id (-1: no command). */
+static double read_control(loop_t *L, int *stop)
+{
+    double v[2 + BIRTHSIM_TICK_CMD_N + 8];
+    ssize_t n = recv(L->ctl, v, sizeof v, MSG_DONTWAIT);
+    if (n == 0) {                       /* the supervisor is gone: nobody left to stop us or log */
+        *stop = 1;
+        return -1;
+    }
+    if (n < (ssize_t)sizeof(double))
+        return -1;
+    if (v[0] == MSG_CMD && n == (ssize_t)((2 + BIRTHSIM_TICK_CMD_N) * sizeof(double))) {
+        memcpy(L->cmd, v + 2, sizeof L->cmd);
+        return v[1];
+    }
+    if (v[0] == MSG_STOP)
+        *stop = 2;
+    else if (v[0] == MSG_STATUS && n >= (ssize_t)(2 * sizeof(double)))
+        send_status(L, v[1]);
+    return -1;
+}
+
+static void send_command(loop_t *L, double now)
+{
+    birthsim_rt_command c;
+    uint8_t buf[BIRTHSIM_RT_COMMAND_SIZE];
+    size_t n;
+    int i, run = L->out[BIRTHSIM_TICK_OUT_RUN] != 0.0;
+    L->tx_seq = birthsim_rt_next_seq(L->tx_seq);
+    c.seq = L->tx_seq;
+    c.t_send = now;
+    c.flags = run ? 0 : BIRTHSIM_RT_CMD_SAFE;
+    for (i = 0; i < 4; i++)
+        c.U[i] = L->out[BIRTHSIM_TICK_OUT_G_U + i];
+    c.echo_seq = L->have_last ? L->last.seq : 0;
+    c.loop_state = (uint32_t)L->out[BIRTHSIM_TICK_OUT_STATE];
+    n = birthsim_rt_encode_command(L->key, &c, buf);
+    L->hist_seq[c.seq % HISTORY] = c.seq;
+    L->hist_t[c.seq % HISTORY] = now;
+    if (send(L->udp, buf, n, MSG_DONTWAIT | MSG_NOSIGNAL) == (ssize_t)n)
+        L->n_tx++;                      /* else the target is not there (yet): its silence is the watchdog's */
+}
+
+static void send_safe(loop_t *L, double now, uint32_t state)
+{
+    int i;
+    for (i = 0; i < 4; i++)
+        L->out[BIRTHSIM_TICK_OUT_G_U + i] = L->cfg_loop[BIRTHSIM_TICK_CFG_U_SAFE];
+    L->out[BIRTHSIM_TICK_OUT_RUN] = 0.0;
+    L->out[BIRTHSIM_TICK_OUT_STATE] = state;
+    send_command(L, now);
+}
+
+static void flush_log(loop_t *L, double now)
+{
+    size_t bytes = (size_t)L->n_rows * (size_t)L->n_cols * sizeof(double), done = 0;
+    const uint8_t *p = (const uint8_t *)L->rows;
+    while (done < bytes) {
+        ssize_t w = write(L->logfd, p + done, bytes - done);
+        if (w < 0 && errno == EINTR)
+            continue;
+        if (w <= 0) {
+            L->messages_lost += L->n_rows;
+            break;
+        }
+        done += (size_t)w;
+    }
+    L->rows_written += L->n_rows;
+    L->n_rows = 0;
+    L->last_flush = now;
+}
+
+static void tick_message(loop_t *L, long long k, double t, double now, double id)
+{
+    static double v[6 + BIRTHSIM_TICK_IN_N + BIRTHSIM_TICK_OUT_N + BIRTHSIM_TICK_EVENTS_MAX * BIRTHSIM_TICK_EVENT_N];
+    int n_ev = (int)L->out[BIRTHSIM_TICK_OUT_N_EVENTS];
+    size_t n = 0;
+    if (n_ev < 0 || n_ev > BIRTHSIM_TICK_EVENTS_MAX)
+        n_ev = 0;
+    v[n++] = MSG_TICK;
+    v[n++] = (double)k;
+    v[n++] = t;
+    v[n++] = now;
+    v[n++] = id;
+    v[n++] = n_ev;
+    memcpy(v + n, L->in, sizeof L->in);
+    n += BIRTHSIM_TICK_IN_N;
+    memcpy(v + n, L->out, sizeof L->out);
+    n += BIRTHSIM_TICK_OUT_N;
+    memcpy(v + n, L->events, (size_t)n_ev * BIRTHSIM_TICK_EVENT_N * sizeof(double));
+    n += (size_t)n_ev * BIRTHSIM_TICK_EVENT_N;
+    send_msg(L, v, n);
+}
+
+static void count_faults(loop_t *L, double t)
+{
+    unsigned long rising = (unsigned long)L->out[BIRTHSIM_TICK_OUT_RISING];
+    int b;
+    for (b = 0; b < N_FAULT_BITS; b++)
+        if (rising >> b & 1UL) {
+            L->fault_counts[b]++;
+            L->n_faults++;
+            if (isnan(L->first_fault_t))
+                L->first_fault_t = t;
+        }
+}
+
+static void fill_row(loop_t *L)
+{
+    double *row;
+    int i;
+    if (L->logfd < 0)
+        return;
+    row = L->rows + (size_t)L->n_rows * (size_t)L->n_cols;
+    for (i = 0; i < L->n_cols; i++) {
+        int j = L->col_idx[i];
+        switch (L->col_src[i]) {
+        case SRC_SHELL: row[i] = L->shell[j]; break;
+        case SRC_IN: row[i] = L->in[j]; break;
+        case SRC_OUT: row[i] = L->out[j]; break;
+        default: row[i] = NAN;
+        }
+    }
+    L->n_rows++;
+}
+
+static void shell_values(loop_t *L, long long k, double t, double late, double now, double prev_start,
+                         double compute, int n_cmd, double cmd_time)
+{
+    double *s = L->shell;
+    int i;
+    for (i = 0; i < SH_N; i++)
+        s[i] = NAN;
+    s[SH_T] = t;
+    s[SH_K] = (double)k;
+    s[SH_LATENESS] = late;
+    s[SH_PERIOD] = isnan(prev_start) ? L->T : now - prev_start;
+    s[SH_COMPUTE] = compute;
+    s[SH_N_CMD] = n_cmd;
+    s[SH_CMD_TIME] = cmd_time;
+    s[SH_N_FAULTS] = (double)L->n_faults;
+    s[SH_N_PKT_ERR] = (double)L->n_pkt_err;
+    s[SH_MONO] = now;
+    if (L->have_last) {
+        s[SH_RX_SEQ] = L->last.seq;
+        s[SH_T_RIG] = L->last.t_send;
+        s[SH_RX_AGE] = now - L->last_t_rx;
+        s[SH_AGE_BOUND] = L->last_age_bound;
+        s[SH_TRACKER_SEQ] = L->last.tracker_seq;
+        s[SH_TRACKER_AGE] = L->last.tracker_age;
+        s[SH_RIG_FLAGS] = L->last.flags;
+        for (i = 0; i < 4; i++)
+            s[SH_V + i] = L->last.volts[i];
+        s[SH_POSE] = L->last.pose[0];
+        s[SH_POSE + 1] = L->last.pose[1];
+    }
+}
+
+static void report(loop_t *L, const char *reason, const char *notes, int state_before, int final_state)
+{
+    char *text;
+    size_t size;
+    int shown = 0;
+    FILE *f = open_memstream(&text, &size);
+    int i;
+    if (f == NULL)
+        return;
+    fprintf(f, "{\"kind\": \"loop\", \"engine\": \"c\", \"stop_reason\": \"%s\", \"ticks\": %lld, \"duration_s\": %.9g, "
+               "\"timing\": {\"period_us\": %.9g, \"overruns\": %lld, \"missed_deadlines\": %lld, "
+               "\"late_over_period\": %lld, \"lateness_us\": ",
+            reason, L->tk.k, (double)L->tk.k * L->T, L->T * 1e6, L->tk.overruns, L->tk.missed, L->tk.late_over_period);
+    birthsim_rt_stat_json(&L->lateness, f);
+    fputs(", \"period_jitter_us\": ", f);
+    birthsim_rt_stat_json(&L->jitter, f);
+    fputs(", \"compute_us\": ", f);
+    birthsim_rt_stat_json(&L->compute, f);
+    fputs(", \"busy_us\": ", f);
+    birthsim_rt_stat_json(&L->busy, f);
+    fputs(", \"log_flush_us\": ", f);
+    birthsim_rt_stat_json(&L->flush, f);
+    fputs(", \"commands_us\": ", f);
+    birthsim_rt_stat_json(&L->commands, f);
+    fputs("}, \"fault_counts_by_bit\": [", f);
+    for (i = 0; i < N_FAULT_BITS; i++)
+        fprintf(f, "%s%lld", i ? ", " : "", L->fault_counts[i]);
+    fputs("], \"first_fault_t\": ", f);
+    if (isnan(L->first_fault_t))
+        fputs("null", f);
+    else
+        fprintf(f, "%.9g", L->first_fault_t);
+    fputs(", \"packet_errors\": {", f);
+    for (i = BIRTHSIM_RT_E_SHORT; i <= BIRTHSIM_RT_E_CRC; i++)
+        if (L->pkt[i])
+            fprintf(f, "%s\"%s\": %lld", shown++ ? ", " : "", birthsim_rt_error_name(i), L->pkt[i]);
+    fprintf(f, "}, \"rx_dropped\": {\"peer\": %lld, \"auth\": %lld, \"replay\": %lld}, \"state_ticks_by_code\": [",
+            L->dropped[0], L->dropped[1], L->dropped[2]);
+    for (i = 0; i < N_STATES; i++)
+        fprintf(f, "%s%lld", i ? ", " : "", L->state_ticks[i]);
+    fprintf(f, "], \"state_before_stop_code\": %d, \"final_state_code\": %d, \"realtime\": [%s], \"rx_tx\": {\"rx\": %lld, \"tx\": %lld, "
+               "\"socket_errors\": %lld}, \"rows_written\": %lld, \"messages_lost\": %lld}",
+            state_before, final_state, notes, L->n_rx, L->n_tx, L->socket_errors, L->rows_written, L->messages_lost);
+    fclose(f);
+    send_text(L, MSG_REPORT, text);
+    free(text);
+}
+
+int main(int argc, char **argv)
+{
+    static loop_t loop;
+    loop_t *L = &loop;
+    char notes[512], ready[700];
+    double prev_start = NAN, next_status;
+    const char *reason = "duration";
+    struct sigaction sa;
+    int i, stop = 0, final_state = 0, before;
+    L->udp = L->ctl = L->logfd = -1;
+    for (i = 1; i < argc; i++) {
+        if (!strcmp(argv[i], "--describe")) {
+            describe();
+            return 0;
+        } else if (i + 1 < argc && !strcmp(argv[i], "--udp-fd"))
+            L->udp = int_arg("--udp-fd", argv[++i]);
+        else if (i + 1 < argc && !strcmp(argv[i], "--ctl-fd"))
+            L->ctl = int_arg("--ctl-fd", argv[++i]);
+        else if (i + 1 < argc && !strcmp(argv[i], "--log-fd"))
+            L->logfd = int_arg("--log-fd", argv[++i]);
+        else {
+            fprintf(stderr, "usage: %s --udp-fd N --ctl-fd N [--log-fd N] < setup  |  %s --describe\n"
+                            "(started by python -m birthsim.loop --engine c)\n", argv[0], argv[0]);
+            return 2;
+        }
+    }
+    if (L->udp < 0 || L->ctl < 0)
+        die("--udp-fd and --ctl-fd are required (python -m birthsim.loop --engine c starts this program)");
+    read_setup(L);
+    L->peer_len = sizeof L->peer;
+    if (getpeername(L->udp, (struct sockaddr *)&L->peer, &L->peer_len) != 0)
+        die("--udp-fd is not a connected socket (the session's peer comes from the supervisor)");
+    L->cfg.loop = L->cfg_loop;
+    L->cfg.sense = L->sense;
+    L->cfg.p = L->p;
+    L->cfg.valve_map = L->vmap;
+    L->st = aligned_alloc(sizeof(double) * 2, ((size_t)birthsim_tick_state_size() + 15) / 16 * 16);
+    L->rows = calloc((size_t)ROWS_BUFFERED * (size_t)L->n_cols, sizeof(double));
+    if (L->st == NULL || L->rows == NULL || !birthsim_rt_stat_init(&L->lateness) || !birthsim_rt_stat_init(&L->jitter) ||
+        !birthsim_rt_stat_init(&L->compute) || !birthsim_rt_stat_init(&L->busy) || !birthsim_rt_stat_init(&L->flush) ||
+        !birthsim_rt_stat_init(&L->commands))
+        die("out of memory");
+    if (birthsim_tick_init(&L->cfg, L->st) != 0)
+        die("birthsim_tick_init refused the configuration (controller id, period or path_points)");
+    L->first_fault_t = NAN;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_signal;
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGINT, &sa, NULL);
+    sigaction(SIGTERM, &sa, NULL);
+    signal(SIGPIPE, SIG_IGN);
+    /* every page touched before the lock, then the scheduler and the lock (where permitted) */
+    memset(L->rows, 0, (size_t)ROWS_BUFFERED * (size_t)L->n_cols * sizeof(double));
+    birthsim_rt_setup(L->priority, L->lock, notes, sizeof notes);
+    snprintf(ready, sizeof ready, "{\"realtime\": [%s], \"pid\": %ld}", notes, (long)getpid());
+    send_text(L, MSG_READY, ready);
+    L->last_flush = birthsim_rt_now();
+    next_status = L->last_flush + STATUS_INTERVAL;
+    birthsim_rt_ticker_start(&L->tk, L->T, L->spin);
+    for (;;) {
+        int64_t d;
+        double late, now, t, id = -1, t_cmd0, t_cmd1, t_read, t_ctl, busy;
+        long long k = birthsim_rt_ticker_next(&L->tk, &d, &late);
+        if (stop_signal || stop || (L->duration > 0.0 && (double)k * L->T >= L->duration - 1e-12))
+            break;
+        now = birthsim_rt_now();
+        t = (double)k * L->T;
+        read_rig(L, now);
+        t_read = birthsim_rt_now();
+        L->in[BIRTHSIM_TICK_IN_K] = (double)k;
+        L->in[BIRTHSIM_TICK_IN_T] = t;
+        t_cmd0 = birthsim_rt_now();
+        id = read_control(L, &stop);
+        t_cmd1 = birthsim_rt_now();
+        birthsim_tick(&L->cfg, L->st, L->in, id >= 0 ? L->cmd : NULL, L->out, L->events);
+        t_ctl = birthsim_rt_now();
+        send_command(L, now);
+        count_faults(L, t);
+        final_state = (int)L->out[BIRTHSIM_TICK_OUT_STATE];
+        if (final_state >= 0 && final_state < N_STATES)
+            L->state_ticks[final_state]++;
+        if (id >= 0 || L->out[BIRTHSIM_TICK_OUT_N_EVENTS] > 0)
+            tick_message(L, k, t, now, id);
+        if (id >= 0)
+            birthsim_rt_stat_add(&L->commands, t_cmd1 - t_cmd0);
+        shell_values(L, k, t, late, now, prev_start, t_ctl - t_read, id >= 0, id >= 0 ? t_cmd1 - t_cmd0 : 0.0);
+        busy = birthsim_rt_now() - 1e-9 * (double)d;
+        L->shell[SH_BUSY] = busy;
+        fill_row(L);
+        if (!isnan(prev_start))
+            birthsim_rt_stat_add(&L->jitter, fabs(now - prev_start - L->T));
+        prev_start = now;
+        birthsim_rt_stat_add(&L->lateness, late);
+        birthsim_rt_stat_add(&L->compute, t_ctl - t_read);
+        birthsim_rt_stat_add(&L->busy, busy);
+        if (L->logfd >= 0 && (L->n_rows == ROWS_BUFFERED || now - L->last_flush >= L->flush_interval)) {
+            double f0 = birthsim_rt_now();
+            flush_log(L, now);
+            birthsim_rt_stat_add(&L->flush, birthsim_rt_now() - f0);
+        }
+        if (now >= next_status) {
+            send_status(L, -1);
+            next_status = now + STATUS_INTERVAL;
+        }
+    }
+    if (stop_signal)
+        reason = stop_signal == SIGINT ? "SIGINT" : "SIGTERM";
+    else if (stop == 2)
+        reason = "stop command";
+    else if (stop == 1)
+        reason = "supervisor gone";
+    before = birthsim_tick_stop(L->st);
+    final_state = N_STATES - 1;               /* STOP */
+    for (i = 0; i < 3; i++)                   /* UDP: say it more than once */
+        send_safe(L, birthsim_rt_now(), (uint32_t)final_state);
+    if (L->logfd >= 0)
+        flush_log(L, birthsim_rt_now());
+    send_status(L, -1);
+    report(L, reason, notes, before, final_state);
+    return 0;
+}
