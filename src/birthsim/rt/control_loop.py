@@ -994,6 +994,9 @@ def build_parser(backends=None):
                     help="LoopConfig override, e.g. K_clx=2000")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="controller parameter override")
     ap.add_argument("--virtual-clock", action="store_true", help="sim backend: simulated time (faster than real time)")
+    ap.add_argument("--engine", choices=("python", "c"), default="python",
+                    help="who runs the ticks: this process, or the C program build/bin/birthsim-rt (make rt) "
+                         "supervised by it (rt/engine_c.py; udp backend)")
     ap.add_argument("-v", "--verbose", action="store_true")
     for name, cls in sorted((backends or BACKENDS).items()):
         cls.add_arguments(ap.add_argument_group(f"backend {name}"))
@@ -1025,6 +1028,12 @@ def main(argv=None):
         if a.log:
             ticklog.check_new(a.log)
         lib = birthsim.load()
+        if a.engine == "c":
+            from . import engine_c
+            if a.virtual_clock:
+                raise ValueError("--virtual-clock needs --engine python (a separate process keeps real time)")
+            a.argv = sys.argv if argv is None else argv
+            return engine_c.main(a, cfg, lib, p, duration)
         rig = BACKENDS[a.backend].from_args(a, cfg, lib, p)
         loop = ControlLoop(lib, cfg, rig, VirtualClock() if a.virtual_clock else MonotonicClock(cfg.spin),
                            a.log, duration, None if a.command_port == -1 else a.command_port, p, a.port_file,
