@@ -87,6 +87,14 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
 int birthsim_tick_fault(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, int kind, double t,
                         double *out, double *events);
 
+/*
+ * A command applied between ticks (a shell serving more than one command a tick, or a test):
+ * as in birthsim_tick, but against the faults of the last tick.  out: its cmd_* elements and
+ * the state (the rest NaN); events as for birthsim_tick.  Returns the tick_out cmd_result.
+ */
+int birthsim_tick_command(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const double *cmd, double t,
+                          double *out, double *events);
+
 /* The loop ends: state STOP; returns the state before (the shell logs the transition). */
 int birthsim_tick_stop(birthsim_tick_state *st);
 

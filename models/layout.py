@@ -325,7 +325,8 @@ TICK_CFG = Layout(
      Element("x_cd", "m", "initial target x"), Element("y_cd", "m", "initial target y"),
      Element("K_pneud1", "N/m", "initial K_pneud reference, cylinder 1"),
      Element("K_pneud2", "N/m", "initial K_pneud reference, cylinder 2"),
-     *[Element(e.name, e.unit, f"initial schedule: {e.name}") for e in SCHED.elements]],
+     *[Element(e.name, e.unit, f"initial schedule: {e.name}") for e in SCHED.elements],
+     Element("k_pneud_min", "N/m", "floor of the K_pneud an arming move starts from (K_PNEUD_ARM_MIN)")],
     {"sched": SCHED.names},
     "the loop's settings as one tick reads them (rt/config.py LoopConfig; packed by rt/control_loop.py)")
 

@@ -92,6 +92,14 @@ CMD_BUDGET_FRACTION = 0.1
 # move of the defaults (the 0.2 m stroke l1 at ref_speed 0.05 m/s) takes 4 s; beyond a minute
 # (ref_min_time's bound too) a unit slip (ms typed for s) is likelier than intent.
 REF_DURATION_MAX = 60.0    # s
+# A reference path (a `set` along the rest of a move, a `ref`, the arming move) is checked for the
+# workspace and eq. (64) at PATH_POINTS points, evenly spaced in the move's parameter: 11 keeps a
+# check within the command budget's order (0.1-0.3 ms in Python, a few us in C) and the points
+# within 2 cm of each other on the longest straight move of the workspace (0.2 m).
+PATH_POINTS = 11
+# An arming move starts the K_pneud reference from the measured K_pneu, floored at this (a
+# measured K_pneu of 0 or less would be an invalid reference; the bound K_PNEUD is positive).
+K_PNEUD_ARM_MIN = 1.0      # N/m
 # The rig's external forces (--forces): the scenarios' F_MAX (above the cylinders' 295 N at
 # 6 bar, paper T1, a force only drives the robot into a stroke end); at most as many steps
 # as the scenarios' 1000 force periods hold (4 each), ramps at most SLOW_MAX.

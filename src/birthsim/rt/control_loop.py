@@ -50,7 +50,6 @@ from dataclasses import asdict
 
 import numpy as np
 
-from birthsim_models import controller_table
 from birthsim_models import layout as L
 
 from .. import record
@@ -62,11 +61,10 @@ from . import command as command_mod, protocol, session, ticklog
 from .command import CommandChannel
 from .config import (CMD_BUDGET_FRACTION, CMD_PER_TICK, K_PNEUD_MAX, REF_DURATION_MAX, ConfigError, LoopConfig,
                      check_duration, check_loop, override, parse_params)
-from .estimator import Estimator
-from .moves import Reference
 from .rig_io import BACKENDS, RigInterface
 from .rigsim import ForceError
-from .safety import BIT, KINDS, RUN, STATE_NAMES, STOP, Supervisor
+from .safety import BIT, KINDS, RUN, STATE_NAMES, STOP, FaultBook
+from .tick import RESULTS, CTick, check_message
 from .timing import GcPause, MonotonicClock, Stat, Ticker, VirtualClock, setup_realtime
 
 log = logging.getLogger("birthsim.loop")
@@ -114,37 +112,24 @@ class ControlLoop:
         self.lib, self.cfg, self.rig = lib, cfg, rig
         self.clock = clock or MonotonicClock(cfg.spin)
         self.p = np.ascontiguousarray(_params.defaults() if p is None else _params.validate(p))
-        self.P_atm = float(self.p[_params.INDEX["P_atm"]])
-        self.l = (float(self.p[_params.INDEX["l1"]]), float(self.p[_params.INDEX["l2"]]))
-        self.controller = getattr(lib, cfg.controller)
         self.T = cfg.period
         self.log_base = log_base
         self.port_file = port_file
         self.meta = meta or {}
-        self.est = Estimator(lib, self.p, cfg.estimator, controller_table.lookup(cfg.controller).k_pneu)
-        self.sup = Supervisor(self.T, cfg.arm_after, cfg.auto_recover, log_event=self._event)
-        self.sched = L.SCHED.pack({n: getattr(cfg, n) for n in L.SCHED.names})
-        target = np.array([cfg.x_cd, cfg.y_cd])
-        self.target_K = np.array([cfg.K_pneud1, cfg.K_pneud2], float)
         # the starting request must be feasible: refuse to start otherwise (raises)
+        target = np.array([cfg.x_cd, cfg.y_cd])
+        sched = L.SCHED.pack({n: getattr(cfg, n) for n in L.SCHED.names})
         q = check_cartesian(lib, target, self.p, what="reference")
-        check_gains(lib, q, self.sched, self.p, what="schedule", controller=cfg.controller)
-        self._check_K(self.target_K)
-        self.ref = Reference(target, self.target_K)
+        check_gains(lib, q, sched, self.p, what="schedule", controller=cfg.controller)
+        self._check_K(np.array([cfg.K_pneud1, cfg.K_pneud2], float))
+        self.ctick = CTick(lib, cfg, self.p)       # everything a tick computes: rt/tick.py, birthsim_tick.c
+        self.faults = FaultBook(log_event=self._event)
         self.cmd = CommandChannel(command_port) if command_port is not None else None
-        self.xi = np.zeros(2)
-        self.U = rig.safe_U.copy()
         self.last = None                   # newest valid SensorSample
-        self.sample_faults = []            # faults of the newest sample, asserted until a new one arrives
-        self.P = np.full(4, np.nan)
-        # pressure tare: the samples before the first arming (valves closed, chambers vented)
-        self._tare_sum, self._tare_n, self._tared = np.zeros(4), 0, cfg.tare_samples == 0
-        self.p_offset = np.zeros(4)        # Pa, subtracted from every pressure once tared
-        self.k_prev_run = None
-        self._ref_cache = None
         self._stop = None
+        self._pending = None               # the command of this tick for the C tick: (addr, request, fields)
+        self._in_tick = False
         self.pkt_errors = {}
-        self._pkt_until = -math.inf
         self._pkt_cause = ""
         # accepted, refused (carried out or refused by the loop), malformed, unauthorized (refused unread);
         # budget_ticks: ticks that stopped reading at the budget (more may have waited)
@@ -156,10 +141,28 @@ class ControlLoop:
         self._cmd_n, self._cmd_time = 0, 0.0
         self.writer = None
         self._warned_nodata = 0.0
-        self.out = None
         self._control_files = []
+        self.k = 0
         if log_base:
             self._open_log()
+
+    # ---------------------------------------------------------------- what the C tick holds
+    @property
+    def state(self) -> int:
+        return int(self.ctick.get("state"))
+
+    @property
+    def sched(self) -> np.ndarray:
+        """The schedule in use (layout ``sched``)."""
+        return self.ctick.get("sched").copy()
+
+    @property
+    def xi(self) -> np.ndarray:
+        return self.ctick.get("xi").copy()
+
+    @property
+    def U(self) -> np.ndarray:
+        return self.ctick.get("U").copy()
 
     # ---------------------------------------------------------------- helpers
     def _event(self, **fields):
@@ -174,45 +177,11 @@ class ControlLoop:
             if not (math.isfinite(v) and 0 < v <= K_PNEUD_MAX):
                 raise ValueError(f"K_pneud{i + 1} = {v!r} N/m outside (0, {K_PNEUD_MAX:g}] N/m")
 
-    def _check_path(self, points, sched, what):
-        """Workspace and eq. (64) at sampled points of a reference path; raises with the reason."""
-        for pt in points:
-            q = check_cartesian(self.lib, pt, self.p, what=what)
-            check_gains(self.lib, q, sched, self.p, what=what, controller=self.cfg.controller)
-
-    def _straight_move(self, start, end, what: str, duration: float = 0.0) -> float:
-        """Check a straight reference move at 11 points along it; its duration.
-
-        Parameters
-        ----------
-        start, end : ndarray, shape (2,)
-            Cartesian end points, m.
-        what : str
-            Names the move in the error message.
-        duration : float
-            Shortest duration wanted, s.
-
-        Returns
-        -------
-        float
-            The duration, s: at least ``duration`` and ``ref_min_time``, and long enough
-            for ``ref_speed``.
-
-        Raises
-        ------
-        WorkspaceError, InfeasibleGainsError
-            A point of the path outside the workspace or violating eq. (64) with the current schedule.
-        """
-        dur = max(duration, self.cfg.ref_min_time, float(np.linalg.norm(end - start)) / self.cfg.ref_speed)
-        path = [start + (end - start) * s for s in np.linspace(0.0, 1.0, 11)]
-        self._check_path(path, self.sched, what)
-        return dur
-
     def _signal(self, signum, frame):
         self._stop = signal.Signals(signum).name
 
     # ---------------------------------------------------------------- commands
-    def _handle(self, req: dict, t: float, k: int) -> dict:
+    def _handle(self, req: dict, t: float, k: int) -> dict | None:
         """Carry out one command-channel request by its handler in :attr:`_COMMANDS`.
 
         Parameters
@@ -226,9 +195,11 @@ class ControlLoop:
 
         Returns
         -------
-        dict
+        dict or None
             The reply, ``{"ok": True, ...}`` or ``{"ok": False, "error": reason}``; an
-            unknown ``cmd`` is refused with the list of known ones.
+            unknown ``cmd`` is refused with the list of known ones.  None: the request goes
+            to this tick's C call (``set``, ``ref``, ``reset``, ``safe`` inside a tick), its
+            reply follows the call.
         """
         cmd = req.get("cmd")
         fields = {kk: v for kk, v in req.items() if kk not in ("cmd", "id", "token")}
@@ -238,141 +209,127 @@ class ControlLoop:
             return _refused(f"unknown cmd {cmd!r}: {', '.join(first)} or {last}")
         return handler(self, fields, t, k)
 
-    def _cmd_set(self, fields: dict, t: float, k: int) -> dict:
-        """``set``: a new schedule (any of :data:`SCHED_KEYS`), checked against eq. (64) along the reference.
+    def _to_tick(self, kind: str, values: dict, t: float, k: int, fields: dict):
+        """A decoded command for the C tick: deferred to this tick's call, or applied now (between ticks,
+        or a second command of a tick); returns the reply, or None when deferred."""
+        c = self.ctick.cmd
+        c[:] = 0.0
+        c[L.TICK_CMD["kind"]] = L.TICK_COMMANDS.index(kind)
+        given = 0
+        for name, v in values.items():
+            i = L.TICK_CMD.names.index(name) - L.TICK_CMD["values"].start
+            c[L.TICK_CMD[name]] = v
+            given |= 1 << i
+        c[L.TICK_CMD["given"]] = given
+        if self._in_tick and self._pending is None:
+            self._pending = (kind, fields)
+            return None
+        self.ctick.command(t)
+        rep = self._reply(kind, fields, t, k)
+        self.faults.events(self, self.ctick, t, k)
+        self.ctick.cmd[L.TICK_CMD["kind"]] = 0
+        return rep
 
-        Parameters
-        ----------
-        fields : dict
-            Schedule entry name -> new value (N/m or N s/m).
-        t : float
-            Loop time, s (the rest of a reference move in progress is checked too).
-        k : int
-            This tick's index (echoed in the reply).
+    def _reply(self, kind: str, fields: dict, t: float, k: int) -> dict:
+        """The reply to a command the C tick carried out or refused (its ``cmd_*`` outputs)."""
+        o = self.ctick
+        res = RESULTS[int(o.get("cmd_result"))]
+        state = int(o.get("cmd_state"))
+        if res == "check":
+            sched = o.cmd[L.TICK_CMD["sched"]] if kind == "set" else o.get("sched")
+            if kind == "set":
+                sched = np.where([f in fields for f in SCHED_KEYS], sched, o.get("sched"))
+            return _refused(check_message(kind, o.get("cmd_chk"), sched, self.cfg.controller))
+        if res == "moving":
+            return _refused("a reference move is in progress; wait for its end")
+        if res == "not_finite":
+            name = L.TICK_CMD["values"].start + int(o.get("cmd_index"))
+            return _refused(f"{L.TICK_CMD.names[name]} = {float(o.get('cmd_value'))!r} is not finite")
+        if res == "k_range":
+            return _refused(f"K_pneud{int(o.get('cmd_index')) + 1} = {np.float64(o.get('cmd_value'))!r} N/m outside "
+                            f"(0, {K_PNEUD_MAX:g}] N/m")
+        if res == "duration":
+            return _refused(f"duration = {float(o.get('cmd_value'))!r} s is outside [0, {REF_DURATION_MAX:g}] s "
+                            f"(REF_DURATION_MAX: one move at a time)")
+        if res == "too_long":
+            return _refused(f"the move would take {o.get('cmd_value'):g} s at ref_speed = {self.cfg.ref_speed:g} "
+                            f"m/s, above REF_DURATION_MAX = {REF_DURATION_MAX:g} s")
+        if res == "reset_stopping":
+            return {"ok": False, "error": "the loop is stopping"}
+        if res == "reset_active":
+            bits = int(o.get("cmd_value"))
+            return {"ok": False, "error": f"faults still active: {', '.join(kk for kk in KINDS if bits & BIT[kk])}"}
+        if res == "reset_running":
+            return {"ok": True, "note": "already running"}
+        if res == "reset_done":
+            return {"ok": True, "note": "reset: re-arming once the data has been healthy for arm_after"}
+        if res == "safe_latched":
+            return {"ok": True, "note": "safe state latched; send reset to re-arm"}
+        if kind == "set":
+            return {"ok": True, "applied": dict(zip(SCHED_KEYS, o.get("sched").tolist(), strict=True)), "k": k}
+        if kind == "ref":
+            x, y, K1, K2 = o.get("target").tolist()
+            return {"ok": True, "applied": {"x": x, "y": y, "K_pneud1": K1, "K_pneud2": K2},
+                    "duration": float(o.get("cmd_duration")), "k": k, "note": "" if state == RUN else
+                    f"the loop is {STATE_NAMES[state]}: the move runs meanwhile"}
+        return _refused(f"the tick refused {kind}: {res}")
 
-        Returns
-        -------
-        dict
-            The schedule applied, or the reason it was refused (then nothing changes).
-        """
+    def _cmd_set(self, fields: dict, t: float, k: int) -> dict | None:
+        """``set``: a new schedule (any of :data:`SCHED_KEYS`), checked by the tick against eq. (64) (or the
+        controller's own tuning) along the rest of the reference; nothing changes if refused."""
         bad = set(fields) - set(SCHED_KEYS)
         if bad or not fields:
             return _refused(f"set takes {', '.join(SCHED_KEYS)}; got {sorted(fields) or 'nothing'}")
-        new = self.sched.copy()
+        values = {}
         for kk, v in fields.items():
             try:
-                new[SCHED_KEYS.index(kk)] = float(v)
+                values[kk] = float(v)
             except (TypeError, ValueError):
                 return _refused(f"{kk} = {v!r} is not a number")
-        try:
-            self._check_path(self.ref.path(t), new, "set")
-        except (InfeasibleGainsError, WorkspaceError) as exc:
-            return _refused(str(exc))
-        self.sched = new
-        return {"ok": True, "applied": dict(zip(SCHED_KEYS, new.tolist(), strict=True)), "k": k}
+        return self._to_tick("set", values, t, k, fields)
 
-    def _cmd_ref(self, fields: dict, t: float, k: int) -> dict:
+    def _cmd_ref(self, fields: dict, t: float, k: int) -> dict | None:
         """``ref``: a C^3 move to a new target (any of :data:`REF_KEYS`), from where the reference is now.
 
-        Parameters
-        ----------
-        fields : dict
-            ``x``, ``y`` (m), ``K_pneud1``, ``K_pneud2`` (N/m): the new target, unnamed
-            entries unchanged; ``duration`` (s): the shortest move wanted.
-        t : float
-            Loop time, s (the move starts now).
-        k : int
-            This tick's index (echoed in the reply).
-
-        Returns
-        -------
-        dict
-            The target and duration of the move started, or the reason it was refused
-            (a move in progress, a value that is not a finite number, a target or path
-            outside the workspace or eq. (64)).
+        ``x``, ``y`` (m), ``K_pneud1``, ``K_pneud2`` (N/m): the new target, unnamed entries
+        unchanged; ``duration`` (s): the shortest move wanted.  The tick refuses a move while
+        one is in progress, a value that is not finite, a stiffness outside (0, K_PNEUD_MAX],
+        a duration outside [0, REF_DURATION_MAX] (asked for, or needed at ``ref_speed``), a
+        path outside the workspace or eq. (64).
         """
         bad = set(fields) - set(REF_KEYS)
         if bad or not fields:
             return _refused(f"ref takes {', '.join(REF_KEYS)}; got {sorted(fields) or 'nothing'}")
-        if self.ref.moving(t):
-            return _refused("a reference move is in progress; wait for its end")
+        values = {}
         try:
-            pos, K, dur = self._requested_move(fields)
-        except (InfeasibleGainsError, WorkspaceError, ValueError, TypeError) as exc:
+            for kk, v in fields.items():
+                values[kk] = float(v)
+                if kk != "duration" and not math.isfinite(values[kk]):   # the first one is named
+                    values = {kk: values[kk]}
+                    break
+        except (TypeError, ValueError) as exc:
             return _refused(str(exc))
-        jet, K_now, _ = self.ref.at(t)
-        self.ref.move(jet[:, 0], K_now, pos, K, t, dur)
-        self._ref_cache = None
-        return {"ok": True, "applied": {"x": pos[0], "y": pos[1], "K_pneud1": K[0], "K_pneud2": K[1]},
-                "duration": dur, "k": k, "note": "" if self.sup.state == RUN else
-                f"the loop is {STATE_NAMES[self.sup.state]}: the move runs meanwhile"}
-
-    def _requested_move(self, fields: dict):
-        """The target and duration a ``ref`` request asks for, checked; raises with the reason.
-
-        Parameters
-        ----------
-        fields : dict
-            The request's fields (names already checked against :data:`REF_KEYS`).
-
-        Returns
-        -------
-        pos : ndarray, shape (2,)
-            Target (x_cd, y_cd), m.
-        K : ndarray, shape (2,)
-            Target (K_pneud1, K_pneud2), N/m.
-        duration : float
-            Move duration, s: the requested one, or longer (see :meth:`_straight_move`).
-
-        Raises
-        ------
-        ValueError, TypeError
-            A value that is not a finite number, a stiffness out of range, a duration outside
-            [0, REF_DURATION_MAX] (asked for, or needed at ``ref_speed``).
-        WorkspaceError, InfeasibleGainsError
-            A point of the straight path from the current target outside the workspace or eq. (64).
-        """
-        pos, K = self.ref.target
-        slot = {"x": (pos, 0), "y": (pos, 1), "K_pneud1": (K, 0), "K_pneud2": (K, 1)}
-        for kk, v in fields.items():
-            if kk == "duration":
-                continue
-            v = float(v)
-            if not math.isfinite(v):
-                raise ValueError(f"{kk} = {v!r} is not finite")
-            vec, i = slot[kk]
-            vec[i] = v
-        self._check_K(K)
-        dur = float(fields.get("duration", 0.0))
-        if not (math.isfinite(dur) and 0.0 <= dur <= REF_DURATION_MAX):
-            raise ValueError(f"duration = {dur!r} s is outside [0, {REF_DURATION_MAX:g}] s (REF_DURATION_MAX: one move "
-                             f"at a time)")
-        start, _ = self.ref.target
-        dur = self._straight_move(start, pos, "ref", dur)
-        if dur > REF_DURATION_MAX:
-            raise ValueError(f"the move would take {dur:g} s at ref_speed = {self.cfg.ref_speed:g} m/s, above "
-                             f"REF_DURATION_MAX = {REF_DURATION_MAX:g} s")
-        return pos, K, dur
+        return self._to_tick("ref", values, t, k, fields)
 
     def _cmd_status(self, fields: dict, t: float, k: int) -> dict:
         """``status``: state, time, schedule, target, fault and packet counters (fields ignored)."""
-        pos, K = self.ref.target
-        return {"ok": True, "state": STATE_NAMES[self.sup.state], "t": t, "k": k,
-                "sched": dict(zip(SCHED_KEYS, self.sched.tolist(), strict=True)),
-                "target": {"x": pos[0], "y": pos[1], "K_pneud1": K[0], "K_pneud2": K[1]},
-                "moving": self.ref.moving(t), "faults": self.sup.counts, "latched": self.sup.latched,
-                "overruns": self.ticker.overruns, "packet_errors": self.pkt_errors, "rx_dropped": self.dropped,
-                "commands": self.commands}
+        o = self.ctick
+        x, y, K1, K2 = o.get("target").tolist()
+        T0, T = float(o.get("move_t0")), float(o.get("move_T"))
+        return {"ok": True, "state": STATE_NAMES[self.state], "t": t, "k": k,
+                "sched": dict(zip(SCHED_KEYS, o.get("sched").tolist(), strict=True)),
+                "target": {"x": x, "y": y, "K_pneud1": K1, "K_pneud2": K2},
+                "moving": bool(T > 0 and t < T0 + T), "faults": self.faults.counts, "latched": self.faults.latched,
+                "overruns": self.ticker.overruns if hasattr(self, "ticker") else 0,
+                "packet_errors": self.pkt_errors, "rx_dropped": self.dropped, "commands": self.commands}
 
-    def _cmd_reset(self, fields: dict, t: float, k: int) -> dict:
+    def _cmd_reset(self, fields: dict, t: float, k: int) -> dict | None:
         """``reset``: re-arm after a latched fault, if no fault is active now (fields ignored)."""
-        ok, why = self.sup.reset(t, k)
-        return {"ok": ok, **({"note": why} if ok else {"error": why})}
+        return self._to_tick("reset", {}, t, k, fields)
 
-    def _cmd_safe(self, fields: dict, t: float, k: int) -> dict:
+    def _cmd_safe(self, fields: dict, t: float, k: int) -> dict | None:
         """``safe``: the operator's safe state, latched until a ``reset`` (fields ignored)."""
-        self.sup.fault("operator", "safe state requested on the command channel")
-        return {"ok": True, "note": "safe state latched; send reset to re-arm"}
+        return self._to_tick("safe", {}, t, k, fields)
 
     def _cmd_stop(self, fields: dict, t: float, k: int) -> dict:
         """``stop``: end the run after this tick (safe state, log flushed; fields ignored)."""
@@ -426,17 +383,26 @@ class ControlLoop:
             if n:                          # a flood of refusals is one event a second, with its count
                 self._event(t=t, k=k, event="command_refused", kind=kind, count=n, cause=err,
                             sender=f"{addr[0]}:{addr[1]}")
-        else:
-            try:
-                rep = self._handle(req, t, k)
-            except Exception as exc:         # a bad request must never stop the loop
-                rep = {"ok": False, "error": f"{exc.__class__.__name__}: {exc}"}
-            self.commands["accepted" if rep.get("ok") else "refused"] += 1
-            shown = {kk: v for kk, v in req.items() if kk != "token"}
-            if "id" in req:
-                rep["id"] = req["id"]
-            self._event(t=t, k=k, event="command", request=shown, reply=rep)
-        self.cmd.reply(addr, rep)
+            self.cmd.reply(addr, rep)
+            return
+        try:
+            rep = self._handle(req, t, k)
+        except Exception as exc:         # a bad request must never stop the loop
+            rep = {"ok": False, "error": f"{exc.__class__.__name__}: {exc}"}
+        if rep is None:                  # answered after this tick's C call
+            self._pending = (*self._pending, addr, req)
+            return
+        self._answer(addr, req, rep, t, k)
+
+    def _answer(self, addr, req, rep, t, k):
+        """Count, log and send the reply to a request."""
+        self.commands["accepted" if rep.get("ok") else "refused"] += 1
+        shown = {kk: v for kk, v in req.items() if kk != "token"}
+        if "id" in req:
+            rep["id"] = req["id"]
+        self._event(t=t, k=k, event="command", request=shown, reply=rep)
+        if self.cmd is not None and addr is not None:
+            self.cmd.reply(addr, rep)
 
     def _dropped(self, dropped, t, k):
         """Count the datagrams the rig interface dropped (not the session's); one event per kind a second."""
@@ -446,94 +412,52 @@ class ControlLoop:
             if n:
                 self._event(t=t, k=k, event="rx_dropped", kind=kind, count=n, cause=why)
 
-    # ---------------------------------------------------------------- the watchdog
-    def _judge(self, s, now):
-        """Faults of a new sample (kept until the next one arrives)."""
-        c, out = self.cfg, []
-        if not (np.all(np.isfinite(s.volts)) and np.all(np.isfinite(s.pose)) and math.isfinite(s.tracker_age)):
-            out.append(("nan", f"non-finite sensor values: volts {s.volts.tolist()}, pose {s.pose.tolist()}, "
-                               f"tracker age {s.tracker_age}"))
-            return out
-        ps = c.pressure
-        bad = np.flatnonzero((s.volts < ps.v_valid_lo) | (s.volts > ps.v_valid_hi))
-        if bad.size:
-            i = int(bad[0])
-            out.append(("sensor_range", f"pressure sensor {('P_p1', 'P_n1', 'P_p2', 'P_n2')[i]} output "
-                                        f"{s.volts[i]:.3f} V outside [{ps.v_valid_lo}, {ps.v_valid_hi}] V"))
-        bad = np.flatnonzero((s.P < c.p_min) | (s.P > c.p_max))
-        if bad.size:
-            i = int(bad[0])
-            out.append(("pressure", f"{('P_p1', 'P_n1', 'P_p2', 'P_n2')[i]} = {s.P[i]:.0f} Pa outside "
-                                    f"[{c.p_min:g}, {c.p_max:g}] Pa"))
-        if math.isfinite(s.age_bound) and s.age_bound > c.packet_age_max:
-            out.append(("delayed", f"sensor datagram up to {s.age_bound * 1e3:.1f} ms old "
-                                   f"(bound {c.packet_age_max * 1e3:g} ms, from the echoed command)"))
-        if s.rig_flags & protocol.RIG_FAULT_MASK:
+    # ---------------------------------------------------------------- the messages of the tick's faults
+    def cause(self, kind: str, det) -> str:
+        """The message of a fault of this tick from its numbers (``tick_out`` ``f_<kind>_*``)."""
+        c, s = self.cfg, self.last
+        variant, index, value, bound = (float(x) for x in det)
+        names = ("P_p1", "P_n1", "P_p2", "P_n2")
+        if kind == "timeout":
+            return f"no valid sensor datagram for {value * 1e3:.1f} ms (bound {bound * 1e3:g} ms)"
+        if kind == "packet":
+            return self._pkt_cause
+        if kind == "delayed":
+            return (f"sensor datagram up to {value * 1e3:.1f} ms old (bound {bound * 1e3:g} ms, from the echoed "
+                    f"command)")
+        if kind == "tracker_stale":
+            return f"tracker sample {value * 1e3:.1f} ms old (bound {bound * 1e3:g} ms)"
+        if kind == "nan":
+            if variant == 0 and s is not None:
+                return (f"non-finite sensor values: volts {s.volts.tolist()}, pose {s.pose.tolist()}, "
+                        f"tracker age {s.tracker_age}")
+            return "no valid position/velocity estimate"
+        if kind == "sensor_range":
+            ps = c.pressure
+            return (f"pressure sensor {names[int(index)]} output {value:.3f} V outside "
+                    f"[{ps.v_valid_lo}, {ps.v_valid_hi}] V")
+        if kind == "pressure":
+            return f"{names[int(index)]} = {value:.0f} Pa outside [{c.p_min:g}, {c.p_max:g}] Pa"
+        if kind == "stroke":
+            return f"y{int(index) + 1} = {value * 1e3:.1f} mm beyond +/-{bound * 1e3:.1f} mm"
+        if kind == "workspace":
+            if variant == 0:
+                return f"tracker pose {[value, bound]} has no inverse kinematics"
+            return "cannot arm: " + check_message("arming move", self.ctick.get("arm_chk"), self.ctick.get("sched"),
+                                                  self.cfg.controller)
+        if kind == "rig":
             flags = ((protocol.RIG_CMD_TIMEOUT, "command timeout"), (protocol.RIG_INTERLOCK, "interlock"),
                      (protocol.RIG_DIVERGED, "plant diverged"), (protocol.RIG_EXIT, "shutting down"))
-            names = [n for b, n in flags if s.rig_flags & b]
-            out.append(("rig", f"the rig reports: {', '.join(names)}"))
-        return out
-
-    def _watch(self, now):
-        c, sup = self.cfg, self.sup
-        if self.last is None:
-            return
-        gap = now - self.last.t_rx
-        if gap > c.sensor_timeout:
-            sup.fault("timeout",
-                      f"no valid sensor datagram for {gap * 1e3:.1f} ms (bound {c.sensor_timeout * 1e3:g} ms)")
-        for kind, cause in self.sample_faults:
-            sup.fault(kind, cause)
-        t_age = self.last.tracker_age + (now - self.last.t_rx)
-        if math.isfinite(t_age) and t_age > c.tracker_timeout:
-            sup.fault("tracker_stale",
-                      f"tracker sample {t_age * 1e3:.1f} ms old (bound {c.tracker_timeout * 1e3:g} ms)")
+            return f"the rig reports: {', '.join(n for b, n in flags if int(value) & b)}"
+        if kind == "controller":
+            return f"non-finite controller output U = {[variant, index, value, bound]}"
+        if kind == "internal":
+            return self._internal_cause
+        return "safe state requested on the command channel"
 
     # ---------------------------------------------------------------- one tick
-    def _reference(self, t):
-        moving = self.ref.moving(t)
-        if self._ref_cache is not None and not moving and self._ref_cache[0] == "static":
-            return self._ref_cache[1]
-        jet, K, dK = self.ref.at(t)
-        j = self.lib.joint_reference(pos_jet=jet, p=self.p)
-        ref = L.ref_from_jets(j.q_d, j.v_d, j.a_d, j.j_d, np.asarray(K, float), np.asarray(dK, float))
-        self._ref_cache = ("moving" if moving else "static", ref, jet[:, 0].copy())
-        return ref
-
-    def _arm(self, t, meas):
-        """Entering RUN: integrators to zero, the reference moves from where the robot is.
-
-        Parameters
-        ----------
-        t : float
-            Loop time, s (the move starts now).
-        meas : ndarray, shape (8,)
-            This tick's estimate; its pistons give the robot's position.
-
-        Raises
-        ------
-        WorkspaceError, InfeasibleGainsError
-            The straight move to the target leaves the workspace or violates eq. (64).
-        """
-        self.xi[:] = 0.0
-        if not self._tared and self._tare_n:
-            # the line's output at gauge 0 is v_zero: what is left is each sensor's offset
-            ps = self.cfg.pressure
-            self.p_offset = (self._tare_sum / self._tare_n - ps.v_zero) * ps.span_pa / ps.v_span
-            self._tared = True
-            self._event(t=t, k=self.k, event="tare", samples=self._tare_n, offset_pa=self.p_offset)
-        pos_now = np.asarray(self.lib.fkm(q=meas[L.MEAS["q"]], p=self.p), float)
-        target, K_target = self.ref.target
-        K_now = np.where(np.isfinite(self.est.K_pneu), self.est.K_pneu, K_target)
-        K_now = np.clip(K_now, 1.0, K_PNEUD_MAX)
-        dur = self._straight_move(pos_now, target, "arming move")
-        self.ref.move(pos_now, K_now, target, K_target, t, dur)
-        self._ref_cache = None
-        self._event(t=t, k=self.k, event="arm", pos=pos_now, target=target, K_from=K_now, K_to=K_target, duration=dur)
-
     def _tick(self, k, d, late, row):
-        """One control tick, the module docstring's steps 1 to 6: read, check, command, control, write, log.
+        """One control tick, the module docstring's steps 1 to 6: read, commands, one C call, write, log.
 
         Parameters
         ----------
@@ -555,180 +479,59 @@ class ControlLoop:
         """
         now, t = self.clock.now(), k * self.T
         self.k = k
-        self.sup.begin_tick()
         rr = self.rig.read(now)
         t_read = time.perf_counter()          # compute time is CPU time spent, on any clock
         if rr.dropped:
             self._dropped(rr.dropped, t, k)
-        self._packet_faults(rr.errors, now)
-        self._take_sample(rr.sample, now, t)
-        self._watch(now)
-        meas, finite = self._estimate(now)
-        # operator commands after every fault check of this tick, so that a reset is
-        # judged against all the faults active now, not only the packet faults
-        self._commands(t, k)
-        out, U = self._control(t, meas)
-        state = self._settle_state(t, k, meas, finite)
-        if state == RUN and U is not None:
-            self._integrate(k, out.xi_dot)
-        else:
-            U = self.rig.safe_U
-            self.k_prev_run = None
-        self.U = U
+        for kind, _msg in rr.errors:          # counted here; the C tick holds the packet fault
+            self.pkt_errors[kind] = self.pkt_errors.get(kind, 0) + 1
+        self._fill_input(rr, now, t, k)
+        self._pending = None
+        self._in_tick = True
+        try:
+            self._commands(t, k)
+        finally:
+            self._in_tick = False
+        ct = self.ctick
+        ct.tick()
+        if rr.errors and ct.get("pkt_new_cause") == 1:
+            self._pkt_cause = f"{rr.errors[0][0]}: {rr.errors[0][1]}"
+        pending, self._pending = self._pending, None
+        ct.cmd[L.TICK_CMD["kind"]] = 0
+        reply = None
+        if pending is not None:
+            kind, fields, addr, req = pending
+            reply = (addr, req, self._reply(kind, fields, t, k))
+        self.faults.events(self, ct, t, k, reply)
+        state = self.state
+        U = ct.get("U")
         t_ctl = time.perf_counter()
         self.rig.write(U, state != RUN, now, self.last.seq if self.last is not None else 0, state)
         self.state_ticks[STATE_NAMES[state]] += 1
-        self.out = out
         if row is not None:
             self._record_tick(row, t, k, late, now, t_read, t_ctl, state)
-            self._record_signals(row, meas, U, out)
+            self._record_signals(row)
             self.rig.log_values(row[len(COLUMNS):])        # the backend's own columns (a simulated rig's truth)
         return now, t_read, t_ctl
 
-    def _packet_faults(self, errors, now):
-        """Count rejected datagrams by kind; a ``packet`` fault is held ``packet_fault_hold`` after the last.
-
-        Parameters
-        ----------
-        errors : list of (str, str)
-            ``(kind, message)`` of the datagrams the rig interface rejected this tick.
-        now : float
-            Loop clock, s.
-        """
-        for kind, msg in errors:
-            self.pkt_errors[kind] = self.pkt_errors.get(kind, 0) + 1
-            if now >= self._pkt_until:
-                self._pkt_cause = f"{kind}: {msg}"
-            self._pkt_until = now + self.cfg.packet_fault_hold
-        if now < self._pkt_until:           # every datagram counts; a burst is one fault episode
-            self.sup.fault("packet", self._pkt_cause)
-
-    def _take_sample(self, s, now, t):
-        """Judge a new sensor sample and feed its pressures and tracker pose to the estimator.
-
-        Parameters
-        ----------
-        s : SensorSample or None
-            The newest valid sample since the last tick (None: nothing new; warned about,
-            once a second, until the first one arrives).
-        now : float
-            Loop clock, s.
-        t : float
-            Loop time, s.
-        """
-        if s is not None:
-            self.last = s
-            self.sample_faults = self._judge(s, now)
-            if not any(kk == "nan" for kk, _ in self.sample_faults):
-                if not self._tared and self._tare_n < self.cfg.tare_samples:
-                    self._tare_sum += s.volts
-                    self._tare_n += 1
-                self.P = s.P - self.p_offset
-                self.est.tracker_sample(s.pose, s.t_rx - s.tracker_age, s.tracker_seq)
-        elif self.last is None and t - self._warned_nodata >= 1.0:
-            self._warned_nodata = t
-            log.warning("no sensor data from the rig yet (t = %.1f s)", t)
-
-    def _estimate(self, now):
-        """The controller's ``meas`` now, and the end-of-stroke and non-finite-estimate faults.
-
-        Parameters
-        ----------
-        now : float
-            Loop clock, s.
-
-        Returns
-        -------
-        meas : ndarray, shape (8,)
-            Pistons (m), their velocities (m/s), F_pneu (N), K_pneu (N/m).
-        finite : bool
-            Every entry of ``meas`` is finite.
-        """
-        meas = self.est.estimate(now, self.P)
-        if self.est.rejected_pose is not None:        # asserted now and, with the sample's others, until a new one
-            fault = ("workspace", f"tracker pose {self.est.rejected_pose.tolist()} has no inverse kinematics")
-            self.sample_faults.append(fault)
-            self.sup.fault(*fault)
-        finite = bool(np.all(np.isfinite(meas)))
-        if finite:
-            for i in range(2):
-                lim = self.l[i] / 2 - self.cfg.stroke_margin
-                if abs(meas[i]) > lim:
-                    self.sup.fault("stroke", f"y{i + 1} = {meas[i] * 1e3:.1f} mm beyond +/-{lim * 1e3:.1f} mm")
-        elif self.last is not None:
-            self.sup.fault("nan", "no valid position/velocity estimate")
-        return meas, finite
-
-    def _control(self, t, meas):
-        """One call of the generated controller, if the loop runs and no fault is active.
-
-        Parameters
-        ----------
-        t : float
-            Loop time, s (the reference at this instant).
-        meas : ndarray, shape (8,)
-            This tick's estimate.
-
-        Returns
-        -------
-        out : Outputs or None
-            The controller's outputs (None: it was not called).
-        U : ndarray, shape (4,), or None
-            Its voltages clamped to [u_min, u_max], V; None if it was not called or
-            returned a non-finite voltage or integrator rate (a ``controller`` fault).
-        """
-        if self.sup.state != RUN or self.sup.active:
-            return None, None
-        ref = self._reference(t)
-        out = self.controller(meas=meas, ref=ref, sched=self.sched, xi=self.xi, p=self.p)
-        if not np.all(np.isfinite(out.U)) or not np.all(np.isfinite(out.xi_dot)):
-            self.sup.fault("controller", f"non-finite controller output U = {out.U.tolist()}")
-            return out, None
-        return out, np.clip(out.U, self.cfg.u_min, self.cfg.u_max)
-
-    def _settle_state(self, t, k, meas, finite):
-        """Apply this tick's faults to the supervisor; arm (see :meth:`_arm`) on entering RUN.
-
-        Parameters
-        ----------
-        t : float
-            Loop time, s.
-        k : int
-            Tick index.
-        meas : ndarray, shape (8,)
-            This tick's estimate (arming starts the reference from it).
-        finite : bool
-            The estimate is finite (arming waits for one that is).
-
-        Returns
-        -------
-        int
-            The state to act on this tick; a failed arming is a ``workspace`` fault.
-        """
-        state_before = self.sup.state
-        state = self.sup.end_tick(t, k)
-        if state == RUN and state_before != RUN and finite:
-            try:
-                self._arm(t, meas)
-            except (InfeasibleGainsError, WorkspaceError) as exc:
-                self.sup.begin_tick()
-                self.sup.fault("workspace", f"cannot arm: {exc}")
-                state = self.sup.end_tick(t, k)
-        return state
-
-    def _integrate(self, k, xi_dot):
-        """Advance the integrators ``xi += T xi_dot`` over the periods since the last tick that ran.
-
-        Parameters
-        ----------
-        k : int
-            Tick index.
-        xi_dot : ndarray, shape (2,)
-            The controller's integrator rates.
-        """
-        steps = k - self.k_prev_run if self.k_prev_run is not None else 1
-        self.xi += self.T * max(steps, 1) * xi_dot
-        self.k_prev_run = k
+    def _fill_input(self, rr, now, t, k):
+        """The tick's input vector (layout ``tick_in``): its time and the newest sample, if any."""
+        inp, I = self.ctick.inp, L.TICK_IN
+        inp[I["k"]], inp[I["t"]], inp[I["now"]], inp[I["n_pkt_err"]] = k, t, now, len(rr.errors)
+        s = rr.sample
+        if s is None:
+            inp[I["new_sample"]] = 0.0
+            if self.last is None and t - self._warned_nodata >= 1.0:
+                self._warned_nodata = t
+                log.warning("no sensor data from the rig yet (t = %.1f s)", t)
+            return
+        self.last = s
+        inp[I["new_sample"]] = 1.0
+        inp[I[("t_rx", "seq", "t_rig")]] = (s.t_rx, s.seq, s.t_rig)
+        inp[I["volts"]] = s.volts
+        inp[I["pose"]] = s.pose
+        inp[I[("tracker_age", "tracker_seq", "age_bound", "rig_flags")]] = (s.tracker_age, s.tracker_seq,
+                                                                          s.age_bound, s.rig_flags)
 
     def _record_tick(self, row, t, k, late, now, t_read, t_ctl, state):
         """Log record, part 1: timing, state, fault and packet counters, the sensor sample.
@@ -744,47 +547,37 @@ class ControlLoop:
         state : int
             The state acted on.
         """
-        put, sup, L = self._put, self.sup, self.last
+        put, S = self._put, self.last
         put(row, "t", (t, k, late, now - self._prev_start if self._prev_start is not None else self.T,
-                       t_ctl - t_read, math.nan, self._cmd_n, self._cmd_time, state, sup.active,
-                       sum(sup.counts.values()), sum(self.pkt_errors.values())))
-        if L is not None:
-            put(row, "rx_seq", (L.seq, L.t_rig, now - L.t_rx, L.age_bound, L.tracker_seq, L.tracker_age,
-                                L.rig_flags))
-            put(row, "V_p1", L.volts)
-            put(row, "P_p1", L.P)
-            put(row, "x_m", L.pose)
+                       t_ctl - t_read, math.nan, self._cmd_n, self._cmd_time, state, self.ctick.get("active"),
+                       sum(self.faults.counts.values()), sum(self.pkt_errors.values())))
+        if S is not None:
+            put(row, "rx_seq", (S.seq, S.t_rig, now - S.t_rx, S.age_bound, S.tracker_seq, S.tracker_age,
+                                S.rig_flags))
+            put(row, "V_p1", S.volts)
+            put(row, "P_p1", S.P)
+            put(row, "x_m", S.pose)
         row[COL["mono"]] = now
 
-    def _record_signals(self, row, meas, U, out):
-        """Log record, part 2: estimate, reference, schedule, voltages, integrators, controller internals.
-
-        Parameters
-        ----------
-        row : ndarray
-            The record (columns :data:`COLUMNS`).
-        meas : ndarray, shape (8,)
-            This tick's estimate.
-        U : ndarray, shape (4,)
-            The voltages written, V.
-        out : Outputs or None
-            The controller's outputs, if it was called.
-        """
-        put = self._put
-        put(row, "y1_m", self.est.y_meas)
+    def _record_signals(self, row):
+        """Log record, part 2: estimate, reference, schedule, voltages, integrators, controller internals."""
+        put, o = self._put, self.ctick
+        put(row, "y1_m", o.get("y_m"))
+        meas = o.get("meas")
         put(row, "y1", L.MEAS.take(meas, ("y1", "y2", "v1", "v2")))
-        put(row, "F_pneu1", self.est.F_pneu)
-        put(row, "K_pneu1", self.est.K_pneu)
-        if self._ref_cache is not None:
-            ref, pos = self._ref_cache[1], self._ref_cache[2]
+        put(row, "F_pneu1", o.get("F_pneu"))
+        put(row, "K_pneu1", o.get("K_pneu"))
+        pos = o.get("pos_d")
+        if np.all(np.isfinite(pos)):
             put(row, "x_cd", pos)
+            ref = o.get("ref")
             put(row, "y_d1", L.REF.take(ref, ("y_d1", "y_d2", "v_d1", "v_d2", "K_pneud1", "K_pneud2")))
-        put(row, "K_clx", self.sched)
-        put(row, "U_p1", U)
-        put(row, "xi1", self.xi)
-        if out is not None:
-            put(row, "z1", out.z)
-            put(row, "C1", out.gains)
+        put(row, "K_clx", o.get("sched"))
+        put(row, "U_p1", o.get("U"))
+        put(row, "xi1", o.get("xi"))
+        if o.get("ctl_called") == 1:
+            put(row, "z1", o.get("z"))
+            put(row, "C1", o.get("gains"))
 
     @staticmethod
     def _put(row, first: str, values) -> None:
@@ -878,10 +671,11 @@ class ControlLoop:
             return self._tick(k, d, late, row)
         except Exception as exc:          # never crash with the valves open
             log.exception("tick %d", k)
-            self.sup.begin_tick()
-            self.sup.fault("internal", f"{exc.__class__.__name__}: {exc}")
-            state = self.sup.end_tick(k * self.T, k)
-            self.rig.safe(self.clock.now(), self.last.seq if self.last is not None else 0, state)
+            self._in_tick, self._pending = False, None
+            self._internal_cause = f"{exc.__class__.__name__}: {exc}"
+            self.ctick.fault("internal", k * self.T)
+            self.faults.events(self, self.ctick, k * self.T, k)
+            self.rig.safe(self.clock.now(), self.last.seq if self.last is not None else 0, self.state)
             now = self.clock.now()
             t_read = t_ctl = time.perf_counter()
             return now, t_read, t_ctl
@@ -932,7 +726,11 @@ class ControlLoop:
             The run's report.
         """
         reason = self._stop or "duration"
-        self.sup.stop(self.ticker.k * self.T, self.ticker.k, reason)
+        before = self.ctick.stop()
+        if before != STOP:
+            self._event(t=self.ticker.k * self.T, k=self.ticker.k, event="state", old=STATE_NAMES[before],
+                        new=STATE_NAMES[STOP], why=reason)
+        self.ctick.out[L.TICK_OUT["state"]] = STOP
         for _ in range(3):                        # UDP: say it more than once
             self.rig.safe(self.clock.now(), self.last.seq if self.last is not None else 0, STOP)
         report = self.report(notes, reason)
@@ -968,12 +766,12 @@ class ControlLoop:
                            "busy_us": self.stats["busy"].summary(),
                            "log_flush_us": self.stats["flush"].summary(),
                            "commands_us": self.stats["commands"].summary()},
-                "faults": {k: v for k, v in self.sup.counts.items() if v},
-                "first_fault_t": self.sup.first_fault_t,
+                "faults": {k: v for k, v in self.faults.counts.items() if v},
+                "first_fault_t": self.faults.first_fault_t,
                 "packet_errors": self.pkt_errors, "rx_dropped": self.dropped, "commands": self.commands,
                 "command_budget": {"per_tick": CMD_PER_TICK, "us": CMD_BUDGET_FRACTION * self.T * 1e6},
                 "state_ticks": self.state_ticks,
-                "final_state": STATE_NAMES[self.sup.state], "realtime": notes,
+                "final_state": STATE_NAMES[self.state], "realtime": notes,
                 "rx_tx": {"tx": getattr(self.rig, "n_tx", None)}}
 
 

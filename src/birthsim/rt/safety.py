@@ -3,7 +3,8 @@
 **Safe state**: all four valves at the closed mid position, 5 V (NOTES 2: the valve's own
 safe state; flow blocked, the air in the chambers holds the pistons).
 
-**Loop side** (:class:`Supervisor`).  Every tick the watchdog checks the sensor stream and
+**Loop side** (the C tick, ``codegen/c/birthsim_tick.c``; its record here, :class:`FaultBook`).
+Every tick the watchdog checks the sensor stream and
 the estimate; any fault sends the safe state *in the same tick* it is detected, and is
 recorded with its cause (an event on its first tick; a count per kind).  Bounds, from
 :class:`~birthsim.rt.config.LoopConfig`:
@@ -41,109 +42,104 @@ state for ``interlock_hold``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import protocol
 from .config import U_MAX, U_MIN, U_SAFE
 
-KINDS = ("timeout", "packet", "delayed", "tracker_stale", "nan", "sensor_range", "pressure", "stroke",
-         "workspace", "rig", "controller", "internal", "operator")
+from birthsim_models import layout as _layout
+
+KINDS = _layout.FAULT_KINDS                      # one declaration: models/layout.py (the C tick's bit order)
 BIT = {k: 1 << i for i, k in enumerate(KINDS)}
 
 # loop states (logged as numbers)
-WAIT, RUN, SAFE, STOP = 0, 1, 2, 3
-STATE_NAMES = {WAIT: "wait", RUN: "run", SAFE: "safe", STOP: "stop"}
+WAIT, RUN, SAFE, STOP = (_layout.LOOP_STATES.index(n) for n in ("wait", "run", "safe", "stop"))
+STATE_NAMES = dict(enumerate(_layout.LOOP_STATES))
 
 
-@dataclass
-class Supervisor:
-    """The loop's fault bookkeeping and its state machine WAIT -> RUN <-> SAFE -> STOP."""
+class FaultBook:
+    """The shell's record of the C tick's faults: counts of episodes, first times, causes, and the events.
 
-    period: float
-    arm_after: float
-    auto_recover: float
-    log_event: callable = None
-    state: int = WAIT
-    active: int = 0                      # fault bits of the current tick
-    latched: dict = field(default_factory=dict)   # kind -> cause, kept until reset
-    counts: dict = field(default_factory=lambda: {k: 0 for k in KINDS})
-    first_fault_t: dict = field(default_factory=dict)
-    healthy_since: float | None = None
-    last_cause: str = ""
-    _prev: int = 0
-    _causes: dict = field(default_factory=dict)   # kind -> cause, of the current tick
+    The supervisor itself (fault bits, states, latching) is the C tick's; this class turns
+    its numbers into the loop's log events and the counters of the report and ``status``.
 
-    def begin_tick(self) -> None:
-        self._prev = self.active
-        self.active = 0
-        self._causes = {}
+    Parameters
+    ----------
+    log_event : callable
+        ``log_event(**fields)``: one event of the loop's log.
+    """
 
-    def fault(self, kind: str, cause: str) -> None:
-        bit = BIT[kind]
-        if not self.active & bit:
-            self._causes[kind] = cause
-        self.active |= bit
+    def __init__(self, log_event):
+        self.log_event = log_event
+        self.counts = {k: 0 for k in KINDS}
+        self.first_fault_t = {}
+        self.latched = {}                 # kind -> cause, kept until a reset
+        self.causes = {}                  # kind -> the cause of its last episode
 
-    def end_tick(self, t: float, k: int) -> int:
-        """Apply this tick's faults to the state; return the state to act on."""
-        rising = self.active & ~self._prev
-        for kind in KINDS:
-            if rising & BIT[kind]:
+    def events(self, loop, ct, t: float, k: int, reply=None) -> None:
+        """Log the tick's events in their order (and ``reply`` after the reset that precedes them).
+
+        Parameters
+        ----------
+        loop : ControlLoop
+            Formats the causes (:meth:`ControlLoop.cause`) and answers the command.
+        ct : CTick
+            The tick just run.
+        t, k : float, int
+            Loop time and tick index.
+        reply : tuple or None
+            ``(addr, request, reply)`` of this tick's command.
+        """
+        E, O = _layout.TICK_EVENT, _layout.TICK_OUT
+        det = ct.get("faults").reshape(len(KINDS), -1)
+        for row in ct.events[:ct.n_events()]:
+            typ = _layout.TICK_EVENT_TYPES[int(row[E["type"]])]
+            why = _layout.TICK_WHY[int(row[E["why"]])] if typ == "state" else ""
+            if reply is not None and why != "reset":
+                loop._answer(*reply[:2], reply[2], t, k)
+                reply = None
+            a, b = int(row[E["a"]]), int(row[E["b"]])
+            if typ == "fault":
+                kind = KINDS[a]
+                cause = loop.cause(kind, det[a])
                 self.counts[kind] += 1
-                cause = self._causes.get(kind, "")
-                self.last_cause = f"{kind}: {cause}"
+                self.causes[kind] = cause
                 self.first_fault_t.setdefault(kind, t)
-                if self.log_event:
-                    self.log_event(t=t, k=k, event="fault", kind=kind, cause=cause,
-                                   state_before=STATE_NAMES[self.state])
-        if self.active:
-            self.healthy_since = None
-            if self.active & BIT["operator"] and self.state != STOP:   # the operator's safe latches from any state
-                self.latched.setdefault("operator", self._causes.get("operator", ""))
-                self._set(SAFE, t, k, self.last_cause)
-            if self.state in (RUN, SAFE):          # in WAIT a fault only delays the arming
-                for kind in KINDS:
-                    if self.active & BIT[kind]:
-                        self.latched.setdefault(kind, self._causes.get(kind, ""))
-                if self.state == RUN:
-                    self._set(SAFE, t, k, self.last_cause)
-            return self.state
-        if self.healthy_since is None:
-            self.healthy_since = t
-        healthy_for = t - self.healthy_since
-        if self.state == WAIT and healthy_for >= self.arm_after - 1e-12 and not self.latched:
-            self._set(RUN, t, k, "data healthy")
-        elif self.state == SAFE and self.auto_recover > 0 and healthy_for >= self.auto_recover - 1e-12 \
-                and "operator" not in self.latched:
-            self.latched.clear()
-            self._set(RUN, t, k, f"auto-recover after {healthy_for:.3f} s of healthy data")
-        return self.state
+                self.log_event(t=t, k=k, event="fault", kind=kind, cause=cause, state_before=STATE_NAMES[b])
+            elif typ == "state":
+                self.log_event(t=t, k=k, event="state", old=STATE_NAMES[a], new=STATE_NAMES[b],
+                               why=self._why(why, row[E["value"]]))
+            elif typ == "tare":
+                self.log_event(t=t, k=k, event="tare", samples=a, offset_pa=ct.get("p_offset").copy())
+            elif typ == "arm":
+                self.log_event(t=t, k=k, event="arm", pos=ct.get(("arm_x", "arm_y")).copy(),
+                               target=ct.get(("target_x", "target_y")).copy(),
+                               K_from=ct.get(("arm_K1", "arm_K2")).copy(),
+                               K_to=ct.get(("target_K1", "target_K2")).copy(), duration=float(row[E["value"]]))
+        if reply is not None:
+            loop._answer(*reply[:2], reply[2], t, k)
+        bits = ct.out[O["latched"]]
+        bits = int(bits) if bits == bits else 0
+        active = ct.out[O["active"]]
+        active = int(active) if active == active else 0
+        for i, kind in enumerate(KINDS):
+            if not bits & (1 << i):
+                self.latched.pop(kind, None)
+            elif kind not in self.latched:
+                self.latched[kind] = loop.cause(kind, det[i]) if active & (1 << i) else ""
 
-    def reset(self, t: float, k: int) -> tuple[bool, str]:
-        """Operator reset: re-arm if no fault is active now."""
-        if self.state == STOP:
-            return False, "the loop is stopping"
-        if self.active:
-            kinds = [kk for kk in KINDS if self.active & BIT[kk]]
-            return False, f"faults still active: {', '.join(kinds)}"
-        if self.state == RUN:
-            return True, "already running"
-        self.latched.clear()
-        self._set(WAIT, t, k, "operator reset")
-        return True, "reset: re-arming once the data has been healthy for arm_after"
-
-    def stop(self, t, k, reason):
-        self._set(STOP, t, k, reason)
-
-    def _set(self, new, t, k, why):
-        if new != self.state:
-            if self.log_event:
-                self.log_event(t=t, k=k, event="state", old=STATE_NAMES[self.state], new=STATE_NAMES[new], why=why)
-            self.state = new
-            if new == WAIT:
-                self.healthy_since = None
+    def _why(self, why: str, value: float) -> str:
+        if why == "data_healthy":
+            return "data healthy"
+        if why == "auto_recover":
+            return f"auto-recover after {value:.3f} s of healthy data"
+        if why == "fault":
+            kind = KINDS[int(value)] if value == value and value >= 0 else None
+            return f"{kind}: {self.causes.get(kind, '')}" if kind else ""
+        if why == "reset":
+            return "operator reset"
+        return why
 
 
 class RigGuard:
