@@ -78,7 +78,7 @@ robustness: $(CODEGEN)
 	$(PY) -m birthsim.sweep sweeps/robustness.toml
 
 # --- the real-time loop in C (docs/deploy.md): programs of generated/, statically linked with its library sources
-RT_PROGRAMS := build/bin/birthsim-timer-floor
+RT_PROGRAMS := build/bin/birthsim-rt build/bin/birthsim-timer-floor
 
 build/bin/%: $(CODEGEN)
 	$(PY) -m birthsim_codegen.build $* $@

@@ -127,6 +127,7 @@ typedef struct {
     uint32_t hist_seq[HISTORY];
     double hist_t[HISTORY];
     long long n_rx, n_tx, dropped[3], pkt[BIRTHSIM_RT_N_ERRORS], socket_errors;
+    double pkt_last[4];        /* the first malformed datagram of the tick: code, bytes, version byte, seq */
     /* counters */
     long long fault_counts[N_FAULT_BITS], state_ticks[N_STATES], n_faults, n_pkt_err, messages_lost, rows_written;
     double first_fault_t;
@@ -344,7 +345,13 @@ static void read_rig(loop_t *L, double now)
         }
         if (err) {
             L->pkt[err]++;
-            n_err++;
+            if (n_err++ == 0) {
+                L->pkt_last[0] = err;
+                L->pkt_last[1] = (double)n;
+                L->pkt_last[2] = n > 2 ? buf[2] : NAN;
+                L->pkt_last[3] = n >= 8 ? (double)((uint32_t)buf[4] | (uint32_t)buf[5] << 8 | (uint32_t)buf[6] << 16 |
+                                                   (uint32_t)buf[7] << 24) : NAN;
+            }
             continue;
         }
         if (birthsim_rt_seq_check(&L->guard, m.seq, m.echo_seq)) {
@@ -458,7 +465,7 @@ static void flush_log(loop_t *L, double now)
 
 static void tick_message(loop_t *L, long long k, double t, double now, double id)
 {
-    static double v[6 + BIRTHSIM_TICK_IN_N + BIRTHSIM_TICK_OUT_N + BIRTHSIM_TICK_EVENTS_MAX * BIRTHSIM_TICK_EVENT_N];
+    static double v[10 + BIRTHSIM_TICK_IN_N + BIRTHSIM_TICK_OUT_N + BIRTHSIM_TICK_EVENTS_MAX * BIRTHSIM_TICK_EVENT_N];
     int n_ev = (int)L->out[BIRTHSIM_TICK_OUT_N_EVENTS];
     size_t n = 0;
     if (n_ev < 0 || n_ev > BIRTHSIM_TICK_EVENTS_MAX)
@@ -469,6 +476,8 @@ static void tick_message(loop_t *L, long long k, double t, double now, double id
     v[n++] = now;
     v[n++] = id;
     v[n++] = n_ev;
+    memcpy(v + n, L->pkt_last, sizeof L->pkt_last);
+    n += 4;
     memcpy(v + n, L->in, sizeof L->in);
     n += BIRTHSIM_TICK_IN_N;
     memcpy(v + n, L->out, sizeof L->out);

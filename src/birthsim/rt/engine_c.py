@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import os
 import select
 import signal
@@ -46,16 +45,19 @@ import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
-from birthsim_models import controller_table
 from birthsim_models import layout as L
 
 from .. import record, sensing
 from . import command as command_mod, protocol, session, ticklog
 from .command import CommandChannel
-from .config import CMD_BUDGET_FRACTION, CMD_PER_TICK, K_PNEUD_MAX, REF_DURATION_MAX
+from .control_loop import ControlLoop
+from .safety import FaultBook
+from .tick import pack_cfg
+from .config import CMD_BUDGET_FRACTION, CMD_PER_TICK
 
 log = logging.getLogger("birthsim.loop")
 
@@ -105,40 +107,6 @@ def describe(program: Path, lib) -> dict:
     return d
 
 
-def pack_tick_cfg(cfg, p) -> np.ndarray:
-    """The tick's settings (layout ``tick_cfg``) from the loop's :class:`~birthsim.rt.config.LoopConfig`.
-
-    Parameters
-    ----------
-    cfg : LoopConfig
-        The loop's settings.
-    p : ndarray
-        Controller parameters (unused here; the tick reads them from its own input).
-
-    Returns
-    -------
-    ndarray, shape (BIRTHSIM_TICK_CFG_N,)
-    """
-    ps = cfg.pressure
-    values = {"period": cfg.period, "controller": float(controller_table.NAMES.index(cfg.controller)),
-              "u_min": cfg.u_min, "u_max": cfg.u_max, "u_safe": cfg.u_safe, "sensor_timeout": cfg.sensor_timeout,
-              "packet_age_max": cfg.packet_age_max, "tracker_timeout": cfg.tracker_timeout,
-              "packet_fault_hold": cfg.packet_fault_hold, "arm_after": cfg.arm_after, "auto_recover": cfg.auto_recover,
-              "stroke_margin": cfg.stroke_margin, "p_min": cfg.p_min, "p_max": cfg.p_max,
-              "v_valid_lo": ps.v_valid_lo, "v_valid_hi": ps.v_valid_hi, "p_span": ps.span_pa,
-              "p_v_zero": ps.v_zero, "p_v_span": ps.v_span, "tare_samples": float(cfg.tare_samples),
-              "rig_fault_mask": float(protocol.RIG_FAULT_MASK), "ref_speed": cfg.ref_speed,
-              "ref_min_time": cfg.ref_min_time, "ref_duration_max": REF_DURATION_MAX, "k_pneud_max": K_PNEUD_MAX,
-              "path_points": float(PATH_POINTS), "x_cd": cfg.x_cd, "y_cd": cfg.y_cd, "K_pneud1": cfg.K_pneud1,
-              "K_pneud2": cfg.K_pneud2, **{n: getattr(cfg, n) for n in SCHED_KEYS}}
-    return L.TICK_CFG.pack(values)
-
-
-def pack_sense(cfg) -> np.ndarray:
-    """The estimator's settings (layout ``sense``), as :class:`~birthsim.rt.estimator.Estimator` packs them."""
-    return sensing.pack(sensing.PressureSensor(), sensing.Tracker(), cfg.estimator)
-
-
 def column_map(columns, shell_names) -> tuple[np.ndarray, list[str]]:
     """Where the program takes each log column from: ``(source, index)`` pairs, and the columns left NaN.
 
@@ -168,74 +136,33 @@ def setup_bytes(cfg, duration, key: bytes, tick_cfg, sense, p, vmap, cols) -> by
     return np.concatenate([np.asarray(x, "<f8").reshape(-1) for x in parts]).tobytes()
 
 
-def pack_command(req: dict):
-    """A command-channel request as one ``tick_cmd`` vector; ``(vector, None)`` or ``(None, refusal)``."""
-    cmd = req.get("cmd")
-    fields = {k: v for k, v in req.items() if k not in ("cmd", "id", "token")}
-    keys = SCHED_KEYS if cmd == "set" else REF_KEYS if cmd == "ref" else ()
-    if cmd in ("set", "ref"):
-        bad = set(fields) - set(keys)
-        if bad or not fields:
-            return None, f"{cmd} takes {', '.join(keys)}; got {sorted(fields) or 'nothing'}"
-    v = np.zeros(L.TICK_CMD.size)
-    v[L.TICK_CMD["kind"]] = L.TICK_COMMANDS.index(cmd)
-    names = L.TICK_CMD.group_names("values")
-    given = 0
-    for k, val in fields.items():
-        if isinstance(val, bool) or not isinstance(val, (int, float)):
-            try:
-                val = float(val)
-            except (TypeError, ValueError):
-                return None, f"{k} = {val!r} is not a number"
-        i = names.index(k)
-        v[L.TICK_CMD[k]] = float(val)
-        given |= 1 << i
-    v[L.TICK_CMD["given"]] = given
-    return v, None
+class _TickView:
+    """What the Python loop's formatters read of a tick (:class:`~birthsim.rt.tick.CTick`'s interface):
+    the ``tick_out`` and events of a tick the program ran, and the command it was given."""
+
+    def __init__(self):
+        self.out = np.full(L.TICK_OUT.size, np.nan)
+        self.events = np.zeros((0, L.TICK_EVENT.size))
+        self.cmd = np.zeros(L.TICK_CMD.size)
+
+    def get(self, name):
+        return self.out[L.TICK_OUT[name]]
+
+    def n_events(self) -> int:
+        return len(self.events)
 
 
-def _named(vec, group):
-    return {n: float(vec[L.TICK_OUT[n]]) for n in group}
-
-
-def _check_text(out, prefix: str) -> str:
-    """A path check's refusal (layout tick_check inside tick_out, ``prefix`` cmd_chk_ or arm_chk_)."""
-    g = {e: float(out[L.TICK_OUT[f"{prefix}{e}"]]) for e in L.TICK_CHECK.names}
-    code = L.TICK_CHECKS[int(g["code"])] if 0 <= g["code"] < len(L.TICK_CHECKS) else f"code {g['code']:g}"
-    margins = ", ".join(f"{g[f'm{i + 1}']:.4g}" for i in range(5) if math.isfinite(g[f"m{i + 1}"]))
-    return (f"{code} at x = {g['x']:.4f} m, y = {g['y']:.4f} m (y1 = {g['q1']:.4f} m, y2 = {g['q2']:.4f} m): element "
-            f"{g['index']:g}, value {g['value']:.6g}; margins [{margins}] (each must be > 0); K_cl = "
-            f"({g['K_cl1']:.1f}, {g['K_cl2']:.1f}) N/m")
-
-
-def reply_of(cmd: str, out, k: int) -> dict:
-    """The reply to a forwarded command, from the tick's result (``tick_out``: cmd_result and its numbers)."""
-    res = int(out[L.TICK_OUT["cmd_result"]])
-    name = L.TICK_RESULTS[res] if 0 <= res < len(L.TICK_RESULTS) else f"result {res}"
-    state = L.LOOP_STATES[int(out[L.TICK_OUT["cmd_state"]])] if math.isfinite(out[L.TICK_OUT["cmd_state"]]) else "?"
-    if name in ("ok", "reset_done", "safe_latched"):
-        rep = {"ok": True, "k": k}
-        if cmd == "set":
-            rep["applied"] = {n: float(out[L.TICK_OUT[f"sched_{n}"]]) for n in SCHED_KEYS}
-        elif cmd == "ref":
-            t = _named(out, ("target_x", "target_y", "target_K1", "target_K2"))
-            rep["applied"] = {"x": t["target_x"], "y": t["target_y"], "K_pneud1": t["target_K1"],
-                              "K_pneud2": t["target_K2"]}
-            rep["duration"] = float(out[L.TICK_OUT["cmd_duration"]])
-            if state != "run":
-                rep["note"] = f"the loop is {state}: the move runs meanwhile"
-        elif cmd == "safe":
-            rep["note"] = "safe state latched; send reset to re-arm"
-        elif cmd == "reset":
-            rep["note"] = "re-armed"
-        return rep
-    idx, val, bound = (float(out[L.TICK_OUT[n]]) for n in ("cmd_index", "cmd_value", "cmd_bound"))
-    why = f"{cmd} refused: {name}"
-    if name == "check":
-        why += ": " + _check_text(out, "cmd_chk_")
-    else:
-        why += f" (element {idx:g}: value {val:.6g}, bound {bound:.6g})"
-    return {"ok": False, "error": why, "result": name, "value": val, "bound": bound, "k": k}
+def _packet_cause(code: int, n: float, version: float, seq: float) -> str:
+    """The cause of a packet fault from what the program reports of the first malformed datagram (the
+    wording of :func:`birthsim.rt.protocol.decode`)."""
+    kind = protocol.ERROR_KINDS[code - 1] if 1 <= code <= len(protocol.ERROR_KINDS) else f"code {code}"
+    if kind == "version":
+        return f"{kind}: protocol version {version:g}, this end speaks {protocol.PROTOCOL_VERSION}"
+    if kind == "crc":
+        return f"{kind}: CRC mismatch on seq {seq:g}"
+    if kind in ("short", "truncated", "oversize"):
+        return f"{kind}: datagram of {n:g} bytes"
+    return f"{kind}: malformed datagram of {n:g} bytes (seq {seq:g})"
 
 
 class CEngine:
@@ -279,9 +206,7 @@ class CEngine:
         q = check_cartesian(lib, np.array([cfg.x_cd, cfg.y_cd]), self.p, what="reference")
         check_gains(lib, q, L.SCHED.pack({n: getattr(cfg, n) for n in SCHED_KEYS}), self.p, what="schedule",
                     controller=cfg.controller)
-        for i, v in enumerate((cfg.K_pneud1, cfg.K_pneud2)):
-            if not 0 < v <= K_PNEUD_MAX:
-                raise ValueError(f"K_pneud{i + 1} = {v!r} N/m outside (0, {K_PNEUD_MAX:g}] N/m")
+        ControlLoop._check_K(np.array([cfg.K_pneud1, cfg.K_pneud2], float))
         self.log_base = log_base
         self.port_file = port_file
         self.meta = meta or {}
@@ -301,8 +226,15 @@ class CEngine:
                                          clock=time.monotonic)
         self.commands = {"accepted": 0, "refused": 0, "malformed": 0, "unauthorized": 0, "budget_ticks": 0}
         self._throttle = ticklog.Throttle()
-        self._pending = {}            # request id -> (addr, request)
+        self._pending = {}            # request id -> [addr, request, fields, tick_cmd]
         self._next_id = 1
+        self._current = None
+        self._k = 0                   # the newest tick index the program reported
+        self.ctick = _TickView()
+        self.last = None              # the newest sensor sample the program reported (for the causes)
+        self._pkt_cause = ""
+        self._internal_cause = ""
+        self.faults = FaultBook(self._event)
         self._status = None
         self._dropped_seen = {k: 0 for k in protocol.DROP_KINDS}
         self._control_files = []
@@ -317,99 +249,114 @@ class CEngine:
         if self.writer is not None:
             self.writer.event(**fields)
 
-    def _tick_events(self, k, t, out, events):
-        """The tick's events (layout tick_event) as the Python loop logs them."""
-        st = L.LOOP_STATES
-        for ev in events:
-            typ = L.TICK_EVENT_TYPES[int(ev[0])] if 0 <= ev[0] < len(L.TICK_EVENT_TYPES) else "none"
-            if typ == "fault":
-                kind = L.FAULT_KINDS[int(ev[1])]
-                f = {n: float(out[L.TICK_OUT[f"f_{kind}_{n}"]]) for n in ("variant", "index", "value", "bound")}
-                cause = (_check_text(out, "arm_chk_") if kind == "workspace" and ev[3] == 1 else
-                         f"value {f['value']:.6g} against the bound {f['bound']:.6g} (element {f['index']:g}, "
-                         f"variant {f['variant']:g})")
-                self._event(t=t, k=k, event="fault", kind=kind, cause=cause, state_before=st[int(ev[2])])
-            elif typ == "state":
-                why = L.TICK_WHY[int(ev[3])] if 0 <= ev[3] < len(L.TICK_WHY) else str(ev[3])
-                self._event(t=t, k=k, event="state", old=st[int(ev[1])], new=st[int(ev[2])], why=why)
-            elif typ == "tare":
-                self._event(t=t, k=k, event="tare", samples=int(out[L.TICK_OUT["tare_n"]]),
-                            offset_pa=out[L.TICK_OUT["p_offset"]].tolist())
-            elif typ == "arm":
-                a, tg = out[L.TICK_OUT["arm"]].tolist(), out[L.TICK_OUT["target"]].tolist()
-                self._event(t=t, k=k, event="arm", pos=a[0:2], target=tg[0:2], K_from=a[2:4], K_to=tg[2:4],
-                            duration=a[4])
+    # The Python loop's own wording of causes and replies, run on this object (it has what they read:
+    # cfg, last, ctick, _pkt_cause, _internal_cause, _to_tick, _answer): one text for both engines.
+    cause = ControlLoop.cause
+    _reply = ControlLoop._reply
+    _handle = ControlLoop._handle
 
-    def _request(self, item):
-        """One datagram of the command channel: refused here, answered here, or forwarded to the tick."""
-        kind, addr, req, err = item
-        if kind != command_mod.REQUEST:
-            self.commands[kind] += 1
-            n = self._throttle(f"command {kind}", time.monotonic())
-            if n:
-                self._event(event="command_refused", kind=kind, count=n, cause=err, sender=f"{addr[0]}:{addr[1]}")
-            self.cmd.reply(addr, {"ok": False, "error": err})
-            return
-        cmd = req.get("cmd")
-        if cmd in ("status", "stop"):
-            rid = self._new_id(addr, req)
-            self._send(MSG_STATUS if cmd == "status" else MSG_STOP, rid)
-            if cmd == "stop":
-                self._stop_reason = "stop command"
-                self._answer(rid, {"ok": True, "note": "stopping"})
-            return
-        if cmd not in L.TICK_COMMANDS[1:]:
-            self._answer_now(addr, req, {"ok": False, "error": f"unknown cmd {cmd!r}: set, ref, status, reset, safe "
-                                                               f"or stop"})
-            return
-        vec, why = pack_command(req)
-        if vec is None:
-            self._answer_now(addr, req, {"ok": False, "error": why})
-            return
-        rid = self._new_id(addr, req)
-        self._send(MSG_CMD, rid, vec)
+    def _cmd_status(self, fields, t, k):
+        """``status``: forwarded; answered from the program's status message."""
+        self._forward(MSG_STATUS, fields)
+        return None
 
-    def _new_id(self, addr, req) -> int:
+    def _cmd_stop(self, fields, t, k):
+        """``stop``: forwarded; the program ends after its current tick."""
+        self._send(MSG_STOP, 0)
+        self._stop_reason = "stop command"
+        return {"ok": True, "note": "stopping"}
+
+    # command name -> handler: the Python loop's (its checks and messages), status and stop served here
+    _COMMANDS = {**ControlLoop._COMMANDS, "status": _cmd_status, "stop": _cmd_stop}
+
+    def _to_tick(self, kind: str, values: dict, t: float, k: int, fields: dict):
+        """A decoded command for the program's tick (the Python loop's packing); its reply comes with that tick."""
+        c = np.zeros(L.TICK_CMD.size)
+        c[L.TICK_CMD["kind"]] = L.TICK_COMMANDS.index(kind)
+        given = 0
+        for name, v in values.items():
+            i = L.TICK_CMD.names.index(name) - L.TICK_CMD["values"].start
+            c[L.TICK_CMD[name]] = v
+            given |= 1 << i
+        c[L.TICK_CMD["given"]] = given
+        self._forward(MSG_CMD, fields, c)
+        return None
+
+    def _forward(self, typ, fields, vec=None):
         rid = self._next_id
         self._next_id += 1
-        self._pending[rid] = (addr, req)
-        return rid
+        self._pending[rid] = [None, None, fields, vec]        # addr and request filled by _request
+        self._current = rid
+        self._send(typ, rid, *([] if vec is None else [vec]))
 
-    def _answer_now(self, addr, req, rep):
-        self._pending[0] = (addr, req)
-        self._answer(0, rep)
+    def _request(self, item):
+        """One datagram of the command channel: refused here, or forwarded to the program's tick."""
+        kind, addr, req, err = item
+        k = self._k
+        t = k * self.cfg.period
+        if kind != command_mod.REQUEST:
+            self.commands[kind] += 1
+            n = self._throttle(f"command {kind}", t)
+            if n:
+                self._event(t=t, k=k, event="command_refused", kind=kind, count=n, cause=err,
+                            sender=f"{addr[0]}:{addr[1]}")
+            self.cmd.reply(addr, {"ok": False, "error": err})
+            return
+        self._current = None
+        try:
+            rep = self._handle(req, t, k)
+        except Exception as exc:         # a bad request must never stop the loop
+            rep = {"ok": False, "error": f"{exc.__class__.__name__}: {exc}"}
+        if rep is not None:
+            self._answer(addr, req, rep, t, k)
+        elif self._current is not None:          # forwarded: answered when the program reports its tick
+            self._pending[self._current][:2] = [addr, req]
 
-    def _answer(self, rid, rep):
-        addr, req = self._pending.pop(rid)
+    def _answer(self, addr, req, rep, t, k):
+        """Count, log and send the reply to a request (the Python loop's)."""
         self.commands["accepted" if rep.get("ok") else "refused"] += 1
+        shown = {kk: v for kk, v in req.items() if kk != "token"}
         if "id" in req:
             rep["id"] = req["id"]
-        self._event(event="command", request={k: v for k, v in req.items() if k != "token"}, reply=rep)
-        self.cmd.reply(addr, rep)
+        self._event(t=t, k=k, event="command", request=shown, reply=rep)
+        if self.cmd is not None and addr is not None:
+            self.cmd.reply(addr, rep)
 
-    def _send(self, typ, *values):
-        parts = [np.array([typ, *values[:1]], float)] + [np.asarray(v, float) for v in values[1:]]
+    def _send(self, typ, rid, *vecs):
+        msg = np.concatenate([np.array([typ, rid], float), *[np.asarray(v, float) for v in vecs]])
         try:
-            self.ctl.send(np.concatenate(parts).astype("<f8").tobytes())
+            self.ctl.send(msg.astype("<f8").tobytes())
         except OSError as exc:
             log.warning("cannot reach birthsim-rt: %s", exc)
 
     # ---------------------------------------------------------------- messages from the program
     def _message(self, data: bytes):
         if len(data) < 8:
-            return
+            return None, None
         typ = struct.unpack_from("<d", data)[0]
         if typ in (MSG_READY, MSG_REPORT):
             return typ, json.loads(data[8:].decode("utf-8"))
         v = np.frombuffer(data, "<f8")
         if typ == MSG_TICK:
             k, t, rid, n_ev = int(v[1]), float(v[2]), int(v[4]), int(v[5])
-            i0 = 6 + L.TICK_IN.size
-            out = v[i0:i0 + L.TICK_OUT.size]
-            ev = v[i0 + L.TICK_OUT.size:].reshape(n_ev, L.TICK_EVENT.size) if n_ev else []
-            self._tick_events(k, t, out, ev)
+            self._k = k
+            code, nbytes, version, seq = v[6:10]
+            i0 = 10 + L.TICK_IN.size
+            inp = v[10:i0]
+            ct = self.ctick
+            ct.out = v[i0:i0 + L.TICK_OUT.size].copy()
+            ct.events = v[i0 + L.TICK_OUT.size:].reshape(n_ev, L.TICK_EVENT.size)
+            if inp[L.TICK_IN["new_sample"]] == 1:
+                self.last = SimpleNamespace(volts=inp[L.TICK_IN["volts"]].copy(), pose=inp[L.TICK_IN["pose"]].copy(),
+                                            tracker_age=float(inp[L.TICK_IN["tracker_age"]]))
+            if ct.out[L.TICK_OUT["pkt_new_cause"]] == 1 and code == code:
+                self._pkt_cause = _packet_cause(int(code), nbytes, version, seq)
+            reply = None
             if rid > 0 and rid in self._pending:
-                self._answer(rid, reply_of(self._pending[rid][1]["cmd"], out, k))
+                addr, req, fields, vec = self._pending.pop(rid)
+                ct.cmd = vec
+                reply = (addr, req, self._reply(req["cmd"], fields, t, k))
+            self.faults.events(self, ct, t, k, reply)
         elif typ == MSG_STATUS_REPLY:
             st = dict(zip(self.desc["status"], v[2:].tolist(), strict=True))
             self._status = st
@@ -419,9 +366,11 @@ class CEngine:
                     self._event(event="rx_dropped", kind=kind, count=n - self._dropped_seen[kind],
                                 cause=f"{kind}: dropped by birthsim-rt (not the session's)")
                     self._dropped_seen[kind] = n
+            self._k = int(st["k"])
             rid = int(v[1])
             if rid > 0 and rid in self._pending:
-                self._answer(rid, self._status_reply(st))
+                addr, req, _, _ = self._pending.pop(rid)
+                self._answer(addr, req, self._status_reply(st), self._k * self.cfg.period, self._k)
         return typ, None
 
     def _status_reply(self, st) -> dict:
@@ -450,11 +399,11 @@ class CEngine:
             argv += ["--log-fd", str(fds[2])]
         self.child = subprocess.Popen(argv, stdin=subprocess.PIPE, pass_fds=fds)
         theirs.close()
-        from .. import valve_maps
-        from ..loader import valve_map_vector
-        vmap = valve_map_vector(valve_maps.default())          # the controller's map, as the generated calls default
-        setup = setup_bytes(self.cfg, self.duration, self.rig.key, pack_tick_cfg(self.cfg, self.p),
-                            pack_sense(self.cfg), self.p, np.asarray(vmap, float), self.colmap)
+        vmap = self.lib.driver.valve_map("map_ctl", None)         # the controller's map, as CTick
+        # the tick's vectors packed as the Python loop packs them (rt/tick.py CTick)
+        sense = sensing.pack(sensing.PressureSensor(), sensing.Tracker(), self.cfg.estimator)
+        setup = setup_bytes(self.cfg, self.duration, self.rig.key, pack_cfg(self.cfg, self.lib), sense, self.p,
+                            np.asarray(vmap, float), self.colmap)
         try:
             self.child.stdin.write(setup)
             self.child.stdin.close()
@@ -537,8 +486,9 @@ class CEngine:
             return self.child.wait()
 
     def _shut_down(self, rc_report, rc, ready) -> dict:
-        for addr, _req in list(self._pending.values()):
-            self.cmd.reply(addr, {"ok": False, "error": "the loop stopped before it carried out the request"})
+        for addr, _req, _, _ in list(self._pending.values()):
+            if addr is not None:
+                self.cmd.reply(addr, {"ok": False, "error": "the loop stopped before it carried out the request"})
         self._pending.clear()
         report = self.report(rc_report, rc, ready)
         self._event(t=report.get("duration_s", 0.0), k=report.get("ticks", 0), event="exit",
