@@ -10,12 +10,26 @@
 import ctypes
 import hashlib
 import hmac
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
 import zlib
 
+import numpy as np
 import pytest
 
 import birthsim
-from birthsim.rt import protocol
+from birthsim.rt import protocol, session, ticklog
+from birthsim.rt.command import request
+from birthsim.rt.config import LoopConfig
+from birthsim.rt.control_loop import COLUMNS
+
+from test_loop_rig import _stderr, _wait_file, loop_cmd, start_rig, stop
+
+SLACK = 0.1         # s added to a stated detection bound: a shared two-core machine
 
 
 @pytest.fixture(scope="module")
@@ -194,3 +208,177 @@ def test_replay_rules_are_seqguard(c, rng):
             c.birthsim_rt_seq_accept(ctypes.byref(cg), seq, echo)
     assert [c.birthsim_rt_next_seq(s) for s in (0, 7, 2**32 - 2, 2**32 - 1)] == \
         [protocol.next_seq(s) for s in (0, 7, 2**32 - 2, 2**32 - 1)]
+
+
+
+# --------------------------------------------------------------------------- the program against a rig
+# Short real-time runs (a separate process shares no virtual clock); no timing is asserted (a shared
+# machine).  auto_recover: a stall of the machine longer than the 20 ms watchdog must not end a test.
+@pytest.fixture
+def procs():
+    started = []
+    yield started
+    for p in started:                     # never leave a process behind, even on failure
+        if p.poll() is None:
+            p.kill()
+            p.wait(timeout=10)
+
+
+def c_loop(tmp, port, *args, name="loop"):
+    return [*loop_cmd(tmp, port, "--engine", "c", "--command-port", "0", *args, name=name)]
+
+
+def test_c_loop_controls_the_rig_and_logs_what_the_python_loop_logs(tmp_path, procs):
+    rig, port = start_rig(tmp_path, "--forces", "steps:1.2=-50,0;2.2=0,0")
+    procs.append(rig)
+    res = subprocess.run(c_loop(tmp_path, port, "--duration", "2.5", "--set", "auto_recover=0.1"),
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr[-3000:]
+    time.sleep(0.1)
+    assert stop(rig) == 0, _stderr(tmp_path, "rig")[-2000:]
+    rep = ticklog.read_report(tmp_path / "loop")
+    assert rep["engine"] == "c" and rep["exit_status"] == 0 and rep["final_state"] == "stop"
+    assert rep["ticks"] == 2500 and rep["stop_reason"] == "duration" and rep["columns_unfilled"] == []
+    assert set(rep["timing"]) >= {"lateness_us", "compute_us", "busy_us", "overruns", "missed_deadlines"}
+    # the same log as the Python loop's: its columns, read back by rtlog and ticklog
+    assert ticklog.read_meta(tmp_path / "loop")["columns"] == [c[0] for c in COLUMNS]
+    out = subprocess.run([sys.executable, "-m", "birthsim.rtlog", str(tmp_path / "loop")], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0 and "2500 records" in out.stdout, out.stdout + out.stderr
+    L, R = ticklog.read(tmp_path / "loop"), ticklog.read(tmp_path / "rig")
+    assert np.array_equal(L["k"], np.arange(2500)) and np.all(np.diff(L["mono"]) > 0)
+    run = L["state"] == 1
+    assert run.sum() > 1500
+    assert np.all((L["U_p1"][run] >= 0) & (L["U_p1"][run] <= 10)) and np.ptp(L["U_p1"][run]) > 0.1
+    assert np.all(L["U_p1"][~run] == 5.0)           # the safe state outside RUN
+    ev = [e["event"] for e in ticklog.read_events(tmp_path / "loop")]
+    assert ev[0] == "start" and "arm" in ev and ev[-1] == "exit"
+    # the rig applied what the loop sent (its log: the commands, authenticated, echoed)
+    assert np.nanmax(np.abs(R["U_app_p1"] - 5.0)) > 0.1
+    # it holds the reference (0.350, -0.005) m before the force: within 5 mm (NOTES 3 noise, friction)
+    before = (R["t"] > 0.8) & (R["t"] < 1.2)
+    assert abs(np.mean(R["x_c"][before]) - 0.350) < 5e-3 and abs(np.mean(R["y_c"][before]) + 0.005) < 5e-3
+    # after its last tick the loop's goodbye holds the rig in the safe state
+    after = R["mono"] > L["mono"][-1] + 0.01
+    assert after.sum() > 5 and np.all(R["U_app_p1"][after] == 5.0)
+
+
+def test_c_loop_goes_safe_when_the_rig_dies(tmp_path, procs):
+    rig, port = start_rig(tmp_path)
+    procs.append(rig)
+    loop = subprocess.Popen(c_loop(tmp_path, port, "--duration", "3"), stderr=open(tmp_path / "loop.stderr", "w"),
+                            stdout=subprocess.DEVNULL)
+    procs.append(loop)
+    cport = json.loads(_wait_file(tmp_path / "loop.port", loop))["command_port"]
+    t_end = time.monotonic() + 20
+    while request(cport, {"cmd": "status"}, port_file=tmp_path / "loop.port")["state"] != "run":
+        assert time.monotonic() < t_end
+        time.sleep(0.05)
+    time.sleep(0.5)
+    rig.kill()
+    t_kill = time.monotonic()
+    assert loop.wait(timeout=30) == 0, _stderr(tmp_path, "loop")[-3000:]
+    L = ticklog.read(tmp_path / "loop")
+    faults = [e for e in ticklog.read_events(tmp_path / "loop") if e.get("event") == "fault"]
+    assert faults and faults[0]["kind"] == "timeout" and "no valid sensor datagram" in faults[0]["cause"]
+    i = int(np.searchsorted(L["t"], faults[0]["t"]))
+    # detected within the timeout of the last datagram (the kill's instant on the loop's clock, with slack)
+    assert L["mono"][i] - t_kill < LoopConfig().sensor_timeout + SLACK
+    assert np.all(L["U_p1"][i:] == 5.0) and np.all(L["state"][i:] == 2)
+    assert ticklog.read_report(tmp_path / "loop")["faults"]["timeout"] == 1
+
+
+def test_c_loop_set_applied_infeasible_refused_with_its_bound(tmp_path, procs):
+    rig, port = start_rig(tmp_path)
+    procs.append(rig)
+    loop = subprocess.Popen(c_loop(tmp_path, port, "--set", "auto_recover=0.1"),
+                            stderr=open(tmp_path / "loop.stderr", "w"), stdout=subprocess.DEVNULL)
+    procs.append(loop)
+    pf = tmp_path / "loop.port"
+    cport = json.loads(_wait_file(pf, loop))["command_port"]
+    assert request(cport, {"cmd": "status"}, port_file=pf)["ok"]
+    bad = request(cport, {"cmd": "set", "B_cl2": 40.0}, port_file=pf)
+    assert not bad["ok"] and "eq. (64)" in bad["error"] and "bound" in bad["error"] and "B_cl2" in bad["error"]
+    assert not request(cport, {"cmd": "set", "K_clq": 1.0}, port_file=pf)["ok"]
+    unauth = request(cport, {"cmd": "set", "K_clx": 2000.0}, token="")
+    assert not unauth["ok"] and "unauthorized" in unauth["error"]
+    good = request(cport, {"cmd": "set", "K_clx": 2000.0, "id": 3}, port_file=pf)
+    assert good["ok"] and good["id"] == 3 and good["applied"]["K_clx"] == 2000.0
+    time.sleep(0.2)
+    assert stop(loop, signal.SIGINT) == 0                    # forwarded: safe state, log flushed, clean exit
+    rep = ticklog.read_report(tmp_path / "loop")
+    assert rep["stop_reason"] == "SIGINT" and rep["commands"]["unauthorized"] == 1
+    L = ticklog.read(tmp_path / "loop")
+    i = int(np.searchsorted(L["k"], good["k"]))
+    assert np.all(L["K_clx"][:i] == 1500.0) and np.all(L["K_clx"][i:] == 2000.0)   # from the tick that applied it
+    assert np.all(L["B_cl2"] == 500.0)
+
+
+class FakeRig:
+    """The rig's end of a session by hand: reads the loop's session file, sends SENSOR datagrams."""
+
+    def __init__(self, path, loop_proc):
+        _wait_file(path, loop_proc)
+        self.s = session.load(path)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(self.s.rig)
+        self.sock.connect(self.s.loop)
+        self.sock.setblocking(False)
+        self.seq, self.tseq, self.echo = 0, 0, 0
+        self.commands = []
+
+    def sensor(self, key=None, seq=None, echo=None):
+        self.tseq += 1
+        volts = [0.5] * 4                  # 0 gauge on the 40PC100G2A line: the chambers at P_atm
+        return protocol.encode_sensor(key or self.s.key, self.seq if seq is None else seq, time.monotonic(), 0,
+                                      volts, (0.350, -0.005), 1e-3, self.tseq, self.echo if echo is None else echo)
+
+    def receive(self):
+        while True:
+            try:
+                data = self.sock.recv(2048)
+            except (BlockingIOError, ConnectionRefusedError):
+                return
+            m = protocol.decode(data, self.s.key, expect=protocol.TYPE_COMMAND)   # raises if not the key's
+            self.commands.append(m)
+            self.echo = m.seq
+
+
+def test_c_loop_drops_datagrams_of_another_key_sender_or_a_replay(tmp_path, procs):
+    """A rig by hand on the session's address: valid datagrams, and among them others signed with another key,
+    replays of an earlier one, and datagrams from another port; only the malformed one is a fault."""
+    port = 47999                                             # the rig's port named in the session file
+    sf = tmp_path / "rig.session"
+    loop = subprocess.Popen([*loop_cmd(tmp_path, port, "--engine", "c", "--command-port", "0", "--duration", "2.5")],
+                            stderr=open(tmp_path / "loop.stderr", "w"), stdout=subprocess.DEVNULL)
+    procs.append(loop)
+    rig = FakeRig(sf, loop)
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    other_key, sent = bytes(32), {"auth": 0, "replay": 0, "peer": 0}
+    t_end = time.monotonic() + 1.8
+    old = None
+    while time.monotonic() < t_end:
+        rig.seq += 1
+        data = rig.sensor()
+        rig.sock.send(data)
+        if rig.seq % 10 == 0:
+            rig.sock.send(rig.sensor(key=other_key, seq=rig.seq + 1))         # not the key's: auth
+            sent["auth"] += 1
+            if old is not None:
+                rig.sock.send(old)                                          # an earlier datagram again: replay
+                sent["replay"] += 1
+            old = data
+            stranger.sendto(rig.sensor(seq=rig.seq + 1), rig.s.loop)          # another sender: the kernel drops it
+            sent["peer"] += 1
+        rig.receive()
+        time.sleep(2e-3)
+    assert loop.wait(timeout=30) == 0, _stderr(tmp_path, "loop")[-3000:]
+    rep = ticklog.read_report(tmp_path / "loop")
+    assert rep["rx_dropped"]["auth"] == sent["auth"] and rep["rx_dropped"]["replay"] == sent["replay"]
+    assert rep["rx_dropped"]["peer"] == 0 and rep["packet_errors"] == {}     # the connected socket: the kernel's
+    assert "packet" not in rep["faults"] and "auth" not in json.dumps(rep["faults"])
+    # the program's commands are the session key's (decoded above) and echo what it accepted
+    assert len(rig.commands) > 100 and rig.commands[-1].echo_seq <= rig.seq
+    assert {m.echo_seq for m in rig.commands} <= set(range(rig.seq + 1))
+    ev = [e for e in ticklog.read_events(tmp_path / "loop") if e.get("event") == "rx_dropped"]
+    assert {e["kind"] for e in ev} == {"auth", "replay"}
