@@ -1,6 +1,6 @@
 """The timer floor, the C loop and the Python loop side by side, in one run, each against the simulated rig.
 
-    .venv/bin/python benchmarks/rt_loop.py [--seconds 60] [--out runs/rt_loop] [--set KEY=VALUE ...]
+    .venv/bin/python benchmarks/rt_loop.py [--seconds 60] [--out runs/rt_loop] [--set KEY=VALUE ...] [--cpu N]
     make bench-rt
 
 Three phases, one after the other, each ``--seconds`` long (60 s by default), each with a
@@ -79,12 +79,18 @@ def stop(proc, timeout=30.0) -> int:
     return proc.wait(timeout=timeout)
 
 
-def floor_phase(out: Path, seconds: float, cfg: LoopConfig) -> dict:
+def _pinned(cpu):
+    """A ``preexec_fn`` that runs the child on ``cpu`` (None: wherever the scheduler likes)."""
+    return None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
+
+
+def floor_phase(out: Path, seconds: float, cfg: LoopConfig, cpu=None) -> dict:
     rig, _ = start_rig(out, "floor_rig", seconds)
     try:
         res = subprocess.run([str(REPO / "build" / "bin" / "birthsim-timer-floor"), "--rate", f"{cfg.rate_hz:g}",
                               "--duration", f"{seconds:g}", "--priority", str(cfg.rt_priority), "--spin",
-                              f"{cfg.spin:g}"], capture_output=True, text=True, check=True, timeout=seconds + 60)
+                              f"{cfg.spin:g}"], capture_output=True, text=True, check=True, timeout=seconds + 60,
+                             preexec_fn=_pinned(cpu))
     finally:
         stop(rig)
     rep = json.loads(res.stdout)
@@ -93,14 +99,14 @@ def floor_phase(out: Path, seconds: float, cfg: LoopConfig) -> dict:
             "missed": tm["missed_deadlines"], "compute_us": None, "realtime": rep["realtime"], "ticks": rep["ticks"]}
 
 
-def loop_phase(out: Path, seconds: float, engine: str, sets) -> dict:
+def loop_phase(out: Path, seconds: float, engine: str, sets, cpu=None) -> dict:
     name = f"{engine}_loop"
     rig, port = start_rig(out, f"{engine}_rig", seconds)
     try:
         cmd = [PY, "-m", "birthsim.loop", "--engine", engine, "--rig", f"127.0.0.1:{port}", "--command-port", "0",
                "--session-file", str(out / f"{engine}_rig.session"), "--log", str(out / name), "--duration",
                f"{seconds:g}", *sum((["--set", s] for s in sets), [])]
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 120)
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 120, preexec_fn=_pinned(cpu))
         if res.returncode != 0:
             raise RuntimeError(f"{' '.join(cmd)} exited with {res.returncode}: {res.stderr[-2000:]}")
         time.sleep(0.2)
@@ -158,6 +164,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=REPO / "runs" / "rt_loop")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="LoopConfig override (both loops)")
     ap.add_argument("--phases", default="floor,c,python", help="which phases, in order")
+    ap.add_argument("--cpu", type=int, help="run the floor and the loops on this CPU (an isolated core); the rig "
+                                            "stays where the scheduler puts it")
     a = ap.parse_args(argv)
     if not 3.0 <= a.seconds <= 3600.0:
         print(f"error: --seconds {a.seconds:g} is outside [3, 3600] s", file=sys.stderr)
@@ -169,7 +177,8 @@ def main(argv=None) -> int:
     loads = []
     for phase in a.phases.split(","):
         loads.append(os.getloadavg())
-        rows.append(floor_phase(out, a.seconds, cfg) if phase == "floor" else loop_phase(out, a.seconds, phase, a.set))
+        rows.append(floor_phase(out, a.seconds, cfg, a.cpu) if phase == "floor" else
+                    loop_phase(out, a.seconds, phase, a.set, a.cpu))
         print(f"{phase}: done", file=sys.stderr)
     loads.append(os.getloadavg())
     load = " / ".join(f"{x[0]:.2f}" for x in loads)

@@ -439,7 +439,11 @@ class CEngine:
                 pass
         report_c, ready = None, {}
         try:
-            ready = self._start()
+            try:
+                ready = self._start()
+            except BaseException:
+                self._abort()
+                raise
             self._write_control_file()
             self._event(t=0.0, k=0, event="start", engine="c", program=str(self.program), pid=self.child.pid,
                         controller=self.cfg.controller, rate_hz=self.cfg.rate_hz, realtime=ready.get("realtime"),
@@ -475,6 +479,18 @@ class CEngine:
             elif self.child.poll() is not None:
                 break
         return report_c
+
+    def _abort(self):
+        """The program did not start: release what was opened (the session file first: the rig sees the end)."""
+        if self.child is not None and self.child.poll() is None:
+            self.child.kill()
+            self.child.wait()
+        self.rig.close()
+        if self.cmd is not None:
+            self.cmd.close()
+        if self.writer is not None:
+            self.writer.event(event="exit", reason="birthsim-rt did not start")
+            self.writer.close()
 
     def _reap(self) -> int:
         if self.child is None:
