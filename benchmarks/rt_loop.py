@@ -144,15 +144,16 @@ def quality(R, L) -> dict:
 
 def table(rows, seconds, load) -> str:
     head = (f"{'':8s} {'late p50':>9s} {'p99':>7s} {'p99.9':>7s} {'max':>8s} {'late>T':>7s} {'cpu p50':>8s} "
-            f"{'p99':>6s} {'max':>7s} {'K_x':>7s} {'K_y':>7s} {'track':>7s}")
+            f"{'p99':>6s} {'max':>7s} {'K_x (+/-)':>11s} {'K_y (+/-)':>11s} {'track':>6s}")
     lines = [f"rt_loop: {seconds:g} s per phase, against python -m birthsim.rig; load average {load}",
              "lateness and compute in us; late>T = ticks released more than a period late + deadlines skipped; "
-             "K in N/m (eq. B.1, median over windows); track = RMS distance from the reference at rest (mm)", head]
+             "K in N/m (eq. B.1, median over windows +/- half their range);\ntrack = RMS distance from the reference at rest "
+             "(mm)", head]
     for r in rows:
         la, cu = r["lateness_us"], r["compute_us"]
         cpu = f"{cu['p50']:8.1f} {cu['p99']:6.1f} {cu['max']:7.1f}" if cu else f"{'-':>8s} {'-':>6s} {'-':>7s}"
-        q = (f"{r['K_x']:7.0f} {r['K_y']:7.0f} {r['track_rms_mm']:7.2f}" if "K_x" in r else
-             f"{'-':>7s} {'-':>7s} {'-':>7s}")
+        q = (f"{r['K_x']:6.0f} +/-{r['K_x_spread'] / 2:3.0f} {r['K_y']:6.0f} +/-{r['K_y_spread'] / 2:3.0f} "
+             f"{r['track_rms_mm']:6.2f}" if "K_x" in r else f"{'-':>11s} {'-':>11s} {'-':>6s}")
         lines.append(f"{r['engine']:8s} {la['p50']:9.1f} {la['p99']:7.1f} {la['p99.9']:7.1f} {la['max']:8.1f} "
                      f"{r['late_over_period'] + r['missed']:7d} {cpu} {q}")
     return "\n".join(lines)
