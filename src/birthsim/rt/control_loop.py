@@ -129,6 +129,7 @@ class ControlLoop:
         self._stop = None
         self._pending = None               # the command of this tick for the C tick: (addr, request, fields)
         self._in_tick = False
+        self._defer = False                # _handle called by _command inside a tick: the first command waits
         self.pkt_errors = {}
         self._pkt_cause = ""
         # accepted, refused (carried out or refused by the loop), malformed, unauthorized (refused unread);
@@ -198,8 +199,10 @@ class ControlLoop:
         dict or None
             The reply, ``{"ok": True, ...}`` or ``{"ok": False, "error": reason}``; an
             unknown ``cmd`` is refused with the list of known ones.  None: the request goes
-            to this tick's C call (``set``, ``ref``, ``reset``, ``safe`` inside a tick), its
-            reply follows the call.
+            to this tick's C call (the first ``set``, ``ref``, ``reset`` or ``safe`` that
+            :meth:`_command` reads inside a tick), its reply follows the call.  Called
+            otherwise (between ticks, a second command of a tick), the C tick applies it at
+            once (``birthsim_tick_command``).
         """
         cmd = req.get("cmd")
         fields = {kk: v for kk, v in req.items() if kk not in ("cmd", "id", "token")}
@@ -221,7 +224,7 @@ class ControlLoop:
             c[L.TICK_CMD[name]] = v
             given |= 1 << i
         c[L.TICK_CMD["given"]] = given
-        if self._in_tick and self._pending is None:
+        if self._defer and self._pending is None:
             self._pending = (kind, fields)
             return None
         self.ctick.command(t)
@@ -385,10 +388,13 @@ class ControlLoop:
                             sender=f"{addr[0]}:{addr[1]}")
             self.cmd.reply(addr, rep)
             return
+        self._defer = self._in_tick
         try:
             rep = self._handle(req, t, k)
         except Exception as exc:         # a bad request must never stop the loop
             rep = {"ok": False, "error": f"{exc.__class__.__name__}: {exc}"}
+        finally:
+            self._defer = False
         if rep is None:                  # answered after this tick's C call
             self._pending = (*self._pending, addr, req)
             return

@@ -1,0 +1,89 @@
+"""Record the loop's outputs on fixed scenarios (in-process simulated rig, virtual clock): ``tick_reference.npz``.
+
+The file in the repository was written by the loop implemented in Python (commit d440e78,
+before the control tick moved to C); ``tests/test_tick.py`` runs the same scenarios on the
+current loop and compares.  Run it with the implementation to record::
+
+    python tests/data/tick_reference.py tests/data/tick_reference.npz
+"""
+import json
+import socket
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+import birthsim
+from birthsim.rt import ticklog
+from birthsim.rt.config import LoopConfig, RigConfig, override
+from birthsim.rt.control_loop import ControlLoop
+from birthsim.rt.rig_io import SimRig
+from birthsim.rt.rigsim import ForceSchedule
+from birthsim.rt.timing import VirtualClock
+
+# name -> (loop settings, forces, duration s, {tick: command request})
+SCENARIOS = {
+    "commands": (["tare_samples=20"], "steps:1.0=-40,0;1.8=0,30", 2.4,
+                 {700: {"cmd": "set", "K_clx": 2250.0}, 900: {"cmd": "ref", "x": 0.36, "duration": 0.4},
+                  1000: {"cmd": "ref", "y": 0.0}, 1500: {"cmd": "set", "B_cl2": 40.0},
+                  1600: {"cmd": "ref", "x": 5.0}, 1700: {"cmd": "safe"}, 1800: {"cmd": "reset"}}),
+    # requests refused before the first arming (each reason of the tick, and of the shell's parsing)
+    "refusals": (["ref_speed=1e-4"], "none", 0.3,
+                 {10: {"cmd": "ref", "x": 0.36}, 12: {"cmd": "ref", "K_pneud1": 1e9},
+                  14: {"cmd": "ref", "duration": 100}, 16: {"cmd": "set", "K_clxy": 100.0}, 18: {"cmd": "set", "K_clx": -5.0}, 20: {"cmd": "status"},
+                  22: {"cmd": "ref", "y": 0.5}, 24: {"cmd": "set", "K_clx": "stiff"}, 26: {"cmd": "ref", "x": [1]},
+                  28: {"cmd": "reset"}, 30: {"cmd": "go"}, 32: {"cmd": "set"}, 34: {"cmd": "ref", "K_pneud2": -1},
+                  36: {"cmd": "ref", "x": 0.3501, "duration": 2.0}, 100: {"cmd": "ref", "x": 0.35}}),
+    # the tracker's samples (80 Hz, 5 ms latency) outlive tracker_timeout for 0.5 ms of every 12.5 ms:
+    # tracker_stale faults, recovered after 5 ms, a new arming move each time; then a pressure limit
+    "faults": (["controller=impedance", "tracker_timeout=0.017", "auto_recover=0.005", "arm_after=0.005",
+                "p_max=2.2e5"], "steps:0.5=-60,40", 1.2, {}),
+}
+# the columns compared: every tick for the discrete ones, every EVERY-th tick for the signals (a smaller file;
+# a difference anywhere propagates into the closed loop's signals)
+DISCRETE = ("k", "state", "faults", "n_faults")
+SIGNALS = ("y1", "y2", "v1", "v2", "K_pneu1", "K_pneu2", "x_cd", "y_cd", "y_d1", "v_d1", "K_pneud1", "K_clx",
+           "U_p1", "U_n1", "U_p2", "U_n2", "xi1", "xi2", "z1", "z5", "x_c", "y_c")
+EVERY = 10
+
+
+def run(name, lib, tmp):
+    sets, forces, duration, commands = SCENARIOS[name]
+    cfg = override(LoopConfig(), sets)
+    rig = SimRig(cfg, lib, override(RigConfig(), []), ForceSchedule.parse(forces))
+    base = Path(tmp) / name
+    loop = ControlLoop(lib, cfg, rig, VirtualClock(), base, duration, command_port=0)
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    client.bind(("127.0.0.1", 0))
+    serve = loop._commands
+
+    def with_commands(t, k):             # the command channel's requests, each sent just before its tick reads
+        if k in commands:
+            req = {**commands[k], "id": k, "token": loop.cmd.token}
+            client.sendto(json.dumps(req).encode(), ("127.0.0.1", loop.cmd.port))
+        serve(t, k)
+    loop._commands = with_commands
+    loop.run()
+    client.settimeout(2.0)
+    replies = [json.loads(client.recvfrom(65536)[0]) for _ in commands]
+    client.close()
+    data = ticklog.read(base)
+    events = [e for e in ticklog.read_events(base) if e.get("event") in ("fault", "state", "arm", "tare", "command")]
+    return ({**{c: data[c] for c in DISCRETE}, **{c: data[c][::EVERY] for c in SIGNALS}}, events, replies)
+
+
+def main(out):
+    lib = birthsim.load()
+    arrays, meta = {}, {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in SCENARIOS:
+            cols, events, replies = run(name, lib, tmp)
+            for c, v in cols.items():
+                arrays[f"{name}/{c}"] = v
+            meta[name] = {"events": events, "replies": replies}
+    np.savez_compressed(out, __meta__=np.array(json.dumps(meta, default=float)), **arrays)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])
