@@ -31,7 +31,8 @@ SCENARIOS = {
     # requests refused before the first arming (each reason of the tick, and of the shell's parsing)
     "refusals": (["ref_speed=1e-4"], "none", 0.3,
                  {10: {"cmd": "ref", "x": 0.36}, 12: {"cmd": "ref", "K_pneud1": 1e9},
-                  14: {"cmd": "ref", "duration": 100}, 16: {"cmd": "set", "K_clxy": 100.0}, 18: {"cmd": "set", "K_clx": -5.0}, 20: {"cmd": "status"},
+                  14: {"cmd": "ref", "duration": 100}, 16: {"cmd": "set", "K_clxy": 100.0},
+                  18: {"cmd": "set", "K_clx": -5.0}, 20: {"cmd": "status"},
                   22: {"cmd": "ref", "y": 0.5}, 24: {"cmd": "set", "K_clx": "stiff"}, 26: {"cmd": "ref", "x": [1]},
                   28: {"cmd": "reset"}, 30: {"cmd": "go"}, 32: {"cmd": "set"}, 34: {"cmd": "ref", "K_pneud2": -1},
                   36: {"cmd": "ref", "x": 0.3501, "duration": 2.0}, 100: {"cmd": "ref", "x": 0.35}}),
