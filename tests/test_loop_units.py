@@ -1,4 +1,4 @@
-"""Pieces of the real-time layer on their own: timing, estimator, references, forces, log, safety."""
+"""Pieces of the real-time layer on their own: timing, forces, log, the rig's guard (the tick: test_tick.py)."""
 import json
 import math
 
@@ -7,9 +7,8 @@ import pytest
 
 from birthsim.rt import protocol, ticklog
 from birthsim.rt.config import ConfigError, LoopConfig, PressureSensor, RigConfig, check_rig, override
-from birthsim.rt.moves import Reference, septic
 from birthsim.rt.rigsim import ForceError, ForceSchedule
-from birthsim.rt.safety import RUN, SAFE, WAIT, RigGuard, Supervisor
+from birthsim.rt.safety import RigGuard
 from birthsim.rt.timing import Stat, Ticker, VirtualClock
 
 
@@ -59,33 +58,6 @@ def test_stat_percentiles_within_one_bin():
     for q in (50, 90, 99):
         assert s.percentile(q) == pytest.approx(np.percentile(x, q), abs=2 * Stat.BIN)
     assert s.max == x.max()
-
-
-# --------------------------------------------------------------------------- references
-def test_septic_derivatives_by_central_differences():
-    h = np.finfo(float).eps ** (1 / 3)           # eps^(1/3): truncation error (h^2) balances round-off (eps/h)
-    for u in (0.1, 0.37, 0.5, 0.81):
-        f = [septic(u + k * h) for k in (-1, 1)]
-        s = septic(u)
-        for i in range(3):
-            assert (f[1][i] - f[0][i]) / (2 * h) == pytest.approx(s[i + 1], rel=1e-6, abs=1e-6)
-    assert septic(0.0) == (0, 0, 0, 0) and septic(1.0) == (1, 0, 0, 0)
-
-
-def test_reference_move_is_c3_and_ends_at_the_target():
-    r = Reference([0.35, -0.005], [6000, 3000])
-    r.move([0.35, -0.005], [6000, 3000], [0.36, 0.0], [5000, 3500], t0=1.0, T=0.5)
-    jet, K, dK = r.at(1.0)
-    np.testing.assert_allclose(jet[:, 0], [0.35, -0.005])
-    np.testing.assert_allclose(jet[:, 1:], 0, atol=1e-15)
-    jet, K, dK = r.at(1.5)
-    np.testing.assert_allclose(jet[:, 0], [0.36, 0.0])
-    np.testing.assert_allclose(K, [5000, 3500])
-    mid = r.at(1.25)[0]
-    h = 1e-6
-    dpos = (r.at(1.25 + h)[0][:, 0] - r.at(1.25 - h)[0][:, 0]) / (2 * h)
-    np.testing.assert_allclose(dpos, mid[:, 1], rtol=1e-6)
-    assert not r.moving(1.6) and r.moving(1.2)
 
 
 # --------------------------------------------------------------------------- forces
@@ -265,58 +237,6 @@ def test_rtlog_flushes_while_running(tmp_path):
 
 
 # --------------------------------------------------------------------------- safety
-def test_supervisor_latches_until_reset_and_counts_episodes():
-    ev = []
-    s = Supervisor(1e-3, arm_after=0.002, auto_recover=0.0, log_event=lambda **kw: ev.append(kw))
-    t = 0.0
-
-    def tick(*faults):
-        nonlocal t
-        s.begin_tick()
-        for f in faults:
-            s.fault(f, "because")
-        st = s.end_tick(t, int(round(t * 1e3)))
-        t += 1e-3
-        return st
-
-    assert tick() == WAIT and tick() == WAIT and tick() == RUN
-    assert tick("nan") == SAFE and tick("nan") == SAFE and tick() == SAFE    # latched
-    assert s.counts["nan"] == 1                                             # one episode
-    ok, why = s.reset(t, 0)
-    assert ok and s.state == WAIT
-    assert [tick() for _ in range(3)][-1] == RUN
-    assert [e["kind"] for e in ev if e["event"] == "fault"] == ["nan"]
-
-
-def test_supervisor_auto_recover_but_not_after_operator_safe():
-    s = Supervisor(1e-3, arm_after=0.0, auto_recover=0.005)
-    t = [0.0]
-
-    def tick(*faults):
-        s.begin_tick()
-        for f in faults:
-            s.fault(f, "x")
-        st = s.end_tick(t[0], 0)
-        t[0] += 1e-3
-        return st
-
-    tick()
-    assert s.state == RUN
-    tick("timeout")
-    states = [tick() for _ in range(8)]
-    assert states[0] == SAFE and states[-1] == RUN
-    tick("operator")
-    assert all(tick() == SAFE for _ in range(20))
-    # an operator's safe request latches even before the first arming
-    s2 = Supervisor(1e-3, arm_after=0.002, auto_recover=0.0)
-    s2.begin_tick()
-    s2.fault("operator", "x")
-    assert s2.end_tick(0.0, 0) == SAFE
-    for i in range(10):
-        s2.begin_tick()
-        assert s2.end_tick((i + 1) * 1e-3, i + 1) == SAFE
-
-
 def test_rig_guard_clamps_times_out_and_refuses_nan():
     g = RigGuard(RigConfig(), (0.2, 0.4))
     P = np.full(4, 3e5)

@@ -393,7 +393,7 @@ def test_malformed_and_deeply_nested_requests_are_refusals_not_faults(loop, payl
     r = _replies(s, 1)[0]
     s.close()
     assert not r["ok"] and reason in r["error"], r
-    assert loop.commands["malformed"] == 1 and loop.sup.counts["internal"] == 0
+    assert loop.commands["malformed"] == 1 and loop.faults.counts["internal"] == 0
 
 
 def test_ref_durations_are_bounded_and_a_refused_one_blocks_nothing(loop):

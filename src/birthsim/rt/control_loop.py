@@ -7,18 +7,28 @@ see :mod:`birthsim.rt.timing`):
    rejected datagrams with their cause (malformed ones are ``packet`` faults; those not of
    the session -- another sender, a wrong tag, a replay -- are dropped and counted,
    ``rx_dropped``, without a fault);
-2. **commands** from the command channel (:mod:`birthsim.rt.command`), applied now: at most
+2. **commands** from the command channel (:mod:`birthsim.rt.command`): at most
    ``CMD_PER_TICK`` requests, none started after ``CMD_BUDGET_FRACTION`` of the period
-   (:mod:`birthsim.rt.config`), each carrying the loop's token;
-3. **watchdog** (:mod:`birthsim.rt.safety`): staleness, NaN, ranges, limits, the rig's
-   own fault flags; any fault sends the safe state in this tick;
-4. **estimate** (:mod:`birthsim.rt.estimator`): pistons from the tracker pose through
-   the IKM, velocities by an alpha-beta tracker, F_pneu and K_pneu from the pressures;
-5. **control**: the reference move at this tick (:mod:`birthsim.rt.moves`) through
-   ``lib.joint_reference``, then one call of the generated controller
-   (``lib.backstepping`` or ``lib.impedance``) through ctypes; voltages clamped to
-   [u_min, u_max]; the integrators advanced ``xi += T xi_dot``;
-6. **write** the four set-points (or the safe state), then **log** the tick.
+   (:mod:`birthsim.rt.config`), each carrying the loop's token; parsed here, ``status`` and
+   ``stop`` answered here, the first ``set``, ``ref``, ``reset`` or ``safe`` decoded into
+   the tick's command vector;
+3. **one C call**, the control tick (``birthsim_tick`` of ``generated/birthsim_tick.c``,
+   :mod:`birthsim.rt.tick`), in this order: the packet fault (held ``packet_fault_hold``);
+   the new sample judged (NaN, ranges, pressure limits, a delayed datagram, the rig's own
+   fault flags) and its pressures converted and tared; the **watchdog** (staleness of the
+   link and the tracker, :mod:`birthsim.rt.safety`); the **estimate**
+   (:mod:`birthsim.rt.estimator`: pistons from the tracker pose through the IKM,
+   velocities, F_pneu and K_pneu; a pose without IKM, an estimate near a stroke end); the
+   **command**, applied or refused with its reason and numbers (after every fault check,
+   so that a reset is judged against all faults active now); the **control** -- the
+   reference move at this tick (C^3 septic moves, ``joint_reference``) and one call of
+   the generated controller, voltages clamped to [u_min, u_max]; the **supervisor**
+   (WAIT -> RUN <-> SAFE -> STOP, latching, ``auto_recover``, ``arm_after``) and, on
+   entering RUN, the arming move from the measured position; the integrators advanced
+   ``xi += T xi_dot`` over the periods since the last tick that ran;
+4. the tick's events (faults, state changes, tare, arming) logged with their messages,
+   formatted here from the tick's numbers; the command's reply;
+5. **write** the four set-points (or the safe state), then **log** the tick.
 
 At exit (duration, ``stop`` command, SIGINT, SIGTERM) the loop sends the safe state,
 flushes its log and writes a timing report (``BASE.report.json``, also logged), and removes

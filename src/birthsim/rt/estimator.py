@@ -1,10 +1,13 @@
 """State estimation for the controller: what ``meas`` = (y1, y2, v1, v2, P_p1, P_n1, P_p2, P_n2) needs.
 
+The derivations only: the estimators run in C, ``birthsim_estimate`` of
+``generated/birthsim_sense.c``, called by the control tick (``birthsim_tick.c``) once per tick.
+
 The rig measures four chamber pressures at the control rate and the end-effector pose at
 the tracker's rate (80-250 Hz, with noise and latency, NOTES 3).  The estimators run in C
 (``birthsim_estimate`` of ``generated/birthsim_sense.c``, one call per tick), the same code
-as the simulator's rig sensing; this module derives them and wraps the C state for the
-loop.  Settings: :class:`birthsim.sensing.EstimatorSettings` (``--set estimator.kind=...``).
+as the simulator's rig sensing; this module derives them.  Settings:
+:class:`birthsim.sensing.EstimatorSettings` (``--set estimator.kind=...``).
 
 Both take the **piston positions** y = IKM(pose) (eqs. 4, 10; generated ``ikm``) of each new
 tracker sample and give **positions and velocities at the control rate**:
@@ -45,59 +48,7 @@ so the tracker's latency costs nothing but the replay (the history holds 128 tic
 The velocity then comes from the pressures, accurate at the control rate, rather than
 from the differentiated pose; see docs/findings.md for the tuning and the numbers.
 
-Besides ``meas``, this module gives the **pneumatic force and stiffness** F_pneu = ``lib.f_pneu(P)`` (eq. 8) and
-  K_pneu = ``lib.k_pneu(q, P)`` (eq. 15) from the pressures and the estimated positions,
-  for monitoring and the log (the controller computes its own from ``meas``).
+Besides ``meas``, the tick gives the **pneumatic force and stiffness** F_pneu (generated ``f_pneu``, eq. 8)
+  and K_pneu (the controller's ``k_pneu``, eq. 15) from the pressures and the estimated positions,
+  for monitoring, the arming move and the log (the controller computes its own from ``meas``).
 """
-from __future__ import annotations
-
-import numpy as np
-
-from birthsim_models import layout as L
-
-from .. import sensing
-
-
-class Estimator:
-    """Tracker pose + pressures -> ``meas`` for the controller, and F_pneu, K_pneu.
-
-    One C call per tick (:meth:`estimate`): a tracker sample given by
-    :meth:`tracker_sample` since the last call is fused in it.
-    """
-
-    def __init__(self, lib, p, settings: sensing.EstimatorSettings, k_pneu: str = "k_pneu"):
-        self.lib = lib
-        self.p = p
-        self._k_pneu = getattr(lib, k_pneu)      # the stiffness the controller tracks (its table entry)
-        self.c = sensing.CEstimator(lib, sensing.pack(sensing.PressureSensor(), sensing.Tracker(), settings), p)
-        self.tracker_seq = None
-        self._pending = None
-        self.rejected_pose = None                # a sample of this tick without inverse kinematics
-        self.y_meas = np.full(2, np.nan)         # IKM of the latest tracker sample
-        self.meas = self.c.meas
-        self.F_pneu = np.full(2, np.nan)
-        self.K_pneu = np.full(2, np.nan)
-
-    def tracker_sample(self, pose, t_meas, seq) -> None:
-        """A tracker sample taken at ``t_meas`` (loop clock), fused at the next :meth:`estimate` if ``seq`` is new."""
-        if seq == self.tracker_seq:
-            return
-        self.tracker_seq = seq
-        self._pending = (np.asarray(pose, float), float(t_meas), int(seq))
-
-    def estimate(self, t, P) -> np.ndarray:
-        """``meas`` at time ``t`` (8,), F_pneu and K_pneu updated; NaN until a first sample was fused."""
-        self.rejected_pose = None
-        pend, self._pending = self._pending, None
-        if pend is None:
-            ok = self.c.step(t, P)
-        else:
-            ok = self.c.step(t, P, *pend)
-            self.y_meas = self.c.q_sample.copy()
-            if not np.all(np.isfinite(self.y_meas)):
-                self.rejected_pose = pend[0]
-        if ok:
-            y = L.MEAS.take(self.meas, "q")
-            self.F_pneu = np.asarray(self.lib.f_pneu(P=P, p=self.p).F_pneu, float)
-            self.K_pneu = np.asarray(self._k_pneu(q=y, P=P, p=self.p), float)
-        return self.meas
