@@ -39,8 +39,9 @@ def _pct(x) -> dict:
     x = np.asarray(x, float) * 1e6
     if not x.size:
         return {"n": 0}
-    return {"n": int(x.size), "p50": round(float(np.percentile(x, 50)), 2), "p99": round(float(np.percentile(x, 99)), 2),
-            "max": round(float(x.max()), 2), "mean": round(float(x.mean()), 2)}
+    return {"n": int(x.size), "p50": round(float(np.percentile(x, 50)), 2),
+            "p99": round(float(np.percentile(x, 99)), 2), "max": round(float(x.max()), 2),
+            "mean": round(float(x.mean()), 2)}
 
 
 def main(argv=None) -> dict:
