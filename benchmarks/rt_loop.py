@@ -147,8 +147,8 @@ def table(rows, seconds, load) -> str:
             f"{'p99':>6s} {'max':>7s} {'K_x (+/-)':>11s} {'K_y (+/-)':>11s} {'track':>6s}")
     lines = [f"rt_loop: {seconds:g} s per phase, against python -m birthsim.rig; load average {load}",
              "lateness and compute in us; late>T = ticks released more than a period late + deadlines skipped; "
-             "K in N/m (eq. B.1, median over windows +/- half their range);\ntrack = RMS distance from the reference at rest "
-             "(mm)", head]
+             "K in N/m (eq. B.1, median over windows +/- half their range);",
+             "track = RMS distance from the reference at rest (mm)", head]
     for r in rows:
         la, cu = r["lateness_us"], r["compute_us"]
         cpu = f"{cu['p50']:8.1f} {cu['p99']:6.1f} {cu['max']:7.1f}" if cu else f"{'-':>8s} {'-':>6s} {'-':>7s}"
