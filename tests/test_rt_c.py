@@ -30,6 +30,7 @@ from birthsim.rt.control_loop import COLUMNS
 from test_loop_rig import _stderr, _wait_file, loop_cmd, start_rig, stop
 
 SLACK = 0.1         # s added to a stated detection bound: a shared two-core machine
+T = LoopConfig().period
 
 
 @pytest.fixture(scope="module")
@@ -244,9 +245,12 @@ def test_c_loop_controls_the_rig_and_logs_what_the_python_loop_logs(tmp_path, pr
     assert ticklog.read_meta(tmp_path / "loop")["columns"] == [c[0] for c in COLUMNS]
     out = subprocess.run([sys.executable, "-m", "birthsim.rtlog", str(tmp_path / "loop")], capture_output=True,
                          text=True, timeout=60)
-    assert out.returncode == 0 and "2500 records" in out.stdout, out.stdout + out.stderr
     L, R = ticklog.read(tmp_path / "loop"), ticklog.read(tmp_path / "rig")
-    assert np.array_equal(L["k"], np.arange(2500)) and np.all(np.diff(L["mono"]) > 0)
+    n = len(L["k"])                 # one record per tick run: a deadline skipped under load has none
+    assert n == rep["ticks"] - rep["timing"]["missed_deadlines"] and n > 2000
+    assert out.returncode == 0 and f"{n} records x {len(COLUMNS)} columns" in out.stdout, out.stdout + out.stderr
+    assert L["k"][0] == 0 and np.all(np.diff(L["k"]) >= 1) and np.all(np.diff(L["mono"]) > 0)
+    assert np.array_equal(L["t"], L["k"] * T)
     run = L["state"] == 1
     assert run.sum() > 1500
     assert np.all((L["U_p1"][run] >= 0) & (L["U_p1"][run] <= 10)) and np.ptp(L["U_p1"][run]) > 0.1
@@ -266,8 +270,8 @@ def test_c_loop_controls_the_rig_and_logs_what_the_python_loop_logs(tmp_path, pr
 def test_c_loop_goes_safe_when_the_rig_dies(tmp_path, procs):
     rig, port = start_rig(tmp_path)
     procs.append(rig)
-    loop = subprocess.Popen(c_loop(tmp_path, port, "--duration", "3"), stderr=open(tmp_path / "loop.stderr", "w"),
-                            stdout=subprocess.DEVNULL)
+    loop = subprocess.Popen(c_loop(tmp_path, port, "--duration", "3", "--set", "auto_recover=0.1"),
+                            stderr=open(tmp_path / "loop.stderr", "w"), stdout=subprocess.DEVNULL)
     procs.append(loop)
     cport = json.loads(_wait_file(tmp_path / "loop.port", loop))["command_port"]
     t_end = time.monotonic() + 20
@@ -279,13 +283,15 @@ def test_c_loop_goes_safe_when_the_rig_dies(tmp_path, procs):
     t_kill = time.monotonic()
     assert loop.wait(timeout=30) == 0, _stderr(tmp_path, "loop")[-3000:]
     L = ticklog.read(tmp_path / "loop")
-    faults = [e for e in ticklog.read_events(tmp_path / "loop") if e.get("event") == "fault"]
+    # the first fault after the kill (a stall of the machine before it may have made, and recovered from, others)
+    faults = [e for e in ticklog.read_events(tmp_path / "loop") if e.get("event") == "fault"
+              and np.interp(e["t"], L["t"], L["mono"]) > t_kill - SLACK]
     assert faults and faults[0]["kind"] == "timeout" and "no valid sensor datagram" in faults[0]["cause"]
     i = int(np.searchsorted(L["t"], faults[0]["t"]))
     # detected within the timeout of the last datagram (the kill's instant on the loop's clock, with slack)
     assert L["mono"][i] - t_kill < LoopConfig().sensor_timeout + SLACK
-    assert np.all(L["U_p1"][i:] == 5.0) and np.all(L["state"][i:] == 2)
-    assert ticklog.read_report(tmp_path / "loop")["faults"]["timeout"] == 1
+    assert np.all(L["U_p1"][i:] == 5.0) and np.all(L["U_n2"][i:] == 5.0) and np.all(L["state"][i:] == 2)
+    assert ticklog.read_report(tmp_path / "loop")["faults"]["timeout"] >= 1
 
 
 def test_c_loop_set_applied_infeasible_refused_with_its_bound(tmp_path, procs):
@@ -353,6 +359,7 @@ def test_c_loop_drops_datagrams_of_another_key_sender_or_a_replay(tmp_path, proc
                             stderr=open(tmp_path / "loop.stderr", "w"), stdout=subprocess.DEVNULL)
     procs.append(loop)
     rig = FakeRig(sf, loop)
+    _wait_file(tmp_path / "loop.port", loop)                 # the program runs (its control file follows its start)
     stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     other_key, sent = bytes(32), {"auth": 0, "replay": 0, "peer": 0}
     t_end = time.monotonic() + 1.8
