@@ -62,7 +62,6 @@ from .config import CMD_BUDGET_FRACTION, CMD_PER_TICK
 log = logging.getLogger("birthsim.loop")
 
 SETUP_VERSION = 1.0          # birthsim_rt_main.c SETUP_VERSION: the layout of the setup stream
-PATH_POINTS = 11             # points checked along a straight reference move (control_loop._straight_move)
 MSG_CMD, MSG_STOP, MSG_STATUS = 2, 3, 4
 MSG_READY, MSG_TICK, MSG_STATUS_REPLY, MSG_REPORT = 10, 11, 12, 13
 SRC_NAN, SRC_SHELL, SRC_IN, SRC_OUT = 0, 1, 2, 3
@@ -70,7 +69,6 @@ READY_TIMEOUT = 10.0         # s for the program to read its setup and report it
 STOP_TIMEOUT = 5.0           # s for the program to stop after a forwarded signal before it is killed  [own]
 POLL = 0.05                  # s between the supervisor's checks of the program  [own]
 SCHED_KEYS = L.SCHED.names
-REF_KEYS = ("x", "y", "K_pneud1", "K_pneud2", "duration")
 # Python loop column -> tick_out element, where the names differ (the rest are the same name or the shell's)
 OUT_ALIASES = {"faults": "active", **{n: f"est_{n}" for n in ("y1", "y2", "v1", "v2")},
                **{n: f"ref_{n}" for n in ("y_d1", "y_d2", "v_d1", "v_d2", "K_pneud1", "K_pneud2")},
