@@ -43,14 +43,17 @@
 #ifndef BIRTHSIM_TICK_H
 #define BIRTHSIM_TICK_H
 
+#include "birthsim_gen.h"
 #include "birthsim_sizes.h"
 
-/* What the tick reads and never writes; the arrays are the caller's and must outlive the state. */
+/* What the tick reads and never writes; the arrays are the caller's and must outlive the state.
+ * p and valve_map go to the generated functions as they are: casadi_real (double, unless a
+ * float32 build defines casadi_real as float). */
 typedef struct {
-    const double *loop;       /* layout tick_cfg */
-    const double *sense;      /* layout sense: the estimator's settings (birthsim_sense.h) */
-    const double *p;          /* controller parameters, BIRTHSIM_P_N (models/params.py) */
-    const double *valve_map;  /* the controller's packed valve map (birthsim_vmap_layout.h) */
+    const double *loop;            /* layout tick_cfg */
+    const double *sense;           /* layout sense: the estimator's settings (birthsim_sense.h) */
+    const casadi_real *p;          /* controller parameters, BIRTHSIM_P_N (models/params.py) */
+    const casadi_real *valve_map;  /* the controller's packed valve map (birthsim_vmap_layout.h) */
 } birthsim_tick_cfg;
 
 /* Opaque; its size is birthsim_tick_state_size(). */

@@ -17,8 +17,9 @@
  * realises there: eq. (64) through gain_tuning (K_clxy = 0, eq. 67 takes a diagonal
  * K_cart), or the controller's own margins (cartesian_tuning).
  *
- * No allocation, no global mutable state, no I/O; C99, double precision (a float build
- * changes casadi_real only in the generated code, not here).
+ * No allocation, no global mutable state, no I/O; C99.  The tick's own numbers are double;
+ * what goes into or comes out of a generated function is casadi_real (float in a float32
+ * build: the parameters and the valve map of birthsim_tick_cfg too), converted at the call.
  */
 #include <math.h>
 #include <string.h>
@@ -85,6 +86,7 @@ struct birthsim_tick_state_s {
     double xi[BIRTHSIM_XI_N];
     int has_k_prev;
     double k_prev;                         /* index of the last tick that ran the integrators */
+    casadi_real ref_c[BIRTHSIM_REF_N];     /* ref, as the controller takes it */
     double *ev;                            /* this call's event records (or NULL) */
     int n_ev;
 };
@@ -92,7 +94,17 @@ struct birthsim_tick_state_s {
 long birthsim_tick_state_size(void) { return (long)sizeof(birthsim_tick_state); }
 
 /* ---------------------------------------------------------------- generated functions */
-static int call(birthsim_fn f, const double *const *args, int n_in, double *const *res, int n_res) {
+static void to_c(casadi_real *dst, const double *src, int n) {
+    int i;
+    for (i = 0; i < n; ++i) dst[i] = (casadi_real)src[i];
+}
+
+static void from_c(double *dst, const casadi_real *src, int n) {
+    int i;
+    for (i = 0; i < n; ++i) dst[i] = (double)src[i];
+}
+
+static int call(birthsim_fn f, const casadi_real *const *args, int n_in, casadi_real *const *res, int n_res) {
     casadi_int iw[SZ_IW];
     casadi_real w[SZ_W];
     const casadi_real *arg[SZ_ARG];
@@ -172,7 +184,8 @@ static int end_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, doubl
         }
         if (st->state == BIRTHSIM_LOOP_RUN || st->state == BIRTHSIM_LOOP_SAFE) {   /* in WAIT: arming waits */
             st->latched |= st->active;
-            if (st->state == BIRTHSIM_LOOP_RUN) set_state(st, BIRTHSIM_LOOP_SAFE, BIRTHSIM_TICK_WHY_FAULT, st->last_cause);
+            if (st->state == BIRTHSIM_LOOP_RUN)
+                set_state(st, BIRTHSIM_LOOP_SAFE, BIRTHSIM_TICK_WHY_FAULT, st->last_cause);
         }
         return st->state;
     }
@@ -248,24 +261,28 @@ static void start_move(birthsim_tick_state *st, const double *pos_from, const do
 
 /* the joint reference (layout ref) at t; 0 on success */
 static int reference(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, double t) {
-    double jet[8], K[2], dK[2], q_d[2], v_d[2], a_d[2], j_d[2];
-    const double *args[2];
-    double *res[4];
+    double jet[8], K[2], dK[2];
+    casadi_real jet_c[8], q_d[2], v_d[2], a_d[2], j_d[2];
+    const casadi_real *args[2];
+    casadi_real *res[4];
     int i;
     ref_at(st, t, jet, K, dK);
-    args[0] = jet; args[1] = cfg->p;
+    to_c(jet_c, jet, 8);
+    args[0] = jet_c; args[1] = cfg->p;
     res[0] = q_d; res[1] = v_d; res[2] = a_d; res[3] = j_d;
     if (call(birthsim_joint_reference, args, 2, res, 4)) return 1;
     for (i = 0; i < 2; ++i) {
-        const int c = i ? BIRTHSIM_REF_G_CYL2 : BIRTHSIM_REF_G_CYL1, kp = i ? BIRTHSIM_REF_G_KPNEU2 : BIRTHSIM_REF_G_KPNEU1;
-        st->ref[c] = q_d[i];
-        st->ref[c + 1] = v_d[i];
-        st->ref[c + 2] = a_d[i];
-        st->ref[c + 3] = j_d[i];
+        const int c = i ? BIRTHSIM_REF_G_CYL2 : BIRTHSIM_REF_G_CYL1;
+        const int kp = i ? BIRTHSIM_REF_G_KPNEU2 : BIRTHSIM_REF_G_KPNEU1;
+        st->ref[c] = (double)q_d[i];
+        st->ref[c + 1] = (double)v_d[i];
+        st->ref[c + 2] = (double)a_d[i];
+        st->ref[c + 3] = (double)j_d[i];
         st->ref[kp] = K[i];
         st->ref[kp + 1] = dK[i];
         st->ref_pos[i] = jet[i];
     }
+    to_c(st->ref_c, st->ref, BIRTHSIM_REF_N);
     st->ref_valid = 1;
     return 0;
 }
@@ -292,17 +309,22 @@ static int check_point(const birthsim_tick_cfg *cfg, const double *pos, const do
     static const int tuning[BIRTHSIM_N_CONTROLLERS] = BIRTHSIM_CONTROLLER_TUNING;
     static const int full_stiffness[BIRTHSIM_N_CONTROLLERS] = BIRTHSIM_CONTROLLER_FULL_STIFFNESS;
     const int c = (int)CFG(CONTROLLER);
-    double q[2], m[BIRTHSIM_WORKSPACE_MARGINS_N], K_cart[2], B_cl[2], K_xy, K_cl1 = NAN, K_cl2 = NAN, tm[5];
-    const double *args[5];
-    double *res[7];
+    casadi_real pos_c[2], q_c[2], m_c[BIRTHSIM_WORKSPACE_MARGINS_N], K_cart[2], B_cl[2], K_xy, tm_c[5];
+    casadi_real K_cl1_c = NAN, K_cl2_c = NAN;
+    double q[2], m[BIRTHSIM_WORKSPACE_MARGINS_N], K_cl1 = NAN, K_cl2 = NAN, tm[5];
+    const casadi_real *args[5];
+    casadi_real *res[7];
     int i, n_m;
     chk_clear(chk);
     if (!all_finite(pos, 2)) return chk_fail(chk, BIRTHSIM_TICK_CHECK_POS_NOT_FINITE, pos, NULL);
-    args[0] = pos; args[1] = cfg->p; res[0] = q;
-    if (call(birthsim_ikm, args, 2, res, 1) || !all_finite(q, 2))
-        return chk_fail(chk, BIRTHSIM_TICK_CHECK_NO_IKM, pos, q);
-    args[0] = q; args[1] = cfg->p; res[0] = m;
+    to_c(pos_c, pos, 2);
+    args[0] = pos_c; args[1] = cfg->p; res[0] = q_c;
+    if (call(birthsim_ikm, args, 2, res, 1)) q_c[0] = q_c[1] = NAN;
+    from_c(q, q_c, 2);
+    if (!all_finite(q, 2)) return chk_fail(chk, BIRTHSIM_TICK_CHECK_NO_IKM, pos, q);
+    args[0] = q_c; args[1] = cfg->p; res[0] = m_c;
     if (call(birthsim_workspace_margins, args, 2, res, 1)) fill(m, BIRTHSIM_WORKSPACE_MARGINS_N, -INFINITY);
+    else from_c(m, m_c, BIRTHSIM_WORKSPACE_MARGINS_N);
     for (i = 0; i < BIRTHSIM_WORKSPACE_MARGINS_N; ++i)
         if (m[i] < 0.0) {
             chk[BIRTHSIM_TICK_CHECK_INDEX] = i;
@@ -310,34 +332,38 @@ static int check_point(const birthsim_tick_cfg *cfg, const double *pos, const do
             return chk_fail(chk, BIRTHSIM_TICK_CHECK_WORKSPACE, pos, q);
         }
     if (!all_finite(sched, BIRTHSIM_SCHED_N)) return chk_fail(chk, BIRTHSIM_TICK_CHECK_SCHED_NOT_FINITE, pos, q);
-    K_xy = sched[BIRTHSIM_SCHED_K_CLXY];
-    if (!full_stiffness[c] && K_xy != 0.0) {
-        chk[BIRTHSIM_TICK_CHECK_VALUE] = K_xy;
+    K_xy = (casadi_real)sched[BIRTHSIM_SCHED_K_CLXY];
+    if (!full_stiffness[c] && sched[BIRTHSIM_SCHED_K_CLXY] != 0.0) {
+        chk[BIRTHSIM_TICK_CHECK_VALUE] = sched[BIRTHSIM_SCHED_K_CLXY];
         return chk_fail(chk, BIRTHSIM_TICK_CHECK_K_CLXY, pos, q);
     }
-    K_cart[0] = sched[BIRTHSIM_SCHED_K_CLX]; K_cart[1] = sched[BIRTHSIM_SCHED_K_CLY];
-    B_cl[0] = sched[BIRTHSIM_SCHED_B_CL1]; B_cl[1] = sched[BIRTHSIM_SCHED_B_CL2];
+    K_cart[0] = (casadi_real)sched[BIRTHSIM_SCHED_K_CLX]; K_cart[1] = (casadi_real)sched[BIRTHSIM_SCHED_K_CLY];
+    B_cl[0] = (casadi_real)sched[BIRTHSIM_SCHED_B_CL1]; B_cl[1] = (casadi_real)sched[BIRTHSIM_SCHED_B_CL2];
     if (tuning[c] == BIRTHSIM_TUNING_GAIN_TUNING) {
         static const int named[4] = {BIRTHSIM_SCHED_K_CLX, BIRTHSIM_SCHED_K_CLY, BIRTHSIM_SCHED_B_CL1,
                                      BIRTHSIM_SCHED_B_CL2};
-        double gains[4];
+        casadi_real gains[4];
         for (i = 0; i < 4; ++i)
             if (!isfinite(sched[named[i]]) || sched[named[i]] < 0.0) {
                 chk[BIRTHSIM_TICK_CHECK_INDEX] = named[i];
                 chk[BIRTHSIM_TICK_CHECK_VALUE] = sched[named[i]];
                 return chk_fail(chk, BIRTHSIM_TICK_CHECK_NEGATIVE, pos, q);
             }
-        args[0] = q; args[1] = K_cart; args[2] = B_cl; args[3] = cfg->p;
+        args[0] = q_c; args[1] = K_cart; args[2] = B_cl; args[3] = cfg->p;
         for (i = 0; i < 4; ++i) res[i] = &gains[i];
-        res[4] = &K_cl1; res[5] = &K_cl2; res[6] = tm;
-        if (call(birthsim_gain_tuning, args, 4, res, 7)) fill(tm, 4, NAN);
+        res[4] = &K_cl1_c; res[5] = &K_cl2_c; res[6] = tm_c;
         n_m = BIRTHSIM_TUNING_MARGINS_N;
+        if (call(birthsim_gain_tuning, args, 4, res, 7)) fill(tm, n_m, NAN);
+        else from_c(tm, tm_c, n_m);
     } else {
-        args[0] = q; args[1] = K_cart; args[2] = B_cl; args[3] = &K_xy; args[4] = cfg->p;
-        res[0] = &K_cl1; res[1] = &K_cl2; res[2] = tm;
-        if (call(birthsim_cartesian_tuning, args, 5, res, 3)) fill(tm, 3, NAN);
+        args[0] = q_c; args[1] = K_cart; args[2] = B_cl; args[3] = &K_xy; args[4] = cfg->p;
+        res[0] = &K_cl1_c; res[1] = &K_cl2_c; res[2] = tm_c;
         n_m = BIRTHSIM_FULL_TUNING_MARGINS_N;
+        if (call(birthsim_cartesian_tuning, args, 5, res, 3)) fill(tm, n_m, NAN);
+        else from_c(tm, tm_c, n_m);
     }
+    K_cl1 = (double)K_cl1_c;
+    K_cl2 = (double)K_cl2_c;
     for (i = 0; i < n_m; ++i)
         if (!(tm[i] >= 0.0)) {
             int j;
@@ -463,7 +489,8 @@ static int judge(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const do
         }
     for (i = 0; i < 4; ++i)
         if (P_raw[i] < CFG(P_MIN) || P_raw[i] > CFG(P_MAX)) {
-            sample_fault(st, BIRTHSIM_FAULT_PRESSURE, 0.0, i, P_raw[i], P_raw[i] < CFG(P_MIN) ? CFG(P_MIN) : CFG(P_MAX));
+            sample_fault(st, BIRTHSIM_FAULT_PRESSURE, 0.0, i, P_raw[i],
+                         P_raw[i] < CFG(P_MIN) ? CFG(P_MIN) : CFG(P_MAX));
             break;
         }
     if (isfinite(IN(AGE_BOUND)) && IN(AGE_BOUND) > CFG(PACKET_AGE_MAX))
@@ -475,7 +502,7 @@ static int judge(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const do
 /* judge a new sample; its pressures (tared) and its tracker pose (if new) for the estimator; 1 if a pose is */
 static int take_sample(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const double *in, double *pose,
                        double *t_meas, long *seq) {
-    const double P_atm = cfg->p[BIRTHSIM_P_P_ATM];
+    const double P_atm = (double)cfg->p[BIRTHSIM_P_P_ATM];
     double P_raw[4];
     int i;
     if (IN(NEW_SAMPLE) == 0.0) return 0;
@@ -532,17 +559,21 @@ static int estimate(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, doubl
         }
     }
     if (ok) {
-        double F_pext[2];
-        const double *args[3];
-        double *res[2];
-        args[0] = st->P; args[1] = cfg->p; res[0] = st->F_pneu; res[1] = F_pext;
+        casadi_real P_c[4], q_c[2], F_c[2], F_pext[2], K_c[2];
+        const casadi_real *args[3];
+        casadi_real *res[2];
+        to_c(P_c, st->P, 4);
+        to_c(q_c, st->meas + BIRTHSIM_MEAS_G_Q, 2);
+        args[0] = P_c; args[1] = cfg->p; res[0] = F_c; res[1] = F_pext;
         if (call(birthsim_f_pneu, args, 2, res, 2)) fill(st->F_pneu, 2, NAN);
-        args[0] = st->meas + BIRTHSIM_MEAS_G_Q; args[1] = st->P; args[2] = cfg->p; res[0] = st->K_pneu;
+        else from_c(st->F_pneu, F_c, 2);
+        args[0] = q_c; args[1] = P_c; args[2] = cfg->p; res[0] = K_c;
         if (call(k_pneu[(int)CFG(CONTROLLER)], args, 3, res, 1)) fill(st->K_pneu, 2, NAN);
+        else from_c(st->K_pneu, K_c, 2);
     }
     if (all_finite(st->meas, BIRTHSIM_MEAS_N)) {
         for (i = 0; i < 2; ++i) {
-            const double lim = cfg->p[i ? BIRTHSIM_P_L2 : BIRTHSIM_P_L1] / 2.0 - CFG(STROKE_MARGIN);
+            const double lim = (double)cfg->p[i ? BIRTHSIM_P_L2 : BIRTHSIM_P_L1] / 2.0 - CFG(STROKE_MARGIN);
             if (fabs(st->meas[i]) > lim) fault(st, BIRTHSIM_FAULT_STROKE, 0.0, i, st->meas[i], lim);
         }
         return 1;
@@ -659,8 +690,9 @@ static void command(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const
 /* entering RUN: integrators to zero, the tare, the reference moves from where the robot is; 0 or a check code */
 static int arm(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, double t, double *out) {
     double pos_now[2], K_now[2], dur;
-    const double *args[2];
-    double *res[1];
+    casadi_real q_c[2], pos_c[2];
+    const casadi_real *args[2];
+    casadi_real *res[1];
     int i, code;
     st->xi[0] = st->xi[1] = 0.0;
     if (!st->tared && st->tare_n) {
@@ -670,8 +702,10 @@ static int arm(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, double t, 
         st->tared = 1;
         event(st, BIRTHSIM_TICK_EV_TARE, (double)st->tare_n, 0.0, 0.0, 0.0);
     }
-    args[0] = st->meas + BIRTHSIM_MEAS_G_Q; args[1] = cfg->p; res[0] = pos_now;
+    to_c(q_c, st->meas + BIRTHSIM_MEAS_G_Q, 2);
+    args[0] = q_c; args[1] = cfg->p; res[0] = pos_c;
     if (call(birthsim_fkm, args, 2, res, 1)) fill(pos_now, 2, NAN);
+    else from_c(pos_now, pos_c, 2);
     for (i = 0; i < 2; ++i) {
         K_now[i] = isfinite(st->K_pneu[i]) ? st->K_pneu[i] : st->K1[i];
         K_now[i] = fmin(fmax(K_now[i], CFG(K_PNEUD_MIN)), CFG(K_PNEUD_MAX));
@@ -729,7 +763,7 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
     static const birthsim_fn controllers[BIRTHSIM_N_CONTROLLERS] = BIRTHSIM_CONTROLLER_FUNCTIONS;
     const double t = IN(T), now = IN(NOW), k = IN(K);
     double pose[2] = {NAN, NAN}, t_meas = 0.0, U[4], xi_dot[2] = {NAN, NAN}, ctl_z[BIRTHSIM_Z_N];
-    double ctl_gains[BIRTHSIM_GAINS_N];
+    double ctl_gains[BIRTHSIM_GAINS_N], U_raw[4];
     long seq = 0;
     int has_pose, finite, state, state_before, run = 0, called = 0, i;
     if (!cfg || !st || !in || !out) return -1;
@@ -744,15 +778,26 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
     fill(ctl_z, BIRTHSIM_Z_N, NAN);
     fill(ctl_gains, BIRTHSIM_GAINS_N, NAN);
     if (st->state == BIRTHSIM_LOOP_RUN && !st->active && !reference(cfg, st, t)) {
-        double U_raw[4], u_at[4], q_req[4], q_sat[4];
-        const double *args[6];
-        double *res[7];
-        args[0] = st->meas; args[1] = st->ref; args[2] = st->sched; args[3] = st->xi; args[4] = cfg->valve_map;
+        casadi_real meas_c[BIRTHSIM_MEAS_N], sched_c[BIRTHSIM_SCHED_N], xi_c[2], U_c[4], xi_dot_c[2],
+            z_c[BIRTHSIM_Z_N], u_at[4], q_req[4], q_sat[4], gains_c[BIRTHSIM_GAINS_N];
+        const casadi_real *args[6];
+        casadi_real *res[7];
+        to_c(meas_c, st->meas, BIRTHSIM_MEAS_N);
+        to_c(sched_c, st->sched, BIRTHSIM_SCHED_N);
+        to_c(xi_c, st->xi, 2);
+        args[0] = meas_c; args[1] = st->ref_c; args[2] = sched_c; args[3] = xi_c; args[4] = cfg->valve_map;
         args[5] = cfg->p;
-        res[0] = U_raw; res[1] = xi_dot; res[2] = ctl_z; res[3] = u_at; res[4] = q_req; res[5] = q_sat;
-        res[6] = ctl_gains;
+        res[0] = U_c; res[1] = xi_dot_c; res[2] = z_c; res[3] = u_at; res[4] = q_req; res[5] = q_sat;
+        res[6] = gains_c;
         called = 1;
-        if (call(controllers[(int)CFG(CONTROLLER)], args, 6, res, 7)) fill(U_raw, 4, NAN);
+        if (call(controllers[(int)CFG(CONTROLLER)], args, 6, res, 7)) {
+            fill(U_raw, 4, NAN);
+        } else {
+            from_c(U_raw, U_c, 4);
+            from_c(xi_dot, xi_dot_c, 2);
+            from_c(ctl_z, z_c, BIRTHSIM_Z_N);
+            from_c(ctl_gains, gains_c, BIRTHSIM_GAINS_N);
+        }
         if (!all_finite(U_raw, 4) || !all_finite(xi_dot, 2)) {
             fault(st, BIRTHSIM_FAULT_CONTROLLER, U_raw[0], U_raw[1], U_raw[2], U_raw[3]);
         } else {
