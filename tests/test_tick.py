@@ -169,21 +169,21 @@ CONDITIONS = {
 def test_each_watchdog_fault_is_raised_with_its_numbers_and_cleared(lib, kind):
     rig = _armed(lib)
     c = rig.cfg
-    if kind == "stroke":
+    seen, rising = 0, 0
+    if kind == "stroke":                      # the estimate follows the pose to the stroke's end
         rig.pose = _stroke_pose(lib, rig.p)
         for _ in range(400):
-            if int(rig.tick().get("active")) & BIT["stroke"]:
+            out = rig.tick()
+            seen, rising = seen | int(out.get("active")), rising | int(out.get("rising"))
+            if seen & BIT["stroke"]:
                 break
         fields, ticks = {}, 0
     else:
         fields, ticks = CONDITIONS[kind]
-    seen, rising = 0, 0
     for _ in range(ticks):
         out = rig.tick(**fields)
-        seen |= int(out.get("active"))
-        rising |= int(out.get("rising"))
-    seen |= int(rig.ct.get("active"))
-    assert seen & BIT[kind] and rising & BIT[kind] or kind == "stroke", (kind, seen)
+        seen, rising = seen | int(out.get("active")), rising | int(out.get("rising"))
+    assert seen & BIT[kind] and rising & BIT[kind], (kind, seen, rising)
     assert int(rig.ct.get("state")) == SAFE and int(rig.ct.get("latched")) & BIT[kind]
     assert rig.ct.get("run") == 0 and np.all(rig.ct.get("U") == c.u_safe)
     variant, index, value, bound = rig.fault(kind)
@@ -197,9 +197,8 @@ def test_each_watchdog_fault_is_raised_with_its_numbers_and_cleared(lib, kind):
               "rig": lambda: int(value) == protocol.RIG_INTERLOCK,
               "stroke": lambda: index == 0 and bound == pytest.approx(rig.p[params.INDEX["l1"]] / 2 - c.stroke_margin)
                         and abs(value) > bound,
-              "packet": lambda: True}
-    if kind != "packet" or rig.ct.get("active"):
-        assert expect[kind](), (kind, variant, index, value, bound)
+              "packet": lambda: variant == 0}
+    assert expect[kind](), (kind, variant, index, value, bound)
     rig.pose = np.array([c.x_cd, c.y_cd])
     rig.run_until(RUN, ticks=2000)            # cleared, then re-armed by auto_recover
     assert not int(rig.ct.get("active")) and rig.events("arm")

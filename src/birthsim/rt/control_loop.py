@@ -140,6 +140,7 @@ class ControlLoop:
         self._pending = None               # the command of this tick for the C tick: (addr, request, fields)
         self._in_tick = False
         self._defer = False                # _handle called by _command inside a tick: the first command waits
+        self._internal_cause = ""          # the exception of an internal fault (_guarded_tick)
         self.pkt_errors = {}
         self._pkt_cause = ""
         # accepted, refused (carried out or refused by the loop), malformed, unauthorized (refused unread);

@@ -103,6 +103,7 @@ class CTick:
         o[L.TICK_OUT["sched"]] = c[L.TICK_CFG["sched"]]
         o[L.TICK_OUT["target"]] = c[L.TICK_CFG[("x_cd", "y_cd", "K_pneud1", "K_pneud2")]]
         o[L.TICK_OUT[("active", "latched", "moving")]] = 0
+        o[L.TICK_OUT["U"]] = c[L.TICK_CFG["u_safe"]]
 
     def tick(self) -> int:
         """One tick on :attr:`inp` and :attr:`cmd` (kind 0: none); fills :attr:`out` and :attr:`events`."""
