@@ -408,3 +408,31 @@ def test_the_tick_is_strict_c99_and_needs_nothing_but_libm(tmp_path):
     src = (GENERATED / "birthsim_tick.c").read_text()
     assert not re.search(r"\b(malloc|free|printf|fopen|long double|static\s+(double|int|unsigned)\s+\w+\s*[;=\[])",
                          src.replace("static const", "")), "allocation, I/O or mutable static state"
+
+
+# --------------------------------------------------------------------------- the shell around the tick
+def test_an_exception_in_the_shell_is_an_internal_fault_and_the_loop_goes_on(lib, tmp_path):
+    from birthsim.rt import ticklog
+    from birthsim.rt.config import RigConfig
+    from birthsim.rt.control_loop import ControlLoop
+    from birthsim.rt.rig_io import SimRig
+    from birthsim.rt.rigsim import ForceSchedule
+    from birthsim.rt.timing import VirtualClock
+
+    class Flaky(SimRig):
+        def read(self, now):
+            if abs(now - 0.3) < 0.5e-3:
+                raise RuntimeError("the board did not answer")
+            return super().read(now)
+
+    cfg = override(LoopConfig(), ["auto_recover=0.1"])
+    rig = Flaky(cfg, lib, RigConfig(), ForceSchedule.parse("none"))
+    rep = ControlLoop(lib, cfg, rig, VirtualClock(), tmp_path / "flaky", 0.6, None).run()
+    assert rep["faults"] == {"internal": 1} and rep["final_state"] == "stop"
+    ev = [e for e in ticklog.read_events(tmp_path / "flaky") if e.get("event") in ("fault", "state")]
+    fault = next(e for e in ev if e["event"] == "fault")
+    assert fault["kind"] == "internal" and fault["cause"] == "RuntimeError: the board did not answer"
+    assert any(e["event"] == "state" and e["why"].startswith("internal: RuntimeError") for e in ev)
+    assert any(e["event"] == "state" and e["why"].startswith("auto-recover") for e in ev)
+    log = ticklog.read(tmp_path / "flaky")
+    assert log["state"][-1] == RUN
