@@ -389,3 +389,28 @@ def test_c_loop_drops_datagrams_of_another_key_sender_or_a_replay(tmp_path, proc
     assert {m.echo_seq for m in rig.commands} <= set(range(rig.seq + 1))
     ev = [e for e in ticklog.read_events(tmp_path / "loop") if e.get("event") == "rx_dropped"]
     assert {e["kind"] for e in ev} == {"auth", "replay"}
+
+
+def test_timer_floor_reports_its_ticks_and_refuses_bad_input():
+    prog = birthsim.load().path.resolve().parent.parent / "bin" / "birthsim-timer-floor"
+    res = subprocess.run([str(prog), "--duration", "0.2", "--priority", "0"], capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 0, res.stderr
+    rep = json.loads(res.stdout)
+    assert rep["ticks"] + rep["timing"]["missed_deadlines"] == 200 and rep["timing"]["lateness_us"]["n"] == rep["ticks"]
+    assert "default scheduler (rt_priority = 0)" in rep["realtime"]
+    bad = subprocess.run([str(prog), "--rate", "50"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--rate 50 is outside [100, 20000]" in bad.stderr
+
+
+def test_engine_c_refuses_what_it_cannot_run(tmp_path):
+    from birthsim.rt import engine_c
+    lib = birthsim.load()
+    with pytest.raises(engine_c.EngineError, match="make rt"):
+        engine_c.describe(tmp_path / "birthsim-rt", lib)
+    res = subprocess.run([sys.executable, "-m", "birthsim.loop", "--engine", "c", "--backend", "sim", "--duration",
+                          "1"], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "--engine c talks to a rig over UDP" in res.stderr
+    # the program alone, without its supervisor: a one-line refusal
+    res = subprocess.run([str(engine_c.program_path(lib))], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "--udp-fd and --ctl-fd are required" in res.stderr
