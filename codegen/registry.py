@@ -220,6 +220,36 @@ def _plant_step_flows(c):
     return _split_step_mx(c, "plant_step_flows", ["q_m"])
 
 
+def _plant_mechanics_jacobian(c):
+    x, F = _sym("x", layout.STATE.size), _sym("F_cart", layout.FORCE.size)
+    return c.fn("plant_mechanics_jacobian", {"x": x, "F_cart": F}, {"J": plant.mechanics_jacobian(x, F, c.P)})
+
+
+def _plant_imex_matrices(c):
+    x, F, h = _sym("x", layout.STATE.size), _sym("F_cart", layout.FORCE.size), _sym("h", 1)
+    J, W_inv = plant.imex_matrices(x, F, h, c.P)
+    return c.fn("plant_imex_matrices", {"x": x, "F_cart": F, "h": h}, {"J": J, "W_inv": W_inv})
+
+
+def _plant_step_imex(c):
+    """One linearly implicit plant step (plant.imex_step) as an MX graph calling SX functions.
+
+    Unlike plant_step, the valve flows are read from the map at each stage (the step is a
+    whole control period, 1 ms: holding them over it would make the chambers first order);
+    the held right-hand side, the 4x4 matrices and the bristle update are each one SX
+    function of the C.
+    """
+    flows, rhs_fn, bristle_fn = _valve_flow(c), _plant_rhs_flows(c, bristles=False), _lugre_bristle_update(c)
+    mat_fn = _plant_imex_matrices(c)
+    s = c.mx_inputs(x=layout.STATE.size, U=layout.VOLTAGES.size, F_cart=layout.FORCE.size, h=1)
+    U, F, h, p = s["U"], s["F_cart"], s["h"], s["p"]
+    f = lambda xx: rhs_fn(xx, flows(U, xx[layout.STATE["P"]], *c.map_of(s), p), F, p)
+    bristles = lambda xx, tau: bristle_fn(xx[layout.STATE["qdot"]], xx[layout.STATE["zb"]], tau, p)
+    matrices = lambda xx: mat_fn(xx, F, h, p)
+    return ca.Function("plant_step_imex", list(s.values()), [plant.imex_step(f, matrices, bristles, s["x"], h)],
+                       list(s), ["x_next"])
+
+
 _plant_energy = _unary("plant_energy", "x", layout.STATE.size, "E", plant.energy)
 
 
@@ -371,6 +401,13 @@ MODEL_SPECS: tuple[Spec, ...] = (
     Spec("full_laws", "full-model design, steps 1-4", "real controls, errors, Lyapunov function and its rate",
          _full_laws),
     Spec("joint_reference", "4, 22", "joint references and 3 derivatives from a Cartesian jet", _joint_reference),
+    Spec("plant_mechanics_jacobian", "5, 9 (derived)", "d(qdot, qddot)/d(q, qdot) of the plant with the bristles "
+         "held: the implicit block of plant_step_imex", _plant_mechanics_jacobian),
+    Spec("plant_imex_matrices", "5, 9 (derived)", "J and the inverse of W = I - gamma h J on the mechanical block "
+         "(plant_step_imex)", _plant_imex_matrices),
+    Spec("plant_step_imex", "5, 8-11", "one linearly implicit plant step (Rosenbrock W-method ROS34PW2, implicit in "
+         "the mechanics, explicit in the chambers; LuGre bristles split off), valve flows at each stage",
+         _plant_step_imex),
 )
 
 

@@ -5,7 +5,8 @@
  * the controller (backstepping or impedance, generated) is evaluated once on the
  * measurements, its two integrator states are advanced by forward Euler, and the
  * plant (generated RK4 step) is advanced n_sub sub-steps with the voltages and the
- * external force held (zero-order hold).  All buffers are on the stack, sized at
+ * external force held (zero-order hold); birthsim_simulate_with chooses the plant's integrator
+ * (RK4, or the linearly implicit plant_step_imex for one step per control period).  All buffers are on the stack, sized at
  * generation time (birthsim_sizes.h); nothing is allocated.
  *
  * Valve maps are run-time data (birthsim_vmap.h): map_plant is the plant's (its valves'
@@ -94,20 +95,38 @@ int birthsim_map(bsm_fn f, long n, int n_in, const long *in_stride, const double
     return BIRTHSIM_OK;
 }
 
-/* n_sub RK4 steps of the plant with U and fext held; x in/out.  Shared by both entry points. */
-static int advance(long n_sub, double h, const double *p_plant, const double *map_plant, double *x,
-                   const double *U, const double *fext,
-                   const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w)
+/* the plant step of an integrator (BIRTHSIM_INTEGRATOR_*), NULL for an unknown one; both steps
+ * have the signature of plant_step (x, U, F_cart, h, valve_map, p) -> x_next */
+static bsm_fn integrator_step(int integrator) {
+    switch (integrator) {
+    case BIRTHSIM_INTEGRATOR_RK4: return birthsim_plant_step;
+    case BIRTHSIM_INTEGRATOR_IMEX: return birthsim_plant_step_imex;
+    default: return NULL;
+    }
+}
+
+/* n_sub steps of the plant (RK4 birthsim_plant_step, or the step of an integrator) with U and fext
+ * held; x in/out.  Shared by both entry points. */
+static int advance_with(bsm_fn step, long n_sub, double h, const double *p_plant, const double *map_plant, double *x,
+                        const double *U, const double *fext,
+                        const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w)
 {
     double x_next[BIRTHSIM_STATE_N];
     long s;
     for (s = 0; s < n_sub; ++s) {
         arg[0] = x; arg[1] = U; arg[2] = fext; arg[3] = &h; arg[4] = map_plant; arg[5] = p_plant;
         res[0] = x_next;
-        if (birthsim_plant_step(arg, res, iw, w, 0)) return BIRTHSIM_EVAL_FAILED;
+        if (step(arg, res, iw, w, 0)) return BIRTHSIM_EVAL_FAILED;
         memcpy(x, x_next, sizeof x_next);
     }
     return BIRTHSIM_OK;
+}
+
+static int advance(long n_sub, double h, const double *p_plant, const double *map_plant, double *x,
+                   const double *U, const double *fext,
+                   const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w)
+{
+    return advance_with(birthsim_plant_step, n_sub, h, p_plant, map_plant, x, U, fext, arg, res, iw, w);
 }
 
 int birthsim_plant_advance(long n_sub, double h, const double *p_plant, const double *map_plant,
@@ -133,6 +152,19 @@ int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
                       const double *sense_cfg, birthsim_sensors *sensors, birthsim_estimator *est,
                       double *log, long *n_done)
 {
+    return birthsim_simulate_with(BIRTHSIM_INTEGRATOR_RK4, controller, n_periods, n_sub, h, p_plant, p_ctl,
+                                  map_plant, map_ctl, x, xi, ref, sched, fext, sense_cfg, sensors, est, log, n_done);
+}
+
+int birthsim_simulate_with(int integrator, int controller, long n_periods, long n_sub, double h,
+                           const double *p_plant, const double *p_ctl,
+                           const double *map_plant, const double *map_ctl,
+                           double *x, double *xi,
+                           const double *ref, const double *sched, const double *fext,
+                           const double *sense_cfg, birthsim_sensors *sensors, birthsim_estimator *est,
+                           double *log, long *n_done)
+{
+    const bsm_fn step = integrator_step(integrator);
     casadi_int iw[BIRTHSIM_SZ_IW];
     casadi_real w[BIRTHSIM_SZ_W];
     const casadi_real *arg[BIRTHSIM_SZ_ARG];
@@ -145,6 +177,8 @@ int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
 
     *n_done = 0;
     if (n_periods < 0 || n_sub < 1 || !(h > 0.0)) return BIRTHSIM_BAD_ARGS;
+    /* the rig's sensing advances the plant by its own RK4 step (birthsim_rig_advance) */
+    if (!step || (sense_cfg && integrator != BIRTHSIM_INTEGRATOR_RK4)) return BIRTHSIM_BAD_ARGS;
     if (controller < 0 || controller >= BIRTHSIM_N_CONTROLLERS) return BIRTHSIM_BAD_ARGS;
     if (sense_cfg && (!sensors || !est)) return BIRTHSIM_BAD_ARGS;
     if (birthsim_vmap_check(map_plant) || birthsim_vmap_check(map_ctl)) return BIRTHSIM_BAD_ARGS;
@@ -183,7 +217,7 @@ int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
             if (status) return status;
             continue;
         }
-        if (advance(n_sub, h, p_plant, map_plant, x, row + BIRTHSIM_LOG_G_U, f_k, arg, res, iw, w))
+        if (advance_with(step, n_sub, h, p_plant, map_plant, x, row + BIRTHSIM_LOG_G_U, f_k, arg, res, iw, w))
             return BIRTHSIM_EVAL_FAILED;
         *n_done = k + 1;
         if (!plant_ok(x, p_plant)) return BIRTHSIM_DIVERGED;

@@ -16,6 +16,10 @@ The integrator is a classical fixed-step RK4 written out symbolically (the CasAD
 and the simulator's step (``plant_step`` in the registry) also holds the four valve
 flows, read from the map at the start of each 0.1 ms step.  The bristles are split off
 the RK4 step (:func:`split_step`).
+
+A second step, ``plant_step_imex`` (:func:`imex_step`), is linearly implicit in the
+mechanics and explicit in the chambers (a Rosenbrock W-method), for one step per 1 ms
+control period.
 """
 from __future__ import annotations
 
@@ -114,6 +118,129 @@ def split_step(f_held, bristle_update, x, h):
     """
     x = with_bristles(x, bristle_update(x, h / 2))
     x = rk4_step(f_held, x, h)
+    return with_bristles(x, bristle_update(x, h / 2))
+
+
+# --- linearly implicit step (Rosenbrock W-method), one step per control period ------------
+
+class Rosenbrock:
+    """A Rosenbrock (W-)method's tableau in the form of Hairer & Wanner (Solving ODEs II, section IV.7).
+
+    For x' = f(x) (autonomous: the inputs are held over a step), with W = I - gamma h J::
+
+        W k_i = h f(x_n + sum_j<i alpha_ij k_j) + h J sum_j<i gamma_ij k_j,   x_n+1 = x_n + sum_i b_i k_i.
+
+    ``alpha`` and ``gamma_`` are strictly lower triangular (rows of stages), ``gamma`` the diagonal.
+    """
+
+    def __init__(self, name, gamma, alpha, gamma_, b, source):
+        self.name, self.gamma, self.alpha, self.gamma_, self.b, self.source = name, gamma, alpha, gamma_, b, source
+
+    @property
+    def stages(self) -> int:
+        return len(self.b)
+
+
+_G2 = 1.0 + 0.5 ** 0.5
+# ROS2: J. G. Verwer, E. J. Spee, J. G. Blom, W. Hundsdorfer, "A second-order Rosenbrock method applied
+# to photochemical dispersion problems", SIAM J. Sci. Comput. 20(4) (1999) 1456-1480: 2 stages, order 2
+# for any J (a W-method), L-stable; not stiffly accurate.
+ROS2 = Rosenbrock("ROS2", _G2, ((), (1.0,)), ((), (-2.0 * _G2,)), (0.5, 0.5), "Verwer et al. 1999")
+# ROS34PW2: J. Rang, L. Angermann, "New Rosenbrock W-methods of order 3 for partial differential
+# algebraic equations of index 1", BIT Numer. Math. 45 (2005) 761-787 (gamma = 0.435866521508459,
+# the L-stable SDIRK3 value): 4 stages, order 3 (2 for any J: a W-method), L-stable and stiffly
+# accurate (b = the last row of alpha + gamma: x_n+1 is the last stage's state).
+ROS34PW2 = Rosenbrock(
+    "ROS34PW2", 4.3586652150845900e-01,
+    ((), (8.7173304301691801e-01,), (8.4457060015369423e-01, -1.1299064236484185e-01), (0.0, 0.0, 1.0)),
+    ((), (-8.7173304301691801e-01,), (-9.0338057013044082e-01, 5.4180672388095326e-02),
+     (2.4212380706095346e-01, -1.2232505839045147e+00, 5.4526025533510214e-01)),
+    (2.4212380706095346e-01, -1.2232505839045147e+00, 1.5452602553351020e+00, 4.3586652150845900e-01),
+    "Rang & Angermann 2005")
+IMEX_METHOD = ROS34PW2      # the tableau of the generated plant_step_imex (imex_step says why)
+
+
+def mechanics_indices() -> list[int]:
+    """Positions of (y1, y2, v1, v2) in the state: the block :func:`imex_step` treats implicitly."""
+    idx = [*range(layout.STATE.size)[layout.STATE["q"]], *range(layout.STATE.size)[layout.STATE["qdot"]]]
+    if idx != list(range(len(idx))):
+        raise ValueError("the mechanical states must lead the state layout")    # layout.STATE: y, v first
+    return idx
+
+
+def mechanics_jacobian(x, F_cart, P: ParamView):
+    """d(qdot, qddot)/d(q, qdot) (4x4) of the held vector field (:func:`rhs_flows`, ``bristles=False``).
+
+    Derived by CasADi (``ca.jacobian``), not by hand: it holds the stiff terms of the
+    velocity equation, d(qddot)/d(qdot) of the friction (eq. 9's F_c tanh(v / v_sgn) + F_v v,
+    or LuGre's sigma1 dz/dt + sigma2 v with the bristles held) and the end stops' penalty
+    spring and damper (k_stop, b_stop), with the rest of the mechanics (Coriolis, gravity,
+    the geometry of eq. 5): all of what :func:`imex_step` treats implicitly.  The chamber
+    pressures, the temperatures and the valve flows are not in it (explicit).
+    """
+    xdot = rhs_flows(x, ca.DM.zeros(layout.FLOWS.size), F_cart, P, bristles=False)   # q, v rows: no flow in them
+    mech = mechanics_indices()
+    return ca.jacobian(xdot[mech], x)[:, mech]
+
+
+def imex_matrices(x, F_cart, h, P: ParamView, method: Rosenbrock = IMEX_METHOD):
+    """(J, W^-1) on the mechanical block (4x4 each): J = :func:`mechanics_jacobian`, W = I - gamma h J."""
+    J = mechanics_jacobian(x, F_cart, P)
+    return J, ca.inv(ca.SX.eye(J.shape[0]) - method.gamma * h * J)
+
+
+def rosenbrock_step(method: Rosenbrock, f, J_mech, W_inv_mech, x, h):
+    """One step of the Rosenbrock W-method ``method`` with J and W^-1 nonzero on the mechanical block only.
+
+    Outside that block W = I and J = 0: there the stages are those of the explicit
+    Runge-Kutta method (alpha, b) the tableau contains, so the chambers are integrated
+    explicitly; inside it the step is linearly implicit (one 4x4 matrix for all stages,
+    computed at the step's start: no Newton iteration).
+    """
+    n = J_mech.shape[0]
+    k = []
+    for i in range(method.stages):
+        y = x
+        for a, kj in zip(method.alpha[i], k):
+            if a:
+                y = y + a * kj
+        r = h * f(y)
+        if i:
+            gk = sum(g * kj[:n] for g, kj in zip(method.gamma_[i], k))
+            r = ca.vertcat(r[:n] + h * (J_mech @ gk), r[n:])
+        k.append(ca.vertcat(W_inv_mech @ r[:n], r[n:]))
+    return x + sum(b * ki for b, ki in zip(method.b, k))
+
+
+def imex_step(f_held, matrices, bristle_update, x, h, method: Rosenbrock = IMEX_METHOD):
+    """One plant step of the linearly implicit scheme (:func:`rosenbrock_step`), LuGre bristles split off.
+
+    Implicit in the mechanics (q, v), explicit in the chambers (eq. 11) and the valve
+    flows, which ``f_held`` evaluates at every stage; ``matrices(x)`` gives (J, W^-1) of
+    :func:`imex_matrices` at the step's start.
+
+    Why this scheme.  The stiff modes of the plant are all in the velocity equation:
+    eq. (9)'s smoothed Coulomb slope F_c / v_sgn over M11(y2) (4.2e3 to 3.4e5 1/s), the
+    end stops' 1e6 N/m, LuGre's sigma1; the chambers are slow enough for an explicit 1 ms
+    step (the valve's laminar patch over a chamber's capacitance: a few hundred 1/s within
+    the stroke).  A Rosenbrock W-method keeps its order with the Jacobian restricted to
+    that 4x4 block, needs no Newton iteration and is L-stable there.  Of those, ROS34PW2
+    (4 stages) and not ROS2 (2 stages): the pistons spend much of the paper's runs
+    creeping inside the tanh zone |v| < 3 v_sgn, where v follows a slow manifold of the
+    stiff friction mode; a method that is not stiffly accurate (ROS2) lags it by O(h) and
+    the controller's friction compensation (slope F_c / v_sgn) amplifies that velocity error
+    (measured in docs/integrators.md: tracking max error 0.067 mm off RK4 at 1 ms, first order
+    in h), while the last stage of a stiffly accurate method lies on it.  An IMEX
+    Runge-Kutta pair (ARS(2,2,2)) would need the friction split additively out of the
+    acceleration (the mass matrix couples it to everything) and a nonlinear solve per stage.
+
+    The bristles (LuGre, ``friction_lugre = 1``) are split off as in :func:`split_step`
+    (Strang): exact over h/2 at v_n, the Rosenbrock step over h with them held, exact over
+    h/2 at v_n+1.  Under eq. (9) the bristle updates leave them as they are.
+    """
+    x = with_bristles(x, bristle_update(x, h / 2))
+    J, W_inv = matrices(x)
+    x = rosenbrock_step(method, f_held, J, W_inv, x, h)
     return with_bristles(x, bristle_update(x, h / 2))
 
 

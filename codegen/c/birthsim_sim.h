@@ -14,6 +14,10 @@ struct birthsim_estimator_s;
 #define BIRTHSIM_NO_ESTIMATE 4   /* with sensing: the estimator has no finite meas (tracker pose without IKM) */
 #define BIRTHSIM_OUT_OF_MODEL 5  /* the state left what the plant model covers (birthsim_sim.c model_ok) */
 
+/* the plant's integrators (birthsim_simulate_with) */
+#define BIRTHSIM_INTEGRATOR_RK4 0   /* plant_step: classical RK4, valve flows held over each step (0.1 ms) */
+#define BIRTHSIM_INTEGRATOR_IMEX 1  /* plant_step_imex: ROS2, implicit in the mechanics (one step per period) */
+
 /* Content hash of the sources this library was generated from (hex). */
 const char *birthsim_hash(void);
 /* Number of doubles in one log row of birthsim_simulate. */
@@ -59,5 +63,20 @@ int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
                       const double *sense_cfg, struct birthsim_sensors_s *sensors,
                       struct birthsim_estimator_s *est,
                       double *log, long *n_done);
+
+/*
+ * birthsim_simulate with the plant's integrator chosen: BIRTHSIM_INTEGRATOR_RK4 (what
+ * birthsim_simulate does) or BIRTHSIM_INTEGRATOR_IMEX (n_sub steps of plant_step_imex; h up to
+ * the control period).  BIRTHSIM_BAD_ARGS for an unknown integrator, and for IMEX with a
+ * sensing configuration (the rig's plant is advanced by RK4 inside birthsim_sense.c).
+ */
+int birthsim_simulate_with(int integrator, int controller, long n_periods, long n_sub, double h,
+                           const double *p_plant, const double *p_ctl,
+                           const double *map_plant, const double *map_ctl,
+                           double *x, double *xi,
+                           const double *ref, const double *sched, const double *fext,
+                           const double *sense_cfg, struct birthsim_sensors_s *sensors,
+                           struct birthsim_estimator_s *est,
+                           double *log, long *n_done);
 
 #endif

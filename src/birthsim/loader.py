@@ -282,6 +282,8 @@ DRIVER = {
     "birthsim_plant_advance": ([_L, ctypes.c_double, _D, _D, _D, _D, _D], ctypes.c_int),
     "birthsim_simulate": ([ctypes.c_int, _L, _L, ctypes.c_double, _D, _D, _D, _D, _D, _D, _D, _D, _D,
                            _D, _V, _V, _D, ctypes.POINTER(_L)], ctypes.c_int),
+    "birthsim_simulate_with": ([ctypes.c_int, ctypes.c_int, _L, _L, ctypes.c_double, _D, _D, _D, _D, _D, _D, _D,
+                                _D, _D, _D, _V, _V, _D, ctypes.POINTER(_L)], ctypes.c_int),
     # generated/birthsim_sense.h: the rig's sensors and the loop's estimator (birthsim.sensing)
     "birthsim_sensors_size": ([], ctypes.c_long),
     "birthsim_estimator_size": ([], ctypes.c_long),
@@ -466,10 +468,13 @@ class Driver:
 
     STATUS = {0: "ok", 1: "diverged", 2: "evaluation failed", 3: "bad arguments",
               4: "no estimate (a tracker pose without inverse kinematics)", 5: "out of the model"}
+    # the plant's integrators, by their C ids (BIRTHSIM_INTEGRATOR_* of birthsim_sim.h)
+    INTEGRATORS = {"rk4": 0, "imex": 1}
 
     def __init__(self, cdll: ctypes.CDLL, manifest: dict):
         self.cdll = cdll
         self._simulate = cdll.birthsim_simulate
+        self._simulate_with = cdll.birthsim_simulate_with
         self._advance = cdll.birthsim_plant_advance
         lay = manifest["layouts"]
         self.size = {name: len(v["elements"]) for name, v in lay.items()}
@@ -507,7 +512,7 @@ class Driver:
             raise DriverError(str(exc)) from None
 
     def simulate(self, controller: str, n_sub: int, h: float, p_plant, p_ctl, x, xi, ref, sched, fext, log,
-                 sensing=None, map_plant=None, map_ctl=None):
+                 sensing=None, map_plant=None, map_ctl=None, integrator: str = "rk4"):
         """Run ``len(ref)`` control periods in C; returns (status, periods done).
 
         ``x`` (state) and ``xi`` (xi) hold the final states on return; ``log`` (at least
@@ -516,8 +521,12 @@ class Driver:
         layout-``sense`` vector and the two C states of :mod:`birthsim.sensing` (byte
         buffers, carried across calls).  ``map_plant``, ``map_ctl``: the valve maps of the
         plant and of the controller (:class:`birthsim.valve_maps.ValveMap`, a path or a packed
-        vector; None: the synthesized map).
+        vector; None: the synthesized map).  ``integrator``: the plant's, ``"rk4"``
+        (``birthsim_simulate``) or ``"imex"`` (``birthsim_simulate_with``, the linearly implicit
+        ``plant_step_imex``; no sensing).
         """
+        if integrator not in self.INTEGRATORS:
+            raise DriverError(f"integrator {integrator!r}: expected one of {', '.join(self.INTEGRATORS)}")
         n = ref.shape[0] if isinstance(ref, np.ndarray) and ref.ndim == 2 else -1
         s = self.size
         maps = [self._check(w, self.valve_map(w, m), (_valve_data.N,))
@@ -537,7 +546,12 @@ class Driver:
                      *(self._state(nm, b) for nm, b in (("sensors", sens), ("estimator", est)))]
         args[9:9] = sense
         done = ctypes.c_long(0)
-        status = self._simulate(self.controller_id(controller), n, int(n_sub), float(h), *args, ctypes.byref(done))
+        if integrator == "rk4":
+            status = self._simulate(self.controller_id(controller), n, int(n_sub), float(h), *args,
+                                    ctypes.byref(done))
+        else:
+            status = self._simulate_with(self.INTEGRATORS[integrator], self.controller_id(controller), n,
+                                         int(n_sub), float(h), *args, ctypes.byref(done))
         return int(status), int(done.value)
 
     def _state(self, what: str, buf):

@@ -20,6 +20,7 @@ the known ones; :func:`describe` lists them all):
   sensor chain, valve spool lag and the loop's estimator, seeded by ``scenario.seed``);
 - ``[params]`` and ``[ctl_params]``: overrides of the plant's and the controller's
   parameter vectors (names, units and bounds of :mod:`birthsim_models.params`);
+- ``[sim]`` (:class:`Sim`): the plant's integrator, ``rk4`` (default) or ``imex``;
 - ``[valves]`` (:class:`Valves`): the servovalve map files of the plant and of the
   controller (relative to the scenario file; default the synthesized map), read and
   checked with the scenario (:mod:`birthsim.valve_maps`).
@@ -375,6 +376,31 @@ class Valves(_Table):
     controller: str = setting("", "-", None, f"valve map the controllers invert; {_DEFAULT_MAP_NOTE}", "NOTES 2")
 
 
+# --------------------------------------------------------------------------- [sim]
+
+INTEGRATORS = ("rk4", "imex")
+# s: the largest plant step of the linearly implicit integrator at which the paper's scenarios stay
+# within 0.5 % (Table 4) and 0.01 mm (tracking errors) of RK4 at 0.1 ms (tests/test_imex.py, docs/integrators.md)
+IMEX_STEP_MAX = 1e-3
+
+
+@dataclass(frozen=True)
+class Sim(_Table):
+    """``[sim]``: the plant's integrator (docs/integrators.md).
+
+    ``rk4`` (the default, every published number) steps the plant by classical RK4 at
+    ``scenario.dt_plant``; ``imex`` by the linearly implicit ``plant_step_imex`` (ROS2,
+    implicit in the mechanics, explicit in the chambers) at ``imex_step``, one step per
+    1 ms control period by default.
+    """
+
+    integrator: str = setting("rk4", "-", None, "rk4: classical RK4 at scenario.dt_plant; imex: the linearly implicit "
+                              "step (models/plant.py imex_step) at sim.imex_step", "[own] docs/integrators.md",
+                              choices=INTEGRATORS)
+    imex_step: float = setting(1e-3, "s", (DT_PLANT[0], IMEX_STEP_MAX), "plant step of the imex integrator; a whole "
+                               "number per scenario.dt_control", "tests/test_imex.py (accepted up to 1 ms)")
+
+
 # --------------------------------------------------------------------------- the scenario
 
 def _header_entry(key: str) -> property:
@@ -409,6 +435,7 @@ class Scenario(_Table):
     sensors: Sensors = table(Sensors, "what the controller sees: the exact state, or the rig's sensors and "
                              "estimator", "NOTES 3")
     valves: Valves = table(Valves, "the valve maps of the plant and of the controller", "NOTES 2")
+    sim: Sim = table(Sim, "the plant's integrator", "docs/integrators.md")
     params: Mapping[str, float] = param_table(_params.PARAMS, "plant parameter overrides", "birthsim_models.params")
     ctl_params: Mapping[str, float] = param_table(_params.PARAMS, "controller parameter overrides",
                                                   "birthsim_models.params")
@@ -425,6 +452,15 @@ class Scenario(_Table):
                 _params.pack(getattr(self, name))
             except _params.ParameterError as exc:
                 raise Invalid("{0}: " + str(exc).replace("{", "{{").replace("}", "}}"), name) from None
+        if self.sim.integrator == "imex":
+            if _substeps(self.dt_control, self.sim.imex_step) is None:
+                r = self.dt_control / self.sim.imex_step
+                raise Invalid(f"{{0}} / {{1}} = {self.dt_control:g} / {self.sim.imex_step:g} = {r:g} must be a whole "
+                              f"number of plant steps", "scenario.dt_control", "sim.imex_step")
+            if self.sensors.mode != "ideal":
+                raise Invalid(f"{{0}} = 'imex' is refused with {{1}} = {self.sensors.mode!r}: the rig's sensing "
+                              f"advances the plant by RK4 at scenario.dt_plant (set {{0}} = 'rk4')",
+                              "sim.integrator", "sensors.mode")
         for key in ("plant", "controller"):      # read and check the maps now (cached)
             try:
                 self.valve_map(key)
@@ -450,7 +486,15 @@ class Scenario(_Table):
 
     @property
     def n_sub(self) -> int:
+        """RK4 steps per control period (``scenario.dt_plant``); :attr:`plant_grid` is the chosen integrator's."""
         return plant_substeps(self.dt_control, self.dt_plant)
+
+    @property
+    def plant_grid(self) -> tuple[str, float, int]:
+        """``(integrator, step, steps per control period)`` of the plant (``[sim]``)."""
+        if self.sim.integrator == "imex":
+            return "imex", float(self.sim.imex_step), plant_substeps(self.dt_control, self.sim.imex_step)
+        return "rk4", float(self.dt_plant), self.n_sub
 
     @property
     def n_periods(self) -> int:

@@ -1,8 +1,9 @@
 """The fixed-step closed-loop simulator.
 
-Plant integrated at a fixed step (RK4, ``dt_plant``), controller evaluated once per
-control period ``dt_control`` with zero-order hold of its voltages; the ratio is a whole
-number (:func:`birthsim.scenario.plant_substeps`).  The controller sees what a rig gives
+Plant integrated at a fixed step (RK4, ``dt_plant``; or, with ``[sim] integrator = "imex"``,
+the linearly implicit ``plant_step_imex`` at ``sim.imex_step``, docs/integrators.md), controller
+evaluated once per control period ``dt_control`` with zero-order hold of its voltages; the
+ratio is a whole number (:func:`birthsim.scenario.plant_substeps`).  The controller sees what a rig gives
 it (positions, velocities, four pressures); the temperatures stay inside the plant.
 
 Two paths, same arithmetic:
@@ -43,6 +44,8 @@ from .scenario import Scenario
 log = logging.getLogger(__name__)
 
 CONTROLLERS = controller_table.NAMES
+# the plant step of each integrator of a scenario's [sim] table (registry functions)
+STEP_FUNCTIONS = {"rk4": "plant_step", "imex": "plant_step_imex"}
 CHUNK_SECONDS = 1.0          # simulated seconds per foreign call (progress and divergence granularity)
 PROGRESS_AFTER_S = 2.0       # wall seconds before a progress bar appears (runs longer than a few seconds)
 
@@ -212,7 +215,8 @@ def _sensing(lib, sc: Scenario, p_plant, p_ctl, x, map_plant):
     return cfg, rig.state, est.state
 
 
-def _run_compiled(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress, sense, maps):
+def _run_compiled(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress, sense, maps,
+                  integrator="rk4"):
     """The run inside the C driver, one foreign call per chunk of CHUNK_SECONDS."""
     drv = lib.driver
     n = inp.t.size
@@ -223,7 +227,7 @@ def _run_compiled(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf,
         m = min(chunk, n - k)
         status, done = drv.simulate(controller, n_sub, h, p_plant, p_ctl, x, xi,
                                     ref[k:k + m], sched[k:k + m], fext[k:k + m], logbuf[k:k + m], sense,
-                                    map_plant=maps[0].vector, map_ctl=maps[1].vector)
+                                    map_plant=maps[0].vector, map_ctl=maps[1].vector, integrator=integrator)
         k += done
         progress.update(k)
         if status:
@@ -262,12 +266,12 @@ def _plant_ok(x, p_plant) -> bool:
     return bool(np.all(np.isfinite(x)) and np.all(PT > 0) and np.all(np.abs(q) <= STROKE_FACTOR * strokes))
 
 
-def _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress, maps):
+def _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress, maps, integrator="rk4"):
     import casadi as ca
     from . import symbolic
 
     # each function with its map built in (symbolic.for_map: no valve_map input)
-    step = symbolic.for_map("plant_step", maps[0].vector)
+    step = symbolic.for_map(STEP_FUNCTIONS[integrator], maps[0].vector)
     ctl = symbolic.for_map(controller, maps[1].vector)
     xs, ps = ca.MX.sym("x", x.size), ca.MX.sym("p", p_plant.size)
     Us, Fs = ca.MX.sym("U", L.VOLTAGES.size), ca.MX.sym("F", L.FORCE.size)
@@ -309,7 +313,7 @@ def simulate(lib: Library, sc: Scenario, controller: str = "backstepping", *, pr
     inp = inputs if inputs is not None else prepare(lib, sc, p_ctl, [controller])
     x = np.ascontiguousarray(initial_state(lib, sc, p_plant))
     xi = np.zeros(L.XI.size)
-    n_sub, h = sc.n_sub, float(sc.dt_plant)
+    integrator, h, n_sub = sc.plant_grid
     columns = list(lib.manifest["log_columns"])
     logbuf = np.zeros((inp.t.size, len(columns)))
     bar = _Progress(f"{sc.name} / {controller}", inp.t.size, progress)
@@ -317,12 +321,13 @@ def simulate(lib: Library, sc: Scenario, controller: str = "backstepping", *, pr
     if lib.generated:
         sense = _sensing(lib, sc, p_plant, p_ctl, x, maps[0].vector)
         n_done, status = _run_compiled(lib, controller, inp, x, xi, n_sub, h,
-                                       p_plant, p_ctl, logbuf, bar, sense, maps)
+                                       p_plant, p_ctl, logbuf, bar, sense, maps, integrator)
     else:
         if sc.sensors.mode != "ideal":
             raise ScenarioError(f"{sc.source}: sensors.mode = {sc.sensors.mode!r} runs in the compiled library "
                                 f"only (python -m birthsim.run --generated)")
-        n_done, status, x = _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, bar, maps)
+        n_done, status, x = _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, bar, maps,
+                                        integrator)
     wall = time.perf_counter() - t0
     bar.close()
     logbuf = logbuf[:n_done]
