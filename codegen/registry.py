@@ -234,16 +234,19 @@ def _plant_imex_matrices(c):
 def _plant_step_imex(c):
     """One linearly implicit plant step (plant.imex_step) as an MX graph calling SX functions.
 
-    Unlike plant_step, the valve flows are read from the map at each stage (the step is a
-    whole control period, 1 ms: holding them over it would make the chambers first order);
-    the held right-hand side, the 4x4 matrices and the bristle update are each one SX
-    function of the C.
+    As in plant_step, the four valve flows are read from the map once, at the start of the
+    step, and held over it (here a whole 1 ms control period): reading them at each of the
+    four stages doubles the step's cost (the lookups are the most expensive part) and moves
+    the paper's metrics by less than 1e-3 mm (docs/integrators.md); for the chambers' explicit
+    stability either way is forward Euler's |h lambda| < 2 on the real axis.  The held
+    right-hand side, the 4x4 matrices and the bristle update are each one SX function of the C.
     """
     flows, rhs_fn, bristle_fn = _valve_flow(c), _plant_rhs_flows(c, bristles=False), _lugre_bristle_update(c)
     mat_fn = _plant_imex_matrices(c)
     s = c.mx_inputs(x=layout.STATE.size, U=layout.VOLTAGES.size, F_cart=layout.FORCE.size, h=1)
     U, F, h, p = s["U"], s["F_cart"], s["h"], s["p"]
-    f = lambda xx: rhs_fn(xx, flows(U, xx[layout.STATE["P"]], *c.map_of(s), p), F, p)
+    q0 = flows(U, s["x"][layout.STATE["P"]], *c.map_of(s), p)
+    f = lambda xx: rhs_fn(xx, q0, F, p)
     bristles = lambda xx, tau: bristle_fn(xx[layout.STATE["qdot"]], xx[layout.STATE["zb"]], tau, p)
     matrices = lambda xx: mat_fn(xx, F, h, p)
     return ca.Function("plant_step_imex", list(s.values()), [plant.imex_step(f, matrices, bristles, s["x"], h)],
@@ -406,7 +409,7 @@ MODEL_SPECS: tuple[Spec, ...] = (
     Spec("plant_imex_matrices", "5, 9 (derived)", "J and the inverse of W = I - gamma h J on the mechanical block "
          "(plant_step_imex)", _plant_imex_matrices),
     Spec("plant_step_imex", "5, 8-11", "one linearly implicit plant step (Rosenbrock W-method ROS34PW2, implicit in "
-         "the mechanics, explicit in the chambers; LuGre bristles split off), valve flows at each stage",
+         "the mechanics, explicit in the chambers; LuGre bristles split off), valve flows held over the step",
          _plant_step_imex),
 )
 

@@ -215,9 +215,10 @@ def rosenbrock_step(method: Rosenbrock, f, J_mech, W_inv_mech, x, h):
 def imex_step(f_held, matrices, bristle_update, x, h, method: Rosenbrock = IMEX_METHOD):
     """One plant step of the linearly implicit scheme (:func:`rosenbrock_step`), LuGre bristles split off.
 
-    Implicit in the mechanics (q, v), explicit in the chambers (eq. 11) and the valve
-    flows, which ``f_held`` evaluates at every stage; ``matrices(x)`` gives (J, W^-1) of
-    :func:`imex_matrices` at the step's start.
+    Implicit in the mechanics (q, v), explicit in the chambers (eq. 11); ``f_held`` is the
+    held vector field (the generated step holds the valve flows of the step's start, as
+    plant_step does); ``matrices(x)`` gives (J, W^-1) of :func:`imex_matrices` at the
+    step's start.
 
     Why this scheme.  The stiff modes of the plant are all in the velocity equation:
     eq. (9)'s smoothed Coulomb slope F_c / v_sgn over M11(y2) (4.2e3 to 3.4e5 1/s), the
