@@ -201,15 +201,15 @@ def rosenbrock_step(method: Rosenbrock, f, J_mech, W_inv_mech, x, h):
     k = []
     for i in range(method.stages):
         y = x
-        for a, kj in zip(method.alpha[i], k):
+        for a, kj in zip(method.alpha[i], k, strict=True):
             if a:
                 y = y + a * kj
         r = h * f(y)
         if i:
-            gk = sum(g * kj[:n] for g, kj in zip(method.gamma_[i], k))
+            gk = sum(g * kj[:n] for g, kj in zip(method.gamma_[i], k, strict=True))
             r = ca.vertcat(r[:n] + h * (J_mech @ gk), r[n:])
         k.append(ca.vertcat(W_inv_mech @ r[:n], r[n:]))
-    return x + sum(b * ki for b, ki in zip(method.b, k))
+    return x + sum(b * ki for b, ki in zip(method.b, k, strict=True))
 
 
 def imex_step(f_held, matrices, bristle_update, x, h, method: Rosenbrock = IMEX_METHOD):

@@ -70,6 +70,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="what the controllers see: ideal (the exact state, the paper's simulations; the scenarios' "
                          "default) or rig (the rig's sensors and the loop's estimator, scenario table [sensors]); "
                          "short for --set sensors.mode=...")
+    ap.add_argument("--integrator", choices=scenario_mod.INTEGRATORS, default=None,
+                    help="the plant's integrator: rk4 (classical RK4 at scenario.dt_plant, 0.1 ms; the scenarios' "
+                         "default, every published number) or imex (linearly implicit, one step per 1 ms control "
+                         "period, docs/integrators.md; refused where it is not accepted); short for "
+                         "--set sim.integrator=...")
     ap.add_argument("--plant-valve-map", type=Path, metavar="FILE",
                     help="valve map of the plant's valves (default: the scenario's [valves] plant, else the "
                          "synthesized map); short for --set valves.plant=ABSOLUTE_PATH")
@@ -96,6 +101,7 @@ def default_out(names, args) -> Path:
     """runs/paper for the default job; otherwise a folder named by the scenarios and the
     controller, so that a partial run never overwrites the default job's outputs."""
     tag = f"_{args.sensors}_sensors" if args.sensors == "rig" else ""
+    tag += f"_{args.integrator}" if args.integrator == "imex" else ""
     tag += "".join(f"_{who}-{path.stem}" for who, path in (("plant", args.plant_valve_map),
                                                             ("ctl", args.ctl_valve_map)) if path)
     if not args.scenario and args.controller == "all":
@@ -193,6 +199,7 @@ def main(argv=None) -> int:
         paper_report.check_format(args.format)
         lib = load(generated=args.generated)
         sets = [*args.set, *([f'sensors.mode="{args.sensors}"'] if args.sensors else []),
+                *([f'sim.integrator="{args.integrator}"'] if args.integrator else []),
                 *(f"valves.{key}={settings.toml_value(str(path.resolve()))}"
                   for key, path in (("plant", args.plant_valve_map), ("controller", args.ctl_valve_map)) if path)]
         scenarios = [scenario_mod.load(n, sets) for n in names]

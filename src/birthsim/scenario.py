@@ -461,6 +461,11 @@ class Scenario(_Table):
                 raise Invalid(f"{{0}} = 'imex' is refused with {{1}} = {self.sensors.mode!r}: the rig's sensing "
                               f"advances the plant by RK4 at scenario.dt_plant (set {{0}} = 'rk4')",
                               "sim.integrator", "sensors.mode")
+            lugre = float(_params.pack(self.params)[_params.INDEX["friction_lugre"]])
+            if lugre > 0.5:
+                raise Invalid(f"{{0}} = 'imex' is refused with {{1}} = {lugre:g} (LuGre): its stick-slip runs move "
+                              f"by 0.05 mm between the integrators, above the 0.01 mm it is accepted for "
+                              f"(docs/integrators.md; set {{0}} = 'rk4')", "sim.integrator", "params.friction_lugre")
         for key in ("plant", "controller"):      # read and check the maps now (cached)
             try:
                 self.valve_map(key)

@@ -47,6 +47,7 @@ from . import logio
 from .paper_report import FigureFormatError, check_format
 from .errors import InfeasibleGainsError, OutputError, ParameterError, ScenarioError, WorkspaceError, output_dir
 from .loader import StaleLibraryError
+from .scenario import INTEGRATORS
 from .batch import engines, runner, spec as spec_mod, store
 from .batch.spec import SweepError
 
@@ -68,6 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--limit", type=int, metavar="N", help="run at most N of the pending runs, then stop")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="scenario override added to sweep.set (changes the run ids)")
+    ap.add_argument("--integrator", choices=INTEGRATORS, default=None,
+                    help="the plant's integrator, rk4 (default) or imex (docs/integrators.md); short for "
+                         "--set sim.integrator=... (changes the run ids)")
     ap.add_argument("--progress", action="store_true", help="progress on stderr even when it is not a terminal")
     ap.add_argument("--quiet", action="store_true", help="no progress bar, no summary on stdout")
     ap.add_argument("--no-figures", action="store_true", help="skip the figures")
@@ -135,7 +139,8 @@ def main(argv=None) -> int:
         return 2
     try:
         check_format(args.format)
-        sp = spec_mod.load(args.sweep, args.set)
+        sets = [*args.set, *([f'sim.integrator="{args.integrator}"'] if args.integrator else [])]
+        sp = spec_mod.load(args.sweep, sets)
         out = args.out or runner.default_out(sp)
         if not args.list:
             output_dir(out)
