@@ -4,7 +4,9 @@ One scenario (the 60 s disturbance run of section 7.2), one controller (backstep
 default), one machine, one process; every ratio is taken between numbers of this run.
 
 1. generated: ``sim.simulate`` with ``birthsim.load()`` (the compiled library; one C call
-   per ~1 s chunk of simulated time);
+   per ~1 s chunk of simulated time); 1'. the same with ``[sim] integrator = "imex"`` (one
+   linearly implicit plant step per 1 ms control period instead of ten RK4 steps,
+   docs/integrators.md), timed in the same rounds, back to back with 1;
 2. CasADi: the same symbolic functions evaluated through CasADi
    (``birthsim.load(generated=False)``), one call per control period;
 3. NumPy/SciPy: ``benchmarks/numpy_reference.py``, the plant and the controller written by
@@ -68,6 +70,7 @@ TARGETS = {   # the speed targets of the toolchain; ratios as measured in this r
     "casadi_over_generated": (">=", 20.0, "CasADi path time / generated path time"),
     "numpy_over_generated": (">=", 100.0, "NumPy/SciPy (RK45) time / generated path time"),
     "generated_over_c": ("<=", 2.0, "generated path time / pure C time"),
+    "imex_real_time_factor": (">=", 1000.0, "generated path, integrator imex (1 ms), x real time"),
 }
 
 
@@ -271,6 +274,7 @@ class _Context:
     sym: object = None            # path 2: the library evaluated through CasADi
     t_load_sym: float = math.nan
     numpy: "_NumpySetup | None" = None
+    sc_imex: object = None        # path 1 with [sim] integrator = "imex" (docs/integrators.md)
     one_call: object = None       # the library's birthsim_simulate for the whole run, from Python
     chunk_call: object = None     # ... for a zero-period chunk (the per-chunk overhead)
 
@@ -289,9 +293,9 @@ class _Context:
         """Simulated duration of the run, s."""
         return float(self.sc.duration)
 
-    def simulate(self, L):
-        """Path 1 or 2: ``sim.simulate`` of the scenario with library ``L`` on the prepared inputs."""
-        return sim.simulate(L, self.sc, self.args.controller, progress=False, inputs=self.inp)
+    def simulate(self, L, sc=None):
+        """Path 1 or 2: ``sim.simulate`` of the scenario (or ``sc``) with library ``L`` on the prepared inputs."""
+        return sim.simulate(L, self.sc if sc is None else sc, self.args.controller, progress=False, inputs=self.inp)
 
 
 @dataclass
@@ -340,6 +344,8 @@ def _setup(args) -> _Context:
     ctx = _Context(args, rss, lib, sc, p_plant, p_ctl, sim.prepare(lib, sc, p_ctl),
                    sim.initial_state(lib, sc, p_plant), lib.driver.controller_id(args.controller))
     ctx.gen = ctx.simulate(lib)                             # warm-up (page-in, bindings); its log seeds path 3
+    ctx.sc_imex = scenario.validate(sc.tables, sc.source, ['sim.integrator="imex"'])
+    ctx.simulate(lib, ctx.sc_imex)                          # warm-up of the imex path
     rss["after_generated_run"] = _rss_mb()
     _setup_c_driver(ctx)
     ctx.t_load_sym, ctx.sym = _timed(lambda: load(generated=False))
@@ -409,6 +415,12 @@ def _measure_generated(ctx: _Context, i: int) -> dict:
     return {"wall": t, "cpu": c, "c_loop": g.wall_time_s}
 
 
+def _measure_generated_imex(ctx: _Context, i: int) -> dict:
+    """Path 1 with the linearly implicit integrator, one plant step per 1 ms control period."""
+    t, c, g = _cpu_timed(lambda: ctx.simulate(ctx.lib, ctx.sc_imex))
+    return {"wall": t, "cpu": c, "c_loop": g.wall_time_s, "x_final": g.x_final}
+
+
 def _measure_one_call(ctx: _Context, i: int) -> dict:
     """The library called once for the whole run through ctypes (no chunks, no set-up)."""
     t, c, _ = _cpu_timed(ctx.one_call)
@@ -458,6 +470,7 @@ class _Case:
 # the rounds, in the order each round times them (paths timed back to back see the same machine load)
 CASES = (
     _Case("generated", lambda ctx: ctx.args.repeats, _measure_generated, "generated"),
+    _Case("generated_imex", lambda ctx: ctx.args.repeats, _measure_generated_imex, "imex"),
     _Case("one_call", lambda ctx: ctx.args.repeats, _measure_one_call),
     _Case("c_driver", lambda ctx: ctx.args.repeats, _measure_c_driver, "C"),
     _Case("casadi", lambda ctx: ctx.args.casadi_repeats, _measure_casadi, "CasADi", ".1f"),
@@ -608,6 +621,15 @@ def _paths(ctx: _Context, S: dict, drv: dict, numpy_res: dict) -> dict:
                       "cpu_s": _median(g["cpu"]), "cpu_runs_s": g["cpu"],
                       "real_time_factor_cpu": dur / _median(g["cpu"]),
                       "c_loop_s": _median(g["c_loop"]), "c_loop_runs_s": g["c_loop"]},
+        "generated_imex": {"what": "sim.simulate(birthsim.load(), ...) with [sim] integrator = 'imex' (one "
+                                   "plant_step_imex per 1 ms period)",
+                           "wall_s": _median(S["generated_imex"]["wall"]), "runs_s": S["generated_imex"]["wall"],
+                           "real_time_factor": dur / _median(S["generated_imex"]["wall"]),
+                           "cpu_s": _median(S["generated_imex"]["cpu"]), "cpu_runs_s": S["generated_imex"]["cpu"],
+                           "real_time_factor_cpu": dur / _median(S["generated_imex"]["cpu"]),
+                           "c_loop_s": _median(S["generated_imex"]["c_loop"]),
+                           "final_position_max_abs_diff_vs_rk4_m":
+                               float(np.max(np.abs(S["generated_imex"]["x_final"][-1][:2] - ctx.gen.x_final[:2])))},
         "casadi": {"what": "sim.simulate(birthsim.load(generated=False), ...)", "wall_s": _median(cas["wall"]),
                    "runs_s": cas["wall"], "real_time_factor": dur / _median(cas["wall"]),
                    "cpu_s": _median(cas["cpu"]), "cpu_runs_s": cas["cpu"], "load_s": ctx.t_load_sym,
@@ -631,12 +653,17 @@ def _paths(ctx: _Context, S: dict, drv: dict, numpy_res: dict) -> dict:
 def _ratios(ctx: _Context, S: dict, paths: dict) -> dict:
     """The ``ratios`` entry: each a median over rounds of its within-round value, also in CPU time."""
     g, cas, c = S["generated"], S["casadi"], S["c_driver"]
+    im = S["generated_imex"]
     ratios = {"generated_real_time_factor": ctx.dur / _median(g["wall"]),
+              "imex_real_time_factor": ctx.dur / _median(im["wall"]),
+              "rk4_over_imex": _median(_pairs(g["wall"], im["wall"])),
               "casadi_over_generated": _median(_pairs(cas["wall"], g["wall"])),
               "generated_over_c": _median(_pairs(g["wall"], c["wall"])),
               "per_round": {"casadi_over_generated": _pairs(cas["wall"], g["wall"]),
                             "generated_over_c": _pairs(g["wall"], c["wall"])},
               "cpu_time": {"generated_real_time_factor": ctx.dur / _median(g["cpu"]),
+                           "imex_real_time_factor": ctx.dur / _median(im["cpu"]),
+                           "rk4_over_imex": _median(_pairs(g["cpu"], im["cpu"])),
                            "casadi_over_generated": _median(_pairs(cas["cpu"], g["cpu"])),
                            "generated_over_c": _median(_pairs(g["cpu"], c["cpu"]))},
               "note": "each ratio is the median over rounds of the ratio within a round (paths timed back to back); "
@@ -843,6 +870,7 @@ def _table_paths(res: dict) -> list[str]:
 
     row("1 generated library (sim.simulate, load())", p["generated"], 1.0)
     L.append(f"{'    of which the chunked C loop':52s} {p['generated']['c_loop_s']:10.3f}")
+    row("1' generated library, integrator imex at 1 ms", p["generated_imex"], 1 / r["rk4_over_imex"])
     row("2 CasADi, same functions (load(generated=False))", p["casadi"], r["casadi_over_generated"])
     if "numpy_rk45" in p:
         row("3 NumPy/SciPy by hand, solve_ivp RK45 rtol 1e-6", p["numpy_rk45"], r["numpy_over_generated"],

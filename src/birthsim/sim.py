@@ -138,6 +138,40 @@ def check_schedule(lib: Library, sc: Scenario, t, q_d, sched, controller: str, p
         + f") is refused by the {controller} controller's {lay.doc.split(' of ')[0]}: {why}{others}")
 
 
+def friction_rate(lib: Library, q, p_plant) -> np.ndarray:
+    """The stiff friction mode's rate at rest (1/s) at joint positions ``q`` (n, 2).
+
+    The largest eigenvalue of M(q)^-1 diag(F_c1 / v_sgn + F_v1, F_c2 / v_sgn + F_v2): eq. (9)'s slope
+    at v = 0 over the mass matrix of eq. (5).
+    """
+    P = _params.as_dict(p_plant)
+    D = np.diag([P["F_c1"] / P["v_sgn"] + P["F_v1"], P["F_c2"] / P["v_sgn"] + P["F_v2"]])
+    M = lib.mass_matrix.batch(q=np.atleast_2d(q), p=p_plant)
+    return np.linalg.eigvals(np.linalg.solve(M, D)).real.max(axis=1)
+
+
+def check_integrator(lib: Library, sc: Scenario, t, q_d, p_plant) -> None:
+    """Refuse ``[sim] integrator = "imex"`` where the friction mode is too fast for its step along the reference.
+
+    The linearly implicit step is L-stable for any step, but its friction force is linearised at the
+    step's start: beyond h lambda = scenario.IMEX_FRICTION_H_LAMBDA_MAX (small M11, y2 -> -l2/2) its runs
+    leave the accepted bounds (docs/integrators.md).
+    """
+    from .scenario import IMEX_FRICTION_H_LAMBDA_MAX
+    integrator, h, _ = sc.plant_grid
+    if integrator != "imex":
+        return
+    hl = h * friction_rate(lib, q_d, p_plant)
+    k = int(np.argmax(hl))
+    if hl[k] > IMEX_FRICTION_H_LAMBDA_MAX:
+        lim = IMEX_FRICTION_H_LAMBDA_MAX / (hl[k] / h)
+        raise InfeasibleScenarioError(
+            f"{sc.source}: sim.integrator = 'imex' at sim.imex_step = {h:g} s: at t = {t[k]:.3f} s the reference "
+            f"(y_d1, y_d2) = ({q_d[k, 0]:.4f}, {q_d[k, 1]:.4f}) m puts the friction mode at h lambda = {hl[k]:.3g}, "
+            f"above the {IMEX_FRICTION_H_LAMBDA_MAX:g} the integrator is accepted for (lambda = {hl[k] / h:.4g} 1/s, "
+            f"M(q) small there); set sim.imex_step <= {lim:.2g} s (a divisor of dt_control) or sim.integrator = 'rk4'")
+
+
 def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray, controllers=CONTROLLERS) -> Inputs:
     """Sample the scenario's signals and refuse infeasible ones (workspace, capacity; each controller's tuning)."""
     n = sc.n_periods
@@ -155,6 +189,7 @@ def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray, controllers=CONTROLLE
                             + (" m" if i < 2 else "") + " (scenarios/circle.toml is a feasible circle)"
                             * (sc.reference.type == "circle"))
     jr = lib.joint_reference.batch(pos_jet=jet, p=p_ctl)
+    check_integrator(lib, sc, t, q_d, sc.p_plant())
     trajectory.check_capacity(lib, sc, t, jr, p_ctl, sc.valve_map("controller"))   # the map the controller knows
     ref = L.ref_from_jets(jr.q_d, jr.v_d, jr.a_d, jr.j_d, *signals.kpneu_reference(sc, t))
     sched = signals.schedule(sc, t)
