@@ -86,7 +86,7 @@ def test_mechanics_jacobian_central_differences(lib, sampler, law):
     sampler.p = p
     P_ = params.as_dict(p)
     states = [sampler.x() for _ in range(6)]
-    for k in range(4):                               # |v| < v_sgn: the stiffest friction
+    for _ in range(4):                               # |v| < v_sgn: the stiffest friction
         x = sampler.x()
         x[L.STATE["qdot"]] = sampler.u(-1, 1, 2) * P_["v_sgn"]
         states.append(x)
