@@ -227,13 +227,19 @@ def imex_step(f_held, matrices, bristle_update, x, h, method: Rosenbrock = IMEX_
     the stroke).  A Rosenbrock W-method keeps its order with the Jacobian restricted to
     that 4x4 block, needs no Newton iteration and is L-stable there.  Of those, ROS34PW2
     (4 stages) and not ROS2 (2 stages): the pistons spend much of the paper's runs
-    creeping inside the tanh zone |v| < 3 v_sgn, where v follows a slow manifold of the
-    stiff friction mode; a method that is not stiffly accurate (ROS2) lags it by O(h) and
-    the controller's friction compensation (slope F_c / v_sgn) amplifies that velocity error
-    (measured in docs/integrators.md: tracking max error 0.067 mm off RK4 at 1 ms, first order
-    in h), while the last stage of a stiffly accurate method lies on it.  An IMEX
-    Runge-Kutta pair (ARS(2,2,2)) would need the friction split additively out of the
-    acceleration (the mass matrix couples it to everything) and a nonlinear solve per stage.
+    creeping near the tanh zone (|v2| < 5 v_sgn for 90 % of the tracking run), where v
+    follows a slow manifold of the stiff friction mode; a method that is not stiffly
+    accurate (ROS2) lags it by O(h) and the controller's friction compensation (slope
+    F_c / v_sgn) amplifies that velocity error (measured in docs/integrators.md: tracking max
+    error 0.067 mm off RK4 at 1 ms, first order in h), while the last stage of a stiffly
+    accurate method lies on it.  An IMEX Runge-Kutta pair (ARS(2,2,2)) would need the
+    friction split additively out of the acceleration (the mass matrix couples it to
+    everything) and a nonlinear solve per stage.
+
+    Limit.  The friction force is linearised at the step's start: where h lambda of the
+    friction mode at rest is large (small M11, y2 -> -l2/2) one step can cross the whole
+    tanh zone, and the runs leave the accepted bounds; the simulator refuses the step there
+    (birthsim.sim.check_integrator, scenario.IMEX_FRICTION_H_LAMBDA_MAX).
 
     The bristles (LuGre, ``friction_lugre = 1``) are split off as in :func:`split_step`
     (Strang): exact over h/2 at v_n, the Rosenbrock step over h with them held, exact over
