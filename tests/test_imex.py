@@ -243,3 +243,9 @@ def test_cli_integrator_option(tmp_path, capsys):
     assert run_mod.main(["--generated", "--integrator", "imex", "--scenario", "disturbance", "--set",
                          "params.friction_lugre=1", "--quiet", "--out", str(tmp_path / "no")]) == 2
     assert "friction_lugre" in capsys.readouterr().err
+
+
+def test_refused_for_a_lugre_plant_given_to_simulate(lib):
+    sc = scenario.load("disturbance", IMEX + ["duration=1.5"])
+    with pytest.raises(ScenarioError, match="LuGre"):
+        sim.simulate(lib, sc, "impedance", progress=False, p_plant=lugre_params())

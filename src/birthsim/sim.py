@@ -151,7 +151,8 @@ def friction_rate(lib: Library, q, p_plant) -> np.ndarray:
 
 
 def check_integrator(lib: Library, sc: Scenario, t, q_d, p_plant) -> None:
-    """Refuse ``[sim] integrator = "imex"`` where the friction mode is too fast for its step along the reference.
+    """Refuse ``[sim] integrator = "imex"`` for a LuGre plant ``p_plant`` and where the friction mode is too fast
+    for its step along the reference ``q_d`` (n, 2).
 
     The linearly implicit step is L-stable for any step, but its friction force is linearised at the
     step's start: beyond h lambda = scenario.IMEX_FRICTION_H_LAMBDA_MAX (small M11, y2 -> -l2/2) its runs
@@ -161,6 +162,9 @@ def check_integrator(lib: Library, sc: Scenario, t, q_d, p_plant) -> None:
     integrator, h, _ = sc.plant_grid
     if integrator != "imex":
         return
+    if p_plant[_params.INDEX["friction_lugre"]] > 0.5:
+        raise InfeasibleScenarioError(f"{sc.source}: sim.integrator = 'imex' is refused for a LuGre plant "
+                                      f"(friction_lugre = 1, docs/integrators.md): set sim.integrator = 'rk4'")
     hl = h * friction_rate(lib, q_d, p_plant)
     k = int(np.argmax(hl))
     if hl[k] > IMEX_FRICTION_H_LAMBDA_MAX:
@@ -346,6 +350,7 @@ def simulate(lib: Library, sc: Scenario, controller: str = "backstepping", *, pr
     p_plant = np.ascontiguousarray(sc.p_plant() if p_plant is None else p_plant, dtype=float)
     p_ctl = np.ascontiguousarray(sc.p_ctl() if p_ctl is None else p_ctl, dtype=float)
     inp = inputs if inputs is not None else prepare(lib, sc, p_ctl, [controller])
+    check_integrator(lib, sc, inp.t, L.REF.take(inp.ref, ("y_d1", "y_d2")), p_plant)   # this plant, these inputs
     x = np.ascontiguousarray(initial_state(lib, sc, p_plant))
     xi = np.zeros(L.XI.size)
     integrator, h, n_sub = sc.plant_grid
