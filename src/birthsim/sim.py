@@ -1,8 +1,9 @@
 """The fixed-step closed-loop simulator.
 
-Plant integrated at a fixed step (RK4, ``dt_plant``), controller evaluated once per
-control period ``dt_control`` with zero-order hold of its voltages; the ratio is a whole
-number (:func:`birthsim.scenario.plant_substeps`).  The controller sees what a rig gives
+Plant integrated at a fixed step (RK4, ``dt_plant``; or, with ``[sim] integrator = "imex"``,
+the linearly implicit ``plant_step_imex`` at ``sim.imex_step``, docs/integrators.md), controller
+evaluated once per control period ``dt_control`` with zero-order hold of its voltages; the
+ratio is a whole number (:func:`birthsim.scenario.plant_substeps`).  The controller sees what a rig gives
 it (positions, velocities, four pressures); the temperatures stay inside the plant.
 
 Two paths, same arithmetic:
@@ -43,6 +44,8 @@ from .scenario import Scenario
 log = logging.getLogger(__name__)
 
 CONTROLLERS = controller_table.NAMES
+# the plant step of each integrator of a scenario's [sim] table (registry functions)
+STEP_FUNCTIONS = {"rk4": "plant_step", "imex": "plant_step_imex"}
 CHUNK_SECONDS = 1.0          # simulated seconds per foreign call (progress and divergence granularity)
 PROGRESS_AFTER_S = 2.0       # wall seconds before a progress bar appears (runs longer than a few seconds)
 
@@ -135,6 +138,44 @@ def check_schedule(lib: Library, sc: Scenario, t, q_d, sched, controller: str, p
         + f") is refused by the {controller} controller's {lay.doc.split(' of ')[0]}: {why}{others}")
 
 
+def friction_rate(lib: Library, q, p_plant) -> np.ndarray:
+    """The stiff friction mode's rate at rest (1/s) at joint positions ``q`` (n, 2).
+
+    The largest eigenvalue of M(q)^-1 diag(F_c1 / v_sgn + F_v1, F_c2 / v_sgn + F_v2): eq. (9)'s slope
+    at v = 0 over the mass matrix of eq. (5).
+    """
+    P = _params.as_dict(p_plant)
+    D = np.diag([P["F_c1"] / P["v_sgn"] + P["F_v1"], P["F_c2"] / P["v_sgn"] + P["F_v2"]])
+    M = lib.mass_matrix.batch(q=np.atleast_2d(q), p=p_plant)
+    return np.linalg.eigvals(np.linalg.solve(M, D)).real.max(axis=1)
+
+
+def check_integrator(lib: Library, sc: Scenario, t, q_d, p_plant) -> None:
+    """Refuse ``[sim] integrator = "imex"`` for a LuGre plant ``p_plant`` and where the friction mode is too fast
+    for its step along the reference ``q_d`` (n, 2).
+
+    The linearly implicit step is L-stable for any step, but its friction force is linearised at the
+    step's start: beyond h lambda = scenario.IMEX_FRICTION_H_LAMBDA_MAX (small M11, y2 -> -l2/2) its runs
+    leave the accepted bounds (docs/integrators.md).
+    """
+    from .scenario import IMEX_FRICTION_H_LAMBDA_MAX
+    integrator, h, _ = sc.plant_grid
+    if integrator != "imex":
+        return
+    if p_plant[_params.INDEX["friction_lugre"]] > 0.5:
+        raise InfeasibleScenarioError(f"{sc.source}: sim.integrator = 'imex' is refused for a LuGre plant "
+                                      f"(friction_lugre = 1, docs/integrators.md): set sim.integrator = 'rk4'")
+    hl = h * friction_rate(lib, q_d, p_plant)
+    k = int(np.argmax(hl))
+    if hl[k] > IMEX_FRICTION_H_LAMBDA_MAX:
+        lim = IMEX_FRICTION_H_LAMBDA_MAX / (hl[k] / h)
+        raise InfeasibleScenarioError(
+            f"{sc.source}: sim.integrator = 'imex' at sim.imex_step = {h:g} s: at t = {t[k]:.3f} s the reference "
+            f"(y_d1, y_d2) = ({q_d[k, 0]:.4f}, {q_d[k, 1]:.4f}) m puts the friction mode at h lambda = {hl[k]:.3g}, "
+            f"above the {IMEX_FRICTION_H_LAMBDA_MAX:g} the integrator is accepted for (lambda = {hl[k] / h:.4g} 1/s, "
+            f"M(q) small there); set sim.imex_step <= {lim:.2g} s (a divisor of dt_control) or sim.integrator = 'rk4'")
+
+
 def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray, controllers=CONTROLLERS) -> Inputs:
     """Sample the scenario's signals and refuse infeasible ones (workspace, capacity; each controller's tuning)."""
     n = sc.n_periods
@@ -152,6 +193,7 @@ def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray, controllers=CONTROLLE
                             + (" m" if i < 2 else "") + " (scenarios/circle.toml is a feasible circle)"
                             * (sc.reference.type == "circle"))
     jr = lib.joint_reference.batch(pos_jet=jet, p=p_ctl)
+    check_integrator(lib, sc, t, q_d, sc.p_plant())
     trajectory.check_capacity(lib, sc, t, jr, p_ctl, sc.valve_map("controller"))   # the map the controller knows
     ref = L.ref_from_jets(jr.q_d, jr.v_d, jr.a_d, jr.j_d, *signals.kpneu_reference(sc, t))
     sched = signals.schedule(sc, t)
@@ -212,7 +254,8 @@ def _sensing(lib, sc: Scenario, p_plant, p_ctl, x, map_plant):
     return cfg, rig.state, est.state
 
 
-def _run_compiled(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress, sense, maps):
+def _run_compiled(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress, sense, maps,
+                  integrator="rk4"):
     """The run inside the C driver, one foreign call per chunk of CHUNK_SECONDS."""
     drv = lib.driver
     n = inp.t.size
@@ -223,7 +266,7 @@ def _run_compiled(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf,
         m = min(chunk, n - k)
         status, done = drv.simulate(controller, n_sub, h, p_plant, p_ctl, x, xi,
                                     ref[k:k + m], sched[k:k + m], fext[k:k + m], logbuf[k:k + m], sense,
-                                    map_plant=maps[0].vector, map_ctl=maps[1].vector)
+                                    map_plant=maps[0].vector, map_ctl=maps[1].vector, integrator=integrator)
         k += done
         progress.update(k)
         if status:
@@ -262,12 +305,12 @@ def _plant_ok(x, p_plant) -> bool:
     return bool(np.all(np.isfinite(x)) and np.all(PT > 0) and np.all(np.abs(q) <= STROKE_FACTOR * strokes))
 
 
-def _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress, maps):
+def _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress, maps, integrator="rk4"):
     import casadi as ca
     from . import symbolic
 
     # each function with its map built in (symbolic.for_map: no valve_map input)
-    step = symbolic.for_map("plant_step", maps[0].vector)
+    step = symbolic.for_map(STEP_FUNCTIONS[integrator], maps[0].vector)
     ctl = symbolic.for_map(controller, maps[1].vector)
     xs, ps = ca.MX.sym("x", x.size), ca.MX.sym("p", p_plant.size)
     Us, Fs = ca.MX.sym("U", L.VOLTAGES.size), ca.MX.sym("F", L.FORCE.size)
@@ -307,9 +350,10 @@ def simulate(lib: Library, sc: Scenario, controller: str = "backstepping", *, pr
     p_plant = np.ascontiguousarray(sc.p_plant() if p_plant is None else p_plant, dtype=float)
     p_ctl = np.ascontiguousarray(sc.p_ctl() if p_ctl is None else p_ctl, dtype=float)
     inp = inputs if inputs is not None else prepare(lib, sc, p_ctl, [controller])
+    check_integrator(lib, sc, inp.t, L.REF.take(inp.ref, ("y_d1", "y_d2")), p_plant)   # this plant, these inputs
     x = np.ascontiguousarray(initial_state(lib, sc, p_plant))
     xi = np.zeros(L.XI.size)
-    n_sub, h = sc.n_sub, float(sc.dt_plant)
+    integrator, h, n_sub = sc.plant_grid
     columns = list(lib.manifest["log_columns"])
     logbuf = np.zeros((inp.t.size, len(columns)))
     bar = _Progress(f"{sc.name} / {controller}", inp.t.size, progress)
@@ -317,12 +361,13 @@ def simulate(lib: Library, sc: Scenario, controller: str = "backstepping", *, pr
     if lib.generated:
         sense = _sensing(lib, sc, p_plant, p_ctl, x, maps[0].vector)
         n_done, status = _run_compiled(lib, controller, inp, x, xi, n_sub, h,
-                                       p_plant, p_ctl, logbuf, bar, sense, maps)
+                                       p_plant, p_ctl, logbuf, bar, sense, maps, integrator)
     else:
         if sc.sensors.mode != "ideal":
             raise ScenarioError(f"{sc.source}: sensors.mode = {sc.sensors.mode!r} runs in the compiled library "
                                 f"only (python -m birthsim.run --generated)")
-        n_done, status, x = _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, bar, maps)
+        n_done, status, x = _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, bar, maps,
+                                        integrator)
     wall = time.perf_counter() - t0
     bar.close()
     logbuf = logbuf[:n_done]
