@@ -1,0 +1,57 @@
+"""``python -m birthsim_codegen.mcu``: build every microcontroller variant into build/mcu/ and print the
+size table; ``--run`` replays the recorded ticks on QEMU and compares them with the host library;
+``--study`` measures float32 and the map options (birthsim_codegen.mcu.study)."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from . import OUT, VARIANTS, build, record, run_qemu, size_table, study
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m birthsim_codegen.mcu", description=__doc__)
+    ap.add_argument("--variant", action="append", choices=sorted(VARIANTS), help="build only these (repeatable)")
+    ap.add_argument("--run", action="store_true", help="run each firmware on QEMU and compare with the host")
+    ap.add_argument("--study", action="store_true", help="float32 and map options over the tracking and "
+                                                         "disturbance runs (build/mcu/study.json)")
+    a = ap.parse_args(argv)
+    from birthsim import valve_maps
+    rec = record()
+    vmap = valve_maps.default()
+    fws, runs, report = [], {}, {"recording": rec.scenario, "variants": {}}
+    for name in a.variant or VARIANTS:
+        fw = build(VARIANTS[name], rec, vmap)
+        fws.append(fw)
+        entry = {"flash": fw.flash, "flash_control": fw.flash_control, "text": fw.text, "data": fw.data,
+                 "bss": fw.bss, "map_bytes": fw.map_bytes, "zeros_bytes": fw.zeros_bytes,
+                 "soft_double": fw.soft_double, "elf": str(fw.elf)}
+        if a.run:
+            r = run_qemu(fw)
+            runs[name] = r
+            d = np.abs(r["outputs"] - rec.expected) if r["outputs"].shape == rec.expected.shape else None
+            entry.update({"qemu_status": r["returncode"], "stack_used": r["stack"],
+                          "max_abs_diff_U_V": None if d is None else float(d[:, :4].max()),
+                          "bit_identical_fraction": None if d is None else float(np.mean(d == 0))})
+        report["variants"][name] = entry
+    print(size_table(fws, runs))
+    if a.run:
+        for name, e in report["variants"].items():
+            print(f"{name}: qemu exit {e['qemu_status']}, max |dU| vs host float64 {e['max_abs_diff_U_V']:.3g} V, "
+                  f"bit-identical {100 * e['bit_identical_fraction']:.1f} % of outputs, stack {e['stack_used']}")
+    if a.study:
+        report["study"] = study()
+        for row in report["study"]["options"]:
+            print(f"{row['option']:20} {row['grid']:8} {row['table_bytes']:7d} B  max |dU| domain "
+                  f"{row['domain_dU_V']:.3g} V, tracking {row['tracking_dU_V']:.3g} V, disturbance "
+                  f"{row['disturbance_dU_V']:.3g} V")
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "report.json").write_text(json.dumps(report, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,8 @@
+/* birthsim microcontroller run time (startup.c): semihosting output and exit, the stack measure. */
+#ifndef BIRTHSIM_MCU_RT_H
+#define BIRTHSIM_MCU_RT_H
+void bsm_write(const char *s);          /* a NUL-terminated string to the host's console */
+void bsm_exit(int status);              /* stop; QEMU exits 0 for status 0, else 1 */
+unsigned long bsm_stack_reserved(void); /* bytes the link reserves for the stack */
+unsigned long bsm_stack_used(void);     /* bytes of it written since reset (painted stack) */
+#endif

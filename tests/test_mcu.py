@@ -1,0 +1,172 @@
+"""Microcontroller builds (birthsim_codegen.mcu, docs/deploy.md "Microcontroller").
+
+- every variant (Cortex-M7 / Cortex-M4F x float64 / float32) cross-compiles with -Werror, and a
+  float32 build does its arithmetic in single precision: no call into the soft-double library from
+  the generated code, the lookup or the replay;
+- 1,000 ticks recorded from host closed-loop runs replayed on QEMU (mps2-an500: Cortex-M7,
+  mps2-an386: Cortex-M4) against the host library: float64 to 1e-12 relative, float32 against the
+  same code built for the host and against float64 within one step of a 12-bit 0-10 V DAC;
+- the compiled-in map: a float table within FLOAT_TABLE_TOL_V of the double one over the whole
+  inverse domain; a coarser table exact at its nodes.
+
+Tools missing: skipped locally, a failure when CI is set (.ci/run installs them).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+
+import numpy as np
+import pytest
+
+from birthsim import valve_maps
+from birthsim_codegen import mcu
+
+# One step of the voltage output: a 12-bit DAC over the MPYE's 0-10 V set-point range (docs/NOTES.md
+# section 2), the finest voltage a controller board gives the valve.  float32 must stay below it.
+DAC_LSB_V = 10.0 / 4096
+# float32 table against the double one: rounding the table's voltages (<= 10 V) costs half a float
+# ulp, 4.8e-7 V, and the float grids move the interpolation weights by a few 2^-24 of the steepest
+# cell; 1e-5 V allows 20 times the first and is 240 times below one DAC step.
+FLOAT_TABLE_TOL_V = 1e-5
+# float64 firmware against the host library: the same IEEE arithmetic (no contraction), C libraries
+# (newlib, glibc) whose sin, cos, atan2 may differ in the last bit.
+F64_RTOL = 1e-12
+
+
+def _tools(*tools):
+    missing = [t for t in tools if shutil.which(t) is None]
+    if missing:
+        msg = f"{', '.join(missing)} not installed (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi " \
+              f"qemu-system-arm)"
+        if os.environ.get("CI"):
+            pytest.fail(msg)
+        pytest.skip(msg)
+
+
+@pytest.fixture(scope="module")
+def recording():
+    return mcu.record()
+
+
+@pytest.fixture(scope="module")
+def vmap():
+    return valve_maps.default()
+
+
+@pytest.fixture(scope="module")
+def firmware(recording, vmap, tmp_path_factory):
+    _tools(mcu.CROSS_CC, mcu.CROSS_SIZE, mcu.CROSS_NM, mcu.CROSS_OBJDUMP)
+    root = tmp_path_factory.mktemp("mcu")
+    return {name: mcu.build(v, recording, vmap, root / name) for name, v in mcu.VARIANTS.items()}
+
+
+@pytest.fixture(scope="module")
+def host_f32(recording, vmap, tmp_path_factory):
+    _tools("gcc")
+    exe = mcu.build_host(tmp_path_factory.mktemp("host_f32"), recording, vmap, "f32")
+    return mcu.replay_host(exe, recording.inputs, recording.p)
+
+
+def test_recording_is_the_host_library(recording, lib):
+    """The expected outputs are the host library's for the recorded inputs: replaying them through the
+    host build of the same replay code in float64 gives them to the bit."""
+    assert recording.inputs.shape == (1000, mcu.IN_N) and recording.expected.shape == (1000, mcu.OUT_N)
+    assert np.all(np.isfinite(recording.expected))
+    # the ticks move: voltages and the reference's derivatives are not constant
+    assert np.ptp(recording.expected[:, :4], axis=0).min() > 0.1
+    assert np.abs(recording.expected[:, mcu.OUT_OFF["JR"][0] + 2:]).max() > 0
+
+
+def test_host_float64_replay_is_bit_identical(recording, vmap, tmp_path):
+    _tools("gcc")
+    exe = mcu.build_host(tmp_path, recording, vmap, "f64")
+    out = mcu.replay_host(exe, recording.inputs, recording.p)
+    np.testing.assert_array_equal(out, recording.expected)
+
+
+@pytest.mark.parametrize("name", sorted(mcu.VARIANTS))
+def test_cross_build(firmware, name):
+    """-Werror build, sizes, and float32 without soft double in the control path."""
+    fw = firmware[name]
+    assert fw.elf.is_file() and fw.text > fw.map_bytes > 0 and fw.flash_control < fw.flash
+    n = fw.map_bytes // (8 if fw.variant.precision == "f64" else 4)
+    assert n == mcu.n_constants(mcu.inverse_tables(valve_maps.default().vector))
+    callers = mcu.soft_double_callers(fw.elf)
+    if fw.variant.precision == "f32":
+        # the only soft-double calls left are newlib's sinf/cosf reduction of huge arguments (M7 multilib)
+        assert set(callers) <= {"sinf", "cosf"}, callers
+        if fw.variant.name.startswith("m4f"):
+            assert callers == {}
+    elif fw.variant.name.startswith("m4f"):
+        # double on a single-precision FPU is the soft-double library, in the controller itself
+        assert "birthsim_backstepping" in callers
+
+
+@pytest.mark.parametrize("name", sorted(mcu.VARIANTS))
+def test_qemu_replay(firmware, recording, host_f32, name):
+    _tools(mcu.QEMU)
+    fw = firmware[name]
+    r = mcu.run_qemu(fw)
+    assert r["returncode"] == 0 and r["end"] == 0 and not r["failed"], r["tail"]
+    out, exp = r["outputs"], recording.expected
+    assert out.shape == exp.shape
+    used, reserved = r["stack"]
+    assert 0 < used < reserved
+    if fw.variant.precision == "f64":
+        scale = np.abs(exp).max(axis=0)
+        np.testing.assert_allclose(out, exp, rtol=F64_RTOL, atol=0)
+        assert np.all(np.abs(out - exp) <= F64_RTOL * np.maximum(np.abs(exp), scale * 1e-6))
+    else:
+        # the same float32 code on the host: libraries' sinf/cosf aside, the same numbers
+        np.testing.assert_allclose(out[:, :4], host_f32[:, :4], rtol=0, atol=DAC_LSB_V / 100)
+        assert np.abs(out[:, :4] - exp[:, :4]).max() < DAC_LSB_V
+
+
+def test_float32_over_the_runs(vmap, tmp_path):
+    """float32 arithmetic and table against the host library over every tick of the tracking and
+    disturbance runs (their inputs replayed open loop): below one DAC step."""
+    _tools("gcc")
+    r = mcu.study(options=(("f64", "f64", 1, 1), ("f32", "f32", 1, 1)), folder=tmp_path)
+    full, f32 = r["options"]
+    assert full["tracking_dU_V"] == 0 and full["disturbance_dU_V"] == 0
+    for run in mcu.RUNS:
+        assert 0 < f32[f"{run}_dU_V"] < DAC_LSB_V
+
+
+def test_float_table_error(vmap, tmp_path):
+    _tools("gcc")
+    q, P = mcu.domain_points(vmap)
+    full = mcu.probe(mcu.build_probe(tmp_path / "full", vmap), q, P)
+    flt = mcu.probe(mcu.build_probe(tmp_path / "float", vmap, map_precision="f32"), q, P)
+    d = np.abs(flt[:, 0] - full[:, 0]).max()
+    assert 0 < d < FLOAT_TABLE_TOL_V
+
+
+def test_coarse_table_exact_at_nodes(vmap, tmp_path):
+    """A coarser table (every 4th sigma point, every 2nd pressure row) gives the full table's voltages at
+    its own nodes and differs between them."""
+    _tools("gcc")
+    t = mcu.inverse_tables(vmap.vector, 4, 2)
+    assert t["s"][-1] == 1.0 and t["pi"][-1] == vd_pi_hi(vmap)
+    S, PP = np.meshgrid(t["s"][1:-1], t["pi"], indexing="xy")
+    s = np.sign(S) * S**2
+    qmax = np.interp(PP, t["pi"], t["qmax"])
+    qmin = np.interp(PP, t["pi"], t["qmin"])
+    q = np.where(s >= 0, s * qmax, -s * qmin)
+    full = mcu.probe(mcu.build_probe(tmp_path / "full", vmap), q, PP)
+    coarse = mcu.probe(mcu.build_probe(tmp_path / "coarse", vmap, 4, 2), q, PP)
+    np.testing.assert_allclose(coarse[:, 0], full[:, 0], rtol=0, atol=1e-9)
+    qd, Pd = mcu.domain_points(vmap, per_cell=3, n_sigma=801)
+    between = mcu.probe(mcu.build_probe(tmp_path / "coarse", vmap, 4, 2), qd, Pd)
+    assert np.abs(between[:, 0] - mcu.probe(mcu.build_probe(tmp_path / "full", vmap), qd, Pd)[:, 0]).max() > 1e-3
+
+
+def vd_pi_hi(vmap) -> float:
+    from birthsim_models import valve_data
+    return float(valve_data.unpack(vmap.vector)["PI"][-1])
+
+
+def test_bad_stride():
+    with pytest.raises(ValueError, match="stride 0 must be an integer from 1 to 400"):
+        mcu.inverse_tables(valve_maps.default().vector, 0, 1)
