@@ -18,7 +18,7 @@ endif
 RUN_DONE   := runs/paper/.done
 RUN_INPUTS := $(wildcard src/birthsim/*.py src/birthsim/*/*.py scenarios/*.toml data/valve/*)
 
-.PHONY: setup codegen codegen-check valve-map test lint run verify bench sweep robustness clean help
+.PHONY: setup codegen codegen-check valve-map test lint run verify bench sweep robustness mcu clean help
 
 help:
 	@echo "make run       set up, generate, compile, simulate the paper's scenarios (tables, figures in runs/)"
@@ -29,6 +29,7 @@ help:
 	@echo "make bench     benchmarks (results in bench/results.json and bench/results.txt)"
 	@echo "make sweep     300-run Monte Carlo of the disturbance scenario (runs/sweeps/monte_carlo/)"
 	@echo "make robustness  360-run plant-mismatch x friction x sensing study (runs/sweeps/robustness/)"
+	@echo "make mcu       cross-build the control path for Cortex-M7/M4F, float64/float32, replay on QEMU (build/mcu/)"
 	@echo "make valve-map re-synthesize the default servovalve map file (maps are run-time data: docs/valve_maps.md)"
 
 $(STAMP): pyproject.toml
@@ -74,6 +75,10 @@ sweep: $(CODEGEN)
 
 robustness: $(CODEGEN)
 	$(PY) -m birthsim.sweep sweeps/robustness.toml
+
+# Microcontroller firmware (arm-none-eabi-gcc; qemu-system-arm for the replay): docs/deploy.md, Microcontroller
+mcu: $(CODEGEN)
+	$(PY) -m birthsim_codegen.mcu --run
 
 clean:
 	rm -rf build runs $(VENV)

@@ -170,3 +170,28 @@ def vd_pi_hi(vmap) -> float:
 def test_bad_stride():
     with pytest.raises(ValueError, match="stride 0 must be an integer from 1 to 400"):
         mcu.inverse_tables(valve_maps.default().vector, 0, 1)
+
+
+# Table 4 prints stiffness errors to 0.01 %: float32 must not move one by half of that.
+TABLE4_ERR_TOL_PCT = 0.005
+
+
+def test_closed_loop_float64_is_the_host_run(tmp_path):
+    """The firmware's float64 controller and compiled-in double table in the host's closed loop give the
+    host simulator's run to the bit, every tick of the disturbance run."""
+    _tools("gcc", "ld", "objcopy", "nm")
+    lib, sc, ref = mcu.simulate("disturbance")
+    r = mcu.closed_loop(mcu.build_closed_loop(tmp_path, valve_maps.default(), "f64"), "disturbance")
+    assert r.status == "ok" and r.n == ref.n
+    np.testing.assert_array_equal(r.log, ref.log)
+
+
+def test_closed_loop_float32_table4(tmp_path):
+    """float32 arithmetic and table in the loop of the disturbance run: voltages within one DAC step of the
+    float64 run's, Table 4's measured stiffness errors within TABLE4_ERR_TOL_PCT."""
+    _tools("gcc", "ld", "objcopy", "nm")
+    r = mcu.closed_loop_study(runs=("disturbance",), folder=tmp_path, options=(("f32", "f32"),))
+    e = r["options"][0]["disturbance"]
+    assert e["status"] == "ok" and e["ticks"] == 60000
+    assert 0 < e["max_dU_V"] < DAC_LSB_V
+    assert e["table4_max_derr_pct"] < TABLE4_ERR_TOL_PCT

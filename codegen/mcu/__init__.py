@@ -548,3 +548,104 @@ def soft_double_callers(elf: Path) -> dict:
                 and not fn.startswith("__"):
             calls.setdefault(fn, set()).add(m.group(1))
     return {k: sorted(v) for k, v in sorted(calls.items())}
+
+
+# ----------------------------------------------------------------------------- closed loop on the host
+def build_closed_loop(folder: Path, vmap, precision: str, map_precision: str | None = None, stride_s: int = 1,
+                      stride_p: int = 1) -> Path:
+    """The host simulator's driver and double plant around the firmware's controllers (codegen/mcu/c/
+    closed_loop.c): ``exe in.bin out.bin``."""
+    cc = os.environ.get("CC", "gcc")
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    map_precision = map_precision or precision
+    t = inverse_tables(vmap.vector, stride_s, stride_p)
+    _write(folder / "map.c", map_c(t, map_precision, map_info(vmap, t, map_precision)))
+    fw_flags = [*WARN, "-O2", *COMMON, *precision_flags(precision, map_precision), "-I", folder, "-I", GENERATED,
+                "-I", C_DIR]
+    objs = []
+    for src in (GENERATED / "birthsim_gen.c", C_DIR / "birthsim_mcu_vmap.c", folder / "map.c"):
+        obj = folder / f"fw_{src.stem}.o"
+        _run([cc, *fw_flags, "-c", src, "-o", obj])
+        objs.append(obj)
+    fw = folder / "fw.o"
+    _run([shutil.which("ld") or "ld", "-r", "-o", fw, *objs])
+    names = _run(["nm", "-g", "--defined-only", fw]).stdout.split()[2::3]
+    (folder / "fw.syms").write_text("".join(f"{s} fw_{s}\n" for s in names))
+    _run(["objcopy", f"--redefine-syms={folder / 'fw.syms'}", fw])
+    host = [*WARN, "-O2", "-I", GENERATED, "-I", C_DIR, f"-DFW_REAL={'float' if precision == 'f32' else 'double'}"]
+    rename = [f"-Dbirthsim_{c}=bsm_fw_{c}" for c in ("backstepping", "impedance", "backstepping_full")]
+    sim_o = folder / "sim.o"
+    _run([cc, *host, *rename, "-c", GENERATED / "birthsim_sim.c", "-o", sim_o])
+    exe = folder / "closed_loop"
+    _run([cc, *host, C_DIR / "closed_loop.c", sim_o, *(GENERATED / f for f in ("birthsim_gen.c", "birthsim_vmap.c",
+                                                                                "birthsim_sense.c")),
+          fw, "-o", exe, "-lm"])
+    return exe
+
+
+def closed_loop(exe: Path, scenario: str, controller: str = "backstepping"):
+    """A host run of ``scenario`` with the firmware's controller in the loop: a birthsim.sim.Result."""
+    import time
+
+    import birthsim
+    from birthsim import scenario as scn
+    from birthsim import sim
+    lib = birthsim.load()
+    sc = scn.load(scenario)
+    if sc.sensors.mode != "ideal":
+        raise ValueError(f"{scenario}: closed_loop runs ideal sensing only, not sensors.mode = {sc.sensors.mode!r}")
+    p_plant, p_ctl = np.asarray(sc.p_plant(), float), np.asarray(sc.p_ctl(), float)
+    inp = sim.prepare(lib, sc, p_ctl, [controller])
+    x = sim.initial_state(lib, sc, p_plant)
+    n = inp.t.size
+    head = [lib.driver.controller_id(controller), n, sc.n_sub, float(sc.dt_plant)]
+    blob = [np.asarray(head, float), p_plant, p_ctl, sc.valve_map("plant").vector, x, np.zeros(L.XI.size),
+            inp.ref, inp.sched, inp.fext]
+    fin, fout = exe.parent / f"{scenario}_in.bin", exe.parent / f"{scenario}_out.bin"
+    np.concatenate([np.asarray(b, "<f8").ravel() for b in blob]).tofile(fin)
+    t0 = time.perf_counter()
+    _run([exe, fin, fout])
+    wall = time.perf_counter() - t0
+    out = np.fromfile(fout, "<f8")
+    status, n_done = int(out[0]), int(out[1])
+    x_final = out[2:2 + L.STATE.size]
+    log = out[2 + L.STATE.size + L.XI.size:].reshape(n_done, L.LOG.size)
+    pos = lib.fkm.batch(q=L.STATE.take(L.LOG.take(log, "x"), "q"), p=p_plant)
+    return sim.Result(controller, sc, inp, log, list(lib.manifest["log_columns"]), pos, x_final, wall,
+                      "ok" if status == 0 else f"status {status}")
+
+
+def closed_loop_study(controller: str = "backstepping", runs=RUNS, folder: Path | None = None,
+                      options=(("f32", "f32"), ("f64", "f32"))) -> dict:
+    """The firmware's controller in the host's closed loop (:func:`closed_loop`) against the host run, for
+    each (arithmetic, table) precision of ``options``: the largest |dU| (V) and end-effector position
+    difference (mm) over each run, Fig. 8's tracking errors (tracking) and Table 4's measured stiffness
+    (disturbance) of both."""
+    from birthsim import metrics, valve_maps
+    folder = Path(folder or OUT / "closed_loop")
+    vmap = valve_maps.default()
+    out = {"controller": controller, "options": []}
+    hosts = {name: simulate(name, controller) for name in runs}
+    for prec, mprec in options:
+        exe = build_closed_loop(folder / f"{prec}-map{mprec}", vmap, prec, mprec)
+        row = {"precision": prec, "map_precision": mprec}
+        for name in runs:
+            lib, sc, ref = hosts[name]
+            r = closed_loop(exe, name, controller)
+            n = min(r.n, ref.n)
+            row[name] = e = {"status": r.status, "ticks": r.n,
+                             "max_dU_V": float(np.abs(r.cols("U")[:n] - ref.cols("U")[:n]).max()),
+                             "max_dpos_mm": 1e3 * float(np.abs(r.pos[:n] - ref.pos[:n]).max())}
+            if sc.force.type == "none":
+                a, b = metrics.tracking(lib, r), metrics.tracking(lib, ref)
+                e["tracking"] = {k: [b[k], a[k]] for k in a}
+            else:
+                keys = ("K_meas_x", "K_meas_y", "err_x_pct", "err_y_pct")
+                pairs = [(f, g) for f, g in zip(metrics.stiffness(ref), metrics.stiffness(r), strict=True)]
+                e["table4_max_dK_N_per_m"] = max(abs(g[k] - f[k]) for f, g in pairs for k in keys[:2]
+                                                 if f[k] is not None)
+                e["table4_max_derr_pct"] = max(abs(g[k] - f[k]) for f, g in pairs for k in keys[2:]
+                                               if f[k] is not None)
+        out["options"].append(row)
+    return out

@@ -9,7 +9,7 @@ import sys
 
 import numpy as np
 
-from . import OUT, VARIANTS, build, record, run_qemu, size_table, study
+from . import OUT, VARIANTS, build, closed_loop_study, record, run_qemu, size_table, study
 
 
 def main(argv=None) -> int:
@@ -48,6 +48,18 @@ def main(argv=None) -> int:
             print(f"{row['option']:20} {row['grid']:8} {row['table_bytes']:7d} B  max |dU| domain "
                   f"{row['domain_dU_V']:.3g} V, tracking {row['tracking_dU_V']:.3g} V, disturbance "
                   f"{row['disturbance_dU_V']:.3g} V")
+        report["closed_loop"] = cl = closed_loop_study()
+        for row in cl["options"]:
+            for run in ("tracking", "disturbance"):
+                e = row[run]
+                extra = (f", Table 4: max |dK_meas| {e['table4_max_dK_N_per_m']:.3g} N/m, max |d err| "
+                         f"{e['table4_max_derr_pct']:.3g} %" if "table4_max_dK_N_per_m" in e else
+                         ", rms x/y error mm (host -> firmware): " + ", ".join(
+                             f"{e['tracking'][k][0]:.4f} -> {e['tracking'][k][1]:.4f}"
+                             for k in ("rms_x_mm", "rms_y_mm")))
+                print(f"closed loop {row['precision']} arithmetic, {row['map_precision']} table, {run}: "
+                      f"{e['ticks']} ticks, max |dU| {e['max_dU_V']:.3g} V, max |dpos| {e['max_dpos_mm']:.3g} mm"
+                      + extra)
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "report.json").write_text(json.dumps(report, indent=1) + "\n")
     return 0
