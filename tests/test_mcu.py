@@ -195,3 +195,59 @@ def test_closed_loop_float32_table4(tmp_path):
     assert e["status"] == "ok" and e["ticks"] == 60000
     assert 0 < e["max_dU_V"] < DAC_LSB_V
     assert e["table4_max_derr_pct"] < TABLE4_ERR_TOL_PCT
+
+
+# ----------------------------------------------------------------------------- the control tick
+# The tick carries state from call to call (estimator, integrators, moves): the C libraries' last-bit
+# differences (sin, cos, atan2) stay at a few 1e-13 of each output's range over 1,000 calls; 1e-11 is
+# 30 times that and far below anything physical (1e-10 V on a 10 V set-point).
+TICK_RTOL_RANGE = 1e-11
+TICK_VARIANTS = sorted(n for n, v in mcu.VARIANTS.items() if v.precision == "f64")
+
+
+@pytest.fixture(scope="module")
+def tick_recording():
+    return mcu.record_tick()
+
+
+@pytest.fixture(scope="module")
+def tick_firmware(tick_recording, vmap, tmp_path_factory):
+    _tools(mcu.CROSS_CC, mcu.CROSS_SIZE, mcu.CROSS_NM)
+    root = tmp_path_factory.mktemp("mcu_tick")
+    return {n: mcu.build_tick(mcu.VARIANTS[n], tick_recording, vmap, root / n) for n in TICK_VARIANTS}
+
+
+def test_tick_recording(tick_recording):
+    """1,000 calls of the host loop: arming, commands, faults on the command channel and back."""
+    r = tick_recording
+    assert r.calls.shape == (1000, 3 + mcu.L.TICK_IN.size + mcu.L.TICK_CMD.size)
+    st = r.expected[:, mcu.L.TICK_OUT.names.index("state")]
+    assert len(set(st[np.isfinite(st)].tolist())) >= 3          # WAIT, RUN, SAFE at least
+    assert np.any(r.calls[:, 3 + mcu.L.TICK_IN.size] != 0)        # commands in the ticks' cmd vectors
+
+
+@pytest.mark.parametrize("name", TICK_VARIANTS)
+def test_tick_qemu_replay(tick_firmware, tick_recording, name):
+    _tools(mcu.QEMU)
+    fw = tick_firmware[name]
+    if name.startswith("m7"):
+        assert mcu.soft_double_callers(fw.elf) == {}
+    r = mcu.run_qemu_tick(fw)
+    assert r["returncode"] == 0 and r["end"] == 0, r["tail"]
+    c = mcu.compare_tick(r["outputs"], tick_recording.expected)
+    assert c["calls"] == 1000 and "state" in c["discrete"] and "cmd_result" in c["discrete"]
+    assert c["discrete_equal"] and c["nan_equal"]
+    assert c["max_rel_to_range"] < TICK_RTOL_RANGE
+    assert 0 < r["state"] <= fw.state_buf and 0 < r["stack"][0] < r["stack"][1]
+
+
+def test_tick_float32_is_refused(tick_recording, vmap, tmp_path):
+    with pytest.raises(ValueError, match="m4f-f32: the tick builds in float64 only"):
+        mcu.build_tick(mcu.VARIANTS["m4f-f32"], tick_recording, vmap, tmp_path)
+
+
+def test_sense_work_arrays_sized_for_its_calls():
+    """The estimator's work arrays on the microcontroller: its own calls (the IKM of the tracker pose), not
+    the plant step the library's BIRTHSIM_SZ_W is sized for (the tick's 1,000 calls above run in 16 KiB)."""
+    h = mcu.sense_sizes_h()
+    assert "birthsim_ikm_SZ_W" in h and "plant_step" not in h and "#define BIRTHSIM_SZ_W BSM_MAX2(" in h

@@ -305,6 +305,7 @@ class Firmware:
     zeros_bytes: int
     replay_bytes: int
     frames: list
+    state_buf: int = 0    # the tick replay's state buffer (bss; the tick uses birthsim_tick_state_size() of it)
 
     @property
     def flash(self) -> int:
@@ -361,6 +362,10 @@ def build(variant: Variant, rec: Recording, vmap, folder: Path | None = None, **
     return inspect(variant, elf, folder)
 
 
+# the recorded data a replay firmware carries (not part of the control path's flash)
+RECORDED = ("replay_in", "replay_p", "tick_calls", "tick_cfg", "tick_sense", "tick_p")
+
+
 def inspect(variant: Variant, elf: Path, folder: Path) -> Firmware:
     out = _run([need(CROSS_SIZE), "-A", elf]).stdout
     sec = {m.group(1): int(m.group(2)) for m in re.finditer(r"^(\.\S+)\s+(\d+)\s+\d+", out, re.M)}
@@ -381,7 +386,8 @@ def inspect(variant: Variant, elf: Path, folder: Path) -> Firmware:
                 frames.append((int(f[1]), f[0].split(":")[-1]))
     return Firmware(variant, elf, text, sec.get(".data", 0), sec.get(".bss", 0), soft, map_bytes,
                     sum(v for k, v in size_of.items() if k.endswith("_zeros")),
-                    size_of.get("replay_in", 0) + size_of.get("replay_p", 0), sorted(frames, reverse=True)[:3])
+                    sum(size_of.get(k, 0) for k in RECORDED), sorted(frames, reverse=True)[:3],
+                    size_of.get("state_buf", 0))
 
 
 def build_host(folder: Path, rec: Recording, vmap, precision: str, **map_opts) -> Path:
@@ -514,15 +520,37 @@ def study(controller: str = "backstepping", options=MAP_OPTIONS, runs=RUNS, fold
     return {"controller": controller, "map": vmap.name, "map_sha256": vmap.sha256, "options": rows}
 
 
+def compare_tick(out: np.ndarray, expected: np.ndarray) -> dict:
+    """A tick replay's outputs against the host's: the discrete elements (unit "-", integral: states, flags,
+    counts, codes) equal, NaN where the host has NaN, the largest difference of each element relative to
+    its largest magnitude over the calls."""
+    names = L.TICK_OUT.names
+    fin = np.where(np.isfinite(expected), expected, 0.0)
+    disc = [j for j, n in enumerate(names)
+            if L.TICK_OUT.unit(n) in ("-", "bits") and np.array_equal(fin[:, j], np.round(fin[:, j]))]
+    both = np.isnan(out) & np.isnan(expected)
+    nan_equal = bool(np.array_equal(np.isnan(out), np.isnan(expected)))
+    discrete_equal = bool(np.array_equal(np.where(both, 0, out)[:, disc], np.where(both, 0, expected)[:, disc]))
+    d = np.where(both, 0.0, np.abs(out - expected))
+    scale = np.where(np.isnan(expected), 0.0, np.abs(expected)).max(axis=0)
+    scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
+    u = [names.index(n) for n in ("U_p1", "U_n1", "U_p2", "U_n2")]
+    return {"calls": int(out.shape[0]), "discrete": [names[j] for j in disc],
+            "discrete_equal": discrete_equal, "nan_equal": nan_equal,
+            "max_rel_to_range": float(np.nanmax(d / scale)), "max_dU_V": float(np.nanmax(d[:, u])),
+            "bit_identical_fraction": float(np.mean((d == 0)))}
+
+
 def size_table(fws, runs: dict | None = None) -> str:
-    """The size table (bytes): flash = text + data, RAM = data + bss + the stack the replay used."""
+    """The size table (bytes): flash = text + data ("control": without the recorded data), RAM = data + bss +
+    the stack the replay used (for the tick: its state, birthsim_tick_state_size(), not the replay's buffer)."""
     head = (f"{'variant':9} {'flash':>9} {'control':>9} {'map':>8} {'zeros':>8} {'data':>5} {'bss':>6} "
             f"{'stack':>6} {'RAM':>7}  soft-double")
     lines = [head]
     for fw in fws:
         r = (runs or {}).get(fw.variant.name)
         st = r["stack"][0] if r and r.get("stack") else None
-        ram = fw.ram + (st or 0)
+        ram = fw.ram + (st or 0) - fw.state_buf + ((r or {}).get("state") or 0)
         lines.append(f"{fw.variant.name:9} {fw.flash:9d} {fw.flash_control:9d} {fw.map_bytes:8d} {fw.zeros_bytes:8d} "
                      f"{fw.data:5d} {fw.bss:6d} {st if st is not None else '-':>6} {ram:7d}  "
                      + (",".join(fw.soft_double) if fw.soft_double else "none"))
@@ -649,3 +677,193 @@ def closed_loop_study(controller: str = "backstepping", runs=RUNS, folder: Path 
                                                if f[k] is not None)
         out["options"].append(row)
     return out
+
+
+# ----------------------------------------------------------------------------- the tick
+TICK_CALL_KINDS = ("tick", "command", "fault")
+TICK_SCENARIO = (["tare_samples=20"], "steps:0.4=-40,0;0.7=0,30", 1.0,
+                 {450: {"cmd": "set", "K_clx": 2250.0}, 550: {"cmd": "ref", "x": 0.36, "duration": 0.2},
+                  800: {"cmd": "ref", "x": 5.0}, 850: {"cmd": "safe"}, 900: {"cmd": "reset"}})
+
+
+@dataclasses.dataclass
+class TickRecording:
+    """The calls of a host loop into the C tick: ``calls`` (n, 3 + TICK_IN_N + TICK_CMD_N: kind, t, fault
+    kind, tick_in, tick_cmd), the configuration vectors, and the host's ``tick_out`` after each call."""
+    calls: np.ndarray
+    loop_cfg: np.ndarray
+    sense: np.ndarray
+    p: np.ndarray
+    expected: np.ndarray
+    controller: str
+
+
+def record_tick(scenario=TICK_SCENARIO, max_calls: int = 1000) -> TickRecording:
+    """Run the host loop (in-process simulated rig, virtual clock; settings, forces, duration and commands of
+    ``scenario``) and record its first ``max_calls`` calls into the tick with their outputs."""
+    import socket
+    import tempfile
+
+    import birthsim
+    from birthsim.rt import tick as tick_mod
+    from birthsim.rt.config import LoopConfig, RigConfig, override
+    from birthsim.rt.control_loop import ControlLoop
+    from birthsim.rt.rig_io import SimRig
+    from birthsim.rt.rigsim import ForceSchedule
+    from birthsim.rt.timing import VirtualClock
+    sets, forces, duration, commands = scenario
+    calls, outs, cfgs = [], [], []
+    C = tick_mod.CTick
+    orig = {n: getattr(C, n) for n in ("tick", "command", "fault")}
+
+    def rec(kind, self, t=0.0, fault=0):
+        if not cfgs:
+            cfgs.append((self.loop_cfg.copy(), self.sense.copy(), self.p.copy()))
+        calls.append(np.concatenate([[TICK_CALL_KINDS.index(kind), t, fault], self.inp, self.cmd]))
+
+    def tick(self):
+        rec("tick", self)
+        r = orig["tick"](self)
+        outs.append(self.out.copy())
+        return r
+
+    def command(self, t):
+        rec("command", self, t)
+        r = orig["command"](self, t)
+        outs.append(self.out.copy())
+        return r
+
+    def fault(self, kind, t):
+        rec("fault", self, t, L.FAULT_KINDS.index(kind))
+        r = orig["fault"](self, kind, t)
+        outs.append(self.out.copy())
+        return r
+
+    lib = birthsim.load()
+    cfg = override(LoopConfig(), sets)
+    try:
+        C.tick, C.command, C.fault = tick, command, fault
+        with tempfile.TemporaryDirectory() as tmp:
+            rig = SimRig(cfg, lib, override(RigConfig(), []), ForceSchedule.parse(forces))
+            loop = ControlLoop(lib, cfg, rig, VirtualClock(), Path(tmp) / "loop", duration, command_port=0)
+            client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            client.bind(("127.0.0.1", 0))
+            serve = loop._commands
+
+            def with_commands(t, k):
+                if k in commands:
+                    req = {**commands[k], "id": k, "token": loop.cmd.token}
+                    client.sendto(json.dumps(req).encode(), ("127.0.0.1", loop.cmd.port))
+                serve(t, k)
+            loop._commands = with_commands
+            loop.run()
+            client.close()
+    finally:
+        for n, f in orig.items():
+            setattr(C, n, f)
+    n = min(max_calls, len(calls))
+    return TickRecording(np.array(calls[:n]), *cfgs[0], np.array(outs[:n]), cfg.controller)
+
+
+def tick_data_c(rec: TickRecording) -> tuple[str, str]:
+    """The header and the C source of a tick recording (doubles: the tick's interface is double)."""
+    lit = lambda x: _lit(x, "f64") if np.isfinite(x) else ("(0.0 / 0.0)" if np.isnan(x) else  # noqa: E731
+                                                          ("HUGE_VAL" if x > 0 else "-HUGE_VAL"))
+    n_in, n_cmd = L.TICK_IN.size, L.TICK_CMD.size
+    h = "\n".join(["/* Tick replay layout (birthsim_codegen.mcu.tick_data_c). Do not edit. */",
+                   "#ifndef BIRTHSIM_MCU_TICK_DATA_H", "#define BIRTHSIM_MCU_TICK_DATA_H",
+                   *(f"#define TICK_CALL_{k.upper()} {i}" for i, k in enumerate(TICK_CALL_KINDS)),
+                   "#define TICK_CALL_KIND 0", "#define TICK_CALL_T 1", "#define TICK_CALL_FAULT 2",
+                   "#define TICK_CALL_IN 3", f"#define TICK_CALL_CMD {3 + n_in}",
+                   f"#define TICK_CALL_N {3 + n_in + n_cmd}",
+                   "extern const int tick_n;", "extern const double tick_cfg[], tick_sense[], tick_p[];",
+                   "extern const double tick_calls[][TICK_CALL_N];", "extern const char birthsim_mcu_map_info[];",
+                   "#endif", ""])
+    arr = lambda name, a: f"const double {name}[] = {{" + ", ".join(lit(v) for v in a) + "};"  # noqa: E731
+    rows = ",\n".join("  {" + ", ".join(lit(v) for v in row) + "}" for row in rec.calls)
+    c = "\n".join([f"/* {rec.calls.shape[0]} recorded calls of the host loop into the tick "
+                   "(birthsim_codegen.mcu.record_tick). Do not edit. */", "#include <math.h>",
+                   "#include \"birthsim_mcu_tick_data.h\"", f"const int tick_n = {rec.calls.shape[0]};",
+                   arr("tick_cfg", rec.loop_cfg), arr("tick_sense", rec.sense), arr("tick_p", rec.p),
+                   f"const double tick_calls[][TICK_CALL_N] = {{\n{rows}\n}};", ""])
+    return h, c
+
+
+def build_tick(variant: Variant, rec: TickRecording, vmap, folder: Path | None = None) -> Firmware:
+    """The control tick (generated/birthsim_tick.c, birthsim_sense.c) with the tick replay for ``variant``
+    (float64 only: the tick's interface and estimator are double)."""
+    if variant.precision != "f64":
+        raise ValueError(f"{variant.name}: the tick builds in float64 only (birthsim_tick.c and birthsim_sense.c "
+                         f"pass double vectors to the generated functions)")
+    cc = need(CROSS_CC)
+    folder = Path(folder or OUT / f"{variant.name}-tick")
+    t = inverse_tables(vmap.vector)
+    _write(folder / "map.c", map_c(t, "f64", map_info(vmap, t, "f64")))
+    h, c = tick_data_c(rec)
+    _write(folder / "birthsim_mcu_tick_data.h", h)
+    _write(folder / "tick_data.c", c)
+    flags = [*WARN, *COMMON, *CROSS, *variant.cpu, variant.opt, *precision_flags("f64"),
+             "-I", folder, "-I", GENERATED, "-I", C_DIR]
+    srcs = [GENERATED / "birthsim_gen.c", GENERATED / "birthsim_tick.c", GENERATED / "birthsim_sense.c",
+            C_DIR / "birthsim_mcu_vmap.c", C_DIR / "startup.c", C_DIR / "tick_replay.c", folder / "map.c",
+            folder / "tick_data.c"]
+    sense_h = _write(folder / "birthsim_mcu_sense_sizes.h", sense_sizes_h())
+    objs = []
+    for src in srcs:
+        obj = folder / (src.stem + ".o")
+        extra = ["-include", sense_h] if src.name == "birthsim_sense.c" else []
+        _run([cc, *flags, *extra, "-c", src, "-o", obj], cwd=folder)
+        objs.append(obj)
+    elf = folder / "fw.elf"
+    _run([cc, *CROSS, *variant.cpu, "-T", C_DIR / "mcu.ld", *objs, "-o", elf, *LINK,
+          f"-Wl,-Map={folder / 'fw.map'}"], cwd=folder)
+    return inspect(variant, elf, folder)
+
+
+def run_qemu_tick(fw: Firmware, timeout: float = 600.0) -> dict:
+    """Run a tick firmware on its QEMU board: tick_out per call (n, TICK_OUT_N), return codes, state size,
+    stack, status."""
+    qemu = need(QEMU)
+    cmd = [qemu, "-M", fw.variant.machine, "-nographic", "-monitor", "none", "-serial", "none",
+           "-semihosting-config", "enable=on,target=native", "-kernel", fw.elf]
+    p = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, timeout=timeout)
+    rows, rcs, res = [], [], {"returncode": p.returncode, "state": None, "stack": None, "end": None}
+    for line in (p.stdout + p.stderr).splitlines():
+        f = line.split()
+        if f and f[0] == "T":
+            rcs.append(int(f[2]))
+            rows.append(np.array([int(x, 16) for x in f[3:]], dtype="<u8").view(np.float64))
+        elif f and f[0] == "STATE":
+            res["state"] = int(f[1])
+        elif f and f[0] == "STACK":
+            res["stack"] = int(f[1]), int(f[2])
+        elif f and f[0] == "END":
+            res["end"] = int(f[1])
+    res["outputs"] = np.array(rows).reshape(-1, L.TICK_OUT.size)
+    res["returns"] = np.array(rcs)
+    res["tail"] = (p.stdout + p.stderr)[-500:]
+    return res
+
+
+def sense_sizes_h() -> str:
+    """A header force-included into birthsim_sense.c on the microcontroller: its work arrays (sized
+    BIRTHSIM_SZ_* in birthsim_sense.c, the library's maximum over every generated function: 1.4 MB of
+    stack for the plant's step) sized instead for the generated functions birthsim_sense.c calls."""
+    gen_h = (GENERATED / "birthsim_gen.h").read_text()
+    fns = set(re.findall(r"#define birthsim_(\w+)_SZ_W ", gen_h))
+    used = sorted(f for f in fns if re.search(rf"\bbirthsim_{f}\b", (GENERATED / "birthsim_sense.c").read_text()))
+    if not used:
+        raise RuntimeError("birthsim_sense.c calls no generated function: sense_sizes_h has nothing to size")
+
+    def mx(k):
+        expr = "1"
+        for f in used:
+            expr = f"BSM_MAX2(birthsim_{f}_SZ_{k}, {expr})"
+        return expr
+    lines = ["/* birthsim_sense.c's work arrays on the microcontroller (birthsim_codegen.mcu.sense_sizes_h): the "
+             "largest of the", f" * functions it calls, {', '.join(used)}. Do not edit. */",
+             "#include \"birthsim_gen.h\"", "#include \"birthsim_sizes.h\"",
+             "#define BSM_MAX2(a, b) ((a) > (b) ? (a) : (b))"]
+    for k in ("ARG", "RES", "IW", "W"):
+        lines += [f"#undef BIRTHSIM_SZ_{k}", f"#define BIRTHSIM_SZ_{k} {mx(k)}"]
+    return "\n".join(lines) + "\n"

@@ -9,7 +9,8 @@ import sys
 
 import numpy as np
 
-from . import OUT, VARIANTS, build, closed_loop_study, record, run_qemu, size_table, study
+from . import (OUT, VARIANTS, build, build_tick, closed_loop_study, compare_tick, record, record_tick, run_qemu,
+               run_qemu_tick, size_table, study)
 
 
 def main(argv=None) -> int:
@@ -42,6 +43,30 @@ def main(argv=None) -> int:
         for name, e in report["variants"].items():
             print(f"{name}: qemu exit {e['qemu_status']}, max |dU| vs host float64 {e['max_abs_diff_U_V']:.3g} V, "
                   f"bit-identical {100 * e['bit_identical_fraction']:.1f} % of outputs, stack {e['stack_used']}")
+    # the control tick: float64 only (its interface and estimator are double)
+    trec, tfws, truns = record_tick(), [], {}
+    for name in a.variant or VARIANTS:
+        if VARIANTS[name].precision != "f64":
+            continue
+        fw = build_tick(VARIANTS[name], trec, vmap)
+        tfws.append(fw)
+        entry = {"flash": fw.flash, "flash_control": fw.flash_control, "data": fw.data, "bss": fw.bss,
+                 "soft_double": fw.soft_double, "elf": str(fw.elf)}
+        if a.run:
+            r = run_qemu_tick(fw)
+            truns[name] = r
+            entry.update({"qemu_status": r["returncode"], "state_bytes": r["state"], "stack_used": r["stack"],
+                          **compare_tick(r["outputs"], trec.expected)})
+        report["variants"][name + "-tick"] = entry
+    print("\ncontrol tick:")
+    print(size_table(tfws, truns))
+    if a.run:
+        for name in truns:
+            e = report["variants"][name + "-tick"]
+            print(f"{name}-tick: qemu exit {e['qemu_status']}, {e['calls']} calls, discrete outputs equal: "
+                  f"{e['discrete_equal']}, NaN pattern equal: {e['nan_equal']}, largest difference relative to "
+                  f"the output's range {e['max_rel_to_range']:.3g}, max |dU| {e['max_dU_V']:.3g} V, "
+                  f"state {e['state_bytes']} B, stack {e['stack_used']}")
     if a.study:
         report["study"] = study()
         for row in report["study"]["options"]:
