@@ -68,9 +68,8 @@ def host_f32(recording, vmap, tmp_path_factory):
     return mcu.replay_host(exe, recording.inputs, recording.p)
 
 
-def test_recording_is_the_host_library(recording, lib):
-    """The expected outputs are the host library's for the recorded inputs: replaying them through the
-    host build of the same replay code in float64 gives them to the bit."""
+def test_recording(recording):
+    """1,000 ticks whose voltages and reference derivatives move (a replay of constants would prove little)."""
     assert recording.inputs.shape == (1000, mcu.IN_N) and recording.expected.shape == (1000, mcu.OUT_N)
     assert np.all(np.isfinite(recording.expected))
     # the ticks move: voltages and the reference's derivatives are not constant
@@ -79,6 +78,8 @@ def test_recording_is_the_host_library(recording, lib):
 
 
 def test_host_float64_replay_is_bit_identical(recording, vmap, tmp_path):
+    """The replay code and the compiled-in double table built for the host give the host library's outputs
+    (the expected values of the QEMU replays) to the bit."""
     _tools("gcc")
     exe = mcu.build_host(tmp_path, recording, vmap, "f64")
     out = mcu.replay_host(exe, recording.inputs, recording.p)
@@ -114,9 +115,7 @@ def test_qemu_replay(firmware, recording, host_f32, name):
     used, reserved = r["stack"]
     assert 0 < used < reserved
     if fw.variant.precision == "f64":
-        scale = np.abs(exp).max(axis=0)
         np.testing.assert_allclose(out, exp, rtol=F64_RTOL, atol=0)
-        assert np.all(np.abs(out - exp) <= F64_RTOL * np.maximum(np.abs(exp), scale * 1e-6))
     else:
         # the same float32 code on the host: libraries' sinf/cosf aside, the same numbers
         np.testing.assert_allclose(out[:, :4], host_f32[:, :4], rtol=0, atol=DAC_LSB_V / 100)

@@ -412,15 +412,30 @@ def replay_host(exe: Path, inputs: np.ndarray, p: np.ndarray) -> np.ndarray:
     return np.fromfile(fout, "<f8").reshape(-1, OUT_N)
 
 
+# QEMU's MPS2 boards clock SysTick from their 25 MHz system clock; with -icount shift=0 every instruction
+# takes 1 ns of virtual time, so one SysTick count is 40 instructions (QEMU counts instructions, not cycles)
+MPS2_SYSCLK_HZ = 25e6
+ICOUNT_NS_PER_INSN = 1.0
+INSN_PER_COUNT = 1e9 / MPS2_SYSCLK_HZ / ICOUNT_NS_PER_INSN
+
+
+def qemu_command(fw: Firmware) -> list:
+    return [need(QEMU), "-M", fw.variant.machine, "-nographic", "-monitor", "none", "-serial", "none",
+            "-icount", "shift=0", "-semihosting-config", "enable=on,target=native", "-kernel", fw.elf]
+
+
+def _clock(f, res: dict, n: int) -> None:
+    """The replay's "CLOCK sum max" line as instructions per call (mean, max)."""
+    res["insn_per_call"] = (INSN_PER_COUNT * int(f[1]) / max(n, 1), INSN_PER_COUNT * int(f[2]))
+
+
 def run_qemu(fw: Firmware, timeout: float = 600.0) -> dict:
     """Run a firmware on its QEMU board; its outputs (n, OUT_N), the stack it used, its status."""
-    qemu = need(QEMU)
-    cmd = [qemu, "-M", fw.variant.machine, "-nographic", "-monitor", "none", "-serial", "none",
-           "-semihosting-config", "enable=on,target=native", "-kernel", fw.elf]
+    cmd = qemu_command(fw)
     p = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, timeout=timeout)
     dt = np.dtype("<u8") if fw.variant.bits == 64 else np.dtype("<u4")
     ft = np.float64 if fw.variant.bits == 64 else np.float32
-    rows, failed, stack, end, begin = [], [], None, None, None
+    rows, failed, stack, end, begin, clock = [], [], None, None, None, None
     # QEMU writes the semihosting console (SYS_WRITE0) to its standard error
     for line in (p.stdout + p.stderr).splitlines():
         f = line.split()
@@ -437,8 +452,13 @@ def run_qemu(fw: Firmware, timeout: float = 600.0) -> dict:
             end = int(f[1])
         elif f[0] == "BEGIN":
             begin = line[6:]
-    return {"returncode": p.returncode, "outputs": np.array(rows).reshape(-1, OUT_N), "failed": failed,
-            "stack": stack, "end": end, "map": begin, "tail": (p.stdout + p.stderr)[-500:]}
+        elif f[0] == "CLOCK":
+            clock = f
+    res = {"returncode": p.returncode, "outputs": np.array(rows).reshape(-1, OUT_N), "failed": failed,
+           "stack": stack, "end": end, "map": begin, "tail": (p.stdout + p.stderr)[-500:], "insn_per_call": None}
+    if clock:
+        _clock(clock, res, len(rows))
+    return res
 
 
 def build_probe(folder: Path, vmap, stride_s: int = 1, stride_p: int = 1, map_precision: str = "f64",
@@ -823,11 +843,10 @@ def build_tick(variant: Variant, rec: TickRecording, vmap, folder: Path | None =
 def run_qemu_tick(fw: Firmware, timeout: float = 600.0) -> dict:
     """Run a tick firmware on its QEMU board: tick_out per call (n, TICK_OUT_N), return codes, state size,
     stack, status."""
-    qemu = need(QEMU)
-    cmd = [qemu, "-M", fw.variant.machine, "-nographic", "-monitor", "none", "-serial", "none",
-           "-semihosting-config", "enable=on,target=native", "-kernel", fw.elf]
+    cmd = qemu_command(fw)
     p = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, timeout=timeout)
-    rows, rcs, res = [], [], {"returncode": p.returncode, "state": None, "stack": None, "end": None}
+    rows, rcs, clock = [], [], None
+    res = {"returncode": p.returncode, "state": None, "stack": None, "end": None, "insn_per_call": None}
     for line in (p.stdout + p.stderr).splitlines():
         f = line.split()
         if f and f[0] == "T":
@@ -839,8 +858,12 @@ def run_qemu_tick(fw: Firmware, timeout: float = 600.0) -> dict:
             res["stack"] = int(f[1]), int(f[2])
         elif f and f[0] == "END":
             res["end"] = int(f[1])
+        elif f and f[0] == "CLOCK":
+            clock = f
     res["outputs"] = np.array(rows).reshape(-1, L.TICK_OUT.size)
     res["returns"] = np.array(rcs)
+    if clock:
+        _clock(clock, res, len(rows))
     res["tail"] = (p.stdout + p.stderr)[-500:]
     return res
 

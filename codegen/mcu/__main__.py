@@ -34,7 +34,7 @@ def main(argv=None) -> int:
             r = run_qemu(fw)
             runs[name] = r
             d = np.abs(r["outputs"] - rec.expected) if r["outputs"].shape == rec.expected.shape else None
-            entry.update({"qemu_status": r["returncode"], "stack_used": r["stack"],
+            entry.update({"qemu_status": r["returncode"], "stack_used": r["stack"], "insn_per_call": r["insn_per_call"],
                           "max_abs_diff_U_V": None if d is None else float(d[:, :4].max()),
                           "bit_identical_fraction": None if d is None else float(np.mean(d == 0))})
         report["variants"][name] = entry
@@ -42,7 +42,8 @@ def main(argv=None) -> int:
     if a.run:
         for name, e in report["variants"].items():
             print(f"{name}: qemu exit {e['qemu_status']}, max |dU| vs host float64 {e['max_abs_diff_U_V']:.3g} V, "
-                  f"bit-identical {100 * e['bit_identical_fraction']:.1f} % of outputs, stack {e['stack_used']}")
+                  f"bit-identical {100 * e['bit_identical_fraction']:.1f} % of outputs, stack {e['stack_used']}, "
+                  f"instructions per tick (mean, max) {e['insn_per_call'][0]:.0f}, {e['insn_per_call'][1]:.0f}")
     # the control tick: float64 only (its interface and estimator are double)
     trec, tfws, truns = record_tick(), [], {}
     for name in a.variant or VARIANTS:
@@ -56,6 +57,7 @@ def main(argv=None) -> int:
             r = run_qemu_tick(fw)
             truns[name] = r
             entry.update({"qemu_status": r["returncode"], "state_bytes": r["state"], "stack_used": r["stack"],
+                          "insn_per_call": r["insn_per_call"],
                           **compare_tick(r["outputs"], trec.expected)})
         report["variants"][name + "-tick"] = entry
     print("\ncontrol tick:")
@@ -66,7 +68,8 @@ def main(argv=None) -> int:
             print(f"{name}-tick: qemu exit {e['qemu_status']}, {e['calls']} calls, discrete outputs equal: "
                   f"{e['discrete_equal']}, NaN pattern equal: {e['nan_equal']}, largest difference relative to "
                   f"the output's range {e['max_rel_to_range']:.3g}, max |dU| {e['max_dU_V']:.3g} V, "
-                  f"state {e['state_bytes']} B, stack {e['stack_used']}")
+                  f"state {e['state_bytes']} B, stack {e['stack_used']}, instructions per call (mean, max) "
+                  f"{e['insn_per_call'][0]:.0f}, {e['insn_per_call'][1]:.0f}")
     if a.study:
         report["study"] = study()
         for row in report["study"]["options"]:

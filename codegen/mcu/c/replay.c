@@ -85,12 +85,17 @@ static char *put_hex(char *s, const casadi_real *x) {
 int main(void) {
     casadi_real out[REPLAY_OUT_N];
     int k, j, status = 0;
+    unsigned long clk_sum = 0, clk_max = 0;
     char *s;
     bsm_write("BEGIN ");
     bsm_write(birthsim_mcu_map_info);
     bsm_write("\n");
     for (k = 0; k < replay_n; ++k) {
+        unsigned long c0 = bsm_clock(), dc;
         int rc = replay_tick(replay_in[k], replay_p, out);
+        dc = bsm_clock_elapsed(c0, bsm_clock());
+        clk_sum += dc;
+        if (dc > clk_max) clk_max = dc;
         s = line;
         *s++ = rc ? 'F' : 'R';
         *s++ = ' ';
@@ -109,6 +114,10 @@ int main(void) {
     s = put_uint(s + 6, bsm_stack_used());
     *s++ = ' ';
     s = put_uint(s, bsm_stack_reserved());
+    memcpy(s, "\nCLOCK ", 7);
+    s = put_uint(s + 7, clk_sum);
+    *s++ = ' ';
+    s = put_uint(s, clk_max);
     memcpy(s, "\nEND ", 5);
     s = put_uint(s + 5, (unsigned long)status);
     *s++ = '\n';

@@ -29,6 +29,13 @@ void bsm_exit(int status) {
     }
 }
 
+/* SysTick, free-running on the processor clock (24-bit down counter) */
+#define SYST_CSR (*(volatile unsigned long *)0xE000E010UL)
+#define SYST_RVR (*(volatile unsigned long *)0xE000E014UL)
+#define SYST_CVR (*(volatile unsigned long *)0xE000E018UL)
+unsigned long bsm_clock(void) { return SYST_CVR; }
+unsigned long bsm_clock_elapsed(unsigned long from, unsigned long to) { return (from - to) & 0xFFFFFFUL; }
+
 unsigned long bsm_stack_reserved(void) { return (unsigned long)((char *)_estack - (char *)_sstack); }
 
 /* the stack is painted before main; the deepest word overwritten is the most it used */
@@ -47,6 +54,9 @@ void Reset_Handler(void) {
     __asm__ volatile("mov %0, sp" : "=r"(sp));
     for (dst = _sstack; dst < sp - 16; ++dst) *dst = PAINT;
     CPACR |= 0xFUL << 20;   /* CP10, CP11: full access to the FPU */
+    SYST_RVR = 0xFFFFFFUL;
+    SYST_CVR = 0;
+    SYST_CSR = 5;           /* processor clock, no interrupt, enabled */
     __asm__ volatile("dsb\n\tisb" ::: "memory");
     bsm_exit(main());
 }

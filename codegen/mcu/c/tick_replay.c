@@ -44,6 +44,7 @@ int main(void) {
     birthsim_tick_cfg cfg;
     birthsim_tick_state *st = (birthsim_tick_state *)(void *)state_buf;
     int k, j, status = 0;
+    unsigned long clk_sum = 0, clk_max = 0;
     char *s;
     cfg.loop = tick_cfg; cfg.sense = tick_sense; cfg.p = tick_p; cfg.valve_map = no_map;
     if (birthsim_tick_state_size() > (long)sizeof state_buf || birthsim_tick_init(&cfg, st)) {
@@ -56,14 +57,19 @@ int main(void) {
     for (k = 0; k < tick_n; ++k) {
         const double *c = tick_calls[k];
         const double *in = c + TICK_CALL_IN, *cmd = c + TICK_CALL_CMD;
+        unsigned long c0, dc;
         int rc;
-        for (j = 0; j < BIRTHSIM_TICK_OUT_N; ++j) out[j] = 0;   /* what a call leaves unwritten reads 0 */
+        for (j = 0; j < BIRTHSIM_TICK_OUT_N; ++j) out[j] = 0;
+        c0 = bsm_clock();   /* what a call leaves unwritten reads 0 */
         if (c[TICK_CALL_KIND] == TICK_CALL_TICK)
             rc = birthsim_tick(&cfg, st, in, cmd, out, events);
         else if (c[TICK_CALL_KIND] == TICK_CALL_COMMAND)
             rc = birthsim_tick_command(&cfg, st, cmd, c[TICK_CALL_T], out, events);
         else
             rc = birthsim_tick_fault(&cfg, st, (int)c[TICK_CALL_FAULT], c[TICK_CALL_T], out, events);
+        dc = bsm_clock_elapsed(c0, bsm_clock());
+        clk_sum += dc;
+        if (dc > clk_max) clk_max = dc;
         s = line;
         *s++ = 'T';
         *s++ = ' ';
@@ -89,6 +95,10 @@ int main(void) {
     s = put_uint(s + 7, bsm_stack_used());
     *s++ = ' ';
     s = put_uint(s, bsm_stack_reserved());
+    memcpy(s, "\nCLOCK ", 7);
+    s = put_uint(s + 7, clk_sum);
+    *s++ = ' ';
+    s = put_uint(s, clk_max);
     memcpy(s, "\nEND ", 5);
     s = put_uint(s + 5, (unsigned long)status);
     *s++ = '\n';
