@@ -11,17 +11,20 @@ cross tools, and ``generated/`` stays the deterministic output of the models alo
 
 Pieces:
 
-- :func:`inverse_tables`, :func:`map_c`: the compiled-in map;
-- :func:`record`: ticks of a host closed-loop run (the controller's inputs, the reference jet)
-  with the host library's outputs for them;
-- :func:`build`: one variant (:data:`VARIANTS`) cross-compiled with ``-Werror`` into an ELF for
-  QEMU's MPS2 boards (``codegen/mcu/c/``: start-up, link script, replay harness), with its
-  sizes (:func:`sizes`) and the ``__aeabi_d*`` soft-double routines it links;
-- :func:`build_host`: the same replay code for the host in either precision;
-- :func:`run_qemu`: run a firmware, parse its outputs.
+- :func:`inverse_tables`, :func:`map_c`: the compiled-in map (``codegen/mcu/c/birthsim_mcu_vmap.c``
+  reads it);
+- :func:`record`: ticks of host closed-loop runs (the controller's inputs, the reference jet) with
+  the host library's outputs for them; :func:`record_tick`: calls of the host loop into the tick;
+- :func:`build`, :func:`build_tick`: one variant (:data:`VARIANTS`) cross-compiled with ``-Werror``
+  into an ELF for QEMU's MPS2 boards (``codegen/mcu/c/``: start-up, link script, replay harnesses),
+  with its sizes (:func:`inspect`) and the ``__aeabi_d*`` soft-double routines it links
+  (:func:`soft_double_callers`); :func:`run_qemu`, :func:`run_qemu_tick`: run one, parse its outputs;
+- :func:`build_host`, :func:`build_probe`, :func:`build_closed_loop`: the same code for the host, in
+  either precision, for :func:`study` (float32 and the map options over whole runs and over the
+  map's domain) and :func:`closed_loop_study` (the firmware's controller in the host's closed loop).
 
 Command line: ``python -m birthsim_codegen.mcu`` (``make mcu``) builds every variant and prints
-the size table.
+the size table; docs/deploy.md, "Microcontroller", has the measurements.
 """
 from __future__ import annotations
 
