@@ -169,21 +169,21 @@ CONDITIONS = {
 def test_each_watchdog_fault_is_raised_with_its_numbers_and_cleared(lib, kind):
     rig = _armed(lib)
     c = rig.cfg
-    if kind == "stroke":
+    seen, rising = 0, 0
+    if kind == "stroke":                      # the estimate follows the pose to the stroke's end
         rig.pose = _stroke_pose(lib, rig.p)
         for _ in range(400):
-            if int(rig.tick().get("active")) & BIT["stroke"]:
+            out = rig.tick()
+            seen, rising = seen | int(out.get("active")), rising | int(out.get("rising"))
+            if seen & BIT["stroke"]:
                 break
         fields, ticks = {}, 0
     else:
         fields, ticks = CONDITIONS[kind]
-    seen, rising = 0, 0
     for _ in range(ticks):
         out = rig.tick(**fields)
-        seen |= int(out.get("active"))
-        rising |= int(out.get("rising"))
-    seen |= int(rig.ct.get("active"))
-    assert seen & BIT[kind] and rising & BIT[kind] or kind == "stroke", (kind, seen)
+        seen, rising = seen | int(out.get("active")), rising | int(out.get("rising"))
+    assert seen & BIT[kind] and rising & BIT[kind], (kind, seen, rising)
     assert int(rig.ct.get("state")) == SAFE and int(rig.ct.get("latched")) & BIT[kind]
     assert rig.ct.get("run") == 0 and np.all(rig.ct.get("U") == c.u_safe)
     variant, index, value, bound = rig.fault(kind)
@@ -197,9 +197,8 @@ def test_each_watchdog_fault_is_raised_with_its_numbers_and_cleared(lib, kind):
               "rig": lambda: int(value) == protocol.RIG_INTERLOCK,
               "stroke": lambda: index == 0 and bound == pytest.approx(rig.p[params.INDEX["l1"]] / 2 - c.stroke_margin)
                         and abs(value) > bound,
-              "packet": lambda: True}
-    if kind != "packet" or rig.ct.get("active"):
-        assert expect[kind](), (kind, variant, index, value, bound)
+              "packet": lambda: variant == 0}
+    assert expect[kind](), (kind, variant, index, value, bound)
     rig.pose = np.array([c.x_cd, c.y_cd])
     rig.run_until(RUN, ticks=2000)            # cleared, then re-armed by auto_recover
     assert not int(rig.ct.get("active")) and rig.events("arm")
@@ -409,3 +408,31 @@ def test_the_tick_is_strict_c99_and_needs_nothing_but_libm(tmp_path):
     src = (GENERATED / "birthsim_tick.c").read_text()
     assert not re.search(r"\b(malloc|free|printf|fopen|long double|static\s+(double|int|unsigned)\s+\w+\s*[;=\[])",
                          src.replace("static const", "")), "allocation, I/O or mutable static state"
+
+
+# --------------------------------------------------------------------------- the shell around the tick
+def test_an_exception_in_the_shell_is_an_internal_fault_and_the_loop_goes_on(lib, tmp_path):
+    from birthsim.rt import ticklog
+    from birthsim.rt.config import RigConfig
+    from birthsim.rt.control_loop import ControlLoop
+    from birthsim.rt.rig_io import SimRig
+    from birthsim.rt.rigsim import ForceSchedule
+    from birthsim.rt.timing import VirtualClock
+
+    class Flaky(SimRig):
+        def read(self, now):
+            if abs(now - 0.3) < 0.5e-3:
+                raise RuntimeError("the board did not answer")
+            return super().read(now)
+
+    cfg = override(LoopConfig(), ["auto_recover=0.1"])
+    rig = Flaky(cfg, lib, RigConfig(), ForceSchedule.parse("none"))
+    rep = ControlLoop(lib, cfg, rig, VirtualClock(), tmp_path / "flaky", 0.6, None).run()
+    assert rep["faults"] == {"internal": 1} and rep["final_state"] == "stop"
+    ev = [e for e in ticklog.read_events(tmp_path / "flaky") if e.get("event") in ("fault", "state")]
+    fault = next(e for e in ev if e["event"] == "fault")
+    assert fault["kind"] == "internal" and fault["cause"] == "RuntimeError: the board did not answer"
+    assert any(e["event"] == "state" and e["why"].startswith("internal: RuntimeError") for e in ev)
+    assert any(e["event"] == "state" and e["why"].startswith("auto-recover") for e in ev)
+    log = ticklog.read(tmp_path / "flaky")
+    assert log["state"][-1] == RUN
