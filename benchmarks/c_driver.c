@@ -21,8 +21,8 @@
  *    done of the last run;
  *  - the same work split in two (`call_repeats` times each): the controller alone replayed
  *    on the logged measurements and integrators of every period, and the plant alone
- *    replayed (n_sub birthsim_plant_step calls) from the logged state and voltages of every
- *    period: what each half costs inside the loop;
+ *    replayed (n_sub calls of the run's plant step, birthsim_plant_step_fn) from the logged
+ *    state and voltages of every period: what each half costs inside the loop;
  *  - `call_repeats` blocks of n_calls calls of the controller alone and of one plant step
  *    alone on one fixed input (the run's final state): ns per call, everything in cache;
  *  - peak memory of this process: getrusage ru_maxrss and /proc/self/status VmHWM (kB).
@@ -190,7 +190,7 @@ int main(int argc, char **argv)
                     arg[0] = xs; arg[1] = row + BIRTHSIM_LOG_G_U; arg[2] = fext + k * BIRTHSIM_FORCE_N; arg[3] = &h;
                     arg[4] = map_plant; arg[5] = p_plant;
                     res[0] = x_next;
-                    if (birthsim_plant_step(arg, res, iw, w, 0)) return 3;
+                    if (birthsim_plant_step_fn(p_plant)(arg, res, iw, w, 0)) return 3;
                     memcpy(xs, x_next, sizeof xs);
                 }
                 sink += xs[BIRTHSIM_STATE_Y1];
@@ -214,7 +214,7 @@ int main(int argc, char **argv)
             for (c = 0; c < n_calls; ++c) {
                 arg[0] = xs; arg[1] = U; arg[2] = f_k; arg[3] = &h; arg[4] = map_plant; arg[5] = p_plant;
                 res[0] = x_next;
-                if (birthsim_plant_step(arg, res, iw, w, 0)) return 3;
+                if (birthsim_plant_step_fn(p_plant)(arg, res, iw, w, 0)) return 3;
                 sink += x_next[BIRTHSIM_STATE_Y1];
             }
             step_ns[r] = 1e9 * (now() - t0) / (double)n_calls;

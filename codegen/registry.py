@@ -99,10 +99,16 @@ def _lugre_friction(c):
                 {"F_f": dynamics.lugre_friction(qd, zb, c.P), "zb_dot": dynamics.lugre_bristle_rate(qd, zb, c.P)})
 
 
-def _lugre_bristle_update(c):
+def _lugre_bristle_update(c, law=None):
     qd, zb, tau = _sym("qdot", 2), _sym("zb", 2), _sym("h", 1)
-    return c.fn("lugre_bristle_update", {"qdot": qd, "zb": zb, "h": tau},
-                {"zb_next": dynamics.lugre_bristle_update(qd, zb, tau, c.P)})
+    return c.fn("lugre_bristle_update" + _law_suffix(law), {"qdot": qd, "zb": zb, "h": tau},
+                {"zb_next": dynamics.lugre_bristle_update(qd, zb, tau, c.P, law)})
+
+
+def _law_suffix(law) -> str:
+    """The name suffix of a function generated for one plant friction law ("" for either, by the parameter)."""
+    dynamics.check_law(law)
+    return "" if law is None else "_" + law
 
 
 def _passive(c):
@@ -175,20 +181,21 @@ def _plant_rhs(c):
     return ca.Function("plant_rhs", list(s.values()), [xdot], list(s), ["xdot"])
 
 
-def _plant_rhs_flows(c, bristles=True):
+def _plant_rhs_flows(c, bristles=True, law=None):
     x, qm, F = _sym("x", layout.STATE.size), _sym("q_m", layout.FLOWS.size), _sym("F_cart", layout.FORCE.size)
-    return c.fn("plant_rhs_flows" if bristles else "plant_rhs_flows_held", {"x": x, "q_m": qm, "F_cart": F},
-                {"xdot": plant.rhs_flows(x, qm, F, c.P, bristles)})
+    name = ("plant_rhs_flows" if bristles else "plant_rhs_flows_held") + _law_suffix(law)
+    return c.fn(name, {"x": x, "q_m": qm, "F_cart": F}, {"xdot": plant.rhs_flows(x, qm, F, c.P, bristles, law)})
 
 
-def _split_step_mx(c, name, input_names):
+def _split_step_mx(c, name, input_names, law=None):
     """One plant step (plant.split_step) as an MX graph calling SX functions.
 
     RK4 calls the right-hand side with the bristles held (plant_rhs_flows_held) four
     times, the bristle update is called before and after; the C then holds each of them
-    once instead of inlined copies.
+    once instead of inlined copies.  ``law``: the plant friction law it evaluates (None:
+    both, the parameter friction_lugre picks; :func:`dynamics.plant_friction`).
     """
-    rhs_fn, bristle_fn = _plant_rhs_flows(c, bristles=False), _lugre_bristle_update(c)
+    rhs_fn, bristle_fn = _plant_rhs_flows(c, bristles=False, law=law), _lugre_bristle_update(c, law)
     x = ca.MX.sym("x", layout.STATE.size)
     w = ca.MX.sym(input_names[0], 4)
     F = ca.MX.sym("F_cart", 2)
@@ -200,20 +207,25 @@ def _split_step_mx(c, name, input_names):
                        ["x", input_names[0], "F_cart", "h", "p"], ["x_next"])
 
 
-def _plant_step(c):
+def _plant_step(c, law=None):
     """One plant step with the valve flows read from the map once, at the start of the step.
 
     The map lookups cost twice the rest of the right-hand side; holding the four chamber
     flows over one 0.1 ms sub-step (while the pressures, the temperatures and the
     mechanics are integrated by RK4) changes the flows by far less than the map's own
     resolution (dP over a step is a few hundred Pa) and halves the simulation time.
+    ``law`` None: ``plant_step``, both friction laws, the parameter picks; "eq9", "lugre":
+    ``plant_step_eq9``, ``plant_step_lugre``, that law only (the same numbers for that
+    parameter value, without the other law's cost): the C driver calls the one of the
+    run's parameter (birthsim_plant_step_fn of birthsim_sim.c).
     """
+    name = "plant_step" + _law_suffix(law)
     flows = _valve_flow(c)
-    step = _plant_step_flows(c)
+    step = _split_step_mx(c, name + "_flows", ["q_m"], law)
     s = c.mx_inputs(x=layout.STATE.size, U=4, F_cart=2, h=1)
     x, p = s["x"], s["p"]
     q = flows(s["U"], x[layout.STATE["P"]], *c.map_of(s), p)
-    return ca.Function("plant_step", list(s.values()), [step(x, q, s["F_cart"], s["h"], p)], list(s), ["x_next"])
+    return ca.Function(name, list(s.values()), [step(x, q, s["F_cart"], s["h"], p)], list(s), ["x_next"])
 
 
 def _plant_step_flows(c):
@@ -356,6 +368,10 @@ MODEL_SPECS: tuple[Spec, ...] = (
     Spec("plant_rhs_flows", "5, 8-11", "plant state derivative for given chamber flows", _plant_rhs_flows),
     Spec("plant_step", "5, 8-11", "one plant step (RK4, LuGre bristles split off), valve flows held over the step",
          _plant_step),
+    Spec("plant_step_eq9", "5, 8-11, 9", "plant_step under eq. (9) friction only (friction_lugre = 0): the C "
+         "driver's step of such a run", lambda c: _plant_step(c, "eq9")),
+    Spec("plant_step_lugre", "5, 8-11, LuGre", "plant_step under LuGre friction only (friction_lugre = 1): the C "
+         "driver's step of such a run", lambda c: _plant_step(c, "lugre")),
     Spec("plant_step_flows", "5, 8-11", "one plant step (RK4, LuGre bristles split off) for given chamber flows",
          _plant_step_flows),
     Spec("plant_energy", "-", "mechanical + pneumatic energy", _plant_energy),

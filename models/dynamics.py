@@ -116,7 +116,7 @@ def _phi1(s):
     return ca.if_else(s < _PHI1_SERIES, series, -ca.expm1(-s_) / s_)
 
 
-def lugre_bristle_update(qdot, zb, tau, P: ParamView):
+def lugre_bristle_update(qdot, zb, tau, P: ParamView, law: str | None = None):
     """The bristle states after a time ``tau`` at constant velocity ``qdot``: the exact solution of LuGre's dz/dt.
 
     For constant v the bristle equation is linear in z, dz/dt = v - a z with
@@ -127,21 +127,45 @@ def lugre_bristle_update(qdot, zb, tau, P: ParamView):
     written as z e^-s + v tau phi1(s), s = a tau, phi1(s) = (1 - e^-s) / s: the same
     number without the 0/0 of z_ss e^-s at v = 0 (where it is z + v tau).  Stable for any
     step: |z(tau)| <= max(|z|, |z_ss|).  Under eq. (9) (friction_lugre = 0) the bristles
-    are not part of the model and stay as they are.
+    are not part of the model and stay as they are.  ``law`` as in :func:`plant_friction`.
     """
+    if law == "eq9":
+        return zb
     out = []
     for i, (Fc, Fs, _) in enumerate(_lugre_cylinders(P)):
         v = qdot[i]
         s = P.sigma0 * ca.fabs(v) * tau / lugre_stribeck(v, Fc, Fs, P)
         out.append(zb[i] * ca.exp(-s) + v * tau * _phi1(s))
+    if law == "lugre":
+        return ca.vertcat(*out)
     return ca.if_else(P.friction_lugre > 0.5, ca.vertcat(*out), zb)
 
 
-def plant_friction(qdot, zb, P: ParamView):
+# The plant's friction laws by name, the values of ``law`` below; None: chosen by friction_lugre.
+FRICTION_LAWS = {"eq9": 0.0, "lugre": 1.0}
+
+
+def check_law(law: str | None) -> None:
+    """ValueError unless ``law`` is None or a key of :data:`FRICTION_LAWS`."""
+    if law is not None and law not in FRICTION_LAWS:
+        raise ValueError(f"friction law {law!r}: must be one of {sorted(FRICTION_LAWS)} or None")
+
+
+def plant_friction(qdot, zb, P: ParamView, law: str | None = None):
     """The plant's friction forces (N): eq. (9) (:func:`friction`) or LuGre, as ``friction_lugre`` selects.
 
-    The controllers never call this: they keep eq. (9) (:func:`friction_forces`).
+    ``law`` None: both laws are evaluated and the parameter picks one (CasADi's if_else:
+    an expression of the parameter vector); "eq9" or "lugre": that law only, for a
+    function generated per law, which the C driver picks once per run from the parameter
+    (birthsim_plant_step_fn).  Either way the same numbers: the if_else adds the unpicked
+    branch as an exact 0.  The controllers never call this: they keep eq. (9)
+    (:func:`friction_forces`).
     """
+    check_law(law)
+    if law == "eq9":
+        return friction(qdot, P)
+    if law == "lugre":
+        return lugre_friction(qdot, zb, P)
     return ca.if_else(P.friction_lugre > 0.5, lugre_friction(qdot, zb, P), friction(qdot, P))
 
 
@@ -184,11 +208,11 @@ def end_stop_forces(q, qdot, P: ParamView):
     return ca.vertcat(*out)
 
 
-def acceleration(q, qdot, Pch, F_cart, zb, P: ParamView):
+def acceleration(q, qdot, Pch, F_cart, zb, P: ParamView, law: str | None = None):
     """qddot from eq. (5) with f_pneu (9), f_e (66), the end stops and the plant's friction law.
 
-    ``zb`` = the bristle states (read only under LuGre, :func:`plant_friction`).
+    ``zb`` = the bristle states (read only under LuGre, :func:`plant_friction`); ``law`` as there.
     """
     rhs = (f_pneu(Pch, P) + external_joint_forces(q, F_cart, P) + end_stop_forces(q, qdot, P)
-           - coriolis(q, qdot, P) - plant_friction(qdot, zb, P) - gravity(q, P))
+           - coriolis(q, qdot, P) - plant_friction(qdot, zb, P, law) - gravity(q, P))
     return ca.solve(mass_matrix(q, P), rhs)

@@ -27,23 +27,27 @@ from ._sym import ParamView
 
 
 
-def rhs_flows(x, qm, F_cart, P: ParamView, bristles: bool = True):
+def rhs_flows(x, qm, F_cart, P: ParamView, bristles: bool = True, law: str | None = None):
     """dx/dt for given chamber mass flows ``qm`` (kg/s, order P1, N1, P2, N2).
 
     The bristle rates are LuGre's dz/dt under ``friction_lugre = 1``, 0 under eq. (9);
     ``bristles=False`` gives 0 for them in any case: the part of the vector field that
-    :func:`split_step` integrates by RK4 (the bristles held).
+    :func:`split_step` integrates by RK4 (the bristles held).  ``law`` None: the
+    friction law as ``friction_lugre`` selects; "eq9" or "lugre": that law only
+    (:func:`dynamics.plant_friction`: the same numbers for that parameter value).
     """
     q, qdot, Pch, Tch, zb = (x[layout.STATE[g]] for g in ("q", "qdot", "P", "T", "zb"))
-    qddot = dynamics.acceleration(q, qdot, Pch, F_cart, zb, P)
+    qddot = dynamics.acceleration(q, qdot, Pch, F_cart, zb, P, law)
     V, dV, S = thermo.chamber_geometry(q, qdot, P)
     dP, dT = [], []
     for i in range(4):
         a, b = thermo.chamber_rates(Pch[i], Tch[i], V[i], dV[i], S[i], qm[i], P)
         dP.append(a)
         dT.append(b)
-    if bristles:
+    if bristles and law is None:
         dzb = ca.if_else(P.friction_lugre > 0.5, dynamics.lugre_bristle_rate(qdot, zb, P), ca.DM.zeros(2))
+    elif bristles and law == "lugre":
+        dzb = dynamics.lugre_bristle_rate(qdot, zb, P)
     else:
         dzb = ca.DM.zeros(2)
     return ca.vertcat(qdot, qddot, *dP, *dT, dzb)

@@ -92,7 +92,7 @@ def test_compiled_equals_symbolic_outside_the_grid(name, lib, sym, rng):
 # the bristles, at default and perturbed LuGre parameters; the speeds include rest and
 # creeping (|v| down to 1e-9 m/s: the series branch of the exact bristle update).
 LUGRE_FUNCTIONS = ["lugre_friction", "lugre_bristle_update", "plant_rhs", "plant_rhs_flows", "plant_step",
-                   "plant_step_flows", "plant_energy"]
+                   "plant_step_lugre", "plant_step_flows", "plant_energy"]
 
 
 @pytest.mark.parametrize("name", LUGRE_FUNCTIONS)

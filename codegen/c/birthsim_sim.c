@@ -94,17 +94,22 @@ int birthsim_map(bsm_fn f, long n, int n_in, const long *in_stride, const double
     return BIRTHSIM_OK;
 }
 
+bsm_fn birthsim_plant_step_fn(const double *p_plant) {
+    return p_plant[BIRTHSIM_P_FRICTION_LUGRE] > 0.5 ? birthsim_plant_step_lugre : birthsim_plant_step_eq9;
+}
+
 /* n_sub RK4 steps of the plant with U and fext held; x in/out.  Shared by both entry points. */
 static int advance(long n_sub, double h, const double *p_plant, const double *map_plant, double *x,
                    const double *U, const double *fext,
                    const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w)
 {
+    const bsm_fn step = birthsim_plant_step_fn(p_plant);   /* the run's friction law, chosen once */
     double x_next[BIRTHSIM_STATE_N];
     long s;
     for (s = 0; s < n_sub; ++s) {
         arg[0] = x; arg[1] = U; arg[2] = fext; arg[3] = &h; arg[4] = map_plant; arg[5] = p_plant;
         res[0] = x_next;
-        if (birthsim_plant_step(arg, res, iw, w, 0)) return BIRTHSIM_EVAL_FAILED;
+        if (step(arg, res, iw, w, 0)) return BIRTHSIM_EVAL_FAILED;
         memcpy(x, x_next, sizeof x_next);
     }
     return BIRTHSIM_OK;

@@ -23,6 +23,14 @@ int birthsim_log_width(void);
 typedef int (*birthsim_fn)(const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w, int mem);
 
 /*
+ * The plant step of parameter vector p_plant's friction law (entry friction_lugre, models/params.py):
+ * birthsim_plant_step_lugre if it is 1, else birthsim_plant_step_eq9.  Each evaluates its own law
+ * only, with the numbers of birthsim_plant_step (which evaluates both and picks one by the
+ * parameter); the driver calls the one of the run.
+ */
+birthsim_fn birthsim_plant_step_fn(const double *p_plant);
+
+/*
  * Evaluate generated function f n times: call k reads input i at in[i] + k * in_stride[i]
  * (stride 0: the same input for every call, e.g. the parameters) and writes output j at
  * out[j] + k * out_stride[j].  One foreign call for a whole batch.
