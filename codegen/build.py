@@ -11,8 +11,11 @@ from pathlib import Path
 from . import provenance
 
 # Strict warnings as errors; relaxed only where CasADi's generated code needs it
-# (its functions take arguments they do not always read).
-CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic",
+# (its functions take arguments they do not always read).  -fno-math-errno: the math
+# functions need not set errno (nothing reads it: a domain error shows as a NaN, which the
+# driver's checks catch), so sqrt is the one instruction instead of a call on the error
+# path; every result is the same (IEEE sqrt, the same libm for the rest).
+CFLAGS = ["-std=c99", "-O2", "-fno-math-errno", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic",
           "-Wno-unused-parameter"]
 
 

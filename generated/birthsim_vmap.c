@@ -20,9 +20,34 @@ int birthsim_vmap_check(const double *map) {
     return 0;
 }
 
-/* casadi_low of modes 1 (exact: uniform grid) and 2 (binary search): the cell of x */
-static long long vmap_low(double x, const double *grid, long long ng, int mode) {
-    if (mode == BIRTHSIM_VMAP_LOOKUP_UNIFORM) {
+/*
+ * The kernels, specialised, and bit for bit the general lookup they replace (kept as
+ * tests/data/vmap_kernel_main.c, which tests/test_fast_paths.py holds them to):
+ *
+ * - the same arithmetic in the same order: casadi_low's cell, the weight
+ *   a = (x - g[j]) / (g[j + 1] - g[j]), the corners accumulated from r = 0 in the order
+ *   (0,0), (1,0), (0,1), (1,1) (r = 0 first: 0 + (-0) is +0, kept as it was);
+ * - written out per valve with the grid's lookup mode a compile-time constant where the
+ *   map declares it (header mode_*: LOOKUP_UNIFORM only when models/valve_data.py found
+ *   the grid uniform), so a uniform grid's cell is one expression, no search, no branch on
+ *   the mode; a non-uniform grid takes casadi_low's binary search;
+ * - the inverse's three lookups on the pressure axis PI of one valve (q_max, q_min and
+ *   the voltage table) share that axis's cell and weight: the same x, grid and formula,
+ *   so the same numbers, computed once instead of three times;
+ * - the clamps inline (vmap_max, vmap_min) instead of calls of fmax, fmin.
+ */
+
+/* fmax(x, y) and fmin(x, y) of C99 7.12.12 as x86-64 glibc computes them (maxsd, minsd): the
+ * larger (smaller) of two numbers, the number if one is a NaN; of two equal values (+0 and
+ * -0) the second.  y is a clamp bound. */
+static inline double vmap_max(double x, double y) { return (x > y || y != y) ? x : y; }
+static inline double vmap_min(double x, double y) { return (x < y || y != y) ? x : y; }
+static inline double vmap_clamp(double x, double lo, double hi) { return vmap_min(vmap_max(x, lo), hi); }
+
+/* casadi_low of modes 1 (exact: uniform grid) and 2 (binary search): the cell of x; inlined
+ * with uniform a constant, the other mode's code drops out */
+static inline long long vmap_cell(double x, const double *grid, long long ng, int uniform) {
+    if (uniform) {
         double g0 = grid[0], dg = grid[ng - 1] - g0;
         long long ret = (long long)((x - g0) * (ng - 1) / dg);
         if (ret < 0) ret = 0;
@@ -47,22 +72,21 @@ static long long vmap_low(double x, const double *grid, long long ng, int mode) 
     }
 }
 
-/* linear interpolation of v on grid g (n points) at x: casadi_interpn with ndim 1 */
-static double vmap_interp1(const double *g, long long n, int mode, const double *v, double x) {
-    long long j = vmap_low(x, g, n, mode);
-    double a = (x - g[j]) / (g[j + 1] - g[j]), r = 0;
+/* the weight of x in cell j of grid g: casadi_interpn's (x - g[j]) / (g[j + 1] - g[j]) */
+static inline double vmap_weight(double x, const double *g, long long j) { return (x - g[j]) / (g[j + 1] - g[j]); }
+
+/* linear interpolation of v in cell j at weight a: casadi_interpn with ndim 1 */
+static inline double vmap_linear(const double *v, long long j, double a) {
+    double r = 0;
     r += (1 - a) * v[j];
     r += a * v[j + 1];
     return r;
 }
 
-/* bilinear interpolation of v[i1 * ld + i0] on grids g0 (n0, fastest) x g1 (n1) at (x0, x1):
- * casadi_interpn with ndim 2, corners (0,0), (1,0), (0,1), (1,1) in that order */
-static double vmap_interp2(const double *g0, long long n0, int mode0, const double *g1, long long n1, int mode1,
-                           const double *v, long long ld, double x0, double x1) {
-    long long j0 = vmap_low(x0, g0, n0, mode0), j1 = vmap_low(x1, g1, n1, mode1);
-    double a0 = (x0 - g0[j0]) / (g0[j0 + 1] - g0[j0]), a1 = (x1 - g1[j1]) / (g1[j1 + 1] - g1[j1]), r = 0;
-    const double *c = v + j0 + j1 * ld;
+/* bilinear interpolation from the corner c of the cell (row stride ld) at weights a0 (the fastest
+ * axis) and a1: casadi_interpn with ndim 2, corners (0,0), (1,0), (0,1), (1,1) in that order */
+static inline double vmap_bilinear(const double *c, long long ld, double a0, double a1) {
+    double r = 0;
     r += ((1 - a0) * (1 - a1)) * c[0];
     r += (a0 * (1 - a1)) * c[1];
     r += ((1 - a0) * a1) * c[ld];
@@ -70,49 +94,94 @@ static double vmap_interp2(const double *g0, long long n0, int mode0, const doub
     return r;
 }
 
-static double vmap_sign(double x) { return x < 0 ? -1 : x > 0 ? 1 : x; }
+static inline double vmap_sign(double x) { return x < 0 ? -1 : x > 0 ? 1 : x; }
+
+/* Fig. 5's flow of one valve at voltage u and pressure p, both clamped to the grid */
+static inline double vmap_forward_one(const double *map, double u, double p, long long nU, long long nP,
+                                      int uni_U, int uni_P) {
+    const double *U = map + BIRTHSIM_VMAP_U, *P = map + BIRTHSIM_VMAP_P;
+    long long jU, jP;
+    u = vmap_clamp(u, H(U_LO), H(U_HI));
+    p = vmap_clamp(p, H(P_LO), H(P_HI));
+    jU = vmap_cell(u, U, nU, uni_U);
+    jP = vmap_cell(p, P, nP, uni_P);
+    return vmap_bilinear(map + BIRTHSIM_VMAP_Q + jU + jP * BIRTHSIM_VMAP_U_MAX, BIRTHSIM_VMAP_U_MAX,
+                         vmap_weight(u, U, jU), vmap_weight(p, P, jP));
+}
+
+#define VMAP_FORWARD4(uni_U, uni_P)                                                  \
+    do {                                                                             \
+        const double q0 = vmap_forward_one(map, U[0], P[0], nU, nP, uni_U, uni_P);   \
+        const double q1 = vmap_forward_one(map, U[1], P[1], nU, nP, uni_U, uni_P);   \
+        const double q2 = vmap_forward_one(map, U[2], P[2], nU, nP, uni_U, uni_P);   \
+        const double q3 = vmap_forward_one(map, U[3], P[3], nU, nP, uni_U, uni_P);   \
+        if (q) { q[0] = q0; q[1] = q1; q[2] = q2; q[3] = q3; }                       \
+    } while (0)
 
 int birthsim_vmap_forward(const double **arg, double **res, long long *iw, double *w, int mem) {
-    const double *map = arg[2];
-    const long long nU = (long long)H(N_U), nP = (long long)H(N_P);
-    const int mU = (int)H(MODE_U), mP = (int)H(MODE_P);
-    int i;
+    const double *map = arg[2], *U = arg[0], *P = arg[1];
+    double *q = res[0];
+    long long nU, nP;
+    int uU, uP;
     (void)iw; (void)w; (void)mem;
-    if (!arg[0] || !arg[1] || !map) return 1;
-    for (i = 0; i < 4; ++i) {
-        double u = fmin(fmax(arg[0][i], H(U_LO)), H(U_HI)), p = fmin(fmax(arg[1][i], H(P_LO)), H(P_HI));
-        double q = vmap_interp2(map + BIRTHSIM_VMAP_U, nU, mU, map + BIRTHSIM_VMAP_P, nP, mP,
-                                map + BIRTHSIM_VMAP_Q, BIRTHSIM_VMAP_U_MAX, u, p);
-        if (res[0]) res[0][i] = q;
-    }
+    if (!U || !P || !map) return 1;
+    nU = (long long)H(N_U);
+    nP = (long long)H(N_P);
+    uU = (int)H(MODE_U) == BIRTHSIM_VMAP_LOOKUP_UNIFORM;
+    uP = (int)H(MODE_P) == BIRTHSIM_VMAP_LOOKUP_UNIFORM;
+    if (uU && uP) VMAP_FORWARD4(1, 1);     /* the synthesized map's grids */
+    else VMAP_FORWARD4(uU, uP);
     return 0;
 }
 
-int birthsim_vmap_inverse(const double **arg, double **res, long long *iw, double *w, int mem) {
-    const double *map = arg[2];
-    const long long nS = (long long)H(N_S), nPI = (long long)H(N_PI);
-    const int mS = (int)H(MODE_S), mPI = (int)H(MODE_PI);
-    const double *PI = map + BIRTHSIM_VMAP_PI;
-    int i;
-    (void)iw; (void)w; (void)mem;
-    if (!arg[0] || !arg[1] || !map) return 1;
-    for (i = 0; i < 4; ++i) {
-        const double q = arg[0][i], p = fmin(fmax(arg[1][i], H(PI_LO)), H(PI_HI));
-        const double qmax = vmap_interp1(PI, nPI, mPI, map + BIRTHSIM_VMAP_QMAX, p);
-        const double qmin = vmap_interp1(PI, nPI, mPI, map + BIRTHSIM_VMAP_QMIN, p);
-        /* the request as a fraction of what the valve delivers that way, saturated to [-1, 1];
-         * both branches evaluated and summed as CasADi's if_else does */
-        const int fill = 0 <= q;
-        double s = (fill ? q / qmax : 0) + (!fill ? -(q / qmin) : 0), sigma;
-        int pos;
-        s = fmin(fmax(s, -1.), 1.);
-        pos = 0 <= s;
-        sigma = vmap_sign(s) * sqrt(fabs(s));
-        if (res[0])
-            res[0][i] = vmap_interp2(map + BIRTHSIM_VMAP_S, nS, mS, PI, nPI, mPI, map + BIRTHSIM_VMAP_INV,
-                                     BIRTHSIM_VMAP_S_MAX, sigma, p);
-        if (res[1]) res[1][i] = (pos ? s * qmax : 0) + (!pos ? -(s * qmin) : 0);
+/* the inverse of one valve: the voltage for the request q at pressure p and the flow q_sat the valve
+ * delivers there (saturated); PI's cell and weight shared by its three lookups */
+static inline void vmap_inverse_one(const double *map, double q, double p, long long nS, long long nPI,
+                                    int uni_S, int uni_PI, double *u_out, double *qsat_out) {
+    const double *S = map + BIRTHSIM_VMAP_S, *PI = map + BIRTHSIM_VMAP_PI;
+    long long jP, jS;
+    double aP, qmax, qmin, s, sigma;
+    int fill, pos;
+    p = vmap_clamp(p, H(PI_LO), H(PI_HI));
+    jP = vmap_cell(p, PI, nPI, uni_PI);
+    aP = vmap_weight(p, PI, jP);
+    qmax = vmap_linear(map + BIRTHSIM_VMAP_QMAX, jP, aP);
+    qmin = vmap_linear(map + BIRTHSIM_VMAP_QMIN, jP, aP);
+    /* the request as a fraction of what the valve delivers that way, saturated to [-1, 1];
+     * both branches evaluated and summed as CasADi's if_else does */
+    fill = 0 <= q;
+    s = (fill ? q / qmax : 0) + (!fill ? -(q / qmin) : 0);
+    s = vmap_clamp(s, -1., 1.);
+    pos = 0 <= s;
+    sigma = vmap_sign(s) * sqrt(fabs(s));
+    if (u_out) {
+        jS = vmap_cell(sigma, S, nS, uni_S);
+        *u_out = vmap_bilinear(map + BIRTHSIM_VMAP_INV + jS + jP * BIRTHSIM_VMAP_S_MAX, BIRTHSIM_VMAP_S_MAX,
+                               vmap_weight(sigma, S, jS), aP);
     }
+    if (qsat_out) *qsat_out = (pos ? s * qmax : 0) + (!pos ? -(s * qmin) : 0);
+}
+
+#define VMAP_INVERSE4(uni_S, uni_PI)                                                                 \
+    do {                                                                                             \
+        int i_;                                                                                      \
+        for (i_ = 0; i_ < 4; ++i_)                                                                   \
+            vmap_inverse_one(map, Q[i_], P[i_], nS, nPI, uni_S, uni_PI, u ? u + i_ : 0, qs ? qs + i_ : 0); \
+    } while (0)
+
+int birthsim_vmap_inverse(const double **arg, double **res, long long *iw, double *w, int mem) {
+    const double *map = arg[2], *Q = arg[0], *P = arg[1];
+    double *u = res[0], *qs = res[1];
+    long long nS, nPI;
+    int uS, uPI;
+    (void)iw; (void)w; (void)mem;
+    if (!Q || !P || !map) return 1;
+    nS = (long long)H(N_S);
+    nPI = (long long)H(N_PI);
+    uS = (int)H(MODE_S) == BIRTHSIM_VMAP_LOOKUP_UNIFORM;
+    uPI = (int)H(MODE_PI) == BIRTHSIM_VMAP_LOOKUP_UNIFORM;
+    if (uS && uPI) VMAP_INVERSE4(1, 1);    /* the synthesized map's grids */
+    else VMAP_INVERSE4(uS, uPI);
     return 0;
 }
 

@@ -14,8 +14,9 @@
  * casadi_low's "exact" formula on uniform grids, by its binary search otherwise; weights
  * 1 - a and a multiplied corner by corner and summed in the same order), and the
  * inverse's saturation is the symbolic model's, so that a map gives the same numbers to
- * the last bit as when it was compiled into the code.  Issue 15's specialised kernels
- * replace vmap_interp1/vmap_interp2 here and nowhere else.
+ * the last bit as when it was compiled into the code.  The kernels are written out per
+ * valve, specialised to uniform grids where the map's header declares them, and the
+ * inverse's three lookups on one pressure share its cell and weight (birthsim_vmap.c).
  */
 #ifndef BIRTHSIM_VMAP_H
 #define BIRTHSIM_VMAP_H

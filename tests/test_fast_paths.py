@@ -5,6 +5,11 @@
    parameter ``friction_lugre`` picks) gives for that parameter value, and the C driver
    (``birthsim_plant_advance``, ``birthsim_simulate``) steps with the one of the run's
    parameter.
+2. The specialised valve-map kernels (``codegen/c/birthsim_vmap.c``) give, bit for bit, what
+   the general kernels they replace gave (``tests/data/vmap_kernel_main.c``, compiled here
+   with the library's flags), on maps of every kind the layout takes (uniform, non-uniform,
+   mixed, the smallest 2 x 2 and the largest U_MAX x P_MAX grid) at random points, grid
+   nodes, one ulp either side of them, outside the grid (clamped), at +/-0, +/-inf and NaN.
 """
 from __future__ import annotations
 
@@ -13,10 +18,15 @@ import ctypes
 import numpy as np
 import pytest
 
+import subprocess
+
+from birthsim import valve_maps
+from birthsim_codegen import build
 from birthsim_models import layout as L
 from birthsim_models import params
+from birthsim_models import valve_data as D
 
-from conftest import Sampler, lugre_params, perturbed_params
+from conftest import GENERATED, REPO, Sampler, lugre_params, perturbed_params
 
 N_POINTS = 200
 LAWS = {"eq9": params.defaults, "lugre": lugre_params}
@@ -67,3 +77,115 @@ def test_driver_picks_the_step_of_the_law(lib):
         p = np.ascontiguousarray(make())
         want = ctypes.cast(getattr(cdll, "birthsim_plant_step_" + law), ctypes.c_void_p).value
         assert pick(p.ctypes.data_as(ctypes.POINTER(ctypes.c_double))) == want, law
+
+
+# ----------------------------------------------------------------------------- 2. valve-map kernels
+
+REFERENCE_KERNEL = REPO / "tests" / "data" / "vmap_kernel_main.c"
+N_KERNEL_CALLS = 3000
+_DP = ctypes.POINTER(ctypes.c_double)
+
+
+@pytest.fixture(scope="module")
+def kernels(lib, tmp_path_factory):
+    """{"new": the library's kernels, "old": the reference kernels}: ctypes CDLLs."""
+    out = tmp_path_factory.mktemp("vmap") / "libvmap_main.so"
+    subprocess.run([build.os.environ.get("CC", "gcc"), *build.CFLAGS, "-shared", "-I", str(GENERATED), "-o",
+                    str(out), str(REFERENCE_KERNEL), "-lm"], check=True)
+    return {"new": lib.driver.cdll, "old": ctypes.CDLL(str(out))}
+
+
+def _call(cdll, name, a, b, vmap, outputs):
+    """One call of kernel ``name`` on 4-vectors a, b; ``outputs`` says which results are asked for."""
+    res = [np.full(4, -7.0) if want else None for want in outputs]
+    args = (_DP * 3)(a.ctypes.data_as(_DP), b.ctypes.data_as(_DP), vmap.ctypes.data_as(_DP))
+    ress = (_DP * 2)(*[r.ctypes.data_as(_DP) if r is not None else None for r in res])
+    assert getattr(cdll, name)(args, ress, None, None, 0) == 0
+    return b"".join(r.tobytes() for r in res if r is not None)
+
+
+def _map_kinds():
+    """Maps that exercise every path: the default (uniform grids), coarse uniform, non-uniform
+    voltages and pressures, uniform voltages with non-uniform pressures, 2 x 2, the largest grid,
+    the default with every grid searched."""
+    t = valve_maps.default().table
+    U, P, Q = t.U, t.P, t.Q
+    idx = sorted(set(range(0, 90, 3)) | set(range(90, 111)) | set(range(111, U.size, 3)) | {U.size - 1})
+    rows = sorted(set(range(0, P.size, 2)) | {1, 3, 5})
+    U_big, P_big = np.linspace(U[0], U[-1], D.U_MAX), np.linspace(P[0], P[-1], D.P_MAX)
+    Q_big = np.array([np.interp(U_big, U, row) for row in Q])            # rows on the fine voltage grid
+    Q_big = np.array([np.interp(P_big, P, col) for col in Q_big.T]).T    # columns on the fine pressure grid
+    maps = {"default": valve_maps.default(),
+            "coarse": valve_maps.ValveMap.from_arrays(U[::4], P[::3], Q[::3, ::4]),
+            "nonuniform": valve_maps.ValveMap.from_arrays(U[idx], P[rows], Q[rows][:, idx]),
+            "mixed": valve_maps.ValveMap.from_arrays(U[::2], P[rows], Q[rows][:, ::2]),
+            "2x2": valve_maps.ValveMap.from_arrays([0.0, 10.0], [1.0e5, 7.0e5], [[-1e-3, 1e-3], [-2e-3, 2e-3]]),
+            "largest": valve_maps.ValveMap.from_arrays(U_big, P_big, Q_big)}
+    out = {k: np.ascontiguousarray(m.vector) for k, m in maps.items()}
+    # uniform grids declared for binary search (the S grid is uniform in every packed map)
+    out["searched"] = out["default"].copy()
+    out["searched"][[D.HEADER[f"mode_{a}"] for a in ("U", "P", "S", "PI")]] = D.LOOKUP_BINARY
+    return out
+
+
+MAP_KINDS = ("default", "coarse", "nonuniform", "mixed", "2x2", "largest", "searched")
+SPECIAL = np.array([0.0, -0.0, np.inf, -np.inf, np.nan])
+
+
+def _edge_points(grid, lo, hi, rng, n):
+    """n values on a grid's axis: nodes, one ulp either side, cell midpoints, random inside and
+    beyond the clamp range [lo, hi], the range's ends, +/-0, +/-inf, NaN."""
+    nodes = grid
+    cand = np.concatenate([nodes, np.nextafter(nodes, np.inf), np.nextafter(nodes, -np.inf),
+                           (nodes[1:] + nodes[:-1]) / 2, [lo, hi, np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf)],
+                           rng.uniform(lo - 0.2 * (hi - lo), hi + 0.2 * (hi - lo), nodes.size), SPECIAL])
+    return rng.choice(cand, n)
+
+
+@pytest.mark.parametrize("kind", MAP_KINDS)
+def test_forward_kernel_is_the_previous_bit_for_bit(kernels, rng, kind):
+    vmap = _map_kinds()[kind]
+    d, h = D.unpack(vmap), D.unpack(vmap)["header"]
+    U = d["U"][:int(h["n_U"])]
+    P = d["P"][:int(h["n_P"])]
+    us = _edge_points(U, h["U_lo"], h["U_hi"], rng, 4 * N_KERNEL_CALLS).reshape(-1, 4)
+    ps = _edge_points(P, h["P_lo"], h["P_hi"], rng, 4 * N_KERNEL_CALLS).reshape(-1, 4)
+    for u, p in zip(us, ps, strict=True):
+        u, p = np.ascontiguousarray(u), np.ascontiguousarray(p)
+        new, old = (_call(kernels[k], "birthsim_vmap_forward", u, p, vmap, (True,)) for k in ("new", "old"))
+        assert new == old, (kind, u, p, np.frombuffer(new), np.frombuffer(old))
+
+
+@pytest.mark.parametrize("kind", MAP_KINDS)
+def test_inverse_kernel_is_the_previous_bit_for_bit(kernels, rng, kind):
+    """Also requests that land on the sigma grid's nodes and on the saturation (s = +/-1) at the
+    pressure grid's nodes, and calls that ask for one of the two outputs only."""
+    vmap = _map_kinds()[kind]
+    d, h = D.unpack(vmap), D.unpack(vmap)["header"]
+    n = int(h["n_PI"])
+    PI, qmax, qmin, S = d["PI"][:n], d["QMAX"][:n], d["QMIN"][:n], d["S"][:int(h["n_S"])]
+    ps = _edge_points(PI, h["PI_lo"], h["PI_hi"], rng, 4 * N_KERNEL_CALLS)
+    j = rng.integers(0, n, ps.size)
+    sig = rng.choice(S, ps.size)
+    s = np.sign(sig) * sig**2
+    q_nodes = np.where(s >= 0, s * qmax[j], -s * qmin[j])        # sigma on its grid, at PI[j]
+    q_rand = rng.uniform(1.3 * qmin.min(), 1.3 * qmax.max(), ps.size)
+    qs = np.where(rng.uniform(size=ps.size) < 0.3, q_nodes, q_rand)
+    ps = np.where(rng.uniform(size=ps.size) < 0.3, PI[j], ps)
+    pick = rng.uniform(size=ps.size) < 0.05
+    qs[pick] = rng.choice(np.r_[SPECIAL, qmax, -qmin, qmin], pick.sum())
+    for k, (q, p) in enumerate(zip(qs.reshape(-1, 4), ps.reshape(-1, 4), strict=True)):
+        q, p = np.ascontiguousarray(q), np.ascontiguousarray(p)
+        outputs = ((True, True), (True, False), (False, True))[k % 3]
+        new, old = (_call(kernels[c], "birthsim_vmap_inverse", q, p, vmap, outputs) for c in ("new", "old"))
+        assert new == old, (kind, q, p, outputs, np.frombuffer(new), np.frombuffer(old))
+
+
+def test_the_kernel_test_sees_a_difference(kernels, rng):
+    """The comparison above can fail: one flow entry changed by one ulp changes the result's bits."""
+    vmap = _map_kinds()["default"].copy()
+    u, p = np.full(4, 7.3), np.full(4, 4.2e5)
+    before = _call(kernels["new"], "birthsim_vmap_forward", u, p, vmap, (True,))
+    k = D.OFFSET["Q"] + int(7.3 / 0.05) + int((4.2e5 - 1e5) / 5e3) * D.U_MAX
+    vmap[k] = np.nextafter(vmap[k], np.inf)
+    assert _call(kernels["new"], "birthsim_vmap_forward", u, p, vmap, (True,)) != before
