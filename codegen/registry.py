@@ -30,7 +30,7 @@ from birthsim_models import control_model as cm
 from birthsim_models import control_model_full as cmf
 from birthsim_models import controller_table
 from birthsim_models import controllers as ctl
-from birthsim_models import dynamics, estimation, kinematics as kin, layout, plant, reference_jet, tuning
+from birthsim_models import dynamics, estimation, kinematics as kin, layout, params, plant, reference_jet, tuning
 from birthsim_models import valve as valve_model
 from birthsim_models import valve_data
 from birthsim_models._sym import ParamView, p_sym
@@ -181,10 +181,16 @@ def _plant_rhs(c):
     return ca.Function("plant_rhs", list(s.values()), [xdot], list(s), ["xdot"])
 
 
-def _plant_rhs_flows(c, bristles=True, law=None):
+def _plant_rhs_flows(c, bristles=True, law=None, gamma3_given=False):
+    """plant_rhs_flows; with ``gamma3_given`` (the plant step's right-hand side) an input
+    ``gamma3_sin_cos`` = (sin gamma3, cos gamma3) before ``p`` (:class:`kin.Gamma3Given`)."""
     x, qm, F = _sym("x", layout.STATE.size), _sym("q_m", layout.FLOWS.size), _sym("F_cart", layout.FORCE.size)
     name = ("plant_rhs_flows" if bristles else "plant_rhs_flows_held") + _law_suffix(law)
-    return c.fn(name, {"x": x, "q_m": qm, "F_cart": F}, {"xdot": plant.rhs_flows(x, qm, F, c.P, bristles, law)})
+    inputs, P = {"x": x, "q_m": qm, "F_cart": F}, c.P
+    if gamma3_given:
+        inputs["gamma3_sin_cos"] = _sym("gamma3_sin_cos", 2)
+        P = kin.Gamma3Given(c.p, (inputs["gamma3_sin_cos"][0], inputs["gamma3_sin_cos"][1]))
+    return c.fn(name, inputs, {"xdot": plant.rhs_flows(x, qm, F, P, bristles, law)})
 
 
 def _split_step_mx(c, name, input_names, law=None):
@@ -192,16 +198,21 @@ def _split_step_mx(c, name, input_names, law=None):
 
     RK4 calls the right-hand side with the bristles held (plant_rhs_flows_held) four
     times, the bristle update is called before and after; the C then holds each of them
-    once instead of inlined copies.  ``law``: the plant friction law it evaluates (None:
-    both, the parameter friction_lugre picks; :func:`dynamics.plant_friction`).
+    once instead of inlined copies; sin gamma3 and cos gamma3 (the kinematics' constants,
+    :func:`kin.theta1_sin_cos`) are evaluated once per step and passed to the four.
+    ``law``: the plant friction law it evaluates (None: both, the parameter friction_lugre
+    picks; :func:`dynamics.plant_friction`).
     """
-    rhs_fn, bristle_fn = _plant_rhs_flows(c, bristles=False, law=law), _lugre_bristle_update(c, law)
+    rhs_fn = _plant_rhs_flows(c, bristles=False, law=law, gamma3_given=True)
+    bristle_fn = _lugre_bristle_update(c, law)
     x = ca.MX.sym("x", layout.STATE.size)
     w = ca.MX.sym(input_names[0], 4)
     F = ca.MX.sym("F_cart", 2)
     h = ca.MX.sym("h")
-    p = ca.MX.sym("p", rhs_fn.size1_in(3))
-    f = lambda xx: rhs_fn(xx, w, F, p)
+    p = ca.MX.sym("p", rhs_fn.size1_in(4))
+    gamma3 = p[params.INDEX["gamma3"]]
+    sin_cos = ca.vertcat(ca.sin(gamma3), ca.cos(gamma3))
+    f = lambda xx: rhs_fn(xx, w, F, sin_cos, p)
     bristles = lambda xx, tau: bristle_fn(xx[layout.STATE["qdot"]], xx[layout.STATE["zb"]], tau, p)
     return ca.Function(name, [x, w, F, h, p], [plant.split_step(f, bristles, x, h)],
                        ["x", input_names[0], "F_cart", "h", "p"], ["x_next"])

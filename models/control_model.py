@@ -136,23 +136,24 @@ def reduced_mechanics(X, P: ParamView, sgn=None):
     """dv2/dt and dv1/dt of the control model: eq. (5) with the M, C, G of eq. (18), F_e = 0.
 
     Eq. (18): M11 = M r2^2 / (d6^2 cos th5), M22 = M, C1 = 2 M r2 r2dot r4dot / (d6^2 cos th5),
-    C2 = 0, G1 = -M g r2 sin th1 / (d6 cos th5), G2 = 0; theta1 and cos(theta5) from
-    eqs. (2), (7) (exact in y1).  Friction as in eq. (9); ``sgn`` = (sgn v1, sgn v2), by
-    default :func:`coulomb_direction`.  The controllers pass it as a separate signal so
-    that its time derivative is taken as zero (see :mod:`backstepping`).
+    C2 = 0, G1 = -M g r2 sin th1 / (d6 cos th5), G2 = 0; sin theta1 and cos theta5 from
+    eqs. (2), (7), algebraic (:func:`kinematics.theta1_sin_cos`; exact in y1).  Friction as in
+    eq. (9); ``sgn`` = (sgn v1, sgn v2), by default :func:`coulomb_direction`.  The controllers
+    pass it as a separate signal so that its time derivative is taken as zero (see
+    :mod:`backstepping`).
     """
     if sgn is None:
         sgn = coulomb_direction(X, P)
     y2, v2, F2, y1, v1, F1 = (X[_X[n]] for n in ("y2", "v2", "F_pneu2", "y1", "v1", "F_pneu1"))
     q = ca.vertcat(y1, y2)
     r2 = y2 + P.k2
-    theta1, _, _ = kin.passive_joints(q, P)
+    sin1, _ = kin.theta1_sin_cos(q, P)          # sin theta1 of eq. (2), algebraic
     _, c5 = kin.cos_terms(q, P)
     Fext1, Fext2 = dynamics.rod_atmosphere_forces(P)
     Ff1, Ff2 = dynamics.friction_forces((v1, v2), sgn, P)
     M11 = inertia_cyl1(q, P)
     C1 = 2 * P.M * r2 * v2 * v1 / (P.d6**2 * c5)
-    G1 = -P.M * P.g * r2 * ca.sin(theta1) / (P.d6 * c5)
+    G1 = -P.M * P.g * r2 * sin1 / (P.d6 * c5)
     dv1 = (F1 - Fext1 - Ff1 - C1 - G1) / M11
     dv2 = (F2 - Fext2 - Ff2) / P.M
     return dv2, dv1

@@ -11,6 +11,15 @@ so theta1 is a function of r4 alone (eq. 2)::
 Joint coordinates ``q = (y1, y2)`` are the piston positions of eq. (10):
 ``r4 = y1 + k1``, ``r2 = y2 + k2``, ``y_i in [-l_i/2, l_i/2]``.  Cartesian position
 ``pos = (x_c, y_c)`` of O2 in R0 (m); gravity acts along -y.
+
+Algebraic form.  The plant's and the controllers' expressions never evaluate an angle:
+with theta1 - gamma3 = -asin(s1) (eq. 2), cos(theta1 - gamma3) = sqrt(1 - s1^2) is eq.
+(7)'s square root and sin(theta1 - gamma3) = -s1, so sin theta1 and cos theta1 follow
+from the angle-sum identities with the constants sin gamma3, cos gamma3
+(:func:`theta1_sin_cos`).  The same numbers as through asin, sin and cos to rounding (relative
+1e-15 over the workspace: ``tests/test_fast_paths.py``), and every derivative CasADi takes
+of them is algebraic too.  :func:`passive_joints` keeps the angles of eq. (2) (its
+output is the angles), :func:`ikm` eq. (4)'s atan2.
 """
 from __future__ import annotations
 
@@ -25,13 +34,55 @@ def lengths(q, P: ParamView):
 
 
 def arcsin_args(q, P: ParamView):
-    """The three arcsin arguments of eq. (2): (s1, s3, s5) for theta1, theta3, theta5."""
+    """The three arcsin arguments of eq. (2): (s1, s3, s5) for theta1, theta3, theta5.
+
+    Written with the shared factors (the same quotients): s1 = (r4^2 - d3^2 - d6^2) / (2 d3 d6)
+    with the constant 1 / (2 d3 d6); s3 = (r4^2 + d3^2 - d6^2) / (2 r4 d3) and
+    s5 = (r4^2 + d6^2 - d3^2) / (2 r4 d6) with the one reciprocal 1 / (2 r4).
+    """
     r4, _ = lengths(q, P)
     d3, d6 = P.d3, P.d6
-    s1 = (r4**2 - d3**2 - d6**2) / (2 * d3 * d6)
-    s3 = (r4**2 + d3**2 - d6**2) / (2 * r4 * d3)
-    s5 = (r4**2 + d6**2 - d3**2) / (2 * r4 * d6)
+    r4sq, d3sq, d6sq = r4**2, d3**2, d6**2
+    s1 = (r4sq - d3sq - d6sq) * (1 / (2 * d3 * d6))
+    inv_2r4 = 1 / (2 * r4)
+    s3 = (r4sq + d3sq - d6sq) * inv_2r4 / d3
+    s5 = (r4sq + d6sq - d3sq) * inv_2r4 / d6
     return s1, s3, s5
+
+
+class Gamma3Given(ParamView):
+    """A :class:`ParamView` that also holds (sin gamma3, cos gamma3) as given expressions (symbols
+    of a function's input), so that a caller evaluates the two once for many evaluations (the
+    plant step computes them once for its four RK4 stages: ``codegen/registry.py``)."""
+
+    def __init__(self, p, sin_cos):
+        super().__init__(p)
+        self._gamma3_sin_cos = tuple(sin_cos)
+
+
+def gamma3_sin_cos(P: ParamView):
+    """sin gamma3, cos gamma3: the constants of the angle-sum identities of :func:`theta1_sin_cos`
+    (the given ones of a :class:`Gamma3Given`)."""
+    given = getattr(P, "_gamma3_sin_cos", None)
+    if given is not None:
+        return given
+    return ca.sin(P.gamma3), ca.cos(P.gamma3)
+
+
+def theta1_sin_cos(q, P: ParamView):
+    """sin theta1 and cos theta1 of eq. (2) without an angle.
+
+    theta1 = gamma3 + (theta1 - gamma3) with sin(theta1 - gamma3) = -s1 (eq. 2) and
+    cos(theta1 - gamma3) = c1 = sqrt(1 - s1^2) (eq. 7, c1 >= 0 since asin is in
+    [-pi/2, pi/2]); the angle-sum identities give
+
+        sin theta1 = c1 sin gamma3 - s1 cos gamma3,
+        cos theta1 = c1 cos gamma3 + s1 sin gamma3.
+    """
+    s1, _, _ = arcsin_args(q, P)
+    c1, _ = cos_terms(q, P)
+    sg, cg = gamma3_sin_cos(P)
+    return c1 * sg - s1 * cg, c1 * cg + s1 * sg
 
 
 def passive_joints(q, P: ParamView):
@@ -55,14 +106,19 @@ def cos_terms(q, P: ParamView):
 
 
 def fkm(q, P: ParamView):
-    """Forward kinematics, eqs. (3) and (10): pos = (x_c, y_c)."""
+    """Forward kinematics, eqs. (3) and (10): pos = (x_c, y_c) = r2 (sin theta1, -cos theta1),
+    sin theta1 and cos theta1 algebraic (:func:`theta1_sin_cos`)."""
     _, r2 = lengths(q, P)
-    theta1, _, _ = passive_joints(q, P)
-    return ca.vertcat(r2 * ca.sin(theta1), -r2 * ca.cos(theta1))
+    sin1, cos1 = theta1_sin_cos(q, P)
+    return ca.vertcat(r2 * sin1, -r2 * cos1)
 
 
 def ikm(pos, P: ParamView):
-    """Inverse kinematics, eqs. (4) and (10): q = (y1, y2) from pos = (x_c, y_c)."""
+    """Inverse kinematics, eqs. (4) and (10): q = (y1, y2) from pos = (x_c, y_c).
+
+    Eq. (4) as printed, with its angle: not on the simulator's path (references are
+    prepared once per run), and atan2 defines theta1 at the origin, where r2 = 0.
+    """
     xc, yc = pos[0], pos[1]
     theta1 = ca.atan2(xc, -yc)
     r2 = -yc * ca.cos(theta1) + xc * ca.sin(theta1)

@@ -10,6 +10,15 @@
    with the library's flags), on maps of every kind the layout takes (uniform, non-uniform,
    mixed, the smallest 2 x 2 and the largest U_MAX x P_MAX grid) at random points, grid
    nodes, one ulp either side of them, outside the grid (clamped), at +/-0, +/-inf and NaN.
+3. The algebraic kinematics (``models/kinematics.py``: sin theta1, cos theta1 and the IKM
+   from square roots, no asin, sin, cos of a joint angle) give the numbers of the angle
+   forms: against eq. (2)-(4) written with the angles, and against every generated
+   function and six closed-loop runs of the sources before the change
+   (``tests/data/main_reference.npz``, ``tests/data/record_main_reference.py``), 1e-12
+   relative.  Where a run is so ill-conditioned that a change of one ulp in a parameter
+   moves it by more (the 60 s disturbance run, eq. 9: its valve sits in the dead band of
+   the map, where the inverse's slope is huge), the bound is that sensitivity, measured
+   here with the same code.
 """
 from __future__ import annotations
 
@@ -19,6 +28,7 @@ import numpy as np
 import pytest
 
 import subprocess
+import sys
 
 from birthsim import valve_maps
 from birthsim_codegen import build
@@ -26,7 +36,16 @@ from birthsim_models import layout as L
 from birthsim_models import params
 from birthsim_models import valve_data as D
 
+import casadi as ca
+
+from birthsim import scenario, sim
+from birthsim_models import kinematics as kin
+from birthsim_models._sym import ParamView, p_sym
+
 from conftest import GENERATED, REPO, Sampler, lugre_params, perturbed_params
+
+sys.path.insert(0, str(REPO / "tests" / "data"))
+import record_main_reference as main_ref  # noqa: E402
 
 N_POINTS = 200
 LAWS = {"eq9": params.defaults, "lugre": lugre_params}
@@ -189,3 +208,78 @@ def test_the_kernel_test_sees_a_difference(kernels, rng):
     k = D.OFFSET["Q"] + int(7.3 / 0.05) + int((4.2e5 - 1e5) / 5e3) * D.U_MAX
     vmap[k] = np.nextafter(vmap[k], np.inf)
     assert _call(kernels["new"], "birthsim_vmap_forward", u, p, vmap, (True,)) != before
+
+
+# ----------------------------------------------------------------------------- 3. algebraic kinematics
+
+MAIN_REFERENCE = REPO / "tests" / "data" / "main_reference.npz"
+RTOL = 1e-12
+
+
+def test_theta1_sin_cos_are_the_angle_forms(lib, rng):
+    """theta1_sin_cos == (sin, cos) of theta1 = gamma3 - asin(s1) (eq. 2) and fkm == eq. (3) with
+    that angle over the stroke (default and perturbed parameters), to rounding; ikm (eq. 4)
+    inverts fkm."""
+    q, p = ca.SX.sym("q", 2), p_sym()
+    P = ParamView(p)
+    s1, _, _ = kin.arcsin_args(q, P)
+    theta1 = P.gamma3 - ca.asin(s1)
+    _, r2 = kin.lengths(q, P)
+    f = ca.Function("f", [q, p], [ca.vertcat(*kin.theta1_sin_cos(q, P)), ca.vertcat(ca.sin(theta1), ca.cos(theta1)),
+                                  kin.fkm(q, P), r2 * ca.vertcat(ca.sin(theta1), -ca.cos(theta1))])
+    for k in range(300):
+        p_k = params.defaults() if k % 2 == 0 else perturbed_params(rng)
+        qk = Sampler(lib, rng, p=p_k).q()
+        a, b, c, d = (np.asarray(v).ravel() for v in f(qk, p_k))
+        assert np.max(np.abs(a - b)) <= 4e-16, (qk, a, b)
+        assert np.max(np.abs(c - d)) <= 1e-15 * np.max(np.abs(d)), (qk, c, d)
+        assert np.max(np.abs(lib.ikm(pos=c, p=p_k) - qk)) <= 1e-14, qk
+
+
+def _reference_functions():
+    ref = np.load(MAIN_REFERENCE)
+    return sorted({tuple(k.split("/")[1:3]) for k in ref.files if k.startswith("fn/")})
+
+
+@pytest.mark.parametrize("law, name", _reference_functions())
+def test_function_agrees_with_the_previous_sources(lib, law, name):
+    """Every generated function of the previous sources at its recorded points: 1e-12 relative to
+    the largest entry of each output over the points (entries that are 0 analytically, such as
+    M12, are rounding noise)."""
+    ref = np.load(MAIN_REFERENCE)
+    p = params.defaults() if law == "eq9" else lugre_params()
+    pre = f"fn/{law}/{name}/"
+    ins = {k[len(pre) + 3:]: ref[k] for k in ref.files if k.startswith(pre + "in/")}
+    outs = {k[len(pre) + 4:]: ref[k] for k in ref.files if k.startswith(pre + "out/")}
+    fn = getattr(lib, name)
+    n = next(iter(outs.values())).shape[0]
+    for i in range(n):
+        got = fn(**{k: v[i] for k, v in ins.items()}, p=p)
+        for o_name, want in outs.items():
+            g = np.asarray(got[o_name] if len(outs) > 1 else got, float)
+            assert np.all(np.abs(g - want[i]) <= RTOL * np.max(np.abs(want))), (name, o_name, i, g, want[i])
+
+
+def _rel(a, b, scale):
+    return np.abs(a - b) / (scale + 1e-300)
+
+
+@pytest.mark.parametrize("run", main_ref.RUNS, ids=[main_ref.run_key(*r) for r in main_ref.RUNS])
+def test_run_agrees_with_the_previous_sources(lib, run):
+    """The logs of the previous sources' closed-loop runs (every RUN_EVERY-th row): each column
+    within 1e-12 of its largest magnitude, or, where the run itself moves more under a change
+    of one ulp in gamma3 (same code), within 10 times that."""
+    name, overrides, controller = run
+    want = np.load(MAIN_REFERENCE)["run/" + main_ref.run_key(*run)]
+    got = sim.simulate(lib, scenario.load(name, overrides), controller, progress=False).log[::main_ref.RUN_EVERY]
+    assert got.shape == want.shape
+    scale = np.max(np.abs(want), axis=0)
+    err = _rel(got, want, scale).max(axis=0)
+    if np.all(err <= RTOL):
+        return
+    g3 = float(np.nextafter(params.defaults()[params.INDEX["gamma3"]], np.inf))
+    moved = sim.simulate(lib, scenario.load(name, [*overrides, f"params.gamma3={g3!r}"]), controller,
+                         progress=False).log[::main_ref.RUN_EVERY]
+    sensitivity = _rel(moved, got, scale).max(axis=0)
+    bad = err > np.maximum(RTOL, 10 * sensitivity)
+    assert not bad.any(), {L.LOG.names[c]: (err[c], sensitivity[c]) for c in np.flatnonzero(bad)}

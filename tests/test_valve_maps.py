@@ -7,7 +7,10 @@
   perturbed parameters, two points per function outside the grid), and 2 s runs of the
   disturbance scenario (three controllers with ideal sensing, backstepping with rig
   sensing: birthsim_rig_advance), every 200th log row and the final state.  Observed: bit
-  for bit; held to 1e-12 (functions) and 1e-9 (logs) relative;
+  for bit; held to 1e-12 (functions) and 1e-9 (logs) relative.  The rig-sensing run's log
+  and final state (run 3) were refreshed with the algebraic kinematics: its quantized
+  sensors move it by about 1e-2 relative under a change of one ulp in any parameter
+  (tests/test_fast_paths.py holds the other runs to the previous sources);
 - compiled (C lookup) and CasADi (parametric interpolants) agree on maps other than the
   default: coarser uniform grids, a non-uniform voltage grid (binary search), scaled flows;
 - the plant's and the controller's maps go where they belong (replay of a run), and a plant
