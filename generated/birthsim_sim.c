@@ -95,18 +95,23 @@ int birthsim_map(bsm_fn f, long n, int n_in, const long *in_stride, const double
     return BIRTHSIM_OK;
 }
 
-/* the plant step of an integrator (BIRTHSIM_INTEGRATOR_*), NULL for an unknown one; both steps
- * have the signature of plant_step (x, U, F_cart, h, valve_map, p) -> x_next */
-static bsm_fn integrator_step(int integrator) {
+bsm_fn birthsim_plant_step_fn(const double *p_plant) {
+    return p_plant[BIRTHSIM_P_FRICTION_LUGRE] > 0.5 ? birthsim_plant_step_lugre : birthsim_plant_step_eq9;
+}
+
+/* the plant step of an integrator (BIRTHSIM_INTEGRATOR_*) for the run's friction law, chosen once per
+ * run; NULL for an unknown integrator.  Every step has the signature of plant_step
+ * (x, U, F_cart, h, valve_map, p) -> x_next */
+static bsm_fn integrator_step(int integrator, const double *p_plant) {
     switch (integrator) {
-    case BIRTHSIM_INTEGRATOR_RK4: return birthsim_plant_step;
+    case BIRTHSIM_INTEGRATOR_RK4: return birthsim_plant_step_fn(p_plant);
     case BIRTHSIM_INTEGRATOR_IMEX: return birthsim_plant_step_imex;
     default: return NULL;
     }
 }
 
-/* n_sub steps of the plant (RK4 birthsim_plant_step, or the step of an integrator) with U and fext
- * held; x in/out.  Shared by both entry points. */
+/* n_sub steps of the plant with the step of an integrator, U and fext held; x in/out.  Shared by both
+ * entry points. */
 static int advance_with(bsm_fn step, long n_sub, double h, const double *p_plant, const double *map_plant, double *x,
                         const double *U, const double *fext,
                         const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w)
@@ -126,7 +131,7 @@ static int advance(long n_sub, double h, const double *p_plant, const double *ma
                    const double *U, const double *fext,
                    const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w)
 {
-    return advance_with(birthsim_plant_step, n_sub, h, p_plant, map_plant, x, U, fext, arg, res, iw, w);
+    return advance_with(birthsim_plant_step_fn(p_plant), n_sub, h, p_plant, map_plant, x, U, fext, arg, res, iw, w);
 }
 
 int birthsim_plant_advance(long n_sub, double h, const double *p_plant, const double *map_plant,
@@ -164,7 +169,7 @@ int birthsim_simulate_with(int integrator, int controller, long n_periods, long 
                            const double *sense_cfg, birthsim_sensors *sensors, birthsim_estimator *est,
                            double *log, long *n_done)
 {
-    const bsm_fn step = integrator_step(integrator);
+    const bsm_fn step = integrator_step(integrator, p_plant);
     casadi_int iw[BIRTHSIM_SZ_IW];
     casadi_real w[BIRTHSIM_SZ_W];
     const casadi_real *arg[BIRTHSIM_SZ_ARG];
