@@ -357,8 +357,10 @@ class ControlLoop:
     def _commands(self, t, k):
         """Serve the command channel within this tick's budget (module docstring, step 2).
 
-        At most ``CMD_PER_TICK`` datagrams are read, and none after ``CMD_BUDGET_FRACTION``
-        of the period went to commands; the rest wait in the socket for the next ticks.
+        At most ``CMD_PER_TICK`` datagrams are read: the first always (the channel makes progress
+        every tick, however slow the machine), the others only while less than
+        ``CMD_BUDGET_FRACTION`` of the period went to commands; the rest wait in the socket for
+        the next ticks.
         The count and the time spent go to the log (``n_cmd``, ``cmd_time``) and the report.
         """
         self._cmd_n, self._cmd_time = 0, 0.0
@@ -367,7 +369,7 @@ class ControlLoop:
         t0 = time.perf_counter()
         budget = CMD_BUDGET_FRACTION * self.T
         n = 0
-        while n < CMD_PER_TICK and time.perf_counter() - t0 < budget:
+        while n < CMD_PER_TICK and (n == 0 or time.perf_counter() - t0 < budget):
             item = self.cmd.read()
             if item is None:
                 break
