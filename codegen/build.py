@@ -16,6 +16,10 @@ CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic"
           "-Wno-unused-parameter"]
 
 
+# libmvec: glibc's vector math (the lane kernels of birthsim_lanes.c); -lm the scalar one
+LIBS = ["-lmvec", "-lm"]
+
+
 def compile_kernel(source: Path, include_dir: Path, out: Path, cc: str | None = None) -> Path:
     """Compile one hand-written C file alone into a shared library ``out`` (the valve-map kernels
     the generator declares to CasADi as external functions, :func:`birthsim_codegen.emit.render`)."""
@@ -39,7 +43,7 @@ def compile_library(gen_dir: Path, manifest: dict, out: Path | None = None, cc: 
     # Build to a temporary name, then rename: a reader never sees a half-written library.
     fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=".so.tmp")
     os.close(fd)
-    cmd = [cc, *CFLAGS, "-shared", "-I", str(gen_dir), "-o", tmp, *sources, "-lm"]
+    cmd = [cc, *CFLAGS, "-shared", "-I", str(gen_dir), "-o", tmp, *sources, *LIBS]
     try:
         subprocess.run(cmd, check=True)
         digest = provenance.file_sha256(Path(tmp))

@@ -19,6 +19,8 @@ Besides CasADi's ``birthsim_gen.c/.h`` the output holds
   sensing ``birthsim_sense.c/.h`` and the valve-map kernels ``birthsim_vmap.c/.h``, which
   the generated functions call by name (declared to CasADi as external functions: the
   generator compiles ``birthsim_vmap.c`` alone into a scratch library to do so);
+- ``birthsim_lanes_kern.h``, ``birthsim_lanes_n.h``: the plant step and the controller laws for
+  several runs per call (:mod:`birthsim_codegen.lanes`), compiled by ``birthsim_lanes.c``;
 - ``manifest.json``: content hash, tools, the valve-map layout and default map, parameters,
   layouts, controllers, every function's inputs and outputs, and the SHA-256 of every
   other generated file.
@@ -34,7 +36,7 @@ import casadi as ca
 from birthsim_models import controller_table, layout, params, valve_data
 from birthsim_models import valve as valve_model
 
-from . import build, provenance, registry, valve_map
+from . import build, lanes, provenance, registry, valve_map
 
 PREFIX = "birthsim_"
 C_NAME = "birthsim_gen"
@@ -175,6 +177,7 @@ def render() -> dict[str, str]:
     files["birthsim_sizes.h"] = _sizes_header(digest, sz)
     files["birthsim_controllers.h"] = _controllers_header()
     files[VMAP_LAYOUT] = layout_h
+    files.update(lanes.render(built, banner))      # the lane kernels of birthsim_lanes.c
     for src in sorted(HAND_WRITTEN.glob("*")):
         files[src.name] = src.read_text()
     files[provenance.MANIFEST_NAME] = json.dumps(_manifest(digest, built, files), indent=1) + "\n"

@@ -282,6 +282,12 @@ DRIVER = {
     "birthsim_plant_advance": ([_L, ctypes.c_double, _D, _D, _D, _D, _D], ctypes.c_int),
     "birthsim_simulate": ([ctypes.c_int, _L, _L, ctypes.c_double, _D, _D, _D, _D, _D, _D, _D, _D, _D,
                            _D, _V, _V, _D, ctypes.POINTER(_L)], ctypes.c_int),
+    # generated/birthsim_lanes.h: several runs per call (birthsim.batch.lanes)
+    "birthsim_lanes_n": ([], ctypes.c_int),
+    "birthsim_lanes_isa": ([], ctypes.c_int),
+    "birthsim_simulate_lanes": ([ctypes.c_int, ctypes.c_int, _L, _L, ctypes.c_double, *[ctypes.POINTER(_D)] * 10,
+                                 ctypes.POINTER(_L), ctypes.POINTER(ctypes.c_int), ctypes.c_int, ctypes.c_int],
+                                ctypes.c_int),
     # generated/birthsim_sense.h: the rig's sensors and the loop's estimator (birthsim.sensing)
     "birthsim_sensors_size": ([], ctypes.c_long),
     "birthsim_estimator_size": ([], ctypes.c_long),

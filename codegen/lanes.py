@@ -1,0 +1,158 @@
+"""Emit the lane kernels: the plant step and the controller laws for ``N_LANES`` runs per call.
+
+Every scalar of a CasADi SX function becomes a vector of ``N_LANES`` doubles (GCC vector
+extensions, ``bl_v`` of ``codegen/c/birthsim_lanes.c``): one statement per SX instruction,
+the same operation in the same order as CasADi's own C of that function, so that a lane
+computes what the scalar code computes.  Inputs and outputs are structure-of-arrays:
+element ``nz`` of lane ``l`` of an input is at ``arg[i][nz * N_LANES + l]``.
+
+The text is written once, as ``birthsim_lanes_kern.h``; the driver includes it once per
+instruction set (baseline SSE2, AVX2, AVX-512F: ``#pragma GCC target``) and picks one at
+run time by cpuid.  The operations map to helpers the driver defines per instruction set
+(``BL_F(name)``): arithmetic, comparisons and selects are exact vector operations (IEEE,
+correctly rounded, no contraction: the library is compiled ``-std=c99``, which means
+``-ffp-contract=off``); square root is the vector instruction (correctly rounded, bit for
+bit the scalar ``sqrt``); the transcendental functions either call the scalar libm per
+lane (``exact``: bit for bit the scalar path) or glibc's vector math library libmvec
+(within 4 ulp of libm per call; the default for sweeps).
+
+What is emitted: the plant step's flow part ``plant_step_flows`` (expanded to SX; the
+valve map's forward lookup that precedes it in ``plant_step`` runs per lane through the
+scalar kernel of ``birthsim_vmap.c``) and each controller's law ``<name>_law`` (found in
+the controller's composition; the inverse map that follows it runs per lane the same way).
+Their input and output names are checked here against what the driver assumes, so that a
+model change that breaks the correspondence stops ``make codegen`` instead of giving other
+numbers.
+"""
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+
+from birthsim_models import controller_table
+
+N_LANES = 8          # runs per call: one AVX-512 vector of doubles, two AVX2, four SSE2
+
+KERNEL_HEADER = "birthsim_lanes_kern.h"
+COUNT_HEADER = "birthsim_lanes_n.h"
+
+# (inputs, outputs) the driver (c/birthsim_lanes.c) passes, by function
+PLANT_IO = (["x", "q_m", "F_cart", "h", "p"], ["x_next"])
+LAW_IO = (["meas", "ref", "sched", "xi", "p"], ["xi_dot", "z", "u_AT", "q_req", "gains"])
+
+_BIN = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}
+# comparisons and logic: 1.0 / 0.0 as CasADi's C gives them
+_CMP = {ca.OP_LT: "lt", ca.OP_LE: "le", ca.OP_EQ: "eq", ca.OP_NE: "ne", ca.OP_AND: "and", ca.OP_OR: "or"}
+# unary operations by helper name (BL_F(name) in the driver; the math functions take the exact flag)
+_UNARY_EXACT = {ca.OP_NOT: "not", ca.OP_FABS: "fabs", ca.OP_SIGN: "sign", ca.OP_SQRT: "sqrt"}
+_UNARY_MATH = {ca.OP_EXP: "exp", ca.OP_LOG: "log", ca.OP_SIN: "sin", ca.OP_COS: "cos", ca.OP_TAN: "tan",
+               ca.OP_ASIN: "asin", ca.OP_ACOS: "acos", ca.OP_ATAN: "atan", ca.OP_SINH: "sinh", ca.OP_COSH: "cosh",
+               ca.OP_TANH: "tanh", ca.OP_ASINH: "asinh", ca.OP_ACOSH: "acosh", ca.OP_ATANH: "atanh",
+               ca.OP_EXPM1: "expm1", ca.OP_LOG1P: "log1p", ca.OP_ERF: "erf", ca.OP_FLOOR: "floor",
+               ca.OP_CEIL: "ceil"}
+_BINARY_EXACT = {ca.OP_FMIN: "fmin", ca.OP_FMAX: "fmax", ca.OP_IF_ELSE_ZERO: "if_else_zero", **_CMP}
+_BINARY_MATH = {ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow", ca.OP_ATAN2: "atan2", ca.OP_FMOD: "fmod",
+                ca.OP_HYPOT: "hypot", ca.OP_COPYSIGN: "copysign"}
+_OP_NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
+
+
+def _const(v: float) -> str:
+    if math.isnan(v):
+        return "BL_SPLAT(NAN)"
+    if math.isinf(v):
+        return f"BL_SPLAT({'-' if v < 0 else ''}INFINITY)"
+    return f"BL_SPLAT({v!r})"       # repr: the shortest text that reads back as the same double
+
+
+def kernel(f: ca.Function, name: str) -> str:
+    """The lane C of the SX function ``f`` as ``static void BL_K(name)(arg, res, ex)``."""
+    if not f.is_a("SXFunction"):
+        raise TypeError(f"lane kernel {name}: {f.name()} is a {f.class_name()}, expected an SXFunction")
+    lines = [f"/* {f.name()}: {f.n_instructions()} instructions, inputs "
+             f"{', '.join(f.name_in())}, outputs {', '.join(f.name_out())} */",
+             f"static void BL_K({name})(const double *const *arg, double *const *res, int ex)", "{"]
+    n_w = max(int(f.sz_w()), 1)
+    lines.append("    bl_v " + ", ".join(f"w{i}" for i in range(n_w)) + ";")
+    lines.append("    (void)ex;")
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        i, o = f.instruction_input(k), f.instruction_output(k)
+        if op == ca.OP_INPUT:
+            s = f"w{o[0]} = BL_LOAD(arg[{i[0]}] + {i[1] * N_LANES});"
+        elif op == ca.OP_OUTPUT:
+            s = f"BL_STORE(res[{o[0]}] + {o[1] * N_LANES}, w{i[0]});"
+        elif op == ca.OP_CONST:
+            s = f"w{o[0]} = {_const(float(f.instruction_constant(k)))};"
+        elif op == ca.OP_ASSIGN:
+            s = f"w{o[0]} = w{i[0]};"
+        elif op in _BIN:
+            s = f"w{o[0]} = w{i[0]} {_BIN[op]} w{i[1]};"
+        elif op == ca.OP_NEG:
+            s = f"w{o[0]} = -w{i[0]};"
+        elif op == ca.OP_SQ:
+            s = f"w{o[0]} = w{i[0]} * w{i[0]};"
+        elif op == ca.OP_TWICE:
+            s = f"w{o[0]} = BL_SPLAT(2.) * w{i[0]};"
+        elif op == ca.OP_INV:
+            s = f"w{o[0]} = BL_SPLAT(1.) / w{i[0]};"
+        elif op in _UNARY_EXACT:
+            s = f"w{o[0]} = BL_F({_UNARY_EXACT[op]})(w{i[0]});"
+        elif op in _UNARY_MATH:
+            s = f"w{o[0]} = BL_F({_UNARY_MATH[op]})(w{i[0]}, ex);"
+        elif op in _BINARY_EXACT:
+            s = f"w{o[0]} = BL_F({_BINARY_EXACT[op]})(w{i[0]}, w{i[1]});"
+        elif op in _BINARY_MATH:
+            s = f"w{o[0]} = BL_F({_BINARY_MATH[op]})(w{i[0]}, w{i[1]}, ex);"
+        else:
+            raise NotImplementedError(f"lane kernel {name}: CasADi operation {_OP_NAMES.get(op, op)} "
+                                      f"(instruction {k} of {f.name()}) has no lane form in codegen/lanes.py")
+        lines.append("    " + s)
+    lines.append("}")
+    return "\n".join(lines)
+
+
+def _check_io(f: ca.Function, io) -> None:
+    got = (list(f.name_in()), list(f.name_out()))
+    if got != (list(io[0]), list(io[1])):
+        raise ValueError(f"lane kernel of {f.name()}: inputs/outputs {got}, the lane driver "
+                         f"(codegen/c/birthsim_lanes.c) expects {io}")
+
+
+def _law_of(f: ca.Function, name: str) -> ca.Function:
+    laws = [g for g in f.find_functions() if g.name() == name + "_law"]
+    if len(laws) != 1 or not laws[0].is_a("SXFunction"):
+        raise ValueError(f"lane kernels: the controller {name} does not call one SX law {name}_law "
+                         f"(it calls {[g.name() for g in f.find_functions()]})")
+    return laws[0]
+
+
+def render(built, banner: str) -> dict[str, str]:
+    """``{birthsim_lanes_kern.h: the plant step's flow part and every controller's law in lanes,
+    birthsim_lanes_n.h: the lane count}``.
+
+    ``built``: the registry's ``[(Spec, Function)]`` (:func:`birthsim_codegen.registry.build_all`).
+    """
+    fns = {spec.name: f for spec, f in built}
+    step = fns["plant_step_flows"].expand()
+    _check_io(step, PLANT_IO)
+    parts = [banner.rstrip("\n"),
+             "/* Lane kernels (codegen/lanes.py), included by birthsim_lanes.c once per instruction set;",
+             " * BL_K(name) names a kernel in that set, BL_F(name) a helper of the driver. */",
+             kernel(step, "plant_step_flows")]
+    laws = []
+    for e in controller_table.CONTROLLERS:
+        law = _law_of(fns[e.name], e.name)
+        _check_io(law, LAW_IO)
+        parts.append(kernel(law, e.name + "_law"))
+        laws.append(f"BL_K({e.name}_law)")
+    parts += ["/* the laws by controller C id (birthsim_controllers.h) */",
+              f"static void (*const BL_K(laws)[{len(laws)}])(const double *const *, double *const *, int) = "
+              f"{{{', '.join(laws)}}};", ""]
+    count = "\n".join(["/* Generated by birthsim codegen (codegen/lanes.py). Do not edit. */",
+                       "#ifndef BIRTHSIM_LANES_N_H", "#define BIRTHSIM_LANES_N_H",
+                       "/* runs per call of birthsim_simulate_lanes */", f"#define BIRTHSIM_LANES_N {N_LANES}",
+                       "/* an initialiser of BIRTHSIM_LANES_N copies of c */",
+                       f"#define BIRTHSIM_LANES_SPLAT(c) {{{', '.join(['c'] * N_LANES)}}}",
+                       "#endif", ""])
+    return {KERNEL_HEADER: "\n\n".join(parts), COUNT_HEADER: count}
