@@ -27,6 +27,12 @@ Outputs in ``--out`` (default ``runs/sweeps/<sweep name>``):
   :mod:`birthsim.batch.plots`); ``summary.txt``;
   ``sweep.toml`` (the sweep file as run).
 
+Runs in lanes (``--lanes fast``, the default): the runs of one scenario variant and
+controller with ideal sensing go 8 per foreign call through the lane driver
+(:mod:`birthsim.batch.lanes`, AVX-512/AVX2/SSE2 chosen by the CPU); ``--lanes exact`` gives
+every run bit for bit as one by one, ``fast`` (vector math library) to rounding; each row's
+``backend`` says which computed it, and ``--rerun`` reproduces it the same way.
+
 Resuming: run the same command again; recorded runs (by id, a hash of the run's
 settings) are skipped.  Ctrl-C (or SIGTERM) stops after the runs in flight; a second
 Ctrl-C aborts (the record stays valid).  ``--rerun ID`` simulates one recorded row again
@@ -72,6 +78,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--quiet", action="store_true", help="no progress bar, no summary on stdout")
     ap.add_argument("--no-figures", action="store_true", help="skip the figures")
     ap.add_argument("--format", default="png", metavar="png|svg|pdf", help="file format of the figures (default png)")
+    ap.add_argument("--lanes", choices=("fast", "exact", "off"), default="fast",
+                    help="runs of one scenario variant and controller several per call in the lane driver "
+                         "(ideal sensing): fast (default) with the vector math library, exact bit for bit "
+                         "the one-by-one runs, off: one by one")
     ap.add_argument("--casadi", action="store_true",
                     help="evaluate through CasADi instead of the compiled library (slow)")
     ap.add_argument("--list", action="store_true", help="list the runs (id, controller, values, recorded?) and exit")
@@ -146,7 +156,7 @@ def main(argv=None) -> int:
         rep = runner.run_sweep(sp, out, engine=args.engine, jobs=args.jobs, scheduler=args.scheduler,
                                generated=not args.casadi, limit=args.limit,
                                progress=(args.progress or sys.stderr.isatty()) and not args.quiet,
-                               figures=not args.no_figures, fmt=args.format)
+                               figures=not args.no_figures, fmt=args.format, lanes=args.lanes)
     except (SweepError, ScenarioError, ParameterError, InfeasibleGainsError, WorkspaceError,
             StaleLibraryError, OutputError, FigureFormatError) as exc:
         print(f"error: {exc}", file=sys.stderr)

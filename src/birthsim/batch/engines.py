@@ -1,9 +1,10 @@
 """Where the runs execute: in this process, on the local cores, or on a Dask cluster.
 
-Every engine calls the same :func:`.worker.run_task` on the same tasks, so the rows are
-the same wherever they ran; only the order in which they finish differs (the table is
-written in sweep order).  The runs are handed out a few at a time (twice the number of
-workers in flight), so that a stop request is honoured within about one run: no new run
+Every engine calls the same :func:`.worker.run_task` (for runs in lanes :func:`.worker.run_batch`,
+up to 8 runs per unit) on the same tasks, so the rows are the same wherever they ran; only
+the order in which they finish differs (the table is written in sweep order).  The units
+are handed out a few at a time (twice the number of workers in flight), so that a stop
+request is honoured within about one unit: no new run
 is started, and the runs already executing are finished and recorded.
 
 - ``serial``: one run after another in this process (debugging, tests);
@@ -26,7 +27,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Callable, Iterable
 
-from . import worker
+from . import lanes as lanes_mod, worker
 
 ENGINES = ("serial", "process", "dask")
 log = logging.getLogger(__name__)
@@ -41,32 +42,48 @@ def default_jobs() -> int:
 
 def execute(tasks: Iterable[dict], on_row: Callable[[dict], None], engine: str = "process", *,
             jobs: int | None = None, scheduler=None, generated: bool = True,
-            stop: Callable[[], bool] = lambda: False) -> None:
+            stop: Callable[[], bool] = lambda: False, lanes: tuple | None = None) -> None:
     """Run ``tasks``; call ``on_row(row)`` in this process as each finishes.
 
     ``stop()`` is polled after each finished run: once true, no new run starts and the
     runs in flight are finished and passed to ``on_row``.  ``scheduler`` (dask): an
-    address, a ``distributed.Client``, or None for a LocalCluster.
+    address, a ``distributed.Client``, or None for a LocalCluster.  ``lanes``: ``(mode,
+    n)`` to run tasks that share a scenario variant and controller ``n`` at a time through
+    the lane driver (:func:`.worker.run_batch`; the others one by one); None: one by one.
     """
     if engine not in ENGINES:
         raise ValueError(f"engine {engine!r}; expected one of {', '.join(ENGINES)}")
     jobs = jobs or default_jobs()
+    units = iter(tasks) if lanes is None else iter(lanes_mod.plan(list(tasks), lanes[1]))
+    mode = None if lanes is None else lanes[0]
     if engine == "serial":
-        for t in tasks:
-            on_row(worker.run_task(t, generated))
+        for u in units:
+            for row in _call(u, generated, mode):
+                on_row(row)
             if stop():
                 return
     elif engine == "process":
-        _process(iter(tasks), on_row, jobs, generated, stop)
+        _process(units, on_row, jobs, generated, stop, mode)
     else:
-        _dask(iter(tasks), on_row, jobs, scheduler, generated, stop)
+        _dask(units, on_row, jobs, scheduler, generated, stop, mode)
+
+
+def _call(unit, generated: bool, mode) -> list[dict]:
+    """The rows of one unit of work: a task (one run) or a list of tasks (one lane batch)."""
+    if isinstance(unit, list):
+        return worker.run_batch(unit, generated, mode)
+    return [worker.run_task(unit, generated)]
+
+
+def _unit_id(unit) -> str:
+    return unit[0]["id"] + f"-x{len(unit)}" if isinstance(unit, list) else unit["id"]
 
 
 class WorkerDied(RuntimeError):
     """A worker process of the pool ended abnormally (killed, out of memory)."""
 
 
-def _process(it, on_row, jobs, generated, stop):
+def _process(it, on_row, jobs, generated, stop, mode=None):
     ctx = multiprocessing.get_context("spawn")      # no fork of a process that may hold threads
     running = set()
     stopping = False
@@ -86,7 +103,7 @@ def _process(it, on_row, jobs, generated, stop):
                 t = next(it, None)
                 if t is None:
                     return
-                running.add(ex.submit(worker.run_task, t, generated))
+                running.add(ex.submit(_call, t, generated, mode))
 
         fill()
     finally:
@@ -99,11 +116,12 @@ def _process(it, on_row, jobs, generated, stop):
                 running.discard(f)
                 if not f.cancelled():
                     try:
-                        row = f.result()
+                        rows = f.result()
                     except BrokenProcessPool as exc:
                         raise WorkerDied(f"a sweep worker process died ({exc}); finished runs are recorded, "
                                          f"run the sweep again to resume") from None
-                    on_row(row)
+                    for row in rows:
+                        on_row(row)
             if not stopping and stop():
                 stopping = True
                 for f in list(running):
@@ -112,7 +130,7 @@ def _process(it, on_row, jobs, generated, stop):
             fill()
 
 
-def _dask(it, on_row, jobs, scheduler, generated, stop):
+def _dask(it, on_row, jobs, scheduler, generated, stop, mode=None):
     from distributed import Client, LocalCluster, as_completed
 
     logging.getLogger("distributed").setLevel(logging.WARNING)
@@ -138,13 +156,14 @@ def _dask(it, on_row, jobs, scheduler, generated, stop):
                 t = next(it, None)
                 if t is None:
                     return
-                ac.add(client.submit(worker.run_task, t, generated, key=f"birthsim-run-{t['id']}-{tag}"))
+                ac.add(client.submit(_call, t, generated, mode, key=f"birthsim-run-{_unit_id(t)}-{tag}"))
 
         fill(2 * nthreads)
         for f in ac:
-            row = f.result()
+            rows = f.result()
             f.release()
-            on_row(row)
+            for row in rows:
+                on_row(row)
             if not stopping and stop():
                 stopping = True
             if not stopping:

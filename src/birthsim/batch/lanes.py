@@ -168,3 +168,34 @@ def _result(lib, sc, controller, inp, maps, p_plant, x, logbuf, columns, wall, s
                            + (f" ({why})" if why else "") + f"; state: {state}", t=t_stop, state=x.copy(), log=res)
 
 
+
+
+def laneable(task: dict) -> bool:
+    """True if the task's scenario runs in the lane driver (ideal sensing); an invalid scenario is
+    left to :func:`birthsim.batch.worker.run_task`, which reports it."""
+    from .. import scenario as scenario_mod
+    try:
+        sc = scenario_mod.validate(task["scenario"], task.get("source", "<sweep>"))
+    except Exception:           # noqa: BLE001 -- any refusal is run_task's to report
+        return False
+    return sc.sensors.mode == "ideal"
+
+
+def plan(tasks: list[dict], n: int) -> list:
+    """The units of work of ``tasks``: lists of up to ``n`` tasks of one scenario variant and controller
+    (a lane batch), in the order their ``n``-th (or, for the last of a group, final) task comes,
+    and single tasks (dicts) for those that do not run in lanes."""
+    from .spec import variant_key
+    units, open_, ok = [], {}, {}
+    for t in tasks:
+        v = variant_key(t)
+        if v not in ok:
+            ok[v] = laneable(t)
+        if not ok[v]:
+            units.append(t)
+            continue
+        group = open_.setdefault((v, t["controller"]), [])
+        group.append(t)
+        if len(group) == n:
+            units.append(open_.pop((v, t["controller"])))
+    return units + list(open_.values())

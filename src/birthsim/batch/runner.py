@@ -16,7 +16,7 @@ import numpy as np
 from .. import scenario as scenario_mod, sim
 from ..errors import InfeasibleGainsError, InfeasibleScenarioError, ParameterError, ScenarioError, WorkspaceError
 from birthsim_codegen.provenance import REPO
-from . import engines, plots, store, worker
+from . import engines, lanes as lanes_mod, plots, store, worker
 from .progress import Progress
 from .spec import Spec, SweepError, expand, load, run_id, variant_key
 
@@ -185,12 +185,18 @@ class _StopFlag:
 
 def run_sweep(sweep, out: Path | None = None, *, engine: str = "process", jobs: int | None = None,
               scheduler=None, generated: bool = True, limit: int | None = None, progress: bool = False,
-              figures: bool = True, sets: list[str] | None = None, fmt: str = "png") -> Report:
+              figures: bool = True, sets: list[str] | None = None, fmt: str = "png",
+              lanes: str = "fast") -> Report:
     """Run a sweep (a :class:`Spec` or a sweep file) into ``out`` (default ``runs/sweeps/<name>``).
 
     Runs already in ``out/results.jsonl`` are skipped; ``limit`` caps the number of runs
-    this call executes (the rest are left for the next call).  Returns a :class:`Report`.
+    this call executes (the rest are left for the next call).  ``lanes``: ``fast`` or
+    ``exact`` runs the runs that share a scenario variant and controller several per call
+    (:mod:`.lanes`; ideal sensing only, the others one by one), ``off`` one by one
+    (:func:`birthsim.sim.simulate`).  Returns a :class:`Report`.
     """
+    if lanes not in (*lanes_mod.MODES, "off"):
+        raise SweepError(f"lanes = {lanes!r}; expected one of {', '.join((*lanes_mod.MODES, 'off'))}")
     spec = sweep if isinstance(sweep, Spec) else load(sweep, sets)
     tasks = expand(spec)
     out = Path(out) if out else default_out(spec)
@@ -199,6 +205,7 @@ def run_sweep(sweep, out: Path | None = None, *, engine: str = "process", jobs: 
     lib = load_lib(generated=generated)
     infeasible = check_variants(lib, tasks)
     lib_hash = lib.manifest["content_hash"][:16]
+    lane_cfg = (lanes, lanes_mod.n_lanes(lib)) if lanes != "off" and lanes_mod.available(lib) else None
     with store.Store(out) as st:
         done = st.done()
         other = sorted({done[t["id"]].get("library") for t in tasks
@@ -233,7 +240,7 @@ def run_sweep(sweep, out: Path | None = None, *, engine: str = "process", jobs: 
         with _StopFlag() as stop:
             try:
                 engines.execute(runnable, on_row, engine, jobs=jobs, scheduler=scheduler, generated=generated,
-                                stop=stop)
+                                stop=stop, lanes=lane_cfg)
             finally:
                 bar.close()
                 rep.stopped = stop.requested
@@ -288,13 +295,14 @@ def rerun(row: dict, generated: bool = True) -> tuple[dict, list[str]]:
 
     The task holds the resolved scenario tables, the controller, the plant values and the
     seed, so the row alone reproduces the run; ``differences`` is empty when every metric
-    is bit-identical to the record.
+    is bit-identical to the record.  A row computed in lanes (its ``backend``,
+    :func:`.lanes.backend`) is simulated again in lanes, with its mode and instruction set.
     """
     task = row["task"]
     rid = run_id(task["scenario"], task["controller"], task["plant"], task["seed"])
     if rid != task["id"]:
         raise SweepError(f"run {task['id']}: its task hashes to {rid}: the record was edited")
-    new = worker.run_task(task, generated, keep_result=True)
+    new = worker.run_task(task, generated, keep_result=True, lanes=lanes_mod.parse_backend(row.get("backend")))
     diffs = []
     if row.get("status") is not None:
         for k in COMPARED:

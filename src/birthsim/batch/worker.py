@@ -26,6 +26,7 @@ from .. import metrics, record, scenario as scenario_mod, sim, transients
 from ..errors import (DivergenceError, InfeasibleGainsError, InfeasibleScenarioError, ParameterError, ScenarioError,
                       WorkspaceError)
 from ..loader import EvaluationError
+from . import lanes as lanes_mod
 from .spec import variant_key
 
 _local = threading.local()
@@ -137,9 +138,18 @@ def flatten(stiffness: list[dict], tracking: dict) -> tuple[dict, dict, dict]:
     return errs, summary, {f"tracking_{k}": _clean(v) for k, v in tracking.items()}
 
 
+def _versions() -> dict:
+    """record.versions() of this worker process, read once (the installed packages do not change under it;
+    reading the package metadata costs as much as a run's metrics)."""
+    v = getattr(_local, "versions", None)
+    if v is None:
+        v = _local.versions = record.versions()
+    return dict(v)
+
+
 def _row(task: dict, lib) -> dict:
     row = {k: task[k] for k in ("id", "seed", "sample", "controller", "plant", "levels")}
-    row.update(status="ok", message="", library=lib.manifest["content_hash"][:16], versions=record.versions(),
+    row.update(status="ok", message="", library=lib.manifest["content_hash"][:16], versions=_versions(),
                valve_maps=None,
                backend="compiled" if lib.generated else "casadi", host=platform.node(), pid=os.getpid(),
                task=task)
@@ -154,48 +164,119 @@ def infeasible_row(task: dict, why: str, lib) -> dict:
     return row
 
 
-def run_task(task: dict, generated: bool = True, keep_result: bool = False) -> dict:
-    """Simulate one task; return its row (``status`` ok, diverged, infeasible or error: never raises
-    for a run that the models refuse).  ``keep_result`` adds the :class:`sim.Result` (not JSON)."""
-    st = _state(generated)
+def _setup(task: dict, st: dict, row: dict):
+    """The run's scenario, parameters and prepared signals (cached per variant); its schedule checked."""
     lib = st["lib"]
-    t0 = time.perf_counter()
-    row = _row(task, lib)
-    res = None
+    sc = scenario_mod.validate(task["scenario"], task.get("source", "<sweep>"))
+    row["valve_maps"] = record.valve_maps(sc)
+    p_plant = _params.pack({**sc.params, **task["plant"]})
+    p_ctl = sc.p_ctl()
+    key = variant_key(task)
+    cache = st["inputs"]
+    if key in cache:
+        cache.move_to_end(key)
+    else:
+        cache[key] = sim.prepare(lib, sc, p_ctl, [])     # the schedule is checked per controller below
+        while len(cache) > _CACHE_VARIANTS:
+            cache.popitem(last=False)
+    inp = cache[key]
+    sim.check_schedule(lib, sc, inp.t, L.REF.take(inp.ref, ("y_d1", "y_d2")), inp.sched, task["controller"],
+                       p_ctl)
+    return sc, p_plant, p_ctl, inp
+
+
+def _summarise(row: dict, lib, sc, res) -> None:
+    """The metrics of a finished run into its row."""
+    stiff = metrics.stiffness(res)
+    # tracking errors only where the scenario tracks: under disturbance plateaus the
+    # deviation from the reference is the commanded compliance, not an error
+    tr = {} if res.inputs.plateaus else metrics.tracking(lib, res)
+    errs, summary, tracking = flatten(stiff, tr)
+    row.update(summary=summary, tracking=tracking, errors=errs, stiffness=_clean(stiff),
+               transients=_clean(transients.flatten(transients.of(lib, res))),
+               sim_time_s=res.n * sc.dt_control)
+
+
+def _guarded(row: dict, step):
+    """``step()`` (returns the run's Result or log); a run the models refuse becomes the row's status."""
     try:
-        sc = scenario_mod.validate(task["scenario"], task.get("source", "<sweep>"))
-        row["valve_maps"] = record.valve_maps(sc)
-        p_plant = _params.pack({**sc.params, **task["plant"]})
-        p_ctl = sc.p_ctl()
-        key = variant_key(task)
-        cache = st["inputs"]
-        if key in cache:
-            cache.move_to_end(key)
-        else:
-            cache[key] = sim.prepare(lib, sc, p_ctl, [])     # the schedule is checked per controller below
-            while len(cache) > _CACHE_VARIANTS:
-                cache.popitem(last=False)
-        inp = cache[key]
-        sim.check_schedule(lib, sc, inp.t, L.REF.take(inp.ref, ("y_d1", "y_d2")), inp.sched, task["controller"],
-                           p_ctl)
-        res = sim.simulate(lib, sc, task["controller"], progress=False, inputs=cache[key],
-                           p_plant=p_plant, p_ctl=p_ctl)
-        stiff = metrics.stiffness(res)
-        # tracking errors only where the scenario tracks: under disturbance plateaus the
-        # deviation from the reference is the commanded compliance, not an error
-        tr = {} if res.inputs.plateaus else metrics.tracking(lib, res)
-        errs, summary, tracking = flatten(stiff, tr)
-        row.update(summary=summary, tracking=tracking, errors=errs, stiffness=_clean(stiff),
-                   transients=_clean(transients.flatten(transients.of(lib, res))),
-                   sim_time_s=res.n * sc.dt_control)
+        return step()
     except DivergenceError as exc:
-        res = exc.log
         row.update(status="diverged", message=str(exc), sim_time_s=exc.t)
+        return exc.log
     except (InfeasibleGainsError, InfeasibleScenarioError, WorkspaceError) as exc:
         row.update(status="infeasible", message=str(exc))
     except (ScenarioError, ParameterError, EvaluationError) as exc:
         row.update(status="error", message=f"{type(exc).__name__}: {exc}")
+    return None
+
+
+def run_task(task: dict, generated: bool = True, keep_result: bool = False, lanes: tuple | None = None) -> dict:
+    """Simulate one task; return its row (``status`` ok, diverged, infeasible or error: never raises
+    for a run that the models refuse).  ``keep_result`` adds the :class:`sim.Result` (not JSON).
+
+    ``lanes``: ``(mode, isa)`` to run it through the lane driver (:mod:`.lanes`, one lane; isa None:
+    the widest this CPU runs), as :func:`run_batch` does; None: :func:`birthsim.sim.simulate`.
+    """
+    st = _state(generated)
+    lib = st["lib"]
+    t0 = time.perf_counter()
+    row = _row(task, lib)
+
+    def step():
+        sc, p_plant, p_ctl, inp = _setup(task, st, row)
+        if lanes is None:
+            res = sim.simulate(lib, sc, task["controller"], progress=False, inputs=inp, p_plant=p_plant, p_ctl=p_ctl)
+        else:
+            row["backend"] = lanes_mod.backend(lib, *lanes)
+            res = lanes_mod.simulate(lib, sc, task["controller"], inp, [p_plant], p_ctl, mode=lanes[0],
+                                     isa=lanes[1])[0]
+            if isinstance(res, DivergenceError):
+                raise res
+        _summarise(row, lib, sc, res)
+        return res
+
+    res = _guarded(row, step)
     row["wall_time_s"] = time.perf_counter() - t0
     if keep_result:
         row["result"] = res
     return row
+
+
+def run_batch(tasks: list[dict], generated: bool = True, mode: str = "fast", isa: str | None = None) -> list[dict]:
+    """Simulate tasks of one scenario variant and controller together in lanes (:mod:`.lanes`);
+    return their rows, in order, as :func:`run_task` gives them (``backend`` says lanes, mode and
+    instruction set; ``wall_time_s`` is the run's share of the lane calls plus its own metrics)."""
+    st = _state(generated)
+    lib = st["lib"]
+    rows, ready = [], []
+    for task in tasks:
+        t0 = time.perf_counter()
+        row = _row(task, lib)
+        row["backend"] = lanes_mod.backend(lib, mode, isa)
+        got = _guarded(row, lambda: _setup(task, st, row))         # noqa: B023 (called at once)
+        row["wall_time_s"] = time.perf_counter() - t0
+        rows.append(row)
+        if got is not None:
+            ready.append((row, task, got))
+    groups = OrderedDict()
+    for item in ready:
+        groups.setdefault((variant_key(item[1]), item[1]["controller"]), []).append(item)
+    for items in groups.values():
+        sc, _, p_ctl, inp = items[0][2]
+        t0 = time.perf_counter()
+        results = lanes_mod.simulate(lib, sc, items[0][1]["controller"], inp, [it[2][1] for it in items], p_ctl,
+                                     mode=mode, isa=isa)
+        share = (time.perf_counter() - t0) / len(items)
+        for (row, _, _), res in zip(items, results, strict=True):
+            t1 = time.perf_counter()
+
+            def step(res=res, row=row, sc=sc):
+                if isinstance(res, DivergenceError):
+                    raise res
+                _summarise(row, lib, sc, res)
+                return res
+
+            _guarded(row, step)
+            row["wall_time_s"] += share + time.perf_counter() - t1
+    return rows
