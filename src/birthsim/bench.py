@@ -23,9 +23,10 @@ rounds of its within-round value, a time the median over rounds.  Wall time is t
 (and the targets' measure); process CPU time is reported beside it because a shared machine
 inflates it less.
 
-Also: the controller's per-call cost (through the loader, bare ctypes, CasADi, inside C), one
-plant step in C, the split of the C loop between controller and plant, the Python overhead
-per chunk, ``make codegen`` split into emission and compile, the generated C size, and peak
+Also: the batch line (8 runs one by one and in lanes, ``birthsim.batch.lanes``), the
+controller's per-call cost (through the loader, bare ctypes, CasADi, inside C), one plant
+step in C, the split of the C loop between controller and plant, the Python overhead per
+chunk, ``make codegen`` split into emission and compile, the generated C size, and peak
 memory of this process (ru_maxrss), of a Python process doing one generated run and of the
 C driver (VmHWM).
 
@@ -534,6 +535,43 @@ def _controller_speeds(ctx: _Context) -> dict:
     return out
 
 
+BATCH_RUNS = 8           # runs of the batch line: one lane call
+BATCH_ROUNDS = 2         # back-to-back rounds (scalar, lanes fast, lanes exact), median
+
+
+def _batch_speeds(ctx: _Context) -> dict:
+    """The batch line: BATCH_RUNS runs of the benchmark's run one by one (``sim.simulate``) and in lanes
+    (``birthsim.batch.lanes``, fast and exact), back to back in each round; wall per run and ratios."""
+    from .batch import lanes
+    if not lanes.available(ctx.lib):
+        return {}
+    name = ctx.args.controller
+    p_plant, p_ctl = ctx.sc.p_plant(), ctx.sc.p_ctl()
+    plants = [p_plant] * BATCH_RUNS
+
+    def scalar():
+        for p in plants:
+            sim.simulate(ctx.lib, ctx.sc, name, progress=False, inputs=ctx.inp, p_plant=p, p_ctl=p_ctl)
+
+    runs = {"scalar": scalar,
+            **{m: (lambda m=m: lanes.simulate(ctx.lib, ctx.sc, name, ctx.inp, plants, p_ctl, mode=m))
+               for m in lanes.MODES}}
+    t = {k: [] for k in runs}
+    c = {k: [] for k in runs}
+    ratio = {m: [] for m in lanes.MODES}
+    for _ in range(BATCH_ROUNDS):
+        for k, fn in runs.items():
+            w, cpu, _ = _cpu_timed(fn)
+            t[k].append(w / BATCH_RUNS)
+            c[k].append(cpu / BATCH_RUNS)
+        for m in lanes.MODES:
+            ratio[m].append(t["scalar"][-1] / t[m][-1])
+    return {"runs": BATCH_RUNS, "lanes": lanes.n_lanes(ctx.lib), "isa": lanes.best_isa(ctx.lib),
+            "per_run_wall_s": {k: _median(v) for k, v in t.items()},
+            "per_run_cpu_s": {k: _median(v) for k, v in c.items()},
+            "scalar_over_lanes": {m: _median(v) for m, v in ratio.items()}}
+
+
 def _numpy_rk45_result(ctx: _Context, t_np: list) -> dict:
     """Path 3's entry of the results (segments timed in the rounds), optionally the whole run timed once."""
     args, sc, nps = ctx.args, ctx.sc, ctx.numpy
@@ -779,6 +817,7 @@ def main(argv=None) -> int:
     res["paths"] = _paths(ctx, S, drv, numpy_res)
     res["ratios"] = _ratios(ctx, S, res["paths"])
     res["controllers"] = _controller_speeds(ctx)
+    res["batch"] = _batch_speeds(ctx)
     res["targets"] = _targets(res["ratios"], res["controllers"])
     res["profile"] = _profile(ctx, S, drv, t_chunk, n_chunks)
     res["controller_call_us"] = {**{k: 1e6 * v for k, v in calls.items()},
@@ -808,8 +847,20 @@ def format_table(res: dict) -> str:
     str
         The table, lines joined by newlines.
     """
-    return "\n".join(_table_paths(res) + [""] + _table_controllers(res) + [""] + _table_targets(res) + [""]
-                     + _table_costs(res))
+    return "\n".join(_table_paths(res) + [""] + _table_controllers(res) + _table_batch(res) + [""]
+                     + _table_targets(res) + [""] + _table_costs(res))
+
+
+def _table_batch(res: dict) -> list[str]:
+    """The batch line: runs per lane call, instruction set, wall per run one by one and in lanes."""
+    b = res.get("batch")
+    if not b:
+        return []
+    w, r = b["per_run_wall_s"], b["scalar_over_lanes"]
+    return [f"batch of {b['runs']} runs, {b['lanes']} lanes per call ({b['isa']}), wall per run, median of "
+            f"{BATCH_ROUNDS} back-to-back rounds:",
+            f"  one by one {w['scalar']:.3f} s   lanes fast {w['fast']:.3f} s ({r['fast']:.1f}x)   "
+            f"lanes exact {w['exact']:.3f} s ({r['exact']:.1f}x, bit for bit)"]
 
 
 def _table_controllers(res: dict) -> list[str]:
