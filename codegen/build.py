@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 import subprocess
 import tempfile
 from pathlib import Path
@@ -16,8 +17,8 @@ CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic"
           "-Wno-unused-parameter"]
 
 
-# libmvec: glibc's vector math (the lane kernels of birthsim_lanes.c); -lm the scalar one
-LIBS = ["-lmvec", "-lm"]
+# libmvec: glibc's vector math (the lane kernels of birthsim_lanes.c, x86-64 only); -lm the scalar one
+LIBS = (["-lmvec"] if platform.machine().lower() in ("x86_64", "amd64") else []) + ["-lm"]
 
 
 def compile_kernel(source: Path, include_dir: Path, out: Path, cc: str | None = None) -> Path:

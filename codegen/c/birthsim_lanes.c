@@ -32,11 +32,14 @@
 #include "birthsim_lanes_n.h"
 #include "birthsim_lanes.h"
 
-#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+/* GCC on x86-64 (vector extensions, #pragma GCC target, libmvec's x86-64 vector ABI); elsewhere the
+ * lane driver is a stub: birthsim_lanes_n() is 0 and the runtime runs one by one */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+#define BL_HAVE_LANES 1
 #include <immintrin.h>
-#else
-#error "birthsim_lanes.c needs GCC (vector extensions, #pragma GCC target) on x86-64"
 #endif
+
+#ifdef BL_HAVE_LANES
 
 #pragma GCC diagnostic ignored "-Wpsabi"
 
@@ -290,3 +293,19 @@ int birthsim_simulate_lanes(int controller, int n_lanes, long n_periods, long n_
     }
     return BIRTHSIM_OK;
 }
+
+#else   /* no lanes on this compiler/architecture */
+
+int birthsim_lanes_n(void) { return 0; }
+int birthsim_lanes_isa(void) { return BIRTHSIM_LANES_ISA_BEST; }
+int birthsim_simulate_lanes(int controller, int n_lanes, long n_periods, long n_sub, double h,
+                            const double *const *p_plant, const double *const *p_ctl,
+                            const double *const *map_plant, const double *const *map_ctl,
+                            double *const *x, double *const *xi,
+                            const double *const *ref, const double *const *sched, const double *const *fext,
+                            double *const *log, long *n_done, int *status, int isa, int exact)
+{
+    return BIRTHSIM_BAD_ARGS;
+}
+
+#endif

@@ -146,7 +146,7 @@ def build_c_driver(manifest: dict) -> tuple[Path, float]:
     exe = BENCH_BUILD / "c_driver"
     sources = [str(provenance.GENERATED / s) for s in manifest["sources"]]
     cmd = [os.environ.get("CC", "gcc"), *build.CFLAGS, "-I", str(provenance.GENERATED), "-o", str(exe),
-           str(BENCH_SRC / "c_driver.c"), *sources, "-lm"]
+           str(BENCH_SRC / "c_driver.c"), *sources, *build.LIBS]
     t, _ = _timed(lambda: subprocess.run(cmd, check=True))
     return exe, t
 

@@ -42,8 +42,9 @@ _D = ctypes.POINTER(ctypes.c_double)
 
 
 def available(lib) -> bool:
-    """True if ``lib`` is a compiled library with the lane driver."""
-    return lib.generated and lib.driver is not None and hasattr(lib.driver.cdll, "birthsim_simulate_lanes")
+    """True if ``lib`` is a compiled library whose lane driver runs here (GCC on x86-64)."""
+    return (lib.generated and lib.driver is not None and hasattr(lib.driver.cdll, "birthsim_simulate_lanes")
+            and n_lanes(lib) > 0)
 
 
 def n_lanes(lib) -> int:
