@@ -274,13 +274,16 @@ int birthsim_simulate_lanes(int controller, int n_lanes, long n_periods, long n_
             }
         }
         /* masked slots (stopped runs, padding) follow a running lane */
-        for (l = 0; l < BIRTHSIM_LANES_N && n_running > 0; ++l) {
+        for (l = 0; l < BIRTHSIM_LANES_N; ++l) {
             int d;
-            if ((l < n_lanes && running[l]) || (src[l] != l && src[l] < n_lanes && running[src[l]])) continue;
+            const int follows = src[l] >= 0 && src[l] != l && src[l] < n_lanes && running[src[l]];
+            if ((l < n_lanes && running[l]) || follows) continue;
             if (l < n_lanes && src[l] == l) {   /* just stopped: its final state out, as birthsim_simulate leaves it */
                 BL_ROW(x[l], c.x, BIRTHSIM_STATE_N, l);
                 BL_ROW(xi[l], c.xi, BIRTHSIM_XI_N, l);
+                src[l] = -1;
             }
+            if (n_running == 0) continue;
             for (d = 0; d < n_lanes && !running[d]; ++d) {}
             src[l] = d;
             lane_copy(&c, l, d);

@@ -154,6 +154,11 @@ def test_lanes_report_a_stopped_run_as_sim_simulate_raises_it(lib, case):
         assert np.array_equal(got[j].log.log, ref[j].log.log)
     for j in (0, 2, 4):
         assert got[j].status == "ok" and np.array_equal(got[j].log, ref[j].log)
+    # every lane of a call stopping (here a call of one, as --rerun makes it): the same report
+    for j in (1, 3):
+        alone = lanes.simulate(lib, sc, controller, inp, [plants[j]], p_ctl, mode="exact")[0]
+        assert isinstance(alone, DivergenceError) and str(alone) == str(ref[j])
+        assert np.array_equal(alone.state, ref[j].state, equal_nan=True)
 
 
 def test_bad_lane_arguments_are_refused(lib, case):
