@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 import subprocess
 import sys
 import tempfile
@@ -18,6 +19,10 @@ from . import provenance
 # path; every result is the same (IEEE sqrt, the same libm for the rest).
 CFLAGS = ["-std=c99", "-O2", "-fno-math-errno", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic",
           "-Wno-unused-parameter"]
+
+
+# libmvec: glibc's vector math (the lane kernels of birthsim_lanes.c, x86-64 only); -lm the scalar one
+LIBS = (["-lmvec"] if platform.machine().lower() in ("x86_64", "amd64") else []) + ["-lm"]
 
 
 def compile_kernel(source: Path, include_dir: Path, out: Path, cc: str | None = None) -> Path:
@@ -43,7 +48,7 @@ def compile_library(gen_dir: Path, manifest: dict, out: Path | None = None, cc: 
     # Build to a temporary name, then rename: a reader never sees a half-written library.
     fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=".so.tmp")
     os.close(fd)
-    cmd = [cc, *CFLAGS, "-shared", "-I", str(gen_dir), "-o", tmp, *sources, "-lm"]
+    cmd = [cc, *CFLAGS, "-shared", "-I", str(gen_dir), "-o", tmp, *sources, *LIBS]
     try:
         subprocess.run(cmd, check=True)
         digest = provenance.file_sha256(Path(tmp))
