@@ -1,10 +1,17 @@
 """Record the loop's outputs on fixed scenarios (in-process simulated rig, virtual clock): ``tick_reference.npz``.
 
 The file in the repository was written by the loop implemented in Python (commit d440e78,
-before the control tick moved to C); ``tests/test_tick.py`` runs the same scenarios on the
-current loop and compares.  Run it with the implementation to record::
+before the control tick moved to C), run against the library of today's sources;
+``tests/test_tick.py`` runs the same scenarios on the current loop and compares.  The
+library matters: when the kinematics became algebraic (one-ulp changes), the quantised
+sensors of the ``commands`` scenario carried that into its closed loop by up to 6e-6 m, so
+the file was recorded again with the Python loop's modules of d440e78 (``rt/control_loop``,
+``config``, ``estimator``, ``moves``, ``safety``) laid over a copy of today's package::
 
-    python tests/data/tick_reference.py tests/data/tick_reference.npz
+    cp -r src/birthsim /tmp/old/birthsim
+    for f in control_loop config estimator moves safety; do
+        git show d440e78:src/birthsim/rt/$f.py > /tmp/old/birthsim/rt/$f.py; done
+    PYTHONPATH=/tmp/old python tests/data/tick_reference.py tests/data/tick_reference.npz
 """
 import json
 import socket
