@@ -17,8 +17,12 @@ endif
 # scenarios and the default valve map (rm runs/paper/.done to run it again regardless)
 RUN_DONE   := runs/paper/.done
 RUN_INPUTS := $(wildcard src/birthsim/*.py src/birthsim/*/*.py scenarios/*.toml data/valve/*)
+# The FMUs are up to date when they are newer than the library (and so the tables it was generated from),
+# their generator and C, and the default valve map they carry (docs/fmu.md)
+FMU_DONE   := build/fmu/.done
+FMU_INPUTS := $(wildcard codegen/fmu/*) codegen/valve_map.py data/valve/mpye5_m5_010b_synthetic.csv
 
-.PHONY: setup codegen codegen-check valve-map test lint run verify bench sweep robustness clean help
+.PHONY: setup codegen codegen-check valve-map test lint run verify bench sweep robustness fmu clean help
 
 help:
 	@echo "make run       set up, generate, compile, simulate the paper's scenarios (tables, figures in runs/)"
@@ -29,6 +33,7 @@ help:
 	@echo "make bench     benchmarks (results in bench/results.json and bench/results.txt)"
 	@echo "make sweep     300-run Monte Carlo of the disturbance scenario (runs/sweeps/monte_carlo/)"
 	@echo "make robustness  360-run plant-mismatch x friction x sensing study (runs/sweeps/robustness/)"
+	@echo "make fmu       FMI 2.0 co-simulation FMUs of the plant and the controller (build/fmu/, docs/fmu.md)"
 	@echo "make valve-map re-synthesize the default servovalve map file (maps are run-time data: docs/valve_maps.md)"
 
 $(STAMP): pyproject.toml
@@ -62,6 +67,12 @@ $(RUN_DONE): $(CODEGEN) $(RUN_INPUTS)
 	touch $@
 
 run: $(RUN_DONE)
+
+$(FMU_DONE): $(CODEGEN) $(FMU_INPUTS)
+	$(PY) -m birthsim_codegen.fmu build --out $(@D)
+	touch $@
+
+fmu: $(FMU_DONE)
 
 verify: $(CODEGEN)
 	$(PY) -m birthsim.verify --out runs/verify

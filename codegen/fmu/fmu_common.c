@@ -374,8 +374,10 @@ static int value_ok(fmu_inst *c, const char *fn, const fmu_var *v, double x)
         return 0;
     }
     if (x < v->min || x > v->max) {
-        fmu_log(c, fmi2Error, "%s: %s %s = %g %s is outside its bounds [%g, %g] %s", fn,
-                v->causality == FMU_PARAMETER ? "parameter" : "input", v->name, x, v->unit, v->min, v->max, v->unit);
+        const char *sp = *v->unit ? " " : "";
+        fmu_log(c, fmi2Error, "%s: %s %s = %g%s%s is outside its bounds [%g, %g]%s%s", fn,
+                v->causality == FMU_PARAMETER ? "parameter" : "input", v->name, x, sp, v->unit, v->min, v->max, sp,
+                v->unit);
         return 0;
     }
     if (v->n_choices) {
