@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -398,3 +399,23 @@ def test_wrong_guid_is_refused(fmus, tmp_path):
     with pytest.raises(Exception, match="Failed to instantiate"):
         f.instantiate(callbacks=log.callbacks)
     assert "does not match this binary's" in log.text()
+
+
+def test_sources_rebuild_the_binary(lib, fmus, tmp_path):
+    """sources/ is enough: FMPy's CMake build of the SourceFiles gives a controller with the same outputs."""
+    from fmpy.build import build_platform_binary
+
+    nat = _native(lib, "tracking", ["duration=0.05", "settle=0.01"])
+    rebuilt = tmp_path / "rebuilt"
+    extract(str(fmus["birthsim_controller"]), unzipdir=str(rebuilt))
+    for so in (rebuilt / "binaries").rglob("*"):
+        if so.is_file():
+            so.unlink()
+    (tmp_path / "cmake").mkdir()
+    build_platform_binary(str(rebuilt), build_dir=str(tmp_path / "cmake"))
+    fmu_file = tmp_path / "birthsim_controller.fmu"
+    shutil.make_archive(str(fmu_file.with_suffix("")), "zip", rebuilt)
+    fmu_file.with_suffix(".zip").rename(fmu_file)
+    fm = fmu_closed_loop({**fmus, "birthsim_controller": fmu_file}, tmp_path, nat)
+    assert_rel(fm.cols("U"), nat.cols("U"), "voltages of the rebuilt controller", rtol=1e-12)
+    assert_rel(fm.cols("x"), nat.cols("x"), "state with the rebuilt controller", rtol=1e-12)
