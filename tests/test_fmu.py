@@ -1,8 +1,10 @@
 """The FMUs of ``make fmu`` (docs/fmu.md) under FMPy: valid, and the native simulator in closed loop.
 
+Each check runs on the FMI 2.0 and, where it says so, the FMI 3.0 builds:
+
 - both FMUs pass FMPy's validation (schema, names, units, ModelStructure, start values);
 - their modelDescription is the tables' (models/params.py units, bounds, starts; the layouts);
-- the two FMUs in closed loop under a Python master (FMPy's low-level FMU2Slave, U and meas
+- the two FMUs in closed loop under a Python master (FMPy's low-level FMU2Slave/FMU3Slave, U and meas
   exchanged every control period, ref/sched/fext rows from the native run's own inputs)
   give the native simulator's state trajectory, controller outputs, tracking errors
   (Fig. 8 scenario, 7.1) and Table 4 (disturbance scenario 7.2, the whole 60 s: about
@@ -27,6 +29,7 @@ import pytest
 
 from birthsim import metrics, scenario, sim, valve_maps
 from birthsim_codegen import fmu as fmu_gen
+from birthsim_codegen.fmu import build as fmu_build
 from birthsim_codegen import valve_map as map_file
 from birthsim_models import controller_table, params
 from birthsim_models import layout as L
@@ -40,6 +43,7 @@ try:
     from fmpy.fmi1 import FMICallException
     from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                            fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+    from fmpy.fmi3 import FMU3Slave
     from fmpy.validation import validate_fmu
 except ImportError:           # pragma: no cover - the CI has it (pyproject test extra)
     fmpy = None
@@ -50,14 +54,24 @@ if fmpy is None:
     pytest.skip("FMPy not installed (pip install -e '.[test]')", allow_module_level=True)
 
 
+VERSIONS = fmu_gen.FMI_VERSIONS
+
+
 @pytest.fixture(scope="module")
-def fmus() -> dict[str, Path]:
-    """The FMUs as ``make fmu`` builds them (it rebuilds nothing when they are up to date)."""
+def built() -> dict[str, dict[str, Path]]:
+    """The FMUs as ``make fmu`` builds them (it rebuilds nothing when they are up to date), by FMI version."""
     subprocess.run(["make", "-s", "fmu"], cwd=REPO, check=True)
-    out = {n: REPO / "build" / "fmu" / f"{n}.fmu" for n in fmu_gen.FMUS}
-    for p in out.values():
-        assert p.is_file(), p
+    out = {v: {n: fmu_build.fmu_path(n, v) for n in fmu_gen.FMUS} for v in VERSIONS}
+    for paths in out.values():
+        for p in paths.values():
+            assert p.is_file(), p
     return out
+
+
+@pytest.fixture
+def fmus(built) -> dict[str, Path]:
+    """The FMI 2.0 FMUs."""
+    return built["2.0"]
 
 
 class Logger:
@@ -75,31 +89,53 @@ class Logger:
     def _log(self, env, name, status, category, message):
         self.messages.append((status, message.decode()))
 
+    def log3(self, env, status, category, message):
+        self.messages.append((status, message.decode()))
+
     def text(self) -> str:
         return "\n".join(m for _, m in self.messages)
 
 
 class Slave:
-    """One FMU instance through FMPy's FMU2Slave, its variables by name."""
+    """One FMU instance through FMPy's FMU2Slave or FMU3Slave (by the description's version), variables by name."""
 
     def __init__(self, path: Path, name: str, tmp: Path):
         self.md = read_model_description(str(path))
-        self.dir = extract(str(path), unzipdir=str(tmp / name))
+        self.v3 = self.md.fmiVersion == "3.0"
+        self.dir = extract(str(path), unzipdir=str(tmp / f"{name}{'3' if self.v3 else '2'}"))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.log = Logger()
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate(callbacks=self.log.callbacks)
-        self.fmu.setupExperiment(startTime=0.0)
+        kw = dict(guid=self.md.guid, unzipDirectory=self.dir, modelIdentifier=self.md.coSimulation.modelIdentifier,
+                  instanceName=name)
+        if self.v3:
+            self.fmu = FMU3Slave(**kw)
+            self.fmu.instantiate(logMessage=self.log.log3)
+            self.setReal, self.getReal = self.fmu.setFloat64, self.fmu.getFloat64
+            self.setInteger, self.setString = self.fmu.setInt32, self.fmu.setString
+        else:
+            self.fmu = FMU2Slave(**kw)
+            self.fmu.instantiate(callbacks=self.log.callbacks)
+            self.fmu.setupExperiment(startTime=0.0)
+            self.setReal, self.getReal = self.fmu.setReal, self.fmu.getReal
+            self.setInteger, self.setString = self.fmu.setInteger, self.fmu.setString
+
+    def enter(self):
+        if self.v3:
+            self.fmu.enterInitializationMode(startTime=0.0)
+        else:
+            self.fmu.enterInitializationMode()
 
     def refs(self, names) -> list[int]:
         return [self.vr[n] for n in names]
 
     def set(self, names, values):
-        self.fmu.setReal(self.refs(names), [float(v) for v in values])
+        self.setReal(self.refs(names), [float(v) for v in values])
 
     def get(self, names) -> np.ndarray:
-        return np.array(self.fmu.getReal(self.refs(names)))
+        return np.array(self.getReal(self.refs(names)))
+
+    def step(self, t, h):
+        self.fmu.doStep(t, h)
 
     def close(self):
         self.fmu.terminate()
@@ -124,16 +160,16 @@ def fmu_closed_loop(fmus, tmp: Path, res: sim.Result, map_file_plant: str = "", 
     plant, ctl = Slave(fmus["birthsim_plant"], "plant", tmp), Slave(fmus["birthsim_controller"], "controller", tmp)
     try:
         for s in (plant, ctl):
-            s.fmu.enterInitializationMode()
+            s.enter()
         plant.set([f"p.{n}" for n in params.NAMES], sc.p_plant())
         plant.set(["dt_plant", "init.x_c", "init.y_c", "init.P", "init.T"],
                   [sc.dt_plant, sc.initial.x_c, sc.initial.y_c, sc.initial.P, sc.initial.T])
         ctl.set([f"p.{n}" for n in params.NAMES], sc.p_ctl())
-        ctl.fmu.setInteger([ctl.vr["controller"]], [controller_table.NAMES.index(res.controller)])
+        ctl.setInteger([ctl.vr["controller"]], [controller_table.NAMES.index(res.controller)])
         if map_file_plant:
-            plant.fmu.setString([plant.vr["valve_map_file"]], [map_file_plant])
+            plant.setString([plant.vr["valve_map_file"]], [map_file_plant])
         if map_file_ctl:
-            ctl.fmu.setString([ctl.vr["valve_map_file"]], [map_file_ctl])
+            ctl.setString([ctl.vr["valve_map_file"]], [map_file_ctl])
         for s in (plant, ctl):
             s.fmu.exitInitializationMode()
         n = inp.t.size
@@ -145,7 +181,7 @@ def fmu_closed_loop(fmus, tmp: Path, res: sim.Result, map_file_plant: str = "", 
         vU, vF = plant.refs(L.VOLTAGES.names), plant.refs(L.FORCE.names)
         tc = sc.dt_plant * sc.n_sub          # birthsim_simulate's Tc = h n_sub
         t = 0.0
-        getp, getc, setc, setp = plant.fmu.getReal, ctl.fmu.getReal, ctl.fmu.setReal, plant.fmu.setReal
+        getp, getc, setc, setp = plant.getReal, ctl.getReal, ctl.setReal, plant.setReal
         for k in range(n):
             x = np.array(getp(vx))
             pos[k] = getp(vpos)
@@ -156,8 +192,8 @@ def fmu_closed_loop(fmus, tmp: Path, res: sim.Result, map_file_plant: str = "", 
             out = np.array(getc(vout))
             setp(vU, list(out[:L.VOLTAGES.size]))      # CTL_OUT starts with U
             setp(vF, list(inp.fext[k]))
-            plant.fmu.doStep(t, tc)
-            ctl.fmu.doStep(t, tc)
+            plant.step(t, tc)
+            ctl.step(t, tc)
             t += tc
             log[k, L.LOG["x"]], log[k, L.LOG["meas"]] = x, meas
             j = 0
@@ -183,20 +219,22 @@ def assert_rel(actual, desired, what, rtol=RTOL):
 
 # --------------------------------------------------------------------------- validation, description
 
+@pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize("name", fmu_gen.FMUS)
-def test_fmpy_validation_reports_nothing(fmus, name):
-    assert validate_fmu(str(fmus[name])) == []
+def test_fmpy_validation_reports_nothing(built, name, version):
+    assert validate_fmu(str(built[version][name])) == []
 
 
+@pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize("name", fmu_gen.FMUS)
-def test_description_is_the_tables(fmus, name):
-    md = read_model_description(str(fmus[name]))
-    assert md.fmiVersion == "2.0" and md.coSimulation is not None
+def test_description_is_the_tables(built, name, version):
+    md = read_model_description(str(built[version][name]))
+    assert md.fmiVersion == version and md.coSimulation is not None
     by = {v.name: v for v in md.modelVariables}
     units = {u.name: u for u in md.unitDefinitions}
     for q in params.PARAMS:        # every entry of the table, its unit, start and bounds
         v = by[f"p.{q.name}"]
-        assert (v.causality, v.variability, v.type) == ("parameter", "fixed", "Real")
+        assert (v.causality, v.variability, v.type) == ("parameter", "fixed", "Float64" if version == "3.0" else "Real")
         assert float(v.start) == q.default and float(v.min) == q.lo and float(v.max) == q.hi, q.name
         assert (v.unit or "-") == q.unit, q.name
     ins = [v.name for v in md.modelVariables if v.causality == "input"]
@@ -240,11 +278,12 @@ def _native(lib, name, sets, controller="backstepping", **kw):
     return sim.simulate(lib, scenario.load(name, sets), controller, progress=False, **kw)
 
 
+@pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize("controller", controller_table.NAMES)
-def test_closed_loop_tracking_is_the_native_run(lib, fmus, tmp_path, controller):
+def test_closed_loop_tracking_is_the_native_run(lib, built, tmp_path, controller, version):
     """Fig. 8's scenario (7.1), 3 s: the state, the controller's outputs and the tracking errors."""
     nat = _native(lib, "tracking", ["duration=3"], controller)
-    fm = fmu_closed_loop(fmus, tmp_path, nat)
+    fm = fmu_closed_loop(built[version], tmp_path, nat)
     for block in L.LOG.groups:
         assert_rel(fm.cols(block), nat.cols(block), f"{controller}: log block {block}")
     assert_rel(fm.pos, nat.pos, "end-effector position")
@@ -254,10 +293,11 @@ def test_closed_loop_tracking_is_the_native_run(lib, fmus, tmp_path, controller)
         assert abs(a[k] - d[k]) <= RTOL * abs(d[k]), (k, a[k], d[k])
 
 
-def test_closed_loop_table4_is_the_native_run(lib, fmus, tmp_path):
+@pytest.mark.parametrize("version", VERSIONS)
+def test_closed_loop_table4_is_the_native_run(lib, built, tmp_path, version):
     """Table 4 (disturbance scenario 7.2): the whole 60 s (6 periods, 18 plateaus)."""
     nat = _native(lib, "disturbance", [])
-    fm = fmu_closed_loop(fmus, tmp_path, nat)
+    fm = fmu_closed_loop(built[version], tmp_path, nat)
     assert_rel(fm.cols("x"), nat.cols("x"), "state trajectory")
     a, d = metrics.stiffness(fm), metrics.stiffness(nat)
     assert len(d) == 18 and len(a) == len(d)
@@ -289,14 +329,14 @@ def test_step_not_a_whole_number_of_plant_steps(lib, fmus, tmp_path):
     """doStep(H) with H/dt_plant not whole: ceil(H/dt_plant) equal steps (birthsim_plant_advance)."""
     plant = Slave(fmus["birthsim_plant"], "plant", tmp_path)
     try:
-        plant.fmu.enterInitializationMode()
+        plant.enter()
         plant.set(["dt_plant"], [3e-4])
         plant.fmu.exitInitializationMode()
         x = plant.get(L.STATE.names)
         U, F = np.array([6.0, 4.0, 5.5, 4.5]), np.array([-10.0, 20.0])
         plant.set(L.VOLTAGES.names, U)
         plant.set(L.FORCE.names, F)
-        plant.fmu.doStep(0.0, 1e-3)
+        plant.step(0.0, 1e-3)
         x_fmu = plant.get(L.STATE.names)
     finally:
         plant.close()
@@ -306,9 +346,9 @@ def test_step_not_a_whole_number_of_plant_steps(lib, fmus, tmp_path):
 
 # --------------------------------------------------------------------------- bad input, bad calls
 
-@pytest.fixture
-def plant(fmus, tmp_path):
-    s = Slave(fmus["birthsim_plant"], "plant", tmp_path)
+@pytest.fixture(params=VERSIONS)
+def plant(built, tmp_path, request):
+    s = Slave(built[request.param]["birthsim_plant"], "plant", tmp_path)
     yield s
     s.fmu.freeInstance()
 
@@ -321,7 +361,7 @@ def _refused(s: Slave, call, *args) -> str:
 
 
 def test_parameter_out_of_bounds_is_an_error_naming_value_and_bound(plant):
-    msg = _refused(plant, plant.fmu.setReal, [plant.vr["p.M"]], [100.0])
+    msg = _refused(plant, plant.setReal, [plant.vr["p.M"]], [100.0])
     assert "p.M = 100 kg is outside its bounds [0.05, 50] kg" in msg
 
 
@@ -333,57 +373,59 @@ def test_parameter_out_of_bounds_is_an_error_naming_value_and_bound(plant):
     ("x_c", 0.3, "x_c is an output and cannot be set"),
 ])
 def test_bad_values_are_errors(plant, name, value, text):
-    assert text in _refused(plant, plant.fmu.setReal, [plant.vr[name]], [value])
+    assert text in _refused(plant, plant.setReal, [plant.vr[name]], [value])
 
 
 def test_fixed_parameter_after_initialization_is_refused(plant):
-    plant.fmu.enterInitializationMode()
+    plant.enter()
     plant.fmu.exitInitializationMode()
-    msg = _refused(plant, plant.fmu.setReal, [plant.vr["p.M"]], [2.5])
+    msg = _refused(plant, plant.setReal, [plant.vr["p.M"]], [2.5])
     assert "parameter p.M (variability fixed) cannot be set in step mode" in msg
 
 
 def test_unknown_value_reference_and_early_step_are_errors(plant):
-    assert "no Real variable has value reference 100000" in _refused(plant, plant.fmu.getReal, [100000])
+    assert "no Real variable has value reference 100000" in _refused(plant, plant.getReal, [100000])
 
 
 def test_step_before_initialization_is_an_error(plant):
-    assert "fmi2DoStep: not allowed in instantiated" in _refused(plant, plant.fmu.doStep, 0.0, 1e-3)
+    fn = "fmi3DoStep" if plant.v3 else "fmi2DoStep"
+    assert f"{fn}: not allowed in instantiated" in _refused(plant, plant.step, 0.0, 1e-3)
 
 
 def test_inconsistent_parameters_and_workspace_are_errors(plant):
-    plant.fmu.enterInitializationMode()
+    plant.enter()
     plant.set(["p.S_n1"], [6e-4])            # rod side larger than the piston
     msg = _refused(plant, plant.fmu.exitInitializationMode)
     assert "p.S_n1 = 0.0006 m^2 must be smaller than p.S_p1 = 0.000491 m^2" in msg
 
 
 def test_initial_pose_outside_workspace_is_an_error(plant):
-    plant.fmu.enterInitializationMode()
+    plant.enter()
     plant.set(["init.x_c"], [0.9])
     assert "is outside the workspace" in _refused(plant, plant.fmu.exitInitializationMode)
 
 
 def test_wrong_communication_point_is_an_error(plant):
-    plant.fmu.enterInitializationMode()
+    plant.enter()
     plant.fmu.exitInitializationMode()
-    plant.fmu.doStep(0.0, 1e-3)
-    assert "is not the FMU's time" in _refused(plant, plant.fmu.doStep, 0.5, 1e-3)
+    plant.step(0.0, 1e-3)
+    assert "is not the FMU's time" in _refused(plant, plant.step, 0.5, 1e-3)
 
 
 def test_bad_valve_map_file_is_an_error(plant, tmp_path):
     bad = tmp_path / "bad.txt"
     bad.write_text(f"{fmu_gen.MAP_MAGIC} 1 3 x\n1\n2\n")
-    plant.fmu.enterInitializationMode()
-    plant.fmu.setString([plant.vr["valve_map_file"]], [str(bad)])
+    plant.enter()
+    plant.setString([plant.vr["valve_map_file"]], [str(bad)])
     msg = _refused(plant, plant.fmu.exitInitializationMode)
     assert f"valve_map_file {bad}: version 1 with 3 values" in msg
 
 
-def test_controller_id_out_of_bounds_is_an_error(fmus, tmp_path):
-    ctl = Slave(fmus["birthsim_controller"], "controller", tmp_path)
+@pytest.mark.parametrize("version", VERSIONS)
+def test_controller_id_out_of_bounds_is_an_error(built, tmp_path, version):
+    ctl = Slave(built[version]["birthsim_controller"], "controller", tmp_path)
     try:
-        msg = _refused(ctl, ctl.fmu.setInteger, [ctl.vr["controller"]], [len(controller_table.CONTROLLERS)])
+        msg = _refused(ctl, ctl.setInteger, [ctl.vr["controller"]], [len(controller_table.CONTROLLERS)])
         n = len(controller_table.CONTROLLERS)
         assert f"parameter controller = {n} is outside its bounds [0, {n - 1}]" in msg
     finally:
@@ -401,10 +443,13 @@ def test_wrong_guid_is_refused(fmus, tmp_path):
     assert "does not match this binary's" in log.text()
 
 
-def test_sources_rebuild_the_binary(lib, fmus, tmp_path):
-    """sources/ is enough: FMPy's CMake build of the SourceFiles gives a controller with the same outputs."""
+@pytest.mark.parametrize("version", VERSIONS)
+def test_sources_rebuild_the_binary(lib, built, tmp_path, version):
+    """sources/ is enough: FMPy's CMake build of the SourceFiles (FMI 3.0: of buildDescription.xml) gives a
+    controller with the same outputs."""
     from fmpy.build import build_platform_binary
 
+    fmus = built[version]
     nat = _native(lib, "tracking", ["duration=0.05", "settle=0.01"])
     rebuilt = tmp_path / "rebuilt"
     extract(str(fmus["birthsim_controller"]), unzipdir=str(rebuilt))

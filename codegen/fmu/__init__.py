@@ -1,6 +1,8 @@
-"""FMI 2.0 co-simulation FMUs of the plant and of the controller, generated from the tables.
+"""Co-simulation FMUs (FMI 2.0 and 3.0) of the plant and of the controller, generated from the tables.
 
-Two FMUs, built on the generated C (``generated/``) by ``make fmu`` into ``build/fmu/``:
+Two FMUs, built on the generated C (``generated/``) by ``make fmu`` into ``build/fmu/`` (FMI
+2.0) and ``build/fmu/fmi3/`` (FMI 3.0: the same variables, value references and C core
+``fmu_common.c``; the API wrappers are ``fmu_fmi2.c`` and ``fmu_fmi3.c``):
 
 - ``birthsim_plant.fmu``: the plant of the native simulator (``birthsim_sim.c`` advance:
   ``birthsim_plant_step``, RK4 with the LuGre bristles split off).  Inputs the voltages U
@@ -231,16 +233,27 @@ DESCRIPTIONS = {
 }
 
 
+TYPE_ORDER = ("Real", "Integer", "String")
+
+
 def number(vars_: list[Var]) -> list[Var]:
-    """Assign value references: one counter per type, in list order."""
-    count: dict[str, int] = {}
-    for v in vars_:
-        v.vr = count.get(v.type, 0)
-        count[v.type] = v.vr + 1
+    """Order by type (Reals, Integers, Strings) and assign value references 0, 1, ... across types.
+
+    Unique across types, as FMI 3.0 requires (FMI 2.0 allows it); the C core finds a value's
+    array by the range its reference is in.  FMI 3.0's ``time`` takes the next one.
+    """
+    vars_ = sorted(vars_, key=lambda v: TYPE_ORDER.index(v.type))
+    for k, v in enumerate(vars_):
+        v.vr = k
     names = [v.name for v in vars_]
     if len(set(names)) != len(names):
         raise ValueError(f"duplicate FMU variable names: {sorted({n for n in names if names.count(n) > 1})}")
     return vars_
+
+
+def type_index(vars_: list[Var], v: Var) -> int:
+    """The position of ``v`` among the variables of its type (its index in the C array of that type)."""
+    return v.vr - sum(1 for u in vars_ if TYPE_ORDER.index(u.type) < TYPE_ORDER.index(v.type))
 
 
 # ----------------------------------------------------------------------------- modelDescription.xml
@@ -315,6 +328,71 @@ def model_description(name: str, vars_: list[Var], content_hash: str, sources: l
     return "\n".join(lines)
 
 
+def model_description_3(name: str, vars_: list[Var], content_hash: str) -> str:
+    """The modelDescription.xml text (FMI 3.0, co-simulation): the same variables, typed, with ``time``."""
+    units = sorted({v.unit for v in vars_ if v.type == "Real" and v.unit != "-"})
+    q = {chr(34): "&quot;"}
+    t_vr = len(vars_)
+    lines = ['<?xml version="1.0" encoding="UTF-8"?>',
+             f'<fmiModelDescription fmiVersion="3.0" modelName="{name}" '
+             f'instantiationToken="{guid(name, content_hash, vars_)}"',
+             f'  description="{escape(DESCRIPTIONS[name])}"',
+             f'  generationTool="birthsim_codegen.fmu (content hash {content_hash[:16]})"',
+             '  variableNamingConvention="structured">',
+             f'  <CoSimulation modelIdentifier="{name}" canHandleVariableCommunicationStepSize="true"',
+             '    canGetAndSetFMUState="false" canSerializeFMUState="false" providesDirectionalDerivatives="false"',
+             '    providesAdjointDerivatives="false" hasEventMode="false" needsExecutionTool="false"/>',
+             '  <UnitDefinitions>']
+    for u in units:
+        e = si_exponents(u)
+        attrs = "".join(f' {k}="{e[k]}"' for k in _BASE if k in e)
+        lines.append(f'    <Unit name="{escape(u, q)}"><BaseUnit{attrs}/></Unit>')
+    lines += ['  </UnitDefinitions>', '  <LogCategories>',
+              '    <Category name="logStatusError" description="errors: bad calls, values out of bounds, a run '
+              'that leaves the model"/>',
+              '    <Category name="logStatusWarning" description="warnings"/>',
+              '    <Category name="logAll" description="everything, with the calls"/>',
+              '  </LogCategories>',
+              '  <DefaultExperiment startTime="0.0" stepSize="0.001"/>', '  <ModelVariables>',
+              f'    <Float64 name="time" valueReference="{t_vr}" causality="independent" variability="continuous" '
+              'unit="s" description="simulation time"/>']
+    tag = {"Real": "Float64", "Integer": "Int32", "String": "String"}
+    for v in vars_:
+        attrs = f' name="{v.name}" valueReference="{v.vr}" causality="{v.causality}" variability="{v.variability}"'
+        if v.initial:
+            attrs += f' initial="{v.initial}"'
+        if v.type == "Real" and v.unit != "-":
+            attrs += f' unit="{escape(v.unit)}"'
+        if v.lo is not None and v.type in ("Real", "Integer"):
+            f = _num if v.type == "Real" else str
+            attrs += f' min="{f(v.lo)}" max="{f(v.hi)}"'
+        if v.start is not None and v.type != "String":
+            attrs += f' start="{_num(v.start) if v.type == "Real" else v.start}"'
+        attrs += f' description="{escape(v.doc, q)}"'
+        if v.type == "String":
+            lines.append(f'    <String{attrs}><Start value="{escape(str(v.start), q)}"/></String>')
+        else:
+            lines.append(f'    <{tag[v.type]}{attrs}/>')
+    inputs = [str(v.vr) for v in vars_ if v.causality == "input"]
+    feedthrough = name == "birthsim_controller"
+    dep = (f' dependencies="{" ".join(inputs)}" dependenciesKind="{" ".join(["dependent"] * len(inputs))}"'
+           if feedthrough else ' dependencies=""')
+    outs = [v.vr for v in vars_ if v.causality == "output"]
+    lines += ['  </ModelVariables>', '  <ModelStructure>']
+    lines += [f'    <Output valueReference="{vr}"{dep}/>' for vr in outs]
+    lines += [f'    <InitialUnknown valueReference="{vr}"/>' for vr in outs]
+    lines += ['  </ModelStructure>', '</fmiModelDescription>', '']
+    return "\n".join(lines)
+
+
+def build_description_3(name: str, sources: list[str]) -> str:
+    """sources/buildDescription.xml (FMI 3.0): the C files that make the binary."""
+    return "\n".join(['<?xml version="1.0" encoding="UTF-8"?>', '<fmiBuildDescription fmiVersion="3.0">',
+                      f'  <BuildConfiguration modelIdentifier="{name}">', '    <SourceFileSet language="C99">',
+                      *[f'      <SourceFile name="{s}"/>' for s in sources],
+                      '    </SourceFileSet>', '  </BuildConfiguration>', '</fmiBuildDescription>', ''])
+
+
 # ----------------------------------------------------------------------------- the C tables
 
 def _c_str(s: str) -> str:
@@ -335,11 +413,11 @@ def c_header(name: str, vars_: list[Var], content_hash: str) -> str:
            f"#define FMU_MAP_RESOURCE {_c_str(MAP_RESOURCE)}", f"#define FMU_MAP_MAGIC {_c_str(MAP_MAGIC)}"]
     out.append("#define FMU_STATE_NAMES {" + ", ".join(map(_c_str, L.STATE.names)) + "}")
     out.append("#define FMU_WORKSPACE_MARGIN_NAMES {" + ", ".join(map(_c_str, L.WORKSPACE_MARGIN_NAMES)) + "}")
+    out.append(f"#define FMU_VR_TIME {len(vars_)}  /* FMI 3.0's independent variable */")
     blocks: dict[str, int] = {}
-    for v in vars_:
-        key = f"{v.type[0]}_{v.block}"
-        blocks.setdefault(key, v.vr)
-    out += [f"#define FMU_VR_{k.upper()} {vr}" for k, vr in blocks.items()]
+    for v in vars_:      # the first index of each block in the C array of its type
+        blocks.setdefault(f"{v.type[0]}_{v.block}", type_index(vars_, v))
+    out += [f"#define FMU_VR_{k.upper()} {i}" for k, i in blocks.items()]
     choice_rows = []
     for v in reals:
         if v.choices:
@@ -380,6 +458,8 @@ def packed_text(vec: np.ndarray, source: str) -> str:
 # ----------------------------------------------------------------------------- rendering
 
 C_SOURCES = ("fmu_common.c", "fmu_common.h", "fmu_common_types.h")
+API_C = {"2.0": "fmu_fmi2.c", "3.0": "fmu_fmi3.c"}
+FMI_VERSIONS = tuple(API_C)
 MODEL_C = {"birthsim_plant": "fmu_plant.c", "birthsim_controller": "fmu_controller.c"}
 
 
@@ -392,18 +472,22 @@ class Rendered:
     c_sources: list[str] = field(default_factory=list)     # the .c files of sources/, to compile
 
 
-def render(name: str, gen_dir: Path = provenance.GENERATED) -> Rendered:
-    """Every text file of FMU ``name`` (modelDescription, sources/, resources/), in memory."""
+def render(name: str, fmi_version: str = "2.0", gen_dir: Path = provenance.GENERATED) -> Rendered:
+    """Every text file of FMU ``name`` for FMI ``fmi_version`` (modelDescription, sources/, resources/), in memory."""
     manifest = json.loads((Path(gen_dir) / provenance.MANIFEST_NAME).read_text())
     if manifest.get("valve_map", {}).get("size") != VMAP_N:
         raise ValueError("generated/ was made for another valve-map layout: run make codegen")
     vars_ = number(VARIABLES[name]())
     gen_c = [s for s in manifest["sources"] if s in ("birthsim_gen.c", "birthsim_vmap.c")]
     gen_h = sorted(f for f in manifest["files"] if f.endswith(".h"))
-    own = [*C_SOURCES, MODEL_C[name]]
-    c_sources = [*gen_c, "fmu_common.c", MODEL_C[name]]
+    own = [*C_SOURCES, API_C[fmi_version], MODEL_C[name]]
+    c_sources = [*gen_c, "fmu_common.c", API_C[fmi_version], MODEL_C[name]]
     r = Rendered(name, c_sources=c_sources)
-    r.files["modelDescription.xml"] = model_description(name, vars_, manifest["content_hash"], c_sources)
+    if fmi_version == "2.0":
+        r.files["modelDescription.xml"] = model_description(name, vars_, manifest["content_hash"], c_sources)
+    else:
+        r.files["modelDescription.xml"] = model_description_3(name, vars_, manifest["content_hash"])
+        r.files["sources/buildDescription.xml"] = build_description_3(name, c_sources)
     for f in [*gen_c, *gen_h]:
         r.files[f"sources/{f}"] = (Path(gen_dir) / f).read_text()
     for f in own:

@@ -2,7 +2,8 @@
 
 Commands::
 
-    python -m birthsim_codegen.fmu [build] [--out DIR]      # build/fmu/birthsim_{plant,controller}.fmu
+    python -m birthsim_codegen.fmu [build] [--out DIR]      # build/fmu/birthsim_{plant,controller}.fmu (FMI 2.0)
+                                                            # and build/fmu/fmi3/ (FMI 3.0)
     python -m birthsim_codegen.fmu pack-map MAP.csv OUT.txt  # a valve map for the FMUs' valve_map_file
 
 Needs an up-to-date generated/ (make codegen) and FMPy's FMI headers (make setup).
@@ -16,7 +17,7 @@ from pathlib import Path
 
 from birthsim_models.valve_data import ValveMapError
 
-from . import FMUS, pack_map
+from . import FMI_VERSIONS, FMUS, pack_map
 from .build import OUT, FmuBuildError, build_fmu
 
 
@@ -41,8 +42,9 @@ def main(argv=None) -> int:
         return 0
     out = getattr(args, "out", OUT)
     try:
-        for name in FMUS:
-            print(f"built {build_fmu(name, out)}")
+        for version in FMI_VERSIONS:
+            for name in FMUS:
+                print(f"built {build_fmu(name, version, out)} (FMI {version})")
     except (FmuBuildError, subprocess.CalledProcessError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -11,6 +11,7 @@
  * xi += Tc xi_dot), so a master that sets meas, ref and sched, reads U, and steps both
  * FMUs by the control period runs the native simulator's loop.
  */
+#include <math.h>
 #include <string.h>
 
 #include "fmu_common.h"
@@ -19,23 +20,23 @@
 typedef int (*law_fn)(const casadi_real **, casadi_real **, casadi_int *, casadi_real *, int);
 static const law_fn CONTROLLERS[BIRTHSIM_N_CONTROLLERS] = BIRTHSIM_CONTROLLER_FUNCTIONS;
 
-fmi2Status model_initialize(fmu_inst *c)
+fmu_status model_initialize(fmu_inst *c)
 {
     int i;
-    if (fmu_check_consistency(c) || fmu_load_map(c)) return fmi2Error;
+    if (fmu_check_consistency(c) || fmu_load_map(c)) return FMU_ERROR;
     for (i = 0; i < BIRTHSIM_XI_N; ++i) c->xi[i] = c->r[FMU_VR_R_INIT + i];
     c->ready = 1;
     c->dirty = 1;
     return model_outputs(c);
 }
 
-fmi2Status model_outputs(fmu_inst *c)
+fmu_status model_outputs(fmu_inst *c)
 {
     const int id = c->i[FMU_VR_I_CONTROLLER];
     int i;
     if (id < 0 || id >= BIRTHSIM_N_CONTROLLERS) {     /* the Integer's bounds are checked when it is set */
-        fmu_log(c, fmi2Error, "controller = %d is not a controller id [0, %d]", id, BIRTHSIM_N_CONTROLLERS - 1);
-        return fmi2Error;
+        fmu_log(c, FMU_ERROR, "controller = %d is not a controller id [0, %d]", id, BIRTHSIM_N_CONTROLLERS - 1);
+        return FMU_ERROR;
     }
     c->arg[0] = c->r + FMU_VR_R_MEAS; c->arg[1] = c->r + FMU_VR_R_REF; c->arg[2] = c->r + FMU_VR_R_SCHED;
     c->arg[3] = c->xi; c->arg[4] = c->map; c->arg[5] = FMU_P(c);
@@ -43,26 +44,26 @@ fmi2Status model_outputs(fmu_inst *c)
     c->res[3] = c->r + FMU_VR_R_U_AT; c->res[4] = c->r + FMU_VR_R_Q_REQ; c->res[5] = c->r + FMU_VR_R_Q_SAT;
     c->res[6] = c->r + FMU_VR_R_GAINS;
     if (CONTROLLERS[id](c->arg, c->res, c->iw, c->w, 0)) {
-        fmu_log(c, fmi2Error, "t = %.6g s: the controller's generated function failed", c->t);
-        return fmi2Error;
+        fmu_log(c, FMU_ERROR, "t = %.6g s: the controller's generated function failed", c->t);
+        return FMU_ERROR;
     }
     for (i = 0; i < BIRTHSIM_VOLTAGES_N; ++i) {
         if (!isfinite(c->r[FMU_VR_R_U + i])) {
-            fmu_log(c, fmi2Error, "t = %.6g s: the controller's voltage %d is %g (meas or ref outside what the law "
+            fmu_log(c, FMU_ERROR, "t = %.6g s: the controller's voltage %d is %g (meas or ref outside what the law "
                     "covers)", c->t, i + 1, c->r[FMU_VR_R_U + i]);
-            return fmi2Error;
+            return FMU_ERROR;
         }
     }
     for (i = 0; i < BIRTHSIM_XI_N; ++i) c->r[FMU_VR_R_XI + i] = c->xi[i];
     c->dirty = 0;
-    return fmi2OK;
+    return FMU_OK;
 }
 
-fmi2Status model_step(fmu_inst *c, double H)
+fmu_status model_step(fmu_inst *c, double H)
 {
     int i;
     /* fmi2DoStep has brought the outputs (and xi_dot) up to date with the inputs */
     for (i = 0; i < BIRTHSIM_XI_N; ++i) c->xi[i] += H * c->xi_dot[i];
     c->dirty = 1;
-    return fmi2OK;
+    return FMU_OK;
 }

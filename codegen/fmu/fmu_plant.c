@@ -9,6 +9,7 @@
  * Initial state as birthsim.sim.initial_state: at rest at (init.x_c, init.y_c) through the
  * inverse kinematics (eq. 4), inside the workspace, the four chambers at init.P, init.T.
  */
+#include <math.h>
 #include <string.h>
 
 #include "fmu_common.h"
@@ -28,18 +29,18 @@ static int rest_index(int k)
     return -1;
 }
 
-static fmi2Status eval(fmu_inst *c, int (*f)(const casadi_real **, casadi_real **, casadi_int *, casadi_real *, int),
+static fmu_status eval(fmu_inst *c, int (*f)(const casadi_real **, casadi_real **, casadi_int *, casadi_real *, int),
                        const char *what)
 {
     if (f(c->arg, c->res, c->iw, c->w, 0)) {
-        fmu_log(c, fmi2Error, "%s: the generated function failed", what);
-        return fmi2Error;
+        fmu_log(c, FMU_ERROR, "%s: the generated function failed", what);
+        return FMU_ERROR;
     }
-    return fmi2OK;
+    return FMU_OK;
 }
 
 /* outputs from the state: meas, the end-effector position (eqs. 3, 10), the rest of the state */
-static fmi2Status publish(fmu_inst *c)
+static fmu_status publish(fmu_inst *c)
 {
     double *pos = c->r + FMU_VR_R_POS;
     int i;
@@ -47,13 +48,13 @@ static fmi2Status publish(fmu_inst *c)
     for (i = 0; i < BIRTHSIM_STATE_N - BIRTHSIM_MEAS_N; ++i) c->r[FMU_VR_R_REST + i] = c->x[rest_index(i)];
     c->arg[0] = c->x + BIRTHSIM_STATE_G_Q; c->arg[1] = FMU_P(c);
     c->res[0] = pos;
-    if (eval(c, birthsim_fkm, "forward kinematics") != fmi2OK) return fmi2Error;
+    if (eval(c, birthsim_fkm, "forward kinematics") != FMU_OK) return FMU_ERROR;
     c->dirty = 0;
-    return fmi2OK;
+    return FMU_OK;
 }
 
 /* birthsim_sim.c plant_ok and model_ok, naming the element and the bound */
-static fmi2Status check_state(fmu_inst *c)
+static fmu_status check_state(fmu_inst *c)
 {
     const double *p = FMU_P(c);
     const double P_lo = c->map[BIRTHSIM_VMAP_H_P_LO] * (1.0 - BIRTHSIM_MODEL_P_TOL);
@@ -62,78 +63,78 @@ static fmi2Status check_state(fmu_inst *c)
     int i;
     for (i = 0; i < BIRTHSIM_STATE_N; ++i) {
         if (!isfinite(c->x[i])) {
-            fmu_log(c, fmi2Error, "t = %.6g s: the plant diverged: %s = %g", c->t, STATE_NAMES[i], c->x[i]);
-            return fmi2Error;
+            fmu_log(c, FMU_ERROR, "t = %.6g s: the plant diverged: %s = %g", c->t, STATE_NAMES[i], c->x[i]);
+            return FMU_ERROR;
         }
     }
     for (i = 0; i < BIRTHSIM_STATE_G_Q_N; ++i) {
         double y = c->x[BIRTHSIM_STATE_G_Q + i];
         if (fabs(y) > BIRTHSIM_STROKE_FACTOR * stroke[i]) {
-            fmu_log(c, fmi2Error, "t = %.6g s: the plant diverged: |%s| = %g m is beyond %g strokes (%g m)", c->t,
+            fmu_log(c, FMU_ERROR, "t = %.6g s: the plant diverged: |%s| = %g m is beyond %g strokes (%g m)", c->t,
                     STATE_NAMES[BIRTHSIM_STATE_G_Q + i], fabs(y), BIRTHSIM_STROKE_FACTOR,
                     BIRTHSIM_STROKE_FACTOR * stroke[i]);
-            return fmi2Error;
+            return FMU_ERROR;
         }
     }
     for (i = 0; i < BIRTHSIM_STATE_G_P_N; ++i) {
         double P = c->x[BIRTHSIM_STATE_G_P + i];
         if (P < P_lo || P > P_hi) {
-            fmu_log(c, fmi2Error, "t = %.6g s: out of the model: %s = %.6g Pa is outside the valve map's pressures "
+            fmu_log(c, FMU_ERROR, "t = %.6g s: out of the model: %s = %.6g Pa is outside the valve map's pressures "
                     "[%.6g, %.6g] Pa", c->t, STATE_NAMES[BIRTHSIM_STATE_G_P + i], P, P_lo, P_hi);
-            return fmi2Error;
+            return FMU_ERROR;
         }
     }
     for (i = 0; i < BIRTHSIM_STATE_G_T_N; ++i) {
         double T = c->x[BIRTHSIM_STATE_G_T + i];
         if (T < BIRTHSIM_MODEL_T_MIN || T > BIRTHSIM_MODEL_T_MAX) {
-            fmu_log(c, fmi2Error, "t = %.6g s: out of the model: %s = %.6g K is outside [%g, %g] K (constant heat "
+            fmu_log(c, FMU_ERROR, "t = %.6g s: out of the model: %s = %.6g K is outside [%g, %g] K (constant heat "
                     "capacities)", c->t, STATE_NAMES[BIRTHSIM_STATE_G_T + i], T, BIRTHSIM_MODEL_T_MIN,
                     BIRTHSIM_MODEL_T_MAX);
-            return fmi2Error;
+            return FMU_ERROR;
         }
     }
     for (i = 0; i < BIRTHSIM_STATE_G_QDOT_N; ++i) {
         double v = c->x[BIRTHSIM_STATE_G_QDOT + i];
         if (fabs(v) > BIRTHSIM_MODEL_V_MAX) {
-            fmu_log(c, fmi2Error, "t = %.6g s: out of the model: |%s| = %.6g m/s is above %g m/s", c->t,
+            fmu_log(c, FMU_ERROR, "t = %.6g s: out of the model: |%s| = %.6g m/s is above %g m/s", c->t,
                     STATE_NAMES[BIRTHSIM_STATE_G_QDOT + i], fabs(v), BIRTHSIM_MODEL_V_MAX);
-            return fmi2Error;
+            return FMU_ERROR;
         }
     }
-    return fmi2OK;
+    return FMU_OK;
 }
 
-fmi2Status model_initialize(fmu_inst *c)
+fmu_status model_initialize(fmu_inst *c)
 {
     const double *init = c->r + FMU_VR_R_INIT;      /* x_c, y_c, P, T (codegen/fmu SETTINGS) */
     double margins[BIRTHSIM_WORKSPACE_MARGINS_N];
     static const char *MARGIN[BIRTHSIM_WORKSPACE_MARGINS_N] = FMU_WORKSPACE_MARGIN_NAMES;
     int i;
-    if (fmu_check_consistency(c) || fmu_load_map(c)) return fmi2Error;
+    if (fmu_check_consistency(c) || fmu_load_map(c)) return FMU_ERROR;
     memset(c->x, 0, sizeof c->x);
     c->arg[0] = init; c->arg[1] = FMU_P(c);
     c->res[0] = c->x + BIRTHSIM_STATE_G_Q;
-    if (eval(c, birthsim_ikm, "inverse kinematics") != fmi2OK) return fmi2Error;
+    if (eval(c, birthsim_ikm, "inverse kinematics") != FMU_OK) return FMU_ERROR;
     c->arg[0] = c->x + BIRTHSIM_STATE_G_Q; c->arg[1] = FMU_P(c);
     c->res[0] = margins;
-    if (eval(c, birthsim_workspace_margins, "workspace margins") != fmi2OK) return fmi2Error;
+    if (eval(c, birthsim_workspace_margins, "workspace margins") != FMU_OK) return FMU_ERROR;
     for (i = 0; i < BIRTHSIM_WORKSPACE_MARGINS_N; ++i) {
         if (!(margins[i] >= 0.0)) {
-            fmu_log(c, fmi2Error, "initial position (init.x_c, init.y_c) = (%g, %g) m is outside the workspace: %s",
+            fmu_log(c, FMU_ERROR, "initial position (init.x_c, init.y_c) = (%g, %g) m is outside the workspace: %s",
                     init[0], init[1], MARGIN[i]);
-            return fmi2Error;
+            return FMU_ERROR;
         }
     }
     for (i = 0; i < BIRTHSIM_STATE_G_P_N; ++i) c->x[BIRTHSIM_STATE_G_P + i] = init[2];
     for (i = 0; i < BIRTHSIM_STATE_G_T_N; ++i) c->x[BIRTHSIM_STATE_G_T + i] = init[3];
-    if (check_state(c) != fmi2OK) return fmi2Error;
+    if (check_state(c) != FMU_OK) return FMU_ERROR;
     c->ready = 1;
     return publish(c);
 }
 
-fmi2Status model_outputs(fmu_inst *c) { return publish(c); }
+fmu_status model_outputs(fmu_inst *c) { return publish(c); }
 
-fmi2Status model_step(fmu_inst *c, double H)
+fmu_status model_step(fmu_inst *c, double H)
 {
     const double dt = c->r[FMU_VR_R_DT];
     double h = dt, x_next[BIRTHSIM_STATE_N];
@@ -147,10 +148,10 @@ fmi2Status model_step(fmu_inst *c, double H)
         c->arg[0] = c->x; c->arg[1] = c->r + FMU_VR_R_U; c->arg[2] = c->r + FMU_VR_R_FEXT; c->arg[3] = &h;
         c->arg[4] = c->map; c->arg[5] = FMU_P(c);
         c->res[0] = x_next;
-        if (eval(c, birthsim_plant_step, "plant step") != fmi2OK) return fmi2Error;
+        if (eval(c, birthsim_plant_step, "plant step") != FMU_OK) return FMU_ERROR;
         memcpy(c->x, x_next, sizeof x_next);
     }
     c->t += H;                  /* for the messages of check_state; fmi2DoStep sets the time again */
-    if (check_state(c) != fmi2OK) return fmi2Error;
+    if (check_state(c) != FMU_OK) return FMU_ERROR;
     return publish(c);
 }
