@@ -445,19 +445,22 @@ def test_wrong_guid_is_refused(fmus, tmp_path):
 
 @pytest.mark.parametrize("version", VERSIONS)
 def test_sources_rebuild_the_binary(lib, built, tmp_path, version):
-    """sources/ is enough: FMPy's CMake build of the SourceFiles (FMI 3.0: of buildDescription.xml) gives a
-    controller with the same outputs."""
-    from fmpy.build import build_platform_binary
-
+    """sources/ is enough: the C files the FMU lists (FMI 2.0: SourceFiles; 3.0: buildDescription.xml, as FMPy
+    reads them), compiled with the FMI headers alone, give a controller with the same outputs."""
     fmus = built[version]
     nat = _native(lib, "tracking", ["duration=0.05", "settle=0.01"])
     rebuilt = tmp_path / "rebuilt"
     extract(str(fmus["birthsim_controller"]), unzipdir=str(rebuilt))
-    for so in (rebuilt / "binaries").rglob("*"):
-        if so.is_file():
-            so.unlink()
-    (tmp_path / "cmake").mkdir()
-    build_platform_binary(str(rebuilt), build_dir=str(tmp_path / "cmake"))
+    md = read_model_description(str(rebuilt))
+    files = md.buildConfigurations[0].sourceFileSets[0].sourceFiles
+    assert "fmu_controller.c" in files
+    binaries = [p for p in (rebuilt / "binaries").rglob("*") if p.is_file()]
+    assert len(binaries) == 1
+    binaries[0].unlink()
+    src = rebuilt / "sources"
+    subprocess.run([os.environ.get("CC", "gcc"), "-std=c99", "-O2", "-fPIC", "-shared", "-I", str(src),
+                    "-I", str(fmu_build.fmi_headers()), "-o", str(binaries[0]), *(str(src / f) for f in files), "-lm"],
+                   check=True)
     fmu_file = tmp_path / "birthsim_controller.fmu"
     shutil.make_archive(str(fmu_file.with_suffix("")), "zip", rebuilt)
     fmu_file.with_suffix(".zip").rename(fmu_file)
