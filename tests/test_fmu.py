@@ -246,8 +246,9 @@ def test_description_is_the_tables(built, name, version):
     else:
         assert ins == [*L.MEAS.names, *L.REF.names, *L.SCHED.names]
         assert outs == [nm for lay in CTL_OUT.values() for nm in lay.names]
-        U = [u for u in md.outputs if u.variable.name in L.VOLTAGES.names]
-        assert all({d.name for d in u.dependencies} == set(ins) for u in U)
+        deps = {u.variable.name: {d.name for d in u.dependencies} for u in md.outputs}
+        assert all(deps[n] == set(ins) for n in outs if n not in L.XI.names)     # the law: direct feedthrough
+        assert all(deps[n] == set() for n in L.XI.names)                           # the integrators: none
         c = by["controller"]
         assert (int(c.min), int(c.max)) == (0, len(controller_table.CONTROLLERS) - 1)
     # a unit's base exponents: N = kg m s^-2, N s/m = kg s^-1, J/(kg K) = m^2 s^-2 K^-1

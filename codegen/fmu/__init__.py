@@ -262,6 +262,12 @@ def _num(x: float) -> str:
     return repr(float(x))
 
 
+def feeds_through(name: str, v: Var) -> bool:
+    """Whether output ``v`` depends on the inputs at the same instant: the controller's law outputs do (its
+    integrators xi, advanced by doStep, do not); the plant's outputs are its state's."""
+    return name == "birthsim_controller" and v.block != "xi"
+
+
 def guid(name: str, content_hash: str, vars_: list[Var]) -> str:
     """A GUID from what the binary and the description depend on (the generated C's hash, the variables)."""
     h = hashlib.sha256(f"{name}\0{content_hash}\0".encode())
@@ -315,15 +321,16 @@ def model_description(name: str, vars_: list[Var], content_hash: str, sources: l
         lines.append('    </ScalarVariable>')
     index = {v.name: i + 1 for i, v in enumerate(vars_)}
     inputs = [index[v.name] for v in vars_ if v.causality == "input"]
-    feedthrough = name == "birthsim_controller"      # the controller's outputs are its law of its inputs
-    deps = " ".join(map(str, inputs)) if feedthrough else ""
-    kinds = " ".join(["dependent"] * len(inputs)) if feedthrough else ""
-    outs = [index[v.name] for v in vars_ if v.causality == "output"]
+    outs = [v for v in vars_ if v.causality == "output"]
     lines += ['  </ModelVariables>', '  <ModelStructure>', '    <Outputs>']
-    lines += [f'      <Unknown index="{i}" dependencies="{deps}"' + (f' dependenciesKind="{kinds}"' if deps else '')
-              + '/>' for i in outs]
+    for v in outs:
+        if feeds_through(name, v):
+            lines.append(f'      <Unknown index="{index[v.name]}" dependencies="{" ".join(map(str, inputs))}" '
+                         f'dependenciesKind="{" ".join(["dependent"] * len(inputs))}"/>')
+        else:
+            lines.append(f'      <Unknown index="{index[v.name]}" dependencies=""/>')
     lines += ['    </Outputs>', '    <InitialUnknowns>']
-    lines += [f'      <Unknown index="{i}"/>' for i in outs]
+    lines += [f'      <Unknown index="{index[v.name]}"/>' for v in outs]
     lines += ['    </InitialUnknowns>', '  </ModelStructure>', '</fmiModelDescription>', '']
     return "\n".join(lines)
 
@@ -374,13 +381,12 @@ def model_description_3(name: str, vars_: list[Var], content_hash: str) -> str:
         else:
             lines.append(f'    <{tag[v.type]}{attrs}/>')
     inputs = [str(v.vr) for v in vars_ if v.causality == "input"]
-    feedthrough = name == "birthsim_controller"
-    dep = (f' dependencies="{" ".join(inputs)}" dependenciesKind="{" ".join(["dependent"] * len(inputs))}"'
-           if feedthrough else ' dependencies=""')
-    outs = [v.vr for v in vars_ if v.causality == "output"]
+    dep = f' dependencies="{" ".join(inputs)}" dependenciesKind="{" ".join(["dependent"] * len(inputs))}"'
+    outs = [v for v in vars_ if v.causality == "output"]
     lines += ['  </ModelVariables>', '  <ModelStructure>']
-    lines += [f'    <Output valueReference="{vr}"{dep}/>' for vr in outs]
-    lines += [f'    <InitialUnknown valueReference="{vr}"/>' for vr in outs]
+    none = ' dependencies=""'
+    lines += [f'    <Output valueReference="{v.vr}"{dep if feeds_through(name, v) else none}/>' for v in outs]
+    lines += [f'    <InitialUnknown valueReference="{v.vr}"/>' for v in outs]
     lines += ['  </ModelStructure>', '</fmiModelDescription>', '']
     return "\n".join(lines)
 
