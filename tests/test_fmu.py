@@ -384,7 +384,7 @@ def test_fixed_parameter_after_initialization_is_refused(plant):
     assert "parameter p.M (variability fixed) cannot be set in step mode" in msg
 
 
-def test_unknown_value_reference_and_early_step_are_errors(plant):
+def test_unknown_value_reference_is_an_error(plant):
     assert "no Real variable has value reference 100000" in _refused(plant, plant.getReal, [100000])
 
 
@@ -393,7 +393,7 @@ def test_step_before_initialization_is_an_error(plant):
     assert f"{fn}: not allowed in instantiated" in _refused(plant, plant.step, 0.0, 1e-3)
 
 
-def test_inconsistent_parameters_and_workspace_are_errors(plant):
+def test_inconsistent_parameters_are_an_error(plant):
     plant.enter()
     plant.set(["p.S_n1"], [6e-4])            # rod side larger than the piston
     msg = _refused(plant, plant.fmu.exitInitializationMode)
