@@ -85,20 +85,61 @@ static double rng_normal(birthsim_rng *g) {
     return r * cos(TWO_PI * u2);
 }
 
-/* ---------------------------------------------------------------- kinematics */
-static int eval2(birthsim_fn f, const double *in0, const double *p, double *out) {
-    casadi_int iw[BIRTHSIM_SZ_IW];
-    casadi_real w[BIRTHSIM_SZ_W];
-    const casadi_real *arg[BIRTHSIM_SZ_ARG];
-    casadi_real *res[BIRTHSIM_SZ_RES];
-    arg[0] = in0; arg[1] = p; res[0] = out;
-    return f(arg, res, iw, w, 0);
+/* ---------------------------------------------------------------- generated functions */
+/* The work arrays of the generated functions called here, sized for these functions (per-function
+ * sizes of birthsim_gen.h), not for the library's largest (BIRTHSIM_SZ_*: the plant's step, over a
+ * megabyte): they are on the stack of every call. */
+#define MAX2(a, b) ((a) > (b) ? (a) : (b))
+#define FN_SZ(k) MAX2(MAX2(birthsim_fkm_SZ_##k, birthsim_ikm_SZ_##k), \
+                      MAX2(birthsim_jacobian_SZ_##k, birthsim_est_accel_SZ_##k))
+#define SZ_ARG MAX2(FN_SZ(ARG), 1)
+#define SZ_RES MAX2(FN_SZ(RES), 1)
+#define SZ_IW MAX2(FN_SZ(IW), 1)
+#define SZ_W MAX2(FN_SZ(W), 1)
+
+/* The estimator's numbers are double; what goes into or comes out of a generated function is
+ * casadi_real (float in a float32 build, the parameters p_ctl too), converted at the call.  In a
+ * double build the conversions are copies: the results are those of passing the doubles. */
+static void to_c(casadi_real *dst, const double *src, int n) {
+    int i;
+    for (i = 0; i < n; ++i) dst[i] = (casadi_real)src[i];
+}
+
+static void from_c(double *dst, const casadi_real *src, int n) {
+    int i;
+    for (i = 0; i < n; ++i) dst[i] = (double)src[i];
+}
+
+static int call(birthsim_fn f, const casadi_real *const *args, int n_in, casadi_real *const *res, int n_res) {
+    casadi_int iw[SZ_IW];
+    casadi_real w[SZ_W];
+    const casadi_real *arg[SZ_ARG];
+    casadi_real *r[SZ_RES];
+    int i;
+    for (i = 0; i < n_in; ++i) arg[i] = args[i];
+    for (i = 0; i < n_res; ++i) r[i] = res[i];
+    return f(arg, r, iw, w, 0);
+}
+
+/* f(in0 (2), p) -> out (n_out): the kinematics (fkm, ikm, jacobian) */
+static int eval2(birthsim_fn f, const double *in0, const casadi_real *p, double *out, int n_out) {
+    casadi_real in_c[2], out_c[4];
+    const casadi_real *args[2];
+    casadi_real *res[1];
+    int rc;
+    to_c(in_c, in0, 2);
+    args[0] = in_c; args[1] = p; res[0] = out_c;
+    rc = call(f, args, 2, res, 1);
+    from_c(out, out_c, n_out);
+    return rc;
 }
 
 static void measure_pose(birthsim_sensors *s, const double *cfg, const double *p_plant, const double *x,
                          double *pose) {
     double q[2] = {x[BIRTHSIM_STATE_Y1], x[BIRTHSIM_STATE_Y2]};
-    if (eval2(birthsim_fkm, q, p_plant, pose)) { pose[0] = pose[1] = NAN; return; }
+    casadi_real p_c[BIRTHSIM_P_N];               /* the rig's parameters are double (birthsim_sim.h) */
+    to_c(p_c, p_plant, BIRTHSIM_P_N);
+    if (eval2(birthsim_fkm, q, p_c, pose, 2)) { pose[0] = pose[1] = NAN; return; }
     pose[0] += CFG(TR_NOISE) * rng_normal(&s->rng);
     pose[1] += CFG(TR_NOISE) * rng_normal(&s->rng);
 }
@@ -303,18 +344,20 @@ static void kf_restart(birthsim_estimator *e, const double *cfg, const double *y
 
 /* one prediction of x and cov over dt with the pressures P: the plant model's acceleration
  * (generated est_accel) plus d, the velocity stepped linearly implicitly (the friction is stiff) */
-static void kf_predict(double *x, double cov[NX][NX], const double *cfg, const double *p_ctl, const double *P,
+static void kf_predict(double *x, double cov[NX][NX], const double *cfg, const casadi_real *p_ctl, const double *P,
                        double dt) {
     double a[2], Av[4], Aq[4], I_dtA[4], Minv[4], G[4], Dv[4], Dq[4], dv[2], F[NX][NX], FP[NX][NX];
-    casadi_int iw[BIRTHSIM_SZ_IW];
-    casadi_real w[BIRTHSIM_SZ_W];
-    const casadi_real *arg[BIRTHSIM_SZ_ARG];
-    casadi_real *res[BIRTHSIM_SZ_RES];
-    int i, j, k;
+    casadi_real y_c[2], v_c[2], P_c[4], v_sgn_c, a_c[2], Av_c[4], Aq_c[4];
+    const casadi_real *args[5];
+    casadi_real *res[3];
+    int i, j, k, rc;
     if (!(dt > 0.0)) return;
-    arg[0] = x; arg[1] = x + 2; arg[2] = P; arg[3] = &CFG(EST_V_SGN); arg[4] = p_ctl;
-    res[0] = a; res[1] = Av; res[2] = Aq;
-    if (birthsim_est_accel(arg, res, iw, w, 0) || !isfinite(a[0]) || !isfinite(a[1])) {
+    to_c(y_c, x, 2); to_c(v_c, x + 2, 2); to_c(P_c, P, 4); to_c(&v_sgn_c, &CFG(EST_V_SGN), 1);
+    args[0] = y_c; args[1] = v_c; args[2] = P_c; args[3] = &v_sgn_c; args[4] = p_ctl;
+    res[0] = a_c; res[1] = Av_c; res[2] = Aq_c;
+    rc = call(birthsim_est_accel, args, 5, res, 3);
+    from_c(a, a_c, 2); from_c(Av, Av_c, 4); from_c(Aq, Aq_c, 4);
+    if (rc || !isfinite(a[0]) || !isfinite(a[1])) {
         memset(a, 0, sizeof a); memset(Av, 0, sizeof Av); memset(Aq, 0, sizeof Aq);
     }
     for (i = 0; i < 4; ++i) I_dtA[i] = -dt * Av[i];
@@ -363,11 +406,11 @@ static void kf_predict(double *x, double cov[NX][NX], const double *cfg, const d
 
 /* the measurement update with the pistons y of a sample: R = sigma_pos^2 (J^T J)^-1 (the
  * tracker's Cartesian noise seen through the IKM, J = d pos / d q at the estimate) */
-static void kf_update(double *x, double cov[NX][NX], const double *cfg, const double *p_ctl, const double *y) {
+static void kf_update(double *x, double cov[NX][NX], const double *cfg, const casadi_real *p_ctl, const double *y) {
     double J[4], JtJ[4], R[4], S[4], Sinv[4], K[NX][2], e[2], PH[NX][2], KHP[NX][NX];
     const double s2 = CFG(EST_SIGMA_POS) * CFG(EST_SIGMA_POS);
     int i, j;
-    if (eval2(birthsim_jacobian, x, p_ctl, J) || !isfinite(J[0] + J[1] + J[2] + J[3])) {
+    if (eval2(birthsim_jacobian, x, p_ctl, J, 4) || !isfinite(J[0] + J[1] + J[2] + J[3])) {
         J[0] = J[3] = 1.0; J[1] = J[2] = 0.0;
     }
     JtJ[0] = J[0] * J[0] + J[1] * J[1]; JtJ[3] = J[2] * J[2] + J[3] * J[3];
@@ -394,7 +437,7 @@ static void kf_update(double *x, double cov[NX][NX], const double *cfg, const do
 }
 
 /* predict from e->t to t with the pressures P measured now */
-static void kf_advance(birthsim_estimator *e, const double *cfg, const double *p_ctl, const double *P, double t) {
+static void kf_advance(birthsim_estimator *e, const double *cfg, const casadi_real *p_ctl, const double *P, double t) {
     if (!(t > e->t)) return;
     kf_predict(e->x, e->cov, cfg, p_ctl, P, t - e->t);
     e->t = t;
@@ -403,7 +446,7 @@ static void kf_advance(birthsim_estimator *e, const double *cfg, const double *p
 
 /* fuse a sample y taken at t_m: update the estimate kept for t_m, then replay the predictions
  * since with the pressures they used (the tracker's latency is not a delay in the estimate) */
-static void kf_fuse(birthsim_estimator *e, const double *cfg, const double *p_ctl, const double *y, double t_m,
+static void kf_fuse(birthsim_estimator *e, const double *cfg, const casadi_real *p_ctl, const double *y, double t_m,
                     const double *P) {
     double x[NX], cov[NX][NX];
     int k, j, best = -1;
@@ -432,7 +475,7 @@ static void kf_fuse(birthsim_estimator *e, const double *cfg, const double *p_ct
     e->t_sample = t_m;
 }
 
-int birthsim_estimate(birthsim_estimator *e, const double *cfg, const double *p_ctl,
+int birthsim_estimate(birthsim_estimator *e, const double *cfg, const casadi_real *p_ctl,
                       const double *pose, double t_meas, long seq, double t, const double *P,
                       double *meas, double *q_sample) {
     const int kalman = CFG(EST_KIND) == 1.0;
@@ -441,7 +484,7 @@ int birthsim_estimate(birthsim_estimator *e, const double *cfg, const double *p_
     if (pose && seq != e->seq) {
         double q[2];
         e->seq = seq;
-        if (eval2(birthsim_ikm, pose, p_ctl, q) || !isfinite(q[0]) || !isfinite(q[1])) {
+        if (eval2(birthsim_ikm, pose, p_ctl, q, 2) || !isfinite(q[0]) || !isfinite(q[1])) {
             q[0] = q[1] = NAN;
         } else if (kalman) {
             if (!e->init) { kf_restart(e, cfg, q, t, P); e->t_sample = t_meas; }

@@ -21,6 +21,8 @@
 
 #include <stdint.h>
 
+#include "birthsim_gen.h"
+
 /* Tracker samples in flight (taken, not yet delivered): latency * rate + 1 at most, with the
  * bounds of the settings (latency <= 0.1 s, rate <= 1000 Hz) 101; one more for margin. */
 #define BIRTHSIM_TRACKER_FIFO 128
@@ -127,9 +129,11 @@ void birthsim_estimator_reset(birthsim_estimator *e);
  * pose is not NULL, a tracker sample (pose, taken at t_meas, counter seq; a counter
  * already fused is ignored).  The sample's pistons, IKM of the pose, go to q_sample (2,
  * may be NULL; NaN outside the workspace, and then the sample is not fused).  meas is
- * NaN until a first sample was fused.  Returns 1 if meas is finite, else 0.
+ * NaN until a first sample was fused.  Returns 1 if meas is finite, else 0.  p_ctl (the
+ * controller's parameters, BIRTHSIM_P_N) goes to the generated functions as it is: casadi_real
+ * (double, unless a float32 build defines casadi_real as float, as birthsim_tick_cfg's p).
  */
-int birthsim_estimate(birthsim_estimator *e, const double *cfg, const double *p_ctl,
+int birthsim_estimate(birthsim_estimator *e, const double *cfg, const casadi_real *p_ctl,
                       const double *pose, double t_meas, long seq, double t, const double *P,
                       double *meas, double *q_sample);
 
