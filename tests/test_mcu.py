@@ -6,6 +6,9 @@
 - 1,000 ticks recorded from host closed-loop runs replayed on QEMU (mps2-an500: Cortex-M7,
   mps2-an386: Cortex-M4) against the host library: float64 to 1e-12 relative, float32 against the
   same code built for the host and against float64 within one step of a 12-bit 0-10 V DAC;
+- the whole control tick (birthsim_tick.c with the estimator) on 1,000 recorded calls of the host
+  loop, float64 and float32 on both CPUs: discrete outputs equal, float64 to 1e-11 of each output's
+  range, float32 within TICK_F32_* of float64; the estimator's stack frames small;
 - the compiled-in map: a float table within FLOAT_TABLE_TOL_V of the double one over the whole
   inverse domain; a coarser table exact at its nodes.
 
@@ -201,7 +204,16 @@ def test_closed_loop_float32_table4(tmp_path):
 # differences (sin, cos, atan2) stay at a few 1e-13 of each output's range over 1,000 calls; 1e-11 is
 # 30 times that and far below anything physical (1e-10 V on a 10 V set-point).
 TICK_RTOL_RANGE = 1e-11
-TICK_VARIANTS = sorted(n for n, v in mcu.VARIANTS.items() if v.precision == "f64")
+TICK_VARIANTS = sorted(mcu.VARIANTS)
+# float32 tick against float64: the Kalman prediction's acceleration (generated est_accel, float) rounds
+# at 2^-24 of the pressure forces; the error is carried by the estimator's velocity from tick to tick and
+# multiplied by the controller's velocity feedback, so the voltages differ most in the fast moves
+# (arming, the step of the reference), not in the lookup (float table alone: FLOAT_TABLE_TOL_V).  Measured
+# (docs/deploy.md): 99 % of the ticks within 1.9 mV (below one DAC step), the worst 3 of 1,000 on the M7 at
+# 4.7 mV (M4F: 1.9 mV, newlib's float sin/cos differ between the two multilibs).  Required: the 99th
+# percentile within one DAC step, every tick within two.
+TICK_F32_P99_DU_V = DAC_LSB_V
+TICK_F32_MAX_DU_V = 2 * DAC_LSB_V
 
 
 @pytest.fixture(scope="module")
@@ -211,7 +223,7 @@ def tick_recording():
 
 @pytest.fixture(scope="module")
 def tick_firmware(tick_recording, vmap, tmp_path_factory):
-    _tools(mcu.CROSS_CC, mcu.CROSS_SIZE, mcu.CROSS_NM)
+    _tools(mcu.CROSS_CC, mcu.CROSS_SIZE, mcu.CROSS_NM, mcu.CROSS_OBJDUMP)
     root = tmp_path_factory.mktemp("mcu_tick")
     return {n: mcu.build_tick(mcu.VARIANTS[n], tick_recording, vmap, root / n) for n in TICK_VARIANTS}
 
@@ -225,28 +237,61 @@ def test_tick_recording(tick_recording):
     assert np.any(r.calls[:, 3 + mcu.L.TICK_IN.size] != 0)        # commands in the ticks' cmd vectors
 
 
+_TICK_RUNS = {}
+
+
+def _run_tick(fw):
+    """run_qemu_tick once per firmware of this module (the replay and the speed test share it)."""
+    if fw.elf not in _TICK_RUNS:
+        _TICK_RUNS[fw.elf] = mcu.run_qemu_tick(fw)
+    return _TICK_RUNS[fw.elf]
+
+
+def _generated_functions():
+    import re
+    gen_h = (mcu.GENERATED / "birthsim_gen.h").read_text()
+    return set(re.findall(r"^int (birthsim_\w+)\(const casadi_real\*\* arg", gen_h, re.M))
+
+
 @pytest.mark.parametrize("name", TICK_VARIANTS)
 def test_tick_qemu_replay(tick_firmware, tick_recording, name):
     _tools(mcu.QEMU)
     fw = tick_firmware[name]
+    callers = mcu.soft_double_callers(fw.elf)
     if name.startswith("m7"):
-        assert mcu.soft_double_callers(fw.elf) == {}
-    r = mcu.run_qemu_tick(fw)
+        assert set(callers) <= {"sinf", "cosf"}, callers     # newlib's float sin/cos (M7 multilib) only
+    elif fw.variant.precision == "f32":
+        # the generated functions run in float: soft double only in the tick's own (double) bookkeeping
+        gen = _generated_functions()
+        assert gen and not any(f in gen or f.startswith("casadi_") for f in callers), callers
+        assert "birthsim_tick" in callers
+    r = _run_tick(fw)
     assert r["returncode"] == 0 and r["end"] == 0, r["tail"]
     c = mcu.compare_tick(r["outputs"], tick_recording.expected)
     assert c["calls"] == 1000 and "state" in c["discrete"] and "cmd_result" in c["discrete"]
     assert c["discrete_equal"] and c["nan_equal"]
-    assert c["max_rel_to_range"] < TICK_RTOL_RANGE
+    if fw.variant.precision == "f64":
+        assert c["max_rel_to_range"] < TICK_RTOL_RANGE
+    else:
+        assert 0 < c["p99_dU_V"] < TICK_F32_P99_DU_V and c["max_dU_V"] < TICK_F32_MAX_DU_V, c
     assert 0 < r["state"] <= fw.state_buf and 0 < r["stack"][0] < r["stack"][1]
 
 
-def test_tick_float32_is_refused(tick_recording, vmap, tmp_path):
-    with pytest.raises(ValueError, match="m4f-f32: the tick builds in float64 only"):
-        mcu.build_tick(mcu.VARIANTS["m4f-f32"], tick_recording, vmap, tmp_path)
+def test_tick_float32_is_faster_on_m4f(tick_firmware):
+    """A float32 tick on the single-precision FPU runs fewer instructions than the soft-double float64 one
+    (the numbers themselves: make mcu, docs/deploy.md)."""
+    _tools(mcu.QEMU)
+    n = {v: _run_tick(tick_firmware[v])["insn_per_call"][0] for v in ("m4f-f64", "m4f-f32")}
+    assert n["m4f-f32"] < n["m4f-f64"], n
 
 
-def test_sense_work_arrays_sized_for_its_calls():
-    """The estimator's work arrays on the microcontroller: its own calls (the IKM of the tracker pose), not
-    the plant step the library's BIRTHSIM_SZ_W is sized for (the tick's 1,000 calls above run in 16 KiB)."""
-    h = mcu.sense_sizes_h()
-    assert "birthsim_ikm_SZ_W" in h and "plant_step" not in h and "#define BIRTHSIM_SZ_W BSM_MAX2(" in h
+@pytest.mark.parametrize("name", ["m7-f64", "m4f-f32"])
+def test_sense_work_arrays_sized_for_its_calls(tick_firmware, name):
+    """birthsim_sense.c's work arrays are sized for the generated functions it calls (the kinematics,
+    est_accel), not for the library's largest (BIRTHSIM_SZ_W: the plant step, 1.4 MB): every frame of
+    birthsim_sense.c is small (GCC's -fstack-usage of the firmware build)."""
+    src = (mcu.GENERATED / "birthsim_sense.c").read_text()
+    assert "[BIRTHSIM_SZ_" not in src and "birthsim_est_accel_SZ_##" in src
+    su = (tick_firmware[name].elf.parent / "birthsim_sense.su").read_text().splitlines()
+    frames = {f.split("\t")[0].split(":")[-1]: int(f.split("\t")[1]) for f in su if "\t" in f}
+    assert "birthsim_estimate" in frames and max(frames.values()) < 2048, frames

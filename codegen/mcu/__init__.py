@@ -543,6 +543,10 @@ def study(controller: str = "backstepping", options=MAP_OPTIONS, runs=RUNS, fold
     return {"controller": controller, "map": vmap.name, "map_sha256": vmap.sha256, "options": rows}
 
 
+# one step of a 12-bit DAC over the valve's 0-10 V set-point range (docs/NOTES.md section 2)
+DAC_LSB_V = 10.0 / 4096
+
+
 def compare_tick(out: np.ndarray, expected: np.ndarray) -> dict:
     """A tick replay's outputs against the host's: the discrete elements (unit "-", integral: states, flags,
     counts, codes) equal, NaN where the host has NaN, the largest difference of each element relative to
@@ -558,9 +562,11 @@ def compare_tick(out: np.ndarray, expected: np.ndarray) -> dict:
     scale = np.where(np.isnan(expected), 0.0, np.abs(expected)).max(axis=0)
     scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
     u = [names.index(n) for n in ("U_p1", "U_n1", "U_p2", "U_n2")]
+    du_tick = np.where(np.isnan(d[:, u]), np.inf, d[:, u]).max(axis=1)   # a NaN on one side only: infinite
     return {"calls": int(out.shape[0]), "discrete": [names[j] for j in disc],
             "discrete_equal": discrete_equal, "nan_equal": nan_equal,
             "max_rel_to_range": float(np.nanmax(d / scale)), "max_dU_V": float(np.nanmax(d[:, u])),
+            "p99_dU_V": float(np.percentile(du_tick, 99)), "ticks_over_dac_lsb": int(np.sum(du_tick > DAC_LSB_V)),
             "bit_identical_fraction": float(np.mean((d == 0)))}
 
 
@@ -788,54 +794,69 @@ def record_tick(scenario=TICK_SCENARIO, max_calls: int = 1000) -> TickRecording:
     return TickRecording(np.array(calls[:n]), *cfgs[0], np.array(outs[:n]), cfg.controller)
 
 
-def tick_data_c(rec: TickRecording) -> tuple[str, str]:
-    """The header and the C source of a tick recording (doubles: the tick's interface is double)."""
-    lit = lambda x: _lit(x, "f64") if np.isfinite(x) else ("(0.0 / 0.0)" if np.isnan(x) else  # noqa: E731
-                                                          ("HUGE_VAL" if x > 0 else "-HUGE_VAL"))
+def tick_data_c(rec: TickRecording, precision: str = "f64") -> tuple[str, str]:
+    """The header and the C source of a tick recording: the calls and the settings in doubles (the tick's
+    interface is double), the parameters in ``precision`` (casadi_real: they go to the generated
+    functions as they are, birthsim_tick_cfg's p)."""
+    if precision not in ("f64", "f32"):
+        raise ValueError(f"tick precision {precision!r} must be 'f64' or 'f32'")
+    lit = lambda x, prec="f64": _lit(x, prec) if np.isfinite(x) else (  # noqa: E731
+        "(0.0 / 0.0)" if np.isnan(x) else ("HUGE_VAL" if x > 0 else "-HUGE_VAL"))
     n_in, n_cmd = L.TICK_IN.size, L.TICK_CMD.size
     h = "\n".join(["/* Tick replay layout (birthsim_codegen.mcu.tick_data_c). Do not edit. */",
                    "#ifndef BIRTHSIM_MCU_TICK_DATA_H", "#define BIRTHSIM_MCU_TICK_DATA_H",
+                   "#include \"birthsim_gen.h\"",
                    *(f"#define TICK_CALL_{k.upper()} {i}" for i, k in enumerate(TICK_CALL_KINDS)),
                    "#define TICK_CALL_KIND 0", "#define TICK_CALL_T 1", "#define TICK_CALL_FAULT 2",
                    "#define TICK_CALL_IN 3", f"#define TICK_CALL_CMD {3 + n_in}",
                    f"#define TICK_CALL_N {3 + n_in + n_cmd}",
-                   "extern const int tick_n;", "extern const double tick_cfg[], tick_sense[], tick_p[];",
+                   "extern const int tick_n;", "extern const double tick_cfg[], tick_sense[];",
+                   "extern const casadi_real tick_p[];",
                    "extern const double tick_calls[][TICK_CALL_N];", "extern const char birthsim_mcu_map_info[];",
                    "#endif", ""])
-    arr = lambda name, a: f"const double {name}[] = {{" + ", ".join(lit(v) for v in a) + "};"  # noqa: E731
+    arr = lambda name, a, typ="double", prec="f64": (  # noqa: E731
+        f"const {typ} {name}[] = {{" + ", ".join(lit(v, prec) for v in a) + "};")
     rows = ",\n".join("  {" + ", ".join(lit(v) for v in row) + "}" for row in rec.calls)
     c = "\n".join([f"/* {rec.calls.shape[0]} recorded calls of the host loop into the tick "
                    "(birthsim_codegen.mcu.record_tick). Do not edit. */", "#include <math.h>",
                    "#include \"birthsim_mcu_tick_data.h\"", f"const int tick_n = {rec.calls.shape[0]};",
-                   arr("tick_cfg", rec.loop_cfg), arr("tick_sense", rec.sense), arr("tick_p", rec.p),
+                   arr("tick_cfg", rec.loop_cfg), arr("tick_sense", rec.sense),
+                   arr("tick_p", rec.p, "casadi_real", precision),
                    f"const double tick_calls[][TICK_CALL_N] = {{\n{rows}\n}};", ""])
     return h, c
 
 
+# The tick's hand-written C (birthsim_tick.c, birthsim_sense.c) and the replay harness keep their own
+# numbers in double in a float32 build: only casadi_real is float there (the generated functions and what
+# goes into them), not its literals (-fsingle-precision-constant would turn 1e-300 into 0 and round the
+# recorded inputs) nor the C library (the float32 header would round the times and the covariances).
+TICK_HANDWRITTEN = ("birthsim_tick.c", "birthsim_sense.c", "tick_replay.c", "tick_data.c")
+TICK_FLOAT32_HANDWRITTEN = ["-Dcasadi_real=float", "-DBIRTHSIM_MCU_FLOAT32=1"]
+
+
 def build_tick(variant: Variant, rec: TickRecording, vmap, folder: Path | None = None) -> Firmware:
-    """The control tick (generated/birthsim_tick.c, birthsim_sense.c) with the tick replay for ``variant``
-    (float64 only: the tick's interface and estimator are double)."""
-    if variant.precision != "f64":
-        raise ValueError(f"{variant.name}: the tick builds in float64 only (birthsim_tick.c and birthsim_sense.c "
-                         f"pass double vectors to the generated functions)")
+    """The control tick (generated/birthsim_tick.c, birthsim_sense.c) with the tick replay for ``variant``:
+    in float32 the generated functions, the compiled-in map and the parameters are float
+    (:data:`FLOAT32`), the tick's own bookkeeping double (:data:`TICK_HANDWRITTEN`)."""
     cc = need(CROSS_CC)
+    prec = variant.precision
     folder = Path(folder or OUT / f"{variant.name}-tick")
     t = inverse_tables(vmap.vector)
-    _write(folder / "map.c", map_c(t, "f64", map_info(vmap, t, "f64")))
-    h, c = tick_data_c(rec)
+    _write(folder / "map.c", map_c(t, prec, map_info(vmap, t, prec)))
+    h, c = tick_data_c(rec, prec)
     _write(folder / "birthsim_mcu_tick_data.h", h)
     _write(folder / "tick_data.c", c)
-    flags = [*WARN, *COMMON, *CROSS, *variant.cpu, variant.opt, *precision_flags("f64"),
-             "-I", folder, "-I", GENERATED, "-I", C_DIR]
+    base = [*WARN, *COMMON, *CROSS, *variant.cpu, variant.opt, "-I", folder, "-I", GENERATED, "-I", C_DIR]
+    hand = TICK_FLOAT32_HANDWRITTEN if prec == "f32" else FLOAT64
+    map_flag = f"-DBIRTHSIM_MCU_MAP_FLOAT={int(prec == 'f32')}"
     srcs = [GENERATED / "birthsim_gen.c", GENERATED / "birthsim_tick.c", GENERATED / "birthsim_sense.c",
             C_DIR / "birthsim_mcu_vmap.c", C_DIR / "startup.c", C_DIR / "tick_replay.c", folder / "map.c",
             folder / "tick_data.c"]
-    sense_h = _write(folder / "birthsim_mcu_sense_sizes.h", sense_sizes_h())
     objs = []
     for src in srcs:
         obj = folder / (src.stem + ".o")
-        extra = ["-include", sense_h] if src.name == "birthsim_sense.c" else []
-        _run([cc, *flags, *extra, "-c", src, "-o", obj], cwd=folder)
+        flags = [*hand, map_flag] if src.name in TICK_HANDWRITTEN else precision_flags(prec)
+        _run([cc, *base, *flags, "-c", src, "-o", obj], cwd=folder)
         objs.append(obj)
     elf = folder / "fw.elf"
     _run([cc, *CROSS, *variant.cpu, "-T", C_DIR / "mcu.ld", *objs, "-o", elf, *LINK,
@@ -869,27 +890,3 @@ def run_qemu_tick(fw: Firmware, timeout: float = 600.0) -> dict:
         _clock(clock, res, len(rows))
     res["tail"] = (p.stdout + p.stderr)[-500:]
     return res
-
-
-def sense_sizes_h() -> str:
-    """A header force-included into birthsim_sense.c on the microcontroller: its work arrays (sized
-    BIRTHSIM_SZ_* in birthsim_sense.c, the library's maximum over every generated function: 1.4 MB of
-    stack for the plant's step) sized instead for the generated functions birthsim_sense.c calls."""
-    gen_h = (GENERATED / "birthsim_gen.h").read_text()
-    fns = set(re.findall(r"#define birthsim_(\w+)_SZ_W ", gen_h))
-    used = sorted(f for f in fns if re.search(rf"\bbirthsim_{f}\b", (GENERATED / "birthsim_sense.c").read_text()))
-    if not used:
-        raise RuntimeError("birthsim_sense.c calls no generated function: sense_sizes_h has nothing to size")
-
-    def mx(k):
-        expr = "1"
-        for f in used:
-            expr = f"BSM_MAX2(birthsim_{f}_SZ_{k}, {expr})"
-        return expr
-    lines = ["/* birthsim_sense.c's work arrays on the microcontroller (birthsim_codegen.mcu.sense_sizes_h): the "
-             "largest of the", f" * functions it calls, {', '.join(used)}. Do not edit. */",
-             "#include \"birthsim_gen.h\"", "#include \"birthsim_sizes.h\"",
-             "#define BSM_MAX2(a, b) ((a) > (b) ? (a) : (b))"]
-    for k in ("ARG", "RES", "IW", "W"):
-        lines += [f"#undef BIRTHSIM_SZ_{k}", f"#define BIRTHSIM_SZ_{k} {mx(k)}"]
-    return "\n".join(lines) + "\n"

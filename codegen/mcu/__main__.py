@@ -10,7 +10,7 @@ import sys
 import numpy as np
 
 from . import (OUT, VARIANTS, build, build_tick, closed_loop_study, compare_tick, record, record_tick, run_qemu,
-               run_qemu_tick, size_table, study)
+               run_qemu_tick, size_table, soft_double_callers, study)
 
 
 def main(argv=None) -> int:
@@ -44,11 +44,10 @@ def main(argv=None) -> int:
             print(f"{name}: qemu exit {e['qemu_status']}, max |dU| vs host float64 {e['max_abs_diff_U_V']:.3g} V, "
                   f"bit-identical {100 * e['bit_identical_fraction']:.1f} % of outputs, stack {e['stack_used']}, "
                   f"instructions per tick (mean, max) {e['insn_per_call'][0]:.0f}, {e['insn_per_call'][1]:.0f}")
-    # the control tick: float64 only (its interface and estimator are double)
+    # the control tick: float64 and float32 (the generated functions, map and parameters float, the tick's
+    # own bookkeeping double: birthsim_codegen.mcu.TICK_HANDWRITTEN)
     trec, tfws, truns = record_tick(), [], {}
     for name in a.variant or VARIANTS:
-        if VARIANTS[name].precision != "f64":
-            continue
         fw = build_tick(VARIANTS[name], trec, vmap)
         tfws.append(fw)
         entry = {"flash": fw.flash, "flash_control": fw.flash_control, "data": fw.data, "bss": fw.bss,
@@ -59,6 +58,8 @@ def main(argv=None) -> int:
             entry.update({"qemu_status": r["returncode"], "state_bytes": r["state"], "stack_used": r["stack"],
                           "insn_per_call": r["insn_per_call"],
                           **compare_tick(r["outputs"], trec.expected)})
+        if fw.soft_double:
+            entry["soft_double_callers"] = soft_double_callers(fw.elf)
         report["variants"][name + "-tick"] = entry
     print("\ncontrol tick:")
     print(size_table(tfws, truns))
@@ -69,7 +70,12 @@ def main(argv=None) -> int:
                   f"{e['discrete_equal']}, NaN pattern equal: {e['nan_equal']}, largest difference relative to "
                   f"the output's range {e['max_rel_to_range']:.3g}, max |dU| {e['max_dU_V']:.3g} V, "
                   f"state {e['state_bytes']} B, stack {e['stack_used']}, instructions per call (mean, max) "
-                  f"{e['insn_per_call'][0]:.0f}, {e['insn_per_call'][1]:.0f}")
+                  f"{e['insn_per_call'][0]:.0f}, {e['insn_per_call'][1]:.0f}, ticks beyond one 12-bit DAC step "
+                  f"{e['ticks_over_dac_lsb']}")
+    for name in (a.variant or VARIANTS):
+        callers = report["variants"].get(name + "-tick", {}).get("soft_double_callers")
+        if callers:
+            print(f"{name}-tick soft-double callers: " + "; ".join(f"{f}: {','.join(r)}" for f, r in callers.items()))
     if a.study:
         report["study"] = study()
         for row in report["study"]["options"]:

@@ -18,7 +18,7 @@
 #define STATE_MAX 65536
 static double state_buf[STATE_MAX / sizeof(double)];
 static double out[BIRTHSIM_TICK_OUT_N], events[BIRTHSIM_TICK_EVENTS_MAX * BIRTHSIM_TICK_EVENT_N];
-static const double no_map[1] = {0};   /* the controller reads its compiled-in map (birthsim_mcu_vmap.h) */
+static const casadi_real no_map[1] = {0};   /* the controller reads its compiled-in map (birthsim_mcu_vmap.h) */
 static char line[64 + 17 * BIRTHSIM_TICK_OUT_N];
 
 static char *put_uint(char *s, unsigned long v) {
