@@ -295,3 +295,21 @@ def test_sense_work_arrays_sized_for_its_calls(tick_firmware, name):
     su = (tick_firmware[name].elf.parent / "birthsim_sense.su").read_text().splitlines()
     frames = {f.split("\t")[0].split(":")[-1]: int(f.split("\t")[1]) for f in su if "\t" in f}
     assert "birthsim_estimate" in frames and max(frames.values()) < 2048, frames
+
+
+def test_wheel_lists_the_mcu_package():
+    """pyproject.toml's packages: every package directory (an __init__.py under the package-dirs), the
+    microcontroller builds with it; their C (codegen/mcu/c/) is package data, so a wheel carries it."""
+    import fnmatch
+    import tomllib
+    root = mcu.provenance.REPO
+    st = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+    found = set()
+    for pkg, d in st["package-dir"].items():
+        for init in (root / d).rglob("__init__.py"):
+            rel = init.parent.relative_to(root / d).parts
+            found.add(".".join((pkg, *rel)))
+    assert "birthsim_codegen.mcu" in found and found <= set(st["packages"]), found - set(st["packages"])
+    pats = st["package-data"]["birthsim_codegen.mcu"]
+    files = [p.name for p in mcu.C_DIR.iterdir() if p.is_file()]
+    assert files and all(any(fnmatch.fnmatch(f"c/{f}", pat) for pat in pats) for f in files), files
