@@ -205,15 +205,17 @@ def test_closed_loop_float32_table4(tmp_path):
 # 30 times that and far below anything physical (1e-10 V on a 10 V set-point).
 TICK_RTOL_RANGE = 1e-11
 TICK_VARIANTS = sorted(mcu.VARIANTS)
-# float32 tick against float64: the Kalman prediction's acceleration (generated est_accel, float) rounds
-# at 2^-24 of the pressure forces; the error is carried by the estimator's velocity from tick to tick and
-# multiplied by the controller's velocity feedback, so the voltages differ most in the fast moves
-# (arming, the step of the reference), not in the lookup (float table alone: FLOAT_TABLE_TOL_V).  Measured
-# (docs/deploy.md): 99 % of the ticks within 1.9 mV (below one DAC step), the worst 3 of 1,000 on the M7 at
-# 4.7 mV (M4F: 1.9 mV, newlib's float sin/cos differ between the two multilibs).  Required: the 99th
-# percentile within one DAC step, every tick within two.
+# float32 tick against float64: the generated functions round at 2^-24, the tracker pose's IKM first
+# (the sample's pistons y_m within 0.14 um of float64, 1e-4 of the tracker's 1.4 mm noise); the Kalman
+# estimate carries that from tick to tick (est_y within 0.65 um, est_v within 29 um/s) and the
+# backstepping multiplies it by its gains, so the voltages differ most in the fast moves (arming, the
+# reference step).  Measured (docs/deploy.md): 99 % of the ticks within 1.9 mV (below one 12-bit DAC
+# step), the worst 3 of 1,000 on the M7 at 4.7 mV (M4F: 1.9 mV; the builds differ in their C library's
+# float functions).  Required: the 99th percentile within one DAC step, every tick within two, the
+# estimate within 1e-3 of the tracker's noise (what float32 adds is far below what the sensor adds).
 TICK_F32_P99_DU_V = DAC_LSB_V
 TICK_F32_MAX_DU_V = 2 * DAC_LSB_V
+TICK_F32_EST_REL_NOISE = 1e-3
 
 
 @pytest.fixture(scope="module")
@@ -274,6 +276,10 @@ def test_tick_qemu_replay(tick_firmware, tick_recording, name):
         assert c["max_rel_to_range"] < TICK_RTOL_RANGE
     else:
         assert 0 < c["p99_dU_V"] < TICK_F32_P99_DU_V and c["max_dU_V"] < TICK_F32_MAX_DU_V, c
+        names, tr_noise = mcu.L.TICK_OUT.names, tick_recording.sense[mcu.L.SENSE.names.index("tr_noise")]
+        est = [names.index(n) for n in ("est_y1", "est_y2", "y1_m", "y2_m")]
+        d_est = np.nanmax(np.abs(r["outputs"][:, est] - tick_recording.expected[:, est]))
+        assert 0 < d_est < TICK_F32_EST_REL_NOISE * tr_noise, d_est
     assert 0 < r["state"] <= fw.state_buf and 0 < r["stack"][0] < r["stack"][1]
 
 
