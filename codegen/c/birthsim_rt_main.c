@@ -15,17 +15,17 @@
  *               tick's events, command results, status and the final report;
  *   --log-fd    BASE.bin of the tick log, opened by the supervisor (-1: no log).
  *
+ * The rig is reached only through the driver interface of birthsim_rt_io.h (read a sample into
+ * tick_in, write the set-points or the safe state, close); this program opens the UDP v2 driver
+ * (birthsim_rt_udp.c) on the session's socket.  Another rig's I/O is another driver.
+ *
  * One tick (period T, absolute deadlines: birthsim_rt_ticker, rt/timing.py Ticker):
- *   1. read every datagram waiting on the UDP socket: the sender must be the session's peer
- *      (peer), the datagram well formed (short ... crc: packet faults, counted by kind) and
- *      the key's (auth), newer than the last accepted (replay: birthsim_rt_seqguard);
- *      peer/auth/replay are dropped and counted without a fault (rt/rig_io.py UdpRig.read);
- *      the newest valid one is the tick's sample, its age bounded by the echoed command's
- *      send time;
+ *   1. the driver's read: the newest valid sample into tick_in (UDP: every datagram waiting,
+ *      judged by sender, form, HMAC tag and replay, as rt/rig_io.py UdpRig.read);
  *   2. at most one binary command (layout tick_cmd) from the supervisor: the tick never
  *      parses JSON;
  *   3. birthsim_tick: watchdog, supervisor, estimator, reference, controller, integrators;
- *   4. send the COMMAND datagram (the set-points, or the safe state with CMD_SAFE);
+ *   4. the driver's write: the set-points, or the safe state (UDP: the COMMAND datagram, CMD_SAFE);
  *   5. the log record (columns chosen by the supervisor: the setup's column map), flushed
  *      every flush_interval; the tick's events and a command's result to the supervisor.
  * At the end (duration, `stop`, SIGINT, SIGTERM): state STOP, the safe state sent three times,
@@ -47,7 +47,6 @@
 #define _GNU_SOURCE
 #include <errno.h>
 #include <math.h>
-#include <netinet/in.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -56,7 +55,9 @@
 #include <unistd.h>
 
 #include "birthsim_rt_posix.h"
+#include "birthsim_rt_io.h"
 #include "birthsim_rt_proto.h"
+#include "birthsim_rt_udp.h"
 #include "birthsim_tick.h"
 
 #define SETUP_VERSION 1.0
@@ -72,8 +73,6 @@
 #define SRC_SHELL 1
 #define SRC_IN 2
 #define SRC_OUT 3
-#define HISTORY 4096           /* commands whose send times are kept for the echo age bound (UdpRig.HISTORY) */
-#define RX_PER_TICK 64         /* datagrams read per tick at most; the rest wait for the next tick */
 #define ROWS_BUFFERED 256      /* log records between two writes (ticklog.Writer's capacity) */
 #define STATUS_INTERVAL 1.0    /* s between the status messages to the supervisor (its rx_dropped events) */
 #define N_STATES 4             /* WAIT RUN SAFE STOP: layout LOOP_STATES */
@@ -116,18 +115,11 @@ typedef struct {
     double in[BIRTHSIM_TICK_IN_N], cmd[BIRTHSIM_TICK_CMD_N], out[BIRTHSIM_TICK_OUT_N];
     double events[BIRTHSIM_TICK_EVENTS_MAX * BIRTHSIM_TICK_EVENT_N];
     double shell[SH_N];
-    /* the link */
-    struct sockaddr_storage peer;
-    socklen_t peer_len;
-    birthsim_rt_seqguard guard;
-    birthsim_rt_sensor last;
+    /* the rig, through its driver */
+    birthsim_rt_udp udp_drv;
+    birthsim_rt_io io;
+    double last[BIRTHSIM_TICK_IN_N];   /* tick_in of the newest sample read (the shell's log values) */
     int have_last;
-    double last_t_rx, last_age_bound;
-    uint32_t tx_seq;
-    uint32_t hist_seq[HISTORY];
-    double hist_t[HISTORY];
-    long long n_rx, n_tx, dropped[3], pkt[BIRTHSIM_RT_N_ERRORS], socket_errors;
-    double pkt_last[4];        /* the first malformed datagram of the tick: code, bytes, version byte, seq */
     /* counters */
     long long fault_counts[N_FAULT_BITS], state_ticks[N_STATES], n_faults, n_pkt_err, messages_lost, rows_written;
     double first_fault_t;
@@ -289,13 +281,13 @@ static void send_status(loop_t *L, double id)
     v[i++] = (double)L->tk.overruns;
     v[i++] = (double)L->tk.missed;
     v[i++] = (double)L->tk.late_over_period;
-    v[i++] = (double)L->n_rx;
-    v[i++] = (double)L->n_tx;
+    v[i++] = (double)L->io.stats->rx;
+    v[i++] = (double)L->io.stats->tx;
     for (j = 0; j < 3; j++)
-        v[i++] = (double)L->dropped[j];
+        v[i++] = (double)L->io.stats->dropped[j];
     for (j = BIRTHSIM_RT_E_SHORT; j <= BIRTHSIM_RT_E_CRC; j++)
-        v[i++] = (double)L->pkt[j];
-    v[i++] = (double)L->socket_errors;
+        v[i++] = (double)L->io.stats->pkt[j];
+    v[i++] = (double)L->io.stats->socket_errors;
     v[i++] = (double)L->rows_written;
     v[i++] = (double)L->messages_lost;
     v[i++] = L->out[BIRTHSIM_TICK_OUT_STATE];
@@ -304,90 +296,20 @@ static void send_status(loop_t *L, double id)
     send_msg(L, v, (size_t)i);
 }
 
-static int same_peer(const loop_t *L, const struct sockaddr_storage *a, socklen_t n)
-{
-    const struct sockaddr_in *x = (const struct sockaddr_in *)a, *y = (const struct sockaddr_in *)&L->peer;
-    if (n != L->peer_len || a->ss_family != L->peer.ss_family)
-        return 0;
-    if (a->ss_family == AF_INET)
-        return x->sin_port == y->sin_port && x->sin_addr.s_addr == y->sin_addr.s_addr;
-    return memcmp(a, &L->peer, n) == 0;
-}
-
-/* Step 1: every datagram waiting; the newest valid one fills tick_in (UdpRig.read). */
+/* Step 1: the driver's read of the newest sample into tick_in. */
 static void read_rig(loop_t *L, double now)
 {
-    uint8_t buf[2048];
-    birthsim_rt_sensor m, newest;
-    int have = 0, n_err = 0, i;
-    for (i = 0; i < RX_PER_TICK; i++) {
-        struct sockaddr_storage from;
-        socklen_t from_len = sizeof from;
-        ssize_t n = recvfrom(L->udp, buf, sizeof buf, MSG_DONTWAIT, (struct sockaddr *)&from, &from_len);
-        int err;
-        if (n < 0) {
-            if (errno == EAGAIN || errno == EWOULDBLOCK)
-                break;
-            if (errno == ECONNREFUSED || errno == EINTR)   /* ICMP port unreachable after a send: not data */
-                continue;
-            L->socket_errors++;
-            break;
-        }
-        L->n_rx++;
-        if (!same_peer(L, &from, from_len)) {
-            L->dropped[0]++;
-            continue;
-        }
-        err = birthsim_rt_decode_sensor(L->key, buf, (size_t)n, &m);
-        if (err == BIRTHSIM_RT_E_AUTH) {
-            L->dropped[1]++;
-            continue;
-        }
-        if (err) {
-            L->pkt[err]++;
-            if (n_err++ == 0) {
-                L->pkt_last[0] = err;
-                L->pkt_last[1] = (double)n;
-                L->pkt_last[2] = n > 2 ? buf[2] : NAN;
-                L->pkt_last[3] = n >= 8 ? (double)((uint32_t)buf[4] | (uint32_t)buf[5] << 8 | (uint32_t)buf[6] << 16 |
-                                                   (uint32_t)buf[7] << 24) : NAN;
-            }
-            continue;
-        }
-        if (birthsim_rt_seq_check(&L->guard, m.seq, m.echo_seq)) {
-            L->dropped[2]++;
-            continue;
-        }
-        birthsim_rt_seq_accept(&L->guard, m.seq, m.echo_seq);
-        newest = m;
-        have = 1;
-    }
-    L->n_pkt_err += n_err;
+    int i;
     for (i = 0; i < BIRTHSIM_TICK_IN_N; i++)
         L->in[i] = NAN;
     L->in[BIRTHSIM_TICK_IN_NOW] = now;
-    L->in[BIRTHSIM_TICK_IN_N_PKT_ERR] = n_err;
-    L->in[BIRTHSIM_TICK_IN_NEW_SAMPLE] = have;
-    if (have) {
-        double age = NAN;
-        uint32_t e = newest.echo_seq;
-        if (e && L->hist_seq[e % HISTORY] == e)
-            age = now - L->hist_t[e % HISTORY];
-        L->last = newest;
+    L->in[BIRTHSIM_TICK_IN_N_PKT_ERR] = 0;
+    L->in[BIRTHSIM_TICK_IN_NEW_SAMPLE] = 0;
+    L->io.read(L->io.ctx, now, L->in);
+    L->n_pkt_err += (long long)L->in[BIRTHSIM_TICK_IN_N_PKT_ERR];
+    if (L->in[BIRTHSIM_TICK_IN_NEW_SAMPLE] != 0.0) {
+        memcpy(L->last, L->in, sizeof L->last);
         L->have_last = 1;
-        L->last_t_rx = now;
-        L->last_age_bound = age;
-        L->in[BIRTHSIM_TICK_IN_T_RX] = now;
-        L->in[BIRTHSIM_TICK_IN_SEQ] = newest.seq;
-        L->in[BIRTHSIM_TICK_IN_T_RIG] = newest.t_send;
-        for (i = 0; i < 4; i++)
-            L->in[BIRTHSIM_TICK_IN_G_VOLTS + i] = newest.volts[i];
-        L->in[BIRTHSIM_TICK_IN_G_POSE] = newest.pose[0];
-        L->in[BIRTHSIM_TICK_IN_G_POSE + 1] = newest.pose[1];
-        L->in[BIRTHSIM_TICK_IN_TRACKER_AGE] = newest.tracker_age;
-        L->in[BIRTHSIM_TICK_IN_TRACKER_SEQ] = newest.tracker_seq;
-        L->in[BIRTHSIM_TICK_IN_AGE_BOUND] = age;
-        L->in[BIRTHSIM_TICK_IN_RIG_FLAGS] = newest.flags;
     }
 }
 
@@ -413,25 +335,11 @@ static double read_control(loop_t *L, int *stop)
     return -1;
 }
 
+/* Step 4: the driver's write of the set-points, or the safe state. */
 static void send_command(loop_t *L, double now)
 {
-    birthsim_rt_command c;
-    uint8_t buf[BIRTHSIM_RT_COMMAND_SIZE];
-    size_t n;
-    int i, run = L->out[BIRTHSIM_TICK_OUT_RUN] != 0.0;
-    L->tx_seq = birthsim_rt_next_seq(L->tx_seq);
-    c.seq = L->tx_seq;
-    c.t_send = now;
-    c.flags = run ? 0 : BIRTHSIM_RT_CMD_SAFE;
-    for (i = 0; i < 4; i++)
-        c.U[i] = L->out[BIRTHSIM_TICK_OUT_G_U + i];
-    c.echo_seq = L->have_last ? L->last.seq : 0;
-    c.loop_state = (uint32_t)L->out[BIRTHSIM_TICK_OUT_STATE];
-    n = birthsim_rt_encode_command(L->key, &c, buf);
-    L->hist_seq[c.seq % HISTORY] = c.seq;
-    L->hist_t[c.seq % HISTORY] = now;
-    if (send(L->udp, buf, n, MSG_DONTWAIT | MSG_NOSIGNAL) == (ssize_t)n)
-        L->n_tx++;                      /* else the target is not there (yet): its silence is the watchdog's */
+    L->io.write(L->io.ctx, now, L->out + BIRTHSIM_TICK_OUT_G_U, L->out[BIRTHSIM_TICK_OUT_RUN] == 0.0,
+                (uint32_t)L->out[BIRTHSIM_TICK_OUT_STATE]);
 }
 
 static void send_safe(loop_t *L, double now, uint32_t state)
@@ -476,7 +384,7 @@ static void tick_message(loop_t *L, long long k, double t, double now, double id
     v[n++] = now;
     v[n++] = id;
     v[n++] = n_ev;
-    memcpy(v + n, L->pkt_last, sizeof L->pkt_last);
+    memcpy(v + n, L->io.stats->pkt_last, sizeof L->io.stats->pkt_last);
     n += 4;
     memcpy(v + n, L->in, sizeof L->in);
     n += BIRTHSIM_TICK_IN_N;
@@ -537,17 +445,18 @@ static void shell_values(loop_t *L, long long k, double t, double late, double n
     s[SH_N_PKT_ERR] = (double)L->n_pkt_err;
     s[SH_MONO] = now;
     if (L->have_last) {
-        s[SH_RX_SEQ] = L->last.seq;
-        s[SH_T_RIG] = L->last.t_send;
-        s[SH_RX_AGE] = now - L->last_t_rx;
-        s[SH_AGE_BOUND] = L->last_age_bound;
-        s[SH_TRACKER_SEQ] = L->last.tracker_seq;
-        s[SH_TRACKER_AGE] = L->last.tracker_age;
-        s[SH_RIG_FLAGS] = L->last.flags;
+        const double *m = L->last;
+        s[SH_RX_SEQ] = m[BIRTHSIM_TICK_IN_SEQ];
+        s[SH_T_RIG] = m[BIRTHSIM_TICK_IN_T_RIG];
+        s[SH_RX_AGE] = now - m[BIRTHSIM_TICK_IN_T_RX];
+        s[SH_AGE_BOUND] = m[BIRTHSIM_TICK_IN_AGE_BOUND];
+        s[SH_TRACKER_SEQ] = m[BIRTHSIM_TICK_IN_TRACKER_SEQ];
+        s[SH_TRACKER_AGE] = m[BIRTHSIM_TICK_IN_TRACKER_AGE];
+        s[SH_RIG_FLAGS] = m[BIRTHSIM_TICK_IN_RIG_FLAGS];
         for (i = 0; i < 4; i++)
-            s[SH_V + i] = L->last.volts[i];
-        s[SH_POSE] = L->last.pose[0];
-        s[SH_POSE + 1] = L->last.pose[1];
+            s[SH_V + i] = m[BIRTHSIM_TICK_IN_G_VOLTS + i];
+        s[SH_POSE] = m[BIRTHSIM_TICK_IN_G_POSE];
+        s[SH_POSE + 1] = m[BIRTHSIM_TICK_IN_G_POSE + 1];
     }
 }
 
@@ -585,15 +494,15 @@ static void report(loop_t *L, const char *reason, const char *notes, int state_b
         fprintf(f, "%.9g", L->first_fault_t);
     fputs(", \"packet_errors\": {", f);
     for (i = BIRTHSIM_RT_E_SHORT; i <= BIRTHSIM_RT_E_CRC; i++)
-        if (L->pkt[i])
-            fprintf(f, "%s\"%s\": %lld", shown++ ? ", " : "", birthsim_rt_error_name(i), L->pkt[i]);
+        if (L->io.stats->pkt[i])
+            fprintf(f, "%s\"%s\": %lld", shown++ ? ", " : "", birthsim_rt_error_name(i), L->io.stats->pkt[i]);
     fprintf(f, "}, \"rx_dropped\": {\"peer\": %lld, \"auth\": %lld, \"replay\": %lld}, \"state_ticks_by_code\": [",
-            L->dropped[0], L->dropped[1], L->dropped[2]);
+            L->io.stats->dropped[0], L->io.stats->dropped[1], L->io.stats->dropped[2]);
     for (i = 0; i < N_STATES; i++)
         fprintf(f, "%s%lld", i ? ", " : "", L->state_ticks[i]);
     fprintf(f, "], \"state_before_stop_code\": %d, \"final_state_code\": %d, \"realtime\": [%s], \"rx_tx\": {\"rx\": %lld, \"tx\": %lld, "
                "\"socket_errors\": %lld}, \"rows_written\": %lld, \"messages_lost\": %lld}",
-            state_before, final_state, notes, L->n_rx, L->n_tx, L->socket_errors, L->rows_written, L->messages_lost);
+            state_before, final_state, notes, L->io.stats->rx, L->io.stats->tx, L->io.stats->socket_errors, L->rows_written, L->messages_lost);
     fclose(f);
     send_text(L, MSG_REPORT, text);
     free(text);
@@ -628,8 +537,7 @@ int main(int argc, char **argv)
     if (L->udp < 0 || L->ctl < 0)
         die("--udp-fd and --ctl-fd are required (python -m birthsim.loop --engine c starts this program)");
     read_setup(L);
-    L->peer_len = sizeof L->peer;
-    if (getpeername(L->udp, (struct sockaddr *)&L->peer, &L->peer_len) != 0)
+    if (birthsim_rt_udp_open(&L->udp_drv, L->udp, L->key, &L->io) != 0)
         die("--udp-fd is not a connected socket (the session's peer comes from the supervisor)");
     L->cfg.loop = L->cfg_loop;
     L->cfg.sense = L->sense;
@@ -718,5 +626,6 @@ int main(int argc, char **argv)
         flush_log(L, birthsim_rt_now());
     send_status(L, -1);
     report(L, reason, notes, before, final_state);
+    L->io.close(L->io.ctx);
     return 0;
 }
