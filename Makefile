@@ -18,7 +18,7 @@ endif
 RUN_DONE   := runs/paper/.done
 RUN_INPUTS := $(wildcard src/birthsim/*.py src/birthsim/*/*.py scenarios/*.toml data/valve/*)
 
-.PHONY: setup codegen codegen-check valve-map test lint run verify bench sweep robustness mcu clean help rt bench-rt
+.PHONY: setup codegen codegen-check valve-map test lint run verify bench sweep robustness mcu clean help rt bench-rt example-driver
 
 help:
 	@echo "make run       set up, generate, compile, simulate the paper's scenarios (tables, figures in runs/)"
@@ -31,6 +31,7 @@ help:
 	@echo "make bench     benchmarks (results in bench/results.json and bench/results.txt)"
 	@echo "make sweep     300-run Monte Carlo of the disturbance scenario (runs/sweeps/monte_carlo/)"
 	@echo "make robustness  360-run plant-mismatch x friction x sensing study (runs/sweeps/robustness/)"
+	@echo "make example-driver  build and run the rig-driver example: the tick at 1 kHz on a simulated DAQ board (docs/deploy.md)"
 	@echo "make mcu       cross-build the control path for Cortex-M7/M4F, float64/float32, replay on QEMU (build/mcu/)"
 	@echo "make valve-map re-synthesize the default servovalve map file (maps are run-time data: docs/valve_maps.md)"
 
@@ -88,6 +89,14 @@ rt: $(RT_PROGRAMS)
 
 bench-rt: $(CODEGEN) rt
 	$(PY) benchmarks/rt_loop.py
+
+# The worked example of docs/deploy.md: a rig driver and the tick against a simulated DAQ board (build/example/)
+example-driver: $(CODEGEN)
+	$(MAKE) -s -C examples/rig_driver PYTHON=$(abspath $(PY))
+	$(PY) examples/rig_driver/export_setup.py build/example/setup.bin --set K_clx=1500 --set K_cly=2500 \
+	    --forces plateaus:F=50,period=4,n=1,start=2 --duration 6.5
+	build/example/rig-driver-example build/example/setup.bin 6.5 build/example/log.csv
+	$(PY) examples/rig_driver/analyse.py build/example/log.csv
 
 # Microcontroller firmware (arm-none-eabi-gcc; qemu-system-arm for the replay): docs/deploy.md, Microcontroller
 mcu: $(CODEGEN)
