@@ -29,6 +29,7 @@
 #define SETUP_VERSION 1.0
 #define SETUP_HEAD 14
 #define N_STATES 4                       /* WAIT RUN SAFE STOP: layout LOOP_STATES */
+#define RT_PRIORITY 10                   /* SCHED_FIFO priority with --realtime (rt/config.py rt_priority's default) */
 
 static void die(const char *msg)
 {
@@ -61,7 +62,8 @@ int main(int argc, char **argv)
     double h[SETUP_HEAD], in[BIRTHSIM_TICK_IN_N], out[BIRTHSIM_TICK_OUT_N];
     double events[BIRTHSIM_TICK_EVENTS_MAX * BIRTHSIM_TICK_EVENT_N];
     double *tick_cfg, *sense, *p, *vmap, *rig_sense, *map_plant, *x0, *force, T, duration, t0 = 0.0, late;
-    long long k, n_ticks, state_ticks[N_STATES] = {0, 0, 0, 0};
+    long long k, n_ticks, n_run = 0, state_ticks[N_STATES] = {0, 0, 0, 0};
+    char notes[512];
     int64_t deadline;
     int realtime, i, state = 0;
     birthsim_tick_cfg cfg;
@@ -120,17 +122,22 @@ int main(int argc, char **argv)
         die("cannot open LOG.csv");
     fputs("t,state,active,x_m,y_m,x_cd,y_cd,K_clx,K_cly,F_ex,F_ey,U_p1,U_n1,U_p2,U_n2,rig_flags\n", log);
     if (realtime) {
+        birthsim_rt_setup(RT_PRIORITY, 1, notes, sizeof notes);     /* SCHED_FIFO and mlockall where permitted */
+        printf("real-time setup: [%s]\n", notes);
         birthsim_rt_ticker_start(&tk, T, 0.0);
         t0 = birthsim_rt_now();
     }
-    for (k = 0; k < n_ticks; k++) {
-        double now, t = (double)k * T;
-        if (realtime) {
-            birthsim_rt_ticker_next(&tk, &deadline, &late);
+    for (k = 0;; k++) {
+        double now, t;
+        if (realtime) {                           /* absolute deadlines; a stall skips them, k stays the tick's */
+            k = birthsim_rt_ticker_next(&tk, &deadline, &late);
             now = birthsim_rt_now() - t0;
-        } else {
-            now = t;
         }
+        if (k >= n_ticks)
+            break;
+        t = (double)k * T;
+        if (!realtime)
+            now = t;
         sim_board_run(&board, now);               /* the hardware's time passes (not on a rig) */
 
         for (i = 0; i < BIRTHSIM_TICK_IN_N; i++)  /* 1. read */
@@ -145,6 +152,7 @@ int main(int argc, char **argv)
         io.write(io.ctx, now, out + BIRTHSIM_TICK_OUT_G_U, out[BIRTHSIM_TICK_OUT_RUN] == 0.0,  /* 3. write */
                  (uint32_t)out[BIRTHSIM_TICK_OUT_STATE]);
 
+        n_run++;
         state = (int)out[BIRTHSIM_TICK_OUT_STATE];
         if (state >= 0 && state < N_STATES)
             state_ticks[state]++;
@@ -162,7 +170,7 @@ int main(int argc, char **argv)
     io.close(io.ctx);
     fclose(log);
     printf("rig-driver-example: driver %s, %lld ticks at %g Hz (%s clock), samples read %lld, set-points written %lld\n",
-           io.name, n_ticks, 1.0 / T, realtime ? "real-time" : "virtual", io.stats->rx, io.stats->tx);
+           io.name, n_run, 1.0 / T, realtime ? "real-time" : "virtual", io.stats->rx, io.stats->tx);
     printf("ticks by state: wait %lld, run %lld, safe %lld, stop %lld; last state %d; board flags 0x%x\n",
            state_ticks[0], state_ticks[1], state_ticks[2], state_ticks[3], state, (unsigned)board.regs.status);
     if (realtime)
