@@ -15,6 +15,12 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "rig_driver"
 sys.path.insert(0, str(EXAMPLE))
 import analyse  # noqa: E402
+from birthsim.rt import ticklog  # noqa: E402
+from birthsim.rt.config import LoopConfig, RigConfig  # noqa: E402
+from birthsim.rt.control_loop import ControlLoop  # noqa: E402
+from birthsim.rt.rig_io import SimRig  # noqa: E402
+from birthsim.rt.rigsim import ForceSchedule  # noqa: E402
+from birthsim.rt.timing import VirtualClock  # noqa: E402
 
 # F_ey = +50 N, then both, then F_ex = -50 N, one plateau of 1 s each (rigsim plateaus, scenario 7.2)
 FORCES = "plateaus:F=50,period=4,n=1,start=2"
@@ -43,8 +49,8 @@ def export(tmp_path, *sets):
     return setup
 
 
-def run(example, setup, log):
-    r = subprocess.run([str(example), str(setup), str(DURATION), str(log)], check=True, capture_output=True,
+def run(example, setup, log, duration=DURATION):
+    r = subprocess.run([str(example), str(setup), str(duration), str(log)], check=True, capture_output=True,
                        text=True)
     return r.stdout, analyse.read(log)
 
@@ -77,3 +83,31 @@ def test_example_is_deterministic_and_the_setup_reaches_the_tick(example, tmp_pa
     c = run(example, export(tmp_path, "K_clx=3000"), tmp_path / "c.csv")[1]
     assert np.all(c["K_clx"] == 3000.0) and np.all(a["K_clx"] == 1500.0)
     assert not np.array_equal(a["x_m"], c["x_m"])                      # the stiffer x yields less
+
+
+def test_example_equals_the_python_loop_on_the_in_process_rig_bit_for_bit(example, tmp_path):
+    # the same tick, plant and sensors, once through the example's driver and board, once through
+    # python -m birthsim.loop's SimRig (rt/rig_io.py) on the virtual clock: the driver interface carries the
+    # same sample and set-points, so every value the two logs share is the same double
+    forces, duration = "plateaus:F=50,period=2,n=1,start=1", 2.5
+    setup = tmp_path / "setup.bin"
+    subprocess.run([sys.executable, str(EXAMPLE / "export_setup.py"), str(setup), "--forces", forces,
+                    "--duration", str(duration), "--set", "K_cly=2500"], check=True, capture_output=True)
+    c = run(example, setup, tmp_path / "c.csv", duration)[1]
+    cfg = LoopConfig(K_cly=2500.0)
+    rig = SimRig(cfg, birthsim.load(), RigConfig(), ForceSchedule.parse(forces))
+    ControlLoop(birthsim.load(), cfg, rig, VirtualClock(), tmp_path / "py", duration, None).run()
+    d = ticklog.read(tmp_path / "py")
+    assert len(d["t"]) == len(c["t"]) == round(duration * 1000)
+    np.testing.assert_allclose(d["t"], c["t"], rtol=0, atol=1e-9)
+    assert np.any(c["F_ex"] != 0) and np.any(c["F_ey"] != 0) and np.any(c["state"] == 1)
+    for name in ("state", "x_m", "y_m", "x_cd", "y_cd", "K_clx", "K_cly", "F_ex", "F_ey",
+                 "U_p1", "U_n1", "U_p2", "U_n2"):
+        np.testing.assert_array_equal(d[name], c[name], err_msg=name)
+    # the rig's safe flag: the same, but for the sample after the first RUN tick.  On that tick the tick's U is
+    # the safe state (tick_out run = 0): birthsim-rt and this example write it as the safe state, the Python loop
+    # as a command of 5 V (safe = state != RUN); the valves get 5 V either way (U above)
+    first_run = int(np.flatnonzero(c["state"] == 1)[0])
+    assert c["U_p1"][first_run] == cfg.u_safe and c["rig_flags"][first_run + 1] == 1 and d["rig_flags"][first_run + 1] == 0
+    keep = np.arange(len(c["t"])) != first_run + 1
+    np.testing.assert_array_equal(d["rig_flags"][keep], c["rig_flags"][keep])

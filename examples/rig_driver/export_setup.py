@@ -32,7 +32,11 @@ def setup_array(cfg, rig_cfg, forces, duration: float, lib, p) -> np.ndarray:
     rig_sense = sim.sensors.cfg
     map_plant = np.asarray(sim.sensors.valve_map, float)
     n_force = int(np.ceil(duration / rig_cfg.period)) + 1
-    force = np.array([forces((i + 0.5) * rig_cfg.period) for i in range(n_force)], float).reshape(-1, 2)
+    force = np.zeros((n_force, 2))
+    t = 0.0
+    for i in range(n_force):               # the rig's clock as SimulatedRig.advance keeps it: a sum of periods
+        force[i] = forces(t + 0.5 * rig_cfg.period)
+        t += rig_cfg.period
     head = [SETUP_VERSION, tick_cfg.size, sense.size, p.size, vmap.size, rig_sense.size, map_plant.size,
             sim.x.size, rig_cfg.period, rig_cfg.n_sub, rig_cfg.plant_step, rig_cfg.command_timeout,
             float(rig_cfg.seed), n_force]

@@ -156,7 +156,7 @@ int main(int argc, char **argv)
         state = (int)out[BIRTHSIM_TICK_OUT_STATE];
         if (state >= 0 && state < N_STATES)
             state_ticks[state]++;
-        fprintf(log, "%.6f,%d,%.0f,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.6f,%.6f,%.6f,%.6f,%.0f\n", t, state,
+        fprintf(log, "%.6f,%d,%.0f,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.0f\n", t, state,
                 out[BIRTHSIM_TICK_OUT_ACTIVE], board.regs.pose[0], board.regs.pose[1], out[BIRTHSIM_TICK_OUT_X_CD],
                 out[BIRTHSIM_TICK_OUT_Y_CD], out[BIRTHSIM_TICK_OUT_SCHED_K_CLX], out[BIRTHSIM_TICK_OUT_SCHED_K_CLY],
                 board.F[0], board.F[1], out[BIRTHSIM_TICK_OUT_G_U], out[BIRTHSIM_TICK_OUT_G_U + 1],
