@@ -15,14 +15,14 @@
  *                        in[NOW] = now (s, CLOCK_MONOTONIC), in[NEW_SAMPLE] = 0, in[N_PKT_ERR] = 0.
  *                        The driver never waits.  If a sample newer than the last one read is
  *                        there, it sets in[NEW_SAMPLE] = 1 and fills
- *                          in[T_RX]          s, loop clock when the sample was taken in (now)
+ *                          in[T_RX]          s, loop clock at the sample's receipt (now)
  *                          in[SEQ]           the sample's counter (strictly increasing)
- *                          in[T_RIG]         s, the rig's clock at the sample (NaN if it has none)
+ *                          in[T_RIG]         s, the rig's clock at the sample
  *                          in[G_VOLTS + i]   V, the four pressure sensors' outputs, in the valve
  *                                            order V_p1 V_n1 V_p2 V_n2 (raw volts: the tick tares
  *                                            and converts them with tick_cfg p_v_zero, p_v_span)
  *                          in[G_POSE + 0, 1] m, the tracker's end-effector pose x_m, y_m
- *                          in[TRACKER_AGE]   s, the age of that pose when the sample was taken
+ *                          in[TRACKER_AGE]   s, the age of that pose at T_RIG
  *                          in[TRACKER_SEQ]   the tracker's own sample counter
  *                          in[AGE_BOUND]     s, an upper bound of the sample's age on the loop's
  *                                            clock (NaN: unknown; the tick's packet_age_max)
