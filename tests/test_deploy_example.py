@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "rig_driver"
 sys.path.insert(0, str(EXAMPLE))
 import analyse  # noqa: E402
-from birthsim.rt import ticklog  # noqa: E402
+from birthsim.rt import protocol, ticklog  # noqa: E402
 from birthsim.rt.config import LoopConfig, RigConfig  # noqa: E402
 from birthsim.rt.control_loop import ControlLoop  # noqa: E402
 from birthsim.rt.rig_io import SimRig  # noqa: E402
@@ -108,6 +108,7 @@ def test_example_equals_the_python_loop_on_the_in_process_rig_bit_for_bit(exampl
     # the safe state (tick_out run = 0): birthsim-rt and this example write it as the safe state, the Python loop
     # as a command of 5 V (safe = state != RUN); the valves get 5 V either way (U above)
     first_run = int(np.flatnonzero(c["state"] == 1)[0])
-    assert c["U_p1"][first_run] == cfg.u_safe and c["rig_flags"][first_run + 1] == 1 and d["rig_flags"][first_run + 1] == 0
+    assert c["U_p1"][first_run] == cfg.u_safe
+    assert c["rig_flags"][first_run + 1] == protocol.RIG_SAFE and d["rig_flags"][first_run + 1] == 0
     keep = np.arange(len(c["t"])) != first_run + 1
     np.testing.assert_array_equal(d["rig_flags"][keep], c["rig_flags"][keep])

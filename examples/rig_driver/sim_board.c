@@ -71,6 +71,9 @@ void sim_board_run(sim_board *b, double now)
             safe = 1;
             flags |= BIRTHSIM_RT_RIG_CMD_TIMEOUT;
         }
+        for (j = 0; j < 4; j++)              /* a non-finite set-point is refused: the safe state */
+            if (!isfinite(b->regs.dac[j]))
+                safe = 1;
         for (j = 0; j < 4; j++) {
             double u = b->regs.dac[j];
             U[j] = safe ? b->u_safe : u < b->u_min ? b->u_min : u > b->u_max ? b->u_max : u;  /* clamp */

@@ -10,9 +10,11 @@
  * generated/birthsim_sense.c, the same call rt/rigsim.py SimulatedRig makes), with its settings
  * (rt/config.py RigConfig) exported by export_setup.py.
  *
- * The board keeps the safety contract on its own: the valves go to the safe state (u_safe,
- * every valve closed) when the outputs are disabled, and when no set-point was strobed for
- * command_timeout seconds (its watchdog), whatever the loop does.
+ * The board keeps the safety contract on its own: set-points clamped to [u_min, u_max], and the
+ * valves in the safe state (u_safe, every valve closed) when the outputs are disabled, when a
+ * set-point is not finite, and when no set-point was strobed for command_timeout seconds (its
+ * watchdog), whatever the loop does.  (The rig's interlocks, rt/safety.py RigGuard, are not
+ * simulated here.)
  */
 #ifndef SIM_BOARD_H
 #define SIM_BOARD_H
