@@ -52,15 +52,16 @@ def stiffness(res: Result) -> list[dict]:
     at least SETTLED_TAUS tau after the force is fully applied; an unsettled entry measures the
     response's settling as much as its stiffness.
     """
+    from .transients import window
     out = []
     t = res.t
     for pl in res.inputs.plateaus:
-        w = (t >= pl.t_start) & (t < pl.t_end)
-        if not w.any():
+        w = window(t, pl.t_start, pl.t_end)
+        if w.start >= w.stop:
             continue
         d = res.pos[w] - res.inputs.jet[: res.n, :, 0][w]
         F = res.inputs.fext[: res.n][w]
-        K_cl = L.GAINS.take(res.cols("gains")[w][0], "K_cl")
+        K_cl = L.GAINS.take(L.LOG.take(res.log[w.start], "gains"), "K_cl")      # the window's first sample
         tau = float(max(pl.B_cl1 / K_cl[0], pl.B_cl2 / K_cl[1]))
         entry = {"index": pl.index, "direction": pl.direction, "t_start": pl.t_start, "t_end": pl.t_end,
                  "tau_s": tau, "settled": bool(pl.t_start - pl.t_on >= SETTLED_TAUS * tau),
@@ -69,13 +70,13 @@ def stiffness(res: Result) -> list[dict]:
                  "dx_mm": 1e3 * float(d[:, 0].mean()), "dy_mm": 1e3 * float(d[:, 1].mean())}
         for ax, i in (("x", 0), ("y", 1)):
             rest = pl.rest_x if ax == "x" else pl.rest_y
-            wr = (t >= rest[0]) & (t < rest[1]) if rest else np.zeros_like(w)
+            wr = window(t, rest[0], rest[1]) if rest else slice(0, 0)
             if ax in pl.direction:
                 Kset = pl.K_set_x if ax == "x" else pl.K_set_y
                 K = float(F[:, i].mean() / d[:, i].mean())
                 entry[f"K_meas_{ax}"] = K
                 entry[f"err_{ax}_pct"] = 100.0 * (K - Kset) / Kset
-                if wr.any():
+                if wr.start < wr.stop:
                     Kr = float(F[:, i].mean() / (res.pos[w, i].mean() - res.pos[wr, i].mean()))
                     entry[f"K_rest_{ax}"], entry[f"err_rest_{ax}_pct"] = Kr, 100.0 * (Kr - Kset) / Kset
                 else:
@@ -102,8 +103,16 @@ def expected_positions(lib, res: Result):
     Fe = np.einsum("nij,ni->nj", J, F)                      # J^T F
     K_cl = L.GAINS.take(res.cols("gains"), "K_cl")
     y_exp = q_d + Fe / K_cl
-    sched = res.inputs.sched[:n]
+    return y_exp, expected_cartesian(res, slice(0, n))
+
+
+def expected_cartesian(res: Result, rows: slice) -> np.ndarray:
+    """Eq. (68)'s Cartesian part on the samples ``rows``: (x_cexp, y_cexp) = (x_cd, y_cd) + K_cart^-1 F.
+
+    Sample by sample, so a window of a run gives the rows of the whole run's
+    :func:`expected_positions` (the metrics of a plateau read only its window)."""
+    sched = res.inputs.sched[rows]
+    F = res.inputs.fext[rows]
     Kx, Ky, Kxy = (L.SCHED.take(sched, k) for k in ("K_clx", "K_cly", "K_clxy"))
-    K_cart = np.stack([np.stack([Kx, Kxy], -1), np.stack([Kxy, Ky], -1)], -2)     # (n, 2, 2), symmetric
-    c_exp = res.inputs.jet[:n, :, 0] + np.linalg.solve(K_cart, F[..., None])[..., 0]
-    return y_exp, c_exp
+    K_cart = np.stack([np.stack([Kx, Kxy], -1), np.stack([Kxy, Ky], -1)], -2)     # (k, 2, 2), symmetric
+    return res.inputs.jet[rows, :, 0] + np.linalg.solve(K_cart, F[..., None])[..., 0]

@@ -74,6 +74,17 @@ FINAL_WINDOW_S = 0.5         # s: the final (and initial) window of a reference 
 
 # --------------------------------------------------------------------------- the definition
 
+def window(t: np.ndarray, lo: float, hi: float, closed: str = "left") -> slice:
+    """The samples of the increasing time vector ``t`` in [lo, hi) (``closed="right"``: (lo, hi]) as a slice.
+
+    The same samples as the mask ``(t >= lo) & (t < hi)`` (or ``(t > lo) & (t <= hi)``), found
+    by bisection instead of a pass over the whole run: a plateau's windows are a small part of it.
+    """
+    side = "left" if closed == "left" else "right"
+    a, b = np.searchsorted(t, (lo, hi), side=side)
+    return slice(int(a), int(max(a, b)))
+
+
 def _crossing(t, u, i, level):
     """The instant between samples i - 1 and i at which u crosses ``level`` (linear interpolation)."""
     if i == 0:
@@ -86,16 +97,16 @@ def step_response(t, y, t0: float, t_end: float, y0: float, final_window: float,
                   min_step: float = 0.0) -> dict:
     """Overshoot (%), rise time (s), 2 % settling time (s) and steady-state error of one response (module doc).
 
-    ``t``, ``y``: the samples; the response is read on t0 <= t < t_end, its final value over
-    [t_end - final_window, t_end).  Returns ``step``, ``final``, ``overshoot_pct``,
-    ``rise_time_s``, ``settling_time_s``, ``ss_error`` (None where undefined).
+    ``t``, ``y``: the samples, ``t`` increasing (a run's time); the response is read on
+    t0 <= t < t_end, its final value over [t_end - final_window, t_end).  Returns ``step``, ``final``,
+    ``overshoot_pct``, ``rise_time_s``, ``settling_time_s``, ``ss_error`` (None where undefined).
     """
     t, y = np.asarray(t, float), np.asarray(y, float)
-    w = (t >= t0) & (t < t_end)
-    fw = (t >= t_end - final_window) & (t < t_end)
+    w = window(t, t0, t_end)
+    fw = window(t, t_end - final_window, t_end)
     out = {"step": None, "final": None, "overshoot_pct": None, "rise_time_s": None, "settling_time_s": None,
            "ss_error": None}
-    if not w.any() or not fw.any():
+    if w.start >= w.stop or fw.start >= fw.stop:
         return out
     y_f = float(np.mean(y[fw]))
     out["final"] = y_f
@@ -123,30 +134,32 @@ def step_response(t, y, t0: float, t_end: float, y0: float, final_window: float,
 
 def plateaus(lib, res) -> list[dict]:
     """One entry per disturbance plateau and stepped axis (module doc); [] without plateaus."""
-    from .metrics import expected_positions
+    from .metrics import expected_cartesian
     sc, t, n = res.scenario, res.t, res.n
     if not res.inputs.plateaus or n == 0:
         return []
     ramp, rest = float(sc.force.ramp), float(sc.force.rest)
     F = res.inputs.fext[:n]
-    d = res.pos - res.inputs.jet[:n, :, 0]
-    _, c_exp = expected_positions(lib, res)
-    d_exp = c_exp - res.inputs.jet[:n, :, 0]
+    jet = res.inputs.jet[:n, :, 0]
+    d = res.pos - jet
     out = []
     for pl in res.inputs.plateaus:
         if pl.t_end > t[-1] + 1e-12:
             continue
         t0 = pl.t_on - ramp
-        pre = (t >= max(t0 - rest, 0.0)) & (t < t0)
-        fin = (t >= pl.t_start) & (t < pl.t_end)
-        if not pre.any() or not fin.any():
+        pre = window(t, max(t0 - rest, 0.0), t0)
+        fin = window(t, pl.t_start, pl.t_end)
+        if pre.start >= pre.stop or fin.start >= fin.stop:
             continue
+        d_exp = None
         for i, ax in enumerate("xy"):
             dF = float(F[fin, i].mean() - F[pre, i].mean())
             if abs(dF) < FORCE_STEP_MIN:
                 continue
+            if d_exp is None:                 # eq. (68) on the final window only
+                d_exp = expected_cartesian(res, fin) - jet[fin]
             r = step_response(t, d[:, i], t0, pl.t_end, float(d[pre, i].mean()), pl.t_end - pl.t_start,
-                              float(d_exp[fin, i].mean()), DISP_STEP_MIN)
+                              float(d_exp[:, i].mean()), DISP_STEP_MIN)
             mm = lambda v: None if v is None else 1e3 * v      # noqa: E731
             out.append({"index": pl.index, "direction": pl.direction, "axis": ax, "t_step": float(t0),
                         "ramp_s": ramp, "dF_N": dF, "step_mm": mm(r["step"]),
@@ -166,17 +179,26 @@ def holds(r: np.ndarray, rate: np.ndarray, dt: float, flat: float, min_s: float 
 
 
 def _signals(lib, res):
-    """(name, unit, scale to the reported unit, reference, its rate, measured, flat rate, least step) per signal."""
+    """(name, unit, scale to the reported unit, reference, its rate, measured, flat rate, least step) per signal.
+
+    The measured signal is a function of no arguments: the controller's K_pneu (eq. 15) over the
+    whole run is evaluated once, and only if a stiffness reference steps."""
     n = res.n
     jet = res.inputs.jet[:n]
     ref = res.inputs.ref[:n]
-    K = getattr(lib, controller_table.lookup(res.controller).k_pneu).batch(q=res.state("q"), P=res.state("P"),
-                                                                        p=res.scenario.p_ctl())
-    out = [(nm, "mm", 1e3, jet[:, i, 0], jet[:, i, 1], res.pos[:, i], FLAT_SPEED, STEP_MIN_POS)
+    K = []
+
+    def k_pneu(j):
+        if not K:
+            K.append(getattr(lib, controller_table.lookup(res.controller).k_pneu).batch(
+                q=res.state("q"), P=res.state("P"), p=res.scenario.p_ctl()))
+        return K[0][:, j - 1]
+
+    out = [(nm, "mm", 1e3, jet[:, i, 0], jet[:, i, 1], lambda i=i: res.pos[:, i], FLAT_SPEED, STEP_MIN_POS)
            for i, nm in enumerate(("x_c", "y_c"))]
     for j in (1, 2):
         out.append((f"K_pneu{j}", "N/m", 1.0, L.REF.take(ref, f"K_pneud{j}"), L.REF.take(ref, f"dK_pneud{j}"),
-                    K[:, j - 1], FLAT_K_RATE, STEP_MIN_K))
+                    lambda j=j: k_pneu(j), FLAT_K_RATE, STEP_MIN_K))
     return out
 
 
@@ -187,7 +209,7 @@ def reference_steps(lib, res) -> list[dict]:
         return []
     dt = float(sc.dt_control)
     out = []
-    for name, unit, scale, r, rate, y, flat, least in _signals(lib, res):
+    for name, unit, scale, r, rate, measured, flat, least in _signals(lib, res):
         hs = holds(r, rate, dt, flat)
         k = 0
         for (a0, a1), (b0, b1) in zip(hs[:-1], hs[1:], strict=True):
@@ -195,8 +217,9 @@ def reference_steps(lib, res) -> list[dict]:
             lev0, lev1 = float(r[a1 - 1]), float(r[b1 - 1])
             if t0 < sc.settle or abs(lev1 - lev0) < least:
                 continue
+            y = measured()
             w = min(FINAL_WINDOW_S, 0.5 * (a1 - a0) * dt, 0.5 * (b1 - b0) * dt)
-            pre = (t > t0 - w) & (t <= t0)
+            pre = window(t, t0 - w, t0, closed="right")
             t_end = float(t[b1 - 1]) + dt
             res_ = step_response(t, y, t0, t_end, float(y[pre].mean()), w, lev1, 0.0)
             sc_ = lambda v, s=scale: None if v is None else s * v     # noqa: E731
