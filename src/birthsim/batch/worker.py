@@ -1,15 +1,17 @@
 """One run of a sweep, where it executes: a task (a plain dict from :func:`.spec.expand`) in, a row out.
 
 The library is loaded once per worker (per thread, since a loaded library's single-call
-buffers are not shared between threads), and the prepared signals of a scenario variant
-(``sim.prepare``: references, schedule, forces; they depend on the controller's model
-only) are kept for the next runs of the same variant.
+buffers are not shared between threads), and what a scenario variant gives every run (the
+validated scenario, its valve maps' record, the prepared signals of ``sim.prepare``:
+references, schedule, forces, which depend on the controller's model only, and the schedule
+check per controller) is kept for the next runs of the same variant.
 
 The plant variation goes into ``p_plant`` only: ``p_plant`` = the scenario's ``[params]``
 with the run's plant values on top, ``p_ctl`` = the scenario's ``ctl_params`` (nominal).
 """
 from __future__ import annotations
 
+import copy
 import math
 import os
 import platform
@@ -165,23 +167,34 @@ def infeasible_row(task: dict, why: str, lib) -> dict:
 
 
 def _setup(task: dict, st: dict, row: dict):
-    """The run's scenario, parameters and prepared signals (cached per variant); its schedule checked."""
+    """The run's scenario, parameters and prepared signals; its schedule checked.
+
+    All but ``p_plant`` depend on the scenario variant (and the controller) only, so they are
+    kept per variant: the validated scenario, its valve maps' record (the files are read and
+    hashed once), the prepared signals (the controller's nominal model) and the controllers
+    whose schedule check passed (a refusal is not kept: it raises again for every run)."""
     lib = st["lib"]
-    sc = scenario_mod.validate(task["scenario"], task.get("source", "<sweep>"))
-    row["valve_maps"] = record.valve_maps(sc)
-    p_plant = _params.pack({**sc.params, **task["plant"]})
-    p_ctl = sc.p_ctl()
-    key = variant_key(task)
+    source = task.get("source", "<sweep>")
+    key = (source, variant_key(task))
     cache = st["inputs"]
     if key in cache:
         cache.move_to_end(key)
     else:
-        cache[key] = sim.prepare(lib, sc, p_ctl, [])     # the schedule is checked per controller below
+        sc = scenario_mod.validate(task["scenario"], source)
+        maps = record.valve_maps(sc)
+        p_ctl = sc.p_ctl()
+        inp = sim.prepare(lib, sc, p_ctl, [])     # the schedule is checked per controller below
+        cache[key] = {"sc": sc, "valve_maps": maps, "p_ctl": p_ctl, "inputs": inp, "checked": set()}
         while len(cache) > _CACHE_VARIANTS:
             cache.popitem(last=False)
-    inp = cache[key]
-    sim.check_schedule(lib, sc, inp.t, L.REF.take(inp.ref, ("y_d1", "y_d2")), inp.sched, task["controller"],
-                       p_ctl)
+    v = cache[key]
+    sc, p_ctl, inp = v["sc"], v["p_ctl"].copy(), v["inputs"]
+    row["valve_maps"] = copy.deepcopy(v["valve_maps"])
+    p_plant = _params.pack({**sc.params, **task["plant"]})
+    if task["controller"] not in v["checked"]:
+        sim.check_schedule(lib, sc, inp.t, L.REF.take(inp.ref, ("y_d1", "y_d2")), inp.sched, task["controller"],
+                           p_ctl)
+        v["checked"].add(task["controller"])
     return sc, p_plant, p_ctl, inp
 
 
