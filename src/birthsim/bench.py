@@ -30,7 +30,8 @@ controller's per-call cost (through the loader, bare ctypes, CasADi, inside C), 
 step in C, the split of the C loop between controller and plant, the Python overhead per
 chunk, ``make codegen`` split into emission and compile, the generated C size, and peak
 memory of this process (ru_maxrss), of a Python process doing one generated run and of the
-C driver (VmHWM).
+C driver (VmHWM), and the Monte Carlo line: the whole ``make sweep`` (300 runs) timed in a child
+process against its 15 s target, wall and CPU time (``--no-sweep`` skips it).
 
 Writes ``bench/results.json`` and ``bench/results.txt`` (the printed table).
 """
@@ -328,6 +329,8 @@ def _parse_args(argv):
     ap.add_argument("--numpy-full", action="store_true", help="path 3: also time the whole run once (minutes)")
     ap.add_argument("--rk4-seconds", type=float, default=1.0, help="RK4 variant of path 3: seconds timed")
     ap.add_argument("--codegen-repeats", type=int, default=3)
+    ap.add_argument("--no-sweep", dest="sweep", action="store_false",
+                    help="skip the Monte Carlo line (the whole make sweep, about a minute)")
     ap.add_argument("--out", type=Path, default=REPO / "bench")
     args = ap.parse_args(argv)
     args.repeats = max(1, args.repeats)
@@ -583,6 +586,34 @@ def _batch_speeds(ctx: _Context) -> dict:
             "per_run_wall_s": {k: _median(v) for k, v in t.items()},
             "per_run_cpu_s": {k: _median(v) for k, v in c.items()},
             "scalar_over_lanes": {m: _median(v) for m, v in ratio.items()}}
+
+
+MONTE_CARLO_SWEEP = REPO / "sweeps" / "monte_carlo.toml"    # the Monte Carlo line's sweep (make sweep)
+MONTE_CARLO_TARGET_S = 15.0     # s wall for the whole Monte Carlo sweep (300 runs, 2 cores, figures included)
+
+
+def _monte_carlo() -> dict:
+    """The Monte Carlo line: ``make sweep``'s command (``python -m birthsim.sweep sweeps/monte_carlo.toml``,
+    process engine, lanes, figures) into a fresh folder, in a child process; its wall time (start-up
+    included) and CPU time (the child and its workers), and the wall its CPU time would take on all
+    of this machine's cores (what the wall would be on a machine left to it)."""
+    import subprocess
+    import tempfile
+    if not MONTE_CARLO_SWEEP.exists():
+        return {}
+    ru = lambda: resource.getrusage(resource.RUSAGE_CHILDREN)      # noqa: E731
+    with tempfile.TemporaryDirectory(prefix="birthsim-bench-sweep-") as tmp:
+        cmd = [sys.executable, "-m", "birthsim.sweep", str(MONTE_CARLO_SWEEP), "--out", str(Path(tmp) / "mc"),
+               "--quiet"]
+        load0, r0, t0 = os.getloadavg()[0], ru(), time.perf_counter()
+        subprocess.run(cmd, check=True, cwd=REPO, stdout=subprocess.DEVNULL)
+        wall, r1 = time.perf_counter() - t0, ru()
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    cpus = _machine()["cpus"]
+    return {"command": " ".join(["python -m birthsim.sweep", str(MONTE_CARLO_SWEEP.relative_to(REPO)), "--out TMP",
+                                 "--quiet"]),
+            "wall_s": wall, "cpu_s": cpu, "cpus": cpus, "wall_at_full_cpus_s": cpu / cpus,
+            "load_avg_start": load0, "load_avg_end": os.getloadavg()[0]}
 
 
 def _numpy_rk45_result(ctx: _Context, t_np: list) -> dict:
@@ -846,6 +877,15 @@ def main(argv=None) -> int:
     res["controllers"] = _controller_speeds(ctx)
     res["batch"] = _batch_speeds(ctx)
     res["targets"] = _targets(res["ratios"], res["controllers"])
+    if args.sweep:
+        res["monte_carlo"] = _monte_carlo()
+        if res["monte_carlo"]:
+            mc = res["monte_carlo"]
+            res["targets"]["monte_carlo_wall_s"] = {
+                "what": "Monte Carlo 300 runs wall (s), make sweep", "target": f"<= {MONTE_CARLO_TARGET_S:g}",
+                "measured": mc["wall_s"], "met": mc["wall_s"] <= MONTE_CARLO_TARGET_S,
+                "measured_cpu_time": mc["wall_at_full_cpus_s"],
+                "met_cpu_time": mc["wall_at_full_cpus_s"] <= MONTE_CARLO_TARGET_S}
     res["profile"] = _profile(ctx, S, drv, t_chunk, n_chunks)
     res["controller_call_us"] = {**{k: 1e6 * v for k, v in calls.items()},
                                  "in_c": res["profile"]["c"]["controller_call_ns"] / 1e3}
@@ -884,10 +924,16 @@ def _table_batch(res: dict) -> list[str]:
     if not b:
         return []
     w, r = b["per_run_wall_s"], b["scalar_over_lanes"]
-    return [f"batch of {b['runs']} runs, {b['lanes']} lanes per call ({b['isa']}), wall per run, median of "
-            f"{BATCH_ROUNDS} back-to-back rounds:",
-            f"  one by one {w['scalar']:.3f} s   lanes fast {w['fast']:.3f} s ({r['fast']:.1f}x)   "
-            f"lanes exact {w['exact']:.3f} s ({r['exact']:.1f}x, bit for bit)"]
+    out = [f"batch of {b['runs']} runs, {b['lanes']} lanes per call ({b['isa']}), wall per run, median of "
+           f"{BATCH_ROUNDS} back-to-back rounds:",
+           f"  one by one {w['scalar']:.3f} s   lanes fast {w['fast']:.3f} s ({r['fast']:.1f}x)   "
+           f"lanes exact {w['exact']:.3f} s ({r['exact']:.1f}x, bit for bit)"]
+    mc = res.get("monte_carlo")
+    if mc:
+        out.append(f"Monte Carlo 300 runs wall {mc['wall_s']:.1f} s (target <= {MONTE_CARLO_TARGET_S:g} s), "
+                   f"CPU {mc['cpu_s']:.1f} s = {mc['wall_at_full_cpus_s']:.1f} s on {mc['cpus']} cores, load average "
+                   f"{mc['load_avg_start']:.1f} to {mc['load_avg_end']:.1f}  ({mc['command']})")
+    return out
 
 
 def _table_controllers(res: dict) -> list[str]:
