@@ -11,7 +11,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 
 from birthsim_models import layout as L
 
@@ -143,6 +142,7 @@ def _hand(sc: Scenario, t: np.ndarray):
     sched = schedule(sc, t)
     for k, (axis, level, t_on) in enumerate((("x", f.F_x, f.x_on), ("y", f.F_y, f.y_on))):
         env = _ramp(t, t_on, t_on + f.ramp + f.hold, f.ramp)
+        from scipy.signal import lfilter      # here, not at import: scipy.signal costs every process 1-2 s
         n = lfilter([math.sqrt(1 - a * a)], [1.0, -a], rng.standard_normal(t.size))
         push = level * env * (1 + f.noise * n)
         i_main = 0 if axis == "x" else 1
