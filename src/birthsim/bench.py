@@ -68,8 +68,8 @@ BENCH_BUILD = REPO / "build" / "bench"
 DRIVER_MAGIC = 0x314E454248534242          # "BBSHBEN1": header word 0 of the C driver's input file
 
 TARGETS = {   # the speed targets of the toolchain; ratios as measured in this run
-    "generated_real_time_factor": (">=", 100.0, "generated path, x real time"),
-    "casadi_over_generated": (">=", 20.0, "CasADi path time / generated path time"),
+    "generated_real_time_factor": (">=", 200.0, "generated path (RK4, 0.1 ms), x real time"),
+    "casadi_over_generated": (">=", 40.0, "CasADi path time / generated path time"),
     "numpy_over_generated": (">=", 100.0, "NumPy/SciPy (RK45) time / generated path time"),
     "generated_over_c": ("<=", 2.0, "generated path time / pure C time"),
     "imex_real_time_factor": (">=", 1000.0, "generated path, integrator imex (1 ms), x real time"),
