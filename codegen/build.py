@@ -17,8 +17,10 @@ from . import provenance
 # functions need not set errno (nothing reads it: a domain error shows as a NaN, which the
 # driver's checks catch), so sqrt is the one instruction instead of a call on the error
 # path; every result is the same (IEEE sqrt, the same libm for the rest).
+# -Wno-psabi: GCC notes on every build that passing the lane kernels' 64-byte vectors by value has had
+# another ABI since GCC 4.6; they are static functions of one file, so no ABI boundary is crossed.
 CFLAGS = ["-std=c99", "-O2", "-fno-math-errno", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic",
-          "-Wno-unused-parameter"]
+          "-Wno-unused-parameter", "-Wno-psabi"]
 
 
 # libmvec: glibc's vector math (the lane kernels of birthsim_lanes.c, x86-64 only); -lm the scalar one

@@ -265,6 +265,9 @@ def test_only_the_papers_settings_are_the_papers():
     assert not record.is_paper(scenario.load("disturbance", ["params.M=2.5"]))
     assert not record.is_paper(scenario.load("disturbance", ['sensors.mode="rig"']))
     assert not record.is_paper(scenario.load("hand"))                      # section 8.2, but rig sensing
+    # another accepted integrator is how the paper's scenario is integrated, not another scenario
+    assert record.is_paper(scenario.load("disturbance", ['sim.integrator="imex"', "sim.imex_step=5e-4"]))
+    assert not record.is_paper(scenario.load("disturbance", ['sim.integrator="imex"', "duration=20"]))
 
 
 def test_a_run_that_did_not_finish_is_in_the_summary_and_the_tables(tmp_path):

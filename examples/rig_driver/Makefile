@@ -8,7 +8,7 @@ GEN     ?= ../../generated
 OUT     ?= ../../build/example
 CC      ?= gcc
 PYTHON  ?= python3
-CFLAGS  ?= -std=c99 -O2 -Wall -Wextra -Werror -pedantic -Wno-unused-parameter
+CFLAGS  ?= -std=c99 -O2 -Wall -Wextra -Werror -pedantic -Wno-unused-parameter -Wno-psabi
 LIBSRC  := $(shell $(PYTHON) -c "import json; print(' '.join('$(GEN)/' + s for s in json.load(open('$(GEN)/manifest.json'))['sources']))")
 OWN     := main.c my_daq.c sim_board.c
 

@@ -48,15 +48,32 @@ def valve_maps(sc=None) -> dict:
     return {"plant": sc.valve_map("plant").describe(), "controller": sc.valve_map("controller").describe()}
 
 
+# how the plant is integrated, not what is simulated: a run of the paper's scenario with another accepted
+# integrator (docs/integrators.md) is still compared with the paper's numbers
+NUMERICAL_KEYS = {"sim": ("integrator", "imex_step")}
+
+
+def _settings(tables: dict) -> dict:
+    """``tables`` without :data:`NUMERICAL_KEYS` (a table left empty is dropped)."""
+    out = dict(tables)
+    for table, keys in NUMERICAL_KEYS.items():
+        if isinstance(out.get(table), dict):
+            out[table] = {k: v for k, v in out[table].items() if k not in keys}
+            if not out[table]:
+                del out[table]
+    return out
+
+
 def is_paper(sc) -> bool:
     """The scenario is one of the paper's as committed: a file of scenarios/ naming a section of the
-    paper, no override of it, exact sensing."""
+    paper, no override of it (the integrator aside, :data:`NUMERICAL_KEYS`), exact sensing."""
     try:
         src = Path(sc.source).resolve()
         if src.parent != scenario_mod.SCENARIO_DIR.resolve() or not sc.scenario.section:
             return False
         raw, _ = scenario_mod.read(src)
-        return scenario_mod.validate(raw, str(src)).tables == sc.tables and sc.sensors.mode == "ideal"
+        committed = scenario_mod.validate(raw, str(src)).tables
+        return _settings(committed) == _settings(sc.tables) and sc.sensors.mode == "ideal"
     except (OSError, scenario_mod.ScenarioError):
         return False
 
