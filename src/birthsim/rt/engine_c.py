@@ -248,10 +248,11 @@ class CEngine:
             self.writer.event(**fields)
 
     # The Python loop's own wording of causes and replies, run on this object (it has what they read:
-    # cfg, last, ctick, _pkt_cause, _internal_cause, _to_tick, _answer): one text for both engines.
+    # cfg, last, ctick, _pkt_cause, _internal_cause, _to_tick, commands, cmd, _event): one text for both engines.
     cause = ControlLoop.cause
     _reply = ControlLoop._reply
     _handle = ControlLoop._handle
+    _answer = ControlLoop._answer        # count, log and send a reply, as the Python loop does
 
     def _cmd_status(self, fields, t, k):
         """``status``: forwarded; answered from the program's status message."""
@@ -309,16 +310,6 @@ class CEngine:
             self._answer(addr, req, rep, t, k)
         elif self._current is not None:          # forwarded: answered when the program reports its tick
             self._pending[self._current][:2] = [addr, req]
-
-    def _answer(self, addr, req, rep, t, k):
-        """Count, log and send the reply to a request (the Python loop's)."""
-        self.commands["accepted" if rep.get("ok") else "refused"] += 1
-        shown = {kk: v for kk, v in req.items() if kk != "token"}
-        if "id" in req:
-            rep["id"] = req["id"]
-        self._event(t=t, k=k, event="command", request=shown, reply=rep)
-        if self.cmd is not None and addr is not None:
-            self.cmd.reply(addr, rep)
 
     def _send(self, typ, rid, *vecs):
         msg = np.concatenate([np.array([typ, rid], float), *[np.asarray(v, float) for v in vecs]])
