@@ -277,6 +277,23 @@ def guid(name: str, content_hash: str, vars_: list[Var]) -> str:
     return "{" + f"{d[:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}" + "}"
 
 
+def _units_to_variables(units) -> list[str]:
+    """The description from the units' definitions to the opening of the variables: the same in FMI 2.0
+    and 3.0 (units by their SI base exponents, the log categories, the default experiment)."""
+    lines = []
+    for u in units:
+        e = si_exponents(u)
+        attrs = "".join(f' {k}="{e[k]}"' for k in _BASE if k in e)
+        lines.append(f'    <Unit name="{escape(u, {chr(34): "&quot;"})}"><BaseUnit{attrs}/></Unit>')
+    return lines + ['  </UnitDefinitions>', '  <LogCategories>',
+                    '    <Category name="logStatusError" description="errors: bad calls, values out of bounds, a '
+                    'run that leaves the model"/>',
+                    '    <Category name="logStatusWarning" description="warnings"/>',
+                    '    <Category name="logAll" description="everything, with the calls"/>',
+                    '  </LogCategories>',
+                    '  <DefaultExperiment startTime="0.0" stepSize="0.001"/>', '  <ModelVariables>']
+
+
 def model_description(name: str, vars_: list[Var], content_hash: str, sources: list[str]) -> str:
     """The modelDescription.xml text (FMI 2.0, co-simulation)."""
     units = sorted({v.unit for v in vars_ if v.type == "Real" and v.unit != "-"})
@@ -291,17 +308,7 @@ def model_description(name: str, vars_: list[Var], content_hash: str, sources: l
              ' needsExecutionTool="false">',
              '    <SourceFiles>', *[f'      <File name="{s}"/>' for s in sources if s.endswith(".c")],
              '    </SourceFiles>', '  </CoSimulation>', '  <UnitDefinitions>']
-    for u in units:
-        e = si_exponents(u)
-        attrs = "".join(f' {k}="{e[k]}"' for k in _BASE if k in e)
-        lines.append(f'    <Unit name="{escape(u, {chr(34): "&quot;"})}"><BaseUnit{attrs}/></Unit>')
-    lines += ['  </UnitDefinitions>', '  <LogCategories>',
-              '    <Category name="logStatusError" description="errors: bad calls, values out of bounds, a run '
-              'that leaves the model"/>',
-              '    <Category name="logStatusWarning" description="warnings"/>',
-              '    <Category name="logAll" description="everything, with the calls"/>',
-              '  </LogCategories>',
-              '  <DefaultExperiment startTime="0.0" stepSize="0.001"/>', '  <ModelVariables>']
+    lines += _units_to_variables(units)
     for i, v in enumerate(vars_):
         init = f' initial="{v.initial}"' if v.initial else ""
         lines.append(f'    <!-- index {i + 1} -->')
@@ -350,17 +357,8 @@ def model_description_3(name: str, vars_: list[Var], content_hash: str) -> str:
              '    canGetAndSetFMUState="false" canSerializeFMUState="false" providesDirectionalDerivatives="false"',
              '    providesAdjointDerivatives="false" hasEventMode="false" needsExecutionTool="false"/>',
              '  <UnitDefinitions>']
-    for u in units:
-        e = si_exponents(u)
-        attrs = "".join(f' {k}="{e[k]}"' for k in _BASE if k in e)
-        lines.append(f'    <Unit name="{escape(u, q)}"><BaseUnit{attrs}/></Unit>')
-    lines += ['  </UnitDefinitions>', '  <LogCategories>',
-              '    <Category name="logStatusError" description="errors: bad calls, values out of bounds, a run '
-              'that leaves the model"/>',
-              '    <Category name="logStatusWarning" description="warnings"/>',
-              '    <Category name="logAll" description="everything, with the calls"/>',
-              '  </LogCategories>',
-              '  <DefaultExperiment startTime="0.0" stepSize="0.001"/>', '  <ModelVariables>',
+    lines += _units_to_variables(units)
+    lines += [
               f'    <Float64 name="time" valueReference="{t_vr}" causality="independent" variability="continuous" '
               'unit="s" description="simulation time"/>']
     tag = {"Real": "Float64", "Integer": "Int32", "String": "String"}
