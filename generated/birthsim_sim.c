@@ -105,7 +105,8 @@ bsm_fn birthsim_plant_step_fn(const double *p_plant) {
 static bsm_fn integrator_step(int integrator, const double *p_plant) {
     switch (integrator) {
     case BIRTHSIM_INTEGRATOR_RK4: return birthsim_plant_step_fn(p_plant);
-    case BIRTHSIM_INTEGRATOR_IMEX: return birthsim_plant_step_imex;
+    case BIRTHSIM_INTEGRATOR_IMEX:   /* LuGre: the step of both laws (the Python side refuses LuGre with imex) */
+        return p_plant[BIRTHSIM_P_FRICTION_LUGRE] > 0.5 ? birthsim_plant_step_imex : birthsim_plant_step_imex_eq9;
     default: return NULL;
     }
 }

@@ -172,7 +172,7 @@ def mechanics_indices() -> list[int]:
     return idx
 
 
-def mechanics_jacobian(x, F_cart, P: ParamView):
+def mechanics_jacobian(x, F_cart, P: ParamView, law: str | None = None):
     """d(qdot, qddot)/d(q, qdot) (4x4) of the held vector field (:func:`rhs_flows`, ``bristles=False``).
 
     Derived by CasADi (``ca.jacobian``), not by hand: it holds the stiff terms of the
@@ -182,14 +182,16 @@ def mechanics_jacobian(x, F_cart, P: ParamView):
     the geometry of eq. 5): all of what :func:`imex_step` treats implicitly.  The chamber
     pressures, the temperatures and the valve flows are not in it (explicit).
     """
-    xdot = rhs_flows(x, ca.DM.zeros(layout.FLOWS.size), F_cart, P, bristles=False)   # q, v rows: no flow in them
+    xdot = rhs_flows(x, ca.DM.zeros(layout.FLOWS.size), F_cart, P, bristles=False, law=law)   # q, v rows: no flow
     mech = mechanics_indices()
     return ca.jacobian(xdot[mech], x)[:, mech]
 
 
-def imex_matrices(x, F_cart, h, P: ParamView, method: Rosenbrock = IMEX_METHOD):
-    """(J, W^-1) on the mechanical block (4x4 each): J = :func:`mechanics_jacobian`, W = I - gamma h J."""
-    J = mechanics_jacobian(x, F_cart, P)
+def imex_matrices(x, F_cart, h, P: ParamView, method: Rosenbrock = IMEX_METHOD, law: str | None = None):
+    """(J, W^-1) on the mechanical block (4x4 each): J = :func:`mechanics_jacobian`, W = I - gamma h J.
+
+    ``law`` as in :func:`rhs_flows` (None: both friction laws, the parameter picks)."""
+    J = mechanics_jacobian(x, F_cart, P, law)
     return J, ca.inv(ca.SX.eye(J.shape[0]) - method.gamma * h * J)
 
 
