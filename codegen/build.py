@@ -17,9 +17,13 @@ from . import provenance
 # functions need not set errno (nothing reads it: a domain error shows as a NaN, which the
 # driver's checks catch), so sqrt is the one instruction instead of a call on the error
 # path; every result is the same (IEEE sqrt, the same libm for the rest).
+# -O3 and -fno-semantic-interposition: measured on the 60 s disturbance run, 5 % and 6-10 % less time
+# (the second lets GCC inline the library's own exported helpers, casadi_sq and casadi_copy, which a
+# shared object otherwise calls through the PLT); neither changes a result (no FMA contraction in ISO
+# C mode, no reassociation without -ffast-math: tests/test_fast_paths.py and test_lanes.py bit for bit).
 # -Wno-psabi: GCC notes on every build that passing the lane kernels' 64-byte vectors by value has had
 # another ABI since GCC 4.6; they are static functions of one file, so no ABI boundary is crossed.
-CFLAGS = ["-std=c99", "-O2", "-fno-math-errno", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic",
+CFLAGS = ["-std=c99", "-O3", "-fno-math-errno", "-fPIC", "-fno-semantic-interposition", "-Wall", "-Wextra", "-Werror", "-pedantic",
           "-Wno-unused-parameter", "-Wno-psabi"]
 
 

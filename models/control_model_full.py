@@ -62,8 +62,7 @@ def mechanics(X, P: ParamView, sgn):
     F = X[_X["F"]]
     Fext = ca.vertcat(*dynamics.rod_atmosphere_forces(P))
     D = ca.vertcat(*dynamics.friction_forces(qdot, sgn, P))
-    rhs = F - Fext - dynamics.coriolis(q, qdot, P) - D - dynamics.gravity(q, P)
-    return ca.solve(dynamics.mass_matrix(q, P), rhs)
+    return dynamics.forward_dynamics(q, qdot, F - Fext - D, P)
 
 
 def rhs(X, U, P: ParamView, sgn):

@@ -208,11 +208,51 @@ def end_stop_forces(q, qdot, P: ParamView):
     return ca.vertcat(*out)
 
 
+def cartesian_bias(q, qdot, P: ParamView):
+    """Jdot qdot (m/s^2): the end effector's acceleration at qddot = 0, d/dt (J qdot) with qddot held.
+
+    The directional derivative of J(q) qdot along qdot (CasADi's ``jtimes``): the velocity-product
+    part of d^2 pos/dt^2 = J qddot + Jdot qdot of the FKM (eq. 3)."""
+    return ca.jtimes(kin.jacobian(q, P) @ qdot, q, qdot)
+
+
+def _solve2(A, b, det):
+    """A^-1 b for a 2x2 ``A`` with determinant ``det`` (Cramer's rule)."""
+    return ca.vertcat(A[1, 1] * b[0] - A[0, 1] * b[1], A[0, 0] * b[1] - A[1, 0] * b[0]) / det
+
+
+def forward_dynamics(q, qdot, f_joint, P: ParamView, F_cart=None):
+    """qddot of eq. (5), M(q) qddot + C(q, qdot) + G(q) = f_joint + J^T F_cart, in the point-mass form.
+
+    ``f_joint``: every joint force but inertia and gravity (N): f_pneu (eq. 9), minus friction,
+    plus the end stops; ``F_cart``: a force on the end effector (f_e of eq. 66), or None.
+
+    The Lagrangian of section 3.2 has the point mass M at O2 only, so its terms are those of
+    one particle seen through the FKM: M(q) = M J^T J (:func:`mass_matrix`), C = M J^T Jdot qdot
+    (:func:`coriolis`: d/dt(dT/dqdot) - dT/dq with T = M/2 |J qdot|^2) and G = M g J^T e_y
+    (:func:`gravity`).  Eq. (5) is then J^T (M (J qddot + Jdot qdot + g e_y) - F_cart) = f_joint,
+    and with J invertible (wherever M(q) is: inside the workspace)
+
+        qddot = J^-1 (J^-T f_joint / M + F_cart / M - Jdot qdot - g e_y).
+
+    The same acceleration as M^-1 (f_joint + J^T F_cart - C - G) to rounding (checked against
+    the Lagrangian's M, C, G in tests/test_physics.py), in a third of the operations: two 2x2
+    solves with J (one determinant; cond J where M has cond J^2), the FKM's second directional
+    derivative, and no second derivative of the kinetic energy.
+    """
+    J = kin.jacobian(q, P)
+    det = J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]
+    a = _solve2(J.T, f_joint, det) / P.M - cartesian_bias(q, qdot, P) - ca.vertcat(0, P.g)
+    if F_cart is not None:
+        a = a + F_cart / P.M
+    return _solve2(J, a, det)
+
+
 def acceleration(q, qdot, Pch, F_cart, zb, P: ParamView, law: str | None = None):
     """qddot from eq. (5) with f_pneu (9), f_e (66), the end stops and the plant's friction law.
 
     ``zb`` = the bristle states (read only under LuGre, :func:`plant_friction`); ``law`` as there.
+    Solved by :func:`forward_dynamics`.
     """
-    rhs = (f_pneu(Pch, P) + external_joint_forces(q, F_cart, P) + end_stop_forces(q, qdot, P)
-           - coriolis(q, qdot, P) - plant_friction(qdot, zb, P, law) - gravity(q, P))
-    return ca.solve(mass_matrix(q, P), rhs)
+    f_joint = f_pneu(Pch, P) + end_stop_forces(q, qdot, P) - plant_friction(qdot, zb, P, law)
+    return forward_dynamics(q, qdot, f_joint, P, F_cart)

@@ -36,6 +36,5 @@ def known_acceleration(q, qdot, Pch, v_sgn, P: ParamView):
     """
     sgn = (smooth_sign(qdot[0], v_sgn), smooth_sign(qdot[1], v_sgn))
     friction = ca.vertcat(*dynamics.friction_forces(qdot, sgn, P))
-    rhs = dynamics.f_pneu(Pch, P) - dynamics.coriolis(q, qdot, P) - friction - dynamics.gravity(q, P)
-    a = ca.solve(dynamics.mass_matrix(q, P), rhs)
+    a = dynamics.forward_dynamics(q, qdot, dynamics.f_pneu(Pch, P) - friction, P)
     return a, ca.jacobian(a, qdot), ca.jacobian(a, q)

@@ -187,12 +187,46 @@ def mechanics_jacobian(x, F_cart, P: ParamView, law: str | None = None):
     return ca.jacobian(xdot[mech], x)[:, mech]
 
 
-def imex_matrices(x, F_cart, h, P: ParamView, method: Rosenbrock = IMEX_METHOD, law: str | None = None):
-    """(J, W^-1) on the mechanical block (4x4 each): J = :func:`mechanics_jacobian`, W = I - gamma h J.
+def stiff_jacobian(x, P: ParamView, law: str | None = None):
+    """(A_q, A_v), the stiff part of d qddot / d(q, qdot) (2x2 each, 1/s^2 and 1/s): M(q)^-1 d f_s / d(q, qdot).
 
+    f_s = the end stops minus the friction (``law`` as in :func:`rhs_flows`, the bristles
+    held): the only forces of eq. (5) whose slopes are stiff, eq. (9)'s smoothed Coulomb
+    slope F_c / v_sgn, the stops' k_stop and b_stop, LuGre's sigma1.  M(q)^-1 maps a joint
+    force to qddot in eq. (5) (:func:`dynamics.forward_dynamics`, M = M J^T J).  Derived by
+    CasADi.  What it leaves out of :func:`mechanics_jacobian` (Coriolis, gravity, the
+    geometry's slopes, F_cart through J^T) is slow: rates of order |qdot| / stroke and
+    sqrt(g / stroke), tens of 1/s.
+    """
+    q, qdot, zb = (x[layout.STATE[g]] for g in ("q", "qdot", "zb"))
+    f_s = dynamics.end_stop_forces(q, qdot, P) - dynamics.plant_friction(qdot, zb, P, law)
+    M_q = dynamics.mass_matrix(q, P)
+    return ca.solve(M_q, ca.jacobian(f_s, q)), ca.solve(M_q, ca.jacobian(f_s, qdot))
+
+
+def imex_matrices(x, F_cart, h, P: ParamView, method: Rosenbrock = IMEX_METHOD, law: str | None = None):
+    """(J, W^-1) on the mechanical block (4x4 each) of the W-method, W = I - gamma h J.
+
+    J = [[0, I], [A_q, A_v]] with (A_q, A_v) of :func:`stiff_jacobian`: d qdot / dq = I exactly,
+    d qddot / d(q, qdot) in its stiff part only.  A W-method keeps its order 2 for any J (ROS34PW2's
+    order 3 needs the exact one), and this J holds every stiff mode: measured on the paper's runs
+    (docs/integrators.md) it moves the metrics by less than the exact J's step does from RK4.
+    ``F_cart`` is not in it (kept in the signature of the exact :func:`mechanics_jacobian`).
+    W^-1 by blocks: with g = gamma h and S = I - g A_v - g^2 A_q (2x2),
+
+        W^-1 = [[I + g^2 S^-1 A_q, g S^-1], [g S^-1 A_q, S^-1]]
+
+    (W [k_q; k_v] = [r_q; r_v] gives k_q = r_q + g k_v and S k_v = r_v + g A_q r_q): one 2x2
+    inverse per step in place of a 4x4 one.
     ``law`` as in :func:`rhs_flows` (None: both friction laws, the parameter picks)."""
-    J = mechanics_jacobian(x, F_cart, P, law)
-    return J, ca.inv(ca.SX.eye(J.shape[0]) - method.gamma * h * J)
+    del F_cart
+    A_q, A_v = stiff_jacobian(x, P, law)
+    g = method.gamma * h
+    eye, zero = ca.SX.eye(2), ca.SX.zeros(2, 2)
+    S_inv = ca.inv(eye - g * A_v - g ** 2 * A_q)
+    J = ca.vertcat(ca.horzcat(zero, eye), ca.horzcat(A_q, A_v))
+    W_inv = ca.vertcat(ca.horzcat(eye + g ** 2 * S_inv @ A_q, g * S_inv), ca.horzcat(g * S_inv @ A_q, S_inv))
+    return J, W_inv
 
 
 def rosenbrock_step(method: Rosenbrock, f, J_mech, W_inv_mech, x, h):

@@ -12,8 +12,9 @@
    nodes, one ulp either side of them, outside the grid (clamped), at +/-0, +/-inf and NaN.
 3. The algebraic kinematics (``models/kinematics.py``: sin theta1, cos theta1 and the IKM
    from square roots, no asin, sin, cos of a joint angle) give the numbers of the angle
-   forms: against eq. (2)-(4) written with the angles, and against every generated
-   function and six closed-loop runs of the sources before the change
+   forms, and the point-mass form of eq. (5) (``dynamics.forward_dynamics``) the numbers of
+   the Lagrangian's M^-1 (f - C - G): against eq. (2)-(4) written with the angles, and
+   against every generated function and six closed-loop runs of the sources before the change
    (``tests/data/main_reference.npz``, ``tests/data/record_main_reference.py``), 1e-12
    relative.  Where a run is so ill-conditioned that a change of one ulp in a parameter
    moves it by more (the 60 s disturbance run, eq. 9: its valve sits in the dead band of
@@ -268,7 +269,9 @@ def _rel(a, b, scale):
 def test_run_agrees_with_the_previous_sources(lib, run):
     """The logs of the previous sources' closed-loop runs (every RUN_EVERY-th row): each column
     within 1e-12 of its largest magnitude, or, where the run itself moves more under a change
-    of one ulp in gamma3 (same code), within 10 times that."""
+    of one ulp in gamma3 or in the mass M (same code; gamma3 enters the kinematics, M every
+    acceleration: the two places the rewrites since that reference changed rounding), within
+    10 times that."""
     name, overrides, controller = run
     want = np.load(MAIN_REFERENCE)["run/" + main_ref.run_key(*run)]
     got = sim.simulate(lib, scenario.load(name, overrides), controller, progress=False).log[::main_ref.RUN_EVERY]
@@ -277,9 +280,11 @@ def test_run_agrees_with_the_previous_sources(lib, run):
     err = _rel(got, want, scale).max(axis=0)
     if np.all(err <= RTOL):
         return
-    g3 = float(np.nextafter(params.defaults()[params.INDEX["gamma3"]], np.inf))
-    moved = sim.simulate(lib, scenario.load(name, [*overrides, f"params.gamma3={g3!r}"]), controller,
-                         progress=False).log[::main_ref.RUN_EVERY]
-    sensitivity = _rel(moved, got, scale).max(axis=0)
+    sensitivity = np.zeros_like(err)
+    for moved_param in ("gamma3", "M"):
+        v = float(np.nextafter(params.defaults()[params.INDEX[moved_param]], np.inf))
+        moved = sim.simulate(lib, scenario.load(name, [*overrides, f"params.{moved_param}={v!r}"]), controller,
+                             progress=False).log[::main_ref.RUN_EVERY]
+        sensitivity = np.maximum(sensitivity, _rel(moved, got, scale).max(axis=0))
     bad = err > np.maximum(RTOL, 10 * sensitivity)
     assert not bad.any(), {L.LOG.names[c]: (err[c], sensitivity[c]) for c in np.flatnonzero(bad)}

@@ -107,6 +107,43 @@ def test_mechanics_jacobian_central_differences(lib, sampler, law):
         assert_close(J, fd, 1e-6, scale=np.abs(fd).max(), what=f"plant_mechanics_jacobian at {x[:4]}")
 
 
+@pytest.mark.parametrize("law", ["eq9", "lugre"])
+def test_step_jacobian_is_the_stiff_part_of_the_exact_one(lib, sampler, law):
+    """The W-method's J (plant_imex_matrices, plant.stiff_jacobian): d qdot / d(q, qdot) = (0, I)
+    exactly; at rest (v = 0, where the Coriolis terms' slopes vanish: C is quadratic in v) its
+    d qddot / d qdot is the exact Jacobian's (plant_mechanics_jacobian, held to central differences
+    above), inside the tanh zone and in the stops; its d qddot / dq is the stops' slope only (0
+    inside the stroke, -M^-1 k_stop in a stop)."""
+    p = lugre_params() if law == "lugre" else params.defaults()
+    sampler.p = p
+    P_ = params.as_dict(p)
+    for k in range(8):
+        x = sampler.x()
+        x[L.STATE["qdot"]] = 0.0
+        if k == 7:
+            x[L.STATE["q"]] = [P_["l1"] / 2 + 2e-3, -(P_["l2"] / 2 + 2e-3)]
+        F = sampler.u(-50, 50, 2)
+        J = lib.plant_imex_matrices(x=x, F_cart=F, h=1e-3, p=p).J
+        exact = lib.plant_mechanics_jacobian(x=x, F_cart=F, p=p)
+        assert np.array_equal(J[:2], np.hstack([np.zeros((2, 2)), np.eye(2)]))
+        assert_close(J[2:, 2:], exact[2:, 2:], 1e-12, scale=np.abs(exact[2:, 2:]).max(), what=f"A_v at {x[:4]}")
+        M = lib.mass_matrix(q=x[L.STATE["q"]], p=p)
+        want_q = -np.linalg.solve(M, np.diag([P_["k_stop"], P_["k_stop"]])) if k == 7 else np.zeros((2, 2))
+        assert_close(J[2:, :2], want_q, 1e-12, scale=max(np.abs(want_q).max(), 1.0), what=f"A_q at {x[:4]}")
+
+
+def test_friction_rate_is_the_largest_eigenvalue(lib, sampler):
+    """sim.friction_rate's closed form == numpy's largest eigenvalue of M(q)^-1 diag(F_ci / v_sgn + F_vi)
+    over the workspace, default and perturbed friction parameters."""
+    for k in range(3):
+        p = params.pack({"F_c1": 5.0 + 10 * k, "F_v2": 20.0 + 30 * k, "v_sgn": 10.0 ** -(2 + k)})
+        q = np.array([sampler.q() for _ in range(400)])
+        P_ = params.as_dict(p)
+        D = np.diag([P_["F_c1"] / P_["v_sgn"] + P_["F_v1"], P_["F_c2"] / P_["v_sgn"] + P_["F_v2"]])
+        want = np.linalg.eigvals(np.linalg.solve(lib.mass_matrix.batch(q=q, p=p), D)).real.max(axis=1)
+        assert_close(sim.friction_rate(lib, q, p), want, 1e-12, scale=want, what="friction rate")
+
+
 def test_imex_matrices_invert_W(lib, sampler):
     for _ in range(5):
         x, F, h = sampler.x(), sampler.u(-50, 50, 2), sampler.u(1e-4, 1e-3)

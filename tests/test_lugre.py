@@ -116,14 +116,15 @@ def test_switch_through_scenario_override():
 
 def _previous_plant_step_flows():
     """The plant step before the LuGre option: 12 states, eq. (9) friction, one RK4 step,
-    built as the registry built it (an MX RK4 graph calling the SX right-hand side)."""
+    built as the registry built it (an MX RK4 graph calling the SX right-hand side), with
+    eq. (5) solved as the plant solves it now (dynamics.forward_dynamics; the option is what
+    is compared here, tests/test_physics.py holds that solve to the Lagrangian's terms)."""
     p = p_sym()
     P = ParamView(p)
     x, qm, F = ca.SX.sym("x", 12), ca.SX.sym("q_m", 4), ca.SX.sym("F_cart", 2)
     q, qdot, Pch, Tch = x[0:2], x[2:4], x[4:8], x[8:12]
-    rhs = (dynamics.f_pneu(Pch, P) + dynamics.external_joint_forces(q, F, P) + dynamics.end_stop_forces(q, qdot, P)
-           - dynamics.coriolis(q, qdot, P) - dynamics.friction(qdot, P) - dynamics.gravity(q, P))
-    qddot = ca.solve(dynamics.mass_matrix(q, P), rhs)
+    f_joint = dynamics.f_pneu(Pch, P) + dynamics.end_stop_forces(q, qdot, P) - dynamics.friction(qdot, P)
+    qddot = dynamics.forward_dynamics(q, qdot, f_joint, P, F)
     V, dV, S = thermo.chamber_geometry(q, qdot, P)
     rates = [thermo.chamber_rates(Pch[i], Tch[i], V[i], dV[i], S[i], qm[i], P) for i in range(4)]
     f = ca.Function("old_rhs", [x, qm, F, p], [ca.vertcat(qdot, qddot, *[r[0] for r in rates],

@@ -167,3 +167,26 @@ def test_plant_energy_is_the_stated_sum(lib, sampler):
         atm = P["P_atm"] * ((P["S_p1"] - P["S_n1"]) * q[0] + (P["S_p2"] - P["S_n2"]) * q[1])
         assert_close(lib.plant_energy(x=x), kinetic + gravity + gas + atm, rtol=1e-12,
                      scale=abs(kinetic) + abs(gravity) + gas + abs(atm), what=f"plant_energy at x={x}")
+
+
+def test_forward_dynamics_solves_the_lagrangian_eq5(lib, sampler):
+    """The plant's qddot (dynamics.forward_dynamics, point-mass form) satisfies eq. (5) written with
+    the Lagrangian's own terms: M(q) qddot + C(q, qdot) + D(qdot) + G(q) = f_pneu + J^T F_cart
+    (mass_matrix, coriolis, gravity, friction, f_pneu and jacobian as generated), to rounding
+    relative to the largest force in the balance, over the workspace (end stops not touched)."""
+    p = params.defaults()
+    worst = 0.0
+    for _ in range(300):
+        x = sampler.x()
+        x[:2] = sampler.q(inset=0.01)
+        F_cart = sampler.u(-50.0, 50.0, 2)
+        xdot = lib.plant_rhs_flows(x=x, q_m=sampler.u(-1e-3, 1e-3, 4), F_cart=F_cart, p=p)
+        q, v, qdd = x[:2], x[2:4], xdot[2:4]
+        fp = lib.f_pneu(P=x[4:8], p=p)
+        F, F_ext = np.ravel(fp.F_pneu), np.ravel(fp.F_pext)
+        terms = [lib.mass_matrix(q=q, p=p) @ qdd, lib.coriolis(q=q, qdot=v, p=p), lib.friction(qdot=v, p=p),
+                 lib.gravity(q=q, p=p), -(F - F_ext), -lib.jacobian(q=q, p=p).T @ F_cart]
+        residual = np.sum(terms, axis=0)
+        scale = max(np.max(np.abs(t)) for t in terms)
+        worst = max(worst, np.max(np.abs(residual)) / scale)
+    assert worst <= 1e-12, worst

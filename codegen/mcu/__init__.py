@@ -55,10 +55,11 @@ CROSS_NM = os.environ.get("ARM_NM", "arm-none-eabi-nm")
 QEMU = os.environ.get("QEMU_ARM", "qemu-system-arm")
 
 # The host's warnings (birthsim_codegen.build.CFLAGS: strict, errors; unused parameters allowed
-# for CasADi's generated signatures) without -fPIC.  -ffp-contract=off: no fused multiply-add
+# for CasADi's generated signatures) without -fPIC and -fno-semantic-interposition (a shared
+# object's options; a firmware is one static image).  -ffp-contract=off: no fused multiply-add
 # (GCC contracts by default on ARM, not on x86-64), so a float64 firmware computes what the host
 # computes.  -fno-math-errno: sqrt becomes the FPU's instruction (the code never reads errno).
-WARN = [f for f in host_build.CFLAGS if f != "-fPIC" and not f.startswith("-O")]
+WARN = [f for f in host_build.CFLAGS if f not in ("-fPIC", "-fno-semantic-interposition") and not f.startswith("-O")]
 COMMON = ["-ffp-contract=off", "-fno-math-errno", "-Dcasadi_int=int"]
 CROSS = ["-mthumb", "-mfloat-abi=hard", "-ffunction-sections", "-fdata-sections", "-fstack-usage",
          "--specs=nano.specs"]

@@ -4,7 +4,7 @@ One scenario (the 60 s disturbance run of section 7.2), one controller (backstep
 default), one machine, one process; every ratio is taken between numbers of this run.
 
 1. generated: ``sim.simulate`` with ``birthsim.load()`` (the compiled library; one C call
-   per ~1 s chunk of simulated time); 1'. the same with ``[sim] integrator = "imex"`` (one
+   per chunk of ``sim.CHUNK_PLANT_STEPS`` plant steps); 1'. the same with ``[sim] integrator = "imex"`` (one
    linearly implicit plant step per 1 ms control period instead of ten RK4 steps,
    docs/integrators.md), timed in the same rounds, back to back with 1;
 2. CasADi: the same symbolic functions evaluated through CasADi
@@ -853,14 +853,14 @@ def main(argv=None) -> int:
     sc = ctx.sc
     res["scenario"] = {"name": sc.name, "controller": args.controller, "duration_s": ctx.dur,
                        "dt_control_s": sc.dt_control, "dt_plant_s": sc.dt_plant, "n_periods": ctx.n,
-                       "n_sub": sc.n_sub, "chunk_s": sim.CHUNK_SECONDS}
+                       "n_sub": sc.n_sub, "chunk_periods": sim.chunk_periods(sc.n_sub)}
 
     S = time_rounds(ctx)
     ctx.rss["after_rounds"] = _rss_mb()
     write_driver_input(ctx.drv_in, repeats=3, n_calls=100_000, call_repeats=5, **ctx.drv_kw)   # profile mode
     drv = run_driver(ctx.exe, ctx.drv_in)
     t_chunk = _per_call(ctx.chunk_call, 5000, 5)
-    n_chunks = int(np.ceil(ctx.n / max(1, int(round(sim.CHUNK_SECONDS / sc.dt_control)))))
+    n_chunks = int(np.ceil(ctx.n / sim.chunk_periods(ctx.sc.n_sub)))
     calls = _bench_controller_calls(ctx)
     ctx.sym = None
     numpy_res = {}

@@ -394,7 +394,7 @@ class Sim(_Table):
     """``[sim]``: the plant's integrator (docs/integrators.md).
 
     ``rk4`` (the default, every published number) steps the plant by classical RK4 at
-    ``scenario.dt_plant``; ``imex`` by the linearly implicit ``plant_step_imex`` (ROS2,
+    ``scenario.dt_plant``; ``imex`` by the linearly implicit ``plant_step_imex`` (ROS34PW2,
     implicit in the mechanics, explicit in the chambers) at ``imex_step``, one step per
     1 ms control period by default.
     """

@@ -9,8 +9,9 @@ it (positions, velocities, four pressures); the temperatures stay inside the pla
 Two paths, same arithmetic:
 
 - compiled (``lib.generated``): the whole run executes inside the generated library
-  (``birthsim_simulate``), in chunks of about a second of simulated time so that a
-  progress bar can move and a divergence stops the run with what was logged;
+  (``birthsim_simulate``), in chunks of CHUNK_PLANT_STEPS plant steps (a few hundredths
+  of a second of wall time) so that a progress bar can move; a divergence stops the run
+  at its control period with what was logged;
 - CasADi: the same registry functions through CasADi, one call per control period.
 
 References, schedule and forces are computed before the run (vectorised, one foreign
@@ -46,7 +47,15 @@ log = logging.getLogger(__name__)
 CONTROLLERS = controller_table.NAMES
 # the plant step of each integrator of a scenario's [sim] table (registry functions)
 STEP_FUNCTIONS = {"rk4": "plant_step", "imex": "plant_step_imex"}
-CHUNK_SECONDS = 1.0          # simulated seconds per foreign call (progress and divergence granularity)
+# plant steps per foreign call: the progress bar's granularity (about 25 ms of wall time at 0.5 us per
+# step); 5 s of simulated time at RK4's 10 steps per period, 50 s at imex's one (own choice: the
+# per-call cost, about 70 us of argument checks, stays below 1 % of a call)
+CHUNK_PLANT_STEPS = 50_000
+
+
+def chunk_periods(n_sub: int) -> int:
+    """Control periods per foreign call of the compiled path for ``n_sub`` plant steps per period."""
+    return max(1, CHUNK_PLANT_STEPS // max(1, int(n_sub)))
 PROGRESS_AFTER_S = 2.0       # wall seconds before a progress bar appears (runs longer than a few seconds)
 
 
@@ -141,13 +150,18 @@ def check_schedule(lib: Library, sc: Scenario, t, q_d, sched, controller: str, p
 def friction_rate(lib: Library, q, p_plant) -> np.ndarray:
     """The stiff friction mode's rate at rest (1/s) at joint positions ``q`` (n, 2).
 
-    The largest eigenvalue of M(q)^-1 diag(F_c1 / v_sgn + F_v1, F_c2 / v_sgn + F_v2): eq. (9)'s slope
-    at v = 0 over the mass matrix of eq. (5).
+    The largest eigenvalue of M(q)^-1 diag(d1, d2), d_i = F_ci / v_sgn + F_vi: eq. (9)'s slope at
+    v = 0 over the mass matrix of eq. (5).  In closed form (the 2x2 characteristic polynomial; M
+    symmetric positive definite and d_i > 0, so both eigenvalues are real and positive):
+    lambda = tr / 2 + sqrt((tr / 2)^2 - det), tr = (M22 d1 + M11 d2) / |M|, det = d1 d2 / |M|.
     """
     P = _params.as_dict(p_plant)
-    D = np.diag([P["F_c1"] / P["v_sgn"] + P["F_v1"], P["F_c2"] / P["v_sgn"] + P["F_v2"]])
+    d1, d2 = P["F_c1"] / P["v_sgn"] + P["F_v1"], P["F_c2"] / P["v_sgn"] + P["F_v2"]
     M = lib.mass_matrix.batch(q=np.atleast_2d(q), p=p_plant)
-    return np.linalg.eigvals(np.linalg.solve(M, D)).real.max(axis=1)
+    m11, m12, m22 = M[:, 0, 0], 0.5 * (M[:, 0, 1] + M[:, 1, 0]), M[:, 1, 1]
+    det_M = m11 * m22 - m12 * m12
+    half_tr = 0.5 * (m22 * d1 + m11 * d2) / det_M
+    return half_tr + np.sqrt(np.maximum(half_tr * half_tr - d1 * d2 / det_M, 0.0))
 
 
 def check_integrator(lib: Library, sc: Scenario, t, q_d, p_plant) -> None:
@@ -256,10 +270,10 @@ def _sensing(lib, sc: Scenario, p_plant, p_ctl, x, map_plant):
 
 def _run_compiled(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, progress, sense, maps,
                   integrator="rk4"):
-    """The run inside the C driver, one foreign call per chunk of CHUNK_SECONDS."""
+    """The run inside the C driver, one foreign call per chunk of CHUNK_PLANT_STEPS plant steps."""
     drv = lib.driver
     n = inp.t.size
-    chunk = max(1, int(round(CHUNK_SECONDS / (h * n_sub))))
+    chunk = chunk_periods(n_sub)
     ref, sched, fext = (np.ascontiguousarray(a) for a in (inp.ref, inp.sched, inp.fext))
     k = 0
     while k < n:
