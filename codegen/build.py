@@ -23,8 +23,8 @@ from . import provenance
 # C mode, no reassociation without -ffast-math: tests/test_fast_paths.py and test_lanes.py bit for bit).
 # -Wno-psabi: GCC notes on every build that passing the lane kernels' 64-byte vectors by value has had
 # another ABI since GCC 4.6; they are static functions of one file, so no ABI boundary is crossed.
-CFLAGS = ["-std=c99", "-O3", "-fno-math-errno", "-fPIC", "-fno-semantic-interposition", "-Wall", "-Wextra", "-Werror", "-pedantic",
-          "-Wno-unused-parameter", "-Wno-psabi"]
+CFLAGS = ["-std=c99", "-O3", "-fno-math-errno", "-fPIC", "-fno-semantic-interposition",
+          "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wno-unused-parameter", "-Wno-psabi"]
 
 
 # libmvec: glibc's vector math (the lane kernels of birthsim_lanes.c, x86-64 only); -lm the scalar one

@@ -16,9 +16,11 @@ bit the scalar ``sqrt``); the transcendental functions either call the scalar li
 lane (``exact``: bit for bit the scalar path) or glibc's vector math library libmvec
 (within 4 ulp of libm per call; the default for sweeps).
 
-What is emitted: the plant step's flow part ``plant_step_flows`` (expanded to SX; the
-valve map's forward lookup that precedes it in ``plant_step`` runs per lane through the
-scalar kernel of ``birthsim_vmap.c``) and each controller's law ``<name>_law`` (found in
+What is emitted: the plant step's flow part of each friction law, ``plant_step_flows_eq9``
+and ``plant_step_flows_lugre`` (the SX functions ``plant_step_eq9`` and ``plant_step_lugre``
+call after the valve map's forward lookup, which runs per lane through the scalar kernel
+of ``birthsim_vmap.c`` or its uniform-grid lane form; the driver runs the law of the
+call's parameters, one law per call) and each controller's law ``<name>_law`` (found in
 the controller's composition; the inverse map that follows it runs per lane the same way).
 Their input and output names are checked here against what the driver assumes, so that a
 model change that breaks the correspondence stops ``make codegen`` instead of giving other
@@ -119,6 +121,16 @@ def _check_io(f: ca.Function, io) -> None:
                          f"(codegen/c/birthsim_lanes.c) expects {io}")
 
 
+def _flows_of(f: ca.Function) -> ca.Function:
+    """The one SX function a law-specific plant step (``plant_step_eq9``, ``plant_step_lugre``) calls
+    after its lookup: its flow part, ``<name>_flows`` (:func:`birthsim_codegen.registry._flat`)."""
+    parts = [g for g in f.find_functions() if g.name() == f.name() + "_flows"]
+    if len(parts) != 1 or not parts[0].is_a("SXFunction"):
+        raise ValueError(f"lane kernels: {f.name()} does not call one SX function {f.name()}_flows "
+                         f"(it calls {[g.name() for g in f.find_functions()]})")
+    return parts[0]
+
+
 def _law_of(f: ca.Function, name: str) -> ca.Function:
     laws = [g for g in f.find_functions() if g.name() == name + "_law"]
     if len(laws) != 1 or not laws[0].is_a("SXFunction"):
@@ -134,12 +146,13 @@ def render(built, banner: str) -> dict[str, str]:
     ``built``: the registry's ``[(Spec, Function)]`` (:func:`birthsim_codegen.registry.build_all`).
     """
     fns = {spec.name: f for spec, f in built}
-    step = fns["plant_step_flows"].expand()
-    _check_io(step, PLANT_IO)
     parts = [banner.rstrip("\n"),
              "/* Lane kernels (codegen/lanes.py), included by birthsim_lanes.c once per instruction set;",
-             " * BL_K(name) names a kernel in that set, BL_F(name) a helper of the driver. */",
-             kernel(step, "plant_step_flows")]
+             " * BL_K(name) names a kernel in that set, BL_F(name) a helper of the driver. */"]
+    for law in ("eq9", "lugre"):
+        step = _flows_of(fns["plant_step_" + law])
+        _check_io(step, PLANT_IO)
+        parts.append(kernel(step, "plant_step_flows_" + law))
     laws = []
     for e in controller_table.CONTROLLERS:
         law = _law_of(fns[e.name], e.name)

@@ -26,8 +26,10 @@ int birthsim_lanes_isa(void);
  * masked (filled with a running lane's data, its results no longer written) and the others
  * go on.  isa: BIRTHSIM_LANES_ISA_*; exact: 1 evaluates the transcendental functions with the
  * scalar libm per lane (every lane bit for bit its birthsim_simulate run), 0 with glibc's
- * vector math library.  Returns BIRTHSIM_OK, or BIRTHSIM_BAD_ARGS (nothing run) for bad
- * arguments, an unusable map, or an instruction set this CPU does not run.
+ * vector math library.  The runs of one call share their plant's friction law (parameter
+ * friction_lugre; each law has its kernel, as birthsim_plant_step_fn picks a step).  Returns
+ * BIRTHSIM_OK, or BIRTHSIM_BAD_ARGS (nothing run) for bad arguments, runs of both friction
+ * laws, an unusable map, or an instruction set this CPU does not run.
  */
 int birthsim_simulate_lanes(int controller, int n_lanes, long n_periods, long n_sub, double h,
                             const double *const *p_plant, const double *const *p_ctl,

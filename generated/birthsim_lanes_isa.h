@@ -132,9 +132,12 @@ static void BL_K(forward)(bl_ctx *c) {
  * One control period of every lane, as birthsim_simulate does it for one run: meas from the
  * state, the controller's law (lanes) and its inverse map (per lane, the scalar kernel), the
  * integrators advanced by forward Euler, n_sub plant steps: the forward map (per lane) then
- * the step's flow part (lanes).
+ * the step's flow part (lanes) of the call's friction law (lugre: friction_lugre = 1 in every
+ * lane's parameters, 0: eq. (9) in every lane's; birthsim_simulate_lanes checks they agree).
  */
-static void BL_K(period)(bl_ctx *c, int controller, long n_sub, double h, int ex) {
+static void BL_K(period)(bl_ctx *c, int controller, long n_sub, double h, int ex, int lugre) {
+    void (*const step)(const double *const *, double *const *, int) =
+        lugre ? BL_K(plant_step_flows_lugre) : BL_K(plant_step_flows_eq9);
     const double tc = h * (double)n_sub;
     int i, l;
     long s;
@@ -178,7 +181,7 @@ static void BL_K(period)(bl_ctx *c, int controller, long n_sub, double h, int ex
         }
         arg[0] = c->x[0]; arg[1] = c->q[0]; arg[2] = c->fext[0]; arg[3] = c->h; arg[4] = c->pp[0];
         res[0] = c->x_next[0];
-        BL_K(plant_step_flows)(arg, res, ex);
+        step(arg, res, ex);
         memcpy(c->x, c->x_next, sizeof c->x);
     }
 }

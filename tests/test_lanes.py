@@ -204,3 +204,45 @@ def test_sweep_in_lanes_equals_the_scalar_sweep(tmp_path):
     row = next(iter(rows["fast"].values()))
     _, diffs = runner.rerun(row)
     assert diffs == []
+
+
+def test_each_friction_law_has_its_kernel_and_mixed_calls_are_grouped(lib, case):
+    """Plants of both friction laws in one list: the LuGre runs go through the LuGre kernel, the
+    eq. (9) runs through theirs (one law per lane call), each bit for bit its scalar run (exact
+    mode), in the order given; a raw lane call that mixes the laws is refused, naming them."""
+    sc, p_ctl, plants = case
+    controller = sim.CONTROLLERS[0]
+    inp = sim.prepare(lib, sc, p_ctl, [controller])
+    mixed = [plants[0], params.pack({"friction_lugre": 1.0}, base=plants[1]), plants[2]]
+    got = lanes.simulate(lib, sc, controller, inp, mixed, p_ctl, mode="exact")
+    for i, (g, p) in enumerate(zip(got, mixed, strict=True)):
+        r = _scalar(lib, sc, controller, inp, p, p_ctl)
+        assert g.status == r.status == "ok"
+        assert np.array_equal(g.log, r.log), f"run {i} (friction_lugre = {p[params.INDEX['friction_lugre']]})"
+    assert not np.array_equal(got[1].log, _scalar(lib, sc, controller, inp, plants[1], p_ctl).log)
+    n = inp.t.size
+    args = [[np.ascontiguousarray(a) for a in (inp.ref, inp.sched, inp.fext)] for _ in mixed]
+    with pytest.raises(ValueError, match=r"one friction law; friction_lugre = \[0, 1, 0\]"):
+        lanes.simulate_raw(lib, controller, sc.n_sub, sc.dt_plant, mixed, [p_ctl] * 3, [None] * 3, [None] * 3,
+                           [sim.initial_state(lib, sc, p) for p in mixed], [np.zeros(L.XI.size) for _ in mixed],
+                           [a[0] for a in args], [a[1] for a in args], [a[2] for a in args],
+                           [np.zeros((n, L.LOG.size)) for _ in mixed])
+
+
+def test_reused_log_buffers_give_the_same_runs(lib, case):
+    """lanes.LogBuffers: the runs logged into reused (uncleared) memory equal those logged into new
+    zeroed arrays bit for bit, call after call (the second call writes over the first's rows); a
+    larger call grows the block."""
+    sc, p_ctl, plants = case
+    controller = sim.CONTROLLERS[0]
+    inp = sim.prepare(lib, sc, p_ctl, [controller])
+    want = lanes.simulate(lib, sc, controller, inp, plants[:4], p_ctl, mode="exact")
+    bufs = lanes.LogBuffers()
+    first = lanes.simulate(lib, sc, controller, inp, plants[4:8], p_ctl, mode="exact", logs=bufs)
+    first_log = first[0].log
+    again = lanes.simulate(lib, sc, controller, inp, plants[:4], p_ctl, mode="exact", logs=bufs)
+    assert np.shares_memory(again[0].log, first_log)             # the same memory, written again
+    for g, w in zip(again, want, strict=True):
+        assert np.array_equal(g.log, w.log) and np.array_equal(g.x_final, w.x_final)
+    more = lanes.simulate(lib, sc, controller, inp, plants, p_ctl, mode="exact", logs=bufs)
+    assert len(more) == len(plants) and np.array_equal(more[1].log, want[1].log)

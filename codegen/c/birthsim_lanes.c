@@ -125,7 +125,7 @@ typedef double bl_nat8 __attribute__((vector_size(8 * sizeof(double))));
 #undef BL_SQRT_NAT
 #pragma GCC pop_options
 
-typedef void (*bl_period_fn)(bl_ctx *, int, long, double, int);
+typedef void (*bl_period_fn)(bl_ctx *, int, long, double, int, int);
 static const bl_period_fn PERIOD[3] = {bl_period_sse2, bl_period_avx2, bl_period_avx512};
 
 int birthsim_lanes_n(void) { return BIRTHSIM_LANES_N; }
@@ -205,7 +205,7 @@ int birthsim_simulate_lanes(int controller, int n_lanes, long n_periods, long n_
     bl_ctx c = ctx_zero;
     int src[BIRTHSIM_LANES_N];      /* whose inputs slot l reads: itself while it runs, a running lane after */
     int running[BIRTHSIM_LANES_N];
-    int l, i, n_running;
+    int l, i, n_running, lugre;
     long k;
     bl_period_fn period;
 
@@ -218,6 +218,10 @@ int birthsim_simulate_lanes(int controller, int n_lanes, long n_periods, long n_
             return BIRTHSIM_BAD_ARGS;
         if (birthsim_vmap_check(map_plant[l]) || birthsim_vmap_check(map_ctl[l])) return BIRTHSIM_BAD_ARGS;
     }
+    /* one friction law per call (the plant step of birthsim_plant_step_fn, in lanes) */
+    lugre = p_plant[0][BIRTHSIM_P_FRICTION_LUGRE] > 0.5;
+    for (l = 1; l < n_lanes; ++l)
+        if ((p_plant[l][BIRTHSIM_P_FRICTION_LUGRE] > 0.5) != lugre) return BIRTHSIM_BAD_ARGS;
     period = PERIOD[isa];
     for (l = 0; l < BIRTHSIM_LANES_N; ++l) {
         const int s = l < n_lanes ? l : 0;     /* slots beyond n_lanes: masked from the start */
@@ -252,7 +256,7 @@ int birthsim_simulate_lanes(int controller, int n_lanes, long n_periods, long n_
             BL_ROW(row + BIRTHSIM_LOG_G_X, c.x, BIRTHSIM_STATE_N, l);
             BL_ROW(row + BIRTHSIM_LOG_G_XI, c.xi, BIRTHSIM_XI_N, l);
         }
-        period(&c, controller, n_sub, h, exact);
+        period(&c, controller, n_sub, h, exact, lugre);
         memcpy(c.xi, c.xi_next, sizeof c.xi);
         for (l = 0; l < n_lanes; ++l) {
             double *row = log[l] + k * BIRTHSIM_LOG_N;

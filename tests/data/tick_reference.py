@@ -6,8 +6,9 @@ before the control tick moved to C), run against the library of today's sources;
 library matters: when the kinematics became algebraic (one-ulp changes), the quantised
 sensors of the ``commands`` scenario carried that into its closed loop by up to 6e-6 m, so
 the file was recorded again (and once more when eq. (5) took its point-mass form,
-``dynamics.forward_dynamics``: up to 2.1e-5 m there, at most 1e-15 m in the other two) with the Python loop's modules of d440e78 (``rt/control_loop``,
-``config``, ``estimator``, ``moves``, ``safety``) laid over a copy of today's package::
+``dynamics.forward_dynamics``: up to 2.1e-5 m there, at most 1e-15 m in the other two) with
+the Python loop's modules of d440e78 (``rt/control_loop``, ``config``, ``estimator``, ``moves``,
+``safety``) laid over a copy of today's package::
 
     cp -r src/birthsim /tmp/old/birthsim
     for f in control_loop config estimator moves safety; do

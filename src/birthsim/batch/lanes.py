@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-from birthsim_models import controller_table
+from birthsim_models import controller_table, params
 from birthsim_models import layout as L
 
 from .. import sim
@@ -36,6 +36,7 @@ from ..errors import DivergenceError
 from ..scenario import Scenario
 
 MODES = ("fast", "exact")
+_FRICTION_LUGRE = params.INDEX["friction_lugre"]
 ISAS = {"sse2": 0, "avx2": 1, "avx512": 2}
 _ISA_NAMES = {v: k for k, v in ISAS.items()}
 _D = ctypes.POINTER(ctypes.c_double)
@@ -108,6 +109,10 @@ def simulate_raw(lib, controller: str, n_sub: int, h: float, p_plant, p_ctl, map
     for name, v in lists.items():
         if len(v) != k:
             raise ValueError(f"{name}: {len(v)} arrays for {k} runs")
+    laws = [_law(p) for p in lists["p_plant"]]
+    if len(set(laws)) > 1:
+        raise ValueError(f"one lane call runs one friction law; friction_lugre = {laws} in its runs "
+                         f"(simulate groups the runs by law)")
     n_done = (ctypes.c_long * k)()
     status = (ctypes.c_int * k)()
     rc = drv.cdll.birthsim_simulate_lanes(drv.controller_id(controller), k, n, int(n_sub), float(h),
@@ -119,14 +124,38 @@ def simulate_raw(lib, controller: str, n_sub: int, h: float, p_plant, p_ctl, map
     return [(int(status[i]), int(n_done[i])) for i in range(k)]
 
 
+class LogBuffers:
+    """Log buffers reused from one :func:`simulate` call to the next (a sweep worker's, one per thread).
+
+    A 60 s run logs 60,000 rows of about 40 doubles, 19 MB: allocated anew for every run, the
+    kernel's clearing of the fresh pages was a tenth of a Monte Carlo sweep's time (measured by
+    perf).  :meth:`take` hands out the same memory again, not cleared: the driver writes every
+    column of every row it reports done, and a Result holds only those rows.  The Results of one
+    call therefore live until the next call that uses the same buffers: use it where each call's
+    results are consumed before the next (:func:`birthsim.batch.worker.run_batch`).
+    """
+
+    def __init__(self):
+        self._block = np.empty((0, 0, 0))
+
+    def take(self, k: int, n_rows: int, n_cols: int) -> list[np.ndarray]:
+        """``k`` C-contiguous (n_rows, n_cols) float64 arrays, distinct, valid until the next take."""
+        b = self._block
+        same = b.shape[1:] == (n_rows, n_cols)
+        if not same or b.shape[0] < k:
+            self._block = b = np.empty((max(k, b.shape[0] if same else 0), n_rows, n_cols))
+        return [b[i] for i in range(k)]
+
+
 def simulate(lib, sc: Scenario, controller: str, inputs: sim.Inputs, p_plants: list, p_ctl, *,
-             mode: str = "fast", isa: str | None = None) -> list:
+             mode: str = "fast", isa: str | None = None, logs: LogBuffers | None = None) -> list:
     """Runs of ``sc`` with ``controller``, one per plant parameter vector of ``p_plants``, in lanes.
 
     Each entry of the returned list is what :func:`birthsim.sim.simulate` (``inputs``, its
     ``p_plant`` and ``p_ctl``, the scenario's valve maps, ideal sensing) returns for that
     run -- its Result -- or the DivergenceError it raises.  Runs beyond :func:`n_lanes`
-    take further calls.
+    take further calls.  ``logs``: the buffers the runs log into (:class:`LogBuffers`: the
+    Results are valid until its next use); None: new arrays.
     """
     if sc.sensors.mode != "ideal":
         raise ValueError(f"{sc.source}: sensors.mode = {sc.sensors.mode!r}: the lane driver runs ideal sensing "
@@ -136,22 +165,35 @@ def simulate(lib, sc: Scenario, controller: str, inputs: sim.Inputs, p_plants: l
     p_ctl = np.ascontiguousarray(p_ctl, dtype=float)
     ref, sched, fext = (np.ascontiguousarray(a) for a in (inputs.ref, inputs.sched, inputs.fext))
     columns = list(lib.manifest["log_columns"])
-    out = []
+    p_plants = [np.ascontiguousarray(p, dtype=float) for p in p_plants]
+    out: list = [None] * len(p_plants)
     per = n_lanes(lib)
-    for start in range(0, len(p_plants), per):
-        group = [np.ascontiguousarray(p, dtype=float) for p in p_plants[start:start + per]]
-        xs = [np.ascontiguousarray(sim.initial_state(lib, sc, p)) for p in group]
-        xis = [np.zeros(L.XI.size) for _ in group]
-        logs = [np.zeros((inputs.t.size, len(columns))) for _ in group]
-        t0 = time.perf_counter()
-        st = simulate_raw(lib, controller, sc.n_sub, float(sc.dt_plant), group, [p_ctl] * len(group),
-                          [maps[0].vector] * len(group), [maps[1].vector] * len(group), xs, xis,
-                          [ref] * len(group), [sched] * len(group), [fext] * len(group), logs, mode, isa)
-        wall = (time.perf_counter() - t0) / len(group)
-        for p, x, logbuf, (status, n_done) in zip(group, xs, logs, st, strict=True):
-            out.append(_result(lib, sc, controller, inputs, maps, p, x, logbuf[:n_done], columns, wall,
-                               status, n_done))
+    by_law: dict = {}
+    for i, p in enumerate(p_plants):             # one friction law per call (each law has its kernel)
+        by_law.setdefault(_law(p), []).append(i)
+    bufs = (logs.take(len(p_plants), inputs.t.size, len(columns)) if logs is not None
+            else [np.zeros((inputs.t.size, len(columns))) for _ in p_plants])
+    for idx in by_law.values():
+        for start in range(0, len(idx), per):
+            group = idx[start:start + per]
+            pp = [p_plants[i] for i in group]
+            xs = [np.ascontiguousarray(sim.initial_state(lib, sc, p)) for p in pp]
+            xis = [np.zeros(L.XI.size) for _ in group]
+            logs_g = [bufs[i] for i in group]
+            t0 = time.perf_counter()
+            st = simulate_raw(lib, controller, sc.n_sub, float(sc.dt_plant), pp, [p_ctl] * len(group),
+                              [maps[0].vector] * len(group), [maps[1].vector] * len(group), xs, xis,
+                              [ref] * len(group), [sched] * len(group), [fext] * len(group), logs_g, mode, isa)
+            wall = (time.perf_counter() - t0) / len(group)
+            for i, p, x, logbuf, (status, n_done) in zip(group, pp, xs, logs_g, st, strict=True):
+                out[i] = _result(lib, sc, controller, inputs, maps, p, x, logbuf[:n_done], columns, wall,
+                                 status, n_done)
     return out
+
+
+def _law(p_plant) -> int:
+    """The plant friction law of a parameter vector: 1 for LuGre (friction_lugre > 0.5), 0 for eq. (9)."""
+    return int(float(p_plant[_FRICTION_LUGRE]) > 0.5)
 
 
 def _result(lib, sc, controller, inp, maps, p_plant, x, logbuf, columns, wall, status, n_done):

@@ -279,7 +279,7 @@ def run_batch(tasks: list[dict], generated: bool = True, mode: str = "fast", isa
         sc, _, p_ctl, inp = items[0][2]
         t0 = time.perf_counter()
         results = lanes_mod.simulate(lib, sc, items[0][1]["controller"], inp, [it[2][1] for it in items], p_ctl,
-                                     mode=mode, isa=isa)
+                                     mode=mode, isa=isa, logs=st.setdefault("log_buffers", lanes_mod.LogBuffers()))
         share = (time.perf_counter() - t0) / len(items)
         for (row, _, _), res in zip(items, results, strict=True):
             t1 = time.perf_counter()
