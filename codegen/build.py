@@ -8,6 +8,7 @@ import platform
 import subprocess
 import sys
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from . import provenance
@@ -41,6 +42,19 @@ def compile_kernel(source: Path, include_dir: Path, out: Path, cc: str | None = 
     return Path(out)
 
 
+def _compile_objects(cc: str, flags: list[str], sources: list[Path], obj_dir: Path) -> list[Path]:
+    """Compile each source to an object of ``obj_dir``, as many at once as the machine has cores
+    (the lane driver alone is most of a serial build); the objects in the order of ``sources``."""
+    objects = [obj_dir / (Path(s).stem + ".o") for s in sources]
+    jobs = max(1, min(len(sources), os.cpu_count() or 1))
+    with ThreadPoolExecutor(jobs) as ex:
+        done = [ex.submit(subprocess.run, [cc, *flags, "-c", "-o", str(o), str(s)], check=True)
+                for s, o in zip(sources, objects, strict=True)]
+        for d in done:
+            d.result()
+    return objects
+
+
 def compile_library(gen_dir: Path, manifest: dict, out: Path | None = None, cc: str | None = None) -> Path:
     """Compile the sources of ``gen_dir`` into the shared library ``out``.
 
@@ -50,13 +64,14 @@ def compile_library(gen_dir: Path, manifest: dict, out: Path | None = None, cc: 
     cc = cc or os.environ.get("CC", "gcc")
     out = Path(out) if out is not None else provenance.library_path(manifest["content_hash"])
     out.parent.mkdir(parents=True, exist_ok=True)
-    sources = [str(gen_dir / s) for s in manifest["sources"]]
+    sources = [gen_dir / s for s in manifest["sources"]]
     # Build to a temporary name, then rename: a reader never sees a half-written library.
     fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=".so.tmp")
     os.close(fd)
-    cmd = [cc, *CFLAGS, "-shared", "-I", str(gen_dir), "-o", tmp, *sources, *LIBS]
     try:
-        subprocess.run(cmd, check=True)
+        with tempfile.TemporaryDirectory(dir=out.parent) as obj_dir:
+            objects = _compile_objects(cc, [*CFLAGS, "-I", str(gen_dir)], sources, Path(obj_dir))
+            subprocess.run([cc, *CFLAGS, "-shared", "-o", tmp, *map(str, objects), *LIBS], check=True)
         digest = provenance.file_sha256(Path(tmp))
         os.replace(tmp, out)
     finally:
@@ -74,16 +89,17 @@ def compile_library(gen_dir: Path, manifest: dict, out: Path | None = None, cc: 
 def compile_program(gen_dir: Path, manifest: dict, name: str, out: Path, cc: str | None = None) -> Path:
     """Compile the program ``name`` of the manifest (``birthsim-rt``, ``birthsim-timer-floor``) into ``out``.
 
-    Its own sources (``manifest["programs"][name]``) with, for ``birthsim-rt``, every source of
-    the library statically (no dlopen, no hash check at run time: the executable is the build);
-    the library's strict flags, without ``-fPIC``.
+    Its own sources (``manifest["programs"][name]``) with, for ``birthsim-rt``, the library's
+    sources a loop links (``manifest["loop_sources"]``: all but the sweeps' lane driver)
+    statically (no dlopen, no hash check at run time: the executable is the build); the
+    library's strict flags, without ``-fPIC``.
     """
     cc = cc or os.environ.get("CC", "gcc")
     if name not in manifest.get("programs", {}):
         raise ValueError(f"program {name!r} is not in {gen_dir}/manifest.json: one of "
                          f"{sorted(manifest.get('programs', {}))}")
     own = list(manifest["programs"][name])
-    sources = own + (list(manifest["sources"]) if name == "birthsim-rt" else [])
+    sources = own + (list(manifest["loop_sources"]) if name == "birthsim-rt" else [])
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     flags = [f for f in CFLAGS if f != "-fPIC"]

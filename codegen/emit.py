@@ -55,6 +55,9 @@ HAND_WRITTEN = Path(__file__).parent / "c"
 PROGRAMS = {"birthsim-rt": ("birthsim_rt_main.c", "birthsim_rt_udp.c", "birthsim_rt_posix.c"),
             "birthsim-timer-floor": ("birthsim_timer_floor.c", "birthsim_rt_posix.c")}
 PROGRAM_ONLY = frozenset(f for srcs in PROGRAMS.values() for f in srcs)
+# Library sources a control program does not link ("loop_sources" of the manifest: birthsim-rt, a
+# rig's firmware, examples/rig_driver): the lane driver runs sweeps on the host, never a loop.
+SWEEP_ONLY = frozenset({"birthsim_lanes.c"})
 
 # Columns of one row of the simulation log written by birthsim_simulate (see c/birthsim_sim.c).
 LOG_COLUMNS = list(layout.LOG.names)
@@ -197,6 +200,7 @@ def _manifest(digest, built, files: dict[str, str]) -> dict:
         "controllers": [{"name": e.name, "c_id": i, "display": e.display, "source": e.source}
                         for i, e in enumerate(controller_table.CONTROLLERS)],
         "sources": sorted(n for n in files if n.endswith(".c") and n not in PROGRAM_ONLY),
+        "loop_sources": sorted(n for n in files if n.endswith(".c") and n not in PROGRAM_ONLY | SWEEP_ONLY),
         "programs": {name: list(srcs) for name, srcs in PROGRAMS.items()},
         "files": {n: provenance.text_digest(t) for n, t in sorted(files.items())},
         "functions": [

@@ -246,3 +246,17 @@ def test_reused_log_buffers_give_the_same_runs(lib, case):
         assert np.array_equal(g.log, w.log) and np.array_equal(g.x_final, w.x_final)
     more = lanes.simulate(lib, sc, controller, inp, plants, p_ctl, mode="exact", logs=bufs)
     assert len(more) == len(plants) and np.array_equal(more[1].log, want[1].log)
+
+
+def test_fast_kernels_invert_each_shared_denominator_once():
+    """codegen/lanes.py kernel(fast=True): a denominator that divides twice is inverted once and
+    multiplied (also when CasADi reuses its work slot afterwards), one that divides once stays a
+    division; the exact kernel divides every time."""
+    import casadi as ca
+    from birthsim_codegen import lanes as emit_lanes
+    x = ca.SX.sym("x", 4)
+    d, e = x[2] * x[3], x[3] + 1
+    f = ca.Function("f", [x], [ca.vertcat(x[0] / d, x[1] / d, (x[0] / e) / d)], {"cse": True})
+    fast, exact = emit_lanes.kernel(f, "f_fast", True), emit_lanes.kernel(f, "f")
+    assert fast.count("BL_SPLAT(1.) / ") == 1 and fast.count(" * r0;") == 3 and fast.count(" / ") == 2
+    assert exact.count(" / ") == 4 and "r0" not in exact

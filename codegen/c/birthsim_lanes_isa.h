@@ -134,10 +134,13 @@ static void BL_K(forward)(bl_ctx *c) {
  * integrators advanced by forward Euler, n_sub plant steps: the forward map (per lane) then
  * the step's flow part (lanes) of the call's friction law (lugre: friction_lugre = 1 in every
  * lane's parameters, 0: eq. (9) in every lane's; birthsim_simulate_lanes checks they agree).
+ * ex = 1 (exact) runs the kernels that divide as CasADi's C does, ex = 0 (fast) those that
+ * invert each shared denominator once (codegen/lanes.py kernel).
  */
 static void BL_K(period)(bl_ctx *c, int controller, long n_sub, double h, int ex, int lugre) {
-    void (*const step)(const double *const *, double *const *, int) =
-        lugre ? BL_K(plant_step_flows_lugre) : BL_K(plant_step_flows_eq9);
+    void (*const step)(const double *const *, double *const *, int) = ex
+        ? (lugre ? BL_K(plant_step_flows_lugre) : BL_K(plant_step_flows_eq9))
+        : (lugre ? BL_K(plant_step_flows_lugre_fast) : BL_K(plant_step_flows_eq9_fast));
     const double tc = h * (double)n_sub;
     int i, l;
     long s;
@@ -148,7 +151,7 @@ static void BL_K(period)(bl_ctx *c, int controller, long n_sub, double h, int ex
         double *res[5];
         arg[0] = c->meas[0]; arg[1] = c->ref[0]; arg[2] = c->sched[0]; arg[3] = c->xi[0]; arg[4] = c->pc[0];
         res[0] = c->xi_dot[0]; res[1] = c->z[0]; res[2] = c->u_at[0]; res[3] = c->q_req[0]; res[4] = c->gains[0];
-        BL_K(laws)[controller](arg, res, ex);
+        (ex ? BL_K(laws) : BL_K(laws_fast))[controller](arg, res, ex);
     }
     for (l = 0; l < BIRTHSIM_LANES_N; ++l) {
         double q[BIRTHSIM_FLOWS_N], P[BIRTHSIM_MEAS_G_P_N], U[BIRTHSIM_VOLTAGES_N], q_sat[BIRTHSIM_FLOWS_N];

@@ -2,14 +2,14 @@
 # against a simulated DAQ board, through the one file a lab writes, its driver (my_daq.c).
 #   make -C examples/rig_driver            (after make codegen; or make example-driver from the top)
 # What is compiled: the example's three files, the library's sources of generated/ (the tick,
-# the generated model, the sensors; the list in generated/manifest.json "sources") and the loop's
+# the generated model, the sensors; the list in generated/manifest.json "loop_sources") and the loop's
 # POSIX ticker (birthsim_rt_posix.c), with the library's strict flags.
 GEN     ?= ../../generated
 OUT     ?= ../../build/example
 CC      ?= gcc
 PYTHON  ?= python3
 CFLAGS  ?= -std=c99 -O2 -Wall -Wextra -Werror -pedantic -Wno-unused-parameter -Wno-psabi
-LIBSRC  := $(shell $(PYTHON) -c "import json; print(' '.join('$(GEN)/' + s for s in json.load(open('$(GEN)/manifest.json'))['sources']))")
+LIBSRC  := $(shell $(PYTHON) -c "import json; print(' '.join('$(GEN)/' + s for s in json.load(open('$(GEN)/manifest.json'))['loop_sources']))")
 OWN     := main.c my_daq.c sim_board.c
 
 $(OUT)/rig-driver-example: $(OWN) my_daq.h sim_board.h $(LIBSRC) $(GEN)/birthsim_rt_posix.c $(GEN)/birthsim_rt_io.h

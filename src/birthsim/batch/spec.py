@@ -227,11 +227,12 @@ class Dist:
         """The value at cumulative probability u of the truncated distribution."""
         if self.kind == "uniform":
             return self.low + u * (self.high - self.low)
-        from scipy.stats import norm
+        # the standard normal's cdf and ppf: what scipy.stats.norm calls, bit for bit, without the 0.7 s import
+        from scipy.special import ndtr, ndtri
         lo, hi = (self.low, self.high) if self.kind == "normal" else \
                  (math.log(self.low) if self.low > 0 else -math.inf, math.log(self.high))
-        a, b = norm.cdf((lo - self.loc) / self.scale), norm.cdf((hi - self.loc) / self.scale)
-        z = self.loc + self.scale * float(norm.ppf(a + u * (b - a)))
+        a, b = ndtr((lo - self.loc) / self.scale), ndtr((hi - self.loc) / self.scale)
+        z = self.loc + self.scale * float(ndtri(a + u * (b - a)))
         v = z if self.kind == "normal" else math.exp(z)
         return float(min(max(v, self.low), self.high))
 
