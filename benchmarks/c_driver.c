@@ -92,7 +92,7 @@ int main(int argc, char **argv)
     int ctl_id, status = 0;
     double h, *p_plant, *p_ctl, x0[BIRTHSIM_STATE_N], *ref, *sched, *fext, *map_plant, *map_ctl;
     double x[BIRTHSIM_STATE_N], xi[BIRTHSIM_XI_N], runs[MAX_REPEATS], cpu[MAX_REPEATS], ctl_ns[MAX_REPEATS], step_ns[MAX_REPEATS];
-    double ctl_replay[MAX_REPEATS], plant_replay[MAX_REPEATS], *logbuf = NULL;
+    double ctl_replay[MAX_REPEATS], plant_replay[MAX_REPEATS], imex_ns[MAX_REPEATS], *logbuf = NULL;
     long n_done = 0;
     FILE *f;
     struct rusage ru;
@@ -219,6 +219,21 @@ int main(int argc, char **argv)
             }
             step_ns[r] = 1e9 * (now() - t0) / (double)n_calls;
         }
+        /* one linearly implicit step over a whole control period (birthsim_simulate_with's imex step of an
+         * eq. 9 plant; the generic one under LuGre), same input */
+        for (r = 0; r < call_repeats; ++r) {
+            const double h_period = h * (double)n_sub;
+            const birthsim_fn imex = p_plant[BIRTHSIM_P_FRICTION_LUGRE] > 0.5 ? birthsim_plant_step_imex
+                                                                               : birthsim_plant_step_imex_eq9;
+            double t0 = now();
+            for (c = 0; c < n_calls; ++c) {
+                arg[0] = xs; arg[1] = U; arg[2] = f_k; arg[3] = &h_period; arg[4] = map_plant; arg[5] = p_plant;
+                res[0] = x_next;
+                if (imex(arg, res, iw, w, 0)) return 3;
+                sink += x_next[BIRTHSIM_STATE_Y1];
+            }
+            imex_ns[r] = 1e9 * (now() - t0) / (double)n_calls;
+        }
         getrusage(RUSAGE_SELF, &ru);
         printf("{\n\"status\": %d,\n\"n_done\": %ld,\n\"n_periods\": %ld,\n\"n_sub\": %ld,\n", status, n_done, n, n_sub);
         print_array("runs_s", runs, repeats, 0);
@@ -227,6 +242,7 @@ int main(int argc, char **argv)
         print_array("plant_replay_s", plant_replay, call_repeats, 0);
         print_array("controller_call_ns", ctl_ns, call_repeats, 0);
         print_array("plant_step_ns", step_ns, call_repeats, 0);
+        print_array("imex_step_ns", imex_ns, call_repeats, 0);
         print_array("x_final", x, BIRTHSIM_STATE_N, 0);
         print_array("xi_final", xi, BIRTHSIM_XI_N, 0);
         printf("\"n_calls\": %ld,\n\"sink\": %.17g,\n\"maxrss_kb\": %ld,\n\"vm_hwm_kb\": %ld\n}\n",

@@ -17,7 +17,12 @@ default), one machine, one process; every ratio is taken between numbers of this
    variant (what ``plant_step`` does, in NumPy) is timed on the first second and scaled;
 4. C: ``benchmarks/c_driver.c`` built against the generated C with the library's compiler
    flags into ``build/bench/``, calling ``birthsim_simulate`` for the whole run, timed in C
-   (``clock_gettime``): the floor for the generated path.
+   (``clock_gettime``): the generated path without Python;
+5. the floor: the run's controller calls, then its plant steps, replayed alone in C on the
+   logged inputs (the arithmetic of the run, without the driver's loop, log and checks), with
+   the isolated costs of one plant step, one controller call and one imex step beside it;
+6. lanes: 8 runs of the benchmark's run in one lane call (``birthsim.batch.lanes``, fast and
+   exact), per run, against the same 8 runs one by one.
 
 The paths run in rounds (1 and 4 in every round, 2 and 3 in the first rounds), back to back,
 so that the two sides of each ratio see the same machine load; a ratio is the median over
@@ -25,13 +30,13 @@ rounds of its within-round value, a time the median over rounds.  Wall time is t
 (and the targets' measure); process CPU time is reported beside it because a shared machine
 inflates it less.
 
-Also: the batch line (8 runs one by one and in lanes, ``birthsim.batch.lanes``), the
-controller's per-call cost (through the loader, bare ctypes, CasADi, inside C), one plant
+Also: the controller's per-call cost (through the loader, bare ctypes, CasADi, inside C), one plant
 step in C, the split of the C loop between controller and plant, the Python overhead per
 chunk, ``make codegen`` split into emission and compile, the generated C size, and peak
 memory of this process (ru_maxrss), of a Python process doing one generated run and of the
-C driver (VmHWM), and the Monte Carlo line: the whole ``make sweep`` (300 runs) timed in a child
-process against its 15 s target, wall and CPU time (``--no-sweep`` skips it).
+C driver (VmHWM), and the Monte Carlo lines: the whole ``make sweep`` (300 runs) and its
+two-controller form (backstepping and impedance, 200 runs), each timed in a child process
+against the 15 s target, wall and CPU time (``--no-sweep`` skips them).
 
 Writes ``bench/results.json`` and ``bench/results.txt`` (the printed table).
 """
@@ -144,11 +149,14 @@ def _machine() -> dict:
 # ----------------------------------------------------------------------------- path 4: the C driver
 
 def build_c_driver(manifest: dict) -> tuple[Path, float]:
-    """Compile benchmarks/c_driver.c with generated/*.c and the library's flags; (exe, seconds)."""
+    """Compile benchmarks/c_driver.c with generated/*.c and the library's flags; (exe, seconds).
+
+    The sources a loop links (``loop_sources``: all but the sweeps' lane driver, which the driver
+    does not call and which is most of the compile time)."""
     from birthsim_codegen import build
     BENCH_BUILD.mkdir(parents=True, exist_ok=True)
     exe = BENCH_BUILD / "c_driver"
-    sources = [str(provenance.GENERATED / s) for s in manifest["sources"]]
+    sources = [str(provenance.GENERATED / s) for s in manifest["loop_sources"]]
     cmd = [os.environ.get("CC", "gcc"), *build.CFLAGS, "-I", str(provenance.GENERATED), "-o", str(exe),
            str(BENCH_SRC / "c_driver.c"), *sources, *build.LIBS]
     t, _ = _timed(lambda: subprocess.run(cmd, check=True))
@@ -589,31 +597,58 @@ def _batch_speeds(ctx: _Context) -> dict:
 
 
 MONTE_CARLO_SWEEP = REPO / "sweeps" / "monte_carlo.toml"    # the Monte Carlo line's sweep (make sweep)
-MONTE_CARLO_TARGET_S = 15.0     # s wall for the whole Monte Carlo sweep (300 runs, 2 cores, figures included)
+MONTE_CARLO_TARGET_S = 15.0     # s wall for a whole Monte Carlo sweep (2 cores, start-up and figures included)
+# The second Monte Carlo line: the same sweep with these controllers only (100 plants x 2 = 200 runs), the study
+# as it was before the full-model controller joined the table; the same 15 s target.
+MONTE_CARLO_TWO_CONTROLLERS = ("backstepping", "impedance")
+
+
+def _two_controller_sweep(folder: Path) -> Path | None:
+    """sweeps/monte_carlo.toml with ``controllers`` set to :data:`MONTE_CARLO_TWO_CONTROLLERS`, written into
+    ``folder``; None if the file does not have the one ``controllers = [...]`` line this replaces."""
+    import re
+    import tomllib
+    text, n = re.subn(r"(?m)^controllers\s*=.*$", "controllers = " + json.dumps(list(MONTE_CARLO_TWO_CONTROLLERS)),
+                      MONTE_CARLO_SWEEP.read_text())
+    if n != 1 or tomllib.loads(text)["sweep"].get("controllers") != list(MONTE_CARLO_TWO_CONTROLLERS):
+        return None
+    path = folder / "monte_carlo_two_controllers.toml"
+    path.write_text(text)
+    return path
 
 
 def _monte_carlo() -> dict:
-    """The Monte Carlo line: ``make sweep``'s command (``python -m birthsim.sweep sweeps/monte_carlo.toml``,
-    process engine, lanes, figures) into a fresh folder, in a child process; its wall time (start-up
+    """The Monte Carlo lines: ``make sweep``'s command (``python -m birthsim.sweep sweeps/monte_carlo.toml``,
+    process engine, lanes, figures) into a fresh folder, in a child process, and the same for its
+    two-controller form (:data:`MONTE_CARLO_TWO_CONTROLLERS`); per line the runs, the wall time (start-up
     included) and CPU time (the child and its workers), and the wall its CPU time would take on all
     of this machine's cores (what the wall would be on a machine left to it)."""
     import subprocess
     import tempfile
     if not MONTE_CARLO_SWEEP.exists():
         return {}
+    from .batch import spec as spec_mod
     ru = lambda: resource.getrusage(resource.RUSAGE_CHILDREN)      # noqa: E731
+    out = {}
     with tempfile.TemporaryDirectory(prefix="birthsim-bench-sweep-") as tmp:
-        cmd = [sys.executable, "-m", "birthsim.sweep", str(MONTE_CARLO_SWEEP), "--out", str(Path(tmp) / "mc"),
-               "--quiet"]
-        load0, r0, t0 = os.getloadavg()[0], ru(), time.perf_counter()
-        subprocess.run(cmd, check=True, cwd=REPO, stdout=subprocess.DEVNULL)
-        wall, r1 = time.perf_counter() - t0, ru()
-    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
-    cpus = _machine()["cpus"]
-    return {"command": " ".join(["python -m birthsim.sweep", str(MONTE_CARLO_SWEEP.relative_to(REPO)), "--out TMP",
-                                 "--quiet"]),
-            "wall_s": wall, "cpu_s": cpu, "cpus": cpus, "wall_at_full_cpus_s": cpu / cpus,
-            "load_avg_start": load0, "load_avg_end": os.getloadavg()[0]}
+        two = _two_controller_sweep(Path(tmp))
+        for key, path in (("all", MONTE_CARLO_SWEEP), ("two_controllers", two)):
+            if path is None:
+                continue
+            cmd = [sys.executable, "-m", "birthsim.sweep", str(path), "--out", str(Path(tmp) / key), "--quiet"]
+            load0, r0, t0 = os.getloadavg()[0], ru(), time.perf_counter()
+            subprocess.run(cmd, check=True, cwd=REPO, stdout=subprocess.DEVNULL)
+            wall, r1 = time.perf_counter() - t0, ru()
+            cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+            cpus = _machine()["cpus"]
+            shown = MONTE_CARLO_SWEEP.relative_to(REPO) if path == MONTE_CARLO_SWEEP else \
+                f"{MONTE_CARLO_SWEEP.relative_to(REPO)} with controllers = {list(MONTE_CARLO_TWO_CONTROLLERS)}"
+            sp = spec_mod.load(path)
+            out[key] = {"command": f"python -m birthsim.sweep {shown} --out TMP --quiet", "runs": sp.n_runs,
+                        "controllers": list(sp.controllers),
+                        "wall_s": wall, "cpu_s": cpu, "cpus": cpus, "wall_at_full_cpus_s": cpu / cpus,
+                        "load_avg_start": load0, "load_avg_end": os.getloadavg()[0]}
+    return out
 
 
 def _numpy_rk45_result(ctx: _Context, t_np: list) -> dict:
@@ -712,6 +747,11 @@ def _paths(ctx: _Context, S: dict, drv: dict, numpy_res: dict) -> dict:
                          float(np.max(np.abs(np.array(drv["x_final"]) - ctx.gen.x_final))),
                      "compile_s": ctx.t_driver_cc, "executable": str(ctx.exe.relative_to(REPO))},
     }
+    floor = _median(drv["controller_replay_s"]) + _median(drv["plant_replay_s"])
+    paths["c_floor"] = {"what": "the run's controller calls, then its plant steps, replayed alone in C on the "
+                                "logged inputs (benchmarks/c_driver.c): the arithmetic of the run without the "
+                                "driver's loop, log and checks",
+                        "wall_s": floor, "real_time_factor": dur / floor}
     if ctx.with_numpy:
         paths["numpy_rk45"] = numpy_res["rk45"]
         paths["numpy_rk45"].update(cpu_s=_median(S["numpy_rk45"]["cpu"]), cpu_runs_s=S["numpy_rk45"]["cpu"])
@@ -780,18 +820,21 @@ def _targets(ratios: dict, controllers: dict | None = None) -> dict:
 def _profile(ctx: _Context, S: dict, drv: dict, t_chunk: float, n_chunks: int) -> dict:
     """The ``profile`` entry: where the time goes, in C (controller vs plant) and in Python (chunks, set-up)."""
     ctl_ns, step_ns = _median(drv["controller_call_ns"]), _median(drv["plant_step_ns"])
+    imex_ns = _median(drv["imex_step_ns"])
     ctl_rep, plant_rep = _median(drv["controller_replay_s"]), _median(drv["plant_replay_s"])
     T_gen, T_c = _median(S["generated"]["wall"]), _median(S["c_driver"]["wall"])
     T_loop = _median(S["generated"]["c_loop"])
     one = S["one_call"]
     return {
-        "c": {"controller_call_ns": ctl_ns, "plant_step_ns": step_ns,
+        "c": {"controller_call_ns": ctl_ns, "plant_step_ns": step_ns, "imex_step_ns": imex_ns,
               "per_period_from_isolated_calls_us": (ctl_ns + ctx.sc.n_sub * step_ns) / 1e3,
+              "imex_floor_real_time_factor": ctx.sc.dt_control / (1e-9 * (ctl_ns + imex_ns)),
               "per_period_measured_us": 1e6 * T_c / ctx.n,
               "controller_replay_s": ctl_rep, "plant_replay_s": plant_rep,
               "controller_share": ctl_rep / (ctl_rep + plant_rep), "plant_share": plant_rep / (ctl_rep + plant_rep),
               "note": "replay: the run's controller calls alone, then its plant steps alone, on the logged inputs; "
-                      "isolated calls: one fixed input repeated (everything in cache)"},
+                      "isolated calls: one fixed input repeated (everything in cache); imex floor: one controller "
+                      "call and one imex step per control period at the isolated costs"},
         "python": {"per_chunk_call_us": 1e6 * t_chunk, "n_chunks": n_chunks,
                    "chunk_calls_total_ms": 1e3 * t_chunk * n_chunks,
                    "simulate_minus_c_loop_ms": 1e3 * (T_gen - T_loop),
@@ -879,10 +922,10 @@ def main(argv=None) -> int:
     res["targets"] = _targets(res["ratios"], res["controllers"])
     if args.sweep:
         res["monte_carlo"] = _monte_carlo()
-        if res["monte_carlo"]:
-            mc = res["monte_carlo"]
-            res["targets"]["monte_carlo_wall_s"] = {
-                "what": "Monte Carlo 300 runs wall (s), make sweep", "target": f"<= {MONTE_CARLO_TARGET_S:g}",
+        for key, mc in res["monte_carlo"].items():
+            what = "make sweep" if key == "all" else "+".join(mc["controllers"])
+            res["targets"][f"monte_carlo_{key}_wall_s"] = {
+                "what": f"Monte Carlo {mc['runs']} runs wall (s), {what}", "target": f"<= {MONTE_CARLO_TARGET_S:g}",
                 "measured": mc["wall_s"], "met": mc["wall_s"] <= MONTE_CARLO_TARGET_S,
                 "measured_cpu_time": mc["wall_at_full_cpus_s"],
                 "met_cpu_time": mc["wall_at_full_cpus_s"] <= MONTE_CARLO_TARGET_S}
@@ -928,9 +971,8 @@ def _table_batch(res: dict) -> list[str]:
            f"{BATCH_ROUNDS} back-to-back rounds:",
            f"  one by one {w['scalar']:.3f} s   lanes fast {w['fast']:.3f} s ({r['fast']:.1f}x)   "
            f"lanes exact {w['exact']:.3f} s ({r['exact']:.1f}x, bit for bit)"]
-    mc = res.get("monte_carlo")
-    if mc:
-        out.append(f"Monte Carlo 300 runs wall {mc['wall_s']:.1f} s (target <= {MONTE_CARLO_TARGET_S:g} s), "
+    for mc in (res.get("monte_carlo") or {}).values():
+        out.append(f"Monte Carlo {mc['runs']} runs wall {mc['wall_s']:.1f} s (target <= {MONTE_CARLO_TARGET_S:g} s), "
                    f"CPU {mc['cpu_s']:.1f} s = {mc['wall_at_full_cpus_s']:.1f} s on {mc['cpus']} cores, load average "
                    f"{mc['load_avg_start']:.1f} to {mc['load_avg_end']:.1f}  ({mc['command']})")
     return out
@@ -975,11 +1017,30 @@ def _table_paths(res: dict) -> list[str]:
         row("  NumPy/SciPy by hand, fixed-step RK4 0.1 ms", p["numpy_rk4"], r["numpy_rk4_over_generated"],
             "  estimated (**)")
     row("4 C driver: birthsim_simulate from C", p["c_driver"], 1 / r["generated_over_c"])
+    if "c_floor" in p:
+        row("5 floor: the run's calls replayed alone in C", p["c_floor"],
+            p["c_floor"]["wall_s"] / p["generated"]["wall_s"], "  (***)")
+    b = res.get("batch")
+    if b:
+        for m, name in (("fast", f"6 lanes fast, per run ({b['lanes']} per call, {b['isa']})"),
+                        ("exact", "6' lanes exact, per run (bit for bit)")):
+            row(name,
+                {"wall_s": b["per_run_wall_s"][m], "cpu_s": b["per_run_cpu_s"][m]}, 1 / b["scalar_over_lanes"][m],
+                "  (****)")
     L.append("time / generated: median over rounds of the ratio within a round (paths timed back to back);")
     L.append(f"wall times: medians ({len(p['generated']['runs_s'])} rounds; CasADi {len(p['casadi']['runs_s'])}"
              + (f", NumPy {len(p['numpy_rk45']['runs_s'])}" if "numpy_rk45" in p else "") + ")")
     if "numpy_rk45" in p:
         L += _table_numpy_notes(p)
+    if "c_floor" in p:
+        pc = res["profile"]["c"]
+        L.append(f"(***) {pc['controller_replay_s']:.3f} s of controller calls + {pc['plant_replay_s']:.3f} s of plant "
+                 f"steps; isolated (one input, in cache): plant step {pc['plant_step_ns'] / 1e3:.3f} us, controller "
+                 f"{pc['controller_call_ns'] / 1e3:.3f} us, imex step {pc['imex_step_ns'] / 1e3:.3f} us "
+                 f"-> imex floor {pc['imex_floor_real_time_factor']:.0f}x real time")
+    if b:
+        L.append(f"(****) {b['runs']} runs, one by one and in lanes, back to back in {BATCH_ROUNDS} rounds of their "
+                 f"own (time / generated: against the one-by-one runs of those rounds)")
     return L
 
 
