@@ -264,3 +264,17 @@ values = [[250.0, 500.0], [500.0, 1000.0]]
     assert all(p.read_bytes()[:4] == b"%PDF" for p in (tmp_path / "o").glob("*.pdf"))
     assert sweep_cli.main([str(f), "--out", str(tmp_path / "o"), "--quiet", "--format", "eps"]) == 2
     assert capsys.readouterr().err == "error: --format eps is not one of: png, svg, pdf\n"
+
+
+def test_figures_drawn_in_two_processes_are_the_files_drawn_in_one(grid_rows, tmp_path):
+    """plots.write_all(parallel=True) (the sensitivity figure here, the others in a child process)
+    writes the same files, byte for byte, in the same order, as the serial drawing."""
+    import filecmp
+    one, two = tmp_path / "one", tmp_path / "two"
+    one.mkdir()
+    two.mkdir()
+    a = plots.write_all(grid_rows, ["M", "h"], one, "t", "png", GRID, UNITS, parallel=False)
+    b = plots.write_all(grid_rows, ["M", "h"], two, "t", "png", GRID, UNITS, parallel=True)
+    assert [f.name for f in a] == [f.name for f in b] and len(a) >= 3
+    for f in a:
+        assert filecmp.cmp(f, two / f.name, shallow=False), f.name

@@ -353,27 +353,57 @@ def grid_map(rows: list[dict], axes: list, path: Path, title: str, units=None, k
     return _save(fig, path, close)
 
 
+PARALLEL_FIGURES_MIN_ROWS = 100   # rows from which write_all draws in two processes (below: one, no start-up)
+
+
+def _draw(job) -> Path | None:
+    """One figure of :func:`write_all`: ``(function name, args, kwargs)``; its file (None: not drawn)."""
+    name, args, kwargs = job
+    return globals()[name](*args, **kwargs)
+
+
 def write_all(rows: list[dict], varied_plant: list[str], folder: Path, title: str, fmt: str = "png", grid=(),
-              units=None) -> list[Path]:
+              units=None, parallel: bool | None = None) -> list[Path]:
     """Every figure that the rows support; returns the files written.
 
     ``grid``: the sweep's grid axes ``[(name, levels)]`` (:func:`birthsim.batch.runner.level_axes`); ``units``:
-    their units (:func:`axis_units`).
+    their units (:func:`axis_units`).  ``parallel``: draw them in two processes, this one and a
+    child (the sensitivity figure, the largest, here; the others there); None: from
+    PARALLEL_FIGURES_MIN_ROWS rows on a machine of more than one core.  Matplotlib draws in one
+    thread, and its layout engine is most of a figure's time (0.9 s for a 300-run sensitivity
+    figure); the child's start-up (about 0.6 s) pays from a few hundred runs.  The files are
+    the same either way.
     """
+    import os
     check_format(fmt)
     folder = Path(folder)
-    out = []
     if not _ok(rows):
-        return out
+        return []
     if any(r.get("stiffness") for r in _ok(rows)):
-        out.append(stiffness_errors(rows, folder / f"stiffness_errors.{fmt}", title, grid))
-        out.append(summary_hist(rows, folder / f"summary_hist.{fmt}", title, grid=grid))
+        jobs = [("stiffness_errors", (rows, folder / f"stiffness_errors.{fmt}", title, grid), {}),
+                ("summary_hist", (rows, folder / f"summary_hist.{fmt}", title), {"grid": grid}),
+                ("grid_map", (rows, list(grid), folder / f"grid_map.{fmt}", title, units), {})]
         if varied_plant:
-            out.append(sensitivity(rows, varied_plant, folder / f"sensitivity.{fmt}", title, grid))
-        gm = grid_map(rows, list(grid), folder / f"grid_map.{fmt}", title, units)
-        if gm is not None:
-            out.append(gm)
+            jobs.insert(2, ("sensitivity", (rows, varied_plant, folder / f"sensitivity.{fmt}", title, grid), {}))
     else:                                   # no disturbance plateaus: the tracking errors
-        out.append(summary_hist(rows, folder / f"tracking_hist.{fmt}", title, TRACKING_HIST,
-                                "tracking errors of each run", grid))
-    return out
+        jobs = [("summary_hist", (rows, folder / f"tracking_hist.{fmt}", title, TRACKING_HIST,
+                                  "tracking errors of each run", grid), {})]
+    if parallel is None:
+        parallel = len(rows) >= PARALLEL_FIGURES_MIN_ROWS and (os.cpu_count() or 1) > 1
+    here = [j for j in jobs if j[0] == "sensitivity"] if parallel else jobs
+    there = [j for j in jobs if j not in here]
+    if not (parallel and here and there):
+        return [f for f in map(_draw, jobs) if f is not None]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as ex:
+        pending = ex.submit(_draw_many, there)
+        mine = [_draw(j) for j in here]
+        theirs = pending.result()
+    files = dict(zip([j[0] for j in there], theirs, strict=True)) | dict(zip([j[0] for j in here], mine, strict=True))
+    return [f for f in (files[j[0]] for j in jobs) if f is not None]
+
+
+def _draw_many(jobs) -> list:
+    """:func:`_draw` of each job, in a child process of :func:`write_all`."""
+    return [_draw(j) for j in jobs]
