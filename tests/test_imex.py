@@ -11,8 +11,8 @@
   of RK4 at 0.1 ms;
 - small M11 (y2 = -0.10 m): the friction mode is outside RK4's stability interval at 0.1 ms;
   the linearly implicit step is refused at 1 ms there (h lambda above
-  scenario.IMEX_FRICTION_H_LAMBDA_MAX) and at 0.5 ms stays within the same bounds of a 10 us
-  RK4 run without chatter;
+  scenario.IMEX_FRICTION_H_LAMBDA_MAX) and at 0.5 ms, and at 0.25 ms stays within the same
+  bounds of a 10 us RK4 run without chatter;
 - refusals (LuGre, rig sensing, a step above 1 ms or not dividing the period, an unknown
   integrator) and the CLI option.
 """
@@ -209,13 +209,14 @@ def test_paper_scenarios_accepted_at_one_step_per_period(lib, name, controller):
         assert len(metrics.stiffness(r0)) == 18          # every plateau of Table 4 (3 per period, 6 periods)
 
 
-def test_small_m11_rk4_unstable_imex_refused_at_1ms_accurate_at_half(lib):
+def test_small_m11_rk4_unstable_imex_refused_at_1ms_accurate_at_a_quarter(lib):
     """At y2 = -0.10 m (M11 = 0.20 kg) the friction mode at rest is outside RK4's interval at 0.1 ms.
 
     The disturbance run moved there (one 10 s period): the linearly implicit step is refused at
-    1 ms (h lambda = 38 > scenario.IMEX_FRICTION_H_LAMBDA_MAX) with a message naming the step
-    to use; at 0.5 ms it stays within the acceptance bounds of RK4 at 10 us, and its velocity
-    is as smooth (no chatter: the rms second difference of v1 within 1.5x the 10 us run's).
+    1 ms (h lambda = 38 > scenario.IMEX_FRICTION_H_LAMBDA_MAX) and at 0.5 ms (19) with a message
+    naming the step to use; at 0.25 ms it stays within the acceptance bounds of RK4 at 10 us,
+    and its velocity is as smooth (no chatter: the rms second difference of v1 within 1.5x the
+    10 us run's).
     """
     base = scenario.load("disturbance")
     q = np.array([lib.ikm(pos=[0.35, -0.005], p=base.p_plant())[0], -0.10])
@@ -225,11 +226,14 @@ def test_small_m11_rk4_unstable_imex_refused_at_1ms_accurate_at_half(lib):
     J = lib.plant_mechanics_jacobian(x=_rest_state(q), F_cart=np.zeros(2), p=base.p_plant())
     assert_close(lam, -np.linalg.eigvals(J[2:, 2:]).real.min(), 1e-9, what="friction mode at rest")
     assert 1e-4 * lam > RK4_REAL_BOUND                          # the premise: RK4 at 0.1 ms is unstable there
-    with pytest.raises(ScenarioError, match=r"h lambda = 38.*sim.imex_step <= 0.00065"):
+    with pytest.raises(ScenarioError, match=r"h lambda = 38.*sim.imex_step <= 0.00035"):
         sim.simulate(lib, scenario.load("disturbance", sets + IMEX), "backstepping", progress=False)
+    with pytest.raises(ScenarioError, match=r"h lambda = 19.1.*sim.imex_step <= 0.00035"):
+        sim.simulate(lib, scenario.load("disturbance", sets + IMEX + ["sim.imex_step=5e-4"]), "backstepping",
+                     progress=False)
     fine = sim.simulate(lib, scenario.load("disturbance", sets + ["scenario.dt_plant=1e-5"]), "backstepping",
                         progress=False)
-    r = sim.simulate(lib, scenario.load("disturbance", sets + IMEX + ["sim.imex_step=5e-4"]), "backstepping",
+    r = sim.simulate(lib, scenario.load("disturbance", sets + IMEX + ["sim.imex_step=2.5e-4"]), "backstepping",
                      progress=False)
     dK, dT = _distances(fine, r, lib)
     assert dK <= K_TOL_PCT and dT <= TRACK_TOL_MM, (dK, dT)

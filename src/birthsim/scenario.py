@@ -383,10 +383,12 @@ INTEGRATORS = ("rk4", "imex")
 # within 0.5 % (Table 4) and 0.01 mm (tracking errors) of RK4 at 0.1 ms (tests/test_imex.py, docs/integrators.md)
 IMEX_STEP_MAX = 1e-3
 # -: the largest h lambda of the friction mode at rest (lambda = the largest eigenvalue of M(q)^-1 diag(F_ci / v_sgn
-# + F_vi) along the reference) at which the imex step is accepted: measured within the bounds above at h lambda =
-# 21.5 (y2 = -0.05 m, 1 ms), off by 0.8 % at 51 (y2 = -0.12 m, 1 ms); the paper's scenarios are at 7 to 9.3
-# (docs/integrators.md, sim.check_integrator)
-IMEX_FRICTION_H_LAMBDA_MAX = 25.0
+# + F_vi) along the reference) at which the imex step is accepted.  Measured (the disturbance run moved to y2, three
+# starts, against RK4 at 10 us; docs/integrators.md): within the bounds above at 13.8 (y2 = 0, 1 ms: 0.0062 mm at
+# most), off by 0.013-0.021 mm at 14.9 (y2 = -0.01 m, 1 ms), by 0.8 % at 51 (y2 = -0.12 m, 1 ms); the paper's
+# scenarios are at 7 to 9.3.  The step's stiff Jacobian (models/plant.py stiff_jacobian) sets it: the exact one
+# stays within the bounds up to 22 at 1 ms, at 40 % more time per step (sim.check_integrator)
+IMEX_FRICTION_H_LAMBDA_MAX = 13.5
 
 
 @dataclass(frozen=True)
