@@ -152,8 +152,9 @@ _G2 = 1.0 + 0.5 ** 0.5
 ROS2 = Rosenbrock("ROS2", _G2, ((), (1.0,)), ((), (-2.0 * _G2,)), (0.5, 0.5), "Verwer et al. 1999")
 # ROS34PW2: J. Rang, L. Angermann, "New Rosenbrock W-methods of order 3 for partial differential
 # algebraic equations of index 1", BIT Numer. Math. 45 (2005) 761-787 (gamma = 0.435866521508459,
-# the L-stable SDIRK3 value): 4 stages, order 3 (2 for any J: a W-method), L-stable and stiffly
-# accurate (b = the last row of alpha + gamma: x_n+1 is the last stage's state).
+# the L-stable SDIRK3 value): 4 stages, order 3 for any J (a W-method: the title's claim, checked in
+# tests/test_imex.py), L-stable and stiffly accurate (b = the last row of alpha + gamma: x_n+1 is the
+# last stage's state).
 ROS34PW2 = Rosenbrock(
     "ROS34PW2", 4.3586652150845900e-01,
     ((), (8.7173304301691801e-01,), (8.4457060015369423e-01, -1.1299064236484185e-01), (0.0, 0.0, 1.0)),
@@ -207,10 +208,12 @@ def stiff_jacobian(x, P: ParamView, law: str | None = None):
 def imex_matrices(x, F_cart, h, P: ParamView, method: Rosenbrock = IMEX_METHOD, law: str | None = None):
     """(J, W^-1) on the mechanical block (4x4 each) of the W-method, W = I - gamma h J.
 
-    J = [[0, I], [A_q, A_v]] with (A_q, A_v) of :func:`stiff_jacobian`: d qdot / dq = I exactly,
-    d qddot / d(q, qdot) in its stiff part only.  A W-method keeps its order 2 for any J (ROS34PW2's
-    order 3 needs the exact one), and this J holds every stiff mode: measured on the paper's runs
-    (docs/integrators.md) it moves the metrics by less than the exact J's step does from RK4.
+    J = [[0, I], [A_q, A_v]] with (A_q, A_v) of :func:`stiff_jacobian`: d qdot / dq = 0 and
+    d qdot / d qdot = I exactly, d qddot / d(q, qdot) in its stiff part only.  ROS34PW2 is a
+    W-method, of order 3 for any J, and this J holds every stiff mode; what it changes is the
+    size of the error where the friction mode is fast: the paper's scenarios move by less than
+    0.0001 mm, the small-M11 runs by up to 0.02 mm at 1 ms, which sets the step's acceptance
+    (scenario.IMEX_FRICTION_H_LAMBDA_MAX; docs/integrators.md).
     ``F_cart`` is not in it (kept in the signature of the exact :func:`mechanics_jacobian`).
     W^-1 by blocks: with g = gamma h and S = I - g A_v - g^2 A_q (2x2),
 

@@ -1,7 +1,7 @@
 """The linearly implicit plant step ``plant_step_imex`` (models/plant.py imex_step) and its acceptance.
 
-- the tableau: ROS34PW2's order conditions (Hairer & Wanner, Solving ODEs II, IV.7, with
-  exact J to order 3; the W-method conditions to order 2), stiff accuracy and L-stability;
+- the tableau: ROS34PW2's order conditions (Hairer & Wanner, Solving ODEs II, IV.7: to order 3
+  with the exact J and, a W-method, with any J), stiff accuracy and L-stability;
 - the implicit block: ``plant_mechanics_jacobian`` against central differences of
   ``plant_rhs_flows``, and ``plant_imex_matrices``' W^-1 against W;
 - the step: second order (at least) against a fine RK4 solution with the flows held;
@@ -62,6 +62,10 @@ def test_tableau_order_conditions(method):
     if method is plant.ROS34PW2:
         assert abs(b @ a**2 - 1 / 3) < 1e-14                     # order 3, exact J
         assert abs(b @ (B @ bp) - (1 / 6 - g + g * g)) < 1e-14
+        Gd = G + g * np.eye(4)                                   # order 3 for any J (W-method) ...
+        assert abs(b @ (A @ a) - 1 / 6) < 1e-14
+        for v in (b @ (A @ Gd.sum(1)), b @ (Gd @ a), b @ (Gd @ Gd.sum(1))):
+            assert abs(v) < 1e-14                                # ... Hairer & Wanner IV.7, Table 7.3
         assert np.abs(b - (B[-1] + g * np.eye(4)[-1])).max() < 1e-14   # stiffly accurate
 
 
@@ -226,9 +230,9 @@ def test_small_m11_rk4_unstable_imex_refused_at_1ms_accurate_at_a_quarter(lib):
     J = lib.plant_mechanics_jacobian(x=_rest_state(q), F_cart=np.zeros(2), p=base.p_plant())
     assert_close(lam, -np.linalg.eigvals(J[2:, 2:]).real.min(), 1e-9, what="friction mode at rest")
     assert 1e-4 * lam > RK4_REAL_BOUND                          # the premise: RK4 at 0.1 ms is unstable there
-    with pytest.raises(ScenarioError, match=r"h lambda = 38.*sim.imex_step <= 0.00035"):
+    with pytest.raises(ScenarioError, match=r"h lambda = 38.*sim.imex_step <= 0.00037"):
         sim.simulate(lib, scenario.load("disturbance", sets + IMEX), "backstepping", progress=False)
-    with pytest.raises(ScenarioError, match=r"h lambda = 19.1.*sim.imex_step <= 0.00035"):
+    with pytest.raises(ScenarioError, match=r"h lambda = 19.1.*sim.imex_step <= 0.00037"):
         sim.simulate(lib, scenario.load("disturbance", sets + IMEX + ["sim.imex_step=5e-4"]), "backstepping",
                      progress=False)
     fine = sim.simulate(lib, scenario.load("disturbance", sets + ["scenario.dt_plant=1e-5"]), "backstepping",

@@ -3,7 +3,8 @@
 #   make -C examples/rig_driver            (after make codegen; or make example-driver from the top)
 # What is compiled: the example's three files, the library's sources of generated/ (the tick,
 # the generated model, the sensors; the list in generated/manifest.json "loop_sources") and the loop's
-# POSIX ticker (birthsim_rt_posix.c), with the library's strict flags.
+# POSIX ticker (birthsim_rt_posix.c), with the library's strict warnings (at -O2; the library itself is
+# built at -O3, codegen/build.py).
 GEN     ?= ../../generated
 OUT     ?= ../../build/example
 CC      ?= gcc

@@ -1037,7 +1037,8 @@ def _table_paths(res: dict) -> list[str]:
         L.append(f"(***) {pc['controller_replay_s']:.3f} s of controller calls + {pc['plant_replay_s']:.3f} s of plant "
                  f"steps; isolated (one input, in cache): plant step {pc['plant_step_ns'] / 1e3:.3f} us, controller "
                  f"{pc['controller_call_ns'] / 1e3:.3f} us, imex step {pc['imex_step_ns'] / 1e3:.3f} us "
-                 f"-> imex floor {pc['imex_floor_real_time_factor']:.0f}x real time")
+                 f"-> imex floor {pc['imex_floor_real_time_factor']:.0f}x real time; time / generated of row 5: "
+                 f"the ratio of the medians")
     if b:
         L.append(f"(****) {b['runs']} runs, one by one and in lanes, back to back in {BATCH_ROUNDS} rounds of their "
                  f"own (time / generated: against the one-by-one runs of those rounds)")

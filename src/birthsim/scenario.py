@@ -386,9 +386,10 @@ IMEX_STEP_MAX = 1e-3
 # + F_vi) along the reference) at which the imex step is accepted.  Measured (the disturbance run moved to y2, three
 # starts, against RK4 at 10 us; docs/integrators.md): within the bounds above at 13.8 (y2 = 0, 1 ms: 0.0062 mm at
 # most), off by 0.013-0.021 mm at 14.9 (y2 = -0.01 m, 1 ms), by 0.8 % at 51 (y2 = -0.12 m, 1 ms); the paper's
-# scenarios are at 7 to 9.3.  The step's stiff Jacobian (models/plant.py stiff_jacobian) sets it: the exact one
-# stays within the bounds up to 22 at 1 ms, at 40 % more time per step (sim.check_integrator)
-IMEX_FRICTION_H_LAMBDA_MAX = 13.5
+# scenarios are at 7 to 9.3.  The cap lies between the last point within the bounds and the first outside.  The
+# step's stiff Jacobian (models/plant.py stiff_jacobian) sets it: with the exact one the runs stay within the
+# bounds up to 22 at 1 ms, and the 60 s disturbance run takes 0.076 s instead of 0.052 s (sim.check_integrator)
+IMEX_FRICTION_H_LAMBDA_MAX = 14.0
 
 
 @dataclass(frozen=True)

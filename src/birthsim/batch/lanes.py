@@ -127,7 +127,7 @@ def simulate_raw(lib, controller: str, n_sub: int, h: float, p_plant, p_ctl, map
 class LogBuffers:
     """Log buffers reused from one :func:`simulate` call to the next (a sweep worker's, one per thread).
 
-    A 60 s run logs 60,000 rows of about 40 doubles, 19 MB: allocated anew for every run, the
+    A 60 s run logs 60,000 rows of 54 doubles (layout log), 26 MB: allocated anew for every run, the
     kernel's clearing of the fresh pages was a tenth of a Monte Carlo sweep's time (measured by
     perf).  :meth:`take` hands out the same memory again, not cleared: the driver writes every
     column of every row it reports done, and a Result holds only those rows.  The Results of one
