@@ -30,6 +30,7 @@ numbers.
 """
 from __future__ import annotations
 
+import collections
 import math
 
 import casadi as ca
@@ -69,18 +70,19 @@ def _const(v: float) -> str:
     return f"BL_SPLAT({v!r})"       # repr: the shortest text that reads back as the same double
 
 
-def _shared_denominators(f: ca.Function) -> set:
-    """The denominators of ``f`` that divide more than once: the instruction that computes each
-    (or ``("in", slot)``), found by following CasADi's reuse of work slots."""
-    last, uses = {}, {}
+def _shared_denominators(f: ca.Function) -> dict:
+    """``{division's instruction: its denominator}`` for the divisions of ``f`` whose denominator divides
+    more than once; a denominator is named by the instruction that computes it (or ``("in", slot)``),
+    found by following CasADi's reuse of work slots."""
+    last, den = {}, {}
     for k in range(f.n_instructions()):
         op, i, o = f.instruction_id(k), f.instruction_input(k), f.instruction_output(k)
         if op == ca.OP_DIV:
-            d = last.get(i[1], ("in", i[1]))
-            uses[d] = uses.get(d, 0) + 1
+            den[k] = last.get(i[1], ("in", i[1]))
         if op != ca.OP_OUTPUT:
             last[o[0]] = k
-    return {d for d, n in uses.items() if n > 1}
+    uses = collections.Counter(den.values())
+    return {k: d for k, d in den.items() if uses[d] > 1}
 
 
 def kernel(f: ca.Function, name: str, fast: bool = False) -> str:
@@ -100,18 +102,16 @@ def kernel(f: ca.Function, name: str, fast: bool = False) -> str:
              f"static void BL_K({name})(const double *const *arg, double *const *res, int ex)", "{"]
     n_w = max(int(f.sz_w()), 1)
     lines.append("    bl_v " + ", ".join(f"w{i}" for i in range(n_w)) + ";")
-    shared = _shared_denominators(f) if fast else set()
+    shared = _shared_denominators(f) if fast else {}
     if shared:
-        lines.append("    bl_v " + ", ".join(f"r{i}" for i in range(len(shared))) + ";")
+        lines.append("    bl_v " + ", ".join(f"r{i}" for i in range(len(set(shared.values())))) + ";")
     lines.append("    (void)ex;")
-    last, recip = {}, {}
+    recip = {}
     for k in range(f.n_instructions()):
         op = f.instruction_id(k)
         i, o = f.instruction_input(k), f.instruction_output(k)
-        d = last.get(i[1], ("in", i[1])) if op == ca.OP_DIV else None
-        if op != ca.OP_OUTPUT:
-            last[o[0]] = k
-        if d in shared:
+        if k in shared:
+            d = shared[k]
             if d not in recip:
                 recip[d] = f"r{len(recip)}"
                 lines.append(f"    {recip[d]} = BL_SPLAT(1.) / w{i[1]};")
