@@ -74,7 +74,7 @@ from .config import (CMD_BUDGET_FRACTION, CMD_PER_TICK, K_PNEUD_MAX, REF_DURATIO
 from .rig_io import BACKENDS, RigInterface
 from .rigsim import ForceError
 from .safety import BIT, KINDS, RUN, STATE_NAMES, STOP, FaultBook
-from .tick import RESULTS, CTick, check_message
+from .tick import RESULTS, CTick, check_message, pack_command
 from .timing import GcPause, MonotonicClock, Stat, Ticker, VirtualClock, setup_realtime
 
 log = logging.getLogger("birthsim.loop")
@@ -226,15 +226,7 @@ class ControlLoop:
     def _to_tick(self, kind: str, values: dict, t: float, k: int, fields: dict):
         """A decoded command for the C tick: deferred to this tick's call, or applied now (between ticks,
         or a second command of a tick); returns the reply, or None when deferred."""
-        c = self.ctick.cmd
-        c[:] = 0.0
-        c[L.TICK_CMD["kind"]] = L.TICK_COMMANDS.index(kind)
-        given = 0
-        for name, v in values.items():
-            i = L.TICK_CMD.names.index(name) - L.TICK_CMD["values"].start
-            c[L.TICK_CMD[name]] = v
-            given |= 1 << i
-        c[L.TICK_CMD["given"]] = given
+        pack_command(self.ctick.cmd, kind, values)
         if self._defer and self._pending is None:
             self._pending = (kind, fields)
             return None

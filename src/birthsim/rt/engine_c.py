@@ -56,7 +56,7 @@ from . import command as command_mod, protocol, session, ticklog
 from .command import CommandChannel
 from .control_loop import ControlLoop
 from .safety import FaultBook
-from .tick import pack_cfg
+from .tick import pack_cfg, pack_command
 from .config import CMD_BUDGET_FRACTION, CMD_PER_TICK
 
 log = logging.getLogger("birthsim.loop")
@@ -269,16 +269,9 @@ class CEngine:
     _COMMANDS = {**ControlLoop._COMMANDS, "status": _cmd_status, "stop": _cmd_stop}
 
     def _to_tick(self, kind: str, values: dict, t: float, k: int, fields: dict):
-        """A decoded command for the program's tick (the Python loop's packing); its reply comes with that tick."""
-        c = np.zeros(L.TICK_CMD.size)
-        c[L.TICK_CMD["kind"]] = L.TICK_COMMANDS.index(kind)
-        given = 0
-        for name, v in values.items():
-            i = L.TICK_CMD.names.index(name) - L.TICK_CMD["values"].start
-            c[L.TICK_CMD[name]] = v
-            given |= 1 << i
-        c[L.TICK_CMD["given"]] = given
-        self._forward(MSG_CMD, fields, c)
+        """A decoded command for the program's tick (tick.pack_command, as the Python loop packs it);
+        its reply comes with that tick."""
+        self._forward(MSG_CMD, fields, pack_command(np.zeros(L.TICK_CMD.size), kind, values))
         return None
 
     def _forward(self, typ, fields, vec=None):

@@ -52,6 +52,19 @@ def pack_cfg(cfg: LoopConfig, lib) -> np.ndarray:
     return L.TICK_CFG.pack(v)
 
 
+def pack_command(c: np.ndarray, kind: str, values: dict) -> np.ndarray:
+    """A decoded command into the tick's ``tick_cmd`` vector ``c`` (overwritten, returned): its kind,
+    its values by element name and the ``given`` bit of each value present."""
+    c[:] = 0.0
+    c[L.TICK_CMD["kind"]] = L.TICK_COMMANDS.index(kind)
+    given = 0
+    for name, v in values.items():
+        c[L.TICK_CMD[name]] = v
+        given |= 1 << (L.TICK_CMD.names.index(name) - L.TICK_CMD["values"].start)
+    c[L.TICK_CMD["given"]] = given
+    return c
+
+
 class CTick:
     """One loop's C tick state with its buffers; :meth:`tick` is one foreign call.
 
