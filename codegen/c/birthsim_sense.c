@@ -86,40 +86,10 @@ static double rng_normal(birthsim_rng *g) {
 }
 
 /* ---------------------------------------------------------------- generated functions */
-/* The work arrays of the generated functions called here, sized for these functions (per-function
- * sizes of birthsim_gen.h), not for the library's largest (BIRTHSIM_SZ_*: the plant's step, over a
- * megabyte): they are on the stack of every call. */
-#define MAX2(a, b) ((a) > (b) ? (a) : (b))
+/* the work sizes of the generated functions called here (birthsim_call.h) */
 #define FN_SZ(k) MAX2(MAX2(birthsim_fkm_SZ_##k, birthsim_ikm_SZ_##k), \
                       MAX2(birthsim_jacobian_SZ_##k, birthsim_est_accel_SZ_##k))
-#define SZ_ARG MAX2(FN_SZ(ARG), 1)
-#define SZ_RES MAX2(FN_SZ(RES), 1)
-#define SZ_IW MAX2(FN_SZ(IW), 1)
-#define SZ_W MAX2(FN_SZ(W), 1)
-
-/* The estimator's numbers are double; what goes into or comes out of a generated function is
- * casadi_real (float in a float32 build, the parameters p_ctl too), converted at the call.  In a
- * double build the conversions are copies: the results are those of passing the doubles. */
-static void to_c(casadi_real *dst, const double *src, int n) {
-    int i;
-    for (i = 0; i < n; ++i) dst[i] = (casadi_real)src[i];
-}
-
-static void from_c(double *dst, const casadi_real *src, int n) {
-    int i;
-    for (i = 0; i < n; ++i) dst[i] = (double)src[i];
-}
-
-static int call(birthsim_fn f, const casadi_real *const *args, int n_in, casadi_real *const *res, int n_res) {
-    casadi_int iw[SZ_IW];
-    casadi_real w[SZ_W];
-    const casadi_real *arg[SZ_ARG];
-    casadi_real *r[SZ_RES];
-    int i;
-    for (i = 0; i < n_in; ++i) arg[i] = args[i];
-    for (i = 0; i < n_res; ++i) r[i] = res[i];
-    return f(arg, r, iw, w, 0);
-}
+#include "birthsim_call.h"
 
 /* f(in0 (2), p) -> out (n_out): the kinematics (fkm, ikm, jacobian) */
 static int eval2(birthsim_fn f, const double *in0, const casadi_real *p, double *out, int n_out) {

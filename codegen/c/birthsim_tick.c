@@ -40,17 +40,13 @@
  * arm_after, summed from k T, must count as reached). */
 #define TIME_EPS 1e-12
 
-#define MAX2(a, b) ((a) > (b) ? (a) : (b))
-/* work buffers of every generated function the tick calls (per-function sizes of birthsim_gen.h) */
+/* work sizes of every generated function the tick calls (birthsim_call.h) */
 #define FN_SZ(k) MAX2(MAX2(MAX2(birthsim_fkm_SZ_##k, birthsim_ikm_SZ_##k), \
                            MAX2(birthsim_workspace_margins_SZ_##k, birthsim_joint_reference_SZ_##k)), \
                       MAX2(MAX2(birthsim_gain_tuning_SZ_##k, birthsim_cartesian_tuning_SZ_##k), \
                            MAX2(MAX2(birthsim_f_pneu_SZ_##k, birthsim_k_pneu_SZ_##k), \
                                 MAX2(birthsim_k_pneu_full_SZ_##k, BIRTHSIM_CONTROLLERS_SZ_##k))))
-#define SZ_ARG MAX2(FN_SZ(ARG), 1)
-#define SZ_RES MAX2(FN_SZ(RES), 1)
-#define SZ_IW MAX2(FN_SZ(IW), 1)
-#define SZ_W MAX2(FN_SZ(W), 1)
+#include "birthsim_call.h"
 
 #if BIRTHSIM_FAULT_OPERATOR + 1 != N_KINDS
 #error "FAULT_KINDS of models/layout.py changed: update N_KINDS"
@@ -94,27 +90,6 @@ struct birthsim_tick_state_s {
 long birthsim_tick_state_size(void) { return (long)sizeof(birthsim_tick_state); }
 
 /* ---------------------------------------------------------------- generated functions */
-static void to_c(casadi_real *dst, const double *src, int n) {
-    int i;
-    for (i = 0; i < n; ++i) dst[i] = (casadi_real)src[i];
-}
-
-static void from_c(double *dst, const casadi_real *src, int n) {
-    int i;
-    for (i = 0; i < n; ++i) dst[i] = (double)src[i];
-}
-
-static int call(birthsim_fn f, const casadi_real *const *args, int n_in, casadi_real *const *res, int n_res) {
-    casadi_int iw[SZ_IW];
-    casadi_real w[SZ_W];
-    const casadi_real *arg[SZ_ARG];
-    casadi_real *r[SZ_RES];
-    int i;
-    for (i = 0; i < n_in; ++i) arg[i] = args[i];
-    for (i = 0; i < n_res; ++i) r[i] = res[i];
-    return f(arg, r, iw, w, 0);
-}
-
 static int all_finite(const double *x, int n) {
     int i;
     for (i = 0; i < n; ++i)
