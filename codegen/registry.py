@@ -263,9 +263,9 @@ def _plant_mechanics_jacobian(c):
 
 
 def _plant_imex_matrices(c, law=None):
-    x, F, h = _sym("x", layout.STATE.size), _sym("F_cart", layout.FORCE.size), _sym("h", 1)
-    J, W_inv = plant.imex_matrices(x, F, h, c.P, law=law)
-    return c.fn("plant_imex_matrices" + _law_suffix(law), {"x": x, "F_cart": F, "h": h}, {"J": J, "W_inv": W_inv})
+    x, h = _sym("x", layout.STATE.size), _sym("h", 1)
+    J, W_inv = plant.imex_matrices(x, h, c.P, law=law)
+    return c.fn("plant_imex_matrices" + _law_suffix(law), {"x": x, "h": h}, {"J": J, "W_inv": W_inv})
 
 
 def _plant_step_imex(c, law=None):
@@ -294,7 +294,7 @@ def _plant_step_imex(c, law=None):
         sin_cos = ca.vertcat(ca.sin(gamma3), ca.cos(gamma3))
         f = lambda xx: rhs_fn(xx, q0, F, sin_cos, p)
     bristles = lambda xx, tau: bristle_fn(xx[layout.STATE["qdot"]], xx[layout.STATE["zb"]], tau, p)
-    matrices = lambda xx: mat_fn(xx, F, h, p)
+    matrices = lambda xx: mat_fn(xx, h, p)
     step = ca.Function(name + "_flows", [x, q0, F, h, p], [plant.imex_step(f, matrices, bristles, x, h)],
                        ["x", "q_m", "F_cart", "h", "p"], ["x_next"])
     if law is not None:
@@ -460,9 +460,9 @@ MODEL_SPECS: tuple[Spec, ...] = (
          _full_laws),
     Spec("joint_reference", "4, 22", "joint references and 3 derivatives from a Cartesian jet", _joint_reference),
     Spec("plant_mechanics_jacobian", "5, 9 (derived)", "d(qdot, qddot)/d(q, qdot) of the plant with the bristles "
-         "held: the implicit block of plant_step_imex", _plant_mechanics_jacobian),
-    Spec("plant_imex_matrices", "5, 9 (derived)", "J and the inverse of W = I - gamma h J on the mechanical block "
-         "(plant_step_imex)", _plant_imex_matrices),
+         "held (exact; plant_step_imex uses its stiff part)", _plant_mechanics_jacobian),
+    Spec("plant_imex_matrices", "5, 9 (derived)", "the stiff J and the inverse of W = I - gamma h J on the "
+         "mechanical block (plant_step_imex)", _plant_imex_matrices),
     Spec("plant_step_imex", "5, 8-11", "one linearly implicit plant step (Rosenbrock W-method ROS34PW2, implicit in "
          "the mechanics, explicit in the chambers; LuGre bristles split off), valve flows held over the step",
          _plant_step_imex),

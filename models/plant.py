@@ -205,7 +205,7 @@ def stiff_jacobian(x, P: ParamView, law: str | None = None):
     return ca.solve(M_q, ca.jacobian(f_s, q)), ca.solve(M_q, ca.jacobian(f_s, qdot))
 
 
-def imex_matrices(x, F_cart, h, P: ParamView, method: Rosenbrock = IMEX_METHOD, law: str | None = None):
+def imex_matrices(x, h, P: ParamView, method: Rosenbrock = IMEX_METHOD, law: str | None = None):
     """(J, W^-1) on the mechanical block (4x4 each) of the W-method, W = I - gamma h J.
 
     J = [[0, I], [A_q, A_v]] with (A_q, A_v) of :func:`stiff_jacobian`: d qdot / dq = 0 and
@@ -214,7 +214,7 @@ def imex_matrices(x, F_cart, h, P: ParamView, method: Rosenbrock = IMEX_METHOD, 
     size of the error where the friction mode is fast: the paper's scenarios move by less than
     0.0001 mm, the small-M11 runs by up to 0.02 mm at 1 ms, which sets the step's acceptance
     (scenario.IMEX_FRICTION_H_LAMBDA_MAX; docs/integrators.md).
-    ``F_cart`` is not in it (kept in the signature of the exact :func:`mechanics_jacobian`).
+    The end-effector force is not in it (it enters the exact :func:`mechanics_jacobian` through J^T).
     W^-1 by blocks: with g = gamma h and S = I - g A_v - g^2 A_q (2x2),
 
         W^-1 = [[I + g^2 S^-1 A_q, g S^-1], [g S^-1 A_q, S^-1]]
@@ -222,7 +222,6 @@ def imex_matrices(x, F_cart, h, P: ParamView, method: Rosenbrock = IMEX_METHOD, 
     (W [k_q; k_v] = [r_q; r_v] gives k_q = r_q + g k_v and S k_v = r_v + g A_q r_q): one 2x2
     inverse per step in place of a 4x4 one.
     ``law`` as in :func:`rhs_flows` (None: both friction laws, the parameter picks)."""
-    del F_cart
     A_q, A_v = stiff_jacobian(x, P, law)
     g = method.gamma * h
     eye, zero = ca.SX.eye(2), ca.SX.zeros(2, 2)

@@ -127,7 +127,7 @@ def test_step_jacobian_is_the_stiff_part_of_the_exact_one(lib, sampler, law):
         if k == 7:
             x[L.STATE["q"]] = [P_["l1"] / 2 + 2e-3, -(P_["l2"] / 2 + 2e-3)]
         F = sampler.u(-50, 50, 2)
-        J = lib.plant_imex_matrices(x=x, F_cart=F, h=1e-3, p=p).J
+        J = lib.plant_imex_matrices(x=x, h=1e-3, p=p).J
         exact = lib.plant_mechanics_jacobian(x=x, F_cart=F, p=p)
         assert np.array_equal(J[:2], np.hstack([np.zeros((2, 2)), np.eye(2)]))
         assert_close(J[2:, 2:], exact[2:, 2:], 1e-12, scale=np.abs(exact[2:, 2:]).max(), what=f"A_v at {x[:4]}")
@@ -150,8 +150,8 @@ def test_friction_rate_is_the_largest_eigenvalue(lib, sampler):
 
 def test_imex_matrices_invert_W(lib, sampler):
     for _ in range(5):
-        x, F, h = sampler.x(), sampler.u(-50, 50, 2), sampler.u(1e-4, 1e-3)
-        m = lib.plant_imex_matrices(x=x, F_cart=F, h=h, p=sampler.p)
+        x, h = sampler.x(), sampler.u(1e-4, 1e-3)
+        m = lib.plant_imex_matrices(x=x, h=h, p=sampler.p)
         W = np.eye(4) - plant.ROS34PW2.gamma * h * m.J
         assert_close(m.W_inv @ W, np.eye(4), 1e-10, scale=1.0, what="W^-1 W")
 
@@ -171,7 +171,7 @@ def test_step_is_second_order_or_better():
     x = ca.SX.sym("x", L.STATE.size)
     f = ca.Function("f", [x], [plant.rhs_flows(x, qm, F, Pv, bristles=False)])     # eq. (5)-(11) need a symbolic q
     h = ca.SX.sym("h")
-    J, W_inv = plant.imex_matrices(x, F, h, Pv)
+    J, W_inv = plant.imex_matrices(x, h, Pv)
     step = ca.Function("s", [x, h], [plant.rosenbrock_step(plant.ROS34PW2, f, J, W_inv, x, h)])
     rk = ca.Function("r", [x, h], [plant.rk4_step(f, x, h)])
     x0 = _rest_state([0.01, 0.05], P=4e5, v=(0.2, -0.15))
