@@ -109,6 +109,21 @@ FORCE_RAMP_MAX = SLOW_MAX  # s
 # --duration of the loop and the rig: 0 runs until stopped; a stated length is at most a week
 # (a tick log of 1 kHz records grows by about 0.5 GB an hour).
 RUN_DURATION_MAX = 7 * 86400.0   # s
+# The rig reads at most RIG_RX_PER_TICK datagrams a tick, before its first session as during one
+# (rig_server.RigServer._drain); the rest wait in the socket's queue, which the kernel bounds
+# (what overflows it is dropped).  A session's loop sends one command a tick, so a cap of 32
+# drains what a stall left waiting (at most the whole queue: 256 COMMAND datagrams of 80 bytes
+# in the default 208 KB buffer) in 9 ticks.  One datagram costs 3-4 us malformed or without a
+# session, 7 us with its tag checked (p50, `benchmarks/rig_rx.py`): 32 of them take 0.1-0.23 ms,
+# under a quarter of the 1 ms period, whatever an unconnected sender floods in before a session.
+RIG_RX_PER_TICK = 32
+# --take-over (rt/session.py acquire): the old loop is given TAKEOVER_REPLY for each reply of its
+# command channel (`safe`, then `stop`; a tick serves a request within a period, the client's
+# default timeout) and TAKEOVER_WAIT to give the session's lock up after it was asked (its next
+# tick ends it; then the safe state, the log and report written; the C engine's supervisor waits
+# up to STOP_TIMEOUT = 5 s for its program): twice that, before a refusal in one line.
+TAKEOVER_REPLY = 2.0       # s
+TAKEOVER_WAIT = 10.0       # s
 
 
 class ConfigError(settings.SettingError):

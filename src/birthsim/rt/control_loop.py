@@ -32,7 +32,13 @@ see :mod:`birthsim.rt.timing`):
 
 At exit (duration, ``stop`` command, SIGINT, SIGTERM) the loop sends the safe state,
 flushes its log and writes a timing report (``BASE.report.json``, also logged), and removes
-its session and control files (:mod:`birthsim.rt.session`).
+its control file, then its session file, and gives the rig's lock up
+(:mod:`birthsim.rt.session`).
+
+**One loop per rig** (the ``udp`` backend): a loop started on a rig whose session another
+loop holds is refused in one line naming that loop's pid and command port (exit status 2);
+with ``--take-over`` it ends that loop's session first (the old loop goes SAFE, stops,
+flushes its log and exits), then opens its own.
 
 Bad input of the command line (a setting or a port out of its bounds, a ``--duration``
 that is not 0 or a positive number of seconds, an existing ``--log``, a missing or stale
@@ -656,6 +662,9 @@ class ControlLoop:
         for path in paths:
             session.write_private(path, json.dumps(ports))
             self._control_files.append(path)
+        # in the session's lock file, for a --take-over by the next loop on this rig (rt/session.py)
+        self.rig.record_owner(command_port=self.cmd.port if self.cmd else None,
+                              control_file=str(paths[-1]) if self.cmd else None)
 
     def _tick_until_stopped(self):
         """Release ticks at absolute deadlines until the duration, a ``stop`` or a signal."""
@@ -753,12 +762,12 @@ class ControlLoop:
             signal.signal(sg, h)
         if self.cmd is not None:
             self.cmd.close()
-        self.rig.close()
         for path in self._control_files[1 if self.port_file else 0:]:   # the default one; --port-file is the caller's
             try:
                 os.unlink(path)
             except OSError:
                 pass
+        self.rig.close()           # last: it ends the session and gives the rig's lock to a next loop
         log.info("timing report: %s", json.dumps(report["timing"]))
         log.info("faults: %s; packet errors: %s; dropped: %s; commands: %s", report["faults"],
                  report["packet_errors"], report["rx_dropped"], report["commands"])

@@ -410,6 +410,9 @@ class CEngine:
         for path in paths:
             session.write_private(path, json.dumps(ports))
             self._control_files.append(path)
+        # in the session's lock file, for a --take-over by the next loop on this rig (rt/session.py)
+        self.rig.record_owner(command_port=self.cmd.port if self.cmd else None,
+                              control_file=str(paths[-1]) if self.cmd else None)
 
     def run(self) -> dict:
         """Start the program, serve the command channel and the program's messages until it exits; the report."""
@@ -497,12 +500,12 @@ class CEngine:
         if self.cmd is not None:
             self.cmd.close()
         self.ctl.close()
-        self.rig.close()
         for path in self._control_files[1 if self.port_file else 0:]:
             try:
                 os.unlink(path)
             except OSError:
                 pass
+        self.rig.close()           # last: it ends the session and gives the rig's lock to a next loop
         log.info("timing report: %s", json.dumps(report.get("timing")))
         return report
 

@@ -42,7 +42,7 @@ import numpy as np
 from birthsim_models import layout as L
 
 from . import protocol, session
-from .config import LoopConfig, RigConfig
+from .config import TAKEOVER_REPLY, TAKEOVER_WAIT, LoopConfig, RigConfig
 from .rigsim import ForceSchedule, SimulatedRig
 from .safety import RigGuard
 
@@ -118,6 +118,10 @@ class RigInterface(abc.ABC):
         """Release the backend's resources; nothing to release by default."""
         return None
 
+    def record_owner(self, **info) -> None:
+        """Record the loop's command port and control file with the session's owner (none by default)."""
+        return None
+
     def describe(self) -> dict:
         return {"backend": self.name}
 
@@ -137,7 +141,10 @@ class UdpRig(RigInterface):
     The socket is bound to ``(bind_host, local_port)`` and ``connect()``-ed to the target, so
     the kernel delivers nothing from any other sender; then the session file is written
     (:func:`birthsim.rt.session.create`: a fresh key, both addresses), which the target
-    reads.  :meth:`close` removes it, ending the session.
+    reads.  Before that it takes the session's lock (:func:`birthsim.rt.session.acquire`:
+    one owner per rig; a second loop is refused, or with ``take_over`` ends the first
+    one's session).  :meth:`close` removes the session file, ending the session, then gives
+    the lock up.
 
     Parameters
     ----------
@@ -153,12 +160,15 @@ class UdpRig(RigInterface):
         Local address to bind.
     session_file : str or os.PathLike, optional
         The session file (default: :func:`~birthsim.rt.session.default_session_path` of ``port``).
+    take_over : bool
+        End the session of another loop that holds this rig (``--take-over``) instead of
+        refusing to start.
     """
 
     HISTORY = 4096        # commands whose send times are kept for the echo age bound
 
     def __init__(self, cfg: LoopConfig, host: str, port: int, P_atm: float, local_port: int = 0,
-                 bind_host: str = "127.0.0.1", session_file=None):
+                 bind_host: str = "127.0.0.1", session_file=None, take_over: bool = False):
         super().__init__(cfg)
         session.check_port(port, "--rig port", lo=1)
         session.check_port(local_port, "--local-port")
@@ -171,7 +181,12 @@ class UdpRig(RigInterface):
             self.sock.setblocking(False)
             self.addr = self.sock.getpeername()
             path = session_file if session_file is not None else session.default_session_path(port)
-            self.session = session.create(path, self.sock.getsockname(), self.addr)
+            self.owner = session.acquire(path, take_over, TAKEOVER_WAIT, TAKEOVER_REPLY)   # before the file
+            try:
+                self.session = session.create(path, self.sock.getsockname(), self.addr)
+            except BaseException:
+                self.owner.release()
+                raise
         except BaseException:
             self.sock.close()
             raise
@@ -189,13 +204,16 @@ class UdpRig(RigInterface):
         parser.add_argument("--local-port", type=int, default=0, help="udp: local port (0: ephemeral)")
         parser.add_argument("--session-file", help="udp: the session file the loop writes and the target reads "
                                                    "(default: rig-<port>.session in the private folder)")
+        parser.add_argument("--take-over", action="store_true",
+                            help="udp: if another loop holds this rig's session, end it (it goes safe, stops and "
+                                 "exits) and open a new one; without it such a start is refused")
 
     @classmethod
     def from_args(cls, args, cfg, lib, p):
         from birthsim_models import params as _params
         host, port = session.parse_addr(args.rig, "--rig")
         return cls(cfg, host, port, float(p[_params.INDEX["P_atm"]]), args.local_port,
-                   session_file=args.session_file)
+                   session_file=args.session_file, take_over=getattr(args, "take_over", False))
 
     @property
     def local_port(self) -> int:
@@ -284,13 +302,24 @@ class UdpRig(RigInterface):
         except OSError:          # the target is not there (yet): the watchdog sees the silence
             pass
 
+    def record_owner(self, **info) -> None:
+        """The loop's ``command_port`` and ``control_file`` in the session's lock file (for a ``--take-over``)."""
+        self.owner.record(**info)
+
     def close(self) -> None:
-        session.remove(self.session)
+        """End the session (its file removed if it is still this loop's), give its lock up, close the socket."""
+        if self.owner.held:
+            session.remove(self.session)
+            self.owner.release()
         self.sock.close()
 
     def describe(self) -> dict:
-        return {"backend": self.name, "target": f"{self.addr[0]}:{self.addr[1]}", "local_port": self.local_port,
-                "protocol_version": protocol.PROTOCOL_VERSION, "session_file": str(self.session.path)}
+        d = {"backend": self.name, "target": f"{self.addr[0]}:{self.addr[1]}", "local_port": self.local_port,
+             "protocol_version": protocol.PROTOCOL_VERSION, "session_file": str(self.session.path),
+             "session_lock": str(self.owner.path)}
+        if self.owner.took_over:
+            d["took_over"] = self.owner.took_over
+        return d
 
 
 @register("sim")
