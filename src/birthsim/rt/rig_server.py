@@ -25,7 +25,10 @@ The plant's clock starts on the first valid command (an I/O target waiting for i
 until then the robot rests at its initial state.  Bound to 127.0.0.1 only.  Without a
 session nothing is sent; every datagram is dropped (``auth``: no key).  Dropped datagrams
 (``peer``, ``auth``, ``replay``) are counted in the report's ``rx_dropped`` and logged as
-``rx_dropped`` events (at most one per kind and second, with the count).
+``rx_dropped`` events (at most one per kind and second, with the count); malformed ones
+likewise in ``rx_errors`` and ``rx_error`` events.  A tick reads at most
+``RIG_RX_PER_TICK`` datagrams (:mod:`birthsim.rt.config`), before a session as during one:
+a flood waits in the socket's bounded queue instead of stretching the tick.
 
 Fault injection for tests (``--inject KIND@T0+DUR[:ARG]``, rig time, repeatable):
 ``silence`` (send nothing), ``nan`` (NaN pressure output P_p1 and pose x), ``garbage``
@@ -58,8 +61,8 @@ import numpy as np
 from birthsim_models import layout as L
 
 from . import protocol, session, ticklog
-from .config import (INJECT_DELAY, INJECT_RANGE_V, RUN_DURATION_MAX, ConfigError, RigConfig, check_duration,
-                     check_forces, check_rig, override, parse_params)
+from .config import (INJECT_DELAY, INJECT_RANGE_V, RIG_RX_PER_TICK, RUN_DURATION_MAX, ConfigError, RigConfig,
+                     check_duration, check_forces, check_rig, override, parse_params)
 from .rigsim import ForceError, ForceSchedule, SimulatedRig
 from .safety import RigGuard
 from .timing import GcPause, MonotonicClock, Stat, Ticker, setup_realtime
@@ -197,6 +200,7 @@ class RigServer:
         self.cmd_t = -math.inf
         self.cmd_safe = True
         self.rx_errors = {k: 0 for k in protocol.ERROR_KINDS}
+        self.rx_capped_ticks = 0   # ticks that stopped reading at RIG_RX_PER_TICK (more may have waited)
         self.n_rx = self.n_tx = 0
         self.delayed: list = []
         self.stats = {"lateness": Stat(), "busy": Stat()}
@@ -210,8 +214,13 @@ class RigServer:
         self._stop = signal.Signals(signum).name
 
     def _drain(self, now, t_rig, deaf):
+        """The session file checked, then at most ``RIG_RX_PER_TICK`` datagrams read and judged (:meth:`accept`).
+
+        What is left waits in the socket's queue for the next ticks (the kernel drops what overflows
+        it); a tick that stopped at the cap is counted (report ``rx_capped_ticks``).
+        """
         self._session(t_rig)
-        while True:
+        for _ in range(RIG_RX_PER_TICK):
             try:
                 data, addr = self.sock.recvfrom(2048)
             except OSError:               # nothing waiting (BlockingIOError), or an ICMP error of a send
@@ -219,6 +228,7 @@ class RigServer:
             self.n_rx += 1
             if not deaf:
                 self.accept(data, addr, now, t_rig)
+        self.rx_capped_ticks += 1
 
     def _session(self, t_rig):
         """Start or end a session as the session file says (see the module docstring)."""
@@ -271,8 +281,10 @@ class RigServer:
             if exc.kind == "auth":
                 return self._drop("auth", str(exc), t_rig)
             self.rx_errors[exc.kind] += 1
-            if self.writer:
-                self.writer.event(t=t_rig, event="rx_error", kind=exc.kind, cause=str(exc))
+            n = self._throttle(f"rx_error {exc.kind}", self.clock.now())
+            if n:      # one event per kind a second, with the count since the last one (as rx_dropped)
+                log.warning("%d malformed %s datagram(s): %s", n, exc.kind, exc)
+                self._rig_event(t=t_rig, event="rx_error", kind=exc.kind, count=n, cause=str(exc))
             return False
         why = self.seq_guard.check(m.seq, m.echo_seq)
         if why:
@@ -589,6 +601,7 @@ class RigServer:
                 "timing": {"period_us": ticker.T * 1e6, "overruns": ticker.overruns, "missed_deadlines": ticker.missed,
                            "lateness_us": self.stats["lateness"].summary(), "busy_us": self.stats["busy"].summary()},
                 "rx": self.n_rx, "tx": self.n_tx, "rx_errors": self.rx_errors, "rx_dropped": self.dropped,
+                "rx_per_tick": RIG_RX_PER_TICK, "rx_capped_ticks": self.rx_capped_ticks,
                 "sessions": self.sessions, "guard": self.guard.counts,
                 "diverged": self.sim.diverged, "realtime": notes}
 
