@@ -50,6 +50,12 @@ Two commands, by hand (two shells)::
     python -m birthsim.loop --rig 127.0.0.1:47000 --command-port 47010 --duration 12 --log runs/rt/loop
 
 and, while it runs, ``python -m birthsim.rt.command 47010 set K_clx=2250``.
+
+``--ctl-valve-map FILE`` is the valve map the controller inverts (both engines: the C engine
+receives it in its setup stream), ``--plant-valve-map FILE`` (``sim`` backend) the in-process
+plant's; ``python -m birthsim.rig --plant-valve-map FILE`` is the rig process's.  The default
+of each is the synthesized map; the log's header and the report record each map's file and
+SHA-256 (``valve_maps``: ``controller``, and ``plant`` where the loop simulates the plant).
 """
 from __future__ import annotations
 
@@ -68,7 +74,7 @@ import numpy as np
 
 from birthsim_models import layout as L
 
-from .. import record
+from .. import record, valve_maps
 from ..errors import InfeasibleGainsError, WorkspaceError
 from ..feasibility import check as check_gains
 from ..workspace import check_cartesian
@@ -110,6 +116,13 @@ COLUMNS = loop_columns()
 COL = {n: i for i, (n, _) in enumerate(COLUMNS)}
 
 
+def run_valve_maps(ctl_map, rig) -> dict:
+    """The valve maps of a loop run (file, sha256, grid): the controller's, and the plant's where the backend
+    simulates one (``sim``)."""
+    plant = rig.describe().get("plant_valve_map")
+    return {"controller": ctl_map.describe(), **({"plant": plant} if plant else {})}
+
+
 def _refused(why: str) -> dict:
     """A command's refusal: ``{"ok": False, "error": why}``."""
     return {"ok": False, "error": why}
@@ -119,7 +132,7 @@ class ControlLoop:
     """The loop; :meth:`run` until the duration, a ``stop`` command or a signal."""
 
     def __init__(self, lib, cfg: LoopConfig, rig: RigInterface, clock=None, log_base=None, duration: float = 0.0,
-                 command_port: int | None = None, p=None, port_file=None, meta=None):
+                 command_port: int | None = None, p=None, port_file=None, meta=None, ctl_valve_map=None):
         from birthsim_models import params as _params
         check_loop(cfg)
         self.duration = check_duration(duration)
@@ -138,7 +151,8 @@ class ControlLoop:
         q = check_cartesian(lib, target, self.p, what="reference")
         check_gains(lib, q, sched, self.p, what="schedule", controller=cfg.controller)
         self._check_K(np.array([cfg.K_pneud1, cfg.K_pneud2], float))
-        self.ctick = CTick(lib, cfg, self.p)       # everything a tick computes: rt/tick.py, birthsim_tick.c
+        self.ctl_map = ctl_valve_map if ctl_valve_map is not None else valve_maps.default()
+        self.ctick = CTick(lib, cfg, self.p, self.ctl_map)   # everything a tick computes: rt/tick.py, birthsim_tick.c
         self.faults = FaultBook(log_event=self._event)
         self.cmd = CommandChannel(command_port) if command_port is not None else None
         self.last = None                   # newest valid SensorSample
@@ -624,7 +638,7 @@ class ControlLoop:
         if self.log_base:
             meta = {"kind": "loop", "config": asdict(self.cfg), "rig": self.rig.describe(), "duration": self.duration,
                     "protocol_version": protocol.PROTOCOL_VERSION, "library_hash": self.lib.manifest["content_hash"],
-                    "params": record.params_table(self.p), "valve_maps": record.valve_maps(),
+                    "params": record.params_table(self.p), "valve_maps": run_valve_maps(self.ctl_map, self.rig),
                     "versions": record.versions(), "fault_kinds": list(KINDS), "fault_bits": BIT,
                     "states": STATE_NAMES, **self.meta}
             self.writer = ticklog.Writer(self.log_base, [*COLUMNS, *self.rig.log_columns()], meta,
@@ -790,7 +804,7 @@ class ControlLoop:
                 "first_fault_t": self.faults.first_fault_t,
                 "packet_errors": self.pkt_errors, "rx_dropped": self.dropped, "commands": self.commands,
                 "command_budget": {"per_tick": CMD_PER_TICK, "us": CMD_BUDGET_FRACTION * self.T * 1e6},
-                "state_ticks": self.state_ticks,
+                "state_ticks": self.state_ticks, "valve_maps": run_valve_maps(self.ctl_map, self.rig),
                 "final_state": STATE_NAMES[self.state], "realtime": notes,
                 "rx_tx": {"tx": getattr(self.rig, "n_tx", None)}}
 
@@ -811,6 +825,9 @@ def build_parser(backends=None):
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="LoopConfig override, e.g. K_clx=2000")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="controller parameter override")
+    ap.add_argument("--ctl-valve-map", metavar="FILE",
+                    help="the valve map the controller inverts (both engines; default: the synthesized map; "
+                         "docs/valve_maps.md); recorded in the log and the report")
     ap.add_argument("--virtual-clock", action="store_true", help="sim backend: simulated time (faster than real time)")
     ap.add_argument("--engine", choices=("python", "c"), default="python",
                     help="who runs the ticks: this process, or the C program build/bin/birthsim-rt (make rt) "
@@ -845,17 +862,18 @@ def main(argv=None):
         p = params.pack(parse_params(a.param)) if a.param else params.defaults()
         if a.log:
             ticklog.check_new(a.log)
+        ctl_map = valve_maps.load(a.ctl_valve_map) if a.ctl_valve_map else valve_maps.default()
         lib = birthsim.load()
         if a.engine == "c":
             from . import engine_c
             if a.virtual_clock:
                 raise ValueError("--virtual-clock needs --engine python (a separate process keeps real time)")
             a.argv = sys.argv if argv is None else argv
-            return engine_c.main(a, cfg, lib, p, duration)
+            return engine_c.main(a, cfg, lib, p, duration, ctl_map)
         rig = BACKENDS[a.backend].from_args(a, cfg, lib, p)
         loop = ControlLoop(lib, cfg, rig, VirtualClock() if a.virtual_clock else MonotonicClock(cfg.spin),
                            a.log, duration, None if a.command_port == -1 else a.command_port, p, a.port_file,
-                           meta={"argv": sys.argv if argv is None else argv})
+                           meta={"argv": sys.argv if argv is None else argv}, ctl_valve_map=ctl_map)
     except (ConfigError, ForceError, InfeasibleGainsError, WorkspaceError, StaleLibraryError, ValueError,
             OSError) as exc:
         if rig is not None:

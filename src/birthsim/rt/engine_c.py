@@ -51,10 +51,10 @@ import numpy as np
 
 from birthsim_models import layout as L
 
-from .. import record, sensing
+from .. import record, sensing, valve_maps
 from . import command as command_mod, protocol, session, ticklog
 from .command import CommandChannel
-from .control_loop import ControlLoop
+from .control_loop import ControlLoop, run_valve_maps
 from .safety import FaultBook
 from .tick import pack_cfg, pack_command
 from .config import CMD_BUDGET_FRACTION, CMD_PER_TICK
@@ -186,16 +186,19 @@ class CEngine:
         Also write the control file here.
     meta : dict, optional
         Extra header entries of the log.
+    ctl_valve_map : ValveMap, optional
+        The map the controller inverts (default: the synthesized map); sent in the setup stream.
     """
 
     def __init__(self, lib, cfg, rig, log_base=None, duration=0.0, command_port=None, p=None, port_file=None,
-                 meta=None):
+                 meta=None, ctl_valve_map=None):
         from birthsim_models import params as _params
 
         from ..errors import InfeasibleGainsError, WorkspaceError  # noqa: F401  (raised by the checks below)
         from ..feasibility import check as check_gains
         from ..workspace import check_cartesian
         self.lib, self.cfg, self.rig = lib, cfg, rig
+        self.ctl_map = ctl_valve_map if ctl_valve_map is not None else valve_maps.default()
         self.p = np.ascontiguousarray(_params.defaults() if p is None else _params.validate(p))
         self.duration = duration
         self.program = program_path(lib)
@@ -217,7 +220,7 @@ class CEngine:
             meta = {"kind": "loop", "engine": "c", "program": str(self.program), "config": asdict(cfg),
                     "rig": rig.describe(), "duration": duration, "protocol_version": protocol.PROTOCOL_VERSION,
                     "library_hash": lib.manifest["content_hash"], "params": record.params_table(self.p),
-                    "valve_maps": record.valve_maps(), "versions": record.versions(),
+                    "valve_maps": run_valve_maps(self.ctl_map, rig), "versions": record.versions(),
                     "fault_kinds": list(L.FAULT_KINDS), "fault_bits": {k: 1 << i for i, k in enumerate(L.FAULT_KINDS)},
                     "states": dict(enumerate(L.LOOP_STATES)), "columns_unfilled": self.unfilled, **self.meta}
             self.writer = ticklog.Writer(log_base, self.columns, meta, cfg.flush_interval, cfg.fsync_interval,
@@ -381,7 +384,7 @@ class CEngine:
             argv += ["--log-fd", str(fds[2])]
         self.child = subprocess.Popen(argv, stdin=subprocess.PIPE, pass_fds=fds)
         theirs.close()
-        vmap = self.lib.driver.valve_map("map_ctl", None)         # the controller's map, as CTick
+        vmap = self.lib.driver.valve_map("map_ctl", self.ctl_map)   # the controller's map, as CTick
         # the tick's vectors packed as the Python loop packs them (rt/tick.py CTick)
         sense = sensing.pack(sensing.PressureSensor(), sensing.Tracker(), self.cfg.estimator)
         setup = setup_bytes(self.cfg, self.duration, self.rig.key, pack_cfg(self.cfg, self.lib), sense, self.p,
@@ -512,7 +515,7 @@ class CEngine:
     def report(self, c, rc, ready) -> dict:
         """The Python loop's report keys, from the program's report (names for its codes), plus the engine's."""
         base = {"kind": "loop", "engine": "c", "program": str(self.program), "exit_status": rc,
-                "commands": self.commands,
+                "commands": self.commands, "valve_maps": run_valve_maps(self.ctl_map, self.rig),
                 "command_budget": {"per_tick": CMD_PER_TICK, "us": CMD_BUDGET_FRACTION * self.cfg.period * 1e6},
                 "columns_unfilled": self.unfilled}
         if c is None:
@@ -534,7 +537,7 @@ class CEngine:
         return out
 
 
-def main(a, cfg, lib, p, duration) -> int:
+def main(a, cfg, lib, p, duration, ctl_map=None) -> int:
     """``--engine c`` of ``python -m birthsim.loop`` after its common checks; the exit status."""
     from ..errors import InfeasibleGainsError, WorkspaceError
     from .rig_io import BACKENDS
@@ -546,7 +549,7 @@ def main(a, cfg, lib, p, duration) -> int:
     try:
         rig = BACKENDS["udp"].from_args(a, cfg, lib, p)
         eng = CEngine(lib, cfg, rig, a.log, duration, None if a.command_port == -1 else a.command_port, p,
-                      a.port_file, meta={"argv": a.argv})
+                      a.port_file, meta={"argv": a.argv}, ctl_valve_map=ctl_map)
     except (EngineError, InfeasibleGainsError, WorkspaceError, ValueError, OSError) as exc:
         if rig is not None:
             rig.close()

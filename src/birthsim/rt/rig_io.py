@@ -343,11 +343,15 @@ class SimRig(RigInterface):
         External force at the end effector.
     p : array_like, optional
         Plant parameters (default: the parameter table's defaults).
+    valve_map : ValveMap, optional
+        The plant's valve map (:mod:`birthsim.valve_maps`; default: the synthesized map).
     """
 
-    def __init__(self, cfg: LoopConfig, lib, rig_cfg: RigConfig, forces: ForceSchedule, p=None):
+    def __init__(self, cfg: LoopConfig, lib, rig_cfg: RigConfig, forces: ForceSchedule, p=None, valve_map=None):
         super().__init__(cfg)
-        self.sim = SimulatedRig(lib, rig_cfg, forces, p)
+        from .. import valve_maps
+        self.plant_map = valve_map if valve_map is not None else valve_maps.default()
+        self.sim = SimulatedRig(lib, rig_cfg, forces, p, self.plant_map)
         self.guard = RigGuard(rig_cfg, self.sim.l, cfg.u_min, cfg.u_max, cfg.u_safe)
         self.U_cmd = self.safe_U.copy()
         self.cmd_safe = True
@@ -360,13 +364,18 @@ class SimRig(RigInterface):
         parser.add_argument("--forces", default="none", help="sim: external force schedule (rigsim.ForceSchedule)")
         parser.add_argument("--rig-set", action="append", default=[], metavar="KEY=VALUE",
                             help="sim: RigConfig override, e.g. tracker.rate_hz=250")
+        parser.add_argument("--plant-valve-map", metavar="FILE",
+                            help="sim: the valve map of the simulated plant's valves (default: the synthesized map; "
+                                 "docs/valve_maps.md)")
 
     @classmethod
     def from_args(cls, args, cfg, lib, p):
+        from .. import valve_maps
         from .config import check_forces, override
         forces = ForceSchedule.parse(args.forces)
         check_forces(forces)
-        return cls(cfg, lib, override(RigConfig(), args.rig_set, "--rig-set"), forces, p)
+        vmap = valve_maps.load(args.plant_valve_map) if getattr(args, "plant_valve_map", None) else None
+        return cls(cfg, lib, override(RigConfig(), args.rig_set, "--rig-set"), forces, p, vmap)
 
     def read(self, now: float) -> ReadResult:
         """Advance the simulated rig to ``now`` under the last set-points, then sample its sensors.
@@ -417,4 +426,4 @@ class SimRig(RigInterface):
     def describe(self) -> dict:
         c = self.sim.cfg
         return {"backend": self.name, "rig_rate_hz": c.rate_hz, "plant_step": c.plant_step, "seed": c.seed,
-                "forces": self.sim.forces.spec}
+                "forces": self.sim.forces.spec, "plant_valve_map": self.plant_map.describe()}

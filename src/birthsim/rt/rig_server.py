@@ -44,6 +44,11 @@ Example::
 
 (the loop, started with ``--rig 127.0.0.1:47000``, opens the session: both default to the
 same session file).
+
+``--plant-valve-map FILE`` gives the simulated plant's valves another map than the
+synthesized one (format and measurement: ``docs/valve_maps.md``); its file and SHA-256 go to
+the log's header and the report (``valve_maps``).  The loop's ``--ctl-valve-map`` is the
+controller's map, apart.
 """
 from __future__ import annotations
 
@@ -60,6 +65,7 @@ import numpy as np
 
 from birthsim_models import layout as L
 
+from .. import valve_maps
 from . import protocol, session, ticklog
 from .config import (INJECT_DELAY, INJECT_RANGE_V, RIG_RX_PER_TICK, RUN_DURATION_MAX, ConfigError, RigConfig,
                      check_duration, check_forces, check_rig, override, parse_params)
@@ -156,11 +162,13 @@ class RigServer:
         Write the bound port to this file.
     clock : optional
         The rig's clock (default :class:`~birthsim.rt.timing.MonotonicClock`).
+    valve_map : ValveMap, optional
+        The plant's valve map (:mod:`birthsim.valve_maps`; default: the synthesized map).
     """
 
     def __init__(self, lib, cfg: RigConfig, forces: ForceSchedule, port: int = 0, injections=(),
                  log_base=None, duration: float = 0.0, session_file=None, p=None, rt_priority: int = 0,
-                 port_file=None, clock=None):
+                 port_file=None, clock=None, valve_map=None):
         check_rig(cfg)
         check_duration(duration)
         session.check_port(port, "--port")
@@ -168,7 +176,8 @@ class RigServer:
             ticklog.check_new(log_base)
         self.cfg = cfg
         self.lib = lib
-        self.sim = SimulatedRig(lib, cfg, forces, p)
+        self.plant_map = valve_map if valve_map is not None else valve_maps.default()
+        self.sim = SimulatedRig(lib, cfg, forces, p, self.plant_map)
         self.guard = RigGuard(cfg, self.sim.l)
         self.injections = list(injections)
         self.duration = float(duration)
@@ -387,7 +396,8 @@ class RigServer:
         if self.log_base:
             meta = {"kind": "rig", "config": asdict(self.cfg), "forces": self.sim.forces.spec, "port": self.port,
                     "injections": [asdict(i) for i in self.injections], "protocol_version": protocol.PROTOCOL_VERSION,
-                    "library_hash": self.lib.manifest["content_hash"], "params": self.sim.p.tolist()}
+                    "library_hash": self.lib.manifest["content_hash"], "params": self.sim.p.tolist(),
+                    "valve_maps": {"plant": self.plant_map.describe()}}
             self.writer = ticklog.Writer(self.log_base, rig_columns(), meta)
 
     def _write_port_file(self):
@@ -603,6 +613,7 @@ class RigServer:
                 "rx": self.n_rx, "tx": self.n_tx, "rx_errors": self.rx_errors, "rx_dropped": self.dropped,
                 "rx_per_tick": RIG_RX_PER_TICK, "rx_capped_ticks": self.rx_capped_ticks,
                 "sessions": self.sessions, "guard": self.guard.counts,
+                "valve_maps": {"plant": self.plant_map.describe()},
                 "diverged": self.sim.diverged, "realtime": notes}
 
 
@@ -624,6 +635,9 @@ def build_parser():
                     help="RigConfig override, e.g. tracker.noise_rms=2e-4 or pressure.noise_v_rms=0")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                     help="plant parameter override (birthsim_models.params), e.g. tau_valve=0")
+    ap.add_argument("--plant-valve-map", metavar="FILE",
+                    help="the valve map of the simulated plant's valves (default: the synthesized map; "
+                         "docs/valve_maps.md); recorded in the log and the report")
     ap.add_argument("-v", "--verbose", action="store_true")
     return ap
 
@@ -649,9 +663,10 @@ def main(argv=None):
         check_duration(a.duration)
         if not 0 <= a.rt_priority <= 99:
             raise ConfigError(f"--rt-priority {a.rt_priority} is outside [0, 99]")
+        vmap = valve_maps.load(a.plant_valve_map) if a.plant_valve_map else None
         lib = birthsim.load()
         srv = RigServer(lib, cfg, forces, a.port, injections, a.log, a.duration, a.session_file, p, a.rt_priority,
-                        a.port_file)
+                        a.port_file, valve_map=vmap)
         srv._open_log()
     except (ConfigError, ForceError, ValueError, StaleLibraryError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -142,12 +142,13 @@ def _pop_ramp(parts, ramp):
 class SimulatedRig:
     """Plant + spool lag + sensors + forces, advanced by whole rig ticks.
 
-    ``p`` is the plant's parameter vector (:mod:`birthsim_models.params`).  The spool, the
+    ``p`` is the plant's parameter vector (:mod:`birthsim_models.params`), ``valve_map`` the
+    plant's valve map (:class:`birthsim.valve_maps.ValveMap`; None: the synthesized map).  The spool, the
     sensors and the plant run in C (:class:`birthsim.sensing.RigSensors`, the same code the
     simulator's rig sensing runs): one foreign call per advance.
     """
 
-    def __init__(self, lib, cfg: RigConfig, forces: ForceSchedule | None = None, p=None):
+    def __init__(self, lib, cfg: RigConfig, forces: ForceSchedule | None = None, p=None, valve_map=None):
         check_rig(cfg)
         self.lib = lib
         self.cfg = cfg
@@ -164,7 +165,7 @@ class SimulatedRig:
         self.x[L.STATE["T"]] = cfg.T0
         # buffers handed to C, allocated once and checked once
         self.sensors = sensing.RigSensors(lib, sensing.pack(cfg.pressure, cfg.tracker, sensing.EstimatorSettings()),
-                                          cfg.seed, self.p, self.x)
+                                          cfg.seed, self.p, self.x, valve_map=valve_map)
         self.t = 0.0
         self.ticks = 0
         self.diverged = False

@@ -76,9 +76,11 @@ class CTick:
         The loop's settings.
     p : ndarray
         Controller parameters.
+    valve_map : ValveMap, optional
+        The map the controller inverts (:mod:`birthsim.valve_maps`; None: the synthesized map).
     """
 
-    def __init__(self, lib, cfg: LoopConfig, p):
+    def __init__(self, lib, cfg: LoopConfig, p, valve_map=None):
         drv = lib.driver
         if drv is None:
             raise RuntimeError("the control tick needs the compiled library (birthsim.load()), not the CasADi path")
@@ -96,7 +98,7 @@ class CTick:
         self.sense = drv.checked("sense", sensing.pack(sensing.PressureSensor(), sensing.Tracker(), cfg.estimator),
                                  L.SENSE.size)
         self.p = drv.checked("p_ctl", p, drv.n_params)
-        self.valve_map = drv.valve_map("map_ctl", None)
+        self.valve_map = drv.valve_map("map_ctl", valve_map)
         self._cfg = _Cfg(*(a.ctypes.data_as(_D) for a in (self.loop_cfg, self.sense, self.p, self.valve_map)))
         self.state = np.zeros(int(c.birthsim_tick_state_size()) // 8 + 1, dtype=np.float64)   # aligned for a double
         self.inp = np.zeros(L.TICK_IN.size)
