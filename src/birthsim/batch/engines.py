@@ -15,6 +15,11 @@ is started, and the runs already executing are finished and recorded.
   started with ``dask worker ADDRESS`` on machines where birthsim is installed and
   built the same way: each row records the library hash it ran with), or a
   ``LocalCluster`` of ``jobs`` single-threaded worker processes when no address is given.
+  The LocalCluster's workers die with this process too, even by ``kill -9``: distributed
+  ends a worker whose parent's pipe closes, and each worker also runs the sweep workers'
+  watchdog (:class:`.dask_plugin.DieWithClient`: :func:`.worker.die_with_parent` without
+  the death signal, whose firing depends on the thread that spawned the worker).  The workers of
+  a cluster given by its address are that cluster's, not this process's: they stay.
 """
 from __future__ import annotations
 
@@ -140,6 +145,8 @@ def _dask(it, on_row, jobs, scheduler, generated, stop, mode=None):
         cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=logging.WARNING)
         client = Client(cluster)
+        from .dask_plugin import DieWithClient
+        client.register_plugin(DieWithClient(os.getpid()))     # the workers die with this process, even by kill -9
     elif isinstance(scheduler, str):
         client = Client(scheduler)
     else:
