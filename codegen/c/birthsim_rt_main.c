@@ -74,6 +74,17 @@
 #define SRC_IN 2
 #define SRC_OUT 3
 #define ROWS_BUFFERED 256      /* log records between two writes (ticklog.Writer's capacity) */
+/* The queue of messages to the supervisor ("no lost event", docs/realtime.md): every message of a tick
+ * (its events, a command's result, a status reply) is queued and sent without waiting; what the
+ * socketpair cannot take now is sent on the next ticks, in order.  OUTQ_SLOTS messages of up to
+ * 1.5 kB: 0.8 MB, touched before mlockall.  A tick reads a control message only while OUTQ_RESERVE
+ * slots are free (one tick adds at most three: its tick message, a status reply, the periodic status),
+ * so a supervisor that does not keep up stops the commands, never loses their results.  The periodic
+ * status (telemetry) is skipped, and counted, while the queue is above its reserve; only ticks with
+ * events and no command can fill the reserve, and a message that finds the queue full is counted in
+ * messages_lost (a supervisor that has stopped reading for OUTQ_SLOTS such ticks). */
+#define OUTQ_SLOTS 512
+#define OUTQ_RESERVE 4
 #define STATUS_INTERVAL 1.0    /* s between the status messages to the supervisor (its rx_dropped events) */
 #define N_STATES 4             /* WAIT RUN SAFE STOP: layout LOOP_STATES */
 #define N_FAULT_BITS 32
@@ -92,7 +103,8 @@ enum {
 static const char *const STATUS_NAMES[] = {
     "k", "overruns", "missed_deadlines", "late_over_period", "rx", "tx", "drop_peer", "drop_auth", "drop_replay",
     "pkt_short", "pkt_magic", "pkt_version", "pkt_type", "pkt_length", "pkt_truncated", "pkt_oversize", "pkt_crc",
-    "socket_errors", "rows_written", "messages_lost", "state", "active", "latched"};
+    "socket_errors", "rows_written", "messages_lost", "state", "active", "latched", "queued", "queue_peak",
+    "cmd_held", "status_skipped"};
 #define STATUS_N ((int)(sizeof STATUS_NAMES / sizeof STATUS_NAMES[0]))
 
 static volatile sig_atomic_t stop_signal = 0;
@@ -127,6 +139,11 @@ typedef struct {
     double *rows;
     int n_rows;
     double last_flush;
+    /* the queue of messages to the supervisor (OUTQ_SLOTS slots of q_words doubles) */
+    double *q;
+    size_t *q_len, q_words;
+    int q_head, q_count, q_peak, peer_gone;
+    long long cmd_held, status_skipped;
     /* timing */
     birthsim_rt_stat lateness, jitter, compute, busy, flush, commands;
     birthsim_rt_ticker tk;
@@ -250,11 +267,45 @@ static void describe(void)
     printf("], \"hash\": \"%s\"}\n", BIRTHSIM_HASH);
 }
 
-/* A message to the supervisor; never waits: a full socket loses it (counted, in the report). */
+/* Send what the queue holds, oldest first, as far as the socketpair takes it now (wait != 0: at the
+ * end, until all is sent).  The supervisor gone (EPIPE): the rest is lost, counted, and the loop stops. */
+static void q_flush(loop_t *L, int wait)
+{
+    while (L->q_count > 0) {
+        int h = L->q_head;
+        if (send(L->ctl, L->q + (size_t)h * L->q_words, L->q_len[h] * sizeof(double),
+                 (wait ? 0 : MSG_DONTWAIT) | MSG_NOSIGNAL) < 0) {
+            if (errno == EINTR && wait)
+                continue;
+            if (errno == EAGAIN || errno == EWOULDBLOCK || errno == ENOBUFS || errno == EINTR)
+                return;
+            L->messages_lost += L->q_count;
+            L->q_count = 0;
+            L->peer_gone = 1;
+            return;
+        }
+        L->q_head = (h + 1) % OUTQ_SLOTS;
+        L->q_count--;
+    }
+}
+
+static int q_free(const loop_t *L) { return OUTQ_SLOTS - L->q_count; }
+
+/* A message to the supervisor, queued, then as much of the queue sent as the socket takes without
+ * waiting; a full queue loses it (counted, in the report and the status). */
 static void send_msg(loop_t *L, const double *v, size_t n)
 {
-    if (send(L->ctl, v, n * sizeof *v, MSG_DONTWAIT | MSG_NOSIGNAL) < 0)
+    int slot;
+    if (L->q_count == OUTQ_SLOTS || n > L->q_words) {
         L->messages_lost++;
+        return;
+    }
+    slot = (L->q_head + L->q_count) % OUTQ_SLOTS;
+    memcpy(L->q + (size_t)slot * L->q_words, v, n * sizeof *v);
+    L->q_len[slot] = n;
+    if (++L->q_count > L->q_peak)
+        L->q_peak = L->q_count;
+    q_flush(L, 0);
 }
 
 static void send_text(loop_t *L, int type, const char *text)
@@ -293,6 +344,10 @@ static void send_status(loop_t *L, double id)
     v[i++] = L->out[BIRTHSIM_TICK_OUT_STATE];
     v[i++] = L->out[BIRTHSIM_TICK_OUT_ACTIVE];
     v[i++] = L->out[BIRTHSIM_TICK_OUT_LATCHED];
+    v[i++] = L->q_count;
+    v[i++] = L->q_peak;
+    v[i++] = (double)L->cmd_held;
+    v[i++] = (double)L->status_skipped;
     send_msg(L, v, (size_t)i);
 }
 
@@ -317,7 +372,12 @@ static void read_rig(loop_t *L, double now)
 static double read_control(loop_t *L, int *stop)
 {
     double v[2 + BIRTHSIM_TICK_CMD_N + 8];
-    ssize_t n = recv(L->ctl, v, sizeof v, MSG_DONTWAIT);
+    ssize_t n;
+    if (q_free(L) < OUTQ_RESERVE) {     /* the supervisor is behind: no command until the queue drains */
+        L->cmd_held++;
+        return -1;
+    }
+    n = recv(L->ctl, v, sizeof v, MSG_DONTWAIT);
     if (n == 0) {                       /* the supervisor is gone: nobody left to stop us or log */
         *stop = 1;
         return -1;
@@ -501,8 +561,10 @@ static void report(loop_t *L, const char *reason, const char *notes, int state_b
     for (i = 0; i < N_STATES; i++)
         fprintf(f, "%s%lld", i ? ", " : "", L->state_ticks[i]);
     fprintf(f, "], \"state_before_stop_code\": %d, \"final_state_code\": %d, \"realtime\": [%s], \"rx_tx\": {\"rx\": %lld, \"tx\": %lld, "
-               "\"socket_errors\": %lld}, \"rows_written\": %lld, \"messages_lost\": %lld}",
-            state_before, final_state, notes, L->io.stats->rx, L->io.stats->tx, L->io.stats->socket_errors, L->rows_written, L->messages_lost);
+               "\"socket_errors\": %lld}, \"rows_written\": %lld, \"messages_lost\": %lld, \"message_queue\": "
+               "{\"slots\": %d, \"reserve\": %d, \"peak\": %d, \"cmd_held_ticks\": %lld, \"status_skipped\": %lld}}",
+            state_before, final_state, notes, L->io.stats->rx, L->io.stats->tx, L->io.stats->socket_errors, L->rows_written,
+            L->messages_lost, OUTQ_SLOTS, OUTQ_RESERVE, L->q_peak, L->cmd_held, L->status_skipped);
     fclose(f);
     send_text(L, MSG_REPORT, text);
     free(text);
@@ -545,7 +607,12 @@ int main(int argc, char **argv)
     L->cfg.valve_map = L->vmap;
     L->st = aligned_alloc(sizeof(double) * 2, ((size_t)birthsim_tick_state_size() + 15) / 16 * 16);
     L->rows = calloc((size_t)ROWS_BUFFERED * (size_t)L->n_cols, sizeof(double));
-    if (L->st == NULL || L->rows == NULL || !birthsim_rt_stat_init(&L->lateness) || !birthsim_rt_stat_init(&L->jitter) ||
+    L->q_words = 10 + BIRTHSIM_TICK_IN_N + BIRTHSIM_TICK_OUT_N + BIRTHSIM_TICK_EVENTS_MAX * BIRTHSIM_TICK_EVENT_N;
+    if (L->q_words < 2 + (size_t)STATUS_N)
+        L->q_words = 2 + (size_t)STATUS_N;
+    L->q = calloc((size_t)OUTQ_SLOTS * L->q_words, sizeof(double));
+    L->q_len = calloc(OUTQ_SLOTS, sizeof(size_t));
+    if (L->st == NULL || L->rows == NULL || L->q == NULL || L->q_len == NULL || !birthsim_rt_stat_init(&L->lateness) || !birthsim_rt_stat_init(&L->jitter) ||
         !birthsim_rt_stat_init(&L->compute) || !birthsim_rt_stat_init(&L->busy) || !birthsim_rt_stat_init(&L->flush) ||
         !birthsim_rt_stat_init(&L->commands))
         die("out of memory");
@@ -560,6 +627,7 @@ int main(int argc, char **argv)
     signal(SIGPIPE, SIG_IGN);
     /* every page touched before the lock, then the scheduler and the lock (where permitted) */
     memset(L->rows, 0, (size_t)ROWS_BUFFERED * (size_t)L->n_cols * sizeof(double));
+    memset(L->q, 0, (size_t)OUTQ_SLOTS * L->q_words * sizeof(double));
     birthsim_rt_setup(L->priority, L->lock, notes, sizeof notes);
     snprintf(ready, sizeof ready, "{\"realtime\": [%s], \"pid\": %ld}", notes, (long)getpid());
     send_text(L, MSG_READY, ready);
@@ -608,9 +676,15 @@ int main(int argc, char **argv)
             birthsim_rt_stat_add(&L->flush, birthsim_rt_now() - f0);
         }
         if (now >= next_status) {
-            send_status(L, -1);
+            if (q_free(L) > OUTQ_RESERVE)     /* telemetry: skipped (counted) while the queue is behind */
+                send_status(L, -1);
+            else
+                L->status_skipped++;
             next_status = now + STATUS_INTERVAL;
         }
+        q_flush(L, 0);                        /* what waits in the queue from earlier ticks */
+        if (L->peer_gone)
+            stop = 1;
     }
     if (stop_signal)
         reason = stop_signal == SIGINT ? "SIGINT" : "SIGTERM";
@@ -625,6 +699,7 @@ int main(int argc, char **argv)
     if (L->logfd >= 0)
         flush_log(L, birthsim_rt_now());
     send_status(L, -1);
+    q_flush(L, 1);                            /* the end: every queued message before the report */
     report(L, reason, notes, before, final_state);
     L->io.close(L->io.ctx);
     return 0;

@@ -88,6 +88,16 @@ VOLTS = (U_MIN, U_MAX)     # V, the MPYE set-point range (NOTES 2)
 # sends) and none started after 0.1 ms keep the commands' share to one request.
 CMD_PER_TICK = 1
 CMD_BUDGET_FRACTION = 0.1
+# --engine c: the supervisor forwards a request to birthsim-rt only while fewer than CMD_IN_FLIGHT
+# are waiting for their result; the rest are refused as `busy`, with a reply.  One: the program's
+# queue of messages (OUTQ_SLOTS of birthsim_rt_main.c) then holds at most one result, so an owner's
+# flood cannot crowd out the tick's fault and state events, and a result is never dropped (a flood
+# of 2,116 commands lost 1,708 of its results without it).
+CMD_IN_FLIGHT = 1
+# A forwarded request whose result has not come back within CMD_RESULT_TIMEOUT is answered as lost
+# and its credit returned; it takes one tick (1 ms) and a message, so 2 s is a program stalled or
+# a queue overflowed (counted in the report's messages_lost), never a slow tick.
+CMD_RESULT_TIMEOUT = 2.0   # s
 # One reference move at a time: a move blocks every later `ref` until it ends.  The longest
 # move of the defaults (the 0.2 m stroke l1 at ref_speed 0.05 m/s) takes 4 s; beyond a minute
 # (ref_min_time's bound too) a unit slip (ms typed for s) is likelier than intent.

@@ -57,7 +57,7 @@ from .command import CommandChannel
 from .control_loop import ControlLoop
 from .safety import FaultBook
 from .tick import pack_cfg, pack_command
-from .config import CMD_BUDGET_FRACTION, CMD_PER_TICK
+from .config import CMD_BUDGET_FRACTION, CMD_IN_FLIGHT, CMD_PER_TICK, CMD_RESULT_TIMEOUT
 
 log = logging.getLogger("birthsim.loop")
 
@@ -68,6 +68,7 @@ SRC_NAN, SRC_SHELL, SRC_IN, SRC_OUT = 0, 1, 2, 3
 READY_TIMEOUT = 10.0         # s for the program to read its setup and report its real-time setup  [own]
 STOP_TIMEOUT = 5.0           # s for the program to stop after a forwarded signal before it is killed  [own]
 POLL = 0.05                  # s between the supervisor's checks of the program  [own]
+CTL_PER_WAKE = 256           # messages of the program read at most before the command channel is looked at again  [own]
 SCHED_KEYS = L.SCHED.names
 # Python loop column -> tick_out element, where the names differ (the rest are the same name or the shell's)
 OUT_ALIASES = {"faults": "active", **{n: f"est_{n}" for n in ("y1", "y2", "v1", "v2")},
@@ -222,9 +223,12 @@ class CEngine:
                     "states": dict(enumerate(L.LOOP_STATES)), "columns_unfilled": self.unfilled, **self.meta}
             self.writer = ticklog.Writer(log_base, self.columns, meta, cfg.flush_interval, cfg.fsync_interval,
                                          clock=time.monotonic)
-        self.commands = {"accepted": 0, "refused": 0, "malformed": 0, "unauthorized": 0, "budget_ticks": 0}
+        # busy: refused because a request was in flight (CMD_IN_FLIGHT); lost: no result within CMD_RESULT_TIMEOUT
+        self.commands = {"accepted": 0, "refused": 0, "malformed": 0, "unauthorized": 0, "budget_ticks": 0,
+                         "busy": 0, "lost": 0}
         self._throttle = ticklog.Throttle()
-        self._pending = {}            # request id -> [addr, request, fields, tick_cmd]
+        self._pending = {}            # request id -> [addr, request, fields, tick_cmd]: forwarded, no result yet
+        self._sent_at = {}            # request id -> time.monotonic() of its forwarding (CMD_RESULT_TIMEOUT)
         self._next_id = 1
         self._current = None
         self._k = 0                   # the newest tick index the program reported
@@ -278,6 +282,7 @@ class CEngine:
         rid = self._next_id
         self._next_id += 1
         self._pending[rid] = [None, None, fields, vec]        # addr and request filled by _request
+        self._sent_at[rid] = time.monotonic()
         self._current = rid
         self._send(typ, rid, *([] if vec is None else [vec]))
 
@@ -294,6 +299,9 @@ class CEngine:
                             sender=f"{addr[0]}:{addr[1]}")
             self.cmd.reply(addr, {"ok": False, "error": err})
             return
+        if len(self._pending) >= CMD_IN_FLIGHT and req.get("cmd") != "stop":
+            self._busy(addr, req, t, k)
+            return
         self._current = None
         try:
             rep = self._handle(req, t, k)
@@ -303,6 +311,36 @@ class CEngine:
             self._answer(addr, req, rep, t, k)
         elif self._current is not None:          # forwarded: answered when the program reports its tick
             self._pending[self._current][:2] = [addr, req]
+
+    def _busy(self, addr, req, t, k):
+        """Refused, with a reply, because a request is in flight to the program (the credit: CMD_IN_FLIGHT).
+        Counted; one ``command_refused`` event a second with the count (ticklog.Throttle), as other refusals."""
+        self.commands["busy"] += 1
+        n = self._throttle("command busy", t)
+        if n:
+            self._event(t=t, k=k, event="command_refused", kind="busy", count=n,
+                        cause="busy: a request in flight to birthsim-rt", sender=f"{addr[0]}:{addr[1]}")
+        rep = {"ok": False, "error": f"busy: {CMD_IN_FLIGHT} request(s) in flight to birthsim-rt's tick; "
+                                     "send again after its reply"}
+        if isinstance(req.get("id"), (int, float, str)):
+            rep["id"] = req["id"]
+        self.cmd.reply(addr, rep)
+
+    def _expire(self):
+        """A forwarded request with no result within CMD_RESULT_TIMEOUT (the program's queue overflowed, or it
+        stalled): answered as lost, counted, its credit returned."""
+        now = time.monotonic()
+        for rid in [r for r, t0 in self._sent_at.items() if now - t0 > CMD_RESULT_TIMEOUT]:
+            self._sent_at.pop(rid)
+            entry = self._pending.pop(rid, None)
+            if entry is None:
+                continue
+            self.commands["lost"] += 1
+            addr, req = entry[:2]
+            if addr is not None:
+                self._answer(addr, req, {"ok": False, "error": f"no result from birthsim-rt within "
+                                                               f"{CMD_RESULT_TIMEOUT:g} s (CMD_RESULT_TIMEOUT)"},
+                             self._k * self.cfg.period, self._k)
 
     def _send(self, typ, rid, *vecs):
         msg = np.concatenate([np.array([typ, rid], float), *[np.asarray(v, float) for v in vecs]])
@@ -335,6 +373,7 @@ class CEngine:
                 self._pkt_cause = _packet_cause(int(code), nbytes, version, seq)
             reply = None
             if rid > 0 and rid in self._pending:
+                self._sent_at.pop(rid, None)
                 addr, req, fields, vec = self._pending.pop(rid)
                 ct.cmd = vec
                 reply = (addr, req, self._reply(req["cmd"], fields, t, k))
@@ -351,6 +390,7 @@ class CEngine:
             self._k = int(st["k"])
             rid = int(v[1])
             if rid > 0 and rid in self._pending:
+                self._sent_at.pop(rid, None)
                 addr, req, _, _ = self._pending.pop(rid)
                 self._answer(addr, req, self._status_reply(st), self._k * self.cfg.period, self._k)
         return typ, None
@@ -449,17 +489,26 @@ class CEngine:
                         break
                     self._request(item)
             if self.ctl in r:
-                try:
-                    data = self.ctl.recv(1 << 20)
-                except OSError:
-                    data = b""
-                if not data:                # the program closed its end: it exited
+                gone = False
+                for i in range(CTL_PER_WAKE):       # what the program queued: every message, in order
+                    try:
+                        data = self.ctl.recv(1 << 20, 0 if i == 0 else socket.MSG_DONTWAIT)
+                    except BlockingIOError:
+                        break
+                    except OSError:
+                        data = b""
+                    if not data:            # the program closed its end: it exited
+                        gone = True
+                        break
+                    typ, doc = self._message(data)
+                    if typ == MSG_REPORT:
+                        report_c = doc
+                if gone:
                     break
-                typ, doc = self._message(data)
-                if typ == MSG_REPORT:
-                    report_c = doc
             elif self.child.poll() is not None:
                 break
+            if self._sent_at:
+                self._expire()
         return report_c
 
     def _abort(self):
@@ -526,7 +575,8 @@ class CEngine:
                "timing": c["timing"], "faults": faults, "first_fault_t": c["first_fault_t"],
                "packet_errors": c["packet_errors"], "rx_dropped": c["rx_dropped"], "state_ticks": states,
                "final_state": L.LOOP_STATES[c["final_state_code"]], "realtime": c["realtime"], "rx_tx": c["rx_tx"],
-               "rows_written": c["rows_written"], "messages_lost": c["messages_lost"]}
+               "rows_written": c["rows_written"], "messages_lost": c["messages_lost"],
+               "message_queue": c.get("message_queue")}
         self.commands["budget_ticks"] = 0        # one command a tick by construction (the socketpair queues the rest)
         return out
 
