@@ -96,6 +96,9 @@ RT_PROGRAMS := build/bin/birthsim-rt build/bin/birthsim-timer-floor
 build/bin/%: $(CODEGEN)
 	$(PY) -m birthsim_codegen.build $* $@
 
+# birthsim-rt's driver example-daq: the worked example's driver and board (codegen/build.py DRIVER_SOURCES)
+build/bin/birthsim-rt: $(wildcard examples/rig_driver/*.c examples/rig_driver/*.h)
+
 rt: $(RT_PROGRAMS)
 
 bench-rt: $(CODEGEN) rt

@@ -86,28 +86,37 @@ def compile_library(gen_dir: Path, manifest: dict, out: Path | None = None, cc: 
     return out
 
 
+# The worked example's DAQ driver, compiled into birthsim-rt as its driver `example-daq`
+# (birthsim_rt_drivers.c): the driver a lab writes (my_daq.c), unchanged, its simulated board and the glue
+# that opens both from export_setup.py's file.  Not part of generated/: the example's own files.
+EXAMPLE_DRIVER = provenance.REPO / "examples" / "rig_driver"
+DRIVER_SOURCES = {"birthsim-rt": [EXAMPLE_DRIVER / f for f in ("my_daq.c", "sim_board.c", "rt_driver.c")]}
+
+
 def compile_program(gen_dir: Path, manifest: dict, name: str, out: Path, cc: str | None = None) -> Path:
     """Compile the program ``name`` of the manifest (``birthsim-rt``, ``birthsim-timer-floor``) into ``out``.
 
     Its own sources (``manifest["programs"][name]``) with, for ``birthsim-rt``, the library's
     sources a loop links (``manifest["loop_sources"]``: all but the sweeps' lane driver)
-    statically (no dlopen, no hash check at run time: the executable is the build); the
-    library's strict flags, without ``-fPIC``.
+    statically (no dlopen, no hash check at run time: the executable is the build), and its
+    drivers' sources outside generated/ (:data:`DRIVER_SOURCES`); the library's strict flags,
+    without ``-fPIC``.
     """
     cc = cc or os.environ.get("CC", "gcc")
     if name not in manifest.get("programs", {}):
         raise ValueError(f"program {name!r} is not in {gen_dir}/manifest.json: one of "
                          f"{sorted(manifest.get('programs', {}))}")
     own = list(manifest["programs"][name])
-    sources = own + (list(manifest["loop_sources"]) if name == "birthsim-rt" else [])
+    sources = [gen_dir / s for s in own + (list(manifest["loop_sources"]) if name == "birthsim-rt" else [])]
+    drivers = DRIVER_SOURCES.get(name, [])
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     flags = [f for f in CFLAGS if f != "-fPIC"]
     fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=".tmp")
     os.close(fd)
     try:
-        subprocess.run([cc, *flags, "-I", str(gen_dir), "-o", tmp, *[str(gen_dir / s) for s in sources], "-lm"],
-                       check=True)
+        incl = ["-I", str(gen_dir), *(["-I", str(EXAMPLE_DRIVER)] if drivers else [])]
+        subprocess.run([cc, *flags, *incl, "-o", tmp, *map(str, sources + drivers), "-lm"], check=True)
         os.chmod(tmp, 0o755)
         os.replace(tmp, out)
     finally:

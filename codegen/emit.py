@@ -50,9 +50,11 @@ CG_OPTIONS = {"with_header": True, "casadi_int": "long long int", "casadi_real":
 HAND_WRITTEN = Path(__file__).parent / "c"
 # Hand-written C that is not part of the library: the programs' own sources (a main(), POSIX I/O),
 # compiled by `make rt` into build/bin/ (program name -> its sources besides the library's; birthsim-rt's
-# rig driver of birthsim_rt_io.h is birthsim_rt_udp.c).  The library stays pure C99 without I/O, for an
-# I/O board's firmware as much as for ctypes.
-PROGRAMS = {"birthsim-rt": ("birthsim_rt_main.c", "birthsim_rt_udp.c", "birthsim_rt_posix.c"),
+# rig drivers of birthsim_rt_io.h are listed in birthsim_rt_drivers.c: birthsim_rt_udp.c, and the worked
+# example's, whose sources codegen/build.py adds from examples/rig_driver/).  The library stays pure C99
+# without I/O, for an I/O board's firmware as much as for ctypes.
+PROGRAMS = {"birthsim-rt": ("birthsim_rt_main.c", "birthsim_rt_drivers.c", "birthsim_rt_udp.c",
+                            "birthsim_rt_posix.c"),
             "birthsim-timer-floor": ("birthsim_timer_floor.c", "birthsim_rt_posix.c")}
 PROGRAM_ONLY = frozenset(f for srcs in PROGRAMS.values() for f in srcs)
 # Library sources a control program does not link ("loop_sources" of the manifest: birthsim-rt, a

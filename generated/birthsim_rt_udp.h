@@ -29,5 +29,7 @@ typedef struct {
 /* Open the driver on a connected UDP socket with the session's key; fills io.  Returns 0, or -1
  * if fd is not a connected socket (the session's peer comes from the supervisor). */
 int birthsim_rt_udp_open(birthsim_rt_udp *u, int fd, const uint8_t key[BIRTHSIM_RT_KEY], birthsim_rt_io *io);
+/* The driver's open of birthsim_rt_drivers.c (--driver udp): birthsim_rt_udp_open on a->udp_fd, a->key. */
+int birthsim_rt_udp_driver_open(const birthsim_rt_driver_args *a, birthsim_rt_io *io, char *err, size_t n_err);
 
 #endif

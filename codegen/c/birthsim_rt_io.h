@@ -44,6 +44,7 @@
 #ifndef BIRTHSIM_RT_IO_H
 #define BIRTHSIM_RT_IO_H
 
+#include <stddef.h>
 #include <stdint.h>
 
 #include "birthsim_rt_proto.h"
@@ -68,5 +69,25 @@ typedef struct {
     void (*close)(void *ctx);
     birthsim_rt_io_stats *stats;               /* owned by the driver, read by the loop */
 } birthsim_rt_io;
+
+/* The drivers compiled into birthsim-rt (birthsim_rt_drivers.c), one chosen at start-up by
+ * `birthsim-rt --driver NAME [--driver-arg TEXT]` (python -m birthsim.loop --engine c --driver NAME).
+ * What a driver's open gets: */
+typedef struct {
+    int udp_fd;                                /* --udp-fd: the session's connected UDP socket (-1: none) */
+    const uint8_t *key;                        /* the session key, BIRTHSIM_RT_KEY bytes (the setup's) */
+    const char *arg;                           /* --driver-arg: the driver's own argument (NULL: none) */
+    const double *tick_cfg;                    /* the tick's settings (tick_cfg: period, u_safe, u_min, u_max) */
+} birthsim_rt_driver_args;
+
+typedef struct {
+    const char *name;                          /* --driver NAME */
+    const char *about;                         /* one line: what it drives, what --driver-arg is */
+    /* Open the driver and fill io; 0, or -1 with a one-line reason in err (no newline). */
+    int (*open)(const birthsim_rt_driver_args *a, birthsim_rt_io *io, char *err, size_t n_err);
+} birthsim_rt_driver;
+
+extern const birthsim_rt_driver birthsim_rt_drivers[];     /* the first is the default */
+extern const int birthsim_rt_n_drivers;
 
 #endif

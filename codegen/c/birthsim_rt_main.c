@@ -9,15 +9,18 @@
  * header and events (rt/ticklog.py) and the report.  The program inherits
  *
  *   fd 0        the setup, read once before the first tick (float64 little-endian, below);
- *   --udp-fd    the connected UDP socket of the session;
+ *   --udp-fd    the connected UDP socket of the session (the udp driver's);
  *   --ctl-fd    a SOCK_SEQPACKET socketpair end: the only way in for commands (the supervisor
  *               holds the other end; no one else can open it), and the way out for the
  *               tick's events, command results, status and the final report;
  *   --log-fd    BASE.bin of the tick log, opened by the supervisor (-1: no log).
  *
  * The rig is reached only through the driver interface of birthsim_rt_io.h (read a sample into
- * tick_in, write the set-points or the safe state, close); this program opens the UDP v2 driver
- * (birthsim_rt_udp.c) on the session's socket.  Another rig's I/O is another driver.
+ * tick_in, write the set-points or the safe state, close).  `--driver NAME` chooses one of the
+ * drivers compiled in (birthsim_rt_drivers.c; `--describe` lists them): `udp` (the default), the
+ * UDP v2 driver (birthsim_rt_udp.c) on the session's socket; `example-daq`, the worked example's
+ * DAQ driver on its simulated board (examples/rig_driver/, `--driver-arg` its setup file).  An
+ * unknown name is refused in one line naming the known ones.  Another rig's I/O is another driver.
  *
  * One tick (period T, absolute deadlines: birthsim_rt_ticker, rt/timing.py Ticker):
  *   1. the driver's read: the newest valid sample into tick_in (UDP: every datagram waiting,
@@ -27,7 +30,8 @@
  *   3. birthsim_tick: watchdog, supervisor, estimator, reference, controller, integrators;
  *   4. the driver's write: the set-points, or the safe state (UDP: the COMMAND datagram, CMD_SAFE);
  *   5. the log record (columns chosen by the supervisor: the setup's column map), flushed
- *      every flush_interval; the tick's events and a command's result to the supervisor.
+ *      every flush_interval; the tick's events and a command's result to the supervisor, through
+ *      the queue of OUTQ_SLOTS messages (below): none is dropped while the supervisor reads.
  * At the end (duration, `stop`, SIGINT, SIGTERM): state STOP, the safe state sent three times,
  * the log flushed, the report sent, exit 0.  `--describe` prints the names this program
  * fills (the shell's log values, the status fields) as JSON and exits.
@@ -127,8 +131,9 @@ typedef struct {
     double in[BIRTHSIM_TICK_IN_N], cmd[BIRTHSIM_TICK_CMD_N], out[BIRTHSIM_TICK_OUT_N];
     double events[BIRTHSIM_TICK_EVENTS_MAX * BIRTHSIM_TICK_EVENT_N];
     double shell[SH_N];
-    /* the rig, through its driver */
-    birthsim_rt_udp udp_drv;
+    /* the rig, through its driver (--driver: birthsim_rt_drivers.c) */
+    const birthsim_rt_driver *driver;
+    const char *driver_arg;
     birthsim_rt_io io;
     double last[BIRTHSIM_TICK_IN_N];   /* tick_in of the newest sample read (the shell's log values) */
     int have_last;
@@ -252,6 +257,22 @@ static int int_arg(const char *name, const char *text)
     return (int)v;
 }
 
+/* --driver NAME: the compiled-in driver of that name; an unknown one is refused in one line naming the known */
+static const birthsim_rt_driver *find_driver(const char *name)
+{
+    char msg[400];
+    size_t n;
+    int i;
+    for (i = 0; i < birthsim_rt_n_drivers; i++)
+        if (!strcmp(birthsim_rt_drivers[i].name, name))
+            return &birthsim_rt_drivers[i];
+    n = (size_t)snprintf(msg, sizeof msg, "--driver %.64s: unknown driver; this build has", name);
+    for (i = 0; i < birthsim_rt_n_drivers && n < sizeof msg; i++)
+        n += (size_t)snprintf(msg + n, sizeof msg - n, "%s %s", i ? "," : "", birthsim_rt_drivers[i].name);
+    die(msg);
+    return NULL;
+}
+
 static void describe(void)
 {
     int i;
@@ -264,6 +285,9 @@ static void describe(void)
     printf("], \"status\": [");
     for (i = 0; i < STATUS_N; i++)
         printf("%s\"%s\"", i ? ", " : "", STATUS_NAMES[i]);
+    printf("], \"drivers\": [");
+    for (i = 0; i < birthsim_rt_n_drivers; i++)
+        printf("%s\"%s\"", i ? ", " : "", birthsim_rt_drivers[i].name);
     printf("], \"hash\": \"%s\"}\n", BIRTHSIM_HASH);
 }
 
@@ -529,10 +553,11 @@ static void report(loop_t *L, const char *reason, const char *notes, int state_b
     int i;
     if (f == NULL)
         return;
-    fprintf(f, "{\"kind\": \"loop\", \"engine\": \"c\", \"stop_reason\": \"%s\", \"ticks\": %lld, \"duration_s\": %.9g, "
+    fprintf(f, "{\"kind\": \"loop\", \"engine\": \"c\", \"driver\": \"%s\", \"io\": \"%s\", \"stop_reason\": \"%s\", "
+               "\"ticks\": %lld, \"duration_s\": %.9g, "
                "\"timing\": {\"period_us\": %.9g, \"overruns\": %lld, \"missed_deadlines\": %lld, "
                "\"late_over_period\": %lld, \"lateness_us\": ",
-            reason, L->tk.k, (double)L->tk.k * L->T, L->T * 1e6, L->tk.overruns, L->tk.missed, L->tk.late_over_period);
+            L->driver->name, L->io.name, reason, L->tk.k, (double)L->tk.k * L->T, L->T * 1e6, L->tk.overruns, L->tk.missed, L->tk.late_over_period);
     birthsim_rt_stat_json(&L->lateness, f);
     fputs(", \"period_jitter_us\": ", f);
     birthsim_rt_stat_json(&L->jitter, f);
@@ -580,6 +605,7 @@ int main(int argc, char **argv)
     struct sigaction sa;
     int i, stop = 0, final_state = 0, before;
     L->udp = L->ctl = L->logfd = -1;
+    L->driver = &birthsim_rt_drivers[0];
     for (i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--describe")) {
             describe();
@@ -590,17 +616,29 @@ int main(int argc, char **argv)
             L->ctl = int_arg("--ctl-fd", argv[++i]);
         else if (i + 1 < argc && !strcmp(argv[i], "--log-fd"))
             L->logfd = int_arg("--log-fd", argv[++i]);
+        else if (i + 1 < argc && !strcmp(argv[i], "--driver"))
+            L->driver = find_driver(argv[++i]);
+        else if (i + 1 < argc && !strcmp(argv[i], "--driver-arg"))
+            L->driver_arg = argv[++i];
         else {
-            fprintf(stderr, "usage: %s --udp-fd N --ctl-fd N [--log-fd N] < setup  |  %s --describe\n"
-                            "(started by python -m birthsim.loop --engine c)\n", argv[0], argv[0]);
+            fprintf(stderr, "usage: %s [--driver NAME [--driver-arg TEXT]] [--udp-fd N] --ctl-fd N [--log-fd N] < setup"
+                            "  |  %s --describe\n(started by python -m birthsim.loop --engine c)\n", argv[0], argv[0]);
             return 2;
         }
     }
-    if (L->udp < 0 || L->ctl < 0)
+    if ((L->udp < 0 && L->driver == &birthsim_rt_drivers[0]) || L->ctl < 0)
         die("--udp-fd and --ctl-fd are required (python -m birthsim.loop --engine c starts this program)");
     read_setup(L);
-    if (birthsim_rt_udp_open(&L->udp_drv, L->udp, L->key, &L->io) != 0)
-        die("--udp-fd is not a connected socket (the session's peer comes from the supervisor)");
+    {
+        birthsim_rt_driver_args da;
+        char err[300];
+        da.udp_fd = L->udp;
+        da.key = L->key;
+        da.arg = L->driver_arg;
+        da.tick_cfg = L->cfg_loop;
+        if (L->driver->open(&da, &L->io, err, sizeof err) != 0)
+            die(err);
+    }
     L->cfg.loop = L->cfg_loop;
     L->cfg.sense = L->sense;
     L->cfg.p = L->p;

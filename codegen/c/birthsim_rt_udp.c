@@ -12,6 +12,7 @@
 #define _GNU_SOURCE
 #include <errno.h>
 #include <math.h>
+#include <stdio.h>
 #include <netinet/in.h>
 #include <string.h>
 #include <sys/socket.h>
@@ -147,5 +148,19 @@ int birthsim_rt_udp_open(birthsim_rt_udp *u, int fd, const uint8_t key[BIRTHSIM_
     io->write = udp_write;
     io->close = udp_close;
     io->stats = &u->stats;
+    return 0;
+}
+
+int birthsim_rt_udp_driver_open(const birthsim_rt_driver_args *a, birthsim_rt_io *io, char *err, size_t n_err)
+{
+    static birthsim_rt_udp u;                  /* one session per process */
+    if (a->udp_fd < 0) {
+        snprintf(err, n_err, "--driver udp needs --udp-fd (the session's socket, from python -m birthsim.loop)");
+        return -1;
+    }
+    if (birthsim_rt_udp_open(&u, a->udp_fd, a->key, io) != 0) {
+        snprintf(err, n_err, "--udp-fd is not a connected socket (the session's peer comes from the supervisor)");
+        return -1;
+    }
     return 0;
 }

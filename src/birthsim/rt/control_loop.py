@@ -806,6 +806,11 @@ def build_parser(backends=None):
     ap.add_argument("--engine", choices=("python", "c"), default="python",
                     help="who runs the ticks: this process, or the C program build/bin/birthsim-rt (make rt) "
                          "supervised by it (rt/engine_c.py; udp backend)")
+    ap.add_argument("--driver", metavar="NAME",
+                    help="--engine c: the rig I/O driver compiled into birthsim-rt (udp, the default; example-daq: "
+                         "the worked example's DAQ driver on its simulated board; birthsim-rt --describe lists them)")
+    ap.add_argument("--driver-arg", metavar="TEXT",
+                    help="--engine c: the driver's argument (example-daq: examples/rig_driver/export_setup.py's file)")
     ap.add_argument("-v", "--verbose", action="store_true")
     for name, cls in sorted((backends or BACKENDS).items()):
         cls.add_arguments(ap.add_argument_group(f"backend {name}"))
@@ -837,6 +842,8 @@ def main(argv=None):
         if a.log:
             ticklog.check_new(a.log)
         lib = birthsim.load()
+        if a.engine != "c" and (a.driver is not None or a.driver_arg is not None):
+            raise ValueError("--driver and --driver-arg choose birthsim-rt's rig driver: they need --engine c")
         if a.engine == "c":
             from . import engine_c
             if a.virtual_clock:

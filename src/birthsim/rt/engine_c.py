@@ -135,6 +135,36 @@ def setup_bytes(cfg, duration, key: bytes, tick_cfg, sense, p, vmap, cols) -> by
     return np.concatenate([np.asarray(x, "<f8").reshape(-1) for x in parts]).tobytes()
 
 
+class DriverRig:
+    """The rig of a driver other than ``udp`` (``--driver NAME``): birthsim-rt opens it itself (its ``--driver-arg``);
+    no socket, no session file, no key (what :class:`CEngine` reads of a rig: :meth:`describe`, :meth:`log_columns`,
+    ``sock``, ``key``, ``local_port``, :meth:`close`)."""
+
+    sock = None
+    local_port = None
+    key = bytes(32)                # no session: the setup's key slot, unused by the driver
+
+    def __init__(self, name: str, arg: str | None):
+        self.name, self.arg = name, arg
+
+    def describe(self) -> dict:
+        return {"backend": "driver", "driver": self.name, "driver_arg": self.arg}
+
+    def log_columns(self) -> tuple:
+        return ()
+
+    def close(self) -> None:
+        return None
+
+
+def check_driver(name: str, desc: dict) -> str:
+    """``--driver NAME`` against the drivers compiled into the program (its ``--describe``); refused in one line."""
+    known = desc.get("drivers", ["udp"])
+    if name not in known:
+        raise EngineError(f"--driver {name!r}: unknown driver; birthsim-rt has {', '.join(known)}")
+    return name
+
+
 class _TickView:
     """What the Python loop's formatters read of a tick (:class:`~birthsim.rt.tick.CTick`'s interface):
     the ``tick_out`` and events of a tick the program ran, and the command it was given."""
@@ -190,7 +220,7 @@ class CEngine:
     """
 
     def __init__(self, lib, cfg, rig, log_base=None, duration=0.0, command_port=None, p=None, port_file=None,
-                 meta=None):
+                 meta=None, driver="udp", driver_arg=None):
         from birthsim_models import params as _params
 
         from ..errors import InfeasibleGainsError, WorkspaceError  # noqa: F401  (raised by the checks below)
@@ -201,6 +231,7 @@ class CEngine:
         self.duration = duration
         self.program = program_path(lib)
         self.desc = describe(self.program, lib)
+        self.driver, self.driver_arg = check_driver(driver, self.desc), driver_arg
         # the starting request must be feasible: refuse to start otherwise (as ControlLoop)
         q = check_cartesian(lib, np.array([cfg.x_cd, cfg.y_cd]), self.p, what="reference")
         check_gains(lib, q, L.SCHED.pack({n: getattr(cfg, n) for n in SCHED_KEYS}), self.p, what="schedule",
@@ -215,7 +246,8 @@ class CEngine:
         self.cmd = CommandChannel(command_port) if command_port is not None else None
         self.writer = None
         if log_base:
-            meta = {"kind": "loop", "engine": "c", "program": str(self.program), "config": asdict(cfg),
+            meta = {"kind": "loop", "engine": "c", "program": str(self.program), "driver": self.driver,
+                    "driver_arg": self.driver_arg, "config": asdict(cfg),
                     "rig": rig.describe(), "duration": duration, "protocol_version": protocol.PROTOCOL_VERSION,
                     "library_hash": lib.manifest["content_hash"], "params": record.params_table(self.p),
                     "valve_maps": record.valve_maps(), "versions": record.versions(),
@@ -414,11 +446,16 @@ class CEngine:
         """Start the program with the session socket, the control socketpair and the log file; its setup."""
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         self.ctl = ours
-        fds = [self.rig.sock.fileno(), theirs.fileno()]
-        argv = [str(self.program), "--udp-fd", str(fds[0]), "--ctl-fd", str(fds[1])]
+        fds = [theirs.fileno()]
+        argv = [str(self.program), "--driver", self.driver, "--ctl-fd", str(fds[0])]
+        if self.driver_arg is not None:
+            argv += ["--driver-arg", self.driver_arg]
+        if self.rig.sock is not None:
+            fds.append(self.rig.sock.fileno())
+            argv += ["--udp-fd", str(fds[-1])]
         if self.writer is not None:
             fds.append(self.writer._bin.fileno())
-            argv += ["--log-fd", str(fds[2])]
+            argv += ["--log-fd", str(fds[-1])]
         self.child = subprocess.Popen(argv, stdin=subprocess.PIPE, pass_fds=fds)
         theirs.close()
         vmap = self.lib.driver.valve_map("map_ctl", None)         # the controller's map, as CTick
@@ -557,7 +594,7 @@ class CEngine:
 
     def report(self, c, rc, ready) -> dict:
         """The Python loop's report keys, from the program's report (names for its codes), plus the engine's."""
-        base = {"kind": "loop", "engine": "c", "program": str(self.program), "exit_status": rc,
+        base = {"kind": "loop", "engine": "c", "program": str(self.program), "driver": self.driver, "exit_status": rc,
                 "commands": self.commands,
                 "command_budget": {"per_tick": CMD_PER_TICK, "us": CMD_BUDGET_FRACTION * self.cfg.period * 1e6},
                 "columns_unfilled": self.unfilled}
@@ -576,7 +613,7 @@ class CEngine:
                "packet_errors": c["packet_errors"], "rx_dropped": c["rx_dropped"], "state_ticks": states,
                "final_state": L.LOOP_STATES[c["final_state_code"]], "realtime": c["realtime"], "rx_tx": c["rx_tx"],
                "rows_written": c["rows_written"], "messages_lost": c["messages_lost"],
-               "message_queue": c.get("message_queue")}
+               "message_queue": c.get("message_queue"), "io": c.get("io")}
         self.commands["budget_ticks"] = 0        # one command a tick by construction (the socketpair queues the rest)
         return out
 
@@ -586,14 +623,23 @@ def main(a, cfg, lib, p, duration) -> int:
     from ..errors import InfeasibleGainsError, WorkspaceError
     from .rig_io import BACKENDS
     if a.backend != "udp":
-        print(f"error: --engine c talks to a rig over UDP (--backend udp), not --backend {a.backend}",
+        print(f"error: --engine c talks to a rig over UDP (--backend udp) or through a driver of birthsim-rt "
+              f"(--driver), not --backend {a.backend}",
               file=sys.stderr)
         return 2
     rig = None
+    driver = a.driver if getattr(a, "driver", None) is not None else "udp"
+    driver_arg = getattr(a, "driver_arg", None)
     try:
-        rig = BACKENDS["udp"].from_args(a, cfg, lib, p)
+        check_driver(driver, describe(program_path(lib), lib))       # before a session is opened for nothing
+        if driver == "udp":
+            if driver_arg is not None:
+                raise ValueError("--driver-arg: the udp driver takes none (its session comes from --rig)")
+            rig = BACKENDS["udp"].from_args(a, cfg, lib, p)
+        else:
+            rig = DriverRig(driver, driver_arg)
         eng = CEngine(lib, cfg, rig, a.log, duration, None if a.command_port == -1 else a.command_port, p,
-                      a.port_file, meta={"argv": a.argv})
+                      a.port_file, meta={"argv": a.argv}, driver=driver, driver_arg=driver_arg)
     except (EngineError, InfeasibleGainsError, WorkspaceError, ValueError, OSError) as exc:
         if rig is not None:
             rig.close()
