@@ -11,7 +11,9 @@ import select
 import signal
 import socket
 import subprocess
+import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -23,6 +25,8 @@ from test_loop_rig import _stderr, _wait_file, loop_cmd, start_rig, stop
 N_FLOOD = 2000          # requests sent back to back by the owner (with the token)
 BURST = 50              # sent back to back, then their replies awaited (the sockets' buffers hold far more)
 WAIT = 60.0             # s to collect the replies: a bound on a stuck test, not a timing asserted
+HELD = 1.0              # s without the program taking a command: it holds them (its queue is full)
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "rig_driver"
 
 
 @pytest.fixture
@@ -102,3 +106,64 @@ def test_c_engine_answers_every_request_of_an_owner_flood_and_logs_every_one_car
     assert rep["commands"]["busy"] == len(busy) and rep["commands"]["lost"] == 0
     assert rep["stop_reason"] == "SIGTERM" and rep["exit_status"] == 0
     assert rep["message_queue"]["slots"] > 0 and rep["message_queue"]["peak"] >= 1
+
+
+def test_program_stops_taking_commands_not_sending_results_when_its_supervisor_does_not_read(tmp_path):
+    """birthsim-rt alone under a supervisor that forwards commands and stops reading: its queue fills, then it
+    leaves the commands waiting in the socket (cmd_held_ticks); once read again, every command has its result,
+    in order, and no message was lost."""
+    import numpy as np
+
+    import birthsim
+    from birthsim.rt import engine_c
+    from birthsim.rt.config import LoopConfig
+    from birthsim.rt.tick import pack_command
+    from birthsim_models import layout as L
+
+    setup = tmp_path / "board.bin"
+    subprocess.run([sys.executable, str(EXAMPLE / "export_setup.py"), str(setup), "--duration", "1"], check=True,
+                   capture_output=True, timeout=120)
+    eng = engine_c.CEngine(birthsim.load(), LoopConfig(), engine_c.DriverRig("example-daq", str(setup)),
+                           driver="example-daq", driver_arg=str(setup))
+    results, report, sent = [], None, 0
+    try:
+        eng._start()
+        eng.ctl.setblocking(False)
+        vec = pack_command(np.zeros(L.TICK_CMD.size), "set", {"K_clx": 1600.0})
+        # forward commands and read nothing, until the program has taken none for HELD s (its queue is full)
+        last_taken, t_end = time.monotonic(), time.monotonic() + WAIT
+        while time.monotonic() - last_taken < HELD:
+            assert time.monotonic() < t_end and eng.child.poll() is None
+            try:
+                eng.ctl.send(np.array([engine_c.MSG_CMD, sent + 1, *vec], "<f8").tobytes())
+                sent += 1
+                last_taken = time.monotonic()
+            except BlockingIOError:
+                time.sleep(0.01)
+        # read again: every result comes, in the order sent; then stop
+        t_end = time.monotonic() + WAIT
+        stopped = False
+        while report is None:
+            assert time.monotonic() < t_end, f"{len(results)} results of {sent}"
+            if not stopped and len(results) == sent:
+                eng.ctl.send(np.array([engine_c.MSG_STOP, 0], "<f8").tobytes())
+                stopped = True
+            r, _, _ = select.select([eng.ctl], [], [], 0.2)
+            if not r:
+                continue
+            data = eng.ctl.recv(1 << 20)
+            assert data, f"the program exited without its report ({len(results)} results of {sent})"
+            typ = np.frombuffer(data[:8], "<f8")[0]
+            if typ == engine_c.MSG_TICK and np.frombuffer(data, "<f8")[4] > 0:
+                results.append(int(np.frombuffer(data, "<f8")[4]))
+            elif typ == engine_c.MSG_REPORT:
+                report = json.loads(data[8:].decode())
+        assert eng.child.wait(timeout=WAIT) == 0
+    finally:
+        if eng.child is not None and eng.child.poll() is None:
+            eng.child.kill()
+            eng.child.wait(timeout=10)
+        eng.ctl.close()
+    assert results == list(range(1, sent + 1))
+    q = report["message_queue"]
+    assert report["messages_lost"] == 0 and q["cmd_held_ticks"] > 0 and q["peak"] >= q["slots"] - q["reserve"], q
