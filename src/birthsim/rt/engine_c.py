@@ -19,7 +19,18 @@ Python loop does around its ticks, with the same code:
   ``stop`` are answered from the program's status.  The tick never parses JSON, and a tick
   reads at most one command (``CMD_PER_TICK``).  Parsing JSON in the C program was rejected:
   a second parser of untrusted input, in C, in the real-time process, for requests an
-  operator sends a few times a minute;
+  operator sends a few times a minute.  **Flow control**: at most ``CMD_IN_FLIGHT`` (one)
+  request is forwarded and waiting for its result; the others are refused at once as
+  ``busy``, with a reply (``commands["busy"]``; ``stop`` never is), and one whose result has
+  not come within ``CMD_RESULT_TIMEOUT`` is answered as lost (``commands["lost"]``).  The
+  program queues its messages and holds the commands while its queue is nearly full
+  (``OUTQ_SLOTS`` of birthsim_rt_main.c), so no result and no fault, state or command event
+  is dropped on the way back (the report's ``messages_lost``, ``message_queue``);
+- **the driver** (``--driver NAME``, ``--driver-arg TEXT``): one of the rig I/O drivers
+  compiled into the program (its ``--describe`` lists them; an unknown one is refused in one
+  line naming them).  ``udp``, the default, runs on the session above; another
+  (``example-daq``: the worked example's DAQ driver on its simulated board) opens its own
+  I/O from its argument, and the session is a :class:`DriverRig` (no socket, no session file);
 - **the log**: :class:`~birthsim.rt.ticklog.Writer` writes the header (the columns of the
   Python loop, :data:`~birthsim.rt.control_loop.COLUMNS`) and the events, and fsyncs; the
   program appends the records to ``BASE.bin`` (the inherited file), filling each column
