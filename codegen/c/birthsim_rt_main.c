@@ -80,8 +80,9 @@
 #define ROWS_BUFFERED 256      /* log records between two writes (ticklog.Writer's capacity) */
 /* The queue of messages to the supervisor ("no lost event", docs/realtime.md): every message of a tick
  * (its events, a command's result, a status reply) is queued and sent without waiting; what the
- * socketpair cannot take now is sent on the next ticks, in order.  OUTQ_SLOTS messages of up to
- * 1.5 kB: 0.8 MB, touched before mlockall.  A tick reads a control message only while OUTQ_RESERVE
+ * socketpair cannot take now is sent on the next ticks, in order.  OUTQ_SLOTS slots of the largest
+ * message (a tick message with BIRTHSIM_TICK_EVENTS_MAX events: 319 doubles, 2.5 kB, in this build):
+ * 1.3 MB, touched before mlockall.  A tick reads a control message only while OUTQ_RESERVE
  * slots are free (one tick adds at most three: its tick message, a status reply, the periodic status),
  * so a supervisor that does not keep up stops the commands, never loses their results.  The periodic
  * status (telemetry) is skipped, and counted, while the queue is above its reserve; only ticks with
