@@ -98,7 +98,7 @@ def test_loop_runs_the_example_daq_driver_on_its_simulated_board(tmp_path, procs
     assert request(cport, {"cmd": "stop"}, port_file=pf, timeout=10)["ok"]
     assert loop.wait(timeout=WAIT) == 0, _stderr(tmp_path, "loop")[-3000:]
     rep = ticklog.read_report(tmp_path / "loop")
-    assert rep["driver"] == "example-daq" and rep["io"] == "my_daq" and rep["exit_status"] == 0
+    assert rep["driver"] == "example-daq" and rep.get("io") == "my_daq" and rep["exit_status"] == 0, json.dumps(rep)
     assert rep["stop_reason"] == "stop command" and rep["final_state"] == "stop"
     assert rep["state_ticks"]["run"] > 0 and rep["messages_lost"] == 0
     assert rep["rx_tx"]["rx"] > 0 and rep["rx_tx"]["tx"] > 0          # the board's scans read, set-points written

@@ -365,7 +365,7 @@ class CEngine:
                         cause="busy: a request in flight to birthsim-rt", sender=f"{addr[0]}:{addr[1]}")
         rep = {"ok": False, "error": f"busy: {CMD_IN_FLIGHT} request(s) in flight to birthsim-rt's tick; "
                                      "send again after its reply"}
-        if isinstance(req.get("id"), (int, float, str)):
+        if "id" in req:
             rep["id"] = req["id"]
         self.cmd.reply(addr, rep)
 
@@ -553,8 +553,8 @@ class CEngine:
                         report_c = doc
                 if gone:
                     break
-            elif self.child.poll() is not None:
-                break
+            elif self.child.poll() is not None and not select.select([self.ctl], [], [], 0)[0]:
+                break                       # exited, and nothing it sent is left unread (its end's EOF included)
             if self._sent_at:
                 self._expire()
         return report_c
