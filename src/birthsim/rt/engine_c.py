@@ -307,8 +307,10 @@ class CEngine:
         return None
 
     def _cmd_stop(self, fields, t, k):
-        """``stop``: forwarded; the program ends after its current tick."""
-        self._send(MSG_STOP, 0)
+        """``stop``: forwarded once (never refused as busy: a flood of stops must not fill the socketpair);
+        the program ends after its current tick."""
+        if self._stop_reason is None:
+            self._send(MSG_STOP, 0)
         self._stop_reason = "stop command"
         return {"ok": True, "note": "stopping"}
 
