@@ -139,7 +139,7 @@ typedef struct {
     double last[BIRTHSIM_TICK_IN_N];   /* tick_in of the newest sample read (the shell's log values) */
     int have_last;
     /* counters */
-    long long fault_counts[N_FAULT_BITS], state_ticks[N_STATES], n_faults, n_pkt_err, messages_lost, rows_written;
+    long long fault_counts[N_FAULT_BITS], state_ticks[N_STATES], n_faults, n_pkt_err, messages_lost, rows_written, rows_lost;
     double first_fault_t;
     /* log buffer */
     double *rows;
@@ -445,9 +445,12 @@ static void flush_log(loop_t *L, double now)
         ssize_t w = write(L->logfd, p + done, bytes - done);
         if (w < 0 && errno == EINTR)
             continue;
-        if (w <= 0) {
-            L->messages_lost += L->n_rows;
-            break;
+        if (w <= 0) {                  /* the log's disk failed: the rows not written are counted, the loop goes on */
+            L->rows_lost += L->n_rows - (long long)(done / ((size_t)L->n_cols * sizeof(double)));
+            L->rows_written += (long long)(done / ((size_t)L->n_cols * sizeof(double)));
+            L->n_rows = 0;
+            L->last_flush = now;
+            return;
         }
         done += (size_t)w;
     }
@@ -587,10 +590,10 @@ static void report(loop_t *L, const char *reason, const char *notes, int state_b
     for (i = 0; i < N_STATES; i++)
         fprintf(f, "%s%lld", i ? ", " : "", L->state_ticks[i]);
     fprintf(f, "], \"state_before_stop_code\": %d, \"final_state_code\": %d, \"realtime\": [%s], \"rx_tx\": {\"rx\": %lld, \"tx\": %lld, "
-               "\"socket_errors\": %lld}, \"rows_written\": %lld, \"messages_lost\": %lld, \"message_queue\": "
+               "\"socket_errors\": %lld}, \"rows_written\": %lld, \"rows_lost\": %lld, \"messages_lost\": %lld, \"message_queue\": "
                "{\"slots\": %d, \"reserve\": %d, \"peak\": %d, \"cmd_held_ticks\": %lld, \"status_skipped\": %lld}}",
             state_before, final_state, notes, L->io.stats->rx, L->io.stats->tx, L->io.stats->socket_errors, L->rows_written,
-            L->messages_lost, OUTQ_SLOTS, OUTQ_RESERVE, L->q_peak, L->cmd_held, L->status_skipped);
+            L->rows_lost, L->messages_lost, OUTQ_SLOTS, OUTQ_RESERVE, L->q_peak, L->cmd_held, L->status_skipped);
     fclose(f);
     send_text(L, MSG_REPORT, text);
     free(text);

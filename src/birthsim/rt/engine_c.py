@@ -625,7 +625,7 @@ class CEngine:
                "timing": c["timing"], "faults": faults, "first_fault_t": c["first_fault_t"],
                "packet_errors": c["packet_errors"], "rx_dropped": c["rx_dropped"], "state_ticks": states,
                "final_state": L.LOOP_STATES[c["final_state_code"]], "realtime": c["realtime"], "rx_tx": c["rx_tx"],
-               "rows_written": c["rows_written"], "messages_lost": c["messages_lost"],
+               "rows_written": c["rows_written"], "rows_lost": c.get("rows_lost"), "messages_lost": c["messages_lost"],
                "message_queue": c.get("message_queue"), "io": c.get("io")}
         self.commands["budget_ticks"] = 0        # one command a tick by construction (the socketpair queues the rest)
         return out
