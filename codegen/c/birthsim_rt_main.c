@@ -9,15 +9,18 @@
  * header and events (rt/ticklog.py) and the report.  The program inherits
  *
  *   fd 0        the setup, read once before the first tick (float64 little-endian, below);
- *   --udp-fd    the connected UDP socket of the session;
+ *   --udp-fd    the connected UDP socket of the session (the udp driver's);
  *   --ctl-fd    a SOCK_SEQPACKET socketpair end: the only way in for commands (the supervisor
  *               holds the other end; no one else can open it), and the way out for the
  *               tick's events, command results, status and the final report;
  *   --log-fd    BASE.bin of the tick log, opened by the supervisor (-1: no log).
  *
  * The rig is reached only through the driver interface of birthsim_rt_io.h (read a sample into
- * tick_in, write the set-points or the safe state, close); this program opens the UDP v2 driver
- * (birthsim_rt_udp.c) on the session's socket.  Another rig's I/O is another driver.
+ * tick_in, write the set-points or the safe state, close).  `--driver NAME` chooses one of the
+ * drivers compiled in (birthsim_rt_drivers.c; `--describe` lists them): `udp` (the default), the
+ * UDP v2 driver (birthsim_rt_udp.c) on the session's socket; `example-daq`, the worked example's
+ * DAQ driver on its simulated board (examples/rig_driver/, `--driver-arg` its setup file).  An
+ * unknown name is refused in one line naming the known ones.  Another rig's I/O is another driver.
  *
  * One tick (period T, absolute deadlines: birthsim_rt_ticker, rt/timing.py Ticker):
  *   1. the driver's read: the newest valid sample into tick_in (UDP: every datagram waiting,
@@ -27,7 +30,8 @@
  *   3. birthsim_tick: watchdog, supervisor, estimator, reference, controller, integrators;
  *   4. the driver's write: the set-points, or the safe state (UDP: the COMMAND datagram, CMD_SAFE);
  *   5. the log record (columns chosen by the supervisor: the setup's column map), flushed
- *      every flush_interval; the tick's events and a command's result to the supervisor.
+ *      every flush_interval; the tick's events and a command's result to the supervisor, through
+ *      the queue of OUTQ_SLOTS messages (below): none is dropped while the supervisor reads.
  * At the end (duration, `stop`, SIGINT, SIGTERM): state STOP, the safe state sent three times,
  * the log flushed, the report sent, exit 0.  `--describe` prints the names this program
  * fills (the shell's log values, the status fields) as JSON and exits.
@@ -74,6 +78,18 @@
 #define SRC_IN 2
 #define SRC_OUT 3
 #define ROWS_BUFFERED 256      /* log records between two writes (ticklog.Writer's capacity) */
+/* The queue of messages to the supervisor ("no lost event", docs/realtime.md): every message of a tick
+ * (its events, a command's result, a status reply) is queued and sent without waiting; what the
+ * socketpair cannot take now is sent on the next ticks, in order.  OUTQ_SLOTS slots of the largest
+ * message (a tick message with BIRTHSIM_TICK_EVENTS_MAX events: 319 doubles, 2.5 kB, in this build):
+ * 1.3 MB, touched before mlockall.  A tick reads a control message only while OUTQ_RESERVE
+ * slots are free (one tick adds at most three: its tick message, a status reply, the periodic status),
+ * so a supervisor that does not keep up stops the commands, never loses their results.  The periodic
+ * status (telemetry) is skipped, and counted, while the queue is above its reserve; only ticks with
+ * events and no command can fill the reserve, and a message that finds the queue full is counted in
+ * messages_lost (a supervisor that has stopped reading for OUTQ_SLOTS such ticks). */
+#define OUTQ_SLOTS 512
+#define OUTQ_RESERVE 4
 #define STATUS_INTERVAL 1.0    /* s between the status messages to the supervisor (its rx_dropped events) */
 #define N_STATES 4             /* WAIT RUN SAFE STOP: layout LOOP_STATES */
 #define N_FAULT_BITS 32
@@ -92,7 +108,8 @@ enum {
 static const char *const STATUS_NAMES[] = {
     "k", "overruns", "missed_deadlines", "late_over_period", "rx", "tx", "drop_peer", "drop_auth", "drop_replay",
     "pkt_short", "pkt_magic", "pkt_version", "pkt_type", "pkt_length", "pkt_truncated", "pkt_oversize", "pkt_crc",
-    "socket_errors", "rows_written", "messages_lost", "state", "active", "latched"};
+    "socket_errors", "rows_written", "messages_lost", "state", "active", "latched", "queued", "queue_peak",
+    "cmd_held", "status_skipped"};
 #define STATUS_N ((int)(sizeof STATUS_NAMES / sizeof STATUS_NAMES[0]))
 
 static volatile sig_atomic_t stop_signal = 0;
@@ -115,18 +132,24 @@ typedef struct {
     double in[BIRTHSIM_TICK_IN_N], cmd[BIRTHSIM_TICK_CMD_N], out[BIRTHSIM_TICK_OUT_N];
     double events[BIRTHSIM_TICK_EVENTS_MAX * BIRTHSIM_TICK_EVENT_N];
     double shell[SH_N];
-    /* the rig, through its driver */
-    birthsim_rt_udp udp_drv;
+    /* the rig, through its driver (--driver: birthsim_rt_drivers.c) */
+    const birthsim_rt_driver *driver;
+    const char *driver_arg;
     birthsim_rt_io io;
     double last[BIRTHSIM_TICK_IN_N];   /* tick_in of the newest sample read (the shell's log values) */
     int have_last;
     /* counters */
-    long long fault_counts[N_FAULT_BITS], state_ticks[N_STATES], n_faults, n_pkt_err, messages_lost, rows_written;
+    long long fault_counts[N_FAULT_BITS], state_ticks[N_STATES], n_faults, n_pkt_err, messages_lost, rows_written, rows_lost;
     double first_fault_t;
     /* log buffer */
     double *rows;
     int n_rows;
     double last_flush;
+    /* the queue of messages to the supervisor (OUTQ_SLOTS slots of q_words doubles) */
+    double *q;
+    size_t *q_len, q_words;
+    int q_head, q_count, q_peak, peer_gone;
+    long long cmd_held, status_skipped;
     /* timing */
     birthsim_rt_stat lateness, jitter, compute, busy, flush, commands;
     birthsim_rt_ticker tk;
@@ -235,6 +258,22 @@ static int int_arg(const char *name, const char *text)
     return (int)v;
 }
 
+/* --driver NAME: the compiled-in driver of that name; an unknown one is refused in one line naming the known */
+static const birthsim_rt_driver *find_driver(const char *name)
+{
+    char msg[400];
+    size_t n;
+    int i;
+    for (i = 0; i < birthsim_rt_n_drivers; i++)
+        if (!strcmp(birthsim_rt_drivers[i].name, name))
+            return &birthsim_rt_drivers[i];
+    n = (size_t)snprintf(msg, sizeof msg, "--driver %.64s: unknown driver; this build has", name);
+    for (i = 0; i < birthsim_rt_n_drivers && n < sizeof msg; i++)
+        n += (size_t)snprintf(msg + n, sizeof msg - n, "%s %s", i ? "," : "", birthsim_rt_drivers[i].name);
+    die(msg);
+    return NULL;
+}
+
 static void describe(void)
 {
     int i;
@@ -247,14 +286,51 @@ static void describe(void)
     printf("], \"status\": [");
     for (i = 0; i < STATUS_N; i++)
         printf("%s\"%s\"", i ? ", " : "", STATUS_NAMES[i]);
+    printf("], \"drivers\": [");
+    for (i = 0; i < birthsim_rt_n_drivers; i++)
+        printf("%s\"%s\"", i ? ", " : "", birthsim_rt_drivers[i].name);
     printf("], \"hash\": \"%s\"}\n", BIRTHSIM_HASH);
 }
 
-/* A message to the supervisor; never waits: a full socket loses it (counted, in the report). */
+/* Send what the queue holds, oldest first, as far as the socketpair takes it now (wait != 0: at the
+ * end, until all is sent).  The supervisor gone (EPIPE): the rest is lost, counted, and the loop stops. */
+static void q_flush(loop_t *L, int wait)
+{
+    while (L->q_count > 0) {
+        int h = L->q_head;
+        if (send(L->ctl, L->q + (size_t)h * L->q_words, L->q_len[h] * sizeof(double),
+                 (wait ? 0 : MSG_DONTWAIT) | MSG_NOSIGNAL) < 0) {
+            if (errno == EINTR && wait)
+                continue;
+            if (errno == EAGAIN || errno == EWOULDBLOCK || errno == ENOBUFS || errno == EINTR)
+                return;
+            L->messages_lost += L->q_count;
+            L->q_count = 0;
+            L->peer_gone = 1;
+            return;
+        }
+        L->q_head = (h + 1) % OUTQ_SLOTS;
+        L->q_count--;
+    }
+}
+
+static int q_free(const loop_t *L) { return OUTQ_SLOTS - L->q_count; }
+
+/* A message to the supervisor, queued, then as much of the queue sent as the socket takes without
+ * waiting; a full queue loses it (counted, in the report and the status). */
 static void send_msg(loop_t *L, const double *v, size_t n)
 {
-    if (send(L->ctl, v, n * sizeof *v, MSG_DONTWAIT | MSG_NOSIGNAL) < 0)
+    int slot;
+    if (L->q_count == OUTQ_SLOTS || n > L->q_words) {
         L->messages_lost++;
+        return;
+    }
+    slot = (L->q_head + L->q_count) % OUTQ_SLOTS;
+    memcpy(L->q + (size_t)slot * L->q_words, v, n * sizeof *v);
+    L->q_len[slot] = n;
+    if (++L->q_count > L->q_peak)
+        L->q_peak = L->q_count;
+    q_flush(L, 0);
 }
 
 static void send_text(loop_t *L, int type, const char *text)
@@ -293,6 +369,10 @@ static void send_status(loop_t *L, double id)
     v[i++] = L->out[BIRTHSIM_TICK_OUT_STATE];
     v[i++] = L->out[BIRTHSIM_TICK_OUT_ACTIVE];
     v[i++] = L->out[BIRTHSIM_TICK_OUT_LATCHED];
+    v[i++] = L->q_count;
+    v[i++] = L->q_peak;
+    v[i++] = (double)L->cmd_held;
+    v[i++] = (double)L->status_skipped;
     send_msg(L, v, (size_t)i);
 }
 
@@ -317,7 +397,12 @@ static void read_rig(loop_t *L, double now)
 static double read_control(loop_t *L, int *stop)
 {
     double v[2 + BIRTHSIM_TICK_CMD_N + 8];
-    ssize_t n = recv(L->ctl, v, sizeof v, MSG_DONTWAIT);
+    ssize_t n;
+    if (q_free(L) < OUTQ_RESERVE) {     /* the supervisor is behind: no command until the queue drains */
+        L->cmd_held++;
+        return -1;
+    }
+    n = recv(L->ctl, v, sizeof v, MSG_DONTWAIT);
     if (n == 0) {                       /* the supervisor is gone: nobody left to stop us or log */
         *stop = 1;
         return -1;
@@ -360,9 +445,12 @@ static void flush_log(loop_t *L, double now)
         ssize_t w = write(L->logfd, p + done, bytes - done);
         if (w < 0 && errno == EINTR)
             continue;
-        if (w <= 0) {
-            L->messages_lost += L->n_rows;
-            break;
+        if (w <= 0) {                  /* the log's disk failed: the rows not written are counted, the loop goes on */
+            L->rows_lost += L->n_rows - (long long)(done / ((size_t)L->n_cols * sizeof(double)));
+            L->rows_written += (long long)(done / ((size_t)L->n_cols * sizeof(double)));
+            L->n_rows = 0;
+            L->last_flush = now;
+            return;
         }
         done += (size_t)w;
     }
@@ -469,10 +557,11 @@ static void report(loop_t *L, const char *reason, const char *notes, int state_b
     int i;
     if (f == NULL)
         return;
-    fprintf(f, "{\"kind\": \"loop\", \"engine\": \"c\", \"stop_reason\": \"%s\", \"ticks\": %lld, \"duration_s\": %.9g, "
+    fprintf(f, "{\"kind\": \"loop\", \"engine\": \"c\", \"driver\": \"%s\", \"io\": \"%s\", \"stop_reason\": \"%s\", "
+               "\"ticks\": %lld, \"duration_s\": %.9g, "
                "\"timing\": {\"period_us\": %.9g, \"overruns\": %lld, \"missed_deadlines\": %lld, "
                "\"late_over_period\": %lld, \"lateness_us\": ",
-            reason, L->tk.k, (double)L->tk.k * L->T, L->T * 1e6, L->tk.overruns, L->tk.missed, L->tk.late_over_period);
+            L->driver->name, L->io.name, reason, L->tk.k, (double)L->tk.k * L->T, L->T * 1e6, L->tk.overruns, L->tk.missed, L->tk.late_over_period);
     birthsim_rt_stat_json(&L->lateness, f);
     fputs(", \"period_jitter_us\": ", f);
     birthsim_rt_stat_json(&L->jitter, f);
@@ -501,8 +590,10 @@ static void report(loop_t *L, const char *reason, const char *notes, int state_b
     for (i = 0; i < N_STATES; i++)
         fprintf(f, "%s%lld", i ? ", " : "", L->state_ticks[i]);
     fprintf(f, "], \"state_before_stop_code\": %d, \"final_state_code\": %d, \"realtime\": [%s], \"rx_tx\": {\"rx\": %lld, \"tx\": %lld, "
-               "\"socket_errors\": %lld}, \"rows_written\": %lld, \"messages_lost\": %lld}",
-            state_before, final_state, notes, L->io.stats->rx, L->io.stats->tx, L->io.stats->socket_errors, L->rows_written, L->messages_lost);
+               "\"socket_errors\": %lld}, \"rows_written\": %lld, \"rows_lost\": %lld, \"messages_lost\": %lld, \"message_queue\": "
+               "{\"slots\": %d, \"reserve\": %d, \"peak\": %d, \"cmd_held_ticks\": %lld, \"status_skipped\": %lld}}",
+            state_before, final_state, notes, L->io.stats->rx, L->io.stats->tx, L->io.stats->socket_errors, L->rows_written,
+            L->rows_lost, L->messages_lost, OUTQ_SLOTS, OUTQ_RESERVE, L->q_peak, L->cmd_held, L->status_skipped);
     fclose(f);
     send_text(L, MSG_REPORT, text);
     free(text);
@@ -518,6 +609,7 @@ int main(int argc, char **argv)
     struct sigaction sa;
     int i, stop = 0, final_state = 0, before;
     L->udp = L->ctl = L->logfd = -1;
+    L->driver = &birthsim_rt_drivers[0];
     for (i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--describe")) {
             describe();
@@ -528,24 +620,41 @@ int main(int argc, char **argv)
             L->ctl = int_arg("--ctl-fd", argv[++i]);
         else if (i + 1 < argc && !strcmp(argv[i], "--log-fd"))
             L->logfd = int_arg("--log-fd", argv[++i]);
+        else if (i + 1 < argc && !strcmp(argv[i], "--driver"))
+            L->driver = find_driver(argv[++i]);
+        else if (i + 1 < argc && !strcmp(argv[i], "--driver-arg"))
+            L->driver_arg = argv[++i];
         else {
-            fprintf(stderr, "usage: %s --udp-fd N --ctl-fd N [--log-fd N] < setup  |  %s --describe\n"
-                            "(started by python -m birthsim.loop --engine c)\n", argv[0], argv[0]);
+            fprintf(stderr, "usage: %s [--driver NAME [--driver-arg TEXT]] [--udp-fd N] --ctl-fd N [--log-fd N] < setup"
+                            "  |  %s --describe\n(started by python -m birthsim.loop --engine c)\n", argv[0], argv[0]);
             return 2;
         }
     }
-    if (L->udp < 0 || L->ctl < 0)
+    if ((L->udp < 0 && L->driver == &birthsim_rt_drivers[0]) || L->ctl < 0)
         die("--udp-fd and --ctl-fd are required (python -m birthsim.loop --engine c starts this program)");
     read_setup(L);
-    if (birthsim_rt_udp_open(&L->udp_drv, L->udp, L->key, &L->io) != 0)
-        die("--udp-fd is not a connected socket (the session's peer comes from the supervisor)");
+    {
+        birthsim_rt_driver_args da;
+        char err[300];
+        da.udp_fd = L->udp;
+        da.key = L->key;
+        da.arg = L->driver_arg;
+        da.tick_cfg = L->cfg_loop;
+        if (L->driver->open(&da, &L->io, err, sizeof err) != 0)
+            die(err);
+    }
     L->cfg.loop = L->cfg_loop;
     L->cfg.sense = L->sense;
     L->cfg.p = L->p;
     L->cfg.valve_map = L->vmap;
     L->st = aligned_alloc(sizeof(double) * 2, ((size_t)birthsim_tick_state_size() + 15) / 16 * 16);
     L->rows = calloc((size_t)ROWS_BUFFERED * (size_t)L->n_cols, sizeof(double));
-    if (L->st == NULL || L->rows == NULL || !birthsim_rt_stat_init(&L->lateness) || !birthsim_rt_stat_init(&L->jitter) ||
+    L->q_words = 10 + BIRTHSIM_TICK_IN_N + BIRTHSIM_TICK_OUT_N + BIRTHSIM_TICK_EVENTS_MAX * BIRTHSIM_TICK_EVENT_N;
+    if (L->q_words < 2 + (size_t)STATUS_N)
+        L->q_words = 2 + (size_t)STATUS_N;
+    L->q = calloc((size_t)OUTQ_SLOTS * L->q_words, sizeof(double));
+    L->q_len = calloc(OUTQ_SLOTS, sizeof(size_t));
+    if (L->st == NULL || L->rows == NULL || L->q == NULL || L->q_len == NULL || !birthsim_rt_stat_init(&L->lateness) || !birthsim_rt_stat_init(&L->jitter) ||
         !birthsim_rt_stat_init(&L->compute) || !birthsim_rt_stat_init(&L->busy) || !birthsim_rt_stat_init(&L->flush) ||
         !birthsim_rt_stat_init(&L->commands))
         die("out of memory");
@@ -560,6 +669,7 @@ int main(int argc, char **argv)
     signal(SIGPIPE, SIG_IGN);
     /* every page touched before the lock, then the scheduler and the lock (where permitted) */
     memset(L->rows, 0, (size_t)ROWS_BUFFERED * (size_t)L->n_cols * sizeof(double));
+    memset(L->q, 0, (size_t)OUTQ_SLOTS * L->q_words * sizeof(double));
     birthsim_rt_setup(L->priority, L->lock, notes, sizeof notes);
     snprintf(ready, sizeof ready, "{\"realtime\": [%s], \"pid\": %ld}", notes, (long)getpid());
     send_text(L, MSG_READY, ready);
@@ -608,9 +718,15 @@ int main(int argc, char **argv)
             birthsim_rt_stat_add(&L->flush, birthsim_rt_now() - f0);
         }
         if (now >= next_status) {
-            send_status(L, -1);
+            if (q_free(L) > OUTQ_RESERVE)     /* telemetry: skipped (counted) while the queue is behind */
+                send_status(L, -1);
+            else
+                L->status_skipped++;
             next_status = now + STATUS_INTERVAL;
         }
+        q_flush(L, 0);                        /* what waits in the queue from earlier ticks */
+        if (L->peer_gone)
+            stop = 1;
     }
     if (stop_signal)
         reason = stop_signal == SIGINT ? "SIGINT" : "SIGTERM";
@@ -625,6 +741,7 @@ int main(int argc, char **argv)
     if (L->logfd >= 0)
         flush_log(L, birthsim_rt_now());
     send_status(L, -1);
+    q_flush(L, 1);                            /* the end: every queued message before the report */
     report(L, reason, notes, before, final_state);
     L->io.close(L->io.ctx);
     return 0;

@@ -19,7 +19,18 @@ Python loop does around its ticks, with the same code:
   ``stop`` are answered from the program's status.  The tick never parses JSON, and a tick
   reads at most one command (``CMD_PER_TICK``).  Parsing JSON in the C program was rejected:
   a second parser of untrusted input, in C, in the real-time process, for requests an
-  operator sends a few times a minute;
+  operator sends a few times a minute.  **Flow control**: at most ``CMD_IN_FLIGHT`` (one)
+  request is forwarded and waiting for its result; the others are refused at once as
+  ``busy``, with a reply (``commands["busy"]``; ``stop`` never is), and one whose result has
+  not come within ``CMD_RESULT_TIMEOUT`` is answered as lost (``commands["lost"]``).  The
+  program queues its messages and holds the commands while its queue is nearly full
+  (``OUTQ_SLOTS`` of birthsim_rt_main.c), so no result and no fault, state or command event
+  is dropped on the way back (the report's ``messages_lost``, ``message_queue``);
+- **the driver** (``--driver NAME``, ``--driver-arg TEXT``): one of the rig I/O drivers
+  compiled into the program (its ``--describe`` lists them; an unknown one is refused in one
+  line naming them).  ``udp``, the default, runs on the session above; another
+  (``example-daq``: the worked example's DAQ driver on its simulated board) opens its own
+  I/O from its argument, and the session is a :class:`DriverRig` (no socket, no session file);
 - **the log**: :class:`~birthsim.rt.ticklog.Writer` writes the header (the columns of the
   Python loop, :data:`~birthsim.rt.control_loop.COLUMNS`) and the events, and fsyncs; the
   program appends the records to ``BASE.bin`` (the inherited file), filling each column
@@ -57,7 +68,7 @@ from .command import CommandChannel
 from .control_loop import ControlLoop, run_valve_maps
 from .safety import FaultBook
 from .tick import pack_cfg, pack_command
-from .config import CMD_BUDGET_FRACTION, CMD_PER_TICK
+from .config import CMD_BUDGET_FRACTION, CMD_IN_FLIGHT, CMD_PER_TICK, CMD_RESULT_TIMEOUT
 
 log = logging.getLogger("birthsim.loop")
 
@@ -68,6 +79,7 @@ SRC_NAN, SRC_SHELL, SRC_IN, SRC_OUT = 0, 1, 2, 3
 READY_TIMEOUT = 10.0         # s for the program to read its setup and report its real-time setup  [own]
 STOP_TIMEOUT = 5.0           # s for the program to stop after a forwarded signal before it is killed  [own]
 POLL = 0.05                  # s between the supervisor's checks of the program  [own]
+CTL_PER_WAKE = 256           # messages of the program read at most before the command channel is looked at again  [own]
 SCHED_KEYS = L.SCHED.names
 # Python loop column -> tick_out element, where the names differ (the rest are the same name or the shell's)
 OUT_ALIASES = {"faults": "active", **{n: f"est_{n}" for n in ("y1", "y2", "v1", "v2")},
@@ -134,6 +146,36 @@ def setup_bytes(cfg, duration, key: bytes, tick_cfg, sense, p, vmap, cols) -> by
     return np.concatenate([np.asarray(x, "<f8").reshape(-1) for x in parts]).tobytes()
 
 
+class DriverRig:
+    """The rig of a driver other than ``udp`` (``--driver NAME``): birthsim-rt opens it itself (its ``--driver-arg``);
+    no socket, no session file, no key (what :class:`CEngine` reads of a rig: :meth:`describe`, :meth:`log_columns`,
+    ``sock``, ``key``, ``local_port``, :meth:`close`)."""
+
+    sock = None
+    local_port = None
+    key = bytes(32)                # no session: the setup's key slot, unused by the driver
+
+    def __init__(self, name: str, arg: str | None):
+        self.name, self.arg = name, arg
+
+    def describe(self) -> dict:
+        return {"backend": "driver", "driver": self.name, "driver_arg": self.arg}
+
+    def log_columns(self) -> tuple:
+        return ()
+
+    def close(self) -> None:
+        return None
+
+
+def check_driver(name: str, desc: dict) -> str:
+    """``--driver NAME`` against the drivers compiled into the program (its ``--describe``); refused in one line."""
+    known = desc.get("drivers", ["udp"])
+    if name not in known:
+        raise EngineError(f"--driver {name!r}: unknown driver; birthsim-rt has {', '.join(known)}")
+    return name
+
+
 class _TickView:
     """What the Python loop's formatters read of a tick (:class:`~birthsim.rt.tick.CTick`'s interface):
     the ``tick_out`` and events of a tick the program ran, and the command it was given."""
@@ -191,7 +233,7 @@ class CEngine:
     """
 
     def __init__(self, lib, cfg, rig, log_base=None, duration=0.0, command_port=None, p=None, port_file=None,
-                 meta=None, ctl_valve_map=None):
+                 meta=None, ctl_valve_map=None, driver="udp", driver_arg=None):
         from birthsim_models import params as _params
 
         from ..errors import InfeasibleGainsError, WorkspaceError  # noqa: F401  (raised by the checks below)
@@ -203,6 +245,7 @@ class CEngine:
         self.duration = duration
         self.program = program_path(lib)
         self.desc = describe(self.program, lib)
+        self.driver, self.driver_arg = check_driver(driver, self.desc), driver_arg
         # the starting request must be feasible: refuse to start otherwise (as ControlLoop)
         q = check_cartesian(lib, np.array([cfg.x_cd, cfg.y_cd]), self.p, what="reference")
         check_gains(lib, q, L.SCHED.pack({n: getattr(cfg, n) for n in SCHED_KEYS}), self.p, what="schedule",
@@ -217,7 +260,8 @@ class CEngine:
         self.cmd = CommandChannel(command_port) if command_port is not None else None
         self.writer = None
         if log_base:
-            meta = {"kind": "loop", "engine": "c", "program": str(self.program), "config": asdict(cfg),
+            meta = {"kind": "loop", "engine": "c", "program": str(self.program), "driver": self.driver,
+                    "driver_arg": self.driver_arg, "config": asdict(cfg),
                     "rig": rig.describe(), "duration": duration, "protocol_version": protocol.PROTOCOL_VERSION,
                     "library_hash": lib.manifest["content_hash"], "params": record.params_table(self.p),
                     "valve_maps": run_valve_maps(self.ctl_map, rig), "versions": record.versions(),
@@ -225,9 +269,12 @@ class CEngine:
                     "states": dict(enumerate(L.LOOP_STATES)), "columns_unfilled": self.unfilled, **self.meta}
             self.writer = ticklog.Writer(log_base, self.columns, meta, cfg.flush_interval, cfg.fsync_interval,
                                          clock=time.monotonic)
-        self.commands = {"accepted": 0, "refused": 0, "malformed": 0, "unauthorized": 0, "budget_ticks": 0}
+        # busy: refused because a request was in flight (CMD_IN_FLIGHT); lost: no result within CMD_RESULT_TIMEOUT
+        self.commands = {"accepted": 0, "refused": 0, "malformed": 0, "unauthorized": 0, "budget_ticks": 0,
+                         "busy": 0, "lost": 0}
         self._throttle = ticklog.Throttle()
-        self._pending = {}            # request id -> [addr, request, fields, tick_cmd]
+        self._pending = {}            # request id -> [addr, request, fields, tick_cmd]: forwarded, no result yet
+        self._sent_at = {}            # request id -> time.monotonic() of its forwarding (CMD_RESULT_TIMEOUT)
         self._next_id = 1
         self._current = None
         self._k = 0                   # the newest tick index the program reported
@@ -263,8 +310,10 @@ class CEngine:
         return None
 
     def _cmd_stop(self, fields, t, k):
-        """``stop``: forwarded; the program ends after its current tick."""
-        self._send(MSG_STOP, 0)
+        """``stop``: forwarded once (never refused as busy: a flood of stops must not fill the socketpair);
+        the program ends after its current tick."""
+        if self._stop_reason is None:
+            self._send(MSG_STOP, 0)
         self._stop_reason = "stop command"
         return {"ok": True, "note": "stopping"}
 
@@ -281,6 +330,7 @@ class CEngine:
         rid = self._next_id
         self._next_id += 1
         self._pending[rid] = [None, None, fields, vec]        # addr and request filled by _request
+        self._sent_at[rid] = time.monotonic()
         self._current = rid
         self._send(typ, rid, *([] if vec is None else [vec]))
 
@@ -297,6 +347,9 @@ class CEngine:
                             sender=f"{addr[0]}:{addr[1]}")
             self.cmd.reply(addr, {"ok": False, "error": err})
             return
+        if len(self._pending) >= CMD_IN_FLIGHT and req.get("cmd") != "stop":
+            self._busy(addr, req, t, k)
+            return
         self._current = None
         try:
             rep = self._handle(req, t, k)
@@ -306,6 +359,36 @@ class CEngine:
             self._answer(addr, req, rep, t, k)
         elif self._current is not None:          # forwarded: answered when the program reports its tick
             self._pending[self._current][:2] = [addr, req]
+
+    def _busy(self, addr, req, t, k):
+        """Refused, with a reply, because a request is in flight to the program (the credit: CMD_IN_FLIGHT).
+        Counted; one ``command_refused`` event a second with the count (ticklog.Throttle), as other refusals."""
+        self.commands["busy"] += 1
+        n = self._throttle("command busy", t)
+        if n:
+            self._event(t=t, k=k, event="command_refused", kind="busy", count=n,
+                        cause="busy: a request in flight to birthsim-rt", sender=f"{addr[0]}:{addr[1]}")
+        rep = {"ok": False, "error": f"busy: {CMD_IN_FLIGHT} request(s) in flight to birthsim-rt's tick; "
+                                     "send again after its reply"}
+        if "id" in req:
+            rep["id"] = req["id"]
+        self.cmd.reply(addr, rep)
+
+    def _expire(self):
+        """A forwarded request with no result within CMD_RESULT_TIMEOUT (the program's queue overflowed, or it
+        stalled): answered as lost, counted, its credit returned."""
+        now = time.monotonic()
+        for rid in [r for r, t0 in self._sent_at.items() if now - t0 > CMD_RESULT_TIMEOUT]:
+            self._sent_at.pop(rid)
+            entry = self._pending.pop(rid, None)
+            if entry is None:
+                continue
+            self.commands["lost"] += 1
+            addr, req = entry[:2]
+            if addr is not None:
+                self._answer(addr, req, {"ok": False, "error": f"no result from birthsim-rt within "
+                                                               f"{CMD_RESULT_TIMEOUT:g} s (CMD_RESULT_TIMEOUT)"},
+                             self._k * self.cfg.period, self._k)
 
     def _send(self, typ, rid, *vecs):
         msg = np.concatenate([np.array([typ, rid], float), *[np.asarray(v, float) for v in vecs]])
@@ -338,6 +421,7 @@ class CEngine:
                 self._pkt_cause = _packet_cause(int(code), nbytes, version, seq)
             reply = None
             if rid > 0 and rid in self._pending:
+                self._sent_at.pop(rid, None)
                 addr, req, fields, vec = self._pending.pop(rid)
                 ct.cmd = vec
                 reply = (addr, req, self._reply(req["cmd"], fields, t, k))
@@ -354,6 +438,7 @@ class CEngine:
             self._k = int(st["k"])
             rid = int(v[1])
             if rid > 0 and rid in self._pending:
+                self._sent_at.pop(rid, None)
                 addr, req, _, _ = self._pending.pop(rid)
                 self._answer(addr, req, self._status_reply(st), self._k * self.cfg.period, self._k)
         return typ, None
@@ -377,11 +462,16 @@ class CEngine:
         """Start the program with the session socket, the control socketpair and the log file; its setup."""
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         self.ctl = ours
-        fds = [self.rig.sock.fileno(), theirs.fileno()]
-        argv = [str(self.program), "--udp-fd", str(fds[0]), "--ctl-fd", str(fds[1])]
+        fds = [theirs.fileno()]
+        argv = [str(self.program), "--driver", self.driver, "--ctl-fd", str(fds[0])]
+        if self.driver_arg is not None:
+            argv += ["--driver-arg", self.driver_arg]
+        if self.rig.sock is not None:
+            fds.append(self.rig.sock.fileno())
+            argv += ["--udp-fd", str(fds[-1])]
         if self.writer is not None:
             fds.append(self.writer._bin.fileno())
-            argv += ["--log-fd", str(fds[2])]
+            argv += ["--log-fd", str(fds[-1])]
         self.child = subprocess.Popen(argv, stdin=subprocess.PIPE, pass_fds=fds)
         theirs.close()
         vmap = self.lib.driver.valve_map("map_ctl", self.ctl_map)   # the controller's map, as CTick
@@ -455,17 +545,26 @@ class CEngine:
                         break
                     self._request(item)
             if self.ctl in r:
-                try:
-                    data = self.ctl.recv(1 << 20)
-                except OSError:
-                    data = b""
-                if not data:                # the program closed its end: it exited
+                gone = False
+                for i in range(CTL_PER_WAKE):       # what the program queued: every message, in order
+                    try:
+                        data = self.ctl.recv(1 << 20, 0 if i == 0 else socket.MSG_DONTWAIT)
+                    except BlockingIOError:
+                        break
+                    except OSError:
+                        data = b""
+                    if not data:            # the program closed its end: it exited
+                        gone = True
+                        break
+                    typ, doc = self._message(data)
+                    if typ == MSG_REPORT:
+                        report_c = doc
+                if gone:
                     break
-                typ, doc = self._message(data)
-                if typ == MSG_REPORT:
-                    report_c = doc
-            elif self.child.poll() is not None:
-                break
+            elif self.child.poll() is not None and not select.select([self.ctl], [], [], 0)[0]:
+                break                       # exited, and nothing it sent is left unread (its end's EOF included)
+            if self._sent_at:
+                self._expire()
         return report_c
 
     def _abort(self):
@@ -514,7 +613,7 @@ class CEngine:
 
     def report(self, c, rc, ready) -> dict:
         """The Python loop's report keys, from the program's report (names for its codes), plus the engine's."""
-        base = {"kind": "loop", "engine": "c", "program": str(self.program), "exit_status": rc,
+        base = {"kind": "loop", "engine": "c", "program": str(self.program), "driver": self.driver, "exit_status": rc,
                 "commands": self.commands, "valve_maps": run_valve_maps(self.ctl_map, self.rig),
                 "command_budget": {"per_tick": CMD_PER_TICK, "us": CMD_BUDGET_FRACTION * self.cfg.period * 1e6},
                 "columns_unfilled": self.unfilled}
@@ -532,7 +631,8 @@ class CEngine:
                "timing": c["timing"], "faults": faults, "first_fault_t": c["first_fault_t"],
                "packet_errors": c["packet_errors"], "rx_dropped": c["rx_dropped"], "state_ticks": states,
                "final_state": L.LOOP_STATES[c["final_state_code"]], "realtime": c["realtime"], "rx_tx": c["rx_tx"],
-               "rows_written": c["rows_written"], "messages_lost": c["messages_lost"]}
+               "rows_written": c["rows_written"], "rows_lost": c.get("rows_lost"), "messages_lost": c["messages_lost"],
+               "message_queue": c.get("message_queue"), "io": c.get("io")}
         self.commands["budget_ticks"] = 0        # one command a tick by construction (the socketpair queues the rest)
         return out
 
@@ -542,14 +642,23 @@ def main(a, cfg, lib, p, duration, ctl_map=None) -> int:
     from ..errors import InfeasibleGainsError, WorkspaceError
     from .rig_io import BACKENDS
     if a.backend != "udp":
-        print(f"error: --engine c talks to a rig over UDP (--backend udp), not --backend {a.backend}",
+        print(f"error: --engine c talks to a rig over UDP (--backend udp) or through a driver of birthsim-rt "
+              f"(--driver), not --backend {a.backend}",
               file=sys.stderr)
         return 2
     rig = None
+    driver = a.driver if getattr(a, "driver", None) is not None else "udp"
+    driver_arg = getattr(a, "driver_arg", None)
     try:
-        rig = BACKENDS["udp"].from_args(a, cfg, lib, p)
+        check_driver(driver, describe(program_path(lib), lib))       # before a session is opened for nothing
+        if driver == "udp":
+            if driver_arg is not None:
+                raise ValueError("--driver-arg: the udp driver takes none (its session comes from --rig)")
+            rig = BACKENDS["udp"].from_args(a, cfg, lib, p)
+        else:
+            rig = DriverRig(driver, driver_arg)
         eng = CEngine(lib, cfg, rig, a.log, duration, None if a.command_port == -1 else a.command_port, p,
-                      a.port_file, meta={"argv": a.argv}, ctl_valve_map=ctl_map)
+                      a.port_file, meta={"argv": a.argv}, ctl_valve_map=ctl_map, driver=driver, driver_arg=driver_arg)
     except (EngineError, InfeasibleGainsError, WorkspaceError, ValueError, OSError) as exc:
         if rig is not None:
             rig.close()
