@@ -23,7 +23,7 @@ import pytest
 
 from birthsim.rt import protocol, session, ticklog
 from birthsim.rt.analysis import stiffness
-from birthsim.rt.command import request
+from birthsim.rt.command import read_token, request
 from birthsim.rt.config import LoopConfig, RigConfig
 
 PY = sys.executable
@@ -267,9 +267,9 @@ def test_retuning_refuses_infeasible_and_applies_feasible(tmp_path, procs):
     assert not request(cport, {"cmd": "set", "K_clq": 1.0})["ok"]
     assert not request(cport, {"cmd": "ref", "x": 0.9})["ok"]          # outside the workspace
     assert not request(cport, {"cmd": "warp"})["ok"]
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:       # not JSON
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:       # not JSON (the owner's: it has the token)
         s.settimeout(2.0)
-        s.sendto(b"{not json", ("127.0.0.1", cport))
+        s.sendto(b'{"token": "%s", not json' % read_token(cport).encode(), ("127.0.0.1", cport))
         assert not json.loads(s.recvfrom(4096)[0])["ok"]
     wait_until(2.9)
     good = request(cport, {"cmd": "set", "K_clx": 3000.0, "id": 7})

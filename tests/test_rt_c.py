@@ -306,8 +306,8 @@ def test_c_loop_set_applied_infeasible_refused_with_its_bound(tmp_path, procs):
     bad = request(cport, {"cmd": "set", "B_cl2": 40.0}, port_file=pf)
     assert not bad["ok"] and "eq. (64)" in bad["error"] and "bound" in bad["error"] and "B_cl2" in bad["error"]
     assert not request(cport, {"cmd": "set", "K_clq": 1.0}, port_file=pf)["ok"]
-    unauth = request(cport, {"cmd": "set", "K_clx": 2000.0}, token="")
-    assert not unauth["ok"] and "unauthorized" in unauth["error"]
+    with pytest.raises(TimeoutError):            # without the token: dropped unread, no reply (issue 22)
+        request(cport, {"cmd": "set", "K_clx": 2000.0}, timeout=0.5, token="")
     good = request(cport, {"cmd": "set", "K_clx": 2000.0, "id": 3}, port_file=pf)
     assert good["ok"] and good["id"] == 3 and good["applied"]["K_clx"] == 2000.0
     time.sleep(0.2)

@@ -30,7 +30,8 @@ import pytest
 
 import birthsim
 from birthsim.rt import command, protocol, session, ticklog
-from birthsim.rt.config import CMD_BUDGET_FRACTION, CMD_PER_TICK, REF_DURATION_MAX, LoopConfig, RigConfig
+from birthsim.rt.config import (CMD_BUDGET_FRACTION, CMD_DROP_PER_TICK, CMD_PER_TICK, CMD_QUEUE_MAX,
+                                REF_DURATION_MAX, LoopConfig, RigConfig)
 from birthsim.rt.control_loop import ControlLoop
 from birthsim.rt.rig_io import SimRig, UdpRig
 from birthsim.rt.rig_server import RigServer
@@ -118,9 +119,17 @@ def attacked(tmp_path_factory):
                       for i in range(2000)]
             out["command"] = _flood(s, hijack, 1.0)
         noports1 = _udp_noports()
-        replies = [command.request(ports["command_port"], req, token="")
-                   for req in ({"cmd": "set", "K_clx": 2250.0}, {"cmd": "reset"}, {"cmd": "stop"},
-                               {"cmd": "safe", "token": "0" * 32})]
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:    # no token: dropped unread, no reply
+            s.bind(("127.0.0.1", 0))
+            for req in ({"cmd": "set", "K_clx": 2250.0}, {"cmd": "reset"}, {"cmd": "stop"},
+                        {"cmd": "safe", "token": "0" * 32}):
+                s.sendto(json.dumps(req).encode(), ("127.0.0.1", ports["command_port"]))
+            s.settimeout(1.0)
+            replies = []
+            try:
+                replies.append(s.recvfrom(65536)[0])
+            except TimeoutError:
+                pass
         out.update(replies=replies, noports=None if noports0 is None else noports1 - noports0, t_attack=t_start)
         assert loop.wait(timeout=60) == 0, _stderr(tmp, "loop")[-3000:]
         time.sleep(4 * session.SESSION_POLL)              # the rig sees the session file go
@@ -171,15 +180,16 @@ def test_commands_to_the_rig_from_another_port_are_never_applied(attacked):
 
 
 def test_command_port_requests_without_the_token_are_refused_and_counted(attacked):
-    """Row 3: set, reset, stop (and a wrong token) from an unrelated socket: refused, counted, nothing changed."""
-    for r in attacked["replies"]:
-        assert not r["ok"] and r["error"].startswith("unauthorized")
+    """Row 3: set, reset, stop (and a wrong token) from an unrelated socket: dropped unanswered, counted,
+    nothing changed (issue 22: no reply, none of the owner's budget)."""
+    assert attacked["replies"] == []                        # the sender received nothing
     L, rep = attacked["L"], attacked["Lrep"]
-    assert rep["commands"]["unauthorized"] == 4 and rep["commands"]["accepted"] >= 1   # the fixture's own status
+    assert rep["commands"]["unauthorized"] == 4 and rep["commands"]["status"] >= 1   # the fixture's own status
+    assert rep["commands"]["accepted"] == 0                 # status is not counted among them
     assert np.all(L["K_clx"] == 1500.0)                     # the set was not applied
     assert rep["stop_reason"] == "duration"                 # the stop was not obeyed
     assert "operator" not in rep["faults"]                  # nor the safe
-    ev = [e for e in attacked["Lev"] if e.get("event") == "command_refused"]
+    ev = [e for e in attacked["Lev"] if e.get("event") == "command_dropped"]
     assert ev and ev[0]["kind"] == "unauthorized" and sum(e["count"] for e in ev) <= 4
 
 
@@ -367,9 +377,10 @@ def test_requests_without_the_token_change_nothing(loop):
                               {"cmd": "stop", "token": tok[:-1] + ("0" if tok[-1] != "0" else "1")},
                               {"cmd": "status", "token": 12}])
     _serve_all(loop)
-    rep = _replies(s, 5)
-    assert all(not r["ok"] and r["error"].startswith("unauthorized") for r in rep)
-    assert loop.commands["unauthorized"] == 5 and loop.commands["accepted"] == 0
+    s.settimeout(0.2)
+    with pytest.raises(TimeoutError):             # dropped unread: no reply (issue 22)
+        s.recvfrom(65536)
+    assert loop.commands["unauthorized"] == 5 and loop.commands["accepted"] == 0 and sum(_serve_all(loop, 1)) == 0
     assert loop.sched[0] == 1500.0 and loop._stop is None
     s.sendto(json.dumps({"cmd": "set", "K_clx": 2250.0, "token": tok}).encode(), ("127.0.0.1", loop.cmd.port))
     time.sleep(0.05)
@@ -379,21 +390,31 @@ def test_requests_without_the_token_change_nothing(loop):
 
 
 @pytest.mark.parametrize("payload, reason", [
-    (b"[" * 4000, "brackets"),                                    # the issue's RecursionError
-    (b'{"cmd": "status", "x": ' + b"[" * 4000 + b"]" * 4000 + b"}", "longer than"),
-    (b'{"cmd": "status", "x": [[[[[[[[[1]]]]]]]]]}', "brackets"),
-    (b"\xff\xfe", "not JSON"),
-    (b"{not json", "not JSON"),
-    (b'["cmd"]', "JSON object"),
-    (b'{"cmd": 3}', "JSON object"),
+    (b'"token": "TOKEN"' + b"[" * 4000, "brackets"),              # the issue's RecursionError
+    (b'{"cmd": "status", "token": "TOKEN", "x": ' + b"[" * 4000 + b"]" * 4000 + b"}", "longer than"),
+    (b'{"cmd": "status", "token": "TOKEN", "x": [[[[[[[[[1]]]]]]]]]}', "brackets"),
+    (b'{"token": "TOKEN", \xff\xfe', "not JSON"),
+    (b'{"token": "TOKEN", not json', "not JSON"),
+    (b'["cmd", {"token": "TOKEN"}]', "JSON object"),
+    (b'{"cmd": 3, "token": "TOKEN"}', "JSON object"),
 ], ids=["deep", "long", "nested_field", "not_utf8", "not_json", "list", "cmd_not_string"])
 def test_malformed_and_deeply_nested_requests_are_refusals_not_faults(loop, payload, reason):
-    s = _send(loop.cmd.port, [payload], raw=True)
+    """The owner's malformed request (it carries the token) is refused with its reason; the same without the
+    token is dropped unread and unanswered (issue 22)."""
+    s = _send(loop.cmd.port, [payload.replace(b"TOKEN", loop.cmd.token.encode())], raw=True)
     loop._commands(0.0, 0)
     r = _replies(s, 1)[0]
-    s.close()
     assert not r["ok"] and reason in r["error"], r
     assert loop.commands["malformed"] == 1 and loop.faults.counts["internal"] == 0
+    s.sendto(payload.replace(b"TOKEN", b"0" * 32), ("127.0.0.1", loop.cmd.port))
+    s.sendto(payload.replace(b'"token": "TOKEN"', b'"x": 1'), ("127.0.0.1", loop.cmd.port))
+    time.sleep(0.05)
+    loop._commands(0.0, 1)
+    s.settimeout(0.2)
+    with pytest.raises(TimeoutError):
+        s.recvfrom(65536)
+    s.close()
+    assert loop.commands["malformed"] == 1 and loop.commands["unauthorized"] == 2
 
 
 def test_ref_durations_are_bounded_and_a_refused_one_blocks_nothing(loop):
@@ -426,7 +447,7 @@ def test_the_time_budget_stops_a_tick_from_starting_more_requests(loop, monkeypa
     monkeypatch.setattr(control_loop, "CMD_PER_TICK", 4)
     monkeypatch.setattr(control_loop.time, "perf_counter", lambda: now[0])
     monkeypatch.setattr(loop, "_command", lambda item, t, k: now.__setitem__(0, now[0] + 0.06e-3))
-    s = _send(loop.cmd.port, [{"cmd": "status"}] * 6)
+    s = _send(loop.cmd.port, [{"cmd": "status", "token": loop.cmd.token}] * 6)
     loop._commands(0.0, 0)
     assert CMD_BUDGET_FRACTION * loop.T == pytest.approx(0.1e-3)
     assert loop._cmd_n == 2 and loop.commands["budget_ticks"] == 1
@@ -434,7 +455,10 @@ def test_the_time_budget_stops_a_tick_from_starting_more_requests(loop, monkeypa
 
 
 class _FloodChannel:
-    """A command channel receiving ``n`` requests evenly over ``seconds`` of the loop's (virtual) clock."""
+    """A command channel receiving ``n`` requests evenly over ``seconds`` of the loop's (virtual) clock: half
+    the owner's own sets, half without the token (dropped unread by :meth:`drain`, as CommandChannel does)."""
+
+    drop_report = command.CommandChannel.drop_report
 
     def __init__(self, clock, token, n=20_000, seconds=2.0, t0=0.5):
         self.clock, self.token = clock, token
@@ -442,15 +466,26 @@ class _FloodChannel:
         self.next = 0
         self.replies = 0
         self.port = 0
+        self.queue = []
+        self.dropped, self._drop_reported, self._drop_next, self._drop_last = 0, 0, -math.inf, ("no token", None)
+
+    def drain(self, cap):
+        n = 0
+        while (n < cap and len(self.queue) < CMD_QUEUE_MAX and self.next < len(self.arrivals)
+               and self.arrivals[self.next] <= self.clock.now()):
+            i = self.next
+            self.next += 1
+            n += 1
+            if i % 2:
+                self.dropped += 1
+            else:
+                self.queue.append({"cmd": "set", "K_clx": 1500.0 + (i % 3), "token": self.token})
+        return n
 
     def read(self):
-        if self.next >= len(self.arrivals) or self.arrivals[self.next] > self.clock.now():
-            return None
-        i = self.next
-        self.next += 1
-        if i % 2:                             # half of the flood without the token, half the owner's own sets
-            return command.UNAUTHORIZED, ("127.0.0.1", 1), {"cmd": "set"}, "unauthorized"
-        return command.REQUEST, ("127.0.0.1", 1), {"cmd": "set", "K_clx": 1500.0 + (i % 3), "token": self.token}, ""
+        if not self.queue:
+            self.drain(CMD_DROP_PER_TICK)
+        return (command.REQUEST, ("127.0.0.1", 1), self.queue.pop(0), "") if self.queue else None
 
     def reply(self, addr, obj):
         self.replies += 1
@@ -460,8 +495,9 @@ class _FloodChannel:
 
 
 def test_a_flood_of_20000_requests_in_2_s_is_served_within_the_budget(lib, tmp_path):
-    """Rows 4-5: 20,000 requests over 2 s of loop time (10 a tick): never more than CMD_PER_TICK a tick, the
-    loop runs throughout, the rest stays queued; judged on counted work (the virtual clock)."""
+    """Rows 4-5: 20,000 requests over 2 s of loop time (10 a tick): never more than CMD_PER_TICK of the owner's
+    a tick, those without the token dropped unanswered and counted, the loop runs throughout, the rest stays
+    queued; judged on counted work (the virtual clock)."""
     cfg = LoopConfig()
     clock = VirtualClock()
     lp = ControlLoop(lib, cfg, SimRig(cfg, lib, RigConfig(), ForceSchedule.parse("none")), clock,
@@ -470,18 +506,18 @@ def test_a_flood_of_20000_requests_in_2_s_is_served_within_the_budget(lib, tmp_p
     lp.cmd = flood = _FloodChannel(clock, lp.cmd.token)
     rep = lp.run()
     L = ticklog.read(tmp_path / "flood")
-    during = L["t"] >= 0.5
+    during = (L["t"] >= 0.5) & (L["t"] < 2.5)
     # the counted bound: never more than CMD_PER_TICK a tick (fewer when a tick's time budget ran out first)
     assert L["n_cmd"].max() <= CMD_PER_TICK and np.all(L["n_cmd"][during] >= 1)
-    assert int(L["n_cmd"].sum()) == flood.next == flood.replies == sum(
-        rep["commands"][k] for k in ("accepted", "refused", "malformed", "unauthorized"))
-    assert during.sum() <= flood.next <= CMD_PER_TICK * during.sum() < 20_000   # the rest stays queued
+    served = int(L["n_cmd"].sum())
+    assert served == flood.replies == sum(rep["commands"][k] for k in ("accepted", "refused", "malformed"))
+    assert rep["commands"]["unauthorized"] == flood.dropped > 0           # counted, never answered
+    assert served <= CMD_PER_TICK * int((L["t"] >= 0.5).sum()) < 10_000   # the rest stays queued
     assert rep["faults"] == {} and np.all(L["state"][L["t"] > 0.1] == 1)
     assert rep["timing"]["missed_deadlines"] == 0 and rep["commands"]["budget_ticks"] >= during.sum()
-    assert 0 < rep["commands"]["unauthorized"] <= flood.next // 2 + 1
-    ev = [e for e in ticklog.read_events(tmp_path / "flood") if e.get("event") == "command_refused"]
-    assert len(ev) <= 4                                   # one event a second, with its count
-    assert sum(e["count"] for e in ev) <= rep["commands"]["unauthorized"]
+    ev = [e for e in ticklog.read_events(tmp_path / "flood") if e.get("event") == "command_dropped"]
+    assert 1 <= len(ev) <= 4                              # one event a second, with its count
+    assert 0 < sum(e["count"] for e in ev) <= rep["commands"]["unauthorized"]   # the last second unreported
 
 
 # --------------------------------------------------------------------------- processes

@@ -88,6 +88,15 @@ VOLTS = (U_MIN, U_MAX)     # V, the MPYE set-point range (NOTES 2)
 # sends) and none started after 0.1 ms keep the commands' share to one request.
 CMD_PER_TICK = 1
 CMD_BUDGET_FRACTION = 0.1
+# A datagram without the token costs no reply and none of that budget: a tick reads and drops up
+# to CMD_DROP_PER_TICK of them (a recvfrom and a substring search, 2-3 us each here: at most
+# about 0.1 ms a tick, benchmarks/rt_flood.py).  32 a tick drains 32,000 a second at 1 kHz,
+# three times the 20,000-in-2-s flood of issue 22, so that the socket's queue (about 200
+# datagrams at the kernel's default 208 KiB) keeps room for the owner's requests.  The owner's
+# requests read meanwhile wait, in order, in a queue of CMD_QUEUE_MAX (served CMD_PER_TICK a
+# tick; when it is full the tick stops reading and the rest wait in the socket).
+CMD_DROP_PER_TICK = 32
+CMD_QUEUE_MAX = 16
 # One reference move at a time: a move blocks every later `ref` until it ends.  The longest
 # move of the defaults (the 0.2 m stroke l1 at ref_speed 0.05 m/s) takes 4 s; beyond a minute
 # (ref_min_time's bound too) a unit slip (ms typed for s) is likelier than intent.

@@ -8,10 +8,11 @@ see :mod:`birthsim.rt.timing`):
    the session -- another sender, a wrong tag, a replay -- are dropped and counted,
    ``rx_dropped``, without a fault);
 2. **commands** from the command channel (:mod:`birthsim.rt.command`): at most
-   ``CMD_PER_TICK`` requests, none started after ``CMD_BUDGET_FRACTION`` of the period
-   (:mod:`birthsim.rt.config`), each carrying the loop's token; parsed here, ``status`` and
-   ``stop`` answered here, the first ``set``, ``ref``, ``reset`` or ``safe`` decoded into
-   the tick's command vector;
+   ``CMD_DROP_PER_TICK`` datagrams read, those without the loop's token dropped unread and
+   counted (no reply); then at most ``CMD_PER_TICK`` of the owner's requests, none started
+   after ``CMD_BUDGET_FRACTION`` of the period (:mod:`birthsim.rt.config`); parsed here,
+   ``status`` and ``stop`` answered here, the first ``set``, ``ref``, ``reset`` or ``safe``
+   decoded into the tick's command vector (checked by the C call);
 3. **one C call**, the control tick (``birthsim_tick`` of ``generated/birthsim_tick.c``,
    :mod:`birthsim.rt.tick`), in this order: the packet fault (held ``packet_fault_hold``);
    the new sample judged (NaN, ranges, pressure limits, a delayed datagram, the rig's own
@@ -69,8 +70,8 @@ from ..workspace import check_cartesian
 from ..loader import StaleLibraryError
 from . import command as command_mod, protocol, session, ticklog
 from .command import CommandChannel
-from .config import (CMD_BUDGET_FRACTION, CMD_PER_TICK, K_PNEUD_MAX, REF_DURATION_MAX, ConfigError, LoopConfig,
-                     check_duration, check_loop, override, parse_params)
+from .config import (CMD_BUDGET_FRACTION, CMD_DROP_PER_TICK, CMD_PER_TICK, K_PNEUD_MAX, REF_DURATION_MAX,
+                     ConfigError, LoopConfig, check_duration, check_loop, override, parse_params)
 from .rig_io import BACKENDS, RigInterface
 from .rigsim import ForceError
 from .safety import BIT, KINDS, RUN, STATE_NAMES, STOP, FaultBook
@@ -143,9 +144,11 @@ class ControlLoop:
         self._internal_cause = ""          # the exception of an internal fault (_guarded_tick)
         self.pkt_errors = {}
         self._pkt_cause = ""
-        # accepted, refused (carried out or refused by the loop), malformed, unauthorized (refused unread);
+        # accepted, refused (carried out or refused by the loop), status (answered, not a command), malformed
+        # (the owner's, refused unparsed), unauthorized (without the token: dropped unread, no reply);
         # budget_ticks: ticks that stopped reading at the budget (more may have waited)
-        self.commands = {"accepted": 0, "refused": 0, "malformed": 0, "unauthorized": 0, "budget_ticks": 0}
+        self.commands = {"accepted": 0, "refused": 0, "status": 0, "malformed": 0, "unauthorized": 0,
+                         "budget_ticks": 0}
         self.dropped = {k: 0 for k in protocol.DROP_KINDS}
         self._throttle = ticklog.Throttle()
         self.state_ticks = {n: 0 for n in STATE_NAMES.values()}
@@ -349,20 +352,26 @@ class ControlLoop:
     def _commands(self, t, k):
         """Serve the command channel within this tick's budget (module docstring, step 2).
 
-        At most ``CMD_PER_TICK`` datagrams are read: the first always (the channel makes progress
-        every tick, however slow the machine), the others only while less than
-        ``CMD_BUDGET_FRACTION`` of the period went to commands; the rest wait in the socket for
-        the next ticks.
+        First the socket is drained of what waits, at most ``CMD_DROP_PER_TICK`` datagrams
+        (:meth:`CommandChannel.drain`): those without the token are dropped unread and
+        unanswered, counted (``unauthorized``) and reported by a ``command_dropped`` event at
+        most once a second with the count; the owner's wait in order in the channel's queue.
+        Then at most ``CMD_PER_TICK`` of the owner's requests are served: the first always (the
+        channel makes progress every tick, however slow the machine), the others only while
+        less than ``CMD_BUDGET_FRACTION`` of the period went to commands.
         The count and the time spent go to the log (``n_cmd``, ``cmd_time``) and the report.
         """
         self._cmd_n, self._cmd_time = 0, 0.0
-        if self.cmd is None:
+        ch = self.cmd
+        if ch is None:
             return
         t0 = time.perf_counter()
+        ch.drain(CMD_DROP_PER_TICK)
+        self._count_drops(t, k)
         budget = CMD_BUDGET_FRACTION * self.T
         n = 0
         while n < CMD_PER_TICK and (n == 0 or time.perf_counter() - t0 < budget):
-            item = self.cmd.read()
+            item = ch.read()
             if item is None:
                 break
             n += 1
@@ -373,8 +382,19 @@ class ControlLoop:
             self._cmd_n, self._cmd_time = n, time.perf_counter() - t0
             self.stats["commands"].add(self._cmd_time)
 
+    def _count_drops(self, t, k):
+        """The channel's drops without the token into ``commands["unauthorized"]``; a ``command_dropped``
+        event at most once a second with the count (both engines)."""
+        ch = self.cmd
+        if ch.dropped != self.commands["unauthorized"]:
+            self.commands["unauthorized"] = ch.dropped
+            drop = ch.drop_report(t, self._throttle.interval)
+            if drop:
+                self._event(t=t, k=k, event="command_dropped", **drop)
+
     def _command(self, item, t, k):
-        """Answer one datagram of the command channel: carry out an authorized request, refuse the rest.
+        """Answer one of the owner's datagrams (:meth:`CommandChannel.read`): carry out a request, refuse a
+        malformed one (the sender has the token: it gets its reply).
 
         Parameters
         ----------
@@ -386,12 +406,11 @@ class ControlLoop:
         kind, addr, req, err = item
         if kind != command_mod.REQUEST:
             self.commands[kind] += 1
-            rep = _refused(err)
             n = self._throttle(f"command {kind}", t)
             if n:                          # a flood of refusals is one event a second, with its count
                 self._event(t=t, k=k, event="command_refused", kind=kind, count=n, cause=err,
                             sender=f"{addr[0]}:{addr[1]}")
-            self.cmd.reply(addr, rep)
+            self.cmd.reply(addr, _refused(err))
             return
         self._defer = self._in_tick
         try:
@@ -406,14 +425,21 @@ class ControlLoop:
         self._answer(addr, req, rep, t, k)
 
     def _answer(self, addr, req, rep, t, k):
-        """Count, log and send the reply to a request."""
-        self.commands["accepted" if rep.get("ok") else "refused"] += 1
+        """Count, log and send the reply to a request (``status`` counted apart: it changes nothing).
+
+        The ``command`` event goes to the events log; on stderr only with ``-v`` (a line to a
+        terminal or a file costs the tick 20-250 us, the reply and the event's JSON 20 us).
+        """
+        self.commands["status" if req.get("cmd") == "status" else "accepted" if rep.get("ok") else "refused"] += 1
         shown = {kk: v for kk, v in req.items() if kk != "token"}
         if "id" in req:
             rep["id"] = req["id"]
-        self._event(t=t, k=k, event="command", request=shown, reply=rep)
         if self.cmd is not None and addr is not None:
             self.cmd.reply(addr, rep)
+        if self.writer is not None:
+            self.writer.event(t=t, k=k, event="command", request=shown, reply=rep)
+        if log.isEnabledFor(logging.DEBUG):
+            log.debug("t=%s k=%s event=command request=%s reply=%s", t, k, shown, rep)
 
     def _dropped(self, dropped, t, k):
         """Count the datagrams the rig interface dropped (not the session's); one event per kind a second."""

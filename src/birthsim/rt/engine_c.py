@@ -16,10 +16,11 @@ Python loop does around its ticks, with the same code:
   the layout ``tick_cmd`` and forwarded over a ``SOCK_SEQPACKET`` socketpair that only this
   process and the program hold (created here, inherited by the program: nobody else can open
   it); the tick applies or refuses it and the result comes back the same way.  ``status`` and
-  ``stop`` are answered from the program's status.  The tick never parses JSON, and a tick
-  reads at most one command (``CMD_PER_TICK``).  Parsing JSON in the C program was rejected:
-  a second parser of untrusted input, in C, in the real-time process, for requests an
-  operator sends a few times a minute;
+  ``stop`` are answered from the program's status.  A request without the token is dropped
+  unread, counted and unanswered, as in the Python loop (:class:`CommandChannel`).  The tick
+  never parses JSON, and a tick reads at most one command (``CMD_PER_TICK``).  Parsing JSON
+  in the C program was rejected: a second parser of untrusted input, in C, in the real-time
+  process, for requests an operator sends a few times a minute;
 - **the log**: :class:`~birthsim.rt.ticklog.Writer` writes the header (the columns of the
   Python loop, :data:`~birthsim.rt.control_loop.COLUMNS`) and the events, and fsyncs; the
   program appends the records to ``BASE.bin`` (the inherited file), filling each column
@@ -57,7 +58,7 @@ from .command import CommandChannel
 from .control_loop import ControlLoop
 from .safety import FaultBook
 from .tick import pack_cfg, pack_command
-from .config import CMD_BUDGET_FRACTION, CMD_PER_TICK
+from .config import CMD_BUDGET_FRACTION, CMD_PER_TICK, CMD_QUEUE_MAX
 
 log = logging.getLogger("birthsim.loop")
 
@@ -222,7 +223,8 @@ class CEngine:
                     "states": dict(enumerate(L.LOOP_STATES)), "columns_unfilled": self.unfilled, **self.meta}
             self.writer = ticklog.Writer(log_base, self.columns, meta, cfg.flush_interval, cfg.fsync_interval,
                                          clock=time.monotonic)
-        self.commands = {"accepted": 0, "refused": 0, "malformed": 0, "unauthorized": 0, "budget_ticks": 0}
+        self.commands = {"accepted": 0, "refused": 0, "status": 0, "malformed": 0, "unauthorized": 0,
+                         "budget_ticks": 0}
         self._throttle = ticklog.Throttle()
         self._pending = {}            # request id -> [addr, request, fields, tick_cmd]
         self._next_id = 1
@@ -253,6 +255,7 @@ class CEngine:
     _reply = ControlLoop._reply
     _handle = ControlLoop._handle
     _answer = ControlLoop._answer        # count, log and send a reply, as the Python loop does
+    _count_drops = ControlLoop._count_drops   # requests without the token: counted, one event a second
 
     def _cmd_status(self, fields, t, k):
         """``status``: forwarded; answered from the program's status message."""
@@ -286,7 +289,7 @@ class CEngine:
         kind, addr, req, err = item
         k = self._k
         t = k * self.cfg.period
-        if kind != command_mod.REQUEST:
+        if kind != command_mod.REQUEST:    # the owner's malformed request (one without the token never comes here)
             self.commands[kind] += 1
             n = self._throttle(f"command {kind}", t)
             if n:
@@ -439,15 +442,18 @@ class CEngine:
 
     def _serve(self):
         socks = [self.ctl] + ([self.cmd.sock] if self.cmd else [])
-        report_c = None
+        report_c, exited = None, False
         while True:
             r, _, _ = select.select(socks, [], [], POLL)
             if self.cmd is not None and self.cmd.sock in r:
-                for _ in range(64):         # what waits now; the tick reads one a tick from the socketpair
+                # the owner's requests waiting now (read() drops those without the token, CMD_DROP_PER_TICK
+                # a call, unanswered); the tick reads one a tick from the socketpair
+                for _ in range(CMD_QUEUE_MAX):
                     item = self.cmd.read()
                     if item is None:
                         break
                     self._request(item)
+                self._count_drops(self._k * self.cfg.period, self._k)
             if self.ctl in r:
                 try:
                     data = self.ctl.recv(1 << 20)
@@ -459,7 +465,9 @@ class CEngine:
                 if typ == MSG_REPORT:
                     report_c = doc
             elif self.child.poll() is not None:
-                break
+                if exited:
+                    break
+                exited = True     # one more look: what it sent before it exited (its report) may still wait
         return report_c
 
     def _abort(self):
