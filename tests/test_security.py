@@ -30,8 +30,8 @@ import pytest
 
 import birthsim
 from birthsim.rt import command, protocol, session, ticklog
-from birthsim.rt.config import (CMD_BUDGET_FRACTION, CMD_DROP_PER_TICK, CMD_PER_TICK, CMD_QUEUE_MAX,
-                                REF_DURATION_MAX, LoopConfig, RigConfig)
+from birthsim.rt.config import (CMD_BUDGET_FRACTION, CMD_PER_TICK, CMD_QUEUE_MAX, REF_DURATION_MAX, LoopConfig,
+                                RigConfig)
 from birthsim.rt.control_loop import ControlLoop
 from birthsim.rt.rig_io import SimRig, UdpRig
 from birthsim.rt.rig_server import RigServer
@@ -483,8 +483,6 @@ class _FloodChannel:
         return n
 
     def read(self):
-        if not self.queue:
-            self.drain(CMD_DROP_PER_TICK)
         return (command.REQUEST, ("127.0.0.1", 1), self.queue.pop(0), "") if self.queue else None
 
     def reply(self, addr, obj):

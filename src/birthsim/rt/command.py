@@ -62,7 +62,7 @@ import socket
 import sys
 
 from . import session
-from .config import CMD_DROP_PER_TICK, CMD_QUEUE_MAX
+from .config import CMD_QUEUE_MAX
 
 MAX_REQUEST = 4096       # bytes
 MAX_BRACKETS = 8         # "[" and "{" in one request: one object, a few short lists at most
@@ -179,14 +179,11 @@ class CommandChannel:
         """The owner's next request, judged: ``(kind, addr, request or None, reason)``; None if none waits.
 
         ``kind`` is :data:`REQUEST` (carry it out) or :data:`MALFORMED` (refuse it with
-        ``reason``: the sender has the token, so it gets its reply).  Drains the socket
-        first (:data:`~birthsim.rt.config.CMD_DROP_PER_TICK`) if the queue is empty.
-        Never raises for what a sender sent.
+        ``reason``: the sender has the token, so it gets its reply).  Only what :meth:`drain`
+        queued: the socket is read there, within its cap.  Never raises for what a sender sent.
         """
         if not self._queue:
-            self.drain(CMD_DROP_PER_TICK)
-            if not self._queue:
-                return None
+            return None
         data, addr = self._queue.popleft()
         if len(data) > MAX_REQUEST:
             return MALFORMED, addr, None, f"request longer than {MAX_REQUEST} bytes"

@@ -58,7 +58,7 @@ from .command import CommandChannel
 from .control_loop import ControlLoop
 from .safety import FaultBook
 from .tick import pack_cfg, pack_command
-from .config import CMD_BUDGET_FRACTION, CMD_PER_TICK, CMD_QUEUE_MAX
+from .config import CMD_BUDGET_FRACTION, CMD_DROP_PER_TICK, CMD_PER_TICK, CMD_QUEUE_MAX
 
 log = logging.getLogger("birthsim.loop")
 
@@ -446,8 +446,9 @@ class CEngine:
         while True:
             r, _, _ = select.select(socks, [], [], POLL)
             if self.cmd is not None and self.cmd.sock in r:
-                # the owner's requests waiting now (read() drops those without the token, CMD_DROP_PER_TICK
-                # a call, unanswered); the tick reads one a tick from the socketpair
+                # what waits now, as a Python tick reads it: those without the token dropped unanswered
+                # (CMD_DROP_PER_TICK a pass), the owner's forwarded; the tick reads one a tick from the socketpair
+                self.cmd.drain(CMD_DROP_PER_TICK)
                 for _ in range(CMD_QUEUE_MAX):
                     item = self.cmd.read()
                     if item is None:
