@@ -366,7 +366,7 @@ class ControlLoop:
         if ch is None:
             return
         t0 = time.perf_counter()
-        ch.drain(CMD_DROP_PER_TICK)
+        read = ch.drain(CMD_DROP_PER_TICK)
         self._count_drops(t, k)
         budget = CMD_BUDGET_FRACTION * self.T
         n = 0
@@ -378,7 +378,7 @@ class ControlLoop:
             self._command(item, t, k)
         else:
             self.commands["budget_ticks"] += 1
-        if n:
+        if n or read:                      # cmd_time: the drops' cost too; n_cmd: the owner's requests served
             self._cmd_n, self._cmd_time = n, time.perf_counter() - t0
             self.stats["commands"].add(self._cmd_time)
 
