@@ -5,7 +5,9 @@
 
 1. **Tag cost**: one HMAC-SHA256 (truncated to 16 bytes) over a SENSOR datagram's 88 and a
    COMMAND datagram's 64 bytes, and a whole ``decode`` with and without its tag check
-   (median of repeats, microseconds).
+   (median of repeats, microseconds).  **Command cost** (:func:`command_cost`): the tick's
+   compiled check of a ``set`` and a ``ref``, and a whole Python tick with and without one
+   owner's ``set``.
 2. **Floods**, for each engine (``--engine c``: ``build/bin/birthsim-rt``, ``make rt``), in
    one real-time run of the rig and the loop on loopback (ephemeral ports), windows of
    ``--seconds`` s in turn, 0.5 s apart:
@@ -71,6 +73,65 @@ def tag_cost(repeats: int = 7, n: int = 20000) -> dict:
             "decode_sensor_us": med(lambda: protocol.decode(sensor, key, protocol.TYPE_SENSOR)),
             "encode_sensor_us": med(lambda: protocol.encode_sensor(key, 7, 1.0, 0, [1.0] * 4, [0.35, -0.005], 0.0,
                                                                    3, 5))}
+
+
+def command_cost(n: int = 2000) -> dict:
+    """What one ``set`` costs a Python tick, in process (virtual clock, the real command socket):
+
+    the tick's compiled check alone (``birthsim_tick_command``: eq. (64) along the path), and a
+    whole tick (``ControlLoop._tick``) without a command and with one owner's ``set`` queued
+    before it (read, parsed, checked by the C tick, answered, logged); p50 / p99 in us.
+    """
+    import birthsim
+    from birthsim.rt.config import LoopConfig, RigConfig
+    from birthsim.rt.control_loop import ControlLoop
+    from birthsim.rt.rig_io import SimRig
+    from birthsim.rt.rigsim import ForceSchedule
+    from birthsim.rt.tick import pack_command
+    from birthsim.rt.timing import Ticker, VirtualClock
+    lib, cfg = birthsim.load(), LoopConfig()
+    with tempfile.TemporaryDirectory() as tmp:
+        lp = ControlLoop(lib, cfg, SimRig(cfg, lib, RigConfig(), ForceSchedule.parse("none")), VirtualClock(),
+                         Path(tmp) / "loop", command_port=0)
+        lp.ticker = Ticker(lp.T, lp.clock)
+        lp.ticker.start()
+        lp._prev_start = None
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        q = lambda a: {"p50": round(float(np.percentile(a, 50)), 1), "p99": round(float(np.percentile(a, 99)), 1)}
+
+        def ticks(with_set):
+            out = []
+            for i in range(n):
+                if with_set:
+                    s.sendto(json.dumps({"cmd": "set", "K_clx": 1500.0 + i % 2, "token": lp.cmd.token}).encode(),
+                             ("127.0.0.1", lp.cmd.port))
+                k, d, late = lp.ticker.next()
+                row = lp.writer.next_row()
+                t0 = time.perf_counter()
+                lp._tick(k, d, late, row)
+                out.append((time.perf_counter() - t0) * 1e6)
+                lp.writer.tick()
+            return q(out)
+
+        def check(kind, values):
+            out = []
+            for i in range(n):
+                pack_command(lp.ctick.cmd, kind, values(i))
+                t0 = time.perf_counter()
+                lp.ctick.command(1000.0 * i)
+                out.append((time.perf_counter() - t0) * 1e6)
+            lp.ctick.cmd[:] = 0.0
+            return q(out)
+
+        ticks(False)                                   # past the arming move
+        res = {"tick_us_no_command": ticks(False), "tick_us_one_set": ticks(True),
+               "c_check_us_set": check("set", lambda i: {"K_clx": 1500.0 + i % 2}),
+               "c_check_us_ref": check("ref", lambda i: {"x": 0.35 + 0.001 * (i % 2)})}
+        s.close()
+        lp.cmd.close()
+        lp.writer.close()
+    return res
 
 
 FLOOD_SENDER = r"""
@@ -285,8 +346,8 @@ def main(argv=None) -> int:
     ap.add_argument("--owner-flood", type=int, default=10000, help="the owner's own sets per flood window")
     ap.add_argument("--seconds", type=float, default=2.0, help="length of each window, s")
     a = ap.parse_args(argv)
-    res = {"tag": tag_cost(), "session_key_bytes": session.KEY_BYTES, "tag_bytes": protocol.TAG_SIZE,
-           "load_average": os.getloadavg(), "cpus": os.cpu_count()}
+    res = {"tag": tag_cost(), "command_cost": command_cost(), "session_key_bytes": session.KEY_BYTES,
+           "tag_bytes": protocol.TAG_SIZE, "load_average": os.getloadavg(), "cpus": os.cpu_count()}
     res["runs"] = [engine_run(a.out, e, a.flood, a.owner_flood, a.seconds) for e in a.engine]
     res["load_average_after"] = os.getloadavg()
     print(json.dumps(res, indent=1))
