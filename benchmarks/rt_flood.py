@@ -26,8 +26,11 @@
      change in the log's column) and its ``command`` events.
 
    Per window, from the loop's log (its ``mono`` column is ``time.monotonic``, the clock of
-   the windows): ticks, late ticks (released more than one period late), lateness p99 / max,
-   whether the loop was in SAFE; and from the report, faults and ``messages_lost`` (C).
+   the windows; ``span_s`` from the log's first tick): ticks, late ticks (released more than
+   one period late), lateness p99 / max, the time a tick spent on the channel (``cmd_time``,
+   Python engine), ticks in SAFE; each entry into SAFE with the window it fell in
+   (``between``: a gap between windows); from the report, faults, missed deadlines and
+   ``messages_lost`` (C).
 
 The machine is shared: compare windows of the same run, never numbers of different runs.
 Speed belongs here, not in the test suite (a shared machine's timing is noisy).
@@ -307,11 +310,19 @@ def engine_run(out: Path, engine: str, n: int, n_owner: int, seconds: float, qui
     res = {"engine": engine, "log": str(tmp / "loop"), "commands": rep.get("commands"), "faults": rep.get("faults"),
            "final_state": rep.get("final_state"), "stop_reason": rep.get("stop_reason"),
            "messages_lost": rep.get("messages_lost"), "windows": {}}
-    armed = L["mono"] >= windows["quiet"]["span"][0]
-    res["went_safe"] = bool(np.any(L["state"][armed] == 2))
+    # every entry into SAFE, with the window it fell in ("between": a gap, a sender starting) and the loop's
+    # missed deadlines at that tick (a stall of the machine shows there)
+    mono_of = lambda t: float(np.interp(t, L["t"], L["mono"]))
+    where = lambda m: next((n for n, w in windows.items() if w["span"][0] <= m < w["span"][1]), "between")
+    res["safe_entries"] = [{"t": e["t"], "window": where(mono_of(e["t"])), "why": e.get("why")}
+                           for e in ev if e.get("event") == "state" and e.get("new") == "safe"]
+    res["went_safe"] = bool(res["safe_entries"])
+    res["went_safe_in_a_flood"] = any(e["window"] not in ("quiet", "between") for e in res["safe_entries"])
+    res["missed_deadlines"] = (rep.get("timing") or {}).get("missed_deadlines")
     for name, w in windows.items():
         lo, hi = w["span"]
-        row = {**_window(L, lo, hi, T), **probe.window(lo, hi)}
+        row = {"span_s": [round(lo - L["mono"][0], 3), round(hi - L["mono"][0], 3)],
+               **_window(L, lo, hi, T), **probe.window(lo, hi)}
         snd = w["sender"]
         if snd:
             row["sent"] = snd.get("sent")
@@ -334,7 +345,7 @@ def engine_run(out: Path, engine: str, n: int, n_owner: int, seconds: float, qui
         "tokenless_status_ms_p99": res["windows"]["tokenless"]["status_ms_p99"],
         "tokenless_replies_to_flooder": sum(res["windows"]["tokenless"].get("replies_to_sender", {}).values()),
         "owner_late_ticks": res["windows"]["owner"]["late_ticks"], "quiet_late_ticks": q["late_ticks"],
-        "went_safe": res["went_safe"]}
+        "went_safe_in_a_flood": res["went_safe_in_a_flood"]}
     return res
 
 

@@ -78,23 +78,25 @@ VOLTS = (U_MIN, U_MAX)     # V, the MPYE set-point range (NOTES 2)
 # unit slip than a choice.
 
 # --- the command channel, reference moves, forces and run lengths  [own], each with its reason ---
-# A tick reads at most CMD_PER_TICK requests and starts none once CMD_BUDGET_FRACTION of its
-# period went to commands; the rest wait in the socket's queue (what overflows it the kernel
-# drops).  The costliest request (set, ref: eq. (64) and the workspace at the 11 points of the
-# path) takes 0.1-0.3 ms here (up to 1 ms on a loaded machine), and the Python tick's own work
-# p99 is about 0.5 ms: with 4 requests a tick and 0.2 ms, a 20,000-request flood made 20
-# ticks miss their deadline (against 2 and 1 in the quiet windows of the same run,
-# benchmarks/rt_flood.py).  One request a tick (1000 a second, far more than an operator
-# sends) and none started after 0.1 ms keep the commands' share to one request.
+# A tick serves at most CMD_PER_TICK of the owner's requests and starts none once
+# CMD_BUDGET_FRACTION of its period went to commands; the rest wait in order.  A set or ref is
+# checked by the tick's compiled code (eq. (64) and the workspace at the 11 points of the path:
+# 1.5-2.9 us p50, 2.8-4.5 us p99 for a set, 2.8-4.2 / 6.3-8.7 us for a ref, on this loaded
+# two-core machine); what a set costs a Python tick is its reading, parsing, reply and event,
+# about 50-80 us p50 (benchmarks/rt_flood.py, command_cost).  Four requests a tick once made a
+# 20,000-request flood miss 20 deadlines against 2 and 1 in the quiet windows of the same run:
+# one request a tick (1000 a second, far more than an operator sends) and none started after
+# 0.1 ms keep the commands' share of a tick to one request.
 CMD_PER_TICK = 1
 CMD_BUDGET_FRACTION = 0.1
 # A datagram without the token costs no reply and none of that budget: a tick reads and drops up
-# to CMD_DROP_PER_TICK of them (a recvfrom and a substring search, 2-3 us each here: at most
-# about 0.1 ms a tick, benchmarks/rt_flood.py).  32 a tick drains 32,000 a second at 1 kHz,
-# three times the 20,000-in-2-s flood of issue 22, so that the socket's queue (about 200
-# datagrams at the kernel's default 208 KiB) keeps room for the owner's requests.  The owner's
-# requests read meanwhile wait, in order, in a queue of CMD_QUEUE_MAX (served CMD_PER_TICK a
-# tick; when it is full the tick stops reading and the rest wait in the socket).
+# to CMD_DROP_PER_TICK of them (a recvfrom and a substring search, about 2.2 us each here, so
+# some 0.1 ms a tick at the cap; more when the machine is loaded).  32 a tick drains 32,000 a
+# second at 1 kHz, three times the 20,000-in-2-s flood of issue 22, so that the socket's queue
+# (256 small requests at the kernel's default 208 KiB, measured) keeps room for the owner's
+# requests and a backlog after a stall is gone within a few ticks.  The owner's requests read
+# meanwhile wait, in order, in a queue of CMD_QUEUE_MAX (served CMD_PER_TICK a tick; when it is
+# full the tick stops reading and the rest wait in the socket).
 CMD_DROP_PER_TICK = 32
 CMD_QUEUE_MAX = 16
 # One reference move at a time: a move blocks every later `ref` until it ends.  The longest
