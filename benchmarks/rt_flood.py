@@ -330,7 +330,8 @@ def engine_run(out: Path, engine: str, n: int, n_owner: int, seconds: float, qui
         if name == "owner":
             # applied: K_clx alternates 1500/1501 request by request, so each applied set is a change in the log
             # (a lower bound: two sets of the same value in a row, when the kernel dropped one between, are one change)
-            # and the ticks that carried out a command, both until the sender stopped listening
+            # and the requests the ticks served (the Python loop's include the probe's status), both until the
+            # sender stopped listening
             w = (L["mono"] >= lo) & (L["mono"] < hi + 1.5)
             kc = L["K_clx"][w]
             row["applied_changes"] = int(np.sum(np.diff(kc[np.isfinite(kc)]) != 0))
