@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import socket
 import statistics
@@ -83,7 +84,8 @@ def command_cost(n: int = 2000) -> dict:
 
     the tick's compiled check alone (``birthsim_tick_command``: eq. (64) along the path), and a
     whole tick (``ControlLoop._tick``) without a command and with one owner's ``set`` queued
-    before it (read, parsed, checked by the C tick, answered, logged); p50 / p99 in us.
+    before it (read, parsed, checked by the C tick, answered, logged), also with the ``command``
+    event's line written to a log file as stderr had it before issue 22; p50 / p99 in us.
     """
     import birthsim
     from birthsim.rt.config import LoopConfig, RigConfig
@@ -103,19 +105,33 @@ def command_cost(n: int = 2000) -> dict:
         s.bind(("127.0.0.1", 0))
         q = lambda a: {"p50": round(float(np.percentile(a, 50)), 1), "p99": round(float(np.percentile(a, 99)), 1)}
 
-        def ticks(with_set):
-            out = []
-            for i in range(n):
-                if with_set:
+        lg = logging.getLogger("birthsim.loop")
+        h = logging.FileHandler(Path(tmp) / "stderr.txt")
+        h.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
+        level = lg.level
+
+        def ticks(modes):
+            """Ticks in turn of each mode (interleaved: the same load for all): none, a set, a set whose
+            command event is also a line of the log in a file, as stderr had it before issue 22."""
+            out = {m: [] for m in modes}
+            for i in range(n * len(modes)):
+                mode = modes[i % len(modes)]
+                if mode != "none":
                     s.sendto(json.dumps({"cmd": "set", "K_clx": 1500.0 + i % 2, "token": lp.cmd.token}).encode(),
                              ("127.0.0.1", lp.cmd.port))
+                if mode == "set_line":
+                    lg.addHandler(h)
+                    lg.setLevel(logging.DEBUG)
                 k, d, late = lp.ticker.next()
                 row = lp.writer.next_row()
                 t0 = time.perf_counter()
                 lp._tick(k, d, late, row)
-                out.append((time.perf_counter() - t0) * 1e6)
+                out[mode].append((time.perf_counter() - t0) * 1e6)
+                if mode == "set_line":
+                    lg.removeHandler(h)
+                    lg.setLevel(level)
                 lp.writer.tick()
-            return q(out)
+            return {m: q(v) for m, v in out.items()}
 
         def check(kind, values):
             out = []
@@ -127,10 +143,14 @@ def command_cost(n: int = 2000) -> dict:
             lp.ctick.cmd[:] = 0.0
             return q(out)
 
-        ticks(False)                                   # past the arming move
-        res = {"tick_us_no_command": ticks(False), "tick_us_one_set": ticks(True),
+        ticks(["none"])                                # past the arming move
+        t = ticks(["none", "set", "set_line"])
+        h.close()
+        res = {"tick_us_no_command": t["none"], "tick_us_one_set": t["set"],
+               "tick_us_one_set_with_stderr_line": t["set_line"]}
+        res.update({
                "c_check_us_set": check("set", lambda i: {"K_clx": 1500.0 + i % 2}),
-               "c_check_us_ref": check("ref", lambda i: {"x": 0.35 + 0.001 * (i % 2)})}
+               "c_check_us_ref": check("ref", lambda i: {"x": 0.35 + 0.001 * (i % 2)})})
         s.close()
         lp.cmd.close()
         lp.writer.close()

@@ -265,7 +265,8 @@ def main(argv=None):
             raise ValueError(f"--timeout {a.timeout!r} s is outside (0, 60] s")
         rep = request(a.port, req, a.timeout, port_file=a.port_file)
     except socket.timeout:
-        print(f"no reply from 127.0.0.1:{a.port} within {a.timeout} s", file=sys.stderr)
+        print(f"no reply from 127.0.0.1:{a.port} within {a.timeout} s (a request without the running loop's "
+              f"token gets none: is the control file that loop's?)", file=sys.stderr)
         return 1
     except (OSError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
