@@ -62,10 +62,11 @@ import socket
 import sys
 
 from . import session
-from .config import CMD_QUEUE_MAX
+from .config import CMD_QUEUE_MAX, CMD_RCVBUF
 
 MAX_REQUEST = 4096       # bytes
 MAX_BRACKETS = 8         # "[" and "{" in one request: one object, a few short lists at most
+TOKEN_SCAN_MAX = 8       # '"token"' strings looked at in one datagram (keys or values) before it is dropped
 
 # what a datagram read from the channel is: a request to carry out, a refusal before it (the owner's), or
 # one without the token (dropped unread, counted)
@@ -107,6 +108,11 @@ class CommandChannel:
             self.sock.close()
             raise
         self.sock.setblocking(False)
+        try:                                             # room for a flood while the reader stalls
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, CMD_RCVBUF)
+        except OSError:
+            pass
+        self.rcvbuf = self.sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)   # bytes granted
 
     @property
     def port(self) -> int:
@@ -122,7 +128,7 @@ class CommandChannel:
         i = data.find(b'"token"')
         if i < 0:
             return "no token"
-        for _ in range(MAX_BRACKETS):          # a few "token" strings at most (keys or values)
+        for _ in range(TOKEN_SCAN_MAX):
             j = i + 7
             n = len(data)
             while j < n and data[j] in b" \t\r\n":

@@ -93,12 +93,19 @@ CMD_BUDGET_FRACTION = 0.1
 # to CMD_DROP_PER_TICK of them (a recvfrom and a substring search, about 2.2 us each here, so
 # some 0.1 ms a tick at the cap; more when the machine is loaded).  32 a tick drains 32,000 a
 # second at 1 kHz, three times the 20,000-in-2-s flood of issue 22, so that the socket's queue
-# (256 small requests at the kernel's default 208 KiB, measured) keeps room for the owner's
-# requests and a backlog after a stall is gone within a few ticks.  The owner's requests read
+# (CMD_RCVBUF) keeps room for the owner's requests and a backlog after a stall is gone within a
+# few ticks.  The owner's requests read
 # meanwhile wait, in order, in a queue of CMD_QUEUE_MAX (served CMD_PER_TICK a tick; when it is
 # full the tick stops reading and the rest wait in the socket).
 CMD_DROP_PER_TICK = 32
 CMD_QUEUE_MAX = 16
+# The command socket's receive buffer, asked for (the kernel doubles it for its bookkeeping and
+# caps it at net.core.rmem_max): 512 KiB queues 1,260 small requests here, 126 ms of the
+# 10,000-a-second flood, against 256 (25 ms) at the default 208 KiB.  A stall of the reader (the
+# C engine's supervisor, not a real-time process, once fell that far behind on this loaded
+# machine and the kernel dropped one of the owner's requests with the flood) then loses nothing,
+# and a full queue is still drained within 40 ticks at CMD_DROP_PER_TICK.
+CMD_RCVBUF = 512 * 1024    # bytes
 # One reference move at a time: a move blocks every later `ref` until it ends.  The longest
 # move of the defaults (the 0.2 m stroke l1 at ref_speed 0.05 m/s) takes 4 s; beyond a minute
 # (ref_min_time's bound too) a unit slip (ms typed for s) is likelier than intent.
