@@ -81,9 +81,10 @@ VOLTS = (U_MIN, U_MAX)     # V, the MPYE set-point range (NOTES 2)
 # A tick serves at most CMD_PER_TICK of the owner's requests and starts none once
 # CMD_BUDGET_FRACTION of its period went to commands; the rest wait in order.  A set or ref is
 # checked by the tick's compiled code (eq. (64) and the workspace at the 11 points of the path:
-# 1.5-2.9 us p50, 2.8-4.5 us p99 for a set, 2.8-4.2 / 6.3-8.7 us for a ref, on this loaded
-# two-core machine); what a set costs a Python tick is its reading, parsing, reply and event,
-# about 50-80 us p50 (benchmarks/rt_flood.py, command_cost).  Four requests a tick once made a
+# 1.7 us p50 and 2.6 us p99 for a set, 3.1 and 5.0 us for a ref, on this loaded two-core
+# machine); what a set costs a Python tick is its reading, parsing, reply and event, about
+# 45 us p50 (94 us a tick without a command, 139 with one set: benchmarks/rt_flood.py,
+# command_cost).  Four requests a tick once made a
 # 20,000-request flood miss 20 deadlines against 2 and 1 in the quiet windows of the same run:
 # one request a tick (1000 a second, far more than an operator sends) and none started after
 # 0.1 ms keep the commands' share of a tick to one request.
