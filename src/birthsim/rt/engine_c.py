@@ -16,8 +16,9 @@ Python loop does around its ticks, with the same code:
   the layout ``tick_cmd`` and forwarded over a ``SOCK_SEQPACKET`` socketpair that only this
   process and the program hold (created here, inherited by the program: nobody else can open
   it); the tick applies or refuses it and the result comes back the same way.  ``status`` and
-  ``stop`` are answered from the program's status.  The tick never parses JSON, and a tick
-  reads at most one command (``CMD_PER_TICK``).  Parsing JSON in the C program was rejected:
+  ``stop`` are answered from the program's status.  A request without the token is dropped
+  unread, counted and unanswered, as in the Python loop (:class:`CommandChannel`).  The tick
+  never parses JSON, and a tick reads at most one command (``CMD_PER_TICK``).  Parsing JSON in the C program was rejected:
   a second parser of untrusted input, in C, in the real-time process, for requests an
   operator sends a few times a minute.  **Flow control**: at most ``CMD_IN_FLIGHT`` (one)
   request is forwarded and waiting for its result; the others are refused at once as
@@ -68,7 +69,8 @@ from .command import CommandChannel
 from .control_loop import ControlLoop, run_valve_maps
 from .safety import FaultBook
 from .tick import pack_cfg, pack_command
-from .config import CMD_BUDGET_FRACTION, CMD_IN_FLIGHT, CMD_PER_TICK, CMD_RESULT_TIMEOUT
+from .config import (CMD_BUDGET_FRACTION, CMD_DROP_PER_TICK, CMD_IN_FLIGHT, CMD_PER_TICK, CMD_QUEUE_MAX,
+                     CMD_RESULT_TIMEOUT)
 
 log = logging.getLogger("birthsim.loop")
 
@@ -270,8 +272,8 @@ class CEngine:
             self.writer = ticklog.Writer(log_base, self.columns, meta, cfg.flush_interval, cfg.fsync_interval,
                                          clock=time.monotonic)
         # busy: refused because a request was in flight (CMD_IN_FLIGHT); lost: no result within CMD_RESULT_TIMEOUT
-        self.commands = {"accepted": 0, "refused": 0, "malformed": 0, "unauthorized": 0, "budget_ticks": 0,
-                         "busy": 0, "lost": 0}
+        self.commands = {"accepted": 0, "refused": 0, "status": 0, "malformed": 0, "unauthorized": 0,
+                         "budget_ticks": 0, "busy": 0, "lost": 0}
         self._throttle = ticklog.Throttle()
         self._pending = {}            # request id -> [addr, request, fields, tick_cmd]: forwarded, no result yet
         self._sent_at = {}            # request id -> time.monotonic() of its forwarding (CMD_RESULT_TIMEOUT)
@@ -303,6 +305,7 @@ class CEngine:
     _reply = ControlLoop._reply
     _handle = ControlLoop._handle
     _answer = ControlLoop._answer        # count, log and send a reply, as the Python loop does
+    _count_drops = ControlLoop._count_drops   # requests without the token: counted, one event a second
 
     def _cmd_status(self, fields, t, k):
         """``status``: forwarded; answered from the program's status message."""
@@ -339,7 +342,7 @@ class CEngine:
         kind, addr, req, err = item
         k = self._k
         t = k * self.cfg.period
-        if kind != command_mod.REQUEST:
+        if kind != command_mod.REQUEST:    # the owner's malformed request (one without the token never comes here)
             self.commands[kind] += 1
             n = self._throttle(f"command {kind}", t)
             if n:
@@ -539,11 +542,15 @@ class CEngine:
         while True:
             r, _, _ = select.select(socks, [], [], POLL)
             if self.cmd is not None and self.cmd.sock in r:
-                for _ in range(64):         # what waits now; the tick reads one a tick from the socketpair
+                # what waits now, as a Python tick reads it: those without the token dropped unanswered
+                # (CMD_DROP_PER_TICK a pass), the owner's forwarded; the tick reads one a tick from the socketpair
+                self.cmd.drain(CMD_DROP_PER_TICK)
+                for _ in range(CMD_QUEUE_MAX):
                     item = self.cmd.read()
                     if item is None:
                         break
                     self._request(item)
+                self._count_drops(self._k * self.cfg.period, self._k)
             if self.ctl in r:
                 gone = False
                 for i in range(CTL_PER_WAKE):       # what the program queued: every message, in order
