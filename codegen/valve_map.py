@@ -23,6 +23,8 @@ default map from the model of NOTES 2 (:func:`birthsim_models.valve.synthetic_fl
 from __future__ import annotations
 
 import argparse
+import os
+import stat
 import sys
 from pathlib import Path
 
@@ -30,7 +32,8 @@ import numpy as np
 
 from birthsim_models.valve_data import ValveMapError, check
 
-__all__ = ["DEFAULT_MAP", "MAGIC", "ValveMapError", "read", "synthesis_grid", "synthesize", "write"]
+__all__ = ["DEFAULT_MAP", "MAGIC", "MAX_BYTES", "ValveMapError", "parse", "read", "read_bytes", "synthesis_grid",
+           "synthesize", "write"]
 
 MAGIC = "# birthsim valve map v1"
 HEADER0 = "P_Pa\\U_V"
@@ -42,6 +45,11 @@ DEFAULT_MAP = Path(__file__).resolve().parent.parent / "data" / "valve" / "mpye5
 # flow of the nearest row outside the grid.
 U_STEP, P_STEP = 0.05, 0.05e5      # V, Pa
 
+# bytes: the largest map file read.  The largest map the generated code takes (U_MAX x P_MAX = 256 x
+# 128 flows, birthsim_models.valve_data) at 25 characters a value is 0.8 MB; the synthesized maps are
+# 0.34-0.40 MB.  The runtime reads maps through birthsim.inputs with this cap (VALVE_MAP_MAX)  [own]
+MAX_BYTES = 4 << 20
+
 
 def synthesis_grid(V: dict):
     """(U_grid, P_grid): 0-10 V and P_atm-P_s of the synthesis parameters ``V``."""
@@ -50,16 +58,52 @@ def synthesis_grid(V: dict):
     return U, np.round(np.linspace(V["P_atm"], V["P_s"], n_p), 6)
 
 
+def read_bytes(path: str | Path) -> bytes:
+    """The bytes of a map file: a regular file (a device, a FIFO or a folder is refused before a byte is
+    read) of at most :data:`MAX_BYTES`; ValveMapError of one line naming the file and the bound.
+
+    The same checks as the runtime's ``birthsim.inputs`` (which this package cannot import)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError as exc:
+        raise ValveMapError(f"{path}: cannot read valve map: {exc.strerror or exc}") from None
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode):
+        os.close(fd)
+        kind = next((k for t, k in ((stat.S_ISDIR, "a folder"), (stat.S_ISCHR, "a character device"),
+                                     (stat.S_ISFIFO, "a FIFO (named pipe)")) if t(st.st_mode)), "not one")
+        raise ValveMapError(f"{path}: a valve map must be a regular file; this is {kind}")
+    with os.fdopen(fd, "rb") as f:
+        data = f.read(MAX_BYTES + 1) if st.st_size <= MAX_BYTES else b""
+    if len(data) > MAX_BYTES or st.st_size > MAX_BYTES:
+        raise ValveMapError(f"{path}: {max(len(data), st.st_size)} bytes is above the cap of {MAX_BYTES >> 20} MiB "
+                            f"({MAX_BYTES} bytes) for a valve map (birthsim_codegen.valve_map.MAX_BYTES)")
+    return data
+
+
 def read(path: str | Path):
     """(U_grid, P_grid, Q) from a map file, Q[i, j] at P_grid[i], U_grid[j]; strict checks.
 
     Every error is a :class:`ValveMapError` of one line naming the file (and the line or the
-    value and its bound)."""
+    value and its bound): not a regular file, above :data:`MAX_BYTES`, not UTF-8 text, or a
+    malformed map (:func:`parse`)."""
     path = Path(path)
+    return parse(read_bytes(path), path)
+
+
+def parse(data: bytes, path: str | Path):
+    """(U_grid, P_grid, Q) from the bytes of a map file named ``path`` (in messages); see :func:`read`."""
+    nul = data.find(b"\0")
     try:
-        lines = path.read_text().splitlines()
-    except OSError as exc:
-        raise ValveMapError(f"{path}: cannot read valve map: {exc}") from None
+        if nul >= 0:
+            raise ValueError(f"a NUL byte at offset {nul}")
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValveMapError(f"{path}: a valve map must be UTF-8 text; byte 0x{data[exc.start]:02x} at offset "
+                            f"{exc.start} is not") from None
+    except ValueError as exc:
+        raise ValveMapError(f"{path}: a valve map must be text; this one is binary ({exc})") from None
+    lines = text.splitlines()
     if not lines or lines[0].strip() != MAGIC:
         raise ValveMapError(f"{path}:1: first line must be {MAGIC!r}")
     body = [(n, ln) for n, ln in enumerate(lines, start=1) if ln.strip() and not ln.lstrip().startswith("#")]

@@ -218,11 +218,22 @@ def as_dict(p: np.ndarray) -> dict[str, float]:
     return {n: float(x) for n, x in zip(NAMES, np.asarray(p).reshape(-1), strict=True)}
 
 
+PARAM_FILE_MAX = 1 << 20     # bytes: a parameter file names at most the ~100 parameters, a few KB  [own]
+
+
 def load_toml(path: str | Path, base: np.ndarray | None = None) -> np.ndarray:
     """Parameters from a TOML file: a table ``[params]`` (or top-level keys) of name = value."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
+    try:                    # a regular file (not a device or a FIFO, which would never end), capped, UTF-8 text
+        if path.exists() and not path.is_file():
+            raise ParameterError(f"{path}: a parameter file must be a regular file; this is not one")
+        if path.exists() and path.stat().st_size > PARAM_FILE_MAX:
+            raise ParameterError(f"{path}: {path.stat().st_size} bytes is above the cap of {PARAM_FILE_MAX} bytes "
+                                 f"for a parameter file (birthsim_models.params.PARAM_FILE_MAX)")
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"{path}: a parameter file must be UTF-8 text; byte at offset {exc.start} is not") \
+            from None
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise ParameterError(f"{path}: cannot read parameter file: {exc}") from None
     if "params" in data:

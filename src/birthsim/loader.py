@@ -42,7 +42,7 @@ from birthsim_codegen import provenance
 from birthsim_models import params as _params
 from birthsim_models import valve_data as _valve_data
 
-from . import valve_maps as _valve
+from . import inputs as _inputs, valve_maps as _valve
 
 log = logging.getLogger(__name__)
 
@@ -72,10 +72,12 @@ MANIFEST_KEYS = {"content_hash": str, "valve_map": dict, "params": list, "layout
 
 def read_manifest(path: Path = provenance.MANIFEST) -> dict:
     """The manifest of a generated folder; StaleLibraryError (naming what to run) if it is missing or malformed."""
+    if not Path(path).exists():
+        raise StaleLibraryError(f"{path} does not exist: run `make codegen`")
     try:
-        m = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise StaleLibraryError(f"{path} does not exist: run `make codegen`") from None
+        m = json.loads(_inputs.read_text(path, _inputs.GENERATED_MAX, what="manifest"))   # a regular file, capped
+    except _inputs.InputFileError as exc:
+        raise StaleLibraryError(f"{exc}: run `make codegen`") from None
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise StaleLibraryError(f"{path} is not a readable manifest ({exc}): run `make codegen`") from None
     if not isinstance(m, dict):
@@ -96,11 +98,13 @@ def check_library_file(path: Path, manifest: dict) -> None:
     foreign file is refused here instead of crashing the process in ``dlopen``.
     """
     rec_path = provenance.library_record_path(path)
+    if not rec_path.exists():
+        raise StaleLibraryError(f"{path} has no build record {rec_path.name}: run `make codegen`")
     try:
-        rec = json.loads(rec_path.read_text())
+        rec = json.loads(_inputs.read_text(rec_path, _inputs.GENERATED_MAX, what="build record"))
         want, digest = rec["content_hash"], rec["sha256"]
-    except FileNotFoundError:
-        raise StaleLibraryError(f"{path} has no build record {rec_path.name}: run `make codegen`") from None
+    except _inputs.InputFileError as exc:
+        raise StaleLibraryError(f"{exc}: run `make codegen`") from None
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise StaleLibraryError(f"{rec_path} is not a build record ({exc}): run `make codegen`") from None
     if want != manifest["content_hash"]:
@@ -634,7 +638,9 @@ def check_generated_files(manifest: dict, folder: Path) -> None:
         if not path.is_file():
             raise StaleLibraryError(f"generated file {path} is missing: run `make codegen`")
         try:
-            text = path.read_text()
+            text = _inputs.read_text(path, _inputs.GENERATED_MAX)
+        except _inputs.InputFileError as exc:
+            raise StaleLibraryError(f"{exc}: run `make codegen`") from None
         except (OSError, UnicodeDecodeError) as exc:
             raise StaleLibraryError(f"generated file {path} is unreadable ({exc}): run `make codegen`") from None
         if provenance.text_digest(text) != digest:

@@ -33,6 +33,8 @@ import numpy as np
 
 from birthsim_models import layout as L
 
+from . import inputs
+
 # One sample per 10 control periods (100 Hz at the default 1 ms): resolves everything below 50 Hz, above the
 # closed loops' corner frequencies (gains C of eq. 63 up to about 200 1/s, 32 Hz) and far above the paper's
 # time scales (0.2 s force ramps, 10 s periods); it is what keeps the paper's job under 10 MB of logs.   [own]
@@ -120,7 +122,11 @@ def _unit(name: str) -> str:
 
 
 def load(path: Path) -> tuple[dict, dict]:
-    """(signals, meta) of an .npz log."""
-    with np.load(path) as z:
+    """(signals, meta) of an .npz log (a regular file of at most ``inputs.RUN_LOG_MAX``, no pickled objects;
+    InputFileError naming the file otherwise)."""
+    z = inputs.load_npz(path, inputs.RUN_LOG_MAX)
+    try:
         names = [str(c) for c in z["columns"]]
         return {c: z[c] for c in names}, json.loads(str(z["meta"]))
+    except (KeyError, ValueError) as exc:
+        raise inputs.InputFileError(f"{path}: not a birthsim run log ({type(exc).__name__}: {exc})") from None

@@ -43,7 +43,7 @@ import numpy as np
 
 from birthsim_models import controller_table
 
-from . import (logio, metrics, outputs, paper_report, record, scenario as scenario_mod, sensing, settings, sim,
+from . import (inputs, logio, metrics, outputs, paper_report, record, scenario as scenario_mod, sensing, settings, sim,
                transients)
 from .errors import (DivergenceError, InfeasibleGainsError, OutputError, ParameterError, ScenarioError, WorkspaceError,
                      output_dir)
@@ -139,8 +139,11 @@ def summarize(lib, results_by_scenario: dict) -> dict:
 def rerun(path: Path, generated: bool = True) -> int:
     """Rerun the scenarios and controllers a ``summary.json`` recorded; compare metrics and logs bit for bit."""
     try:
-        summary = json.loads(Path(path).read_text())
+        summary = json.loads(inputs.read_text(path, inputs.SUMMARY_MAX))      # a regular file, capped, text
         records = summary["provenance"]
+    except inputs.InputFileError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     except (OSError, ValueError, KeyError, TypeError) as exc:
         print(f"error: {path}: not a summary.json with a provenance record ({type(exc).__name__}: {exc})",
               file=sys.stderr)
@@ -173,7 +176,11 @@ def rerun(path: Path, generated: bool = True) -> int:
                     diffs.append(f"{name} / {ctl}: {k} differs")
             log = Path(path).parent / f"{name}_{ctl}.npz"
             if log.exists():
-                old, meta = logio.load(log)
+                try:
+                    old, meta = logio.load(log)
+                except inputs.InputFileError as exc:
+                    print(f"error: {exc}", file=sys.stderr)
+                    return 2
                 cur = logio.sample(logio.columns_of(lib, r), meta.get("log_every", 1),
                                    meta.get("dtype", {}).get("other", "float64"))
                 bad = [c for c in old if c in cur and not np.array_equal(old[c], cur[c])]

@@ -36,7 +36,6 @@ doc says otherwise); only ``scenario.name`` has none.
 from __future__ import annotations
 
 import operator
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar, Mapping
@@ -45,7 +44,7 @@ import numpy as np
 
 from birthsim_models import params as _params
 
-from . import settings, trajectory, valve_maps as valve_mod
+from . import inputs, settings, trajectory, valve_maps as valve_mod
 from .errors import ScenarioError
 from .sensing import Sensors
 from .settings import REQUIRED, Invalid, param_table, setting, table, variant
@@ -574,10 +573,8 @@ def find(name_or_path: str | Path) -> Path:
 def read(name_or_path: str | Path) -> tuple[dict, str]:
     """``(tables, source)`` of a scenario file, unchecked (see :func:`validate`)."""
     path = find(name_or_path)
-    try:
-        return tomllib.loads(path.read_text()), str(path)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioSettingError(f"{path}: {exc}") from None
+    tables, _ = inputs.read_toml(path, inputs.SCENARIO_MAX, ScenarioSettingError)   # a regular file, capped, text
+    return tables, str(path)
 
 
 def load(name_or_path: str | Path, sets: list[str] | None = None) -> Scenario:

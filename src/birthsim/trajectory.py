@@ -106,6 +106,7 @@ import numpy as np
 
 from birthsim_models import params as _params
 
+from . import inputs
 from .errors import InfeasibleScenarioError, ScenarioError
 
 SG_ORDER = 5                 # degree of the local polynomial: the third derivative keeps a quadratic trend  [own]
@@ -261,10 +262,7 @@ class FileReference:
     def read(cls, path: str | Path) -> FileReference:
         """Samples from a CSV (header row of column names) or an NPZ file (arrays by name)."""
         path = Path(path)
-        try:
-            data = path.read_bytes()
-        except OSError as exc:
-            raise TrajectoryError(f"reference file {path}: cannot read it: {exc.strerror or exc}") from None
+        data = inputs.read_bytes(path, inputs.TRAJECTORY_MAX, TrajectoryError)     # a regular file, capped
         digest = hashlib.sha256(data).hexdigest()
         if path.suffix.lower() == ".npz":
             arrays = _read_npz(path, data)
@@ -427,10 +425,7 @@ def _in_bounds(source, name, a, lo, hi, unit, lo_open=False):
 
 
 def _read_csv(path: Path, data: bytes) -> dict:
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError:
-        raise TrajectoryError(f"reference file {path}: not UTF-8 text") from None
+    text = inputs.decode_text(data, path, inputs.TRAJECTORY_MAX.what, TrajectoryError)
     lines = [ln.split("#", 1)[0] for ln in text.splitlines()]
     rows = [r for r in csv.reader(io.StringIO("\n".join(lines))) if any(c.strip() for c in r)]
     if not rows:
@@ -453,11 +448,8 @@ def _read_csv(path: Path, data: bytes) -> dict:
 
 
 def _read_npz(path: Path, data: bytes) -> dict:
-    try:
-        with np.load(io.BytesIO(data), allow_pickle=False) as z:
-            return {k: _column(str(path), k, z[k]) for k in z.files}
-    except (ValueError, OSError) as exc:
-        raise TrajectoryError(f"reference file {path}: not a readable NPZ file ({exc})") from None
+    arrays = inputs.npz_bytes_arrays(data, path, inputs.TRAJECTORY_MAX, TrajectoryError)   # decompressed, capped
+    return {k: _column(str(path), k, v) for k, v in arrays.items()}
 
 
 _CACHE: dict = {}

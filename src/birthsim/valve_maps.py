@@ -38,6 +38,8 @@ from birthsim_codegen import valve_map as _file
 from birthsim_models import valve_data
 from birthsim_models.valve_data import ValveMapError, ValveTable
 
+from . import inputs
+
 __all__ = ["DEFAULT_MAP", "ValveMap", "ValveMapError", "default", "load", "resolve"]
 
 DEFAULT_MAP = _file.DEFAULT_MAP
@@ -94,8 +96,8 @@ def resolve(path: str | Path | None, base: Path | None = None) -> Path:
 
 @functools.lru_cache(maxsize=64)
 def _load(path: Path, _size: int, _mtime_ns: int) -> ValveMap:
-    data = path.read_bytes()
-    U, P, Q = _file.read(path)
+    data = inputs.read_bytes(path, inputs.VALVE_MAP_MAX, ValveMapError)     # a regular file, capped
+    U, P, Q = _file.parse(data, path)                                       # the bytes hashed are those parsed
     table = ValveTable(U, P, Q, str(path))
     return ValveMap(path, hashlib.sha256(data).hexdigest(), table, table.pack())
 
@@ -107,8 +109,8 @@ def load(path: str | Path | None = None, base: Path | None = None) -> ValveMap:
         st = p.stat()
     except OSError as exc:
         raise ValveMapError(f"{p}: cannot read valve map: {exc.strerror or exc}") from None
-    if not p.is_file():
-        raise ValveMapError(f"{p}: valve map is not a file")
+    if not p.is_file():                 # a device, a FIFO, a folder: refused (one line) before a byte is read
+        return _load.__wrapped__(p, st.st_size, st.st_mtime_ns)
     return _load(p, st.st_size, st.st_mtime_ns)
 
 

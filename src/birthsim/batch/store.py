@@ -25,6 +25,9 @@ import os
 import time
 from pathlib import Path
 
+from .. import inputs
+from .spec import SweepError
+
 log = logging.getLogger(__name__)
 
 SYNC_ROWS = 64     # rows between two fsyncs of the record at most (a 300-run sweep: 5 fsyncs, not 300)  [own]
@@ -51,6 +54,7 @@ def repair(path: Path) -> int:
     """Drop a last line cut short by a crash; return the number of bytes dropped."""
     if not path.exists():
         return 0
+    inputs.open_checked(path, inputs.RESULTS_MAX, SweepError).close()      # a regular file, capped
     with open(path, "rb+") as f:
         data = f.read()
         if not data or data.endswith(b"\n"):
@@ -69,8 +73,7 @@ def read(path: Path) -> dict:
     path = Path(path)
     if not path.exists():
         return rows
-    with open(path, encoding="utf-8") as f:
-        lines = f.read().split("\n")
+    lines = inputs.read_text(path, inputs.RESULTS_MAX, SweepError).split("\n")   # a regular file, capped
     for i, line in enumerate(lines):
         if not line.strip():
             continue
@@ -79,7 +82,7 @@ def read(path: Path) -> dict:
         except json.JSONDecodeError:
             if i == len(lines) - 1:          # an unfinished last line: ignored
                 continue
-            raise ValueError(f"{path}:{i + 1}: not a JSON line; the file is damaged") from None
+            raise SweepError(f"{path}:{i + 1}: not a JSON line; the file is damaged") from None
         rows.setdefault(row["id"], row)
     return rows
 

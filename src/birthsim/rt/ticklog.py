@@ -43,6 +43,8 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from .. import inputs
+
 FORMAT = "birthsim-rtlog"
 VERSION = 1
 DTYPE = "<f8"
@@ -298,7 +300,7 @@ def read_meta(path) -> dict:
         The file is not a tick-log header, or of another format version.
     """
     base = base_path(path)
-    header = json.loads(_file(base, ".json").read_text())
+    header = json.loads(inputs.read_text(_file(base, ".json"), inputs.TICKLOG_HEADER_MAX))
     if not isinstance(header, dict) or header.get("format") != FORMAT:
         raise ValueError(f"{base}.json is not a {FORMAT} header")
     if header.get("version") != VERSION:
@@ -320,7 +322,8 @@ def read(path) -> dict[str, np.ndarray]:
     if not (isinstance(cols, list) and cols and all(isinstance(c, str) for c in cols)) or header.get("dtype") != DTYPE:
         raise ValueError(f"{base}.json: malformed header (columns must be a list of names, dtype {DTYPE!r})")
     width = len(cols)
-    raw = np.fromfile(_file(base, ".bin"), dtype=DTYPE)
+    with inputs.open_checked(_file(base, ".bin"), inputs.TICKLOG_BIN_MAX) as f:     # a regular file, capped
+        raw = np.fromfile(f, dtype=DTYPE)
     n = raw.size // width
     data = raw[: n * width].reshape(n, width)
     return {name: data[:, i].copy() for i, name in enumerate(header["columns"])}
@@ -338,7 +341,7 @@ def read_events(path) -> list[dict]:
     p = _file(base_path(path), ".events.jsonl")
     if not p.exists():
         return out
-    for line in p.read_text().splitlines():
+    for line in inputs.read_text(p, inputs.TICKLOG_EVENTS_MAX).splitlines():
         line = line.strip()
         if not line:
             continue
@@ -358,7 +361,7 @@ def read_report(path) -> dict | None:
         The report, or None if the run wrote none (it is still running, or it crashed).
     """
     p = _file(base_path(path), ".report.json")
-    return json.loads(p.read_text()) if p.exists() else None
+    return json.loads(inputs.read_text(p, inputs.TICKLOG_REPORT_MAX)) if p.exists() else None
 
 
 def write_report(path, report: dict) -> Path:
