@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -54,7 +55,7 @@ from .paper_report import FigureFormatError, check_format
 from .errors import InfeasibleGainsError, OutputError, ParameterError, ScenarioError, WorkspaceError, output_dir
 from .loader import StaleLibraryError
 from .scenario import INTEGRATORS
-from .batch import engines, runner, spec as spec_mod, store
+from .batch import engines, progress, runner, spec as spec_mod, store
 from .batch.spec import SweepError
 
 JOBS_MAX = 256   # worker processes: each loads the library and holds a run's log; beyond is a typo  [own]
@@ -78,7 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--integrator", choices=INTEGRATORS, default=None,
                     help="the plant's integrator, rk4 (default) or imex (docs/integrators.md); short for "
                          "--set sim.integrator=... (changes the run ids)")
-    ap.add_argument("--progress", action="store_true", help="progress on stderr even when it is not a terminal")
+    ap.add_argument("--progress", action="store_true",
+                    help=f"progress on stderr (the default: a bar on a terminal, elsewhere a line every "
+                         f"{progress.EVERY_RUNS} runs; the flag is kept for older scripts)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar, no summary on stdout")
     ap.add_argument("--no-figures", action="store_true", help="skip the figures")
     ap.add_argument("--format", default="png", metavar="png|svg|pdf", help="file format of the figures (default png)")
@@ -96,15 +99,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _list(sp, out: Path) -> int:
-    tasks = spec_mod.expand(sp)
+    """Print the runs as they are made (streamed: a large sweep's list is never held in memory)."""
     done = store.read(out / store.RESULTS)
     cols = sp.columns
-    print("\t".join(["run", "id", "seed", "controller"] + cols + ["recorded"]))
-    for i, t in enumerate(tasks):
-        vals = {**t["plant"], **t["levels"]}
-        print("\t".join(str(x) for x in [i, t["id"], t["seed"], t["controller"]] + [vals[c] for c in cols]
-                        + [done[t["id"]]["status"] if t["id"] in done else "-"]))
-    print(f"{len(tasks)} runs, {sum(t['id'] in done for t in tasks)} recorded in {out}", file=sys.stderr)
+    print("\t".join(["run", "id", "seed", "controller"] + cols + ["recorded"]), flush=True)
+    n = recorded = 0
+    try:
+        for i, t in enumerate(spec_mod.iter_tasks(sp)):
+            vals = {**t["plant"], **t["levels"]}
+            print("\t".join(str(x) for x in [i, t["id"], t["seed"], t["controller"]] + [vals[c] for c in cols]
+                            + [done[t["id"]]["status"] if t["id"] in done else "-"]))
+            n, recorded = n + 1, recorded + (t["id"] in done)
+    except BrokenPipeError:             # the reader has what it wanted (| head): not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    print(f"{n} runs, {recorded} recorded in {out}", file=sys.stderr)
     return 0
 
 
@@ -160,7 +169,7 @@ def main(argv=None) -> int:
             return _rerun(sp, out, args)
         rep = runner.run_sweep(sp, out, engine=args.engine, jobs=args.jobs, scheduler=args.scheduler,
                                generated=not args.casadi, limit=args.limit,
-                               progress=(args.progress or sys.stderr.isatty()) and not args.quiet,
+                               progress=not args.quiet,
                                figures=not args.no_figures, fmt=args.format, lanes=args.lanes)
     except (SweepError, ScenarioError, ParameterError, InfeasibleGainsError, WorkspaceError,
             StaleLibraryError, OutputError, FigureFormatError) as exc:

@@ -18,7 +18,7 @@ from ..errors import InfeasibleGainsError, InfeasibleScenarioError, ParameterErr
 from birthsim_codegen.provenance import REPO
 from . import engines, lanes as lanes_mod, plots, store, worker
 from .progress import Progress
-from .spec import Spec, SweepError, expand, load, run_id, variant_key
+from .spec import Spec, SweepError, expand, iter_tasks, load, run_id, variant_key
 
 log = logging.getLogger(__name__)
 
@@ -281,7 +281,7 @@ def find_row(out: Path, run: str, spec: Spec | None = None) -> dict:
     if len(hits) > 1:
         raise SweepError(f"run id {run!r} is ambiguous: {', '.join(sorted(hits)[:5])} ...")
     if spec is not None:
-        tasks = [t for t in expand(spec) if t["id"].startswith(run)]
+        tasks = [t for t in iter_tasks(spec) if t["id"].startswith(run)]
         if len(tasks) == 1:
             return {"id": tasks[0]["id"], "task": tasks[0], "status": None}
     raise SweepError(f"run id {run!r} is not in {Path(out) / store.RESULTS}" + (" nor in the sweep" if spec else ""))

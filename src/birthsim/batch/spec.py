@@ -58,7 +58,6 @@ import hashlib
 import itertools
 import json
 import math
-import tomllib
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -68,7 +67,7 @@ import numpy as np
 
 from birthsim_models import params as _params
 
-from .. import scenario as scenario_mod, settings
+from .. import inputs, scenario as scenario_mod, settings
 from ..errors import ParameterError, ScenarioError
 from ..scenario import SEED_MAX, Scenario
 from ..settings import REQUIRED, Invalid, entries, setting, table
@@ -79,6 +78,11 @@ SWEEP_DIR = Path(__file__).resolve().parents[3] / "sweeps"
 # Parameters only the controllers read (besides the ctl_ ones), refused in [plant].
 CONTROLLER_GAINS = ("C3", "C4", "Ki3", "C7", "C8", "Ki7")
 SAMPLES_MAX = 1_000_000      # a million runs per grid point and controller is days of computing: a typo   [own]
+# runs of one sweep (grid product x samples x controllers x scenarios), refused before expansion: each
+# bounded axis may be fine and their product not (three axes of 1,000 levels are 10^9 runs).  100,000
+# runs of make sweep's kind (300 runs in 15 s on 2 cores) are 1.4 h; the runner holds every task in
+# memory, about 35 KB each with its scenario tables (measured on sweeps/monte_carlo.toml): 3.5 GB  [own]
+RUNS_MAX = 100_000
 LINSPACE_MAX = 10_000        # points of one linspace grid axis, likewise   [own]
 
 
@@ -475,11 +479,7 @@ def find(name_or_path: str | Path) -> Path:
 def load(path: str | Path, extra_sets: list[str] | None = None) -> Spec:
     """Read and check a sweep file (``extra_sets`` are appended to ``sweep.set``)."""
     path = find(path)
-    text = path.read_text()
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{path}: {exc}") from None
+    data, text = inputs.read_toml(path, inputs.SWEEP_MAX, SweepError)      # a regular file, capped, text
     return parse(data, str(path), extra_sets, text=text, path=path)
 
 
@@ -502,8 +502,20 @@ def parse(data: dict, source: str = "<dict>", extra_sets: list[str] | None = Non
         _check_fixed(source, base, fixed)
     samples, seed = _samples(source, sw, dists)
     first = resolve_scenario(sw.names[0], path)
-    return Spec(sw.name, source, first, list(sw.set) + list(extra_sets or []), list(sw.controllers), fixed, axes,
+    spec = Spec(sw.name, source, first, list(sw.set) + list(extra_sets or []), list(sw.controllers), fixed, axes,
                 dists, samples, seed, sw.description, text, bases[0][2], order, bases[0][1], bases)
+    check_size(spec)
+    return spec
+
+
+def check_size(spec: Spec) -> None:
+    """Refuse a sweep of more than :data:`RUNS_MAX` runs, from its sizes alone (nothing is expanded)."""
+    n = spec.n_runs
+    if n > RUNS_MAX:
+        grid = " x ".join(f"{len(a.values)} ({a.name})" for a in spec.axes) or "1"
+        raise SweepError(f"{spec.source}: the sweep is {n} runs (grid {grid} x samples {spec.samples or 1} x "
+                         f"controllers {len(spec.controllers)} x scenarios {max(1, len(spec._bases))}), above "
+                         f"the cap of {RUNS_MAX} runs (birthsim.batch.spec.RUNS_MAX)")
 
 
 # --------------------------------------------------------------------------- expansion
@@ -531,22 +543,31 @@ def axis_overrides(axis: Axis, value, base: Scenario) -> list[str]:
     return out
 
 
-def _variants(spec: Spec) -> dict:
-    """{(scenario, grid-axis levels): (overrides, Scenario)}: every scenario variant, checked before anything runs."""
+def _variant_keys(spec: Spec):
+    """(name, raw tables, base Scenario, grid-axis levels) of every scenario variant, in sweep order."""
     scen_axes = [a for a in spec.axes if not a.plant]
-    variants = {}
     for name, raw, base in spec._bases or [(Path(spec.scenario).stem, spec._raw, spec._base)]:
         for combo in itertools.product(*(range(len(a.values)) for a in scen_axes)):
-            sets = list(spec.sets)
-            for a, i in zip(scen_axes, combo, strict=True):
-                sets += axis_overrides(a, a.values[i], base)
-            lv = ", ".join(f"{a.name} = {a.level(i)!r}" for a, i in zip(scen_axes, combo, strict=True))
-            try:
-                variants[(name, combo)] = (sets, scenario_mod.validate(raw, base.source, sets,
-                                                                       f"{spec.source}: grid point ({lv})"))
-            except ScenarioError as exc:
-                raise SweepError(str(exc)) from None
-    return variants
+            yield name, raw, base, combo
+
+
+def _variant(spec: Spec, raw: dict, base: Scenario, combo: tuple) -> tuple[list, Scenario]:
+    """(overrides, Scenario) of one scenario variant, checked; SweepError naming the grid point."""
+    scen_axes = [a for a in spec.axes if not a.plant]
+    sets = list(spec.sets)
+    for a, i in zip(scen_axes, combo, strict=True):
+        sets += axis_overrides(a, a.values[i], base)
+    lv = ", ".join(f"{a.name} = {a.level(i)!r}" for a, i in zip(scen_axes, combo, strict=True))
+    try:
+        return sets, scenario_mod.validate(raw, base.source, sets, f"{spec.source}: grid point ({lv})")
+    except ScenarioError as exc:
+        raise SweepError(str(exc)) from None
+
+
+def _variants(spec: Spec) -> dict:
+    """{(scenario, grid-axis levels): (overrides, Scenario)}: every scenario variant, checked before anything runs."""
+    check_size(spec)
+    return {(name, combo): _variant(spec, raw, base, combo) for name, raw, base, combo in _variant_keys(spec)}
 
 
 def expand(spec: Spec) -> list[dict]:
@@ -555,17 +576,32 @@ def expand(spec: Spec) -> list[dict]:
     Each scenario variant (one per level of the grid axes) is validated here, so a bad
     grid value is refused before anything runs.  A task holds the resolved scenario
     tables, so a worker needs no files, and a row is reproducible from its task alone.
+    A sweep of more than :data:`RUNS_MAX` runs is refused before any is made.
     """
+    return list(iter_tasks(spec, _variants(spec)))     # every grid point checked before the first task
+
+
+def iter_tasks(spec: Spec, variants: dict | None = None):
+    """The tasks of :func:`expand`, one at a time, in the same order (``--list`` prints them as they come).
+
+    Each scenario variant is checked when its first task is made (and remembered), so a bad
+    grid point stops the iteration there.  A sweep of more than :data:`RUNS_MAX` runs is
+    refused before the first task.  ``variants``: those already checked (:func:`_variants`).
+    """
+    check_size(spec)
     plant_axes = [a for a in spec.axes if a.plant]
     scen_axes = [a for a in spec.axes if not a.plant]
-    variants = _variants(spec)
+    variants = {} if variants is None else variants
     samples = range(spec.samples) if spec.dists else [None]
     seeds = {j: (spec.sample_seed(j) if j is not None else None) for j in samples}
     draws = {j: (spec.draw(seeds[j]) if j is not None else {}) for j in samples}
-    tasks, seen = [], set()
+    seen = set()
     for pcombo in itertools.product(*(range(len(a.values)) for a in plant_axes)):
         grid_plant = {a.name: a.values[i] for a, i in zip(plant_axes, pcombo, strict=True)}
-        for (name, combo), (sets, sc) in variants.items():
+        for name, raw, base, combo in _variant_keys(spec):
+            if (name, combo) not in variants:
+                variants[(name, combo)] = _variant(spec, raw, base, combo)
+            sets, sc = variants[(name, combo)]
             levels = {a.name: a.level(i) for a, i in zip(scen_axes, combo, strict=True)}
             if spec.multi:
                 levels = {"scenario": name, **levels}
@@ -582,11 +618,10 @@ def expand(spec: Spec) -> list[dict]:
                         raise SweepError(f"{spec.source}: two runs with identical settings (id {rid}): "
                                          f"a grid lists a value twice?")
                     seen.add(rid)
-                    tasks.append({"id": rid, "seed": seeds[j], "sample": j, "controller": ctl,
-                                  "plant": plant, "levels": copy.deepcopy(levels), "sets": sets,
-                                  "scenario": copy.deepcopy(sc.tables), "source": sc.source,
-                                  "sweep": spec.name})
-    return tasks
+                    yield {"id": rid, "seed": seeds[j], "sample": j, "controller": ctl,
+                           "plant": plant, "levels": copy.deepcopy(levels), "sets": sets,
+                           "scenario": copy.deepcopy(sc.tables), "source": sc.source,
+                           "sweep": spec.name}
 
 
 def variant_key(task: dict) -> str:
