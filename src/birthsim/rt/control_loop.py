@@ -48,7 +48,6 @@ and, while it runs, ``python -m birthsim.rt.command 47010 set K_clx=2250``.
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import logging
 import math
@@ -71,7 +70,7 @@ from . import command as command_mod, protocol, session, ticklog
 from .command import CommandChannel
 from .config import (CMD_BUDGET_FRACTION, CMD_PER_TICK, K_PNEUD_MAX, REF_DURATION_MAX, ConfigError, LoopConfig,
                      check_duration, check_loop, override, parse_params)
-from .rig_io import BACKENDS, RigInterface
+from .rig_io import BACKENDS, BackendModuleError, RigInterface, import_backend_module
 from .rigsim import ForceError
 from .safety import BIT, KINDS, RUN, STATE_NAMES, STOP, FaultBook
 from .tick import RESULTS, CTick, check_message, pack_command
@@ -815,8 +814,12 @@ def build_parser(backends=None):
 def main(argv=None):
     pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)   # "--backend" is not "--backend-module"
     pre.add_argument("--backend-module", action="append", default=[])
-    for mod in pre.parse_known_args(argv)[0].backend_module:
-        importlib.import_module(mod)           # registers its backends
+    try:
+        for mod in pre.parse_known_args(argv)[0].backend_module:
+            import_backend_module(mod)         # registers its backends
+    except BackendModuleError as exc:          # one line naming the module and the error
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     a = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")

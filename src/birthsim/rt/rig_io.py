@@ -84,6 +84,25 @@ def register(name):
     return deco
 
 
+class BackendModuleError(ImportError):
+    """A ``--backend-module`` that cannot be imported; the message names the module and the error."""
+
+
+def import_backend_module(name: str):
+    """Import the module ``name`` (``--backend-module``: it registers its backends with :func:`register`).
+
+    Any error of the import (no such module, a syntax error, an exception the module raises
+    while it loads) is a :class:`BackendModuleError` of one line naming the module and the
+    error, so the loop refuses it as it refuses any other bad input."""
+    import importlib
+    try:
+        return importlib.import_module(name)
+    except Exception as exc:            # whatever the module raises while it loads
+        why = " ".join(str(exc).split()) or "(no message)"
+        raise BackendModuleError(f"--backend-module {name}: cannot import it: {type(exc).__name__}: {why}") \
+            from None
+
+
 class RigInterface(abc.ABC):
     """Read sensors, write valve set-points, fall back to the safe state."""
 
