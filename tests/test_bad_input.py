@@ -650,3 +650,274 @@ def test_clis_refuse_a_garbage_library_or_manifest_in_one_line(capsys, tmp_path,
     monkeypatch.setattr(birthsim.loader.load, "__defaults__", (d[0], folder / "manifest.json") + d[2:])
     _one_line(capsys, run_cli.main(["--generated", "--quiet", "--out", str(tmp_path / "o")]), "not a readable manifest")
     _one_line(capsys, control_loop.main(loop_argv), "not a readable manifest")
+
+
+# ----------------------------------------------------------------------------- issue 22: bounded inputs
+
+# Every file a command line reads goes through birthsim.inputs (or its twin in the valve-map reader): a
+# regular file, its size capped, text that is text.  Each case runs the real command line in a process
+# of its own, with a timeout: /dev/zero or a FIFO would hang it without the checks.
+CLI_TIMEOUT = 300       # s: a refusal takes about 3 s (the imports); the bound only ends a hung process
+
+
+def _cli(module, *argv, cwd=None, env=None):
+    import os
+    import subprocess
+    import sys
+    full_env = {**os.environ, **(env or {})}
+    return subprocess.run([sys.executable, "-m", module, *map(str, argv)], capture_output=True, text=True,
+                          timeout=CLI_TIMEOUT, cwd=cwd, env=full_env, stdin=subprocess.DEVNULL)
+
+
+def _refused_in_one_line(proc, *fragments):
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert proc.returncode == 2, (proc.returncode, proc.stderr)
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    for f in fragments:
+        assert str(f) in lines[0], (f, lines[0])
+    return lines[0]
+
+
+def _scenario_with_reference(folder, ref_path):
+    """The disturbance scenario with its reference read from the file ``ref_path``."""
+    text = scenario.SCENARIO_DIR.joinpath("disturbance.toml").read_text()
+    head, _, rest = text.partition("[reference]")
+    _, _, tail = rest.partition("[kpneu]")
+    f = folder / "mine.toml"
+    f.write_text(head + f'[reference]\ntype = "file"\npath = "{ref_path}"\n\n[kpneu]' + tail)
+    return f
+
+
+def _fifo(path):
+    import os
+    os.mkfifo(path)
+    return path
+
+
+def _sparse(path, size):
+    """A file of ``size`` bytes that takes no disk space (a hole): enough to be refused by its size."""
+    with open(path, "wb") as f:
+        f.truncate(size)
+    return path
+
+
+BINARY = bytes(range(256)) * 8          # NUL bytes and invalid UTF-8
+
+
+def _run(tmp_path, *argv):
+    return _cli("birthsim.run", "--generated", "--quiet", "--no-figures", "--out", tmp_path / "out", *argv)
+
+
+def test_a_trajectory_of_dev_zero_is_refused_in_one_line(tmp_path):
+    _refused_in_one_line(_run(tmp_path, "--scenario", _scenario_with_reference(tmp_path, "/dev/zero")),
+                         "/dev/zero", "must be a regular file", "character device")
+
+
+def test_a_trajectory_fifo_binary_or_too_large_is_refused_in_one_line(tmp_path):
+    from birthsim import inputs
+    sc = _scenario_with_reference(tmp_path, "ref.csv")
+    _fifo(tmp_path / "ref.csv")
+    _refused_in_one_line(_run(tmp_path, "--scenario", sc), tmp_path / "ref.csv", "regular file", "FIFO")
+    (tmp_path / "ref.csv").unlink()
+    (tmp_path / "ref.csv").write_bytes(b"t,x_c,y_c\n" + BINARY)
+    _refused_in_one_line(_run(tmp_path, "--scenario", sc), tmp_path / "ref.csv", "must be text")
+    (tmp_path / "ref.csv").unlink()
+    _sparse(tmp_path / "ref.csv", inputs.TRAJECTORY_MAX.bytes + 1)
+    _refused_in_one_line(_run(tmp_path, "--scenario", sc), tmp_path / "ref.csv",
+                         f"cap of 256 MiB ({inputs.TRAJECTORY_MAX.bytes} bytes)", "TRAJECTORY_MAX")
+
+
+def test_a_scenario_fifo_binary_or_too_large_is_refused_in_one_line(tmp_path):
+    from birthsim import inputs
+    f = _fifo(tmp_path / "fifo.toml")
+    _refused_in_one_line(_run(tmp_path, "--scenario", f), f, "must be a regular file", "FIFO")
+    (tmp_path / "bin.toml").write_bytes(b"[scenario]\nname = \"\xff\xfe\"\n")
+    _refused_in_one_line(_run(tmp_path, "--scenario", tmp_path / "bin.toml"), tmp_path / "bin.toml",
+                         "must be UTF-8 text", "byte 0xff at offset 19")
+    (tmp_path / "nul.toml").write_bytes(BINARY)
+    _refused_in_one_line(_run(tmp_path, "--scenario", tmp_path / "nul.toml"), tmp_path / "nul.toml",
+                         "must be text", "binary", "NUL byte at offset 0")
+    big = _sparse(tmp_path / "big.toml", inputs.SCENARIO_MAX.bytes + 1)
+    _refused_in_one_line(_run(tmp_path, "--scenario", big), big, f"{inputs.SCENARIO_MAX.bytes + 1} bytes",
+                         "cap of 1 MiB", "SCENARIO_MAX")
+
+
+def test_a_valve_map_device_binary_or_too_large_is_refused_in_one_line(tmp_path):
+    from birthsim import inputs
+    (tmp_path / "bin.csv").write_bytes(BINARY)
+    for argv, fragments in [
+        (["--plant-valve-map", "/dev/zero"], ["/dev/zero", "valve map must be a regular file", "character device"]),
+        (["--ctl-valve-map", _fifo(tmp_path / "fifo.csv")], ["fifo.csv", "regular file", "FIFO"]),
+        (["--plant-valve-map", tmp_path / "bin.csv"], ["bin.csv", "valve map must be text"]),
+        (["--plant-valve-map", _sparse(tmp_path / "big.csv", inputs.VALVE_MAP_MAX.bytes + 1)],
+         ["big.csv", "cap of 4 MiB", "VALVE_MAP_MAX"]),
+    ]:
+        _refused_in_one_line(_run(tmp_path, "--scenario", "disturbance", *argv), *fragments)
+    with pytest.raises(valve_map.ValveMapError, match="cap of 4 MiB .* valve map"):     # the format's own reader
+        valve_map.read(tmp_path / "big.csv")
+    with pytest.raises(valve_map.ValveMapError, match="must be a regular file; this is a character device"):
+        valve_map.read("/dev/zero")
+
+
+HUGE_SWEEP = """
+[sweep]
+name = "huge"
+scenario = "disturbance"
+set = ["duration=10", "force.n_periods=1"]
+controllers = ["backstepping"]
+
+[grid.K_cl]
+set = ["schedule.K_cl"]
+linspace = [1000.0, 3000.0, {n}]
+
+[grid.B_cl1]
+set = ["schedule.B_cl1"]
+linspace = [250.0, 1000.0, {n}]
+
+[grid.B_cl2]
+set = ["schedule.B_cl2"]
+linspace = [500.0, 2000.0, {n}]
+"""
+
+
+def test_a_sweep_fifo_binary_or_too_large_is_refused_in_one_line(tmp_path):
+    from birthsim import inputs
+    out = tmp_path / "out"
+    f = _fifo(tmp_path / "fifo.toml")
+    _refused_in_one_line(_cli("birthsim.sweep", f, "--out", out, "--list"), f, "sweep file", "FIFO")
+    (tmp_path / "bin.toml").write_bytes(BINARY)
+    _refused_in_one_line(_cli("birthsim.sweep", tmp_path / "bin.toml", "--out", out), "bin.toml",
+                         "sweep file must be text")
+    big = _sparse(tmp_path / "big.toml", inputs.SWEEP_MAX.bytes + 1)
+    _refused_in_one_line(_cli("birthsim.sweep", big, "--out", out), big, "cap of 4 MiB", "SWEEP_MAX")
+    (tmp_path / "rec").mkdir()
+    _fifo(tmp_path / "rec" / "results.jsonl")                     # the sweep's own record, in its --out
+    _refused_in_one_line(_cli("birthsim.sweep", "gain_grid", "--out", tmp_path / "rec", "--list"),
+                         "results.jsonl", "regular file", "FIFO")
+
+
+def test_a_sweep_of_a_billion_runs_is_refused_before_expansion(tmp_path):
+    from birthsim.batch import spec
+    f = tmp_path / "huge.toml"
+    f.write_text(HUGE_SWEEP.format(n=1000))
+    for extra in ([], ["--list"]):
+        _refused_in_one_line(_cli("birthsim.sweep", f, "--out", tmp_path / "out", *extra), f, "1000000000 runs",
+                             "grid 1000 (K_cl) x 1000 (B_cl1) x 1000 (B_cl2) x samples 1 x controllers 1",
+                             f"cap of {spec.RUNS_MAX} runs", "RUNS_MAX")
+    assert not (tmp_path / "out").exists()
+    f.write_text(HUGE_SWEEP.format(n=47))                          # 103,823 runs: just above the cap
+    with pytest.raises(spec.SweepError, match=r"103823 runs .* cap of 100000 runs"):
+        spec.load(f)
+
+
+def test_list_of_a_large_sweep_streams(tmp_path):
+    """64,000 runs (under the cap): the first runs are printed while the rest are still being made."""
+    import subprocess
+    import sys
+    import threading
+    f = tmp_path / "large.toml"
+    f.write_text(HUGE_SWEEP.format(n=40))
+    proc = subprocess.Popen([sys.executable, "-m", "birthsim.sweep", str(f), "--out", str(tmp_path / "out"),
+                             "--list"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines, still_running = [], []
+
+    def read():
+        for line in proc.stdout:
+            lines.append(line)
+            if len(lines) == 11:                # the header and 10 runs
+                still_running.append(proc.poll() is None)
+                return
+
+    try:
+        reader = threading.Thread(target=read, daemon=True)
+        reader.start()
+        reader.join(CLI_TIMEOUT)
+        assert len(lines) == 11, (lines, proc.poll())
+        assert still_running == [True]          # printed as made: 63,990 runs were still to come
+        assert lines[0].split("\t")[:4] == ["run", "id", "seed", "controller"]
+        assert [int(ln.split("\t")[0]) for ln in lines[1:]] == list(range(10))
+    finally:
+        proc.kill()
+        proc.communicate(timeout=CLI_TIMEOUT)
+
+
+def test_iter_tasks_gives_the_tasks_of_expand_one_at_a_time():
+    import itertools
+    from birthsim.batch import spec
+    sp = spec.load("gain_grid")
+    first = list(itertools.islice(spec.iter_tasks(sp), 4))
+    assert [t["id"] for t in first] == [t["id"] for t in spec.expand(sp)[:4]]
+
+
+def test_a_backend_module_that_cannot_be_imported_is_one_line(tmp_path):
+    _refused_in_one_line(_cli("birthsim.loop", "--backend-module", "nosuchmod", "--command-port", "-1"),
+                         "--backend-module nosuchmod", "ModuleNotFoundError", "No module named 'nosuchmod'")
+    (tmp_path / "badboard.py").write_text('raise RuntimeError("no board on /dev/xyz0")\n')
+    (tmp_path / "badsyntax.py").write_text("def (:\n")
+    env = {"PYTHONPATH": str(tmp_path)}
+    _refused_in_one_line(_cli("birthsim.loop", "--backend-module", "badboard", "--command-port", "-1", env=env),
+                         "--backend-module badboard", "RuntimeError: no board on /dev/xyz0")
+    _refused_in_one_line(_cli("birthsim.loop", "--backend-module", "badsyntax", "--command-port", "-1", env=env),
+                         "--backend-module badsyntax", "SyntaxError")
+
+
+def _log_header(base, columns=("t",)):
+    base.with_name(base.name + ".json").write_text(json.dumps({"format": "birthsim-rtlog", "version": 1,
+                                                               "dtype": "<f8", "columns": list(columns)}))
+
+
+def test_a_tick_log_of_a_device_a_fifo_or_binary_is_refused_in_one_line(tmp_path):
+    import os
+    base = tmp_path / "x"
+    _log_header(base)
+    os.symlink("/dev/zero", tmp_path / "x.bin")                  # np.fromfile would never end
+    _refused_in_one_line(_cli("birthsim.rtlog", base), "x.bin", "must be a regular file", "character device")
+    _refused_in_one_line(_cli("birthsim.rt.analysis", base), "x.bin", "must be a regular file")
+    (tmp_path / "x.bin").unlink()
+    _fifo(tmp_path / "x.bin")
+    _refused_in_one_line(_cli("birthsim.rtlog", base), "x.bin", "regular file", "FIFO")
+    (tmp_path / "x.bin").unlink()
+    (tmp_path / "x.bin").write_bytes(b"\0" * 16)
+    _fifo(tmp_path / "x.events.jsonl")
+    _refused_in_one_line(_cli("birthsim.rtlog", base), "x.events.jsonl", "regular file", "FIFO")
+    (tmp_path / "x.json").write_bytes(BINARY)
+    _refused_in_one_line(_cli("birthsim.rtlog", base), "x.json", "tick-log header must be text")
+
+
+def test_a_summary_or_a_control_file_that_is_a_fifo_is_refused_in_one_line(tmp_path):
+    _fifo(tmp_path / "summary.json")
+    _refused_in_one_line(_cli("birthsim.run", "--generated", "--rerun", tmp_path / "summary.json"),
+                         "summary.json", "regular file", "FIFO")
+    _fifo(tmp_path / "loop.json")
+    _refused_in_one_line(_cli("birthsim.rt.command", "47999", "status", "--port-file", tmp_path / "loop.json"),
+                         "loop.json", "not a regular file")
+
+
+def test_npz_members_are_capped_once_decompressed(tmp_path):
+    """A small NPZ that decompresses past the cap (a zip bomb) is refused before NumPy reads it."""
+    import io
+    from birthsim import inputs
+    buf = io.BytesIO()
+    np.savez_compressed(buf, t=np.zeros(100_000))                 # 800 kB of zeros, a few kB compressed
+    cap = inputs.Cap("TEST_MAX", 64 * 1024, "reference file")
+    assert len(buf.getvalue()) < cap.bytes
+    with pytest.raises(inputs.InputFileError, match=r"ref.npz: decompresses to 800\d+ bytes, above the cap of "
+                                                    r"64 KiB .*TEST_MAX"):
+        inputs.npz_bytes_arrays(buf.getvalue(), "ref.npz", cap)
+    (tmp_path / "p.npz").write_bytes(buf.getvalue())
+    assert inputs.load_npz(tmp_path / "p.npz", inputs.RUN_LOG_MAX)["t"].size == 100_000
+    np.savez(tmp_path / "obj.npz", o=np.array([{"a": 1}], dtype=object))
+    with pytest.raises(inputs.InputFileError, match="obj.npz: not a readable NPZ file"):   # no pickled objects
+        inputs.load_npz(tmp_path / "obj.npz", inputs.RUN_LOG_MAX)
+
+
+def test_sweep_progress_off_a_terminal_is_a_line_every_n_runs():
+    import io
+    from birthsim.batch import progress
+    out = io.StringIO()
+    bar = progress.Progress("sweep s", 120, enabled=True, stream=out, every=1e9)
+    for _ in range(120):
+        bar.update({"status": "ok"})
+    lines = out.getvalue().splitlines()
+    assert lines[0] == f"sweep s: 120 runs to do; a line every {progress.EVERY_RUNS} runs"
+    assert [ln.split("] ")[1].split(" runs")[0] for ln in lines[1:]] == ["50/120", "100/120", "120/120"]
