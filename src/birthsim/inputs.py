@@ -56,10 +56,10 @@ class Cap(NamedTuple):
 # (measured sizes in the comments), and below what would exhaust the memory or the patience of
 # the reader that holds the whole file.
 SCENARIO_MAX = Cap("SCENARIO_MAX", 1 * MiB, "scenario file")
-#   the scenarios/ files are 1-3 KB; a schedule of force.n_periods = 1000 periods (its bound) written
-#   out per period is about 60 KB  [own]
+#   the scenarios/ files are 0.8-1.6 KB; three schedule lists of force.n_periods = 1000 entries (its
+#   bound) at 8 characters an entry are 24 KB  [own]
 SWEEP_MAX = Cap("SWEEP_MAX", 4 * MiB, "sweep file")
-#   the sweeps/ files are 0.5-3.6 KB; an explicit grid axis of RUNS_MAX = 100,000 levels
+#   the sweeps/ files are 1.1-3.6 KB; an explicit grid axis of RUNS_MAX = 100,000 levels
 #   (birthsim.batch.spec) at 24 characters a value is 2.4 MB  [own]
 VALVE_MAP_MAX = Cap("VALVE_MAP_MAX", _valve_map_file.MAX_BYTES, "valve map")
 #   the map file format's own cap (birthsim_codegen.valve_map.MAX_BYTES, 4 MiB): the largest map
@@ -70,23 +70,24 @@ TRAJECTORY_MAX = Cap("TRAJECTORY_MAX", 256 * MiB, "reference file")
 #   the 5 columns t, x_c, y_c, K_pneud1, K_pneud2 is 144 MB in an NPZ of float64, about 250 MB as
 #   CSV at 13 significant digits  [own]
 RUN_LOG_MAX = Cap("RUN_LOG_MAX", 4 * GiB, "run log (.npz)")
-#   birthsim.run's logs are 1 MB each by default (every 10th period, float32); --log-every 1
-#   --log-dtype float64 over a 3600 s scenario is about 2 GB; the reader holds it in memory  [own]
+#   birthsim.run's logs are 0.7-1.0 MB each by default (every 10th period, float32); --log-every 1
+#   --log-dtype float64 over a 3600 s scenario is 3.6e6 periods x 78 columns x 8 B = 2.2 GB; the
+#   reader holds it in memory  [own]
 SUMMARY_MAX = Cap("SUMMARY_MAX", 64 * MiB, "summary.json")
-#   runs/paper/summary.json is about 0.2 MB for 2 scenarios x 3 controllers  [own]
+#   runs/paper/summary.json is 133 KB for 2 scenarios x 3 controllers  [own]
 TICKLOG_HEADER_MAX = Cap("TICKLOG_HEADER_MAX", 16 * MiB, "tick-log header")
 #   the loop's header (configuration and provenance) is 8.4 KB  [own]
 TICKLOG_BIN_MAX = Cap("TICKLOG_BIN_MAX", 8 * GiB, "tick-log record file")
 #   the loop's 77 columns at 1 kHz are 616 B a record, 2.2 GB an hour: a 3.8 h run; the reader
 #   (birthsim.rt.ticklog.read) holds the records twice in memory, 16 GB at the cap  [own]
 TICKLOG_EVENTS_MAX = Cap("TICKLOG_EVENTS_MAX", 1 * GiB, "tick-log events file")
-#   events are throttled (faults, commands, state changes): 0.7 KB for a quiet 2 s run, a few MB
-#   under a command flood of an hour  [own]
+#   one line per fault, command and state change: 0.7 KB for a quiet 2 s run; the reader holds
+#   them all  [own]
 TICKLOG_REPORT_MAX = Cap("TICKLOG_REPORT_MAX", 16 * MiB, "tick-log report")
 #   the end-of-run report is 1.4 KB  [own]
-RESULTS_MAX = Cap("RESULTS_MAX", 8 * GiB, "sweep record (results.jsonl)")
-#   one line of about 20 KB per run (the run's task with its scenario tables, its metrics) for
-#   RUNS_MAX = 100,000 runs is 2 GB  [own]
+RESULTS_MAX = Cap("RESULTS_MAX", 2 * GiB, "sweep record (results.jsonl)")
+#   one line of 4.8 KB per run (the run's task with its scenario tables, its metrics: gain_grid) for
+#   RUNS_MAX = 100,000 runs is 0.5 GB; 4 times that for longer scenarios and more metrics  [own]
 GENERATED_MAX = Cap("GENERATED_MAX", 64 * MiB, "generated file")
 #   generated/ is 0.58 MB of C and an 88 KB manifest.json; a library's build record is under 1 KB  [own]
 
