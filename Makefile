@@ -40,7 +40,9 @@ help:
 	@echo "make fmu       FMI 2.0 co-simulation FMUs of the plant and the controller (build/fmu/, docs/fmu.md)"
 	@echo "make valve-map re-synthesize the default servovalve map file (maps are run-time data: docs/valve_maps.md)"
 
+# Each step longer than a few seconds says what it does and how long it usually takes (README, "How long")
 $(STAMP): pyproject.toml
+	@echo "setup: a virtual environment in $(VENV), then pip installs the pinned dependencies (once: about 3 min)"
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet -e ".[symbolic,distributed,test]"
 	touch $(STAMP)
@@ -48,6 +50,7 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 $(CODEGEN): $(STAMP) $(GEN_INPUTS)
+	@echo "codegen: emitting the C of models/ into generated/ (about 10 s), then compiling the library (about 2-2.5 min; redone only when a model, the generator or a C source changes)"
 	$(PY) -m birthsim_codegen
 	@mkdir -p $(@D)
 	$(PY) -c "import birthsim; print(birthsim.load().path)" > $@.tmp && mv $@.tmp $@
@@ -61,12 +64,14 @@ valve-map: $(STAMP)
 	$(PY) -m birthsim_codegen.valve_map
 
 test: $(CODEGEN) rt lint
+	@echo "test: the test suite (set-up done; pytest prints a dot per test)"
 	$(PY) -m pytest -q
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
 
 $(RUN_DONE): $(CODEGEN) $(RUN_INPUTS)
+	@echo "run: simulating the paper's scenarios with every controller, then the tables and figures (about 40 s)"
 	$(PY) -m birthsim.run --generated
 	touch $@
 
@@ -94,6 +99,7 @@ robustness: $(CODEGEN)
 RT_PROGRAMS := build/bin/birthsim-rt build/bin/birthsim-timer-floor
 
 build/bin/%: $(CODEGEN)
+	@echo "rt: compiling $@ (birthsim-rt about 45 s, birthsim-timer-floor 3 s)"
 	$(PY) -m birthsim_codegen.build $* $@
 
 rt: $(RT_PROGRAMS)

@@ -33,6 +33,11 @@ controller with ideal sensing go 8 per foreign call through the lane driver
 every run bit for bit as one by one, ``fast`` (vector math library) to rounding; each row's
 ``backend`` says which computed it, and ``--rerun`` reproduces it the same way.
 
+Progress: a bar on stderr on a terminal; elsewhere (a log file, CI) a line every
+``batch.progress.EVERY_RUNS`` (50) runs; ``--quiet`` for none.  ``--list`` prints each run
+as it is made.  A sweep of more than ``batch.spec.RUNS_MAX`` (100,000) runs is refused before
+any is made.
+
 Resuming: run the same command again; recorded runs (by id, a hash of the run's
 settings) are skipped.  Ctrl-C (or SIGTERM) stops after the runs in flight; a second
 Ctrl-C aborts (the record stays valid).  ``--rerun ID`` simulates one recorded row again

@@ -49,7 +49,9 @@ The runs are the Cartesian product of every grid (plant grids, then grid axes, i
 order), times the samples (the same draws at every grid point and for every controller:
 common random numbers), times the controllers.  Each run's id is a hash of what defines
 it (the resolved scenario tables, the controller, the plant values, the seed), so a
-restarted sweep knows what is done.
+restarted sweep knows what is done.  A sweep of more than :data:`RUNS_MAX` runs (the product of
+its sizes: each axis may be within its bound and the product not) is refused when it is read,
+before any run is made; :func:`iter_tasks` makes the runs one at a time (``--list`` streams).
 """
 from __future__ import annotations
 

@@ -14,7 +14,8 @@ and writes the four valve set-points; :meth:`RigInterface.safe` writes the safe 
 
 Choosing a backend is the loop's ``--backend`` flag; adding one (a vendor board) is a
 subclass registered with :func:`register`, in any module the loop imports
-(``--backend-module mypkg.myboard``)::
+(``--backend-module mypkg.myboard``; a module that cannot be imported, for whatever reason,
+is refused in one line naming it and the error, :func:`import_backend_module`)::
 
     @register("myboard")
     class MyBoard(RigInterface):
