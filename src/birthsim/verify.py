@@ -20,6 +20,29 @@ from .errors import OutputError, output_dir
 POINTS_MAX = 100_000   # random points per comparison: the default is a few hundred; more is a typo  [own]
 
 
+# min: the whole audit's wall time, `make verify` on the 2-core test machine with its cores shared by other
+# jobs (load average 8-10; 63 s of CPU time): README, "How long"
+VERIFY_MINUTES = 5.5
+
+
+class _Progress:
+    """A line on stderr per check on a terminal (redrawn in place); elsewhere one per section's end and
+    every :data:`EVERY_CHECKS` checks."""
+
+    EVERY_CHECKS = 10   # off a terminal: a line every 10 checks (a check takes 1-30 s)  [own]
+
+    def __init__(self, t0: float):
+        self.t0, self.tty = t0, sys.stderr.isatty()
+
+    def __call__(self, section: str, done: int, total: int, check_id: str) -> None:
+        line = f"verify: {section}: {done}/{total} checks ({check_id}), {time.perf_counter() - self.t0:.0f} s elapsed"
+        if self.tty:
+            sys.stderr.write(f"\r{line:100s}" + ("\n" if done == total else ""))
+        elif done == total or done % self.EVERY_CHECKS == 0:
+            sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m birthsim.verify", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -52,8 +75,10 @@ def main(argv=None) -> int:
         unknown = sorted(set(args.only or ()) - set(known))
         if unknown:
             ap.error(f"unknown check id(s) {unknown}; known: {' '.join(known)}")
+        print(f"verify: auditing the paper's printed equations (all of them: up to about {VERIFY_MINUTES:g} min on "
+              f"a busy 2-core machine, README 'How long')", file=sys.stderr, flush=True)
         res = audit.run(ids=args.only, n_points=args.points, seed=args.seed, product=not args.no_product,
-                        method=args.method, full=False if args.no_full else None)
+                        method=args.method, full=False if args.no_full else None, progress=_Progress(t0))
         rep = report.write(args.out, res.results, res.product_results, res.remarks, res.settings,
                            res.full_results, res.full_product_results)
     except Exception as exc:            # the verifier itself failed

@@ -60,27 +60,37 @@ def is_full_id(check_id: str) -> bool:
 
 
 def run(forms=None, ids=None, n_points: int = DEFAULT_POINTS, seed: int = DEFAULT_SEED, product: bool = True,
-        method: str | None = None, claims=None, full: bool | None = None) -> AuditResult:
+        method: str | None = None, claims=None, full: bool | None = None, progress=None) -> AuditResult:
     """Run the checks (all, or ``ids``) for the printed forms ``forms`` (default: the paper's) and the
     full-model design's stated forms ``claims`` (default: as stated in models/).
 
     ``ids`` may name the paper's checks and the full design's (``full.*``).  The full design's section
     runs when ``full`` is True, or when ``full`` is None and ``ids`` is None or names one of its checks;
-    its product cross-checks run with it when ``product``.
+    its product cross-checks run with it when ``product``.  ``progress(section, done, total, check_id)``, if
+    given, is called after each check (``make verify`` prints it).
     """
     from . import catalogue, full_catalogue, paper_forms
     eng = make_engine(n_points, seed)
     paper_ids = None if ids is None else [i for i in ids if not is_full_id(i)]
     full_ids = None if ids is None else [i for i in ids if is_full_id(i)]
     cat = catalogue.Catalogue(forms or paper_forms.FORMS)
-    results = [eng.run(c, method) for c in cat.checks(paper_ids)] if paper_ids is None or paper_ids else []
-    product_results = [eng.run(c) for c in catalogue.product_checks()] if product else []
     if full is None:
         full = ids is None or bool(full_ids)
-    full_results, full_product_results = [], []
-    if full:
-        fcat = full_catalogue.FullCatalogue(claims or full_catalogue.CLAIMS)
-        full_results = [eng.run(c, method) for c in fcat.checks(full_ids or None)]
-        full_product_results = [eng.run(c) for c in full_catalogue.full_product_checks()] if product else []
+    sections = [                                    # (name, checks, method), built as they are reached
+        ("the paper's equations", lambda: cat.checks(paper_ids) if paper_ids is None or paper_ids else [], method),
+        ("product cross-checks", lambda: catalogue.product_checks() if product else [], None),
+        ("full-model design", lambda: full_catalogue.FullCatalogue(claims or full_catalogue.CLAIMS).checks(
+            full_ids or None) if full else [], method),
+        ("full-model product cross-checks",
+         lambda: full_catalogue.full_product_checks() if full and product else [], None)]
+    out = []
+    for name, make, m in sections:
+        checks = list(make())
+        out.append([])
+        for i, c in enumerate(checks, start=1):
+            out[-1].append(eng.run(c, m))
+            if progress is not None:
+                progress(name, i, len(checks), c.id)
+    results, product_results, full_results, full_product_results = out
     settings = {"paper": PAPER, "seed": seed, "n_points": n_points}
     return AuditResult(results, product_results, paper_forms.REMARKS, settings, full_results, full_product_results)
