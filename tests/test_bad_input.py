@@ -921,3 +921,15 @@ def test_sweep_progress_off_a_terminal_is_a_line_every_n_runs():
     lines = out.getvalue().splitlines()
     assert lines[0] == f"sweep s: 120 runs to do; a line every {progress.EVERY_RUNS} runs"
     assert [ln.split("] ")[1].split(" runs")[0] for ln in lines[1:]] == ["50/120", "100/120", "120/120"]
+
+
+def test_a_parameter_file_that_is_a_device_a_fifo_binary_or_too_large_is_refused(tmp_path):
+    with pytest.raises(ParameterError, match="/dev/zero: a parameter file must be a regular file"):
+        params.load_toml("/dev/zero")
+    with pytest.raises(ParameterError, match="fifo.toml: a parameter file must be a regular file"):
+        params.load_toml(_fifo(tmp_path / "fifo.toml"))
+    (tmp_path / "bin.toml").write_bytes(b"[params]\nM = \xff\n")
+    with pytest.raises(ParameterError, match="bin.toml: a parameter file must be UTF-8 text"):
+        params.load_toml(tmp_path / "bin.toml")
+    with pytest.raises(ParameterError, match=rf"above the cap of {params.PARAM_FILE_MAX} bytes .*PARAM_FILE_MAX"):
+        params.load_toml(_sparse(tmp_path / "big.toml", params.PARAM_FILE_MAX + 1))
