@@ -18,9 +18,9 @@ Python loop does around its ticks, with the same code:
   it); the tick applies or refuses it and the result comes back the same way.  ``status`` and
   ``stop`` are answered from the program's status.  A request without the token is dropped
   unread, counted and unanswered, as in the Python loop (:class:`CommandChannel`).  The tick
-  never parses JSON, and a tick reads at most one command (``CMD_PER_TICK``).  Parsing JSON in the C program was rejected:
-  a second parser of untrusted input, in C, in the real-time process, for requests an
-  operator sends a few times a minute.  **Flow control**: at most ``CMD_IN_FLIGHT`` (one)
+  never parses JSON, and a tick reads at most one command (``CMD_PER_TICK``).  Parsing JSON
+  in the C program was rejected: a second parser of untrusted input, in C, in the real-time
+  process, for requests an operator sends a few times a minute.  **Flow control**: at most ``CMD_IN_FLIGHT`` (one)
   request is forwarded and waiting for its result; the others are refused at once as
   ``busy``, with a reply (``commands["busy"]``; ``stop`` never is), and one whose result has
   not come within ``CMD_RESULT_TIMEOUT`` is answered as lost (``commands["lost"]``).  The
