@@ -151,7 +151,7 @@ def setup_bytes(cfg, duration, key: bytes, tick_cfg, sense, p, vmap, cols) -> by
 class DriverRig:
     """The rig of a driver other than ``udp`` (``--driver NAME``): birthsim-rt opens it itself (its ``--driver-arg``);
     no socket, no session file, no key (what :class:`CEngine` reads of a rig: :meth:`describe`, :meth:`log_columns`,
-    ``sock``, ``key``, ``local_port``, :meth:`close`)."""
+    ``sock``, ``key``, ``local_port``, :meth:`record_owner`, :meth:`close`)."""
 
     sock = None
     local_port = None
@@ -165,6 +165,10 @@ class DriverRig:
 
     def log_columns(self) -> tuple:
         return ()
+
+    def record_owner(self, **info) -> None:
+        """No session, so no lock file to record the loop's command port in (``RigInterface.record_owner``)."""
+        return None
 
     def close(self) -> None:
         return None
