@@ -112,6 +112,8 @@ def _sizes_header(digest: str, sz: dict) -> str:
         f"#define BIRTHSIM_MODEL_T_MIN {layout.MODEL_T_RANGE[0]!r}",
         f"#define BIRTHSIM_MODEL_T_MAX {layout.MODEL_T_RANGE[1]!r}",
         f"#define BIRTHSIM_MODEL_V_MAX {layout.MODEL_V_MAX!r}",
+        "/* the imex step's cap on h lambda of the friction mode at rest (models/layout.py), checked along the run */",
+        f"#define BIRTHSIM_IMEX_FRICTION_H_LAMBDA_MAX {layout.IMEX_FRICTION_H_LAMBDA_MAX!r}",
     ]
     for lay in layout.ALL:
         lines += lay.c_macros()

@@ -26,6 +26,11 @@
  * finite or leaves its physical range (pressure or temperature non-positive, or a
  * piston beyond BIRTHSIM_STROKE_FACTOR times its stroke); *n_done then counts the
  * periods that were logged.
+ *
+ * With the linearly implicit step, a run whose pose puts the friction mode beyond the step's cap
+ * (h lambda > BIRTHSIM_IMEX_FRICTION_H_LAMBDA_MAX, friction_too_fast) stops with status
+ * BIRTHSIM_STIFF_FRICTION: the check before the run reads the reference only, and a push can carry
+ * the pistons to a smaller M11.
  */
 #include <math.h>
 #include <string.h>
@@ -93,6 +98,32 @@ int birthsim_map(bsm_fn f, long n, int n_in, const long *in_stride, const double
         if (f(arg, res, iw, w, 0)) return BIRTHSIM_EVAL_FAILED;
     }
     return BIRTHSIM_OK;
+}
+
+/* lambda of the friction mode at rest at the pose of x (1/s): the largest eigenvalue of M(q)^-1 diag(d1, d2),
+ * d_i = F_ci / v_sgn + F_vi, in closed form (the 2x2 characteristic polynomial; birthsim.sim.friction_rate is
+ * the same formula on the same generated mass matrix) */
+static double friction_rate(const double *x, const double *p_plant,
+                            const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w)
+{
+    const double d1 = p_plant[BIRTHSIM_P_F_C1] / p_plant[BIRTHSIM_P_V_SGN] + p_plant[BIRTHSIM_P_F_V1];
+    const double d2 = p_plant[BIRTHSIM_P_F_C2] / p_plant[BIRTHSIM_P_V_SGN] + p_plant[BIRTHSIM_P_F_V2];
+    double q[2], M[4], m12, det_M, half_tr, disc;
+    q[0] = x[BIRTHSIM_STATE_Y1]; q[1] = x[BIRTHSIM_STATE_Y2];
+    arg[0] = q; arg[1] = p_plant; res[0] = M;
+    if (birthsim_mass_matrix(arg, res, iw, w, 0)) return NAN;
+    m12 = 0.5 * (M[1] + M[2]);                   /* column-major 2x2 */
+    det_M = M[0] * M[3] - m12 * m12;
+    half_tr = 0.5 * (M[3] * d1 + M[0] * d2) / det_M;
+    disc = half_tr * half_tr - d1 * d2 / det_M;
+    return half_tr + sqrt(disc > 0.0 ? disc : 0.0);
+}
+
+/* the imex step's friction cap exceeded at the pose of x (NaN counts as exceeded) */
+static int friction_too_fast(double h, const double *x, const double *p_plant,
+                             const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w)
+{
+    return !(h * friction_rate(x, p_plant, arg, res, iw, w) <= BIRTHSIM_IMEX_FRICTION_H_LAMBDA_MAX);
 }
 
 bsm_fn birthsim_plant_step_fn(const double *p_plant) {
@@ -228,6 +259,8 @@ int birthsim_simulate_with(int integrator, int controller, long n_periods, long 
         *n_done = k + 1;
         if (!plant_ok(x, p_plant)) return BIRTHSIM_DIVERGED;
         if (!model_ok(x, map_plant)) return BIRTHSIM_OUT_OF_MODEL;
+        if (integrator == BIRTHSIM_INTEGRATOR_IMEX && friction_too_fast(h, x, p_plant, arg, res, iw, w))
+            return BIRTHSIM_STIFF_FRICTION;
     }
     return BIRTHSIM_OK;
 }

@@ -467,3 +467,15 @@ MODEL_T_RANGE = (200.0, 450.0)    # K
 # - piston speeds within four times what the valves can feed: 100 l/min (ANR, NOTES 2) at
 #   7 bar abs into the 4.91e-4 m^2 piston (paper T3) is 0.49 m/s.
 MODEL_V_MAX = 2.0                 # m/s
+
+# The imex step's friction cap (-): the largest h lambda of the friction mode at rest (lambda = the largest
+# eigenvalue of M(q)^-1 diag(F_ci / v_sgn + F_vi)) at which the step is accepted.  Checked along the reference
+# before a run (birthsim.sim.check_integrator) and at the plant's own pose after every control period of the run
+# (birthsim_sim.c friction_too_fast: the run stops with status BIRTHSIM_STIFF_FRICTION, what was logged kept): a
+# push can carry the pose to a smaller M11 than the reference's.  Measured (the disturbance run moved to y2,
+# three starts, against RK4 at 10 us; docs/integrators.md): within the bounds at 13.8 (y2 = 0, 1 ms: 0.0062 mm at
+# most), off by 0.013-0.021 mm at 14.9 (y2 = -0.01 m, 1 ms), by 0.8 % at 51 (y2 = -0.12 m, 1 ms); the paper's
+# scenarios are at 7 to 9.3.  The cap lies between the last point within the bounds and the first outside.  The
+# step's stiff Jacobian (models/plant.py stiff_jacobian) sets it: with the exact one the runs stay within the
+# bounds up to 22 at 1 ms, and the 60 s disturbance run takes 0.076 s instead of 0.052 s.
+IMEX_FRICTION_H_LAMBDA_MAX = 14.0

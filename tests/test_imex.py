@@ -11,8 +11,11 @@
   of RK4 at 0.1 ms;
 - small M11 (y2 = -0.10 m): the friction mode is outside RK4's stability interval at 0.1 ms;
   the linearly implicit step is refused at 1 ms there (h lambda above
-  scenario.IMEX_FRICTION_H_LAMBDA_MAX) and at 0.5 ms, and at 0.25 ms stays within the same
-  bounds of a 10 us RK4 run without chatter;
+  scenario.IMEX_FRICTION_H_LAMBDA_MAX) and at 0.5 ms, stopped along the run at 0.25 ms (the push
+  carries the pose beyond the cap), and at 0.2 ms stays within the same bounds of a 10 us RK4 run
+  without chatter;
+- along the run: a run accepted at its reference whose push carries the plant's pose beyond the cap
+  stops there (DivergenceError naming the time, the pose and h lambda; the log kept);
 - refusals (LuGre, rig sensing, a step above 1 ms or not dividing the period, an unknown
   integrator) and the CLI option.
 """
@@ -22,7 +25,7 @@ import numpy as np
 import pytest
 
 from birthsim import run as run_mod, scenario, sim, metrics
-from birthsim.errors import ScenarioError
+from birthsim.errors import DivergenceError, ScenarioError
 from birthsim.loader import DriverError
 from birthsim_models import controller_table, layout as L, params, plant
 from conftest import FD_STEP, assert_close, central_difference, lugre_params
@@ -213,14 +216,15 @@ def test_paper_scenarios_accepted_at_one_step_per_period(lib, name, controller):
         assert len(metrics.stiffness(r0)) == 18          # every plateau of Table 4 (3 per period, 6 periods)
 
 
-def test_small_m11_rk4_unstable_imex_refused_at_1ms_accurate_at_a_quarter(lib):
+def test_small_m11_rk4_unstable_imex_refused_at_1ms_accurate_at_a_fifth(lib):
     """At y2 = -0.10 m (M11 = 0.20 kg) the friction mode at rest is outside RK4's interval at 0.1 ms.
 
     The disturbance run moved there (one 10 s period): the linearly implicit step is refused at
     1 ms (h lambda = 38 > scenario.IMEX_FRICTION_H_LAMBDA_MAX) and at 0.5 ms (19) with a message
-    naming the step to use; at 0.25 ms it stays within the acceptance bounds of RK4 at 10 us,
-    and its velocity is as smooth (no chatter: the rms second difference of v1 within 1.5x the
-    10 us run's).
+    naming the step to use; at 0.25 ms (9.6 at the reference) the push carries y2 to -0.128 m, where
+    h lambda passes the cap, and the run stops there; at 0.2 ms (at most 12.6 along the run) it stays
+    within the acceptance bounds of RK4 at 10 us, and its velocity is as smooth (no chatter: the rms
+    second difference of v1 within 1.5x the 10 us run's).
     """
     base = scenario.load("disturbance")
     q = np.array([lib.ikm(pos=[0.35, -0.005], p=base.p_plant())[0], -0.10])
@@ -235,15 +239,47 @@ def test_small_m11_rk4_unstable_imex_refused_at_1ms_accurate_at_a_quarter(lib):
     with pytest.raises(ScenarioError, match=r"h lambda = 19.1.*sim.imex_step <= 0.00037"):
         sim.simulate(lib, scenario.load("disturbance", sets + IMEX + ["sim.imex_step=5e-4"]), "backstepping",
                      progress=False)
+    with pytest.raises(DivergenceError, match=r"friction mode too fast.*y2\) = \(-0.1000, -0.12.*h lambda = 14.*"
+                                              r"sim.imex_step <= 0.0002 s"):
+        sim.simulate(lib, scenario.load("disturbance", sets + IMEX + ["sim.imex_step=2.5e-4"]), "backstepping",
+                     progress=False)
     fine = sim.simulate(lib, scenario.load("disturbance", sets + ["scenario.dt_plant=1e-5"]), "backstepping",
                         progress=False)
-    r = sim.simulate(lib, scenario.load("disturbance", sets + IMEX + ["sim.imex_step=2.5e-4"]), "backstepping",
+    r = sim.simulate(lib, scenario.load("disturbance", sets + IMEX + ["sim.imex_step=2e-4"]), "backstepping",
                      progress=False)
     dK, dT = _distances(fine, r, lib)
     assert dK <= K_TOL_PCT and dT <= TRACK_TOL_MM, (dK, dT)
     keep = fine.t > 1.0
     chatter = lambda res: np.sqrt(np.mean(np.diff(res.state("v1")[keep], 2) ** 2))     # noqa: E731
     assert chatter(r) <= 1.5 * chatter(fine), (chatter(r), chatter(fine))
+
+
+def test_accepted_at_the_reference_stopped_where_the_push_exceeds_the_cap(lib):
+    """The check before the run reads the reference; the driver holds the plant's pose to the cap along the run.
+
+    The disturbance run moved to (0.26, 0.00) m (h lambda = 12.7 at the reference, accepted), its
+    x push only (-50 N at 1500 N/m): the loaded pose reaches h lambda = 16.8 under RK4, so the imex
+    run stops where the pose first passes 14, with the time, the pose, the value and the step to use;
+    what was logged up to there is kept (the last logged period started inside the cap).
+    """
+    sets = ["reference.x=0.26", "reference.y=0.0", "initial.x_c=0.26", "initial.y_c=0.0", "duration=10",
+            "force.F_y=0"]
+    sc = scenario.load("disturbance", sets + IMEX)
+    h, p = sc.plant_grid[1], sc.p_plant()
+    q_ref = np.array([lib.ikm(pos=[0.26, 0.0], p=p)]).reshape(1, 2)
+    assert h * sim.friction_rate(lib, q_ref, p)[0] < scenario.IMEX_FRICTION_H_LAMBDA_MAX    # accepted before
+    with pytest.raises(DivergenceError) as exc:
+        sim.simulate(lib, sc, "impedance", progress=False)
+    e, msg = exc.value, str(exc.value)
+    assert "friction mode too fast for the imex step" in msg and "the check before the run reads the reference" in msg
+    assert f"t = {e.t:.4f} s" in msg and "(y1, y2) = (" in msg and "h lambda = 14" in msg, msg
+    assert f"above the {scenario.IMEX_FRICTION_H_LAMBDA_MAX:g}" in msg and "sim.integrator = 'rk4'" in msg, msg
+    assert "this pose needs sim.imex_step <= 0.000" in msg, msg
+    assert 1.0 < e.t < 9.5 and e.log.n == round(e.t / sc.dt_control)              # stopped mid-run, log kept
+    hl = lambda x: h * sim.friction_rate(lib, L.STATE.take(x, "q")[None, :], p)[0]   # noqa: E731
+    assert hl(e.state) > scenario.IMEX_FRICTION_H_LAMBDA_MAX >= hl(e.log.cols("x")[-1])
+    assert e.log.status == sim.STIFF_FRICTION
+    sim.simulate(lib, scenario.load("disturbance", sets), "impedance", progress=False)        # RK4: no such cap
 
 
 def test_compiled_equals_casadi_path(lib, sym):

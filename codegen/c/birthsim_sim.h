@@ -13,6 +13,8 @@ struct birthsim_estimator_s;
 #define BIRTHSIM_BAD_ARGS 3
 #define BIRTHSIM_NO_ESTIMATE 4   /* with sensing: the estimator has no finite meas (tracker pose without IKM) */
 #define BIRTHSIM_OUT_OF_MODEL 5  /* the state left what the plant model covers (birthsim_sim.c model_ok) */
+#define BIRTHSIM_STIFF_FRICTION 6  /* imex: the friction mode at the plant's pose is too fast for the step
+                                     (h lambda > BIRTHSIM_IMEX_FRICTION_H_LAMBDA_MAX; birthsim_sim.c friction_too_fast) */
 
 /* the plant's integrators (birthsim_simulate_with) */
 #define BIRTHSIM_INTEGRATOR_RK4 0   /* plant_step: classical RK4, valve flows held over each step (0.1 ms) */
@@ -76,7 +78,11 @@ int birthsim_simulate(int controller, long n_periods, long n_sub, double h,
  * birthsim_simulate with the plant's integrator chosen: BIRTHSIM_INTEGRATOR_RK4 (what
  * birthsim_simulate does) or BIRTHSIM_INTEGRATOR_IMEX (n_sub steps of plant_step_imex; h up to
  * the control period).  BIRTHSIM_BAD_ARGS for an unknown integrator, and for IMEX with a
- * sensing configuration (the rig's plant is advanced by RK4 inside birthsim_sense.c).
+ * sensing configuration (the rig's plant is advanced by RK4 inside birthsim_sense.c).  With IMEX, after
+ * every control period h lambda of the friction mode at rest at the plant's pose (lambda the largest
+ * eigenvalue of M(q)^-1 diag(F_ci / v_sgn + F_vi), closed form) is held to
+ * BIRTHSIM_IMEX_FRICTION_H_LAMBDA_MAX: beyond, the run stops with BIRTHSIM_STIFF_FRICTION, x the state
+ * that exceeded it and *n_done the periods logged.
  */
 int birthsim_simulate_with(int integrator, int controller, long n_periods, long n_sub, double h,
                            const double *p_plant, const double *p_ctl,

@@ -473,7 +473,8 @@ class Driver:
     """
 
     STATUS = {0: "ok", 1: "diverged", 2: "evaluation failed", 3: "bad arguments",
-              4: "no estimate (a tracker pose without inverse kinematics)", 5: "out of the model"}
+              4: "no estimate (a tracker pose without inverse kinematics)", 5: "out of the model",
+              6: "stopped, friction mode too fast for the imex step"}
     # the plant's integrators, by their C ids (BIRTHSIM_INTEGRATOR_* of birthsim_sim.h)
     INTEGRATORS = {"rk4": 0, "imex": 1}
 

@@ -35,7 +35,7 @@ SUMMARY: dict[str, tuple[str, str]] = {
     "pressures": ("-", "number of pressures of the map's grid"),
     "U_range_V": ("V", "[first, last] voltage of the map's grid"),
     "P_range_Pa": ("Pa", "[first, last] absolute pressure of the map's grid"),
-    "status": ("-", "ok, diverged or out of the model"),
+    "status": ("-", "ok, diverged, out of the model, or (imex) stopped, friction mode too fast for the imex step"),
     "message": ("-", "why a run did not finish: the time, the state and the bound (status not ok)"),
     "sim_time_s": ("s", "simulated time (summed over the scenarios in the per-controller summary)"),
     "wall_time_s": ("s", "wall-clock time of the simulation (summed likewise)"),

@@ -43,6 +43,7 @@ from typing import ClassVar, Mapping
 
 import numpy as np
 
+from birthsim_models import layout as _layout
 from birthsim_models import params as _params
 
 from . import settings, trajectory, valve_maps as valve_mod
@@ -382,14 +383,9 @@ INTEGRATORS = ("rk4", "imex")
 # s: the largest plant step of the linearly implicit integrator at which the paper's scenarios stay
 # within 0.5 % (Table 4) and 0.01 mm (tracking errors) of RK4 at 0.1 ms (tests/test_imex.py, docs/integrators.md)
 IMEX_STEP_MAX = 1e-3
-# -: the largest h lambda of the friction mode at rest (lambda = the largest eigenvalue of M(q)^-1 diag(F_ci / v_sgn
-# + F_vi) along the reference) at which the imex step is accepted.  Measured (the disturbance run moved to y2, three
-# starts, against RK4 at 10 us; docs/integrators.md): within the bounds above at 13.8 (y2 = 0, 1 ms: 0.0062 mm at
-# most), off by 0.013-0.021 mm at 14.9 (y2 = -0.01 m, 1 ms), by 0.8 % at 51 (y2 = -0.12 m, 1 ms); the paper's
-# scenarios are at 7 to 9.3.  The cap lies between the last point within the bounds and the first outside.  The
-# step's stiff Jacobian (models/plant.py stiff_jacobian) sets it: with the exact one the runs stay within the
-# bounds up to 22 at 1 ms, and the 60 s disturbance run takes 0.076 s instead of 0.052 s (sim.check_integrator)
-IMEX_FRICTION_H_LAMBDA_MAX = 14.0
+# -: the cap on h lambda of the friction mode of the imex step (checked before the run along the reference, and
+# in the C driver along the run at the plant's pose): models/layout.py, where its measurement is given
+IMEX_FRICTION_H_LAMBDA_MAX = _layout.IMEX_FRICTION_H_LAMBDA_MAX
 
 
 @dataclass(frozen=True)

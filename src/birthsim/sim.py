@@ -11,7 +11,8 @@ Two paths, same arithmetic:
 - compiled (``lib.generated``): the whole run executes inside the generated library
   (``birthsim_simulate``), in chunks of CHUNK_PLANT_STEPS plant steps (a few hundredths
   of a second of wall time) so that a progress bar can move; a divergence stops the run
-  at its control period with what was logged;
+  at its control period with what was logged (so does, with the imex step, a plant pose that puts
+  the friction mode beyond the step's cap: :func:`friction_violation`);
 - CasADi: the same registry functions through CasADi, one call per control period.
 
 References, schedule and forces are computed before the run (vectorised, one foreign
@@ -170,7 +171,9 @@ def check_integrator(lib: Library, sc: Scenario, t, q_d, p_plant) -> None:
 
     The linearly implicit step is L-stable for any step, but its friction force is linearised at the
     step's start: beyond h lambda = scenario.IMEX_FRICTION_H_LAMBDA_MAX (small M11, y2 -> -l2/2) its runs
-    leave the accepted bounds (docs/integrators.md).
+    leave the accepted bounds (docs/integrators.md).  This reads the reference; the run itself holds the
+    plant's pose to the same cap after every control period (:func:`friction_violation`, the C driver's
+    status BIRTHSIM_STIFF_FRICTION), where a push carries it away from the reference.
     """
     from .scenario import IMEX_FRICTION_H_LAMBDA_MAX
     integrator, h, _ = sc.plant_grid
@@ -312,6 +315,25 @@ def model_violation(x, plant_map: "valve_mod.ValveMap") -> str | None:
     return None
 
 
+STIFF_FRICTION = "stopped, friction mode too fast for the imex step"   # BIRTHSIM_STIFF_FRICTION (loader STATUS)
+
+
+def friction_violation(lib: Library, x, h: float, p_plant, dt_control: float) -> str | None:
+    """Where the plant state ``x`` puts the friction mode beyond the imex step's cap: the pose, the value, the bound
+    and the largest step (a divisor of ``dt_control``) that the pose allows; else None.  The C driver's test after
+    every control period of an imex run (birthsim_sim.c friction_too_fast)."""
+    from .scenario import IMEX_FRICTION_H_LAMBDA_MAX
+    q = L.STATE.take(x, "q")
+    lam = float(friction_rate(lib, q, p_plant)[0])
+    if h * lam <= IMEX_FRICTION_H_LAMBDA_MAX:
+        return None
+    step = dt_control / np.ceil(dt_control * lam / IMEX_FRICTION_H_LAMBDA_MAX * (1 + 1e-12))
+    return (f"at (y1, y2) = ({q[0]:.4f}, {q[1]:.4f}) m the friction mode is at h lambda = {h * lam:.4g}, above the "
+            f"{IMEX_FRICTION_H_LAMBDA_MAX:g} the imex step is accepted for (lambda = {lam:.5g} 1/s, sim.imex_step = "
+            f"{h:g} s; the check before the run reads the reference only): this pose needs sim.imex_step <= "
+            f"{step:.3g} s, or sim.integrator = 'rk4'")
+
+
 def _plant_ok(x, p_plant) -> bool:
     """The C driver's divergence test (birthsim_sim.c plant_ok), for the CasADi path."""
     q, PT = L.STATE.take(x, "q"), np.r_[L.STATE.take(x, "P"), L.STATE.take(x, "T")]
@@ -348,6 +370,8 @@ def _run_casadi(lib, controller, inp, x, xi, n_sub, h, p_plant, p_ctl, logbuf, p
             return k + 1, "diverged", x
         if model_violation(x, maps[0]):
             return k + 1, "out of the model", x
+        if integrator == "imex" and friction_violation(lib, x, h, p_plant, tc):
+            return k + 1, STIFF_FRICTION, x
     return n, "ok", x
 
 
@@ -391,7 +415,8 @@ def simulate(lib: Library, sc: Scenario, controller: str = "backstepping", *, pr
     if status != "ok":
         t_stop = n_done * sc.dt_control
         state = ", ".join(f"{nm}={v:.6g}" for nm, v in zip(lib.manifest["state"], x, strict=True))
-        why = model_violation(x, maps[0]) if status == "out of the model" else None
+        why = (model_violation(x, maps[0]) if status == "out of the model"
+               else friction_violation(lib, x, h, p_plant, sc.dt_control) if status == STIFF_FRICTION else None)
         raise DivergenceError(f"{sc.name} / {controller}: simulation {status} at t = {t_stop:.4f} s"
                               + (f" ({why})" if why else "") + f"; state: {state}", t=t_stop, state=x.copy(), log=res)
     return res
