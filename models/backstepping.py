@@ -29,7 +29,12 @@ velocities.  Differentiating the smoothed sign instead destabilises cylinder 1 u
 disturbance scenario (measured: |z5| grows to the end stop within 2 s).
 
 The Lyapunov weights are all 1 (as V1 of eq. 32); with them the sum V of eq. (55) has
-dV/dt = -sum C_i z_i^2 (eq. 56).  The gains C1, C2, C5, C6 come from the tuning of
+dV/dt = -sum C_i z_i^2 (eq. 56) along the nominal closed loop: the control model (21) closed
+by these laws, applied continuously, with sgn held and the gains constant.  That is what the
+verifier and the tests prove; it says nothing of the plant (the implemented loop also
+re-evaluates sgn every period and holds its controls over the 1 ms period), and with a
+moving reference the loop is time-varying, which LaSalle's invariance principle does not
+cover.  The gains C1, C2, C5, C6 come from the tuning of
 section 6 and are inputs here, held constant in the derivatives (as in Appendix A).
 
 The real controls go through the inverse A-T transform (14) to chamber flows and

@@ -28,7 +28,8 @@ C(q, qdot) couple them), with the errors defined through the FKM:
    that cancels the coupling of z_F into (a)); C_F = diag(C7, C3), the paper's gains of
    the same loops (section 7), and K_iF = ctl_full_Ki I (3000 1/s^2 by default, twice the
    paper's K_i3 = K_i7: with the exact feedforward dF*/dt the integrator has only the
-   chamber-model mismatch to reject, and a faster one halves the tracking error;
+   chamber-model mismatch to reject, and a faster one lowers the tracking error of 7.1 by
+   30-44 %; at equal integral gains it is 0.46 / 0.51 (x / y) of the impedance controller's:
    docs/findings.md gives both).  dF*/dt is the chain rule along the
    full control model and the reference rates, with the Coulomb direction held constant
    (as the paper's b_2 = F_v2).
@@ -39,14 +40,22 @@ Lyapunov function (:func:`lyapunov`)::
 
     V = 1/2 M de^T de + 1/2 e^T K_cart e + 1/2 z_F^T z_F + 1/2 xi^T K_iF xi + 1/2 z_K^T z_K
 
-and along the closed loop of the control model (K_cart constant, sgn held)
+and along the nominal closed loop -- the control model of :mod:`control_model_full`
+closed by these laws, applied continuously, with K_cart constant and the Coulomb direction
+sgn held constant --
 
     dV/dt = -de^T B_cart de - z_F^T C_F z_F - z_K^T C_K z_K <= 0            (b)
 
-negative semi-definite (the position error enters only through de); with K_cart and
-B_cart positive definite, LaSalle's invariance principle gives asymptotic convergence
-(de = 0, z_F = 0 and (a) give e = 0).  (b) is checked symbolically-numerically by the
-verifier and along closed-loop trajectories by the tests.
+negative semi-definite (the position error enters only through de).  That is what is
+proven (symbolically by the verifier, ``full.lyapunov``; along trajectories of that model
+by the tests), and all that is: for a constant reference (autonomous nominal loop) with
+K_cart and B_cart positive definite, LaSalle's invariance principle gives asymptotic
+convergence (de = 0, z_F = 0 and (a) give e = 0); tracking a moving reference makes the
+loop time-varying, which LaSalle does not cover (Barbalat's lemma gives de, z_F, z_K -> 0
+on the nominal model).  It is not a statement about the implemented loop: there the plant
+is not the control model, the controller re-evaluates sgn every period and holds its
+controls over the 1 ms period, and V increases over 43.5 % of the periods of tracking 7.1
+and 34.2 % of the disturbance run 7.2 (``python -m birthsim.audit.lyapunov_run``).
 
 The weights are the paper's (unit weights on the squared errors, eqs. 32, 48, 55): V
 adds an energy (J) to squared forces (N^2), and the cross term of step 3 adds a velocity
@@ -163,7 +172,8 @@ def lyapunov_rate_claimed(d: dict):
 
 
 def lyapunov_rate(d: dict, X, ref, xi, U, P: ParamView):
-    """dV/dt along the closed loop: the chain rule of V with U = u (the laws) and dxi/dt = z_F."""
+    """dV/dt along the nominal closed loop (control model, sgn held): the chain rule of V with U = u (the laws)
+    and dxi/dt = z_F."""
     V = lyapunov(d, P)
     refdot = bs.ref_rate(ref)
     Xdot_cl = ca.substitute(d["Xdot"], U, d["u"])

@@ -3,7 +3,10 @@
 Writes ``report.md`` (a table: equation, status, method, largest difference, note) and
 ``report.json`` (``{"equations": [{"id", "status", "method", "max_rel_err", "note"}, ...], ...}``)
 into DIR, with a last section for the full-model design's claims (``models/backstepping_full.py``,
-not in the paper; ids ``full.*``, key ``full_design``), checked the same way.  The paper
+not in the paper; ids ``full.*``, key ``full_design``), checked the same way.  The Lyapunov checks
+(eqs. 33-56, ``full.lyapunov``) prove their rates along the nominal control model with the Coulomb
+direction held and continuous controls, nothing about the plant: the rate of V along the
+implemented loop is measured by ``python -m birthsim.audit.lyapunov_run``.  The paper
 disagreeing with its own models is a finding, not a failure: the exit status is non-zero only if a
 check could not run.
 """

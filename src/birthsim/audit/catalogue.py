@@ -502,8 +502,10 @@ class Catalogue:
                                           "and the derived (44), (47), (52), dV/dt = -sum C_i z_i^2 holds (variant). "
                                           "Even then dV/dt is only negative semi-definite in (z, z3i, z7i): "
                                           "convergence of the integral errors needs LaSalle/Barbalat, not 'negative "
-                                          "definite'.",
-                              "agree": "(56) holds; dV/dt is negative semi-definite in (z, z3i, z7i)."})
+                                          "definite'. All of it is along the control model (21) with sgn held and "
+                                          "continuous controls, not along the plant.",
+                              "agree": "(56) holds along the control model (21) with sgn held; dV/dt is negative "
+                                       "semi-definite in (z, z3i, z7i)."})
 
     # --- section 6 ---------------------------------------------------------------------------------
     def eq57(self):

@@ -172,7 +172,7 @@ class FullCatalogue:
                  claim.xreplace(no_K)),
                 ("dV/dt (b), terms of z_K", (f.zK1, f.zK2), claim - claim.xreplace(no_K))):
             comps.append(Comparison(label, printed, D.lyapunov_rate(V, {s: rates[s] for s in group})))
-        return Check("full.lyapunov", f"Lyapunov rate (b) along the closed loop ({SOURCE}, steps 2-4)", comps,
+        return Check("full.lyapunov", f"Lyapunov rate (b) along the nominal closed loop ({SOURCE}, steps 2-4)", comps,
                      resample=full_point,
                      explain={"agree": "along the full control model closed by F* of (a) (so that, with F_pneu = F* + "
                                        "z_F, M (pddot - pddot_d) = -K_cart e - B_cart de + M G_F z_F), the force loop "
@@ -182,7 +182,12 @@ class FullCatalogue:
                                        "xi + 1/2 z_K^T z_K has dV/dt = -de^T B_cart de - z_F^T C_F z_F - z_K^T C_K z_K "
                                        "exactly, for symbolic symmetric K_cart and B_cart: the cross term of step 3 "
                                        "cancels M de^T G_F z_F. Negative semi-definite (e and xi do not appear): "
-                                       "convergence needs LaSalle, as the docstring says.",
+                                       "for a constant reference convergence needs LaSalle, as the docstring says; a "
+                                       "moving reference makes the loop time-varying, which LaSalle does not cover. "
+                                       "Proven for the nominal control model only, with sgn held and the controls "
+                                       "continuous: along the implemented loop (the plant, sgn re-evaluated, the 1 ms "
+                                       "zero-order hold) V increases over 34-44 % of the control periods of the "
+                                       "paper's runs (python -m birthsim.audit.lyapunov_run).",
                               "disagree": "dV/dt along the stated closed loop is not (b)."})
 
 
