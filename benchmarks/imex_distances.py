@@ -3,13 +3,17 @@
     python benchmarks/imex_distances.py accuracy [--steps 1e-3,5e-4]   # the paper's scenarios
     python benchmarks/imex_distances.py small-m11 [--y2 -0.05,-0.10]    # the disturbance run moved to y2
     python benchmarks/imex_distances.py speed [--rounds 5]              # 60 s disturbance, back to back
+    python benchmarks/imex_distances.py start [--steps 1e-3,5e-4]       # the start transient, against RK4 at 10 us
+    python benchmarks/imex_distances.py start --at 0.30,0.03 --at 0.28,-0.03  # the disturbance run moved there (10 s)
 
 accuracy: per scenario, controller and step, the largest distance of the Table 4 entries (%)
 and of the tracking rms/max errors (mm) from RK4 at 0.1 ms (the acceptance rule of
 tests/test_imex.py).  small-m11: the same against RK4 at 10 us, three starts 1e-7 m apart,
 for imex at 1 and 0.5 ms and RK4 at 0.1 ms (the friction-step check refuses imex where
 h lambda > 25: run here with that check bypassed).  speed: median wall time over alternating
-rounds, with the load average.
+rounds, with the load average.  start: per scenario and controller, the largest distance of the
+end-effector position from RK4 at 10 us over the first START_S seconds and after them (mm), for imex
+at each step and for RK4 at 0.1 ms, and when it occurs.
 """
 from __future__ import annotations
 
@@ -73,6 +77,40 @@ def small_m11(lib, y2s):
         sim.check_integrator = check
 
 
+START_S = 0.3     # s: the start transient's window (the chambers from P_atm, the pistons' first move)
+
+
+def start(lib, steps, poses=()):
+    """The start-transient table; with ``poses`` the disturbance run moved to each (x, y) instead (10 s)."""
+    from birthsim.errors import DivergenceError
+
+    cases = [(name, name, []) for name in ("tracking", "disturbance", "circle")]
+    if poses:
+        cases = [(f"dist@{x:g},{y:g}", "disturbance", [f"reference.x={x}", f"reference.y={y}", f"initial.x_c={x}",
+                                                       f"initial.y_c={y}", "duration=10"]) for x, y in poses]
+    print(f"{'scenario':16s} {'controller':18s} {'run':12s} {'first 0.3 s mm':>15s} {'at s':>7s} {'after mm':>9s}")
+    for label0, name, base in cases:
+        for c in controller_table.NAMES:
+            try:
+                fine = sim.simulate(lib, scenario.load(name, base + ["scenario.dt_plant=1e-5"]), c, progress=False)
+            except DivergenceError as exc:
+                print(f"{label0:16s} {c:18s} RK4 10 us: {exc}"[:300], flush=True)
+                continue
+            runs = [(f"imex {1e3 * h:g} ms", IMEX + [f"sim.imex_step={h}"]) for h in steps] + [("RK4 0.1 ms", [])]
+            for label, sets in runs:
+                try:
+                    r = sim.simulate(lib, scenario.load(name, base + sets), c, progress=False)
+                except DivergenceError as exc:       # stopped: compare what was logged
+                    r = exc.log
+                    label += " (stopped)"
+                n = r.n
+                d = 1e3 * np.linalg.norm(r.pos - fine.pos[:n], axis=1)
+                w = fine.t[:n] < START_S
+                k = int(np.argmax(np.where(w, d, -1.0)))
+                print(f"{label0:16s} {c:18s} {label:12s} {d[w].max():15.4f} {fine.t[k]:7.3f} "
+                      f"{d[~w].max() if (~w).any() else float('nan'):9.4f}", flush=True)
+
+
 def speed(lib, rounds):
     rk4, imex = scenario.load("disturbance"), scenario.load("disturbance", IMEX)
     for c in controller_table.NAMES:
@@ -93,14 +131,18 @@ def speed(lib, rounds):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("what", choices=("accuracy", "small-m11", "speed"))
-    ap.add_argument("--steps", default="1e-3,5e-4", help="accuracy: imex steps (s)")
+    ap.add_argument("what", choices=("accuracy", "small-m11", "speed", "start"))
+    ap.add_argument("--steps", default="1e-3,5e-4", help="accuracy, start: imex steps (s)")
     ap.add_argument("--y2", default="-0.02,-0.05,-0.08,-0.10,-0.12", help="small-m11: positions of cylinder 2 (m)")
     ap.add_argument("--rounds", type=int, default=5, help="speed: alternating rounds")
+    ap.add_argument("--at", action="append", default=[], metavar="X,Y",
+                    help="start: the disturbance run moved to this reference (m; repeatable)")
     a = ap.parse_args(argv)
     lib = birthsim.load()
     if a.what == "accuracy":
         accuracy(lib, [float(s) for s in a.steps.split(",")])
+    elif a.what == "start":
+        start(lib, [float(s) for s in a.steps.split(",")], [tuple(map(float, p.split(","))) for p in a.at])
     elif a.what == "small-m11":
         small_m11(lib, [float(s) for s in a.y2.split(",")])
     else:
