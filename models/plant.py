@@ -281,7 +281,11 @@ def imex_step(f_held, matrices, bristle_update, x, h, method: Rosenbrock = IMEX_
     Limit.  The friction force is linearised at the step's start: where h lambda of the
     friction mode at rest is large (small M11, y2 -> -l2/2) one step can cross the whole
     tanh zone, and the runs leave the accepted bounds; the simulator refuses the step there
-    (birthsim.sim.check_integrator, scenario.IMEX_FRICTION_H_LAMBDA_MAX).
+    along the reference before a run (birthsim.sim.check_integrator) and stops a run whose
+    pose gets there (the C driver's check after every period; layout.IMEX_FRICTION_H_LAMBDA_MAX).
+    The same linearisation at v = 0 makes the start transient, where the pistons break away
+    from rest: up to 0.067 mm from RK4 at 10 us in the first 0.3 s of the paper's runs at 1 ms
+    (docs/integrators.md).
 
     The bristles (LuGre, ``friction_lugre = 1``) are split off as in :func:`split_step`
     (Strang): exact over h/2 at v_n, the Rosenbrock step over h with them held, exact over
