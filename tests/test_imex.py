@@ -282,6 +282,18 @@ def test_accepted_at_the_reference_stopped_where_the_push_exceeds_the_cap(lib):
     sim.simulate(lib, scenario.load("disturbance", sets), "impedance", progress=False)        # RK4: no such cap
 
 
+def test_casadi_path_stops_where_the_compiled_one_does(lib, sym):
+    """The CasADi path holds the same cap along the run (sim.friction_violation) and stops at the same period."""
+    sc = scenario.load("disturbance", ["reference.x=0.26", "reference.y=0.0", "initial.x_c=0.26", "initial.y_c=0.0",
+                                       "duration=10", "force.F_y=0"] + IMEX)
+    stops = []
+    for library in (lib, sym):
+        with pytest.raises(DivergenceError, match="friction mode too fast for the imex step") as exc:
+            sim.simulate(library, sc, "impedance", progress=False)
+        stops.append((exc.value.t, exc.value.log.n))
+    assert stops[0] == stops[1], stops
+
+
 def test_compiled_equals_casadi_path(lib, sym):
     sc = scenario.load("disturbance", IMEX + ["duration=0.3", "settle=0.1"])
     a = sim.simulate(lib, sc, "impedance", progress=False)
