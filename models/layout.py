@@ -308,6 +308,7 @@ TICK_CFG = Layout(
      Element("tracker_timeout", "s", "oldest acceptable tracker sample -> tracker_stale fault"),
      Element("packet_fault_hold", "s", "a malformed datagram keeps the packet fault this long"),
      Element("arm_after", "s", "of healthy data before arming"),
+     Element("arm_samples", "-", "sensor datagrams received in a row with no fault before arming (and auto-recover)"),
      Element("auto_recover", "s", "of healthy data after a fault to re-arm; 0: latch"),
      Element("stroke_margin", "m", "kept from each stroke end by the estimate"),
      Element("p_min", "Pa", "absolute pressure floor"), Element("p_max", "Pa", "absolute pressure ceiling"),
@@ -386,7 +387,8 @@ TICK_EVENT = Layout(
      Element("a", "-", "fault: kind bit index; state: old state"),
      Element("b", "-", "fault: state before; state: new state"),
      Element("why", "-", "state: index in TICK_WHY; fault: 1 if raised by the arming move"),
-     Element("value", "-", "state: healthy time (s) of an auto-recover, last fault kind of a fault")],
+     Element("value", "-", "state: healthy time (s) of an auto-recover, healthy datagrams in a row of an arming, "
+             "the last fault kind of a fault")],
     doc="one event of a tick, in the order it happened (the shell logs them)")
 TICK_EVENTS_MAX = 24     # events a tick can report: 13 fault kinds, the arming's fault, 4 transitions, tare, arm
 TICK_PATH_MAX = 101      # most points a path check may take (tick_cfg.path_points)

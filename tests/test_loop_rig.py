@@ -109,6 +109,35 @@ def test_holds_reference_and_yields_with_requested_stiffness(tmp_path, procs):
     assert np.all(r["U_app_p1"][after] == 5.0) and np.all(r["flags"][after].astype(int) & protocol.RIG_SAFE)
 
 
+# --------------------------------------------------------------------------- no rig at all
+def _silent_port():
+    """A loopback UDP port where nothing listens (bound once to draw it, then closed)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def check_no_rig(tmp, *args):
+    """A loop (``args`` choose the engine) pointed at a port where nothing listens: it never arms, and says why."""
+    res = subprocess.run(loop_cmd(tmp, _silent_port(), "--duration", "0.6", "--command-port", "0", *args),
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr[-3000:]
+    L, ev = ticklog.read(tmp / "loop"), ticklog.read_events(tmp / "loop")
+    assert len(L["k"]) and not np.any(L["state"] == 1) and np.all(L["U_p1"] == 5.0)     # never RUN, the safe state
+    assert not [e for e in ev if e.get("event") == "arm" or (e.get("event") == "state" and e.get("new") == "run")]
+    faults = [e for e in ev if e.get("event") == "fault"]
+    assert faults and {e["kind"] for e in faults} == {"timeout"}, faults                   # never a controller fault
+    assert faults[0]["cause"].startswith("no sensor datagram received since the loop started")
+    assert f"(bound {LoopConfig().sensor_timeout * 1e3:g} ms)" in faults[0]["cause"]
+    rep = ticklog.read_report(tmp / "loop")
+    assert rep["faults"]["timeout"] >= 1 and rep["faults"].get("controller", 0) == 0
+    assert "run" not in {rep.get("final_state"), rep.get("state_before_stop")}
+
+
+def test_a_loop_without_a_rig_never_arms_and_reports_the_timeout(tmp_path):
+    check_no_rig(tmp_path)
+
+
 # --------------------------------------------------------------------------- fault injection
 # (kind, rig time of onset, duration[, arg]) -> expected loop fault kind, cause fragment, detection bound (s)
 INJECTIONS = [

@@ -27,7 +27,7 @@ from birthsim.rt.command import request
 from birthsim.rt.config import LoopConfig
 from birthsim.rt.control_loop import COLUMNS
 
-from test_loop_rig import _stderr, _wait_file, loop_cmd, start_rig, stop
+from test_loop_rig import _stderr, _wait_file, check_no_rig, loop_cmd, start_rig, stop
 
 SLACK = 0.1         # s added to a stated detection bound: a shared two-core machine
 T = LoopConfig().period
@@ -265,6 +265,10 @@ def test_c_loop_controls_the_rig_and_logs_what_the_python_loop_logs(tmp_path, pr
     # after its last tick the loop's goodbye holds the rig in the safe state
     after = R["mono"] > L["mono"][-1] + 0.01
     assert after.sum() > 5 and np.all(R["U_app_p1"][after] == 5.0)
+
+
+def test_c_loop_without_a_rig_never_arms_and_reports_the_timeout(tmp_path):
+    check_no_rig(tmp_path, "--engine", "c")
 
 
 def test_c_loop_goes_safe_when_the_rig_dies(tmp_path, procs):

@@ -135,7 +135,7 @@ class Rig:
 
 
 def _armed(lib, sets=(), p=None):
-    rig = Rig(lib, ["arm_after=0.01", "auto_recover=0.01", *sets], p)
+    rig = Rig(lib, ["arm_after=0.01", "arm_samples=10", "auto_recover=0.01", *sets], p)   # 11 datagrams: time decides
     rig.run_until(RUN)
     for _ in range(20):
         rig.tick()
@@ -256,7 +256,7 @@ def test_reset_is_refused_while_a_fault_is_active_and_latching_without_auto_reco
 
 
 def test_a_fault_in_wait_delays_the_arming_without_latching(lib):
-    rig = Rig(lib, ["arm_after=0.02"])
+    rig = Rig(lib, ["arm_after=0.02", "arm_samples=20"])     # 21 datagrams in 0.02 s: the time decides
     for _ in range(10):
         rig.tick(V_p1=4.7)
     assert int(rig.ct.get("state")) == WAIT and not int(rig.ct.get("latched"))
@@ -264,6 +264,39 @@ def test_a_fault_in_wait_delays_the_arming_without_latching(lib):
     while int(rig.tick().get("state")) != RUN:
         n += 1
     assert n == 20                                              # arm_after counted from the healthy tick
+
+
+def test_without_data_the_loop_never_arms_and_times_out(lib):
+    rig = Rig(lib)
+    rising, called = 0, 0
+    for _ in range(300):
+        out = rig.tick(sample=False)
+        rising |= int(out.get("rising"))
+        called |= int(out.get("ctl_called"))
+        assert int(out.get("state")) == WAIT and out.get("run") == 0 and np.all(out.get("U") == rig.cfg.u_safe)
+    assert rising == BIT["timeout"] and not called
+    variant, _, value, bound = rig.fault("timeout")
+    assert variant == 1 and value > bound == rig.cfg.sensor_timeout         # "none since the loop started"
+    assert not rig.events("arm") and not int(rig.ct.get("latched"))
+    rig.run_until(RUN)                                                      # data at last: it arms
+    assert rig.events("arm")
+
+
+def test_arming_counts_the_datagrams_that_arrived(lib):
+    rig = Rig(lib, ["arm_after=0.005", "arm_samples=20"])   # one datagram every third tick: the count decides
+    n = 0
+    while True:
+        out = rig.tick(sample=rig.k % 3 == 2)
+        n += rig.k % 3 == 0
+        if int(out.get("state")) == RUN:
+            break
+    E = L.TICK_EVENT
+    st = rig.events("state")[0]
+    assert n == 20 and rig.k % 3 == 0 and st[E["value"]] == 20    # on the tick of the 20th datagram in a row
+    rig2 = Rig(lib, ["arm_after=0.005", "arm_samples=20"])
+    for i in range(100):                                        # a fault every 15th datagram: never 20 in a row
+        out = rig2.tick(**({"V_p1": 4.7} if i % 15 == 14 else {}))
+        assert int(out.get("state")) == WAIT
 
 
 def test_integrators_catch_up_over_missed_ticks(lib):

@@ -50,6 +50,11 @@ SCENARIOS = {
     "faults": (["controller=impedance", "tracker_timeout=0.017", "auto_recover=0.005", "arm_after=0.005",
                 "p_max=2.2e5"], "steps:0.5=-60,40", 1.2, {}),
 }
+# Settings the loop of today needs to run the same scenario, added where the loop takes them (the recording
+# loop had none of them).  arm_samples: an arming and an auto-recover also count the healthy datagrams in a row
+# (50 by default); the recording armed on arm_after (auto_recover) alone, here 5 ms, that is 6 datagrams at one a
+# tick, so 5 of them leave the time rule deciding, as it did.
+TODAY = {"faults": ["arm_samples=5"]}
 # the columns compared: every tick for the discrete ones, every EVERY-th tick for the signals (a smaller file;
 # a difference anywhere propagates into the closed loop's signals)
 DISCRETE = ("k", "state", "faults", "n_faults")
@@ -60,6 +65,7 @@ EVERY = 10
 
 def run(name, lib, tmp):
     sets, forces, duration, commands = SCENARIOS[name]
+    sets = [*sets, *(s for s in TODAY.get(name, ()) if s.split("=")[0] in LoopConfig.__dataclass_fields__)]
     cfg = override(LoopConfig(), sets)
     rig = SimRig(cfg, lib, override(RigConfig(), []), ForceSchedule.parse(forces))
     base = Path(tmp) / name

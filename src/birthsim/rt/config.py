@@ -58,6 +58,8 @@ PACKET_AGE_MAX = 0.05      # s
 # likelier than intent (and the operator's `reset` is the tool for long waits).
 HOLD_MAX = 1.0             # s, packet_fault_hold
 ARM_MAX = 10.0             # s, arm_after, the rig's interlock_hold
+# Arming counts the sensor datagrams that actually arrived: ARM_MAX at the highest rate, RATE[1].
+ARM_SAMPLES_MAX = 200000   # datagrams, arm_samples
 RECOVER_MAX = 60.0         # s, auto_recover
 # The pressure chain saturates at v_sat_hi = 4.75 V, 8.3 bar abs (40PC100G2A line, NOTES 3);
 # a pressure limit above 8 bar abs could never fire (p_max, the rig's p_interlock).  Below
@@ -201,6 +203,10 @@ class LoopConfig(_Table):
                                        "active", "[own] a burst is one episode; bound: HOLD_MAX")
     arm_after: float = setting(0.05, "s", (0.0, ARM_MAX), "of healthy data before the first arming",
                                "[own] estimator settles; bound: ARM_MAX")
+    arm_samples: int = setting(50, "-", (1, ARM_SAMPLES_MAX), "sensor datagrams received in a row with no fault "
+                               "before an arming (and an auto-recover), besides arm_after: without data the loop never "
+                               "arms", "[own] the 50 ticks of docs/deploy.md at 1 kHz, one datagram a tick (arm_after "
+                               "decides then: 51 datagrams); bound: ARM_SAMPLES_MAX")
     auto_recover: float = setting(0.0, "s", (0.0, RECOVER_MAX), "of healthy data after a fault to re-arm; 0: latch; "
                                   "else at least arm_after", "[own] a real rig waits for `reset`; bound: RECOVER_MAX")
     # limits

@@ -23,8 +23,10 @@ see :mod:`birthsim.rt.timing`):
    so that a reset is judged against all faults active now); the **control** -- the
    reference move at this tick (C^3 septic moves, ``joint_reference``) and one call of
    the generated controller, voltages clamped to [u_min, u_max]; the **supervisor**
-   (WAIT -> RUN <-> SAFE -> STOP, latching, ``auto_recover``, ``arm_after``) and, on
-   entering RUN, the arming move from the measured position; the integrators advanced
+   (WAIT -> RUN <-> SAFE -> STOP, latching, ``auto_recover``; an arming needs ``arm_after``
+   of healthy data and ``arm_samples`` sensor datagrams received in a row with no fault, so
+   a loop that receives nothing never arms) and, on entering RUN, the arming move from the
+   measured position; the integrators advanced
    ``xi += T xi_dot`` over the periods since the last tick that ran;
 4. the tick's events (faults, state changes, tare, arming) logged with their messages,
    formatted here from the tick's numbers; the command's reply;
@@ -430,6 +432,9 @@ class ControlLoop:
         variant, index, value, bound = (float(x) for x in det)
         names = ("P_p1", "P_n1", "P_p2", "P_n2")
         if kind == "timeout":
+            if variant == 1:
+                return (f"no sensor datagram received since the loop started {value * 1e3:.1f} ms ago "
+                        f"(bound {bound * 1e3:g} ms): is the rig running, and on this port?")
             return f"no valid sensor datagram for {value * 1e3:.1f} ms (bound {bound * 1e3:g} ms)"
         if kind == "packet":
             return self._pkt_cause

@@ -12,7 +12,8 @@ recorded with its cause (an event on its first tick; a count per kind).  Bounds,
 ==================  ==========================================================  ===============================
 kind                condition                                                   detected within
 ==================  ==========================================================  ===============================
-``timeout``         no valid SENSOR datagram for ``sensor_timeout``             sensor_timeout + 1 period
+``timeout``         no valid SENSOR datagram for ``sensor_timeout`` (or none    sensor_timeout + 1 period
+                    at all since the loop started: its own message)
 ``packet``          a malformed datagram (short, magic, version, type, length,  the first tick after it arrives
                     truncated, oversize, crc), cause = the decoder's message;
                     held ``packet_fault_hold`` after the last one (one episode)
@@ -30,9 +31,19 @@ kind                condition                                                   
 ==================  ==========================================================  ===============================
 
 "1 period" means one control period after the condition starts, plus the tick's
-scheduling lateness.  After a fault the loop stays safe (latched) until a ``reset``
-command finds the data healthy, or, with ``auto_recover > 0``, until the data has been
-healthy for that long; integrators are reset on re-arming.
+scheduling lateness.
+
+**Arming** (WAIT -> RUN): the data healthy (no fault active) for ``arm_after`` *and* at
+least ``arm_samples`` sensor datagrams received in a row with no fault active.  Only a
+datagram that arrived counts: with one a tick at 1 kHz the defaults (0.05 s, 50) arm on
+the 51st healthy tick, as ``arm_after`` alone did; a loop that receives nothing never arms
+and raises the ``timeout`` fault ("no sensor datagram received since the loop started")
+once ``sensor_timeout`` has passed.  In WAIT a fault delays the arming and restarts both
+counts, without latching.  The controller is called only in RUN, with no fault active and a
+finite estimate.  After a fault the loop stays safe (latched) until a ``reset`` command finds
+the data healthy (then it arms again by the same rule), or, with ``auto_recover > 0``, until
+the data has been healthy for that long and ``arm_samples`` datagrams in a row; integrators
+are reset on re-arming.
 
 **Rig side** (:class:`RigGuard`): voltages clamped to [0, 10] V; non-finite set-points
 refused; the safe state by itself when no valid command arrived for ``command_timeout``
