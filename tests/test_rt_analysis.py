@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import birthsim
-from birthsim.rt import analysis, ticklog
+from birthsim.rt import analysis, protocol, ticklog
 from birthsim.rt.config import LoopConfig, RigConfig, override
 from birthsim.rt.control_loop import ControlLoop
 from birthsim.rt.rig_io import SimRig
@@ -115,3 +115,31 @@ def test_a_rig_log_takes_K_set_from_the_loops_log_by_mono():
     xs = analysis.stiffness(rig, loop=loop)
     assert [s["K_set"] for s in xs] == [1500.0, 3000.0]
     assert [s["K"] for s in xs] == pytest.approx([1500.0, 3000.0])
+
+
+def test_windows_after_the_loop_stopped_and_in_safe_are_marked(capsys):
+    """Three F_ex plateaus on a rig log; the loop runs through the first, is SAFE for half the second's measured
+    part, and has stopped (its log ends) before the third."""
+    t = np.arange(0, 7, 1e-3)
+    F = sum(np.where((t > a) & (t < a + 1.0), -50.0, 0.0) for a in (1.0, 3.0, 5.0))
+    rig = {"t": t, "mono": t + 100.0, "F_ex": F, "F_ey": 0 * t, "x_c": 0.35 + F / 1500.0, "y_c": 0 * t - 0.005,
+           "flags": 0 * t}
+    tl = t[t < 4.6]
+    state = np.where(tl < 0.2, 0, np.where((tl > 3.75) & (tl < 4.6), 2, 1))
+    loop = {"mono": tl + 100.0, "state": state.astype(float), "K_clx": 1500.0 + 0 * tl, "K_cly": 1500.0 + 0 * tl}
+    ws = analysis.windows(rig, loop=loop)
+    assert len(ws) == 3
+    assert ws[0]["marks"] == {}
+    assert set(ws[1]["marks"]) == {"safe"} and ws[1]["marks"]["safe"] == pytest.approx(0.5, abs=0.01)
+    assert ws[2]["marks"] == {"stopped": 1.0}
+    assert analysis.stiffness(rig, loop=loop)[2]["marks"] == {"stopped": 1.0}
+    lines = [analysis.format_window(w) for w in ws]
+    assert "[" not in lines[0] and "[loop in SAFE: 50 % of it]" in lines[1]
+    assert lines[2].endswith("[after the loop stopped: 100 % of it]")
+    # a rig log alone: its own flags (the rig's safe state once commands stopped)
+    alone = {**rig, "flags": np.where(t > 4.6, protocol.RIG_SAFE | protocol.RIG_CMD_TIMEOUT, 0).astype(float)}
+    assert [w["marks"] for w in analysis.windows(alone, K_set=1500.0)] == [{}, {}, {"stopped": 1.0}]
+
+
+def test_an_in_process_run_ends_with_no_marked_window(retuned):
+    assert all(w["marks"] == {} for w in analysis.windows(retuned))    # it ran throughout every window

@@ -28,8 +28,15 @@ on one machine), else ``--K-set`` for every window::
     python -m birthsim.rt.analysis runs/rt/rig --loop runs/rt/loop  # the UDP rig, K_set from the loop's log
     python -m birthsim.rt.analysis runs/rt/rig --K-set 1500
 
+The loop's state.  A window measured while the loop was not controlling is marked, with the
+share of its measured part: ``stopped`` (after the loop's last record, or its STOP: a rig
+log aligned by ``--loop`` that runs on, or a rig log alone flagged ``RIG_CMD_TIMEOUT``, the
+rig's own safe state when commands stop), ``safe`` (the loop in SAFE, or a rig log alone
+flagged ``RIG_SAFE``), ``wait`` (the loop not yet armed).  What such a window measures is the
+valves' closed mid position, not the controller.
+
 Each window is printed once: its kind, its measured part, and per loaded axis F, the
-displacement, K and its error from K_set.  Bad input (a missing or foreign log, a log
+displacement, K and its error from K_set; then its marks, if any.  Bad input (a missing or foreign log, a log
 without forces, a setting out of its bounds) is refused in one line, exit status 2.
 """
 from __future__ import annotations
@@ -40,7 +47,7 @@ import sys
 
 import numpy as np
 
-from . import ticklog
+from . import protocol, ticklog
 
 F_THRESHOLD = 1.0      # N: a force above this is "applied" (the tracker-era hand forces of s8.2 are 30-40 N)
 MIN_PLATEAU = 0.3      # s: shorter force intervals are not windows (the ramps of rigsim are 0.05 s)
@@ -50,6 +57,9 @@ REST = 0.5             # s before a force comes on: the rest position its displa
 SETTLE_MAX = 60.0      # s, --settle and --rest: six of the paper's 10 s periods; longer is a unit slip   [own]
 K_SET_MAX = 1.0e6      # N/m, --K-set: the sanity bound of the scenarios' closed-loop stiffness
 AXES = (("x", "F_ex", "x_c", "K_clx"), ("y", "F_ey", "y_c", "K_cly"))
+# the loop's states (rt/safety.py: wait, run, safe, stop) and the marks of a window measured outside RUN
+WAIT, RUN, SAFE, STOP = 0, 1, 2, 3
+MARKS = {"stopped": "after the loop stopped", "safe": "loop in SAFE", "wait": "loop in WAIT (not armed)"}
 
 
 class AnalysisError(ValueError):
@@ -72,7 +82,8 @@ def _runs(mask):
 def signals(log, loop=None) -> dict:
     """The columns the analysis reads, from a log (a path or a dict of columns): ``t``, the forces, the
     positions, and ``K_clx``, ``K_cly`` where the log (or the ``loop`` log, aligned by ``mono``) has them;
-    ``source`` says where the forces and positions came from."""
+    ``source`` says where the forces and positions came from; ``loop_state`` (the loop's state at each sample,
+    :data:`STOP` after its last record; NaN where unknown), from the log, the ``loop`` log or a rig log's flags."""
     meta = {}
     if isinstance(log, dict):
         d = log
@@ -107,6 +118,14 @@ def signals(log, loop=None) -> dict:
         out["source"] += "; positions from the tracker (x_m, y_m)"
     else:
         raise AnalysisError(f"{log}: no end-effector positions (x_c, y_c or the tracker's x_m, y_m)")
+    n = len(out["t"])
+    out["loop_state"] = np.full(n, np.nan)
+    if "state" in d:                                        # a loop's own log
+        out["loop_state"] = np.asarray(d["state"], float)
+    elif "flags" in d:                                      # a rig log: its flags, unless --loop says more
+        f = np.nan_to_num(np.asarray(d["flags"], float)).astype(np.int64)
+        out["loop_state"] = np.where(f & (protocol.RIG_CMD_TIMEOUT | protocol.RIG_EXIT), STOP,
+                                     np.where(f & protocol.RIG_SAFE, SAFE, RUN)).astype(float)
     if "K_clx" in d and "K_cly" in d:
         out["K_clx"], out["K_cly"] = d["K_clx"], d["K_cly"]
     elif loop is not None:
@@ -122,12 +141,28 @@ def signals(log, loop=None) -> dict:
             v = np.full(len(d["t"]), np.nan)
             v[ok] = L[k][i[ok]]
             out[k] = v
+        if "state" in L and len(L["mono"]):
+            dt = float(np.median(np.diff(L["mono"]))) if len(L["mono"]) > 1 else 0.0
+            st = np.full(n, np.nan)
+            st[ok] = L["state"][i[ok]]
+            st[np.asarray(d["mono"]) > L["mono"][-1] + 2 * dt] = STOP     # the loop's log has ended: it stopped
+            out["loop_state"] = st
     return out
+
+
+def _marks(state, part) -> dict:
+    """The shares (0-1) of a window's measured part in which the loop was not running, by mark (MARKS)."""
+    s = state[part]
+    n = max(len(s), 1)
+    shares = {"stopped": np.sum(s == STOP) / n, "safe": np.sum(s == SAFE) / n, "wait": np.sum(s == WAIT) / n}
+    return {k: float(v) for k, v in shares.items() if v > 0}
 
 
 def windows(log, settle=SETTLE, rest=REST, K_set=None, loop=None) -> list[dict]:
     """One entry per window: ``index``, ``direction`` (x, y, xy), ``t_start``, ``t_end`` (its measured part, s),
-    and ``axes``: per loaded axis ``F`` (N), ``dx`` (m), ``K`` (N/m), ``K_set`` (N/m or None) and ``err_pct``."""
+    ``axes``: per loaded axis ``F`` (N), ``dx`` (m), ``K`` (N/m), ``K_set`` (N/m or None) and ``err_pct``; and
+    ``marks``: the shares (0-1) of the measured part with the loop stopped, in SAFE or in WAIT (:data:`MARKS`;
+    empty when it ran throughout)."""
     d = signals(log, loop)
     t = d["t"]
     on = {a: np.abs(d[f]) > F_THRESHOLD for a, f, _, _ in AXES}
@@ -149,7 +184,7 @@ def windows(log, settle=SETTLE, rest=REST, K_set=None, loop=None) -> list[dict]:
         if not part.any():
             continue
         entry = {"index": len(out), "direction": kind, "t_start": float(t[part][0]), "t_end": float(t[part][-1]),
-                 "axes": {}}
+                 "axes": {}, "marks": _marks(d["loop_state"], part)}
         for a, f, pcol, kcol in AXES:
             if a not in kind:
                 continue
@@ -177,10 +212,11 @@ def _force_on(t, on, i) -> float:
 
 
 def stiffness(rig_log, settle=SETTLE, rest=REST, K_set=None, loop=None) -> list[dict]:
-    """[{axis, direction, window, t_on, t_off, F, dx, K, K_set, err_pct}]: :func:`windows` flattened, one entry per
-    window and loaded axis (``t_on``, ``t_off``: the window's measured part)."""
+    """[{axis, direction, window, t_on, t_off, marks, F, dx, K, K_set, err_pct}]: :func:`windows` flattened, one
+    entry per window and loaded axis (``t_on``, ``t_off``: the window's measured part)."""
     return [{"axis": a, "direction": w["direction"], "window": w["index"], "t_on": w["t_start"], "t_off": w["t_end"],
-             **v} for w in windows(rig_log, settle, rest, K_set, loop) for a, v in w["axes"].items()]
+             "marks": w["marks"], **v}
+            for w in windows(rig_log, settle, rest, K_set, loop) for a, v in w["axes"].items()]
 
 
 def _bounded(name, v, lo, hi, unit):
@@ -196,7 +232,8 @@ def format_window(w) -> str:
         err = (f" ({v['err_pct']:+.1f} % of K_set {v['K_set']:g})" if v["err_pct"] is not None else "")
         parts.append(f"{a}: F = {v['F']:+.1f} N, d = {v['dx'] * 1e3:+.2f} mm, K = {v['K']:.0f} N/m{err}")
     head = f"window {w['index'] + 1:2d}  {w['direction']:2s}  {w['t_start']:7.2f}-{w['t_end']:7.2f} s  "
-    return head + "; ".join(parts)
+    marks = "; ".join(f"{MARKS[m]}: {100 * v:.0f} % of it" for m, v in w.get("marks", {}).items())
+    return head + "; ".join(parts) + (f"  [{marks}]" if marks else "")
 
 
 def main(argv=None) -> int:
