@@ -45,27 +45,35 @@ def test_same_seed_gives_a_bit_identical_run(lib, tmp_path):
     assert not np.array_equal(a["x_m"], c["x_m"])      # the seed reaches the sensor models
 
 
-def _cartesian(lib, d, every=10):
-    q = np.c_[d["y1"], d["y2"]][::every]
-    return d["t"][::every], np.array([lib.fkm(q=qq) for qq in q])
+# The rendered stiffness's error (%) from the requested 1500 N/m, from the rig's true end-effector position
+# (x_c, y_c), on the scenario below: mean and sample SD over the rig's seeds 0-9 (the tracker's and the
+# pressure sensors' noise draws), measured with this test's run() and windows:
+#     for seed in 0..9: run(lib, base, [f"controller={c}"], [f"seed={seed}"], forces=FORCES, duration=5.0)
+# backstepping x 1520.8-1629.2 N/m, y 1477.0-1583.4 N/m; impedance x 1547.2-1732.6 N/m, y 1510.2-1625.7 N/m.
+# The noise reaches the true position through the estimate the controller acts on: the bias (+3 to +7 %) is
+# the tracker noise and the friction the short plateau leaves unsettled (offline, exact sensors: within 2 %).
+SPREAD = {("backstepping", "x"): (5.15, 2.27), ("backstepping", "y"): (2.77, 2.15),
+          ("impedance", "x"): (7.48, 3.50), ("impedance", "y"): (4.73, 2.02)}
+N_SD = 4            # a run outside the mean +/- 4 SD of the measured spread is a change, not the noise
+FORCES = "steps:1.5=-50,0;3.0=0,0;3.5=0,50;5.0=0,0"
 
 
 @pytest.mark.parametrize("controller", ["backstepping", "impedance"])
 def test_holds_the_reference_and_yields_with_the_requested_stiffness(lib, tmp_path, controller):
     # disturbance-like: F_ex = -50 N on [1.5, 3.0) s, F_ey = +50 N on [3.5, 5.0) s; NOTES 3 sensors (1.4 mm, 80 Hz)
-    rep, d, rig = run(lib, tmp_path / controller, [f"controller={controller}"],
-                      forces="steps:1.5=-50,0;3.0=0,0;3.5=0,50;5.0=0,0", duration=5.0)
-    assert rep["faults"] == {} and rep["final_state"] == "stop"
-    t, pos = _cartesian(lib, d)
-    m = lambda a, b, i: pos[(t >= a) & (t < b), i].mean()
+    rep, d, rig = run(lib, tmp_path / controller, [f"controller={controller}"], forces=FORCES, duration=5.0)
+    assert rep["faults"] == {} and rep["final_state"] == "stop"      # (the virtual clock: no late tick)
+    t = d["t"]
+    m = lambda a, b, col: d[col][(t >= a) & (t < b)].mean()          # the rig's true position, not the estimate
     # holds: before the force, within 3 mm of (0.350, -0.005) m (Coulomb friction 15 N / 1500 N/m = 10 mm at worst)
-    assert abs(m(0.8, 1.5, 0) - 0.350) < 3e-3 and abs(m(0.8, 1.5, 1) + 0.005) < 3e-3
-    Kx = -50.0 / (m(2.2, 3.0, 0) - m(0.8, 1.5, 0))
-    Ky = 50.0 / (m(4.2, 5.0, 1) - m(3.0, 3.5, 1))
-    # requested K_clx = K_cly = 1500 N/m (paper s7.2).  Tolerance 30 %: the tracker noise
-    # (1.4 mm RMS, NOTES 3) through the estimator and the friction the plateau's short
-    # window leaves unsettled; offline (exact sensors) both controllers are within 2 %.
-    assert Kx == pytest.approx(1500, rel=0.3) and Ky == pytest.approx(1500, rel=0.3), (controller, Kx, Ky)
+    assert abs(m(0.8, 1.5, "x_c") - 0.350) < 3e-3 and abs(m(0.8, 1.5, "y_c") + 0.005) < 3e-3
+    K = {"x": -50.0 / (m(2.2, 3.0, "x_c") - m(0.8, 1.5, "x_c")),
+         "y": 50.0 / (m(4.2, 5.0, "y_c") - m(3.0, 3.5, "y_c"))}
+    # requested K_clx = K_cly = 1500 N/m (paper s7.2), within the measured spread (SPREAD)
+    for axis, k in K.items():
+        mean, sd = SPREAD[controller, axis]
+        err = 100.0 * (k - 1500.0) / 1500.0
+        assert abs(err - mean) <= N_SD * sd, (controller, axis, k, err, mean, sd)
 
 
 def test_infeasible_start_is_refused(lib):

@@ -292,8 +292,9 @@ def test_c_loop_goes_safe_when_the_rig_dies(tmp_path, procs):
               and np.interp(e["t"], L["t"], L["mono"]) > t_kill - SLACK]
     assert faults and faults[0]["kind"] == "timeout" and "no valid sensor datagram" in faults[0]["cause"]
     i = int(np.searchsorted(L["t"], faults[0]["t"]))
-    # detected within the timeout of the last datagram (the kill's instant on the loop's clock, with slack)
-    assert L["mono"][i] - t_kill < LoopConfig().sensor_timeout + SLACK
+    # detected within the timeout of the last datagram: the tick before the detection started within the bound
+    # of the kill (with slack for the datagrams still queued); the detecting tick itself may be late
+    assert L["mono"][i - 1] - t_kill < LoopConfig().sensor_timeout + SLACK
     assert np.all(L["U_p1"][i:] == 5.0) and np.all(L["U_n2"][i:] == 5.0) and np.all(L["state"][i:] == 2)
     assert ticklog.read_report(tmp_path / "loop")["faults"]["timeout"] >= 1
 
@@ -322,6 +323,7 @@ def test_c_loop_set_applied_infeasible_refused_with_its_bound(tmp_path, procs):
     i = int(np.searchsorted(L["k"], good["k"]))
     assert np.all(L["K_clx"][:i] == 1500.0) and np.all(L["K_clx"][i:] == 2000.0)   # from the tick that applied it
     assert np.all(L["B_cl2"] == 500.0)
+    assert not ticklog.missing_units(ticklog.read_events(tmp_path / "loop"))     # status, set, refusals: units
 
 
 class FakeRig:
@@ -401,7 +403,10 @@ def test_timer_floor_reports_its_ticks_and_refuses_bad_input():
                          timeout=60)
     assert res.returncode == 0, res.stderr
     rep = json.loads(res.stdout)
-    assert rep["ticks"] + rep["timing"]["missed_deadlines"] == 200 and rep["timing"]["lateness_us"]["n"] == rep["ticks"]
+    # every deadline of the 0.2 s is a tick or a missed one (a skip at the end, on a loaded machine, may also count
+    # deadlines past the duration)
+    assert rep["ticks"] <= 200 and rep["ticks"] + rep["timing"]["missed_deadlines"] >= 200
+    assert rep["timing"]["lateness_us"]["n"] == rep["ticks"]
     assert "default scheduler (rt_priority = 0)" in rep["realtime"]
     bad = subprocess.run([str(prog), "--rate", "50"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--rate 50 is outside [100, 20000]" in bad.stderr

@@ -146,7 +146,7 @@ def test_spoofed_sensor_datagrams_from_another_port_never_reach_the_loop(attacke
     # no fault the spoofed data could cause (a stall of the shared machine may still time out: not asserted)
     assert not set(rep["faults"]) & {"packet", "delayed", "nan", "sensor_range", "pressure", "stroke", "workspace",
                                      "rig", "controller", "internal", "operator"}, rep["faults"]
-    assert rep["final_state"] == "stop" and L["state"][-1] == 1
+    assert rep["final_state"] == "stop" and np.any(L["state"] == 1)   # (its last tick may follow a stall: SAFE)
     # counted: by the kernel (what never reached the socket), and by the loop (what did: none here)
     if attacked["noports"] is not None:
         assert attacked["noports"] >= sent

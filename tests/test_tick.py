@@ -27,7 +27,7 @@ import pytest
 import birthsim
 from birthsim.errors import InfeasibleGainsError, WorkspaceError
 from birthsim.feasibility import check as check_gains
-from birthsim.rt import protocol
+from birthsim.rt import protocol, ticklog
 from birthsim.rt.config import LoopConfig, override
 from birthsim.rt.safety import BIT, KINDS, RUN, SAFE, STOP, WAIT
 from birthsim.rt.tick import CTick, check_message
@@ -67,6 +67,7 @@ def test_the_loop_gives_what_the_python_loop_recorded(lib, tmp_path, scenario):
         np.testing.assert_allclose(cols[c], ref[f"{scenario}/{c}"], rtol=1e-9, atol=1e-12, err_msg=c)
     assert json.loads(json.dumps(replies, default=float)) == meta["replies"]
     got = json.loads(json.dumps(events, default=float))
+    assert not ticklog.missing_units(got)                 # every number of every event says its unit
     assert [(e["event"], e.get("kind"), e.get("k")) for e in got] == \
         [(e["event"], e.get("kind"), e.get("k")) for e in meta["events"]]
     for e, r in zip(got, meta["events"], strict=True):

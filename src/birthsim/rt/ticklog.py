@@ -10,7 +10,17 @@ A log named ``BASE`` is three files:
   crash of the process loses at most that much; a helper thread fsyncs every
   ``fsync_interval`` (1 s) against a crash of the machine;
 - ``BASE.events.jsonl``: one JSON object per line (faults with their cause, accepted and
-  refused commands, state changes), flushed with the records.
+  refused commands, state changes), flushed with the records.  **Units**: an event with a
+  numeric field carries ``units``, a map from each numeric field's path (``t``, ``pos``,
+  ``reply.applied.K_clx``: nested objects joined by dots) to its unit, ``"-"`` for counts,
+  indices and other pure numbers, e.g.
+  ``{"t": 1.05, "k": 1050, "event": "arm", "pos": [0.351, -0.004], ..., "duration": 0.5,
+  "units": {"t": "s", "k": "-", "pos": "m", "target": "m", "K_from": "N/m", "K_to": "N/m",
+  "duration": "s"}}``.  One table gives them by field name (:data:`EVENT_UNITS`, then the
+  loop's command and schedule fields of ``models/layout.py``, then ``"-"`` under the count
+  tables of :data:`COUNT_TABLES`); a numeric field it does not know is written with unit
+  ``"?"`` (the tests look for it, :func:`missing_units`; a refused request's unknown fields,
+  as the sender wrote them, keep their ``"?"``).
 
 A partial last record (the process died mid-write) is ignored by :func:`read`.
 
@@ -48,6 +58,71 @@ VERSION = 1
 DTYPE = "<f8"
 
 log = logging.getLogger(__name__)
+
+
+# The unit of each numeric event field, by its name, wherever it appears (the loop's, the C engine's and the
+# rig's events; status replies included).  Counts, indices, ports and pids are "-".
+EVENT_UNITS = {
+    "t": "s", "k": "-", "count": "-", "samples": "-", "offset_pa": "Pa", "pos": "m", "target": "m",
+    "K_from": "N/m", "K_to": "N/m", "duration": "s", "rate_hz": "Hz", "command_port": "-", "pid": "-",
+    "exit_status": "-", "seconds": "s", "integrated": "s", "overruns": "-", "id": "-", "local_port": "-",
+    "port": "-", "protocol_version": "-", "seq": "-", "ticks": "-", "duration_s": "s", "missed_deadlines": "-",
+    "late_over_period": "-", "rx": "-", "tx": "-", "socket_errors": "-", "rows_written": "-", "messages_lost": "-",
+}
+# objects whose numeric members are all counts (by kind): a status reply's counters, a report's
+COUNT_TABLES = frozenset({"faults", "packet_errors", "rx_dropped", "rx_errors", "commands", "dropped", "guard"})
+_LAYOUT_UNITS: dict | None = None
+
+
+def _unit(name: str, parent: str | None) -> str:
+    global _LAYOUT_UNITS
+    if parent in COUNT_TABLES:
+        return "-"
+    if name in EVENT_UNITS:
+        return EVENT_UNITS[name]
+    if _LAYOUT_UNITS is None:              # the command's values and the schedule (K_clx, x, K_pneud1, ...)
+        from birthsim_models import layout as L
+        _LAYOUT_UNITS = {e.name: e.unit for lay in (L.SCHED, L.TICK_CMD) for e in lay.elements}
+    return _LAYOUT_UNITS.get(name, "?")
+
+
+def _numeric(v) -> bool:
+    if isinstance(v, (bool, np.bool_)) or v is None:
+        return False
+    if isinstance(v, (int, float, np.integer, np.floating)):
+        return True
+    if isinstance(v, np.ndarray):
+        return v.dtype.kind in "iuf" and v.size > 0
+    if isinstance(v, (list, tuple)) and v:
+        return all(_numeric(x) for x in v)
+    return False
+
+
+def event_units(fields: dict, _prefix: str = "", _parent: str | None = None) -> dict:
+    """``{path: unit}`` of every numeric field of an event (nested objects as ``a.b``); see the module docstring."""
+    out = {}
+    for key, v in fields.items():
+        if key == "units":
+            continue
+        if isinstance(v, dict):
+            out.update(event_units(v, f"{_prefix}{key}.", key))
+        elif _numeric(v):
+            out[f"{_prefix}{key}"] = _unit(key, _parent)
+    return out
+
+
+def missing_units(events) -> list:
+    """``(event, path)`` of every numeric event field without a known unit (an events list as :func:`read_events`
+    gives it): empty when each number of the log says its unit.  A refused request's own fields are the
+    sender's (``K_clq=1``): their ``"?"`` is not missing."""
+    out = []
+    for e in events:
+        units = e.get("units", {})
+        refused = isinstance(e.get("reply"), dict) and not e["reply"].get("ok")
+        for path in event_units(e):
+            if units.get(path, "?") == "?" and not (refused and path.startswith("request.")):
+                out.append((e.get("event"), path))
+    return out
 
 
 def base_path(path) -> Path:
@@ -218,6 +293,10 @@ class Writer:
         self._n += 1
 
     def event(self, **fields) -> None:
+        """One event (JSON), with the ``units`` of its numeric fields (:func:`event_units`)."""
+        units = event_units(fields)
+        if units:
+            fields["units"] = units
         self._events.append(json.dumps(fields, default=_json_default))
 
     def tick(self, now: float | None = None) -> bool:
