@@ -27,7 +27,7 @@ from birthsim.rt.command import request
 from birthsim.rt.config import LoopConfig
 from birthsim.rt.control_loop import COLUMNS
 
-from test_loop_rig import _stderr, _wait_file, check_no_rig, loop_cmd, start_rig, stop
+from test_loop_rig import _silent_port, _stderr, _wait_file, check_no_rig, loop_cmd, start_rig, stop
 
 SLACK = 0.1         # s added to a stated detection bound: a shared two-core machine
 T = LoopConfig().period
@@ -359,7 +359,7 @@ class FakeRig:
 def test_c_loop_drops_datagrams_of_another_key_sender_or_a_replay(tmp_path, procs):
     """A rig by hand on the session's address: valid datagrams, and among them others signed with another key,
     replays of an earlier one, and datagrams from another port; only the malformed one is a fault."""
-    port = 47999                                             # the rig's port named in the session file
+    port = _silent_port()                                    # the rig's port named in the session file (free now)
     sf = tmp_path / "rig.session"
     loop = subprocess.Popen([*loop_cmd(tmp_path, port, "--engine", "c", "--command-port", "0", "--duration", "2.5")],
                             stderr=open(tmp_path / "loop.stderr", "w"), stdout=subprocess.DEVNULL)
