@@ -2,12 +2,14 @@
  * birthsim tick: one period of the hardware control loop, in C (hand-written; copied into
  * generated/ by codegen).  Everything the loop does inside a tick is here, once:
  *
- *   - the watchdog: sensor timeout, malformed datagrams (held packet_fault_hold), delayed
+ *   - the watchdog: sensor timeout (or no datagram since the start), malformed datagrams (held packet_fault_hold), delayed
  *     datagrams, a stale tracker, non-finite values, pressure outputs out of range, pressures
  *     out of [p_min, p_max], the rig's own fault flags, an estimate near a stroke end, a
  *     tracker pose without inverse kinematics;
  *   - the supervisor: fault bits (kinds and bit order of FAULT_KINDS, models/layout.py),
- *     the state machine WAIT -> RUN <-> SAFE -> STOP, latching, reset, auto_recover, arm_after;
+ *     the state machine WAIT -> RUN <-> SAFE -> STOP, latching, reset, auto_recover; an arming
+ *     after arm_after of healthy data and arm_samples datagrams received in a row with no fault
+ *     (a loop that receives none never arms: a timeout fault, variant 1);
  *   - the pressure line (volts -> Pa abs) and the tare of the sensor offsets before arming;
  *   - the estimator (birthsim_estimate of birthsim_sense.c), F_pneu (eq. 8), K_pneu (eq. 15);
  *   - the reference: C^3 septic moves of the Cartesian target and of K_pneud, mapped to the
