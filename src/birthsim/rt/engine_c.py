@@ -458,8 +458,8 @@ class CEngine:
                 typ, doc = self._message(data)
                 if typ == MSG_REPORT:
                     report_c = doc
-            elif self.child.poll() is not None:
-                break
+            elif self.child.poll() is not None and not select.select([self.ctl], [], [], 0)[0]:
+                break                       # exited, and nothing of it waits (its report may: read on)
         return report_c
 
     def _abort(self):
