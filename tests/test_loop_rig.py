@@ -132,7 +132,7 @@ def check_no_rig(tmp, *args):
     rep = ticklog.read_report(tmp / "loop")
     assert rep["faults"]["timeout"] >= 1 and rep["faults"].get("controller", 0) == 0
     assert {"start", "fault", "exit"} <= {e.get("event") for e in ev} and not ticklog.missing_units(ev)
-    assert "run" not in {rep.get("final_state"), rep.get("state_before_stop")}
+    assert rep["state_ticks"]["run"] == 0 and rep["state_ticks"]["wait"] > 0
 
 
 def test_a_loop_without_a_rig_never_arms_and_reports_the_timeout(tmp_path):
