@@ -1,29 +1,42 @@
-"""The timer floor, the C loop and the Python loop side by side, in one run, each against the simulated rig.
+"""The C loop and the Python loop against the simulated rig, each beside the timer floor of its own window.
 
-    .venv/bin/python benchmarks/rt_loop.py [--seconds 60] [--out runs/rt_loop] [--set KEY=VALUE ...] [--cpu N]
+    .venv/bin/python benchmarks/rt_loop.py [--duration 60] [--out runs/rt_loop] [--set KEY=VALUE ...] [--cpu N]
+                                           [--engines c,python] [--controllers backstepping,impedance,...]
     make bench-rt
 
-Three phases, one after the other, each ``--seconds`` long (60 s by default), each with a
-``python -m birthsim.rig`` running on loopback (ephemeral ports, the disturbance plateaus of
-section 7.2, so the load on the machine is the same in every phase):
+One **phase** per engine and controller, each ``--duration`` long (60 s by default; a shorter one,
+down to 3 s, for a development run), one after the other.  In each phase, on loopback with
+ephemeral ports:
 
-1. **floor**: ``build/bin/birthsim-timer-floor``, the C loop's own ticker releasing ticks that
-   do no work: what this machine's timer and scheduler cost (a VM's timer sets a floor);
-2. **c**: ``python -m birthsim.loop --engine c`` (``build/bin/birthsim-rt``);
-3. **python**: ``python -m birthsim.loop`` (the default engine).
+- ``python -m birthsim.rig`` with the disturbance plateaus of section 7.2 (a period of 4 s: y
+  alone, both, x alone, rest; :func:`forces`);
+- ``python -m birthsim.loop --engine ENGINE --set controller=CONTROLLER`` against it;
+- ``build/bin/birthsim-timer-floor`` **at the same time**, started when the loop writes its port
+  file and run for the loop's duration: the C loop's own ticker releasing ticks that do no work,
+  what this machine's timer and scheduler cost during that same window and under that same load
+  (a VM's timer sets a floor, and another job on the cores moves it from one minute to the next).
 
-Printed as one table (also ``OUT/results.json`` and ``OUT/results.txt``): release lateness
-p50 / p99 / p99.9 / max (us), ticks released more than a period late plus the deadlines
-skipped (``late>T``), compute time per tick p50 / p99 / max (us: read done to write start,
-the tick's work), and from the rig's log (:func:`birthsim.rt.analysis.stiffness`, eq. (B.1))
-the stiffness of each loaded axis per window (median over the windows, with its spread) and
-the tracking error (RMS distance of the end effector from the reference while no force acts
-and the loop runs).  The machine's load average is printed with it: the numbers hold for
-that load only.  Speed belongs here, never in the test suite.
+Then, for each controller, the same scenario on the **virtual clock**
+(``python -m birthsim.loop --backend sim --virtual-clock``: the in-process rig, the same rig
+seed, the same forces and duration, no real time), the reference the real-time stiffness is
+judged against.
 
-Targets (issue 14): the C loop's lateness p99 <= 10 us; its late>T count and maximum lateness no
-worse than the floor's of the same run; its stiffness and tracking equal to the Python loop's
-within noise.
+Printed as two tables (also ``OUT/results.json``, which keeps every plateau, and
+``OUT/results.txt``), with the machine's 1-minute load average at each phase's start:
+
+1. **timing**, per phase, the loop beside its floor: release lateness p50 / p99 / max (us) and
+   ``late>T`` (ticks released more than a period late plus the deadlines skipped), the loop's
+   compute time per tick p50 / p99 (us, read done to write start), its state counts;
+2. **stiffness**, per controller and axis: the rendered stiffness's error from K_set on every
+   single-axis plateau (eq. (B.1), :func:`birthsim.rt.analysis.stiffness`, from the rig's true
+   positions), as the median over the plateaus with their interquartile range, for each engine
+   over UDP in real time and for the virtual clock, and the difference in points.
+
+Targets (issue 22): each engine's median within 2 points of the virtual clock's for the same
+controller and axis (where not, the measured reason, docs/realtime.md "The stiffness over UDP
+in real time"); the C loop's lateness p99 within 10 us of its window's floor and its late>T no
+more than the floor's.  The ``verdict`` lines say which hold in this run.  Speed belongs here,
+never in the test suite.
 """
 from __future__ import annotations
 
@@ -40,12 +53,16 @@ import numpy as np
 from birthsim.rt import ticklog
 from birthsim.rt.analysis import stiffness
 from birthsim.rt.config import LoopConfig, override
+from birthsim_models.controller_table import NAMES as CONTROLLERS
 
 PY = sys.executable
 REPO = Path(__file__).resolve().parents[1]
 STARTUP = 30.0          # s for a process to write its port file
 FORCE_PERIOD = 4.0      # s, one period of the plateaus (NOTES 5, section 7.2): y, both, x, rest
 FORCE_START = 2.0       # s: the loop has armed and settled by then
+DURATION = (3.0, 3600.0)    # s, --duration: one plateau period after the start at least; an hour at most
+K_TOL = 2.0             # points: the target on the median plateau error, real time against the virtual clock
+LATE_TOL = 10.0         # us: the target on the C loop's lateness p99 above its window's floor
 
 
 def forces(seconds: float) -> str:
@@ -59,7 +76,7 @@ def _wait_file(path: Path, proc, timeout=STARTUP) -> str:
         if path.exists() and path.stat().st_size > 0:
             return path.read_text()
         if proc.poll() is not None:
-            raise RuntimeError(f"{proc.args} exited with {proc.returncode}")
+            raise RuntimeError(f"{' '.join(map(str, proc.args))} exited with {proc.returncode}")
         time.sleep(0.05)
     raise TimeoutError(f"{path} did not appear")
 
@@ -76,7 +93,11 @@ def start_rig(out: Path, name: str, seconds: float):
 def stop(proc, timeout=30.0) -> int:
     if proc.poll() is None:
         proc.terminate()
-    return proc.wait(timeout=timeout)
+    try:
+        return proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.wait(timeout=timeout)
 
 
 def _pinned(cpu):
@@ -84,110 +105,197 @@ def _pinned(cpu):
     return None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
 
 
-def floor_phase(out: Path, seconds: float, cfg: LoopConfig, cpu=None) -> dict:
-    rig, _ = start_rig(out, "floor_rig", seconds)
-    try:
-        res = subprocess.run([str(REPO / "build" / "bin" / "birthsim-timer-floor"), "--rate", f"{cfg.rate_hz:g}",
-                              "--duration", f"{seconds:g}", "--priority", str(cfg.rt_priority), "--spin",
-                              f"{cfg.spin:g}"], capture_output=True, text=True, check=True, timeout=seconds + 60,
-                             preexec_fn=_pinned(cpu))
-    finally:
-        stop(rig)
-    rep = json.loads(res.stdout)
+def start_floor(seconds: float, cfg: LoopConfig, cpu=None):
+    """The timer floor for ``seconds``, started now (its JSON report on its stdout)."""
+    return subprocess.Popen([str(REPO / "build" / "bin" / "birthsim-timer-floor"), "--rate", f"{cfg.rate_hz:g}",
+                             "--duration", f"{seconds:g}", "--priority", str(cfg.rt_priority), "--spin",
+                             f"{cfg.spin:g}"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_pinned(cpu))
+
+
+def floor_result(proc, seconds: float) -> dict:
+    out, err = proc.communicate(timeout=seconds + 60)
+    if proc.returncode != 0:
+        raise RuntimeError(f"birthsim-timer-floor exited with {proc.returncode}: {err[-2000:]}")
+    rep = json.loads(out)
     tm = rep["timing"]
-    return {"engine": "floor", "lateness_us": tm["lateness_us"], "late_over_period": tm["late_over_period"],
-            "missed": tm["missed_deadlines"], "compute_us": None, "realtime": rep["realtime"], "ticks": rep["ticks"]}
+    return {"lateness_us": tm["lateness_us"], "late_T": tm["late_over_period"] + tm["missed_deadlines"],
+            "ticks": rep["ticks"], "realtime": rep["realtime"]}
 
 
-def loop_phase(out: Path, seconds: float, engine: str, sets, cpu=None) -> dict:
-    name = f"{engine}_loop"
-    rig, port = start_rig(out, f"{engine}_rig", seconds)
+def loop_phase(out: Path, seconds: float, engine: str, controller: str, sets, cpu=None) -> dict:
+    """One phase: the rig, the loop over UDP in real time, the floor in the same window."""
+    name = f"{engine}_{controller}"
+    load = os.getloadavg()[0]
+    rig, port = start_rig(out, f"{name}_rig", seconds)
+    floor = loop = None
     try:
         cmd = [PY, "-m", "birthsim.loop", "--engine", engine, "--rig", f"127.0.0.1:{port}", "--command-port", "0",
-               "--session-file", str(out / f"{engine}_rig.session"), "--log", str(out / name), "--duration",
-               f"{seconds:g}", *sum((["--set", s] for s in sets), [])]
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 120, preexec_fn=_pinned(cpu))
-        if res.returncode != 0:
-            raise RuntimeError(f"{' '.join(cmd)} exited with {res.returncode}: {res.stderr[-2000:]}")
+               "--port-file", str(out / f"{name}_loop.port"), "--session-file", str(out / f"{name}_rig.session"),
+               "--log", str(out / f"{name}_loop"), "--duration", f"{seconds:g}",
+               *sum((["--set", s] for s in [*sets, f"controller={controller}"]), [])]
+        err = open(out / f"{name}_loop.stderr", "w")
+        loop = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, preexec_fn=_pinned(cpu))
+        _wait_file(out / f"{name}_loop.port", loop)         # the loop ticks from now on
+        floor = start_floor(seconds, override(LoopConfig(), sets), cpu)
+        rc = loop.wait(timeout=seconds + 120)
+        if rc != 0:
+            raise RuntimeError(f"{' '.join(cmd)} exited with {rc}: {(out / f'{name}_loop.stderr').read_text()[-2000:]}")
+        fl = floor_result(floor, seconds)
         time.sleep(0.2)
     finally:
+        for p in (loop, floor):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait(timeout=10)
         stop(rig)
-    rep = ticklog.read_report(out / name)
-    L = ticklog.read(out / name)
-    R = ticklog.read(out / f"{engine}_rig")
+    rep = ticklog.read_report(out / f"{name}_loop")
+    L = ticklog.read(out / f"{name}_loop")
+    R = ticklog.read(out / f"{name}_rig")
     T = rep["timing"]["period_us"] * 1e-6
-    late_T = int(np.sum(L["lateness"] > T))
-    return {"engine": engine, "lateness_us": rep["timing"]["lateness_us"], "late_over_period": late_T,
-            "missed": rep["timing"]["missed_deadlines"], "compute_us": rep["timing"]["compute_us"],
-            "realtime": rep.get("realtime"), "ticks": rep["ticks"], "faults": rep.get("faults"),
-            "state_ticks": rep.get("state_ticks"), **quality(R, L)}
+    return {"engine": engine, "controller": controller, "load": load,
+            "loop": {"lateness_us": rep["timing"]["lateness_us"],
+                     "late_T": int(np.sum(L["lateness"] > T)) + rep["timing"]["missed_deadlines"],
+                     "compute_us": rep["timing"]["compute_us"], "realtime": rep.get("realtime"), "ticks": rep["ticks"],
+                     "faults": rep.get("faults"), "state_ticks": rep.get("state_ticks")},
+            "floor": fl, **quality(R, L)}
+
+
+def virtual_phase(out: Path, seconds: float, controller: str, sets) -> dict:
+    """The same scenario on the virtual clock: the in-process rig, no real time."""
+    name = f"virtual_{controller}"
+    cmd = [PY, "-m", "birthsim.loop", "--backend", "sim", "--virtual-clock", "--forces", forces(seconds),
+           "--command-port", "-1", "--log", str(out / name), "--duration", f"{seconds:g}",
+           *sum((["--set", s] for s in [*sets, f"controller={controller}"]), [])]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=30 * seconds + 120)
+    if res.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} exited with {res.returncode}: {res.stderr[-2000:]}")
+    L = ticklog.read(out / name)
+    return {"engine": "virtual", "controller": controller, **quality(None, L)}
+
+
+def plateaus(R, L) -> dict:
+    """The error from K_set (%) of every single-axis plateau, per axis (eq. B.1, the rig's true positions)."""
+    out = {"x": [], "y": []}
+    for s in (stiffness(R, loop=L) if R is not None else stiffness(L)):
+        if s["direction"] == s["axis"] and s["err_pct"] is not None:
+            out[s["axis"]].append(round(float(s["err_pct"]), 2))
+    return out
 
 
 def quality(R, L) -> dict:
-    """Stiffness per loaded axis (eq. B.1, median and spread over the windows) and the tracking error."""
-    K = {}
-    for s in stiffness(R, loop=L):
-        if s["direction"] == s["axis"]:
-            K.setdefault(s["axis"], []).append(s["K"])
-    Kx, Ky = (np.array(K.get(a, [np.nan])) for a in ("x", "y"))
-    # tracking: the end effector against the target while no force acts and the loop runs (rig time
-    # -> monotonic -> loop time, as tests/test_loop_rig.py aligns the two logs)
-    t_loop = np.interp(R["mono"], L["mono"], L["t"])
+    """The plateaus' errors and the tracking error (RMS distance from the reference at rest while the loop runs)."""
+    P = plateaus(R, L)
+    if R is None:                                   # a virtual-clock run: the loop's log holds the rig's truth
+        R, t_loop = L, L["t"]
+    else:                                           # rig time -> monotonic -> loop time (one machine, one clock)
+        t_loop = np.interp(R["mono"], L["mono"], L["t"])
     state = np.interp(t_loop, L["t"], L["state"])
     cfg = LoopConfig()
     quiet = (np.abs(R["F_ex"]) < 1e-6) & (np.abs(R["F_ey"]) < 1e-6) & (state == 1) & (t_loop > 1.0)
     err = np.hypot(R["x_c"][quiet] - cfg.x_cd, R["y_c"][quiet] - cfg.y_cd)
-    return {"K_x": float(np.median(Kx)), "K_x_spread": float(np.ptp(Kx)), "K_y": float(np.median(Ky)),
-            "K_y_spread": float(np.ptp(Ky)), "n_windows": int(len(Kx) + len(Ky)),
-            "track_rms_mm": float(np.sqrt(np.mean(err ** 2)) * 1e3) if err.size else float("nan")}
+    return {"plateaus": P, "track_rms_mm": float(np.sqrt(np.mean(err ** 2)) * 1e3) if err.size else float("nan")}
 
 
-def table(rows, seconds, load) -> str:
-    head = (f"{'':8s} {'late p50':>9s} {'p99':>7s} {'p99.9':>7s} {'max':>8s} {'late>T':>7s} {'cpu p50':>8s} "
-            f"{'p99':>6s} {'max':>7s} {'K_x (+/-)':>11s} {'K_y (+/-)':>11s} {'track':>6s}")
-    lines = [f"rt_loop: {seconds:g} s per phase, against python -m birthsim.rig; load average {load}",
-             "lateness and compute in us; late>T = ticks released more than a period late + deadlines skipped; "
-             "K in N/m (eq. B.1, median over windows +/- half their range);",
-             "track = RMS distance from the reference at rest (mm)", head]
+def _med(v):
+    return (float(np.median(v)), float(np.percentile(v, 75) - np.percentile(v, 25))) if len(v) else (np.nan, np.nan)
+
+
+def timing_table(rows) -> list[str]:
+    lines = ["timing: the loop beside the timer floor run in the same window (lateness in us; late>T = ticks "
+             "released more than a period late + deadlines skipped; cpu = compute per tick, us)",
+             f"{'engine':7s} {'controller':18s} {'load':>5s} | {'loop p50':>8s} {'p99':>7s} {'max':>8s} {'late>T':>6s}"
+             f" | {'floor p50':>9s} {'p99':>7s} {'max':>8s} {'late>T':>6s} | {'cpu p50':>7s} {'p99':>6s} | states"]
     for r in rows:
-        la, cu = r["lateness_us"], r["compute_us"]
-        cpu = f"{cu['p50']:8.1f} {cu['p99']:6.1f} {cu['max']:7.1f}" if cu else f"{'-':>8s} {'-':>6s} {'-':>7s}"
-        q = (f"{r['K_x']:6.0f} +/-{r['K_x_spread'] / 2:3.0f} {r['K_y']:6.0f} +/-{r['K_y_spread'] / 2:3.0f} "
-             f"{r['track_rms_mm']:6.2f}" if "K_x" in r else f"{'-':>11s} {'-':>11s} {'-':>6s}")
-        lines.append(f"{r['engine']:8s} {la['p50']:9.1f} {la['p99']:7.1f} {la['p99.9']:7.1f} {la['max']:8.1f} "
-                     f"{r['late_over_period'] + r['missed']:7d} {cpu} {q}")
-    return "\n".join(lines)
+        lo, fl = r["loop"], r["floor"]
+        a, b, c = lo["lateness_us"], fl["lateness_us"], lo["compute_us"]
+        st = ", ".join(f"{k} {v}" for k, v in (lo["state_ticks"] or {}).items() if v)
+        lines.append(f"{r['engine']:7s} {r['controller']:18s} {r['load']:5.2f} | {a['p50']:8.1f} {a['p99']:7.1f} "
+                     f"{a['max']:8.1f} {lo['late_T']:6d} | {b['p50']:9.1f} {b['p99']:7.1f} {b['max']:8.1f} "
+                     f"{fl['late_T']:6d} | {c['p50']:7.1f} {c['p99']:6.1f} | {st}")
+    return lines
+
+
+def stiffness_table(rows, virtual) -> list[str]:
+    lines = ["stiffness: error of the rendered stiffness from K_set on the single-axis plateaus (%, eq. B.1): median "
+             "(interquartile range) over n plateaus; d = real time - virtual clock (points); track = RMS distance "
+             "from the reference at rest (mm)",
+             f"{'controller':18s} {'axis':4s} {'virtual':>14s} | {'engine':7s} {'real time':>14s} {'d':>6s} {'n':>3s}"
+             f" {'track':>6s}"]
+    for ctl, v in virtual.items():
+        for axis in ("x", "y"):
+            mv, iv = _med(v["plateaus"][axis])
+            for r in (r for r in rows if r["controller"] == ctl):
+                m, i = _med(r["plateaus"][axis])
+                lines.append(f"{ctl:18s} {axis:4s} {mv:+6.1f} ({iv:4.1f}) | {r['engine']:7s} {m:+6.1f} ({i:4.1f}) "
+                             f"{m - mv:+6.1f} {len(r['plateaus'][axis]):3d} {r['track_rms_mm']:6.2f}")
+    return lines
+
+
+def verdicts(rows, virtual) -> list[str]:
+    out = []
+    for r in rows:
+        v = virtual.get(r["controller"])
+        if v is not None:
+            d = {a: _med(r["plateaus"][a])[0] - _med(v["plateaus"][a])[0] for a in ("x", "y")}
+            ok = all(abs(x) <= K_TOL for x in d.values())
+            out.append(f"verdict {r['engine']:7s} {r['controller']:18s} stiffness within {K_TOL:g} points of the "
+                       f"virtual clock: {'yes' if ok else 'no'} (x {d['x']:+.1f}, y {d['y']:+.1f})")
+        if r["engine"] == "c":
+            lo, fl = r["loop"], r["floor"]
+            dp = lo["lateness_us"]["p99"] - fl["lateness_us"]["p99"]
+            out.append(f"verdict c       {r['controller']:18s} lateness p99 within {LATE_TOL:g} us of the floor: "
+                       f"{'yes' if dp <= LATE_TOL else 'no'} ({dp:+.1f} us); late>T no more than the floor's: "
+                       f"{'yes' if lo['late_T'] <= fl['late_T'] else 'no'} ({lo['late_T']} vs {fl['late_T']})")
+    return out
+
+
+def _names(text, allowed, flag):
+    names = [s for s in text.split(",") if s]
+    bad = [s for s in names if s not in allowed]
+    if bad or not names:
+        raise ValueError(f"{flag} {text!r}: each must be one of {', '.join(allowed)}")
+    return names
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="benchmarks/rt_loop.py", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seconds", type=float, default=60.0, help="length of each phase (s)")
+    ap.add_argument("--duration", "--seconds", dest="duration", type=float, default=60.0,
+                    help=f"length of each phase, s (default 60; [{DURATION[0]:g}, {DURATION[1]:g}]; shorter for a "
+                         f"development run)")
     ap.add_argument("--out", type=Path, default=REPO / "runs" / "rt_loop")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="LoopConfig override (both loops)")
-    ap.add_argument("--phases", default="floor,c,python", help="which phases, in order")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="LoopConfig override (every loop)")
+    ap.add_argument("--engines", default="c,python", help="the engines, in order (default c,python)")
+    ap.add_argument("--controllers", default=",".join(CONTROLLERS), help="the controllers (default: all)")
     ap.add_argument("--cpu", type=int, help="run the floor and the loops on this CPU (an isolated core); the rig "
                                             "stays where the scheduler puts it")
     a = ap.parse_args(argv)
-    if not 3.0 <= a.seconds <= 3600.0:
-        print(f"error: --seconds {a.seconds:g} is outside [3, 3600] s", file=sys.stderr)
+    try:
+        if not DURATION[0] <= a.duration <= DURATION[1]:
+            raise ValueError(f"--duration {a.duration:g} s is outside [{DURATION[0]:g}, {DURATION[1]:g}] s")
+        engines = _names(a.engines, ("c", "python"), "--engines")
+        controllers = _names(a.controllers, CONTROLLERS, "--controllers")
+        override(LoopConfig(), a.set)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
-    cfg = override(LoopConfig(), a.set)
     out = a.out / time.strftime("%Y%m%dT%H%M%S")
     out.mkdir(parents=True, exist_ok=False)
     rows = []
-    loads = []
-    for phase in a.phases.split(","):
-        loads.append(os.getloadavg())
-        rows.append(floor_phase(out, a.seconds, cfg, a.cpu) if phase == "floor" else
-                    loop_phase(out, a.seconds, phase, a.set, a.cpu))
-        print(f"{phase}: done", file=sys.stderr)
-    loads.append(os.getloadavg())
-    load = " / ".join(f"{x[0]:.2f}" for x in loads)
-    text = table(rows, a.seconds, f"{load} (1-min, at each phase's start and at the end)")
+    for engine in engines:
+        for ctl in controllers:
+            rows.append(loop_phase(out, a.duration, engine, ctl, a.set, a.cpu))
+            print(f"{engine} {ctl}: done (load {os.getloadavg()[0]:.2f})", file=sys.stderr)
+    virtual = {ctl: virtual_phase(out, a.duration, ctl, a.set) for ctl in controllers}
+    head = [f"rt_loop: {a.duration:g} s per phase against python -m birthsim.rig over UDP, forces "
+            f"{forces(a.duration)}; load = the 1-minute load average at the phase's start (at the end: "
+            f"{os.getloadavg()[0]:.2f})", ""]
+    text = "\n".join(head + timing_table(rows) + [""] + stiffness_table(rows, virtual) + [""] +
+                     verdicts(rows, virtual))
     print(text)
     (out / "results.txt").write_text(text + "\n")
-    (out / "results.json").write_text(json.dumps({"seconds": a.seconds, "load": loads, "rows": rows}, indent=1,
-                                                 default=float))
+    (out / "results.json").write_text(json.dumps({"duration": a.duration, "forces": forces(a.duration), "rows": rows,
+                                                  "virtual": virtual}, indent=1, default=float))
     print(f"wrote {out}/results.txt, results.json", file=sys.stderr)
     return 0
 
