@@ -19,7 +19,9 @@ ephemeral ports:
 Then, for each controller, the same scenario on the **virtual clock**
 (``python -m birthsim.loop --backend sim --virtual-clock``: the in-process rig, the same rig
 seed, the same forces and duration, no real time), the reference the real-time stiffness is
-judged against.
+judged against, and with the next ``--virtual-seeds - 1`` rig seeds: the range of their
+medians is what the sensors' noise alone moves a median by (the stiffness's own floor, as the
+timer floor is the lateness's).
 
 Printed as two tables (also ``OUT/results.json``, which keeps every plateau, and
 ``OUT/results.txt``), with the machine's 1-minute load average at each phase's start:
@@ -30,7 +32,9 @@ Printed as two tables (also ``OUT/results.json``, which keeps every plateau, and
 2. **stiffness**, per controller and axis: the rendered stiffness's error from K_set on every
    single-axis plateau (eq. (B.1), :func:`birthsim.rt.analysis.stiffness`, from the rig's true
    positions), as the median over the plateaus with their interquartile range, for each engine
-   over UDP in real time and for the virtual clock, and the difference in points.
+   over UDP in real time and for the virtual clock, and the difference in points.  A plateau
+   during which the loop was not in RUN (a fault under load, or the loop already stopped) is
+   left out and counted.
 
 Targets (issue 22): each engine's median within 2 points of the virtual clock's for the same
 controller and axis (where not, the measured reason, docs/realtime.md "The stiffness over UDP
@@ -52,7 +56,8 @@ import numpy as np
 
 from birthsim.rt import ticklog
 from birthsim.rt.analysis import stiffness
-from birthsim.rt.config import LoopConfig, override
+from birthsim.rt.config import LoopConfig, RigConfig, override
+from birthsim.rt.safety import RUN
 from birthsim_models.controller_table import NAMES as CONTROLLERS
 
 PY = sys.executable
@@ -63,6 +68,9 @@ FORCE_START = 2.0       # s: the loop has armed and settled by then
 DURATION = (3.0, 3600.0)    # s, --duration: one plateau period after the start at least; an hour at most
 K_TOL = 2.0             # points: the target on the median plateau error, real time against the virtual clock
 LATE_TOL = 10.0         # us: the target on the C loop's lateness p99 above its window's floor
+WINDOW_LEAD = 1.0       # s before a plateau's measured part: its settling (SETTLE) and rest (REST) windows
+VIRTUAL_SEEDS = 3       # rig seeds on the virtual clock (the real-time rig's and the next ones): the spread of
+#                         their medians is what the noise alone moves a median by (the stiffness's floor)
 
 
 def forces(seconds: float) -> str:
@@ -161,25 +169,38 @@ def loop_phase(out: Path, seconds: float, engine: str, controller: str, sets, cp
             "floor": fl, **quality(R, L)}
 
 
-def virtual_phase(out: Path, seconds: float, controller: str, sets) -> dict:
-    """The same scenario on the virtual clock: the in-process rig, no real time."""
-    name = f"virtual_{controller}"
+def virtual_phase(out: Path, seconds: float, controller: str, sets, seed: int) -> dict:
+    """The same scenario on the virtual clock: the in-process rig with rig seed ``seed``, no real time."""
+    name = f"virtual_{controller}_seed{seed}"
     cmd = [PY, "-m", "birthsim.loop", "--backend", "sim", "--virtual-clock", "--forces", forces(seconds),
-           "--command-port", "-1", "--log", str(out / name), "--duration", f"{seconds:g}",
+           "--rig-set", f"seed={seed}", "--command-port", "-1", "--log", str(out / name), "--duration", f"{seconds:g}",
            *sum((["--set", s] for s in [*sets, f"controller={controller}"]), [])]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=30 * seconds + 120)
     if res.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} exited with {res.returncode}: {res.stderr[-2000:]}")
     L = ticklog.read(out / name)
-    return {"engine": "virtual", "controller": controller, **quality(None, L)}
+    return {"engine": "virtual", "controller": controller, "seed": seed, **quality(None, L)}
 
 
 def plateaus(R, L) -> dict:
-    """The error from K_set (%) of every single-axis plateau, per axis (eq. B.1, the rig's true positions)."""
-    out = {"x": [], "y": []}
-    for s in (stiffness(R, loop=L) if R is not None else stiffness(L)):
-        if s["direction"] == s["axis"] and s["err_pct"] is not None:
-            out[s["axis"]].append(round(float(s["err_pct"]), 2))
+    """The error from K_set (%) of every single-axis plateau, per axis (eq. B.1, the rig's true positions), and
+    the number of plateaus left out because the loop was not in RUN from ``WINDOW_LEAD`` before the plateau's
+    measured part to its end (a fault, or the loop already stopped: not a stiffness the loop rendered)."""
+    out = {"x": [], "y": [], "not_run": 0}
+    if R is None:                                   # a virtual-clock run: the loop's log holds the rig's truth
+        entries, loop_t = stiffness(L), (lambda t: t)
+    else:                                           # rig time -> monotonic -> loop time (one machine, one clock)
+        entries = stiffness(R, loop=L)
+        loop_t = lambda t: np.interp(np.interp(t, R["t"], R["mono"]), L["mono"], L["t"])   # noqa: E731
+    for s in entries:
+        if s["direction"] != s["axis"] or s["err_pct"] is None:
+            continue
+        a, b = loop_t(s["t_on"] - WINDOW_LEAD), loop_t(s["t_off"])
+        span = (L["t"] >= a) & (L["t"] <= b)
+        if not (span.any() and np.all(L["state"][span] == RUN) and b < L["t"][-1]):
+            out["not_run"] += 1
+            continue
+        out[s["axis"]].append(round(float(s["err_pct"]), 2))
     return out
 
 
@@ -217,26 +238,31 @@ def timing_table(rows) -> list[str]:
 
 
 def stiffness_table(rows, virtual) -> list[str]:
-    lines = ["stiffness: error of the rendered stiffness from K_set on the single-axis plateaus (%, eq. B.1): median "
-             "(interquartile range) over n plateaus; d = real time - virtual clock (points); track = RMS distance "
-             "from the reference at rest (mm)",
-             f"{'controller':18s} {'axis':4s} {'virtual':>14s} | {'engine':7s} {'real time':>14s} {'d':>6s} {'n':>3s}"
-             f" {'track':>6s}"]
-    for ctl, v in virtual.items():
+    seeds = ", ".join(str(v["seed"]) for v in next(iter(virtual.values())))
+    lines = ["stiffness: error of the rendered stiffness from K_set on the single-axis plateaus (%, eq. B.1, the rig's "
+             "true positions): median (interquartile range) over n plateaus in RUN (left out: not in RUN);",
+             f"virtual = the virtual clock with the real-time rig's seed; seeds = the range of the medians over rig "
+             f"seeds {seeds} (what the noise alone moves a median by); d = real time - virtual (points)",
+             f"{'controller':18s} {'axis':4s} {'virtual':>14s} {'seeds':>13s} | {'engine':7s} {'real time':>14s} "
+             f"{'d':>6s} {'n':>3s} {'left out':>8s} {'track mm':>8s}"]
+    for ctl, vs in virtual.items():
         for axis in ("x", "y"):
-            mv, iv = _med(v["plateaus"][axis])
+            mv, iv = _med(vs[0]["plateaus"][axis])
+            meds = [_med(v["plateaus"][axis])[0] for v in vs]
             for r in (r for r in rows if r["controller"] == ctl):
                 m, i = _med(r["plateaus"][axis])
-                lines.append(f"{ctl:18s} {axis:4s} {mv:+6.1f} ({iv:4.1f}) | {r['engine']:7s} {m:+6.1f} ({i:4.1f}) "
-                             f"{m - mv:+6.1f} {len(r['plateaus'][axis]):3d} {r['track_rms_mm']:6.2f}")
+                lines.append(f"{ctl:18s} {axis:4s} {mv:+6.1f} ({iv:4.1f}) {min(meds):+5.1f}..{max(meds):+5.1f} | "
+                             f"{r['engine']:7s} {m:+6.1f} ({i:4.1f}) {m - mv:+6.1f} {len(r['plateaus'][axis]):3d} "
+                             f"{r['plateaus']['not_run']:8d} {r['track_rms_mm']:8.2f}")
     return lines
 
 
 def verdicts(rows, virtual) -> list[str]:
     out = []
     for r in rows:
-        v = virtual.get(r["controller"])
-        if v is not None:
+        vs = virtual.get(r["controller"])
+        if vs:
+            v = vs[0]
             d = {a: _med(r["plateaus"][a])[0] - _med(v["plateaus"][a])[0] for a in ("x", "y")}
             ok = all(abs(x) <= K_TOL for x in d.values())
             out.append(f"verdict {r['engine']:7s} {r['controller']:18s} stiffness within {K_TOL:g} points of the "
@@ -267,12 +293,16 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="LoopConfig override (every loop)")
     ap.add_argument("--engines", default="c,python", help="the engines, in order (default c,python)")
     ap.add_argument("--controllers", default=",".join(CONTROLLERS), help="the controllers (default: all)")
+    ap.add_argument("--virtual-seeds", type=int, default=VIRTUAL_SEEDS,
+                    help=f"rig seeds on the virtual clock, from the real-time rig's (default {VIRTUAL_SEEDS}; [1, 20])")
     ap.add_argument("--cpu", type=int, help="run the floor and the loops on this CPU (an isolated core); the rig "
                                             "stays where the scheduler puts it")
     a = ap.parse_args(argv)
     try:
         if not DURATION[0] <= a.duration <= DURATION[1]:
             raise ValueError(f"--duration {a.duration:g} s is outside [{DURATION[0]:g}, {DURATION[1]:g}] s")
+        if not 1 <= a.virtual_seeds <= 20:
+            raise ValueError(f"--virtual-seeds {a.virtual_seeds} is outside [1, 20]")
         engines = _names(a.engines, ("c", "python"), "--engines")
         controllers = _names(a.controllers, CONTROLLERS, "--controllers")
         override(LoopConfig(), a.set)
@@ -286,7 +316,9 @@ def main(argv=None) -> int:
         for ctl in controllers:
             rows.append(loop_phase(out, a.duration, engine, ctl, a.set, a.cpu))
             print(f"{engine} {ctl}: done (load {os.getloadavg()[0]:.2f})", file=sys.stderr)
-    virtual = {ctl: virtual_phase(out, a.duration, ctl, a.set) for ctl in controllers}
+    seed = RigConfig().seed                       # the real-time rig's (python -m birthsim.rig's default)
+    virtual = {ctl: [virtual_phase(out, a.duration, ctl, a.set, seed + i) for i in range(a.virtual_seeds)]
+               for ctl in controllers}
     head = [f"rt_loop: {a.duration:g} s per phase against python -m birthsim.rig over UDP, forces "
             f"{forces(a.duration)}; load = the 1-minute load average at the phase's start (at the end: "
             f"{os.getloadavg()[0]:.2f})", ""]
