@@ -89,11 +89,22 @@ def _wait_file(path: Path, proc, timeout=STARTUP) -> str:
     raise TimeoutError(f"{path} did not appear")
 
 
-def start_rig(out: Path, name: str, seconds: float):
+def rig_priority(loop_priority: int) -> int:
+    """The simulated rig's SCHED_FIFO priority: the loop's (0: the loop asks for none, nor does the rig).
+
+    One below the loop's would keep the rig's Python tick (0.2-0.5 ms) from delaying a loop released on its CPU
+    (SCHED_FIFO does not preempt at equal priority), but on a machine shared with other real-time jobs at the
+    loop's priority the rig then starves: one of two 15 s runs so went SAFE on a 29 ms rig stall (sensor
+    timeout), and the other's lateness p99 was no better (docs/realtime.md).  ``--rig-priority`` chooses."""
+    return loop_priority
+
+
+def start_rig(out: Path, name: str, seconds: float, priority: int):
     err = open(out / f"{name}.stderr", "w")
     proc = subprocess.Popen([PY, "-m", "birthsim.rig", "--port", "0", "--port-file", str(out / f"{name}.port"),
                              "--session-file", str(out / f"{name}.session"), "--log", str(out / name),
-                             "--forces", forces(seconds)], stderr=err, stdout=subprocess.DEVNULL)
+                             "--forces", forces(seconds), "--rt-priority", str(priority)],
+                            stderr=err, stdout=subprocess.DEVNULL)
     port = int(_wait_file(out / f"{name}.port", proc))
     return proc, port
 
@@ -131,11 +142,13 @@ def floor_result(proc, seconds: float) -> dict:
             "ticks": rep["ticks"], "realtime": rep["realtime"]}
 
 
-def loop_phase(out: Path, seconds: float, engine: str, controller: str, sets, cpu=None) -> dict:
+def loop_phase(out: Path, seconds: float, engine: str, controller: str, sets, cpu=None, rig_prio=None) -> dict:
     """One phase: the rig, the loop over UDP in real time, the floor in the same window."""
     name = f"{engine}_{controller}"
     load = os.getloadavg()[0]
-    rig, port = start_rig(out, f"{name}_rig", seconds)
+    cfg = override(LoopConfig(), sets)
+    rig_prio = rig_priority(cfg.rt_priority) if rig_prio is None else rig_prio
+    rig, port = start_rig(out, f"{name}_rig", seconds, rig_prio)
     floor = loop = None
     try:
         cmd = [PY, "-m", "birthsim.loop", "--engine", engine, "--rig", f"127.0.0.1:{port}", "--command-port", "0",
@@ -145,7 +158,7 @@ def loop_phase(out: Path, seconds: float, engine: str, controller: str, sets, cp
         err = open(out / f"{name}_loop.stderr", "w")
         loop = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, preexec_fn=_pinned(cpu))
         _wait_file(out / f"{name}_loop.port", loop)         # the loop ticks from now on
-        floor = start_floor(seconds, override(LoopConfig(), sets), cpu)
+        floor = start_floor(seconds, cfg, cpu)
         rc = loop.wait(timeout=seconds + 120)
         if rc != 0:
             raise RuntimeError(f"{' '.join(cmd)} exited with {rc}: {(out / f'{name}_loop.stderr').read_text()[-2000:]}")
@@ -161,7 +174,7 @@ def loop_phase(out: Path, seconds: float, engine: str, controller: str, sets, cp
     L = ticklog.read(out / f"{name}_loop")
     R = ticklog.read(out / f"{name}_rig")
     T = rep["timing"]["period_us"] * 1e-6
-    return {"engine": engine, "controller": controller, "load": load,
+    return {"engine": engine, "controller": controller, "load": load, "priority": [cfg.rt_priority, rig_prio],
             "loop": {"lateness_us": rep["timing"]["lateness_us"],
                      "late_T": int(np.sum(L["lateness"] > T)) + rep["timing"]["missed_deadlines"],
                      "compute_us": rep["timing"]["compute_us"], "realtime": rep.get("realtime"), "ticks": rep["ticks"],
@@ -295,12 +308,16 @@ def main(argv=None) -> int:
     ap.add_argument("--controllers", default=",".join(CONTROLLERS), help="the controllers (default: all)")
     ap.add_argument("--virtual-seeds", type=int, default=VIRTUAL_SEEDS,
                     help=f"rig seeds on the virtual clock, from the real-time rig's (default {VIRTUAL_SEEDS}; [1, 20])")
+    ap.add_argument("--rig-priority", type=int, help="the rig's SCHED_FIFO priority (default: the loop's "
+                                                        "rt_priority, see rig_priority)")
     ap.add_argument("--cpu", type=int, help="run the floor and the loops on this CPU (an isolated core); the rig "
                                             "stays where the scheduler puts it")
     a = ap.parse_args(argv)
     try:
         if not DURATION[0] <= a.duration <= DURATION[1]:
             raise ValueError(f"--duration {a.duration:g} s is outside [{DURATION[0]:g}, {DURATION[1]:g}] s")
+        if a.rig_priority is not None and not 0 <= a.rig_priority <= 99:
+            raise ValueError(f"--rig-priority {a.rig_priority} is outside [0, 99]")
         if not 1 <= a.virtual_seeds <= 20:
             raise ValueError(f"--virtual-seeds {a.virtual_seeds} is outside [1, 20]")
         engines = _names(a.engines, ("c", "python"), "--engines")
@@ -314,14 +331,15 @@ def main(argv=None) -> int:
     rows = []
     for engine in engines:
         for ctl in controllers:
-            rows.append(loop_phase(out, a.duration, engine, ctl, a.set, a.cpu))
+            rows.append(loop_phase(out, a.duration, engine, ctl, a.set, a.cpu, a.rig_priority))
             print(f"{engine} {ctl}: done (load {os.getloadavg()[0]:.2f})", file=sys.stderr)
     seed = RigConfig().seed                       # the real-time rig's (python -m birthsim.rig's default)
     virtual = {ctl: [virtual_phase(out, a.duration, ctl, a.set, seed + i) for i in range(a.virtual_seeds)]
                for ctl in controllers}
     head = [f"rt_loop: {a.duration:g} s per phase against python -m birthsim.rig over UDP, forces "
             f"{forces(a.duration)}; load = the 1-minute load average at the phase's start (at the end: "
-            f"{os.getloadavg()[0]:.2f})", ""]
+            f"{os.getloadavg()[0]:.2f}); SCHED_FIFO priority of the loop and the floor {rows[0]['priority'][0]}, "
+            f"of the rig {rows[0]['priority'][1]} (0: none asked)", ""]
     text = "\n".join(head + timing_table(rows) + [""] + stiffness_table(rows, virtual) + [""] +
                      verdicts(rows, virtual))
     print(text)
