@@ -179,7 +179,26 @@ def loop_phase(out: Path, seconds: float, engine: str, controller: str, sets, cp
                      "late_T": int(np.sum(L["lateness"] > T)) + rep["timing"]["missed_deadlines"],
                      "compute_us": rep["timing"]["compute_us"], "realtime": rep.get("realtime"), "ticks": rep["ticks"],
                      "faults": rep.get("faults"), "state_ticks": rep.get("state_ticks")},
-            "floor": fl, **quality(R, L)}
+            "floor": fl, "link": link(R, L), **quality(R, L)}
+
+
+def link(R, L) -> dict:
+    """The link's timing while the loop ran, from both logs (one machine, one CLOCK_MONOTONIC: ``mono``).
+
+    ``no_cmd_pct``, ``two_cmd_pct``: the rig's ticks that took no new command, or two or more (a command that
+    reached the rig just after the tick it was meant for: the loop's tick phase against the rig's);
+    ``age_us``: how old the newest sensor datagram was when the loop's tick used it (loop tick start - the rig's
+    tick start), p50 and p99; ``phase_us``: the loop's deadlines after the rig's, modulo a period (median)."""
+    ran = (R["mono"] > L["mono"][0] + 0.1) & (R["mono"] < L["mono"][-1])
+    dc = np.diff(R["cmd_seq"])[ran[1:]]
+    age = (L["mono"] - L["t_rig"])[L["state"] == RUN]
+    T = float(np.median(np.diff(L["t"])))
+    phase = ((L["mono"] - L["lateness"]) - (R["mono"][0] - R["lateness"][0])) % T
+    return {"no_cmd_pct": float(100 * np.mean(dc == 0)) if dc.size else float("nan"),
+            "two_cmd_pct": float(100 * np.mean(dc >= 2)) if dc.size else float("nan"),
+            "age_us": {q: float(np.percentile(age, int(q[1:])) * 1e6) if age.size else float("nan")
+                       for q in ("p50", "p99")},
+            "phase_us": float(np.median(phase) * 1e6)}
 
 
 def virtual_phase(out: Path, seconds: float, controller: str, sets, seed: int) -> dict:
@@ -237,16 +256,21 @@ def _med(v):
 
 def timing_table(rows) -> list[str]:
     lines = ["timing: the loop beside the timer floor run in the same window (lateness in us; late>T = ticks "
-             "released more than a period late + deadlines skipped; cpu = compute per tick, us)",
+             "released more than a period late + deadlines skipped; cpu = compute per tick, us);",
+             "the link (us, %): phase = the loop's deadlines after the rig's; age = the sensor datagram's age at use; "
+             "0 cmd / 2 cmd = the rig's ticks that took no new command / two or more",
              f"{'engine':7s} {'controller':18s} {'load':>5s} | {'loop p50':>8s} {'p99':>7s} {'max':>8s} {'late>T':>6s}"
-             f" | {'floor p50':>9s} {'p99':>7s} {'max':>8s} {'late>T':>6s} | {'cpu p50':>7s} {'p99':>6s} | states"]
+             f" | {'floor p50':>9s} {'p99':>7s} {'max':>8s} {'late>T':>6s} | {'cpu p50':>7s} {'p99':>6s} | "
+             f"{'phase':>5s} {'age p50':>7s} {'p99':>6s} {'0 cmd':>5s} {'2 cmd':>5s} | states"]
     for r in rows:
-        lo, fl = r["loop"], r["floor"]
+        lo, fl, k = r["loop"], r["floor"], r["link"]
         a, b, c = lo["lateness_us"], fl["lateness_us"], lo["compute_us"]
         st = ", ".join(f"{k} {v}" for k, v in (lo["state_ticks"] or {}).items() if v)
         lines.append(f"{r['engine']:7s} {r['controller']:18s} {r['load']:5.2f} | {a['p50']:8.1f} {a['p99']:7.1f} "
                      f"{a['max']:8.1f} {lo['late_T']:6d} | {b['p50']:9.1f} {b['p99']:7.1f} {b['max']:8.1f} "
-                     f"{fl['late_T']:6d} | {c['p50']:7.1f} {c['p99']:6.1f} | {st}")
+                     f"{fl['late_T']:6d} | {c['p50']:7.1f} {c['p99']:6.1f} | {k['phase_us']:5.0f} "
+                     f"{k['age_us']['p50']:7.0f} {k['age_us']['p99']:6.0f} {k['no_cmd_pct']:4.1f}% "
+                     f"{k['two_cmd_pct']:4.1f}% | {st}")
     return lines
 
 
