@@ -99,12 +99,12 @@ def rig_priority(loop_priority: int) -> int:
     return loop_priority
 
 
-def start_rig(out: Path, name: str, seconds: float, priority: int):
+def start_rig(out: Path, name: str, seconds: float, priority: int, cpu=None):
     err = open(out / f"{name}.stderr", "w")
     proc = subprocess.Popen([PY, "-m", "birthsim.rig", "--port", "0", "--port-file", str(out / f"{name}.port"),
                              "--session-file", str(out / f"{name}.session"), "--log", str(out / name),
                              "--forces", forces(seconds), "--rt-priority", str(priority)],
-                            stderr=err, stdout=subprocess.DEVNULL)
+                            stderr=err, stdout=subprocess.DEVNULL, preexec_fn=_elsewhere(cpu))
     port = int(_wait_file(out / f"{name}.port", proc))
     return proc, port
 
@@ -122,6 +122,12 @@ def stop(proc, timeout=30.0) -> int:
 def _pinned(cpu):
     """A ``preexec_fn`` that runs the child on ``cpu`` (None: wherever the scheduler likes)."""
     return None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
+
+
+def _elsewhere(cpu):
+    """A ``preexec_fn`` that keeps the child off ``cpu`` (None, or no other CPU: wherever the scheduler likes)."""
+    rest = sorted(os.sched_getaffinity(0) - {cpu}) if cpu is not None else []
+    return (lambda: os.sched_setaffinity(0, rest)) if rest else None
 
 
 def start_floor(seconds: float, cfg: LoopConfig, cpu=None):
@@ -148,7 +154,7 @@ def loop_phase(out: Path, seconds: float, engine: str, controller: str, sets, cp
     load = os.getloadavg()[0]
     cfg = override(LoopConfig(), sets)
     rig_prio = rig_priority(cfg.rt_priority) if rig_prio is None else rig_prio
-    rig, port = start_rig(out, f"{name}_rig", seconds, rig_prio)
+    rig, port = start_rig(out, f"{name}_rig", seconds, rig_prio, cpu)
     floor = loop = None
     try:
         cmd = [PY, "-m", "birthsim.loop", "--engine", engine, "--rig", f"127.0.0.1:{port}", "--command-port", "0",
@@ -193,7 +199,9 @@ def link(R, L) -> dict:
     dc = np.diff(R["cmd_seq"])[ran[1:]]
     age = (L["mono"] - L["t_rig"])[L["state"] == RUN]
     T = float(np.median(np.diff(L["t"])))
-    phase = ((L["mono"] - L["lateness"]) - (R["mono"][0] - R["lateness"][0])) % T
+    dl, dr = L["mono"] - L["lateness"], R["mono"] - R["lateness"]      # the deadlines (the rig's move: sync)
+    i = np.clip(np.searchsorted(dr, dl, side="right") - 1, 0, len(dr) - 1)
+    phase = (dl - dr[i]) % T
     return {"no_cmd_pct": float(100 * np.mean(dc == 0)) if dc.size else float("nan"),
             "two_cmd_pct": float(100 * np.mean(dc >= 2)) if dc.size else float("nan"),
             "age_us": {q: float(np.percentile(age, int(q[1:])) * 1e6) if age.size else float("nan")
@@ -334,12 +342,14 @@ def main(argv=None) -> int:
                     help=f"rig seeds on the virtual clock, from the real-time rig's (default {VIRTUAL_SEEDS}; [1, 20])")
     ap.add_argument("--rig-priority", type=int, help="the rig's SCHED_FIFO priority (default: the loop's "
                                                         "rt_priority, see rig_priority)")
-    ap.add_argument("--cpu", type=int, help="run the floor and the loops on this CPU (an isolated core); the rig "
-                                            "stays where the scheduler puts it")
+    ap.add_argument("--cpu", type=int, help="run the floor and the loops on this CPU (an isolated core), the rig "
+                                            "on the others")
     a = ap.parse_args(argv)
     try:
         if not DURATION[0] <= a.duration <= DURATION[1]:
             raise ValueError(f"--duration {a.duration:g} s is outside [{DURATION[0]:g}, {DURATION[1]:g}] s")
+        if a.cpu is not None and a.cpu not in os.sched_getaffinity(0):
+            raise ValueError(f"--cpu {a.cpu} is not one of this process's CPUs {sorted(os.sched_getaffinity(0))}")
         if a.rig_priority is not None and not 0 <= a.rig_priority <= 99:
             raise ValueError(f"--rig-priority {a.rig_priority} is outside [0, 99]")
         if not 1 <= a.virtual_seeds <= 20:

@@ -133,6 +133,14 @@ class RigConfig(_Table):
                                   "RK4 steps in one call", "[own] keeps one call bounded", open="lo")
     interlock_hold: float = setting(0.1, "s", (0.0, ARM_MAX), "the rig keeps the safe state after an interlock",
                                     "[own]", open="lo")
+    sync_phase: float = setting(0.5, "periods", (0.0, 1.0), "the rig's tick after the loop's, from the commands' "
+                                "timestamps (loopback: one clock): the loop's command waits half a period for the "
+                                "rig's tick, the rig's sample half a period for the loop's, and the rig never ticks "
+                                "at the loop's deadline", "[own] docs/realtime.md, the stiffness over UDP in real time",
+                                open="hi")
+    sync_step: float = setting(2.0e-6, "s", (0.0, 1.0e-4), "most the rig's deadlines move per command to keep "
+                               "sync_phase (0: a free-running rig tick)", "[own] 0.25 s to lock from half a period "
+                               "off; a late loop tick moves the phase by one step")
     stroke_switch_margin: float = setting(2.0e-3, "m", STROKE_MARGIN, "before a stroke end: end-of-stroke switch "
                                           "opens", "[own] reed switches")
     p_interlock: float = setting(7.5e5, "Pa", P_LIMIT, "absolute, measured: above it the rig goes safe",

@@ -14,6 +14,15 @@ Each rig tick (1 kHz by default, absolute deadlines):
 3. advance the plant through the spool lag by one ``birthsim_plant_advance`` call; after
    a stall it advances by all the ticks that passed (plant time stays locked to wall
    time; one call, no burst);
+   and keep the tick ``sync_phase`` periods (half a period) after the loop's: each new
+   command's timestamp is the loop's tick start on the same CLOCK_MONOTONIC (the rig is on
+   loopback), and the rig's later deadlines move by at most ``sync_step`` toward that phase
+   (:func:`~birthsim.rt.timing.phase_step`, the tick index and the plant time unchanged).  So
+   the loop's command never arrives just after the rig's tick has taken the last one (a
+   tick of delay, and two commands in the next tick), and the rig's tick, at the loop's
+   SCHED_FIFO priority, never holds the CPU at the loop's deadline.  Timestamps more than
+   ``SYNC_CLOCK_MAX`` away from the rig's clock are another clock's: the rig then runs free
+   (a warning and a ``sync`` event say so);
 4. read the sensor models and send one SENSOR datagram to the loop (with any fault
    injection active at that time);
 5. append a record to the rig's own log (true state, forces, set-points).
@@ -62,9 +71,14 @@ from .config import (INJECT_DELAY, INJECT_RANGE_V, RUN_DURATION_MAX, ConfigError
                      check_forces, check_rig, override, parse_params)
 from .rigsim import ForceError, ForceSchedule, SimulatedRig
 from .safety import RigGuard
-from .timing import GcPause, MonotonicClock, Stat, Ticker, setup_realtime
+from .timing import GcPause, MonotonicClock, Stat, Ticker, phase_step, setup_realtime
 
 log = logging.getLogger("birthsim.rig")
+
+# A command's timestamp further than this from the rig's clock is not on the rig's clock (not the same machine's
+# CLOCK_MONOTONIC, or a command many seconds old): the tick's sync to the loop's is then off.  [own] far above any
+# delay a live session survives (the loop's watchdog: packet_age_max <= 50 ms), far below boot-time differences.
+SYNC_CLOCK_MAX = 1.0       # s
 
 INJECT_KINDS = ("silence", "nan", "garbage", "truncate", "version", "crc", "delay", "freeze", "range", "deaf")
 
@@ -195,6 +209,7 @@ class RigServer:
         self.cmd = None
         self.cmd_seq = 0
         self.cmd_t = -math.inf
+        self.cmd_t_send = math.nan     # the newest command's timestamp: the loop's tick start, loop clock
         self.cmd_safe = True
         self.rx_errors = {k: 0 for k in protocol.ERROR_KINDS}
         self.n_rx = self.n_tx = 0
@@ -205,6 +220,8 @@ class RigServer:
         self.writer = None
         self._started = None       # tick index at which the plant's clock started (None: not yet)
         self._k_adv = 0            # ticks of plant time advanced
+        self._ticker = None        # the rig's deadlines (set by _serve), moved by _sync
+        self.sync = {"on": cfg.sync_step > 0 and not self.clock.virtual, "steps": 0, "shift_us": 0.0}
 
     def _signal(self, signum, frame):
         self._stop = signal.Signals(signum).name
@@ -281,6 +298,7 @@ class RigServer:
         self.cmd = m.U
         self.cmd_seq = m.seq
         self.cmd_t = now
+        self.cmd_t_send = m.t_send
         self.cmd_safe = bool(m.flags & protocol.CMD_SAFE)
         return True
 
@@ -391,6 +409,7 @@ class RigServer:
         ticker : Ticker
             The rig's deadlines (period ``cfg.period``).
         """
+        self._ticker = ticker
         with GcPause() as gcp:
             ticker.start()
             while self._stop is None:
@@ -421,7 +440,10 @@ class RigServer:
         """
         t_rig = (k - self._started) * self.cfg.period if self._started is not None else 0.0
         active = {i.kind for i in self.injections if self._started is not None and i.active(t_rig)}
+        seq = self.cmd_seq
         self._drain(now, t_rig, "deaf" in active)
+        if self.cmd_seq != seq:
+            self._sync(d, t_rig)
         if self._started is None:
             if self.cmd is None:
                 return False
@@ -439,6 +461,32 @@ class RigServer:
         if self.duration and self.sim.t >= self.duration - 1e-9:
             self._stop = "duration"
         return True
+
+    def _sync(self, d, t_rig):
+        """Move the later deadlines toward ``sync_phase`` periods after the newest command's tick (module docstring).
+
+        Parameters
+        ----------
+        d : float
+            This tick's deadline, s (rig clock).
+        t_rig : float
+            Rig time, s (for the event).
+        """
+        cfg = self.cfg
+        if not self.sync["on"] or self._ticker is None:
+            return
+        if not abs(d - self.cmd_t_send) <= SYNC_CLOCK_MAX:
+            self.sync["on"] = False
+            why = (f"a command's timestamp is {d - self.cmd_t_send:+.3g} s from the rig's clock (bound "
+                   f"{SYNC_CLOCK_MAX:g} s): not this machine's CLOCK_MONOTONIC")
+            log.warning("rig tick not synced to the loop's: %s", why)
+            self._rig_event(t=t_rig, event="sync", state="off", cause=why)
+            return
+        step = phase_step(d, self.cmd_t_send, cfg.sync_phase * cfg.period, cfg.period, cfg.sync_step)
+        if step:
+            self._ticker.shift(step)
+            self.sync["steps"] += 1
+            self.sync["shift_us"] += step * 1e6
 
     def _start_plant_clock(self, k):
         """The first valid command has arrived: plant time 0 is tick ``k``."""
@@ -590,6 +638,7 @@ class RigServer:
                            "lateness_us": self.stats["lateness"].summary(), "busy_us": self.stats["busy"].summary()},
                 "rx": self.n_rx, "tx": self.n_tx, "rx_errors": self.rx_errors, "rx_dropped": self.dropped,
                 "sessions": self.sessions, "guard": self.guard.counts,
+                "sync": {**self.sync, "phase": self.cfg.sync_phase, "step_us": self.cfg.sync_step * 1e6},
                 "diverged": self.sim.diverged, "realtime": notes}
 
 

@@ -8,6 +8,10 @@ counts the deadlines it *missed*.  So a stall never produces a burst of catch-up
 after any stall at most one tick starts late, and the tick index ``k`` (always the index
 of the deadline the tick belongs to) keeps time = ``k T``.
 
+:meth:`Ticker.shift` moves the later deadlines by a small amount, and :func:`phase_step` says by
+how much to keep a tick at a set phase after another process's (the simulated rig keeps its tick
+half a period after the loop's: ``rt/rig_server.py``).
+
 Two clocks: :class:`MonotonicClock` (``time.monotonic``, a system-wide clock on Linux,
 with ``time.sleep`` + an optional short spin) and :class:`VirtualClock`, whose sleep
 jumps to the deadline: with the in-process simulated rig it runs a loop faster than
@@ -83,6 +87,10 @@ class Ticker:
     def deadline(self, k: int) -> float:
         return self.t0 + k * self.T
 
+    def shift(self, dt: float) -> None:
+        """Move every later deadline by ``dt`` seconds (a phase adjustment; the tick index keeps counting)."""
+        self.t0 += float(dt)
+
     def next(self) -> tuple[int, float, float]:
         """Wait for the next deadline; return (k, deadline, lateness of the start)."""
         if self.t0 is None:
@@ -102,6 +110,24 @@ class Ticker:
         self.k = k
         self.last_start = start
         return k, d, start - d
+
+
+def phase_step(d: float, t_ref: float, phase: float, T: float, max_step: float) -> float:
+    """The shift of a ticker's deadlines that moves its tick toward ``phase`` seconds after a reference tick.
+
+    ``d`` is this ticker's deadline and ``t_ref`` the reference's tick time (another process's, on the
+    same clock); their offset is taken modulo the period ``T`` and its error from ``phase`` wrapped
+    into [-T/2, T/2).  The step is that error, of opposite sign, limited to ``max_step``: a bounded
+    step per sample tracks the median of the offsets, so a late reference tick moves the phase by
+    ``max_step`` at most.
+
+    Returns
+    -------
+    float
+        The shift to apply (s): 0 when on phase, never larger than ``max_step``.
+    """
+    e = (d - t_ref - phase + 0.5 * T) % T - 0.5 * T
+    return -math.copysign(min(max_step, abs(e)), e)
 
 
 class Stat:
