@@ -17,10 +17,11 @@ Each rig tick (1 kHz by default, absolute deadlines):
    and keep the tick ``sync_phase`` periods (half a period) after the loop's: each new
    command's timestamp is the loop's tick start on the same CLOCK_MONOTONIC (the rig is on
    loopback), and the rig's later deadlines move by at most ``sync_step`` toward that phase
-   (:func:`~birthsim.rt.timing.phase_step`, the tick index and the plant time unchanged).  So
-   the loop's command never arrives just after the rig's tick has taken the last one (a
-   tick of delay, and two commands in the next tick), and the rig's tick, at the loop's
-   SCHED_FIFO priority, never holds the CPU at the loop's deadline.  Timestamps more than
+   (:func:`~birthsim.rt.timing.phase_step`, the tick index and the plant time unchanged).  So,
+   unless one of them is half a period late, the loop's command does not arrive just after
+   the rig's tick has taken the last one (a tick of delay, and two commands in the next
+   tick), and the rig's tick, at the loop's SCHED_FIFO priority, does not hold the CPU at
+   the loop's deadline (docs/realtime.md, "The stiffness over UDP in real time").  Timestamps more than
    ``SYNC_CLOCK_MAX`` away from the rig's clock are another clock's: the rig then runs free
    (a warning and a ``sync`` event say so);
 4. read the sensor models and send one SENSOR datagram to the loop (with any fault
