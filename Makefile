@@ -30,7 +30,7 @@ help:
 	@echo "make lint      ruff over the whole tree (zero findings required)"
 	@echo "make codegen   emit C into generated/ and compile build/lib/libbirthsim_<hash>.so and build/bin/ (make rt)"
 	@echo "make rt        compile the real-time loop build/bin/birthsim-rt and build/bin/birthsim-timer-floor"
-	@echo "make bench-rt  C and Python loops, each controller, 60 s each against the simulated rig, each beside the timer floor of its own window; stiffness against the virtual clock (about 15 min)"
+	@echo "make bench-rt  C and Python loops, each controller, 60 s each against the simulated rig, each beside the timer floor of its own window; stiffness against the virtual clock (10 min)"
 	@echo "make verify    audit the paper's printed equations (runs/verify/report.md)"
 	@echo "make bench     benchmarks (results in bench/results.json and bench/results.txt)"
 	@echo "make sweep     300-run Monte Carlo of the disturbance scenario (runs/sweeps/monte_carlo/)"

@@ -19,9 +19,10 @@ command written at loop time ``now`` arrives at ``now + compute()``.  :class:`Ji
 the virtual clock whose sleeps end late by a drawn lateness (the loop's release jitter).
 
 Cases (:data:`CASES`): ``sim`` the in-process rig (the virtual clock's reference);
-``link_ideal`` the rig's tick half a period after the loop's (what the rig's ``sync_phase`` keeps); ``link_race`` the phase measured
-over UDP (the loop's deadline 0.1 ms before the rig's) with the measured jitters, so that a
-fifth of the rig's ticks take no new command and as many take two; ``link_board`` one tick of
+``link_ideal`` the rig's tick half a period after the loop's (what the rig's ``sync_phase``
+keeps); ``link_race`` the phase measured over UDP (the loop's deadline 0.1 ms before the
+rig's) with the measured jitters, so that a fifth of the rig's ticks take no new command and
+as many take two; ``link_board`` one tick of
 delay more; ``sim_jitter`` the loop released late by 0.1 ms on average (exponential);
 ``link_stall`` / ``loop_stall`` a 5 ms stall of the rig / the loop every 500 ticks on average;
 ``sim_noage`` the tracker's latency not compensated (every sample taken as fresh);
