@@ -65,13 +65,14 @@ def test_the_loop_gives_what_the_python_loop_recorded(lib, tmp_path, scenario):
         np.testing.assert_array_equal(cols[c], ref[f"{scenario}/{c}"], err_msg=c)
     for c in REF.SIGNALS:                 # bit-identical on the machine that recorded them; libm may differ elsewhere
         np.testing.assert_allclose(cols[c], ref[f"{scenario}/{c}"], rtol=1e-9, atol=1e-12, err_msg=c)
-    assert json.loads(json.dumps(replies, default=float)) == meta["replies"]
+    assert [REF.as_recorded(r) for r in json.loads(json.dumps(replies, default=float))] == meta["replies"]
     got = json.loads(json.dumps(events, default=float))
     assert not ticklog.missing_units(got)                 # every number of every event says its unit
     assert [(e["event"], e.get("kind"), e.get("k")) for e in got] == \
         [(e["event"], e.get("kind"), e.get("k")) for e in meta["events"]]
     for e, r in zip(got, meta["events"], strict=True):
-        assert e.get("cause") == r.get("cause") and e.get("why") == r.get("why") and e.get("reply") == r.get("reply")
+        reply = REF.as_recorded(e["reply"]) if "reply" in e else None
+        assert e.get("cause") == r.get("cause") and e.get("why") == r.get("why") and reply == r.get("reply")
     assert len(meta["events"]) > 5 and len(meta["replies"]) == len(REF.SCENARIOS[scenario][3])
 
 

@@ -55,6 +55,17 @@ SCENARIOS = {
 # (50 by default); the recording armed on arm_after (auto_recover) alone, here 5 ms, that is 6 datagrams at one a
 # tick, so 5 of them leave the time rule deciding, as it did.
 TODAY = {"faults": ["arm_samples=5"]}
+
+
+def as_recorded(reply: dict) -> dict:
+    """A reply of today's loop in the recording's terms: the recording counted ``status`` requests among the
+    ``accepted`` commands of a ``status`` reply; today's loop counts them apart (``commands.status``)."""
+    c = reply.get("commands")
+    if not isinstance(c, dict) or "status" not in c:
+        return reply
+    c = dict(c)
+    c["accepted"] = c.get("accepted", 0) + c.pop("status")
+    return {**reply, "commands": c}
 # the columns compared: every tick for the discrete ones, every EVERY-th tick for the signals (a smaller file;
 # a difference anywhere propagates into the closed loop's signals)
 DISCRETE = ("k", "state", "faults", "n_faults")
