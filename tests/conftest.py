@@ -7,6 +7,7 @@ Fixtures
 ``rng``      a numpy Generator seeded from a fixed seed and the test's node id, so that
              every test draws the same numbers whatever the order the tests run in
 ``sampler``  a :class:`Sampler` of random admissible points (default parameters)
+``procs``    a list the test appends the processes it starts to; any still running at the end is killed
 
 Helpers
 -------
@@ -55,6 +56,16 @@ def manifest_function_names() -> list[str]:
 
 
 # --------------------------------------------------------------------------- fixtures
+
+@pytest.fixture
+def procs():
+    started = []
+    yield started
+    for p in started:                     # never leave a process behind, even on failure
+        if p.poll() is None:
+            p.kill()
+            p.wait(timeout=10)
+
 
 @pytest.fixture(scope="session")
 def lib():

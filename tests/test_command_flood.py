@@ -40,16 +40,6 @@ def lib():
     return birthsim.load()
 
 
-@pytest.fixture
-def procs():
-    started = []
-    yield started
-    for p in started:                     # never leave a process behind, even on failure
-        if p.poll() is None:
-            p.kill()
-            p.wait(timeout=10)
-
-
 def _sock():
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))

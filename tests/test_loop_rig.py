@@ -63,16 +63,6 @@ def stop(proc, sig=signal.SIGTERM, timeout=20.0):
     return proc.wait(timeout=timeout)
 
 
-@pytest.fixture
-def procs():
-    started = []
-    yield started
-    for p in started:                     # never leave a process behind, even on failure
-        if p.poll() is None:
-            p.kill()
-            p.wait(timeout=10)
-
-
 def _stderr(tmp, name):
     return (tmp / f"{name}.stderr").read_text() if (tmp / f"{name}.stderr").exists() else ""
 

@@ -215,16 +215,6 @@ def test_replay_rules_are_seqguard(c, rng):
 # --------------------------------------------------------------------------- the program against a rig
 # Short real-time runs (a separate process shares no virtual clock); no timing is asserted (a shared
 # machine).  auto_recover: a stall of the machine longer than the 20 ms watchdog must not end a test.
-@pytest.fixture
-def procs():
-    started = []
-    yield started
-    for p in started:                     # never leave a process behind, even on failure
-        if p.poll() is None:
-            p.kill()
-            p.wait(timeout=10)
-
-
 def c_loop(tmp, port, *args, name="loop"):
     return [*loop_cmd(tmp, port, "--engine", "c", "--command-port", "0", *args, name=name)]
 

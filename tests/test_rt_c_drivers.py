@@ -28,16 +28,6 @@ EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "rig_driver"
 WAIT = 30.0             # s: a bound on a stuck test, not a timing asserted
 
 
-@pytest.fixture
-def procs():
-    started = []
-    yield started
-    for p in started:                     # never leave a process behind, even on failure
-        if p.poll() is None:
-            p.kill()
-            p.wait(timeout=10)
-
-
 @pytest.fixture(scope="module")
 def board_setup(tmp_path_factory):
     out = tmp_path_factory.mktemp("daq") / "setup.bin"

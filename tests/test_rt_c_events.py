@@ -15,7 +15,6 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
 
 from birthsim.rt import ticklog
 from birthsim.rt.command import read_token, request
@@ -27,16 +26,6 @@ BURST = 50              # sent back to back, then their replies awaited (the soc
 WAIT = 60.0             # s to collect the replies: a bound on a stuck test, not a timing asserted
 HELD = 1.0              # s without the program taking a command: it holds them (its queue is full)
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "rig_driver"
-
-
-@pytest.fixture
-def procs():
-    started = []
-    yield started
-    for p in started:                     # never leave a process behind, even on failure
-        if p.poll() is None:
-            p.kill()
-            p.wait(timeout=10)
 
 
 def _request(i, token):

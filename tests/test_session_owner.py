@@ -44,16 +44,6 @@ def _read(path):
 
 
 @pytest.fixture
-def procs():
-    started = []
-    yield started
-    for p in started:                     # never leave a process behind, even on failure
-        if p.poll() is None:
-            p.kill()
-            p.wait(timeout=10)
-
-
-@pytest.fixture
 def rig(tmp_path, procs):
     pf = tmp_path / "rig.port"
     p = subprocess.Popen([PY, "-m", "birthsim.rig", "--port", "0", "--port-file", str(pf), "--session-file",
