@@ -31,6 +31,7 @@ from birthsim_models import control_model_full as cmf
 from birthsim_models import controller_table
 from birthsim_models import controllers as ctl
 from birthsim_models import dynamics, estimation, kinematics as kin, layout, params, plant, reference_jet, tuning
+from birthsim_models import observer
 from birthsim_models import valve as valve_model
 from birthsim_models import valve_data
 from birthsim_models._sym import ParamView, p_sym
@@ -312,8 +313,11 @@ def _cm_rhs(c):
     return c.fn("control_model_rhs", {"X": X, "u": u, "sgn": sgn}, {"Xdot": cm.rhs(X, u, c.P, sgn)})
 
 
+_XI_FORCE = layout.XI.groups["force"].stop - layout.XI.groups["force"].start   # the paper's z3i, z7i
+
+
 def _virtual(c):
-    X, ref, xi = _sym("X", layout.CM_STATE.size), _sym("ref", layout.REF.size), _sym("xi", layout.XI.size)
+    X, ref, xi = _sym("X", layout.CM_STATE.size), _sym("ref", layout.REF.size), _sym("xi", _XI_FORCE)
     C, sgn = _sym("C", 4), _sym("sgn", 2)
     U = _sym("U", layout.CM_INPUT.size)
     d = bs.derive(X, U, ref, C, xi, sgn, c.P)
@@ -322,7 +326,7 @@ def _virtual(c):
 
 
 def _laws(c):
-    X, ref, xi = _sym("X", layout.CM_STATE.size), _sym("ref", layout.REF.size), _sym("xi", layout.XI.size)
+    X, ref, xi = _sym("X", layout.CM_STATE.size), _sym("ref", layout.REF.size), _sym("xi", _XI_FORCE)
     C, sgn = _sym("C", 4), _sym("sgn", 2)
     U = _sym("U", layout.CM_INPUT.size)
     d = bs.derive(X, U, ref, C, xi, sgn, c.P)
@@ -347,25 +351,37 @@ def _cartesian_tuning(c):
 
 def _full_symbols():
     return (_sym("X", layout.CMF_STATE.size), _sym("U", layout.CM_INPUT.size), _sym("ref", layout.REF.size),
-            _sym("sched", layout.SCHED.size), _sym("xi", layout.XI.size), _sym("sgn", 2))
+            _sym("sched", layout.SCHED.size), _sym("xi", layout.XI.size), _sym("sgn", 2),
+            _sym("F_hat", layout.F_HAT.size))
 
 
 def _cmf_rhs(c):
-    X, u, _, _, _, sgn = _full_symbols()
-    return c.fn("full_control_model_rhs", {"X": X, "u": u, "sgn": sgn}, {"Xdot": cmf.rhs(X, u, c.P, sgn)})
+    X, u, _, _, _, sgn, F = _full_symbols()
+    return c.fn("full_control_model_rhs", {"X": X, "u": u, "sgn": sgn, "F_cart": F},
+                {"Xdot": cmf.rhs(X, u, c.P, sgn, F)})
 
 
 def _full_virtual(c):
-    X, U, ref, sched, xi, sgn = _full_symbols()
-    d = bsf.derive(X, U, ref, sched, xi, sgn, c.P)
-    return c.fn("full_virtual_controls", {"X": X, "ref": ref, "sched": sched, "sgn": sgn},
+    X, U, ref, sched, xi, sgn, F = _full_symbols()
+    d = bsf.derive(X, U, ref, sched, xi, sgn, c.P, F)
+    return c.fn("full_virtual_controls", {"X": X, "ref": ref, "sched": sched, "sgn": sgn, "F_hat": F},
                 {"F_star": d["F_star"], "dF_star": d["dF_star"], "e": d["e"], "de": d["de"]})
 
 
+def _force_observer(c):
+    meas, xi = _sym("meas", layout.MEAS.size), _sym("xi", layout.XI.size)
+    F_hat, s_dot = ctl.force_observer(meas, xi, c.P)
+    q, qdot = meas[layout.MEAS["q"]], meas[layout.MEAS["qdot"]]
+    X = cmf.state_from_measurements(meas, c.P)
+    n = observer.known_rate(q, qdot, cmf.joint_forces(X, c.P, cmf.coulomb_direction(X, c.P)), c.P)
+    return c.fn("force_observer", {"meas": meas, "xi": xi},
+                {"F_hat": F_hat, "s_dot": s_dot, "pi": observer.momentum(q, qdot, c.P), "n": n})
+
+
 def _full_laws(c):
-    X, U, ref, sched, xi, sgn = _full_symbols()
-    d = bsf.derive(X, U, ref, sched, xi, sgn, c.P)
-    return c.fn("full_laws", {"X": X, "ref": ref, "sched": sched, "xi": xi, "sgn": sgn},
+    X, U, ref, sched, xi, sgn, F = _full_symbols()
+    d = bsf.derive(X, U, ref, sched, xi, sgn, c.P, F)
+    return c.fn("full_laws", {"X": X, "ref": ref, "sched": sched, "xi": xi, "sgn": sgn, "F_hat": F},
                 {"u": d["u"], "z_F": d["z_F"], "z_K": d["z_K"], "V": bsf.lyapunov(d, c.P),
                  "V_dot": bsf.lyapunov_rate(d, X, ref, xi, U, c.P), "V_dot_claimed": bsf.lyapunov_rate_claimed(d)})
 
@@ -456,6 +472,8 @@ MODEL_SPECS: tuple[Spec, ...] = (
          _cartesian_tuning),
     Spec("full_control_model_rhs", "5, 13-16 with dead volumes", "the full control model", _cmf_rhs),
     Spec("full_virtual_controls", "full-model design, step 2", "F*, dF*/dt and the Cartesian errors", _full_virtual),
+    Spec("force_observer", "5, 66 (derived; De Luca, Mattone 2005)", "the external-force observer: F_hat, the "
+         "rate of its state, the Cartesian momentum pi and its known rate n", _force_observer),
     Spec("full_laws", "full-model design, steps 1-4", "real controls, errors, Lyapunov function and its rate",
          _full_laws),
     Spec("joint_reference", "4, 22", "joint references and 3 derivatives from a Cartesian jet", _joint_reference),

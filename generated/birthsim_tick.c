@@ -669,7 +669,7 @@ static int arm(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, double t, 
     const casadi_real *args[2];
     casadi_real *res[1];
     int i, code;
-    st->xi[0] = st->xi[1] = 0.0;
+    for (i = 0; i < BIRTHSIM_XI_N; ++i) st->xi[i] = 0.0;
     if (!st->tared && st->tare_n) {
         /* the line's output at gauge 0 is v_zero: what is left is each sensor's offset */
         for (i = 0; i < 4; ++i)
@@ -737,7 +737,7 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
                   double *out, double *events) {
     static const birthsim_fn controllers[BIRTHSIM_N_CONTROLLERS] = BIRTHSIM_CONTROLLER_FUNCTIONS;
     const double t = IN(T), now = IN(NOW), k = IN(K);
-    double pose[2] = {NAN, NAN}, t_meas = 0.0, U[4], xi_dot[2] = {NAN, NAN}, ctl_z[BIRTHSIM_Z_N];
+    double pose[2] = {NAN, NAN}, t_meas = 0.0, U[4], xi_dot[BIRTHSIM_XI_N], ctl_z[BIRTHSIM_Z_N];
     double ctl_gains[BIRTHSIM_GAINS_N], U_raw[4];
     long seq = 0;
     int has_pose, finite, state, state_before, run = 0, called = 0, i;
@@ -751,15 +751,16 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
     /* commands after every fault check of this tick: a reset is judged against all faults active now */
     command(cfg, st, cmd, t, out);
     fill(ctl_z, BIRTHSIM_Z_N, NAN);
+    fill(xi_dot, BIRTHSIM_XI_N, NAN);
     fill(ctl_gains, BIRTHSIM_GAINS_N, NAN);
     if (st->state == BIRTHSIM_LOOP_RUN && !st->active && !reference(cfg, st, t)) {
-        casadi_real meas_c[BIRTHSIM_MEAS_N], sched_c[BIRTHSIM_SCHED_N], xi_c[2], U_c[4], xi_dot_c[2],
+        casadi_real meas_c[BIRTHSIM_MEAS_N], sched_c[BIRTHSIM_SCHED_N], xi_c[BIRTHSIM_XI_N], U_c[4], xi_dot_c[BIRTHSIM_XI_N],
             z_c[BIRTHSIM_Z_N], u_at[4], q_req[4], q_sat[4], gains_c[BIRTHSIM_GAINS_N];
         const casadi_real *args[6];
         casadi_real *res[7];
         to_c(meas_c, st->meas, BIRTHSIM_MEAS_N);
         to_c(sched_c, st->sched, BIRTHSIM_SCHED_N);
-        to_c(xi_c, st->xi, 2);
+        to_c(xi_c, st->xi, BIRTHSIM_XI_N);
         args[0] = meas_c; args[1] = st->ref_c; args[2] = sched_c; args[3] = xi_c; args[4] = cfg->valve_map;
         args[5] = cfg->p;
         res[0] = U_c; res[1] = xi_dot_c; res[2] = z_c; res[3] = u_at; res[4] = q_req; res[5] = q_sat;
@@ -769,11 +770,11 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
             fill(U_raw, 4, NAN);
         } else {
             from_c(U_raw, U_c, 4);
-            from_c(xi_dot, xi_dot_c, 2);
+            from_c(xi_dot, xi_dot_c, BIRTHSIM_XI_N);
             from_c(ctl_z, z_c, BIRTHSIM_Z_N);
             from_c(ctl_gains, gains_c, BIRTHSIM_GAINS_N);
         }
-        if (!all_finite(U_raw, 4) || !all_finite(xi_dot, 2)) {
+        if (!all_finite(U_raw, 4) || !all_finite(xi_dot, BIRTHSIM_XI_N)) {
             fault(st, BIRTHSIM_FAULT_CONTROLLER, U_raw[0], U_raw[1], U_raw[2], U_raw[3]);
         } else {
             for (i = 0; i < 4; ++i) U[i] = fmin(fmax(U_raw[i], CFG(U_MIN)), CFG(U_MAX));
@@ -793,7 +794,7 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
     /* the integrators over the periods since the last tick that ran (missed ticks included) */
     if (state == BIRTHSIM_LOOP_RUN && run) {
         const double steps = st->has_k_prev ? k - st->k_prev : 1.0;
-        for (i = 0; i < 2; ++i) st->xi[i] += CFG(PERIOD) * (steps > 1.0 ? steps : 1.0) * xi_dot[i];
+        for (i = 0; i < BIRTHSIM_XI_N; ++i) st->xi[i] += CFG(PERIOD) * (steps > 1.0 ? steps : 1.0) * xi_dot[i];
         st->has_k_prev = 1;
         st->k_prev = k;
     } else {

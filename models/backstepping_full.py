@@ -31,7 +31,9 @@ C(q, qdot) couple them), with the errors defined through the FKM:
    chamber-model mismatch to reject, and a faster one halves the tracking error;
    docs/findings.md gives both).  dF*/dt is the chain rule along the
    full control model and the reference rates, with the Coulomb direction held constant
-   (as the paper's b_2 = F_v2).
+   (as the paper's b_2 = F_v2), the model carrying the external force observed by
+   :mod:`observer` (F_hat, parameter ``ctl_full_obs``; :func:`derive` says why F* itself does
+   not change, so the law still yields to a push).
 4. **Pneumatic stiffness loop**: q_mT solves ``dz_K/dt = -C_K z_K`` with ``z_K = K_pneu - K_pneud``,
    C_K = diag(C8, C4) (as steps 4 and 8 of the paper).
 
@@ -94,18 +96,35 @@ def damping_matrix(ref, sched, P: ParamView):
     return Jinv.T @ ca.diag(sched[_S["B_cl"]]) @ Jinv
 
 
-def derive(X, U, ref, sched, xi, sgn, P: ParamView) -> dict:
-    """The laws as expressions in the symbols X (cmf_state), U (cm_input), ref, sched, xi, sgn.
+def derive(X, U, ref, sched, xi, sgn, P: ParamView, F_hat=None) -> dict:
+    """The laws as expressions in the symbols X (cmf_state), U (cm_input), ref, sched, xi, sgn (and F_hat).
 
     ``xi`` is the integrator layout (xi1 = int z_F2, xi2 = int z_F1, as the paper's z3i,
     z7i); ``sgn`` = (sgn v1, sgn v2) of the Coulomb friction, held constant in the
-    derivatives.  Returns e, de, F* (joint order), dF*/dt, z_F, z_K, the real controls
-    ``u`` (layout cm_input) as functions of (X, ref, sched, xi, sgn), the model's Xdot
-    and the pieces of the Lyapunov function.
+    derivatives; ``F_hat`` (N, Cartesian) the external force the model is given
+    (the observer's estimate, :mod:`observer`; None: none, the model of the paper's section
+    4), held constant in the derivatives.  Returns e, de, F* (joint order), dF*/dt, z_F,
+    z_K, the real controls ``u`` (layout cm_input) as functions of (X, ref, sched, xi, sgn,
+    F_hat), the model's Xdot and the pieces of the Lyapunov function.
+
+    **With the external force in the model** (step 2 of the module docstring), the wanted
+    closed loop is the requested mass-spring-damper driven by that force,
+    ``M (pddot - pddot_d) = -K_cart e - B_cart de + F_e``, and the model's acceleration
+    gains ``J M(q)^-1 J^T F_e = F_e / M`` (the point mass, M(q) = M J^T J): F_e is on both
+    sides, so F* does not depend on it -- the law renders the stiffness, it yields to the
+    push instead of rejecting it, and the static deflection stays K_cart^-1 F_e.  F* is
+    therefore solved on the model without F_e (the same expression) and only its
+    derivative changes: dF*/dt is the chain rule along the model *with* F_hat, whose
+    qddot carries M(q)^-1 J^T F_hat.  Without it, under a push the model sees an
+    acceleration -M(q)^-1 J^T F_e that does not exist, dF*/dt carries it through
+    dF*/dqdot, and the integrator has to cancel it (K_iF xi ~ -7e3 N/s at rest under 50 N,
+    docs/findings.md): the transients depart from the requested impedance.
     """
-    Xdot = cmf.rhs(X, U, P, sgn)
+    Xdot0 = cmf.rhs(X, U, P, sgn)
+    Xdot = Xdot0 if F_hat is None else cmf.rhs(X, U, P, sgn, F_hat)
     refdot = bs.ref_rate(ref)
-    dt = lambda expr: ca.jtimes(expr, X, Xdot) + ca.jtimes(expr, ref, refdot)   # noqa: E731
+    dt0 = lambda expr: ca.jtimes(expr, X, Xdot0) + ca.jtimes(expr, ref, refdot)   # noqa: E731
+    dt = lambda expr: ca.jtimes(expr, X, Xdot) + ca.jtimes(expr, ref, refdot)     # noqa: E731
     q, qdot, F, K = (X[_X[g]] for g in ("q", "qdot", "F", "K"))
     p_d, pdot_d = cartesian_reference(ref, P)
     pddot_d = ca.jtimes(pdot_d, ref, refdot)
@@ -113,7 +132,7 @@ def derive(X, U, ref, sched, xi, sgn, P: ParamView) -> dict:
     e, de = pos - p_d, J @ qdot - pdot_d
     Kc, Bc = stiffness_matrix(sched), damping_matrix(ref, sched, P)
     # step 2: the model's Cartesian acceleration is affine in F_pneu: solve (a) for F*
-    pddot = dt(J @ qdot)
+    pddot = dt0(J @ qdot)
     G_F = ca.jacobian(pddot, F)
     if ca.depends_on(G_F, F):
         raise AssertionError("pddot is not affine in F_pneu")
@@ -146,7 +165,8 @@ def derive(X, U, ref, sched, xi, sgn, P: ParamView) -> dict:
     if ca.depends_on(u, U):
         raise AssertionError("a real control depends on a control not yet designed")
     return dict(e=e, de=de, F_star=F_star, dF_star=dF_star, z_F=z_F, z_K=z_K, xi_F=xi_F, u=u, Xdot=Xdot,
-                K_cart=Kc, B_cart=Bc, C_F=C_F, Ki_F=Ki_F, C_K=C_K, G_F=G_F)
+                K_cart=Kc, B_cart=Bc, C_F=C_F, Ki_F=Ki_F, C_K=C_K, G_F=G_F,
+                F_hat=ca.SX.zeros(2) if F_hat is None else F_hat)
 
 
 def lyapunov(d: dict, P: ParamView):
@@ -157,9 +177,15 @@ def lyapunov(d: dict, P: ParamView):
 
 
 def lyapunov_rate_claimed(d: dict):
-    """dV/dt as claimed in (b): -de^T B_cart de - z_F^T C_F z_F - z_K^T C_K z_K."""
+    """dV/dt as claimed in (b): -de^T B_cart de - z_F^T C_F z_F - z_K^T C_K z_K (+ de^T F_hat, see below).
+
+    Along the model with the external force F_hat of :func:`derive` the closed loop is
+    M (pddot - pddot_d) = -K_cart e - B_cart de + M G_F z_F + F_hat, so (b) gains the power
+    de^T F_hat the force puts in: the loop is passive from F_e to the end effector's velocity error.
+    """
     de, z_F, z_K = d["de"], d["z_F"], d["z_K"]
-    return -ca.dot(de, d["B_cart"] @ de) - ca.dot(z_F, d["C_F"] * z_F) - ca.dot(z_K, d["C_K"] * z_K)
+    return (-ca.dot(de, d["B_cart"] @ de) - ca.dot(z_F, d["C_F"] * z_F) - ca.dot(z_K, d["C_K"] * z_K)
+            + ca.dot(de, d["F_hat"]))
 
 
 def lyapunov_rate(d: dict, X, ref, xi, U, P: ParamView):
@@ -167,5 +193,6 @@ def lyapunov_rate(d: dict, X, ref, xi, U, P: ParamView):
     V = lyapunov(d, P)
     refdot = bs.ref_rate(ref)
     Xdot_cl = ca.substitute(d["Xdot"], U, d["u"])
-    xidot = ca.vertcat(d["z_F"][1], d["z_F"][0])                 # layout xi: (int z_F2, int z_F1)
+    rates = {"xi1": d["z_F"][1], "xi2": d["z_F"][0]}              # layout xi: (int z_F2, int z_F1, observer)
+    xidot = ca.vertcat(*(rates.get(n, ca.SX(0)) for n in layout.XI.names))   # V does not read the observer
     return ca.jtimes(V, X, Xdot_cl) + ca.jtimes(V, ref, refdot) + ca.jtimes(V, xi, xidot)

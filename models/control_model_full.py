@@ -9,7 +9,7 @@ what the simulation model of section 3 has, as far as a controller can know it:
   Lagrangian (:mod:`dynamics`: M11 varies with y1 and y2, C couples the cylinders, G acts
   on both), the friction law (9) with the Coulomb direction ``sgn`` given (held constant
   when differentiated, as the paper's b_2 = F_v2 of eq. 31), the atmospheric rod forces
-  (8); no external force (not measured);
+  (8); no external force (not measured), or the observer's estimate of it (:mod:`observer`);
 - **chambers**: the polytropic law (13) of constant temperature T, with the dead volume
   V0 of each chamber (NOTES 1): the effective lengths are ``L_p = l/2 + y + V0_p/S_p`` and
   ``L_n = l/2 - y + V0_n/S_n``;
@@ -55,19 +55,25 @@ def pneumatic_FK_rates(y, v, F, K, q_A, q_T, S_p, S_n, l, V0_p, V0_n, k, rT):
     return cm.pneumatic_FK_rates(y, v, F, K, q_A, q_T, S_p, S_n, l, k, rT, dead_lengths(S_p, S_n, V0_p, V0_n))
 
 
-def mechanics(X, P: ParamView, sgn):
-    """qddot = M(q)^-1 (F_pneu - F_pext - C(q, qdot) - D(qdot) - G(q)): eq. (5), full, F_e = 0."""
-    q = X[_X["q"]]
-    qdot = X[_X["qdot"]]
-    F = X[_X["F"]]
+def joint_forces(X, P: ParamView, sgn):
+    """f_pneu - D = F_pneu - F_pext - D(qdot) (N): the joint forces of eq. (5) the model knows, but C and G."""
     Fext = ca.vertcat(*dynamics.rod_atmosphere_forces(P))
-    D = ca.vertcat(*dynamics.friction_forces(qdot, sgn, P))
-    return dynamics.forward_dynamics(q, qdot, F - Fext - D, P)
+    D = ca.vertcat(*dynamics.friction_forces(X[_X["qdot"]], sgn, P))
+    return X[_X["F"]] - Fext - D
 
 
-def rhs(X, U, P: ParamView, sgn):
-    """dX/dt of the full control model (layout ``cmf_state``)."""
-    qddot = mechanics(X, P, sgn)
+def mechanics(X, P: ParamView, sgn, F_cart=None):
+    """qddot = M(q)^-1 (F_pneu - F_pext - C(q, qdot) - D(qdot) - G(q) + J^T F_cart): eq. (5), full.
+
+    ``F_cart``: an external force on the end effector (eq. 66), e.g. the observer's estimate
+    (:mod:`observer`); None: F_e = 0, the paper's control model (it is not measured).
+    """
+    return dynamics.forward_dynamics(X[_X["q"]], X[_X["qdot"]], joint_forces(X, P, sgn), P, F_cart)
+
+
+def rhs(X, U, P: ParamView, sgn, F_cart=None):
+    """dX/dt of the full control model (layout ``cmf_state``); ``F_cart`` as in :func:`mechanics`."""
+    qddot = mechanics(X, P, sgn, F_cart)
     rT = P.r * P.ctl_T
     rates = {"y1": X[_X["v1"]], "y2": X[_X["v2"]], "v1": qddot[0], "v2": qddot[1]}
     for i, (A, T) in ((1, ("q_mA1", "q_mT1")), (2, ("q_mA2", "q_mT2"))):

@@ -29,6 +29,7 @@ from . import backstepping_full as bsf
 from . import control_model as cm
 from . import control_model_full as cmf
 from . import dynamics, layout, tuning
+from . import observer as obs
 from ._sym import ParamView
 
 _M, _R, _S, _X, _U = layout.MEAS, layout.REF, layout.SCHED, layout.CM_STATE, layout.U_AT
@@ -40,6 +41,19 @@ def output_stage(meas, u_AT, P: ParamView):
     q_p1, q_n1 = cm.at_inverse(y1, u_AT[_U["q_mA1"]], u_AT[_U["q_mT1"]], P.l1)
     q_p2, q_n2 = cm.at_inverse(y2, u_AT[_U["q_mA2"]], u_AT[_U["q_mT2"]], P.l2)
     return ca.vertcat(q_p1, q_n1, q_p2, q_n2)            # chamber order P1, N1, P2, N2 (layout q_req)
+
+
+def force_observer(meas, xi, P: ParamView):
+    """(F_hat, ds/dt): the external-force observer (:mod:`observer`) on the measurements, every controller's.
+
+    The full control model's joint forces (f_pneu of the pressures, eq. 8, less the
+    controller's friction D of eq. 9 with its smoothed Coulomb sign) and the observer state
+    ``s`` = xi's group ``obs``.  Every controller runs it (F_hat is logged); the full-model
+    controller also uses it (``ctl_full_obs``).
+    """
+    X = cmf.state_from_measurements(meas, P)
+    f_joint = cmf.joint_forces(X, P, cmf.coulomb_direction(X, P))
+    return obs.observer(meas[_M["q"]], meas[_M["qdot"]], f_joint, xi[layout.XI["obs"]], P)
 
 
 def scheduled_gains(ref, sched, P: ParamView):
@@ -72,10 +86,11 @@ def backstepping(meas, ref, sched, xi, P: ParamView, p):
     laws = backstepping_laws(P, p)
     C, K_cl, _ = scheduled_gains(ref, sched, P)
     X = cm.state_from_measurements(meas, P)
-    z, u_AT, *_ = laws(X, ref, C, xi, cm.coulomb_direction(X, P), p)
+    z, u_AT, *_ = laws(X, ref, C, xi[layout.XI["force"]], cm.coulomb_direction(X, P), p)
     q_req = output_stage(meas, u_AT, P)
-    xi_dot = ca.vertcat(z[layout.Z["z3"]], z[layout.Z["z7"]])
-    return dict(xi_dot=xi_dot, z=z, u_AT=u_AT, q_req=q_req, gains=ca.vertcat(C, K_cl))
+    F_hat, s_dot = force_observer(meas, xi, P)
+    xi_dot = ca.vertcat(z[layout.Z["z3"]], z[layout.Z["z7"]], s_dot)
+    return dict(xi_dot=xi_dot, z=z, u_AT=u_AT, q_req=q_req, gains=ca.vertcat(C, K_cl), F_hat=F_hat)
 
 
 def impedance(meas, ref, sched, xi, P: ParamView, p):
@@ -150,7 +165,9 @@ def impedance(meas, ref, sched, xi, P: ParamView, p):
     u_AT = ca.vertcat(*(flows[n] for n in _U.names))
     q_req = output_stage(meas, u_AT, P)
     C, _, _ = scheduled_gains(ref, sched, P)
-    return dict(xi_dot=ca.vertcat(err["z3"], err["z7"]), z=e, u_AT=u_AT, q_req=q_req, gains=ca.vertcat(C, K_cl))
+    F_hat, s_dot = force_observer(meas, xi, P)
+    return dict(xi_dot=ca.vertcat(err["z3"], err["z7"], s_dot), z=e, u_AT=u_AT, q_req=q_req,
+                gains=ca.vertcat(C, K_cl), F_hat=F_hat)
 
 
 def backstepping_full(meas, ref, sched, xi, P: ParamView, p):
@@ -165,19 +182,21 @@ def backstepping_full(meas, ref, sched, xi, P: ParamView, p):
     criterion read.
     """
     X_s, U_s = ca.SX.sym("X", layout.CMF_STATE.size), ca.SX.sym("U", layout.CM_INPUT.size)
-    ref_s, sched_s, xi_s, sgn_s = (ca.SX.sym(n, m) for n, m in (("ref", _R.size), ("sched", _S.size),
-                                                               ("xi", layout.XI.size), ("sgn", 2)))
-    d = bsf.derive(X_s, U_s, ref_s, sched_s, xi_s, sgn_s, P)
+    ref_s, sched_s, xi_s, sgn_s, F_s = (ca.SX.sym(n, m) for n, m in (("ref", _R.size), ("sched", _S.size),
+                                                                    ("xi", layout.XI.size), ("sgn", 2),
+                                                                    ("F_hat", layout.F_HAT.size)))
+    d = bsf.derive(X_s, U_s, ref_s, sched_s, xi_s, sgn_s, P, F_s)
     err = lambda x, r: X_s[layout.CMF_STATE[x]] - ref_s[_R[r]]          # noqa: E731
     z_of = {"z1": err("y2", "y_d2"), "z2": err("v2", "v_d2"), "z3": d["z_F"][1], "z4": d["z_K"][1],
             "z5": err("y1", "y_d1"), "z6": err("v1", "v_d1"), "z7": d["z_F"][0], "z8": d["z_K"][0]}
-    laws = ca.Function("backstepping_full_laws", [X_s, ref_s, sched_s, xi_s, sgn_s, p],
+    laws = ca.Function("backstepping_full_laws", [X_s, ref_s, sched_s, xi_s, sgn_s, F_s, p],
                        [ca.vertcat(*(z_of[n] for n in layout.Z.names)), d["u"]],
-                       ["X", "ref", "sched", "xi", "sgn", "p"], ["z", "u"])
+                       ["X", "ref", "sched", "xi", "sgn", "F_hat", "p"], ["z", "u"])
     X = cmf.state_from_measurements(meas, P)
-    z, u_AT = laws(X, ref, sched, xi, cmf.coulomb_direction(X, P), p)
+    F_hat, s_dot = force_observer(meas, xi, P)
+    z, u_AT = laws(X, ref, sched, xi, cmf.coulomb_direction(X, P), P.ctl_full_obs * F_hat, p)
     q_req = cmf.chamber_flows(meas, u_AT, P)
     q_d = ca.vertcat(ref[_R["y_d1"]], ref[_R["y_d2"]])
     K_cl = ca.vertcat(*tuning.joint_stiffness(q_d, sched[_S["K_cart"]], P, sched[_S["K_clxy"]]))
-    xi_dot = ca.vertcat(z[layout.Z["z3"]], z[layout.Z["z7"]])
-    return dict(xi_dot=xi_dot, z=z, u_AT=u_AT, q_req=q_req, gains=ca.vertcat(ca.SX.zeros(4), K_cl))
+    xi_dot = ca.vertcat(z[layout.Z["z3"]], z[layout.Z["z7"]], s_dot)
+    return dict(xi_dot=xi_dot, z=z, u_AT=u_AT, q_req=q_req, gains=ca.vertcat(ca.SX.zeros(4), K_cl), F_hat=F_hat)

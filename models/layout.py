@@ -188,7 +188,16 @@ SCHED = Layout("sched", _E("K_clx N/m; K_cly N/m; B_cl1 N*s/m; B_cl2 N*s/m; K_cl
                {"K_cart": ("K_clx", "K_cly"), "B_cl": ("B_cl1", "B_cl2")},
                "closed-loop stiffness (Cartesian, eq. 67: the diagonal K_clx, K_cly and the off-diagonal K_clxy, "
                "which only a controller with a full Cartesian stiffness renders) and joint damping (eq. 62)")
-XI = Layout("xi", _E("xi1 N*s; xi2 N*s"), doc="controller integrator states: int z3 dt (31), int z7 dt (47)")
+XI = Layout("xi", [Element("xi1", "N*s", "int z3 dt (31); full-model controller: int z_F2 dt"),
+                   Element("xi2", "N*s", "int z7 dt (47); full-model controller: int z_F1 dt"),
+                   Element("obs_x", "N*s", "external-force observer state s, x (models/observer.py)"),
+                   Element("obs_y", "N*s", "external-force observer state s, y")],
+            {"force": ("xi1", "xi2"), "obs": ("obs_x", "obs_y")},
+            "controller states integrated by the caller (xi += T xi_dot): the force loops' integrators "
+            "int z3 dt (31), int z7 dt (47), and the external-force observer's momentum integral")
+F_HAT = Layout("f_hat", [Element("F_hat_x", "N", "observed external force along x at O2 (models/observer.py)"),
+                         Element("F_hat_y", "N", "observed external force along y at O2")],
+               doc="the external-force observer's estimate of (F_ex, F_ey) (eq. 66), from the model, no force sensor")
 Z = Layout("z", _E("z1 m; z2 m/s; z3 N; z4 N/m; z5 m; z6 m/s; z7 N; z8 N/m"),
            doc="tracking errors: backstepping eqs. 23-50; impedance the same kinds (position, velocity, force, "
                "stiffness errors)")
@@ -425,7 +434,7 @@ TICK_OUT = Layout(
      *[Element(f"ref_{e.name}", e.unit, f"reference: {e.doc}") for e in REF.elements],
      *[Element(f"sched_{e.name}", e.unit, f"schedule: {e.doc}") for e in SCHED.elements],
      *[Element(e.name, e.unit, e.doc) for e in XI.elements],
-     Element("xi_dot1", "N", "integrator rate 1"), Element("xi_dot2", "N", "integrator rate 2"),
+     *[Element(f"{e.name}_dot", "N", f"rate of {e.name}") for e in XI.elements],
      *[Element(e.name, e.unit, e.doc) for e in Z.elements], *[Element(e.name, e.unit, e.doc) for e in GAINS.elements],
      Element("target_x", "m", "target x_cd"), Element("target_y", "m", "target y_cd"),
      Element("target_K1", "N/m", "target K_pneud1"), Element("target_K2", "N/m", "target K_pneud2"),
@@ -442,7 +451,7 @@ TICK_OUT = Layout(
      "meas": tuple(f"est_{n}" for n in MEAS.names), "y_m": ("y1_m", "y2_m"),
      "F_pneu": ("F_pneu1", "F_pneu2"), "K_pneu": ("K_pneu1", "K_pneu2"), "pos_d": ("x_cd", "y_cd"),
      "ref": tuple(f"ref_{n}" for n in REF.names), "sched": tuple(f"sched_{n}" for n in SCHED.names),
-     "xi": XI.names, "xi_dot": ("xi_dot1", "xi_dot2"), "z": Z.names, "gains": GAINS.names,
+     "xi": XI.names, "xi_dot": tuple(f"{n}_dot" for n in XI.names), "z": Z.names, "gains": GAINS.names,
      "target": ("target_x", "target_y", "target_K1", "target_K2"),
      "arm": ("arm_x", "arm_y", "arm_K1", "arm_K2", "arm_duration")},
     "one tick's outputs: state, faults with the numbers of their messages, the command's result, the "

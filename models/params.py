@@ -149,6 +149,16 @@ PARAMS: tuple[Param, ...] = (
           "full-model controller: integral gain of both force loops (the paper's K_i3, K_i7 = 1500 for its designs); "
           "its exact feedforward dF*/dt leaves the integrator only the chamber-model mismatch to reject",
           "own choice, tuned on the tracking scenario (docs/findings.md)"),
+    Param("ctl_obs_bw", "1/s", 200.0, 1.0, 1000.0,
+          "external-force observer (models/observer.py): bandwidth K_O of the estimate F_hat, dF_hat/dt = "
+          "K_O (F_e - F_hat); velocity noise enters F_hat with gain K_O M, a force ramp lags by (dF/dt) / K_O; "
+          "<= 1000 keeps K_O T <= 1 at the 1 ms control period (the discrete update is stable for K_O T < 2)",
+          "own choice (De Luca, Mattone, ICRA 2005; trade-off measured in docs/findings.md)"),
+    Param("ctl_full_obs", "-", 1.0, 0.0, 1.0,
+          "full-model controller (a switch): 1 = dF*/dt along the model with the observed external force "
+          "F_hat (the rendered dynamics M e'' + B e' + K e = F_e), 0 = along the model with no external force "
+          "(the integrator then cancels the spurious acceleration under a push)",
+          "own choice (paper s9: an observer of the external force)", choices=(0.0, 1.0)),
     Param("C3", "1/s", 150.0, 1e-3, 1e5, "backstepping gain, F_pneu2 error (31)", "paper s7"),
     Param("C4", "1/s", 200.0, 1e-3, 1e5, "backstepping gain, K_pneu2 error (36)", "paper s7"),
     Param("Ki3", "1/s^2", 1500.0, 0.0, 1e7, "integral gain on z3 (31)", "paper s7"),

@@ -240,7 +240,8 @@ class Sampler:
             "u": self.virtual_flows,
             "ref": self.ref,
             "C": lambda: self.gains(q_ref()),
-            "xi": lambda: self.u(-0.5, 0.5, 2),
+            "xi": lambda: self.u(-0.5, 0.5, int(np.prod(ctx.get("_shape", (2,))))),   # the law's integrators
+            "F_hat": lambda: self.u(-50.0, 50.0, 2),                 # an observed push, up to Table 4's 50 N
             "sgn": lambda: self.u(-1.0, 1.0, 2),
             "v_sgn": lambda: np.array(self.u(1e-3, 2e-2)),          # the Kalman estimator's smoothing (m/s)
             "sched": lambda: self.sched(q_ref()),
@@ -259,9 +260,10 @@ class Sampler:
     def inputs_for(self, fn) -> dict:
         """All inputs of a library function (``fn.inputs`` = [(name, shape)]), p included."""
         ctx: dict = {"_function": fn.name}
-        for name, _ in fn.inputs:
+        for name, shape in fn.inputs:
+            ctx["_shape"] = shape
             ctx[name] = self.input(name, ctx)
-        del ctx["_function"]
+        del ctx["_function"], ctx["_shape"]
         return ctx
 
 

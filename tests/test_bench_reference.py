@@ -40,6 +40,7 @@ import pytest
 
 import birthsim
 from birthsim import scenario, sim
+from birthsim_models import layout as L
 from birthsim_models import params
 from conftest import perturbed_params
 
@@ -117,11 +118,13 @@ def test_pieces_match_generated(lib, nr, valves, rng):
                     rng.uniform(4000, 8000), rng.normal(0, 500), rng.uniform(2000, 4000), rng.normal(0, 500)]
         sched = np.r_[rng.uniform(1500, 3000, 2), 300.0, 600.0, 0.0]       # layout sched, K_clxy = 0
         xi = rng.normal(0, 1e-2, 2)
-        out = lib.backstepping(meas=x[:8], ref=ref, sched=sched, xi=xi, p=p)
+        xi_all = np.r_[xi, np.zeros(L.XI.size - xi.size)]       # the observer's states (not in the reference)
+        out = lib.backstepping(meas=x[:8], ref=ref, sched=sched, xi=xi_all, p=p)
         U, xi_dot, z = ctl(x[:8], ref, sched, xi)
         np.testing.assert_allclose(nr.gains(yd[0], yd[1], sched, P), out.gains[:4], rtol=1e-12)
         np.testing.assert_allclose(z, out.z, rtol=1e-10, atol=1e-10 * np.max(np.abs(out.z)))
-        np.testing.assert_allclose(xi_dot, out.xi_dot, rtol=1e-10, atol=1e-10 * np.max(np.abs(out.xi_dot)))
+        xi_dot_force = out.xi_dot[L.XI["force"]]
+        np.testing.assert_allclose(xi_dot, xi_dot_force, rtol=1e-10, atol=1e-10 * np.max(np.abs(xi_dot_force)))
         np.testing.assert_allclose(U, out.U, rtol=0, atol=1e-9)                # V
 
 

@@ -248,17 +248,49 @@ def test_function_agrees_with_the_previous_sources(lib, law, name):
     the largest entry of each output over the points (entries that are 0 analytically, such as
     M12, are rounding noise)."""
     ref = np.load(MAIN_REFERENCE)
-    p = params.defaults() if law == "eq9" else lugre_params()
+    p = _previous_model(params.defaults() if law == "eq9" else lugre_params())
     pre = f"fn/{law}/{name}/"
     ins = {k[len(pre) + 3:]: ref[k] for k in ref.files if k.startswith(pre + "in/")}
     outs = {k[len(pre) + 4:]: ref[k] for k in ref.files if k.startswith(pre + "out/")}
     fn = getattr(lib, name)
     n = next(iter(outs.values())).shape[0]
     for i in range(n):
-        got = fn(**{k: v[i] for k, v in ins.items()}, p=p)
+        got = fn(**_previous_inputs(fn, {k: v[i] for k, v in ins.items()}), p=p)
         for o_name, want in outs.items():
             g = np.asarray(got[o_name] if len(outs) > 1 else got, float)
+            g = g[:want.shape[1]] if want.ndim == 2 and g.shape != want.shape[1:] else g    # xi_dot: the force loops'
             assert np.all(np.abs(g - want[i]) <= RTOL * np.max(np.abs(want))), (name, o_name, i, g, want[i])
+
+
+# Since the reference was recorded: the controllers' state xi gained the external-force observer's two
+# states after the force integrators (layout xi, models/observer.py), the full-model functions an
+# external-force input (F_hat, F_cart), and the full-model controller differentiates along the observed
+# force (ctl_full_obs = 1).  The previous sources are these with the observer's states at 0, no force
+# and ctl_full_obs = 0: held to them at 1e-12, so what the observer changes is that switch alone.
+_OBSERVER = ("obs_x", "obs_y")
+
+
+def _previous_model(p):
+    p = np.array(p, float)
+    p[params.INDEX["ctl_full_obs"]] = 0.0
+    return p
+
+
+def _previous_inputs(fn, given: dict) -> dict:
+    """The recorded inputs in today's shapes: xi padded with the observer's states (0), forces 0."""
+    out = {}
+    for name, shape in fn.inputs:
+        if name == "p" or name == "valve_map" and name not in given:
+            continue
+        size = int(np.prod(shape))
+        v = np.asarray(given.get(name, np.zeros(size)), float)
+        out[name] = np.r_[v.ravel(), np.zeros(size - v.size)] if v.size < size and v.ndim <= 1 else v
+    return out
+
+
+def _previous_columns():
+    """The log columns of the previous sources: today's without the observer's states."""
+    return [i for i, n in enumerate(L.LOG.names) if n not in _OBSERVER]
 
 
 def _rel(a, b, scale):
@@ -274,7 +306,10 @@ def test_run_agrees_with_the_previous_sources(lib, run):
     10 times that."""
     name, overrides, controller = run
     want = np.load(MAIN_REFERENCE)["run/" + main_ref.run_key(*run)]
-    got = sim.simulate(lib, scenario.load(name, overrides), controller, progress=False).log[::main_ref.RUN_EVERY]
+    overrides = [*overrides, "ctl_params.ctl_full_obs=0"]            # the previous sources (above)
+    cols = _previous_columns()
+    got = sim.simulate(lib, scenario.load(name, overrides), controller,
+                       progress=False).log[::main_ref.RUN_EVERY][:, cols]
     assert got.shape == want.shape
     scale = np.max(np.abs(want), axis=0)
     err = _rel(got, want, scale).max(axis=0)
@@ -284,7 +319,7 @@ def test_run_agrees_with_the_previous_sources(lib, run):
     for moved_param in ("gamma3", "M"):
         v = float(np.nextafter(params.defaults()[params.INDEX[moved_param]], np.inf))
         moved = sim.simulate(lib, scenario.load(name, [*overrides, f"params.{moved_param}={v!r}"]), controller,
-                             progress=False).log[::main_ref.RUN_EVERY]
+                             progress=False).log[::main_ref.RUN_EVERY][:, cols]
         sensitivity = np.maximum(sensitivity, _rel(moved, got, scale).max(axis=0))
     bad = err > np.maximum(RTOL, 10 * sensitivity)
-    assert not bad.any(), {L.LOG.names[c]: (err[c], sensitivity[c]) for c in np.flatnonzero(bad)}
+    assert not bad.any(), {L.LOG.names[cols[c]]: (err[c], sensitivity[c]) for c in np.flatnonzero(bad)}

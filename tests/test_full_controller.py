@@ -27,21 +27,23 @@ T_SCALE = 1e-2        # s: the fastest loop is 1/C4 = 5 ms (paper s7); central-d
 
 
 def _draw(sampler):
-    """A state of the full control model, a moving reference near it, a feasible schedule, integrators, sgn."""
+    """A state of the full control model, a moving reference near it, a feasible schedule, integrators, sgn,
+    and an external force F_hat (N) of up to 50 N per axis (Table 4's pushes)."""
     q_d = sampler.q(inset=0.05)
     X = sampler.X_full(q=q_d + sampler.u(-0.01, 0.01, 2), qdot=sampler.u(-0.05, 0.05, 2))
     ref = sampler.ref(q_d)
     sched = sampler.sched(q_d)
-    return X, ref, sched, sampler.u(-0.05, 0.05, 2), sampler.u(-1.0, 1.0, 2)
+    return (X, ref, sched, sampler.u(-0.05, 0.05, L.XI.size), sampler.u(-1.0, 1.0, 2),
+            sampler.u(-50.0, 50.0, L.F_HAT.size))
 
 
-def _closed_loop(lib, ref0, sched, sgn):
-    """d/dt of (X, xi) along the full control model with the laws' own controls."""
+def _closed_loop(lib, ref0, sched, sgn, F_hat):
+    """d/dt of (X, xi) along the full control model with the laws' own controls and the force F_hat."""
     def f(t, z):
         X, xi = z[:L.CMF_STATE.size], z[L.CMF_STATE.size:]
         ref = advance_reference(ref0, t)
-        out = lib.full_laws(X=X, ref=ref, sched=sched, xi=xi, sgn=sgn)
-        Xdot = lib.full_control_model_rhs(X=X, u=out.u, sgn=sgn)
+        out = lib.full_laws(X=X, ref=ref, sched=sched, xi=xi, sgn=sgn, F_hat=F_hat)
+        Xdot = lib.full_control_model_rhs(X=X, u=out.u, sgn=sgn, F_cart=F_hat)
         xidot = np.zeros(L.XI.size)
         xidot[L.XI["xi1"]], xidot[L.XI["xi2"]] = out.z_F[1], out.z_F[0]   # xi1 = int z_F2, xi2 = int z_F1
         return np.r_[Xdot, xidot]
@@ -58,14 +60,17 @@ def _step(f, t, z, dt):
 
 
 def test_virtual_force_rate_and_cartesian_velocity_along_the_closed_loop(lib, sampler):
-    """dF*/dt and de of full_virtual_controls are the time derivatives of F* and e."""
+    """dF*/dt and de of full_virtual_controls are the time derivatives of F* and e.
+
+    Along the model with an external force F_hat (the observer's, held): dF*/dt carries the
+    acceleration M(q)^-1 J^T F_hat that the force gives (backstepping_full.derive)."""
     dt = FD_STEP * T_SCALE
     for _ in range(N_TRAJ):
-        X, ref, sched, xi, sgn = _draw(sampler)
-        f = _closed_loop(lib, ref, sched, sgn)
+        X, ref, sched, xi, sgn, F_hat = _draw(sampler)
+        f = _closed_loop(lib, ref, sched, sgn, F_hat)
         z0 = np.r_[X, xi]
         at = lambda t, z: lib.full_virtual_controls(X=z[:L.CMF_STATE.size], ref=advance_reference(ref, t),
-                                                    sched=sched, sgn=sgn)
+                                                    sched=sched, sgn=sgn, F_hat=F_hat)
         now, fwd, bwd = at(0.0, z0), at(dt, _step(f, 0.0, z0, dt)), at(-dt, _step(f, 0.0, z0, -dt))
         fd_F = (fwd.F_star - bwd.F_star) / (2 * dt)
         # floor: F* per 10 ms, a rate that moves F* by 1e-6 of itself
@@ -103,11 +108,12 @@ def test_lyapunov_rate_is_the_claimed_one(lib, sampler):
     """The chain rule of V along the closed loop equals (b) of backstepping_full at random points.
 
     Both are generated expressions of the same quantities; they agree to rounding
-    (1e-9 of the largest term, |de^T B de| + |z_F^T C_F z_F| + |z_K^T C_K z_K|).
+    (1e-9 of the largest term, |de^T B de| + |z_F^T C_F z_F| + |z_K^T C_K z_K|).  With an
+    external force F_hat in the model, (b) gains the power de^T F_hat (passivity).
     """
     for _ in range(200):
-        X, ref, sched, xi, sgn = _draw(sampler)
-        out = lib.full_laws(X=X, ref=ref, sched=sched, xi=xi, sgn=sgn)
+        X, ref, sched, xi, sgn, F_hat = _draw(sampler)
+        out = lib.full_laws(X=X, ref=ref, sched=sched, xi=xi, sgn=sgn, F_hat=F_hat)
         assert_close(out.V_dot, out.V_dot_claimed, rtol=1e-9, scale=abs(out.V_dot_claimed) + 1e-6,
                      what=f"dV/dt at X={X}")
 
@@ -116,12 +122,13 @@ def test_lyapunov_function_decreases_along_closed_loop_trajectories(lib, sampler
     """V(t) along the closed loop is non-increasing and its central difference is V_dot."""
     h = 1e-4
     for _ in range(5):
-        X, ref, sched, xi, sgn = _draw(sampler)
+        X, ref, sched, xi, sgn, _ = _draw(sampler)
         ref[[L.REF["dK_pneud1"], L.REF["dK_pneud2"]]] = 0.0      # the stiffness references held
-        f = _closed_loop(lib, ref, sched, sgn)
+        F_hat = np.zeros(L.F_HAT.size)                          # no external force: no power put in
+        f = _closed_loop(lib, ref, sched, sgn, F_hat)
         z, t, Vs = np.r_[X, xi], 0.0, []
         for _ in range(200):                                    # 20 ms
-            o = lib.full_laws(X=z[:8], ref=advance_reference(ref, t), sched=sched, xi=z[8:], sgn=sgn)
+            o = lib.full_laws(X=z[:8], ref=advance_reference(ref, t), sched=sched, xi=z[8:], sgn=sgn, F_hat=F_hat)
             Vs.append((float(o.V), float(o.V_dot)))
             z, t = _step(f, t, z, h), t + h
         V, Vd = np.array(Vs).T

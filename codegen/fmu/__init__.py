@@ -73,6 +73,10 @@ SETTINGS: dict[str, Param] = {s.name: s for s in (
           "birthsim_simulate starts at 0; bounds [own]: far beyond what a run reaches"),
     Param("init.xi2", "N*s", 0.0, -1e6, 1e6, "initial integrator state int z7 dt (47)",
           "birthsim_simulate starts at 0; bounds [own]: far beyond what a run reaches"),
+    Param("init.obs_x", "N*s", 0.0, -1e6, 1e6, "initial external-force observer state s_x (models/observer.py; "
+          "0 at rest gives F_hat = 0)", "birthsim_simulate starts at 0; bounds [own]: far beyond what a run reaches"),
+    Param("init.obs_y", "N*s", 0.0, -1e6, 1e6, "initial external-force observer state s_y",
+          "birthsim_simulate starts at 0; bounds [own]: far beyond what a run reaches"),
 )}
 
 
@@ -207,7 +211,7 @@ def controller_variables() -> list[Var]:
     """The controller FMU's variables, in value-reference order per type."""
     ids = ", ".join(f"{i} = {c.name}" for i, c in enumerate(controller_table.CONTROLLERS))
     v = [_param_var(q) for q in P.PARAMS]
-    v += [_param_var(SETTINGS[n], n, "init") for n in ("init.xi1", "init.xi2")]
+    v += [_param_var(SETTINGS[n], n, "init") for n in (f"init.{x}" for x in L.XI.names)]
     v += _layout_vars(L.MEAS, "input", "meas", start={"P_p1": 1e5, "P_n1": 1e5, "P_p2": 1e5, "P_n2": 1e5})
     ref_start = {"K_pneud1": 1091.0, "K_pneud2": 540.0}    # paper s7.1: K_pneu(0) at P_atm (NOTES 4)
     v += _layout_vars(L.REF, "input", "ref", start=ref_start)

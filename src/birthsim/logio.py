@@ -10,8 +10,9 @@ the plant and of the controller with their SHA-256, ``units`` (signal -> unit),
 Signals: ``t`` (s); the plant state y1, y2 (m), v1, v2 (m/s), P_p1..P_n2 (Pa),
 T_p1..T_n2 (K); ``x_c``, ``y_c`` (m) and the references ``x_cd``, ``y_cd``; the joint
 references of the ``ref`` layout (:mod:`birthsim_models.layout`); the schedule K_clx, K_cly
-(N/m), B_cl1, B_cl2 (N s/m); the forces F_ex, F_ey (N); the voltages U_* (V); the
-controller's integrators xi1, xi2; its errors z1..z8 (backstepping: eqs. 23-50;
+(N/m), B_cl1, B_cl2 (N s/m); the forces F_ex, F_ey (N) and the external-force observer's
+estimate F_hat_x, F_hat_y (N, :func:`observed_force`); the voltages U_* (V); the
+controller's integrators xi1, xi2 and the observer's states obs_x, obs_y (N s); its errors z1..z8 (backstepping: eqs. 23-50;
 impedance: position, velocity, force and stiffness errors); the virtual flows q_mA2,
 q_mT2, q_mA1, q_mT1 and the requested and delivered chamber flows (kg/s); the gains C1,
 C2, C5, C6 (1/s) and K_cl1, K_cl2 (N/m).  ``meta["units"]`` gives every signal's unit.
@@ -75,7 +76,23 @@ def columns_of(lib, res) -> dict:
     for lay, arr in ((L.REF, res.inputs.ref), (L.SCHED, res.inputs.sched), (L.FORCE, res.inputs.fext)):
         for c in lay.names:
             out[c] = lay.take(arr[:n], c)
+    F_hat = observed_force(lib, res)
+    for c in L.F_HAT.names:
+        out[c] = L.F_HAT.take(F_hat, c)
     return out
+
+
+def observed_force(lib, res) -> np.ndarray:
+    """(n, layout f_hat): the external-force observer's F_hat (N) at each period, every controller's.
+
+    The observer (``models/observer.py``) is part of every controller's law; its estimate is
+    a function of what the controller read and its state, both logged (``meas``, ``xi``), and
+    is evaluated here by the same generated function (``force_observer``) with the controller's
+    parameters: the F_hat the controller used, to rounding."""
+    if res.n == 0:
+        return np.zeros((0, L.F_HAT.size))
+    return np.asarray(lib.force_observer.batch(meas=res.cols("meas"), xi=res.cols("xi"),
+                                               p=res.scenario.p_ctl()).F_hat).reshape(res.n, L.F_HAT.size)
 
 
 def sample(cols: dict, every: int, dtype: str) -> dict:
@@ -113,7 +130,7 @@ def _unit(name: str) -> str:
     """A log column's unit, from the layouts (the one table of units)."""
     if name in _DERIVED_UNITS:
         return _DERIVED_UNITS[name]
-    for lay in (L.LOG, L.REF, L.SCHED, L.FORCE):
+    for lay in (L.LOG, L.REF, L.SCHED, L.FORCE, L.F_HAT):
         if name in lay.names:
             return lay.unit(name)
     return "-"

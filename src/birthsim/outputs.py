@@ -83,6 +83,17 @@ SUMMARY: dict[str, tuple[str, str]] = {
     "settling_time_s": ("s", "from the start of the input change until the response stays within 2 % of the step"),
     "ss_error": ("-", "final value minus the target, in the signal's unit"),
     "ss_error_mm": ("mm", "final displacement minus the one eq. (68) expects"),
+    "imp_dev_mm": ("mm", "largest |e - e_ideal| along the stepped axis: the response against the ideal "
+                           "M e'' + B_cart e' + K_cart e = F driven by the same force (birthsim.transients)"),
+    "imp_dev_pct": ("%", "imp_dev_mm in % of |step_mm|"),
+    "K_app": ("N/m", "apparent stiffness along the stepped axis: least-squares fit of the response"),
+    "B_app": ("N*s/m", "apparent damping along the stepped axis: least-squares fit of the response"),
+    "M_app": ("kg", "apparent mass along the stepped axis: least-squares fit of the response"),
+    "K_req": ("N/m", "requested stiffness along the stepped axis (K_cart's diagonal entry)"),
+    "B_req": ("N*s/m", "requested damping along the stepped axis (B_cart = J^-T diag(B_cl1, B_cl2) J^-1, diagonal "
+                       "entry)"),
+    "M_req": ("kg", "requested (the model's) end-effector mass M"),
+    "startup": ("-", "the impedance window starts before scenario.settle (kept, left out of the maxima)"),
     "signal": ("-", "the reference signal that steps"),
     "unit": ("-", "the signal's unit"),
     "t_step": ("s", "start of the reference move"),
@@ -99,7 +110,8 @@ STIFFNESS = ("index", "direction", "t_start", "t_end", "tau_s", "settled", "K_se
 VALVE_MAP = ("file", "sha256", "voltages", "pressures", "U_range_V", "P_range_Pa")
 ENTRY = ("sensors", "status", "sim_time_s", "wall_time_s")
 TRANSIENTS = ("index", "direction", "axis", "ramp_s", "dF_N", "step", "step_mm", "overshoot_pct", "rise_time_s",
-              "settling_time_s", "ss_error", "ss_error_mm", "signal", "unit", "t_step", "move_s", "from", "to")
+              "settling_time_s", "ss_error", "ss_error_mm", "imp_dev_mm", "imp_dev_pct", "K_app", "B_app", "M_app",
+              "K_req", "B_req", "M_req", "startup", "signal", "unit", "t_step", "move_s", "from", "to")
 OPAQUE = ("provenance",)      # described by their own module, not walked by unknown_keys
 
 

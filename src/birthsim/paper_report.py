@@ -235,11 +235,13 @@ def figure8(lib, results: dict, path, close: bool = True):
 def figure9(lib, results: dict, path, close: bool = True):
     """Disturbance rejection (as the paper's Fig. 9): forces, schedule, displacements with eq. (68), x-y plane.
 
-    The schedule on top, one quantity per panel (forces N, stiffness N/m, damping N s/m),
+    The schedule on top, one quantity per panel (forces N with each controller's observed
+    F_hat of ``models/observer.py``, stiffness N/m, damping N s/m),
     each with its own legend outside it; below, per controller, the displacements from the
     reference (mm; a 33 mm response on a 350 mm position is unreadable), each with the
     displacement eq. (68) expects, and the end effector in the x-y plane.  Returns the figure.
     """
+    from .logio import observed_force
     from .metrics import expected_positions
     plt = _plt()
     fig = plt.figure(figsize=(15, 10.5), layout="constrained")
@@ -252,6 +254,12 @@ def figure9(lib, results: dict, path, close: bool = True):
     F, S = first.inputs.fext[: first.n], first.inputs.sched[: first.n]
     sa[0].plot(t, L.FORCE.take(F, "F_ex"), color="k", lw=1, label="F_ex")
     sa[0].plot(t, L.FORCE.take(F, "F_ey"), color="0.55", lw=1, ls="-.", label="F_ey")
+    for ctl, r in results.items():                  # the external-force observer's estimate (models/observer.py)
+        F_hat = observed_force(lib, r)
+        c = controller_table.lookup(ctl)
+        for k, name in enumerate(L.F_HAT.names):
+            sa[0].plot(r.t, F_hat[:, k], color=c.color, lw=0.7, ls=":" if k else "--",
+                       label=f"{name}, {c.display}")
     Kx, Ky, Kxy = (L.SCHED.take(S, k) for k in ("K_clx", "K_cly", "K_clxy"))
     if np.array_equal(Kx, Ky):
         sa[1].plot(t, Kx, color="k", lw=1, label="K_clx = K_cly")
@@ -262,7 +270,7 @@ def figure9(lib, results: dict, path, close: bool = True):
         sa[1].plot(t, Kxy, color="0.3", lw=1, ls=":", label="K_clxy")
     sa[2].plot(t, L.SCHED.take(S, "B_cl1"), color="k", lw=1, label="B_cl1")
     sa[2].plot(t, L.SCHED.take(S, "B_cl2"), color="0.55", lw=1, ls="-.", label="B_cl2")
-    for a, (ttl, yl) in zip(sa, [("(a) disturbance forces", "F [N]"),
+    for a, (ttl, yl) in zip(sa, [("(a) disturbance forces and the observer's F_hat", "F [N]"),
                                  ("(b) closed-loop stiffness (Cartesian)", "K_cl [N/m]"),
                                  ("(c) closed-loop damping (joints)", "B_cl [N s/m]")], strict=True):
         _label(a, ttl, "t [s]", yl)

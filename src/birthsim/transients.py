@@ -36,6 +36,37 @@ plateau's eq. (B.1) window [t_start, t_end); the target the displacement eq. (68
 the mean of K_cart^-1 F over that window.  The steady-state error is then the stiffness error
 as a length (mm).
 
+The rendered impedance per plateau (:func:`impedance`)
+------------------------------------------------------
+What a hand pushing the end effector feels is the impedance the loop renders, and Table 4
+(static) hides its transients.  For each plateau entry above, the Cartesian displacement
+e = pos - p_d is compared with the **ideal response** of the requested mass-spring-damper
+
+    M e'' + B_cart e' + K_cart e = F(t)
+
+driven by the run's own force F(t) (both axes), from the measured e and e' = J(q) qdot -
+pdot_d at the first sample of the *impedance window* [t0 - ``force.rest``, t_end), with
+M the end-effector mass (``M`` of the controller's parameters: the Cartesian inertia of
+the point mass, M J^-T J^T J J^-1 = M), K_cart = [[K_clx, K_clxy], [K_clxy, K_cly]] and
+B_cart = J(q_d)^-T diag(B_cl1, B_cl2) J(q_d)^-1 at the window's first reference (the full-model
+controller's damping; the paper's designs are asked for the same joint dampings).  The
+ODE is stepped exactly over each control period (zero-order hold of the mean of the two
+samples' forces).
+
+- ``imp_dev_mm``: the largest |e - e_ideal| along the stepped axis over the window (mm),
+  ``imp_dev_pct`` the same in % of |``step_mm``|;
+- ``K_app``, ``B_app``, ``M_app``: the apparent stiffness (N/m), damping (N s/m) and mass
+  (kg) of a least-squares fit, along the stepped axis i over the window, of
+
+      F_i - K_ij e_j - B_ij e'_j = M_app e''_i + B_app e'_i + K_app e_i + c
+
+  (j the other axis; its requested coupling terms moved to the left, so that the ideal
+  response itself fits the requested K_ii, B_ii, M: compare with ``K_req``, ``B_req``,
+  ``M_req``); e'' by central differences of e' (np.gradient);
+- ``startup``: the window starts before ``scenario.settle`` (the loop still converging from
+  its initial state: not the rendered impedance); such entries are kept but left out of the
+  sweep rows' maxima (``max_plateau_imp_dev_mm``, ``max_plateau_imp_dev_pct``).
+
 Per reference step (:func:`reference_steps`)
 --------------------------------------------
 A reference signal r (x_cd, y_cd, K_pneud1, K_pneud2) *holds* where its rate stays below
@@ -168,6 +199,97 @@ def plateaus(lib, res) -> list[dict]:
     return out
 
 
+# --------------------------------------------------------------------------- the rendered impedance
+
+def _param(p, name: str) -> float:
+    from birthsim_models import params
+    return float(p[params.INDEX[name]])
+
+
+def ideal_response(e0, de0, F, dt: float, M: float, K, B) -> np.ndarray:
+    """(n, 2) e of M e'' + B e' + K e = F from (e0, de0), F (n, 2) sampled every ``dt``, exact per period.
+
+    The force over each period is the mean of its two samples (held); the state-transition
+    and input matrices are the exact ones (matrix exponential of the 4x4 system)."""
+    from scipy.linalg import expm
+    K, B = np.asarray(K, float), np.asarray(B, float)
+    A = np.block([[np.zeros((2, 2)), np.eye(2)], [-K / M, -B / M]])
+    Bu = np.vstack([np.zeros((2, 2)), np.eye(2) / M])
+    big = np.zeros((6, 6))                    # expm of [[A, Bu], [0, 0]] gives both (Van Loan)
+    big[:4, :4], big[:4, 4:] = A * dt, Bu * dt
+    E = expm(big)
+    Ad, Bd = E[:4, :4], E[:4, 4:]
+    F = np.asarray(F, float)
+    Fm = 0.5 * (F + np.vstack([F[1:], F[-1:]]))
+    x = np.r_[np.asarray(e0, float), np.asarray(de0, float)]
+    out = np.empty((F.shape[0], 2))
+    for k in range(F.shape[0]):
+        out[k] = x[:2]
+        x = Ad @ x + Bd @ Fm[k]
+    return out
+
+
+def apparent_impedance(F, e, de, dt: float, axis: int, K, B) -> dict:
+    """``{"K_app", "B_app", "M_app"}``: least squares of the module doc along ``axis`` (0: x, 1: y).
+
+    ``F``, ``e``, ``de``: (n, 2) force, displacement and velocity; ``K``, ``B``: the requested
+    2x2 matrices (their coupling terms are moved to the left).  None where fewer than 4 samples."""
+    F, e, de = (np.asarray(a, float) for a in (F, e, de))
+    if F.shape[0] < 4:
+        return {"K_app": None, "B_app": None, "M_app": None}
+    i, j = axis, 1 - axis
+    dde = np.gradient(de[:, i], dt)
+    lhs = F[:, i] - K[i, j] * e[:, j] - B[i, j] * de[:, j]
+    A = np.column_stack([e[:, i], de[:, i], dde, np.ones_like(dde)])
+    sol, *_ = np.linalg.lstsq(A, lhs, rcond=None)
+    return {"K_app": float(sol[0]), "B_app": float(sol[1]), "M_app": float(sol[2])}
+
+
+def _cartesian_velocity(lib, res, p):
+    """(n, 2) J(q) qdot - pdot_d: the measured end-effector velocity error (m/s)."""
+    q, qd = res.state("q"), res.state("qdot")
+    J = np.asarray(lib.jacobian.batch(q=q, p=p)).reshape(-1, 2, 2)
+    return np.einsum("nij,nj->ni", J, qd) - res.inputs.jet[: res.n, :, 1]
+
+
+def impedance(lib, res, entries: list[dict]) -> list[dict]:
+    """The rendered-impedance metrics (module doc) added to each plateau entry of :func:`plateaus`."""
+    if not entries:
+        return entries
+    sc, t = res.scenario, res.t
+    p = sc.p_ctl()
+    M = _param(p, "M")
+    dt = float(sc.dt_control)
+    rest = float(sc.force.rest)
+    e = res.pos - res.inputs.jet[: res.n, :, 0]
+    de = _cartesian_velocity(lib, res, p)
+    F = res.inputs.fext[: res.n]
+    q_d = L.REF.take(res.inputs.ref[: res.n], ("y_d1", "y_d2"))
+    by_index = {pl.index: pl for pl in res.inputs.plateaus}
+    for ent in entries:
+        pl = by_index[ent["index"]]
+        w = window(t, max(ent["t_step"] - rest, 0.0), pl.t_end)
+        keys = ("imp_dev_mm", "imp_dev_pct", "K_app", "B_app", "M_app", "K_req", "B_req", "M_req", "startup")
+        ent.update(dict.fromkeys(keys))
+        if w.stop - w.start < 4:
+            continue
+        k = w.start
+        Jd = np.asarray(lib.jacobian(q=q_d[k], p=p)).reshape(2, 2)
+        Ji = np.linalg.inv(Jd)
+        B = Ji.T @ np.diag([pl.B_cl1, pl.B_cl2]) @ Ji
+        K = np.array([[pl.K_set_x, pl.K_set_xy], [pl.K_set_xy, pl.K_set_y]])
+        ideal = ideal_response(e[k], de[k], F[w], dt, M, K, B)
+        i = "xy".index(ent["axis"])
+        dev = float(np.max(np.abs(e[w, i] - ideal[:, i])))
+        ent["imp_dev_mm"] = 1e3 * dev
+        step = ent.get("step_mm")
+        ent["imp_dev_pct"] = 100.0 * 1e3 * dev / abs(step) if step else None
+        ent.update(apparent_impedance(F[w], e[w], de[w], dt, i, K, B))
+        ent["K_req"], ent["B_req"], ent["M_req"] = float(K[i, i]), float(B[i, i]), M
+        ent["startup"] = bool(t[w.start] < sc.settle)
+    return entries
+
+
 # --------------------------------------------------------------------------- reference steps
 
 def holds(r: np.ndarray, rate: np.ndarray, dt: float, flat: float, min_s: float = HOLD_MIN_S) -> list[tuple]:
@@ -233,7 +355,7 @@ def reference_steps(lib, res) -> list[dict]:
 
 def of(lib, res) -> dict:
     """``{"plateaus": [...], "steps": [...]}`` of a run (summary.json's ``transients``)."""
-    return {"plateaus": plateaus(lib, res), "steps": reference_steps(lib, res)}
+    return {"plateaus": impedance(lib, res, plateaus(lib, res)), "steps": reference_steps(lib, res)}
 
 
 # --------------------------------------------------------------------------- tables and rows
@@ -256,6 +378,18 @@ def table(entries: dict, name: str) -> str:
             lines.append(f"{c:18s} {e['index']:5d} {e['direction']:>2s} {e['axis']:>4s} {e['dF_N']:8.1f} "
                          f"{_f(e['step_mm'], '8.2f')} {_f(e['overshoot_pct'], '11.2f')} {_f(e['rise_time_s'])} "
                          f"{_f(e['settling_time_s'])} {_f(e['ss_error_mm'], '9.3f')}")
+        lines += [f"\nRendered impedance per disturbance plateau, scenario {name!r} (the response against the ideal "
+                  f"M e'' + B e' + K e = F driven by the same force; apparent K, B, M of a least-squares fit along the "
+                  f"stepped axis; (s): the window starts before the settle time)",
+                  f"{'controller':18s} {'plateau':>8s} {'axis':>4s} {'step mm':>8s} {'dev mm':>7s} {'dev %':>6s} "
+                  f"{'K_app N/m':>9s} {'K_req':>7s} {'B_app Ns/m':>10s} {'B_req':>7s} {'M_app kg':>8s} {'M_req':>5s}"]
+        for c, e in rows_p:
+            if e.get("imp_dev_mm") is None:
+                continue
+            lines.append(f"{c:18s} {e['index']:5d} {e['direction']:>2s} {e['axis']:>4s} {_f(e['step_mm'], '8.2f')} "
+                         f"{_f(e['imp_dev_mm'], '7.3f')} {_f(e['imp_dev_pct'], '6.2f')} {_f(e['K_app'], '9.0f')} "
+                         f"{e['K_req']:7.0f} {_f(e['B_app'], '10.1f')} {e['B_req']:7.1f} {_f(e['M_app'], '8.3f')} "
+                         f"{e['M_req']:5.2f}{' (s)' if e['startup'] else ''}")
     if rows_s:
         lines += [f"\nTransients per reference step, scenario {name!r} (from the start of the reference's move; "
                   f"2 % band; ss error against the new level)",
@@ -268,19 +402,25 @@ def table(entries: dict, name: str) -> str:
     return "\n".join(lines)
 
 
+IMPEDANCE = ("imp_dev_mm", "imp_dev_pct", "K_app", "B_app", "M_app")     # per plateau, in the sweep rows
 METRICS = (("overshoot_pct", "overshoot_pct"), ("rise_time_s", "rise_s"), ("settling_time_s", "settling_s"))
 
 
 def flatten(tr: dict) -> dict:
     """A sweep row's transient columns: per plateau ``pNN_<dir>_<axis>_{overshoot_pct, rise_s, settling_s,
-    ss_err_mm}``, per step ``sNN_<signal>_{...}, ss_err_<unit>``, and the largest overshoot and settling
-    time over the plateaus and over the steps (``max_plateau_overshoot_pct``, ...)."""
+    ss_err_mm, imp_dev_mm, imp_dev_pct, K_app, B_app, M_app}``, per step ``sNN_<signal>_{...}, ss_err_<unit>``,
+    and the largest overshoot and settling time over the plateaus and over the steps
+    (``max_plateau_overshoot_pct``, ...), and the largest impedance deviation over the plateaus after the
+    settle time (``max_plateau_imp_dev_mm``, ``max_plateau_imp_dev_pct``)."""
     cols = {}
     for e in tr.get("plateaus", []):
         tag = f"p{e['index']:02d}_{e['direction']}_{e['axis']}"
         for k, short in METRICS:
             cols[f"{tag}_{short}"] = e[k]
         cols[f"{tag}_ss_err_mm"] = e["ss_error_mm"]
+        for k in IMPEDANCE:
+            if k in e:
+                cols[f"{tag}_{k}"] = e[k]
     for e in tr.get("steps", []):
         tag = f"s{e['index']:02d}_{e['signal']}"
         for k, short in METRICS:
@@ -290,4 +430,7 @@ def flatten(tr: dict) -> dict:
         for k, short in (("overshoot_pct", "overshoot_pct"), ("settling_time_s", "settling_s")):
             v = [e[k] for e in tr.get(group, []) if e[k] is not None]
             cols[f"max_{group[:-1]}_{short}"] = max(v) if v else None
+    for k in ("imp_dev_mm", "imp_dev_pct"):
+        v = [e[k] for e in tr.get("plateaus", []) if e.get(k) is not None and not e.get("startup")]
+        cols[f"max_plateau_{k}"] = max(v) if v else None
     return cols

@@ -38,15 +38,20 @@ _INPUTS = {
     "pos_jet": (n.x_c, n.y_c, n.vx_c, n.vy_c, n.ax_c, n.ay_c, n.jx_c, n.jy_c),
     "sched": (n.K_clx, n.K_cly, n.B_cl1, n.B_cl2, 0.0),
     "K_clxy": (0.0,),
+    "F_cart": (0.0, 0.0),
+    "F_hat": (0.0, 0.0),
 }
 """registry input name -> the base symbols it stacks (column-major for a matrix input); a number
 is a constant entry: the off-diagonal K_clxy of the schedule is 0, the paper's diagonal K_cart."""
 
 _CMF_STATE = (n.y1, n.y2, n.v1, n.v2, n.F_pneu1, n.F_pneu2, n.K_pneu1, n.K_pneu2)
 _FUNCTION_INPUTS = {"full_control_model_rhs": {"X": _CMF_STATE}, "full_virtual_controls": {"X": _CMF_STATE},
-                    "full_laws": {"X": _CMF_STATE}}
+                    "full_laws": {"X": _CMF_STATE, "xi": (n.z3i, n.z7i, 0.0, 0.0)}}
 """Inputs whose layout depends on the function: the full control model's state is in joint order
-(layout ``cmf_state``), the paper's control model's in the order of eq. (20)."""
+(layout ``cmf_state``), the paper's control model's in the order of eq. (20); the full-model laws
+take the whole layout ``xi`` (the observer's states after the integrators, not read by the laws).
+The claims are stated on the model without an external force (the paper's section 4): the
+external-force inputs (``F_cart``, the observer's ``F_hat``) are 0."""
 
 
 @functools.lru_cache(maxsize=None)

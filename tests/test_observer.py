@@ -1,0 +1,146 @@
+"""The external-force observer (models/observer.py) and the rendered impedance (birthsim.transients).
+
+(a) the observer's model: the Cartesian momentum pi = J^-T M(q) qdot changes along the
+    plant's mechanics, with an end-effector force F_e, at the rate n + F_e that the observer
+    assumes (pi's partial derivatives by central differences, qddot from the plant);
+(b) in closed loop the estimate is the push through a first-order low-pass of bandwidth
+    ctl_obs_bw (the plant and the controller share the mechanics and the friction law);
+(c) with F_hat in the model it differentiates along, the full-model controller renders the
+    requested mass-spring-damper (the targets of issue 23): at most 1 mm from the ideal
+    response over a 33 mm push, 1.5 mm with the dampings doubled, where without it the
+    deviation is several mm; Table 4 stays within 1 %;
+(d) it still yields: the static deflection is K_cart^-1 F within 1 % at three more poses with
+    a full K_cart;
+(e) the metric itself: the ideal response scores zero deviation and fits the requested K, B, M.
+"""
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from birthsim import metrics, scenario, sim, transients
+from birthsim_models import layout as L
+from birthsim_models import params
+
+from conftest import FD_STEP, assert_close, central_difference
+
+MEAS_FROM_STATE = [L.STATE.index(n) for n in L.MEAS.names]
+
+
+def test_momentum_rate_along_the_plant_is_the_observers_model(lib, sampler):
+    """d pi/dt = d pi/dq qdot + d pi/dqdot qddot(plant, F_e) equals n + F_e at random states and forces.
+
+    The plant's friction is eq. (9) with v_sgn = ctl_v_sgn (defaults): the observer's model
+    is then the plant's mechanics exactly, and the agreement is that of central differences
+    (step eps^(1/3) times 1 m, 1 m/s): 1e-6 of |n| + |F_e| + 1 N.
+    """
+    p = sampler.p
+    for _ in range(50):
+        x = sampler.x()
+        x[L.STATE["zb"]] = 0.0
+        meas = x[MEAS_FROM_STATE]
+        F_e = sampler.u(-50.0, 50.0, 2)
+        xi = np.zeros(L.XI.size)
+        qddot = lib.plant_rhs_flows(x=x, q_m=np.zeros(4), F_cart=F_e, p=p)[L.STATE["qdot"]]
+        pi = lambda m: lib.force_observer(meas=m, xi=xi, p=p).pi          # noqa: E731
+        D = central_difference(pi, meas, FD_STEP * np.r_[1.0, 1.0, 1.0, 1.0, np.zeros(4)] + 1e-30)
+        rate = D[:, :2] @ meas[2:4] + D[:, 2:4] @ qddot
+        n = lib.force_observer(meas=meas, xi=xi, p=p).n
+        assert_close(rate, n + F_e, rtol=1e-6, scale=np.abs(n) + np.abs(F_e) + 1.0,
+                     what=f"d pi/dt along the plant at x={x}, F_e={F_e}")
+
+
+def test_the_estimate_is_the_push_low_passed(lib):
+    """F_hat of a disturbance run follows dF_hat/dt = K_O (F - F_hat) of the true force.
+
+    The run's F (the scenario's push, raised-cosine ramps) filtered by the same first-order
+    low-pass (exact per control period) against the logged F_hat: within 0.2 N where the
+    push is 50 N (the RK4 plant between control instants and the held voltages; measured
+    0.05 N).
+    """
+    sc = scenario.load("disturbance", ["duration=10"])
+    res = sim.simulate(lib, sc, "backstepping_full", progress=False)
+    p = sc.p_ctl()
+    F_hat = lib.force_observer.batch(meas=res.cols("meas"), xi=res.cols("xi"), p=p).F_hat
+    K_O, dt = p[params.INDEX["ctl_obs_bw"]], sc.dt_control
+    F = res.inputs.fext[: res.n]
+    want = np.zeros_like(F)
+    a = np.exp(-K_O * dt)
+    for k in range(1, res.n):
+        want[k] = a * want[k - 1] + (1 - a) * F[k - 1]
+    keep = res.t >= sc.settle
+    assert np.max(np.abs(F_hat[keep] - want[keep])) <= 0.2, np.max(np.abs(F_hat[keep] - want[keep]))
+
+
+def _disturbance(lib, obs: float):
+    sc = scenario.load("disturbance", [f"ctl_params.ctl_full_obs={obs}"])
+    res = sim.simulate(lib, sc, "backstepping_full", progress=False)
+    tr = transients.impedance(lib, res, transients.plateaus(lib, res))
+    return res, [e for e in tr if not e["startup"] and abs(e["step_mm"]) > 30.0]
+
+
+def test_the_observer_renders_the_requested_impedance(lib):
+    """Over every 33 mm push after the settle time: deviation from the ideal MSD <= 1 mm (Table 4's
+    dampings) and <= 1.5 mm (doubled); Table 4 within 1 % on the settled plateaus.
+
+    Without F_hat (ctl_full_obs = 0) the same metric reads more than 3 mm (issue 23: 4.6 and
+    5.96 mm): the metric can fail."""
+    res, pushes = _disturbance(lib, 1.0)
+    assert len(pushes) == 5                   # 1500 N/m: periods 1 (after settle: x on, y off) and 4 (all three)
+    for e in pushes:
+        bound = 1.0 if e["index"] < 9 else 1.5
+        assert e["imp_dev_mm"] <= bound, e
+        assert abs(e["K_app"] - e["K_req"]) <= 0.02 * e["K_req"], e
+        assert abs(e["B_app"] - e["B_req"]) <= 0.05 * e["B_req"], e
+    for e in metrics.stiffness(res):
+        for ax in "xy":
+            if e[f"err_{ax}_pct"] is not None and e["settled"]:
+                assert abs(e[f"err_{ax}_pct"]) <= 1.0, e
+    _, before = _disturbance(lib, 0.0)
+    assert max(e["imp_dev_mm"] for e in before) > 3.0
+
+
+# A full K_cart (eigenvalues 1219 and 3281 N/m) at the poses of issue 23, pushed by 20 N per axis:
+# every loaded pose stays inside the strokes (at (0.30, 0.03) y1 comes within 2 mm of its stop at 30 N).
+K_FULL = {"K_clx": 2000.0, "K_cly": 2500.0, "K_clxy": 1000.0}
+POSES = ((0.30, 0.03), (0.40, -0.04), (0.42, 0.02))
+
+
+@pytest.mark.parametrize("pose", POSES)
+def test_it_still_yields_with_a_full_stiffness_matrix(lib, tmp_path, pose):
+    """The static deflection is K_cart^-1 F within 1 % of |K_cart^-1 F| on every plateau (observer on)."""
+    text = (scenario.SCENARIO_DIR / "disturbance.toml").read_text()
+    block = ('[schedule]\ntype = "constant"\n' + "".join(f"{k} = {v}\n" for k, v in K_FULL.items())
+             + "B_cl1 = 250.0\nB_cl2 = 500.0\n\n")
+    path = tmp_path / "full_stiffness.toml"
+    path.write_text(re.sub(r"\[schedule\].*?(?=\n\[force\])", block, text, flags=re.S))
+    x, y = pose
+    sc = scenario.load(path, ["duration=10", f"reference.x={x}", f"reference.y={y}", f"initial.x_c={x}",
+                              f"initial.y_c={y}", "force.F_x=-20.0", "force.F_y=20.0"])
+    assert sc.p_ctl()[params.INDEX["ctl_full_obs"]] == 1.0
+    res = sim.simulate(lib, sc, "backstepping_full", progress=False)
+    assert res.status == "ok"
+    K = np.array([[K_FULL["K_clx"], K_FULL["K_clxy"]], [K_FULL["K_clxy"], K_FULL["K_cly"]]])
+    for e in metrics.stiffness(res):
+        want = np.linalg.solve(K, [e["F_x"], e["F_y"]])
+        got = 1e-3 * np.array([e["dx_mm"], e["dy_mm"]])
+        assert np.linalg.norm(got - want) <= 0.01 * np.linalg.norm(want), (pose, e)
+
+
+def test_the_metric_on_the_ideal_response(lib):
+    """The ideal MSD's own response scores 0 deviation and fits K, B, M to 1 % (a 50 N raised-cosine push)."""
+    dt, M = 1e-3, 2.0
+    K = np.array([[1500.0, 300.0], [300.0, 2250.0]])
+    B = np.array([[250.0, 40.0], [40.0, 120.0]])
+    t = np.arange(0, 3.0, dt)
+    ramp = np.clip((t - 0.3) / 0.2, 0, 1)
+    F = np.column_stack([np.zeros_like(t), 50.0 * 0.5 * (1 - np.cos(np.pi * ramp))])
+    e = transients.ideal_response([0.0, 0.0], [0.0, 0.0], F, dt, M, K, B)
+    assert abs(e[-1, 1] - np.linalg.solve(K, F[-1])[1]) <= 1e-6          # at rest: K^-1 F
+    de = np.gradient(e, dt, axis=0)
+    fit = transients.apparent_impedance(F, e, de, dt, 1, K, B)
+    assert_close([fit["K_app"], fit["B_app"], fit["M_app"]], [K[1, 1], B[1, 1], M], rtol=0.01, what="fit")
+    again = transients.ideal_response([0.0, 0.0], [0.0, 0.0], F, dt, M, K, B)
+    assert np.max(np.abs(again - e)) == 0.0
