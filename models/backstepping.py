@@ -82,11 +82,12 @@ _CYL1 = dict(X=_X["y1", "v1", "F_pneu1", "K_pneu1"], U=_U["q_mA1", "q_mT1"],
              ref=_R["y_d1", "v_d1", "a_d1", "K_pneud1", "dK_pneud1"], gains=("C7", "Ki7", "C8"), steps="5-8")
 
 
-def _cylinder(cyl, X, U, Xdot, ref, refdot, C_pos, C_vel, xi_i, P: ParamView) -> dict:
+def _cylinder(cyl, X, U, Xdot, ref, refdot, C_pos, C_vel, xi_i, P: ParamView, f_e_i=None) -> dict:
     """Four backstepping steps for one cylinder (steps 1-4 for cylinder 2, 5-8 for cylinder 1).
 
     C_pos, C_vel are (C1, C2) or (C5, C6); the F and K gains are (C3, K_i3, C4) or
-    (C7, K_i7, C8).
+    (C7, K_i7, C8).  ``f_e_i``: the external joint force of this cylinder (eq. 66) the model
+    is given (None: none, as section 4); see :func:`derive`.
     """
     iy, iv, iF, iK = cyl["X"]
     iA, iT = cyl["U"]
@@ -99,7 +100,10 @@ def _cylinder(cyl, X, U, Xdot, ref, refdot, C_pos, C_vel, xi_i, P: ParamView) ->
     # F*_pneu solves dz_vel/dt = -z_pos - C_vel z_vel (28), (44)
     f, g = affine(Xdot[iv], F)
     F_star = (ref[ra] - C_pos * (v - ref[rv]) - z_pos - C_vel * z_vel - f) / g
-    dF_star = _dt(F_star, X, Xdot, ref, refdot)
+    Xdot_e = Xdot
+    if f_e_i is not None:                       # the force enters the acceleration as F_pneu does: g f_e
+        Xdot_e = ca.vertcat(*(Xdot[k] + (g * f_e_i if k == iv else 0) for k in range(Xdot.shape[0])))
+    dF_star = _dt(F_star, X, Xdot_e, ref, refdot)
     # q_mA solves dz_F/dt = -C_F z_F - K_iF int z_F - g z_vel (31), (47)
     z_F = F - F_star
     a, b = affine(Xdot[iF], U[iA])
@@ -114,18 +118,28 @@ def _cylinder(cyl, X, U, Xdot, ref, refdot, C_pos, C_vel, xi_i, P: ParamView) ->
     return dict(z=(z_pos, z_vel, z_F, z_K), F_star=F_star, dF_star=dF_star, q_A=q_A, q_T=q_T, g=g)
 
 
-def derive(X, U, ref, C, xi, sgn, P: ParamView) -> dict:
+def derive(X, U, ref, C, xi, sgn, P: ParamView, f_e=None) -> dict:
     """The laws of section 5 as expressions in symbols X (8), U (4), ref (12), C (4), xi (2), sgn (2).
 
     ``C = (C1, C2, C5, C6)``; ``xi = (z3i, z7i)``; ``sgn`` = (sgn v1, sgn v2) of the
     Coulomb friction, held constant in the derivatives.  X, U, ref must be pure symbols.
     Returns a dict with z1..z8, the virtual controls and their derivatives, and the real
     controls u = (q_mA2, q_mT2, q_mA1, q_mT1) as functions of (X, ref, C, xi, sgn).
+
+    ``f_e`` (N, joint order (1, 2)): an external joint force (J^T F_hat of the observer,
+    :mod:`observer`; an option of the paper's design, ``ctl_bs_obs``), held constant in the
+    derivatives.  The paper's model (21) has none ("disturbances ... not measured"); given
+    one, it enters each acceleration as F_pneu does (the coefficient g of eqs. 27, 43), so
+    F*_pneu (28), (44), which cancels the model's own forces only, does not change -- the law
+    still renders the stiffness of eq. (60) -- and only dF*/dt is taken along the model with
+    the force (the feedforward of eqs. 31, 47 then no longer sees a spurious acceleration
+    -g f_e under a push).
     """
     Xdot = cm.rhs(X, U, P, sgn)
     refdot = ref_rate(ref)
-    c2 = _cylinder(_CYL2, X, U, Xdot, ref, refdot, C[0], C[1], xi[0], P)
-    c1 = _cylinder(_CYL1, X, U, Xdot, ref, refdot, C[2], C[3], xi[1], P)
+    fe1, fe2 = (None, None) if f_e is None else (f_e[0], f_e[1])
+    c2 = _cylinder(_CYL2, X, U, Xdot, ref, refdot, C[0], C[1], xi[0], P, fe2)
+    c1 = _cylinder(_CYL1, X, U, Xdot, ref, refdot, C[2], C[3], xi[1], P, fe1)
     not_differentiated = ca.vertcat(*(ref[_R[n]] for n in NOT_DIFFERENTIATED))
     for name, e in (("F*_pneu2", c2["F_star"]), ("F*_pneu1", c1["F_star"])):
         if ca.depends_on(e, not_differentiated):

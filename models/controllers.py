@@ -73,22 +73,30 @@ class _Symbols:
 
 
 def backstepping_laws(P: ParamView, p):
-    """A CasADi function (X, ref, C, xi, sgn, p) -> (z, u, F2s, dF2s, F1s, dF1s) of section 5."""
+    """A CasADi function (X, ref, C, xi, sgn, f_e, p) -> (z, u, F2s, dF2s, F1s, dF1s) of section 5.
+
+    ``f_e``: the external joint force its model is given (:func:`backstepping.derive`)."""
     s = _Symbols()
-    d = bs.derive(s.X, s.U, s.ref, s.C, s.xi, s.sgn, P)
-    return ca.Function("backstepping_laws", [s.X, s.ref, s.C, s.xi, s.sgn, p],
+    f_e = ca.SX.sym("f_e", 2)
+    d = bs.derive(s.X, s.U, s.ref, s.C, s.xi, s.sgn, P, f_e)
+    return ca.Function("backstepping_laws", [s.X, s.ref, s.C, s.xi, s.sgn, f_e, p],
                        [d["z"], d["u"], d["F2s"], d["dF2s"], d["F1s"], d["dF1s"]],
-                       ["X", "ref", "C", "xi", "sgn", "p"], ["z", "u", "F2s", "dF2s", "F1s", "dF1s"])
+                       ["X", "ref", "C", "xi", "sgn", "f_e", "p"], ["z", "u", "F2s", "dF2s", "F1s", "dF1s"])
 
 
 def backstepping(meas, ref, sched, xi, P: ParamView, p):
-    """The backstepping controller of section 5 (Fig. 6)."""
+    """The backstepping controller of section 5 (Fig. 6).
+
+    With ``ctl_bs_obs`` = 1 (an option, off by default: the paper's design) its model is
+    given the observed external force, f_e = J(q)^T F_hat (eq. 66), along which dF*/dt is
+    taken (:func:`backstepping.derive`)."""
     laws = backstepping_laws(P, p)
     C, K_cl, _ = scheduled_gains(ref, sched, P)
     X = cm.state_from_measurements(meas, P)
-    z, u_AT, *_ = laws(X, ref, C, xi[layout.XI["force"]], cm.coulomb_direction(X, P), p)
-    q_req = output_stage(meas, u_AT, P)
     F_hat, s_dot = force_observer(meas, xi, P)
+    f_e = P.ctl_bs_obs * dynamics.external_joint_forces(meas[_M["q"]], F_hat, P)
+    z, u_AT, *_ = laws(X, ref, C, xi[layout.XI["force"]], cm.coulomb_direction(X, P), f_e, p)
+    q_req = output_stage(meas, u_AT, P)
     xi_dot = ca.vertcat(z[layout.Z["z3"]], z[layout.Z["z7"]], s_dot)
     return dict(xi_dot=xi_dot, z=z, u_AT=u_AT, q_req=q_req, gains=ca.vertcat(C, K_cl), F_hat=F_hat)
 

@@ -34,11 +34,16 @@ effector: friction beyond D, the end stops, gravity or mass error.
 Bandwidth and noise (``ctl_obs_bw``).  The output is K_O (pi - s): the velocity enters
 through pi = M J qdot *unfiltered*, with gain K_O M, while the pressures enter through the
 integral (low-passed).  White velocity noise of RMS sigma_v therefore appears in F_hat
-with RMS about K_O M sigma_v at high frequency (1 N per 1 mm/s of velocity noise at
-K_O = 250 1/s and M = 2 kg), while the estimate lags a force ramp of rate dF/dt by
+with RMS about K_O M sigma_v at high frequency (0.4 N per 1 mm/s of velocity noise at
+K_O = 200 1/s and M = 2 kg), while the estimate lags a force ramp of rate dF/dt by
 (dF/dt) / K_O.  A fast observer renders the transients closer to the requested impedance
-(the controller differentiates along F_hat); a slow one is quieter under rig sensing.
-docs/findings.md gives the measured trade-off.  The discrete update ``s += T ds/dt`` of
+(the controller differentiates along F_hat); a slow one is quieter under rig sensing,
+where the estimator's velocity is off by 15-17 mm/s RMS.  Measured on the disturbance
+scenario (docs/findings.md): with the exact state the largest deviation from the ideal
+impedance is 0.88 / 0.44 / 0.20 / 0.19 / 0.20 mm at K_O = 50 / 100 / 200 / 500 / 1000 1/s,
+and under rig sensing (seed 1) F_hat departs from the low-passed push by 5.6 / 6.3 / 7.7 /
+9.3 / 12.5 N RMS (benchmarks/observer_bandwidth.py): the default 200 1/s is where the
+deviation stops improving.  The discrete update ``s += T ds/dt`` of
 the loop is stable for K_O T < 2 (the estimate's error is multiplied by 1 - K_O T each
 period); the bound of ``ctl_obs_bw`` keeps K_O T <= 1 at the 1 ms control period.
 """

@@ -159,6 +159,10 @@ PARAMS: tuple[Param, ...] = (
           "F_hat (the rendered dynamics M e'' + B e' + K e = F_e), 0 = along the model with no external force "
           "(the integrator then cancels the spurious acceleration under a push)",
           "own choice (paper s9: an observer of the external force)", choices=(0.0, 1.0)),
+    Param("ctl_bs_obs", "-", 0.0, 0.0, 1.0,
+          "the paper's backstepping controller (a switch, an option): 1 = dF*/dt along its model (21) with the "
+          "observed external force J^T F_hat (models/observer.py), 0 = the paper's design (no external force)",
+          "own choice (paper s9: an observer of the external force)", choices=(0.0, 1.0)),
     Param("C3", "1/s", 150.0, 1e-3, 1e5, "backstepping gain, F_pneu2 error (31)", "paper s7"),
     Param("C4", "1/s", 200.0, 1e-3, 1e5, "backstepping gain, K_pneu2 error (36)", "paper s7"),
     Param("Ki3", "1/s^2", 1500.0, 0.0, 1e7, "integral gain on z3 (31)", "paper s7"),

@@ -144,3 +144,34 @@ def test_the_metric_on_the_ideal_response(lib):
     assert_close([fit["K_app"], fit["B_app"], fit["M_app"]], [K[1, 1], B[1, 1], M], rtol=0.01, what="fit")
     again = transients.ideal_response([0.0, 0.0], [0.0, 0.0], F, dt, M, K, B)
     assert np.max(np.abs(again - e)) == 0.0
+
+
+@pytest.mark.parametrize("controller", ["backstepping", "impedance"])
+def test_the_paper_designs_ignore_the_observer_unless_asked(lib, sampler, controller):
+    """With ctl_bs_obs = 0 (default) the paper's laws do not read the observer's states: U and the force
+    integrators' rates are bit-identical for any obs_x, obs_y (the observer is a readout there)."""
+    for _ in range(20):
+        meas, ref = sampler.meas(), sampler.ref()
+        sched = sampler.sched(L.REF.take(ref, ("y_d1", "y_d2")))
+        xi = sampler.u(-0.5, 0.5, L.XI.size)
+        other = xi.copy()
+        other[L.XI["obs"]] = sampler.u(-5.0, 5.0, 2)
+        a, b = (getattr(lib, controller)(meas=meas, ref=ref, sched=sched, xi=x) for x in (xi, other))
+        assert np.array_equal(a.U, b.U) and np.array_equal(a.xi_dot[L.XI["force"]], b.xi_dot[L.XI["force"]])
+
+
+def test_the_paper_backstepping_with_the_observer_as_an_option(lib):
+    """ctl_bs_obs = 1: the paper's backstepping differentiates F* along its model with J^T F_hat; over the
+    33 mm pushes after the settle time its deviation from the ideal MSD falls from 5.6-11 mm to 0.3-2.7 mm
+    (measured; bounds 4 mm against more than 5 mm), and at rest under 50 N its integrator no longer cancels
+    a spurious feedforward on cylinder 1 (|K_i7 z7i| from 6.9e3 to 8 N/s; bound 100 N/s)."""
+    out = {}
+    for opt in (0, 1):
+        sc = scenario.load("disturbance", ["duration=40", f"ctl_params.ctl_bs_obs={opt}"])
+        res = sim.simulate(lib, sc, "backstepping", progress=False)
+        pushes = [e for e in transients.impedance(lib, res, transients.plateaus(lib, res))
+                  if not e["startup"] and abs(e["step_mm"]) > 30.0]
+        k = np.searchsorted(res.t, 3.4)                       # at rest under F_y = 50 N (period 1)
+        out[opt] = (max(e["imp_dev_mm"] for e in pushes), abs(1500.0 * res.cols("xi")[k, L.XI["xi2"]]))
+    assert out[0][0] > 5.0 and out[1][0] <= 4.0, out
+    assert out[0][1] > 5e3 and out[1][1] <= 100.0, out

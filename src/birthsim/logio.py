@@ -12,8 +12,8 @@ T_p1..T_n2 (K); ``x_c``, ``y_c`` (m) and the references ``x_cd``, ``y_cd``; the 
 references of the ``ref`` layout (:mod:`birthsim_models.layout`); the schedule K_clx, K_cly
 (N/m), B_cl1, B_cl2 (N s/m); the forces F_ex, F_ey (N) and the external-force observer's
 estimate F_hat_x, F_hat_y (N, :func:`observed_force`); the voltages U_* (V); the
-controller's integrators xi1, xi2 and the observer's states obs_x, obs_y (N s); its errors z1..z8 (backstepping: eqs. 23-50;
-impedance: position, velocity, force and stiffness errors); the virtual flows q_mA2,
+controller's integrators xi1, xi2 and the observer's states obs_x, obs_y (N s); its errors
+z1..z8 (backstepping: eqs. 23-50; impedance: position, velocity, force and stiffness errors); the virtual flows q_mA2,
 q_mT2, q_mA1, q_mT1 and the requested and delivered chamber flows (kg/s); the gains C1,
 C2, C5, C6 (1/s) and K_cl1, K_cl2 (N/m).  ``meta["units"]`` gives every signal's unit.
 
