@@ -17,8 +17,11 @@ registry (``codegen/registry.py``) appends the inverse map
   7.2); the impedance controller applies eq. (67) at the measured position (its
   docstring); the full-model controller renders K_cart directly (K_clxy is read by it
   alone).
-- ``xi`` = the controller's two integrator states; ``xi_dot`` is returned and the caller
-  integrates it over the control period.
+- ``xi`` = the controller's states (layout ``xi``): its two force-loop integrators and the
+  external-force observer's two states (:mod:`observer`, run by every controller; its
+  estimate is in each law's dict as ``F_hat``, not among the generated outputs: the
+  generated ``force_observer`` gives it from the logged meas and xi); ``xi_dot`` is
+  returned and the caller integrates it over the control period.
 """
 from __future__ import annotations
 
