@@ -175,3 +175,19 @@ def test_the_paper_backstepping_with_the_observer_as_an_option(lib):
         out[opt] = (max(e["imp_dev_mm"] for e in pushes), abs(1500.0 * res.cols("xi")[k, L.XI["xi2"]]))
     assert out[0][0] > 5.0 and out[1][0] <= 4.0, out
     assert out[0][1] > 5e3 and out[1][1] <= 100.0, out
+
+
+def test_the_sweep_row_carries_the_impedance_metrics(lib):
+    """transients.flatten: per plateau pNN_<dir>_<axis>_{imp_dev_mm, imp_dev_pct, K_app, B_app, M_app}, and
+    max_plateau_imp_dev_mm the largest deviation over the plateaus after the settle time (start-up left out)."""
+    sc = scenario.load("disturbance", ["duration=10"])
+    res = sim.simulate(lib, sc, "backstepping_full", progress=False)
+    tr = transients.of(lib, res)
+    cols = transients.flatten(tr)
+    for e in tr["plateaus"]:
+        tag = f"p{e['index']:02d}_{e['direction']}_{e['axis']}"
+        for k in transients.IMPEDANCE:
+            assert cols[f"{tag}_{k}"] == e[k]
+    assert tr["plateaus"][0]["startup"] and not tr["plateaus"][1]["startup"]
+    assert cols["max_plateau_imp_dev_mm"] == max(e["imp_dev_mm"] for e in tr["plateaus"][1:])
+    assert cols["max_plateau_imp_dev_mm"] < tr["plateaus"][0]["imp_dev_mm"]      # the start-up is the larger
