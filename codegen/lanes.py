@@ -44,7 +44,7 @@ COUNT_HEADER = "birthsim_lanes_n.h"
 
 # (inputs, outputs) the driver (c/birthsim_lanes.c) passes, by function
 PLANT_IO = (["x", "q_m", "F_cart", "h", "p"], ["x_next"])
-LAW_IO = (["meas", "ref", "sched", "xi", "p"], ["xi_dot", "z", "u_AT", "q_req", "gains"])
+LAW_IO = (["meas", "ref", "sched", "xi", "p"], ["xi_dot", "z", "u_AT", "q_req", "gains", "F_hat"])
 
 _BIN = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}
 # comparisons and logic: 1.0 / 0.0 as CasADi's C gives them

@@ -423,7 +423,7 @@ def _controller(entry: controller_table.Controller):
 
 # The outputs every controller law returns, in order, with their layouts (the C driver logs them).
 CONTROLLER_OUTPUTS = {"U": layout.VOLTAGES, "xi_dot": layout.XI, "z": layout.Z, "u_AT": layout.U_AT,
-                      "q_req": layout.QREQ, "q_sat": layout.QSAT, "gains": layout.GAINS}
+                      "q_req": layout.QREQ, "q_sat": layout.QSAT, "gains": layout.GAINS, "F_hat": layout.F_HAT}
 # What a law gives (controllers.py); the inverse map adds U and q_sat.
 LAW_OUTPUTS = tuple(n for n in CONTROLLER_OUTPUTS if n not in ("U", "q_sat"))
 

@@ -148,9 +148,10 @@ static void BL_K(period)(bl_ctx *c, int controller, long n_sub, double h, int ex
         for (l = 0; l < BIRTHSIM_LANES_N; ++l) c->meas[i][l] = c->x[MEAS_FROM_STATE[i]][l];
     {
         const double *arg[5];
-        double *res[5];
+        double *res[6];
         arg[0] = c->meas[0]; arg[1] = c->ref[0]; arg[2] = c->sched[0]; arg[3] = c->xi[0]; arg[4] = c->pc[0];
         res[0] = c->xi_dot[0]; res[1] = c->z[0]; res[2] = c->u_at[0]; res[3] = c->q_req[0]; res[4] = c->gains[0];
+        res[5] = c->f_hat[0];
         (ex ? BL_K(laws) : BL_K(laws_fast))[controller](arg, res, ex);
     }
     for (l = 0; l < BIRTHSIM_LANES_N; ++l) {

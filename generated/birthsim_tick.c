@@ -738,7 +738,7 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
     static const birthsim_fn controllers[BIRTHSIM_N_CONTROLLERS] = BIRTHSIM_CONTROLLER_FUNCTIONS;
     const double t = IN(T), now = IN(NOW), k = IN(K);
     double pose[2] = {NAN, NAN}, t_meas = 0.0, U[4], xi_dot[BIRTHSIM_XI_N], ctl_z[BIRTHSIM_Z_N];
-    double ctl_gains[BIRTHSIM_GAINS_N], U_raw[4];
+    double ctl_gains[BIRTHSIM_GAINS_N], ctl_f_hat[BIRTHSIM_F_HAT_N], U_raw[4];
     long seq = 0;
     int has_pose, finite, state, state_before, run = 0, called = 0, i;
     if (!cfg || !st || !in || !out) return -1;
@@ -753,26 +753,28 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
     fill(ctl_z, BIRTHSIM_Z_N, NAN);
     fill(xi_dot, BIRTHSIM_XI_N, NAN);
     fill(ctl_gains, BIRTHSIM_GAINS_N, NAN);
+    fill(ctl_f_hat, BIRTHSIM_F_HAT_N, NAN);
     if (st->state == BIRTHSIM_LOOP_RUN && !st->active && !reference(cfg, st, t)) {
         casadi_real meas_c[BIRTHSIM_MEAS_N], sched_c[BIRTHSIM_SCHED_N], xi_c[BIRTHSIM_XI_N], U_c[4], xi_dot_c[BIRTHSIM_XI_N],
-            z_c[BIRTHSIM_Z_N], u_at[4], q_req[4], q_sat[4], gains_c[BIRTHSIM_GAINS_N];
+            z_c[BIRTHSIM_Z_N], u_at[4], q_req[4], q_sat[4], gains_c[BIRTHSIM_GAINS_N], f_hat_c[BIRTHSIM_F_HAT_N];
         const casadi_real *args[6];
-        casadi_real *res[7];
+        casadi_real *res[8];
         to_c(meas_c, st->meas, BIRTHSIM_MEAS_N);
         to_c(sched_c, st->sched, BIRTHSIM_SCHED_N);
         to_c(xi_c, st->xi, BIRTHSIM_XI_N);
         args[0] = meas_c; args[1] = st->ref_c; args[2] = sched_c; args[3] = xi_c; args[4] = cfg->valve_map;
         args[5] = cfg->p;
         res[0] = U_c; res[1] = xi_dot_c; res[2] = z_c; res[3] = u_at; res[4] = q_req; res[5] = q_sat;
-        res[6] = gains_c;
+        res[6] = gains_c; res[7] = f_hat_c;
         called = 1;
-        if (call(controllers[(int)CFG(CONTROLLER)], args, 6, res, 7)) {
+        if (call(controllers[(int)CFG(CONTROLLER)], args, 6, res, 8)) {
             fill(U_raw, 4, NAN);
         } else {
             from_c(U_raw, U_c, 4);
             from_c(xi_dot, xi_dot_c, BIRTHSIM_XI_N);
             from_c(ctl_z, z_c, BIRTHSIM_Z_N);
             from_c(ctl_gains, gains_c, BIRTHSIM_GAINS_N);
+            from_c(ctl_f_hat, f_hat_c, BIRTHSIM_F_HAT_N);
         }
         if (!all_finite(U_raw, 4) || !all_finite(xi_dot, BIRTHSIM_XI_N)) {
             fault(st, BIRTHSIM_FAULT_CONTROLLER, U_raw[0], U_raw[1], U_raw[2], U_raw[3]);
@@ -810,6 +812,7 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
     memcpy(out + BIRTHSIM_TICK_OUT_G_XI_DOT, xi_dot, sizeof xi_dot);
     memcpy(out + BIRTHSIM_TICK_OUT_G_Z, ctl_z, sizeof ctl_z);
     memcpy(out + BIRTHSIM_TICK_OUT_G_GAINS, ctl_gains, sizeof ctl_gains);
+    memcpy(out + BIRTHSIM_TICK_OUT_G_F_HAT, ctl_f_hat, sizeof ctl_f_hat);
     st->ev = NULL;
     return (int)st->active;
 }

@@ -241,9 +241,9 @@ MEAS_USED = Layout("meas_used", [Element(f"m_{e.name}", e.unit, f"{e.doc} as the
                    {"q": ("m_y1", "m_y2"), "qdot": ("m_v1", "m_v2"), "P": ("m_P_p1", "m_P_n1", "m_P_p2", "m_P_n2")},
                    "the controller's input meas (exact state, or the estimate under rig sensing)")
 LOG = concat("log", {"x": STATE, "U": VOLTAGES, "xi": XI, "z": Z, "u_AT": U_AT, "q_req": QREQ, "q_sat": QSAT,
-                     "gains": GAINS, "meas": MEAS_USED},
+                     "gains": GAINS, "meas": MEAS_USED, "F_hat": F_HAT},
              "one row per control period: plant state at its start, the controller's outputs, its integrators, "
-             "the measurement it used")
+             "the measurement it used, the external force it observed")
 
 # --- the sensing configuration (codegen/c/birthsim_sense.h; packed by src/birthsim/sensing.py) ---
 SENSE = Layout(
@@ -436,6 +436,7 @@ TICK_OUT = Layout(
      *[Element(e.name, e.unit, e.doc) for e in XI.elements],
      *[Element(f"{e.name}_dot", "N", f"rate of {e.name}") for e in XI.elements],
      *[Element(e.name, e.unit, e.doc) for e in Z.elements], *[Element(e.name, e.unit, e.doc) for e in GAINS.elements],
+     *[Element(e.name, e.unit, e.doc) for e in F_HAT.elements],
      Element("target_x", "m", "target x_cd"), Element("target_y", "m", "target y_cd"),
      Element("target_K1", "N/m", "target K_pneud1"), Element("target_K2", "N/m", "target K_pneud2"),
      Element("moving", "-", "1: a reference move is in progress"),
@@ -452,13 +453,14 @@ TICK_OUT = Layout(
      "F_pneu": ("F_pneu1", "F_pneu2"), "K_pneu": ("K_pneu1", "K_pneu2"), "pos_d": ("x_cd", "y_cd"),
      "ref": tuple(f"ref_{n}" for n in REF.names), "sched": tuple(f"sched_{n}" for n in SCHED.names),
      "xi": XI.names, "xi_dot": tuple(f"{n}_dot" for n in XI.names), "z": Z.names, "gains": GAINS.names,
+     "F_hat": F_HAT.names,
      "target": ("target_x", "target_y", "target_K1", "target_K2"),
      "arm": ("arm_x", "arm_y", "arm_K1", "arm_K2", "arm_duration")},
     "one tick's outputs: state, faults with the numbers of their messages, the command's result, the "
     "set-points, the estimate, the reference and the controller's internals")
 
 # Every layout that crosses the C boundary, for the manifest and the header.
-ALL: tuple[Layout, ...] = (STATE, VOLTAGES, FORCE, FLOWS, MEAS, REF, SCHED, XI, Z, U_AT, QREQ, QSAT, GAINS,
+ALL: tuple[Layout, ...] = (STATE, VOLTAGES, FORCE, FLOWS, MEAS, REF, SCHED, XI, Z, U_AT, QREQ, QSAT, GAINS, F_HAT,
                            CM_STATE, CM_INPUT, CMF_STATE, MEAS_USED, LOG, SENSE, WORKSPACE_MARGINS, TUNING_MARGINS,
                            FULL_TUNING_MARGINS, TICK_CFG, TICK_IN, TICK_CMD, TICK_CHECK, TICK_EVENT, TICK_OUT)
 

@@ -267,7 +267,7 @@ def test_function_agrees_with_the_previous_sources(lib, law, name):
 # external-force input (F_hat, F_cart), and the full-model controller differentiates along the observed
 # force (ctl_full_obs = 1).  The previous sources are these with the observer's states at 0, no force
 # and ctl_full_obs = 0: held to them at 1e-12, so what the observer changes is that switch alone.
-_OBSERVER = ("obs_x", "obs_y")
+_OBSERVER = ("obs_x", "obs_y", *L.F_HAT.names)       # the observer's states and its estimate (log F_hat)
 
 
 def _previous_model(p):

@@ -63,7 +63,9 @@ def test_the_estimate_is_the_push_low_passed(lib):
     sc = scenario.load("disturbance", ["duration=10"])
     res = sim.simulate(lib, sc, "backstepping_full", progress=False)
     p = sc.p_ctl()
-    F_hat = lib.force_observer.batch(meas=res.cols("meas"), xi=res.cols("xi"), p=p).F_hat
+    F_hat = res.cols("F_hat")                                   # logged by the controller (layout log)
+    again = lib.force_observer.batch(meas=res.cols("meas"), xi=res.cols("xi"), p=p).F_hat
+    assert_close(F_hat, again, rtol=1e-12, scale=1.0, what="logged F_hat vs force_observer on the logged inputs")
     K_O, dt = p[params.INDEX["ctl_obs_bw"]], sc.dt_control
     F = res.inputs.fext[: res.n]
     want = np.zeros_like(F)

@@ -68,7 +68,7 @@ typedef struct {
     double U[BIRTHSIM_VOLTAGES_N][BIRTHSIM_LANES_N], q[BIRTHSIM_FLOWS_N][BIRTHSIM_LANES_N];
     double z[BIRTHSIM_LOG_G_Z_N][BIRTHSIM_LANES_N], u_at[BIRTHSIM_LOG_G_U_AT_N][BIRTHSIM_LANES_N];
     double q_req[BIRTHSIM_LOG_G_Q_REQ_N][BIRTHSIM_LANES_N], q_sat[BIRTHSIM_LOG_G_Q_SAT_N][BIRTHSIM_LANES_N];
-    double gains[BIRTHSIM_LOG_G_GAINS_N][BIRTHSIM_LANES_N];
+    double gains[BIRTHSIM_LOG_G_GAINS_N][BIRTHSIM_LANES_N], f_hat[BIRTHSIM_LOG_G_F_HAT_N][BIRTHSIM_LANES_N];
     const double *map_plant[BIRTHSIM_LANES_N], *map_ctl[BIRTHSIM_LANES_N];
     /* the plant maps' forward grids per lane, for the vector lookup (fw_uniform: every lane's
      * map has uniform U and P grids, birthsim_vmap.c's "exact" index) */
@@ -268,6 +268,7 @@ int birthsim_simulate_lanes(int controller, int n_lanes, long n_periods, long n_
             BL_ROW(row + BIRTHSIM_LOG_G_Q_REQ, c.q_req, BIRTHSIM_LOG_G_Q_REQ_N, l);
             BL_ROW(row + BIRTHSIM_LOG_G_Q_SAT, c.q_sat, BIRTHSIM_LOG_G_Q_SAT_N, l);
             BL_ROW(row + BIRTHSIM_LOG_G_GAINS, c.gains, BIRTHSIM_LOG_G_GAINS_N, l);
+            BL_ROW(row + BIRTHSIM_LOG_G_F_HAT, c.f_hat, BIRTHSIM_LOG_G_F_HAT_N, l);
             BL_ROW(row + BIRTHSIM_LOG_G_MEAS, c.meas, BIRTHSIM_MEAS_N, l);
             n_done[l] = k + 1;
             st = lane_status(&c, l);

@@ -42,7 +42,7 @@ fmu_status model_outputs(fmu_inst *c)
     c->arg[3] = c->xi; c->arg[4] = c->map; c->arg[5] = FMU_P(c);
     c->res[0] = c->r + FMU_VR_R_U; c->res[1] = c->xi_dot; c->res[2] = c->r + FMU_VR_R_Z;
     c->res[3] = c->r + FMU_VR_R_U_AT; c->res[4] = c->r + FMU_VR_R_Q_REQ; c->res[5] = c->r + FMU_VR_R_Q_SAT;
-    c->res[6] = c->r + FMU_VR_R_GAINS;
+    c->res[6] = c->r + FMU_VR_R_GAINS; c->res[7] = c->r + FMU_VR_R_F_HAT;
     if (CONTROLLERS[id](c->arg, c->res, c->iw, c->w, 0)) {
         fmu_log(c, FMU_ERROR, "t = %.6g s: the controller's generated function failed", c->t);
         return FMU_ERROR;

@@ -76,23 +76,16 @@ def columns_of(lib, res) -> dict:
     for lay, arr in ((L.REF, res.inputs.ref), (L.SCHED, res.inputs.sched), (L.FORCE, res.inputs.fext)):
         for c in lay.names:
             out[c] = lay.take(arr[:n], c)
-    F_hat = observed_force(lib, res)
-    for c in L.F_HAT.names:
-        out[c] = L.F_HAT.take(F_hat, c)
     return out
 
 
 def observed_force(lib, res) -> np.ndarray:
     """(n, layout f_hat): the external-force observer's F_hat (N) at each period, every controller's.
 
-    The observer (``models/observer.py``) is part of every controller's law; its estimate is
-    a function of what the controller read and its state, both logged (``meas``, ``xi``), and
-    is evaluated here by the same generated function (``force_observer``) with the controller's
-    parameters: the F_hat the controller used, to rounding."""
-    if res.n == 0:
-        return np.zeros((0, L.F_HAT.size))
-    return np.asarray(lib.force_observer.batch(meas=res.cols("meas"), xi=res.cols("xi"),
-                                               p=res.scenario.p_ctl()).F_hat).reshape(res.n, L.F_HAT.size)
+    The observer (``models/observer.py``) is part of every controller's law and F_hat one of its
+    outputs (the log's block ``F_hat``: F_hat_x, F_hat_y).  ``lib`` is unused (kept for the callers
+    that pass it: the estimate is the logged one, not recomputed)."""
+    return res.cols("F_hat")
 
 
 def sample(cols: dict, every: int, dtype: str) -> dict:
@@ -130,7 +123,7 @@ def _unit(name: str) -> str:
     """A log column's unit, from the layouts (the one table of units)."""
     if name in _DERIVED_UNITS:
         return _DERIVED_UNITS[name]
-    for lay in (L.LOG, L.REF, L.SCHED, L.FORCE, L.F_HAT):
+    for lay in (L.LOG, L.REF, L.SCHED, L.FORCE):
         if name in lay.names:
             return lay.unit(name)
     return "-"
