@@ -193,3 +193,41 @@ def test_the_sweep_row_carries_the_impedance_metrics(lib):
     assert tr["plateaus"][0]["startup"] and not tr["plateaus"][1]["startup"]
     assert cols["max_plateau_imp_dev_mm"] == max(e["imp_dev_mm"] for e in tr["plateaus"][1:])
     assert cols["max_plateau_imp_dev_mm"] < tr["plateaus"][0]["imp_dev_mm"]      # the start-up is the larger
+
+
+def test_the_virtual_force_does_not_depend_on_the_observed_force(sampler):
+    """F* solved on the model *with* F_e for M (pddot - pddot_d) = -K e - B de + F_e equals the law's F*
+    (solved without F_e): J M(q)^-1 J^T = I / M for the point mass, so the force is on both sides and the
+    law yields instead of rejecting (backstepping_full.derive).  At random states and forces up to 50 N:
+    1e-9 of |F*| + 1 N."""
+    import casadi as ca
+    from birthsim_models import backstepping as bs
+    from birthsim_models import backstepping_full as bsf
+    from birthsim_models import control_model_full as cmf
+    from birthsim_models._sym import ParamView, p_sym
+
+    p = p_sym()
+    P = ParamView(p)
+    X, U, ref, sched = (ca.SX.sym(n, lay.size) for n, lay in (("X", L.CMF_STATE), ("U", L.CM_INPUT),
+                                                               ("ref", L.REF), ("sched", L.SCHED)))
+    sgn, F_e = ca.SX.sym("sgn", 2), ca.SX.sym("F_e", 2)
+    law = bsf.derive(X, U, ref, sched, ca.SX.sym("xi", L.XI.size), sgn, P, F_e)["F_star"]
+    Xdot = cmf.rhs(X, U, P, sgn, F_e)
+    q, qdot, F = X[L.CMF_STATE["q"]], X[L.CMF_STATE["qdot"]], X[L.CMF_STATE["F"]]
+    from birthsim_models import kinematics as kin
+    J = kin.jacobian(q, P)
+    refdot = bs.ref_rate(ref)
+    pddot = ca.jtimes(J @ qdot, X, Xdot) + ca.jtimes(J @ qdot, ref, refdot)
+    p_d, pdot_d = bsf.cartesian_reference(ref, P)
+    pddot_d = ca.jtimes(pdot_d, ref, refdot)
+    e, de = kin.fkm(q, P) - p_d, J @ qdot - pdot_d
+    target = pddot_d + (-bsf.stiffness_matrix(sched) @ e - bsf.damping_matrix(ref, sched, P) @ de + F_e) / P.M
+    G_F = ca.jacobian(pddot, F)
+    general = ca.solve(G_F, target - ca.substitute(pddot, F, ca.SX.zeros(2)))
+    f = ca.Function("f", [X, ref, sched, sgn, F_e, p], [law, general])
+    for _ in range(50):
+        X_, ref_ = sampler.X_full(), sampler.ref()
+        sched_ = sampler.sched(L.REF.take(ref_, ("y_d1", "y_d2")))
+        a, b = (np.asarray(v).ravel() for v in f(X_, ref_, sched_, sampler.u(-1, 1, 2), sampler.u(-50, 50, 2),
+                                                sampler.p))
+        assert_close(a, b, rtol=1e-9, scale=np.abs(b) + 1.0, what="F* with the force in the model")

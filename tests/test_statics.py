@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from birthsim import metrics, scenario, sim, statics
+from birthsim_models import layout as L
 from birthsim_models import params
 from conftest import assert_close
 
@@ -57,9 +58,10 @@ def test_static_law_is_the_compiled_controller_at_rest(lib, rng, controller):
         elif controller == "backstepping_full":
             Kf = lib.k_pneu_full(q=q, P=P)
             X = np.r_[q, 0.0, 0.0, F.F_pneu, Kf]                     # layout cmf_state
-            asked = lib.full_virtual_controls(X=X, ref=ref, sched=SCHED, sgn=np.zeros(2)).F_star - F.F_pext
+            asked = lib.full_virtual_controls(X=X, ref=ref, sched=SCHED, sgn=np.zeros(2),
+                                              F_hat=np.zeros(2)).F_star - F.F_pext
         else:
-            z = lib.impedance(meas=np.r_[q, 0.0, 0.0, P], ref=ref, sched=SCHED, xi=np.zeros(2)).z
+            z = lib.impedance(meas=np.r_[q, 0.0, 0.0, P], ref=ref, sched=SCHED, xi=np.zeros(L.XI.size)).z
             asked = F.F_pneu - np.array([z[6], z[2]]) - F.F_pext
         assert_close(law.f_pneu(q), asked, rtol=1e-9, scale=FORCE_SCALE_N, what=f"{controller} at q = {q}")
 
