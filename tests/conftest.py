@@ -31,6 +31,7 @@ import pytest
 
 import birthsim
 from birthsim import valve_maps
+from birthsim_models import layout as L
 from birthsim_models import params
 from birthsim_models.plant import rk4_step
 
@@ -343,3 +344,47 @@ def gain_vector(C, p=None):
     """(C1, ..., C8) of eq. (56): C1, C2, C5, C6 from the tuning input C, the rest from p."""
     P = params.as_dict(params.defaults() if p is None else p)
     return np.array([C[0], C[1], P["C3"], P["C4"], C[2], C[3], P["C7"], P["C8"]])
+
+
+# --------------------------------------------------------------------------- references of earlier sources
+
+# What the reference files of tests/data were recorded without: the parameters added since (in the table,
+# each at its default but the full-model controller's switch, off as it was then), and the log elements
+# of the external-force observer (its states and its estimate).
+ADDED_PARAMS = {"ctl_obs_bw": None, "ctl_full_obs": 0.0, "ctl_bs_obs": None}
+OBSERVER_LOG = ("obs_x", "obs_y", "F_hat_x", "F_hat_y")
+
+
+def previous_params(p_old) -> np.ndarray:
+    """A parameter vector of the table before :data:`ADDED_PARAMS`, in today's order (defaults inserted)."""
+    old = [n for n in params.NAMES if n not in ADDED_PARAMS]
+    p_old = np.asarray(p_old, float)
+    assert p_old.size == len(old), (p_old.size, len(old))
+    p = params.defaults()
+    for n, v in zip(old, p_old, strict=True):
+        p[params.INDEX[n]] = v
+    for n, v in ADDED_PARAMS.items():
+        if v is not None:
+            p[params.INDEX[n]] = v
+    return p
+
+
+def previous_log_columns() -> list[int]:
+    """Today's log columns that the earlier sources' logs had, in their order."""
+    return [i for i, n in enumerate(L.LOG.names) if n not in OBSERVER_LOG]
+
+
+def previous_inputs(fn, given: dict) -> dict:
+    """Recorded inputs of ``fn`` in today's shapes: ``xi`` padded with the observer's states (0), an external
+    force the earlier sources had no input for (``F_hat``, ``F_cart`` of the full model) 0, ``p`` of the
+    earlier table mapped by :func:`previous_params`."""
+    out = {}
+    for name, shape in fn.inputs:
+        if name not in given and name in ("p", "valve_map"):
+            continue
+        size = int(np.prod(shape))
+        v = np.asarray(given.get(name, np.zeros(size)), float)
+        if name == "p" and v.size != size:
+            v = previous_params(v)
+        out[name] = np.r_[v.ravel(), np.zeros(size - v.size)] if v.size < size and v.ndim <= 1 else v
+    return out

@@ -43,7 +43,8 @@ from birthsim import scenario, sim
 from birthsim_models import kinematics as kin
 from birthsim_models._sym import ParamView, p_sym
 
-from conftest import GENERATED, REPO, Sampler, lugre_params, perturbed_params
+from conftest import (GENERATED, REPO, Sampler, lugre_params, perturbed_params, previous_inputs,
+                      previous_log_columns)
 
 sys.path.insert(0, str(REPO / "tests" / "data"))
 import record_main_reference as main_ref  # noqa: E402
@@ -255,7 +256,7 @@ def test_function_agrees_with_the_previous_sources(lib, law, name):
     fn = getattr(lib, name)
     n = next(iter(outs.values())).shape[0]
     for i in range(n):
-        got = fn(**_previous_inputs(fn, {k: v[i] for k, v in ins.items()}), p=p)
+        got = fn(**previous_inputs(fn, {k: v[i] for k, v in ins.items()}), p=p)
         for o_name, want in outs.items():
             g = np.asarray(got[o_name] if len(outs) > 1 else got, float)
             g = g[:want.shape[1]] if want.ndim == 2 and g.shape != want.shape[1:] else g    # xi_dot: the force loops'
@@ -267,30 +268,15 @@ def test_function_agrees_with_the_previous_sources(lib, law, name):
 # external-force input (F_hat, F_cart), and the full-model controller differentiates along the observed
 # force (ctl_full_obs = 1).  The previous sources are these with the observer's states at 0, no force
 # and ctl_full_obs = 0: held to them at 1e-12, so what the observer changes is that switch alone.
-_OBSERVER = ("obs_x", "obs_y", *L.F_HAT.names)       # the observer's states and its estimate (log F_hat)
-
-
 def _previous_model(p):
     p = np.array(p, float)
     p[params.INDEX["ctl_full_obs"]] = 0.0
     return p
 
 
-def _previous_inputs(fn, given: dict) -> dict:
-    """The recorded inputs in today's shapes: xi padded with the observer's states (0), forces 0."""
-    out = {}
-    for name, shape in fn.inputs:
-        if name == "p" or name == "valve_map" and name not in given:
-            continue
-        size = int(np.prod(shape))
-        v = np.asarray(given.get(name, np.zeros(size)), float)
-        out[name] = np.r_[v.ravel(), np.zeros(size - v.size)] if v.size < size and v.ndim <= 1 else v
-    return out
-
-
 def _previous_columns():
-    """The log columns of the previous sources: today's without the observer's states."""
-    return [i for i, n in enumerate(L.LOG.names) if n not in _OBSERVER]
+    """The log columns of the previous sources: today's without the observer's states and estimate."""
+    return previous_log_columns()
 
 
 def _rel(a, b, scale):

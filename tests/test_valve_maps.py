@@ -40,7 +40,8 @@ from birthsim_codegen import valve_map as vm_file
 from birthsim_models import layout as L
 from birthsim_models import params, valve_data
 
-from conftest import GENERATED, REPO, Sampler, assert_close, perturbed_params
+from conftest import (GENERATED, REPO, Sampler, assert_close, perturbed_params, previous_inputs,
+                      previous_log_columns)
 
 REFERENCE = Path(__file__).parent / "data" / "valve_map_reference.npz"
 MAP_FUNCTIONS = ["valve_flow", "valve_voltage", "plant_rhs", "plant_step", "backstepping", "impedance",
@@ -80,8 +81,10 @@ def test_default_map_function_outputs_unchanged(lib):
         _, name, idx, _, out = key.split("/")
         prefix = f"fn/{name}/{idx}/in/"
         inputs = {k[len(prefix):]: ref[k] for k in ref.files if k.startswith(prefix)}
-        got = getattr(lib, name)(**inputs)
+        fn = getattr(lib, name)
+        got = fn(**previous_inputs(fn, inputs))                  # recorded before the observer (conftest)
         got = got[out] if isinstance(got, dict) else got
+        got = got[:ref[key].size] if np.size(got) > ref[key].size else got      # xi_dot: the force loops'
         assert_close(got, ref[key], rtol=1e-12, scale=np.max(np.abs(ref[key])), what=f"{key} vs the old library")
         identical += np.array_equal(got, ref[key])
     print(f"{identical} of {len(outs)} outputs bit for bit")
@@ -91,10 +94,10 @@ def test_default_map_function_outputs_unchanged(lib):
 def test_default_map_closed_loop_unchanged(lib, run_index):
     ref = np.load(REFERENCE)
     name, ctl, sets = (str(s) for s in ref[f"run/{run_index}/spec"])
-    sc = scenario.load(name, ["duration=2"] + ([sets] if sets else []))
+    sc = scenario.load(name, ["duration=2", "ctl_params.ctl_full_obs=0"] + ([sets] if sets else []))
     r = sim.simulate(lib, sc, ctl, progress=False)
     want = ref[f"run/{run_index}/log"]
-    got = r.log[::200]
+    got = r.log[::200][:, previous_log_columns()]      # recorded before the observer (conftest)
     assert got.shape == want.shape
     assert_close(got, want, rtol=1e-9, scale=np.max(np.abs(want), axis=0), what=f"{ctl} {sets} log vs the old library")
     assert_close(r.x_final, ref[f"run/{run_index}/x_final"], rtol=1e-9, scale=1e-6, what="final state")
