@@ -58,10 +58,6 @@ struct birthsim_tick_state_s {
     unsigned active, prev, latched;
     int has_healthy;
     double healthy_since;                  /* s */
-    double healthy_n;                      /* sensor datagrams received in a row with no fault active */
-    int new_sample;                        /* a datagram arrived this tick */
-    int has_start;
-    double t_start;                        /* s: loop clock at the first tick (the no-data timeout) */
     int last_cause;                        /* kind of the last fault that rose (-1: none) */
     double det[N_KINDS][4];                /* this tick's first cause of each kind (tick_out f_* fields) */
     int have_last;                         /* a valid sample arrived once */
@@ -141,17 +137,11 @@ static void set_state(birthsim_tick_state *st, int new_state, int why, double va
     if (new_state != st->state) {
         event(st, BIRTHSIM_TICK_EV_STATE, st->state, new_state, why, value);
         st->state = new_state;
-        if (new_state == BIRTHSIM_LOOP_WAIT) {
-            st->has_healthy = 0;
-            st->healthy_n = 0.0;
-        }
+        if (new_state == BIRTHSIM_LOOP_WAIT) st->has_healthy = 0;
     }
 }
 
-/* this tick's faults applied to the state machine.  Arming (WAIT -> RUN) and an auto-recover
- * (SAFE -> RUN) need both: the data healthy for arm_after (auto_recover) s, and at least
- * arm_samples sensor datagrams received in a row with no fault active, the last one this
- * tick or before.  Without data the loop never arms (and watch() raises the timeout). */
+/* this tick's faults applied to the state machine (rt/safety.py Supervisor.end_tick) */
 static int end_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, double t, int arming) {
     const unsigned rising = st->active & ~st->prev;
     double healthy_for;
@@ -163,7 +153,6 @@ static int end_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, doubl
         }
     if (st->active) {
         st->has_healthy = 0;
-        st->healthy_n = 0.0;
         if ((st->active & BIT(OPERATOR)) && st->state != BIRTHSIM_LOOP_STOP) {  /* latches from any state */
             st->latched |= BIT(OPERATOR);
             set_state(st, BIRTHSIM_LOOP_SAFE, BIRTHSIM_TICK_WHY_FAULT, st->last_cause);
@@ -179,11 +168,9 @@ static int end_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, doubl
         st->has_healthy = 1;
         st->healthy_since = t;
     }
-    if (st->new_sample) st->healthy_n += 1.0;
     healthy_for = t - st->healthy_since;
-    if (st->healthy_n < CFG(ARM_SAMPLES)) return st->state;
     if (st->state == BIRTHSIM_LOOP_WAIT && healthy_for >= CFG(ARM_AFTER) - TIME_EPS && !st->latched) {
-        set_state(st, BIRTHSIM_LOOP_RUN, BIRTHSIM_TICK_WHY_DATA_HEALTHY, st->healthy_n);
+        set_state(st, BIRTHSIM_LOOP_RUN, BIRTHSIM_TICK_WHY_DATA_HEALTHY, 0.0);
     } else if (st->state == BIRTHSIM_LOOP_SAFE && CFG(AUTO_RECOVER) > 0.0
                && healthy_for >= CFG(AUTO_RECOVER) - TIME_EPS && !(st->latched & BIT(OPERATOR))) {
         st->latched = 0;
@@ -493,8 +480,7 @@ static int take_sample(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, co
     const double P_atm = (double)cfg->p[BIRTHSIM_P_P_ATM];
     double P_raw[4];
     int i;
-    st->new_sample = IN(NEW_SAMPLE) != 0.0;
-    if (!st->new_sample) return 0;
+    if (IN(NEW_SAMPLE) == 0.0) return 0;
     st->have_last = 1;
     st->last_t_rx = IN(T_RX);
     st->last_tracker_age = IN(TRACKER_AGE);
@@ -519,15 +505,7 @@ static int take_sample(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, co
 static void watch(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, double now) {
     double gap, t_age;
     int kind;
-    if (!st->has_start) {
-        st->has_start = 1;
-        st->t_start = now;
-    }
-    if (!st->have_last) {                   /* not one datagram yet: a timeout too (variant 1) */
-        gap = now - st->t_start;
-        if (gap > CFG(SENSOR_TIMEOUT)) fault(st, BIRTHSIM_FAULT_TIMEOUT, 1.0, NAN, gap, CFG(SENSOR_TIMEOUT));
-        return;
-    }
+    if (!st->have_last) return;
     gap = now - st->last_t_rx;
     if (gap > CFG(SENSOR_TIMEOUT)) fault(st, BIRTHSIM_FAULT_TIMEOUT, 0.0, NAN, gap, CFG(SENSOR_TIMEOUT));
     for (kind = 0; kind < N_KINDS; ++kind)
@@ -691,7 +669,7 @@ static int arm(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, double t, 
     const casadi_real *args[2];
     casadi_real *res[1];
     int i, code;
-    st->xi[0] = st->xi[1] = 0.0;
+    for (i = 0; i < BIRTHSIM_XI_N; ++i) st->xi[i] = 0.0;
     if (!st->tared && st->tare_n) {
         /* the line's output at gauge 0 is v_zero: what is left is each sensor's offset */
         for (i = 0; i < 4; ++i)
@@ -759,8 +737,8 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
                   double *out, double *events) {
     static const birthsim_fn controllers[BIRTHSIM_N_CONTROLLERS] = BIRTHSIM_CONTROLLER_FUNCTIONS;
     const double t = IN(T), now = IN(NOW), k = IN(K);
-    double pose[2] = {NAN, NAN}, t_meas = 0.0, U[4], xi_dot[2] = {NAN, NAN}, ctl_z[BIRTHSIM_Z_N];
-    double ctl_gains[BIRTHSIM_GAINS_N], U_raw[4];
+    double pose[2] = {NAN, NAN}, t_meas = 0.0, U[4], xi_dot[BIRTHSIM_XI_N], ctl_z[BIRTHSIM_Z_N];
+    double ctl_gains[BIRTHSIM_GAINS_N], ctl_f_hat[BIRTHSIM_F_HAT_N], U_raw[4];
     long seq = 0;
     int has_pose, finite, state, state_before, run = 0, called = 0, i;
     if (!cfg || !st || !in || !out) return -1;
@@ -773,30 +751,32 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
     /* commands after every fault check of this tick: a reset is judged against all faults active now */
     command(cfg, st, cmd, t, out);
     fill(ctl_z, BIRTHSIM_Z_N, NAN);
+    fill(xi_dot, BIRTHSIM_XI_N, NAN);
     fill(ctl_gains, BIRTHSIM_GAINS_N, NAN);
-    /* the controller runs on a finite estimate only (never on the NaN of a loop without data) */
-    if (st->state == BIRTHSIM_LOOP_RUN && !st->active && finite && !reference(cfg, st, t)) {
-        casadi_real meas_c[BIRTHSIM_MEAS_N], sched_c[BIRTHSIM_SCHED_N], xi_c[2], U_c[4], xi_dot_c[2],
-            z_c[BIRTHSIM_Z_N], u_at[4], q_req[4], q_sat[4], gains_c[BIRTHSIM_GAINS_N];
+    fill(ctl_f_hat, BIRTHSIM_F_HAT_N, NAN);
+    if (st->state == BIRTHSIM_LOOP_RUN && !st->active && !reference(cfg, st, t)) {
+        casadi_real meas_c[BIRTHSIM_MEAS_N], sched_c[BIRTHSIM_SCHED_N], xi_c[BIRTHSIM_XI_N], U_c[4], xi_dot_c[BIRTHSIM_XI_N],
+            z_c[BIRTHSIM_Z_N], u_at[4], q_req[4], q_sat[4], gains_c[BIRTHSIM_GAINS_N], f_hat_c[BIRTHSIM_F_HAT_N];
         const casadi_real *args[6];
-        casadi_real *res[7];
+        casadi_real *res[8];
         to_c(meas_c, st->meas, BIRTHSIM_MEAS_N);
         to_c(sched_c, st->sched, BIRTHSIM_SCHED_N);
-        to_c(xi_c, st->xi, 2);
+        to_c(xi_c, st->xi, BIRTHSIM_XI_N);
         args[0] = meas_c; args[1] = st->ref_c; args[2] = sched_c; args[3] = xi_c; args[4] = cfg->valve_map;
         args[5] = cfg->p;
         res[0] = U_c; res[1] = xi_dot_c; res[2] = z_c; res[3] = u_at; res[4] = q_req; res[5] = q_sat;
-        res[6] = gains_c;
+        res[6] = gains_c; res[7] = f_hat_c;
         called = 1;
-        if (call(controllers[(int)CFG(CONTROLLER)], args, 6, res, 7)) {
+        if (call(controllers[(int)CFG(CONTROLLER)], args, 6, res, 8)) {
             fill(U_raw, 4, NAN);
         } else {
             from_c(U_raw, U_c, 4);
-            from_c(xi_dot, xi_dot_c, 2);
+            from_c(xi_dot, xi_dot_c, BIRTHSIM_XI_N);
             from_c(ctl_z, z_c, BIRTHSIM_Z_N);
             from_c(ctl_gains, gains_c, BIRTHSIM_GAINS_N);
+            from_c(ctl_f_hat, f_hat_c, BIRTHSIM_F_HAT_N);
         }
-        if (!all_finite(U_raw, 4) || !all_finite(xi_dot, 2)) {
+        if (!all_finite(U_raw, 4) || !all_finite(xi_dot, BIRTHSIM_XI_N)) {
             fault(st, BIRTHSIM_FAULT_CONTROLLER, U_raw[0], U_raw[1], U_raw[2], U_raw[3]);
         } else {
             for (i = 0; i < 4; ++i) U[i] = fmin(fmax(U_raw[i], CFG(U_MIN)), CFG(U_MAX));
@@ -816,7 +796,7 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
     /* the integrators over the periods since the last tick that ran (missed ticks included) */
     if (state == BIRTHSIM_LOOP_RUN && run) {
         const double steps = st->has_k_prev ? k - st->k_prev : 1.0;
-        for (i = 0; i < 2; ++i) st->xi[i] += CFG(PERIOD) * (steps > 1.0 ? steps : 1.0) * xi_dot[i];
+        for (i = 0; i < BIRTHSIM_XI_N; ++i) st->xi[i] += CFG(PERIOD) * (steps > 1.0 ? steps : 1.0) * xi_dot[i];
         st->has_k_prev = 1;
         st->k_prev = k;
     } else {
@@ -832,6 +812,7 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
     memcpy(out + BIRTHSIM_TICK_OUT_G_XI_DOT, xi_dot, sizeof xi_dot);
     memcpy(out + BIRTHSIM_TICK_OUT_G_Z, ctl_z, sizeof ctl_z);
     memcpy(out + BIRTHSIM_TICK_OUT_G_GAINS, ctl_gains, sizeof ctl_gains);
+    memcpy(out + BIRTHSIM_TICK_OUT_G_F_HAT, ctl_f_hat, sizeof ctl_f_hat);
     st->ev = NULL;
     return (int)st->active;
 }

@@ -10,9 +10,10 @@ the plant and of the controller with their SHA-256, ``units`` (signal -> unit),
 Signals: ``t`` (s); the plant state y1, y2 (m), v1, v2 (m/s), P_p1..P_n2 (Pa),
 T_p1..T_n2 (K); ``x_c``, ``y_c`` (m) and the references ``x_cd``, ``y_cd``; the joint
 references of the ``ref`` layout (:mod:`birthsim_models.layout`); the schedule K_clx, K_cly
-(N/m), B_cl1, B_cl2 (N s/m); the forces F_ex, F_ey (N); the voltages U_* (V); the
-controller's integrators xi1, xi2; its errors z1..z8 (backstepping: eqs. 23-50;
-impedance: position, velocity, force and stiffness errors); the virtual flows q_mA2,
+(N/m), B_cl1, B_cl2 (N s/m); the forces F_ex, F_ey (N) and the external-force observer's
+estimate F_hat_x, F_hat_y (N, :func:`observed_force`); the voltages U_* (V); the
+controller's integrators xi1, xi2 and the observer's states obs_x, obs_y (N s); its errors
+z1..z8 (backstepping: eqs. 23-50; impedance: position, velocity, force and stiffness errors); the virtual flows q_mA2,
 q_mT2, q_mA1, q_mT1 and the requested and delivered chamber flows (kg/s); the gains C1,
 C2, C5, C6 (1/s) and K_cl1, K_cl2 (N/m).  ``meta["units"]`` gives every signal's unit.
 
@@ -78,6 +79,15 @@ def columns_of(lib, res) -> dict:
         for c in lay.names:
             out[c] = lay.take(arr[:n], c)
     return out
+
+
+def observed_force(lib, res) -> np.ndarray:
+    """(n, layout f_hat): the external-force observer's F_hat (N) at each period, every controller's.
+
+    The observer (``models/observer.py``) is part of every controller's law and F_hat one of its
+    outputs (the log's block ``F_hat``: F_hat_x, F_hat_y).  ``lib`` is unused (kept for the callers
+    that pass it: the estimate is the logged one, not recomputed)."""
+    return res.cols("F_hat")
 
 
 def sample(cols: dict, every: int, dtype: str) -> dict:
