@@ -58,6 +58,10 @@ struct birthsim_tick_state_s {
     unsigned active, prev, latched;
     int has_healthy;
     double healthy_since;                  /* s */
+    double healthy_n;                      /* sensor datagrams received in a row with no fault active */
+    int new_sample;                        /* a datagram arrived this tick */
+    int has_start;
+    double t_start;                        /* s: loop clock at the first tick (the no-data timeout) */
     int last_cause;                        /* kind of the last fault that rose (-1: none) */
     double det[N_KINDS][4];                /* this tick's first cause of each kind (tick_out f_* fields) */
     int have_last;                         /* a valid sample arrived once */
@@ -137,11 +141,17 @@ static void set_state(birthsim_tick_state *st, int new_state, int why, double va
     if (new_state != st->state) {
         event(st, BIRTHSIM_TICK_EV_STATE, st->state, new_state, why, value);
         st->state = new_state;
-        if (new_state == BIRTHSIM_LOOP_WAIT) st->has_healthy = 0;
+        if (new_state == BIRTHSIM_LOOP_WAIT) {
+            st->has_healthy = 0;
+            st->healthy_n = 0.0;
+        }
     }
 }
 
-/* this tick's faults applied to the state machine (rt/safety.py Supervisor.end_tick) */
+/* this tick's faults applied to the state machine.  Arming (WAIT -> RUN) and an auto-recover
+ * (SAFE -> RUN) need both: the data healthy for arm_after (auto_recover) s, and at least
+ * arm_samples sensor datagrams received in a row with no fault active, the last one this
+ * tick or before.  Without data the loop never arms (and watch() raises the timeout). */
 static int end_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, double t, int arming) {
     const unsigned rising = st->active & ~st->prev;
     double healthy_for;
@@ -153,6 +163,7 @@ static int end_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, doubl
         }
     if (st->active) {
         st->has_healthy = 0;
+        st->healthy_n = 0.0;
         if ((st->active & BIT(OPERATOR)) && st->state != BIRTHSIM_LOOP_STOP) {  /* latches from any state */
             st->latched |= BIT(OPERATOR);
             set_state(st, BIRTHSIM_LOOP_SAFE, BIRTHSIM_TICK_WHY_FAULT, st->last_cause);
@@ -168,9 +179,11 @@ static int end_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, doubl
         st->has_healthy = 1;
         st->healthy_since = t;
     }
+    if (st->new_sample) st->healthy_n += 1.0;
     healthy_for = t - st->healthy_since;
+    if (st->healthy_n < CFG(ARM_SAMPLES)) return st->state;
     if (st->state == BIRTHSIM_LOOP_WAIT && healthy_for >= CFG(ARM_AFTER) - TIME_EPS && !st->latched) {
-        set_state(st, BIRTHSIM_LOOP_RUN, BIRTHSIM_TICK_WHY_DATA_HEALTHY, 0.0);
+        set_state(st, BIRTHSIM_LOOP_RUN, BIRTHSIM_TICK_WHY_DATA_HEALTHY, st->healthy_n);
     } else if (st->state == BIRTHSIM_LOOP_SAFE && CFG(AUTO_RECOVER) > 0.0
                && healthy_for >= CFG(AUTO_RECOVER) - TIME_EPS && !(st->latched & BIT(OPERATOR))) {
         st->latched = 0;
@@ -480,7 +493,8 @@ static int take_sample(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, co
     const double P_atm = (double)cfg->p[BIRTHSIM_P_P_ATM];
     double P_raw[4];
     int i;
-    if (IN(NEW_SAMPLE) == 0.0) return 0;
+    st->new_sample = IN(NEW_SAMPLE) != 0.0;
+    if (!st->new_sample) return 0;
     st->have_last = 1;
     st->last_t_rx = IN(T_RX);
     st->last_tracker_age = IN(TRACKER_AGE);
@@ -505,7 +519,15 @@ static int take_sample(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, co
 static void watch(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, double now) {
     double gap, t_age;
     int kind;
-    if (!st->have_last) return;
+    if (!st->has_start) {
+        st->has_start = 1;
+        st->t_start = now;
+    }
+    if (!st->have_last) {                   /* not one datagram yet: a timeout too (variant 1) */
+        gap = now - st->t_start;
+        if (gap > CFG(SENSOR_TIMEOUT)) fault(st, BIRTHSIM_FAULT_TIMEOUT, 1.0, NAN, gap, CFG(SENSOR_TIMEOUT));
+        return;
+    }
     gap = now - st->last_t_rx;
     if (gap > CFG(SENSOR_TIMEOUT)) fault(st, BIRTHSIM_FAULT_TIMEOUT, 0.0, NAN, gap, CFG(SENSOR_TIMEOUT));
     for (kind = 0; kind < N_KINDS; ++kind)
@@ -754,9 +776,11 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
     fill(xi_dot, BIRTHSIM_XI_N, NAN);
     fill(ctl_gains, BIRTHSIM_GAINS_N, NAN);
     fill(ctl_f_hat, BIRTHSIM_F_HAT_N, NAN);
-    if (st->state == BIRTHSIM_LOOP_RUN && !st->active && !reference(cfg, st, t)) {
-        casadi_real meas_c[BIRTHSIM_MEAS_N], sched_c[BIRTHSIM_SCHED_N], xi_c[BIRTHSIM_XI_N], U_c[4], xi_dot_c[BIRTHSIM_XI_N],
-            z_c[BIRTHSIM_Z_N], u_at[4], q_req[4], q_sat[4], gains_c[BIRTHSIM_GAINS_N], f_hat_c[BIRTHSIM_F_HAT_N];
+    /* the controller runs on a finite estimate only (never on the NaN of a loop without data) */
+    if (st->state == BIRTHSIM_LOOP_RUN && !st->active && finite && !reference(cfg, st, t)) {
+        casadi_real meas_c[BIRTHSIM_MEAS_N], sched_c[BIRTHSIM_SCHED_N], xi_c[BIRTHSIM_XI_N], U_c[4],
+            xi_dot_c[BIRTHSIM_XI_N], z_c[BIRTHSIM_Z_N], u_at[4], q_req[4], q_sat[4], gains_c[BIRTHSIM_GAINS_N],
+            f_hat_c[BIRTHSIM_F_HAT_N];
         const casadi_real *args[6];
         casadi_real *res[8];
         to_c(meas_c, st->meas, BIRTHSIM_MEAS_N);

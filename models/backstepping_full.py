@@ -57,7 +57,7 @@ loop time-varying, which LaSalle does not cover (Barbalat's lemma gives de, z_F,
 on the nominal model).  It is not a statement about the implemented loop: there the plant
 is not the control model, the controller re-evaluates sgn every period and holds its
 controls over the 1 ms period, and V increases over 43.5 % of the periods of tracking 7.1
-and 34.2 % of the disturbance run 7.2 (measured along the paper's runs: docs/findings.md, the Lyapunov rate).
+and 34.6 % of the disturbance run 7.2 (measured along the paper's runs: docs/findings.md, the Lyapunov rate).
 
 The weights are the paper's (unit weights on the squared errors, eqs. 32, 48, 55): V
 adds an energy (J) to squared forces (N^2), and the cross term of step 3 adds a velocity

@@ -202,7 +202,7 @@ def full_design_markdown(report: dict, full_results: list[CheckResult]) -> list[
         "What `full.lyapunov` proves is a statement about the nominal closed loop: the control model closed by the "
         "laws, applied continuously, with the Coulomb direction held. It does not cover the implemented loop (the "
         "plant against the control model, the direction re-evaluated every period, the 1 ms zero-order hold), along "
-        "which V increases over 43.5 % of the control periods of tracking 7.1 and 34.2 % of the disturbance run 7.2 "
+        "which V increases over 43.5 % of the control periods of tracking 7.1 and 34.6 % of the disturbance run 7.2 "
         "(`python -m birthsim.audit.lyapunov_run`); nor, with a moving reference, does LaSalle's invariance "
         "principle, the loop being time-varying.", "",
         "| claim | status | method | max rel. diff. | note |",
