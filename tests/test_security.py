@@ -38,7 +38,7 @@ from birthsim.rt.rig_server import RigServer
 from birthsim.rt.rigsim import ForceSchedule
 from birthsim.rt.timing import Ticker, VirtualClock
 
-from test_loop_rig import _stderr, _wait_file, loop_cmd, procs, start_rig, stop  # noqa: F401  (procs: a fixture)
+from test_loop_rig import _stderr, _wait_file, loop_cmd, start_rig, stop
 
 SPOOF_POSE = (0.360, -0.005)          # m: the reference (0.350, -0.005) + 10 mm along x, bit-exact in the log
 HIJACK_U = (9.875, 0.125, 9.875, 0.125)   # V: close to the 10/0/10/0, and never a clamped output
