@@ -13,6 +13,7 @@ import sys
 import time
 
 import pytest
+from test_security import _alive, _children  # the /proc helpers of the sweep-kill test
 
 BOUND = 20.0         # s for the children to end after the kill (the watchdog polls every 0.5 s)
 # short runs (0.3 s of the disturbance scenario), many of them: the first is recorded soon, the last far later
@@ -29,26 +30,6 @@ seed = 7
 [plant]
 M = { dist = "uniform", low = 1.8, high = 2.2 }
 """
-
-
-def _children(pid):
-    out = []
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                stat = open(f"/proc/{d}/stat").read()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                out.append(int(d))
-    return out
-
-
-def _alive(pid):
-    try:
-        return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def _cmdline(pid):
