@@ -146,6 +146,7 @@ def test_lugre_plant_is_refused(lib):
     (["--load", "600,0"], ["--load", "600", "500"]),
     (["--t", "-1"], ["--t", "-1"]),
     (["--controller", "nope"], ["nope", "backstepping"]),
+    (["--validate", "--speed-fraction", "0"], ["--speed-fraction", "(0, 1]"]),
 ])
 def test_bad_arguments_are_refused_in_one_line(args, words, capsys, tmp_path):
     assert zw.main(args + ["--out", str(tmp_path)]) == 2
@@ -168,3 +169,19 @@ def test_command_writes_the_figure_and_json(tmp_path):
     assert set(rec["equilibrium"]) == set(lz.state_names(lz.pose(birthsim.load(), scenario.load("disturbance"),
                                                                    "impedance").p_plant))
     assert len(rec["equilibrium"]) == L.STATE.size - 2 + L.XI.size
+
+
+def test_different_controller_valve_map_is_refused(lib):
+    """The valve chain is taken as an exact inverse: a controller map other than the plant's is refused."""
+    from birthsim.errors import ScenarioError
+    sc = scenario.load("disturbance", ["valves.controller='../data/valve/mpye5_m5_010b_synthetic_Ps6bar.csv'"])
+    with pytest.raises(ScenarioError, match="valve maps differ"):
+        lz.pose(lib, sc, "impedance")
+
+
+def test_unknown_option_is_refused_in_one_line(capsys):
+    with pytest.raises(SystemExit) as exc:
+        zw.main(["--frequency", "3"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--frequency" in err, err

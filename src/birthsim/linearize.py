@@ -2,19 +2,19 @@
 
 What is linearized.  The loop the simulator runs (:mod:`birthsim.sim`, ideal sensing: the
 controller sees the exact positions, velocities and pressures) is, over one control period T,
-an exact discrete-time map of the plant state x (layout ``state``) and the controller state xi
+a discrete-time map of the plant state x (layout ``state``) and the controller state xi
 (layout ``xi``: the two force-loop integrators and the external-force observer)::
 
-    U_k, xi_dot_k = controller(meas(x_k), ref, sched, xi_k)     (the law, then the inverse valve map)
-    x_k+1  = plant_step^n(x_k; U_k, F_k)                        (n = T / dt_plant RK4 steps, U_k and F_k held)
-    xi_k+1 = xi_k + T xi_dot_k                                  (the simulator's update of xi)
+    U_k, q_k, xi_dot_k = controller(meas(x_k), ref, sched, xi_k)   (the law, then the inverse valve map)
+    x_k+1  = n RK4 steps of the plant (n = T / dt_plant), U_k and F_k held, the valve flows read
+             at the start of each step (as ``plant_step`` reads them)
+    xi_k+1 = xi_k + T xi_dot_k                                     (the simulator's update of xi)
 
-with the registry's own functions (``plant_step``, the controller of the table with its inverse
-valve map appended, ``fkm``, ``jacobian``; each with the run's valve map built in,
-:func:`birthsim.symbolic.for_map`): the same arithmetic the compiled library runs, so the map
-differentiated here is the simulated one, the 1 ms zero-order hold included exactly (the
-voltages and the force held over the period; the valve flows held over each RK4 sub-step, as
-the plant step does).  CasADi's algorithmic derivatives of that map give
+built from the registry's own functions (the controller of the table with its inverse valve map
+appended, ``plant_step_flows``, ``valve_flow``, ``fkm``, ``jacobian``; each with the run's valve
+map built in, :func:`birthsim.symbolic.for_map`), so the 1 ms zero-order hold is in it exactly:
+the voltages and the force held over the period.  CasADi's algorithmic derivatives of that map
+give
 
     z_k+1 = A z_k + B F_k,    y_k = C z_k,     z = (x, xi) - (x*, xi*),  F = F_cart - F0,
 
@@ -22,6 +22,23 @@ with y = the end-effector position (x_c, y_c) and velocity J(q) qdot; the input 
 Cartesian external force (F_ex, F_ey) at O2 (layout ``force``), held over each period as the
 simulator holds it.  :meth:`Linearization.ss` exports it as a ``python-control`` StateSpace with
 dt = T.
+
+The valve chain.  The controller's inverse map turns the requested flows q_k into voltages U_k,
+the plant's map turns U_k back into flows; with one map file for both (the default, and
+required here) the chain is the identity up to the tables' bilinear mismatch, and the map
+differentiated here takes it as exact: the flow of each step is
+
+    valve_gain q_k + (valve_flow(U_k, P) - valve_flow(U_k, P_k))
+
+(the requested flow, plus the plant map's change with the chamber pressure P at the held
+voltage).  The reason: at rest the requested flows sit at the inverse table's node of zero flow,
+and within about 1e-8 kg/s of it the bilinear tables do not invert each other (delivered /
+requested flow = 8.6 at 1e-9 kg/s, 2.7 at 1e-8, 1.10 at 1e-7, 1.016 at 1e-6, 1.0008 at 1e-5,
+measured at 4.9 bar); differentiated there the chain's one-sided slope makes the loop unstable
+(eigenvalues of modulus up to 1.6 for the backstepping controller at the 7.2 pose) although no
+finite signal stays in that band: at 1e-8 kg/s a half-stroke chamber's pressure moves by
+k r T q / V = 12-24 Pa/s.  Whether the
+simulated loop agrees is what :func:`birthsim.zwidth.validate` measures (docs/findings.md).
 
 Where.  An equilibrium (x*, xi*) of the map under a constant force F0 (0: unloaded; the push
 of section 7.2: loaded), found by a settling run of the compiled simulator from the scenario's
@@ -153,6 +170,11 @@ def pose(lib, sc, controller: str, t: float = 0.0, F0=(0.0, 0.0)) -> Pose:
     tt = np.array([float(t)])
     p_plant, p_ctl = np.asarray(sc.p_plant(), float), np.asarray(sc.p_ctl(), float)
     kept_states(p_plant)
+    vp, vc = (np.asarray(sc.valve_map(k).vector, float) for k in ("plant", "controller"))
+    if vp.shape != vc.shape or not np.array_equal(vp, vc):
+        raise ScenarioError(f"{sc.source}: the plant's and the controller's valve maps differ: the linearization "
+                            f"takes the inverse map as the exact inverse of the plant's (one map file); set "
+                            f"[valves] controller to the plant's map")
     jet = signals.cartesian_jet(sc, tt)
     jet[:, :, 1:] = 0.0                                   # held: a pose, not a motion
     jr = lib.joint_reference.batch(pos_jet=jet, p=p_ctl)
@@ -329,25 +351,31 @@ def compliance(A, B, C, dt, f_hz) -> np.ndarray:
 
 def equilibrium(lib, ps: Pose, z0=None):
     """(z*, Newton steps, residual): the fixed point of the period map at ``ps``, from z0 or a settling run."""
+    moving = ""
     if z0 is None:
         x, xi, _ = settle(lib, ps)
         z = z_of(ps, x, xi)
+        v = float(np.max(np.abs(x[L.STATE["qdot"]])))
+        moving = f" (the settling run of {SETTLE_S:g} s ends with a piston at {v:.3g} m/s"
+        moving += ": a limit cycle or an unstable loop)" if v > 1e-6 else ")"
     else:
         z = np.asarray(z0, float).copy()
     s = state_scales(ps.p_plant)
     eye = np.eye(z.size)
     for k in range(NEWTON_MAX):
         e = evaluate(ps, z)
-        dz = np.linalg.solve(e["A"] - eye, -(e["z_next"] - z))
+        try:
+            dz = np.linalg.solve(e["A"] - eye, -(e["z_next"] - z))
+        except np.linalg.LinAlgError:
+            break
         z = z + dz
         if not np.all(np.isfinite(z)):
             break
         if np.max(np.abs(dz) / s) < NEWTON_TOL:
             e = evaluate(ps, z)
             return z, k + 1, float(np.max(np.abs(e["z_next"] - z) / s))
-    raise InfeasibleScenarioError(f"{ps.controller}: no equilibrium at the pose: Newton's iteration on the period "
-                                  f"map did not converge in {NEWTON_MAX} steps (the closed loop may be unstable "
-                                  f"there: settle it with a run first)")
+    raise InfeasibleScenarioError(f"{ps.controller}: no equilibrium found at the pose: Newton's iteration on the "
+                                  f"period map did not converge in {NEWTON_MAX} steps{moving}")
 
 
 def linearize(lib, ps: Pose, z0=None) -> Linearization:

@@ -39,7 +39,7 @@ to VALIDATE_F_HI (20 Hz, the issue's target): |Z_sim / Z_lin| - 1 and arg(Z_sim 
     python -m birthsim.zwidth                                   # the three controllers at 7.2: figure, JSON
     python -m birthsim.zwidth --validate                        # chirp vs linearization, worst distances
     python -m birthsim.zwidth --controller impedance --K 500:4000:8 --B 100:1000:7
-    python -m birthsim.zwidth --scenario disturbance --t 35 --load -50,50 --out runs/zwidth
+    python -m birthsim.zwidth --validate --load=-50,50           # about the loaded equilibrium of 7.2
 
 Needs the compiled library (``make codegen``) and CasADi (the symbolic extra of ``make setup``).
 """
@@ -61,6 +61,7 @@ CHIRP_F0, CHIRP_F1 = 0.1, 40.0      # Hz, the sweep: a factor 2 beyond the compa
 CHIRP_S = 20.0                      # s, sweep duration (4 octaves per ~2.3 s)
 CHIRP_TAPER = 0.05                  # Tukey taper fraction
 CHIRP_SPEED_FRACTION = 0.1          # peak piston speed of the linear response / v_sgn
+SPEED_FRACTION_MAX = 1.0            # beyond v_sgn the smoothed Coulomb law is no longer near its slope
 DECAY = 1e-9                        # the tail lasts until the slowest pole has decayed to this
 TAIL_MAX_S = 60.0                   # s, longest tail (a slower loop is refused: no exact estimate)
 VALIDATE_F_LO, VALIDATE_F_HI = 0.2, 20.0   # Hz, the compared band (the issue's target: up to 20 Hz)
@@ -141,8 +142,8 @@ def _linear_response(lin, u) -> np.ndarray:
     return y
 
 
-def chirp_amplitude(lin, unit) -> float:
-    """Force amplitude (N) whose linear response's peak piston speed is CHIRP_SPEED_FRACTION v_sgn (both axes)."""
+def chirp_amplitude(lin, unit, fraction: float = CHIRP_SPEED_FRACTION) -> float:
+    """Force amplitude (N) whose linear response's peak piston speed is ``fraction`` v_sgn (both axes)."""
     from scipy.signal import dlsim
     v_sgn = float(lin.pose.p_plant[_params.INDEX["v_sgn"]])
     iv = [lin.names.index(n) for n in ("v1", "v2")]
@@ -152,7 +153,7 @@ def chirp_amplitude(lin, unit) -> float:
         u[:, a] = unit
         _, _, xs = dlsim((lin.A, lin.B, np.eye(lin.A.shape[0]), np.zeros((lin.A.shape[0], 2)), lin.dt), u)
         peak = max(peak, float(np.max(np.abs(xs[:, iv]))))
-    return CHIRP_SPEED_FRACTION * v_sgn / peak
+    return fraction * v_sgn / peak
 
 
 def _etfe(y, u, a):
@@ -161,18 +162,21 @@ def _etfe(y, u, a):
     return np.fft.rfft(y[:, :2], axis=0) / U[:, None]
 
 
-def validate(lib, lin, f_lo: float = VALIDATE_F_LO, f_hi: float = VALIDATE_F_HI) -> dict:
-    """The chirp responses of the compiled simulator against the linearization ``lin`` (module docstring)."""
+def validate(lib, lin, f_lo: float = VALIDATE_F_LO, f_hi: float = VALIDATE_F_HI,
+             fraction: float = CHIRP_SPEED_FRACTION) -> dict:
+    """The chirp responses of the compiled simulator against the linearization ``lin`` (module docstring);
+    ``fraction``: the linear response's peak piston speed over v_sgn."""
     from . import linearize as lz
     ps = lin.pose
     unit = chirp(lin.dt)
-    amp = chirp_amplitude(lin, unit)
+    amp = chirp_amplitude(lin, unit, fraction)
     n = unit.size + tail_periods(lin)
     freqs = np.fft.rfftfreq(n, lin.dt)
     band = (freqs >= f_lo) & (freqs <= f_hi)
     H_lin = lin.compliance(freqs[band])
     x0, xi0 = lz.x_xi_of(ps, lin.z)
-    out = {"amplitude_N": amp, "periods": n, "bins": int(band.sum()), "band_Hz": [f_lo, f_hi], "axes": {}}
+    out = {"amplitude_N": amp, "speed_fraction": fraction, "periods": n, "bins": int(band.sum()),
+           "band_Hz": [f_lo, f_hi], "axes": {}}
     H_sim = np.zeros((band.sum(), 2, 2), complex)
     method = 0.0
     peak_v = 0.0
@@ -208,7 +212,7 @@ def validate(lib, lin, f_lo: float = VALIDATE_F_LO, f_hi: float = VALIDATE_F_HI)
 def grid_point(lib, ps, K: float, B1: float, z0=None) -> tuple[dict, object]:
     """One point of the map: the request K_clx = K_cly = K, B_cl1 = B1 (B_cl2 in the pose's ratio)."""
     from . import feasibility, linearize as lz
-    from .errors import InfeasibleGainsError, InfeasibleScenarioError
+    from .errors import DivergenceError, InfeasibleGainsError, InfeasibleScenarioError
     b = ps.sched[L.SCHED["B_cl"]]
     pt = ps.with_request(K=K, B=(B1, B1 * b[1] / b[0]))
     rec = {"K": float(K), "B_cl1": float(B1), "B_cl2": float(B1 * b[1] / b[0])}
@@ -217,16 +221,15 @@ def grid_point(lib, ps, K: float, B1: float, z0=None) -> tuple[dict, object]:
     except InfeasibleGainsError as exc:
         rec.update(status="infeasible", reason=str(exc))
         return rec, None
-    try:
-        lin = lz.linearize(lib, pt, z0)
-    except InfeasibleScenarioError:
+    lin = None
+    for start in ((z0, None) if z0 is not None else (None,)):
         try:
-            lin = lz.linearize(lib, pt)          # from a settling run
-        except Exception as exc:                 # noqa: BLE001 - a point without an equilibrium is marked
-            rec.update(status="no equilibrium", reason=str(exc).splitlines()[0])
-            return rec, None
-    except Exception as exc:                     # noqa: BLE001 - e.g. the settling run diverged
-        rec.update(status="no equilibrium", reason=str(exc).splitlines()[0])
+            lin = lz.linearize(lib, pt, start)       # from the neighbour's equilibrium, else from a settling run
+            break
+        except (InfeasibleScenarioError, DivergenceError) as exc:
+            reason = str(exc).splitlines()[0]
+    if lin is None:
+        rec.update(status="no equilibrium", reason=reason)
         return rec, None
     rec["spectral_radius"] = lin.spectral_radius
     if not lin.stable:
@@ -267,13 +270,13 @@ def plot_impedance(lin, M, B, K, path, validation=None):
     for i, axis in enumerate(("x", "y")):
         ax[0, i].loglog(f, np.abs(Z[:, i]), label="linearized loop")
         ax[0, i].loglog(f, np.abs(R[:, i]), "k--", label="request M s^2 + B s + K")
-        ax[1, i].semilogx(f, np.degrees(np.angle(Z[:, i])))
-        ax[1, i].semilogx(f, np.degrees(np.angle(R[:, i])), "k--")
+        ax[1, i].semilogx(f, np.degrees(np.unwrap(np.angle(Z[:, i]))))
+        ax[1, i].semilogx(f, np.degrees(np.unwrap(np.angle(R[:, i]))), "k--")
         if validation is not None:
             fv = validation["_freqs"]
             Zs = 1.0 / validation["_H_sim"][:, i, i]
             ax[0, i].loglog(fv, np.abs(Zs), ".", ms=2, label="chirp, compiled simulator")
-            ax[1, i].semilogx(fv, np.degrees(np.angle(Zs)), ".", ms=2)
+            ax[1, i].semilogx(fv, np.degrees(np.unwrap(np.angle(Zs))), ".", ms=2)
         ax[0, i].set_title(f"Z_{axis}{axis} = F_{axis} / X_{axis} ({lin.pose.controller})")
         ax[0, i].set_ylabel("|Z| (N/m)")
         ax[1, i].set_ylabel("arg Z (deg)")
@@ -356,14 +359,22 @@ def _public(d: dict) -> dict:
     return {k: v for k, v in d.items() if not k.startswith("_")}
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors in one line (the project's rule for bad input)."""
+
+    def error(self, message):
+        self.exit(2, f"zwidth: {message} (python -m birthsim.zwidth --help)\n")
+
+
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m birthsim.zwidth", description=__doc__.split("\n\n")[0],
+    ap = _Parser(prog="python -m birthsim.zwidth", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--controller", default="all", help="a controller of the table or 'all' (default)")
     ap.add_argument("--scenario", default="disturbance", help="scenario of the pose (default: disturbance, 7.2)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override")
     ap.add_argument("--t", default="0", help="time of the scenario whose reference and schedule are the pose (s)")
-    ap.add_argument("--load", default="0,0", help="constant force of the equilibrium Fx,Fy (N; default unloaded)")
+    ap.add_argument("--load", default="0,0", help="constant force of the equilibrium Fx,Fy (N; default unloaded; "
+                    "a negative first value as --load=-50,50)")
     ap.add_argument("--K", default=None, help=f"Z-width grid of K_clx = K_cly, lo:hi:n (N/m; default "
                     f"{K_GRID[0]:g}:{K_GRID[1]:g}:{K_GRID[2]})")
     ap.add_argument("--B", default=None, help=f"Z-width grid of B_cl1, lo:hi:n (N s/m; default "
@@ -371,6 +382,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-map", action="store_true", help="the impedance at the pose only, no Z-width map")
     ap.add_argument("--validate", action="store_true", help="chirp responses of the compiled simulator against "
                     "the linearization; exit 1 when a controller is outside 5 % / 5 deg up to 20 Hz")
+    ap.add_argument("--speed-fraction", default=str(CHIRP_SPEED_FRACTION),
+                    help=f"chirp amplitude: the linear response's peak piston speed over v_sgn (default "
+                         f"{CHIRP_SPEED_FRACTION:g}; in (0, {SPEED_FRACTION_MAX:g}])")
     ap.add_argument("--out", default=str(OUT), help=f"output folder (default {OUT})")
     a = ap.parse_args(argv)
     import birthsim
@@ -386,6 +400,12 @@ def main(argv=None) -> int:
         if not (np.isfinite(t) and 0 <= t <= DURATION_MAX):
             raise ArgumentError(f"--t = {a.t!r}: must be in [0, {DURATION_MAX:g}] s")
         F0 = parse_load(a.load)
+        try:
+            fraction = float(a.speed_fraction)
+        except ValueError:
+            raise ArgumentError(f"--speed-fraction = {a.speed_fraction!r}: expected a number") from None
+        if not (np.isfinite(fraction) and 0 < fraction <= SPEED_FRACTION_MAX):
+            raise ArgumentError(f"--speed-fraction = {a.speed_fraction!r}: must be in (0, {SPEED_FRACTION_MAX:g}]")
         K_values = parse_grid(a.K or f"{K_GRID[0]}:{K_GRID[1]}:{K_GRID[2]}", "--K", 0.0, K_CL_MAX)
         B_values = parse_grid(a.B or f"{B_GRID[0]}:{B_GRID[1]}:{B_GRID[2]}", "--B", 0.0, B_CL_MAX)
         sc = scenario.load(a.scenario, a.set)
@@ -423,7 +443,7 @@ def main(argv=None) -> int:
               f"{', '.join(f'{v:.4g}' for v in rec['passivity']['min_re_axis_N_s_per_m'])} N s/m", flush=True)
         val = None
         if a.validate:
-            val = validate(lib, lin)
+            val = validate(lib, lin, fraction=fraction)
             rec["validation"] = _public(val)
             failed |= not val["within_target"]
             print(f"  chirp vs linearization, {val['band_Hz'][0]:g}-{val['band_Hz'][1]:g} Hz ({val['bins']} bins, "
