@@ -298,15 +298,15 @@ def plot_map(rows, controller, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
     for st, (mk, col) in STATUS_STYLE.items():
         pts = [(r["K"], r["B_cl1"]) for r in rows if r["status"] == st]
         if pts:
             ax.scatter(*zip(*pts, strict=True), marker=mk, color=col, label=st)
     ax.set_xlabel("K_clx = K_cly (N/m)")
     ax.set_ylabel("B_cl1 (N s/m; B_cl2 in the pose's ratio)")
-    ax.set_title(f"Z-width, {controller}: Re Z_p >= 0 per axis up to Nyquist")
-    ax.legend(fontsize=8)
+    ax.set_title(f"Z-width, {controller}: Re Z_p >= 0 per axis up to Nyquist", fontsize=10)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
