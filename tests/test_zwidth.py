@@ -41,9 +41,10 @@ def test_equilibrium_is_a_fixed_point(lins):
         assert np.max(np.abs(lin.y[2:])) < 1e-9, c                       # at rest
 
 
-def test_jacobian_matches_central_differences(lins):
+@pytest.mark.parametrize("controller", controller_table.NAMES)
+def test_jacobian_matches_central_differences(lins, controller):
     """A = dPhi/dz and B = dPhi/dF (CasADi) against central differences of the period map, column by column."""
-    lin = lins["backstepping_full"]
+    lin = lins[controller]
     ps = lin.pose
     s = lz.state_scales(ps.p_plant)
     cols = [(j, s[j] * 1e-3) for j in range(lin.z.size)]
@@ -157,6 +158,14 @@ def test_bad_arguments_are_refused_in_one_line(args, words, capsys, tmp_path):
     assert not list(tmp_path.iterdir())                            # nothing written
 
 
+def test_out_that_is_a_file_is_refused_in_one_line(capsys, tmp_path):
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    assert zw.main(["--out", str(f)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "is a file" in err, err
+
+
 def test_command_writes_the_figure_and_json(tmp_path):
     import json
     rc = zw.main(["--controller", "impedance", "--K", "1500", "--B", "250", "--out", str(tmp_path)])
@@ -166,6 +175,7 @@ def test_command_writes_the_figure_and_json(tmp_path):
     assert rec["zwidth_map"][0]["status"] in zw.STATUS_STYLE
     assert (tmp_path / "impedance_impedance.png").stat().st_size > 0
     assert (tmp_path / "zwidth_impedance.png").stat().st_size > 0
+    assert zw.STATUS_CODE[rec["zwidth_map"][0]["status"]] in (tmp_path / "zwidth_impedance.txt").read_text()
     assert set(rec["equilibrium"]) == set(lz.state_names(lz.pose(birthsim.load(), scenario.load("disturbance"),
                                                                    "impedance").p_plant))
     assert len(rec["equilibrium"]) == L.STATE.size - 2 + L.XI.size

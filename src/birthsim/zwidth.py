@@ -256,6 +256,27 @@ def zwidth_map(lib, ps, K_values, B_values, progress=None) -> list[dict]:
     return rows
 
 
+STATUS_CODE = {"passive": "P", "not passive": "n", "unstable": "U", "infeasible": "-", "no equilibrium": "?"}
+
+
+def map_table(rows, controller: str) -> str:
+    """The map as text: one row per K, one column per B_cl1; each cell the status code and, where computed,
+    the smallest Re Z_p over both axes (N s/m)."""
+    Ks, Bs = sorted({r["K"] for r in rows}), sorted({r["B_cl1"] for r in rows})
+    cell = {(r["K"], r["B_cl1"]): r for r in rows}
+    lines = [f"Z-width map, {controller}: " + ", ".join(f"{c} {s}" for s, c in STATUS_CODE.items())
+             + "; the number: min Re Z_p over both axes up to Nyquist (N s/m)",
+             "K (N/m) \\ B_cl1 (N s/m)".ljust(24) + "".join(f"{b:>10.0f}" for b in Bs)]
+    for K in Ks:
+        txt = []
+        for B in Bs:
+            r = cell[(K, B)]
+            v = f" {min(r['min_re_axis_N_s_per_m']):.0f}" if "min_re_axis_N_s_per_m" in r else ""
+            txt.append(f"{STATUS_CODE[r['status']] + v:>10s}")
+        lines.append(f"{K:<24.0f}" + "".join(txt))
+    return "\n".join(lines) + "\n"
+
+
 # --- figures ------------------------------------------------------------------------------------
 
 def plot_impedance(lin, M, B, K, path, validation=None):
@@ -381,7 +402,8 @@ def main(argv=None) -> int:
                     f"{B_GRID[0]:g}:{B_GRID[1]:g}:{B_GRID[2]})")
     ap.add_argument("--no-map", action="store_true", help="the impedance at the pose only, no Z-width map")
     ap.add_argument("--validate", action="store_true", help="chirp responses of the compiled simulator against "
-                    "the linearization; exit 1 when a controller is outside 5 % / 5 deg up to 20 Hz")
+                    "the linearization, in place of the map; exit 1 when a controller is outside 5 %% / 5 deg up to "
+                    "20 Hz")
     ap.add_argument("--speed-fraction", default=str(CHIRP_SPEED_FRACTION),
                     help=f"chirp amplitude: the linear response's peak piston speed over v_sgn (default "
                          f"{CHIRP_SPEED_FRACTION:g}; in (0, {SPEED_FRACTION_MAX:g}])")
@@ -408,6 +430,9 @@ def main(argv=None) -> int:
             raise ArgumentError(f"--speed-fraction = {a.speed_fraction!r}: must be in (0, {SPEED_FRACTION_MAX:g}]")
         K_values = parse_grid(a.K or f"{K_GRID[0]}:{K_GRID[1]}:{K_GRID[2]}", "--K", 0.0, K_CL_MAX)
         B_values = parse_grid(a.B or f"{B_GRID[0]}:{B_GRID[1]}:{B_GRID[2]}", "--B", 0.0, B_CL_MAX)
+        out = Path(a.out)
+        if out.exists() and not out.is_dir():
+            raise ArgumentError(f"--out {out}: {out} is a file, not a folder")
         sc = scenario.load(a.scenario, a.set)
         if t >= sc.scenario.duration:
             raise ArgumentError(f"--t = {t:g} s must be below the scenario's duration {sc.scenario.duration:g} s")
@@ -418,8 +443,11 @@ def main(argv=None) -> int:
     if not lib.generated:
         print("zwidth: needs the compiled library (make codegen)", file=sys.stderr)
         return 2
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"zwidth: --out {out}: {exc.strerror}", file=sys.stderr)
+        return 2
     report = {"scenario": sc.name, "t_s": t, "load_N": F0.tolist(), "controllers": {}}
     failed = False
     for c in controllers:
@@ -458,6 +486,7 @@ def main(argv=None) -> int:
             rows = zwidth_map(lib, ps, K_values, B_values)
             rec["zwidth_map"] = rows
             plot_map(rows, c, out / f"zwidth_{c}.png")
+            (out / f"zwidth_{c}.txt").write_text(map_table(rows, c))
             counts = {s: sum(r["status"] == s for r in rows) for s in STATUS_STYLE}
             print("  Z-width map: " + ", ".join(f"{n} {s}" for s, n in counts.items() if n), flush=True)
         report["controllers"][c] = rec
