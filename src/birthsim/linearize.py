@@ -1,5 +1,10 @@
 """The closed loop linearized at a pose: plant, controller and the zero-order hold, one control period.
 
+The project's own construction (not in the paper): it composes the registry's functions (the
+plant of eqs. 5, 8-11, the controllers of sections 5 and 7 and of models/backstepping_full.py,
+the valve map of section 3.4, the kinematics of eqs. 3 and 65) and differentiates them; it adds
+no equation of its own.
+
 What is linearized.  The loop the simulator runs (:mod:`birthsim.sim`, ideal sensing: the
 controller sees the exact positions, velocities and pressures) is, over one control period T,
 a discrete-time map of the plant state x (layout ``state``) and the controller state xi

@@ -280,14 +280,21 @@ def map_table(rows, controller: str) -> str:
 # --- figures ------------------------------------------------------------------------------------
 
 def plot_impedance(lin, M, B, K, path, validation=None):
-    """|Z| and arg Z per axis against the request M s^2 + B s + K, to Nyquist; the chirp estimate if given."""
+    """|Z| and arg Z per axis against the request M s^2 + B s + K, to Nyquist, the chirp estimate if given; third
+    column: the coupling, |(H^-1)_xy| and |(H^-1)_yx| of the 2x2 impedance matrix against the request's off-diagonal,
+    and Re Z_p,ii (the port's damping per axis, passive where >= 0)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     f = frequencies(lin.dt)
-    Z = 1.0 / np.diagonal(lin.compliance(f), axis1=1, axis2=2)
-    R = np.diagonal(request_impedance(M, B, K, f), axis1=1, axis2=2)
-    fig, ax = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
+    H = lin.compliance(f)
+    Z = 1.0 / np.diagonal(H, axis1=1, axis2=2)
+    Zm = np.linalg.inv(H)
+    Rm = request_impedance(M, B, K, f)
+    R = np.diagonal(Rm, axis1=1, axis2=2)
+    Zp = port_impedance(H, f, lin.dt)
+    re_p = np.real(1.0 / np.diagonal(np.linalg.inv(Zp), axis1=1, axis2=2))
+    fig, ax = plt.subplots(2, 3, figsize=(15, 6), sharex=True)
     for i, axis in enumerate(("x", "y")):
         ax[0, i].loglog(f, np.abs(Z[:, i]), label="linearized loop")
         ax[0, i].loglog(f, np.abs(R[:, i]), "k--", label="request M s^2 + B s + K")
@@ -301,12 +308,26 @@ def plot_impedance(lin, M, B, K, path, validation=None):
         ax[0, i].set_title(f"Z_{axis}{axis} = F_{axis} / X_{axis} ({lin.pose.controller})")
         ax[0, i].set_ylabel("|Z| (N/m)")
         ax[1, i].set_ylabel("arg Z (deg)")
-        ax[1, i].set_xlabel("f (Hz)")
-        ax[0, i].grid(True, which="both", alpha=0.3)
-        ax[1, i].grid(True, which="both", alpha=0.3)
+    ax[0, 2].loglog(f, np.abs(Zm[:, 0, 1]), label="|Z_xy| (loop)")
+    ax[0, 2].loglog(f, np.abs(Zm[:, 1, 0]), label="|Z_yx| (loop)")
+    ax[0, 2].loglog(f, np.abs(Rm[:, 0, 1]), "k--", label="|request_xy|")
+    ax[0, 2].set_title("coupling: the 2x2 impedance matrix H^-1")
+    ax[0, 2].set_ylabel("|Z| (N/m)")
+    ax[1, 2].semilogx(f, re_p[:, 0], label="x")
+    ax[1, 2].semilogx(f, re_p[:, 1], label="y")
+    ax[1, 2].axhline(0.0, color="k", lw=0.8)
+    ax[1, 2].set_yscale("symlog", linthresh=10.0)
+    ax[1, 2].set_ylabel("Re Z_p,ii (N s/m)")
+    ax[1, 2].set_title("port damping per axis (passive where >= 0)")
+    for a in ax.ravel():
+        a.grid(True, which="both", alpha=0.3)
+    for a in ax[1]:
+        a.set_xlabel("f (Hz)")
     ax[0, 0].legend(fontsize=8)
+    ax[0, 2].legend(fontsize=8)
+    ax[1, 2].legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
