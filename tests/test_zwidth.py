@@ -127,6 +127,20 @@ def test_chirp_response_matches_the_linearization(lib, lins):
     assert v["peak_piston_speed_m_per_s"] < 0.2 * v_sgn           # the small-signal regime it was designed for
 
 
+def test_negative_port_damping_returns_energy_on_the_simulated_loop(lib, lins):
+    """Where Re Z_p,yy < 0 (impedance controller, y, at the nominal request) a sinusoidal held push does negative
+    work on the compiled simulator's loop, and positive work at a frequency where Re Z_p,yy > 0; both within 10 %
+    of the linearization's mean power."""
+    lin = lins["impedance"]
+    p = zw.passivity(lin, zw.frequencies(lin.dt, lo=0.01))
+    f_bad = p["at_Hz_axis"][1]
+    assert p["min_re_axis_N_s_per_m"][1] < 0, p
+    for f, sign in ((f_bad, -1.0), (0.5, 1.0)):
+        w_sim, w_lin = zw.sine_work(lib, lin, 1, f, 0.02)
+        assert np.sign(w_sim) == sign and np.sign(w_lin) == sign, (f, w_sim, w_lin)
+        assert abs(w_sim / w_lin - 1.0) < 0.1, (f, w_sim, w_lin)
+
+
 def test_infeasible_request_is_marked_not_computed(lib, lins):
     """A request eq. (64) refuses (a damping below its bound) is marked infeasible on the map, with the reason."""
     ps = lins["backstepping"].pose

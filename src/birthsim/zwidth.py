@@ -64,6 +64,7 @@ CHIRP_SPEED_FRACTION = 0.1          # peak piston speed of the linear response /
 SPEED_FRACTION_MAX = 1.0            # beyond v_sgn the smoothed Coulomb law is no longer near its slope
 DECAY = 1e-9                        # the tail lasts until the slowest pole has decayed to this
 TAIL_MAX_S = 60.0                   # s, longest tail (a slower loop is refused: no exact estimate)
+SINE_CYCLES = 40                    # cycles of the sinusoidal push of sine_work (the second half is measured)
 VALIDATE_F_LO, VALIDATE_F_HI = 0.2, 20.0   # Hz, the compared band (the issue's target: up to 20 Hz)
 TOL_MAG, TOL_PHASE_DEG = 0.05, 5.0  # the issue's target
 # frequency grids
@@ -203,8 +204,35 @@ def validate(lib, lin, f_lo: float = VALIDATE_F_LO, f_hi: float = VALIDATE_F_HI,
     out["worst_magnitude_pct"] = max((abs(v["worst_magnitude_pct"]) for v in out["axes"].values()))
     out["worst_phase_deg"] = max((abs(v["worst_phase_deg"]) for v in out["axes"].values()))
     out["within_target"] = bool(out["worst_magnitude_pct"] <= 100 * TOL_MAG and out["worst_phase_deg"] <= TOL_PHASE_DEG)
+    p = passivity(lin, frequencies(lin.dt, lo=0.01))
+    out["work_at_least_damped"] = {}
+    for a, axis in enumerate(("x", "y")):
+        f = p["at_Hz_axis"][a]
+        w_sim, w_lin = sine_work(lib, lin, a, f, amp)
+        out["work_at_least_damped"][axis] = {"f_Hz": f, "min_re_Z_p_N_s_per_m": p["min_re_axis_N_s_per_m"][a],
+                                             "work_sim_J": w_sim, "work_linear_J": w_lin}
     out["_freqs"], out["_H_sim"], out["_H_lin"] = freqs[band], H_sim, H_lin
     return out
+
+
+def sine_work(lib, lin, axis: int, f: float, amp: float, cycles: int = SINE_CYCLES) -> tuple[float, float]:
+    """(simulated, predicted) work (J) a held sinusoidal force of ``amp`` N at ``f`` Hz along ``axis`` does on the
+    loop over the second half of ``cycles`` cycles, from the equilibrium: sum F_k (x_k+1 - x_k) on the compiled
+    simulator, against (1/2) amp^2 Re(Y_p,ii) T per period of the linearization (Y_p = Z_p^-1: the mean power).
+    Negative: the loop returns energy to the hand (not passive at f)."""
+    from . import linearize as lz
+    ps = lin.pose
+    n = int(round(cycles / f / lin.dt))
+    t = np.arange(n) * lin.dt
+    u = np.zeros((n, 2))
+    u[:, axis] = amp * np.sin(2 * np.pi * f * t)
+    x0, xi0 = lz.x_xi_of(ps, lin.z)
+    log = lz.run(lib, ps, np.ascontiguousarray(x0), np.ascontiguousarray(xi0), np.ascontiguousarray(ps.F0 + u))
+    pos = lib.fkm.batch(q=L.STATE.take(L.LOG.take(log, "x"), "q"), p=ps.p_plant)
+    k0 = n // 2
+    work = float(u[k0:-1, axis] @ np.diff(pos[k0:, axis]))
+    Yp = np.linalg.inv(port_impedance(lin.compliance([f]), [f], lin.dt)[0])[axis, axis]
+    return work, float(0.5 * amp ** 2 * np.real(Yp) * lin.dt * (n - 1 - k0))
 
 
 # --- the Z-width map ----------------------------------------------------------------------------
@@ -502,6 +530,11 @@ def main(argv=None) -> int:
                   f" % / {val['axes']['y']['worst_phase_deg']:.2f} deg); method error "
                   f"{val['method_error_relative']:.1e}; "
                   + ("within" if val["within_target"] else "OUTSIDE") + " 5 % / 5 deg", flush=True)
+            for axis, w in val["work_at_least_damped"].items():
+                print(f"  {axis}: a sinusoidal push at {w['f_Hz']:.3g} Hz (Re Z_p = "
+                      f"{w['min_re_Z_p_N_s_per_m']:.4g} N s/m there) does {w['work_sim_J']:.4g} J on the "
+                      f"simulated loop over {SINE_CYCLES // 2} cycles (linearization: {w['work_linear_J']:.4g} J)",
+                      flush=True)
         plot_impedance(lin, M, B, K, out / f"impedance_{c}.png", val)
         if not a.no_map and not a.validate:
             rows = zwidth_map(lib, ps, K_values, B_values)
