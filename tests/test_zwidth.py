@@ -209,3 +209,12 @@ def test_unknown_option_is_refused_in_one_line(capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--frequency" in err, err
+
+
+def test_infeasible_pose_request_is_refused_by_the_command(capsys, tmp_path):
+    """The pose's own request goes through the controller's tuning checks first: refused in one line, exit 1."""
+    rc = zw.main(["--controller", "backstepping", "--no-map", "--set", "schedule.B_cl1=[1, 1, 1, 1, 1, 1]",
+                  "--out", str(tmp_path)])
+    assert rc == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "eq. (64)" in err and "B_cl1 = 1" in err, err

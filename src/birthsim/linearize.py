@@ -186,7 +186,15 @@ def pose(lib, sc, controller: str, t: float = 0.0, F0=(0.0, 0.0)) -> Pose:
     K_p, dK_p = signals.kpneu_reference(sc, tt)
     ref = L.ref_from_jets(jr.q_d, jr.v_d, jr.a_d, jr.j_d, K_p, 0.0 * dK_p)[0]
     from . import sim
+    from birthsim_models.layout import WORKSPACE_MARGIN_NAMES
+    q_d = L.REF.take(ref, ("y_d1", "y_d2"))
+    m = np.asarray(lib.workspace_margins(q=q_d, p=p_ctl), float).ravel()
+    if not np.all(m >= 0):
+        i = int(np.flatnonzero(~(m >= 0))[0])
+        raise InfeasibleScenarioError(f"{sc.source}: the reference at t = {t:g} s, (x_cd, y_cd) = ({jet[0, 0, 0]:.4f}, "
+                                      f"{jet[0, 1, 0]:.4f}) m, is outside the workspace: {WORKSPACE_MARGIN_NAMES[i]}")
     x0 = sim.initial_state(lib, sc, p_plant)
+    x0[L.STATE["q"]] = q_d                                # the settling run starts at the reference, at rest
     return Pose(controller, ref, signals.schedule(sc, tt)[0], np.asarray(F0, float).reshape(2), p_plant, p_ctl,
                 sc.valve_map("plant"), sc.valve_map("controller"), int(n_sub), float(h), x0, sc,
                 np.asarray(jet[0, :, 0], float))

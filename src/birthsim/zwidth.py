@@ -459,7 +459,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(OUT), help=f"output folder (default {OUT})")
     a = ap.parse_args(argv)
     import birthsim
-    from . import linearize as lz, scenario
+    from . import feasibility, linearize as lz, scenario
     from .errors import ScenarioError
     from .scenario import DURATION_MAX, K_CL_MAX, B_CL_MAX
     try:
@@ -502,6 +502,8 @@ def main(argv=None) -> int:
     for c in controllers:
         try:
             ps = lz.pose(lib, sc, c, t, F0)
+            feasibility.check(lib, L.REF.take(ps.ref, ("y_d1", "y_d2")), ps.sched, ps.p_ctl,
+                              f"{sc.name} at t = {t:g} s", c)
             lin = lz.linearize(lib, ps)
         except Exception as exc:                  # noqa: BLE001 - one line per controller, the others go on
             print(f"zwidth: {c}: {str(exc).splitlines()[0]}", file=sys.stderr)
