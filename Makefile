@@ -121,7 +121,7 @@ example-driver: $(CODEGEN)
 
 # Microcontroller firmware (arm-none-eabi-gcc; qemu-system-arm for the replay): docs/deploy.md, Microcontroller
 mcu: $(CODEGEN)
-	$(PY) -m birthsim_codegen.mcu --run
+	$(PY) -m birthsim.mcu --run
 
 clean:
 	rm -rf build runs $(VENV)

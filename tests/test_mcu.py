@@ -1,4 +1,5 @@
-"""Microcontroller builds (birthsim_codegen.mcu, docs/deploy.md "Microcontroller").
+"""Microcontroller builds (birthsim_codegen.mcu; the recorders and studies: birthsim.mcu; docs/deploy.md
+"Microcontroller").
 
 - every variant (Cortex-M7 / Cortex-M4F x float64 / float32) cross-compiles with -Werror, and a
   float32 build does its arithmetic in single precision: no call into the soft-double library from
@@ -22,6 +23,7 @@ import shutil
 import numpy as np
 import pytest
 
+from birthsim import mcu as replay
 from birthsim import valve_maps
 from birthsim_codegen import mcu
 
@@ -49,7 +51,7 @@ def _tools(*tools):
 
 @pytest.fixture(scope="module")
 def recording():
-    return mcu.record()
+    return replay.record()
 
 
 @pytest.fixture(scope="module")
@@ -129,10 +131,10 @@ def test_float32_over_the_runs(vmap, tmp_path):
     """float32 arithmetic and table against the host library over every tick of the tracking and
     disturbance runs (their inputs replayed open loop): below one DAC step."""
     _tools("gcc")
-    r = mcu.study(options=(("f64", "f64", 1, 1), ("f32", "f32", 1, 1)), folder=tmp_path)
+    r = replay.study(options=(("f64", "f64", 1, 1), ("f32", "f32", 1, 1)), folder=tmp_path)
     full, f32 = r["options"]
     assert full["tracking_dU_V"] == 0 and full["disturbance_dU_V"] == 0
-    for run in mcu.RUNS:
+    for run in replay.RUNS:
         assert 0 < f32[f"{run}_dU_V"] < DAC_LSB_V
 
 
@@ -182,8 +184,8 @@ def test_closed_loop_float64_is_the_host_run(tmp_path):
     """The firmware's float64 controller and compiled-in double table in the host's closed loop give the
     host simulator's run to the bit, every tick of the disturbance run."""
     _tools("gcc", "ld", "objcopy", "nm")
-    lib, sc, ref = mcu.simulate("disturbance")
-    r = mcu.closed_loop(mcu.build_closed_loop(tmp_path, valve_maps.default(), "f64"), "disturbance")
+    lib, sc, ref = replay.simulate("disturbance")
+    r = replay.closed_loop(mcu.build_closed_loop(tmp_path, valve_maps.default(), "f64"), "disturbance")
     assert r.status == "ok" and r.n == ref.n
     np.testing.assert_array_equal(r.log, ref.log)
 
@@ -192,7 +194,7 @@ def test_closed_loop_float32_table4(tmp_path):
     """float32 arithmetic and table in the loop of the disturbance run: voltages within one DAC step of the
     float64 run's, Table 4's measured stiffness errors within TABLE4_ERR_TOL_PCT."""
     _tools("gcc", "ld", "objcopy", "nm")
-    r = mcu.closed_loop_study(runs=("disturbance",), folder=tmp_path, options=(("f32", "f32"),))
+    r = replay.closed_loop_study(runs=("disturbance",), folder=tmp_path, options=(("f32", "f32"),))
     e = r["options"][0]["disturbance"]
     assert e["status"] == "ok" and e["ticks"] == 60000
     assert 0 < e["max_dU_V"] < DAC_LSB_V
@@ -222,7 +224,7 @@ TICK_F32_EST_REL_NOISE = 1e-3
 
 @pytest.fixture(scope="module")
 def tick_recording():
-    return mcu.record_tick()
+    return replay.record_tick()
 
 
 @pytest.fixture(scope="module")
@@ -321,3 +323,14 @@ def test_wheel_lists_the_mcu_package():
     pats = st["package-data"]["birthsim_codegen.mcu"]
     files = [p.name for p in mcu.C_DIR.iterdir() if p.is_file()]
     assert files and all(any(fnmatch.fnmatch(f"c/{f}", pat) for pat in pats) for f in files), files
+
+
+def test_old_command_line_names_the_new_one():
+    """``python -m birthsim_codegen.mcu`` (the generator's package, which imports nothing of the runtime) refuses
+    in one line naming ``python -m birthsim.mcu`` and its arguments."""
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, "-m", "birthsim_codegen.mcu", "--run"], capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 2 and p.stdout == ""
+    assert p.stderr.strip().splitlines() == [p.stderr.strip()] and "python -m birthsim.mcu --run" in p.stderr

@@ -34,7 +34,7 @@ def test_compiled_runtime_imports_no_casadi():
 ENTRY_POINTS = ["birthsim.run", "birthsim.sim", "birthsim.valve", "birthsim.valve_maps", "birthsim.loop",
                 "birthsim.rt.control_loop", "birthsim.rig", "birthsim.rt.rig_server", "birthsim.rt.rigsim",
                 "birthsim.sweep", "birthsim.batch.worker", "birthsim.batch.runner", "birthsim.rt.ticklog",
-                "birthsim.rtlog", "birthsim.rt.analysis"]
+                "birthsim.rtlog", "birthsim.rt.analysis", "birthsim.mcu"]
 
 IMPORT_BLOCKED = r"""
 import importlib, sys

@@ -13,18 +13,22 @@ Pieces:
 
 - :func:`inverse_tables`, :func:`map_c`: the compiled-in map (``codegen/mcu/c/birthsim_mcu_vmap.c``
   reads it);
-- :func:`record`: ticks of host closed-loop runs (the controller's inputs, the reference jet) with
-  the host library's outputs for them; :func:`record_tick`: calls of the host loop into the tick;
+- :class:`Recording`, :func:`replay_c`: ticks of host closed-loop runs as the replay's C data;
+  :class:`TickRecording`, :func:`tick_data_c`: calls of the host loop into the tick.  The recorders
+  themselves run the simulator and the host loop, so they are the runtime's (``birthsim.mcu.record``,
+  ``birthsim.mcu.record_tick``): this package imports nothing of the runtime (tests/test_layering.py);
 - :func:`build`, :func:`build_tick`: one variant (:data:`VARIANTS`) cross-compiled with ``-Werror``
   into an ELF for QEMU's MPS2 boards (``codegen/mcu/c/``: start-up, link script, replay harnesses),
   with its sizes (:func:`inspect`) and the ``__aeabi_d*`` soft-double routines it links
   (:func:`soft_double_callers`); :func:`run_qemu`, :func:`run_qemu_tick`: run one, parse its outputs;
 - :func:`build_host`, :func:`build_probe`, :func:`build_closed_loop`: the same code for the host, in
-  either precision, for :func:`study` (float32 and the map options over whole runs and over the
-  map's domain) and :func:`closed_loop_study` (the firmware's controller in the host's closed loop).
+  either precision, for the runtime's studies (``birthsim.mcu.study``: float32 and the map options
+  over whole runs and over the map's domain; ``birthsim.mcu.closed_loop_study``: the firmware's
+  controller in the host's closed loop).
 
-Command line: ``python -m birthsim_codegen.mcu`` (``make mcu``) builds every variant and prints
-the size table; docs/deploy.md, "Microcontroller", has the measurements.
+Command line: ``python -m birthsim.mcu`` (``make mcu``) builds every variant and prints the size
+table (it records host runs first, so it is the runtime's); docs/deploy.md, "Microcontroller", has
+the measurements.
 """
 from __future__ import annotations
 
@@ -218,63 +222,12 @@ class Recording:
     expected: np.ndarray
 
 
-def host_outputs(lib, controller: str, inputs: np.ndarray, p: np.ndarray, valve_map) -> np.ndarray:
-    """The host library's outputs (OUT_BLOCKS) for rows of ``inputs`` (IN_BLOCKS): one batch call each."""
-    take = lambda k: inputs[:, IN_OFF[k][0]:IN_OFF[k][0] + IN_OFF[k][1]]  # noqa: E731
-    c = getattr(lib, controller).batch(meas=take("MEAS"), ref=take("REF"), sched=take("SCHED"), xi=take("XI"),
-                                       valve_map=valve_map, p=p)
-    jet = take("JET").reshape(-1, 4, 2).transpose(0, 2, 1)      # column-major 2 x 4 back to (n, 2, 4)
-    jr = lib.joint_reference.batch(pos_jet=jet, p=p)
-    return np.hstack([c.U, c.q_sat, c.xi_dot, jr.q_d, jr.v_d, jr.a_d, jr.j_d])
-
-
-def run_inputs(res) -> np.ndarray:
-    """The per-tick inputs (IN_BLOCKS) of a finished :class:`birthsim.sim.Result`."""
-    n = res.n
-    jet = res.inputs.jet[:n].transpose(0, 2, 1).reshape(n, 8)    # pos_jet column-major
-    return np.hstack([L.LOG.take(res.log, "meas"), res.inputs.ref[:n], res.inputs.sched[:n],
-                      L.LOG.take(res.log, "xi"), jet])
-
-
-def simulate(scenario: str, controller: str = "backstepping"):
-    """A closed-loop host run of a scenario (the compiled library)."""
-    import birthsim
-    from birthsim import scenario as scn
-    from birthsim import sim
-    lib = birthsim.load()
-    sc = scn.load(scenario)
-    return lib, sc, sim.simulate(lib, sc, controller, progress=False)
-
-
-SEGMENTS = (("tracking", 5000, 500), ("disturbance", 10000, 500))
-
-
-def record(segments=SEGMENTS, controller: str = "backstepping") -> Recording:
-    """Ticks of host closed-loop runs: ``segments`` of (scenario, first tick, ticks); by default 500 of
-    the tracking run from 5 s (a moving reference, a K_pneud step) and 500 of the disturbance run from
-    10 s (force plateaus after the first schedule change), with the host library's outputs."""
-    ins, outs, names, p0 = [], [], [], None
-    for scenario, first, n in segments:
-        lib, sc, res = simulate(scenario, controller)
-        if first + n > res.n:
-            raise ValueError(f"ticks {first} to {first + n} asked of a {res.n}-tick run of {scenario}")
-        inputs = run_inputs(res)[first:first + n]
-        p = np.asarray(sc.p_ctl(), float)
-        if p0 is not None and not np.array_equal(p, p0):
-            raise ValueError(f"{scenario}: its controller parameters differ from the first segment's")
-        p0 = p
-        ins.append(inputs)
-        outs.append(host_outputs(lib, controller, inputs, p, sc.valve_map("controller").vector))
-        names.append(f"{scenario}[{first}:{first + n}]")
-    return Recording(" + ".join(names), controller, np.vstack(ins), p0, np.vstack(outs))
-
-
 def replay_c(rec: Recording, precision: str) -> str:
     lit = lambda x: _lit(x, precision)  # noqa: E731
     rows = ",\n".join("  {" + ", ".join(lit(v) for v in row) + "}" for row in rec.inputs)
     return "\n".join([
         f"/* {rec.inputs.shape[0]} recorded ticks: {rec.scenario} / {rec.controller} "
-        f"(birthsim_codegen.mcu.record). Do not edit. */",
+        f"(birthsim.mcu.record). Do not edit. */",
         "#include \"birthsim_gen.h\"", "#include \"birthsim_mcu_replay.h\"",
         f"const int replay_n = {rec.inputs.shape[0]};",
         "const casadi_real replay_p[] = {" + ", ".join(lit(v) for v in rec.p) + "};",
@@ -500,50 +453,6 @@ def domain_points(vmap, per_cell: int = 7, n_sigma: int = 4001):
     return q.ravel(), np.repeat(P, sig.size)
 
 
-# map options measured by :func:`study`: (precision of the arithmetic, of the table, sigma stride, row stride)
-MAP_OPTIONS = (("f64", "f64", 1, 1), ("f64", "f32", 1, 1), ("f32", "f32", 1, 1), ("f64", "f64", 2, 1),
-               ("f64", "f64", 1, 2), ("f64", "f64", 2, 2), ("f64", "f64", 4, 2), ("f64", "f64", 4, 4))
-RUNS = ("tracking", "disturbance")
-
-
-def study(controller: str = "backstepping", options=MAP_OPTIONS, runs=RUNS, folder: Path | None = None) -> dict:
-    """float32 against float64 and each map option against the full double table: the largest |dU| (V)
-    over the inverse's domain (:func:`domain_points`) and over the controller's ticks of whole host
-    runs of ``runs`` (their meas, ref, sched, xi replayed through a host build: open loop)."""
-    folder = Path(folder or OUT / "study")
-    recs, lib_out = {}, {}
-    for name in runs:
-        lib, sc, res = simulate(name, controller)
-        inputs = run_inputs(res)
-        p = np.asarray(sc.p_ctl(), float)
-        vmap = sc.valve_map("controller")
-        recs[name] = Recording(name, controller, inputs[:1], p, np.zeros((1, OUT_N)))
-        lib_out[name] = (inputs, p, host_outputs(lib, controller, inputs, p, vmap.vector), vmap)
-    vmap = lib_out[runs[0]][3]
-    q, P = domain_points(vmap)
-    ref = None
-    rows = []
-    for prec, mprec, ss, sp in options:
-        tag = f"{prec}-map{mprec}-s{ss}-p{sp}"
-        sub = folder / tag
-        t = inverse_tables(vmap.vector, ss, sp)
-        pr = probe(build_probe(sub, vmap, ss, sp, mprec, prec), q, P)
-        if ref is None:
-            ref = pr
-        row = {"option": tag, "precision": prec, "map_precision": mprec, "stride_s": ss, "stride_p": sp,
-               "grid": f"{t['s'].size}x{t['pi'].size}", "constants": n_constants(t),
-               "table_bytes": n_constants(t) * (8 if mprec == "f64" else 4),
-               "domain_dU_V": float(np.abs(pr[:, 0] - ref[:, 0]).max())}
-        exe = build_host(sub, recs[runs[0]], vmap, prec, stride_s=ss, stride_p=sp, map_precision=mprec)
-        for name in runs:
-            inputs, p, expected, _ = lib_out[name]
-            out = replay_host(exe, inputs, p)
-            row[f"{name}_dU_V"] = float(np.abs(out[:, :4] - expected[:, :4]).max())
-            row[f"{name}_ticks"] = int(inputs.shape[0])
-        rows.append(row)
-    return {"controller": controller, "map": vmap.name, "map_sha256": vmap.sha256, "options": rows}
-
-
 # one step of a 12-bit DAC over the valve's 0-10 V set-point range (docs/NOTES.md section 2)
 DAC_LSB_V = 10.0 / 4096
 
@@ -642,78 +551,8 @@ def build_closed_loop(folder: Path, vmap, precision: str, map_precision: str | N
     return exe
 
 
-def closed_loop(exe: Path, scenario: str, controller: str = "backstepping"):
-    """A host run of ``scenario`` with the firmware's controller in the loop: a birthsim.sim.Result."""
-    import time
-
-    import birthsim
-    from birthsim import scenario as scn
-    from birthsim import sim
-    lib = birthsim.load()
-    sc = scn.load(scenario)
-    if sc.sensors.mode != "ideal":
-        raise ValueError(f"{scenario}: closed_loop runs ideal sensing only, not sensors.mode = {sc.sensors.mode!r}")
-    p_plant, p_ctl = np.asarray(sc.p_plant(), float), np.asarray(sc.p_ctl(), float)
-    inp = sim.prepare(lib, sc, p_ctl, [controller])
-    x = sim.initial_state(lib, sc, p_plant)
-    n = inp.t.size
-    head = [lib.driver.controller_id(controller), n, sc.n_sub, float(sc.dt_plant)]
-    blob = [np.asarray(head, float), p_plant, p_ctl, sc.valve_map("plant").vector, x, np.zeros(L.XI.size),
-            inp.ref, inp.sched, inp.fext]
-    fin, fout = exe.parent / f"{scenario}_in.bin", exe.parent / f"{scenario}_out.bin"
-    np.concatenate([np.asarray(b, "<f8").ravel() for b in blob]).tofile(fin)
-    t0 = time.perf_counter()
-    _run([exe, fin, fout])
-    wall = time.perf_counter() - t0
-    out = np.fromfile(fout, "<f8")
-    status, n_done = int(out[0]), int(out[1])
-    x_final = out[2:2 + L.STATE.size]
-    log = out[2 + L.STATE.size + L.XI.size:].reshape(n_done, L.LOG.size)
-    pos = lib.fkm.batch(q=L.STATE.take(L.LOG.take(log, "x"), "q"), p=p_plant)
-    return sim.Result(controller, sc, inp, log, list(lib.manifest["log_columns"]), pos, x_final, wall,
-                      "ok" if status == 0 else f"status {status}")
-
-
-def closed_loop_study(controller: str = "backstepping", runs=RUNS, folder: Path | None = None,
-                      options=(("f32", "f32"), ("f64", "f32"))) -> dict:
-    """The firmware's controller in the host's closed loop (:func:`closed_loop`) against the host run, for
-    each (arithmetic, table) precision of ``options``: the largest |dU| (V) and end-effector position
-    difference (mm) over each run, Fig. 8's tracking errors (tracking) and Table 4's measured stiffness
-    (disturbance) of both."""
-    from birthsim import metrics, valve_maps
-    folder = Path(folder or OUT / "closed_loop")
-    vmap = valve_maps.default()
-    out = {"controller": controller, "options": []}
-    hosts = {name: simulate(name, controller) for name in runs}
-    for prec, mprec in options:
-        exe = build_closed_loop(folder / f"{prec}-map{mprec}", vmap, prec, mprec)
-        row = {"precision": prec, "map_precision": mprec}
-        for name in runs:
-            lib, sc, ref = hosts[name]
-            r = closed_loop(exe, name, controller)
-            n = min(r.n, ref.n)
-            row[name] = e = {"status": r.status, "ticks": r.n,
-                             "max_dU_V": float(np.abs(r.cols("U")[:n] - ref.cols("U")[:n]).max()),
-                             "max_dpos_mm": 1e3 * float(np.abs(r.pos[:n] - ref.pos[:n]).max())}
-            if sc.force.type == "none":
-                a, b = metrics.tracking(lib, r), metrics.tracking(lib, ref)
-                e["tracking"] = {k: [b[k], a[k]] for k in a}
-            else:
-                keys = ("K_meas_x", "K_meas_y", "err_x_pct", "err_y_pct")
-                pairs = [(f, g) for f, g in zip(metrics.stiffness(ref), metrics.stiffness(r), strict=True)]
-                e["table4_max_dK_N_per_m"] = max(abs(g[k] - f[k]) for f, g in pairs for k in keys[:2]
-                                                 if f[k] is not None)
-                e["table4_max_derr_pct"] = max(abs(g[k] - f[k]) for f, g in pairs for k in keys[2:]
-                                               if f[k] is not None)
-        out["options"].append(row)
-    return out
-
-
 # ----------------------------------------------------------------------------- the tick
 TICK_CALL_KINDS = ("tick", "command", "fault")
-TICK_SCENARIO = (["tare_samples=20"], "steps:0.4=-40,0;0.7=0,30", 1.0,
-                 {450: {"cmd": "set", "K_clx": 2250.0}, 550: {"cmd": "ref", "x": 0.36, "duration": 0.2},
-                  800: {"cmd": "ref", "x": 5.0}, 850: {"cmd": "safe"}, 900: {"cmd": "reset"}})
 
 
 @dataclasses.dataclass
@@ -726,73 +565,6 @@ class TickRecording:
     p: np.ndarray
     expected: np.ndarray
     controller: str
-
-
-def record_tick(scenario=TICK_SCENARIO, max_calls: int = 1000) -> TickRecording:
-    """Run the host loop (in-process simulated rig, virtual clock; settings, forces, duration and commands of
-    ``scenario``) and record its first ``max_calls`` calls into the tick with their outputs."""
-    import socket
-    import tempfile
-
-    import birthsim
-    from birthsim.rt import tick as tick_mod
-    from birthsim.rt.config import LoopConfig, RigConfig, override
-    from birthsim.rt.control_loop import ControlLoop
-    from birthsim.rt.rig_io import SimRig
-    from birthsim.rt.rigsim import ForceSchedule
-    from birthsim.rt.timing import VirtualClock
-    sets, forces, duration, commands = scenario
-    calls, outs, cfgs = [], [], []
-    C = tick_mod.CTick
-    orig = {n: getattr(C, n) for n in ("tick", "command", "fault")}
-
-    def rec(kind, self, t=0.0, fault=0):
-        if not cfgs:
-            cfgs.append((self.loop_cfg.copy(), self.sense.copy(), self.p.copy()))
-        calls.append(np.concatenate([[TICK_CALL_KINDS.index(kind), t, fault], self.inp, self.cmd]))
-
-    def tick(self):
-        rec("tick", self)
-        r = orig["tick"](self)
-        outs.append(self.out.copy())
-        return r
-
-    def command(self, t):
-        rec("command", self, t)
-        r = orig["command"](self, t)
-        outs.append(self.out.copy())
-        return r
-
-    def fault(self, kind, t):
-        rec("fault", self, t, L.FAULT_KINDS.index(kind))
-        r = orig["fault"](self, kind, t)
-        outs.append(self.out.copy())
-        return r
-
-    lib = birthsim.load()
-    cfg = override(LoopConfig(), sets)
-    try:
-        C.tick, C.command, C.fault = tick, command, fault
-        with tempfile.TemporaryDirectory() as tmp:
-            rig = SimRig(cfg, lib, override(RigConfig(), []), ForceSchedule.parse(forces))
-            loop = ControlLoop(lib, cfg, rig, VirtualClock(), Path(tmp) / "loop", duration, command_port=0)
-            client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            client.bind(("127.0.0.1", 0))
-            serve = loop._commands
-
-            def with_commands(t, k):
-                if k in commands:
-                    req = {**commands[k], "id": k, "token": loop.cmd.token}
-                    client.sendto(json.dumps(req).encode(), ("127.0.0.1", loop.cmd.port))
-                serve(t, k)
-            loop._commands = with_commands
-            loop.run()
-            client.close()
-    finally:
-        for n, f in orig.items():
-            setattr(C, n, f)
-    n = min(max_calls, len(calls))
-    return TickRecording(np.array(calls[:n]), *cfgs[0], np.array(outs[:n]), cfg.controller)
 
 
 def tick_data_c(rec: TickRecording, precision: str = "f64") -> tuple[str, str]:
@@ -819,7 +591,7 @@ def tick_data_c(rec: TickRecording, precision: str = "f64") -> tuple[str, str]:
         f"const {typ} {name}[] = {{" + ", ".join(lit(v, prec) for v in a) + "};")
     rows = ",\n".join("  {" + ", ".join(lit(v) for v in row) + "}" for row in rec.calls)
     c = "\n".join([f"/* {rec.calls.shape[0]} recorded calls of the host loop into the tick "
-                   "(birthsim_codegen.mcu.record_tick). Do not edit. */", "#include <math.h>",
+                   "(birthsim.mcu.record_tick). Do not edit. */", "#include <math.h>",
                    "#include \"birthsim_mcu_tick_data.h\"", f"const int tick_n = {rec.calls.shape[0]};",
                    arr("tick_cfg", rec.loop_cfg), arr("tick_sense", rec.sense),
                    arr("tick_p", rec.p, "casadi_real", precision),
