@@ -882,7 +882,7 @@ def render_doc() -> str:
         out.append("|---|---|---|---|---|---|---|---|")
         for k in s.keys:
             unit = k.param.unit if k.param else "-"
-            kind = f"{k.size} numbers" if k.kind == "vector" else k.kind
+            kind = f"{k.size} numbers" if k.kind == "vector" else ("list of names" if k.kind == "refs" else k.kind)
             out.append(f"| `{k.name}` | {k.variant or 'all'} | {kind} | {unit} | {_cell_default(k)} | "
                        f"{_cell_bounds(k)} | {_md(k.doc)} | {_md(k.source) or '-'} |")
         out.append("")
