@@ -31,6 +31,7 @@ from birthsim_models import control_model_full as cmf
 from birthsim_models import controller_table
 from birthsim_models import controllers as ctl
 from birthsim_models import dynamics, estimation, kinematics as kin, layout, params, plant, reference_jet, tuning
+from birthsim_models import load as load_model
 from birthsim_models import observer
 from birthsim_models import valve as valve_model
 from birthsim_models import valve_data
@@ -334,6 +335,15 @@ def _laws(c):
                 {"z": d["z"], "u": d["u"], "V": bs.lyapunov(d["z"], xi, c.P)})
 
 
+def _load_pressures(c, dead: bool):
+    """The chamber pressures that hold a static end-effector force at the loaded pose (models/load.py)."""
+    q, F, K = _sym("q", 2), _sym("F_cart", 2), _sym("K_pneud", 2)
+    name = "load_pressures_full" if dead else "load_pressures"
+    return c.fn(name, {"q": q, "F_cart": F, "K_pneud": K},
+                {"P": load_model.chamber_pressures(q, F, K, c.P, dead),
+                 "f_pneu": load_model.static_joint_forces(q, F, c.P)})
+
+
 def _gain_tuning(c):
     q, K, B = _sym("q", 2), _sym("K_cart", 2), _sym("B_cl", 2)
     C, Kcl, margins = tuning.gains(q, K, B, c.P)
@@ -448,6 +458,10 @@ MODEL_SPECS: tuple[Spec, ...] = (
          "Jacobians: the Kalman estimator's prediction", _est_accel),
     Spec("k_pneu", "15", "pneumatic stiffness of both cylinders", _k_pneu),
     Spec("k_pneu_full", "15 with dead volumes", "pneumatic stiffness on the effective chamber lengths", _k_pneu_full),
+    Spec("load_pressures", "5, 8, 15, 66 at rest", "chamber pressures holding a static force at the loaded pose "
+         "with K_pneu = K_pneud (paper's control model)", lambda c: _load_pressures(c, False)),
+    Spec("load_pressures_full", "5, 8, 15, 66 at rest, dead volumes", "the same on the effective chamber lengths "
+         "(full-model controller)", lambda c: _load_pressures(c, True)),
     Spec("at_transform", "14", "chamber flows -> (q_mA2, q_mT2, q_mA1, q_mT1)", _at),
     Spec("at_inverse", "14", "(q_mA2, q_mT2, q_mA1, q_mT1) -> chamber flows", _at_inv),
     Spec("valve_flow", "3.4, Fig. 5", "valve map: voltages, pressures -> chamber flows", _valve_flow),

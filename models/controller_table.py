@@ -41,6 +41,9 @@ class Controller:
     k_pneu : str
         The generated function (inputs q, P) giving the pneumatic stiffness this law tracks
         (eq. 15, or eq. 15 on the effective lengths with dead volumes).
+    load_pressures : str
+        The generated function (inputs q, F_cart, K_pneud, p) giving the chamber pressures
+        that hold a static force at the loaded pose with this law's K_pneu (:mod:`load`).
     full_stiffness : bool
         Whether the law renders a full symmetric K_cart (the schedule's K_clxy); the
         paper's designs render diag(K_clx, K_cly) through eq. (67) and refuse K_clxy != 0.
@@ -56,6 +59,7 @@ class Controller:
     tuning: str = "gain_tuning"
     margins: str = "tuning_margins"
     k_pneu: str = "k_pneu"
+    load_pressures: str = "load_pressures"
     full_stiffness: bool = False
 
 
@@ -66,7 +70,8 @@ CONTROLLERS: tuple[Controller, ...] = (
                "paper section 7, Fig. 7 (not in the text: the design is stated in models/controllers.py)"),
     Controller("backstepping_full", "backstepping_full", "full-model backstepping (Cartesian stiffness)", "bsf",
                "tab:green", "-.", "derived here on the full model (models/backstepping_full.py)",
-               tuning="cartesian_tuning", margins="full_tuning_margins", k_pneu="k_pneu_full", full_stiffness=True),
+               tuning="cartesian_tuning", margins="full_tuning_margins", k_pneu="k_pneu_full",
+               load_pressures="load_pressures_full", full_stiffness=True),
 )
 
 NAMES: tuple[str, ...] = tuple(c.name for c in CONTROLLERS)
