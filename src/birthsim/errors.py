@@ -30,6 +30,11 @@ class InfeasibleGainsError(ValueError):
     """A stiffness/damping request that violates eq. (64)."""
 
 
+class InfeasibleLoadError(InfeasibleGainsError):
+    """A request whose static load needs chamber pressures beyond [P_atm, P_s] less a margin, or a loaded
+    pose beyond a stroke end (:func:`birthsim.feasibility.check_load`)."""
+
+
 class WorkspaceError(ValueError):
     """A position outside the robot's workspace."""
 

@@ -122,7 +122,7 @@ def summarize(lib, results_by_scenario: dict) -> dict:
                      "tracking": metrics.tracking(lib, r), "stiffness": metrics.stiffness(r),
                      "transients": transients.of(lib, r),
                      "sim_time_s": r.n * r.scenario.dt_control, "wall_time_s": r.wall_time_s,
-                     "status": r.status}
+                     "status": r.status, "warnings": list(r.warnings)}
             details[name][ctl] = entry
             s = summary[ctl] or {"tracking": None, "stiffness": None, "sim_time_s": 0.0, "wall_time_s": 0.0}
             if s["tracking"] is None and not r.inputs.plateaus:

@@ -15,6 +15,8 @@ the known ones; :func:`describe` lists them all):
   (with a file reference that has K_pneud columns, the file's instead: ``reference.kpneu``);
 - ``[schedule]``: K_clx, K_cly, B_cl1, B_cl2, ``type`` = ``constant`` | ``periods``;
 - ``[force]``: the end-effector force, ``type`` = ``none`` | ``plateaus`` (7.2) | ``hand`` (8.2);
+- ``[load]`` (:class:`LoadCheck`): the static loads checked before a run (chamber pressures
+  within [P_atm, P_s] less a margin, loaded poses inside the strokes), refused or warned;
 - ``[sensors]`` (:class:`birthsim.sensing.Sensors`): what the controller sees, ``mode`` =
   ``ideal`` (the exact state, the paper's simulations; the default) | ``rig`` (the rig's
   sensor chain, valve spool lag and the loop's estimator, seeded by ``scenario.seed``);
@@ -63,6 +65,23 @@ B_CL_MAX = 1.0e5             # N s/m, closed-loop damping: likewise   [own]
 # N: above the cylinders' 295 N at 6 bar (paper T1) a force can only drive the robot into a stroke
 # end; 500 N leaves room for divergence studies without end stops   [own]
 F_MAX = 500.0
+# The load check (birthsim.feasibility.check_load): the share of the usable pressure range P_s - P_atm kept
+# below the supply by the chamber pressures a static load needs.  Near the supply the valve's fill flow vanishes
+# (subsonic, 0 at P = P_s): a force loop asked to hold a chamber there has no authority left to settle.
+# 5 % of 6 bar = 30 kPa (a bound of 670 kPa at 7 bar): the issue's run at (0.28, -0.03) m with 1200 N/m reached
+# 678 of 700 kPa and never settled; the hand scenario's y push, predicted at 703 kPa for the full-model
+# controller, holds N1 at 693 kPa (699 at most) with E_y = +10.4 % (docs/scenarios.md, [load]).
+LOAD_MARGIN = 0.05
+# ... and above the atmosphere: the vent side is a hard floor (a chamber at rest cannot go below P_atm), but
+# measured runs settle close to it: the full-model controller's two-axis plateau of gain_grid's K_cl = 1000 N/m
+# (predicted N1 115 kPa, 2.5 % of the range above P_atm) held N1 at 117 kPa with E within 1 %; so 0 by default.
+LOAD_MARGIN_ATM = 0.0
+LOAD_MARGIN_BOUNDS = (0.0, 0.45)        # -: 0 (the bare range) to 0.45 (a tenth of the range left)
+LOAD_CHECKS = ("refuse", "warn")
+# A norm bound |F| <= force_max is checked in LOAD_DIRECTIONS directions evenly spaced on the circle (15 degrees
+# apart: the pressures vary as cos of the angle near the worst direction, so the worst is missed by at most
+# 1 - cos(7.5 deg) = 0.9 % of the force)   [own]
+LOAD_DIRECTIONS = 24
 DURATION_MAX = 3600.0        # s: an hour of simulated time is 3.6e6 control periods (a log of GBs)   [own]
 SLOW_MAX = 60.0              # s, ramps and time constants: six of the paper's 10 s periods; longer is a unit slip
 DT_PLANT = (1e-6, 1e-3)      # s: up to the valve lag tau_valve = 1.4 ms (RK4 stability); below 1 us a run takes days
@@ -358,6 +377,43 @@ class HandForce(_Table):
                           f"before {{1}} = {self.y_on:g} s", "x_on", "y_on")
         if not self.rest <= self.x_on:
             raise Invalid(f"{{0}} = {self.rest:g} s must fit before {{1}} = {self.x_on:g} s", "rest", "x_on")
+# --------------------------------------------------------------------------- [load]
+
+@dataclass(frozen=True)
+class LoadCheck(_Table):
+    """``[load]``: the static loads checked before a run (:func:`birthsim.feasibility.check_load`).
+
+    Each push of the scenario's ``[force]`` (every plateau or held hand push, by its own vector:
+    direction matters, a -50 N push on x and a +50 N push on y load different chambers) is held
+    at the requested stiffness: the loaded pose of each controller (its own rendered stiffness,
+    :mod:`birthsim.statics`) and the chamber pressures that hold it at K_pneud
+    (:mod:`birthsim_models.load`) are predicted; a pressure beyond [P_atm, P_s] less ``margin``,
+    (``margin`` below the supply, ``margin_atm`` above the atmosphere, shares of P_s - P_atm),
+    or a loaded pose beyond a stroke end, is refused (``check = "refuse"``) or written to the
+    run's warnings (``"warn"``: the run goes on, e.g. to drive a piston onto its end stop on
+    purpose).  ``force_max`` > 0 adds a push of that size in every direction (LOAD_DIRECTIONS)
+    at the reference of every schedule entry.
+    """
+
+    check: str = setting("refuse", "-", None, "refuse: an infeasible static load stops the run before it starts; "
+                         "warn: the run goes on and the prediction goes to its warnings", "[own]",
+                         choices=LOAD_CHECKS)
+    force_max: float = setting(0.0, "N", (0.0, F_MAX), "a push of this size in every direction, besides the "
+                               "scenario's own pushes (0: the scenario's own pushes only, by their vectors)",
+                               "[own] the scenario's own largest push is its default")
+    margin: float = setting(LOAD_MARGIN, "-", LOAD_MARGIN_BOUNDS, "share of P_s - P_atm kept below the supply by the "
+                            "predicted chamber pressures", "[own] birthsim.scenario.LOAD_MARGIN (refuses a chamber "
+                            "within 3 % of the supply)")
+    margin_atm: float = setting(LOAD_MARGIN_ATM, "-", LOAD_MARGIN_BOUNDS, "share of P_s - P_atm kept above the "
+                                "atmosphere by the predicted chamber pressures",
+                                "[own] birthsim.scenario.LOAD_MARGIN_ATM (measured runs settle near P_atm)")
+
+    def validate(self):
+        if not self.margin + self.margin_atm < 0.9:
+            raise Invalid(f"{{0}} + {{1}} = {self.margin + self.margin_atm:g} must leave a tenth of P_s - P_atm "
+                          f"(below 0.9)", "margin", "margin_atm")
+
+
 # --------------------------------------------------------------------------- [valves]
 
 _DEFAULT_MAP_NOTE = "empty: the synthesized map data/valve/mpye5_m5_010b_synthetic.csv"
@@ -435,6 +491,8 @@ class Scenario(_Table):
     force: NoForce | PlateauForce | HandForce = variant(
         {"none": NoForce, "plateaus": PlateauForce, "hand": HandForce}, "none", "the end-effector force",
         "paper s7.2, s8.2, NOTES 5")
+    load: LoadCheck = table(LoadCheck, "the static loads checked before a run: chamber pressures and strokes",
+                            "[own] issue 23 item 4")
     sensors: Sensors = table(Sensors, "what the controller sees: the exact state, or the rig's sensors and "
                              "estimator", "NOTES 3")
     valves: Valves = table(Valves, "the valve maps of the plant and of the controller", "NOTES 2")

@@ -69,6 +69,7 @@ class Inputs:
     sched: np.ndarray        # (n, layout sched) K_clx, K_cly, B_cl1, B_cl2
     fext: np.ndarray         # (n, layout force) F_ex, F_ey (N)
     plateaus: list = field(default_factory=list)
+    load_warnings: dict = field(default_factory=dict)   # controller -> lines of [load] check = "warn"
 
 
 @dataclass
@@ -84,6 +85,7 @@ class Result:
     wall_time_s: float
     status: str = "ok"
     valve_maps: dict = field(default_factory=dict)   # {"plant": ValveMap.describe(), "controller": ...}
+    warnings: list = field(default_factory=list)     # what the run was warned of before it started ([load])
 
     def col(self, name: str) -> np.ndarray:
         """One log column by name (layout log)."""
@@ -106,13 +108,63 @@ class Result:
         return self.inputs.t[: self.n]
 
 
-def check_schedule(lib: Library, sc: Scenario, t, q_d, sched, controller: str, p_ctl) -> None:
-    """Refuse a stiffness/damping schedule that ``controller``'s tuning cannot realise.
+def check_schedule(lib: Library, sc: Scenario, t, q_d, sched, controller: str, p_ctl) -> list[str]:
+    """Refuse a stiffness/damping schedule that ``controller``'s tuning cannot realise, then check its loads.
 
     Each controller of the table names its tuning function and its margins (eq. 64 for
     the paper's designs); the error names the first refused period (or instant), the request
-    there, every bound it violates, and the other refused periods.
+    there, every bound it violates, and the other refused periods.  A feasible schedule's
+    static loads follow (:func:`check_loads`); returns their warnings (``[load] check = "warn"``).
     """
+    _check_tuning(lib, sc, t, q_d, sched, controller, p_ctl)
+    return check_loads(lib, sc, t, q_d, sched, controller, p_ctl)
+
+
+def load_points(sc: Scenario, t, q_d, sched, K_pneud, F, plateaus) -> list[tuple[int, np.ndarray]]:
+    """(control period, force) pairs the load check holds: each push of the scenario by its own vector, and
+    with ``[load] force_max`` > 0 that push size in every direction at the reference of each schedule entry.
+
+    A push is the mean force over its plateau's measurement window (the held level, with the hand's cross
+    component), at the window's last period (its reference, schedule and K_pneud).
+    """
+    out = []
+    for pl in plateaus:
+        win = np.flatnonzero((t >= pl.t_start - 1e-12) & (t <= pl.t_end + 1e-12))
+        if win.size:
+            out.append((int(win[-1]), F[win].mean(axis=0)))
+    if sc.load.force_max > 0:
+        rows = np.concatenate([q_d, sched, K_pneud], axis=1)
+        change = np.flatnonzero(np.any(np.diff(rows, axis=0) != 0, axis=1)) + 1
+        from .rt.config import PATH_POINTS
+        ks = sorted({0, *change.tolist(), *np.linspace(0, t.size - 1, PATH_POINTS).round().astype(int).tolist()})
+        ks = [k for i, k in enumerate(ks) if i == 0 or np.any(rows[k] != rows[ks[i - 1]])]
+        out += [(k, Fd) for k in ks for Fd in feasibility.directions(sc.load.force_max)]
+    return out
+
+
+def check_loads(lib: Library, sc: Scenario, t, q_d, sched, controller: str, p_ctl) -> list[str]:
+    """The static loads of ``sc`` (:func:`load_points`) held by ``controller``: refused with ``[load] check =
+    "refuse"`` (InfeasibleLoadError, one line: the time, the force, the loaded pose, the chamber and pressure
+    or the stroke end, the bound), else returned as warning lines (each also logged)."""
+    F, plateaus = signals.force(sc, t)
+    K_pneud, _ = signals.kpneu_reference(sc, t)
+    pts = load_points(sc, t, q_d, sched, K_pneud, F, plateaus)
+    if not pts:
+        return []
+    vmap = sc.valve_map("controller")
+    warnings = []
+    for k, Fk in pts:
+        what = f"{sc.source}: at t = {t[k]:.3f} s"
+        _, w = feasibility.check_load(lib, q_d[k], sched[k], K_pneud[k], Fk, p_ctl, controller, sc.load.margin,
+                                      vmap, what, sc.load.check, sc.load.margin_atm)
+        warnings += w
+    for w in warnings:
+        log.warning("%s", w)
+    return warnings
+
+
+def _check_tuning(lib: Library, sc: Scenario, t, q_d, sched, controller: str, p_ctl) -> None:
+    """:func:`check_schedule`'s tuning part."""
     entry = controller_table.lookup(controller)
     lay = getattr(L, entry.margins.upper())
     s = sc.schedule
@@ -214,10 +266,9 @@ def prepare(lib: Library, sc: Scenario, p_ctl: np.ndarray, controllers=CONTROLLE
     trajectory.check_capacity(lib, sc, t, jr, p_ctl, sc.valve_map("controller"))   # the map the controller knows
     ref = L.ref_from_jets(jr.q_d, jr.v_d, jr.a_d, jr.j_d, *signals.kpneu_reference(sc, t))
     sched = signals.schedule(sc, t)
-    for c in controllers:
-        check_schedule(lib, sc, t, q_d, sched, c, p_ctl)
+    warnings = {c: check_schedule(lib, sc, t, q_d, sched, c, p_ctl) for c in controllers}
     F, plateaus = signals.force(sc, t)
-    return Inputs(t, jet, ref, sched, F, plateaus)
+    return Inputs(t, jet, ref, sched, F, plateaus, warnings)
 
 
 def initial_state(lib: Library, sc: Scenario, p_plant: np.ndarray) -> np.ndarray:
@@ -411,7 +462,8 @@ def simulate(lib: Library, sc: Scenario, controller: str = "backstepping", *, pr
     logbuf = logbuf[:n_done]
     pos = lib.fkm.batch(q=L.STATE.take(L.LOG.take(logbuf, "x"), "q"), p=p_plant) if n_done else np.zeros((0, 2))
     res = Result(controller, sc, inp, logbuf, columns, pos, x.copy(), wall, status,
-                 {"plant": maps[0].describe(), "controller": maps[1].describe()})
+                 {"plant": maps[0].describe(), "controller": maps[1].describe()},
+                 list(inp.load_warnings.get(controller, [])))
     if status != "ok":
         t_stop = n_done * sc.dt_control
         state = ", ".join(f"{nm}={v:.6g}" for nm, v in zip(lib.manifest["state"], x, strict=True))

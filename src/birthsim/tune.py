@@ -18,6 +18,14 @@ For a Cartesian stiffness K_cart = diag(K_clx, K_cly) (``--K 2500``, or ``--K 20
   smallest B_cl2 at a few B_cl1;
 - with ``--B B1,B2``: that request's verdict and every bound it violates.
 
+With ``--load F`` (a push of F newtons in every direction, LOAD_DIRECTIONS of them) or ``--load FX,FY``
+(one push), each feasible controller is also asked to hold that static load
+(:func:`birthsim.feasibility.check_load`): its own loaded pose (statics of its law), the chamber
+pressures at the pneumatic stiffness references ``--Kpneud K1,K2`` (default scenario 7.2's 6000,
+3000 N/m), against [P_atm, P_s] less ``--margin`` (below the supply) and ``--margin-atm`` (above the
+atmosphere), shares of P_s - P_atm; the worst force is printed, and every infeasible one in one line
+(the chamber, the pressure and the bound; or the cylinder, the position and the stroke end).
+
 ``--out FILE`` (``.png``, ``.svg`` or ``.pdf``) draws a workspace map of these limits: per
 controller, the smallest B_cl1 and B_cl2 over the workspace (the joint strokes mapped through
 the FKM), the points where no damping makes K_cart feasible hatched, ``--pos`` marked.
@@ -40,7 +48,8 @@ from birthsim_models import params as _params
 
 from . import settings
 from .errors import ParameterError
-from .scenario import B_CL_MAX, K_CL_MAX, POSITION, ConstantReference
+from .scenario import (B_CL_MAX, F_MAX, K_CL_MAX, K_PNEUD_MAX, LOAD_MARGIN, LOAD_MARGIN_ATM, LOAD_MARGIN_BOUNDS,
+                       POSITION, ConstantKpneu, ConstantReference)
 
 BISECT_REL = 1e-9            # relative width at which the bisection of a smallest damping stops  [own]
 BISECT_ITER = 80             # bisection steps: 2^-80 of B_CL_MAX is far below BISECT_REL   [own]
@@ -247,6 +256,35 @@ def report(reg: Region, lib) -> str:
     return "\n".join(lines)
 
 
+def load_report(lib, reg: Region, forces, K_pneud, margin, margin_atm, p=None) -> str:
+    """The static-load lines of one controller's region (module doc, ``--load``)."""
+    from . import feasibility
+    from .errors import InfeasibleGainsError
+    B = reg.request if reg.request is not None else (B_CL_MAX, B_CL_MAX)
+    sched = L.SCHED.pack({"K_clx": reg.K_cart[0], "K_cly": reg.K_cart[1], "B_cl1": B[0], "B_cl2": B[1],
+                          "K_clxy": reg.K_xy})
+    try:
+        preds, bad = feasibility.check_load(lib, reg.q, sched, K_pneud, forces, p, reg.controller, margin, None,
+                                            "load", "warn", margin_atm)
+    except InfeasibleGainsError as exc:
+        return f"  static load: not evaluated ({exc})"
+    lo, hi = preds[0].bounds if preds else (float("nan"), float("nan"))
+    done = [pr for pr in preds if pr.P is not None]
+    lines = [f"  static load ({len(preds)} force(s), K_pneud = ({K_pneud[0]:g}, {K_pneud[1]:g}) N/m, pressure bounds "
+             f"[{lo / 1e3:.1f}, {hi / 1e3:.1f}] kPa): " + ("feasible" if not bad else f"INFEASIBLE for {len(bad)}")]
+    if done:
+        top = max(done, key=lambda pr: pr.P.max())
+        low = min(done, key=lambda pr: pr.P.min())
+        for tag, pr, v in (("highest", top, top.P.max()), ("lowest", low, low.P.min())):
+            i = int(np.argmax(pr.P) if tag == "highest" else np.argmin(pr.P))
+            lines.append(f"    {tag} chamber pressure {feasibility.CHAMBERS[i]} = {v / 1e3:.1f} kPa under F = "
+                         f"({pr.F[0]:.4g}, {pr.F[1]:.4g}) N, loaded pose y = ({pr.q[0]:.4f}, {pr.q[1]:.4f}) m")
+    lines += [f"    F = ({pr.F[0]:.4g}, {pr.F[1]:.4g}) N"
+              + ("" if pr.q is None else f", loaded pose y = ({pr.q[0]:.4f}, {pr.q[1]:.4f}) m")
+              + ": " + "; ".join(pr.problems) for pr in preds if not pr.ok]
+    return "\n".join(lines)
+
+
 # --------------------------------------------------------------------------- the map
 
 def workspace_map(lib, controllers, K_cart, K_xy, p, path: Path, pos=None, n: int = MAP_POINTS) -> Path:
@@ -326,6 +364,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--controller", choices=(*controller_table.NAMES, "all"), default="all",
                     help="one controller of the table, or all (default)")
     ap.add_argument("--B", metavar="B1,B2", help="also judge this damping request (N s/m)")
+    ap.add_argument("--load", metavar="F|FX,FY", help=f"also hold a static push: F N in every direction, or the "
+                                                      f"vector FX,FY (N; at most {F_MAX:g} N)")
+    ap.add_argument("--Kpneud", metavar="K1,K2", help=f"pneumatic stiffness references for --load (N/m; default "
+                                                      f"{ConstantKpneu().K1:g},{ConstantKpneu().K2:g})")
+    ap.add_argument("--margin", type=float, default=LOAD_MARGIN, help="share of P_s - P_atm kept below the supply "
+                                                                     "(default %(default)g)")
+    ap.add_argument("--margin-atm", type=float, default=LOAD_MARGIN_ATM, help="share of P_s - P_atm kept above the "
+                                                                             "atmosphere (default %(default)g)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                     help="controller parameter override (models/params.py names), e.g. --param M=2.5")
     ap.add_argument("--out", type=Path, metavar="FILE", help="draw the workspace map (.png, .svg or .pdf)")
@@ -343,6 +389,17 @@ def main(argv=None) -> int:
         ref = ConstantReference()
         pos = _pair(args.pos, "--pos", "m", POSITION, False) if args.pos else np.array([ref.x, ref.y])
         B_req = _pair(args.B, "--B", "N s/m", (0.0, B_CL_MAX), False) if args.B else None
+        forces = None
+        if args.load is not None:
+            from .feasibility import directions
+            one = "," not in str(args.load)
+            forces = (directions(_pair(args.load, "--load", "N", (0.0, F_MAX), True)[0]) if one
+                      else _pair(args.load, "--load", "N", (-F_MAX, F_MAX), False)[None])
+        K_pneud = (_pair(args.Kpneud, "--Kpneud", "N/m", (1e-9, K_PNEUD_MAX), False) if args.Kpneud
+                   else np.array([ConstantKpneu().K1, ConstantKpneu().K2]))
+        for flag, v in (("--margin", args.margin), ("--margin-atm", args.margin_atm)):
+            if not (np.isfinite(v) and LOAD_MARGIN_BOUNDS[0] <= v <= LOAD_MARGIN_BOUNDS[1]):
+                raise TuneInputError(f"{flag} {v!r} is outside [{LOAD_MARGIN_BOUNDS[0]:g}, {LOAD_MARGIN_BOUNDS[1]:g}]")
         if not 2 <= args.map_points <= 201:
             raise TuneInputError(f"--map-points {args.map_points} is outside [2, 201]")
         if args.out is not None and args.out.suffix.lower() not in FORMATS:
@@ -365,7 +422,14 @@ def main(argv=None) -> int:
     except (TuneInputError, ParameterError, settings.SettingError, StaleLibraryError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print("\n\n".join(report(region(lib, c, pos, K_cart, K_xy, p, B_req), lib) for c in controllers))
+    texts = []
+    for c in controllers:
+        reg = region(lib, c, pos, K_cart, K_xy, p, B_req)
+        text = report(reg, lib)
+        if forces is not None and reg.stiffness_ok and reg.request_ok is not False:
+            text += "\n" + load_report(lib, reg, forces, K_pneud, args.margin, args.margin_atm, p)
+        texts.append(text)
+    print("\n\n".join(texts))
     if args.out is not None:
         workspace_map(lib, controllers, K_cart, K_xy, p, args.out, pos, args.map_points)
         print(f"\nwrote {args.out}")

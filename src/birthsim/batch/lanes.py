@@ -201,7 +201,8 @@ def _result(lib, sc, controller, inp, maps, p_plant, x, logbuf, columns, wall, s
     status = "ok" if status == 0 else lib.driver.STATUS.get(status, f"status {status}")
     pos = lib.fkm.batch(q=L.STATE.take(L.LOG.take(logbuf, "x"), "q"), p=p_plant) if n_done else np.zeros((0, 2))
     res = sim.Result(controller, sc, inp, logbuf, columns, pos, x.copy(), wall, status,
-                     {"plant": maps[0].describe(), "controller": maps[1].describe()})
+                     {"plant": maps[0].describe(), "controller": maps[1].describe()},
+                     list(inp.load_warnings.get(controller, [])))
     if status == "ok":
         return res
     t_stop = n_done * sc.dt_control

@@ -192,8 +192,8 @@ def _setup(task: dict, st: dict, row: dict):
     row["valve_maps"] = copy.deepcopy(v["valve_maps"])
     p_plant = _params.pack({**sc.params, **task["plant"]})
     if task["controller"] not in v["checked"]:
-        sim.check_schedule(lib, sc, inp.t, L.REF.take(inp.ref, ("y_d1", "y_d2")), inp.sched, task["controller"],
-                           p_ctl)
+        inp.load_warnings[task["controller"]] = sim.check_schedule(
+            lib, sc, inp.t, L.REF.take(inp.ref, ("y_d1", "y_d2")), inp.sched, task["controller"], p_ctl)
         v["checked"].add(task["controller"])
     return sc, p_plant, p_ctl, inp
 

@@ -36,6 +36,7 @@ from .. import settings
 from ..scenario import (B_CL_MAX, DT_PLANT, F_MAX, INITIAL_P, INITIAL_T, K_CL_MAX, K_PNEUD, POSITION, SEED_MAX,
                         SLOW_MAX, SPEED_MAX)
 from ..scenario import K_PNEUD_MAX  # noqa: F401  (the loop's bound on live K_pneud commands)
+from ..scenario import LOAD_MARGIN, LOAD_MARGIN_ATM, LOAD_MARGIN_BOUNDS
 from ..sensing import TIMEOUT_MAX, U_CLOSED, EstimatorSettings, PressureSensor, Tracker  # noqa: F401  (re-exported)
 from ..settings import Invalid, setting, table
 from birthsim_models.controller_table import NAMES as CONTROLLERS
@@ -241,6 +242,17 @@ class LoopConfig(_Table):
     K_clxy: float = setting(0.0, "N/m", (-K_CL_MAX, K_CL_MAX),
                             "off-diagonal Cartesian stiffness (controllers with a full Cartesian stiffness only)",
                             "own (the paper's K_cart is diagonal)")
+    # the static load (birthsim.feasibility.check_load): the start request and every set and ref
+    load_force_max: float = setting(0.0, "N", (0.0, F_MAX), "largest expected end-effector force: the start "
+                                    "request and every set or ref must hold it in every direction (LOAD_DIRECTIONS) "
+                                    "at the target, the chamber pressures within [P_atm, P_s] less the margins and "
+                                    "the loaded pose inside the strokes; 0: not checked",
+                                    "[own] the loop does not know the rig's forces: 50 N is section 7.2's push "
+                                    "(docs/realtime.md, the load check)")
+    load_margin: float = setting(LOAD_MARGIN, "-", LOAD_MARGIN_BOUNDS, "share of P_s - P_atm kept below the supply "
+                                 "by the predicted chamber pressures", "[own] birthsim.scenario.LOAD_MARGIN")
+    load_margin_atm: float = setting(LOAD_MARGIN_ATM, "-", LOAD_MARGIN_BOUNDS, "share of P_s - P_atm kept above the "
+                                     "atmosphere", "[own] birthsim.scenario.LOAD_MARGIN_ATM")
     ref_speed: float = setting(0.05, "m/s", (1e-4, SPEED_MAX), "mean speed of a reference move",
                                "[own] slow, haptic use")
     ref_min_time: float = setting(0.5, "s", (0.0, 60.0), "shortest reference move (also the K_pneud ramp)", "[own]")

@@ -77,8 +77,9 @@ import numpy as np
 from birthsim_models import layout as L
 
 from .. import record, valve_maps
-from ..errors import InfeasibleGainsError, WorkspaceError
+from ..errors import InfeasibleGainsError, InfeasibleLoadError, WorkspaceError
 from ..feasibility import check as check_gains
+from ..feasibility import check_load, directions
 from ..workspace import check_cartesian
 from ..loader import StaleLibraryError
 from . import command as command_mod, protocol, session, ticklog
@@ -125,6 +126,49 @@ def run_valve_maps(ctl_map, rig) -> dict:
     return {"controller": ctl_map.describe(), **({"plant": plant} if plant else {})}
 
 
+def check_start_load(lib, cfg: LoopConfig, q, sched, p, ctl_map) -> None:
+    """Refuse a start request that cannot hold ``cfg.load_force_max`` in every direction (InfeasibleLoadError)."""
+    if cfg.load_force_max > 0:
+        check_load(lib, q, sched, [cfg.K_pneud1, cfg.K_pneud2], directions(cfg.load_force_max), p, cfg.controller,
+                   cfg.load_margin, ctl_map, f"start request under load_force_max = {cfg.load_force_max:g} N",
+                   "refuse", cfg.load_margin_atm)
+
+
+def load_refusal(loop, kind: str, values: dict) -> str | None:
+    """Why a ``set`` or ``ref`` cannot hold ``loop.cfg.load_force_max`` at its target, or None.
+
+    The request as it would apply (the tick's schedule and target with ``values`` put in); one the tick
+    refuses anyway (not finite, outside the workspace, eq. 64 or the controller's tuning) is left to it,
+    with its own message.  About 1-6 ms a request (LOAD_DIRECTIONS forces in batched library calls).
+    """
+    cfg = loop.cfg
+    if cfg.load_force_max <= 0:
+        return None
+    sched, target = loop.ctick.get("sched").copy(), loop.ctick.get("target").copy()
+    if not (np.all(np.isfinite(sched)) and np.all(np.isfinite(target))):     # no tick yet: the start request
+        sched = L.SCHED.pack({n: getattr(cfg, n) for n in L.SCHED.names})
+        target = np.array([cfg.x_cd, cfg.y_cd, cfg.K_pneud1, cfg.K_pneud2], float)
+    names = L.SCHED.names if kind == "set" else ("x", "y", "K_pneud1", "K_pneud2")
+    vec = sched if kind == "set" else target
+    for n, v in values.items():
+        if n in names:
+            vec[names.index(n)] = v
+    if not (np.all(np.isfinite(sched)) and np.all(np.isfinite(target)) and np.all(target[2:] > 0)):
+        return None
+    try:
+        q = check_cartesian(loop.lib, target[:2], loop.p, what="reference")
+        check_gains(loop.lib, q, sched, loop.p, controller=cfg.controller)
+    except (InfeasibleGainsError, WorkspaceError, ValueError):
+        return None
+    try:
+        check_load(loop.lib, q, sched, target[2:], directions(cfg.load_force_max), loop.p, cfg.controller,
+                   cfg.load_margin, loop.ctl_map, f"{kind} under load_force_max = {cfg.load_force_max:g} N",
+                   "refuse", cfg.load_margin_atm)
+    except InfeasibleLoadError as exc:
+        return str(exc)
+    return None
+
+
 def _refused(why: str) -> dict:
     """A command's refusal: ``{"ok": False, "error": why}``."""
     return {"ok": False, "error": why}
@@ -154,6 +198,7 @@ class ControlLoop:
         check_gains(lib, q, sched, self.p, what="schedule", controller=cfg.controller)
         self._check_K(np.array([cfg.K_pneud1, cfg.K_pneud2], float))
         self.ctl_map = ctl_valve_map if ctl_valve_map is not None else valve_maps.default()
+        check_start_load(lib, cfg, q, sched, self.p, self.ctl_map)
         self.ctick = CTick(lib, cfg, self.p, self.ctl_map)   # everything a tick computes: rt/tick.py, birthsim_tick.c
         self.faults = FaultBook(log_event=self._event)
         self.cmd = CommandChannel(command_port) if command_port is not None else None
@@ -316,6 +361,9 @@ class ControlLoop:
                 values[kk] = float(v)
             except (TypeError, ValueError):
                 return _refused(f"{kk} = {v!r} is not a number")
+        why = load_refusal(self, "set", values)
+        if why:
+            return _refused(why)
         return self._to_tick("set", values, t, k, fields)
 
     def _cmd_ref(self, fields: dict, t: float, k: int) -> dict | None:
@@ -339,6 +387,9 @@ class ControlLoop:
                     break
         except (TypeError, ValueError) as exc:
             return _refused(str(exc))
+        why = load_refusal(self, "ref", values)
+        if why:
+            return _refused(why)
         return self._to_tick("ref", values, t, k, fields)
 
     def _cmd_status(self, fields: dict, t: float, k: int) -> dict:

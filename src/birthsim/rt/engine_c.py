@@ -257,6 +257,8 @@ class CEngine:
         check_gains(lib, q, L.SCHED.pack({n: getattr(cfg, n) for n in SCHED_KEYS}), self.p, what="schedule",
                     controller=cfg.controller)
         ControlLoop._check_K(np.array([cfg.K_pneud1, cfg.K_pneud2], float))
+        from .control_loop import check_start_load
+        check_start_load(lib, cfg, q, L.SCHED.pack({n: getattr(cfg, n) for n in SCHED_KEYS}), self.p, self.ctl_map)
         self.log_base = log_base
         self.port_file = port_file
         self.meta = meta or {}
