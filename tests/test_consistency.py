@@ -117,7 +117,8 @@ def test_bad_log_settings_are_refused_in_one_line(tmp_path, capsys, flag, value,
 
 def test_a_run_that_did_not_end_ok_is_logged_at_every_period(lib, tmp_path):
     from birthsim import errors, logio
-    sc = scenario.load("disturbance", SHORT + ["force.F_x=-500.0", "params.k_stop=0.0"])   # through the stroke end
+    sc = scenario.load("disturbance", SHORT + ["force.F_x=-500.0", "params.k_stop=0.0",      # through the stroke end
+                                               "load.check=warn"])   # (refused before the run by default)
     with pytest.raises(errors.DivergenceError) as exc:
         sim.simulate(lib, sc, "backstepping", progress=False)
     sig, meta = logio.load(logio.save(tmp_path / "div.npz", lib, exc.value.log))

@@ -172,8 +172,9 @@ def test_reference_outside_workspace_names_time_and_point(lib):
 
 def test_divergence_stops_with_time_state_and_log(lib):
     # 500 N (the bound of force.F_x, above the cylinders' 295 N of paper T1) pulls the end effector
-    # through the stroke end, without end stop: the divergence guard stops the run
-    sc = scenario.load("disturbance", SHORT + ["force.F_x=-500.0", "params.k_stop=0.0"])
+    # through the stroke end, without end stop: the divergence guard stops the run (the load check, which
+    # refuses that push before the run, only warns here)
+    sc = scenario.load("disturbance", SHORT + ["force.F_x=-500.0", "params.k_stop=0.0", "load.check=warn"])
     with pytest.raises(errors.DivergenceError) as exc:
         sim.simulate(lib, sc, "backstepping", progress=False)
     e = exc.value

@@ -37,6 +37,8 @@ SUMMARY: dict[str, tuple[str, str]] = {
     "P_range_Pa": ("Pa", "[first, last] absolute pressure of the map's grid"),
     "status": ("-", "ok, diverged, out of the model, or (imex) stopped, friction mode too fast for the imex step"),
     "message": ("-", "why a run did not finish: the time, the state and the bound (status not ok)"),
+    "warnings": ("-", "what the run was warned of before it started: one line per static load the [load] check "
+                      "found infeasible with check = \"warn\" (birthsim.feasibility.check_load)"),
     "sim_time_s": ("s", "simulated time (summed over the scenarios in the per-controller summary)"),
     "wall_time_s": ("s", "wall-clock time of the simulation (summed likewise)"),
     # tracking (metrics.tracking)
@@ -108,7 +110,7 @@ STIFFNESS = ("index", "direction", "t_start", "t_end", "tau_s", "settled", "K_se
              "F_x", "F_y", "dx_mm", "dy_mm", "K_meas_x", "K_meas_y", "err_x_pct", "err_y_pct", "K_rest_x", "K_rest_y",
              "err_rest_x_pct", "err_rest_y_pct")
 VALVE_MAP = ("file", "sha256", "voltages", "pressures", "U_range_V", "P_range_Pa")
-ENTRY = ("sensors", "status", "sim_time_s", "wall_time_s")
+ENTRY = ("sensors", "status", "sim_time_s", "wall_time_s", "warnings")
 TRANSIENTS = ("index", "direction", "axis", "ramp_s", "dF_N", "step", "step_mm", "overshoot_pct", "rise_time_s",
               "settling_time_s", "ss_error", "ss_error_mm", "imp_dev_mm", "imp_dev_pct", "K_app", "B_app", "M_app",
               "K_req", "B_req", "M_req", "startup", "signal", "unit", "t_step", "move_s", "from", "to")

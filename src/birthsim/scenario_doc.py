@@ -105,6 +105,65 @@ Details and the reasons for each choice: the docstring of `src/birthsim/trajecto
 """
 
 
+def load_check_section() -> str:
+    """The static-load check of ``[load]`` (birthsim.feasibility.check_load) with its measurements."""
+    m, ma, n = scenario.LOAD_MARGIN, scenario.LOAD_MARGIN_ATM, scenario.LOAD_DIRECTIONS
+    return f"""
+## Static loads: `[load]`
+
+Before a run, every push of the scenario's `[force]` (each plateau or held hand push, by its
+own vector: the mean force over its measurement window, with the hand's cross component) is
+held at the request in force at the end of that window (reference, schedule, K_pneud), by each
+controller with its own rendered stiffness: the loaded pose of its static law
+(`birthsim.statics`: eq. 60 at q with the gains of q_d for the backstepping, eq. 67 at q for the
+impedance controller, fkm(q) = p_d + K_cart^-1 F for the full-model one), then the chamber
+pressures that hold the push there at K_pneu = K_pneud (`birthsim_models/load.py`: eq. 5 at
+rest with eq. 66 gives F_pneu = F_pext + G(q) - J(q)^T F, and eqs. 8 and 15 -- on the effective
+chamber lengths for the full-model controller -- give the two pressures of each cylinder).
+`force_max` > 0 adds a push of that size in {n} directions at the reference of every schedule
+entry.  Refused (`check = "refuse"`, the default), in one line naming the time, the force, the
+loaded pose and each violated bound:
+
+- a chamber pressure above P_s - `margin` (P_s - P_atm) or below P_atm + `margin_atm` (P_s - P_atm),
+  P_s the top of the controller's valve map (default margins {m:g} and {ma:g}: 670 and 100 kPa at 7 bar);
+- a loaded pose beyond a stroke end (|y_i| > l_i/2), or no equilibrium inside the model's workspace.
+
+With `check = "warn"` the run goes on and each line goes to the run's `warnings` (summary.json),
+e.g. to drive a piston onto its end stop on purpose.  `python -m birthsim.loads --scenario NAME
+[--set ...] [--simulate]` prints every load point's prediction, and with `--simulate` the
+simulated chamber pressures over the last 0.1 s of each plateau beside it.
+
+Measured (`python -m birthsim.loads --set duration=10 --set force.n_periods=1 --simulate`, section
+7.2's three pushes at its reference): the simulated plateau pressures are within 1.92 kPa of the
+prediction for every chamber, push and controller (the largest: the impedance controller's x-only
+push, P_n1, its position still 0.08 mm from the static pose); the full-model controller's x-only
+push holds P_n1 at 667.8 kPa (predicted 668.1 kPa, 1.9 kPa inside the bound) and renders
+E_x = 0.0003 %.  Why the supply margin is 5 %:
+
+- the hand scenario's y push (-4.6, -30.5) N is predicted at P_n1 = 702.9 kPa for the full-model
+  controller; the run holds N1 at 693.2 kPa on average (699.1 at most) and renders E_y = +10.4 %
+  (`python -m birthsim.loads --scenario hand --controller backstepping_full --simulate`).
+  `scenarios/hand.toml` sets `check = "warn"` so that the replay of section 8.2's measured pushes
+  still runs the paper's two designs; `python -m birthsim.table5` inherits it: 10 of the 15 trials of
+  the full-model controller are predicted at 679.5-709.7 kPa in N1, none of the paper's designs';
+- at (0.28, -0.03) m with 1200 N/m and section 7.2's pushes, K_pneud = (6700, 3000) N/m, the x-only
+  push is predicted at P_n1 = 678.6 kPa (within 3.1 % of the supply) and refused; with the check at
+  `warn` the run leaves the model at 0.096 s (P_n1 = 701 kPa).  With K_pneud1 = 6000 N/m the same
+  request is predicted at 624.3 kPa at most and accepted (its 60 s run peaks at 666.1 kPa during a
+  ramp, and its plateaus with the paper's first dampings settle): the check is static, a ramp's
+  transient is not predicted (with K_pneud1 = 6600 N/m, predicted 668.6 kPa and accepted, the run
+  leaves the model at 6.87 s, as F_ey ramps down).
+
+The atmosphere side is a hard floor (a chamber at rest cannot go below P_atm) and runs settle
+close to it: `sweeps/gain_grid.toml`'s K_cl = 1000 N/m, the full-model controller's two-axis push
+is predicted at P_n1 = 115.1 kPa, held at 116.9 kPa, E within 1 % (`margin_atm` = 0).  Its paper's
+designs are refused there by the stroke: the loaded pose y1 = -0.1063 m (backstepping) and
+-0.1035 m (impedance) is beyond -l1/2 = -0.1 m; with `warn` the piston sits on its end stop
+(y1 = -0.1000 m) and the x-only plateau reads E_x = -10.8 % (backstepping); those grid points are now
+`infeasible` rows.
+"""
+
+
 def render() -> str:
     """The whole of ``docs/scenarios.md``."""
     entries = scenario.describe()
@@ -127,6 +186,7 @@ def render() -> str:
             lines.append(f"| `{key}` | {e.type} | {_md(e.variant.replace('type = ', '')) or 'all'} | {_md(e.unit)} | "
                          f"{_cell(e.default)} | {_md(e.bounds) or '-'} | {_md(doc)} | {_md(e.source) or '-'} |")
     lines.append(file_reference_section())
+    lines.append(load_check_section())
     return "\n".join(lines).rstrip() + "\n"
 
 
