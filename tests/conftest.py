@@ -254,6 +254,7 @@ class Sampler:
             "C": lambda: self.gains(q_ref()),
             "xi": lambda: self.u(-0.5, 0.5, int(np.prod(ctx.get("_shape", (2,))))),   # the law's integrators
             "F_hat": lambda: self.u(-50.0, 50.0, 2),                 # an observed push, up to Table 4's 50 N
+            "K_pneud": lambda: self.u(1000.0, 8000.0, 2),            # pneumatic stiffness references (N/m)
             "sgn": lambda: self.u(-1.0, 1.0, 2),
             "v_sgn": lambda: np.array(self.u(1e-3, 2e-2)),          # the Kalman estimator's smoothing (m/s)
             "sched": lambda: self.sched(q_ref()),
