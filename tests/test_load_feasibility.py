@@ -207,3 +207,18 @@ def test_the_loops_start_and_retune_are_refused_under_its_load_setting(lib):
     assert loop._handle({"cmd": "ref", "K_pneud1": 5000}, 0.0, 0)["ok"] is True
     free = _loop(lib, [])                                          # load_force_max = 0: not checked
     assert free._handle({"cmd": "set", "K_clx": 1000, "K_cly": 1000}, 0.0, 0)["ok"] is True
+
+
+def test_tune_load_names_the_infeasible_pushes_and_refuses_bad_input(capsys):
+    from birthsim import tune
+    assert tune.main(["--K", "1500", "--controller", "backstepping_full", "--load", "50"]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"static load \(24 force\(s\), .*\): INFEASIBLE for \d+", out)
+    assert re.search(r"F = \(-?[\d.]+, -?[\d.]+\) N, loaded pose y = .*: chamber P_n1 = [\d.]+ kPa above the bound",
+                     out)
+    assert tune.main(["--K", "1500", "--controller", "backstepping", "--load=-50,0"]) == 0
+    assert "static load (1 force(s)" in capsys.readouterr().out
+    assert tune.main(["--K", "1500", "--load", "900"]) == 2
+    err = capsys.readouterr().err
+    _one_line(err.strip())
+    assert "--load '900': 900 N is outside [0, 500] N" in err

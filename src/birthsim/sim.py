@@ -17,8 +17,11 @@ Two paths, same arithmetic:
 
 References, schedule and forces are computed before the run (vectorised, one foreign
 call per signal) and checked: a reference outside the workspace or beyond the valves' and
-cylinders' capacity (:func:`birthsim.trajectory.check_capacity`), or a stiffness/damping
-request violating eq. (64), is refused before anything is simulated.
+cylinders' capacity (:func:`birthsim.trajectory.check_capacity`), a stiffness/damping
+request violating eq. (64), or a push of the scenario that needs a chamber beyond [P_atm, P_s]
+less the margins or a piston beyond its stroke (:func:`check_loads`, ``[load]``; with
+``check = "warn"`` the prediction goes to the result's ``warnings`` instead) is refused before
+anything is simulated.
 
 The plant and the controller each have a valve map (the scenario's ``[valves]``, or the
 ``valve_plant``/``valve_ctl`` arguments of :func:`simulate`): run-time data handed to the
