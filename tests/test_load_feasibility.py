@@ -222,3 +222,18 @@ def test_tune_load_names_the_infeasible_pushes_and_refuses_bad_input(capsys):
     err = capsys.readouterr().err
     _one_line(err.strip())
     assert "--load '900': 900 N is outside [0, 500] N" in err
+
+
+def test_the_c_engines_supervisor_checks_a_retune_before_any_tick(lib):
+    """The C engine's supervisor has no tick yet (its tick view is NaN): the start request is the base."""
+    from types import SimpleNamespace
+
+    from birthsim import valve_maps
+    from birthsim.rt.control_loop import load_refusal
+    from birthsim.rt.engine_c import _TickView
+    cfg = override(LoopConfig(), ["load_force_max=50"])
+    sup = SimpleNamespace(cfg=cfg, lib=lib, p=_params.defaults(), ctl_map=valve_maps.default(), ctick=_TickView())
+    why = load_refusal(sup, "set", {"K_clx": 1000.0, "K_cly": 1000.0})
+    assert why and why.startswith("set under load_force_max = 50 N: the backstepping controller cannot hold")
+    assert load_refusal(sup, "set", {"K_clx": 2000.0}) is None
+    assert load_refusal(sup, "set", {"B_cl2": 1.0}) is None          # eq. (64): the tick's own refusal

@@ -154,14 +154,6 @@ class LoadPrediction:
     def ok(self) -> bool:
         return not self.problems
 
-    def record(self) -> dict:
-        """JSON-ready: the force, the loaded pose, the pressures (kPa) and the problems."""
-        return {"controller": self.controller, "F": self.F.tolist(),
-                "q_loaded": None if self.q is None else self.q.tolist(),
-                "pos_loaded": None if self.pos is None else self.pos.tolist(),
-                "P_kPa": None if self.P is None else dict(zip(CHAMBERS, (self.P / 1e3).round(3).tolist(), strict=True)),
-                "bounds_kPa": [self.bounds[0] / 1e3, self.bounds[1] / 1e3], "problems": list(self.problems)}
-
 
 def pressure_bounds(lib, p, margin: float, valve_map=None, margin_atm: float = 0.0) -> tuple[float, float, float,
                                                                                              float]:
