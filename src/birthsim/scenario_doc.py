@@ -154,6 +154,15 @@ E_x = 0.0003 %.  Why the supply margin is 5 %:
   transient is not predicted (with K_pneud1 = 6600 N/m, predicted 668.6 kPa and accepted, the run
   leaves the model at 6.87 s, as F_ey ramps down).
 
+The prediction assumes no friction at rest (eq. 9's smoothed sign is 0 at v = 0).  A plant with
+stiction holds its pistons short of the static pose: in the hand scenario (LuGre plant, F_s = 20 N,
+rig sensing, a noisy push) the simulated pressures differ from the prediction by up to 15.8 kPa at
+its defaults and by up to 49.4 kPa at (0.28, -0.03) m with 1200 N/m (the impedance controller's y
+push, P_n1: F_s / S_n1 = 20 N / 4.12e-4 m^2 = 49 kPa), more than the margin; there the full-model
+controller's x push, predicted at 662.4 kPa and accepted, reaches 670.2 kPa and its plateau does not
+settle (`python -m birthsim.loads --scenario hand --set reference.x=0.28 --set reference.y=-0.03 --set
+initial.x_c=0.28 --set initial.y_c=-0.03 --set schedule.K_clx=1200 --set schedule.K_cly=1200 --simulate`).
+
 The atmosphere side is a hard floor (a chamber at rest cannot go below P_atm) and runs settle
 close to it: `sweeps/gain_grid.toml`'s K_cl = 1000 N/m, the full-model controller's two-axis push
 is predicted at P_n1 = 115.1 kPa, held at 116.9 kPa, E within 1 % (`margin_atm` = 0).  Its paper's
