@@ -156,8 +156,8 @@ E_x = 0.0003 %.  Why the supply margin is 5 %:
 
 The prediction assumes no friction at rest (eq. 9's smoothed sign is 0 at v = 0).  A plant with
 stiction holds its pistons short of the static pose: in the hand scenario (LuGre plant, F_s = 20 N,
-rig sensing, a noisy push) the simulated pressures differ from the prediction by up to 15.8 kPa at
-its defaults and by up to 49.4 kPa at (0.28, -0.03) m with 1200 N/m (the impedance controller's y
+rig sensing, a noisy push) the simulated pressures differ from the prediction by up to 17.5 kPa at
+its defaults (every controller) and by up to 49.4 kPa at (0.28, -0.03) m with 1200 N/m (the impedance controller's y
 push, P_n1: F_s / S_n1 = 20 N / 4.12e-4 m^2 = 49 kPa), more than the margin; there the full-model
 controller's x push, predicted at 662.4 kPa and accepted, reaches 670.2 kPa and its plateau does not
 settle (`python -m birthsim.loads --scenario hand --set reference.x=0.28 --set reference.y=-0.03 --set
