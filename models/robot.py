@@ -4,8 +4,10 @@ A robot is data: ``robots/NAME.toml`` describes one pneumatic robot (issue 24, s
 module says what a file may hold and refuses what it may not.  Reading the file (TOML, the valve maps
 it names) is :mod:`birthsim_codegen.robot_file`'s: the generator needs it before any library exists,
 and the runtime may import the generator's pure modules but not the reverse (tests/test_layering.py).
-Nothing here generates a model yet: the kinematics below are a NumPy evaluator for the checks (the
-reach of a cylinder, the tests' comparison with today's models), not the future generator.
+Nothing here generates a model: the kinematics below are a NumPy evaluator for the checks (the reach of
+a cylinder, the tests' comparison with today's models).  The symbolic mechanics built from a robot are
+:mod:`birthsim_models.robot_kinematics` (frames, task point, cylinder lengths, Jacobians, the actuator
+coordinates) and :mod:`birthsim_models.robot_dynamics` (the Lagrangian M, C, G, generalized forces).
 
 The schema (:data:`SECTIONS`) gives every key a unit, bounds, a default where one makes sense and a
 source, with the parameter table's machinery (:class:`birthsim_models.params.Param`: its ``check``
@@ -821,7 +823,11 @@ is refused in one line naming the file, the key, the value and the bound.
 
 Shipped: `robots/birthsim.toml` (the paper's robot, every number from `models/params.py`, the closed
 triangle of eq. (2) as a cylinder between two points), `robots/cylinder_1dof.toml` (a horizontal
-1-DOF bench, a draft: docs/NOTES.md section 8).  The models are not generated from robot files yet.
+1-DOF bench, a draft: docs/NOTES.md section 8), `robots/arm_3link.toml` (a planar three-link arm with a
+cylinder across each joint, under gravity, task x, y, yaw: NOTES 8).  The mechanics (kinematics, cylinder
+lengths and lever arms, M, C, G) are built from a robot file (`birthsim_models.robot_kinematics`,
+`birthsim_models.robot_dynamics`; checked by `tests/test_robot_mechanics.py`); the chambers, valves,
+friction, plant and controllers are not yet.
 
 Conventions: every body has a frame, `ground` is the fixed one.  A joint's frame sits at `origin` in its
 parent's frame, turned by `rpy` (R = Rz(yaw) Ry(pitch) Rx(roll)); the child's frame is the joint's frame

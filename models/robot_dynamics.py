@@ -29,7 +29,15 @@ Generalized forces, by virtual work (the project's derivation):
   and a force vector on any point: Q = (dp/ds)^T F (:func:`point_force`).
 
 In actuator coordinates the bodies' poses are the tree's at q = phi(y), so M_y = Jphi^T M_q Jphi and
-G_y = Jphi^T G_q hold (the same Lagrangian in other coordinates; checked by the tests).
+G_y = Jphi^T G_q hold (the same Lagrangian in other coordinates; checked by the tests).  Without phi
+(:func:`actuator_terms`, the project's derivation): with y = L(q) - offset, ydot = J_L qdot and
+yddot = J_L qddot + Jdot_L qdot, the tree's equations premultiplied by J_L^-T read
+
+    M_y yddot + C_y ydot + G_y = F,   M_y = J_L^-T M_q J_L^-1,   G_y = J_L^-T G_q,
+    C_y ydot = J_L^-T (C_q qdot - M_q J_L^-1 Jdot_L qdot),         qdot = J_L^-1 ydot,
+
+F the cylinders' forces: the actuator-coordinate terms at a tree state (q, qdot), for a robot whose loops
+have no closed form (a state integrated in q; the pistons are outputs).
 """
 from __future__ import annotations
 
@@ -107,3 +115,20 @@ def forward_dynamics(kin: Kinematics, sdot, Q) -> ca.SX:
 def energy(kin: Kinematics, sdot) -> ca.SX:
     """T + V (J): conserved without actuation, friction and external force."""
     return kinetic_energy(kin, sdot) + potential(kin)
+
+
+def actuator_terms(kin: Kinematics, qdot):
+    """(M_y, C_y ydot, G_y) at the tree state (q, qdot) of ``kin`` (tree coordinates): the dynamics in the
+    piston positions y without their inverse map (module docstring); J_L must be square and regular."""
+    if kin.kind != "tree":
+        raise ValueError("actuator_terms takes the kinematics in tree coordinates (robot_kinematics.tree)")
+    JL = kin.length_jacobian()
+    if JL.shape[0] != JL.shape[1]:
+        raise ValueError(f"{kin.robot.file}: {JL.shape[0]} cylinders for {JL.shape[1]} joints: no actuator "
+                         "coordinates")
+    Mq = mass_matrix(kin)
+    JLinv = ca.solve(JL, ca.SX.eye(JL.shape[0]))
+    bias = ca.jtimes(JL @ qdot, kin.s, qdot)                         # Jdot_L qdot
+    M_y = JLinv.T @ Mq @ JLinv
+    C_y = JLinv.T @ (coriolis(kin, qdot) - Mq @ (JLinv @ bias))
+    return M_y, C_y, JLinv.T @ gravity(kin)

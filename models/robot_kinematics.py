@@ -58,7 +58,11 @@ other coordinates, :mod:`.robot_dynamics`).  phi:
   the one nearer the middle of the range (:data:`BRANCH_RULE`).  BirthSIM's theta1 (no limit of its
   own, [-pi, pi]) is 1.52 rad on today's branch and 3.10 rad on the other: today's is picked.
 - a set of cylinders whose lengths couple two or more unknown joints each (a parallel platform) has no
-  such sequence: :func:`actuated` refuses it in one line (a Newton solve of the loop is not implemented).
+  such sequence: :func:`actuated` refuses it in one line, and :func:`newton_tree_coordinates` solves
+  pistons(q) = y for q by Newton's method (CasADi's ``rootfinder``, from a given guess: the previous
+  state along a trajectory), whose Jacobian dq/dy = (dL/dq)^-1 is the implicit function's.  The
+  dynamics in actuator coordinates need no phi at all when the state is kept in tree coordinates:
+  :func:`birthsim_models.robot_dynamics.actuator_terms` writes them with (dL/dq)^-1.
 
 Where the lever arm of the solving cylinder vanishes (gamma = +/-sqrt(alpha^2 + beta^2): the cylinder
 through the joint's axis) phi is not differentiable: that is the singular configuration of the chain.
@@ -74,6 +78,8 @@ import numpy as np
 from . import robot as R
 
 BRANCH_RULE = "inside the joint's range at y = 0; if both, nearer its middle"
+NEWTON_ABSTOL = 1e-14    # m: |pistons(q) - y| at which the Newton solve of phi stops  [own]
+NEWTON_MAX_ITER = 50     # iterations of that solve before it fails (quadratic convergence needs < 10)  [own]
 PLANAR_TOL = 1e-12       # |roll|, |pitch|, |axis_x|, |axis_y| below which a joint counts as turning about z  [own]
 
 
@@ -341,8 +347,8 @@ def actuated(r: R.Robot) -> Kinematics:
                 break
         else:
             raise KinematicsError(f"{r.file}: cylinders {', '.join(cyls[i] for i in todo)}: each length depends on "
-                                  "two or more joints no other cylinder fixes; no closed form (a Newton solve of "
-                                  "the loop is not implemented)")
+                                  "two or more joints no other cylinder fixes; no closed form "
+                                  "(robot_kinematics.newton_tree_coordinates solves it from a guess)")
         jn = unknown[0]
         cn = cyls[i]
         L = r.cylinders[cn]["offset"] + y[i]
@@ -372,3 +378,17 @@ def actuated(r: R.Robot) -> Kinematics:
     q = ca.vertcat(*[known[n] for n in names])
     poses = {b: (ca.substitute(Rm, qt, q), ca.substitute(t, qt, q)) for b, (Rm, t) in _poses(r, qt).items()}
     return Kinematics(r, y, [f"y_{c}" for c in cyls], poses, q, "actuator", branches)
+
+
+def newton_tree_coordinates(r: R.Robot) -> ca.Function:
+    """phi by Newton's method: the Function ``phi_newton(x0, p) -> x``, x the tree coordinates q with
+    pistons(q) = p (= y), from the guess x0 (CasADi ``rootfinder``, plugin newton, tolerance
+    :data:`NEWTON_ABSTOL`, at most :data:`NEWTON_MAX_ITER` steps).  For any robot with as many cylinders as
+    joints, closed form or not; the branch is the guess's.  KinematicsError when the counts differ."""
+    k = tree(r)
+    n, m = len(r.coordinates()), len(r.cylinders)
+    if n != m:
+        raise KinematicsError(f"{r.file}: {m} cylinders for {n} joints: no map from piston positions to the joints")
+    y = ca.SX.sym("y", m)
+    return ca.rootfinder("phi_newton", "newton", {"x": k.s, "p": y, "g": k.pistons() - y},
+                         {"abstol": NEWTON_ABSTOL, "max_iter": NEWTON_MAX_ITER})

@@ -12,7 +12,9 @@
   compiled functions);
 - the 1-DOF bench: M is the moving mass, C = 0, G = 0 (horizontal);
 - every task and length Jacobian against central differences, both coordinate sets, the three robots;
-- a robot whose cylinders do not match its joints one to one is refused in one line.
+- the actuator-coordinate terms written with (dL/dq)^-1 at a tree state equal those derived in y;
+- a robot whose cylinders do not match its joints one to one is refused in one line; one whose loops
+  couple two joints per cylinder is refused by the closed form and inverted by Newton's method.
 
 ``python tests/test_robot_mechanics.py`` prints the measured differences of each check.
 """
@@ -214,6 +216,93 @@ def actuator_measure(name="arm_3link"):
 @pytest.mark.parametrize("name", ["arm_3link", "birthsim"])
 def test_actuator_coordinates_are_the_same_lagrangian(name):
     assert set(actuator_measure(name)) == {"y", "M", "G", "C"}
+
+
+def terms_measure(name):
+    """The actuator-coordinate terms at the tree state (q, qdot) = (phi(y), Jphi ydot) without phi
+    (robot_dynamics.actuator_terms) against those derived in y (the closed-form phi), 300 states."""
+    r = _load(name)
+    a, k = K.actuated(r), K.tree(r)
+    yd, v = ca.SX.sym("yd", a.s.shape[0]), ca.SX.sym("v", k.s.shape[0])
+    My, Cy, Gy = D.actuator_terms(k, v)
+    qd = ca.jacobian(a.q, a.s) @ yd
+    at = [ca.substitute(ca.substitute(e, v, qd), k.s, a.q) for e in (My, Cy, Gy)]
+    f_new = ca.Function("new", [a.s, yd], at)
+    f_ref = ca.Function("ref", [a.s, yd], [D.mass_matrix(a), D.coriolis(a, yd), D.gravity(a)])
+    rng = np.random.default_rng(SEED + 5)
+    half = 0.95 * np.array([c["stroke"] / 2 for c in r.cylinders.values()])
+    Y = rng.uniform(-half, half, (N_STATES, len(half)))
+    Yd = rng.uniform(-0.5, 0.5, (N_STATES, len(half)))
+    new, ref = _batch(f_new, Y, Yd), _batch(f_ref, Y, Yd)
+    tol = TOL_TODAY if name == "birthsim" else TOL_SYMPY
+    return {n: compare(x, z, tol) for n, x, z in zip(("M", "C", "G"), new, ref, strict=True)}
+
+
+@pytest.mark.parametrize("name", ["arm_3link", "birthsim"])
+def test_actuator_terms_need_no_inverse_map(name):
+    assert set(terms_measure(name)) == {"M", "C", "G"}
+
+
+def _coupled_2r():
+    """A planar 2R arm (links 0.5, 0.3 m, point masses 1 kg at the link ends) with both cylinders between the
+    ground and link 2: each length depends on both joints (no closed form in sequence).  Each cylinder's
+    offset is its length at the pose Q0 and its stroke 0.02 m."""
+    def rot(a):
+        return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+
+    def tip(q, at):
+        return rot(q[0]) @ (np.array([0.5, 0.0]) + rot(q[1]) @ np.asarray(at))
+
+    ground = {"G1": (0.0, 0.1), "G2": (0.0, -0.1)}
+    link2 = {"T1": (0.3, 0.05), "T2": (0.3, -0.05)}
+    offs = [float(np.linalg.norm(tip(Q0, link2[t]) - np.asarray(ground[g]))) for g, t in (("G1", "T1"), ("G2", "T2"))]
+    cyl = {"type": "points", "stroke": 0.02, "area_p": 4e-4, "area_n": 3e-4, "dead_volume_p": 5e-6,
+           "dead_volume_n": 5e-6, "F_c": 1.0, "F_v": 1.0, "heat_transfer": 0.0}
+    data = {"robot": {"name": "coupled"}, "environment": {"gravity": [0, -9.81, 0]},
+            "supplies": {"s": {"pressure": 6e5}},
+            "bodies": {"l1": {"type": "point", "mass": 1.0, "com": [0.5, 0, 0]},
+                       "l2": {"type": "point", "mass": 1.0, "com": [0.3, 0, 0]}},
+            "joints": {"j1": {"type": "revolute", "parent": "ground", "child": "l1", "lower": -1.0, "upper": 1.0},
+                       "j2": {"type": "revolute", "parent": "l1", "child": "l2", "origin": [0.5, 0, 0],
+                              "lower": -1.0, "upper": 1.0}},
+            "points": {"G1": {"body": "ground", "at": [*ground["G1"], 0]},
+                       "G2": {"body": "ground", "at": [*ground["G2"], 0]},
+                       "T1": {"body": "l2", "at": [*link2["T1"], 0]}, "T2": {"body": "l2", "at": [*link2["T2"], 0]}},
+            "cylinders": {"a": {**cyl, "from": "G1", "to": "T1", "offset": offs[0]},
+                          "b": {**cyl, "from": "G2", "to": "T2", "offset": offs[1]}},
+            "valves": {f"v{c}": {"type": "5/3", "cylinder": c, "map_p": "m.csv", "map_n": "m.csv", "tau": 0.0}
+                       for c in "ab"},
+            "task": {"point": "T1", "coordinates": ["x", "y"]}}
+    return R.validate(data, "coupled.toml")
+
+
+Q0 = (0.2, 0.6)          # rad: the coupled arm's pose at mid-stroke (a bent elbow: a regular lever-arm matrix)
+
+
+def test_coupled_loops_by_newton():
+    """Refused by the closed form in one line; Newton's phi from the mid-stroke pose inverts the pistons to
+    1e-12 m at 100 states, and its tree state gives finite actuator-coordinate terms with M_y symmetric
+    positive definite."""
+    r = _coupled_2r()
+    with pytest.raises(K.KinematicsError) as e:
+        K.actuated(r)
+    assert str(e.value) == ("coupled.toml: cylinders a, b: each length depends on two or more joints no other "
+                            "cylinder fixes; no closed form (robot_kinematics.newton_tree_coordinates solves it "
+                            "from a guess)")
+    phi = K.newton_tree_coordinates(r)
+    k = K.tree(r)
+    pist = ca.Function("p", [k.s], [k.pistons()])
+    v = ca.SX.sym("v", 2)
+    terms = ca.Function("t", [k.s, v], list(D.actuator_terms(k, v)))
+    rng = np.random.default_rng(SEED + 6)
+    worst = 0.0
+    for y in rng.uniform(-0.0095, 0.0095, (100, 2)):
+        q = np.array(phi(x0=Q0, p=y)["x"]).ravel()
+        worst = max(worst, float(np.abs(np.array(pist(q)).ravel() - y).max()))
+        My, Cy, Gy = (np.array(t) for t in terms(q, rng.uniform(-1, 1, 2)))
+        assert np.all(np.isfinite(Cy)) and np.all(np.isfinite(Gy))
+        assert np.allclose(My, My.T, rtol=1e-12, atol=0) and np.linalg.eigvalsh(My).min() > 0
+    assert worst < 1e-12, worst
 
 
 def energy_measure():
