@@ -78,7 +78,7 @@ import numpy as np
 from . import robot as R
 
 BRANCH_RULE = "inside the joint's range at y = 0; if both, nearer its middle"
-NEWTON_ABSTOL = 1e-14    # m: |pistons(q) - y| at which the Newton solve of phi stops  [own]
+NEWTON_ABSTOL = 1e-14    # the Newton solve of phi stops at |pistons(q) - y| (m) or a step (rad, m) below  [own]
 NEWTON_MAX_ITER = 50     # iterations of that solve before it fails (quadratic convergence needs < 10)  [own]
 PLANAR_TOL = 1e-12       # |roll|, |pitch|, |axis_x|, |axis_y| below which a joint counts as turning about z  [own]
 
@@ -382,13 +382,14 @@ def actuated(r: R.Robot) -> Kinematics:
 
 def newton_tree_coordinates(r: R.Robot) -> ca.Function:
     """phi by Newton's method: the Function ``phi_newton(x0, p) -> x``, x the tree coordinates q with
-    pistons(q) = p (= y), from the guess x0 (CasADi ``rootfinder``, plugin newton, tolerance
-    :data:`NEWTON_ABSTOL`, at most :data:`NEWTON_MAX_ITER` steps).  For any robot with as many cylinders as
-    joints, closed form or not; the branch is the guess's.  KinematicsError when the counts differ."""
+    pistons(q) = p (= y), from the guess x0 (CasADi ``rootfinder``, plugin newton, residual and step
+    tolerance :data:`NEWTON_ABSTOL`, at most :data:`NEWTON_MAX_ITER` steps).  For any robot with as many
+    cylinders as joints, closed form or not; the branch is the guess's.  KinematicsError when the counts
+    differ."""
     k = tree(r)
     n, m = len(r.coordinates()), len(r.cylinders)
     if n != m:
         raise KinematicsError(f"{r.file}: {m} cylinders for {n} joints: no map from piston positions to the joints")
     y = ca.SX.sym("y", m)
     return ca.rootfinder("phi_newton", "newton", {"x": k.s, "p": y, "g": k.pistons() - y},
-                         {"abstol": NEWTON_ABSTOL, "max_iter": NEWTON_MAX_ITER})
+                         {"abstol": NEWTON_ABSTOL, "abstolStep": NEWTON_ABSTOL, "max_iter": NEWTON_MAX_ITER})

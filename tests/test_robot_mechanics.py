@@ -10,6 +10,10 @@
   to 1e-10 at 300 states; in the actuator coordinates the same Lagrangian (M_y = Jphi^T M_q Jphi, ...) and
   phi inverts the cylinder lengths; without actuation the energy is conserved over 10 s (DOP853 on the
   compiled functions);
+- a spatial robot (rpy turns, a skew revolute axis, a tilted prismatic cylinder, full inertia tensors,
+  gravity off every axis): M, C qdot, G, the task point and its body's rotation equal a
+  ``sympy.physics.mechanics`` derivation to 1e-10, and its Z-Y-X task angles rebuild that rotation;
+- every body frame and point of the four robots equals the NumPy evaluator of ``birthsim_models.robot``;
 - the 1-DOF bench: M is the moving mass, C = 0, G = 0 (horizontal);
 - every task and length Jacobian against central differences, both coordinate sets, the three robots;
 - the actuator-coordinate terms written with (dL/dq)^-1 at a tree state equal those derived in y;
@@ -289,6 +293,13 @@ def test_coupled_loops_by_newton():
     assert str(e.value) == ("coupled.toml: cylinders a, b: each length depends on two or more joints no other "
                             "cylinder fixes; no closed form (robot_kinematics.newton_tree_coordinates solves it "
                             "from a guess)")
+    assert newton_measure(r) < 1e-12
+
+
+def newton_measure(r=None):
+    """The largest |pistons(phi_newton(y)) - y| (m) over 100 states of the coupled arm; M_y symmetric positive
+    definite and C_y, G_y finite at each."""
+    r = r or _coupled_2r()
     phi = K.newton_tree_coordinates(r)
     k = K.tree(r)
     pist = ca.Function("p", [k.s], [k.pistons()])
@@ -302,7 +313,145 @@ def test_coupled_loops_by_newton():
         My, Cy, Gy = (np.array(t) for t in terms(q, rng.uniform(-1, 1, 2)))
         assert np.all(np.isfinite(Cy)) and np.all(np.isfinite(Gy))
         assert np.allclose(My, My.T, rtol=1e-12, atol=0) and np.linalg.eigvalsh(My).min() > 0
-    assert worst < 1e-12, worst
+    return worst
+
+
+def _spatial():
+    """A spatial 3-joint robot in no plane: a revolute joint about z, one about a skew axis behind an rpy turn,
+    a prismatic cylinder joint along a tilted axis; rigid bodies with full inertia tensors (products of inertia)
+    off their frames' origins, a point mass, gravity off every axis; task x, y, z, roll, pitch, yaw."""
+    cyl = {"type": "joint", "joint": "j3", "stroke": 0.2, "offset": 0.05, "area_p": 4e-4, "area_n": 3e-4,
+           "dead_volume_p": 5e-6, "dead_volume_n": 5e-6, "F_c": 1.0, "F_v": 1.0, "heat_transfer": 0.0}
+    data = {"robot": {"name": "spatial"}, "environment": {"gravity": [0.5, -1.0, -9.7]},
+            "supplies": {"s": {"pressure": 6e5}},
+            "bodies": {"b1": {"type": "rigid", "mass": 1.2, "com": [0.05, 0.02, 0.1],
+                              "inertia": [0.02, 0.03, 0.025, 0.002, -0.001, 0.003]},
+                       "b2": {"type": "rigid", "mass": 0.8, "com": [0.1, 0.0, 0.02],
+                              "inertia": [0.01, 0.012, 0.015, 0.001, 0.0005, -0.0008]},
+                       "b3": {"type": "point", "mass": 0.5, "com": [0.0, 0.0, 0.05]}},
+            "joints": {"j1": {"type": "revolute", "parent": "ground", "child": "b1", "origin": [0, 0, 0.1],
+                              "rpy": [0, 0, 0.3]},
+                       "j2": {"type": "revolute", "parent": "b1", "child": "b2", "origin": [0.1, 0, 0.3],
+                              "rpy": [0.2, -0.4, 0.1], "axis": [0, 1, 0.2]},
+                       "j3": {"type": "prismatic", "parent": "b2", "child": "b3", "origin": [0.2, 0.05, 0],
+                              "rpy": [0, 0.5, 0], "axis": [1, 0, 0.3]}},
+            "points": {"tip": {"body": "b3", "at": [0.02, -0.03, 0.04]}},
+            "cylinders": {"c": cyl},
+            "valves": {"v": {"type": "5/3", "cylinder": "c", "map_p": "m.csv", "map_n": "m.csv", "tau": 0.0}},
+            "task": {"point": "tip", "coordinates": ["x", "y", "z", "roll", "pitch", "yaw"]}}
+    return R.validate(data, "spatial.toml")
+
+
+def sympy_tree(r):
+    """Any tree of the file's kind by sympy.physics.mechanics, its own construction of the conventions: a
+    joint frame ``orientnew('Body', [yaw, pitch, roll], 'ZYX')`` of its parent, the child by ``orientnew('Axis')``
+    (revolute) or the same frame shifted along the axis (prismatic); bodies as ``RigidBody``/``Particle``;
+    LagrangesMethod.  numpy functions of (q, qd): M, C qd, G, the task point's position, its body's ground
+    rotation matrix."""
+    import sympy as sp
+    from sympy.physics import mechanics as me
+    names = r.coordinates()
+    q = me.dynamicsymbols(f"q0:{len(names)}")
+    qd = [me.dynamicsymbols(f"q{i}", 1) for i in range(len(names))]
+    N = me.ReferenceFrame("N")
+    O = me.Point("O")
+    O.set_vel(N, 0)
+    frames, origins = {"ground": N}, {"ground": O}
+    pending = list(names)
+    while pending:
+        for n in list(pending):
+            j = r.joints[n]
+            if j["parent"] not in frames:
+                continue
+            i = names.index(n)
+            Pf, Po = frames[j["parent"]], origins[j["parent"]]
+            roll, pitch, yaw = (sp.Float(v) for v in j["rpy"])
+            Jf = Pf.orientnew(f"J_{n}", "Body", [yaw, pitch, roll], "ZYX")
+            Jo = Po.locatenew(f"Jo_{n}", sum((sp.Float(v) * e for v, e in zip(j["origin"], (Pf.x, Pf.y, Pf.z),
+                                                                                   strict=True)), me.Vector(0)))
+            k = [sp.Float(v) for v in j["axis"]]
+            norm = sp.sqrt(sum(v**2 for v in k))
+            kv = (k[0] * Jf.x + k[1] * Jf.y + k[2] * Jf.z) / norm
+            if j["type"] == "revolute":
+                frames[j["child"]] = Jf.orientnew(f"F_{n}", "Axis", [q[i], kv])
+                origins[j["child"]] = Jo
+            else:
+                frames[j["child"]] = Jf
+                origins[j["child"]] = Jo.locatenew(f"C_{n}", (sp.Float(R.joint_offset(r, n)) + q[i]) * kv)
+            pending.remove(n)
+    g = sum((sp.Float(v) * e for v, e in zip(r.environment["gravity"], (N.x, N.y, N.z), strict=True)), me.Vector(0))
+    bodies = []
+    for bn, b in r.bodies.items():
+        F, Oi = frames[bn], origins[bn]
+        G = Oi.locatenew(f"G_{bn}", sum((sp.Float(v) * e for v, e in zip(b["com"], (F.x, F.y, F.z), strict=True)),
+                                        me.Vector(0)))
+        G.set_vel(N, G.pos_from(O).dt(N))
+        if b["type"] == "rigid":
+            Ixx, Iyy, Izz, Ixy, Ixz, Iyz = (sp.Float(v) for v in b["inertia"])
+            body = me.RigidBody(bn, G, F, sp.Float(b["mass"]), (me.inertia(F, Ixx, Iyy, Izz, Ixy, Iyz, Ixz), G))
+        else:
+            body = me.Particle(bn, G, sp.Float(b["mass"]))
+        body.potential_energy = -sp.Float(b["mass"]) * g.dot(G.pos_from(O))
+        bodies.append(body)
+    lm = me.LagrangesMethod(me.Lagrangian(N, *bodies), q)
+    lm.form_lagranges_equations()
+    Gq = -lm.forcing.subs({v: 0 for v in qd})
+    Cq = -lm.forcing - Gq
+    pt = r.points[r.task["point"]]
+    F, Oi = frames[pt["body"]], origins[pt["body"]]
+    tip = Oi.pos_from(O) + sum((sp.Float(v) * e for v, e in zip(pt["at"], (F.x, F.y, F.z), strict=True)),
+                               me.Vector(0))
+    qs, qds = sp.symbols(f"q0:{len(names)}"), sp.symbols(f"qd0:{len(names)}")
+    sub = dict(zip(qd, qds, strict=True)) | dict(zip(q, qs, strict=True))
+    exprs = [lm.mass_matrix, Cq, Gq, tip.to_matrix(N), N.dcm(F)]
+    return sp.lambdify([qs, qds], [sp.Matrix(e).subs(sub) for e in exprs], "numpy")
+
+
+def spatial_measure():
+    r = _spatial()
+    k = K.tree(r)
+    sd = ca.SX.sym("sd", 3)
+    Rb = k.poses[r.points["tip"]["body"]][0]
+    f = ca.Function("f", [k.s, sd], [D.mass_matrix(k), D.coriolis(k, sd), D.gravity(k), k.task()[:3], ca.vec(Rb),
+                                     k.task()[3:]])
+    ref = sympy_tree(r)
+    rng = np.random.default_rng(SEED + 7)
+    Q = np.column_stack([rng.uniform(-3, 3, N_STATES), rng.uniform(-3, 3, N_STATES), rng.uniform(-0.1, 0.1, N_STATES)])
+    Qd = rng.uniform(-2.0, 2.0, (N_STATES, 3))
+    M, C, G, p, Rv, ang = _batch(f, Q, Qd)
+    sym = [np.stack([np.array(ref(Q[i], Qd[i])[m], float) for i in range(N_STATES)]) for m in range(5)]
+    Rref = sym[4].transpose(0, 2, 1).reshape(N_STATES, 9)              # vec: column-major, as CasADi's
+    # the Z-Y-X angles rebuild the rotation: Rz(yaw) Ry(pitch) Rx(roll) = R
+    Rang = np.stack([R.rpy_matrix(a).T.reshape(9) for a in ang])
+    out = {n: compare(a, b, TOL_SYMPY) for n, (a, b) in {
+        "M": (M, sym[0]), "C": (C, sym[1][:, :, 0]), "G": (G, sym[2][:, :, 0]), "task xyz": (p, sym[3][:, :, 0]),
+        "R": (Rv, Rref), "R(rpy)": (Rang, Rref)}.items()}
+    return out
+
+
+def test_spatial_tree_equals_sympy_mechanics():
+    """The rpy turns, skew axes, full inertia tensors and the Z-Y-X angles of a robot in no plane."""
+    assert set(spatial_measure()) == {"M", "C", "G", "task xyz", "R", "R(rpy)"}
+
+
+def test_every_frame_and_point_is_the_numpy_evaluators():
+    """Every body frame and point of the four robots equals birthsim_models.robot's NumPy FKM (the
+    validator's evaluator, separate code) at 100 states."""
+    for r in (_load("birthsim"), _load("cylinder_1dof"), _load("arm_3link"), _spatial()):
+        k = K.tree(r)
+        names = r.coordinates()
+        rng = np.random.default_rng(SEED + 8)
+        ranges = np.array([R.joint_range(r, j) for j in names])
+        Qn = rng.uniform(ranges[:, 0], ranges[:, 1], (100, len(names)))
+        poses = R.body_poses(r, {j: Qn[:, i] for i, j in enumerate(names)}, 100)
+        for b in r.bodies:
+            f = ca.Function("f", [k.s], [ca.vec(k.poses[b][0]), k.poses[b][1]])
+            Rv, t = _batch(f, Qn)
+            compare(Rv, poses[b][0].transpose(0, 2, 1).reshape(100, 9), TOL_TODAY)
+            compare(t, poses[b][1], TOL_TODAY)
+        for pn in r.points:
+            (pv,) = _batch(ca.Function("p", [k.s], [k.point(pn)]), Qn)
+            compare(pv, R.point_position(r, pn, poses), TOL_TODAY)
 
 
 def energy_measure():
@@ -325,13 +474,14 @@ def energy_measure():
     E = np.array([[float(v) for v in en(x[:3], x[3:])] for x in sol.y.T])
     scale = max(E[:, 1].max(), abs(E[0, 0]))
     drift = float(np.abs(E[:, 0] - E[0, 0]).max() / scale)
-    return {"drift": drift, "T_max": float(E[:, 1].max()), "E0": float(E[0, 0]), "nfev": int(sol.nfev)}
+    return {"drift": drift, "drift_per_E0": float(np.abs(E[:, 0] - E[0, 0]).max() / abs(E[0, 0])),
+            "T_max": float(E[:, 1].max()), "E0": float(E[0, 0]), "nfev": int(sol.nfev)}
 
 
 def test_arm_energy_is_conserved():
     res = energy_measure()
     assert res["T_max"] > 1.0                       # the arm swings: J of kinetic energy, not a resting arm
-    assert res["drift"] < TOL_ENERGY, res
+    assert res["drift"] < TOL_ENERGY and res["drift_per_E0"] < TOL_ENERGY, res
 
 
 # ----------------------------------------------------------------------------- the 1-DOF bench
@@ -468,6 +618,12 @@ if __name__ == "__main__":
     for robot in ("arm_3link", "birthsim"):
         for n, (ab, rel) in actuator_measure(robot).items():
             print(f"{robot} y vs q mapped {n:5s} max abs {ab:.3g}  max rel {rel:.3g}")
+    for robot in ("arm_3link", "birthsim"):
+        for n, (ab, rel) in terms_measure(robot).items():
+            print(f"{robot} actuator_terms vs derived in y {n:2s} max abs {ab:.3g}  max rel {rel:.3g}")
+    print(f"coupled 2R arm, Newton's phi: max |pistons(phi(y)) - y| = {newton_measure():.3g} m")
     print("arm energy over 10 s:", energy_measure())
+    for n, (ab, rel) in spatial_measure().items():
+        print(f"spatial vs sympy    {n:8s} max abs {ab:.3g}  max rel {rel:.3g}")
     for n, v in fd_measure().items():
         print(f"jacobian vs central differences {n:22s} max rel {v:.3g}")
