@@ -6,13 +6,35 @@
  *     (NOTES 1, Festo's 115 Hz); over an interval of held set-point U it is solved exactly,
  *     s(t+dt) = U + (s - U) a, a = exp(-dt/tau), and the plant receives its mean
  *     U + (s - U) (tau/dt) (1 - a);
- *   - pressure chain (Honeywell 40PC100G2A, NOTES 3): V = v_zero + v_span (P - P_atm)/span,
- *     plus a static offset per sensor drawn once, uniform within +/- accuracy * v_span,
- *     white noise of p_noise RMS, clipped at the amplifier's saturation, quantized by
- *     the ADC's lsb (round to nearest);
+ *   - pressure chain (Honeywell 40PC100G2A, NOTES 3): with u = (P - P_atm) / span the
+ *     gauge pressure as a fraction of the span,
+ *         V = v_zero + v_span (u (1 + g) + n N(u) - h z H(u)) + offset + noise,
+ *     per sensor drawn once: the span error g uniform within +/- p_span_err, the
+ *     nonlinearity n within +/- p_nonlin, the hysteresis half-width h in [0, p_hyst], the
+ *     offset within +/- p_accuracy * v_span.  N(u) = 6 u^2 - 6 u + 1 is the residual of a
+ *     quadratic bow from its best straight line over the span (BFSL, as the datasheet
+ *     specifies nonlinearity: |N| <= 1 on [0, 1]); H(u) = 4 u (1 - u) closes the hysteresis
+ *     loop at both ends of the span (1 at mid-span); z in [-1, 1] is a Duhem state that
+ *     follows the sign of the pressure's change over a width p_hyst_w of the span,
+ *     solved exactly between readings: z <- s + (z - s) exp(-|du| / p_hyst_w), s = sgn(du),
+ *     so a rising pressure reads low and a falling one high (the output lags).  White
+ *     noise of p_noise RMS, clipped at the amplifier's saturation, quantized by the ADC's
+ *     lsb (round to nearest).  A vented tare (u = 0: N = 1, H = 0) removes the offset and
+ *     n N(0), not g, not the rest of N, not the hysteresis;
  *   - tracker (Trackstar, NOTES 3): the pose sampled every tr_period on the first rig
- *     instant at or after each sampling instant, plus white noise of tr_noise RMS per axis,
- *     delivered tr_latency later with its measurement time.
+ *     instant at or after each sampling instant, plus the static-accuracy error e(pos) of
+ *     the true pose, plus white noise of tr_noise RMS per axis (the resolution), delivered
+ *     tr_latency later with its measurement time.  The static error, per axis a,
+ *         e_a(pos) = A_a (sum_k cos(w_ak . pos + phi_ak) - m_a),
+ *     is a random Fourier-feature field (Rahimi and Recht, 2007): w_ak ~ N(0, I / L^2) with
+ *     L = tr_acc_len, phi_ak ~ U(0, 2 pi), tr_acc_terms terms, drawn at init (with the
+ *     pressure sensors' span errors, nonlinearities, hysteresis) from a generator of its
+ *     own; in expectation its covariance is exp(-r^2 / (2 L^2)) (smooth: its slope has an
+ *     RMS of A / L per direction).  m_a is its mean and A_a scales its RMS to
+ *     tr_acc_rms, both over a BIRTHSIM_TRACKER_FIELD_GRID^2 grid on the box
+ *     [tr_box_x_lo, tr_box_x_hi] x [tr_box_y_lo, tr_box_y_hi] (the mean is what a
+ *     registration of the tracker's frame to the robot's removes).  A function of the
+ *     position only: a pose held still reads a constant error, not noise.
  *
  * Estimators (src/birthsim/rt/estimator.py has the derivations):
  *   est_kind 0, alpha-beta: per joint a constant-velocity tracker whose two poles sit at
@@ -104,14 +126,84 @@ static int eval2(birthsim_fn f, const double *in0, const casadi_real *p, double 
     return rc;
 }
 
+/* ---------------------------------------------------------------- the tracker's static field */
+/* sum_k cos(w_k . pos + phi_k) of axis a, without amplitude and mean */
+static double field_raw(const birthsim_sensors *s, int a, double x, double y) {
+    double sum = 0.0;
+    int k;
+    for (k = 0; k < s->tr_terms; ++k)
+        sum += cos(s->tr_field[a][k][0] * x + s->tr_field[a][k][1] * y + s->tr_field[a][k][2]);
+    return sum;
+}
+
+void birthsim_tracker_field(const birthsim_sensors *s, const double *pos, double *err) {
+    int a;
+    for (a = 0; a < 2; ++a)
+        err[a] = s->tr_field_amp[a] == 0.0 ? 0.0
+                 : s->tr_field_amp[a] * (field_raw(s, a, pos[0], pos[1]) - s->tr_field_mean[a]);
+}
+
+/* the static errors of a run: the pressure sensors' span errors, nonlinearities and hysteresis,
+ * then the tracker's field (its terms, each axis scaled to tr_acc_rms over the box, mean removed),
+ * from a generator of their own: the offsets and the noise keep the draws they had before these
+ * models (with their bounds at 0 the sensors read bit for bit as then) */
+static void static_init(birthsim_sensors *s, const double *cfg, uint64_t seed) {
+    birthsim_rng g;
+    const int n = BIRTHSIM_TRACKER_FIELD_GRID;
+    const double x0 = CFG(TR_BOX_X_LO), x1 = CFG(TR_BOX_X_HI), y0 = CFG(TR_BOX_Y_LO), y1 = CFG(TR_BOX_Y_HI);
+    int a, k, i, j;
+    /* the stream: the seed's first splitmix64 output, xor a fixed odd constant (PCG's multiplier,
+     * any odd 64-bit pattern does): distinct from the main stream's state, the same for a seed */
+    rng_seed(&g, splitmix64(&seed) ^ 0x5851f42d4c957f2dULL);
+    for (i = 0; i < 4; ++i) s->p_gain[i] = (2.0 * rng_uniform(&g) - 1.0) * CFG(P_SPAN_ERR);
+    for (i = 0; i < 4; ++i) s->p_nonlin[i] = (2.0 * rng_uniform(&g) - 1.0) * CFG(P_NONLIN);
+    for (i = 0; i < 4; ++i) s->p_hyst[i] = rng_uniform(&g) * CFG(P_HYST);
+    s->tr_terms = (int)CFG(TR_ACC_TERMS);
+    for (a = 0; a < 2; ++a) {
+        double sum = 0.0, sum2 = 0.0, mean, var;
+        for (k = 0; k < s->tr_terms; ++k) {
+            s->tr_field[a][k][0] = rng_normal(&g) / CFG(TR_ACC_LEN);
+            s->tr_field[a][k][1] = rng_normal(&g) / CFG(TR_ACC_LEN);
+            s->tr_field[a][k][2] = TWO_PI * rng_uniform(&g);
+        }
+        for (i = 0; i < n; ++i)
+            for (j = 0; j < n; ++j) {
+                const double f = field_raw(s, a, x0 + (x1 - x0) * i / (n - 1.0), y0 + (y1 - y0) * j / (n - 1.0));
+                sum += f;
+                sum2 += f * f;
+            }
+        mean = sum / ((double)n * n);
+        var = sum2 / ((double)n * n) - mean * mean;
+        s->tr_field_mean[a] = mean;
+        s->tr_field_amp[a] = CFG(TR_ACC_RMS) > 0.0 && var > 0.0 ? CFG(TR_ACC_RMS) / sqrt(var) : 0.0;
+    }
+}
+
+long birthsim_sensors_draws(const birthsim_sensors *s, double *out) {
+    long m = 0;
+    int i, a, k;
+    for (i = 0; i < 4; ++i) out[m++] = s->p_offset[i];
+    for (i = 0; i < 4; ++i) out[m++] = s->p_gain[i];
+    for (i = 0; i < 4; ++i) out[m++] = s->p_nonlin[i];
+    for (i = 0; i < 4; ++i) out[m++] = s->p_hyst[i];
+    for (a = 0; a < 2; ++a) out[m++] = s->tr_field_amp[a];
+    for (a = 0; a < 2; ++a) out[m++] = s->tr_field_mean[a];
+    for (a = 0; a < 2; ++a)
+        for (k = 0; k < s->tr_terms; ++k)
+            for (i = 0; i < 3; ++i) out[m++] = s->tr_field[a][k][i];
+    return m;
+}
+
 static void measure_pose(birthsim_sensors *s, const double *cfg, const double *p_plant, const double *x,
                          double *pose) {
     double q[2] = {x[BIRTHSIM_STATE_Y1], x[BIRTHSIM_STATE_Y2]};
     casadi_real p_c[BIRTHSIM_P_N];               /* the rig's parameters are double (birthsim_sim.h) */
     to_c(p_c, p_plant, BIRTHSIM_P_N);
+    double err[2];
     if (eval2(birthsim_fkm, q, p_c, pose, 2)) { pose[0] = pose[1] = NAN; return; }
-    pose[0] += CFG(TR_NOISE) * rng_normal(&s->rng);
-    pose[1] += CFG(TR_NOISE) * rng_normal(&s->rng);
+    birthsim_tracker_field(s, pose, err);
+    pose[0] += err[0] + CFG(TR_NOISE) * rng_normal(&s->rng);
+    pose[1] += err[1] + CFG(TR_NOISE) * rng_normal(&s->rng);
 }
 
 /* ---------------------------------------------------------------- the rig's sensors */
@@ -119,12 +211,16 @@ int birthsim_sensors_init(birthsim_sensors *s, const double *cfg, uint64_t seed,
                           const double *p_plant, const double *x) {
     int i;
     if (!(CFG(TR_PERIOD) > 0.0) || !(CFG(TR_LATENCY) >= 0.0)
-        || CFG(TR_LATENCY) / CFG(TR_PERIOD) + 2.0 > (double)BIRTHSIM_TRACKER_FIFO)
+        || CFG(TR_LATENCY) / CFG(TR_PERIOD) + 2.0 > (double)BIRTHSIM_TRACKER_FIFO
+        || !(CFG(TR_ACC_TERMS) >= 1.0 && CFG(TR_ACC_TERMS) <= (double)BIRTHSIM_TRACKER_FIELD_MAX)
+        || !(CFG(TR_ACC_LEN) > 0.0) || !(CFG(TR_BOX_X_HI) > CFG(TR_BOX_X_LO))
+        || !(CFG(TR_BOX_Y_HI) > CFG(TR_BOX_Y_LO)) || !(CFG(P_HYST_W) >= 0.0))
         return BIRTHSIM_BAD_ARGS;
     memset(s, 0, sizeof *s);
     rng_seed(&s->rng, seed);
     for (i = 0; i < 4; ++i) s->spool[i] = CFG(U_CLOSED);
     for (i = 0; i < 4; ++i) s->p_offset[i] = (2.0 * rng_uniform(&s->rng) - 1.0) * CFG(P_ACCURACY) * CFG(P_V_SPAN);
+    static_init(s, cfg, seed);
     measure_pose(s, cfg, p_plant, x, s->tr_pose);
     s->tr_t = -CFG(TR_LATENCY);
     s->tr_next = 0.0;
@@ -197,11 +293,22 @@ void birthsim_sensors_read(birthsim_sensors *s, const double *cfg, const double 
     const double P_atm = p_plant[BIRTHSIM_P_P_ATM], lsb = CFG(P_LSB);
     int i;
     for (i = 0; i < 4; ++i) {
-        double v = CFG(P_V_ZERO) + CFG(P_V_SPAN) * (x[BIRTHSIM_STATE_G_P + i] - P_atm) / CFG(P_SPAN)
-                   + s->p_offset[i] + CFG(P_NOISE) * rng_normal(&s->rng);
+        const double u = (x[BIRTHSIM_STATE_G_P + i] - P_atm) / CFG(P_SPAN);
+        double v;
+        if (s->p_read && u != s->p_u[i]) {                 /* the hysteresis state, exact over the change */
+            const double du = u - s->p_u[i], sg = du > 0.0 ? 1.0 : -1.0;
+            s->p_z[i] = CFG(P_HYST_W) > 0.0 ? sg + (s->p_z[i] - sg) * exp(-fabs(du) / CFG(P_HYST_W)) : sg;
+        }
+        s->p_u[i] = u;
+        /* the nominal line as before these models, then the static errors (0.0 with their bounds at 0) */
+        v = CFG(P_V_ZERO) + CFG(P_V_SPAN) * (x[BIRTHSIM_STATE_G_P + i] - P_atm) / CFG(P_SPAN)
+            + CFG(P_V_SPAN) * (u * s->p_gain[i] + s->p_nonlin[i] * (6.0 * u * u - 6.0 * u + 1.0)
+                               - s->p_hyst[i] * s->p_z[i] * 4.0 * u * (1.0 - u))
+            + s->p_offset[i] + CFG(P_NOISE) * rng_normal(&s->rng);
         v = fmin(fmax(v, CFG(P_SAT_LO)), CFG(P_SAT_HI));
         volts[i] = lsb > 0.0 ? nearbyint(v / lsb) * lsb : v;
     }
+    s->p_read = 1;
     pose[0] = s->tr_pose[0];
     pose[1] = s->tr_pose[1];
     *age = s->t - s->tr_t;

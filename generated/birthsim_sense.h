@@ -27,6 +27,14 @@
  * bounds of the settings (latency <= 0.1 s, rate <= 1000 Hz) 101; one more for margin. */
 #define BIRTHSIM_TRACKER_FIFO 128
 
+/* The tracker's static-accuracy field (birthsim_sense.c, "tracker"): at most this many cosine
+ * terms per axis (the setting tr_acc_terms, Tracker.accuracy_terms, is bounded by it). */
+#define BIRTHSIM_TRACKER_FIELD_MAX 64
+/* Points per side of the grid over the box (tr_box_*) on which the field is scaled to its RMS
+ * (tr_acc_rms): a spacing of 1/40 of the box, a tenth of the shortest correlation length the
+ * settings allow over the default box (Tracker.accuracy_length >= 0.02 m over 0.13 m). */
+#define BIRTHSIM_TRACKER_FIELD_GRID 41
+
 /* xoshiro256** (Blackman and Vigna, 2018) seeded through splitmix64; normals by Box-Muller. */
 typedef struct {
     uint64_t s[4];
@@ -40,6 +48,15 @@ typedef struct birthsim_sensors_s {
     double t;                                  /* rig clock, s */
     double spool[4];                           /* valve spool states, as set-points (V) */
     double p_offset[4];                        /* static offset of each pressure sensor (V) */
+    double p_gain[4];                          /* its span error, fraction of the span */
+    double p_nonlin[4];                        /* its nonlinearity (BFSL), fraction of the span */
+    double p_hyst[4];                          /* its hysteresis half-width, fraction of the span */
+    double p_z[4];                             /* its hysteresis state in [-1, 1] (+1: pressure rising) */
+    double p_u[4];                             /* the gauge pressure / span of its last reading */
+    int p_read;                                /* a reading was taken (p_u holds one) */
+    int tr_terms;                              /* cosine terms of the tracker's field, per axis */
+    double tr_field[2][BIRTHSIM_TRACKER_FIELD_MAX][3];  /* per axis, per term: w_x, w_y (rad/m), phase (rad) */
+    double tr_field_amp[2], tr_field_mean[2];  /* per axis: amplitude (m) and workspace mean (m) */
     double tr_next;                            /* next tracker sampling instant (s) */
     int fifo_head, fifo_n;                     /* samples taken, waiting for their latency */
     double fifo_t[BIRTHSIM_TRACKER_FIFO];
@@ -71,15 +88,30 @@ typedef struct birthsim_estimator_s {
     double h_P[BIRTHSIM_EST_HISTORY][4];       /* the pressures each prediction used (Pa) */
 } birthsim_estimator;
 
+/* The static-accuracy error of the tracker at the pose pos (x_c, y_c, m): err (2, m), a function
+ * of the position only (the same pose gives the same error at any time). */
+void birthsim_tracker_field(const birthsim_sensors *s, const double *pos, double *err);
+
+/*
+ * What birthsim_sensors_init drew, for checks against a reference (tests/test_sensing.py):
+ * out[0:4] offsets (V), [4:8] span errors, [8:12] nonlinearities, [12:16] hysteresis half-widths
+ * (fractions of the span), [16:18] the field's amplitudes, [18:20] its means (m), then per axis
+ * and term w_x, w_y, phase: 20 + 6 * tr_terms values.  Returns the number written.
+ */
+long birthsim_sensors_draws(const birthsim_sensors *s, double *out);
+
 /* Bytes to allocate for the two states (for callers that cannot include this header). */
 long birthsim_sensors_size(void);
 long birthsim_estimator_size(void);
 
 /*
  * Start the sensors at rig time 0 with the plant at x (layout state): spools closed at
- * cfg[U_CLOSED], per-sensor offsets drawn, the tracker's first sample taken from x and
- * counted as delivered (the tracker ran before t = 0).  Returns BIRTHSIM_BAD_ARGS if the
- * configuration cannot be served (the tracker's samples in flight exceed the FIFO).
+ * cfg[U_CLOSED], per-sensor offsets, span errors, nonlinearities and hysteresis drawn, the
+ * tracker's static-accuracy field drawn (these from a generator of their own, same seed) and
+ * scaled over the box, the tracker's first sample taken from x and counted as delivered (the
+ * tracker ran before t = 0).  Returns BIRTHSIM_BAD_ARGS if the configuration cannot be served
+ * (the tracker's samples in flight exceed the FIFO, more field terms than
+ * BIRTHSIM_TRACKER_FIELD_MAX, an empty box or a correlation length that is not positive).
  */
 int birthsim_sensors_init(birthsim_sensors *s, const double *cfg, uint64_t seed,
                           const double *p_plant, const double *x);
@@ -98,8 +130,8 @@ int birthsim_rig_advance(birthsim_sensors *s, const double *cfg, long n_sub, dou
                          const double *fext, double *U_applied);
 
 /*
- * Read the sensors at the rig clock: the four pressure outputs (V: offset, noise,
- * clipping, ADC quantization) and the delivered tracker sample (pose, its age s->t - tr_t,
+ * Read the sensors at the rig clock: the four pressure outputs (V: span error,
+ * nonlinearity, hysteresis, offset, noise, clipping, ADC quantization) and the delivered tracker sample (pose, its age s->t - tr_t,
  * its counter).
  */
 void birthsim_sensors_read(birthsim_sensors *s, const double *cfg, const double *p_plant, const double *x,

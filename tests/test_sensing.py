@@ -4,6 +4,10 @@ What is checked against what:
 
 - the sensor chain against its definition (docs/NOTES.md section 3): quantization, offsets,
   noise, clipping, the tracker's rate, latency and noise, the spool's first-order lag;
+- the datasheet models against a NumPy reference of the same equations, fed what the C state
+  drew: the tracker's static-accuracy field (its RMS over the box, its smoothness, a function
+  of the position only, seeded) and the pressure sensors' span error, nonlinearity and
+  hysteresis (visible after the vented tare, which removes the offset only);
 - the alpha-beta estimator against its design (double pole of the error dynamics at r),
   and latency compensation on a ramp;
 - the Kalman estimator's model (generated est_accel) against the plant's acceleration and
@@ -49,8 +53,8 @@ def _short(sets=(), duration=2.0):
 
 # --------------------------------------------------------------------------- the sensor chain
 def test_pressure_chain_offset_noise_quantization_and_clipping(lib):
-    ps = PressureSensor()
-    cfg = _cfg()
+    ps = PressureSensor(span_error=0.0, nonlinearity=0.0, hysteresis=0.0)       # the offset alone (the rest below)
+    cfg = sensing.pack(ps, Tracker(), EstimatorSettings())
     x = _state(lib, P=np.array([1.0e5, 3.0e5, 5.0e5, 7.0e5]))
     rig = sensing.RigSensors(lib, cfg, 7, P_DEF.copy(), x)
     reads = []
@@ -91,8 +95,178 @@ def test_tracker_rate_latency_noise_and_age(lib):
     assert np.all(np.array(ages)[new] >= tr.latency - 1e-9) and np.all(np.array(ages)[new] <= tr.latency + 1e-3 + 1e-9)
     assert max(ages) <= tr.latency + 1.0 / tr.rate_hz + 1e-3 + 1e-9
     lag = int(round(tr.latency / 1e-3))                                # the pose when it was taken
-    noise = np.array(poses)[new] - np.array(truth)[new - lag]
-    np.testing.assert_allclose(noise.std(0), tr.noise_rms, rtol=0.2)
+    taken = np.array(truth)[new - lag]
+    noise = np.array(poses)[new] - taken - rig.field(taken)             # less the static-accuracy error there
+    np.testing.assert_allclose(noise.std(0), tr.noise_rms, rtol=0.2)   # the resolution, per sample
+    assert np.all(np.abs(noise.mean(0)) < 4 * tr.noise_rms / math.sqrt(len(noise)))
+
+
+# --------------------------------------------------------------------------- the datasheet models
+def _box_grid(tr, n):
+    gx, gy = np.meshgrid(np.linspace(tr.box_x_lo, tr.box_x_hi, n), np.linspace(tr.box_y_lo, tr.box_y_hi, n))
+    return np.stack([gx.ravel(), gy.ravel()], 1)
+
+
+def _field_reference(draws, pos):
+    """The field of birthsim_sense.c in NumPy: A_a (sum_k cos(w_ak . pos + phi_ak) - m_a)."""
+    T = draws["terms"]
+    out = np.zeros((len(pos), 2))
+    for a in range(2):
+        raw = np.cos(pos @ T[a, :, :2].T + T[a, :, 2]).sum(1)
+        out[:, a] = draws["amp"][a] * (raw - draws["mean"][a])
+    return out
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
+def test_tracker_field_has_the_static_accuracy_over_the_box(lib, seed):
+    tr = Tracker()
+    rig = sensing.RigSensors(lib, _cfg(), seed, P_DEF.copy(), _state(lib))
+    e = rig.field(_box_grid(tr, 101))                      # finer than the C's 41 x 41 scaling grid
+    # RMS per axis 1.4 mm within 3 % (the two grids' quadratures differ), mean removed (registration)
+    np.testing.assert_allclose(np.sqrt(np.mean(e ** 2, 0)), tr.accuracy_rms, rtol=0.03)
+    assert np.all(np.abs(e.mean(0)) < 0.1 * tr.accuracy_rms)
+
+
+def test_tracker_field_against_a_numpy_reference(lib, rng):
+    tr = Tracker()
+    rig = sensing.RigSensors(lib, _cfg(), 4, P_DEF.copy(), _state(lib))
+    d = rig.draws()
+    assert d["terms"].shape == (2, tr.accuracy_terms, 3)
+    # the scaling: mean and RMS over the C's grid of the box, from the drawn terms alone
+    n = 41
+    grid = _box_grid(tr, n)
+    for a in range(2):
+        raw = np.cos(grid @ d["terms"][a, :, :2].T + d["terms"][a, :, 2]).sum(1)
+        assert d["mean"][a] == pytest.approx(raw.mean(), rel=1e-10, abs=1e-12)
+        assert d["amp"][a] == pytest.approx(tr.accuracy_rms / raw.std(), rel=1e-9)
+    pos = np.c_[rng.uniform(0.2, 0.5, 200), rng.uniform(-0.1, 0.08, 200)]     # inside and around the box
+    np.testing.assert_allclose(rig.field(pos), _field_reference(d, pos), rtol=1e-11, atol=1e-15)
+    # the spectrum: w ~ N(0, I / L^2) (64 draws per axis: the sample RMS of w L within 35 % of 1)
+    wl = d["terms"][:, :, :2].ravel() * tr.accuracy_length
+    assert 0.65 < np.sqrt(np.mean(wl ** 2)) < 1.35
+
+
+def test_tracker_field_is_smooth_on_its_correlation_length(lib):
+    """Finite differences of the field are bounded by accuracy_rms / accuracy_length (a slope,
+    not a noise): for the kernel exp(-r^2 / 2 L^2) the slope's RMS per direction is sigma / L;
+    the scaling over a box about 2 L wide raises it.  A white noise of the same RMS over the
+    same 0.1 mm steps would read slopes of 14 m/m."""
+    tr = Tracker()
+    bound = tr.accuracy_rms / tr.accuracy_length
+    pts = _box_grid(tr, 41)
+    for seed in (1, 2, 3):
+        rig = sensing.RigSensors(lib, _cfg(), seed, P_DEF.copy(), _state(lib))
+        slopes = []
+        for h in (1e-4, 5e-5):
+            e0 = rig.field(pts)
+            slopes.append(np.stack([(rig.field(pts + [h, 0.0]) - e0) / h, (rig.field(pts + [0.0, h]) - e0) / h]))
+        # differentiable: the one-sided difference converges as h halves (error O(h |e''|), |e''| ~ sigma / L^2)
+        assert np.abs(slopes[0] - slopes[1]).max() < 10 * bound * 1e-4 / tr.accuracy_length
+        rms = np.sqrt(np.mean(slopes[0] ** 2, axis=1))                     # per direction and axis
+        assert np.all(rms < 6 * bound) and np.all(rms > 0.2 * bound)
+        assert np.abs(slopes[0]).max() < 20 * bound
+    # halving the correlation length steepens it (the same draws, scaled: w ~ N(0, I / L^2))
+    short = sensing.pack(PressureSensor(), Tracker(accuracy_length=tr.accuracy_length / 2), EstimatorSettings())
+    r_long = sensing.RigSensors(lib, _cfg(), 1, P_DEF.copy(), _state(lib))
+    r_short = sensing.RigSensors(lib, short, 1, P_DEF.copy(), _state(lib))
+    np.testing.assert_allclose(r_short.draws()["terms"][:, :, :2], 2 * r_long.draws()["terms"][:, :, :2], rtol=1e-14)
+
+
+def test_tracker_field_is_a_function_of_position_and_seed(lib):
+    still = sensing.pack(PressureSensor(), Tracker(noise_rms=0.0, latency=0.0), EstimatorSettings())
+    x = _state(lib, q=(0.01, -0.02))
+    p = P_DEF.copy()
+    rig = sensing.RigSensors(lib, still, 9, p, x)
+    rig.U[:] = sensing.U_CLOSED
+    errs, seq = [], rig.seq
+    for _ in range(300):                                   # 0.3 s, valves closed: the robot barely moves
+        assert rig.tick(10, 1e-4) == 0
+        if rig.seq != seq:                                 # a sample taken (and, latency 0, delivered) now
+            seq = rig.seq
+            truth = np.asarray(lib.fkm(q=x[L.STATE["q"]], p=p), float)
+            np.testing.assert_allclose(rig.pose - truth, rig.field(truth), rtol=0, atol=1e-12)
+            errs.append(rig.pose - truth)
+    errs = np.array(errs)
+    assert len(errs) >= 20 and np.hypot(*errs[0]) > 1e-5
+    assert np.ptp(errs, axis=0).max() < 0.05 * Tracker().accuracy_rms      # still pose: a bias, not noise
+    same = sensing.RigSensors(lib, still, 9, p, x)
+    other = sensing.RigSensors(lib, still, 10, p, x)
+    for k in ("terms", "amp", "mean", "offset", "span_error", "nonlinearity", "hysteresis"):
+        np.testing.assert_array_equal(same.draws()[k], rig.draws()[k])
+    assert not np.array_equal(other.draws()["terms"], rig.draws()["terms"])
+    # the field has a generator of its own: the noise's and the pressure sensors' draws do not move with it
+    more = sensing.pack(PressureSensor(), Tracker(noise_rms=0.0, accuracy_terms=8), EstimatorSettings())
+    fewer = sensing.RigSensors(lib, more, 9, p, x)
+    np.testing.assert_array_equal(fewer.draws()["offset"], rig.draws()["offset"])
+    np.testing.assert_array_equal(fewer.draws()["terms"][0, :8], rig.draws()["terms"][0, :8])   # x's come first
+
+
+def _pressure_reference(d, ps, u_seq, hw):
+    """The pressure line of birthsim_sense.c in NumPy, noise-free: volts per reading of u_seq (n, 4)."""
+    z = np.zeros(4)
+    out, last = [], None
+    for u in u_seq:
+        if last is not None:
+            du = u - last
+            sg = np.where(du > 0, 1.0, -1.0)
+            z = np.where(du != 0, sg + (z - sg) * np.exp(-np.abs(du) / hw), z)
+        last = u
+        out.append(ps.v_zero + ps.v_span * (u * (1 + d["span_error"]) + d["nonlinearity"] * (6 * u * u - 6 * u + 1)
+                                            - d["hysteresis"] * z * 4 * u * (1 - u)) + d["offset"])
+    return np.array(out)
+
+
+def _pa(lib, est, cfg, volts):
+    P = np.zeros(4)
+    D = sensing.ctypes.POINTER(sensing.ctypes.c_double)
+    lib.driver.cdll.birthsim_pressure_pa(est.state.ctypes.data_as(sensing.ctypes.c_void_p), cfg.ctypes.data_as(D),
+                                         sensing.ctypes.c_double(P_ATM), volts.ctypes.data_as(D), P.ctypes.data_as(D))
+    return P
+
+
+def test_pressure_span_nonlinearity_hysteresis_survive_the_tare(lib):
+    ps = PressureSensor(noise_v_rms=0.0, adc_bits=24)
+    cfg = sensing.pack(ps, Tracker(), EstimatorSettings())
+    p = P_DEF.copy()
+    x = _state(lib)
+    rig = sensing.RigSensors(lib, cfg, 5, p, x)
+    est = sensing.CEstimator(lib, cfg, p)
+    d = rig.draws()
+    assert np.all(np.abs(d["span_error"]) <= ps.span_error) and np.ptp(d["span_error"]) > 0
+    assert np.all(np.abs(d["nonlinearity"]) <= ps.nonlinearity) and np.ptp(d["nonlinearity"]) > 0
+    assert np.all((d["hysteresis"] >= 0) & (d["hysteresis"] <= ps.hysteresis)) and np.ptp(d["hysteresis"]) > 0
+    sensing.tare(rig, est, 10)
+    # a cycle: vented -> 6 bar gauge -> vented -> 3 bar, readings as the compiled chain gives them
+    gauge = np.r_[np.linspace(0, 6e5, 61), np.linspace(6e5, 0, 61)[1:], np.linspace(0, 3e5, 31)[1:]]
+    volts, errs = [], []
+    for g in gauge:
+        x[L.STATE["P"]] = P_ATM + g
+        rig.read()
+        volts.append(rig.volts.copy())
+        errs.append(_pa(lib, est, cfg, rig.volts) - x[L.STATE["P"]])
+    volts, errs = np.array(volts), np.array(errs)
+    u = np.repeat(gauge[:, None], 4, 1) / ps.span_pa
+    ref = _pressure_reference(d, ps, np.r_[np.zeros((1, 4)), u], ps.hysteresis_width)[1:]   # the tare's reading first
+    np.testing.assert_allclose(volts, ref, rtol=0, atol=ps.lsb_v)                              # compiled vs NumPy
+    # the tare took out the offset (and the bow at zero): vented reads true to the ADC's step
+    pa_lsb = ps.lsb_v * ps.span_pa / ps.v_span
+    assert np.abs(errs[0]).max() < 2 * pa_lsb
+    # what it cannot take out: at 6 bar gauge the span error and the bow, well above the ADC's step
+    top = np.argmax(gauge)
+    u6 = gauge[top] / ps.span_pa
+    expect = ps.span_pa * (d["span_error"] * u6 + d["nonlinearity"] * 6 * (u6 * u6 - u6)
+                           - d["hysteresis"] * 4 * u6 * (1 - u6) * 1.0)
+    np.testing.assert_allclose(errs[top], expect, rtol=0.02, atol=3 * pa_lsb)
+    assert np.abs(errs[top]).max() > 100 * pa_lsb
+    # hysteresis: the same 3 bar reads higher falling than rising, by about 2 h H(u) (z saturated at +-1)
+    g3 = 3e5
+    up, down = np.flatnonzero(gauge == g3)[0], np.flatnonzero(gauge == g3)[1]
+    u3 = g3 / ps.span_pa
+    gap = (errs[down] - errs[up]) / (ps.span_pa * 4 * u3 * (1 - u3))
+    z_up = 1 - np.exp(-u3 / ps.hysteresis_width)
+    z_dn = 1 - np.exp(-(6e5 - g3) / ps.span_pa / ps.hysteresis_width)
+    np.testing.assert_allclose(gap, d["hysteresis"] * (z_up + z_dn), rtol=0.02, atol=3 * pa_lsb / ps.span_pa)
+    assert np.all(errs[down] >= errs[up] - 2 * pa_lsb) and np.max(errs[down] - errs[up]) > 50 * pa_lsb
 
 
 def test_spool_lag_is_an_exact_first_order_response(lib):
@@ -117,12 +291,14 @@ def test_spool_lag_is_an_exact_first_order_response(lib):
 
 
 def test_tare_removes_the_pressure_offsets(lib):
-    cfg = _cfg()
+    """Offsets only (span error, nonlinearity, hysteresis off): the tare leaves the noise alone.
+    With them on, test_pressure_span_nonlinearity_hysteresis_survive_the_tare."""
+    ps = PressureSensor(span_error=0.0, nonlinearity=0.0, hysteresis=0.0)
+    cfg = sensing.pack(ps, Tracker(), EstimatorSettings())
     p = P_DEF.copy()
     x = _state(lib)
     rig = sensing.RigSensors(lib, cfg, 11, p, x)
     est = sensing.CEstimator(lib, cfg, p)
-    ps = PressureSensor()
 
     def mean_error(n=2000):
         err = np.zeros(4)
@@ -258,8 +434,9 @@ def test_kalman_replay_compensates_the_tracker_latency(lib, ideal_run):
 
 
 def test_kalman_velocity_is_far_less_noisy_than_alpha_betas(lib, ideal_run):
-    kal = _offline(lib, ideal_run, 5e-3, noise=1.4e-3)
-    ab = _offline(lib, ideal_run, 5e-3, noise=1.4e-3, kind="alpha_beta")
+    res = Tracker().noise_rms                              # the tracker's per-sample noise: its resolution
+    kal = _offline(lib, ideal_run, 5e-3, noise=res)
+    ab = _offline(lib, ideal_run, 5e-3, noise=res, kind="alpha_beta")
     assert np.all(kal[2:] < 0.75 * ab[2:])                 # in motion (7.1); at rest the gap is far wider (findings)
 
 
@@ -319,12 +496,19 @@ def _single_axis_errors(lib, controller, sets, seeds):
     return np.array(out)
 
 
+# the sensing before the datasheet models: a tracker with 1.4 mm of white noise per sample and no
+# static field, pressure sensors with an offset only
+WHITE_TRACKER = ['sensors.mode="rig"', "sensors.tracker.noise_rms=1.4e-3", "sensors.tracker.accuracy_rms=0",
+                 "sensors.pressure.span_error=0", "sensors.pressure.nonlinearity=0", "sensors.pressure.hysteresis=0"]
+
+
 def test_kalman_removes_the_stiffness_bias_of_rig_sensing(lib):
-    """docs/findings.md: under rig sensing the alpha-beta estimator's noisy velocity leaves the
-    rendered stiffness high (mean +2.0 % for backstepping over seeds 1-3); the Kalman estimator
-    brings the mean within 1 % (the per-plateau scatter, from the tracker's noise, remains)."""
-    ab = _single_axis_errors(lib, "backstepping", ['sensors.mode="rig"', 'sensors.estimator.kind="alpha_beta"'], (1, 2))
-    kal = _single_axis_errors(lib, "backstepping", ['sensors.mode="rig"'], (1, 2))
+    """docs/findings.md: under a tracker's white noise (1.4 mm per sample, the model before the
+    datasheet ones) the alpha-beta estimator's noisy velocity leaves the rendered stiffness high
+    (mean +2.0 % for backstepping over seeds 1-3); the Kalman estimator brings the mean within
+    1 % (the per-plateau scatter, from the tracker's noise, remains)."""
+    ab = _single_axis_errors(lib, "backstepping", [*WHITE_TRACKER, 'sensors.estimator.kind="alpha_beta"'], (1, 2))
+    kal = _single_axis_errors(lib, "backstepping", WHITE_TRACKER, (1, 2))
     assert ab.mean() > 1.0
     assert abs(kal.mean()) < 1.0
     assert kal.mean() < ab.mean() - 0.8

@@ -301,6 +301,8 @@ DRIVER = {
     "birthsim_sensors_read": ([_V, _D, _D, _D, _D, _D, _D, ctypes.POINTER(_L)], None),
     "birthsim_rig_tick": ([_V, _D, _L, ctypes.c_double, _D, _D, _D, _D, _D, _D, _D, _D, _D, ctypes.POINTER(_L)],
                           ctypes.c_int),
+    "birthsim_tracker_field": ([_V, _D, _D], None),
+    "birthsim_sensors_draws": ([_V, _D], ctypes.c_long),
     "birthsim_estimator_reset": ([_V], None),
     "birthsim_tare": ([_V, _V, _D, _D, _D, _L], None),
     "birthsim_estimate": ([_V, _D, _D, _D, ctypes.c_double, _L, ctypes.c_double, _D, _D, _D], ctypes.c_int),

@@ -55,6 +55,21 @@ SCENARIOS = {
 # (50 by default); the recording armed on arm_after (auto_recover) alone, here 5 ms, that is 6 datagrams at one a
 # tick, so 5 of them leave the time rule deciding, as it did.
 TODAY = {"faults": ["arm_samples=5"]}
+# The rig's sensor models of the recording: a tracker with 1.4 mm of white noise per sample and no static-accuracy
+# field, pressure sensors with an offset only (the datasheet models came later, src/birthsim/sensing.py; with these
+# settings they read bit for bit as the recording's: their own draws come from a generator of their own).
+RIG_TODAY = ["tracker.noise_rms=1.4e-3", "tracker.accuracy_rms=0", "pressure.span_error=0",
+             "pressure.nonlinearity=0", "pressure.hysteresis=0"]
+
+
+def _known(cfg, sets):
+    """The ``table.key=value`` settings of ``sets`` that the configuration ``cfg`` has (a recording's has fewer)."""
+    out = []
+    for s in sets:
+        table, key = s.split("=")[0].split(".")
+        if key in getattr(getattr(cfg, table), "__dataclass_fields__", {}):
+            out.append(s)
+    return out
 
 
 def as_recorded(reply: dict) -> dict:
@@ -78,7 +93,7 @@ def run(name, lib, tmp):
     sets, forces, duration, commands = SCENARIOS[name]
     sets = [*sets, *(s for s in TODAY.get(name, ()) if s.split("=")[0] in LoopConfig.__dataclass_fields__)]
     cfg = override(LoopConfig(), sets)
-    rig = SimRig(cfg, lib, override(RigConfig(), []), ForceSchedule.parse(forces))
+    rig = SimRig(cfg, lib, override(RigConfig(), _known(RigConfig(), RIG_TODAY)), ForceSchedule.parse(forces))
     base = Path(tmp) / name
     loop = ControlLoop(lib, cfg, rig, VirtualClock(), base, duration, command_port=0)
     client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

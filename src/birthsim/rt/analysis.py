@@ -5,7 +5,8 @@ on the in-process simulated rig (``python -m birthsim.loop --backend sim --log``
 carries the same ``F_ex``, ``F_ey``, ``x_c``, ``y_c`` (the force applied, the true
 end-effector position).  A loop log of the in-process rig written before those columns
 existed is read too: its forces from the force schedule in its meta at the rig's time
-``t_rig``, its positions from the tracker's ``x_m``, ``y_m`` (noisy, 1.4 mm RMS, NOTES 3).
+``t_rig``, its positions from the tracker's ``x_m``, ``y_m`` (a static-accuracy field of 1.4 mm RMS
+plus 0.5 mm of white noise, NOTES 3).
 
 Windows.  The time line is cut where the set of applied forces changes (a force is
 applied above ``F_THRESHOLD``): each interval of at least ``MIN_PLATEAU`` with a force on

@@ -68,7 +68,7 @@ P_LIMIT = (1.5e5, 8.0e5)   # Pa abs
 # The chambers rest at P_atm = 1 bar abs (paper T3): a low-pressure limit at or above it trips
 # at rest.
 P_LOW_MAX = 0.9e5          # Pa abs
-# Stroke margins: below 1 mm (the tracker's noise is 1.4 mm RMS, NOTES 3) the check fires in
+# Stroke margins: below 1 mm (the tracker's static error is 1.4 mm RMS, NOTES 3) the check fires in
 # the end stop; above 5 cm (a quarter of the 0.2 m stroke l1) too little stroke is left.
 STROKE_MARGIN = (1.0e-3, 0.05)   # m
 # Rates: below 100 Hz the gains of section 7 (up to 200 1/s) give C T = 2, an unstable

@@ -9,14 +9,15 @@ rig sensing (``generated/birthsim_sense.c``, :mod:`birthsim.sensing`), one forei
 - **valve spool lag** (NOTES 1, ``tau_valve`` of the parameter table): first order per
   valve, solved exactly over each advance; the plant receives the *mean* of the spool
   response over the interval (voltages are held within one advance);
-- **pressure chain** (:class:`~birthsim.sensing.PressureSensor`): gauge line, a static
-  offset per sensor drawn once within +/- ``accuracy`` of the span, white noise,
-  clipping at the output's saturation levels, ADC quantization, read at the end of each
-  advance;
+- **pressure chain** (:class:`~birthsim.sensing.PressureSensor`): gauge line with, per
+  sensor drawn once, a null offset within +/- ``accuracy`` of the span, a span error, a
+  nonlinearity and a hysteresis, white noise, clipping at the output's saturation
+  levels, ADC quantization, read at the end of each advance;
 - **tracker** (:class:`~birthsim.sensing.Tracker`): the end-effector pose sampled at
-  ``rate_hz`` (on the first rig tick at or after each sampling instant), plus white
-  noise of ``noise_rms`` per axis, made available ``latency`` seconds later; each sample
-  carries its age;
+  ``rate_hz`` (on the first rig tick at or after each sampling instant), plus its
+  static-accuracy error (a smooth field of the position, ``accuracy_rms``), plus white
+  noise of ``noise_rms`` per axis (the resolution), made available ``latency`` seconds
+  later; each sample carries its age;
 - **external force** (:class:`ForceSchedule`) at the end effector, held over an advance
   at its mid-interval value.
 
