@@ -463,6 +463,10 @@ def test_rig_sensing_is_bit_reproducible_and_seeded(lib):
     (['sensors.tracker.latency=0.5'], "sensors.tracker.latency = 0.5 s"),
     (['sensors.estimator.kind="lqe"'], "sensors.estimator.kind"),
     (['sensors.tracker.rate_hz=300'], "rate_max_hz"),
+    (['sensors.tracker.box_x_lo=0.5'], "sensors.tracker.box_x_lo = 0.5 m must be below sensors.tracker.box_x_hi"),
+    (['sensors.tracker.accuracy_terms=65'], "sensors.tracker.accuracy_terms"),
+    (['sensors.tracker.accuracy_length=0.001'], "sensors.tracker.accuracy_length"),
+    (['sensors.pressure.hysteresis=0.5'], "sensors.pressure.hysteresis"),
 ])
 def test_bad_sensing_settings_are_refused_by_name(sets, needle):
     with pytest.raises(ScenarioError) as exc:
