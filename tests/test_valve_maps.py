@@ -90,11 +90,19 @@ def test_default_map_function_outputs_unchanged(lib):
     print(f"{identical} of {len(outs)} outputs bit for bit")
 
 
+# rig sensing as recorded: before the datasheet models (src/birthsim/sensing.py), a tracker with 1.4 mm of white
+# noise per sample and no static-accuracy field, pressure sensors with an offset only; so set, the sensors read bit
+# for bit as then
+PREVIOUS_SENSORS = ["sensors.tracker.noise_rms=1.4e-3", "sensors.tracker.accuracy_rms=0",
+                    "sensors.pressure.span_error=0", "sensors.pressure.nonlinearity=0", "sensors.pressure.hysteresis=0"]
+
+
 @pytest.mark.parametrize("run_index", range(4))
 def test_default_map_closed_loop_unchanged(lib, run_index):
     ref = np.load(REFERENCE)
     name, ctl, sets = (str(s) for s in ref[f"run/{run_index}/spec"])
-    sc = scenario.load(name, ["duration=2", "ctl_params.ctl_full_obs=0"] + ([sets] if sets else []))
+    sc = scenario.load(name, ["duration=2", "ctl_params.ctl_full_obs=0"] + ([sets] if sets else [])
+                       + (PREVIOUS_SENSORS if "sensors.mode" in sets else []))
     r = sim.simulate(lib, sc, ctl, progress=False)
     want = ref[f"run/{run_index}/log"]
     got = r.log[::200][:, previous_log_columns()]      # recorded before the observer (conftest)
