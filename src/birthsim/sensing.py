@@ -65,8 +65,9 @@ class PressureSensor(_Table):
 
     The rig model draws per sensor, once per run, the four static errors this family is
     specified by (its total error band is offset, span, nonlinearity, hysteresis and thermal
-    effects together, NOTES 3; Honeywell's technical note on the total error band lists the
-    same components), each uniform within its bound (hysteresis: a half-width in
+    effects together, NOTES 3; Honeywell's technical note "Total Error Band Specification for
+    Honeywell Heavy Duty Pressure Transducers", studylib.net/doc/18476296, lists the same
+    components), each uniform within its bound (hysteresis: a half-width in
     ``[0, hysteresis]``); with ``u = (P - P_atm) / span_pa``::
 
         V = v_zero + v_span (u (1 + g) + n (6 u^2 - 6 u + 1) - h z 4 u (1 - u)) + offset
