@@ -7,7 +7,9 @@ and the runtime may import the generator's pure modules but not the reverse (tes
 Nothing here generates a model: the kinematics below are a NumPy evaluator for the checks (the reach of
 a cylinder, the tests' comparison with today's models).  The symbolic mechanics built from a robot are
 :mod:`birthsim_models.robot_kinematics` (frames, task point, cylinder lengths, Jacobians, the actuator
-coordinates) and :mod:`birthsim_models.robot_dynamics` (the Lagrangian M, C, G, generalized forces).
+coordinates) and :mod:`birthsim_models.robot_dynamics` (the Lagrangian M, C, G, generalized forces); the
+chambers, valves, friction, the plant's state derivative and steps and the control model are
+:mod:`birthsim_models.robot_plant`.
 
 The schema (:data:`SECTIONS`) gives every key a unit, bounds, a default where one makes sense and a
 source, with the parameter table's machinery (:class:`birthsim_models.params.Param`: its ``check``
@@ -826,8 +828,10 @@ triangle of eq. (2) as a cylinder between two points), `robots/cylinder_1dof.tom
 1-DOF bench, a draft: docs/NOTES.md section 8), `robots/arm_3link.toml` (a planar three-link arm with a
 cylinder across each joint, under gravity, task x, y, yaw: NOTES 8).  The mechanics (kinematics, cylinder
 lengths and lever arms, M, C, G) are built from a robot file (`birthsim_models.robot_kinematics`,
-`birthsim_models.robot_dynamics`; checked by `tests/test_robot_mechanics.py`); the chambers, valves,
-friction, plant and controllers are not yet.
+`birthsim_models.robot_dynamics`; checked by `tests/test_robot_mechanics.py`), and so are the chambers
+of eq. (11), the valves and their spool lag, friction, end stops, the plant's steps (RK4, IMEX) and the
+control model of eqs. (13)-(16) with dead volumes (`birthsim_models.robot_plant`; checked by
+`tests/test_robot_plant.py`); the controllers are not yet.
 
 Conventions: every body has a frame, `ground` is the fixed one.  A joint's frame sits at `origin` in its
 parent's frame, turned by `rpy` (R = Rz(yaw) Ry(pitch) Rx(roll)); the child's frame is the joint's frame

@@ -139,7 +139,7 @@ def plant_params(r: R.Robot) -> tuple[Param, ...]:
         src = f"{f} cylinders.{c}"
         S_p, S_n = R.chamber_areas(cyl)
         bore, perim = _wall(cyl)
-        k = lambda key: _schema("cylinders", key, cyl["type"])  # noqa: E731
+        k = lambda key, t=cyl["type"]: _schema("cylinders", key, t)  # noqa: E731
         out += [_p(f"S_p_{c}", k("area_p"), S_p, f"{src}.area_p (or bore, rod)"),
                 _p(f"S_n_{c}", k("area_n"), S_n, f"{src}.area_n (or bore, rod)"),
                 _p(f"l_{c}", k("stroke"), cyl["stroke"], f"{src}.stroke"),
@@ -434,7 +434,8 @@ class RobotPlant:
         Ps = self.params(ps)
         f_s = self.end_stops(ys, vs, Ps) - self.friction(vs, zs, Ps, law)
         M = self.mech(ys, vs)[0]
-        fn = ca.Function("stiff", [ys, vs, zs, ps], [ca.solve(M, ca.jacobian(f_s, ys)), ca.solve(M, ca.jacobian(f_s, vs))])
+        fn = ca.Function("stiff", [ys, vs, zs, ps],
+                         [ca.solve(M, ca.jacobian(f_s, ys)), ca.solve(M, ca.jacobian(f_s, vs))])
         y, v, _, _, zb = self.split(x)
         return tuple(fn(y, v, zb, P.p))
 
@@ -542,7 +543,7 @@ class ControlModel:
         return ca.solve(M, f - C - G)
 
     def rhs(self, X, U, P: Values, sgn, F_task=None):
-        """dX/dt: the mechanics, and per cylinder dF/dt, dK/dt of eq. (16) derived (control_model.pneumatic_FK_rates)."""
+        """dX/dt: the mechanics; per cylinder dF/dt, dK/dt of eq. (16), derived (control_model.pneumatic_FK_rates)."""
         y, v, F, K = (X[self.state[g]] for g in ("q", "qdot", "F", "K"))
         a = self.mechanics(X, P, sgn, F_task)
         rT = P["r"] * P["ctl_T"]

@@ -33,8 +33,8 @@ SEED = 2025
 TOL_TODAY = 1e-12        # issue 24 section 4: BirthSIM's generated functions equal today's to 1e-12
 TOL_FREQ = 5e-3          # issue 24 section 4: stiffness and natural frequency within 0.5 %
 FD_STEP = np.finfo(float).eps ** (1 / 3)
-TOL_FD = 1e-6            # central differences at eps^(1/3) x each state's scale: truncation + rounding ~ 1e-9
-#                          of the Jacobian's largest entry per row; 1e-6 leaves room for the chambers' 1/V
+TOL_FD = 1e-7            # central differences at eps^(1/3) x each state's scale: truncation + rounding ~ 1e-9
+#                          of the row's largest scaled entry (measured: at most 2.1e-9, the arm)
 
 
 def compare(new, ref, tol, matrix=False):
@@ -158,6 +158,13 @@ def birthsim_measure(N=N_STATES):
         fr = ca.Function("ref", [x, u, F, qm, sw], outs_ref)
         new, ref = _batch(fn, X, Uv, Fv, Qv, S), _batch(fr, X, Uv, Fv, Qv, S)
         for nm, a, b in zip(names, new, ref, strict=True):
+            if "imex_step" in nm:
+                # ROS34PW2 at 1 ms leaves its domain where the friction mode is fast (small M11, y2 -> -l2/2:
+                # plant.imex_step's "Limit", refused before a run by birthsim.sim.check_integrator): there
+                # today's step is not finite, and this one must fail at the same states
+                ok = np.isfinite(b).all(axis=1)
+                assert np.array_equal(np.isfinite(a).all(axis=1), ok) and ok.mean() > 0.9, (nm, ok.mean())
+                a, b = a[ok], b[ok]
             if nm.endswith("switch") or s == 0.0:
                 res[nm + (f" ({s:g})" if nm.endswith("switch") else "")] = compare(a, b, TOL_TODAY, "imex J" in nm
                                                                                     or "W^-1" in nm)
@@ -225,7 +232,8 @@ POSITIONS = (-0.18, -0.1, 0.0, 0.1, 0.18)      # m, piston positions across the 
 
 def bench_measure(positions=POSITIONS, period=True):
     """Per position: (rel. error of omega from the eigenvalues, rel. error of K, rel. error of the period of a
-    free oscillation of 1e-5 m) against the closed forms; valves shut (flows 0), no friction, no heat exchange."""
+    free oscillation of 1e-5 m, started by a velocity: with the chambers closed every position is a rest state
+    for its pressures) against the closed forms; valves shut (flows 0), no friction, no heat exchange."""
     pl, r = _plant("cylinder_1dof")
     Pv = pl.params()
     p = Pv.defaults()
@@ -250,17 +258,19 @@ def bench_measure(positions=POSITIONS, period=True):
         w = math.sqrt(K / M)
         x0 = np.array([y, 0.0, Pp, Pn, 298.0, 298.0, 0.0])
         assert np.abs(np.array(f(x0))).max() < 1e-9                        # an equilibrium
-        lam = np.linalg.eigvals(np.array(J(x0)))
+        A = np.array(J(x0))
+        lam = np.linalg.eigvals(A)
         w_num = np.abs(lam.imag).max()
-        # K from the linearization: d(a)/dy along the closed chambers' constraint dP = -gamma P S dy / V
-        K_num = M * w_num**2
+        # K of the linearization, without M: the rate of the pneumatic force per unit velocity, -d(dF/dt)/dv
+        iv, ip, i_n = (pl.state.index[k] for k in ("v_1", "P_p_1", "P_n_1"))
+        K_num = -(S_p * A[ip, iv] - S_n * A[i_n, iv])
         row = [abs(w_num - w) / w, abs(K_num - K) / K]
         assert np.abs(lam.real).max() < 1e-9 * w                           # no damping: a centre
         if period:
             T = 2 * math.pi / w
             n = int(2.5 * T / h)
-            xs = np.array(step.mapaccum(n)(x0 + np.array([1e-5, 0, 0, 0, 0, 0, 0])))
-            v = np.concatenate([[0.0], xs[1]])
+            xs = np.array(step.mapaccum(n)(x0 + np.array([0, w * 1e-5, 0, 0, 0, 0, 0])))   # 1e-5 m amplitude
+            v = np.concatenate([[w * 1e-5], xs[1]])
             t = np.arange(n + 1) * h
             up = np.nonzero((v[:-1] < 0) & (v[1:] >= 0))[0]
             tc = t[up] - v[up] * h / (v[up + 1] - v[up])                    # upward zero crossings of v
@@ -420,7 +430,8 @@ def test_spool_update_exact_and_states():
     assert d[-2:] == pytest.approx([(9.0 - 6.0) / 1.4e-3, (1.0 - 4.0) / 1.4e-3], rel=1e-14)
     # the flows read the map at the spools, not at the set-points
     plain, _ = _plant("cylinder_1dof")
-    g = ca.Function("g", [x, u], [plain.rhs(x, u, None, P)])
+    x7 = ca.SX.sym("x7", plain.state.size)
+    g = ca.Function("g", [x7, u], [plain.rhs(x7, u, None, P)])
     assert np.array(g(x0[:7], [6.0, 4.0])).ravel()[:7] == pytest.approx(d[:7], rel=1e-15)
 
 
