@@ -61,6 +61,15 @@ the A-T transform (14) and F_pneu, K_pneu of eqs. (15), (16), on the effective l
 paper's chambers without dead volume, eq. 13 as printed), with the file's full mechanics (M_y, C_y, G_y), the
 friction of eq. (9) with the Coulomb direction given, the rod atmosphere (8).  The paper's reduced mechanics
 (17), (18) are BirthSIM's simplifications and are not built from a file.
+
+Checks (``tests/test_robot_plant.py``; ``python tests/test_robot_plant.py`` prints the numbers): BirthSIM's
+state derivative (with the map and for given flows), split RK4 step, IMEX matrices and step, energy and full
+control model equal today's at 300 seeded states, both friction laws, within 1.2e-14 of each element's range
+(the paper's chambers of eqs. 13-16: exactly); the 1-DOF bench with closed chambers has
+omega^2 = K / M, K = gamma (P_p S_p^2 / V_p + P_n S_n^2 / V_n), to 7e-16 from the eigenvalues and 6e-9 from a
+free oscillation's period at five positions; the control model is the plant under its assumptions (three
+robots, 3e-16); Jacobians agree with central differences to 2.2e-9; the arm with closed valves keeps its
+energy to 6.3e-12 of itself over 10 s (RK4 at 0.2 ms, the drift falling 32-fold per halved step).
 """
 from __future__ import annotations
 
@@ -555,9 +564,10 @@ class ControlModel:
             dF.append(f_)
             dK.append(k_)
         Xdot = ca.vertcat(v, a, *dF, *dK)
-        if ca.depends_on(Xdot[self.state["qdot"]], U) or ca.depends_on(
-                Xdot[self.state["F"]], ca.vertcat(*[U[2 * i + 1] for i in range(self.plant.n)])):
-            raise AssertionError("the control model is not in strict-feedback form")
+        if isinstance(U, ca.SX) and U.is_valid_input():                  # checked for a symbolic U
+            q_mT = ca.vertcat(*[U[2 * i + 1] for i in range(self.plant.n)])
+            if ca.depends_on(Xdot[self.state["qdot"]], U) or ca.depends_on(Xdot[self.state["F"]], q_mT):
+                raise AssertionError("the control model is not in strict-feedback form")
         return Xdot
 
     def state_from_measurements(self, meas, P: Values):

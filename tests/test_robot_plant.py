@@ -10,9 +10,11 @@
   (k = gamma: closed adiabatic chambers) within 0.5 % at five piston positions;
 - the plant's and the control model's Jacobians against central differences (three robots);
 - the arm (``robots/arm_3link.toml``): the rhs with its maps is finite; valves shut, no friction, no heat
-  exchange: the energy drift of RK4 shrinks as h^4 (so it is the integrator's, not a term of the field) and
-  stays below 1e-11 of the energy;
-- spool lag (exact update, spool states), a 5/3 valve.
+  exchange: over 10 s the energy drifts by less than 1e-8 of itself, and the drift shrinks with RK4's step as
+  h^4 to h^5 (so it is the integrator's, not a term of the field);
+- the control model is the plant under its assumptions (one temperature, k = gamma, no heat exchange), three
+  robots, to 1e-12;
+- spool lag (exact update, spool states), a 5/3 valve; the parameter names.
 
 ``python tests/test_robot_plant.py`` prints the measured differences.
 """
@@ -226,6 +228,46 @@ def test_birthsim_layout_is_todays():
     assert pl.inputs.names == ["U_p1", "U_n1", "U_p2", "U_n2"] and pl.force.names == ["F_x", "F_y"]
 
 
+def plant_vs_control_measure(name, N=100):
+    """The control model is the plant under its assumptions (any robot): with chambers at one temperature
+    T = ctl_T = T_s (filling and exhausting alike), ctl_k = gamma (adiabatic), no heat exchange, the Coulomb
+    direction tanh(v / v_sgn) and the inputs of the A-T transform (14) of the plant's flows, the control model's
+    dX/dt equals d/dt of X(y, v, P_p, P_n) along the plant's derivative (chain rule of eqs. 8, 15)."""
+    pl, r = _plant(name)
+    Pv = pl.params()
+    p = Pv.defaults()
+    for c in pl.cylinders:
+        p[Pv.index[f"h_{c}"]] = 0.0
+    p[Pv.index["ctl_k"]] = p[Pv.index["gamma"]]
+    p[Pv.index["ctl_T"]] = p[Pv.index["T_env"]]
+    p[Pv.index["ctl_v_sgn"]] = p[Pv.index[f"v_sgn_{pl.cylinders[0]}"]]
+    assert all(p[Pv.index[f"T_s_{s}"]] == p[Pv.index["T_env"]] for s in r.supplies)
+    assert all(p[Pv.index[f"v_sgn_{c}"]] == p[Pv.index["ctl_v_sgn"]] for c in pl.cylinders)
+    P = pl.params(ca.DM(p))
+    n = pl.n
+    cmod = RP.ControlModel(pl)
+    m, qm, F = ca.SX.sym("m", 4 * n), ca.SX.sym("qm", 2 * n), ca.SX.sym("F", pl.force.size)
+    y, v, Pch = m[:n], m[n:2 * n], m[2 * n:]
+    x = ca.vertcat(y, v, Pch, p[Pv.index["T_env"]] * ca.DM.ones(2 * n), ca.DM.zeros(n))
+    xd = pl.rhs_flows(x, qm, F, P, law="eq9")
+    md = ca.vertcat(xd[pl.state["y"]], xd[pl.state["v"]], xd[pl.state["P"]])
+    X = cmod.state_from_measurements(m, P)
+    along = ca.jtimes(X, m, md)                                          # d/dt X(meas) along the plant
+    Xd = cmod.rhs(X, cmod.at_transform(y, qm, P), P, cmod.coulomb_direction(X, P), F)
+    f = ca.Function("f", [m, qm, F], [Xd, along])
+    rng = np.random.default_rng(SEED + 4)
+    half = 0.9 * np.array([c["stroke"] / 2 for c in r.cylinders.values()])
+    M = np.hstack([rng.uniform(-half, half, (N, n)), rng.uniform(-0.5, 0.5, (N, n)),
+                   rng.uniform(1.2e5, 6.8e5, (N, 2 * n))])
+    a, b = _batch(f, M, rng.uniform(-3e-3, 3e-3, (N, 2 * n)), rng.uniform(-10, 10, (N, pl.force.size)))
+    return compare(a, b, TOL_TODAY)
+
+
+@pytest.mark.parametrize("name", ["birthsim", "cylinder_1dof", "arm_3link"])
+def test_control_model_is_the_plant_under_its_assumptions(name):
+    plant_vs_control_measure(name)
+
+
 # ----------------------------------------------------------------------------- the 1-DOF bench, chambers closed
 POSITIONS = (-0.18, -0.1, 0.0, 0.1, 0.18)      # m, piston positions across the 0.4 m stroke
 
@@ -370,9 +412,15 @@ def test_arm_rhs_is_finite():
     assert np.abs(out[:, 3:6]).max() > 0
 
 
-def arm_energy_measure(T=1.0, hs=(2e-4, 1e-4)):
-    """Max |E(t) - E(0)| / E(0) over T of RK4 at each step in ``hs``, valves shut, no friction, no heat exchange,
-    from rest at mid-stroke with the pressures that hold the weight plus 0.2 bar on each piston side."""
+T_ENERGY = 10.0          # s: issue 24 section 4, the arm's energy over 10 s
+TOL_ENERGY = 1e-8        # issue 24 section 4: relative drift under 1e-8
+H_ENERGY = (4e-4, 2e-4)  # s: RK4 steps; 0.2 ms is 1/160 of the fastest closed-chamber period (about 30 ms)
+
+
+def arm_energy_measure(T=T_ENERGY, hs=H_ENERGY):
+    """([max |E(t) - E(0)| / E(0) over T of RK4 at each step in ``hs``], E(0), max kinetic energy): valves shut,
+    no friction, no heat exchange, from rest at mid-stroke with the pressures that hold the weight plus 0.2 bar on
+    each piston side (so the arm swings)."""
     pl, r = _plant("arm_3link")
     Pv = pl.params()
     p = Pv.defaults()
@@ -390,25 +438,29 @@ def arm_energy_measure(T=1.0, hs=(2e-4, 1e-4)):
         x0[pl.state[f"P_p_{c}"]] = (G[i, 0] + p[Pv.index["P_atm"]] * (S_p - S_n) + Pn * S_n) / S_p + 2e4
         x0[pl.state[f"P_n_{c}"]] = Pn
         x0[pl.state[f"T_p_{c}"]] = x0[pl.state[f"T_n_{c}"]] = 298.0
-    fE = ca.Function("E", [x], [pl.energy(x, P)])
-    E0 = float(fE(x0))
-    out = []
+    y_, v_ = x[pl.state["y"]], x[pl.state["v"]]
+    fE = ca.Function("E", [x], [pl.energy(x, P), 0.5 * v_.T @ pl.mech(y_, v_)[0] @ v_])
+    E0 = float(fE(x0)[0])
+    out, kin = [], 0.0
     for h in hs:
         step = ca.Function("s", [x], [RP.rk4_step(lambda z: pl.rhs_flows(z, ca.DM.zeros(2 * n), None, P), x, h)])
         xs = np.array(step.mapaccum(int(round(T / h)))(x0))
         y = xs[pl.state["y"], :]
         assert np.abs(y).max() < 0.5 * 0.08 and np.abs(y).max() > 1e-3    # it moves, inside the stroke
-        E = np.array(fE.map(xs.shape[1])(xs)).ravel()
+        E, Ek = (np.array(e).ravel() for e in fE.map(xs.shape[1])(xs))
         out.append(float(np.abs(E - E0).max() / abs(E0)))
-    return out, E0
+        kin = max(kin, float(Ek.max()))
+    return out, E0, kin
 
 
 def test_arm_energy_is_conserved_closed_valves():
-    """RK4's energy error is O(h^4): halving h divides the drift by about 16 (between 8 and 32), which a term of
-    the vector field that does not conserve energy would not do; at h = 0.1 ms it stays below 1e-11 of E."""
-    (d1, d2), _ = arm_energy_measure()
-    assert d2 < 1e-11, d2
-    assert 8 < d1 / d2 < 32, (d1, d2)
+    """Below 1e-8 of E over 10 s (the issue's target), and the drift is the integrator's: RK4's energy error is an
+    O(h^4) oscillation plus an O(h^5) secular drift, so halving h divides it by 16 to 32 (measured 32.0); a term of
+    the vector field that does not conserve energy would not shrink with h (ratio about 1)."""
+    (d1, d2), _, kin = arm_energy_measure()
+    assert kin > 1e-4                                                    # J: the arm swings
+    assert d2 < TOL_ENERGY, d2
+    assert 12 < d1 / d2 < 70, (d1, d2)
 
 
 # ----------------------------------------------------------------------------- valves
@@ -470,11 +522,14 @@ if __name__ == "__main__":
     res, info = birthsim_measure()
     for k, (a, rel) in {**res, **info}.items():
         print(f"birthsim vs today  {k:28s} max abs {a:.3g}  max rel {rel:.3g}")
+    for name in ("birthsim", "cylinder_1dof", "arm_3link"):
+        a, rel = plant_vs_control_measure(name)
+        print(f"control model vs plant under its assumptions, {name:14s} max abs {a:.3g}  max rel {rel:.3g}")
     b = bench_measure()
     for y, row in zip(POSITIONS, b, strict=True):
         print(f"bench y = {y:+.2f} m: omega rel err {row[0]:.3g}, K rel err {row[1]:.3g}, period rel err {row[2]:.3g}")
     for k, v in fd_measure().items():
         print(f"jacobian vs central differences {k:28s} max rel {v:.3g}")
-    (d1, d2), E0 = arm_energy_measure()
-    print(f"arm energy E0 = {E0:.6g} J, max rel drift over 1 s: RK4 h=0.2 ms {d1:.3g}, h=0.1 ms {d2:.3g}, "
-          f"ratio {d1 / d2:.3g}")
+    (d1, d2), E0, kin = arm_energy_measure()
+    print(f"arm energy E0 = {E0:.6g} J (kinetic up to {kin:.3g} J), max rel drift over {T_ENERGY:g} s: RK4 "
+          f"h = {H_ENERGY[0] * 1e3:g} ms {d1:.3g}, h = {H_ENERGY[1] * 1e3:g} ms {d2:.3g}, ratio {d1 / d2:.3g}")
