@@ -64,8 +64,10 @@ friction of eq. (9) with the Coulomb direction given, the rod atmosphere (8).  T
 
 Checks (``tests/test_robot_plant.py``; ``python tests/test_robot_plant.py`` prints the numbers): BirthSIM's
 state derivative (with the map and for given flows), split RK4 step, IMEX matrices and step, energy and full
-control model equal today's at 300 seeded states, both friction laws, within 1.2e-14 of each element's range
-(the paper's chambers of eqs. 13-16: exactly); the 1-DOF bench with closed chambers has
+control model equal today's at 300 seeded states, both friction laws, within 9e-15 of each element's range
+(the paper's chambers of eqs. 13-16: exactly); along the plant, dE/dt is the power that enters (the flows'
+enthalpy, the heat of eq. 11, friction, the task force) and each chamber's mass changes by its flow, to 5e-14
+(three robots); the 1-DOF bench with closed chambers has
 omega^2 = K / M, K = gamma (P_p S_p^2 / V_p + P_n S_n^2 / V_n), to 7e-16 from the eigenvalues and 6e-9 from a
 free oscillation's period at five positions; the control model is the plant under its assumptions (three
 robots, 3e-16); Jacobians agree with central differences to 2.2e-9; the arm with closed valves keeps its

@@ -12,6 +12,8 @@
 - the arm (``robots/arm_3link.toml``): the rhs with its maps is finite; valves shut, no friction, no heat
   exchange: over 10 s the energy drifts by less than 1e-8 of itself, and the drift shrinks with RK4's step as
   h^4 to h^5 (so it is the integrator's, not a term of the field);
+- the power balance: dE/dt along the plant = enthalpy of the flows + heat (eq. 11) - friction + the task
+  force's power, and each chamber's mass changes by its flow, three robots, both friction laws, to 1e-12;
 - the control model is the plant under its assumptions (one temperature, k = gamma, no heat exchange), three
   robots, to 1e-12;
 - spool lag (exact update, spool states), a 5/3 valve; the parameter names.
@@ -266,6 +268,48 @@ def plant_vs_control_measure(name, N=100):
 @pytest.mark.parametrize("name", ["birthsim", "cylinder_1dof", "arm_3link"])
 def test_control_model_is_the_plant_under_its_assumptions(name):
     plant_vs_control_measure(name)
+
+
+def power_measure(name, law, N=100):
+    """Max |dE/dt - power| / (sum of |power terms|) over seeded states (pistons inside the stroke): the energy of
+    :meth:`RobotPlant.energy` changes along the plant's derivative by exactly the power that enters, the
+    enthalpy of the flows gamma/(gamma-1) r T_m q_m (T_m the supply's when filling, the chamber's otherwise),
+    the heat h S (T_env - T) of eq. (11), minus the friction's F_f v, plus the task force's F . (J_task ydot):
+    the chambers' pressure rates and the mechanics' M, C, G together; and each chamber's mass P V / (r T) changes
+    by its flow q_m (the temperature rates of eq. 11): (max rel power error, max rel mass error); the project's
+    check, any robot."""
+    pl, r = _plant(name)
+    P = pl.params()
+    n = pl.n
+    x, qm, F = ca.SX.sym("x", pl.state.size), ca.SX.sym("qm", 2 * n), ca.SX.sym("F", pl.force.size)
+    xd = pl.rhs_flows(x, qm, F, P, law=law)
+    dE = ca.jtimes(pl.energy(x, P), x, xd)
+    y, v, Pch, Tch, zb = pl.split(x)
+    _, _, S = pl.chamber_geometry(y, v, P)
+    g, rr = P["gamma"], P["r"]
+    terms = []
+    for k, (c, _) in enumerate(pl.chambers()):
+        Tm = ca.if_else(qm[k] > 0, P[f"T_s_{r.cylinders[c]['supply']}"], Tch[k])
+        terms += [g / (g - 1) * rr * Tm * qm[k], P[f"h_{c}"] * S[k] * (P["T_env"] - Tch[k])]
+    terms += list(ca.vertsplit(-pl.friction(v, zb, P, law) * v))
+    terms.append(ca.dot(F, pl.mech(y, v)[3] @ v))
+    power = sum(terms)
+    V, _, _ = pl.chamber_geometry(y, v, P)
+    mass = ca.vertcat(*[Pch[k] * V[k] / (rr * Tch[k]) for k in range(2 * n)])     # perfect gas, kg
+    dm = ca.jtimes(mass, x, xd)
+    f = ca.Function("f", [x, qm, F], [dE - power, sum(ca.fabs(t) for t in terms), dm - qm])
+    rng = np.random.default_rng(SEED + 5)
+    X = _states(pl, rng, N)
+    Q = rng.uniform(-3e-3, 3e-3, (N, 2 * n))
+    a, b, c = _batch(f, X, Q, rng.uniform(-10, 10, (N, pl.force.size)))
+    return float((np.abs(a) / b).max()), float((np.abs(c) / np.abs(Q)).max())
+
+
+@pytest.mark.parametrize("name", ["birthsim", "cylinder_1dof", "arm_3link"])
+@pytest.mark.parametrize("law", ["eq9", "lugre"])
+def test_power_balance(name, law):
+    power, mass = power_measure(name, law)
+    assert power < TOL_TODAY and mass < TOL_TODAY, (power, mass)
 
 
 # ----------------------------------------------------------------------------- the 1-DOF bench, chambers closed
@@ -525,6 +569,11 @@ if __name__ == "__main__":
     for name in ("birthsim", "cylinder_1dof", "arm_3link"):
         a, rel = plant_vs_control_measure(name)
         print(f"control model vs plant under its assumptions, {name:14s} max abs {a:.3g}  max rel {rel:.3g}")
+    for name in ("birthsim", "cylinder_1dof", "arm_3link"):
+        for law in ("eq9", "lugre"):
+            pw, ms = power_measure(name, law)
+            print(f"{name:14s} {law:5s} power balance (dE/dt = enthalpy + heat - friction + task force) max rel "
+                  f"{pw:.3g}, chamber mass balance (dm/dt = q_m) max rel {ms:.3g}")
     b = bench_measure()
     for y, row in zip(POSITIONS, b, strict=True):
         print(f"bench y = {y:+.2f} m: omega rel err {row[0]:.3g}, K rel err {row[1]:.3g}, period rel err {row[2]:.3g}")
