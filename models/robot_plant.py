@@ -90,8 +90,8 @@ from .dynamics import FRICTION_LAWS, _phi1, check_law
 from .params import BY_NAME as _TODAY, Param
 from .plant import IMEX_METHOD, Rosenbrock, rk4_step, rosenbrock_step
 
-__all__ = ["ControlModel", "Names", "RobotPlant", "Values", "map_lookup", "plant_params", "rk4_step",
-           "spool_update"]
+__all__ = ["ControlModel", "Names", "RobotPlant", "Values", "build", "functions", "map_lookup", "plant_params",
+           "rk4_step", "spool_update"]
 
 SIDES = R.CHAMBERS       # ("p", "n"): the piston side, the rod side
 
@@ -597,3 +597,67 @@ class ControlModel:
             _, _, l, dead = self.cylinder(c, P)
             out += list(cm.at_transform(y[i], q[2 * i], q[2 * i + 1], l, dead))
         return ca.vertcat(*out)
+
+
+# ----------------------------------------------------------------------------- named functions
+def functions(pl: RobotPlant, law: str | None = None, control_dead: bool = True) -> dict:
+    """The plant's and the control model's functions as CasADi Functions (SX), inputs and outputs named, the
+    robot's parameter vector ``p`` an input (:func:`plant_params`' order), the maps built in (``build(maps=)``):
+
+    - ``plant_rhs`` (x, U, F_task, p) -> xdot; ``plant_rhs_flows`` (x, q_m, F_task, p) -> xdot;
+    - ``plant_step`` (x, U, F_task, h, p) -> x_next: :meth:`RobotPlant.split_step` with the chamber flows read
+      from the maps once, at the step's start, and held (today's plant_step); the spool states, when there
+      are any, by :func:`spool_update` exactly over h (the flows of the step read at the spools' start);
+    - ``plant_step_flows`` (x, q_m, F_task, h, p); ``plant_step_imex`` (x, U, F_task, h, p), the same with
+      :meth:`RobotPlant.imex_step`; ``plant_energy`` (x, p) -> E;
+    - ``control_rhs`` (X, u, sgn, F_task, p) -> Xdot, ``control_state`` (meas, p) -> X,
+      ``control_chamber_flows`` (y, u, p) -> q_m, ``control_at`` (y, q_m, p) -> u (eq. 14).
+
+    ``law`` as in :meth:`RobotPlant.friction`.  The element names are the layouts' (``pl.state.names``...)."""
+    n, ns = pl.n, len(pl.spooled())
+    x, U, F = ca.SX.sym("x", pl.state.size), ca.SX.sym("U", pl.inputs.size), ca.SX.sym("F_task", pl.force.size)
+    qm, h, p = ca.SX.sym("q_m", 2 * n), ca.SX.sym("h"), ca.SX.sym("p", len(pl.table))
+    P = pl.params(p)
+    out = {}
+
+    def fn(name, ins, outs):
+        out[name] = ca.Function(name, [v for _, v in ins], [v for _, v in outs], [k for k, _ in ins],
+                                [k for k, _ in outs])
+
+    fn("plant_rhs", [("x", x), ("U", U), ("F_task", F), ("p", p)], [("xdot", pl.rhs(x, U, F, P, law))])
+    fn("plant_rhs_flows", [("x", x), ("q_m", qm), ("F_task", F), ("p", p)],
+       [("xdot", pl.rhs_flows(x, qm, F, P, law=law))])
+    fn("plant_energy", [("x", x), ("p", p)], [("E", pl.energy(x, P))])
+
+    def held(q0):
+        return lambda x_: pl.rhs_flows(x_, q0, F, P, bristles=False, law=law)
+
+    def with_spools(x_next):
+        if not ns:
+            return x_next
+        sl, sp = pl.state["s"], pl.spooled()
+        vi = {v: i for i, v in enumerate(pl.robot.valves)}
+        s_new = [spool_update(x[sl][j], U[vi[v]], h, P[f"tau_{v}"])[0] for j, v in enumerate(sp)]
+        return ca.vertcat(x_next[:sl.start], *s_new, x_next[sl.stop:])
+
+    step_flows = pl.split_step(held(qm), x, h, P, law)
+    fn("plant_step_flows", [("x", x), ("q_m", qm), ("F_task", F), ("h", h), ("p", p)], [("x_next", step_flows)])
+    if pl.lookups is not None:
+        sp = pl.spooled()
+        vi = {v: i for i, v in enumerate(pl.robot.valves)}
+        Ueff = ca.vertcat(*[x[pl.state["s"]][sp.index(v)] if v in sp else U[i] for v, i in vi.items()]) \
+            if sp else U
+        q0 = pl.valve_flows(Ueff, x[pl.state["P"]], P)
+        fn("plant_step", [("x", x), ("U", U), ("F_task", F), ("h", h), ("p", p)],
+           [("x_next", with_spools(pl.split_step(held(q0), x, h, P, law)))])
+        fn("plant_step_imex", [("x", x), ("U", U), ("F_task", F), ("h", h), ("p", p)],
+           [("x_next", with_spools(pl.imex_step(held(q0), x, h, P, law=law)))])
+    c = ControlModel(pl, dead=control_dead)
+    X, u, sgn = ca.SX.sym("X", c.state.size), ca.SX.sym("u", c.input.size), ca.SX.sym("sgn", n)
+    meas, y = ca.SX.sym("meas", c.meas.size), ca.SX.sym("y", n)
+    fn("control_rhs", [("X", X), ("u", u), ("sgn", sgn), ("F_task", F), ("p", p)],
+       [("Xdot", c.rhs(X, u, P, sgn, F))])
+    fn("control_state", [("meas", meas), ("p", p)], [("X", c.state_from_measurements(meas, P))])
+    fn("control_chamber_flows", [("y", y), ("u", u), ("p", p)], [("q_m", c.chamber_flows(y, u, P))])
+    fn("control_at", [("y", y), ("q_m", qm), ("p", p)], [("u", c.at_transform(y, qm, P))])
+    return out

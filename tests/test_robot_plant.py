@@ -16,6 +16,8 @@
   force's power, and each chamber's mass changes by its flow, three robots, both friction laws, to 1e-12;
 - the control model is the plant under its assumptions (one temperature, k = gamma, no heat exchange), three
   robots, to 1e-12;
+- the named functions (robot_plant.functions): BirthSIM's plant_step and plant_step_imex (flows held from the
+  step's start) equal today's composition to 1e-12; spools follow a held set-point exactly;
 - spool lag (exact update, spool states), a 5/3 valve; the parameter names.
 
 ``python tests/test_robot_plant.py`` prints the measured differences.
@@ -507,6 +509,56 @@ def test_arm_energy_is_conserved_closed_valves():
     assert 12 < d1 / d2 < 70, (d1, d2)
 
 
+def functions_measure(N=50):
+    """BirthSIM's named plant_step and plant_step_imex (robot_plant.functions: flows read from the map at the
+    step's start and held) against today's composition (plant.split_step / imex_step with valve_flows of
+    valve.Lookup.baked at the start), the default parameters (eq. 9 by the switch)."""
+    dynamics, params, plant, valve, ParamView = _today()
+    from birthsim_models import layout
+    pl, r = _plant("birthsim")
+    fs = RP.functions(pl)
+    lk = valve.Lookup.baked(next(iter(_maps(r, "birthsim").values())))
+    x, u, F = ca.SX.sym("x", 14), ca.SX.sym("u", 4), ca.SX.sym("F", 2)
+    P0 = ParamView(ca.DM(params.defaults()))
+    q0 = plant.valve_flows(lk, u, x[4:8], [], P0)                    # at the step's start, held
+    q = ca.SX.sym("q", 4)
+    fr = ca.Function("fr", [x, q, F], [plant.rhs_flows(x, q, F, P0, bristles=False)])
+    mr = ca.Function("mr", [x], list(plant.imex_matrices(x, 1e-3, P0)))
+    bu = lambda x_, tau: dynamics.lugre_bristle_update(x_[layout.STATE["qdot"]], x_[layout.STATE["zb"]], tau, P0)  # noqa
+    f = lambda x_: fr(x_, q0, F)  # noqa: E731
+    ref = ca.Function("ref", [x, u, F], [plant.split_step(f, bu, x, 1e-4),
+                                         plant.imex_step(f, lambda x_: tuple(mr(x_)), bu, x, 1e-3)])
+    p = pl.params().defaults()
+    new = ca.Function("new", [x, u, F], [fs["plant_step"](x, u, F, 1e-4, p), fs["plant_step_imex"](x, u, F, 1e-3, p)])
+    rng = np.random.default_rng(SEED + 6)
+    X, U, Fv = _states(pl, rng, N), rng.uniform(0, 10, (N, 4)), rng.uniform(-20, 20, (N, 2))
+    out = {}
+    for nm, a, b in zip(("plant_step", "plant_step_imex"), _batch(new, X, U, Fv), _batch(ref, X, U, Fv), strict=True):
+        ok = np.isfinite(b).all(axis=1)                    # the IMEX step's domain (birthsim_measure says why)
+        assert np.array_equal(np.isfinite(a).all(axis=1), ok) and ok.mean() > 0.9
+        out[nm] = compare(a[ok], b[ok], TOL_TODAY)
+    return out
+
+
+def test_named_functions():
+    assert set(functions_measure()) == {"plant_step", "plant_step_imex"}
+    pl, r = _plant("cylinder_1dof", spool=True)
+    fs = RP.functions(pl)
+    assert fs["plant_step"].name_in() == ["x", "U", "F_task", "h", "p"] and fs["plant_step"].name_out() == ["x_next"]
+    assert fs["control_rhs"].name_in() == ["X", "u", "sgn", "F_task", "p"]
+    # the spools follow a held set-point exactly; the flows read the map at the spools
+    p = pl.params().defaults()
+    x0 = np.array([0.0, 0.0, 3e5, 3e5, 298.0, 298.0, 0.0, 5.0, 5.0])
+    h, n = 1e-4, 30
+    xs = np.array(fs["plant_step"].mapaccum(n)(x0, [9.0, 1.0], 0.0, h, p))
+    tau = r.valves["p"]["tau"]
+    want = np.array([9.0, 1.0])[:, None] + (np.array([5.0, 5.0])[:, None] - np.array([9.0, 1.0])[:, None]) * \
+        np.exp(-h * np.arange(1, n + 1) / tau)
+    assert np.abs(xs[pl.state["s"], :] - want).max() < 1e-12
+    assert xs[pl.state["P_p_1"], -1] > 3e5 > xs[pl.state["P_n_1"], -1]    # p fills, n exhausts
+    assert np.all(np.isfinite(xs))
+
+
 # ----------------------------------------------------------------------------- valves
 def test_spool_update_exact_and_states():
     s, U, dt, tau = 2.0, 8.0, 1e-3, 1.4e-3
@@ -574,6 +626,8 @@ if __name__ == "__main__":
             pw, ms = power_measure(name, law)
             print(f"{name:14s} {law:5s} power balance (dE/dt = enthalpy + heat - friction + task force) max rel "
                   f"{pw:.3g}, chamber mass balance (dm/dt = q_m) max rel {ms:.3g}")
+    for k, (a, rel) in functions_measure().items():
+        print(f"birthsim named {k:16s} vs today's composition  max abs {a:.3g}  max rel {rel:.3g}")
     b = bench_measure()
     for y, row in zip(POSITIONS, b, strict=True):
         print(f"bench y = {y:+.2f} m: omega rel err {row[0]:.3g}, K rel err {row[1]:.3g}, period rel err {row[2]:.3g}")
