@@ -158,7 +158,7 @@ int main(int argc, char **argv)
         static const int meas_from_state[BIRTHSIM_MEAS_N] = BIRTHSIM_MEAS_FROM_STATE;
         double meas[BIRTHSIM_MEAS_N], U[BIRTHSIM_VOLTAGES_N], xi_dot[BIRTHSIM_XI_N], z[BIRTHSIM_Z_N];
         double u_AT[BIRTHSIM_U_AT_N], q_req[BIRTHSIM_Q_REQ_N], q_sat[BIRTHSIM_Q_SAT_N], gains[BIRTHSIM_GAINS_N];
-        double f_hat[BIRTHSIM_F_HAT_N];
+        double f_hat[BIRTHSIM_F_HAT_N], aw[BIRTHSIM_AW_N];
         double xs[BIRTHSIM_STATE_N], x_next[BIRTHSIM_STATE_N];
         double xi0[BIRTHSIM_XI_N] = {0.0}, sink = 0.0;
         const double *ref_k = ref + (n - 1) * BIRTHSIM_REF_N, *sched_k = sched + (n - 1) * BIRTHSIM_SCHED_N;
@@ -176,6 +176,7 @@ int main(int argc, char **argv)
                 arg[0] = meas; arg[1] = ref + k * BIRTHSIM_REF_N; arg[2] = sched + k * BIRTHSIM_SCHED_N;
                 arg[3] = row + BIRTHSIM_LOG_G_XI; arg[4] = map_ctl; arg[5] = p_ctl;
                 res[0] = U; res[1] = xi_dot; res[2] = z; res[3] = u_AT; res[4] = q_req; res[5] = q_sat; res[6] = gains; res[7] = f_hat;
+                res[8] = aw;
                 if (ctl(arg, res, iw, w, 0)) return 3;
                 sink += U[BIRTHSIM_VOLTAGES_U_P1];
             }

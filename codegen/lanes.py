@@ -23,7 +23,8 @@ and ``plant_step_flows_lugre`` (the SX functions ``plant_step_eq9`` and ``plant_
 call after the valve map's forward lookup, which runs per lane through the scalar kernel
 of ``birthsim_vmap.c`` or its uniform-grid lane form; the driver runs the law of the
 call's parameters, one law per call) and each controller's law ``<name>_law`` (found in
-the controller's composition; the inverse map that follows it runs per lane the same way).
+the controller's composition; the inverse map that follows it runs per lane the same way),
+then the anti-windup stage ``anti_windup`` every controller calls after its inverse map.
 Their input and output names are checked here against what the driver assumes, so that a
 model change that breaks the correspondence stops ``make codegen`` instead of giving other
 numbers.
@@ -44,7 +45,8 @@ COUNT_HEADER = "birthsim_lanes_n.h"
 
 # (inputs, outputs) the driver (c/birthsim_lanes.c) passes, by function
 PLANT_IO = (["x", "q_m", "F_cart", "h", "p"], ["x_next"])
-LAW_IO = (["meas", "ref", "sched", "xi", "p"], ["xi_dot", "z", "u_AT", "q_req", "gains", "F_hat"])
+LAW_IO = (["meas", "ref", "sched", "xi", "p"], ["xi_dot", "z", "u_AT", "q_req", "gains", "F_hat", "dq_dxi"])
+AW_IO = (["xi_rate", "dq_dxi", "q_req", "q_sat", "meas", "p"], ["xi_dot", "aw"])
 
 _BIN = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}
 # comparisons and logic: 1.0 / 0.0 as CasADi's C gives them
@@ -176,6 +178,15 @@ def _law_of(f: ca.Function, name: str) -> ca.Function:
     return laws[0]
 
 
+def _anti_windup_of(f: ca.Function) -> ca.Function:
+    """The anti-windup stage a controller's composition calls after its inverse map (registry._anti_windup)."""
+    stages = [g for g in f.find_functions() if g.name() == "anti_windup"]
+    if len(stages) != 1 or not stages[0].is_a("SXFunction"):
+        raise ValueError(f"lane kernels: the controller {f.name()} does not call one SX function anti_windup "
+                         f"(it calls {[g.name() for g in f.find_functions()]})")
+    return stages[0]
+
+
 def render(built, banner: str) -> dict[str, str]:
     """``{birthsim_lanes_kern.h: the plant step's flow part and every controller's law in lanes,
     birthsim_lanes_n.h: the lane count}``.
@@ -198,6 +209,9 @@ def render(built, banner: str) -> dict[str, str]:
             k_name = e.name + "_law" + ("_fast" if fast else "")
             parts.append(kernel(law, k_name, fast))
             laws[fast].append(f"BL_K({k_name})")
+    aw = _anti_windup_of(fns[controller_table.CONTROLLERS[0].name])
+    _check_io(aw, AW_IO)
+    parts += [kernel(aw, "anti_windup"), kernel(aw, "anti_windup_fast", True)]
     parts.append("/* the laws by controller C id (birthsim_controllers.h), exact mode's and fast mode's */")
     for fast, suffix in ((False, ""), (True, "_fast")):
         parts.append(f"static void (*const BL_K(laws{suffix})[{len(laws[fast])}])(const double *const *, "

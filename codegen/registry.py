@@ -31,7 +31,7 @@ from birthsim_models import control_model_full as cmf
 from birthsim_models import controller_table
 from birthsim_models import controllers as ctl
 from birthsim_models import dynamics, estimation, kinematics as kin, layout, params, plant, reference_jet, tuning
-from birthsim_models import observer
+from birthsim_models import antiwindup, observer
 from birthsim_models import valve as valve_model
 from birthsim_models import valve_data
 from birthsim_models._sym import ParamView, p_sym
@@ -398,12 +398,29 @@ def _joint_reference(c):
     return c.fn("joint_reference", {"pos_jet": jet}, {"q_d": q0, "v_d": q1, "a_d": q2, "j_d": q3})
 
 
+def _anti_windup(c):
+    """The anti-windup stage (models/antiwindup.py hold), one SX function shared by every controller."""
+    fn = getattr(c, "_anti_windup_fn", None)
+    if fn is None:
+        xi_rate, dq = _sym("xi_rate", layout.XI.size), _sym("dq_dxi", layout.QREQ.size, antiwindup.N_FORCE)
+        q_req, q_sat, meas = _sym("q_req", layout.QREQ.size), _sym("q_sat", layout.QSAT.size), \
+            _sym("meas", layout.MEAS.size)
+        xi_dot, aw = antiwindup.hold(xi_rate, dq, q_req, q_sat, meas, c.P)
+        fn = c._anti_windup_fn = c.fn("anti_windup", {"xi_rate": xi_rate, "dq_dxi": dq, "q_req": q_req,
+                                                      "q_sat": q_sat, "meas": meas}, {"xi_dot": xi_dot, "aw": aw})
+    return fn
+
+
 def _controller(entry: controller_table.Controller):
     """The registry entry of one controller of the table: measurements + references -> voltages.
 
-    The law (SX, no map) gives everything up to the requested chamber flows ``q_req``; the
-    inverse valve map, read from the ``valve_map`` input, turns them into the voltages ``U``
-    and the flows ``q_sat`` the valves can deliver at the measured pressures.
+    The law (SX, no map) gives everything up to the requested chamber flows ``q_req`` (and
+    their sensitivity ``dq_dxi`` to the force integrators, :func:`antiwindup.flow_sensitivity`);
+    the inverse valve map, read from the ``valve_map`` input, turns them into the voltages ``U``
+    and the flows ``q_sat`` the valves can deliver at the measured pressures; the anti-windup
+    stage (``anti_windup``, :mod:`birthsim_models.antiwindup`) then holds the force integrators'
+    rates where integrating would drive further into a valve's or a stroke's limit, and flags
+    it (``aw``).
     """
     law = getattr(ctl, entry.law)
 
@@ -411,11 +428,14 @@ def _controller(entry: controller_table.Controller):
         meas, ref = _sym("meas", layout.MEAS.size), _sym("ref", layout.REF.size)
         sched, xi = _sym("sched", layout.SCHED.size), _sym("xi", layout.XI.size)
         d = law(meas, ref, sched, xi, c.P, c.p)
+        d["dq_dxi"] = antiwindup.flow_sensitivity(d["q_req"], xi)
         core = c.fn(entry.name + "_law", {"meas": meas, "ref": ref, "sched": sched, "xi": xi},
                     {name: d[name] for name in LAW_OUTPUTS})
         s = c.mx_inputs(meas=layout.MEAS.size, ref=layout.REF.size, sched=layout.SCHED.size, xi=layout.XI.size)
         out = dict(zip(LAW_OUTPUTS, core(s["meas"], s["ref"], s["sched"], s["xi"], s["p"]), strict=True))
         out["U"], out["q_sat"] = c.lookup.inverse(out["q_req"], s["meas"][layout.MEAS["P"]], *c.map_of(s))
+        out["xi_dot"], out["aw"] = _anti_windup(c)(out["xi_dot"], out["dq_dxi"], out["q_req"], out["q_sat"],
+                                                   s["meas"], s["p"])
         return ca.Function(entry.name, list(s.values()), [out[n] for n in CONTROLLER_OUTPUTS], list(s),
                            list(CONTROLLER_OUTPUTS))
     return build
@@ -423,9 +443,11 @@ def _controller(entry: controller_table.Controller):
 
 # The outputs every controller law returns, in order, with their layouts (the C driver logs them).
 CONTROLLER_OUTPUTS = {"U": layout.VOLTAGES, "xi_dot": layout.XI, "z": layout.Z, "u_AT": layout.U_AT,
-                      "q_req": layout.QREQ, "q_sat": layout.QSAT, "gains": layout.GAINS, "F_hat": layout.F_HAT}
-# What a law gives (controllers.py); the inverse map adds U and q_sat.
-LAW_OUTPUTS = tuple(n for n in CONTROLLER_OUTPUTS if n not in ("U", "q_sat"))
+                      "q_req": layout.QREQ, "q_sat": layout.QSAT, "gains": layout.GAINS, "F_hat": layout.F_HAT,
+                      "aw": layout.AW}
+# What a law gives (controllers.py; xi_dot before the anti-windup stage) and its flows' sensitivity to the force
+# integrators; the inverse map adds U and q_sat, the anti-windup stage the held xi_dot and aw.
+LAW_OUTPUTS = (*(n for n in CONTROLLER_OUTPUTS if n not in ("U", "q_sat", "aw")), "dq_dxi")
 
 
 # The functions of the models; the controllers follow, one per entry of the controller table.
@@ -474,6 +496,9 @@ MODEL_SPECS: tuple[Spec, ...] = (
     Spec("full_virtual_controls", "full-model design, step 2", "F*, dF*/dt and the Cartesian errors", _full_virtual),
     Spec("force_observer", "5, 66 (derived; De Luca, Mattone 2005)", "the external-force observer: F_hat, the "
          "rate of its state, the Cartesian momentum pi and its known rate n", _force_observer),
+    Spec("anti_windup", "own (conditional integration, models/antiwindup.py)", "the force integrators' rates held "
+         "where integrating would drive a saturated valve or a piston on its end stop further, and the flags",
+         _anti_windup),
     Spec("full_laws", "full-model design, steps 1-4", "real controls, errors, Lyapunov function and its rate",
          _full_laws),
     Spec("joint_reference", "4, 22", "joint references and 3 derivatives from a Cartesian jet", _joint_reference),

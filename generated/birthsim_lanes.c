@@ -69,6 +69,10 @@ typedef struct {
     double z[BIRTHSIM_LOG_G_Z_N][BIRTHSIM_LANES_N], u_at[BIRTHSIM_LOG_G_U_AT_N][BIRTHSIM_LANES_N];
     double q_req[BIRTHSIM_LOG_G_Q_REQ_N][BIRTHSIM_LANES_N], q_sat[BIRTHSIM_LOG_G_Q_SAT_N][BIRTHSIM_LANES_N];
     double gains[BIRTHSIM_LOG_G_GAINS_N][BIRTHSIM_LANES_N], f_hat[BIRTHSIM_LOG_G_F_HAT_N][BIRTHSIM_LANES_N];
+    /* the law's rates before the anti-windup stage, its flows' sensitivity to xi1, xi2 (4 x 2, by column),
+     * the stage's flags */
+    double xi_rate[BIRTHSIM_XI_N][BIRTHSIM_LANES_N], dq_dxi[2 * BIRTHSIM_Q_REQ_N][BIRTHSIM_LANES_N];
+    double aw[BIRTHSIM_LOG_G_AW_N][BIRTHSIM_LANES_N];
     const double *map_plant[BIRTHSIM_LANES_N], *map_ctl[BIRTHSIM_LANES_N];
     /* the plant maps' forward grids per lane, for the vector lookup (fw_uniform: every lane's
      * map has uniform U and P grids, birthsim_vmap.c's "exact" index) */
@@ -269,6 +273,7 @@ int birthsim_simulate_lanes(int controller, int n_lanes, long n_periods, long n_
             BL_ROW(row + BIRTHSIM_LOG_G_Q_SAT, c.q_sat, BIRTHSIM_LOG_G_Q_SAT_N, l);
             BL_ROW(row + BIRTHSIM_LOG_G_GAINS, c.gains, BIRTHSIM_LOG_G_GAINS_N, l);
             BL_ROW(row + BIRTHSIM_LOG_G_F_HAT, c.f_hat, BIRTHSIM_LOG_G_F_HAT_N, l);
+            BL_ROW(row + BIRTHSIM_LOG_G_AW, c.aw, BIRTHSIM_LOG_G_AW_N, l);
             BL_ROW(row + BIRTHSIM_LOG_G_MEAS, c.meas, BIRTHSIM_MEAS_N, l);
             n_done[l] = k + 1;
             st = lane_status(&c, l);

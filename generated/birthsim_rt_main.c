@@ -109,7 +109,7 @@ static const char *const STATUS_NAMES[] = {
     "k", "overruns", "missed_deadlines", "late_over_period", "rx", "tx", "drop_peer", "drop_auth", "drop_replay",
     "pkt_short", "pkt_magic", "pkt_version", "pkt_type", "pkt_length", "pkt_truncated", "pkt_oversize", "pkt_crc",
     "socket_errors", "rows_written", "messages_lost", "state", "active", "latched", "queued", "queue_peak",
-    "cmd_held", "status_skipped"};
+    "cmd_held", "status_skipped", "F_hat_x", "F_hat_y"};
 #define STATUS_N ((int)(sizeof STATUS_NAMES / sizeof STATUS_NAMES[0]))
 
 static volatile sig_atomic_t stop_signal = 0;
@@ -373,6 +373,8 @@ static void send_status(loop_t *L, double id)
     v[i++] = L->q_peak;
     v[i++] = (double)L->cmd_held;
     v[i++] = (double)L->status_skipped;
+    v[i++] = L->out[BIRTHSIM_TICK_OUT_F_HAT_X];     /* the force readout: the observer's F_hat (N) */
+    v[i++] = L->out[BIRTHSIM_TICK_OUT_F_HAT_Y];
     send_msg(L, v, (size_t)i);
 }
 

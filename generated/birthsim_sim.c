@@ -240,7 +240,7 @@ int birthsim_simulate_with(int integrator, int controller, long n_periods, long 
         arg[0] = meas; arg[1] = ref_k; arg[2] = sched_k; arg[3] = xi; arg[4] = map_ctl; arg[5] = p_ctl;
         res[0] = row + BIRTHSIM_LOG_G_U; res[1] = xi_dot; res[2] = row + BIRTHSIM_LOG_G_Z;
         res[3] = row + BIRTHSIM_LOG_G_U_AT; res[4] = row + BIRTHSIM_LOG_G_Q_REQ; res[5] = row + BIRTHSIM_LOG_G_Q_SAT;
-        res[6] = row + BIRTHSIM_LOG_G_GAINS; res[7] = row + BIRTHSIM_LOG_G_F_HAT;
+        res[6] = row + BIRTHSIM_LOG_G_GAINS; res[7] = row + BIRTHSIM_LOG_G_F_HAT; res[8] = row + BIRTHSIM_LOG_G_AW;
         if (ctl(arg, res, iw, w, 0)) return BIRTHSIM_EVAL_FAILED;
         /* log the period: state at its start and the integrators the controller used */
         memcpy(row + BIRTHSIM_LOG_G_X, x, sizeof(double) * BIRTHSIM_STATE_N);

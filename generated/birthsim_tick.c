@@ -89,6 +89,7 @@ struct birthsim_tick_state_s {
     casadi_real ref_c[BIRTHSIM_REF_N];     /* ref, as the controller takes it */
     double *ev;                            /* this call's event records (or NULL) */
     int n_ev;
+    int stop[2];                           /* end-stop contact by the estimate: +1 top, -1 bottom, 0 none */
 };
 
 long birthsim_tick_state_size(void) { return (long)sizeof(birthsim_tick_state); }
@@ -579,6 +580,26 @@ static int estimate(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, doubl
     return 0;
 }
 
+/* End-stop contact by the estimate (the controllers' rule, models/antiwindup.py at_end_stop): cylinder i within
+ * ctl_aw_stop_margin of +l_i/2 (+1) or -l_i/2 (-1) begins a contact, which ends once the estimate is
+ * stop_hysteresis farther (one contact, one begin and one end, whatever the estimate's scatter); an end_stop
+ * event at each change (the end first, then the begin), a = the cylinder, b = the stop, why = 1 begins / 0 ends,
+ * value = the position.  Only on a finite estimate: without one the contact state is kept. */
+static void end_stops(const birthsim_tick_cfg *cfg, birthsim_tick_state *st) {
+    int i;
+    if (!all_finite(st->meas, BIRTHSIM_MEAS_N)) return;
+    for (i = 0; i < 2; ++i) {
+        const double half = (double)cfg->p[i ? BIRTHSIM_P_L2 : BIRTHSIM_P_L1] / 2.0;
+        const double margin = (double)cfg->p[BIRTHSIM_P_CTL_AW_STOP_MARGIN], y = st->meas[BIRTHSIM_MEAS_G_Q + i];
+        const double hold = st->stop[i] ? CFG(STOP_HYSTERESIS) : 0.0;
+        const int now = y >= half - margin - hold ? 1 : (y <= -half + margin + hold ? -1 : 0);
+        if (now == st->stop[i]) continue;
+        if (st->stop[i]) event(st, BIRTHSIM_TICK_EV_END_STOP, i + 1, st->stop[i], 0.0, y);
+        if (now) event(st, BIRTHSIM_TICK_EV_END_STOP, i + 1, now, 1.0, y);
+        st->stop[i] = now;
+    }
+}
+
 static void cmd_result(double *out, int result, double index, double value, double bound) {
     OUT(CMD_RESULT) = result;
     OUT(CMD_INDEX) = index;
@@ -729,6 +750,8 @@ static void write_out(const birthsim_tick_cfg *cfg, const birthsim_tick_state *s
     memcpy(out + BIRTHSIM_TICK_OUT_G_MEAS, st->meas, sizeof st->meas);
     memcpy(out + BIRTHSIM_TICK_OUT_G_Y_M, st->y_meas, sizeof st->y_meas);
     memcpy(out + BIRTHSIM_TICK_OUT_G_F_PNEU, st->F_pneu, sizeof st->F_pneu);
+    OUT(STOP1) = st->stop[0];
+    OUT(STOP2) = st->stop[1];
     memcpy(out + BIRTHSIM_TICK_OUT_G_K_PNEU, st->K_pneu, sizeof st->K_pneu);
     if (st->ref_valid) {
         memcpy(out + BIRTHSIM_TICK_OUT_G_POS_D, st->ref_pos, sizeof st->ref_pos);
@@ -760,7 +783,7 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
     static const birthsim_fn controllers[BIRTHSIM_N_CONTROLLERS] = BIRTHSIM_CONTROLLER_FUNCTIONS;
     const double t = IN(T), now = IN(NOW), k = IN(K);
     double pose[2] = {NAN, NAN}, t_meas = 0.0, U[4], xi_dot[BIRTHSIM_XI_N], ctl_z[BIRTHSIM_Z_N];
-    double ctl_gains[BIRTHSIM_GAINS_N], ctl_f_hat[BIRTHSIM_F_HAT_N], U_raw[4];
+    double ctl_gains[BIRTHSIM_GAINS_N], ctl_f_hat[BIRTHSIM_F_HAT_N], ctl_aw[BIRTHSIM_AW_N], U_raw[4];
     long seq = 0;
     int has_pose, finite, state, state_before, run = 0, called = 0, i;
     if (!cfg || !st || !in || !out) return -1;
@@ -770,28 +793,30 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
     has_pose = take_sample(cfg, st, in, pose, &t_meas, &seq);
     watch(cfg, st, now);
     finite = estimate(cfg, st, now, has_pose, pose, t_meas, seq);
+    end_stops(cfg, st);
     /* commands after every fault check of this tick: a reset is judged against all faults active now */
     command(cfg, st, cmd, t, out);
     fill(ctl_z, BIRTHSIM_Z_N, NAN);
     fill(xi_dot, BIRTHSIM_XI_N, NAN);
     fill(ctl_gains, BIRTHSIM_GAINS_N, NAN);
     fill(ctl_f_hat, BIRTHSIM_F_HAT_N, NAN);
+    fill(ctl_aw, BIRTHSIM_AW_N, NAN);
     /* the controller runs on a finite estimate only (never on the NaN of a loop without data) */
     if (st->state == BIRTHSIM_LOOP_RUN && !st->active && finite && !reference(cfg, st, t)) {
         casadi_real meas_c[BIRTHSIM_MEAS_N], sched_c[BIRTHSIM_SCHED_N], xi_c[BIRTHSIM_XI_N], U_c[4],
             xi_dot_c[BIRTHSIM_XI_N], z_c[BIRTHSIM_Z_N], u_at[4], q_req[4], q_sat[4], gains_c[BIRTHSIM_GAINS_N],
-            f_hat_c[BIRTHSIM_F_HAT_N];
+            f_hat_c[BIRTHSIM_F_HAT_N], aw_c[BIRTHSIM_AW_N];
         const casadi_real *args[6];
-        casadi_real *res[8];
+        casadi_real *res[9];
         to_c(meas_c, st->meas, BIRTHSIM_MEAS_N);
         to_c(sched_c, st->sched, BIRTHSIM_SCHED_N);
         to_c(xi_c, st->xi, BIRTHSIM_XI_N);
         args[0] = meas_c; args[1] = st->ref_c; args[2] = sched_c; args[3] = xi_c; args[4] = cfg->valve_map;
         args[5] = cfg->p;
         res[0] = U_c; res[1] = xi_dot_c; res[2] = z_c; res[3] = u_at; res[4] = q_req; res[5] = q_sat;
-        res[6] = gains_c; res[7] = f_hat_c;
+        res[6] = gains_c; res[7] = f_hat_c; res[8] = aw_c;
         called = 1;
-        if (call(controllers[(int)CFG(CONTROLLER)], args, 6, res, 8)) {
+        if (call(controllers[(int)CFG(CONTROLLER)], args, 6, res, 9)) {
             fill(U_raw, 4, NAN);
         } else {
             from_c(U_raw, U_c, 4);
@@ -799,6 +824,7 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
             from_c(ctl_z, z_c, BIRTHSIM_Z_N);
             from_c(ctl_gains, gains_c, BIRTHSIM_GAINS_N);
             from_c(ctl_f_hat, f_hat_c, BIRTHSIM_F_HAT_N);
+            from_c(ctl_aw, aw_c, BIRTHSIM_AW_N);
         }
         if (!all_finite(U_raw, 4) || !all_finite(xi_dot, BIRTHSIM_XI_N)) {
             fault(st, BIRTHSIM_FAULT_CONTROLLER, U_raw[0], U_raw[1], U_raw[2], U_raw[3]);
@@ -837,6 +863,7 @@ int birthsim_tick(const birthsim_tick_cfg *cfg, birthsim_tick_state *st, const d
     memcpy(out + BIRTHSIM_TICK_OUT_G_Z, ctl_z, sizeof ctl_z);
     memcpy(out + BIRTHSIM_TICK_OUT_G_GAINS, ctl_gains, sizeof ctl_gains);
     memcpy(out + BIRTHSIM_TICK_OUT_G_F_HAT, ctl_f_hat, sizeof ctl_f_hat);
+    memcpy(out + BIRTHSIM_TICK_OUT_G_AW, ctl_aw, sizeof ctl_aw);
     st->ev = NULL;
     return (int)st->active;
 }

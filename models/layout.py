@@ -207,6 +207,11 @@ QREQ = Layout("q_req", _E("qreq_p1 kg/s; qreq_n1 kg/s; qreq_p2 kg/s; qreq_n2 kg/
               doc="chamber flows requested by the controller (inverse of eq. 14)")
 QSAT = Layout("q_sat", _E("qsat_p1 kg/s; qsat_n1 kg/s; qsat_p2 kg/s; qsat_n2 kg/s"),
               doc="chamber flows the valves can deliver (inverse map, saturated)")
+AW = Layout("aw", [Element("aw1", "-", "cylinder 1's force integrator xi2: 0 integrating; held: 1 valve saturation, "
+                                       "2 end stop, 3 both (models/antiwindup.py)"),
+                   Element("aw2", "-", "cylinder 2's force integrator xi1: likewise")],
+            doc="anti-windup flags per cylinder: why its force integrator was held this period (conditional "
+                "integration, models/antiwindup.py)")
 GAINS = Layout("gains", _E("C1 1/s; C2 1/s; C5 1/s; C6 1/s; K_cl1 N/m; K_cl2 N/m"),
                {"C": ("C1", "C2", "C5", "C6"), "K_cl": ("K_cl1", "K_cl2")},
                "gains of eq. (63) and joint stiffnesses of eq. (67) in use")
@@ -241,9 +246,9 @@ MEAS_USED = Layout("meas_used", [Element(f"m_{e.name}", e.unit, f"{e.doc} as the
                    {"q": ("m_y1", "m_y2"), "qdot": ("m_v1", "m_v2"), "P": ("m_P_p1", "m_P_n1", "m_P_p2", "m_P_n2")},
                    "the controller's input meas (exact state, or the estimate under rig sensing)")
 LOG = concat("log", {"x": STATE, "U": VOLTAGES, "xi": XI, "z": Z, "u_AT": U_AT, "q_req": QREQ, "q_sat": QSAT,
-                     "gains": GAINS, "meas": MEAS_USED, "F_hat": F_HAT},
+                     "gains": GAINS, "meas": MEAS_USED, "F_hat": F_HAT, "aw": AW},
              "one row per control period: plant state at its start, the controller's outputs, its integrators, "
-             "the measurement it used, the external force it observed")
+             "the measurement it used, the external force it observed, its integrators' anti-windup flags")
 
 # --- the sensing configuration (codegen/c/birthsim_sense.h; packed by src/birthsim/sensing.py) ---
 SENSE = Layout(
@@ -320,6 +325,7 @@ TICK_CFG = Layout(
      Element("arm_samples", "-", "sensor datagrams received in a row with no fault before arming (and auto-recover)"),
      Element("auto_recover", "s", "of healthy data after a fault to re-arm; 0: latch"),
      Element("stroke_margin", "m", "kept from each stroke end by the estimate"),
+     Element("stop_hysteresis", "m", "an end-stop contact ends this much beyond ctl_aw_stop_margin"),
      Element("p_min", "Pa", "absolute pressure floor"), Element("p_max", "Pa", "absolute pressure ceiling"),
      Element("v_valid_lo", "V", "pressure output below: sensor fault"),
      Element("v_valid_hi", "V", "pressure output above: sensor fault"),
@@ -389,17 +395,20 @@ TICK_CHECK = Layout(
 
 # state-transition reasons (tick_event.why)
 TICK_WHY = ("none", "data_healthy", "auto_recover", "fault", "reset", "stop")
-TICK_EVENT_TYPES = ("none", "fault", "state", "tare", "arm")
+TICK_EVENT_TYPES = ("none", "fault", "state", "tare", "arm", "end_stop")
 TICK_EVENT = Layout(
     "tick_event",
     [Element("type", "-", "index in TICK_EVENT_TYPES"),
-     Element("a", "-", "fault: kind bit index; state: old state"),
-     Element("b", "-", "fault: state before; state: new state"),
-     Element("why", "-", "state: index in TICK_WHY; fault: 1 if raised by the arming move"),
+     Element("a", "-", "fault: kind bit index; state: old state; end_stop: the cylinder (1, 2)"),
+     Element("b", "-", "fault: state before; state: new state; end_stop: the stop, +1 at y = +l/2, -1 at y = -l/2"),
+     Element("why", "-", "state: index in TICK_WHY; fault: 1 if raised by the arming move; end_stop: 1 contact "
+             "begins, 0 it ends"),
      Element("value", "-", "state: healthy time (s) of an auto-recover, healthy datagrams in a row of an arming, "
-             "the last fault kind of a fault")],
+             "the last fault kind of a fault; end_stop: the estimated position y_i (m)")],
     doc="one event of a tick, in the order it happened (the shell logs them)")
-TICK_EVENTS_MAX = 24     # events a tick can report: 13 fault kinds, the arming's fault, 4 transitions, tare, arm
+# events a tick can report: 13 fault kinds, the arming's fault, 4 transitions, tare, arm, 4 spare, and 4 end-stop
+# contacts (an end and a begin per cylinder)
+TICK_EVENTS_MAX = 28
 TICK_PATH_MAX = 101      # most points a path check may take (tick_cfg.path_points)
 
 _FAULT_FIELDS = (("variant", "-", "which message of the kind"), ("index", "-", "element (chamber, cylinder)"),
@@ -445,7 +454,11 @@ TICK_OUT = Layout(
      Element("move_t0", "s", "start of the current move"), Element("move_T", "s", "its duration (0: none)"),
      Element("arm_x", "m", "arming: start x"), Element("arm_y", "m", "arming: start y"),
      Element("arm_K1", "N/m", "arming: start K_pneud1"), Element("arm_K2", "N/m", "arming: start K_pneud2"),
-     Element("arm_duration", "s", "arming: move duration")],
+     Element("arm_duration", "s", "arming: move duration"),
+     *[Element(e.name, e.unit, e.doc) for e in AW.elements],
+     Element("stop1", "-", "end-stop contact of cylinder 1 by the estimate: +1 within ctl_aw_stop_margin of +l1/2, "
+             "-1 of -l1/2, 0 none (an end_stop event at each change)"),
+     Element("stop2", "-", "likewise, cylinder 2")],
     {"cmd_chk": tuple(f"cmd_chk_{n}" for n in TICK_CHECK.names),
      "arm_chk": tuple(f"arm_chk_{n}" for n in TICK_CHECK.names),
      "faults": tuple(f"f_{k}_{n}" for k in FAULT_KINDS for n, _, _ in _FAULT_FIELDS),
@@ -455,14 +468,14 @@ TICK_OUT = Layout(
      "F_pneu": ("F_pneu1", "F_pneu2"), "K_pneu": ("K_pneu1", "K_pneu2"), "pos_d": ("x_cd", "y_cd"),
      "ref": tuple(f"ref_{n}" for n in REF.names), "sched": tuple(f"sched_{n}" for n in SCHED.names),
      "xi": XI.names, "xi_dot": tuple(f"{n}_dot" for n in XI.names), "z": Z.names, "gains": GAINS.names,
-     "F_hat": F_HAT.names,
+     "F_hat": F_HAT.names, "aw": AW.names, "stop": ("stop1", "stop2"),
      "target": ("target_x", "target_y", "target_K1", "target_K2"),
      "arm": ("arm_x", "arm_y", "arm_K1", "arm_K2", "arm_duration")},
     "one tick's outputs: state, faults with the numbers of their messages, the command's result, the "
     "set-points, the estimate, the reference and the controller's internals")
 
 # Every layout that crosses the C boundary, for the manifest and the header.
-ALL: tuple[Layout, ...] = (STATE, VOLTAGES, FORCE, FLOWS, MEAS, REF, SCHED, XI, Z, U_AT, QREQ, QSAT, GAINS, F_HAT,
+ALL: tuple[Layout, ...] = (STATE, VOLTAGES, FORCE, FLOWS, MEAS, REF, SCHED, XI, Z, U_AT, QREQ, QSAT, GAINS, F_HAT, AW,
                            CM_STATE, CM_INPUT, CMF_STATE, MEAS_USED, LOG, SENSE, WORKSPACE_MARGINS, TUNING_MARGINS,
                            FULL_TUNING_MARGINS, TICK_CFG, TICK_IN, TICK_CMD, TICK_CHECK, TICK_EVENT, TICK_OUT)
 

@@ -163,6 +163,23 @@ PARAMS: tuple[Param, ...] = (
           "the paper's backstepping controller (a switch, an option): 1 = dF*/dt along its model (21) with the "
           "observed external force J^T F_hat (models/observer.py), 0 = the paper's design (no external force)",
           "own choice (paper s9: an observer of the external force)", choices=(0.0, 1.0)),
+    # --- anti-windup of the force integrators (models/antiwindup.py: conditional integration) ------------
+    Param("ctl_antiwindup", "-", 1.0, 0.0, 1.0,
+          "every controller (a switch): 1 = its force integrators xi1, xi2 are held while integrating would drive "
+          "a saturated valve or a piston on its end stop further into the limit (models/antiwindup.py); "
+          "0 = they always integrate (the paper's laws)",
+          "own choice (Astrom, Hagglund, Advanced PID Control, 2006, s3.5: conditional integration)",
+          choices=(0.0, 1.0)),
+    Param("ctl_aw_stop_margin", "m", 1e-3, 0.0, 0.02,
+          "anti-windup: a measured position within this of a stroke end (+/- l_i/2) counts as on the end stop; "
+          "the last millimetre of the stroke, where the plant's stops act (models/dynamics.py end_stop_forces); a "
+          "static position error of the sensing moves where the rule engages by as much",
+          "own choice"),
+    Param("ctl_aw_q_tol", "-", 1e-6, 1e-12, 0.1,
+          "anti-windup: a valve counts as saturated where |q_req - q_sat| > ctl_aw_q_tol |q_sat|, far above the "
+          "rounding of the inverse map's q_sat = (q / q_max) q_max (1e-16 relative) and far below a clip that "
+          "matters",
+          "own choice"),
     Param("C3", "1/s", 150.0, 1e-3, 1e5, "backstepping gain, F_pneu2 error (31)", "paper s7"),
     Param("C4", "1/s", 200.0, 1e-3, 1e5, "backstepping gain, K_pneu2 error (36)", "paper s7"),
     Param("Ki3", "1/s^2", 1500.0, 0.0, 1e7, "integral gain on z3 (31)", "paper s7"),

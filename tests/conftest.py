@@ -255,6 +255,13 @@ class Sampler:
             "xi": lambda: self.u(-0.5, 0.5, int(np.prod(ctx.get("_shape", (2,))))),   # the law's integrators
             "F_hat": lambda: self.u(-50.0, 50.0, 2),                 # an observed push, up to Table 4's 50 N
             "sgn": lambda: self.u(-1.0, 1.0, 2),
+            # the anti-windup stage (models/antiwindup.py): the law's rates, its flows' sensitivity to xi1, xi2,
+            # and the inverse map's requested and deliverable flows, half of them clipped (a saturating valve)
+            "xi_rate": lambda: self.u(-50.0, 50.0, int(np.prod(ctx.get("_shape", (4,))))),
+            "dq_dxi": lambda: self.u(-1e-4, 1e-4, int(np.prod(ctx.get("_shape", (8,))))).reshape(
+                ctx.get("_shape", (8,)), order="F"),
+            "q_req": self.chamber_flows,
+            "q_sat": lambda: ctx["q_req"] * np.where(self.u(0.0, 1.0, ctx["q_req"].size) < 0.5, 1.0, 0.5),
             "v_sgn": lambda: np.array(self.u(1e-3, 2e-2)),          # the Kalman estimator's smoothing (m/s)
             "sched": lambda: self.sched(q_ref()),
             "meas": self.meas,

@@ -16,6 +16,7 @@ from birthsim.rt.control_loop import ControlLoop
 from birthsim.rt.rig_io import SimRig
 from birthsim.rt.rigsim import ForceSchedule
 from birthsim.rt.timing import VirtualClock
+from birthsim_models import params as _params
 
 logging.getLogger("birthsim").setLevel(logging.WARNING)
 
@@ -91,3 +92,53 @@ def test_voltages_stay_within_0_10_and_safe_before_arming(lib, tmp_path):
     assert U.min() >= 0.0 and U.max() <= 10.0
     waiting = d["state"] == 0
     assert waiting.any() and np.all(U[waiting] == 5.0)
+
+
+# A push onto y1's end stop (issue 23): at (0.32, -0.07) m, F_ex = -50 N drives y1 onto +l1/2 (the stroke fault at
+# stroke_margin comes first, then the stop; in SAFE the closed chambers push it off again).
+STOP_POSE = ["x_cd=0.32", "y_cd=-0.07"]
+STOP_RIG = ["x0=0.32", "y0=-0.07"]
+STOP_FORCES = "steps:1.0=-50,0;2.0=0,0"
+
+
+def end_stop_events(events):
+    return [e for e in events if e["event"] == "end_stop"]
+
+
+def check_end_stop_events(events):
+    """One contact of cylinder 1 at its top stop: a begin, then an end, with their positions and units."""
+    ev = end_stop_events(events)
+    assert [(e["cylinder"], e["stop"], e["contact"]) for e in ev] == [(1, "top", "begins"), (1, "top", "ends")], ev
+    p = _params.defaults()
+    half, margin = p[_params.INDEX["l1"]] / 2, p[_params.INDEX["ctl_aw_stop_margin"]]
+    assert ev[0]["position"] >= half - margin and ev[1]["position"] < half - margin
+    assert 1.0 < ev[0]["t"] < ev[1]["t"]          # during the push (the end: off the stop by stop_hysteresis)
+    assert all(e["units"]["position"] == "m" and e["units"]["cylinder"] == "-" for e in ev)
+    assert not ticklog.missing_units(ev)
+
+
+def test_end_stop_contact_is_an_event_and_status_reads_the_force(lib, tmp_path):
+    cfg = override(LoopConfig(), STOP_POSE)
+    rig = SimRig(cfg, lib, override(RigConfig(), STOP_RIG), ForceSchedule.parse(STOP_FORCES))
+    loop = ControlLoop(lib, cfg, rig, VirtualClock(), tmp_path / "l", 3.0, None)
+    loop.run()
+    check_end_stop_events(ticklog.read_events(tmp_path / "l"))
+    # the force readout of status: the observer's F_hat of the last tick, null where it is not finite
+    st = loop._cmd_status({}, 3.0, 3000)
+    for n in ("F_hat_x", "F_hat_y"):
+        v = float(loop.ctick.get(n))
+        assert st[n] == (v if np.isfinite(v) else None)
+
+
+def test_status_force_readout_follows_a_push(lib, tmp_path):
+    """In RUN under a steady push, status's F_hat is the observer's estimate of it (N, Cartesian)."""
+    cfg = override(LoopConfig(), [])
+    rig = SimRig(cfg, lib, RigConfig(), ForceSchedule.parse("steps:0.6=-20,10"))
+    loop = ControlLoop(lib, cfg, rig, VirtualClock(), tmp_path / "l", 1.2, None)
+    loop.run()
+    st = loop._cmd_status({}, 1.2, 1200)
+    assert st["F_hat_x"] is not None and st["F_hat_y"] is not None
+    # within the noise the rig's sensing puts on F_hat (docs/findings.md: 5.6-12.5 N RMS under rig sensing)
+    assert abs(st["F_hat_x"] + 20.0) < 40.0 and abs(st["F_hat_y"] - 10.0) < 40.0
+    units = ticklog.event_units(st)
+    assert units["F_hat_x"] == units["F_hat_y"] == "N"

@@ -413,3 +413,27 @@ def test_engine_c_refuses_what_it_cannot_run(tmp_path):
     # the program alone, without its supervisor: a one-line refusal
     res = subprocess.run([str(engine_c.program_path(lib))], capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and "--udp-fd and --ctl-fd are required" in res.stderr
+
+
+def test_c_loop_reports_end_stop_contact_and_the_force_readout(tmp_path, procs):
+    """The C engine: the push onto y1's end stop of test_loop_sim gives the same end_stop events (begin, end),
+    and its status reply carries the observer's F_hat (N) as the Python loop's does."""
+    from test_loop_sim import STOP_FORCES, STOP_POSE, STOP_RIG, check_end_stop_events
+    rig, port = start_rig(tmp_path, "--forces", STOP_FORCES, *(a for s in STOP_RIG for a in ("--set", s)))
+    procs.append(rig)
+    loop = subprocess.Popen(c_loop(tmp_path, port, "--duration", "3.0", "--set", "auto_recover=0.1",
+                                   *(a for s in STOP_POSE for a in ("--set", s))),
+                            stderr=open(tmp_path / "loop.stderr", "w"), stdout=subprocess.DEVNULL)
+    procs.append(loop)
+    pf = tmp_path / "loop.port"
+    cport = json.loads(_wait_file(pf, loop))["command_port"]
+    time.sleep(0.8)                                       # armed (about 0.55 s), before the push
+    st = request(cport, {"cmd": "status"}, port_file=pf)
+    assert st["ok"] and st["engine"] == "c" and {"F_hat_x", "F_hat_y"} <= set(st)
+    assert all(v is None or np.isfinite(v) for v in (st["F_hat_x"], st["F_hat_y"]))
+    assert loop.wait(timeout=60) == 0, _stderr(tmp_path, "loop")[-3000:]
+    time.sleep(0.1)
+    assert stop(rig) == 0
+    events = ticklog.read_events(tmp_path / "loop")
+    check_end_stop_events(events)
+    assert not ticklog.missing_units(events)

@@ -131,7 +131,7 @@ static void BL_K(forward)(bl_ctx *c) {
 /*
  * One control period of every lane, as birthsim_simulate does it for one run: meas from the
  * state, the controller's law (lanes) and its inverse map (per lane, the scalar kernel), the
- * integrators advanced by forward Euler, n_sub plant steps: the forward map (per lane) then
+ * anti-windup stage (lanes), the integrators advanced by forward Euler, n_sub plant steps: the forward map (per lane) then
  * the step's flow part (lanes) of the call's friction law (lugre: friction_lugre = 1 in every
  * lane's parameters, 0: eq. (9) in every lane's; birthsim_simulate_lanes checks they agree).
  * ex = 1 (exact) runs the kernels that divide as CasADi's C does, ex = 0 (fast) those that
@@ -148,10 +148,10 @@ static void BL_K(period)(bl_ctx *c, int controller, long n_sub, double h, int ex
         for (l = 0; l < BIRTHSIM_LANES_N; ++l) c->meas[i][l] = c->x[MEAS_FROM_STATE[i]][l];
     {
         const double *arg[5];
-        double *res[6];
+        double *res[7];
         arg[0] = c->meas[0]; arg[1] = c->ref[0]; arg[2] = c->sched[0]; arg[3] = c->xi[0]; arg[4] = c->pc[0];
-        res[0] = c->xi_dot[0]; res[1] = c->z[0]; res[2] = c->u_at[0]; res[3] = c->q_req[0]; res[4] = c->gains[0];
-        res[5] = c->f_hat[0];
+        res[0] = c->xi_rate[0]; res[1] = c->z[0]; res[2] = c->u_at[0]; res[3] = c->q_req[0]; res[4] = c->gains[0];
+        res[5] = c->f_hat[0]; res[6] = c->dq_dxi[0];
         (ex ? BL_K(laws) : BL_K(laws_fast))[controller](arg, res, ex);
     }
     for (l = 0; l < BIRTHSIM_LANES_N; ++l) {
@@ -165,6 +165,14 @@ static void BL_K(period)(bl_ctx *c, int controller, long n_sub, double h, int ex
         birthsim_vmap_inverse(arg, res, 0, 0, 0);
         for (i = 0; i < BIRTHSIM_VOLTAGES_N; ++i) c->U[i][l] = U[i];
         for (i = 0; i < BIRTHSIM_FLOWS_N; ++i) c->q_sat[i][l] = q_sat[i];
+    }
+    {   /* the anti-windup stage: the force integrators' rates held where they wind into a limit */
+        const double *arg[6];
+        double *res[2];
+        arg[0] = c->xi_rate[0]; arg[1] = c->dq_dxi[0]; arg[2] = c->q_req[0]; arg[3] = c->q_sat[0];
+        arg[4] = c->meas[0]; arg[5] = c->pc[0];
+        res[0] = c->xi_dot[0]; res[1] = c->aw[0];
+        (ex ? BL_K(anti_windup) : BL_K(anti_windup_fast))(arg, res, ex);
     }
     for (i = 0; i < BIRTHSIM_XI_N; ++i)
         for (l = 0; l < BIRTHSIM_LANES_N; ++l) c->xi_next[i][l] = c->xi[i][l] + tc * c->xi_dot[i][l];

@@ -5,6 +5,7 @@ import numpy as np
 
 from birthsim_models import controller_table
 from birthsim_models import layout as L
+from birthsim_models import params as _params
 
 from .sim import Result
 
@@ -34,6 +35,62 @@ def tracking(lib, res: Result) -> dict:
             "rms_kpneu1": rms(eK[:, 0]), "rms_kpneu2": rms(eK[:, 1])}
 
 
+# the end stops by name: (cylinder index in q, stroke parameter, side: +1 at +l/2, -1 at -l/2)
+END_STOPS = {"y1_top": (0, "l1", 1), "y1_bottom": (0, "l1", -1), "y2_top": (1, "l2", 1), "y2_bottom": (1, "l2", -1)}
+CHAMBERS = ("p1", "n1", "p2", "n2")
+
+
+def at_end_stops(res: Result) -> dict:
+    """``{stop name: (n,) bool}``: each period where the plant's piston is within ``limits.stop_margin`` of that
+    stroke end (the plant's strokes l1, l2; the state at the period's start, as logged)."""
+    p = res.scenario.p_plant()
+    q = res.state("q")
+    margin = res.scenario.limits.stop_margin
+    out = {}
+    for name, (i, stroke, side) in END_STOPS.items():
+        half = float(p[_params.INDEX[stroke]]) / 2
+        out[name] = q[:, i] >= half - margin if side > 0 else q[:, i] <= -half + margin
+    return out
+
+
+def valve_saturated(res: Result) -> np.ndarray:
+    """(n, 4) bool: each period where the controller's request to a valve was clipped by the inverse map,
+    |q_req - q_sat| > ctl_aw_q_tol |q_sat| (the anti-windup's test, models/antiwindup.py), chambers in order."""
+    tol = float(res.scenario.p_ctl()[_params.INDEX["ctl_aw_q_tol"]])
+    q_req, q_sat = res.cols("q_req"), res.cols("q_sat")
+    return np.abs(q_req - q_sat) > tol * np.abs(q_sat)
+
+
+def limits(res: Result) -> dict:
+    """Time at each end stop, time each valve saturates, time each force integrator was held (s), and the verdict.
+
+    ``t_<stop>_s`` (``y1_top``: y1 at +l1/2, ...) from :func:`at_end_stops`; ``stop_share``: the share of the run
+    with any piston at a stop; ``t_sat_<chamber>_s`` and ``t_sat_any_s`` from :func:`valve_saturated`;
+    ``t_aw1_s``, ``t_aw2_s``: the anti-windup held cylinder i's force integrator (layout ``aw``);
+    ``stop_report``: None, or the sentence that reports a run at a stop longer than ``limits.stop_share_max`` of
+    its time (the run is still ``ok``: it finished; this says its numbers are those of a piston on its stop).
+    """
+    dt = res.scenario.dt_control
+    n = max(res.n, 1)
+    stops = at_end_stops(res)
+    sat = valve_saturated(res)
+    aw = res.cols("aw")
+    out = {f"t_{k}_s": float(v.sum() * dt) for k, v in stops.items()}
+    anywhere = np.zeros(res.n, bool)
+    for v in stops.values():
+        anywhere |= v
+    share = float(anywhere.sum() / n)
+    out["stop_share"] = share
+    out.update({f"t_sat_{c}_s": float(sat[:, j].sum() * dt) for j, c in enumerate(CHAMBERS)})
+    out["t_sat_any_s"] = float(sat.any(axis=1).sum() * dt)
+    out.update({f"t_{e}_s": float((L.AW.take(aw, e) != 0).sum() * dt) for e in L.AW.names})
+    cap = res.scenario.limits.stop_share_max
+    worst = max(stops, key=lambda k: stops[k].sum())
+    out["stop_report"] = (f"at an end stop {100 * share:.1f} % of the run (above limits.stop_share_max = "
+                       f"{100 * cap:g} %; longest {worst} {out[f't_{worst}_s']:.2f} s)") if share > cap else None
+    return out
+
+
 def stiffness(res: Result) -> list[dict]:
     """One entry per disturbance plateau: eq. (B.1) on the plateau's measurement window.
 
@@ -51,10 +108,19 @@ def stiffness(res: Result) -> list[dict]:
     quasi-static response of eqs. 60-62) and ``settled`` says whether the window starts
     at least SETTLED_TAUS tau after the force is fully applied; an unsettled entry measures the
     response's settling as much as its stiffness.
+
+    ``end_stop`` says whether a piston was at an end stop (:func:`at_end_stops`) at any period from
+    the plateau's force being fully applied to the end of its window (``stop_s``: for how long):
+    such an entry measures the stop as much as the controller, and is not a valid stiffness
+    (Table 4 marks it, the sweeps' summaries leave it out).
     """
     from .transients import window
     out = []
     t = res.t
+    stops = at_end_stops(res)
+    contact = np.zeros(res.n, bool)
+    for v in stops.values():
+        contact |= v
     for pl in res.inputs.plateaus:
         w = window(t, pl.t_start, pl.t_end)
         if w.start >= w.stop:
@@ -65,6 +131,8 @@ def stiffness(res: Result) -> list[dict]:
         tau = float(max(pl.B_cl1 / K_cl[0], pl.B_cl2 / K_cl[1]))
         entry = {"index": pl.index, "direction": pl.direction, "t_start": pl.t_start, "t_end": pl.t_end,
                  "tau_s": tau, "settled": bool(pl.t_start - pl.t_on >= SETTLED_TAUS * tau),
+                 "end_stop": bool(contact[window(t, pl.t_on, pl.t_end)].any()),
+                 "stop_s": float(contact[window(t, pl.t_on, pl.t_end)].sum() * res.scenario.dt_control),
                  "K_set_x": pl.K_set_x, "K_set_y": pl.K_set_y, "B_cl1": pl.B_cl1, "B_cl2": pl.B_cl2,
                  "F_x": float(F[:, 0].mean()), "F_y": float(F[:, 1].mean()),
                  "dx_mm": 1e3 * float(d[:, 0].mean()), "dy_mm": 1e3 * float(d[:, 1].mean())}

@@ -69,6 +69,27 @@ SUMMARY: dict[str, tuple[str, str]] = {
     "K_rest_y": ("N/m", "F_y over the displacement from the rest position before F_ey ramps up"),
     "err_rest_x_pct": ("%", "(K_rest_x - K_set_x) / K_set_x"),
     "err_rest_y_pct": ("%", "(K_rest_y - K_set_y) / K_set_y"),
+    # end stops and saturation (metrics.limits, metrics.stiffness; scenario table [limits])
+    "end_stop": ("-", "a piston was within limits.stop_margin of a stroke end during the plateau (from its force "
+                      "fully applied to the end of its window): not a valid stiffness, marked (E) in Table 4"),
+    "stop_s": ("s", "time a piston was at an end stop during the plateau"),
+    "limits": ("-", "per run: time at each end stop, time each valve saturated, time each force integrator was held"),
+    "t_y1_top_s": ("s", "time y1 was within limits.stop_margin of +l1/2"),
+    "t_y1_bottom_s": ("s", "time y1 was within limits.stop_margin of -l1/2"),
+    "t_y2_top_s": ("s", "time y2 was within limits.stop_margin of +l2/2"),
+    "t_y2_bottom_s": ("s", "time y2 was within limits.stop_margin of -l2/2"),
+    "stop_share": ("-", "share of the run with a piston at an end stop"),
+    "t_sat_p1_s": ("s", "time valve P1's request was clipped by the inverse map (|q_req - q_sat| > ctl_aw_q_tol "
+                        "|q_sat|)"),
+    "t_sat_n1_s": ("s", "likewise, valve N1"),
+    "t_sat_p2_s": ("s", "likewise, valve P2"),
+    "t_sat_n2_s": ("s", "likewise, valve N2"),
+    "t_sat_any_s": ("s", "time at least one valve's request was clipped"),
+    "t_aw1_s": ("s", "time cylinder 1's force integrator (xi2) was held by the anti-windup (models/antiwindup.py)"),
+    "t_aw2_s": ("s", "time cylinder 2's force integrator (xi1) was held"),
+    "stop_report": ("-", "null, or why the run is reported beside its status: at an end stop for more than "
+                         "limits.stop_share_max of its time (the status stays ok and the exit status 0: the run "
+                         "finished)"),
     # transients (birthsim.transients: definitions there)
     "transients": ("-", "per scenario and controller: step responses per disturbance plateau and per reference step"),
     "plateaus": ("-", "in transients: one entry per force change of a disturbance plateau"),
@@ -104,11 +125,13 @@ SUMMARY: dict[str, tuple[str, str]] = {
 
 
 TRACKING = ("rms_x_mm", "rms_y_mm", "max_x_mm", "max_y_mm", "rms_kpneu1", "rms_kpneu2")
-STIFFNESS = ("index", "direction", "t_start", "t_end", "tau_s", "settled", "K_set_x", "K_set_y", "B_cl1", "B_cl2",
-             "F_x", "F_y", "dx_mm", "dy_mm", "K_meas_x", "K_meas_y", "err_x_pct", "err_y_pct", "K_rest_x", "K_rest_y",
-             "err_rest_x_pct", "err_rest_y_pct")
+STIFFNESS = ("index", "direction", "t_start", "t_end", "tau_s", "settled", "end_stop", "stop_s", "K_set_x", "K_set_y",
+             "B_cl1", "B_cl2", "F_x", "F_y", "dx_mm", "dy_mm", "K_meas_x", "K_meas_y", "err_x_pct", "err_y_pct",
+             "K_rest_x", "K_rest_y", "err_rest_x_pct", "err_rest_y_pct")
 VALVE_MAP = ("file", "sha256", "voltages", "pressures", "U_range_V", "P_range_Pa")
-ENTRY = ("sensors", "status", "sim_time_s", "wall_time_s")
+ENTRY = ("sensors", "status", "stop_report", "sim_time_s", "wall_time_s")
+LIMITS = ("t_y1_top_s", "t_y1_bottom_s", "t_y2_top_s", "t_y2_bottom_s", "stop_share", "t_sat_p1_s", "t_sat_n1_s",
+          "t_sat_p2_s", "t_sat_n2_s", "t_sat_any_s", "t_aw1_s", "t_aw2_s")
 TRANSIENTS = ("index", "direction", "axis", "ramp_s", "dF_N", "step", "step_mm", "overshoot_pct", "rise_time_s",
               "settling_time_s", "ss_error", "ss_error_mm", "imp_dev_mm", "imp_dev_pct", "K_app", "B_app", "M_app",
               "K_req", "B_req", "M_req", "startup", "signal", "unit", "t_step", "move_s", "from", "to")
@@ -118,10 +141,11 @@ OPAQUE = ("provenance",)      # described by their own module, not walked by unk
 def units() -> dict:
     """The ``units`` entry of a ``summary.json``, nested as a controller's entry:
     ``{"tracking": {key: unit}, "stiffness": {key: unit}, "valve_maps": {key: unit} (of each map),
-    "transients": {key: unit} (of its plateau and step entries), key: unit}``."""
+    "transients": {key: unit} (of its plateau and step entries), "limits": {key: unit}, key: unit}``."""
     return {"tracking": {k: SUMMARY[k][0] for k in TRACKING}, "stiffness": {k: SUMMARY[k][0] for k in STIFFNESS},
             "valve_maps": {k: SUMMARY[k][0] for k in VALVE_MAP},
-            "transients": {k: SUMMARY[k][0] for k in TRANSIENTS}, **{k: SUMMARY[k][0] for k in ENTRY}}
+            "transients": {k: SUMMARY[k][0] for k in TRANSIENTS}, "limits": {k: SUMMARY[k][0] for k in LIMITS},
+            **{k: SUMMARY[k][0] for k in ENTRY}}
 
 
 def unknown_keys(summary: dict) -> list[str]:

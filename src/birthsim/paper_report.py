@@ -56,18 +56,44 @@ def table4(summary: dict, with_paper: bool = True) -> str:
                 for j, e in enumerate(sel):
                     K, err, d = e[f"K_meas_{axis}"], e[f"err_{axis}_pct"], e[f"d{axis}_mm"]
                     pv = (lambda k, j=j, paper=paper: f" [{paper[k][j]:>7g}]") if paper and j < 3 else (lambda k: "")
-                    mark = "" if e.get("settled", True) else "  (*)"
+                    mark = ("" if e.get("settled", True) else "  (*)") + ("  (E)" if e.get("end_stop") else "")
                     lines.append(f"{label:18s} {axis:4s} {e[f'K_set_{axis}']:7.0f} {d:8.2f}{pv('d_mm'):>8s} "
                                  f"{K:8.0f}{pv('K'):>10s} {err:7.2f}{pv('err'):>9s}{mark}")
     if any(not e.get("settled", True) for c in controller_table.NAMES
            for e in ((summary.get(c) or {}).get("stiffness") or [])):
         lines.append("(*) not settled: the window starts less than 3 B_cl/K_cl after the force is applied, "
                      "so the error measures the settling as much as the stiffness")
+    if any(e.get("end_stop") for c in controller_table.NAMES for e in ((summary.get(c) or {}).get("stiffness") or [])):
+        lines.append("(E) end stop: a piston was on an end stop during the plateau (within limits.stop_margin of a "
+                     "stroke end): the number measures the stop, not the controller's stiffness")
     if lines and table4_paper:
         lines.append("Brackets: the paper's Table 4, taken to be the periods with B_cl1 = 250, B_cl2 = 500 N s/m.")
     elif lines:
         lines.append("(the paper's values are not shown: these settings are not the paper's)")
     return "\n".join(lines)
+
+
+def limits_table(summary: dict, name: str) -> str:
+    """Time at each end stop, time the valves saturated and the force integrators were held, per controller of one
+    scenario (``summary``: controller -> entry with ``limits``), and each run's ``stop_report``."""
+    lines = [f"\nEnd stops and saturation, scenario {name!r} (s; share: of the run at a stop)",
+             f"{'controller':18s} {'status':14s} {'y1 top':>7s} {'y1 bot':>7s} {'y2 top':>7s} {'y2 bot':>7s} "
+             f"{'share %':>7s} {'sat P1':>7s} {'sat N1':>7s} {'sat P2':>7s} {'sat N2':>7s} {'aw1':>7s} {'aw2':>7s}"]
+    reports = []
+    for ctl in controller_table.NAMES:
+        e = summary.get(ctl) or {}
+        lim = e.get("limits")
+        if not lim:
+            continue
+        status = e.get("status", "ok") + (", END STOP" if e.get("stop_report") else "")
+        lines.append(f"{ctl:18s} {status:14s} " + " ".join(
+            f"{lim[k]:7.2f}" for k in ("t_y1_top_s", "t_y1_bottom_s", "t_y2_top_s", "t_y2_bottom_s"))
+            + f" {100 * lim['stop_share']:7.1f} "
+            + " ".join(f"{lim[f't_sat_{c}_s']:7.2f}" for c in ("p1", "n1", "p2", "n2"))
+            + f" {lim['t_aw1_s']:7.2f} {lim['t_aw2_s']:7.2f}")
+        if e.get("stop_report"):
+            reports.append(f"{ctl}: {e['stop_report']}")
+    return "\n".join(lines + reports)
 
 
 def tracking_table(summary: dict, name: str, settle: float) -> str:

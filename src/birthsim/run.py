@@ -29,7 +29,13 @@ valves and the map the controllers invert, apart; the default is the synthesized
 A map is run-time data: no regeneration (``docs/valve_maps.md``).
 
 Exit status: 0 ok, 2 bad input (scenario, parameters, infeasible schedule, workspace,
-valve map), 3 a run diverged (its log up to the divergence is still written).
+valve map), 3 a run diverged (its log up to the divergence is still written).  A run that
+spent more than ``limits.stop_share_max`` of its time with a piston on an end stop finished:
+its status stays ``ok`` and the exit status 0, and it is reported beside ``ok`` -- its
+``stop_report`` in ``summary.json``, the limits table of ``tables.txt`` and the printed line
+("ok, AT END STOP: ...") -- with the time at each stop and the time each valve saturated
+(``limits``); its disturbance plateaus with contact are marked (E) in Table 4.  Scripts that
+must not accept such a run read ``stop_report``.
 """
 from __future__ import annotations
 
@@ -118,13 +124,17 @@ def summarize(lib, results_by_scenario: dict) -> dict:
     for name, results in results_by_scenario.items():
         details[name] = {}
         for ctl, r in results.items():
+            lim = metrics.limits(r)
             entry = {"sensors": r.scenario.sensors.mode, "valve_maps": r.valve_maps,
                      "tracking": metrics.tracking(lib, r), "stiffness": metrics.stiffness(r),
                      "transients": transients.of(lib, r),
                      "sim_time_s": r.n * r.scenario.dt_control, "wall_time_s": r.wall_time_s,
-                     "status": r.status}
+                     "status": r.status, "stop_report": lim.pop("stop_report"), "limits": lim}
             details[name][ctl] = entry
-            s = summary[ctl] or {"tracking": None, "stiffness": None, "sim_time_s": 0.0, "wall_time_s": 0.0}
+            s = summary[ctl] or {"tracking": None, "stiffness": None, "stop_report": None, "sim_time_s": 0.0,
+                                 "wall_time_s": 0.0}
+            if entry["stop_report"] and not s["stop_report"]:
+                s["stop_report"] = f"{name}: {entry['stop_report']}"
             if s["tracking"] is None and not r.inputs.plateaus:
                 s["tracking"] = entry["tracking"]
             if s["stiffness"] is None and r.inputs.plateaus:
@@ -250,6 +260,8 @@ def main(argv=None) -> int:
     text += paper_report.table4(summary, with_paper=bool(dist) and record.is_paper(dist[0])) + "\n"
     text += "".join(transients.table(summary["scenarios"][sc.name], sc.name) + "\n"
                     for sc in scenarios if sc.name in summary["scenarios"])
+    text += "".join(paper_report.limits_table(summary["scenarios"][sc.name], sc.name) + "\n"
+                    for sc in scenarios if sc.name in summary["scenarios"])
     for name, runs in failed.items():
         text += "".join(f"\n{name} / {ctl}: did not finish ({e['status']} at t = {e['sim_time_s']:.4f} s): its rows "
                         f"are missing above; summary.json has the message\n" for ctl, e in runs.items())
@@ -271,9 +283,13 @@ def main(argv=None) -> int:
         print(text)
         for name, res in summary["scenarios"].items():
             for ctl, e in res.items():
+                if "wall_time_s" not in e:          # did not finish: its status and message are above
+                    print(f"{name:12s} {ctl:12s} {e.get('status')} at t = {e.get('sim_time_s', 0.0):.4f} s")
+                    continue
                 print(f"{name:12s} {ctl:12s} simulated {e['sim_time_s']:.1f} s in {e['wall_time_s']:.2f} s "
                       f"({e['sim_time_s'] / max(e['wall_time_s'], 1e-9):.0f}x real time, "
-                      f"{'compiled' if lib.generated else 'CasADi'})")
+                      f"{'compiled' if lib.generated else 'CasADi'}): {e.get('status', 'ok')}"
+                      + (f", AT END STOP: {e['stop_report']}" if e.get("stop_report") else ""))
         print(f"\nwrote {out}")
     return status
 

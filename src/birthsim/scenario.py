@@ -388,6 +388,26 @@ IMEX_FRICTION_H_LAMBDA_MAX = _layout.IMEX_FRICTION_H_LAMBDA_MAX
 
 
 @dataclass(frozen=True)
+class Limits(_Table):
+    """``[limits]``: when a piston counts as on an end stop, and when a run is reported for it (issue 23).
+
+    A piston is at an end stop while the plant's position is within ``stop_margin`` of a stroke
+    end (+/- l_i/2): on the penalty stop itself, or held just short of it by the air of the
+    dead volume (a cushion, 0.2 mm short in the fast figure eight).  The time at each stop and
+    the time each valve saturates go into ``summary.json`` (``limits``), the tables and the sweep
+    rows; a run at a stop longer than ``stop_share_max`` of its time is reported beside its
+    status (``end_stop``), and a disturbance plateau with contact is marked and not a valid
+    stiffness (:func:`birthsim.metrics.limits`, :func:`birthsim.metrics.stiffness`).
+    """
+
+    stop_margin: float = setting(1e-3, "m", (0.0, 0.02), "a piston within this of a stroke end is at the end stop "
+                                 "(= the controllers' ctl_aw_stop_margin by default)", "[own] the last millimetre")
+    stop_share_max: float = setting(0.02, "-", (0.0, 1.0), "a run at an end stop for more than this share of its "
+                                    "time is reported as such beside its status", "[own] a 1 s contact in 60 s "
+                                    "is reported")
+
+
+@dataclass(frozen=True)
 class Sim(_Table):
     """``[sim]``: the plant's integrator (docs/integrators.md).
 
@@ -439,6 +459,7 @@ class Scenario(_Table):
                              "estimator", "NOTES 3")
     valves: Valves = table(Valves, "the valve maps of the plant and of the controller", "NOTES 2")
     sim: Sim = table(Sim, "the plant's integrator", "docs/integrators.md")
+    limits: Limits = table(Limits, "end stops: when a piston is on one, when a run is reported for it", "issue 23")
     params: Mapping[str, float] = param_table(_params.PARAMS, "plant parameter overrides", "birthsim_models.params")
     ctl_params: Mapping[str, float] = param_table(_params.PARAMS, "controller parameter overrides",
                                                   "birthsim_models.params")

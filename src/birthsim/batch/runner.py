@@ -88,7 +88,7 @@ def summary_text(spec: Spec, tasks: list[dict], rows: dict) -> str:
     """Per controller: counts by status and quantiles of the run summaries."""
     lines = [f"sweep {spec.name}: {sum(t['id'] in rows for t in tasks)} of {len(tasks)} runs recorded"]
     keys = ("max_abs_err_single_axis", "max_abs_err_xy", "tracking_rms_x_mm", "tracking_rms_y_mm")
-    lines.append(f"{'controller':18s} {'ok':>5s} {'div':>5s} {'err':>5s} {'inf':>5s}   "
+    lines.append(f"{'controller':18s} {'ok':>5s} {'stop':>5s} {'div':>5s} {'err':>5s} {'inf':>5s}   "
                  + "  ".join(f"{k + ' (median/p95/max)':>38s}" for k in keys))
     for c in spec.controllers:
         rs = [rows[t["id"]] for t in tasks if t["controller"] == c and t["id"] in rows]
@@ -98,9 +98,11 @@ def summary_text(spec: Spec, tasks: list[dict], rows: dict) -> str:
             src = "tracking" if k.startswith("tracking_") else "summary"
             v = [r[src][k] for r in rs if r["status"] == "ok" and r[src].get(k) is not None]
             cells.append(f"{np.median(v):12.3f} {np.percentile(v, 95):12.3f} {max(v):12.3f}" if v else f"{'-':>38s}")
-        lines.append(f"{c:18s} {n['ok']:5d} {n['diverged']:5d} {n['error']:5d} {n['infeasible']:5d}   "
+        stop = sum(r["status"] == "ok" and bool(r.get("stop_report")) for r in rs)
+        lines.append(f"{c:18s} {n['ok']:5d} {stop:5d} {n['diverged']:5d} {n['error']:5d} {n['infeasible']:5d}   "
                      + "  ".join(cells))
-    lines.append("(stiffness errors in %, eq. B.1; tracking rms in mm after the settling window; inf: grid points "
+    lines.append("(stiffness errors in %, eq. B.1; tracking rms in mm after the settling window; stop: ok runs at an "
+                 "end stop longer than limits.stop_share_max, stop_report in their row; inf: grid points "
                  "the robot or the controller cannot realise, recorded as status 'infeasible' with the reason)")
     return "\n".join(lines)
 
@@ -287,7 +289,7 @@ def find_row(out: Path, run: str, spec: Spec | None = None) -> dict:
     raise SweepError(f"run id {run!r} is not in {Path(out) / store.RESULTS}" + (" nor in the sweep" if spec else ""))
 
 
-COMPARED = ("status", "summary", "tracking", "errors", "stiffness", "transients")
+COMPARED = ("status", "summary", "tracking", "errors", "stiffness", "transients", "limits", "stop_report")
 
 
 def rerun(row: dict, generated: bool = True) -> tuple[dict, list[str]]:

@@ -160,26 +160,29 @@ def _cell(v):
 
 def table(tasks: list[dict], rows: dict, varied: list[str]) -> tuple[list[str], list[list]]:
     """(header, rows) of the CSV: the tasks that have a row, in sweep order."""
-    head = ["run", "id", "seed", "sample", "controller"] + list(varied) + ["status"]
-    summary, tracking, errors, trans = [], [], [], []
+    head = ["run", "id", "seed", "sample", "controller"] + list(varied) + ["status", "stop_report"]
+    summary, tracking, errors, trans, lims = [], [], [], [], []
     body = []
     for i, t in enumerate(tasks):
         r = rows.get(t["id"])
         if r is None:
             continue
-        for src, cols in ((r.get("summary", {}), summary), (r.get("tracking", {}), tracking),
+        for src, cols in ((r.get("summary", {}), summary), (r.get("limits") or {}, lims),
+                          (r.get("tracking", {}), tracking),
                           (r.get("errors", {}), errors), (r.get("transients") or {}, trans)):
             for k in src:
                 if k not in cols:
                     cols.append(k)
         body.append((i, t, r))
-    head += summary + tracking + errors + trans + ["message"]
+    head += summary + lims + tracking + errors + trans + ["message"]
     out = []
     for i, t, r in body:
         vals = {**t["plant"], **t["levels"]}
-        flat = {**r.get("summary", {}), **r.get("tracking", {}), **r.get("errors", {}), **(r.get("transients") or {})}
-        line = [i, t["id"], t["seed"], t["sample"], t["controller"]] + [vals.get(c) for c in varied] + [r["status"]]
-        line += [flat.get(c) for c in summary + tracking + errors + trans] + [r.get("message", "")]
+        flat = {**r.get("summary", {}), **(r.get("limits") or {}), **r.get("tracking", {}), **r.get("errors", {}),
+                **(r.get("transients") or {})}
+        line = [i, t["id"], t["seed"], t["sample"], t["controller"]] + [vals.get(c) for c in varied]
+        line += [r["status"], r.get("stop_report") or ""]
+        line += [flat.get(c) for c in summary + lims + tracking + errors + trans] + [r.get("message", "")]
         out.append([_cell(v) for v in line])
     return head, out
 

@@ -114,21 +114,26 @@ def flatten(stiffness: list[dict], tracking: dict) -> tuple[dict, dict, dict]:
     ``..._err_rest_<axis>_pct``, eq. B.1 from the rest before the force); the summary has the
     largest and mean absolute errors of the single-axis plateaus (Table 4's x-only and y-only
     rows) and of the two-axis plateaus, the signed mean of the single-axis ones (the bias),
-    and the same two of the single-axis errors measured from the rest.
+    and the same two of the single-axis errors measured from the rest.  A plateau with end-stop contact
+    (``end_stop``, :func:`birthsim.metrics.stiffness`) keeps its columns but is left out of the summary: it is
+    not a valid stiffness (``n_end_stop_plateaus`` counts them).
     """
     errs, single, both, rest = {}, [], [], []
+    n_stop = 0
     num = lambda v: None if v is None or not math.isfinite(float(v)) else float(v)     # noqa: E731
     for e in stiffness:
         tag = f"p{e['index']:02d}_{e['direction']}"
+        valid = not e.get("end_stop", False)
+        n_stop += not valid
         for ax in ("x", "y"):
             if ax in e["direction"]:
                 v = num(e[f"err_{ax}_pct"])
                 errs[f"{tag}_err_{ax}_pct"] = v
-                if v is not None:
+                if v is not None and valid:
                     (single if len(e["direction"]) == 1 else both).append(v)
                 r = num(e.get(f"err_rest_{ax}_pct"))
                 errs[f"{tag}_err_rest_{ax}_pct"] = r
-                if r is not None and len(e["direction"]) == 1:
+                if r is not None and len(e["direction"]) == 1 and valid:
                     rest.append(r)
     stat = lambda f, a: float(f(a)) if a else None          # noqa: E731
     absmax = lambda a: max(abs(x) for x in a)               # noqa: E731
@@ -136,7 +141,8 @@ def flatten(stiffness: list[dict], tracking: dict) -> tuple[dict, dict, dict]:
     summary = {"max_abs_err_single_axis": stat(absmax, single), "mean_abs_err_single_axis": stat(absmean, single),
                "mean_err_single_axis": stat(np.mean, single),
                "max_abs_err_xy": stat(absmax, both), "mean_abs_err_xy": stat(absmean, both),
-               "max_abs_err_rest_single_axis": stat(absmax, rest), "mean_err_rest_single_axis": stat(np.mean, rest)}
+               "max_abs_err_rest_single_axis": stat(absmax, rest), "mean_err_rest_single_axis": stat(np.mean, rest),
+               "n_end_stop_plateaus": n_stop}
     return errs, summary, {f"tracking_{k}": _clean(v) for k, v in tracking.items()}
 
 
@@ -205,6 +211,8 @@ def _summarise(row: dict, lib, sc, res) -> None:
     # deviation from the reference is the commanded compliance, not an error
     tr = {} if res.inputs.plateaus else metrics.tracking(lib, res)
     errs, summary, tracking = flatten(stiff, tr)
+    lim = metrics.limits(res)
+    row.update(stop_report=lim.pop("stop_report"), limits=_clean(lim))
     row.update(summary=summary, tracking=tracking, errors=errs, stiffness=_clean(stiff),
                transients=_clean(transients.flatten(transients.of(lib, res))),
                sim_time_s=res.n * sc.dt_control)

@@ -267,6 +267,11 @@ class LoopConfig(_Table):
     u_safe: float = setting(U_SAFE, "V", VOLTS, "the safe state: closed mid position", "[pub] NOTES 2")
     stroke_margin: float = setting(5.0e-3, "m", STROKE_MARGIN, "kept from each stroke end by the estimate",
                                    "[own]; bounds: STROKE_MARGIN")
+    stop_hysteresis: float = setting(2.0e-3, "m", (0.0, 0.02), "an end-stop contact (within the controller's "
+                                     "ctl_aw_stop_margin of a stroke end: an end_stop event) ends once the estimate "
+                                     "is this much farther from the end",
+                                     "[own] above the estimate's sample-to-sample scatter at the stop (0.3 mm in the "
+                                     "simulated rig), so that one contact is one begin and one end")
     p_min: float = setting(0.5e5, "Pa", (0.0, P_LOW_MAX), "absolute; below: sensor or model fault",
                            "[own] half an atmosphere; bound: P_LOW_MAX")
     p_max: float = setting(7.5e5, "Pa", P_LIMIT, "absolute; above: over-pressure",

@@ -125,6 +125,12 @@ def run_valve_maps(ctl_map, rig) -> dict:
     return {"controller": ctl_map.describe(), **({"plant": plant} if plant else {})}
 
 
+def force_readout(F_hat) -> dict:
+    """``{"F_hat_x": N, "F_hat_y": N}`` of a status reply (both engines): the observer's estimate of the
+    external force on the end effector (layout ``f_hat``); null where it is not finite (no controller call yet)."""
+    return {n: (float(v) if math.isfinite(float(v)) else None) for n, v in zip(L.F_HAT.names, F_hat, strict=True)}
+
+
 def _refused(why: str) -> dict:
     """A command's refusal: ``{"ok": False, "error": why}``."""
     return {"ok": False, "error": why}
@@ -342,11 +348,13 @@ class ControlLoop:
         return self._to_tick("ref", values, t, k, fields)
 
     def _cmd_status(self, fields: dict, t: float, k: int) -> dict:
-        """``status``: state, time, schedule, target, fault and packet counters (fields ignored)."""
+        """``status``: state, time, schedule, target, fault and packet counters, and the force readout F_hat_x,
+        F_hat_y (N: the controller's external-force observer, models/observer.py, at the last tick that ran the
+        controller; null before one) (fields ignored)."""
         o = self.ctick
         x, y, K1, K2 = o.get("target").tolist()
         T0, T = float(o.get("move_t0")), float(o.get("move_T"))
-        return {"ok": True, "state": STATE_NAMES[self.state], "t": t, "k": k,
+        return {"ok": True, "state": STATE_NAMES[self.state], "t": t, "k": k, **force_readout(o.get("F_hat")),
                 "sched": dict(zip(SCHED_KEYS, o.get("sched").tolist(), strict=True)),
                 "target": {"x": x, "y": y, "K_pneud1": K1, "K_pneud2": K2},
                 "moving": bool(T > 0 and t < T0 + T), "faults": self.faults.counts, "latched": self.faults.latched,

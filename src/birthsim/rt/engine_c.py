@@ -66,7 +66,7 @@ from birthsim_models import layout as L
 from .. import record, sensing, valve_maps
 from . import command as command_mod, protocol, session, ticklog
 from .command import CommandChannel
-from .control_loop import ControlLoop, run_valve_maps
+from .control_loop import ControlLoop, force_readout, run_valve_maps
 from .safety import FaultBook
 from .tick import pack_cfg, pack_command
 from .config import (CMD_BUDGET_FRACTION, CMD_DROP_PER_TICK, CMD_IN_FLIGHT, CMD_PER_TICK, CMD_QUEUE_MAX,
@@ -457,7 +457,7 @@ class CEngine:
                 "overruns": int(st["overruns"]), "missed_deadlines": int(st["missed_deadlines"]),
                 "packet_errors": {k: int(st[f"pkt_{k}"]) for k in protocol.ERROR_KINDS if st.get(f"pkt_{k}")},
                 "rx_dropped": {k: int(st[f"drop_{k}"]) for k in protocol.DROP_KINDS}, "commands": self.commands,
-                "engine": "c"}
+                **force_readout([st[n] for n in L.F_HAT.names]), "engine": "c"}
 
     # ---------------------------------------------------------------- run
     def _on_signal(self, signum, frame):

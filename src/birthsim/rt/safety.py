@@ -128,6 +128,13 @@ class FaultBook:
                                target=ct.get(("target_x", "target_y")).copy(),
                                K_from=ct.get(("arm_K1", "arm_K2")).copy(),
                                K_to=ct.get(("target_K1", "target_K2")).copy(), duration=float(row[E["value"]]))
+            elif typ == "end_stop":        # contact by the estimate, the controllers' rule (models/antiwindup.py)
+                begins, y = row[E["why"]] == 1, float(row[E["value"]])
+                stop = "top" if b > 0 else "bottom"
+                self.log_event(t=t, k=k, event="end_stop", cylinder=a, stop=stop,
+                               contact="begins" if begins else "ends", position=y,
+                               cause=f"y{a} = {y:.4f} m {'reaches' if begins else 'leaves'} its {stop} end stop "
+                                     f"({'+' if b > 0 else '-'}l{a}/2, within ctl_aw_stop_margin)")
         if reply is not None:
             loop._answer(*reply[:2], reply[2], t, k)
         bits = ct.out[O["latched"]]

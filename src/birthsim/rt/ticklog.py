@@ -70,6 +70,7 @@ EVENT_UNITS = {
     "exit_status": "-", "seconds": "s", "integrated": "s", "overruns": "-", "id": "-", "local_port": "-",
     "port": "-", "protocol_version": "-", "seq": "-", "ticks": "-", "duration_s": "s", "missed_deadlines": "-",
     "late_over_period": "-", "rx": "-", "tx": "-", "socket_errors": "-", "rows_written": "-", "messages_lost": "-",
+    "cylinder": "-", "position": "m", "F_hat_x": "N", "F_hat_y": "N",
 }
 # objects whose numeric members are all counts (by kind): a status reply's counters, a report's
 COUNT_TABLES = frozenset({"faults", "packet_errors", "rx_dropped", "rx_errors", "commands", "dropped", "guard"})

@@ -1,0 +1,191 @@
+"""Anti-windup of the force integrators (models/antiwindup.py), end stops in the metrics and the outputs.
+
+(a) the rule, on the generated ``anti_windup`` stage: a force integrator is held only while it drives a
+    clipped valve further past its limit, or pushes a piston on its end stop further in; the observer's
+    rates always pass; ``ctl_antiwindup = 0`` turns it off;
+(b) compiled against symbolic (CasADi) for every controller at the periods of a run where it held;
+(c) along the push onto an end stop (scenarios/end_stop.toml): a saturating valve holds xi constant while
+    the observer's states still move; the contact plateau is marked (E) and left out of the sweep's
+    summary; the plateaus after it read the requested stiffness within 1 %;
+(d) the fast figure eight (scenarios/figure8_fast.toml): the time at the stop is reported beside "ok".
+"""
+import json
+
+import numpy as np
+import pytest
+
+import birthsim
+from birthsim import metrics, paper_report, run as run_mod, scenario, sim, valve_maps
+from birthsim.batch import worker
+from birthsim_models import controller_table
+from birthsim_models import layout as L
+from birthsim_models import params
+
+from conftest import assert_close
+
+_P = params.defaults()
+HALF = {1: _P[params.INDEX["l1"]] / 2, 2: _P[params.INDEX["l2"]] / 2}
+MARGIN = _P[params.INDEX["ctl_aw_stop_margin"]]
+XI_OF = {1: "xi2", 2: "xi1"}                 # cylinder -> its force integrator (layout xi)
+COL_OF = {"xi1": 0, "xi2": 1}                # column of dq_dxi
+
+
+@pytest.fixture(scope="module")
+def lib():
+    return birthsim.load()
+
+
+@pytest.fixture(scope="module")
+def sym():
+    return birthsim.load(generated=False)
+
+
+@pytest.fixture(scope="module")
+def push(lib):
+    """The push onto an end stop, backstepping_full: its result."""
+    return sim.simulate(lib, scenario.load("end_stop"), "backstepping_full", progress=False)
+
+
+def _stage(lib, *, rate, y=(0.0, 0.0), q_req=None, q_sat=None, dq=None, p=None):
+    meas = np.array([y[0], y[1], 0.0, 0.0, 3e5, 3e5, 3e5, 3e5])
+    q_req = np.full(4, 1e-3) if q_req is None else np.asarray(q_req, float)
+    q_sat = q_req.copy() if q_sat is None else np.asarray(q_sat, float)
+    dq = np.zeros((4, 2)) if dq is None else dq
+    return lib.anti_windup(xi_rate=np.asarray(rate, float), dq_dxi=dq, q_req=q_req, q_sat=q_sat, meas=meas,
+                           p=_P if p is None else p)
+
+
+def test_nothing_held_inside_the_limits(lib):
+    rate = np.array([3.0, -2.0, 7.0, -5.0])
+    out = _stage(lib, rate=rate, dq=np.ones((4, 2)) * 1e-5)
+    assert np.array_equal(out.xi_dot, rate) and np.array_equal(out.aw, [0.0, 0.0])
+
+
+@pytest.mark.parametrize("cyl", [1, 2])
+def test_saturated_valve_holds_its_integrator_only_when_integrating_winds_further(lib, cyl):
+    name = XI_OF[cyl]
+    j = L.QREQ["qreq_p1" if cyl == 1 else "qreq_p2"]
+    q_req, q_sat = np.full(4, 1e-3), np.full(4, 1e-3)
+    q_req[j], q_sat[j] = 5e-3, 2e-3                    # requested beyond what the valve delivers
+    dq = np.zeros((4, 2))
+    dq[j, COL_OF[name]] = -2e-5                        # a larger xi lowers that request (the sign of eq. 31)
+    rate = np.array([4.0, 4.0, 9.0, -9.0])
+    # xi decreasing raises the clipped request further: held, flag 1 (valve saturation)
+    rate[L.XI[name]] = -4.0
+    out = _stage(lib, rate=rate, q_req=q_req, q_sat=q_sat, dq=dq)
+    want = rate.copy()
+    want[L.XI[name]] = 0.0
+    assert np.array_equal(out.xi_dot, want)             # the other cylinder's integrator and the observer pass
+    assert out.aw[cyl - 1] == 1.0 and out.aw[2 - cyl] == 0.0
+    # xi increasing brings the request back towards what the valve delivers: integrates
+    rate[L.XI[name]] = 4.0
+    out = _stage(lib, rate=rate, q_req=q_req, q_sat=q_sat, dq=dq)
+    assert np.array_equal(out.xi_dot, rate) and np.array_equal(out.aw, [0.0, 0.0])
+    # off: the paper's integrators
+    rate[L.XI[name]] = -4.0
+    off = params.pack({"ctl_antiwindup": 0.0})
+    out = _stage(lib, rate=rate, q_req=q_req, q_sat=q_sat, dq=dq, p=off)
+    assert np.array_equal(out.xi_dot, rate) and np.array_equal(out.aw, [0.0, 0.0])
+
+
+@pytest.mark.parametrize("cyl", [1, 2])
+@pytest.mark.parametrize("side", [1, -1])
+def test_end_stop_holds_the_integrator_that_pushes_further_in(lib, cyl, side):
+    name = XI_OF[cyl]
+    y = [0.0, 0.0]
+    y[cyl - 1] = side * (HALF[cyl] - MARGIN / 2)       # within the margin of the stop
+    into = -side * 3.0                                 # dxi/dt < 0 raises the force (the -K_iF xi of eqs. 31, 47)
+    rate = np.array([1.0, 1.0, 2.0, 2.0])
+    rate[L.XI[name]] = into
+    out = _stage(lib, rate=rate, y=y)
+    assert out.xi_dot[L.XI[name]] == 0.0 and out.aw[cyl - 1] == 2.0
+    assert np.array_equal(out.xi_dot[L.XI["obs"]], rate[L.XI["obs"]])
+    rate[L.XI[name]] = -into                           # pulls away from the stop: integrates
+    out = _stage(lib, rate=rate, y=y)
+    assert out.xi_dot[L.XI[name]] == -into and out.aw[cyl - 1] == 0.0
+    y[cyl - 1] = side * (HALF[cyl] - 2 * MARGIN)       # outside the margin: integrates either way
+    rate[L.XI[name]] = into
+    out = _stage(lib, rate=rate, y=y)
+    assert out.xi_dot[L.XI[name]] == into and out.aw[cyl - 1] == 0.0
+
+
+def test_a_saturating_valve_holds_xi_while_the_observer_moves(push):
+    """Along the push onto the stop: at every period the stage held an integrator, that integrator is constant
+    over the period and the observer's states are not; the stage held for saturation at least once."""
+    xi, aw = push.cols("xi"), push.cols("aw")
+    held = {cyl: np.nonzero(aw[:-1, cyl - 1] != 0)[0] for cyl in (1, 2)}
+    assert held[1].size > 100, "the push onto y1's stop should saturate a valve of cylinder 1"
+    assert np.any(aw[:, 0] == 1.0) or np.any(aw[:, 0] == 3.0)
+    for cyl, k in held.items():
+        i = L.XI[XI_OF[cyl]]
+        assert np.array_equal(xi[k + 1, i], xi[k, i])
+    k = held[1]
+    moved = np.any(xi[k + 1][:, L.XI["obs"]] != xi[k][:, L.XI["obs"]], axis=1)
+    assert moved.mean() > 0.99, moved.mean()
+    # and where nothing was held, the force integrators move
+    free = np.nonzero((aw[:-1] == 0).all(axis=1))[0]
+    assert np.any(xi[free + 1, L.XI["xi2"]] != xi[free, L.XI["xi2"]])
+
+
+@pytest.mark.parametrize("name", controller_table.NAMES)
+def test_compiled_equals_symbolic_where_the_stage_holds(lib, sym, push, name):
+    """Each controller, compiled and through CasADi, at periods of the push where the stage held an integrator
+    (the logged inputs): the same flags, the same held rates."""
+    aw = push.cols("aw")
+    ks = np.nonzero(aw.any(axis=1))[0][::40][:12]
+    assert ks.size >= 6
+    vmap = valve_maps.default().vector
+    for k in ks:
+        args = dict(meas=push.cols("meas")[k], ref=push.inputs.ref[k], sched=push.inputs.sched[k],
+                    xi=push.cols("xi")[k], valve_map=vmap, p=push.scenario.p_ctl())
+        a, b = getattr(lib, name)(**args), getattr(sym, name)(**args)
+        assert np.array_equal(a.aw, b.aw), (name, k, a.aw, b.aw)
+        assert np.array_equal(np.asarray(a.xi_dot) == 0, np.asarray(b.xi_dot) == 0)
+        assert_close(a.xi_dot, b.xi_dot, rtol=1e-9, scale=1.0, what=f"{name} xi_dot at period {k}")
+
+
+def test_push_onto_the_stop_is_marked_and_the_next_plateau_reads_the_request(push):
+    st = metrics.stiffness(push)
+    contact = [e for e in st if e["end_stop"]]
+    assert contact and all(e["stop_s"] > 0 for e in contact)
+    assert any(e["direction"] == "x" and e["index"] == 2 for e in contact)   # the x push of the first period
+    after = [e for e in st if not e["end_stop"] and e["index"] > contact[0]["index"]]
+    assert after
+    for e in after:
+        for ax in e["direction"]:
+            assert abs(e[f"err_{ax}_pct"]) < 1.0, (e["index"], ax, e[f"err_{ax}_pct"])
+    # Table 4 marks it, and a sweep's summary leaves it out
+    text = paper_report.table4({"backstepping_full": {"stiffness": st}}, with_paper=False)
+    marked = [line for line in text.splitlines() if line.endswith("(E)")]
+    assert len(marked) == len(contact) and "(E) end stop" in text
+    _, summary, _ = worker.flatten(st, {})
+    assert summary["n_end_stop_plateaus"] == len(contact)
+    valid = [abs(e[f"err_{ax}_pct"]) for e in st if not e["end_stop"] and len(e["direction"]) == 1
+             for ax in e["direction"]]
+    assert summary["max_abs_err_single_axis"] == pytest.approx(max(valid))
+    lim = metrics.limits(push)
+    assert lim["t_y1_top_s"] > 0 and lim["t_sat_p1_s"] > 0 and lim["t_aw1_s"] > 0
+
+
+def test_fast_figure_eight_reports_its_time_at_the_stop(tmp_path, capsys):
+    """The new user's case of issue 23: the run finishes (rc 0, status ok) and is reported at its end stop."""
+    rc = run_mod.main(["--generated", "--scenario", "figure8_fast", "--controller", "impedance", "--no-figures",
+                       "--out", str(tmp_path)])
+    printed = capsys.readouterr().out
+    assert rc == 0
+    s = json.loads((tmp_path / "summary.json").read_text())
+    e = s["scenarios"]["figure8_fast"]["impedance"]
+    share = e["limits"]["stop_share"]
+    cap = scenario.load("figure8_fast").limits.stop_share_max
+    assert e["status"] == "ok" and share > cap and e["stop_report"]
+    assert sum(e["limits"][f"t_{k}_s"] for k in metrics.END_STOPS) >= share * e["sim_time_s"] - 1e-9
+    assert s["impedance"]["stop_report"].startswith("figure8_fast: ")
+    assert "AT END STOP" in printed and "END STOP" in (tmp_path / "tables.txt").read_text()
+    assert s["units"]["limits"]["t_y2_top_s"] == "s"
+    # a share cap above it: reported no longer
+    rc = run_mod.main(["--generated", "--scenario", "figure8_fast", "--controller", "impedance", "--no-figures",
+                       "--quiet", "--out", str(tmp_path / "cap"),
+                       "--set", f"limits.stop_share_max={min(1, share + 0.01)}"])
+    assert rc == 0
+    e = json.loads((tmp_path / "cap" / "summary.json").read_text())["scenarios"]["figure8_fast"]["impedance"]
+    assert e["stop_report"] is None and e["limits"]["stop_share"] == share
