@@ -106,13 +106,18 @@ def end_stop_events(events):
 
 
 def check_end_stop_events(events):
-    """One contact of cylinder 1 at its top stop: a begin, then an end, with their positions and units."""
+    """Contacts of cylinder 1 at its top stop: begins and ends alternating (one pair per contact, the hysteresis
+    of the tick), at least one pair, with their positions and units."""
     ev = end_stop_events(events)
-    assert [(e["cylinder"], e["stop"], e["contact"]) for e in ev] == [(1, "top", "begins"), (1, "top", "ends")], ev
+    assert len(ev) >= 2 and len(ev) % 2 == 0, ev
+    assert [(e["cylinder"], e["stop"], e["contact"]) for e in ev] == [(1, "top", "begins"), (1, "top", "ends")] * (
+        len(ev) // 2), ev
     p = _params.defaults()
     half, margin = p[_params.INDEX["l1"]] / 2, p[_params.INDEX["ctl_aw_stop_margin"]]
-    assert ev[0]["position"] >= half - margin and ev[1]["position"] < half - margin
-    assert 1.0 < ev[0]["t"] < ev[1]["t"]          # during the push (the end: off the stop by stop_hysteresis)
+    assert all(e["position"] >= half - margin for e in ev[0::2])
+    assert all(e["position"] < half - margin for e in ev[1::2])
+    t = [e["t"] for e in ev]
+    assert 1.0 < t[0] and t == sorted(t)         # during the push (an end: off the stop by stop_hysteresis)
     assert all(e["units"]["position"] == "m" and e["units"]["cylinder"] == "-" for e in ev)
     assert not ticklog.missing_units(ev)
 

@@ -30,6 +30,7 @@ from birthsim.rt.control_loop import ControlLoop
 from birthsim.rt.rig_io import SimRig
 from birthsim.rt.rigsim import ForceSchedule
 from birthsim.rt.timing import VirtualClock
+from birthsim_models import params
 
 # name -> (loop settings, forces, duration s, {tick: command request})
 SCENARIOS = {
@@ -55,11 +56,16 @@ SCENARIOS = {
 # (50 by default); the recording armed on arm_after (auto_recover) alone, here 5 ms, that is 6 datagrams at one a
 # tick, so 5 of them leave the time rule deciding, as it did.
 TODAY = {"faults": ["arm_samples=5"]}
+# Controller parameters of today that the recording's laws did not have, set to what the recording did: the
+# force integrators' anti-windup (models/antiwindup.py; it holds them while a valve saturates during the arming
+# moves from atmospheric chambers, which the recording's integrators did not).
+TODAY_PARAMS = {"ctl_antiwindup": 0.0}
 
 
 def as_recorded(reply: dict) -> dict:
     """A reply of today's loop in the recording's terms: the recording counted ``status`` requests among the
     ``accepted`` commands of a ``status`` reply; today's loop counts them apart (``commands.status``)."""
+    reply = {k: v for k, v in reply.items() if k not in ("F_hat_x", "F_hat_y")}   # the force readout: today's
     c = reply.get("commands")
     if not isinstance(c, dict) or "status" not in c:
         return reply
@@ -80,7 +86,9 @@ def run(name, lib, tmp):
     cfg = override(LoopConfig(), sets)
     rig = SimRig(cfg, lib, override(RigConfig(), []), ForceSchedule.parse(forces))
     base = Path(tmp) / name
-    loop = ControlLoop(lib, cfg, rig, VirtualClock(), base, duration, command_port=0)
+    today = {n: v for n, v in TODAY_PARAMS.items() if n in params.NAMES}
+    loop = ControlLoop(lib, cfg, rig, VirtualClock(), base, duration, command_port=0,
+                       **({"p": params.pack(today)} if today else {}))
     client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     client.bind(("127.0.0.1", 0))
     serve = loop._commands
