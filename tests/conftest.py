@@ -388,8 +388,9 @@ def previous_params(p_old) -> np.ndarray:
 
 
 def previous_log_columns() -> list[int]:
-    """Today's log columns that the earlier sources' logs had, in their order."""
-    return [i for i, n in enumerate(L.LOG.names) if n not in OBSERVER_LOG]
+    """Today's log columns that the earlier sources' logs had, in their order (not the observer's, nor the
+    anti-windup flags of models/antiwindup.py)."""
+    return [i for i, n in enumerate(L.LOG.names) if n not in OBSERVER_LOG and n not in L.AW.names]
 
 
 def previous_inputs(fn, given: dict) -> dict:

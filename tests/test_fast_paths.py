@@ -267,10 +267,12 @@ def test_function_agrees_with_the_previous_sources(lib, law, name):
 # states after the force integrators (layout xi, models/observer.py), the full-model functions an
 # external-force input (F_hat, F_cart), and the full-model controller differentiates along the observed
 # force (ctl_full_obs = 1).  The previous sources are these with the observer's states at 0, no force
-# and ctl_full_obs = 0: held to them at 1e-12, so what the observer changes is that switch alone.
+# and ctl_full_obs = 0: held to them at 1e-12, so what the observer changes is that switch alone.  Likewise
+# every controller's anti-windup stage (models/antiwindup.py) came after: ctl_antiwindup = 0 is the previous law.
 def _previous_model(p):
     p = np.array(p, float)
     p[params.INDEX["ctl_full_obs"]] = 0.0
+    p[params.INDEX["ctl_antiwindup"]] = 0.0
     return p
 
 
@@ -292,7 +294,7 @@ def test_run_agrees_with_the_previous_sources(lib, run):
     10 times that."""
     name, overrides, controller = run
     want = np.load(MAIN_REFERENCE)["run/" + main_ref.run_key(*run)]
-    overrides = [*overrides, "ctl_params.ctl_full_obs=0"]            # the previous sources (above)
+    overrides = [*overrides, "ctl_params.ctl_full_obs=0", "ctl_params.ctl_antiwindup=0"]   # the previous sources
     cols = _previous_columns()
     got = sim.simulate(lib, scenario.load(name, overrides), controller,
                        progress=False).log[::main_ref.RUN_EVERY][:, cols]

@@ -50,11 +50,14 @@ def test_same_seed_gives_a_bit_identical_run(lib, tmp_path):
 # (x_c, y_c), on the scenario below: mean and sample SD over the rig's seeds 0-9 (the tracker's and the
 # pressure sensors' noise draws), measured with this test's run() and windows:
 #     for seed in 0..9: run(lib, base, [f"controller={c}"], [f"seed={seed}"], forces=FORCES, duration=5.0)
-# backstepping x 1520.8-1629.2 N/m, y 1477.0-1583.4 N/m; impedance x 1547.2-1732.6 N/m, y 1510.2-1625.7 N/m.
-# The noise reaches the true position through the estimate the controller acts on: the bias (+3 to +7 %) is
-# the tracker noise and the friction the short plateau leaves unsettled (offline, exact sensors: within 2 %).
-SPREAD = {("backstepping", "x"): (5.15, 2.27), ("backstepping", "y"): (2.77, 2.15),
-          ("impedance", "x"): (7.48, 3.50), ("impedance", "y"): (4.73, 2.02)}
+# backstepping x 1364.8-1474.7 N/m, y 1404.2-1516.9 N/m; impedance x 1474.5-1614.3 N/m, y 1507.8-1601.9 N/m.
+# The noise reaches the true position through the estimate the controller acts on: the bias is the tracker
+# noise and the friction the short plateau leaves unsettled (offline, exact sensors: within 2 %).  With the
+# force integrators' anti-windup (models/antiwindup.py: the noisy requests clip the valves, 1-11 s of a 60 s
+# rig-sensing disturbance run) it moved from +5.15 / +2.77 % (backstepping x / y) and +7.48 / +4.73 %
+# (impedance) to the values below.
+SPREAD = {("backstepping", "x"): (-4.96, 2.17), ("backstepping", "y"): (-2.71, 2.66),
+          ("impedance", "x"): (2.09, 2.56), ("impedance", "y"): (3.17, 2.31)}
 N_SD = 4            # a run outside the mean +/- 4 SD of the measured spread is a change, not the noise
 FORCES = "steps:1.5=-50,0;3.0=0,0;3.5=0,50;5.0=0,0"
 

@@ -140,16 +140,21 @@ def ref_reference_steps(lib, res):
 def ref_stiffness(res):
     out = []
     t = res.t
+    q, p, m = res.state("q"), res.scenario.p_plant(), res.scenario.limits.stop_margin
+    h1, h2 = p[_params.INDEX["l1"]] / 2, p[_params.INDEX["l2"]] / 2
+    contact = (q[:, 0] >= h1 - m) | (q[:, 0] <= -h1 + m) | (q[:, 1] >= h2 - m) | (q[:, 1] <= -h2 + m)
     for pl in res.inputs.plateaus:
         w = (t >= pl.t_start) & (t < pl.t_end)
         if not w.any():
             continue
+        on = (t >= pl.t_on) & (t < pl.t_end)
         d = res.pos[w] - res.inputs.jet[: res.n, :, 0][w]
         F = res.inputs.fext[: res.n][w]
         K_cl = L.GAINS.take(res.cols("gains")[w][0], "K_cl")
         tau = float(max(pl.B_cl1 / K_cl[0], pl.B_cl2 / K_cl[1]))
         entry = {"index": pl.index, "direction": pl.direction, "t_start": pl.t_start, "t_end": pl.t_end,
                  "tau_s": tau, "settled": bool(pl.t_start - pl.t_on >= metrics.SETTLED_TAUS * tau),
+                 "end_stop": bool(contact[on].any()), "stop_s": float(contact[on].sum() * res.scenario.dt_control),
                  "K_set_x": pl.K_set_x, "K_set_y": pl.K_set_y, "B_cl1": pl.B_cl1, "B_cl2": pl.B_cl2,
                  "F_x": float(F[:, 0].mean()), "F_y": float(F[:, 1].mean()),
                  "dx_mm": 1e3 * float(d[:, 0].mean()), "dy_mm": 1e3 * float(d[:, 1].mean())}

@@ -117,11 +117,13 @@ def test_diagonal_plateau_shows_larger_error(disturbance_periods, controller):
 # --no-figures --out /tmp/t` (summary.json, 30 s, after 2 s): position rms (mm) and
 # pneumatic stiffness rms (N/m).  The run is deterministic (bit-identical on one build);
 # +/- 10 % admits other compilers and small model refinements, while the earlier bound
-# (3 mm, 3 times the backstepping's x error) let a 3x regression pass.
+# (3 mm, 3 times the backstepping's x error) let a 3x regression pass.  Measured with the force integrators'
+# anti-windup (models/antiwindup.py; with --set ctl_params.ctl_antiwindup=0 the former 0.955, 0.156, 2.75,
+# 12.43 / 0.0453, 0.107, 2.79, 5.58 / 0.0156, 0.0444, 1.46, 0.433).
 TRACKING_MEASURED = {
-    "backstepping": {"rms_x_mm": 0.955, "rms_y_mm": 0.156, "rms_kpneu1": 2.75, "rms_kpneu2": 12.43},
-    "impedance": {"rms_x_mm": 0.0453, "rms_y_mm": 0.107, "rms_kpneu1": 2.79, "rms_kpneu2": 5.58},
-    "backstepping_full": {"rms_x_mm": 0.0156, "rms_y_mm": 0.0444, "rms_kpneu1": 1.46, "rms_kpneu2": 0.433},
+    "backstepping": {"rms_x_mm": 0.939, "rms_y_mm": 0.163, "rms_kpneu1": 2.69, "rms_kpneu2": 10.3},
+    "impedance": {"rms_x_mm": 0.0436, "rms_y_mm": 0.114, "rms_kpneu1": 2.71, "rms_kpneu2": 5.58},
+    "backstepping_full": {"rms_x_mm": 0.0156, "rms_y_mm": 0.045, "rms_kpneu1": 1.45, "rms_kpneu2": 0.433},
 }
 TRACKING_REL_TOL = 0.10
 
