@@ -40,6 +40,17 @@ The observer's states (layout ``xi`` group ``obs``, :mod:`observer`) are never h
 observer is an estimator, not a controller state, and it must follow the contact force of
 an end stop (an external force to the model) to be right after it.
 
+Each cylinder has two valves, and the rule holds its integrator when *one* of them clips in
+the integrator's direction (``ctl_antiwindup`` = 1, the default).  Near a pressure limit the
+other valve could still move the force, but only against the stiffness loop (q_mT), and what
+winds then is the conflict of the two loops: at (0.32, -0.07) m under the 50 N pushes the
+paper's designs leave the model after y1's stop without the rule (backstepping at 10.8 s,
+impedance at 17.3 s), and also with ``ctl_antiwindup`` = 2, which holds only while *every*
+valve the integrator moves is clipped; with 1 every run finishes.  The price is authority: on a
+trajectory the valves cannot feed (scenarios/figure8_fast.toml) the full-model controller's rms
+x error is 99 mm with 1 against 30 mm with 2 or 0, and after a push onto the stop it leaves the
+stop about 0.8 s later (docs/findings.md, "End stops and windup").
+
 The flag per cylinder (layout ``aw``): 0 integrating; 1 held, valve saturation; 2 held,
 end stop; 3 both.  ``ctl_antiwindup`` = 0 turns the rule off (the paper's integrators).
 """
@@ -84,13 +95,15 @@ def hold(xi_rate, dq_dxi, q_req, q_sat, meas, P: ParamView):
     for col, name in enumerate(_XI.group_names("force")):
         cyl = CYLINDER_OF[name]
         r = xi_rate[_XI[name]]
-        sat = 0
+        any_, all_ = 0, 1
         for j in range(layout.QREQ.size):
             winds = ca.logic_and(clipped[j], excess[j] * dq_dxi[j, col] * r > 0)
-            sat = ca.logic_or(sat, winds)
+            any_ = ca.logic_or(any_, winds)
+            all_ = ca.logic_and(all_, ca.logic_or(winds, dq_dxi[j, col] == 0))
+        sat = ca.if_else(P.ctl_antiwindup > 1.5, ca.logic_and(any_, all_), any_)
         top, bottom = at_end_stop(meas[_M[f"y{cyl}"]], getattr(P, f"l{cyl}"), P.ctl_aw_stop_margin)
         stop = ca.logic_or(ca.logic_and(top, r < 0), ca.logic_and(bottom, r > 0))
-        on = P.ctl_antiwindup
+        on = ca.if_else(P.ctl_antiwindup > 0.5, 1, 0)
         flag = on * (FLAG_SATURATION * ca.if_else(sat, 1, 0) + FLAG_END_STOP * ca.if_else(stop, 1, 0))
         rates[_XI[name]] = ca.if_else(flag > 0, 0, r)
         flags[cyl] = flag

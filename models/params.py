@@ -164,12 +164,13 @@ PARAMS: tuple[Param, ...] = (
           "observed external force J^T F_hat (models/observer.py), 0 = the paper's design (no external force)",
           "own choice (paper s9: an observer of the external force)", choices=(0.0, 1.0)),
     # --- anti-windup of the force integrators (models/antiwindup.py: conditional integration) ------------
-    Param("ctl_antiwindup", "-", 1.0, 0.0, 1.0,
+    Param("ctl_antiwindup", "-", 1.0, 0.0, 2.0,
           "every controller (a switch): 1 = its force integrators xi1, xi2 are held while integrating would drive "
           "a saturated valve or a piston on its end stop further into the limit (models/antiwindup.py); "
+          "2 = likewise, but for saturation only while every valve the integrator moves is clipped; "
           "0 = they always integrate (the paper's laws)",
           "own choice (Astrom, Hagglund, Advanced PID Control, 2006, s3.5: conditional integration)",
-          choices=(0.0, 1.0)),
+          choices=(0.0, 1.0, 2.0)),
     Param("ctl_aw_stop_margin", "m", 1e-3, 0.0, 0.02,
           "anti-windup: a measured position within this of a stroke end (+/- l_i/2) counts as on the end stop; "
           "the last millimetre of the stroke, where the plant's stops act (models/dynamics.py end_stop_forces); a "

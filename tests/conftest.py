@@ -369,7 +369,9 @@ def gain_vector(C, p=None):
 # What the reference files of tests/data were recorded without: the parameters added since (in the table,
 # each at its default but the full-model controller's switch, off as it was then), and the log elements
 # of the external-force observer (its states and its estimate).
-ADDED_PARAMS = {"ctl_obs_bw": None, "ctl_full_obs": 0.0, "ctl_bs_obs": None}
+ADDED_PARAMS = {"ctl_obs_bw": None, "ctl_full_obs": 0.0, "ctl_bs_obs": None,
+                # the anti-windup stage (models/antiwindup.py): off, as the earlier laws
+                "ctl_antiwindup": 0.0, "ctl_aw_stop_margin": None, "ctl_aw_q_tol": None}
 OBSERVER_LOG = ("obs_x", "obs_y", "F_hat_x", "F_hat_y")
 
 

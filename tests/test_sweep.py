@@ -338,7 +338,7 @@ values = [1500.0, 60000.0]
     assert "eq. (64)" in rows[3]["message"] and "bandwidth" not in rows[3]["message"]
     assert "force loop faster than the mechanics" in rows[5]["message"]
     line = next(ln for ln in text.splitlines() if ln.startswith("backstepping "))
-    assert line.split()[1:6] == ["1", "0", "0", "0", "1"], line       # ok, stop (of the ok: at an end stop), div, err, inf
+    assert line.split()[1:6] == ["1", "0", "0", "0", "1"], line       # ok, stop (ok at an end stop), div, err, inf
 
 
 def test_grid_point_infeasible_for_one_controller_only(tmp_path):

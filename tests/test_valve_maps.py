@@ -94,7 +94,8 @@ def test_default_map_function_outputs_unchanged(lib):
 def test_default_map_closed_loop_unchanged(lib, run_index):
     ref = np.load(REFERENCE)
     name, ctl, sets = (str(s) for s in ref[f"run/{run_index}/spec"])
-    sc = scenario.load(name, ["duration=2", "ctl_params.ctl_full_obs=0"] + ([sets] if sets else []))
+    sc = scenario.load(name, ["duration=2", "ctl_params.ctl_full_obs=0", "ctl_params.ctl_antiwindup=0"]
+                       + ([sets] if sets else []))
     r = sim.simulate(lib, sc, ctl, progress=False)
     want = ref[f"run/{run_index}/log"]
     got = r.log[::200][:, previous_log_columns()]      # recorded before the observer (conftest)
