@@ -22,6 +22,12 @@ registry (``codegen/registry.py``) appends the inverse map
   estimate is in each law's dict as ``F_hat``, not among the generated outputs: the
   generated ``force_observer`` gives it from the logged meas and xi); ``xi_dot`` is
   returned and the caller integrates it over the control period.
+- after the inverse valve map the registry appends the anti-windup stage to every law
+  (:mod:`antiwindup`: conditional integration of the force integrators xi1, xi2 while a valve
+  saturates or a piston is on its end stop; the observer's states are never held): each law
+  here returns the unheld rates, the generated controllers the held ones and the flags ``aw``.
+  All three laws have force-loop integrators (the impedance controller's PI integrates the
+  same force errors).
 """
 from __future__ import annotations
 

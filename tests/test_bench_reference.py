@@ -71,10 +71,15 @@ def valves(nr):
     return nr.ValveMap()
 
 
+# The NumPy reference is the paper's backstepping as benchmarked: without the anti-windup stage every
+# controller has since (models/antiwindup.py), which the comparisons therefore turn off.
+NO_ANTIWINDUP = "ctl_params.ctl_antiwindup=0"
+
+
 @pytest.fixture(scope="module")
 def short_run(lib, nr):
     """The first 2 s of the disturbance scenario (section 7.2) through the generated simulator."""
-    sc = scenario.load("disturbance", ["duration=2", "settle=0.5"])
+    sc = scenario.load("disturbance", ["duration=2", "settle=0.5", NO_ANTIWINDUP])
     inp = sim.prepare(lib, sc, sc.p_ctl())
     gen = sim.simulate(lib, sc, "backstepping", progress=False, inputs=inp)
     ini = sc.initial
@@ -95,6 +100,7 @@ def test_pieces_match_generated(lib, nr, valves, rng):
     5 % (the defaults give both cylinders the same friction and areas: a swap would not show)."""
     for k in range(100):
         p = params.defaults() if k % 2 == 0 else perturbed_params(rng, 0.05)
+        p[params.INDEX["ctl_antiwindup"]] = 0.0          # the reference's law: the paper's, no anti-windup stage
         P = nr.param_view(p)
         ctl = nr.Backstepping(p, valves)
         x = _random_point(rng)

@@ -143,7 +143,7 @@ class Slave:
 
 
 CTL_OUT = {"U": L.VOLTAGES, "z": L.Z, "u_AT": L.U_AT, "q_req": L.QREQ, "q_sat": L.QSAT, "gains": L.GAINS,
-           "xi": L.XI, "F_hat": L.F_HAT}      # the controller FMU's outputs, in its order
+           "xi": L.XI, "F_hat": L.F_HAT, "aw": L.AW}      # the controller FMU's outputs, in its order
 
 
 def fmu_closed_loop(fmus, tmp: Path, res: sim.Result, map_file_plant: str = "", map_file_ctl: str = "") -> sim.Result:

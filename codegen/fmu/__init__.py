@@ -219,7 +219,7 @@ def controller_variables() -> list[Var]:
     v += _layout_vars(L.SCHED, "input", "sched", start=sched_start)
     v += _layout_vars(L.VOLTAGES, "output", "U")
     for lay, block in ((L.Z, "z"), (L.U_AT, "u_AT"), (L.QREQ, "q_req"), (L.QSAT, "q_sat"), (L.GAINS, "gains"),
-                       (L.XI, "xi"), (L.F_HAT, "F_hat")):
+                       (L.XI, "xi"), (L.F_HAT, "F_hat"), (L.AW, "aw")):
         v += _layout_vars(lay, "output", block)
     v.append(Var("controller", "Integer", "parameter", "fixed",
                  f"the controller law (models/controller_table.py): {ids}", start=0, lo=0,

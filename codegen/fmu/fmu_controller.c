@@ -3,7 +3,7 @@
  * period of the law of models/controller_table.py chosen by the parameter `controller`, as
  * birthsim_sim.c birthsim_simulate does it: inputs meas (layout meas), ref (layout ref),
  * sched (layout sched), the integrators xi, the controller's valve map and parameters;
- * outputs U, xi_dot and the internals (z, u_AT, q_req, q_sat, gains).
+ * outputs U, xi_dot and the internals (z, u_AT, q_req, q_sat, gains, F_hat, the anti-windup flags aw).
  *
  * The outputs are the law of the inputs at the same instant (direct feedthrough): they are
  * evaluated when read after an input changed.  A doStep of H advances the integrators by
@@ -42,7 +42,7 @@ fmu_status model_outputs(fmu_inst *c)
     c->arg[3] = c->xi; c->arg[4] = c->map; c->arg[5] = FMU_P(c);
     c->res[0] = c->r + FMU_VR_R_U; c->res[1] = c->xi_dot; c->res[2] = c->r + FMU_VR_R_Z;
     c->res[3] = c->r + FMU_VR_R_U_AT; c->res[4] = c->r + FMU_VR_R_Q_REQ; c->res[5] = c->r + FMU_VR_R_Q_SAT;
-    c->res[6] = c->r + FMU_VR_R_GAINS; c->res[7] = c->r + FMU_VR_R_F_HAT;
+    c->res[6] = c->r + FMU_VR_R_GAINS; c->res[7] = c->r + FMU_VR_R_F_HAT; c->res[8] = c->r + FMU_VR_R_AW;
     if (CONTROLLERS[id](c->arg, c->res, c->iw, c->w, 0)) {
         fmu_log(c, FMU_ERROR, "t = %.6g s: the controller's generated function failed", c->t);
         return FMU_ERROR;

@@ -27,11 +27,11 @@
 typedef FW_REAL fw_real;
 
 #define FW_N_IN 6
-#define FW_N_OUT 8
+#define FW_N_OUT 9
 static const int in_n[FW_N_IN] = {BIRTHSIM_MEAS_N, BIRTHSIM_REF_N, BIRTHSIM_SCHED_N, BIRTHSIM_XI_N, 0, BIRTHSIM_P_N};
 static const int out_n[FW_N_OUT] = {BIRTHSIM_VOLTAGES_N, BIRTHSIM_XI_N, BIRTHSIM_Z_N, BIRTHSIM_U_AT_N,
                                     BIRTHSIM_Q_REQ_N, BIRTHSIM_Q_SAT_N, BIRTHSIM_GAINS_N,
-                                    BIRTHSIM_F_HAT_N};
+                                    BIRTHSIM_F_HAT_N, BIRTHSIM_AW_N};
 
 typedef int (*fw_fn)(const fw_real **arg, fw_real **res, int *iw, fw_real *w, int mem);
 
