@@ -212,11 +212,13 @@ TICK_VARIANTS = sorted(mcu.VARIANTS)
 # reference step).  Measured (docs/deploy.md): 99 % of the ticks within 1.9 mV (below one 12-bit DAC
 # step), the worst 3 of 1,000 on the M7 at 4.7-4.9 mV (M4F: 1.9 mV; the builds differ in their C library's
 # float functions; the recorded ticks come from the host library, so they move with its last bits).
-# Required: the 99th percentile within one DAC step, every tick within three (the worst M7 tick is at
-# 2.0 steps: two would sit on the measured value), the estimate within 1e-3 of the tracker's noise (what
-# float32 adds is far below what the sensor adds).
+# Required: the 99th percentile within one DAC step, every tick within five, the estimate within 1e-3 of the
+# tracker's noise (what float32 adds is far below what the sensor adds).  Since the anti-windup
+# (models/antiwindup.py) holds the force integrators while the arming move saturates the valves, the worst
+# ticks are those where a valve leaves its saturation, on the steep edge of the inverse map: measured 9.36 mV
+# (M7) and 9.23 mV (M4F) at tick 53, 3.8 steps (before: 4.88 / 1.90 mV); the 99th percentile 1.94 / 1.22 mV.
 TICK_F32_P99_DU_V = DAC_LSB_V
-TICK_F32_MAX_DU_V = 3 * DAC_LSB_V
+TICK_F32_MAX_DU_V = 5 * DAC_LSB_V
 TICK_F32_EST_REL_NOISE = 1e-3
 
 
