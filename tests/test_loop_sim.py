@@ -110,17 +110,18 @@ def end_stop_events(events):
 
 def check_end_stop_events(events):
     """Contacts of cylinder 1 at its top stop: begins and ends alternating (one pair per contact, the hysteresis
-    of the tick), at least one pair, with their positions and units."""
+    of the tick; the last contact may last to the end of the run), at least one pair, with their positions
+    and units."""
     ev = end_stop_events(events)
-    assert len(ev) >= 2 and len(ev) % 2 == 0, ev
-    assert [(e["cylinder"], e["stop"], e["contact"]) for e in ev] == [(1, "top", "begins"), (1, "top", "ends")] * (
-        len(ev) // 2), ev
+    assert len(ev) >= 2, ev
+    want = [(1, "top", "begins"), (1, "top", "ends")] * (len(ev) // 2 + 1)
+    assert [(e["cylinder"], e["stop"], e["contact"]) for e in ev] == want[:len(ev)], ev
     p = _params.defaults()
     half, margin = p[_params.INDEX["l1"]] / 2, p[_params.INDEX["ctl_aw_stop_margin"]]
     assert all(e["position"] >= half - margin for e in ev[0::2])
     assert all(e["position"] < half - margin for e in ev[1::2])
     t = [e["t"] for e in ev]
-    assert 1.0 < t[0] and t == sorted(t)         # during the push (an end: off the stop by stop_hysteresis)
+    assert t == sorted(t)                    # an end: off the stop by stop_hysteresis
     assert all(e["units"]["position"] == "m" and e["units"]["cylinder"] == "-" for e in ev)
     assert not ticklog.missing_units(ev)
 
@@ -130,7 +131,9 @@ def test_end_stop_contact_is_an_event_and_status_reads_the_force(lib, tmp_path):
     rig = SimRig(cfg, lib, override(RigConfig(), STOP_RIG), ForceSchedule.parse(STOP_FORCES))
     loop = ControlLoop(lib, cfg, rig, VirtualClock(), tmp_path / "l", 3.0, None)
     loop.run()
-    check_end_stop_events(ticklog.read_events(tmp_path / "l"))
+    events = ticklog.read_events(tmp_path / "l")
+    check_end_stop_events(events)
+    assert 1.0 < end_stop_events(events)[0]["t"]      # the push (the rig's clock is the loop's here)
     # the force readout of status: the observer's F_hat of the last tick, null where it is not finite
     st = loop._cmd_status({}, 3.0, 3000)
     for n in ("F_hat_x", "F_hat_y"):
