@@ -256,6 +256,13 @@ class Sampler:
             "F_hat": lambda: self.u(-50.0, 50.0, 2),                 # an observed push, up to Table 4's 50 N
             "K_pneud": lambda: self.u(1000.0, 8000.0, 2),            # pneumatic stiffness references (N/m)
             "sgn": lambda: self.u(-1.0, 1.0, 2),
+            # the anti-windup stage (models/antiwindup.py): the law's rates, its flows' sensitivity to xi1, xi2,
+            # and the inverse map's requested and deliverable flows, half of them clipped (a saturating valve)
+            "xi_rate": lambda: self.u(-50.0, 50.0, int(np.prod(ctx.get("_shape", (4,))))),
+            "dq_dxi": lambda: self.u(-1e-4, 1e-4, int(np.prod(ctx.get("_shape", (8,))))).reshape(
+                ctx.get("_shape", (8,)), order="F"),
+            "q_req": self.chamber_flows,
+            "q_sat": lambda: ctx["q_req"] * np.where(self.u(0.0, 1.0, ctx["q_req"].size) < 0.5, 1.0, 0.5),
             "v_sgn": lambda: np.array(self.u(1e-3, 2e-2)),          # the Kalman estimator's smoothing (m/s)
             "sched": lambda: self.sched(q_ref()),
             "meas": self.meas,
@@ -363,7 +370,9 @@ def gain_vector(C, p=None):
 # What the reference files of tests/data were recorded without: the parameters added since (in the table,
 # each at its default but the full-model controller's switch, off as it was then), and the log elements
 # of the external-force observer (its states and its estimate).
-ADDED_PARAMS = {"ctl_obs_bw": None, "ctl_full_obs": 0.0, "ctl_bs_obs": None}
+ADDED_PARAMS = {"ctl_obs_bw": None, "ctl_full_obs": 0.0, "ctl_bs_obs": None,
+                # the anti-windup stage (models/antiwindup.py): off, as the earlier laws
+                "ctl_antiwindup": 0.0, "ctl_aw_stop_margin": None, "ctl_aw_q_tol": None}
 OBSERVER_LOG = ("obs_x", "obs_y", "F_hat_x", "F_hat_y")
 
 
@@ -382,8 +391,9 @@ def previous_params(p_old) -> np.ndarray:
 
 
 def previous_log_columns() -> list[int]:
-    """Today's log columns that the earlier sources' logs had, in their order."""
-    return [i for i, n in enumerate(L.LOG.names) if n not in OBSERVER_LOG]
+    """Today's log columns that the earlier sources' logs had, in their order (not the observer's, nor the
+    anti-windup flags of models/antiwindup.py)."""
+    return [i for i, n in enumerate(L.LOG.names) if n not in OBSERVER_LOG and n not in L.AW.names]
 
 
 def previous_inputs(fn, given: dict) -> dict:

@@ -16,6 +16,7 @@ from birthsim.rt.control_loop import ControlLoop
 from birthsim.rt.rig_io import SimRig
 from birthsim.rt.rigsim import ForceSchedule
 from birthsim.rt.timing import VirtualClock
+from birthsim_models import params as _params
 
 logging.getLogger("birthsim").setLevel(logging.WARNING)
 
@@ -49,11 +50,14 @@ def test_same_seed_gives_a_bit_identical_run(lib, tmp_path):
 # (x_c, y_c), on the scenario below: mean and sample SD over the rig's seeds 0-9 (the tracker's and the
 # pressure sensors' noise draws), measured with this test's run() and windows:
 #     for seed in 0..9: run(lib, base, [f"controller={c}"], [f"seed={seed}"], forces=FORCES, duration=5.0)
-# backstepping x 1520.8-1629.2 N/m, y 1477.0-1583.4 N/m; impedance x 1547.2-1732.6 N/m, y 1510.2-1625.7 N/m.
-# The noise reaches the true position through the estimate the controller acts on: the bias (+3 to +7 %) is
-# the tracker noise and the friction the short plateau leaves unsettled (offline, exact sensors: within 2 %).
-SPREAD = {("backstepping", "x"): (5.15, 2.27), ("backstepping", "y"): (2.77, 2.15),
-          ("impedance", "x"): (7.48, 3.50), ("impedance", "y"): (4.73, 2.02)}
+# backstepping x 1364.8-1474.7 N/m, y 1404.2-1516.9 N/m; impedance x 1474.5-1614.3 N/m, y 1507.8-1601.9 N/m.
+# The noise reaches the true position through the estimate the controller acts on: the bias is the tracker
+# noise and the friction the short plateau leaves unsettled (offline, exact sensors: within 2 %).  With the
+# force integrators' anti-windup (models/antiwindup.py: the noisy requests clip the valves, 1-11 s of a 60 s
+# rig-sensing disturbance run) it moved from +5.15 / +2.77 % (backstepping x / y) and +7.48 / +4.73 %
+# (impedance) to the values below.
+SPREAD = {("backstepping", "x"): (-4.96, 2.17), ("backstepping", "y"): (-2.71, 2.66),
+          ("impedance", "x"): (2.09, 2.56), ("impedance", "y"): (3.17, 2.31)}
 N_SD = 4            # a run outside the mean +/- 4 SD of the measured spread is a change, not the noise
 FORCES = "steps:1.5=-50,0;3.0=0,0;3.5=0,50;5.0=0,0"
 
@@ -91,3 +95,61 @@ def test_voltages_stay_within_0_10_and_safe_before_arming(lib, tmp_path):
     assert U.min() >= 0.0 and U.max() <= 10.0
     waiting = d["state"] == 0
     assert waiting.any() and np.all(U[waiting] == 5.0)
+
+
+# A push onto y1's end stop (issue 23): at (0.32, -0.07) m, F_ex = -50 N drives y1 onto +l1/2 (the stroke fault at
+# stroke_margin comes first, then the stop; in SAFE the closed chambers push it off again).
+STOP_POSE = ["x_cd=0.32", "y_cd=-0.07"]
+STOP_RIG = ["x0=0.32", "y0=-0.07"]
+STOP_FORCES = "steps:1.0=-50,0;2.0=0,0"
+
+
+def end_stop_events(events):
+    return [e for e in events if e["event"] == "end_stop"]
+
+
+def check_end_stop_events(events):
+    """Contacts of cylinder 1 at its top stop: begins and ends alternating (one pair per contact, the hysteresis
+    of the tick; the last contact may last to the end of the run), at least one pair, with their positions
+    and units."""
+    ev = end_stop_events(events)
+    assert len(ev) >= 2, ev
+    want = [(1, "top", "begins"), (1, "top", "ends")] * (len(ev) // 2 + 1)
+    assert [(e["cylinder"], e["stop"], e["contact"]) for e in ev] == want[:len(ev)], ev
+    p = _params.defaults()
+    half, margin = p[_params.INDEX["l1"]] / 2, p[_params.INDEX["ctl_aw_stop_margin"]]
+    assert all(e["position"] >= half - margin for e in ev[0::2])
+    assert all(e["position"] < half - margin for e in ev[1::2])
+    t = [e["t"] for e in ev]
+    assert t == sorted(t)                    # an end: off the stop by stop_hysteresis
+    assert all(e["units"]["position"] == "m" and e["units"]["cylinder"] == "-" for e in ev)
+    assert not ticklog.missing_units(ev)
+
+
+def test_end_stop_contact_is_an_event_and_status_reads_the_force(lib, tmp_path):
+    cfg = override(LoopConfig(), STOP_POSE)
+    rig = SimRig(cfg, lib, override(RigConfig(), STOP_RIG), ForceSchedule.parse(STOP_FORCES))
+    loop = ControlLoop(lib, cfg, rig, VirtualClock(), tmp_path / "l", 3.0, None)
+    loop.run()
+    events = ticklog.read_events(tmp_path / "l")
+    check_end_stop_events(events)
+    assert 1.0 < end_stop_events(events)[0]["t"]      # the push (the rig's clock is the loop's here)
+    # the force readout of status: the observer's F_hat of the last tick, null where it is not finite
+    st = loop._cmd_status({}, 3.0, 3000)
+    for n in ("F_hat_x", "F_hat_y"):
+        v = float(loop.ctick.get(n))
+        assert st[n] == (v if np.isfinite(v) else None)
+
+
+def test_status_force_readout_follows_a_push(lib, tmp_path):
+    """In RUN under a steady push, status's F_hat is the observer's estimate of it (N, Cartesian)."""
+    cfg = override(LoopConfig(), [])
+    rig = SimRig(cfg, lib, RigConfig(), ForceSchedule.parse("steps:0.6=-20,10"))
+    loop = ControlLoop(lib, cfg, rig, VirtualClock(), tmp_path / "l", 1.2, None)
+    loop.run()
+    st = loop._cmd_status({}, 1.2, 1200)
+    assert st["F_hat_x"] is not None and st["F_hat_y"] is not None
+    # within the noise the rig's sensing puts on F_hat (docs/findings.md: 5.6-12.5 N RMS under rig sensing)
+    assert abs(st["F_hat_x"] + 20.0) < 40.0 and abs(st["F_hat_y"] - 10.0) < 40.0
+    units = ticklog.event_units(st)
+    assert units["F_hat_x"] == units["F_hat_y"] == "N"
