@@ -83,7 +83,8 @@ def input_kind(fn: str, name: str, shape) -> tuple[str, object]:
     L = _layouts()
     n = shape[0] * shape[1]
     by_name = {"x": L.STATE, "meas": L.MEAS, "ref": L.REF, "sched": L.SCHED, "F_cart": L.FORCE, "F_hat": L.F_HAT,
-               "U": L.VOLTAGES, "q_m": L.FLOWS, "u": L.CM_INPUT, "q_AT": L.CM_INPUT}
+               "U": L.VOLTAGES, "q_m": L.FLOWS, "u": L.CM_INPUT, "q_AT": L.CM_INPUT, "q_req": L.QREQ,
+               "q_sat": L.QSAT}
     if name == "X":
         return ("X_full", L.CMF_STATE) if fn.startswith("full_") else ("X", L.CM_STATE)
     if name == "xi":
@@ -96,7 +97,9 @@ def input_kind(fn: str, name: str, shape) -> tuple[str, object]:
                "C": ("C", ("uniform", 20.0, 400.0)), "K_cart": ("K_cart", ("uniform", 500.0, 4000.0)),
                "B_cl": ("B_cl", ("uniform", 20.0, 200.0)), "K_clxy": ("K_clxy", ("uniform", -300.0, 300.0)),
                "v_sgn": ("v_sgn", ("uniform", 1e-3, 5e-3)), "pos": ("pos", ("fkm",)),
-               "pos_jet": ("pos_jet", ("jet",))}
+               "pos_jet": ("pos_jet", ("jet",)), "K_pneud": ("K_pneud", ("uniform", 1e3, 8e3)),
+               # the anti-windup stage: the law's integrator rates and the requested flows' sensitivity to them
+               "xi_rate": ("xi_rate", ("uniform", -1e4, 1e4)), "dq_dxi": ("dq_dxi", ("uniform", -1e-6, 1e-6))}
     if name == "h":
         # a plant sub-step of the explicit steps, a control period of the linearly implicit ones
         return ("h_imex", ("uniform", 1e-4, 1e-3)) if "imex" in fn else ("h", ("uniform", 1e-5, 2e-4))
