@@ -506,13 +506,15 @@ WHITE_TRACKER = ['sensors.mode="rig"', "sensors.tracker.noise_rms=1.4e-3", "sens
                  "sensors.pressure.span_error=0", "sensors.pressure.nonlinearity=0", "sensors.pressure.hysteresis=0"]
 
 
-def test_kalman_removes_the_stiffness_bias_of_rig_sensing(lib):
+def test_kalman_removes_the_stiffness_error_of_rig_sensing(lib):
     """docs/findings.md: under a tracker's white noise (1.4 mm per sample, the model before the
-    datasheet ones) the alpha-beta estimator's noisy velocity leaves the rendered stiffness high
-    (mean +2.0 % for backstepping over seeds 1-3); the Kalman estimator brings the mean within
-    1 % (the per-plateau scatter, from the tracker's noise, remains)."""
+    datasheet ones) the alpha-beta estimator's noisy velocity spreads the rendered stiffness (with
+    the force integrators' anti-windup, models/antiwindup.py, the spread no longer adds up to the
+    +1.1 % mean it gave without it: backstepping, seeds 1-2, single-axis settled plateaus, mean
+    -0.62 %, rms 2.82 %); the Kalman estimator keeps the mean within 1 % and the rms near 1 %
+    (-0.05 %, 1.05 %), the rest being the tracker's noise."""
     ab = _single_axis_errors(lib, "backstepping", [*WHITE_TRACKER, 'sensors.estimator.kind="alpha_beta"'], (1, 2))
     kal = _single_axis_errors(lib, "backstepping", WHITE_TRACKER, (1, 2))
-    assert ab.mean() > 1.0
+    rms = lambda a: float(np.sqrt(np.mean(a ** 2)))           # noqa: E731
     assert abs(kal.mean()) < 1.0
-    assert kal.mean() < ab.mean() - 0.8
+    assert rms(kal) < rms(ab) - 1.0

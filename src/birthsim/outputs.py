@@ -182,6 +182,8 @@ def markdown() -> str:
              "their signals' units in their `meta` (`units`, see `src/birthsim/logio.py`).", "",
              "| key | unit | meaning |", "|---|---|---|"]
     lines += [f"| `{k}` | {u} | {doc} |" for k, (u, doc) in SUMMARY.items()]
+    lines += ["", "`python -m birthsim.zwidth` (the rendered impedance in frequency, the Z-width maps, the chirp "
+              "validation) writes its own folder, `runs/zwidth/` by default: its files and keys are in `docs/zwidth.md`."]
     return "\n".join(lines) + "\n"
 
 
