@@ -77,6 +77,17 @@ BirthSIM: with ``robots/birthsim.toml``, K = K_cart of the schedule and B = B_ca
 orders of today's layouts: cm_input (q_mA2, q_mT2, q_mA1, q_mT1), xi (int z_F2, int z_F1), ref by cylinder).
 Today's derive is written on BirthSIM's layouts and ParamView, so it is not reused as is; this module is its
 n-cylinder form, and the test is what ties the two.
+
+Checks (tests/test_robot_control.py; ``python tests/test_robot_control.py`` prints the numbers): BirthSIM's
+u, z_F, z_K, F*, dF*/dt, e, de equal backstepping_full.derive at 300 seeded states and references to 1.7e-15 of
+each element's range; dV/dt along the nominal loop equals (b) to 7.2e-15 of the terms that cancel in it (BirthSIM
+1.1e-15, the 1-DOF bench 1.2e-15, the arm 7.2e-15; 200 states, random SPD K and B); the nominal loop with a
+constant task force comes to rest with K e = F to 3.2e-7 (the arm: 3 poses x 3 forces, a full K; 7.3e-6 without
+F_hat in the model) and the bench's static stiffness F / e equals the request to 9e-14 at five positions across
+its stroke; dF*/dt, pddot and dV/dt agree with central differences in time to 1.5e-7.  Found: at the arm's
+mid-stroke pose theta2 = -0.14 rad (cond(J) = 99), and a 5 N pull along x carries it through the singular
+theta2 = 0 before it comes to rest: a request that passes :func:`check_request` at its reference may still
+cross a singularity on its way to the deflected rest.
 """
 from __future__ import annotations
 
