@@ -87,7 +87,13 @@ F_hat in the model) and the bench's static stiffness F / e equals the request to
 its stroke; dF*/dt, pddot and dV/dt agree with central differences in time to 1.5e-7.  Found: at the arm's
 mid-stroke pose theta2 = -0.14 rad (cond(J) = 99), and a 5 N pull along x carries it through the singular
 theta2 = 0 before it comes to rest: a request that passes :func:`check_request` at its reference may still
-cross a singularity on its way to the deflected rest.
+cross a singularity on its way to the deflected rest (a path of references, one per row, is checked point by
+point).  Found too: with the Coulomb direction re-evaluated along the run (tanh(v / 2 mm/s), in the model as
+the plant and in the law alike) instead of held, the same loop does not come to rest: after 10 s the bench is
+still moving (|v| = 2.2e-4 m/s) with |K e - F| / |F| = 0.109 at every position, and BirthSIM (this law is
+today's there) with 0.059 and |v| = 0.07 m/s (``python tests/test_robot_control.py``, the Coulomb line): the
+held sgn leaves out of dF*/dt the term F_c / v_sgn (5e3 N s/m) times the acceleration near v = 0, a fast
+friction feedback the force loop (C_F = 150 1/s) cannot follow.  The rest of (b) is the held-sgn loop's.
 """
 from __future__ import annotations
 
@@ -312,25 +318,41 @@ def _spd(r: R.Robot, name: str, A, n: int) -> np.ndarray:
     return A
 
 
+def _cond(law: Law, y) -> tuple[float, float]:
+    """(condition number, smallest singular value) of the task Jacobian at the pistons ``y``."""
+    J = np.array(law.plant.mech(y, np.zeros(law.n))[3], float)
+    s = np.linalg.svd(J, compute_uv=False)
+    return (float(s[0] / s[-1]) if s[-1] > 0 else float("inf")), float(s[-1])
+
+
+def _pistons(law: Law, y_d) -> np.ndarray:
+    y_d = np.asarray(y_d, float)
+    if y_d.ndim != 2 or y_d.shape[1] != law.n or not np.all(np.isfinite(y_d)):
+        raise ControlRequestError(f"{law.robot.file}: the reference pistons must be rows of {law.n} finite numbers, "
+                                  f"got shape {y_d.shape}")
+    return y_d
+
+
 def check_request(law: Law, y_d, K, B) -> float:
     """Refuse (ControlRequestError, one line) K or B not symmetric positive definite (n x n, finite), and a task
-    Jacobian at the reference pistons ``y_d`` whose condition number exceeds :data:`COND_MAX`; return that
-    condition number."""
+    Jacobian at the reference pistons ``y_d`` (n; or a path, one reference per row) whose condition number
+    exceeds :data:`COND_MAX`; return the largest condition number met."""
     r, n = law.robot, law.n
     _spd(r, "K", K, n)
     _spd(r, "B", B, n)
-    y_d = np.asarray(y_d, float).reshape(-1)
-    if y_d.shape != (n,) or not np.all(np.isfinite(y_d)):
-        raise ControlRequestError(f"{r.file}: the reference pistons must be {n} finite numbers, got {y_d.tolist()}")
-    J = np.array(law.plant.mech(y_d, np.zeros(n))[3], float)
-    s = np.linalg.svd(J, compute_uv=False)
-    cond = float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
-    if not cond <= COND_MAX:
-        at = ", ".join(f"y_{c} = {v:.6g} m" for c, v in zip(law.cylinders, y_d, strict=True))
-        raise ControlRequestError(f"{r.file}: the task Jacobian is singular at the reference ({at}): condition "
-                                  f"number {cond:.3g} > {COND_MAX:g} (robot_control.COND_MAX; smallest singular "
-                                  f"value {s[-1]:.3g})")
-    return cond
+    path = np.asarray(y_d, float)
+    Y = _pistons(law, path.reshape(1, -1) if path.ndim == 1 else path)
+    worst = 0.0
+    for k, y in enumerate(Y):
+        cond, smin = _cond(law, y)
+        if not cond <= COND_MAX:
+            at = ", ".join(f"y_{c} = {v:.6g} m" for c, v in zip(law.cylinders, y, strict=True))
+            where = "" if path.ndim == 1 else f" (point {k} of {len(Y)} of the path)"
+            raise ControlRequestError(f"{r.file}: the task Jacobian is singular at the reference{where} ({at}): "
+                                      f"condition number {cond:.3g} > {COND_MAX:g} (robot_control.COND_MAX; "
+                                      f"smallest singular value {smin:.3g})")
+        worst = max(worst, cond)
+    return worst
 
 
 # ----------------------------------------------------------------------------- functions

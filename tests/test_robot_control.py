@@ -217,9 +217,11 @@ SGN_REST = 0.0
 P_MEAN = 4.0e5           # Pa: both chambers at the reference, for K_pneud (between the atmosphere and the supply)
 
 
-def _rest(name, y_d, F, K, B, with_F_hat):
+def _rest(name, y_d, F, K, B, with_F_hat, coulomb="held"):
     """Integrate the closed loop from the reference at rest (F = F*, K_pneu = K_pneud, xi = 0) under the constant
-    task force F; return (K e, F, max |v| at the end, the chamber pressures implied at rest)."""
+    task force F; return (K e, F, max |v| at the end, the chamber pressures implied at rest).  ``coulomb``:
+    "held" (SGN_REST, the nominal loop) or "tanh" (tanh(v_c / v_sgn_c) re-evaluated along the run, in the plant and
+    in the law alike: a measurement, not the loop of (b))."""
     law, fs = _law(name)
     n, cm = law.n, law.model
     P = law.params()
@@ -235,8 +237,10 @@ def _rest(name, y_d, F, K, B, with_F_hat):
     F_hat = F if with_F_hat else np.zeros(n)
     X0[cm.state["F"]] = np.array(law_f(X0, ref, K, B, np.zeros(n), np.zeros(n), F_hat, p)[3]).ravel()
     z, prm = ca.SX.sym("z", cm.state.size + n), ca.SX.sym("prm", n)
-    Xdot, xidot = fs["closed_loop"](z[:cm.state.size], z[cm.state.size:], ref, K, B, prm, F_hat, SGN_REST * np.ones(n),
-                                    p)
+    v = z[cm.state["qdot"]]
+    sgn = (ca.vertcat(*[ca.tanh(v[i] / P[f"v_sgn_{c}"]) for i, c in enumerate(law.cylinders)]) if coulomb == "tanh"
+           else SGN_REST * np.ones(n))
+    Xdot, xidot = fs["closed_loop"](z[:cm.state.size], z[cm.state.size:], ref, K, B, prm, F_hat, sgn, p)
     intg = ca.integrator("rest", "cvodes", {"x": z, "p": prm, "ode": ca.vertcat(Xdot, xidot)}, 0.0, T_REST,
                          {"abstol": 1e-12, "reltol": 1e-10, "max_num_steps": 200000})
     zf = np.array(intg(x0=np.concatenate([X0, np.zeros(n)]), p=F)["xf"]).ravel()
@@ -286,6 +290,20 @@ def test_deflection_at_rest_is_K_inverse_F(with_F_hat):
     res = deflection_measure(with_F_hat)
     assert res["arm |K e - F| / |F|"] <= TOL_DEFLECTION, res
     assert res["bench |F/e - K| / K"] <= TOL_DEFLECTION, res
+
+
+def coulomb_measure():
+    """Not a test (printed by ``python tests/test_robot_control.py``): the same rests with the Coulomb direction
+    re-evaluated along the run (tanh(v / v_sgn), 2 mm/s) instead of held: (max |v|, |K e - F| / |F|) at T_REST,
+    the bench at its five positions (+10 N) and BirthSIM at mid-stroke (10 N along x and y, K = 1000 I N/m,
+    B = 50 I N s/m; this law is today's backstepping_full there)."""
+    out = {}
+    for y in BENCH_POSITIONS:
+        Ke, F, vmax, _ = _rest("cylinder_1dof", [y], [10.0], [[BENCH_K]], [[BENCH_B]], True, "tanh")
+        out[f"bench y_d = {y:g} m"] = (vmax, float(np.linalg.norm(Ke - F) / np.linalg.norm(F)))
+    Ke, F, vmax, _ = _rest("birthsim", [0.0, 0.0], [10.0, 10.0], 1000.0 * np.eye(2), 50.0 * np.eye(2), True, "tanh")
+    out["birthsim mid-stroke"] = (vmax, float(np.linalg.norm(Ke - F) / np.linalg.norm(F)))
+    return out
 
 
 # ----------------------------------------------------------------------------- central differences
@@ -384,6 +402,16 @@ def test_refuses_singular_task_jacobian():
         RC.check_request(law, y_sing, eye, eye)
     _one_line(ei, "arm_3link.toml", "singular at the reference", f"> {RC.COND_MAX:g}", "y_2 =")
     assert RC.check_request(law, np.array(pist([0.1, 0.3, -0.1])).ravel(), eye, eye) <= RC.COND_MAX
+    # a path of references from theta2 = 0.3 to -0.3 rad crosses it: refused, naming the point
+    path = np.array([np.array(pist([0.1, t, -0.1])).ravel() for t in np.linspace(0.3, -0.3, 61)])
+    with pytest.raises(RC.ControlRequestError) as ei:
+        RC.check_request(law, path, eye, eye)
+    msg = _one_line(ei, "singular at the reference (point ", "of 61 of the path)")
+    k = int(msg.split("(point ")[1].split()[0])
+    assert 0 < k <= 30 and RC.check_request(law, path[:k], eye, eye) <= RC.COND_MAX
+    with pytest.raises(RC.ControlRequestError) as ei:
+        RC.check_request(law, np.zeros((4, 2)), eye, eye)
+    _one_line(ei, "rows of 3 finite numbers")
     conds = _cond(law, np.random.default_rng(SEED).uniform(-0.072, 0.072, (200, 3)))
     assert conds.max() > RC.COND_MAX > conds.min()                # the bound cuts the arm's workspace
     b = _law("birthsim")[0]
@@ -397,3 +425,4 @@ if __name__ == "__main__":
         print(f"{nm}: central differences:", fd_measure(nm))
     for w in (True, False):
         print(f"deflection (F_hat {'= F' if w else '= 0'}):", deflection_measure(w))
+    print("Coulomb direction re-evaluated (max |v| m/s, |K e - F| / |F|) at T_REST:", coulomb_measure())
