@@ -10,6 +10,8 @@
   tests/test_robot_plant.py), closed by the law, a constant task force, integrated to rest (CVODES): K e = F
   within 1 % at 3 poses x 3 forces for the arm (a full K), and the static stiffness F / e within 1 % of the
   request across the 1-DOF bench's stroke; with and without the force in the model (F_hat);
+  the chamber pressures at rest between the atmosphere and the supply (2.2-5.9 bar); measured, not asserted: the
+  same loop with the Coulomb direction re-evaluated along the run does not come to rest (:func:`coulomb_measure`);
 - the chain-rule derivatives (dF*/dt, pddot = d(J v)/dt, dV/dt) against central differences along the model;
 - refusals in one line: cylinders not as many as task coordinates, K or B not symmetric positive definite, a
   task Jacobian singular at the reference.
@@ -290,6 +292,10 @@ def test_deflection_at_rest_is_K_inverse_F(with_F_hat):
     res = deflection_measure(with_F_hat)
     assert res["arm |K e - F| / |F|"] <= TOL_DEFLECTION, res
     assert res["bench |F/e - K| / K"] <= TOL_DEFLECTION, res
+    # the rests are physical: the chamber pressures of (F_pneu, K_pneu) between the atmosphere and the supply (both
+    # robots: 1 bar, 7 bar), where the control model is the plant under its assumptions
+    lo, hi = res["pressures at rest (Pa)"]
+    assert 1.0e5 < lo and hi < 7.0e5, res
 
 
 def coulomb_measure():
