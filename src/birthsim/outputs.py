@@ -183,7 +183,8 @@ def markdown() -> str:
              "| key | unit | meaning |", "|---|---|---|"]
     lines += [f"| `{k}` | {u} | {doc} |" for k, (u, doc) in SUMMARY.items()]
     lines += ["", "`python -m birthsim.zwidth` (the rendered impedance in frequency, the Z-width maps, the chirp "
-              "validation) writes its own folder, `runs/zwidth/` by default: its files and keys are in `docs/zwidth.md`."]
+              "validation) writes its own folder, `runs/zwidth/` by default: its files and keys are in "
+              "`docs/zwidth.md`."]
     return "\n".join(lines) + "\n"
 
 
