@@ -141,8 +141,10 @@ push holds P_n1 at 667.8 kPa (predicted 668.1 kPa, 1.9 kPa inside the bound) and
 E_x = 0.0003 %.  Why the supply margin is 5 %:
 
 - the hand scenario's y push (-4.6, -30.5) N is predicted at P_n1 = 702.9 kPa for the full-model
-  controller; the run holds N1 at 693.2 kPa on average (699.1 at most) and renders E_y = +10.4 %
-  (`python -m birthsim.loads --scenario hand --controller backstepping_full --simulate`).
+  controller; the run holds N1 at 691.4 kPa over the plateau's last 0.1 s
+  (`python -m birthsim.loads --scenario hand --controller backstepping_full --simulate`) and renders
+  E_y = +7.74 % (`python -m birthsim.run --generated --scenario hand --controller backstepping_full`;
+  693.2 kPa and +10.4 % before the datasheet sensor models and the anti-windup).
   `scenarios/hand.toml` sets `check = "warn"` so that the replay of section 8.2's measured pushes
   still runs the paper's two designs; `python -m birthsim.table5` inherits it: 10 of the 15 trials of
   the full-model controller are predicted at 679.5-709.7 kPa in N1, none of the paper's designs';
