@@ -29,7 +29,7 @@ C(q, qdot) couple them), with the errors defined through the FKM:
    the same loops (section 7), and K_iF = ctl_full_Ki I (3000 1/s^2 by default, twice the
    paper's K_i3 = K_i7: with the exact feedforward dF*/dt the integrator has only the
    chamber-model mismatch to reject, and a faster one lowers the tracking error of 7.1 by
-   30-44 %; at equal integral gains it is 0.46 / 0.51 (x / y) of the impedance controller's:
+   30-44 %; at equal integral gains it is 0.52 / 0.48 (x / y) of the impedance controller's:
    docs/findings.md gives both).  dF*/dt is the chain rule along the
    full control model and the reference rates, with the Coulomb direction held constant
    (as the paper's b_2 = F_v2), the model carrying the external force observed by

@@ -70,7 +70,7 @@ F_MAX = 500.0
 # (subsonic, 0 at P = P_s): a force loop asked to hold a chamber there has no authority left to settle.
 # 5 % of 6 bar = 30 kPa (a bound of 670 kPa at 7 bar): the run at (0.28, -0.03) m with 1200 N/m reached
 # 678 of 700 kPa and never settled; the hand scenario's y push, predicted at 703 kPa for the full-model
-# controller, holds N1 at 693 kPa (699 at most) with E_y = +10.4 % (docs/scenarios.md, [load]).
+# controller, holds N1 at 691 kPa with E_y = +7.7 % (docs/findings.md, static loads).
 LOAD_MARGIN = 0.05
 # ... and above the atmosphere: the vent side is a hard floor (a chamber at rest cannot go below P_atm), but
 # measured runs settle close to it: the full-model controller's two-axis plateau of gain_grid's K_cl = 1000 N/m
