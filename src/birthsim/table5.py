@@ -80,8 +80,12 @@ def trial_sets(controller: str, trial: int, K: float) -> list[str]:
             f"force.F_y={forces['y'][trial][k] * FORCE_SCALE['y']:.4f}", f"scenario.seed={trial + 1}"]
 
 
-def run(lib, controllers, sets=(), progress=False) -> dict:
-    """{controller: {axis: {K: [per-trial entries]}}}: every trial of the replay."""
+def run(lib, controllers, sets=(), progress=False, prepared=None) -> dict:
+    """{controller: {axis: {K: [per-trial entries]}}}: every trial of the replay.
+
+    ``prepared``: {(controller, position index, K): the trial's :func:`birthsim.sim.prepare`}, the
+    checks already made before the replay (their warnings are logged once, there)."""
+    prepared = prepared or {}
     out = {}
     for c in controllers:
         out[c] = {"x": {K: [] for K in STIFFNESSES}, "y": {K: [] for K in STIFFNESSES}}
@@ -89,7 +93,7 @@ def run(lib, controllers, sets=(), progress=False) -> dict:
             for j in range(len(POSITIONS)):
                 sc = scenario_mod.load("hand", [*trial_sets(c, j, K), *sets])
                 try:
-                    r = sim.simulate(lib, sc, c, progress=progress)
+                    r = sim.simulate(lib, sc, c, progress=progress, inputs=prepared.get((c, j, K)))
                     status = "ok"
                 except DivergenceError as exc:
                     r, status = exc.log, "diverged"
@@ -196,13 +200,14 @@ def main(argv=None) -> int:
     try:
         lib = load()
         controllers = controller_table.select(args.controller)
+        prepared = {}
         for c in controllers:                   # refuse bad input before anything runs
             for j in range(len(POSITIONS)):
                 for K in STIFFNESSES:
                     sc = scenario_mod.load("hand", [*trial_sets(c, j, K), *args.set])
-                    sim.prepare(lib, sc, sc.p_ctl(), [c])
+                    prepared[c, j, K] = sim.prepare(lib, sc, sc.p_ctl(), [c])
                     sim.initial_state(lib, sc, sc.p_plant())
-        trials = run(lib, controllers, args.set)
+        trials = run(lib, controllers, args.set, prepared=prepared)
     except (ScenarioError, InfeasibleGainsError, WorkspaceError, StaleLibraryError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
