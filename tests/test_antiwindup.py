@@ -7,9 +7,15 @@
 (c) along the push onto an end stop (scenarios/end_stop.toml): a saturating valve holds xi constant while
     the observer's states still move; the contact plateau is marked (E) and left out of the sweep's
     summary; the plateaus after it read the requested stiffness within 1 %;
-(d) the fast figure eight (scenarios/figure8_fast.toml): the time at the stop is reported beside "ok".
+(d) the fast figure eight (scenarios/figure8_fast.toml): the time at the stop is reported beside "ok";
+(e) valve saturation in a plateau's window (the impedance controller under the 80 Hz tracker with the
+    alpha-beta estimator, a level of sweeps/sensing_causes.toml): marked (S) and left out of the sweep's
+    summary; the paper's disturbance run with the full-model controller marks nothing; the setting's bound.
 """
+import dataclasses
 import json
+import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -156,7 +162,7 @@ def test_push_onto_the_stop_is_marked_and_the_next_plateau_reads_the_request(pus
             assert abs(e[f"err_{ax}_pct"]) < 1.0, (e["index"], ax, e[f"err_{ax}_pct"])
     # Table 4 marks it, and a sweep's summary leaves it out
     text = paper_report.table4({"backstepping_full": {"stiffness": st}}, with_paper=False)
-    marked = [line for line in text.splitlines() if line.endswith("(E)")]
+    marked = [line for line in text.splitlines() if "  (E)" in line]
     assert len(marked) == len(contact) and "(E) end stop" in text
     _, summary, _ = worker.flatten(st, {})
     assert summary["n_end_stop_plateaus"] == len(contact)
@@ -189,3 +195,79 @@ def test_fast_figure_eight_reports_its_time_at_the_stop(tmp_path, capsys):
     assert rc == 0
     e = json.loads((tmp_path / "cap" / "summary.json").read_text())["scenarios"]["figure8_fast"]["impedance"]
     assert e["stop_report"] is None and e["limits"]["stop_share"] == share
+
+
+# --------------------------------------------------------------------------- (e) valve saturation in a plateau
+
+SWEEP = Path(__file__).resolve().parents[1] / "sweeps" / "sensing_causes.toml"
+
+
+def _level_sets(label: str) -> list[str]:
+    """The ``--set`` strings of one level of sweeps/sensing_causes.toml, read from the file."""
+    grid = tomllib.loads(SWEEP.read_text())["grid"]["cause"]
+    values = grid["values"][grid["labels"].index(label)]
+    fmt = lambda v: f'"{v}"' if isinstance(v, str) else str(v).lower() if isinstance(v, bool) else repr(v)  # noqa: E731
+    return [f"{k}={fmt(v)}" for k, v in zip(grid["set"], values, strict=True)] + ["scenario.seed=1"]
+
+
+def _table_rows(st: list[dict], flag: str) -> int:
+    """How many Table 4 lines the entries with ``flag`` give (one per loaded axis)."""
+    return sum(len(e["direction"]) for e in st if e[flag])
+
+
+@pytest.fixture(scope="module")
+def oscillating(lib):
+    """The impedance controller, 80 Hz tracker with 5 ms latency, alpha-beta estimator (the sweep's level)."""
+    sets = _level_sets("tracker rate+latency alone")
+    return sets, sim.simulate(lib, scenario.load("disturbance", sets), "impedance", progress=False)
+
+
+def test_a_plateau_with_a_saturating_valve_is_marked_and_left_out(oscillating):
+    sets, res = oscillating
+    st = metrics.stiffness(res)
+    dt, share = res.scenario.dt_control, res.scenario.limits.sat_share_max
+    sat = [e for e in st if e["saturated"]]
+    assert sat, [round(e["sat_s"], 3) for e in st]
+    for e in st:                                  # the mark is the setting's test on sat_s (to a period)
+        cap = share * (e["t_end"] - e["t_start"])
+        assert (e["sat_s"] > cap - dt) if e["saturated"] else (e["sat_s"] <= cap + dt), (e["index"], e["sat_s"])
+        assert not e["end_stop"]                  # nothing else marks these plateaus
+    lim = metrics.limits(res)
+    assert sum(e["sat_s"] for e in st) <= lim["t_sat_any_s"] + 1e-9    # the run's test, on its windows
+    # Table 4 marks each of their rows and explains the mark
+    text = paper_report.table4({"impedance": {"stiffness": st}}, with_paper=False)
+    assert sum("  (S)" in line for line in text.splitlines()) == _table_rows(st, "saturated")
+    assert "(S) valve saturation" in text
+    # the sweep's summary counts them and leaves them out
+    _, summary, _ = worker.flatten(st, {})
+    assert summary["n_saturated_plateaus"] == len(sat) and summary["n_end_stop_plateaus"] == 0
+    valid = [abs(e[f"err_{ax}_pct"]) for e in st if not e["saturated"] and len(e["direction"]) == 1
+             for ax in e["direction"]]
+    assert summary["max_abs_err_single_axis"] == pytest.approx(max(valid))
+    # a cap of the whole window marks nothing
+    whole = dataclasses.replace(res, scenario=scenario.load("disturbance", sets + ["limits.sat_share_max=1.0"]))
+    st1 = metrics.stiffness(whole)
+    assert not any(e["saturated"] for e in st1) and [e["sat_s"] for e in st1] == [e["sat_s"] for e in st]
+    assert worker.flatten(st1, {})[1]["n_saturated_plateaus"] == 0
+
+
+def test_the_paper_disturbance_run_marks_no_plateau(lib):
+    """The full-model controller with the exact state (scenario 7.2 as published): no plateau saturated or on a stop."""
+    res = sim.simulate(lib, scenario.load("disturbance"), "backstepping_full", progress=False)
+    st = metrics.stiffness(res)
+    assert len(st) == len(res.inputs.plateaus) > 0
+    assert not any(e["saturated"] or e["end_stop"] for e in st), [(e["index"], e["sat_s"]) for e in st]
+    text = paper_report.table4({"backstepping_full": {"stiffness": st}}, with_paper=False)
+    assert "(S)" not in text and "(E)" not in text
+    assert worker.flatten(st, {})[1]["n_saturated_plateaus"] == 0
+
+
+@pytest.mark.parametrize("value", ["-0.1", "1.5"])
+def test_saturation_share_out_of_bounds_is_refused_in_one_line(tmp_path, capsys, value):
+    rc = run_mod.main(["--generated", "--scenario", "disturbance", "--quiet", "--no-figures", "--out", str(tmp_path),
+                       "--set", f"limits.sat_share_max={value}"])
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert rc == 2 and len(lines) == 1 and "Traceback" not in err, err
+    assert "limits.sat_share_max" in lines[0] and value in lines[0] and "[0, 1]" in lines[0], lines[0]
+    assert not (tmp_path / "summary.json").exists()

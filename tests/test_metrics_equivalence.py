@@ -143,6 +143,9 @@ def ref_stiffness(res):
     q, p, m = res.state("q"), res.scenario.p_plant(), res.scenario.limits.stop_margin
     h1, h2 = p[_params.INDEX["l1"]] / 2, p[_params.INDEX["l2"]] / 2
     contact = (q[:, 0] >= h1 - m) | (q[:, 0] <= -h1 + m) | (q[:, 1] >= h2 - m) | (q[:, 1] <= -h2 + m)
+    tol = res.scenario.p_ctl()[_params.INDEX["ctl_aw_q_tol"]]
+    q_req, q_sat = res.cols("q_req"), res.cols("q_sat")
+    sat = (np.abs(q_req - q_sat) > tol * np.abs(q_sat)).any(axis=1)
     for pl in res.inputs.plateaus:
         w = (t >= pl.t_start) & (t < pl.t_end)
         if not w.any():
@@ -155,6 +158,8 @@ def ref_stiffness(res):
         entry = {"index": pl.index, "direction": pl.direction, "t_start": pl.t_start, "t_end": pl.t_end,
                  "tau_s": tau, "settled": bool(pl.t_start - pl.t_on >= metrics.SETTLED_TAUS * tau),
                  "end_stop": bool(contact[on].any()), "stop_s": float(contact[on].sum() * res.scenario.dt_control),
+                 "saturated": bool(sat[w].sum() > res.scenario.limits.sat_share_max * w.sum()),
+                 "sat_s": float(sat[w].sum() * res.scenario.dt_control),
                  "K_set_x": pl.K_set_x, "K_set_y": pl.K_set_y, "B_cl1": pl.B_cl1, "B_cl2": pl.B_cl2,
                  "F_x": float(F[:, 0].mean()), "F_y": float(F[:, 1].mean()),
                  "dx_mm": 1e3 * float(d[:, 0].mean()), "dy_mm": 1e3 * float(d[:, 1].mean())}

@@ -113,6 +113,12 @@ def stiffness(res: Result) -> list[dict]:
     the plateau's force being fully applied to the end of its window (``stop_s``: for how long):
     such an entry measures the stop as much as the controller, and is not a valid stiffness
     (Table 4 marks it, the sweeps' summaries leave it out).
+
+    ``sat_s`` is the time any valve saturated in the plateau's measurement window (:func:`valve_saturated`,
+    the test of the run's ``t_sat_any_s``), and ``saturated`` says it exceeds ``limits.sat_share_max`` of
+    that window: the loop was clipping a valve (an oscillation the valves cannot feed), so eq. (B.1)
+    over the window measures that, not the stiffness; such an entry is marked (S) in Table 4 and left
+    out of the sweeps' summaries like an end-stop one.
     """
     from .transients import window
     out = []
@@ -121,6 +127,8 @@ def stiffness(res: Result) -> list[dict]:
     contact = np.zeros(res.n, bool)
     for v in stops.values():
         contact |= v
+    sat = valve_saturated(res).any(axis=1)
+    dt = res.scenario.dt_control
     for pl in res.inputs.plateaus:
         w = window(t, pl.t_start, pl.t_end)
         if w.start >= w.stop:
@@ -132,7 +140,9 @@ def stiffness(res: Result) -> list[dict]:
         entry = {"index": pl.index, "direction": pl.direction, "t_start": pl.t_start, "t_end": pl.t_end,
                  "tau_s": tau, "settled": bool(pl.t_start - pl.t_on >= SETTLED_TAUS * tau),
                  "end_stop": bool(contact[window(t, pl.t_on, pl.t_end)].any()),
-                 "stop_s": float(contact[window(t, pl.t_on, pl.t_end)].sum() * res.scenario.dt_control),
+                 "stop_s": float(contact[window(t, pl.t_on, pl.t_end)].sum() * dt),
+                 "saturated": bool(sat[w].sum() > res.scenario.limits.sat_share_max * (w.stop - w.start)),
+                 "sat_s": float(sat[w].sum() * dt),
                  "K_set_x": pl.K_set_x, "K_set_y": pl.K_set_y, "B_cl1": pl.B_cl1, "B_cl2": pl.B_cl2,
                  "F_x": float(F[:, 0].mean()), "F_y": float(F[:, 1].mean()),
                  "dx_mm": 1e3 * float(d[:, 0].mean()), "dy_mm": 1e3 * float(d[:, 1].mean())}

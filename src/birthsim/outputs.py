@@ -75,6 +75,9 @@ SUMMARY: dict[str, tuple[str, str]] = {
     "end_stop": ("-", "a piston was within limits.stop_margin of a stroke end during the plateau (from its force "
                       "fully applied to the end of its window): not a valid stiffness, marked (E) in Table 4"),
     "stop_s": ("s", "time a piston was at an end stop during the plateau"),
+    "saturated": ("-", "a valve saturated (the t_sat_* test) for more than limits.sat_share_max of the plateau's "
+                       "window: not a valid stiffness, marked (S) in Table 4"),
+    "sat_s": ("s", "time at least one valve's request was clipped during the plateau's window"),
     "limits": ("-", "per run: time at each end stop, time each valve saturated, time each force integrator was held"),
     "t_y1_top_s": ("s", "time y1 was within limits.stop_margin of +l1/2"),
     "t_y1_bottom_s": ("s", "time y1 was within limits.stop_margin of -l1/2"),
@@ -127,9 +130,9 @@ SUMMARY: dict[str, tuple[str, str]] = {
 
 
 TRACKING = ("rms_x_mm", "rms_y_mm", "max_x_mm", "max_y_mm", "rms_kpneu1", "rms_kpneu2")
-STIFFNESS = ("index", "direction", "t_start", "t_end", "tau_s", "settled", "end_stop", "stop_s", "K_set_x", "K_set_y",
-             "B_cl1", "B_cl2", "F_x", "F_y", "dx_mm", "dy_mm", "K_meas_x", "K_meas_y", "err_x_pct", "err_y_pct",
-             "K_rest_x", "K_rest_y", "err_rest_x_pct", "err_rest_y_pct")
+STIFFNESS = ("index", "direction", "t_start", "t_end", "tau_s", "settled", "end_stop", "stop_s", "saturated", "sat_s",
+             "K_set_x", "K_set_y", "B_cl1", "B_cl2", "F_x", "F_y", "dx_mm", "dy_mm", "K_meas_x", "K_meas_y",
+             "err_x_pct", "err_y_pct", "K_rest_x", "K_rest_y", "err_rest_x_pct", "err_rest_y_pct")
 VALVE_MAP = ("file", "sha256", "voltages", "pressures", "U_range_V", "P_range_Pa")
 ENTRY = ("sensors", "status", "stop_report", "sim_time_s", "wall_time_s", "warnings")
 LIMITS = ("t_y1_top_s", "t_y1_bottom_s", "t_y2_top_s", "t_y2_bottom_s", "stop_share", "t_sat_p1_s", "t_sat_n1_s",

@@ -56,7 +56,8 @@ def table4(summary: dict, with_paper: bool = True) -> str:
                 for j, e in enumerate(sel):
                     K, err, d = e[f"K_meas_{axis}"], e[f"err_{axis}_pct"], e[f"d{axis}_mm"]
                     pv = (lambda k, j=j, paper=paper: f" [{paper[k][j]:>7g}]") if paper and j < 3 else (lambda k: "")
-                    mark = ("" if e.get("settled", True) else "  (*)") + ("  (E)" if e.get("end_stop") else "")
+                    mark = (("" if e.get("settled", True) else "  (*)") + ("  (E)" if e.get("end_stop") else "")
+                            + ("  (S)" if e.get("saturated") else ""))
                     lines.append(f"{label:18s} {axis:4s} {e[f'K_set_{axis}']:7.0f} {d:8.2f}{pv('d_mm'):>8s} "
                                  f"{K:8.0f}{pv('K'):>10s} {err:7.2f}{pv('err'):>9s}{mark}")
     if any(not e.get("settled", True) for c in controller_table.NAMES
@@ -66,6 +67,9 @@ def table4(summary: dict, with_paper: bool = True) -> str:
     if any(e.get("end_stop") for c in controller_table.NAMES for e in ((summary.get(c) or {}).get("stiffness") or [])):
         lines.append("(E) end stop: a piston was on an end stop during the plateau (within limits.stop_margin of a "
                      "stroke end): the number measures the stop, not the controller's stiffness")
+    if any(e.get("saturated") for c in controller_table.NAMES for e in ((summary.get(c) or {}).get("stiffness") or [])):
+        lines.append("(S) valve saturation: a valve saturated for more than limits.sat_share_max of the window (sat_s "
+                     "in summary.json): the number measures a loop clipping its valves, not the stiffness")
     if lines and table4_paper:
         lines.append("Brackets: the paper's Table 4, taken to be the periods with B_cl1 = 250, B_cl2 = 500 N s/m.")
     elif lines:

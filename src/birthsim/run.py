@@ -34,7 +34,8 @@ spent more than ``limits.stop_share_max`` of its time with a piston on an end st
 its status stays ``ok`` and the exit status 0, and it is reported beside ``ok`` -- its
 ``stop_report`` in ``summary.json``, the limits table of ``tables.txt`` and the printed line
 ("ok, AT END STOP: ...") -- with the time at each stop and the time each valve saturated
-(``limits``); its disturbance plateaus with contact are marked (E) in Table 4.  Scripts that
+(``limits``); its disturbance plateaus with contact are marked (E) in Table 4, and those during which
+a valve saturated for more than ``limits.sat_share_max`` of the window (S).  Scripts that
 must not accept such a run read ``stop_report``.
 """
 from __future__ import annotations

@@ -453,7 +453,9 @@ class Limits(_Table):
     the time each valve saturates go into ``summary.json`` (``limits``), the tables and the sweep
     rows; a run at a stop longer than ``stop_share_max`` of its time is reported beside its
     status (``end_stop``), and a disturbance plateau with contact is marked and not a valid
-    stiffness (:func:`birthsim.metrics.limits`, :func:`birthsim.metrics.stiffness`).
+    stiffness (:func:`birthsim.metrics.limits`, :func:`birthsim.metrics.stiffness`); so is one
+    during which a valve saturated (:func:`birthsim.metrics.valve_saturated`, the run's
+    ``t_sat_*`` test) for more than ``sat_share_max`` of its measurement window.
     """
 
     stop_margin: float = setting(1e-3, "m", (0.0, 0.02), "a piston within this of a stroke end is at the end stop "
@@ -461,6 +463,10 @@ class Limits(_Table):
     stop_share_max: float = setting(0.02, "-", (0.0, 1.0), "a run at an end stop for more than this share of its "
                                     "time is reported as such beside its status", "[own] a 1 s contact in 60 s "
                                     "is reported")
+    sat_share_max: float = setting(0.05, "-", (0.0, 1.0), "a disturbance plateau during which a valve saturated "
+                                   "for more than this share of its eq. (B.1) window is marked (S) and is not a "
+                                   "valid stiffness", "[own] 50 ms of the 1 s window of 7.2: a loop that keeps "
+                                   "clipping a valve, not a single clipped request")
 
 
 @dataclass(frozen=True)

@@ -116,15 +116,18 @@ def flatten(stiffness: list[dict], tracking: dict) -> tuple[dict, dict, dict]:
     rows) and of the two-axis plateaus, the signed mean of the single-axis ones (the bias),
     and the same two of the single-axis errors measured from the rest.  A plateau with end-stop contact
     (``end_stop``, :func:`birthsim.metrics.stiffness`) keeps its columns but is left out of the summary: it is
-    not a valid stiffness (``n_end_stop_plateaus`` counts them).
+    not a valid stiffness (``n_end_stop_plateaus`` counts them); so is one during which a valve saturated for more
+    than ``limits.sat_share_max`` of its window (``saturated``; ``n_saturated_plateaus`` counts them, a plateau
+    with both counts in both).
     """
     errs, single, both, rest = {}, [], [], []
-    n_stop = 0
+    n_stop = n_sat = 0
     num = lambda v: None if v is None or not math.isfinite(float(v)) else float(v)     # noqa: E731
     for e in stiffness:
         tag = f"p{e['index']:02d}_{e['direction']}"
-        valid = not e.get("end_stop", False)
-        n_stop += not valid
+        n_stop += bool(e.get("end_stop", False))
+        n_sat += bool(e.get("saturated", False))
+        valid = not (e.get("end_stop", False) or e.get("saturated", False))
         for ax in ("x", "y"):
             if ax in e["direction"]:
                 v = num(e[f"err_{ax}_pct"])
@@ -142,7 +145,7 @@ def flatten(stiffness: list[dict], tracking: dict) -> tuple[dict, dict, dict]:
                "mean_err_single_axis": stat(np.mean, single),
                "max_abs_err_xy": stat(absmax, both), "mean_abs_err_xy": stat(absmean, both),
                "max_abs_err_rest_single_axis": stat(absmax, rest), "mean_err_rest_single_axis": stat(np.mean, rest),
-               "n_end_stop_plateaus": n_stop}
+               "n_end_stop_plateaus": n_stop, "n_saturated_plateaus": n_sat}
     return errs, summary, {f"tracking_{k}": _clean(v) for k, v in tracking.items()}
 
 
