@@ -189,3 +189,33 @@ def test_fast_figure_eight_reports_its_time_at_the_stop(tmp_path, capsys):
     assert rc == 0
     e = json.loads((tmp_path / "cap" / "summary.json").read_text())["scenarios"]["figure8_fast"]["impedance"]
     assert e["stop_report"] is None and e["limits"]["stop_share"] == share
+
+
+def test_the_rendered_impedance_marks_the_windows_at_the_stop(lib, push):
+    """transients.impedance: a plateau whose impedance window has a piston within limits.stop_margin of a
+    stroke end (metrics.at_end_stops) carries end_stop, is marked (E) in the rendered-impedance table and is
+    left out of max_plateau_imp_dev_mm (counted in n_plateau_imp_end_stop)."""
+    from birthsim import transients
+    tr = transients.of(lib, push)
+    contact = np.zeros(push.n, bool)
+    for v in metrics.at_end_stops(push).values():
+        contact |= v
+    by_index = {pl.index: pl for pl in push.inputs.plateaus}
+    marked = []
+    for e in tr["plateaus"]:
+        w = transients.window(push.t, max(e["t_step"] - push.scenario.force.rest, 0.0), by_index[e["index"]].t_end)
+        assert e["end_stop"] == bool(contact[w].any()), e["index"]
+        assert (e["stop_s"] > 0) == e["end_stop"]
+        if e["end_stop"]:
+            marked.append(e)
+    valid = [e for e in tr["plateaus"] if e["imp_dev_mm"] is not None and not e["startup"] and not e["end_stop"]]
+    assert marked and valid
+    text = transients.table({"backstepping_full": {"transients": tr}}, "end_stop")
+    imp = text.split("Rendered impedance")[1]
+    assert sum(line.endswith("(E)") for line in imp.splitlines()) == sum(e["imp_dev_mm"] is not None
+                                                                          for e in marked)
+    cols = transients.flatten(tr)
+    assert cols["max_plateau_imp_dev_mm"] == max(e["imp_dev_mm"] for e in valid)
+    assert cols["n_plateau_imp_end_stop"] == sum(not e["startup"] and e["imp_dev_mm"] is not None for e in marked)
+    # the contact windows read worse than every valid one: left in, they would set the maximum
+    assert max(e["imp_dev_mm"] for e in marked if e["imp_dev_mm"] is not None) > cols["max_plateau_imp_dev_mm"]

@@ -73,8 +73,11 @@ SUMMARY: dict[str, tuple[str, str]] = {
     "err_rest_y_pct": ("%", "(K_rest_y - K_set_y) / K_set_y"),
     # end stops and saturation (metrics.limits, metrics.stiffness; scenario table [limits])
     "end_stop": ("-", "a piston was within limits.stop_margin of a stroke end during the plateau (from its force "
-                      "fully applied to the end of its window): not a valid stiffness, marked (E) in Table 4"),
-    "stop_s": ("s", "time a piston was at an end stop during the plateau"),
+                      "fully applied to the end of its window): not a valid stiffness, marked (E) in Table 4; in "
+                      "transients: during its impedance window, marked (E) in the rendered-impedance table and "
+                      "left out of max_plateau_imp_dev_mm"),
+    "stop_s": ("s", "time a piston was at an end stop during the plateau (in transients: during its impedance "
+                    "window)"),
     "limits": ("-", "per run: time at each end stop, time each valve saturated, time each force integrator was held"),
     "t_y1_top_s": ("s", "time y1 was within limits.stop_margin of +l1/2"),
     "t_y1_bottom_s": ("s", "time y1 was within limits.stop_margin of -l1/2"),
@@ -136,7 +139,8 @@ LIMITS = ("t_y1_top_s", "t_y1_bottom_s", "t_y2_top_s", "t_y2_bottom_s", "stop_sh
           "t_sat_p2_s", "t_sat_n2_s", "t_sat_any_s", "t_aw1_s", "t_aw2_s")
 TRANSIENTS = ("index", "direction", "axis", "ramp_s", "dF_N", "step", "step_mm", "overshoot_pct", "rise_time_s",
               "settling_time_s", "ss_error", "ss_error_mm", "imp_dev_mm", "imp_dev_pct", "K_app", "B_app", "M_app",
-              "K_req", "B_req", "M_req", "startup", "signal", "unit", "t_step", "move_s", "from", "to")
+              "K_req", "B_req", "M_req", "startup", "signal", "unit", "t_step", "move_s", "from", "to",
+              "end_stop", "stop_s")
 OPAQUE = ("provenance",)      # described by their own module, not walked by unknown_keys
 
 

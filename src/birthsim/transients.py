@@ -65,7 +65,12 @@ samples' forces).
   ``M_req``); e'' by central differences of e' (np.gradient);
 - ``startup``: the window starts before ``scenario.settle`` (the loop still converging from
   its initial state: not the rendered impedance); such entries are kept but left out of the
-  sweep rows' maxima (``max_plateau_imp_dev_mm``, ``max_plateau_imp_dev_pct``).
+  sweep rows' maxima (``max_plateau_imp_dev_mm``, ``max_plateau_imp_dev_pct``);
+- ``end_stop``: a piston was at an end stop (Table 4's definition, ``metrics.at_end_stops``: within
+  ``limits.stop_margin`` of a stroke end) at some period of the impedance window (``stop_s``: for
+  how long).  The response then measures the stop as much as the controller: such entries are
+  kept, marked (E) in the table, and left out of the sweep rows' maxima too (counted in
+  ``n_plateau_imp_end_stop``).
 
 Per reference step (:func:`reference_steps`)
 --------------------------------------------
@@ -266,11 +271,17 @@ def impedance(lib, res, entries: list[dict]) -> list[dict]:
     F = res.inputs.fext[: res.n]
     q_d = L.REF.take(res.inputs.ref[: res.n], ("y_d1", "y_d2"))
     by_index = {pl.index: pl for pl in res.inputs.plateaus}
+    from .metrics import at_end_stops
+    contact = np.zeros(res.n, bool)
+    for v in at_end_stops(res).values():
+        contact |= v
     for ent in entries:
         pl = by_index[ent["index"]]
         w = window(t, max(ent["t_step"] - rest, 0.0), pl.t_end)
         keys = ("imp_dev_mm", "imp_dev_pct", "K_app", "B_app", "M_app", "K_req", "B_req", "M_req", "startup")
         ent.update(dict.fromkeys(keys))
+        ent["end_stop"] = bool(contact[w].any())
+        ent["stop_s"] = float(contact[w].sum() * dt)
         if w.stop - w.start < 4:
             continue
         k = w.start
@@ -380,7 +391,8 @@ def table(entries: dict, name: str) -> str:
                          f"{_f(e['settling_time_s'])} {_f(e['ss_error_mm'], '9.3f')}")
         lines += [f"\nRendered impedance per disturbance plateau, scenario {name!r} (the response against the ideal "
                   f"M e'' + B e' + K e = F driven by the same force; apparent K, B, M of a least-squares fit along the "
-                  f"stepped axis; (s): the window starts before the settle time)",
+                  f"stepped axis; (s): the window starts before the settle time; (E): a piston at an end stop in "
+                  f"the window, not the rendered impedance)",
                   f"{'controller':18s} {'plateau':>8s} {'axis':>4s} {'step mm':>8s} {'dev mm':>7s} {'dev %':>6s} "
                   f"{'K_app N/m':>9s} {'K_req':>7s} {'B_app Ns/m':>10s} {'B_req':>7s} {'M_app kg':>8s} {'M_req':>5s}"]
         for c, e in rows_p:
@@ -389,7 +401,7 @@ def table(entries: dict, name: str) -> str:
             lines.append(f"{c:18s} {e['index']:5d} {e['direction']:>2s} {e['axis']:>4s} {_f(e['step_mm'], '8.2f')} "
                          f"{_f(e['imp_dev_mm'], '7.3f')} {_f(e['imp_dev_pct'], '6.2f')} {_f(e['K_app'], '9.0f')} "
                          f"{e['K_req']:7.0f} {_f(e['B_app'], '10.1f')} {e['B_req']:7.1f} {_f(e['M_app'], '8.3f')} "
-                         f"{e['M_req']:5.2f}{' (s)' if e['startup'] else ''}")
+                         f"{e['M_req']:5.2f}{' (s)' if e['startup'] else ''}{' (E)' if e.get('end_stop') else ''}")
     if rows_s:
         lines += [f"\nTransients per reference step, scenario {name!r} (from the start of the reference's move; "
                   f"2 % band; ss error against the new level)",
@@ -411,7 +423,8 @@ def flatten(tr: dict) -> dict:
     ss_err_mm, imp_dev_mm, imp_dev_pct, K_app, B_app, M_app}``, per step ``sNN_<signal>_{...}, ss_err_<unit>``,
     and the largest overshoot and settling time over the plateaus and over the steps
     (``max_plateau_overshoot_pct``, ...), and the largest impedance deviation over the plateaus after the
-    settle time (``max_plateau_imp_dev_mm``, ``max_plateau_imp_dev_pct``)."""
+    settle time and without end-stop contact (``max_plateau_imp_dev_mm``, ``max_plateau_imp_dev_pct``; the
+    plateaus left out for contact counted in ``n_plateau_imp_end_stop``)."""
     cols = {}
     for e in tr.get("plateaus", []):
         tag = f"p{e['index']:02d}_{e['direction']}_{e['axis']}"
@@ -431,6 +444,9 @@ def flatten(tr: dict) -> dict:
             v = [e[k] for e in tr.get(group, []) if e[k] is not None]
             cols[f"max_{group[:-1]}_{short}"] = max(v) if v else None
     for k in ("imp_dev_mm", "imp_dev_pct"):
-        v = [e[k] for e in tr.get("plateaus", []) if e.get(k) is not None and not e.get("startup")]
+        v = [e[k] for e in tr.get("plateaus", [])
+             if e.get(k) is not None and not e.get("startup") and not e.get("end_stop")]
         cols[f"max_plateau_{k}"] = max(v) if v else None
+    cols["n_plateau_imp_end_stop"] = sum(bool(e.get("end_stop")) for e in tr.get("plateaus", [])
+                                         if e.get("imp_dev_mm") is not None and not e.get("startup"))
     return cols
