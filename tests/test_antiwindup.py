@@ -219,3 +219,40 @@ def test_the_rendered_impedance_marks_the_windows_at_the_stop(lib, push):
     assert cols["n_plateau_imp_end_stop"] == sum(not e["startup"] and e["imp_dev_mm"] is not None for e in marked)
     # the contact windows read worse than every valid one: left in, they would set the maximum
     assert max(e["imp_dev_mm"] for e in marked if e["imp_dev_mm"] is not None) > cols["max_plateau_imp_dev_mm"]
+
+
+def test_a_run_that_does_not_track_is_reported_and_the_papers_tracking_is_not(tmp_path, capsys):
+    """metrics.track_report: the fast figure eight under the paper's backstepping finishes (rc 0, status ok)
+    with an rms error above limits.track_rms_max: reported beside ok in the printed line, summary.json and
+    the sweep row; the paper's tracking scenario (section 7.1) is not reported for any controller."""
+    rc = run_mod.main(["--generated", "--scenario", "figure8_fast", "--controller", "backstepping", "--no-figures",
+                       "--out", str(tmp_path / "f8")])
+    printed = capsys.readouterr().out
+    assert rc == 0
+    s = json.loads((tmp_path / "f8" / "summary.json").read_text())
+    e = s["scenarios"]["figure8_fast"]["backstepping"]
+    cap = scenario.load("figure8_fast").limits.track_rms_max
+    assert e["status"] == "ok" and max(e["tracking"]["rms_x_mm"], e["tracking"]["rms_y_mm"]) > 1e3 * cap
+    assert e["track_report"] and "limits.track_rms_max" in e["track_report"]
+    assert s["backstepping"]["track_report"] == f"figure8_fast: {e['track_report']}"
+    assert f"ok, NOT TRACKING: {e['track_report']}" in printed
+    assert s["units"]["track_report"] == "-"
+    res = sim.simulate(birthsim.load(), scenario.load("figure8_fast"), "backstepping", progress=False)
+    row = {}
+    worker._summarise(row, birthsim.load(), res.scenario, res)
+    assert row["track_report"] == e["track_report"] and "track_report" not in row["limits"]
+    # the paper's tracking: within the bound for every controller, no report
+    rc = run_mod.main(["--generated", "--scenario", "tracking", "--no-figures", "--quiet",
+                       "--out", str(tmp_path / "tr")])
+    assert rc == 0
+    s = json.loads((tmp_path / "tr" / "summary.json").read_text())
+    cap = scenario.load("tracking").limits.track_rms_max
+    for ctl, e in s["scenarios"]["tracking"].items():
+        assert e["status"] == "ok" and e["track_report"] is None, ctl
+        assert max(e["tracking"]["rms_x_mm"], e["tracking"]["rms_y_mm"]) <= 1e3 * cap, ctl
+    # a bound above the figure eight's error: reported no longer
+    rc = run_mod.main(["--generated", "--scenario", "figure8_fast", "--controller", "backstepping", "--no-figures",
+                       "--quiet", "--out", str(tmp_path / "cap"), "--set", "limits.track_rms_max=0.5"])
+    assert rc == 0
+    e = json.loads((tmp_path / "cap" / "summary.json").read_text())["scenarios"]["figure8_fast"]["backstepping"]
+    assert e["track_report"] is None

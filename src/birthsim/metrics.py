@@ -88,7 +88,26 @@ def limits(res: Result) -> dict:
     worst = max(stops, key=lambda k: stops[k].sum())
     out["stop_report"] = (f"at an end stop {100 * share:.1f} % of the run (above limits.stop_share_max = "
                        f"{100 * cap:g} %; longest {worst} {out[f't_{worst}_s']:.2f} s)") if share > cap else None
+    out["track_report"] = track_report(res)
     return out
+
+
+def track_report(res: Result) -> str | None:
+    """None, or the sentence that reports a run without external force as not tracking: its rms Cartesian
+    error after ``scenario.settle`` (as :func:`tracking`'s ``rms_x_mm``, ``rms_y_mm``) above
+    ``limits.track_rms_max`` on x or y.  A run with a force is displaced on purpose (its compliance): not
+    judged here.  The run is still ``ok`` (it finished); this says its numbers are not those of tracking."""
+    sc = res.scenario
+    if np.any(res.inputs.fext[: res.n] != 0):
+        return None
+    keep = res.t >= sc.settle
+    if not keep.any():
+        return None
+    e = res.pos[keep] - res.inputs.jet[: res.n, :, 0][keep]
+    rms = np.sqrt(np.mean(e**2, axis=0))
+    cap = sc.limits.track_rms_max
+    over = [f"rms {ax} {1e3 * rms[i]:.1f} mm" for i, ax in enumerate("xy") if rms[i] > cap]
+    return f"{', '.join(over)} > limits.track_rms_max = {1e3 * cap:g} mm" if over else None
 
 
 def stiffness(res: Result) -> list[dict]:

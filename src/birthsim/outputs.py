@@ -95,6 +95,9 @@ SUMMARY: dict[str, tuple[str, str]] = {
     "stop_report": ("-", "null, or why the run is reported beside its status: at an end stop for more than "
                          "limits.stop_share_max of its time (the status stays ok and the exit status 0: the run "
                          "finished)"),
+    "track_report": ("-", "null, or why the run is reported beside its status: without external force, its rms "
+                          "error after scenario.settle above limits.track_rms_max on x or y (not tracking; the "
+                          "status stays ok and the exit status 0: the run finished)"),
     # transients (birthsim.transients: definitions there)
     "transients": ("-", "per scenario and controller: step responses per disturbance plateau and per reference step"),
     "plateaus": ("-", "in transients: one entry per force change of a disturbance plateau"),
@@ -134,7 +137,7 @@ STIFFNESS = ("index", "direction", "t_start", "t_end", "tau_s", "settled", "end_
              "B_cl1", "B_cl2", "F_x", "F_y", "dx_mm", "dy_mm", "K_meas_x", "K_meas_y", "err_x_pct", "err_y_pct",
              "K_rest_x", "K_rest_y", "err_rest_x_pct", "err_rest_y_pct")
 VALVE_MAP = ("file", "sha256", "voltages", "pressures", "U_range_V", "P_range_Pa")
-ENTRY = ("sensors", "status", "stop_report", "sim_time_s", "wall_time_s", "warnings")
+ENTRY = ("sensors", "status", "stop_report", "sim_time_s", "wall_time_s", "warnings", "track_report")
 LIMITS = ("t_y1_top_s", "t_y1_bottom_s", "t_y2_top_s", "t_y2_bottom_s", "stop_share", "t_sat_p1_s", "t_sat_n1_s",
           "t_sat_p2_s", "t_sat_n2_s", "t_sat_any_s", "t_aw1_s", "t_aw2_s")
 TRANSIENTS = ("index", "direction", "axis", "ramp_s", "dF_N", "step", "step_mm", "overshoot_pct", "rise_time_s",

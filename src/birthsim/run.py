@@ -35,7 +35,11 @@ its status stays ``ok`` and the exit status 0, and it is reported beside ``ok`` 
 ``stop_report`` in ``summary.json``, the limits table of ``tables.txt`` and the printed line
 ("ok, AT END STOP: ...") -- with the time at each stop and the time each valve saturated
 (``limits``); its disturbance plateaus with contact are marked (E) in Table 4.  Scripts that
-must not accept such a run read ``stop_report``.
+must not accept such a run read ``stop_report``.  Likewise a run without external force whose rms
+error after the settling window is above ``limits.track_rms_max`` on x or y (10 mm by default) finished:
+status ``ok``, exit status 0, reported beside ``ok`` ("ok, NOT TRACKING: rms x ... mm > ...") in the printed
+line and ``summary.json``'s ``track_report`` (and the sweep rows'); scripts that must not accept it read
+``track_report``.
 """
 from __future__ import annotations
 
@@ -129,13 +133,16 @@ def summarize(lib, results_by_scenario: dict) -> dict:
                      "tracking": metrics.tracking(lib, r), "stiffness": metrics.stiffness(r),
                      "transients": transients.of(lib, r),
                      "sim_time_s": r.n * r.scenario.dt_control, "wall_time_s": r.wall_time_s,
-                     "status": r.status, "stop_report": lim.pop("stop_report"), "limits": lim,
+                     "status": r.status, "stop_report": lim.pop("stop_report"),
+                     "track_report": lim.pop("track_report"), "limits": lim,
                      "warnings": list(r.warnings)}
             details[name][ctl] = entry
             s = summary[ctl] or {"tracking": None, "stiffness": None, "stop_report": None, "sim_time_s": 0.0,
-                                 "wall_time_s": 0.0}
+                                 "wall_time_s": 0.0, "track_report": None}
             if entry["stop_report"] and not s["stop_report"]:
                 s["stop_report"] = f"{name}: {entry['stop_report']}"
+            if entry["track_report"] and not s["track_report"]:
+                s["track_report"] = f"{name}: {entry['track_report']}"
             if s["tracking"] is None and not r.inputs.plateaus:
                 s["tracking"] = entry["tracking"]
             if s["stiffness"] is None and r.inputs.plateaus:
@@ -290,7 +297,8 @@ def main(argv=None) -> int:
                 print(f"{name:12s} {ctl:12s} simulated {e['sim_time_s']:.1f} s in {e['wall_time_s']:.2f} s "
                       f"({e['sim_time_s'] / max(e['wall_time_s'], 1e-9):.0f}x real time, "
                       f"{'compiled' if lib.generated else 'CasADi'}): {e.get('status', 'ok')}"
-                      + (f", AT END STOP: {e['stop_report']}" if e.get("stop_report") else ""))
+                      + (f", AT END STOP: {e['stop_report']}" if e.get("stop_report") else "")
+                      + (f", NOT TRACKING: {e['track_report']}" if e.get("track_report") else ""))
         print(f"\nwrote {out}")
     return status
 

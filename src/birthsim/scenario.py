@@ -453,7 +453,10 @@ class Limits(_Table):
     the time each valve saturates go into ``summary.json`` (``limits``), the tables and the sweep
     rows; a run at a stop longer than ``stop_share_max`` of its time is reported beside its
     status (``end_stop``), and a disturbance plateau with contact is marked and not a valid
-    stiffness (:func:`birthsim.metrics.limits`, :func:`birthsim.metrics.stiffness`).
+    stiffness (:func:`birthsim.metrics.limits`, :func:`birthsim.metrics.stiffness`).  A run without
+    external force whose rms error after ``scenario.settle`` exceeds ``track_rms_max`` on x or y is
+    reported likewise (``track_report``, :func:`birthsim.metrics.track_report`): it finished, but
+    does not follow its reference.
     """
 
     stop_margin: float = setting(1e-3, "m", (0.0, 0.02), "a piston within this of a stroke end is at the end stop "
@@ -461,6 +464,9 @@ class Limits(_Table):
     stop_share_max: float = setting(0.02, "-", (0.0, 1.0), "a run at an end stop for more than this share of its "
                                     "time is reported as such beside its status", "[own] a 1 s contact in 60 s "
                                     "is reported")
+    track_rms_max: float = setting(0.01, "m", (0.0, 1.0), "a run without external force whose rms Cartesian error "
+                                   "(x or y, after scenario.settle) is above this is reported beside its status as "
+                                   "not tracking", "[own] ten times the paper's tracking rms of about 1 mm (Fig. 8)")
 
 
 @dataclass(frozen=True)

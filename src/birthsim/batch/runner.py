@@ -289,7 +289,8 @@ def find_row(out: Path, run: str, spec: Spec | None = None) -> dict:
     raise SweepError(f"run id {run!r} is not in {Path(out) / store.RESULTS}" + (" nor in the sweep" if spec else ""))
 
 
-COMPARED = ("status", "summary", "tracking", "errors", "stiffness", "transients", "limits", "stop_report")
+COMPARED = ("status", "summary", "tracking", "errors", "stiffness", "transients", "limits", "stop_report",
+            "track_report")
 
 
 def rerun(row: dict, generated: bool = True) -> tuple[dict, list[str]]:

@@ -160,7 +160,7 @@ def _cell(v):
 
 def table(tasks: list[dict], rows: dict, varied: list[str]) -> tuple[list[str], list[list]]:
     """(header, rows) of the CSV: the tasks that have a row, in sweep order."""
-    head = ["run", "id", "seed", "sample", "controller"] + list(varied) + ["status", "stop_report"]
+    head = ["run", "id", "seed", "sample", "controller"] + list(varied) + ["status", "stop_report", "track_report"]
     summary, tracking, errors, trans, lims = [], [], [], [], []
     body = []
     for i, t in enumerate(tasks):
@@ -181,7 +181,7 @@ def table(tasks: list[dict], rows: dict, varied: list[str]) -> tuple[list[str], 
         flat = {**r.get("summary", {}), **(r.get("limits") or {}), **r.get("tracking", {}), **r.get("errors", {}),
                 **(r.get("transients") or {})}
         line = [i, t["id"], t["seed"], t["sample"], t["controller"]] + [vals.get(c) for c in varied]
-        line += [r["status"], r.get("stop_report") or ""]
+        line += [r["status"], r.get("stop_report") or "", r.get("track_report") or ""]
         line += [flat.get(c) for c in summary + lims + tracking + errors + trans] + [r.get("message", "")]
         out.append([_cell(v) for v in line])
     return head, out

@@ -212,7 +212,7 @@ def _summarise(row: dict, lib, sc, res) -> None:
     tr = {} if res.inputs.plateaus else metrics.tracking(lib, res)
     errs, summary, tracking = flatten(stiff, tr)
     lim = metrics.limits(res)
-    row.update(stop_report=lim.pop("stop_report"), limits=_clean(lim))
+    row.update(stop_report=lim.pop("stop_report"), track_report=lim.pop("track_report"), limits=_clean(lim))
     row.update(summary=summary, tracking=tracking, errors=errs, stiffness=_clean(stiff),
                transients=_clean(transients.flatten(transients.of(lib, res))),
                sim_time_s=res.n * sc.dt_control)
