@@ -21,7 +21,8 @@ import time
 import numpy as np
 import pytest
 
-from birthsim.rt import protocol, session, ticklog
+from birthsim import settings
+from birthsim.rt import config, protocol, session, ticklog
 from birthsim.rt.analysis import stiffness
 from birthsim.rt.command import read_token, request
 from birthsim.rt.config import LoopConfig, RigConfig
@@ -305,7 +306,13 @@ def test_retuning_refuses_infeasible_and_applies_feasible(tmp_path, procs):
     bad = request(cport, {"cmd": "set", "K_clx": 1.0})      # K_cl2 > M violated
     assert not bad["ok"] and "eq. (64)" in bad["error"]
     assert not request(cport, {"cmd": "set", "K_clq": 1.0})["ok"]
-    assert not request(cport, {"cmd": "ref", "x": 0.9})["ok"]          # outside the workspace
+    assert not request(cport, {"cmd": "ref", "x": 0.9})["ok"]          # outside the workspace (or still moving)
+    bad = request(cport, {"cmd": "set", "K_clx": -5.0})                  # the value and its bound, as --set words it
+    b = {e.key: e for e in settings.describe(LoopConfig)}["K_clx"]
+    assert not bad["ok"] and bad["error"] == f"set: K_clx = -5 N/m is outside {b.bounds} N/m", bad
+    with pytest.raises(config.ConfigError) as exc:
+        config.override(LoopConfig(), ["K_clx=-5"])
+    assert str(exc.value).endswith(bad["error"].removeprefix("set: "))
     assert not request(cport, {"cmd": "warp"})["ok"]
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:       # not JSON (the owner's: it has the token)
         s.settimeout(2.0)
@@ -319,6 +326,10 @@ def test_retuning_refuses_infeasible_and_applies_feasible(tmp_path, procs):
     mv = request(cport, {"cmd": "ref", "x": 0.36})
     assert mv["ok"], mv
     wait_until(5.6 + mv["duration"] + 0.5)
+    bad = request(cport, {"cmd": "ref", "x": 0.9})                       # outside the workspace, no move running
+    assert not bad["ok"] and bad["error"].startswith("ref: the first failing point along the path, (x_c, y_c) = ")
+    x_fail = float(bad["error"].split("(x_c, y_c) = (")[1].split(",")[0])
+    assert 0.36 < x_fail < 0.9                                            # a point on the way, not the target
     t_safe = time.monotonic()                               # the move ended 0.5 s (of loop time) ago
     assert request(cport, {"cmd": "safe"})["ok"]
     time.sleep(0.1)

@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 import birthsim
+from birthsim import settings
 from birthsim.rt import protocol, session, ticklog
 from birthsim.rt.command import request
 from birthsim.rt.config import LoopConfig
@@ -301,6 +302,16 @@ def test_c_loop_set_applied_infeasible_refused_with_its_bound(tmp_path, procs):
     bad = request(cport, {"cmd": "set", "B_cl2": 40.0}, port_file=pf)
     assert not bad["ok"] and "eq. (64)" in bad["error"] and "bound" in bad["error"] and "B_cl2" in bad["error"]
     assert not request(cport, {"cmd": "set", "K_clq": 1.0}, port_file=pf)["ok"]
+    # a negative stiffness: the value and its bound, worded as the --set refusal (LoopConfig's bounds)
+    bad = request(cport, {"cmd": "set", "K_clx": -5.0}, port_file=pf)
+    b = {e.key: e for e in settings.describe(LoopConfig)}["K_clx"]
+    assert not bad["ok"] and bad["error"] == f"set: K_clx = -5 N/m is outside {b.bounds} N/m", bad
+    # a move out of the workspace names the first failing point along its path, and says so
+    t_end = time.monotonic() + 20.0                          # not while the arming move runs
+    while (bad := request(cport, {"cmd": "ref", "x": 0.9}, port_file=pf))["error"].startswith("a reference move"):
+        assert time.monotonic() < t_end, bad
+        time.sleep(0.05)
+    assert not bad["ok"] and "the first failing point along the path" in bad["error"], bad
     with pytest.raises(TimeoutError):            # without the token: dropped unread, no reply (issue 22)
         request(cport, {"cmd": "set", "K_clx": 2000.0}, timeout=0.5, token="")
     good = request(cport, {"cmd": "set", "K_clx": 2000.0, "id": 3}, port_file=pf)

@@ -58,6 +58,16 @@ def margin_violations(margins, lay) -> str:
                          for i in violated(m))
 
 
+def outside_bounds(name: str, value) -> str:
+    """``K_clx = -5 N/m is outside [0, 1e+06] N/m``: a schedule entry's value (layout ``sched``) and its bounds,
+    worded as the settings' own refusal (``--set``; the bounds of ``[schedule]``, scenario.ConstantSchedule)."""
+    from . import settings
+    from .scenario import ConstantSchedule
+    e = {x.key: x for x in settings.describe(ConstantSchedule)}[name]
+    unit = settings._unit(e.unit)
+    return f"{name} = {settings._num(float(value))}{unit} is outside {e.bounds}{unit}"
+
+
 def gains(lib, q, K_cart, B_cl, p=None, what="request"):
     """C1, C2, C5, C6, K_cl1, K_cl2 for a feasible request; InfeasibleGainsError otherwise.
 
@@ -69,7 +79,7 @@ def gains(lib, q, K_cart, B_cl, p=None, what="request"):
     B_cl = np.asarray(B_cl, float).reshape(2)
     for name, v in (("K_clx", K_cart[0]), ("K_cly", K_cart[1]), ("B_cl1", B_cl[0]), ("B_cl2", B_cl[1])):
         if not np.isfinite(v) or v < 0:
-            raise InfeasibleGainsError(f"{what}: {name} = {v!r} must be a finite non-negative number")
+            raise InfeasibleGainsError(f"{what}: {outside_bounds(name, v)}")
     kw = {} if p is None else {"p": p}
     out = lib.gain_tuning(q=np.asarray(q, float).reshape(2), K_cart=K_cart, B_cl=B_cl, **kw)
     m = np.asarray(out.margins)

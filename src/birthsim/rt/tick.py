@@ -16,7 +16,7 @@ from birthsim_models import controller_table
 from birthsim_models import layout as L
 
 from .. import sensing
-from ..feasibility import eq64_violations, margin_violations
+from ..feasibility import eq64_violations, margin_violations, outside_bounds
 from .config import K_PNEUD_ARM_MIN, PATH_POINTS, REF_DURATION_MAX, K_PNEUD_MAX, LoopConfig
 from . import protocol
 
@@ -170,12 +170,14 @@ def check_message(what: str, chk, sched, controller: str) -> str:
     value, index = chk[T["value"]], chk[T["index"]]
     if code == "pos_not_finite":
         return f"{what}: Cartesian position {np.array([x, y])} is not finite"
+    # a move (ref, arming move) is checked along its path: the point named is the first that fails on the way
+    where = "" if what == "set" else "the first failing point along the path, "
     if code == "no_ikm":
-        return f"{what}: (x_c, y_c) = ({x:.4f}, {y:.4f}) m has no inverse kinematics (eq. 4)"
+        return f"{what}: {where}(x_c, y_c) = ({x:.4f}, {y:.4f}) m has no inverse kinematics (eq. 4)"
     if code == "workspace":
         i = int(index)
-        return (f"{what} (x_c, y_c) = ({x:.4f}, {y:.4f}) m: q = (y1, y2) = ({q0:.4f}, {q1:.4f}) m violates "
-                f"{L.WORKSPACE_MARGIN_NAMES[i]} by {np.float64(value):.4g}" + (" m" if i < 2 else ""))
+        return (f"{what}: {where}(x_c, y_c) = ({x:.4f}, {y:.4f}) m: q = (y1, y2) = ({q0:.4f}, {q1:.4f}) m violates "
+                f"{L.WORKSPACE_MARGIN_NAMES[i]} by {float(value):.4g}" + (" m" if i < 2 else ""))
     sched = np.asarray(sched, float)
     if code == "sched_not_finite":
         return f"{what}: schedule {dict(zip(L.SCHED.names, sched.tolist(), strict=True))} is not finite"
@@ -184,7 +186,7 @@ def check_message(what: str, chk, sched, controller: str) -> str:
                 f"diag(K_clx, K_cly) through eq. (67) (bound: K_clxy = 0)")
     if code == "negative":
         name = L.SCHED.names[int(index)]
-        return f"{what}: {name} = {np.float64(value)!r} must be a finite non-negative number"
+        return f"{what}: {outside_bounds(name, value)}"
     m = np.asarray(chk[T["margins"]], float)
     K_cart, B_cl = sched[L.SCHED["K_cart"]], sched[L.SCHED["B_cl"]]
     if code == "eq64":
