@@ -180,7 +180,9 @@ def test_fast_figure_eight_reports_its_time_at_the_stop(tmp_path, capsys):
     assert e["status"] == "ok" and share > cap and e["stop_report"]
     assert sum(e["limits"][f"t_{k}_s"] for k in metrics.END_STOPS) >= share * e["sim_time_s"] - 1e-9
     assert s["impedance"]["stop_report"].startswith("figure8_fast: ")
-    assert "AT END STOP" in printed and "END STOP" in (tmp_path / "tables.txt").read_text()
+    tables = (tmp_path / "tables.txt").read_text()
+    assert "ok, AT END STOP" in printed and "ok, AT END STOP" in tables       # the same words in both
+    assert "s in total)" in e["stop_report"] and "longest" not in e["stop_report"]   # the total, not one contact
     assert s["units"]["limits"]["t_y2_top_s"] == "s"
     # a share cap above it: reported no longer
     rc = run_mod.main(["--generated", "--scenario", "figure8_fast", "--controller", "impedance", "--no-figures",

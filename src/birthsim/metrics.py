@@ -86,8 +86,9 @@ def limits(res: Result) -> dict:
     out.update({f"t_{e}_s": float((L.AW.take(aw, e) != 0).sum() * dt) for e in L.AW.names})
     cap = res.scenario.limits.stop_share_max
     worst = max(stops, key=lambda k: stops[k].sum())
+    t_worst = out[f"t_{worst}_s"]
     out["stop_report"] = (f"at an end stop {100 * share:.1f} % of the run (above limits.stop_share_max = "
-                       f"{100 * cap:g} %; longest {worst} {out[f't_{worst}_s']:.2f} s)") if share > cap else None
+                          f"{100 * cap:g} %; most at {worst}: {t_worst:.2f} s in total)") if share > cap else None
     out["track_report"] = track_report(res)
     return out
 

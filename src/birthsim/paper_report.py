@@ -77,7 +77,7 @@ def limits_table(summary: dict, name: str) -> str:
     """Time at each end stop, time the valves saturated and the force integrators were held, per controller of one
     scenario (``summary``: controller -> entry with ``limits``), and each run's ``stop_report``."""
     lines = [f"\nEnd stops and saturation, scenario {name!r} (s; share: of the run at a stop)",
-             f"{'controller':18s} {'status':14s} {'y1 top':>7s} {'y1 bot':>7s} {'y2 top':>7s} {'y2 bot':>7s} "
+             f"{'controller':18s} {'status':16s} {'y1 top':>7s} {'y1 bot':>7s} {'y2 top':>7s} {'y2 bot':>7s} "
              f"{'share %':>7s} {'sat P1':>7s} {'sat N1':>7s} {'sat P2':>7s} {'sat N2':>7s} {'aw1':>7s} {'aw2':>7s}"]
     reports = []
     for ctl in controller_table.NAMES:
@@ -85,8 +85,8 @@ def limits_table(summary: dict, name: str) -> str:
         lim = e.get("limits")
         if not lim:
             continue
-        status = e.get("status", "ok") + (", END STOP" if e.get("stop_report") else "")
-        lines.append(f"{ctl:18s} {status:14s} " + " ".join(
+        status = e.get("status", "ok") + (", AT END STOP" if e.get("stop_report") else "")   # as the run's line
+        lines.append(f"{ctl:18s} {status:16s} " + " ".join(
             f"{lim[k]:7.2f}" for k in ("t_y1_top_s", "t_y1_bottom_s", "t_y2_top_s", "t_y2_bottom_s"))
             + f" {100 * lim['stop_share']:7.1f} "
             + " ".join(f"{lim[f't_sat_{c}_s']:7.2f}" for c in ("p1", "n1", "p2", "n2"))
