@@ -237,3 +237,21 @@ def test_the_c_engines_supervisor_checks_a_retune_before_any_tick(lib):
     assert why and why.startswith("set under load_force_max = 50 N: the backstepping controller cannot hold")
     assert load_refusal(sup, "set", {"K_clx": 2000.0}) is None
     assert load_refusal(sup, "set", {"B_cl2": 1.0}) is None          # eq. (64): the tick's own refusal
+
+
+def test_a_negative_absolute_pressure_is_named_as_such(lib):
+    """The end-stop scenario's -90 N x push at 1500 N/m (scenarios/end_stop.toml, its warning at t = 9.5 s):
+    the backstepping's loaded pose needs P_p1 < 0 absolute; the message says the force cannot be held at that
+    stiffness at all, in one line, and keeps the ordinary wording for a pressure between 0 and the bound."""
+    sc = scenario.load("end_stop", ["load.check=warn"])
+    r = sim.simulate(lib, sc, "backstepping", progress=False)
+    neg = [w for w in r.warnings if "negative absolute pressure" in w]
+    assert neg, r.warnings
+    for w in neg:
+        _one_line(w)
+        m = re.search(r"needs a negative absolute pressure in (P_\w+) \((-[\d.]+) kPa\): the force cannot be held "
+                      r"at this stiffness at all", w)
+        assert m and float(m.group(2)) < 0, w
+        assert f"chamber {m.group(1)} = -" not in w
+    # a positive pressure below P_atm keeps "below the bound"
+    assert any(re.search(r"chamber P_\w+ = [\d.]+ kPa below the bound", w) for w in r.warnings), r.warnings

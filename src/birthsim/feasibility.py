@@ -326,6 +326,9 @@ def predict_load(lib, q_d, sched, K_pneud, forces, p=None, controller="backstepp
         for name, v in zip(CHAMBERS, P[j], strict=True):
             if not np.isfinite(v) or v > hi:
                 pred.problems.append(f"chamber {name} = {v / 1e3:.1f} kPa above the bound {hi / 1e3:.1f} kPa")
+            elif v < 0:                   # an absolute pressure: no chamber can hold the force at this stiffness
+                pred.problems.append(f"needs a negative absolute pressure in {name} ({v / 1e3:.1f} kPa): the force "
+                                     f"cannot be held at this stiffness at all")
             elif v < lo:
                 pred.problems.append(f"chamber {name} = {v / 1e3:.1f} kPa below the bound {lo / 1e3:.1f} kPa")
     return out
