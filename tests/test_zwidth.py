@@ -160,6 +160,9 @@ def test_lugre_plant_is_refused(lib):
     (["--K", "100:200:500"], ["--K", "n = 500", str(zw.GRID_MAX)]),
     (["--load", "600,0"], ["--load", "600", "500"]),
     (["--t", "-1"], ["--t", "-1"]),
+    (["--K", "-5:100:3"], ["--K", "lo = -5", "(0, 1e+06]"]),          # a value starting with '-': its bound named
+    (["--B", "-1:10:2"], ["--B", "lo = -1", "(0,"]),
+    (["--load", "-600,0"], ["--load", "600", "500"]),
     (["--controller", "nope"], ["nope", "backstepping"]),
     (["--validate", "--speed-fraction", "0"], ["--speed-fraction", "(0, 1]"]),
 ])
@@ -218,3 +221,10 @@ def test_infeasible_pose_request_is_refused_by_the_command(capsys, tmp_path):
     assert rc == 1
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "eq. (64)" in err and "B_cl1 = 1" in err, err
+
+
+def test_values_starting_with_a_minus_reach_their_option():
+    """zwidth.join_negative_values: '--K -5:100:3' is '--K=-5:100:3'; an option after it stays an option."""
+    assert zw.join_negative_values(["--K", "-5:100:3", "--no-map"]) == ["--K=-5:100:3", "--no-map"]
+    assert zw.join_negative_values(["--load", "-50,50"]) == ["--load=-50,50"]
+    assert zw.join_negative_values(["--K", "--no-map"]) == ["--K", "--no-map"]

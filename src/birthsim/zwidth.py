@@ -436,7 +436,27 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"zwidth: {message} (python -m birthsim.zwidth --help)\n")
 
 
+VALUE_OPTIONS = ("--K", "--B", "--load", "--t", "--speed-fraction")     # their values may start with '-'
+
+
+def join_negative_values(argv: list[str]) -> list[str]:
+    """``--K -5:100:3`` -> ``--K=-5:100:3`` (argparse takes a token starting with '-' and a digit for an
+    option): so that a negative value reaches its option's check and is refused with its bound."""
+    out, i = [], 0
+    while i < len(argv):
+        tok = argv[i]
+        nxt = argv[i + 1] if i + 1 < len(argv) else ""
+        if tok in VALUE_OPTIONS and len(nxt) > 1 and nxt[0] == "-" and (nxt[1].isdigit() or nxt[1] == "."):
+            out.append(f"{tok}={nxt}")
+            i += 2
+            continue
+        out.append(tok)
+        i += 1
+    return out
+
+
 def main(argv=None) -> int:
+    argv = join_negative_values(list(sys.argv[1:] if argv is None else argv))
     ap = _Parser(prog="python -m birthsim.zwidth", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--controller", default="all", help="a controller of the table or 'all' (default)")
@@ -444,7 +464,7 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override")
     ap.add_argument("--t", default="0", help="time of the scenario whose reference and schedule are the pose (s)")
     ap.add_argument("--load", default="0,0", help="constant force of the equilibrium Fx,Fy (N; default unloaded; "
-                    "a negative first value as --load=-50,50)")
+                    "a negative first value as --load -50,50 or --load=-50,50)")
     ap.add_argument("--K", default=None, help=f"Z-width grid of K_clx = K_cly, lo:hi:n (N/m; default "
                     f"{K_GRID[0]:g}:{K_GRID[1]:g}:{K_GRID[2]})")
     ap.add_argument("--B", default=None, help=f"Z-width grid of B_cl1, lo:hi:n (N s/m; default "
