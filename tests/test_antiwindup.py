@@ -214,6 +214,7 @@ def test_the_rendered_impedance_marks_the_windows_at_the_stop(lib, push):
     assert marked and valid
     text = transients.table({"backstepping_full": {"transients": tr}}, "end_stop")
     imp = text.split("Rendered impedance")[1]
+    assert transients.MASS_NOTE in imp.splitlines()                   # the legend of a negative fitted M_app
     assert sum(line.endswith("(E)") for line in imp.splitlines()) == sum(e["imp_dev_mm"] is not None
                                                                           for e in marked)
     cols = transients.flatten(tr)

@@ -62,7 +62,9 @@ samples' forces).
 
   (j the other axis; its requested coupling terms moved to the left, so that the ideal
   response itself fits the requested K_ii, B_ii, M: compare with ``K_req``, ``B_req``,
-  ``M_req``); e'' by central differences of e' (np.gradient);
+  ``M_req``); e'' by central differences of e' (np.gradient).  Where the window is dominated by
+  the spring and the damper (a slow push: e'' small), M is poorly determined and the fit may
+  return a negative ``M_app`` (the table's legend says so);
 - ``startup``: the window starts before ``scenario.settle`` (the loop still converging from
   its initial state: not the rendered impedance); such entries are kept but left out of the
   sweep rows' maxima (``max_plateau_imp_dev_mm``, ``max_plateau_imp_dev_pct``);
@@ -375,6 +377,10 @@ def _f(v, fmt="8.3f"):
     return f"{v:{fmt}}" if v is not None else f"{'-':>{int(fmt.split('.')[0])}s}"
 
 
+MASS_NOTE = ("(a negative M_app is the least-squares fit of a window dominated by the spring and the damper: e'' "
+             "is small there, so M is poorly determined; not a negative mass)")
+
+
 def table(entries: dict, name: str) -> str:
     """The transient tables of one scenario (``entries``: controller -> summary entry with ``transients``)."""
     lines = []
@@ -393,6 +399,7 @@ def table(entries: dict, name: str) -> str:
                   f"M e'' + B e' + K e = F driven by the same force; apparent K, B, M of a least-squares fit along the "
                   f"stepped axis; (s): the window starts before the settle time; (E): a piston at an end stop in "
                   f"the window, not the rendered impedance)",
+                  MASS_NOTE,
                   f"{'controller':18s} {'plateau':>8s} {'axis':>4s} {'step mm':>8s} {'dev mm':>7s} {'dev %':>6s} "
                   f"{'K_app N/m':>9s} {'K_req':>7s} {'B_app Ns/m':>10s} {'B_req':>7s} {'M_app kg':>8s} {'M_req':>5s}"]
         for c, e in rows_p:
