@@ -186,7 +186,9 @@ def test_fast_figure_eight_reports_its_time_at_the_stop(tmp_path, capsys):
     assert e["status"] == "ok" and share > cap and e["stop_report"]
     assert sum(e["limits"][f"t_{k}_s"] for k in metrics.END_STOPS) >= share * e["sim_time_s"] - 1e-9
     assert s["impedance"]["stop_report"].startswith("figure8_fast: ")
-    assert "AT END STOP" in printed and "END STOP" in (tmp_path / "tables.txt").read_text()
+    tables = (tmp_path / "tables.txt").read_text()
+    assert "ok, AT END STOP" in printed and "ok, AT END STOP" in tables       # the same words in both
+    assert "s in total)" in e["stop_report"] and "longest" not in e["stop_report"]   # the total, not one contact
     assert s["units"]["limits"]["t_y2_top_s"] == "s"
     # a share cap above it: reported no longer
     rc = run_mod.main(["--generated", "--scenario", "figure8_fast", "--controller", "impedance", "--no-figures",
@@ -271,3 +273,70 @@ def test_saturation_share_out_of_bounds_is_refused_in_one_line(tmp_path, capsys,
     assert rc == 2 and len(lines) == 1 and "Traceback" not in err, err
     assert "limits.sat_share_max" in lines[0] and value in lines[0] and "[0, 1]" in lines[0], lines[0]
     assert not (tmp_path / "summary.json").exists()
+
+def test_the_rendered_impedance_marks_the_windows_at_the_stop(lib, push):
+    """transients.impedance: a plateau whose impedance window has a piston within limits.stop_margin of a
+    stroke end (metrics.at_end_stops) carries end_stop, is marked (E) in the rendered-impedance table and is
+    left out of max_plateau_imp_dev_mm (counted in n_plateau_imp_end_stop)."""
+    from birthsim import transients
+    tr = transients.of(lib, push)
+    contact = np.zeros(push.n, bool)
+    for v in metrics.at_end_stops(push).values():
+        contact |= v
+    by_index = {pl.index: pl for pl in push.inputs.plateaus}
+    marked = []
+    for e in tr["plateaus"]:
+        w = transients.window(push.t, max(e["t_step"] - push.scenario.force.rest, 0.0), by_index[e["index"]].t_end)
+        assert e["end_stop"] == bool(contact[w].any()), e["index"]
+        assert (e["stop_s"] > 0) == e["end_stop"]
+        if e["end_stop"]:
+            marked.append(e)
+    valid = [e for e in tr["plateaus"] if e["imp_dev_mm"] is not None and not e["startup"] and not e["end_stop"]]
+    assert marked and valid
+    text = transients.table({"backstepping_full": {"transients": tr}}, "end_stop")
+    imp = text.split("Rendered impedance")[1]
+    assert transients.MASS_NOTE in imp.splitlines()                   # the legend of a negative fitted M_app
+    assert sum(line.endswith("(E)") for line in imp.splitlines()) == sum(e["imp_dev_mm"] is not None
+                                                                          for e in marked)
+    cols = transients.flatten(tr)
+    assert cols["max_plateau_imp_dev_mm"] == max(e["imp_dev_mm"] for e in valid)
+    assert cols["n_plateau_imp_end_stop"] == sum(not e["startup"] and e["imp_dev_mm"] is not None for e in marked)
+    # the contact windows read worse than every valid one: left in, they would set the maximum
+    assert max(e["imp_dev_mm"] for e in marked if e["imp_dev_mm"] is not None) > cols["max_plateau_imp_dev_mm"]
+
+
+def test_a_run_that_does_not_track_is_reported_and_the_papers_tracking_is_not(tmp_path, capsys):
+    """metrics.track_report: the fast figure eight under the paper's backstepping finishes (rc 0, status ok)
+    with an rms error above limits.track_rms_max: reported beside ok in the printed line, summary.json and
+    the sweep row; the paper's tracking scenario (section 7.1) is not reported for any controller."""
+    rc = run_mod.main(["--generated", "--scenario", "figure8_fast", "--controller", "backstepping", "--no-figures",
+                       "--out", str(tmp_path / "f8")])
+    printed = capsys.readouterr().out
+    assert rc == 0
+    s = json.loads((tmp_path / "f8" / "summary.json").read_text())
+    e = s["scenarios"]["figure8_fast"]["backstepping"]
+    cap = scenario.load("figure8_fast").limits.track_rms_max
+    assert e["status"] == "ok" and max(e["tracking"]["rms_x_mm"], e["tracking"]["rms_y_mm"]) > 1e3 * cap
+    assert e["track_report"] and "limits.track_rms_max" in e["track_report"]
+    assert s["backstepping"]["track_report"] == f"figure8_fast: {e['track_report']}"
+    assert f"ok, NOT TRACKING: {e['track_report']}" in printed
+    assert s["units"]["track_report"] == "-"
+    res = sim.simulate(birthsim.load(), scenario.load("figure8_fast"), "backstepping", progress=False)
+    row = {}
+    worker._summarise(row, birthsim.load(), res.scenario, res)
+    assert row["track_report"] == e["track_report"] and "track_report" not in row["limits"]
+    # the paper's tracking: within the bound for every controller, no report
+    rc = run_mod.main(["--generated", "--scenario", "tracking", "--no-figures", "--quiet",
+                       "--out", str(tmp_path / "tr")])
+    assert rc == 0
+    s = json.loads((tmp_path / "tr" / "summary.json").read_text())
+    cap = scenario.load("tracking").limits.track_rms_max
+    for ctl, e in s["scenarios"]["tracking"].items():
+        assert e["status"] == "ok" and e["track_report"] is None, ctl
+        assert max(e["tracking"]["rms_x_mm"], e["tracking"]["rms_y_mm"]) <= 1e3 * cap, ctl
+    # a bound above the figure eight's error: reported no longer
+    rc = run_mod.main(["--generated", "--scenario", "figure8_fast", "--controller", "backstepping", "--no-figures",
+                       "--quiet", "--out", str(tmp_path / "cap"), "--set", "limits.track_rms_max=0.5"])
+    assert rc == 0
+    e = json.loads((tmp_path / "cap" / "summary.json").read_text())["scenarios"]["figure8_fast"]["backstepping"]
+    assert e["track_report"] is None

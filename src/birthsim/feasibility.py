@@ -58,6 +58,16 @@ def margin_violations(margins, lay) -> str:
                          for i in violated(m))
 
 
+def outside_bounds(name: str, value) -> str:
+    """``K_clx = -5 N/m is outside [0, 1e+06] N/m``: a schedule entry's value (layout ``sched``) and its bounds,
+    worded as the settings' own refusal (``--set``; the bounds of ``[schedule]``, scenario.ConstantSchedule)."""
+    from . import settings
+    from .scenario import ConstantSchedule
+    e = {x.key: x for x in settings.describe(ConstantSchedule)}[name]
+    unit = settings._unit(e.unit)
+    return f"{name} = {settings._num(float(value))}{unit} is outside {e.bounds}{unit}"
+
+
 def gains(lib, q, K_cart, B_cl, p=None, what="request"):
     """C1, C2, C5, C6, K_cl1, K_cl2 for a feasible request; InfeasibleGainsError otherwise.
 
@@ -69,7 +79,7 @@ def gains(lib, q, K_cart, B_cl, p=None, what="request"):
     B_cl = np.asarray(B_cl, float).reshape(2)
     for name, v in (("K_clx", K_cart[0]), ("K_cly", K_cart[1]), ("B_cl1", B_cl[0]), ("B_cl2", B_cl[1])):
         if not np.isfinite(v) or v < 0:
-            raise InfeasibleGainsError(f"{what}: {name} = {v!r} must be a finite non-negative number")
+            raise InfeasibleGainsError(f"{what}: {outside_bounds(name, v)}")
     kw = {} if p is None else {"p": p}
     out = lib.gain_tuning(q=np.asarray(q, float).reshape(2), K_cart=K_cart, B_cl=B_cl, **kw)
     m = np.asarray(out.margins)
@@ -316,6 +326,9 @@ def predict_load(lib, q_d, sched, K_pneud, forces, p=None, controller="backstepp
         for name, v in zip(CHAMBERS, P[j], strict=True):
             if not np.isfinite(v) or v > hi:
                 pred.problems.append(f"chamber {name} = {v / 1e3:.1f} kPa above the bound {hi / 1e3:.1f} kPa")
+            elif v < 0:                   # an absolute pressure: no chamber can hold the force at this stiffness
+                pred.problems.append(f"needs a negative absolute pressure in {name} ({v / 1e3:.1f} kPa): the force "
+                                     f"cannot be held at this stiffness at all")
             elif v < lo:
                 pred.problems.append(f"chamber {name} = {v / 1e3:.1f} kPa below the bound {lo / 1e3:.1f} kPa")
     return out

@@ -73,8 +73,11 @@ SUMMARY: dict[str, tuple[str, str]] = {
     "err_rest_y_pct": ("%", "(K_rest_y - K_set_y) / K_set_y"),
     # end stops and saturation (metrics.limits, metrics.stiffness; scenario table [limits])
     "end_stop": ("-", "a piston was within limits.stop_margin of a stroke end during the plateau (from its force "
-                      "fully applied to the end of its window): not a valid stiffness, marked (E) in Table 4"),
-    "stop_s": ("s", "time a piston was at an end stop during the plateau"),
+                      "fully applied to the end of its window): not a valid stiffness, marked (E) in Table 4; in "
+                      "transients: during its impedance window, marked (E) in the rendered-impedance table and "
+                      "left out of max_plateau_imp_dev_mm"),
+    "stop_s": ("s", "time a piston was at an end stop during the plateau (in transients: during its impedance "
+                    "window)"),
     "saturated": ("-", "a valve saturated (the t_sat_* test) for more than limits.sat_share_max of the plateau's "
                        "window: not a valid stiffness, marked (S) in Table 4"),
     "sat_s": ("s", "time at least one valve's request was clipped during the plateau's window"),
@@ -95,6 +98,9 @@ SUMMARY: dict[str, tuple[str, str]] = {
     "stop_report": ("-", "null, or why the run is reported beside its status: at an end stop for more than "
                          "limits.stop_share_max of its time (the status stays ok and the exit status 0: the run "
                          "finished)"),
+    "track_report": ("-", "null, or why the run is reported beside its status: without external force, its rms "
+                          "error after scenario.settle above limits.track_rms_max on x or y (not tracking; the "
+                          "status stays ok and the exit status 0: the run finished)"),
     # transients (birthsim.transients: definitions there)
     "transients": ("-", "per scenario and controller: step responses per disturbance plateau and per reference step"),
     "plateaus": ("-", "in transients: one entry per force change of a disturbance plateau"),
@@ -134,12 +140,13 @@ STIFFNESS = ("index", "direction", "t_start", "t_end", "tau_s", "settled", "end_
              "K_set_x", "K_set_y", "B_cl1", "B_cl2", "F_x", "F_y", "dx_mm", "dy_mm", "K_meas_x", "K_meas_y",
              "err_x_pct", "err_y_pct", "K_rest_x", "K_rest_y", "err_rest_x_pct", "err_rest_y_pct")
 VALVE_MAP = ("file", "sha256", "voltages", "pressures", "U_range_V", "P_range_Pa")
-ENTRY = ("sensors", "status", "stop_report", "sim_time_s", "wall_time_s", "warnings")
+ENTRY = ("sensors", "status", "stop_report", "sim_time_s", "wall_time_s", "warnings", "track_report")
 LIMITS = ("t_y1_top_s", "t_y1_bottom_s", "t_y2_top_s", "t_y2_bottom_s", "stop_share", "t_sat_p1_s", "t_sat_n1_s",
           "t_sat_p2_s", "t_sat_n2_s", "t_sat_any_s", "t_aw1_s", "t_aw2_s")
 TRANSIENTS = ("index", "direction", "axis", "ramp_s", "dF_N", "step", "step_mm", "overshoot_pct", "rise_time_s",
               "settling_time_s", "ss_error", "ss_error_mm", "imp_dev_mm", "imp_dev_pct", "K_app", "B_app", "M_app",
-              "K_req", "B_req", "M_req", "startup", "signal", "unit", "t_step", "move_s", "from", "to")
+              "K_req", "B_req", "M_req", "startup", "signal", "unit", "t_step", "move_s", "from", "to",
+              "end_stop", "stop_s")
 OPAQUE = ("provenance",)      # described by their own module, not walked by unknown_keys
 
 

@@ -455,7 +455,10 @@ class Limits(_Table):
     status (``end_stop``), and a disturbance plateau with contact is marked and not a valid
     stiffness (:func:`birthsim.metrics.limits`, :func:`birthsim.metrics.stiffness`); so is one
     during which a valve saturated (:func:`birthsim.metrics.valve_saturated`, the run's
-    ``t_sat_*`` test) for more than ``sat_share_max`` of its measurement window.
+    ``t_sat_*`` test) for more than ``sat_share_max`` of its measurement window.  A run without
+    external force whose rms error after ``scenario.settle`` exceeds ``track_rms_max`` on x or y is
+    reported likewise (``track_report``, :func:`birthsim.metrics.track_report`): it finished, but
+    does not follow its reference.
     """
 
     stop_margin: float = setting(1e-3, "m", (0.0, 0.02), "a piston within this of a stroke end is at the end stop "
@@ -467,6 +470,9 @@ class Limits(_Table):
                                    "for more than this share of its eq. (B.1) window is marked (S) and is not a "
                                    "valid stiffness", "[own] 50 ms of the 1 s window of 7.2: a loop that keeps "
                                    "clipping a valve, not a single clipped request")
+    track_rms_max: float = setting(0.01, "m", (0.0, 1.0), "a run without external force whose rms Cartesian error "
+                                   "(x or y, after scenario.settle) is above this is reported beside its status as "
+                                   "not tracking", "[own] ten times the paper's tracking rms of about 1 mm (Fig. 8)")
 
 
 @dataclass(frozen=True)
