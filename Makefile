@@ -22,7 +22,7 @@ RUN_INPUTS := $(wildcard src/birthsim/*.py src/birthsim/*/*.py scenarios/*.toml 
 FMU_DONE   := build/fmu/.done
 FMU_INPUTS := $(wildcard codegen/fmu/*) codegen/valve_map.py data/valve/mpye5_m5_010b_synthetic.csv
 
-.PHONY: setup codegen codegen-check valve-map test lint run verify bench sweep robustness mcu fmu clean help rt bench-rt example-driver
+.PHONY: setup codegen codegen-check valve-map test lint run verify bench sweep robustness mcu fmu clean help rt bench-rt example-driver bench-robots
 
 help:
 	@echo "make run       set up, generate, compile, simulate the paper's scenarios (tables, figures in runs/)"
@@ -110,6 +110,10 @@ rt: $(RT_PROGRAMS)
 # BENCH_RT: options of benchmarks/rt_loop.py, e.g. make bench-rt BENCH_RT="--duration 10" for a development run
 bench-rt: $(CODEGEN) rt
 	$(PY) benchmarks/rt_loop.py $(BENCH_RT)
+
+# How cost grows with the number of cylinders (issue 24): plant step build, C generation, gcc -O2, ns per step
+bench-robots: $(STAMP)
+	$(PY) benchmarks/robot_scaling.py
 
 # The worked example of docs/deploy.md: a rig driver and the tick against a simulated DAQ board (build/example/)
 example-driver: $(CODEGEN)
