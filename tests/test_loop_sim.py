@@ -108,12 +108,13 @@ def end_stop_events(events):
     return [e for e in events if e["event"] == "end_stop"]
 
 
-def check_end_stop_events(events):
+def check_end_stop_events(events, pairs: int = 1):
     """Contacts of cylinder 1 at its top stop: begins and ends alternating (one pair per contact, the hysteresis
-    of the tick; the last contact may last to the end of the run), at least one pair, with their positions
-    and units."""
+    of the tick; the last contact may last to the end of the run), at least ``pairs`` begin-end pairs (0 in
+    real time, where a late tick can move the contact to the end of the run: at least its begin), with their
+    positions and units."""
     ev = end_stop_events(events)
-    assert len(ev) >= 2, ev
+    assert len(ev) >= max(2 * pairs, 1), ev
     want = [(1, "top", "begins"), (1, "top", "ends")] * (len(ev) // 2 + 1)
     assert [(e["cylinder"], e["stop"], e["contact"]) for e in ev] == want[:len(ev)], ev
     p = _params.defaults()

@@ -446,5 +446,5 @@ def test_c_loop_reports_end_stop_contact_and_the_force_readout(tmp_path, procs):
     time.sleep(0.1)
     assert stop(rig) == 0
     events = ticklog.read_events(tmp_path / "loop")
-    check_end_stop_events(events)
+    check_end_stop_events(events, pairs=0)                # real time: the contact may last to the end of the run
     assert not ticklog.missing_units(events)

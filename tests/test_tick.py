@@ -353,7 +353,14 @@ def _python_message(lib, p, points, sched, what, controller="backstepping"):
         for pt in points:
             q = check_cartesian(lib, pt, p, what=what)
             check_gains(lib, q, sched, p, what=what, controller=controller)
-    except (InfeasibleGainsError, WorkspaceError) as exc:
+    except WorkspaceError as exc:                  # a move names the first failing point along its path as such
+        where = "" if what == "set" else "the first failing point along the path, "
+        msg = str(exc)
+        for head in (f"{what} (x_c, y_c)", f"{what}: (x_c, y_c)"):
+            if msg.startswith(head):
+                return f"{what}: {where}(x_c, y_c)" + msg[len(head):]
+        return msg
+    except InfeasibleGainsError as exc:
         return str(exc)
     return None
 

@@ -16,6 +16,7 @@ the Python loop's modules of d440e78 (``rt/control_loop``, ``config``, ``estimat
     PYTHONPATH=/tmp/old python tests/data/tick_reference.py tests/data/tick_reference.npz
 """
 import json
+import re
 import socket
 import sys
 import tempfile
@@ -78,10 +79,24 @@ def _known(cfg, sets):
 TODAY_PARAMS = {"ctl_antiwindup": 0.0}
 
 
+# Refusals worded since the recording: a negative schedule value is named with its bound (as --set words it),
+# and a move names the first failing point along its path as such.  (today's pattern, the recording's words)
+WORDING = [(re.compile(r"^set: (\w+) = (-?[0-9.e+-]+) \S+ is outside \[.*$"),
+            lambda m: f"set: {m[1]} = np.float64({float(m[2])!r}) must be a finite non-negative number"),
+           (re.compile(r"^(\w+): the first failing point along the path, \(x_c, y_c\) = (.*)$"),
+            lambda m: f"{m[1]} (x_c, y_c) = {m[2]}" if ") m: q = " in m[2] else f"{m[1]}: (x_c, y_c) = {m[2]}")]
+
+
 def as_recorded(reply: dict) -> dict:
     """A reply of today's loop in the recording's terms: the recording counted ``status`` requests among the
-    ``accepted`` commands of a ``status`` reply; today's loop counts them apart (``commands.status``)."""
+    ``accepted`` commands of a ``status`` reply; today's loop counts them apart (``commands.status``); its
+    refusals had the words of before (``WORDING``)."""
     reply = {k: v for k, v in reply.items() if k not in ("F_hat_x", "F_hat_y")}   # the force readout: today's
+    if isinstance(reply.get("error"), str):
+        for pattern, old in WORDING:
+            m = pattern.match(reply["error"])
+            if m:
+                reply = {**reply, "error": old(m)}
     c = reply.get("commands")
     if not isinstance(c, dict) or "status" not in c:
         return reply
