@@ -410,3 +410,18 @@ def previous_inputs(fn, given: dict) -> dict:
             v = previous_params(v)
         out[name] = np.r_[v.ravel(), np.zeros(size - v.size)] if v.size < size and v.ndim <= 1 else v
     return out
+
+
+def casadi_rows(f, *args):
+    """The CasADi Function ``f`` at each row of ``args`` (arrays (N, n)), in one mapped call: one (N, rows, cols)
+    array per output ((N, rows) for a column output)."""
+    N = args[0].shape[0]
+    out = f.map(N)(*[a.T for a in args])
+    out = out if isinstance(out, (list, tuple)) else [out]
+    res = []
+    for i, o in enumerate(out):
+        c = f.size_out(i)[1]
+        a = np.array(o)                                      # (rows, cols * N): the points side by side
+        blocks = np.stack([a[:, k * c:(k + 1) * c] for k in range(N)])
+        res.append(blocks[:, :, 0] if c == 1 else blocks)
+    return res

@@ -34,6 +34,7 @@ from birthsim_codegen import robot_file
 from birthsim_models import robot as R
 from birthsim_models import robot_dynamics as D
 from birthsim_models import robot_kinematics as K
+from conftest import casadi_rows
 
 N_STATES = 300
 SEED = 2024
@@ -66,18 +67,7 @@ def compare(new, ref, tol):
     return float(err.max()), float(rel.max())
 
 
-def _batch(f, *args):
-    """Evaluate the CasADi Function ``f`` at each row of ``args`` (arrays (N, n)): a list of (N, ...) arrays."""
-    N = args[0].shape[0]
-    out = f.map(N)(*[a.T for a in args])
-    out = out if isinstance(out, (list, tuple)) else [out]
-    res = []
-    for i, o in enumerate(out):
-        c = f.size_out(i)[1]
-        a = np.array(o)                                      # (rows, cols * N): the points side by side
-        blocks = np.stack([a[:, k * c:(k + 1) * c] for k in range(N)])
-        res.append(blocks[:, :, 0] if c == 1 else blocks)
-    return res
+_batch = casadi_rows
 
 
 def _funcs(kin):

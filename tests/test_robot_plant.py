@@ -33,6 +33,7 @@ import pytest
 from birthsim_codegen import robot_file, valve_map
 from birthsim_models import robot_plant as RP
 from birthsim_models import valve_data as VD
+from conftest import casadi_rows
 
 N_STATES = 300
 SEED = 2025
@@ -62,18 +63,7 @@ def compare(new, ref, tol, matrix=False):
     return float(err.max()), float(rel.max())
 
 
-def _batch(f, *args):
-    """``f`` at each row of ``args`` (arrays (N, n)): one (N, rows, cols) array per output (cols 1: (N, rows))."""
-    N = args[0].shape[0]
-    out = f.map(N)(*[a.T for a in args])
-    out = out if isinstance(out, (list, tuple)) else [out]
-    res = []
-    for i, o in enumerate(out):
-        c = f.size_out(i)[1]
-        a = np.array(o)
-        blocks = np.stack([a[:, k * c:(k + 1) * c] for k in range(N)])
-        res.append(blocks[:, :, 0] if c == 1 else blocks)
-    return res
+_batch = casadi_rows
 
 
 def _maps(r, name):
