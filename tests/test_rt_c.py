@@ -427,8 +427,8 @@ def test_engine_c_refuses_what_it_cannot_run(tmp_path):
 
 
 def test_c_loop_reports_end_stop_contact_and_the_force_readout(tmp_path, procs):
-    """The C engine: the push onto y1's end stop of test_loop_sim gives the same end_stop events (begin, end),
-    and its status reply carries the observer's F_hat (N) as the Python loop's does."""
+    """The C engine: the push onto y1's end stop of test_loop_sim gives end_stop events by the tick's contact
+    rule, and its status reply carries the observer's F_hat (N) as the Python loop's does."""
     from test_loop_sim import STOP_FORCES, STOP_POSE, STOP_RIG, check_end_stop_events
     rig, port = start_rig(tmp_path, "--forces", STOP_FORCES, *(a for s in STOP_RIG for a in ("--set", s)))
     procs.append(rig)
@@ -446,5 +446,18 @@ def test_c_loop_reports_end_stop_contact_and_the_force_readout(tmp_path, procs):
     time.sleep(0.1)
     assert stop(rig) == 0
     events = ticklog.read_events(tmp_path / "loop")
-    check_end_stop_events(events, pairs=0)                # real time: the contact may last to the end of the run
+    # Whether the piston reaches the stop in real time depends on the ticks' timing (the stroke fault at
+    # stroke_margin comes first; how far the push carries it before SAFE's closed chambers push it back varies
+    # with a late tick): the outcome asserted is that the events follow the tick's own contact rule on the
+    # estimate it logged (a begin at y1 >= l1/2 - ctl_aw_stop_margin; begin-end pairs on the virtual clock in
+    # test_loop_sim, where the push always reaches the stop).
+    from birthsim_models import params as _params
+    from test_loop_sim import end_stop_events
+    p = _params.defaults()
+    on_stop = p[_params.INDEX["l1"]] / 2 - p[_params.INDEX["ctl_aw_stop_margin"]]
+    touched = bool(np.nanmax(ticklog.read(tmp_path / "loop")["y1"]) >= on_stop)
+    top = [e for e in end_stop_events(events) if e["cylinder"] == 1 and e["stop"] == "top"]
+    assert bool(top) == touched, (touched, end_stop_events(events))
+    if touched:
+        check_end_stop_events(events, pairs=0)            # real time: the contact may last to the end of the run
     assert not ticklog.missing_units(events)
