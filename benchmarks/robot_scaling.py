@@ -46,10 +46,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from birthsim_codegen import robot_file, valve_map
+from birthsim_codegen import robot_file
 from birthsim_models import robot_control as RC
 from birthsim_models import robot_plant as RP
-from birthsim_models import valve_data as VD
 from birthsim_models.robot import RobotFileError
 
 REPO = Path(__file__).resolve().parent.parent
@@ -145,15 +144,7 @@ def write_chain(folder: Path, n: int = CHAIN_LINKS) -> Path:
 
 
 # ----------------------------------------------------------------------------- the plant of a file
-def maps_of(r, path) -> dict:
-    """{map name: packed vector} of a robot's valves, read as the loader reads them."""
-    out = {}
-    for v in r.valves.values():
-        for key in ("map", "map_p", "map_n"):
-            if key in v and v[key] not in out:
-                U, P, Q = valve_map.read(robot_file.map_file(robot_file.resolve(path), v[key]))
-                out[v[key]] = VD.ValveTable(U, P, Q).pack()
-    return out
+maps_of = robot_file.valve_tables
 
 
 def plant_of(path) -> tuple:

@@ -24,6 +24,7 @@ import sys
 import tomllib
 from pathlib import Path
 
+from birthsim_models import valve_data
 from birthsim_models.robot import Robot, RobotFileError, render_doc, validate
 
 from . import provenance, valve_map
@@ -70,6 +71,18 @@ def map_file(robot_path: Path, name: str) -> Path:
     """A valve map named in a robot file: relative to the robot file's folder (or absolute)."""
     p = Path(name)
     return p if p.is_absolute() else Path(robot_path).parent / p
+
+
+def valve_tables(r: Robot, robot: str | Path) -> dict:
+    """{map name: packed table} of the valve maps the robot ``r`` (read from ``robot``, a name or a path) names,
+    each read once (the packed vector :func:`birthsim_models.robot_plant.build` takes as ``maps``)."""
+    path, out = resolve(robot), {}
+    for v in r.valves.values():
+        for key in ("map", "map_p", "map_n"):
+            if key in v and v[key] not in out:
+                U, P, Q = valve_map.read(map_file(path, v[key]))
+                out[v[key]] = valve_data.ValveTable(U, P, Q).pack()
+    return out
 
 
 def load(robot: str | Path, check_maps: bool = True) -> Robot:

@@ -30,9 +30,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from birthsim_codegen import robot_file, valve_map
+from birthsim_codegen import robot_file
 from birthsim_models import robot_plant as RP
-from birthsim_models import valve_data as VD
 from conftest import casadi_rows
 
 N_STATES = 300
@@ -66,15 +65,7 @@ def compare(new, ref, tol, matrix=False):
 _batch = casadi_rows
 
 
-def _maps(r, name):
-    """{map name: packed vector} of a robot's valves (read as the loader reads them)."""
-    out = {}
-    for v in r.valves.values():
-        for key in ("map", "map_p", "map_n"):
-            if key in v and v[key] not in out:
-                U, P, Q = valve_map.read(robot_file.map_file(robot_file.resolve(name), v[key]))
-                out[v[key]] = VD.ValveTable(U, P, Q).pack()
-    return out
+_maps = robot_file.valve_tables
 
 
 def _plant(name, **kw):
